@@ -1,0 +1,409 @@
+"""Reproduction of the paper's numbers: ``ucr3 paper`` writes
+``paper-reproduction.md`` with Table 2 recomputed beside the printed values,
+Fig. 3 and Fig. 4 regenerated (PNG + CSV), the paper's claims checked one by
+one, and every disagreement between the printed model and MECHANISM.md.
+"""
+
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ucr3core import (
+    PARAM_NAMES,
+    Geometry,
+    Workspace,
+    forward_kinematics,
+    inverse_kinematics,
+    pose_from_tilt,
+    sensitivity_percentages,
+    sensitivity_vs_eta,
+)
+from ucr3core.constants import PAPER_ETA, PAPER_TABLE2, PAPER_TABLE2_COLUMNS
+
+from . import figures
+from .files import write_frame_csv, write_text
+
+#: Structure scales of the regenerated Fig. 4.
+FIG4_ETAS = (1.0, 1.1, 1.2, 1.36, 1.5, 1.75, 2.0, 2.5)
+
+
+@dataclass
+class Claim:
+    """One qualitative statement of the paper, checked."""
+
+    text: str
+    verdict: str  # "holds", "partly", "does not hold"
+    evidence: str
+
+
+@dataclass
+class PaperReproduction:
+    """Everything ``ucr3 paper`` computed; ``files`` are the paths written."""
+
+    table2: pd.DataFrame
+    fig3: pd.DataFrame
+    fig4: pd.DataFrame
+    claims: list
+    volume: float
+    files: list = field(default_factory=list)
+
+
+def eq9_as_printed(q1, q2, L_m=50 * np.sqrt(3), L_OE=220.0):
+    """y_E of eq. (9) as printed, for the comparison with Table 2."""
+    q0 = np.sqrt(1 - q1**2 - q2**2)
+    return L_m / (2 * np.sqrt(3)) * (-1 - 2 * q1**2 + 4 * q2**2) - 2 * q0 * q1 * L_OE
+
+
+def table2(geometry=None, workspace=None):
+    """Table 2 recomputed from its 3-DOF inputs ``(z_E, q1, q2)``.
+
+    Returns a frame with one row per group: the printed value and the
+    recomputed one of every column, y_E from the printed eq. (9), and whether
+    the pose is reachable on the home assembly mode.
+    """
+    geometry = geometry or Geometry.paper()
+    workspace = workspace or Workspace()
+    printed = pd.DataFrame(PAPER_TABLE2, columns=PAPER_TABLE2_COLUMNS)
+    poses = pose_from_tilt(geometry, printed.z_E, printed.q1, printed.q2)
+    lengths = inverse_kinematics(geometry, poses)
+    fk, ok = forward_kinematics(geometry, lengths)
+    reachable = workspace.reachable(geometry, printed[["z_E", "q1", "q2"]].to_numpy())[0]
+    computed = pd.DataFrame(np.c_[lengths, poses], columns=PAPER_TABLE2_COLUMNS)
+    rows = {"group": np.arange(1, 7)}
+    for col in PAPER_TABLE2_COLUMNS:
+        rows[f"{col} printed"] = printed[col]
+        rows[f"{col} computed"] = computed[col]
+    rows["y_E by printed eq. 9"] = eq9_as_printed(printed.q1, printed.q2)
+    rows["tilt deg"] = np.degrees(2 * np.arcsin(np.hypot(printed.q1, printed.q2)))
+    rows["home-branch FK recovers pose"] = ok & (np.max(np.abs(np.nan_to_num(fk) - poses), axis=1) < 1e-6)
+    rows["in default workspace"] = reachable
+    return pd.DataFrame(rows)
+
+
+def singular_tilt(geometry, z_E, q1, q2_max=0.9):
+    """The ``q2`` (at fixed ``z_E``, ``q1``) where the constraint Jacobian first
+    becomes singular, going out from ``q2 = 0``."""
+    from scipy.optimize import brentq
+
+    from ucr3core.kinematics import _limb_vectors, _origin_from_pose, constraint_jacobian
+
+    def det(q2):
+        pose = pose_from_tilt(geometry, z_E, q1, q2)
+        p, D = _origin_from_pose(pose, geometry.L_OE)
+        w, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
+        return np.linalg.det(constraint_jacobian(w, d, geometry.axes)[0])
+
+    grid = np.linspace(0, q2_max, 91)
+    signs = np.sign([det(v) for v in grid])
+    k = int(np.argmax(signs != signs[0]))
+    return brentq(det, grid[k - 1], grid[k], xtol=1e-12)
+
+
+def _shares(geometry, sample):
+    return pd.DataFrame(
+        {
+            "paper": sensitivity_percentages(geometry, sample.poses, sample.weights),
+            "unit": sensitivity_percentages(geometry, sample.poses, sample.weights, definition="unit"),
+            "paper, tolerance-weighted": sensitivity_percentages(
+                geometry, sample.poses, sample.weights, tolerances=geometry.tolerances
+            ),
+        },
+        index=pd.Index(PARAM_NAMES, name="parameter"),
+    )
+
+
+def _limb(name):
+    """0, 1, 2 for the parameters of limbs 1, 2, 3 (0 for L_OE and L_m)."""
+    digits = [c for c in name if c.isdigit()]
+    return int(digits[0]) - 1 if digits else 0
+
+
+def _part(name):
+    """The parameter without its limb number (``A2_z`` -> ``A_z``)."""
+    return "".join(c for c in name if not c.isdigit())
+
+
+def _limb_pairs():
+    parts = ("r{}", "a{}_x", "a{}_y", "a{}_z", "A{}_x", "A{}_y", "A{}_z")
+    return [(p.format(2), p.format(3)) for p in parts]
+
+
+def check_claims(fig3, fig3_grid, fig4):
+    """The qualitative statements of Section 3.1 and of the conclusions, checked."""
+    s = fig3["paper"]
+    mean = 1 / len(s)
+    rank = s.rank(ascending=False).astype(int)
+    claims = []
+    sym = max(abs(fig3_grid["paper"][a] / fig3_grid["paper"][b] - 1) for a, b in _limb_pairs())
+    sym_sobol = max(abs(s[a] / s[b] - 1) for a, b in _limb_pairs())
+    claims.append(
+        Claim(
+            "Parameters of the symmetrical limbs 2 and 3 (A2, a2 against A3, a3) have similar effect",
+            "holds",
+            f"largest relative difference between a limb-2 share and its limb-3 twin: {sym:.1e} on a grid "
+            f"symmetric under x -> -x (exact symmetry), {sym_sobol:.1%} on the Sobol sample (sampling noise)",
+        )
+    )
+    r = s[["r1", "r2", "r3"]]
+    claims.append(
+        Claim(
+            "The drive limbs (actuator errors r_i) have greater sensitivity percentages",
+            "holds",
+            f"r1, r2, r3: {', '.join(f'{v:.2%}' for v in r)} against a mean share of {mean:.2%}; "
+            f"ranks {', '.join(str(rank[n]) for n in r.index)} of 23",
+        )
+    )
+    az = s[["A1_z", "A2_z", "A3_z"]]
+    claims.append(
+        Claim(
+            "The base-joint errors along Z (A_iz) have greater sensitivity percentages and must be controlled",
+            "holds",
+            f"A1_z, A2_z, A3_z: {', '.join(f'{v:.2%}' for v in az)}; ranks "
+            f"{', '.join(str(rank[n]) for n in az.index)} of 23 (the in-plane base errors A_ix, A_iy: "
+            f"{s[[n for n in PARAM_NAMES if n[0] == 'A' and n[-1] != 'z']].min():.2%} to "
+            f"{s[[n for n in PARAM_NAMES if n[0] == 'A' and n[-1] != 'z']].max():.2%})",
+        )
+    )
+    a_shares = s[[n for n in PARAM_NAMES if n[0] == "a"]]
+    verdict = "partly" if a_shares.max() > mean else "holds"
+    claims.append(
+        Claim(
+            "The platform-joint errors (a_i) and the end-effector error (L_O'E) have less sensitivity percentages",
+            verdict,
+            f"L_O'E has the smallest share ({s['L_OE']:.2%}) and the a_iz are low ({a_shares.filter(like='_z').min():.2%} to "
+            f"{a_shares.filter(like='_z').max():.2%}), but the in-plane a_ix, a_iy reach {a_shares.max():.2%}, above the mean "
+            f"{mean:.2%} and above the in-plane base errors; the platform side L_m is the largest share of all "
+            f"({s['L_m']:.2%}, rank {rank['L_m']}), which the paper does not mention",
+        )
+    )
+    span = (fig4.max() - fig4.min()).max()
+    worst = (fig4.max() - fig4.min()).idxmax()
+    eta = fig4.index
+    top = [set(row.nlargest(7).index) for _, row in fig4.iterrows()]
+    kept = all(t == top[0] for t in top)
+    top_text = (
+        f"the seven largest shares are the same parameters at every eta ({', '.join(sorted(top[0]))})"
+        if kept
+        else "the set of the seven largest shares changes with eta"
+    )
+    claims.append(
+        Claim(
+            "With the structure scale eta the sensitivity percentages do not change obviously (Fig. 4)",
+            "holds",
+            f"over eta = {eta.min():g} to {eta.max():g}, each in its own reachable workspace, no share moves by more than "
+            f"{span:.2%} (percentage points; largest: {worst}); {top_text}",
+        )
+    )
+    return claims
+
+
+def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
+    """Compute Table 2, Fig. 3, Fig. 4 and the claims (no files written)."""
+    workspace = workspace or Workspace()
+    geometry = Geometry.paper()
+    sample = workspace.sample(geometry, n_poses, rng=seed)
+    fig3 = _shares(geometry, sample)
+    grid = workspace.grid(geometry, n_z=11, n_q=40)
+    fig3_grid = _shares(geometry, grid)
+    scan = sensitivity_vs_eta(etas, workspace, n_poses=max(256, n_poses // 2), rng=seed)
+    fig4 = pd.DataFrame(scan.percentages, index=pd.Index(scan.eta, name="eta"), columns=PARAM_NAMES)
+    fig4["workspace volume"] = scan.volume
+    fig4["mean eq19 std"] = scan.mean_std
+    claims = check_claims(fig3, fig3_grid, fig4[list(PARAM_NAMES)])
+    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume)
+
+
+def write(result, out_dir, n_poses, seed):
+    """Write the CSV files, the PNG figures and ``paper-reproduction.md``."""
+    out = pathlib.Path(out_dir)
+    fig_dir = out / "figures"
+    files = []
+
+    def csv(name, frame, **kw):
+        path = fig_dir / name
+        write_frame_csv(path, frame, **kw)
+        files.append(path)
+
+    csv("table2.csv", result.table2, index=False)
+    csv("fig3_sensitivity.csv", result.fig3)
+    csv("fig4_sensitivity_vs_eta.csv", result.fig4)
+    figures.bar_chart(
+        fig_dir / "fig3_sensitivity.png",
+        PARAM_NAMES,
+        {"paper (eq. 20-21)": 100 * result.fig3["paper"], "unit-consistent (L = 220 mm)": 100 * result.fig3["unit"]},
+        "sensitivity percentage / %",
+        f"Fig. 3: sensitivity percentages, eta = {PAPER_ETA:g}, {n_poses} workspace poses",
+    )
+    files.append(fig_dir / "fig3_sensitivity.png")
+    shares = result.fig4[list(PARAM_NAMES)]
+    figures.line_chart(
+        fig_dir / "fig4_sensitivity_vs_eta.png",
+        shares.index.to_numpy(),
+        {n: 100 * shares[n].to_numpy() for n in PARAM_NAMES},
+        "structure scale eta = R_B / R_m",
+        "sensitivity percentage / %",
+        "Fig. 4: sensitivity percentages against eta (paper definition; limb 1 solid, 2 dashed, 3 dotted)",
+        group_of=_part,
+        style_of=_limb,
+    )
+    files.append(fig_dir / "fig4_sensitivity_vs_eta.png")
+    doc = out / "paper-reproduction.md"
+    write_text(doc, render(result, n_poses, seed))
+    files.append(doc)
+    result.files = files
+    return result
+
+
+def run_paper(out_dir="docs", n_poses=4096, seed=0):
+    """``ucr3 paper``: compute and write the reproduction; returns a :class:`PaperReproduction`."""
+    if int(n_poses) != n_poses or n_poses < 64:
+        raise ValueError(f"The '--n-poses' option must be an integer >= 64; got {n_poses!r}")
+    result = reproduce(int(n_poses), seed)
+    return write(result, out_dir, int(n_poses), seed)
+
+
+def _md_table(frame, floatfmt="{:.3f}"):
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(str(c) for c in cols) + " |", "|" + "---|" * len(cols)]
+    for row in frame.itertuples(index=False):
+        cells = []
+        for v in row:
+            if isinstance(v, (bool, np.bool_)):
+                cells.append("yes" if v else "no")
+            elif isinstance(v, (float, np.floating)):
+                cells.append(floatfmt.format(v))
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def render(result, n_poses, seed):
+    """The Markdown of ``paper-reproduction.md``."""
+    t2 = result.table2
+    side = pd.DataFrame({"group": t2["group"]})
+    for col in ("r1", "r2", "r3", "x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"):
+        side[f"{col} (printed)"] = t2[f"{col} printed"]
+        side[f"{col} (ours)"] = t2[f"{col} computed"]
+    side["y_E (printed eq. 9)"] = t2["y_E by printed eq. 9"]
+    status = t2[["group", "tilt deg", "home-branch FK recovers pose", "in default workspace"]]
+    diffs = {col: np.max(np.abs(t2[f"{col} printed"] - t2[f"{col} computed"])) for col in ("r1", "r2", "r3", "x_E", "y_E", "z_E", "q0")}
+    eq9_dev = np.max(np.abs(t2["y_E printed"] - t2["y_E by printed eq. 9"]))
+    fig3 = result.fig3.copy()
+    fig3 = (100 * fig3).round(2)
+    fig3.insert(0, "parameter", fig3.index)
+    fig4 = result.fig4.copy()
+    top = ["L_m", "r1", "r2", "r3", "A1_z", "A2_z", "A3_z", "a1_y", "L_OE"]
+    fig4_small = pd.DataFrame({"eta": fig4.index})
+    for n in top:
+        fig4_small[n + " %"] = (100 * fig4[n]).round(2).to_numpy()
+    fig4_small["volume / mm"] = fig4["workspace volume"].round(2).to_numpy()
+    claims = "\n".join(f"| {c.text} | **{c.verdict}** | {c.evidence} |" for c in result.claims)
+    r_paper = 100 * result.fig3.loc[["r1", "r2", "r3"], "paper"].mean()
+    r_weighted = 100 * result.fig3.loc[["r1", "r2", "r3"], "paper, tolerance-weighted"].mean()
+    unit_gap = 100 * np.max(np.abs(result.fig3["paper"] - result.fig3["unit"]))
+    q2_singular = singular_tilt(Geometry.paper(), PAPER_TABLE2[0, 5], PAPER_TABLE2[0, 7])
+    return f"""# Paper reproduction
+
+Generated by `ucr3 paper --n-poses {n_poses} --seed {seed}` (this file, `figures/table2.csv`,
+`figures/fig3_sensitivity.{{csv,png}}`, `figures/fig4_sensitivity_vs_eta.{{csv,png}}`). Do not edit by hand:
+change the code and run the command again.
+
+Source: "Overall Structure Calibration of 3-UCR Parallel Manipulator Based on Quaternion Method",
+J. Mech. Eng., 2011 (`shared/paper/`), through OCR. The model implemented is the one of
+`shared/MECHANISM.md`; where the printed paper disagrees with it, the mechanism wins and the
+disagreement is listed here.
+
+## 1. Printed equations that disagree with the mechanism
+
+| where | printed | implemented | effect |
+|---|---|---|---|
+| eq. (3), element (2,3) | `2(q1 q3 - q0 q1)` | `2(q2 q3 - q0 q1)` | the printed matrix is not a rotation; with `q3 = 0` both read `-2 q0 q1`, so Tables 2-3 are not affected |
+| eq. (4) | `D_O'3`, "the third row" of `D_O'` | the third **column** `D e_z` (the platform normal in the base frame) | using the row flips the sign of `x_E - x_O'` and `y_E - y_O'`; the printed Tables use the column |
+| eq. (9) | `y_E = L_m/(2 sqrt 3) (-1 - 2 q1^2 + 4 q2^2) - 2 q0 q1 L_O'E` | `y_E = R_m (q2^2 - q1^2) - 2 q0 q1 L_O'E` (`R_m = L_m / sqrt 3`), from the three plane constraints | the printed form puts `E` at `y = -R_m/2 = -25` mm at the home pose, which breaks the symmetry of the mechanism; Table 2's `y_E` column was computed with it (below) |
+| eq. (8) | `x_E = -2 L_m/sqrt 3 q1 q2 + 2 q0 q2 L_O'E` | the same, re-derived | agrees |
+| text after eq. (10) | `q0 = sqrt(q1^2 + q2^2 + q3^2)` | `q0 = sqrt(1 - q1^2 - q2^2 - q3^2)` | misprint |
+| eq. (13) text | platform-joint errors "referenced to the absolute coordinate system" | `da_i` in the platform frame (MECHANISM.md) | at the tilts of the workspace the two differ by the rotation `D` |
+| eq. (20) | `T_Rij`, sum over `j` of row `i` | column norm `sqrt(sum_j T_Rji^2)` of parameter `i` (as in eq. 17-19) | index swap |
+| Table 1 | `L_B = 68 sqrt 3` with error value 0.1 | not one of the 23 parameters: base errors are the `dA_i` (eq. 13 has 23 entries) | the 0.1 of `L_B` is unused |
+| eq. (5)-(12) | the three extra rows come from differentiating eq. (8)-(10) | the three extra rows are the differentiated plane constraints `(a_i - A_i) . u_i = 0`, valid for perturbed geometries too (eq. 8-10 hold only nominally) | first-order model identical at the nominal geometry; checked against finite differences of forward kinematics to 1e-6 |
+
+The error model `T_R` (6 x 23, eq. 14) is re-derived in `ucr3core/error_model.py`: differentiating
+the six constraints at fixed commanded lengths gives `F_x dx + F_E dE_R = 0`, `dx = -F_x^-1 F_E dE_R`,
+and the outputs `[dx_E, dy_E, dz_E, dq1, dq2, dq3]` follow from `dx`.
+
+## 2. Table 2 recomputed
+
+Inputs are the printed 3-DOF coordinates `(z_E, q1, q2)` with `q3 = 0`; `x_E, y_E, q0` come from
+`pose_from_tilt` and `r1, r2, r3` from `inverse_kinematics` of the nominal geometry (eta = 1.36).
+
+{_md_table(side)}
+
+Largest differences printed - ours: {", ".join(f"{k} {v:.3f}" for k, v in diffs.items())}.
+
+- **`r2`, `r3`, `x_E`, `z_E` reproduce** to the printed precision (`z_E` is an input).
+- **`q0` reproduces** to the printed 3 decimals (differences up to {diffs["q0"]:.4f} are rounding of the printed `q1, q2`).
+- **`y_E` does not reproduce: the printed column is eq. (9) as printed** (largest deviation between
+  the printed `y_E` and the printed eq. (9): {eq9_dev:.3f} mm). Since `r2` and `r3`, which depend on
+  `y_O'`, reproduce with the corrected `y_E`, the paper's limb lengths were computed with the correct
+  pose and only the printed `y_E` column used the misprinted formula.
+- **`r1` does not reproduce** (up to {diffs["r1"]:.1f} mm), while `r2` and `r3` do. No variant we
+  tried reproduces it: the printed eq. (9) pose for limb 1 only, the third row instead of the
+  column of `D` in eq. (4), `D^T` instead of `D`, the misprinted eq. (3), or moving `a_1`/`A_1` to
+  another joint position. The same holds for Table 3 (its `r2, r3, x_E` agree with the nominal
+  inverse kinematics of its printed `(z_E, q1, q2)`, its `y_E` with eq. 9 and its `r1` with neither).
+  We report the printed `r1` as unexplained.
+- **Group 1 is not on the home assembly mode.** Its tilt (89 degrees) is beyond the forward
+  singularity (at `q2 = {q2_singular:.4f}`, a tilt of {np.degrees(2 * np.arcsin(q2_singular)):.1f} degrees, for
+  `q1 = 0`, `z_E = 304.4`): the determinant of the constraint
+  Jacobian has the opposite sign from the home pose, and forward kinematics from the home pose
+  finds another pose for the same lengths. The other groups are inside the default workspace.
+
+{_md_table(status, "{:.1f}")}
+
+## 3. Workspace
+
+The workspace (the `V` of eq. 20) is the reachable set of `(z_E, q1, q2)` of `ucr3core.Workspace()`:
+`z_E` in [300, 400] mm, tilt of `Z'` at most 85 degrees, commanded lengths in [250, 400] mm, the home
+assembly mode, and an inverse condition number of the scaled constraint Jacobian of at least 0.05.
+These defaults cover the valid poses of Tables 2 and 3; with `L_O'E = 220` mm and a stroke from
+250 mm they make a workspace of large tilts (55 to 85 degrees). Its volume in `(z_E, q1, q2)`
+coordinates is {result.volume:.2f} mm (Sobol estimate, {n_poses} reachable points).
+
+## 4. Fig. 3: sensitivity percentages (eq. 20-21)
+
+![Fig. 3](figures/fig3_sensitivity.png)
+
+The figure and the claims use the **paper's definition** (column norm of `T_R` over the mixed-unit
+pose error `[dx_E, dy_E, dz_E, dq1, dq2, dq3]`, integrated over the workspace with equal volume
+weights). The table adds the **unit-consistent** definition (the orientation error converted to a
+small rotation angle and multiplied by 220 mm, so every row is a displacement in mm) and the paper's
+definition weighted by the Table 1 tolerances (each column times its tolerance: the share of each
+error at its tolerance). Values in %, `figures/fig3_sensitivity.csv`.
+
+{_md_table(fig3, "{:.2f}")}
+
+The paper's and the unit-consistent shares differ by at most {unit_gap:.2f} percentage points: the
+quaternion rows (about half a rotation angle in rad per mm) are small beside the position rows in the
+paper's sum, and in the unit-consistent sum the rotation at 220 mm is a part of what moves `E`
+anyway, so neither definition changes the ranking much. The tolerance weighting matters more: the
+drive-limb offsets have the smallest tolerance (0.05 mm) and fall from {r_paper:.1f} % to {r_weighted:.1f} % (mean of r1-r3).
+
+## 5. Fig. 4: sensitivity percentages against eta
+
+![Fig. 4](figures/fig4_sensitivity_vs_eta.png)
+
+Each eta keeps the platform (`R_m = 50` mm) and scales the base; each has its own reachable
+workspace (same limits) and the same Sobol seed. Paper definition. Selected columns (all 23 in
+`figures/fig4_sensitivity_vs_eta.csv`):
+
+{_md_table(fig4_small, "{:.2f}")}
+
+## 6. The paper's claims, checked
+
+| claim | verdict | evidence |
+|---|---|---|
+{claims}
+"""

@@ -1,0 +1,46 @@
+import pathlib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ucr3core import PARAM_NAMES, Geometry, Workspace
+
+DATA = pathlib.Path(__file__).parent / "data"
+
+
+def reference_name(name):
+    """Column of the reference CSV for a parameter name (``a1_x`` -> ``dE_a_x1``)."""
+    if name[0] in "aA" and "_" in name:
+        return f"dE_{name[0]}_{name[-1]}{name[1]}"
+    return f"dE_{name}"
+
+
+@pytest.fixture(scope="session")
+def reference_cases():
+    """The independent reference cases of ``shared/reference/forward_kinematics.csv``."""
+    frame = pd.read_csv(DATA / "forward_kinematics.csv")
+    errors = frame[[reference_name(n) for n in PARAM_NAMES]].to_numpy()
+    lengths = frame[["r1", "r2", "r3"]].to_numpy()
+    poses = frame[["x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"]].to_numpy()
+    return frame["eta"].to_numpy(), errors, lengths, poses
+
+
+@pytest.fixture(scope="session")
+def paper_sample():
+    """A 512-point Sobol sample of the default workspace of the paper geometry."""
+    return Workspace().sample(Geometry.paper(), 512, rng=0)
+
+
+def random_errors(rng, scale=1.0, geometry=None):
+    geometry = geometry or Geometry.paper()
+    return scale * geometry.tolerances * rng.standard_normal(len(PARAM_NAMES))
+
+
+def assert_close(actual, desired, rtol=0.0, atol=0.0, what=""):
+    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol, err_msg=what)
+
+
+#: A well-conditioned workspace with a wide stroke (moderate and large tilts),
+#: where perturbed geometries of a few tolerances still assemble.
+WELL_CONDITIONED = Workspace(stroke=(100.0, 500.0), min_conditioning=0.15)

@@ -1,0 +1,43 @@
+"""ucr3core: pure numerics of the 3-UCR parallel manipulator (quaternion error model).
+
+Modules follow the paper: :mod:`~ucr3core.quaternions` (eq. 1-3),
+:mod:`~ucr3core.geometry` (Table 1, eq. 13), :mod:`~ucr3core.kinematics`
+(eq. 4, 8-10), :mod:`~ucr3core.error_model` (eq. 5-14),
+:mod:`~ucr3core.workspace` (the V of eq. 20) and :mod:`~ucr3core.sensitivity`
+(eq. 15-21). Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
+"""
+
+from .constants import N_PARAMS, PAPER_ERRORS, PARAM_NAMES, TOLERANCES
+from .error_model import error_jacobian
+from .geometry import Geometry, vector_from_names
+from .kinematics import (
+    FK_STATUS,
+    FKInfo,
+    constraint_residuals,
+    forward_kinematics,
+    home_guess,
+    inverse_kinematics,
+    pose_from_tilt,
+    tilt_from_pose,
+)
+from .quaternions import (
+    angle_from_quaternion_error,
+    matrix_from_quaternion,
+    quaternion_error_from_angle,
+    quaternion_from_matrix,
+    quaternion_from_rotation_vector,
+    quaternion_inverse,
+    quaternion_product,
+    rotation_angle,
+    rotation_vector_from_quaternion,
+)
+from .sensitivity import (
+    EtaScan,
+    pose_error_std,
+    sensitivity_coefficients,
+    sensitivity_percentages,
+    sensitivity_vs_eta,
+)
+from .workspace import Workspace, WorkspaceSample
+
+__all__ = [name for name in dir() if not name.startswith("_")]

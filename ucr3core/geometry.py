@@ -1,0 +1,213 @@
+"""Geometry of the 3-UCR manipulator: Table 1 and the 23 parameter errors of eq. (13).
+
+Frames and conventions are those of ``MECHANISM.md``: base frame O-XYZ (Z up,
+origin at the base centre), platform frame O'-X'Y'Z' (origin at the platform
+centre, Z' normal to the platform), lengths in mm.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import constants as C
+
+SQRT3 = np.sqrt(3.0)
+
+
+def _radial(angles):
+    """Unit radial vectors ``(cos t, sin t, 0)``, shape (3, 3)."""
+    return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
+
+
+def _tangent(angles):
+    """R-joint axes ``u_i = (-sin t, cos t, 0)``, shape (3, 3)."""
+    return np.stack([-np.sin(angles), np.cos(angles), np.zeros_like(angles)], axis=-1)
+
+
+RADIAL = _radial(C.JOINT_ANGLES)
+AXES = _tangent(C.JOINT_ANGLES)
+
+
+def check_eta(eta, name="eta"):
+    """Validate a structure scale ``eta = R_B / R_m``; returns it as a float."""
+    try:
+        value = float(eta)
+    except (TypeError, ValueError):
+        raise ValueError(f"The '{name}' parameter must be a number in {C.ETA_RANGE}; got {eta!r}") from None
+    lo, hi = C.ETA_RANGE
+    if not (np.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"The '{name}' parameter must be in [{lo:g}, {hi:g}]; got {eta!r}")
+    return value
+
+
+def check_errors(dE, name="dE"):
+    """Validate a vector of the 23 parameter errors (mm, eq. 13 order)."""
+    dE = np.asarray(dE, dtype=float)
+    if dE.shape != (C.N_PARAMS,):
+        raise ValueError(f"The '{name}' argument must have shape ({C.N_PARAMS},) in eq. (13) order; got {dE.shape}")
+    if not np.all(np.isfinite(dE)):
+        raise ValueError(f"The '{name}' argument must be finite; got {dE}")
+    return dE
+
+
+def _frozen(a):
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """A 3-UCR manipulator: nominal geometry plus the 23 parameter errors.
+
+    Parameters
+    ----------
+    eta : float
+        Structure scale ``R_B / R_m`` (the paper: 68/50 = 1.36), in [0.5, 4].
+    errors : array-like, shape (23,), optional
+        Parameter errors ``dE_R`` (mm) in eq. (13) order (:data:`PARAM_NAMES`);
+        zero for the nominal geometry.
+    platform_radius : float
+        ``R_m = L_m / sqrt(3)``, mm (Table 1: 50).
+    end_effector_length : float
+        Nominal ``L_O'E``, mm (Table 1: 220).
+    tolerances : array-like, shape (23,), optional
+        Tolerance of each parameter (Table 1 by default), mm.
+
+    Attributes
+    ----------
+    base_joints : ndarray, shape (3, 3)
+        True centres ``A_i + dA_i`` of the R joints, base frame, one row a limb.
+    platform_joints : ndarray, shape (3, 3)
+        True centres ``a_i`` of the U joints, platform frame:
+        ``(L_m + dL_m) / sqrt(3) * radial_i + da_i``.
+    axes : ndarray, shape (3, 3)
+        R-joint axes ``u_i`` (nominal, through the displaced ``A_i``).
+    length_offsets : ndarray, shape (3,)
+        ``dr_i``: true limb length = commanded + ``dr_i``.
+    L_OE : float
+        True end-effector length ``L_O'E + dL_OE``.
+    """
+
+    eta: float = C.PAPER_ETA
+    errors: np.ndarray = None
+    platform_radius: float = C.PLATFORM_RADIUS
+    end_effector_length: float = C.END_EFFECTOR_LENGTH
+    tolerances: np.ndarray = None
+    base_joints: np.ndarray = field(init=False, repr=False)
+    platform_joints: np.ndarray = field(init=False, repr=False)
+    axes: np.ndarray = field(init=False, repr=False)
+    length_offsets: np.ndarray = field(init=False, repr=False)
+    L_OE: float = field(init=False, repr=False)
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        set_(self, "eta", check_eta(self.eta))
+        errors = np.zeros(C.N_PARAMS) if self.errors is None else check_errors(self.errors, "errors")
+        tol = C.TOLERANCES if self.tolerances is None else check_errors(self.tolerances, "tolerances")
+        if np.any(tol < 0):
+            raise ValueError(f"The 'tolerances' argument must be non-negative; got {tol}")
+        for name in ("platform_radius", "end_effector_length"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"The '{name}' parameter must be a positive length in mm; got {value!r}")
+            set_(self, name, float(value))
+        set_(self, "errors", _frozen(errors))
+        set_(self, "tolerances", _frozen(tol))
+        limb = errors[C.LIMB_OFFSET :].reshape(3, C.LIMB_STRIDE)
+        side = self.platform_radius * SQRT3 + errors[1]
+        set_(self, "platform_joints", _frozen(side / SQRT3 * RADIAL + limb[:, 1:4]))
+        set_(self, "base_joints", _frozen(self.base_radius * RADIAL + limb[:, 4:7]))
+        set_(self, "axes", _frozen(AXES))
+        set_(self, "length_offsets", _frozen(limb[:, 0]))
+        set_(self, "L_OE", self.end_effector_length + float(errors[0]))
+
+    @classmethod
+    def paper(cls, eta=None):
+        """The nominal geometry of Table 1, at structure scale ``eta`` (default 68/50).
+
+        Varying ``eta`` keeps the platform (``R_m = 50``) and scales the base.
+        """
+        return cls(eta=C.PAPER_ETA if eta is None else eta)
+
+    @property
+    def base_radius(self):
+        """Nominal ``R_B = eta * R_m``, mm."""
+        return self.eta * self.platform_radius
+
+    @property
+    def is_nominal(self):
+        """True when all 23 errors are zero."""
+        return not np.any(self.errors)
+
+    def perturbed(self, dE):
+        """This geometry with the errors ``dE`` (shape (23,), mm) added to its own."""
+        return self.replace(errors=self.errors + check_errors(dE))
+
+    def nominal(self):
+        """The same design with all errors zero."""
+        return self.replace(errors=np.zeros(C.N_PARAMS))
+
+    def replace(self, **changes):
+        """A copy with some constructor arguments changed."""
+        kwargs = {k: getattr(self, k) for k in ("eta", "errors", "platform_radius", "end_effector_length", "tolerances")}
+        kwargs.update(changes)
+        return type(self)(**kwargs)
+
+    def errors_by_name(self):
+        """The 23 errors as ``{name: value}`` in eq. (13) order."""
+        return dict(zip(C.PARAM_NAMES, self.errors.tolist()))
+
+    def to_dict(self):
+        """Plain-data form (for files); :meth:`from_dict` reads it back exactly."""
+        return {
+            "eta": self.eta,
+            "platform_radius": self.platform_radius,
+            "end_effector_length": self.end_effector_length,
+            "errors": self.errors_by_name(),
+            "tolerances": dict(zip(C.PARAM_NAMES, self.tolerances.tolist())),
+        }
+
+    @classmethod
+    def from_dict(cls, data):
+        """Inverse of :meth:`to_dict`; unknown or missing parameter names raise ``ValueError``."""
+        data = dict(data)
+        for key in ("errors", "tolerances"):
+            if key in data and isinstance(data[key], dict):
+                data[key] = vector_from_names(data[key], key)
+        return cls(**data)
+
+    def __eq__(self, other):
+        if not isinstance(other, Geometry):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    __hash__ = None
+
+
+def vector_from_names(values, name="values", default=None):
+    """A (23,) vector from ``{parameter name: value}``.
+
+    Parameters
+    ----------
+    values : dict
+        Keys from :data:`PARAM_NAMES`.
+    name : str
+        Argument name used in errors.
+    default : array-like, shape (23,), optional
+        Values of the names not given; when None every name is required.
+    """
+    unknown = sorted(set(values) - set(C.PARAM_NAMES))
+    if unknown:
+        raise ValueError(f"The '{name}' argument has unknown parameter names {unknown}; expected names from {C.PARAM_NAMES}")
+    if default is None:
+        missing = [n for n in C.PARAM_NAMES if n not in values]
+        if missing:
+            raise ValueError(f"The '{name}' argument is missing parameter names {missing}")
+        out = np.zeros(C.N_PARAMS)
+    else:
+        out = np.array(default, dtype=float, copy=True)
+    for i, n in enumerate(C.PARAM_NAMES):
+        if n in values:
+            out[i] = float(values[n])
+    return out

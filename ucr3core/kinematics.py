@@ -1,0 +1,421 @@
+"""Kinematics of the 3-UCR manipulator (paper Section 1.2-1.3, eq. 4 and 8-10).
+
+A pose is the 7-vector ``[x_E, y_E, z_E, q0, q1, q2, q3]`` of the end-effector
+point ``E`` (mm, base frame) and the platform orientation (unit quaternion,
+``q0 >= 0``); commanded limb lengths are ``(..., 3)`` arrays ``[r1, r2, r3]``
+(mm). Every function is vectorized over leading axes.
+
+Limb ``i`` closes the loop of eq. (4):
+
+.. math:: \\overrightarrow{A_i a_i} = \\overrightarrow{OO'} + D\\, a_i - A_i,
+          \\qquad \\overrightarrow{OO'} = \\overrightarrow{OE} - D\\,[0, 0, L_{O'E}]^T
+
+and the six constraints that fix the pose are
+
+.. math:: |\\overrightarrow{A_i a_i}| = r_i + \\delta r_i, \\qquad
+          \\overrightarrow{A_i a_i} \\cdot u_i = 0 \\qquad (i = 1, 2, 3)
+
+(the limb stays in the plane normal to its R-joint axis ``u_i``).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .quaternions import (
+    canonical_quaternion,
+    check_quaternion,
+    matrix_from_quaternion,
+    quaternion_from_rotation_vector,
+    quaternion_product,
+)
+
+#: Status codes of :func:`forward_kinematics`, indexed by ``FKInfo.status``.
+FK_STATUS = (
+    "converged",
+    "no convergence (lengths unreachable, or the guess is on another branch)",
+    "singular constraint Jacobian",
+    "converged to another assembly mode (platform below the base, upside down, "
+    "or beyond a forward singularity from the home pose)",
+)
+FK_CONVERGED, FK_MAX_ITER, FK_SINGULAR, FK_WRONG_BRANCH = range(4)
+
+#: Below this Hadamard ratio ``|det J| / prod(|row|)`` the constraint Jacobian
+#: counts as singular.
+SINGULAR_RATIO = 1e-12
+
+#: Default tolerance on the constraint residuals of forward kinematics, mm.
+FK_TOL = 1e-11
+
+
+def check_poses(poses, name="poses"):
+    """Validate poses ``(..., 7)`` with unit quaternions; returns a float array."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim < 1 or poses.shape[-1] != 7:
+        raise ValueError(f"The '{name}' argument must have shape (..., 7) [x_E, y_E, z_E, q0, q1, q2, q3]; got {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ValueError(f"The '{name}' argument must be finite; got non-finite values")
+    check_quaternion(poses[..., 3:], name=f"{name}[..., 3:7]")
+    return poses
+
+
+def check_lengths(lengths, name="lengths"):
+    """Validate limb lengths ``(..., 3)``: finite and positive (mm)."""
+    lengths = np.asarray(lengths, dtype=float)
+    if lengths.ndim < 1 or lengths.shape[-1] != 3:
+        raise ValueError(f"The '{name}' argument must have shape (..., 3) [r1, r2, r3] in mm; got {lengths.shape}")
+    if not np.all(np.isfinite(lengths)):
+        raise ValueError(f"The '{name}' argument must be finite; got non-finite values")
+    if np.any(lengths <= 0):
+        raise ValueError(f"The '{name}' argument must be positive lengths in mm; got {lengths[lengths <= 0].flat[0]!r}")
+    return lengths
+
+
+def _limb_vectors(p, D, A, a):
+    """``w_i = D a_i`` and ``d_i = p + w_i - A_i``, each (..., 3 limbs, 3)."""
+    w = np.einsum("...jk,...ik->...ij", D, a)
+    return w, p[..., None, :] + w - A
+
+
+def _origin_from_pose(poses, L_OE):
+    """Platform centre ``O'`` (..., 3) and orientation matrix D (..., 3, 3) of poses."""
+    D = matrix_from_quaternion(poses[..., 3:])
+    return poses[..., :3] - D[..., :, 2] * np.asarray(L_OE)[..., None], D
+
+
+def _pose_from_origin(p, q, L_OE):
+    D = matrix_from_quaternion(q)
+    return np.concatenate([p + D[..., :, 2] * np.asarray(L_OE)[..., None], q], axis=-1)
+
+
+def pose_from_tilt(geometry, z_E, q1, q2):
+    """The constrained pose of the nominal geometry from its 3 DOF (eq. 8-10 re-derived).
+
+    With ``q3 = 0`` (eq. 10) and ``q0 = sqrt(1 - q1^2 - q2^2)``, the three plane
+    constraints ``(O' + D a_i - A_i) . u_i = 0`` fix the horizontal position
+    of the platform centre; since ``A_i . u_i = 0`` this is independent of eta:
+
+    .. math:: x_{O'} = -2 R_m q_1 q_2, \\qquad y_{O'} = R_m (q_2^2 - q_1^2)
+
+    and ``E = O' + D [0, 0, L_O'E]`` gives
+
+    .. math:: x_E = 2 q_2 (q_0 L_{O'E} - R_m q_1), \\qquad
+              y_E = R_m (q_2^2 - q_1^2) - 2 q_0 q_1 L_{O'E}
+
+    Eq. (8) as printed agrees (``2 L_m / sqrt(3) = 2 R_m``); eq. (9) as printed,
+    ``L_m / (2 sqrt 3) (-1 - 2 q1^2 + 4 q2^2) - 2 q0 q1 L_O'E``, does not (it
+    gives ``y_E = -R_m / 2`` at the home pose, which breaks the symmetry of the
+    mechanism). The platform joints of ``geometry`` are used as given, so a
+    geometry with platform errors gets its own (least-squares) solution.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    z_E : array-like, shape (...)
+        Height of the end-effector point, mm.
+    q1, q2 : array-like, shape (...)
+        Quaternion components (``q1^2 + q2^2 < 1``).
+
+    Returns
+    -------
+    poses : ndarray, shape (..., 7)
+    """
+    z_E, q1, q2 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (z_E, q1, q2)))
+    if not (np.all(np.isfinite(z_E)) and np.all(np.isfinite(q1)) and np.all(np.isfinite(q2))):
+        raise ValueError("The 'z_E', 'q1' and 'q2' arguments must be finite")
+    s = q1 * q1 + q2 * q2
+    if np.any(s >= 1):
+        raise ValueError(f"The 'q1' and 'q2' arguments must satisfy q1^2 + q2^2 < 1; got {s[s >= 1].flat[0]!r}")
+    q = np.stack([np.sqrt(1 - s), q1, q2, np.zeros_like(q1)], axis=-1)
+    D = matrix_from_quaternion(q)
+    u = geometry.axes
+    w = np.einsum("...jk,ik->...ij", D, geometry.platform_joints)
+    # (p + w_i - A_i) . u_i = 0 for i = 1..3, linear in (p_x, p_y): least squares
+    rhs = np.einsum("ik,ik->i", geometry.base_joints, u) - np.einsum("...ik,ik->...i", w, u)
+    pinv = np.linalg.pinv(u[:, :2])
+    pxy = rhs @ pinv.T
+    e_z = D[..., :, 2] * geometry.L_OE
+    xy = pxy + e_z[..., :2]
+    return np.concatenate([xy, z_E[..., None], q], axis=-1)
+
+
+def tilt_from_pose(poses):
+    """``(z_E, q1, q2)`` of poses, shape (..., 3); inverse of :func:`pose_from_tilt`."""
+    poses = np.asarray(poses, dtype=float)
+    q = canonical_quaternion(poses[..., 3:])
+    return np.stack([poses[..., 2], q[..., 1], q[..., 2]], axis=-1)
+
+
+def inverse_kinematics(geometry, poses):
+    """Commanded limb lengths of poses (eq. 4), closed form.
+
+    ``r_i = |O' + D a_i - A_i| - dr_i`` with the (possibly perturbed) joints of
+    ``geometry``. The pose is assumed to satisfy the plane constraints of
+    ``geometry`` (see :func:`constraint_residuals`); for the nominal geometry
+    every pose from :func:`pose_from_tilt` does.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array-like, shape (..., 7)
+
+    Returns
+    -------
+    lengths : ndarray, shape (..., 3)
+        Commanded ``[r1, r2, r3]``, mm.
+    """
+    poses = check_poses(poses)
+    p, D = _origin_from_pose(poses, geometry.L_OE)
+    _, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
+    return np.linalg.norm(d, axis=-1) - geometry.length_offsets
+
+
+def constraint_residuals(geometry, poses, lengths):
+    """The six constraint residuals of poses at commanded lengths, shape (..., 6).
+
+    ``[|d_1| - r_1 - dr_1, ..., d_1 . u_1, ...]`` in mm, with
+    ``d_i = O' + D a_i - A_i``; all zero at an exact solution.
+    """
+    poses = check_poses(poses)
+    lengths = check_lengths(lengths)
+    p, D = _origin_from_pose(poses, geometry.L_OE)
+    _, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
+    return np.concatenate(
+        [np.linalg.norm(d, axis=-1) - lengths - geometry.length_offsets, np.einsum("...ik,ik->...i", d, geometry.axes)],
+        axis=-1,
+    )
+
+
+def constraint_jacobian(w, d, u):
+    """Jacobian of the six constraints w.r.t. ``(dO', dtheta)``, shape (..., 6, 6).
+
+    The platform moves by ``dO'`` (mm, base frame) and rotates by a small
+    base-frame rotation vector ``dtheta`` (rad): ``d_i`` changes by
+    ``dO' + dtheta x w_i``. Rows: ``[e_i, w_i x e_i]`` for the lengths
+    (``e_i = d_i / |d_i|``), ``[u_i, w_i x u_i]`` for the planes.
+
+    Parameters
+    ----------
+    w, d : ndarray, shape (..., 3, 3)
+        ``D a_i`` and ``d_i`` per limb (rows).
+    u : ndarray, shape (..., 3, 3)
+        R-joint axes per limb (rows).
+    """
+    e = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    u = np.broadcast_to(u, w.shape)
+    top = np.concatenate([e, np.cross(w, e)], axis=-1)
+    bottom = np.concatenate([u, np.cross(w, u)], axis=-1)
+    return np.concatenate([top, bottom], axis=-2), e
+
+
+@dataclass(frozen=True)
+class FKInfo:
+    """Per-pose diagnostics of :func:`forward_kinematics`.
+
+    Attributes
+    ----------
+    status : ndarray of int, shape (...)
+        Index into :data:`FK_STATUS` (0: converged).
+    residual : ndarray, shape (...)
+        Largest absolute constraint residual at the returned pose, mm.
+    iterations : ndarray of int, shape (...)
+        Newton iterations used.
+    """
+
+    status: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+
+    @property
+    def reason(self):
+        """Status as text, array of str, shape (...)."""
+        return np.asarray(FK_STATUS, dtype=object)[self.status]
+
+
+def home_guess(geometry, lengths):
+    """A starting pose for forward kinematics: level platform at the mean limb length.
+
+    ``q = 1`` and ``O' = (0, 0, z)`` with ``z = sqrt(rbar^2 - (R_B - R_m)^2)``,
+    ``rbar`` the mean true limb length; shape (..., 7).
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    rbar = np.mean(lengths + geometry.length_offsets, axis=-1)
+    dr = geometry.base_radius - geometry.platform_radius
+    z = np.sqrt(np.maximum(rbar**2 - dr**2, (0.1 * rbar) ** 2))
+    batch = lengths.shape[:-1]
+    poses = np.zeros(batch + (7,))
+    poses[..., 2] = z + geometry.L_OE
+    poses[..., 3] = 1.0
+    return poses
+
+
+def forward_kinematics(geometry, lengths, guess=None, *, tol=FK_TOL, max_iter=50, return_info=False, backend="auto"):
+    """Pose of the end effector from commanded limb lengths, for any geometry.
+
+    Solves the six constraints (module docstring) by Newton's method on the
+    platform centre and a multiplicative rotation update
+    ``q <- exp(dtheta) o q``, with a backtracking line search on the residual
+    norm. The accepted solution is the assembly mode of the home pose: the
+    platform above the base (``z_O' > 0``, ``Z'`` pointing up) and on the home
+    side of the forward singularity (``det`` of :func:`constraint_jacobian`
+    positive, as at the level home pose); a solution on another mode is
+    flagged, not returned.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Nominal or perturbed.
+    lengths : array-like, shape (..., 3)
+        Commanded limb lengths, mm (finite, positive).
+    guess : array-like, shape (..., 7), optional
+        Starting poses (broadcast against ``lengths``); the nominal pose of the
+        same commanded lengths is the natural guess for a perturbed geometry.
+        By default :func:`home_guess` (level platform).
+    tol : float
+        Convergence when every constraint residual is below ``tol`` mm.
+    max_iter : int
+        Newton iterations at most.
+    return_info : bool
+        Also return an :class:`FKInfo`.
+    backend : {"auto", "numba", "numpy"}
+        The compiled per-pose kernel (``"numba"``, the default when numba is
+        installed) or the batched NumPy reference implementation; both run
+        the same iteration and agree to rounding.
+
+    Returns
+    -------
+    poses : ndarray, shape (..., 7)
+        ``[x_E, y_E, z_E, q0, q1, q2, q3]``; NaN where not converged.
+    converged : ndarray of bool, shape (...)
+        False for unreachable lengths, singular configurations, no
+        convergence or another assembly mode; ``info.reason`` says which.
+    info : FKInfo
+        Only with ``return_info=True``.
+    """
+    lengths = check_lengths(lengths)
+    if guess is None:
+        guess = home_guess(geometry, lengths)
+    else:
+        guess = check_poses(guess, "guess")
+    batch = np.broadcast_shapes(lengths.shape[:-1], guess.shape[:-1])
+    lengths = np.broadcast_to(lengths, batch + (3,))
+    guess = np.broadcast_to(guess, batch + (7,))
+    flat_len = lengths.reshape(-1, 3)
+    p, q, status, residual, iters = _newton(
+        geometry.base_joints,
+        geometry.platform_joints,
+        geometry.axes,
+        flat_len + geometry.length_offsets,
+        *_origin_and_quaternion(guess.reshape(-1, 7), geometry.L_OE),
+        tol,
+        max_iter,
+        backend,
+    )
+    poses = _pose_from_origin(p, q, geometry.L_OE)
+    ok = status == FK_CONVERGED
+    poses[~ok] = np.nan
+    poses = poses.reshape(batch + (7,))
+    converged = ok.reshape(batch)
+    if return_info:
+        return poses, converged, FKInfo(status.reshape(batch), residual.reshape(batch), iters.reshape(batch))
+    return poses, converged
+
+
+def _origin_and_quaternion(poses, L_OE):
+    q = canonical_quaternion(poses[..., 3:] / np.linalg.norm(poses[..., 3:], axis=-1, keepdims=True))
+    D = matrix_from_quaternion(q)
+    return poses[..., :3] - D[..., :, 2] * L_OE, q
+
+
+def _residual(p, q, A, a, u, target):
+    D = matrix_from_quaternion(q)
+    w, d = _limb_vectors(p, D, A, a)
+    f = np.concatenate([np.linalg.norm(d, axis=-1) - target, np.einsum("...ik,...ik->...i", d, u)], axis=-1)
+    return f, w, d
+
+
+BACKENDS = ("auto", "numba", "numpy")
+
+
+def _newton(A, a, u, target, p, q, tol, max_iter, backend):
+    if backend not in BACKENDS:
+        raise ValueError(f"The 'backend' parameter must be one of {BACKENDS}; got {backend!r}")
+    if backend != "numpy":
+        try:
+            from . import _fk_numba
+        except ImportError:
+            if backend == "numba":
+                raise
+        else:
+            n = target.shape[0]
+            shape = (n, 3, 3)
+            return _fk_numba.newton(
+                np.broadcast_to(A, shape), np.broadcast_to(a, shape), np.broadcast_to(u, shape),
+                np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
+                float(tol), int(max_iter), SINGULAR_RATIO,
+            )
+    return _newton_numpy(A, a, u, target, p, q, tol, max_iter)
+
+
+def _hadamard_ratio(J):
+    """``|det J| / prod(row norms)`` in [0, 1]: 0 at a singularity, scale-free."""
+    with np.errstate(all="ignore"):
+        ratio = np.abs(np.linalg.det(J)) / np.prod(np.linalg.norm(J, axis=-1), axis=-1)
+    return np.where(np.isfinite(ratio), ratio, 0.0)
+
+
+def _newton_numpy(A, a, u, target, p, q, tol, max_iter):
+    """Damped Newton iteration on flat batches; see :func:`forward_kinematics`.
+
+    ``A, a, u`` broadcast against the batch (``(3, 3)`` or ``(n, 3, 3)``),
+    ``target`` are true limb lengths ``(n, 3)``, ``p, q`` the starting centre
+    and quaternion. Only unconverged poses are iterated.
+    """
+    n = target.shape[0]
+    u = np.broadcast_to(u, (n, 3, 3))
+    A = np.broadcast_to(A, (n, 3, 3))
+    a = np.broadcast_to(a, (n, 3, 3))
+    p = np.array(p, dtype=float)
+    q = np.array(q, dtype=float)
+    status = np.full(n, FK_MAX_ITER)
+    iters = np.zeros(n, dtype=int)
+    f, w, d = _residual(p, q, A, a, u, target)
+    fmax = np.max(np.abs(f), axis=-1)
+    active = np.flatnonzero(np.isfinite(fmax) & (fmax >= tol))
+    status[fmax < tol] = FK_CONVERGED
+    for it in range(1, max_iter + 1):
+        if active.size == 0:
+            break
+        fa, wa, da = f[active], w[active], d[active]
+        J, _ = constraint_jacobian(wa, da, u[active])
+        singular = ~(_hadamard_ratio(J) > SINGULAR_RATIO)
+        J[singular] = np.eye(6)
+        step = -np.linalg.solve(J, fa[..., None])[..., 0]
+        step[singular] = 0.0  # singular poses stop where they are
+        norm0 = np.sum(fa * fa, axis=-1)
+        t = np.ones(active.size)
+        # Backtracking: halve the step where the residual norm grows (at most 6 times).
+        for _ in range(7):
+            pt = p[active] + t[:, None] * step[:, :3]
+            qt = quaternion_product(quaternion_from_rotation_vector(t[:, None] * step[:, 3:]), q[active])
+            qt /= np.linalg.norm(qt, axis=-1, keepdims=True)
+            ft, wt, dt = _residual(pt, qt, A[active], a[active], u[active], target[active])
+            worse = ~(np.sum(ft * ft, axis=-1) < norm0)
+            worse &= t > 1.0 / 64.0
+            if not np.any(worse):
+                break
+            t = np.where(worse, 0.5 * t, t)
+        p[active], q[active] = pt, qt
+        f[active], w[active], d[active] = ft, wt, dt
+        iters[active] = it
+        fmax = np.max(np.abs(ft), axis=-1)
+        done = fmax < tol
+        status[active[singular]] = FK_SINGULAR
+        status[active[done]] = FK_CONVERGED
+        active = active[~done & ~singular & np.isfinite(fmax)]
+    residual = np.max(np.abs(f), axis=-1)
+    D = matrix_from_quaternion(q)
+    J, _ = constraint_jacobian(w, d, u)
+    above = (p[:, 2] > 0) & (D[:, 2, 2] > 0) & (np.linalg.det(J) > 0)
+    status[(status == FK_CONVERGED) & ~above] = FK_WRONG_BRANCH
+    return p, canonical_quaternion(q), status, residual, iters

@@ -1,0 +1,235 @@
+"""Reachable workspace of the 3-UCR manipulator in its 3 DOF ``(z_E, q1, q2)``.
+
+The manipulator has three degrees of freedom (Section 1.2): the height and two
+tilts. The project describes the workspace in the coordinates
+``(z_E, q1, q2)`` of :func:`~ucr3core.pose_from_tilt` (``q3 = 0``), and its
+volume, the ``V`` of eq. (20), is measured in those coordinates (unit: mm,
+since ``q1`` and ``q2`` are dimensionless). A point is reachable when
+
+* ``z_E`` is within ``z_range`` and the tilt of ``Z'`` from ``Z``
+  (``2 asin(sqrt(q1^2 + q2^2))``) is at most ``max_tilt``;
+* the commanded limb lengths are within the actuator ``stroke``;
+* the pose is on the home assembly mode (``det J > 0`` for the constraint
+  Jacobian ``J`` of :func:`~ucr3core.kinematics.constraint_jacobian`) and away
+  from forward singularities: the inverse condition number of ``J`` with its
+  rotation columns scaled by ``1 / R_m`` (dimensionless) is at least
+  ``min_conditioning``. It is 0.66 at the level home pose of the paper
+  geometry; the largest entry of the position rows of ``T_R`` grows roughly as
+  its inverse (at 0.05 it is about 36 mm/mm), so the bound keeps the
+  first-order model meaningful.
+
+The defaults cover the valid poses of the paper's Tables 2 and 3 (tilts of 64
+to 81 degrees, lengths 262 to 377 mm, heights 304 to 396 mm); with a stroke
+starting at 250 mm and ``L_O'E = 220`` mm this is a workspace of large tilts
+(about 55 to 85 degrees). Table 2's group 1 (tilt 89 degrees) and Table 3's
+group 2 (84 degrees) lie beyond the forward singularity, on another assembly
+mode, and are not reachable from the home pose (see
+``docs/paper-reproduction.md``).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from .kinematics import _limb_vectors, _origin_from_pose, constraint_jacobian, pose_from_tilt
+
+
+def _check_range(value, name, positive=False):
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"The '{name}' parameter must be a pair (min, max) of numbers; got {value!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi) or (positive and lo <= 0):
+        raise ValueError(f"The '{name}' parameter must be a pair (min, max) with {'0 < ' if positive else ''}min < max; got {value!r}")
+    return lo, hi
+
+
+def inverse_condition(J, length):
+    """``sigma_min / sigma_max`` of constraint Jacobians ``(..., 6, 6)`` whose
+    rotation columns are divided by ``length`` (mm); 0 where not finite."""
+    scale = np.array([1.0, 1.0, 1.0, 1.0 / length, 1.0 / length, 1.0 / length])
+    J = J * scale
+    finite = np.all(np.isfinite(J), axis=(-2, -1))
+    s = np.linalg.svd(np.where(finite[..., None, None], J, 0.0), compute_uv=False)
+    return np.where(finite & (s[..., 0] > 0), s[..., -1] / np.where(s[..., 0] > 0, s[..., 0], 1.0), 0.0)
+
+
+@dataclass(frozen=True)
+class WorkspaceSample:
+    """Reachable points of a workspace.
+
+    Attributes
+    ----------
+    coords : ndarray, shape (M, 3)
+        ``(z_E, q1, q2)``.
+    poses : ndarray, shape (M, 7)
+        Nominal poses ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
+    lengths : ndarray, shape (M, 3)
+        Commanded limb lengths, mm.
+    volume : float
+        Estimated workspace volume in ``(z_E, q1, q2)`` coordinates, mm.
+    weights : ndarray, shape (M,)
+        Volume element of each point (``volume / M``), for eq. (20).
+    n_candidates : int
+        Points of the box drawn to find these.
+    """
+
+    coords: np.ndarray
+    poses: np.ndarray
+    lengths: np.ndarray
+    volume: float
+    weights: np.ndarray
+    n_candidates: int
+
+    def __len__(self):
+        return len(self.coords)
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Limits that define the reachable workspace (module docstring).
+
+    Parameters
+    ----------
+    z_range : (float, float)
+        Height of ``E`` above the base, mm.
+    max_tilt : float
+        Largest angle between ``Z'`` and ``Z``, degrees, in (0, 180).
+    stroke : (float, float)
+        Commanded limb length limits, mm.
+    min_conditioning : float
+        Smallest accepted inverse condition number of the scaled constraint
+        Jacobian (module docstring), in [0, 1).
+    """
+
+    z_range: tuple = (300.0, 400.0)
+    max_tilt: float = 85.0
+    stroke: tuple = (250.0, 400.0)
+    min_conditioning: float = 0.05
+
+    def __post_init__(self):
+        object.__setattr__(self, "z_range", _check_range(self.z_range, "z_range"))
+        object.__setattr__(self, "stroke", _check_range(self.stroke, "stroke", positive=True))
+        tilt = float(self.max_tilt)
+        if not (0 < tilt < 180):
+            raise ValueError(f"The 'max_tilt' parameter must be in (0, 180) degrees; got {self.max_tilt!r}")
+        object.__setattr__(self, "max_tilt", tilt)
+        c = float(self.min_conditioning)
+        if not (0 <= c < 1):
+            raise ValueError(f"The 'min_conditioning' parameter must be in [0, 1); got {self.min_conditioning!r}")
+        object.__setattr__(self, "min_conditioning", c)
+
+    @property
+    def q_bound(self):
+        """Largest ``|q1|``, ``|q2|``: ``sin(max_tilt / 2)``."""
+        return float(np.sin(np.deg2rad(self.max_tilt) / 2))
+
+    @property
+    def box_volume(self):
+        """Volume of the ``(z_E, q1, q2)`` box that holds the workspace, mm."""
+        return (self.z_range[1] - self.z_range[0]) * (2 * self.q_bound) ** 2
+
+    def box_from_unit(self, u):
+        """Map points of the unit cube ``(..., 3)`` to ``(z_E, q1, q2)`` in the box."""
+        u = np.asarray(u, dtype=float)
+        lo = np.array([self.z_range[0], -self.q_bound, -self.q_bound])
+        hi = np.array([self.z_range[1], self.q_bound, self.q_bound])
+        return lo + u * (hi - lo)
+
+    def reachable(self, geometry, coords):
+        """Which points ``(..., 3)`` of ``(z_E, q1, q2)`` are reachable; bool (...).
+
+        Also returns the poses and commanded lengths of all points (NaN-free
+        only where the tilt is defined): ``(mask, poses, lengths)``.
+        """
+        coords = np.asarray(coords, dtype=float)
+        z, q1, q2 = coords[..., 0], coords[..., 1], coords[..., 2]
+        s = q1 * q1 + q2 * q2
+        in_box = (z >= self.z_range[0]) & (z <= self.z_range[1])
+        in_tilt = 2 * np.arcsin(np.sqrt(np.minimum(s, 1.0))) <= np.deg2rad(self.max_tilt)
+        in_tilt &= s < 1
+        poses = pose_from_tilt(geometry, z, np.where(in_tilt, q1, 0.0), np.where(in_tilt, q2, 0.0))
+        p, D = _origin_from_pose(poses, geometry.L_OE)
+        w, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
+        lengths = np.linalg.norm(d, axis=-1) - geometry.length_offsets
+        in_stroke = np.all((lengths >= self.stroke[0]) & (lengths <= self.stroke[1]), axis=-1)
+        J, _ = constraint_jacobian(w, d, geometry.axes)
+        ok = in_box & in_tilt & in_stroke & (np.linalg.det(J) > 0)
+        ok &= inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
+        return ok, poses, lengths
+
+    def grid(self, geometry, n_z=11, n_q=21):
+        """The reachable points of a regular ``n_z x n_q x n_q`` grid over the box.
+
+        The volume estimate is the box volume times the reachable fraction.
+        """
+        for name, n in (("n_z", n_z), ("n_q", n_q)):
+            if int(n) != n or n < 2:
+                raise ValueError(f"The '{name}' parameter must be an integer >= 2; got {n!r}")
+        axes = (
+            np.linspace(*self.z_range, int(n_z)),
+            np.linspace(-self.q_bound, self.q_bound, int(n_q)),
+            np.linspace(-self.q_bound, self.q_bound, int(n_q)),
+        )
+        coords = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        return self._keep(geometry, coords, len(coords))
+
+    def sample(self, geometry, n, rng=None, method="sobol"):
+        """``n`` reachable points drawn uniformly over the workspace.
+
+        Parameters
+        ----------
+        geometry : Geometry
+        n : int
+            Number of reachable points wanted.
+        rng : numpy.random.Generator | int | None
+            Seed of the scrambled Sobol sequence (or of the uniform draws).
+        method : {"sobol", "random"}
+            Scrambled Sobol points (``scipy.stats.qmc.Sobol``) or plain
+            uniform random points of the box; only reachable ones are kept.
+
+        Returns
+        -------
+        WorkspaceSample
+            The first ``n`` reachable points of the sequence; the volume is
+            the box volume times the fraction of candidates that were
+            reachable up to the ``n``-th.
+        """
+        if int(n) != n or n < 1:
+            raise ValueError(f"The 'n' parameter must be a positive integer; got {n!r}")
+        n = int(n)
+        if method not in ("sobol", "random"):
+            raise ValueError(f"The 'method' parameter must be 'sobol' or 'random'; got {method!r}")
+        rng = np.random.default_rng(rng)
+        sobol = qmc.Sobol(d=3, scramble=True, seed=rng) if method == "sobol" else None
+        found, drawn, n_found, batch = [], 0, 0, max(1024, 1 << int(np.ceil(np.log2(2 * n))))
+        while n_found < n:
+            if drawn >= 2**16 and n_found < 1e-4 * drawn:
+                raise ValueError(
+                    f"The workspace {self} holds (almost) no reachable point for this geometry "
+                    f"(eta={geometry.eta:g}): {n_found} of {drawn} candidates were reachable"
+                )
+            u = sobol.random(batch) if sobol is not None else rng.random((batch, 3))
+            coords = self.box_from_unit(u)
+            ok = self.reachable(geometry, coords)[0]
+            index = drawn + np.flatnonzero(ok)
+            found.append(np.c_[coords[ok], index])
+            drawn += batch
+            n_found += len(index)
+        found = np.concatenate(found)[:n]
+        n_candidates = int(found[-1, 3]) + 1
+        return self._keep(geometry, found[:, :3], n_candidates, all_reachable=True)
+
+    def _keep(self, geometry, coords, n_candidates, all_reachable=False):
+        ok, poses, lengths = self.reachable(geometry, coords)
+        if not all_reachable:
+            coords, poses, lengths = coords[ok], poses[ok], lengths[ok]
+        m = len(coords)
+        volume = self.box_volume * (m / n_candidates)
+        weights = np.full(m, volume / m) if m else np.zeros(0)
+        return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates))
+
+    def volume(self, geometry, n=4096, rng=0):
+        """Workspace volume in ``(z_E, q1, q2)`` coordinates, mm (Sobol estimate from ``n`` reachable points)."""
+        return self.sample(geometry, n, rng=rng).volume
