@@ -172,6 +172,13 @@ def test_bad_lengths(lengths, message):
         forward_kinematics(Geometry.paper(), lengths)
 
 
+def test_lengths_outside_the_stroke():
+    g = Geometry.paper()
+    with pytest.raises(ValueError, match=r"'lengths' argument must be within the stroke \[250, 400\] mm; got 420.0 at index \(1, 2\)"):
+        forward_kinematics(g, [[300.0, 300, 300], [300, 300, 420]], stroke=Workspace().stroke)
+    assert forward_kinematics(g, [300.0, 300, 300], stroke=(250, 400))[1]
+
+
 def test_bad_poses():
     g = Geometry.paper()
     with pytest.raises(ValueError, match=r"'poses\[\.\.\., 3:7\]' argument must hold unit quaternions"):

@@ -67,7 +67,19 @@ def check_lengths(lengths, name="lengths"):
     if not np.all(np.isfinite(lengths)):
         raise ValueError(f"The '{name}' argument must be finite; got non-finite values")
     if np.any(lengths <= 0):
-        raise ValueError(f"The '{name}' argument must be positive lengths in mm; got {lengths[lengths <= 0].flat[0]!r}")
+        raise ValueError(f"The '{name}' argument must be positive lengths in mm; got {float(lengths[lengths <= 0].flat[0])!r}")
+    return lengths
+
+
+def check_stroke(lengths, stroke, name="lengths"):
+    """Raise ``ValueError`` when a commanded length is outside ``stroke = (min, max)`` mm."""
+    lo, hi = stroke
+    bad = (lengths < lo) | (lengths > hi)
+    if np.any(bad):
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"The '{name}' argument must be within the stroke [{lo:g}, {hi:g}] mm; got {float(lengths[index])!r} at index {index}"
+        )
     return lengths
 
 
@@ -125,7 +137,7 @@ def pose_from_tilt(geometry, z_E, q1, q2):
         raise ValueError("The 'z_E', 'q1' and 'q2' arguments must be finite")
     s = q1 * q1 + q2 * q2
     if np.any(s >= 1):
-        raise ValueError(f"The 'q1' and 'q2' arguments must satisfy q1^2 + q2^2 < 1; got {s[s >= 1].flat[0]!r}")
+        raise ValueError(f"The 'q1' and 'q2' arguments must satisfy q1^2 + q2^2 < 1; got {float(s[s >= 1].flat[0])!r}")
     q = np.stack([np.sqrt(1 - s), q1, q2, np.zeros_like(q1)], axis=-1)
     D = matrix_from_quaternion(q)
     u = geometry.axes
@@ -249,7 +261,9 @@ def home_guess(geometry, lengths):
     return poses
 
 
-def forward_kinematics(geometry, lengths, guess=None, *, tol=FK_TOL, max_iter=50, return_info=False, backend="auto"):
+def forward_kinematics(
+    geometry, lengths, guess=None, *, stroke=None, tol=FK_TOL, max_iter=50, return_info=False, backend="auto"
+):
     """Pose of the end effector from commanded limb lengths, for any geometry.
 
     Solves the six constraints (module docstring) by Newton's method on the
@@ -271,6 +285,9 @@ def forward_kinematics(geometry, lengths, guess=None, *, tol=FK_TOL, max_iter=50
         Starting poses (broadcast against ``lengths``); the nominal pose of the
         same commanded lengths is the natural guess for a perturbed geometry.
         By default :func:`home_guess` (level platform).
+    stroke : (float, float), optional
+        Actuator limits (mm); commanded lengths outside raise ``ValueError``
+        (for instance ``Workspace().stroke``).
     tol : float
         Convergence when every constraint residual is below ``tol`` mm.
     max_iter : int
@@ -293,6 +310,8 @@ def forward_kinematics(geometry, lengths, guess=None, *, tol=FK_TOL, max_iter=50
         Only with ``return_info=True``.
     """
     lengths = check_lengths(lengths)
+    if stroke is not None:
+        check_stroke(lengths, stroke)
     if guess is None:
         guess = home_guess(geometry, lengths)
     else:

@@ -51,7 +51,7 @@ def check_quaternion(q, name="q", unit=True, atol=UNIT_ATOL):
         if np.any(bad):
             raise ValueError(
                 f"The '{name}' argument must hold unit quaternions (| |q| - 1 | <= {atol:g}); "
-                f"got norm {norm[bad].flat[0]!r}"
+                f"got norm {float(norm[bad].flat[0])!r}"
             )
     return q
 
