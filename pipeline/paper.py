@@ -11,8 +11,14 @@ import numpy as np
 import pandas as pd
 
 from ucr3core import (
+    PAPER_ERRORS,
     PARAM_NAMES,
     Geometry,
+    calibrate,
+    identifiability,
+    observability,
+    select_poses,
+    simulate_measurements,
     Workspace,
     forward_kinematics,
     inverse_kinematics,
@@ -20,7 +26,7 @@ from ucr3core import (
     sensitivity_percentages,
     sensitivity_vs_eta,
 )
-from ucr3core.constants import PAPER_ETA, PAPER_TABLE2, PAPER_TABLE2_COLUMNS
+from ucr3core.constants import PAPER_ETA, PAPER_TABLE2, PAPER_TABLE2_COLUMNS, PAPER_TABLE3
 
 from . import figures
 from .files import write_frame_csv, write_text
@@ -47,6 +53,7 @@ class PaperReproduction:
     fig4: pd.DataFrame
     claims: list
     volume: float
+    calibration: dict = None
     files: list = field(default_factory=list)
 
 
@@ -199,6 +206,63 @@ def check_claims(fig3, fig3_grid, fig4):
     return claims
 
 
+def table3_lengths(geometry=None):
+    """Commanded lengths for Table 3: printed r2, r3; r1 from the nominal inverse
+    kinematics of the printed ``(z_E, q1, q2)`` (the printed r1 is inconsistent,
+    Section 2). Returns ``(lengths (4, 3), nominal poses (4, 7))``."""
+    geometry = geometry or Geometry.paper()
+    poses = pose_from_tilt(geometry, PAPER_TABLE3[:, 5], PAPER_TABLE3[:, 6], PAPER_TABLE3[:, 7])
+    lengths = PAPER_TABLE3[:, :3].copy()
+    lengths[:, 0] = inverse_kinematics(geometry, poses)[:, 0]
+    return lengths, poses
+
+
+def calibration_simulation(seed=0, n_spread=30, n_pool=400):
+    """Section 3.2: the paper's calibration simulation, and identifiability of its
+    four poses against a well-spread set. Returns a dict of frames and numbers."""
+    nominal = Geometry.paper()
+    true = nominal.perturbed(PAPER_ERRORS)
+    lengths, nominal_poses = table3_lengths(nominal)
+    measured, ok = simulate_measurements(true, lengths, guess=nominal_poses, branch="any")
+    result = calibrate(nominal, lengths, measured, method="paper")
+    cols = ["x_E", "y_E", "z_E", "q1", "q2", "q3"]
+    t3 = {"group": np.arange(1, 5)}
+    for k, c in enumerate(["r1", "r2", "r3"]):
+        t3[f"{c} printed"] = PAPER_TABLE3[:, k]
+        t3[f"{c} used"] = lengths[:, k]
+    for k, c in enumerate(cols):
+        t3[f"{c} printed"] = PAPER_TABLE3[:, 3 + k]
+        t3[f"{c} true robot"] = measured[:, [0, 1, 2, 4, 5, 6][k]]
+    fig5 = pd.DataFrame(
+        {"uncalibrated": PAPER_ERRORS, "calibrated": PAPER_ERRORS - result.dE, "identified": result.dE},
+        index=pd.Index(PARAM_NAMES, name="parameter"),
+    )
+    history = pd.DataFrame(
+        [{"iteration": h["iteration"], "|dE_S|": h["residual_norm"], "|step| / mm": h["step_norm"], "rank": h["rank"]} for h in result.history]
+    )
+    # identifiability: the paper's four poses, a selected well-spread set, a random set
+    pool = Workspace().sample(nominal, n_pool, rng=seed)
+    selection = select_poses(nominal, pool.lengths, n_spread, index="O1", rng=seed)
+    rng = np.random.default_rng(seed)
+    random_rows = rng.choice(n_pool, n_spread, replace=False)
+    sets = {"paper's 4 poses (Table 3)": lengths, f"{n_spread} poses selected (O1)": pool.lengths[selection.indices],
+            f"{n_spread} random poses": pool.lengths[random_rows]}
+    ident = {name: identifiability(nominal, L) for name, L in sets.items()}
+    base = selection.base_parameters
+    obs = {name: observability(nominal, L, base) for name, L in sets.items()}
+    return {
+        "table3": pd.DataFrame(t3),
+        "fig5": fig5,
+        "history": history,
+        "result": result,
+        "identifiability": ident,
+        "observability": obs,
+        "selection": selection,
+        "measured_q3": measured[:, 6],
+        "n_pool": n_pool,
+    }
+
+
 def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     """Compute Table 2, Fig. 3, Fig. 4 and the claims (no files written)."""
     workspace = workspace or Workspace()
@@ -212,7 +276,8 @@ def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     fig4["workspace volume"] = scan.volume
     fig4["mean eq19 std"] = scan.mean_std
     claims = check_claims(fig3, fig3_grid, fig4[list(PARAM_NAMES)])
-    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume)
+    calib = calibration_simulation(seed)
+    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib)
 
 
 def write(result, out_dir, n_poses, seed):
@@ -249,6 +314,17 @@ def write(result, out_dir, n_poses, seed):
         style_of=_limb,
     )
     files.append(fig_dir / "fig4_sensitivity_vs_eta.png")
+    calib = result.calibration
+    csv("table3.csv", calib["table3"], index=False)
+    csv("fig5_calibration.csv", calib["fig5"])
+    figures.bar_chart(
+        fig_dir / "fig5_calibration.png",
+        PARAM_NAMES,
+        {"uncalibrated": np.abs(calib["fig5"]["uncalibrated"]), "calibrated": np.abs(calib["fig5"]["calibrated"])},
+        "|parameter error| / mm",
+        "Fig. 5: parameter errors before and after calibration (paper method, Table 3 poses)",
+    )
+    files.append(fig_dir / "fig5_calibration.png")
     doc = out / "paper-reproduction.md"
     write_text(doc, render(result, n_poses, seed))
     files.append(doc)
@@ -406,4 +482,107 @@ workspace (same limits) and the same Sobol seed. Paper definition. Selected colu
 | claim | verdict | evidence |
 |---|---|---|
 {claims}
+
+{render_calibration(result.calibration)}"""
+
+
+def _identifiability_rows(ident, obs):
+    rows = []
+    for name, I in ident.items():
+        o = obs.get(name)
+        s = I.singular_values
+        rows.append(
+            {
+                "pose set": name,
+                "rank": I.rank,
+                "smallest kept s / s_1": float(s[I.rank - 1] / s[0]),
+                "condition number": I.condition_number,
+                "O1": o["O1"] if o else float("nan"),
+                "O3": o["O3"] if o else float("nan"),
+                "base parameters": len(I.base_parameters),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _combo_text(combo):
+    return " ".join(f"{v:+.3f} {k}" for k, v in combo.items())
+
+
+def render_calibration(calib):
+    """Markdown of Section 3.2 (Table 3, the calibration, Fig. 5, identifiability)."""
+    t3 = calib["table3"]
+    result = calib["result"]
+    fig5 = calib["fig5"]
+    improved = int(np.sum(np.abs(fig5["calibrated"]) < np.abs(fig5["uncalibrated"])))
+    worse = [n for n in PARAM_NAMES if abs(fig5.loc[n, "calibrated"]) > abs(fig5.loc[n, "uncalibrated"])]
+    f5 = fig5.copy()
+    f5.insert(0, "parameter", f5.index)
+    ident = calib["identifiability"]
+    first = next(iter(ident.values()))
+    spread = list(ident.values())[1]
+    combos = "\n".join(f"  - `{_combo_text(c)}`" for c in spread.null_combinations)
+    sel = calib["selection"]
+    q3 = calib["measured_q3"]
+    t3_side = t3.drop(columns=[c for c in t3.columns if c.startswith(("r2", "r3"))])
+    return f"""## 7. Section 3.2: calibration simulation
+
+True geometry: nominal plus the paper's error vector (`shared/MECHANISM.md`). Commanded lengths: the
+four groups of Table 3. The printed `r1` of Table 3 is inconsistent with its `r2`, `r3` and pose
+(as in Table 2: the nominal inverse kinematics of the printed `(z_E, q1, q2)` gives `r2`, `r3` to
+1e-3 mm but `r1` 1.1 to 11.8 mm shorter), and with the printed `r1` three of the four triples do
+not assemble at all; we use the printed `r2`, `r3` and the recomputed `r1`. Measurements are
+forward kinematics of the true geometry from the nominal pose (group 2, at a tilt of 84 degrees, is
+beyond the forward singularity, so the branch of the guess is kept: `branch="any"`).
+
+{_md_table(t3_side, "{:.4f}")}
+
+The printed poses are not those of the perturbed robot: their `q3` is printed as 0, while the
+perturbed geometry gives `q3` from {q3.min():.4f} to {q3.max():.4f}; their `x_E`, `z_E`, `q1`, `q2`
+are those of the nominal model at the printed inputs and `y_E` is again eq. (9) as printed. The
+table of the true robot above (`figures/table3.csv`) is what the calibration uses.
+
+**The calibration** (`method="paper"`: successive approximation of eq. 23 with the eq. 28 scaling
+by the Fig. 3 percentages, unweighted residual, threshold 0.01 on `|dE_S|`): {result.message};
+the paper needed 7 iterations (its `r1` and pose values differ from ours, see above, so the count
+is not expected to match). `J_R` is 24 x 23 of rank {result.rank}: `J_R^T J_R` is singular
+(two combinations of errors never appear in a pose, below), and the step is the minimum-norm
+truncated-SVD solution.
+
+{_md_table(calib["history"], "{:.3g}")}
+
+![Fig. 5](figures/fig5_calibration.png)
+
+Errors of the 23 parameters before (the paper's error vector) and after calibration (true minus
+identified), mm, `figures/fig5_calibration.csv`:
+
+{_md_table(f5, "{:+.4f}")}
+
+{improved} of 23 errors decrease. As the paper says, not all do: {", ".join(worse) or "none"} grow.
+These are exactly the parameters of the two unidentifiable combinations (the end-effector length
+against a common shift of the platform joints along `Z'`, and the platform side against a radial
+shift of the platform joints): four poses, or any number, cannot separate them, and the
+minimum-norm step spreads their error over the combination. The measured poses are reproduced to
+`|dE_S|` = {result.history[-1]["residual_norm"]:.1e} (the paper's threshold is 0.01).
+
+### Identifiability: the paper's four poses against a well-spread set
+
+Rank and condition number of the column-normalised `J_R` at the nominal geometry (relative
+tolerance 1e-10); observability indices O1 (Borm-Menq) and O3 (smallest singular value) of `J_R`
+with rows divided by the measurement noise (0.01 mm, 1e-5) and columns times the tolerances, over
+the {len(spread.base_parameters)} base parameters of the candidate pool (0 where a set cannot identify them all). The
+selected set is chosen greedily with exchange from {calib["n_pool"]} Sobol
+candidates of the default workspace to maximise O1; random sets of the same size reach O1 =
+{sel.random_values.mean():.4f} on average (best of {len(sel.random_values)}: {sel.random_values.max():.4f}) against
+{sel.value:.4f} for the selection.
+
+{_md_table(_identifiability_rows(ident, calib["observability"]), "{:.3g}")}
+
+- Every pose set has rank at most 21: the two combinations that cannot be identified, whatever the
+  poses, are
+{combos}
+- Base parameters (pivoted QR) of the selected set: {", ".join(spread.base_parameters)}.
+- The paper's four poses have rank {first.rank} by the tolerance but a condition number of
+  {first.condition_number:.1e}: their smallest kept singular values amplify measurement noise by
+  that much, which is why a calibration with noise needs more and better-spread poses.
 """

@@ -127,6 +127,10 @@ def test_other_assembly_mode_is_flagged():
     assert not ok and "another assembly mode" in info.reason
     home, ok = forward_kinematics(g, lengths)  # the home-branch solution is another pose
     assert ok and np.max(np.abs(home - pose)) > 10
+    for backend in BACKENDS:  # accepted on request, on the branch of the guess
+        other, ok = forward_kinematics(g, lengths, guess=pose, branch="any", backend=backend)
+        assert ok
+        np.testing.assert_allclose(other, pose, rtol=0, atol=1e-9)
 
 
 def _mirror(poses):

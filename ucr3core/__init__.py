@@ -4,12 +4,25 @@ Modules follow the paper: :mod:`~ucr3core.quaternions` (eq. 1-3),
 :mod:`~ucr3core.geometry` (Table 1, eq. 13), :mod:`~ucr3core.kinematics`
 (eq. 4, 8-10), :mod:`~ucr3core.error_model` (eq. 5-14),
 :mod:`~ucr3core.workspace` (the V of eq. 20) and :mod:`~ucr3core.sensitivity`
-(eq. 15-21). Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
+(eq. 15-21), :mod:`~ucr3core.calibration` (eq. 22-29),
+:mod:`~ucr3core.identifiability` and :mod:`~ucr3core.compensation`. Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
 """
 
+from .calibration import (
+    AccuracyReport,
+    CalibrationResult,
+    accuracy,
+    calibrate,
+    identification_jacobian,
+    pose_error,
+    pose_error_matrix,
+    simulate_measurements,
+)
+from .compensation import compensate
 from .constants import N_PARAMS, PAPER_ERRORS, PARAM_NAMES, TOLERANCES
 from .error_model import error_jacobian
 from .geometry import Geometry, vector_from_names
+from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
 from .kinematics import (
     FK_STATUS,
     FKInfo,

@@ -125,7 +125,7 @@ def _rotate(q, phi, t, out):
 
 
 @njit(cache=True, parallel=True)
-def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
+def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only):
     """Per-pose damped Newton; arrays as in ``_newton_numpy`` (A, a, u: (n, 3, 3))."""
     n = target.shape[0]
     p_out = np.empty((n, 3))
@@ -203,7 +203,7 @@ def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
             for j in range(6):
                 b[j] = 0.0
             ratio = _solve6(J, b, step)
-            if not (p[2] > 0 and R[2, 2] > 0 and ratio > 0):
+            if not (p[2] > 0 and R[2, 2] > 0 and (ratio > 0 or not home_only)):
                 st = _WRONG_BRANCH
         if q[0] < 0:
             for j in range(4):

@@ -262,7 +262,7 @@ def home_guess(geometry, lengths):
 
 
 def forward_kinematics(
-    geometry, lengths, guess=None, *, stroke=None, tol=FK_TOL, max_iter=50, return_info=False, backend="auto"
+    geometry, lengths, guess=None, *, stroke=None, branch="home", tol=FK_TOL, max_iter=50, return_info=False, backend="auto"
 ):
     """Pose of the end effector from commanded limb lengths, for any geometry.
 
@@ -288,6 +288,12 @@ def forward_kinematics(
     stroke : (float, float), optional
         Actuator limits (mm); commanded lengths outside raise ``ValueError``
         (for instance ``Workspace().stroke``).
+    branch : {"home", "any"}
+        ``"home"`` accepts only the home assembly mode (above); ``"any"``
+        accepts any converged solution with the platform above the base and
+        ``Z'`` up, on whichever side of the forward singularity ``guess`` led
+        to (for the paper's poses beyond it, and for model poses computed
+        from measured poses as guesses).
     tol : float
         Convergence when every constraint residual is below ``tol`` mm.
     max_iter : int
@@ -312,6 +318,8 @@ def forward_kinematics(
     lengths = check_lengths(lengths)
     if stroke is not None:
         check_stroke(lengths, stroke)
+    if branch not in ("home", "any"):
+        raise ValueError(f"The 'branch' parameter must be 'home' or 'any'; got {branch!r}")
     if guess is None:
         guess = home_guess(geometry, lengths)
     else:
@@ -329,6 +337,7 @@ def forward_kinematics(
         tol,
         max_iter,
         backend,
+        branch == "home",
     )
     poses = _pose_from_origin(p, q, geometry.L_OE)
     ok = status == FK_CONVERGED
@@ -356,7 +365,7 @@ def _residual(p, q, A, a, u, target):
 BACKENDS = ("auto", "numba", "numpy")
 
 
-def _newton(A, a, u, target, p, q, tol, max_iter, backend):
+def _newton(A, a, u, target, p, q, tol, max_iter, backend, home_only=True):
     if backend not in BACKENDS:
         raise ValueError(f"The 'backend' parameter must be one of {BACKENDS}; got {backend!r}")
     if backend != "numpy":
@@ -371,9 +380,9 @@ def _newton(A, a, u, target, p, q, tol, max_iter, backend):
             return _fk_numba.newton(
                 np.broadcast_to(A, shape), np.broadcast_to(a, shape), np.broadcast_to(u, shape),
                 np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
-                float(tol), int(max_iter), SINGULAR_RATIO,
+                float(tol), int(max_iter), SINGULAR_RATIO, bool(home_only),
             )
-    return _newton_numpy(A, a, u, target, p, q, tol, max_iter)
+    return _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only)
 
 
 def _hadamard_ratio(J):
@@ -383,7 +392,7 @@ def _hadamard_ratio(J):
     return np.where(np.isfinite(ratio), ratio, 0.0)
 
 
-def _newton_numpy(A, a, u, target, p, q, tol, max_iter):
+def _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only=True):
     """Damped Newton iteration on flat batches; see :func:`forward_kinematics`.
 
     ``A, a, u`` broadcast against the batch (``(3, 3)`` or ``(n, 3, 3)``),
@@ -435,6 +444,8 @@ def _newton_numpy(A, a, u, target, p, q, tol, max_iter):
     residual = np.max(np.abs(f), axis=-1)
     D = matrix_from_quaternion(q)
     J, _ = constraint_jacobian(w, d, u)
-    above = (p[:, 2] > 0) & (D[:, 2, 2] > 0) & (np.linalg.det(J) > 0)
+    above = (p[:, 2] > 0) & (D[:, 2, 2] > 0)
+    if home_only:
+        above &= np.linalg.det(J) > 0
     status[(status == FK_CONVERGED) & ~above] = FK_WRONG_BRANCH
     return p, canonical_quaternion(q), status, residual, iters

@@ -22,7 +22,7 @@ column norm are offered:
 ``"unit"``
     Unit-consistent: the orientation error is converted to a small rotation
     angle (rad) and multiplied by ``orientation_length`` (mm, default the
-    end-effector length 220 mm), so every row is a displacement in mm.
+    nominal end-effector length 220 mm), so every row is a displacement in mm.
 """
 
 from dataclasses import dataclass
@@ -59,7 +59,7 @@ def _jacobian(geometry, poses, definition, orientation_length):
     _check_definition(definition)
     TR = error_jacobian(geometry, poses)
     if definition == "unit":
-        length = geometry.L_OE if orientation_length is None else float(orientation_length)
+        length = geometry.end_effector_length if orientation_length is None else float(orientation_length)
         if not (np.isfinite(length) and length > 0):
             raise ValueError(f"The 'orientation_length' parameter must be a positive length in mm; got {orientation_length!r}")
         TR = consistent_error_jacobian(TR, poses, length)
@@ -85,7 +85,7 @@ def pose_error_std(geometry, poses, tolerances=None, *, total=False, definition=
     definition : {"paper", "unit"}
         Orientation rows as quaternion components or as ``length * angle``.
     orientation_length : float, optional
-        Length for ``definition="unit"`` (default ``L_O'E``), mm.
+        Length for ``definition="unit"`` (default the nominal ``L_O'E``, 220), mm.
 
     Returns
     -------

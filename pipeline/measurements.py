@@ -1,0 +1,138 @@
+"""Measurement files and geometry files (the boundary of a real calibration).
+
+Measurement file: CSV or Parquet, one row per measured pose, columns
+
+=========================  ====================================================
+``r1, r2, r3``             commanded limb lengths, mm
+``x_E, y_E, z_E``          measured end-effector position, mm, base frame
+``q0, q1, q2, q3``         measured orientation, unit quaternion (scalar first),
+                           platform frame to base frame
+=========================  ====================================================
+
+Other columns are kept but not used. Quaternions must be unit within 1e-6
+(they are renormalised to machine precision after the check).
+
+Geometry file: JSON, ``Geometry.to_dict()`` plus provenance under ``"calibration"``.
+"""
+
+import json
+import pathlib
+
+import numpy as np
+import pandas as pd
+
+from ucr3core import Geometry
+from ucr3core.quaternions import UNIT_ATOL, canonical_quaternion
+
+from .files import write_text
+
+LENGTH_COLUMNS = ("r1", "r2", "r3")
+POSE_COLUMNS = ("x_E", "y_E", "z_E", "q0", "q1", "q2", "q3")
+COLUMNS = LENGTH_COLUMNS + POSE_COLUMNS
+
+
+class MeasurementError(ValueError):
+    """A measurement or geometry file that cannot be used; the message names the file."""
+
+
+def read_measurements(path):
+    """Read a measurement file; returns ``(lengths (N, 3), poses (N, 7), frame)``.
+
+    Raises
+    ------
+    MeasurementError
+        Unknown extension, unreadable file, missing columns, non-numeric or
+        non-finite values, non-positive lengths, non-unit quaternions; the
+        message names the file, the column and the row.
+    """
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise MeasurementError(f"{path}: no such measurement file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".csv":
+            frame = pd.read_csv(path)
+        elif suffix in (".parquet", ".pq"):
+            frame = pd.read_parquet(path)
+        else:
+            raise MeasurementError(f"{path}: unknown measurement format {suffix!r}; expected .csv or .parquet")
+    except MeasurementError:
+        raise
+    except Exception as exc:  # pandas / pyarrow parse errors
+        raise MeasurementError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from exc
+    missing = [c for c in COLUMNS if c not in frame.columns]
+    if missing:
+        raise MeasurementError(f"{path}: missing column(s) {missing}; expected {list(COLUMNS)} (lengths in mm, unit quaternion q0..q3)")
+    if len(frame) == 0:
+        raise MeasurementError(f"{path}: holds no measurement rows")
+    data = {}
+    for c in COLUMNS:
+        values = pd.to_numeric(frame[c], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raw = frame[c].iloc[row]
+            raw = raw.item() if isinstance(raw, np.generic) else raw
+            raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {raw!r}")
+        data[c] = values
+    lengths = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
+    if np.any(lengths <= 0):
+        row, col = np.argwhere(lengths <= 0)[0]
+        raise MeasurementError(f"{path}: column {LENGTH_COLUMNS[col]!r} row {row + 1} must be a positive length in mm; got {lengths[row, col]}")
+    poses = np.stack([data[c] for c in POSE_COLUMNS], axis=-1)
+    norm = np.linalg.norm(poses[:, 3:], axis=-1)
+    bad = np.abs(norm - 1) > UNIT_ATOL
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[row]:.9g}); columns q0..q3 must be a unit quaternion")
+    poses[:, 3:] = canonical_quaternion(poses[:, 3:] / norm[:, None])
+    return lengths, poses, frame
+
+
+def write_measurements(path, lengths, poses, extra=None):
+    """Write a measurement file (CSV or Parquet by extension), atomically."""
+    from .files import atomic_path
+
+    frame = pd.DataFrame(np.c_[lengths, poses], columns=list(COLUMNS))
+    for k, v in (extra or {}).items():
+        frame[k] = v
+    path = pathlib.Path(path)
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            frame.to_parquet(tmp, index=False)
+        else:
+            frame.to_csv(tmp, index=False, float_format="%.17g")
+    return path
+
+
+def write_geometry(path, geometry, provenance=None):
+    """Write a geometry file (JSON) that :func:`load_geometry` reads back exactly."""
+    data = geometry.to_dict()
+    if provenance:
+        data["calibration"] = provenance
+    write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
+    return pathlib.Path(path)
+
+
+def load_geometry(path):
+    """Read a geometry file written by :func:`write_geometry` (or a calibration)."""
+    path = pathlib.Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MeasurementError(f"{path}: no such geometry file") from None
+    except json.JSONDecodeError as exc:
+        raise MeasurementError(f"{path}: not a JSON geometry file: {exc}") from None
+    data.pop("calibration", None)
+    try:
+        return Geometry.from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise MeasurementError(f"{path}: not a valid geometry: {exc}") from None
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")

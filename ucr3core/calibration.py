@@ -1,0 +1,598 @@
+"""Structure calibration (paper Section 2, eq. 22-29).
+
+From commanded limb lengths and measured end-effector poses, identify the 23
+parameter errors ``dE_R`` of eq. (13).
+
+Pose error (eq. 24-26)
+    ``E_W = [[D_E, E_xyz], [0, 1]]`` for the model pose and ``E_WS`` for the
+    measured one; ``dE_W = E_W^-1 (E_WS - E_W) = [[dD_E, dE_xyz], [0, 0]]``
+    (the paper prints the lower-right element as 1; it is 0).
+    ``dE_xyz = D_E^T (p_S - p)`` is the position error in the end-effector
+    frame and ``dD_E = D_E^T D_S - I`` the orientation error (skew to first
+    order, eq. 26). The 6-vector of eq. (22) is taken in the coordinates of
+    ``T_R``: ``[dx_E, dy_E, dz_E] = D_E dE_xyz`` (base frame) and
+    ``[dq1, dq2, dq3]`` the components of ``q_S - q`` with ``q_S`` the
+    quaternion of ``D_E (I + dD_E)``.
+Identification Jacobian (eq. 22, 27, 29)
+    ``J_R``: the ``T_R`` of each pose stacked, ``(6 N, 23)``, so that
+    ``dE_S = J_R dE_R`` to first order.
+Sensitivity scaling (eq. 28)
+    ``de_R = de_E / tau_bar``: the unknowns are the offsets divided by the
+    sensitivity percentages of eq. (21), i.e. the columns of ``J_R`` are
+    multiplied by ``tau_bar``. It changes the path and, where the system is
+    rank deficient, which minimum-norm step is taken, not the fixed point.
+Successive approximation (eq. 23)
+    ``dE_R = (J_R^T J_R)^-1 J_R^T dE_S``, applied and repeated until
+    ``|dE_S|`` is below a threshold (paper: 0.01, no unit). ``J_R^T J_R`` is
+    singular for every pose set (two combinations of the 23 errors never show
+    in the pose, see :mod:`ucr3core.identifiability`), and with the paper's
+    four poses ``J_R`` is 24 x 23; the step is therefore the truncated-SVD
+    (minimum-norm) least-squares solution, with singular values below
+    ``rcond`` times the largest (of the column-normalised matrix) dropped.
+
+Other solvers: damped least squares (``"lm"``, ``scipy.optimize.least_squares``:
+Levenberg-Marquardt, or trust-region reflective with a robust loss) and a
+maximum a posteriori variant (``"map"``) with the Table 1 tolerances as prior
+standard deviations of the errors. Along the two exact symmetries of the
+parameters (:func:`structural_null_space`) the data say nothing: the paper's
+minimum-norm steps do not move there, Levenberg-Marquardt can drift there by
+millimetres, so its change from the start is projected off them (which
+changes no pose), and the MAP prior holds them at the nominal values.
+
+Weighting: the residual rows are divided by ``position_sigma`` (mm) and
+``orientation_sigma`` (quaternion units). The paper weights nothing (both 1);
+``"lm"`` and ``"map"`` default to the measurement-noise levels
+``DEFAULT_NOISE`` (0.01 mm, 1e-5), which whitens the residuals.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .constants import N_PARAMS, PARAM_NAMES
+from .error_model import error_jacobian
+from .kinematics import check_lengths, check_poses, forward_kinematics
+from .quaternions import (
+    canonical_quaternion,
+    matrix_from_quaternion,
+    quaternion_conjugate,
+    quaternion_from_matrix,
+    quaternion_from_rotation_vector,
+    quaternion_product,
+    rotation_angle,
+)
+
+METHODS = ("paper", "lm", "map")
+#: Default measurement noise ``(position mm, quaternion component)`` used to
+#: weight the ``"lm"`` and ``"map"`` residuals.
+DEFAULT_NOISE = (0.01, 1e-5)
+#: Relative singular-value cut-off of the truncated-SVD steps and of the
+#: numerical rank (column-normalised Jacobian); as ``identifiability.RTOL``.
+RCOND = 1e-10
+
+
+def structural_null_space():
+    """The two exact symmetries of the 23 parameters, orthonormal columns, (23, 2).
+
+    Moving the three platform joints by ``d`` along ``Z'`` and lengthening the
+    end effector by ``d`` leaves every pose unchanged, exactly; so does
+    lengthening the platform side by ``d`` and moving each platform joint by
+    ``-d / sqrt(3)`` along its radius. No pose set can identify these
+    combinations (see :mod:`ucr3core.identifiability`).
+    """
+    from .geometry import RADIAL, SQRT3
+
+    index = {n: i for i, n in enumerate(PARAM_NAMES)}
+    v1 = np.zeros(N_PARAMS)
+    v1[index["L_OE"]] = 1.0
+    v2 = np.zeros(N_PARAMS)
+    v2[index["L_m"]] = 1.0
+    for i in range(3):
+        v1[index[f"a{i + 1}_z"]] = 1.0
+        v2[index[f"a{i + 1}_x"]] = -RADIAL[i, 0] / SQRT3
+        v2[index[f"a{i + 1}_y"]] = -RADIAL[i, 1] / SQRT3
+    return np.linalg.qr(np.stack([v1, v2], axis=1))[0]
+
+
+def homogeneous_from_pose(poses):
+    """``E_W`` of eq. (24): ``[[D_E, E_xyz], [0, 1]]``, shape (..., 4, 4)."""
+    poses = np.asarray(poses, dtype=float)
+    E = np.zeros(poses.shape[:-1] + (4, 4))
+    E[..., :3, :3] = matrix_from_quaternion(poses[..., 3:])
+    E[..., :3, 3] = poses[..., :3]
+    E[..., 3, 3] = 1.0
+    return E
+
+
+def pose_error_matrix(model_poses, measured_poses):
+    """``dE_W = E_W^-1 (E_WS - E_W)`` of eq. (25), shape (..., 4, 4)."""
+    E = homogeneous_from_pose(model_poses)
+    ES = homogeneous_from_pose(measured_poses)
+    return np.linalg.solve(E, ES - E)
+
+
+def pose_error(model_poses, measured_poses):
+    """Pose error ``[dx_E, dy_E, dz_E, dq1, dq2, dq3]`` of eq. (22), from eq. (25).
+
+    Parameters
+    ----------
+    model_poses, measured_poses : array-like, shape (..., 7)
+
+    Returns
+    -------
+    dE_S : ndarray, shape (..., 6)
+        Position error in the base frame (mm) and quaternion-component error,
+        the coordinates of :func:`~ucr3core.error_jacobian`.
+    """
+    model_poses = np.asarray(model_poses, dtype=float)
+    dEW = pose_error_matrix(model_poses, measured_poses)
+    D = matrix_from_quaternion(model_poses[..., 3:])
+    dp = np.einsum("...ij,...j->...i", D, dEW[..., :3, 3])
+    DS = D @ (np.eye(3) + dEW[..., :3, :3])
+    qS = quaternion_from_matrix(DS)
+    q = canonical_quaternion(model_poses[..., 3:])
+    return np.concatenate([dp, (qS - q)[..., 1:]], axis=-1)
+
+
+def pose_error_magnitudes(model_poses, measured_poses):
+    """Position error norm (mm) and orientation error angle (deg), each (...)."""
+    model_poses = np.asarray(model_poses, dtype=float)
+    measured_poses = np.asarray(measured_poses, dtype=float)
+    pos = np.linalg.norm(measured_poses[..., :3] - model_poses[..., :3], axis=-1)
+    rel = quaternion_product(quaternion_conjugate(model_poses[..., 3:]), measured_poses[..., 3:])
+    return pos, np.degrees(rotation_angle(rel))
+
+
+def identification_jacobian(geometry, poses, scale=None):
+    """``J_R`` of eq. (22, 27, 29): the ``T_R`` of each pose stacked, ``(6 N, 23)``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The current estimate.
+    poses : array-like, shape (N, 7)
+        Model poses of that geometry at the commanded lengths.
+    scale : array-like, shape (23,), optional
+        Column factors: the sensitivity percentages ``tau_bar`` for the
+        offsets of eq. (28) (``J_R`` w.r.t. ``de_R = de_E / tau_bar``).
+    """
+    J = error_jacobian(geometry, poses).reshape(-1, N_PARAMS)
+    return J if scale is None else J * np.asarray(scale, dtype=float)
+
+
+def simulate_measurements(
+    geometry, lengths, position_noise=0.0, orientation_noise=0.0, rng=None, guess=None, branch="home"
+):
+    """Measured poses of a (true) geometry at commanded lengths, with noise.
+
+    Forward kinematics of ``geometry``, then independent normal noise of
+    standard deviation ``position_noise`` (mm) on ``x_E, y_E, z_E`` and
+    ``orientation_noise`` on each quaternion component, renormalised.
+
+    Returns
+    -------
+    poses : ndarray, shape (N, 7)
+    converged : ndarray of bool, shape (N,)
+    """
+    rng = np.random.default_rng(rng)
+    poses, ok = forward_kinematics(geometry, lengths, guess, branch=branch)
+    noisy = poses.copy()
+    noisy[..., :3] += position_noise * rng.standard_normal(poses[..., :3].shape)
+    q = poses[..., 3:] + orientation_noise * rng.standard_normal(poses[..., 3:].shape)
+    noisy[..., 3:] = canonical_quaternion(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    return noisy, ok
+
+
+@dataclass(frozen=True)
+class AccuracyReport:
+    """Pose accuracy of a model against measurements.
+
+    Attributes are in mm (position error norm) and degrees (orientation angle).
+    """
+
+    rms_position: float
+    max_position: float
+    rms_orientation: float
+    max_orientation: float
+    n_poses: int
+
+    def as_dict(self, prefix=""):
+        return {f"{prefix}{k}": getattr(self, k) for k in ("rms_position", "max_position", "rms_orientation", "max_orientation")}
+
+
+def accuracy(geometry, lengths, measured_poses, branch="any"):
+    """How well ``geometry`` predicts measured poses: an :class:`AccuracyReport`.
+
+    Model poses are forward kinematics of ``geometry`` from the measured
+    poses as guesses; a pose whose model does not assemble counts as NaN.
+    """
+    model, ok = forward_kinematics(geometry, lengths, measured_poses, branch=branch)
+    pos, ang = pose_error_magnitudes(model, measured_poses)
+    rms = lambda v: float(np.sqrt(np.mean(v**2)))  # noqa: E731
+    return AccuracyReport(rms(pos), float(np.max(pos)), rms(ang), float(np.max(ang)), int(len(pos)))
+
+
+@dataclass
+class CalibrationResult:
+    """Result of :func:`calibrate`.
+
+    Attributes
+    ----------
+    geometry : Geometry
+        The calibrated geometry (start geometry plus the identified errors).
+    dE : ndarray, shape (23,)
+        Identified parameter errors relative to the nominal design, mm.
+    history : list of dict
+        One record per iteration: ``iteration``, ``dE`` (estimate, (23,)),
+        ``residual_norm`` (weighted ``|dE_S|``), ``position_rms`` (mm),
+        ``orientation_rms`` (quaternion units), ``step`` ((23,)), ``step_norm``,
+        ``rank``.
+    converged : bool
+    method : str
+    rank : int
+        Numerical rank of the column-normalised identification Jacobian at
+        the solution (21 at most: see :mod:`ucr3core.identifiability`).
+    standard_errors : ndarray, shape (23,)
+        Standard error of each identified error (mm), from the residual
+        covariance; ``inf`` for parameters not identifiable from these poses.
+    fit : AccuracyReport
+        Accuracy on the poses used for fitting.
+    validation : dict or None
+        ``{"before": AccuracyReport, "after": AccuracyReport}`` on held-out
+        poses, when given.
+    message : str
+    """
+
+    geometry: object
+    dE: np.ndarray
+    history: list
+    converged: bool
+    method: str
+    rank: int
+    standard_errors: np.ndarray
+    fit: AccuracyReport
+    validation: dict = None
+    message: str = ""
+    n_poses: int = 0
+    notes: list = field(default_factory=list)
+
+    @property
+    def n_iterations(self):
+        return len(self.history)
+
+    def summary(self):
+        """Flat ``{metric: value}`` of the result (for tables)."""
+        out = {
+            "method": self.method,
+            "converged": self.converged,
+            "iterations": self.n_iterations,
+            "rank": self.rank,
+            "n_poses": self.n_poses,
+            **self.fit.as_dict("fit_"),
+        }
+        if self.validation:
+            out.update(self.validation["before"].as_dict("before_"))
+            out.update(self.validation["after"].as_dict("after_"))
+        return out
+
+
+def _weights(method, position_sigma, orientation_sigma):
+    default = (1.0, 1.0) if method == "paper" else DEFAULT_NOISE
+    sp = default[0] if position_sigma is None else float(position_sigma)
+    so = default[1] if orientation_sigma is None else float(orientation_sigma)
+    for name, v in (("position_sigma", sp), ("orientation_sigma", so)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"The '{name}' parameter must be positive; got {v!r}")
+    return np.array([1 / sp] * 3 + [1 / so] * 3)
+
+
+def _column_norms(J):
+    c = np.linalg.norm(J, axis=0)
+    return np.where(c > 0, c, 1.0)
+
+
+def truncated_lstsq(J, r, rcond=RCOND, normalize=True):
+    """Minimum-norm least-squares solution of ``J x = r`` by truncated SVD.
+
+    Singular values below ``rcond`` times the largest are dropped. With
+    ``normalize`` the SVD is of the column-normalised ``J`` (the minimum norm
+    is then taken in those units); without, of ``J`` itself (the paper's
+    ``(J^T J)^-1 J^T`` as a pseudo-inverse, so that a column scaling such as
+    eq. (28) decides which minimum-norm step is taken). Returns ``(x, rank)``.
+    """
+    c = _column_norms(J) if normalize else np.ones(J.shape[1])
+    U, s, Vt = np.linalg.svd(J / c, full_matrices=False)
+    keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros_like(s, dtype=bool)
+    x = Vt[keep].T @ ((U[:, keep].T @ r) / s[keep])
+    return x / c, int(np.count_nonzero(keep))
+
+
+def _numerical_rank(J, rcond=RCOND):
+    s = np.linalg.svd(J / _column_norms(J), compute_uv=False)
+    return int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+
+
+def standard_errors(J, residual, rcond=RCOND, prior_sigma=None):
+    """Standard errors (23,) of least-squares estimates from the weighted Jacobian.
+
+    Without a prior: ``s^2 pinv(J^T J)`` with ``s^2 = |r|^2 / (m - rank)``;
+    parameters with a component in the null space of ``J`` get ``inf``.
+    With a prior (MAP, whitened residuals): the posterior covariance
+    ``(J^T J + diag(1 / prior_sigma^2))^-1``.
+    """
+    if prior_sigma is not None:
+        A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
+        return np.sqrt(np.diag(np.linalg.inv(A)))
+    c = _column_norms(J)
+    U, s, Vt = np.linalg.svd(J / c, full_matrices=True)
+    keep = s > rcond * s[0]
+    rank = int(np.count_nonzero(keep))
+    dof = J.shape[0] - rank
+    s2 = float(residual @ residual) / dof if dof > 0 else np.nan
+    V = Vt.T
+    cov = (V[:, :rank] / s[:rank] ** 2) @ V[:, :rank].T
+    se = np.sqrt(s2 * np.diag(cov)) / c
+    null = V[:, rank:]
+    in_null = np.linalg.norm(null, axis=1) > 1e-6
+    return np.where(in_null, np.inf, se)
+
+
+def _model(geometry, lengths, measured):
+    model, ok = forward_kinematics(geometry, lengths, measured, branch="any")
+    return model, ok
+
+
+def calibrate(
+    geometry,
+    lengths,
+    measured_poses,
+    method="paper",
+    *,
+    max_iter=50,
+    tol=0.01,
+    step_tol=1e-9,
+    sensitivity=None,
+    position_sigma=None,
+    orientation_sigma=None,
+    loss="linear",
+    jacobian="analytic",
+    prior_sigma=None,
+    rcond=RCOND,
+    validation=None,
+):
+    """Identify the 23 parameter errors from measured poses.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Start geometry (usually the nominal design); its errors are the start.
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths of the measured poses, mm.
+    measured_poses : array-like, shape (N, 7)
+        Measured end-effector poses (unit quaternions).
+    method : {"paper", "lm", "map"}
+        Successive approximation of eq. (23) with the scaling of eq. (28);
+        damped least squares (``scipy.optimize.least_squares``); or MAP
+        with the tolerances as prior standard deviations.
+    max_iter : int
+        Iterations at most (``"paper"``); ``"lm"`` and ``"map"`` allow
+        ``4 max_iter (23 + 1)`` residual evaluations.
+    tol : float
+        ``"paper"``: stop when the weighted ``|dE_S|`` is below ``tol``
+        (the paper's 0.01).
+    step_tol : float
+        Stop when the step norm (mm) falls below ``step_tol``: with noise the
+        residual never reaches ``tol`` (forward kinematics is solved to
+        1e-11 mm, so steps below about 1e-10 mm are numerical noise).
+    sensitivity : array-like, shape (23,) or False, optional
+        ``tau_bar`` for eq. (28) (``"paper"`` only); by default the eq. (21)
+        percentages of ``geometry`` over 1024 Sobol poses of the default
+        workspace; ``False`` disables the scaling.
+    position_sigma, orientation_sigma : float, optional
+        Residual weights (module docstring).
+    loss : str
+        ``"linear"`` (Levenberg-Marquardt) or a robust loss of
+        ``least_squares`` (``"soft_l1"``, ``"huber"``, ``"cauchy"``,
+        ``"arctan"``; solved with trust-region reflective) for ``"lm"``.
+    jacobian : {"analytic", "2-point", "3-point"}
+        Analytic ``J_R`` or finite differences (for ``"lm"`` and ``"map"``;
+        with finite differences the history holds the solution only).
+    prior_sigma : array-like, shape (23,), optional
+        Prior standard deviations for ``"map"`` (default ``geometry.tolerances``).
+    rcond : float
+        Truncation of the SVD steps and of the numerical rank.
+    validation : (lengths, measured_poses), optional
+        Held-out poses not used for fitting; the result then reports the
+        accuracy before and after calibration on them.
+
+    Returns
+    -------
+    CalibrationResult
+    """
+    if method not in METHODS:
+        raise ValueError(f"The 'method' parameter must be one of {METHODS}; got {method!r}")
+    lengths = check_lengths(lengths)
+    measured = check_poses(measured_poses, "measured_poses")
+    if lengths.ndim != 2 or measured.shape[:-1] != lengths.shape[:-1]:
+        raise ValueError(
+            f"The 'lengths' and 'measured_poses' arguments must have shapes (N, 3) and (N, 7); got {lengths.shape} and {measured.shape}"
+        )
+    if jacobian not in ("analytic", "2-point", "3-point"):
+        raise ValueError(f"The 'jacobian' parameter must be 'analytic', '2-point' or '3-point'; got {jacobian!r}")
+    w = _weights(method, position_sigma, orientation_sigma)
+    start = geometry
+    model, ok = _model(start, lengths, measured)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        raise ValueError(
+            f"The start geometry does not assemble at the commanded lengths of poses {bad.tolist()} "
+            "(check the 'lengths' argument and its units, mm)"
+        )
+    if method == "paper":
+        est, history, converged, message = _successive_approximation(
+            start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond
+        )
+        prior = None
+    else:
+        if method == "map":
+            prior = start.tolerances if prior_sigma is None else np.asarray(prior_sigma, dtype=float)
+            if prior.shape != (N_PARAMS,) or np.any(prior <= 0):
+                raise ValueError(f"The 'prior_sigma' argument must be 23 positive numbers (mm); got {prior}")
+        else:
+            prior = None
+        est, history, converged, message = _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol)
+    model, _ = _model(est, lengths, measured)
+    r = (pose_error(model, measured) * w).ravel()
+    J = identification_jacobian(est, model) * np.tile(w, len(model))[:, None]
+    rank = _numerical_rank(J, rcond)
+    se = standard_errors(J, r, rcond, prior_sigma=prior)
+    result = CalibrationResult(
+        geometry=est,
+        dE=est.errors.copy(),
+        history=history,
+        converged=converged,
+        method=method,
+        rank=rank,
+        standard_errors=se,
+        fit=accuracy(est, lengths, measured),
+        message=message,
+        n_poses=len(measured),
+    )
+    if rank < N_PARAMS:
+        how = {
+            "paper": "the steps are minimum-norm (truncated SVD) solutions",
+            "lm": "the solution is projected off the exact symmetries",
+            "map": "the prior holds them",
+        }[method]
+        result.notes.append(
+            f"rank {rank} < {N_PARAMS}: J_R^T J_R is singular; {N_PARAMS - rank} parameter combinations are not "
+            f"identifiable from these poses (see identifiability()); {how}"
+        )
+    if validation is not None:
+        v_len, v_meas = validation
+        v_len = check_lengths(v_len, "validation[0]")
+        v_meas = check_poses(v_meas, "validation[1]")
+        result.validation = {"before": accuracy(start, v_len, v_meas), "after": accuracy(est, v_len, v_meas)}
+    return result
+
+
+def _record(iteration, geometry, dS, w, step, rank):
+    weighted = dS * w
+    return {
+        "iteration": iteration,
+        "dE": geometry.errors.copy(),
+        "residual_norm": float(np.linalg.norm(weighted)),
+        "position_rms": float(np.sqrt(np.mean(np.sum(dS[:, :3] ** 2, axis=1)))),
+        "orientation_rms": float(np.sqrt(np.mean(np.sum(dS[:, 3:] ** 2, axis=1)))),
+        "step": np.asarray(step, dtype=float).copy(),
+        "step_norm": float(np.linalg.norm(step)),
+        "rank": int(rank),
+    }
+
+
+def default_sensitivity(geometry, n_poses=1024, rng=0):
+    """Eq. (21) percentages of ``geometry`` over its default workspace (the ``tau_bar`` of eq. 28)."""
+    from .sensitivity import sensitivity_percentages
+    from .workspace import Workspace
+
+    sample = Workspace().sample(geometry.nominal(), n_poses, rng=rng)
+    return sensitivity_percentages(geometry.nominal(), sample.poses, sample.weights)
+
+
+def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond):
+    if sensitivity is False:
+        scale = np.ones(N_PARAMS)
+    elif sensitivity is None:
+        scale = default_sensitivity(start)
+    else:
+        scale = np.asarray(sensitivity, dtype=float)
+        if scale.shape != (N_PARAMS,) or np.any(scale <= 0):
+            raise ValueError(f"The 'sensitivity' argument must be 23 positive numbers; got shape {scale.shape}")
+    est = start
+    history = []
+    W = np.tile(w, len(measured))
+    for it in range(max_iter + 1):
+        model, ok = _model(est, lengths, measured)
+        if not ok.all():
+            return est, history, False, f"the estimate stopped assembling at poses {np.flatnonzero(~ok).tolist()} (iteration {it})"
+        dS = pose_error(model, measured)
+        norm = float(np.linalg.norm(dS * w))
+        if norm < tol:
+            history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), _numerical_rank(identification_jacobian(est, model), rcond)))
+            return est, history, True, f"|dE_S| = {norm:.3g} < {tol:g} after {it} iterations"
+        if it == max_iter:
+            history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), 0))
+            return est, history, False, f"no convergence in {max_iter} iterations (|dE_S| = {norm:.3g})"
+        J = identification_jacobian(est, model, scale) * W[:, None]
+        x, rank = truncated_lstsq(J, (dS * w).ravel(), rcond, normalize=False)
+        step = scale * x
+        history.append(_record(it, est, dS, w, step, rank))
+        est = est.perturbed(step)
+        if np.linalg.norm(step) < step_tol:
+            model, _ = _model(est, lengths, measured)
+            dS = pose_error(model, measured)
+            history.append(_record(it + 1, est, dS, w, np.zeros(N_PARAMS), rank))
+            return est, history, True, f"step below {step_tol:g} mm after {it + 1} iterations (|dE_S| = {np.linalg.norm(dS * w):.3g})"
+    raise AssertionError("unreachable")
+
+
+def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol):
+    W = np.tile(w, len(measured))
+    x0 = np.zeros(N_PARAMS)
+    cache = {}
+
+    def model_at(x):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            g = start.perturbed(x)
+            cache[key] = (g,) + _model(g, lengths, measured)
+        return cache[key]
+
+    def residual(x):
+        g, model, ok = model_at(x)
+        r = np.where(np.isfinite(model).all(axis=-1, keepdims=True), pose_error(model, measured), 1e3)
+        r = (r * w).ravel()
+        if prior is not None:
+            r = np.concatenate([r, (start.errors + x) / prior])
+        return r
+
+    history = []
+
+    def jac(x):
+        g, model, ok = model_at(x)
+        J = -identification_jacobian(g, np.where(ok[:, None], model, measured)) * W[:, None]
+        if prior is not None:
+            J = np.vstack([J, np.diag(1.0 / prior)])
+        dS = pose_error(model, measured)
+        step = x - (history[-1]["_x"] if history else x0)
+        rec = _record(len(history), g, dS, w, step, 0)
+        rec["_x"] = x.copy()
+        history.append(rec)
+        return J
+
+    robust = loss != "linear"
+    res = least_squares(
+        residual,
+        x0,
+        jac=jac if jacobian == "analytic" else jacobian,
+        method="trf" if robust else "lm",
+        loss=loss,
+        x_scale=start.tolerances if np.all(start.tolerances > 0) else 1.0,
+        xtol=step_tol,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=max_iter * (N_PARAMS + 1) * 4,
+    )
+    if jacobian != "analytic":  # finite differences: only the solution is recorded
+        g, model, ok = model_at(res.x)
+        history.append(_record(0, g, pose_error(model, measured), w, res.x, 0))
+    for rec in history:
+        rec.pop("_x", None)
+    # Levenberg-Marquardt has no preference along the exact symmetries and can
+    # drift there by millimetres: remove that component (the poses do not change).
+    N = structural_null_space()
+    x = res.x if prior is not None else res.x - N @ (N.T @ res.x)
+    est = start.perturbed(x)
+    return est, history, bool(res.success), str(res.message)
