@@ -36,7 +36,7 @@ def bar_chart(path, names, series, ylabel, title):
     save(fig, path)
 
 
-def line_chart(path, x, series, xlabel, ylabel, title, group_of=None, style_of=None):
+def line_chart(path, x, series, xlabel, ylabel, title, group_of=None, style_of=None, log_x=False):
     """Lines of ``series`` (``{label: (len(x),) values}``) against ``x``.
 
     ``group_of(label)`` gives lines of one group one colour; ``style_of(label)``
@@ -51,6 +51,8 @@ def line_chart(path, x, series, xlabel, ylabel, title, group_of=None, style_of=N
         colour = cmap(colours.setdefault(group, len(colours)) % 10)
         style = styles[(style_of(label) if style_of else 0) % 4]
         ax.plot(x, values, style, marker="o", ms=3, color=colour, label=label)
+    if log_x:
+        ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

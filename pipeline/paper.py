@@ -14,11 +14,13 @@ from ucr3core import (
     PAPER_ERRORS,
     PARAM_NAMES,
     Geometry,
+    allocate_tolerances,
     calibrate,
     identifiability,
     observability,
     select_poses,
     simulate_measurements,
+    tolerance_study,
     Workspace,
     forward_kinematics,
     inverse_kinematics,
@@ -54,6 +56,7 @@ class PaperReproduction:
     claims: list
     volume: float
     calibration: dict = None
+    tolerance: dict = None
     files: list = field(default_factory=list)
 
 
@@ -263,6 +266,55 @@ def calibration_simulation(seed=0, n_spread=30, n_pool=400):
     }
 
 
+#: Tolerance scales of the linear-against-nonlinear sweep.
+SWEEP_SCALES = (0.01, 0.1, 0.3, 1.0, 2.0, 4.0)
+
+
+def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5):
+    """Section 8: the linear model against the nonlinear Monte Carlo, importance
+    side by side, and a tolerance allocation. Returns a dict of frames."""
+    nominal = Geometry.paper()
+    sample = Workspace().sample(nominal, n_poses, rng=seed)
+    rows = []
+    for scale in SWEEP_SCALES:
+        st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 1, scale=scale, nominal_poses=sample.poses, sobol_samples=0)
+        rows.append(
+            {
+                "scale": scale,
+                "ratio x": st.mean_ratio[0],
+                "ratio y": st.mean_ratio[1],
+                "ratio z": st.mean_ratio[2],
+                "ratio q1": st.mean_ratio[3],
+                "ratio q2": st.mean_ratio[4],
+                "ratio q3": st.mean_ratio[5],
+                "se of ratio": float(np.max(st.mean_ratio_se)),
+                "worst pose ratio z": float(np.nanmax(st.ratio[:, 2])),
+                "p95 position / mm": st.position_error.workspace["p95"],
+                "failed solves": st.n_failed,
+            }
+        )
+    sweep = pd.DataFrame(rows)
+    # common random numbers across scales: the change from the smallest scale isolates the nonlinearity
+    for c in ("x", "z", "q1"):
+        sweep[f"change {c} %"] = 100 * (sweep[f"ratio {c}"] / sweep[f"ratio {c}"].iloc[0] - 1)
+    st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 2, nominal_poses=sample.poses, sobol_samples=256, sobol_poses=32)
+    imp = pd.DataFrame(
+        {
+            "paper (eq. 21)": [st.importance[n]["paper"] for n in PARAM_NAMES],
+            "variance share": [st.importance[n]["variance_share"] for n in PARAM_NAMES],
+            "Sobol first": [st.importance[n]["sobol_first"] for n in PARAM_NAMES],
+            "first 95% CI": [st.importance[n]["sobol_first_ci"] for n in PARAM_NAMES],
+            "Sobol total": [st.importance[n]["sobol_total"] for n in PARAM_NAMES],
+            "total 95% CI": [st.importance[n]["sobol_total_ci"] for n in PARAM_NAMES],
+        },
+        index=pd.Index(PARAM_NAMES, name="parameter"),
+    )
+    alloc = allocate_tolerances(nominal, sample.lengths, target, "p95", nominal_poses=sample.poses, verify_samples=n_samples, rng=seed)
+    fresh = tolerance_study(nominal, sample.lengths, n_samples, alloc.tolerances, rng=seed + 1000, nominal_poses=sample.poses, sobol_samples=0)
+    return {"sweep": sweep, "importance": imp, "study": st, "allocation": alloc, "fresh_p95": fresh.position_error.workspace["p95"],
+            "n_poses": n_poses, "n_samples": n_samples, "target": target}
+
+
 def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     """Compute Table 2, Fig. 3, Fig. 4 and the claims (no files written)."""
     workspace = workspace or Workspace()
@@ -277,7 +329,8 @@ def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     fig4["mean eq19 std"] = scan.mean_std
     claims = check_claims(fig3, fig3_grid, fig4[list(PARAM_NAMES)])
     calib = calibration_simulation(seed)
-    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib)
+    tol = tolerance_checks(seed)
+    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol)
 
 
 def write(result, out_dir, n_poses, seed):
@@ -325,6 +378,20 @@ def write(result, out_dir, n_poses, seed):
         "Fig. 5: parameter errors before and after calibration (paper method, Table 3 poses)",
     )
     files.append(fig_dir / "fig5_calibration.png")
+    tol = result.tolerance
+    csv("tolerance_scale_sweep.csv", tol["sweep"], index=False)
+    csv("importance.csv", tol["importance"])
+    csv("tolerance_allocation.csv", pd.DataFrame(tol["allocation"].table), index=False)
+    figures.line_chart(
+        fig_dir / "tolerance_scale_sweep.png",
+        tol["sweep"]["scale"].to_numpy(),
+        {c: tol["sweep"][c].to_numpy() for c in tol["sweep"].columns if c.startswith("ratio ")},
+        "tolerance scale (x Table 1)",
+        "Monte Carlo std / linear std (workspace mean)",
+        "Linear model against nonlinear Monte Carlo",
+        log_x=True,
+    )
+    files.append(fig_dir / "tolerance_scale_sweep.png")
     doc = out / "paper-reproduction.md"
     write_text(doc, render(result, n_poses, seed))
     files.append(doc)
@@ -483,7 +550,8 @@ workspace (same limits) and the same Sobol seed. Paper definition. Selected colu
 |---|---|---|
 {claims}
 
-{render_calibration(result.calibration)}"""
+{render_calibration(result.calibration)}
+{render_tolerance(result.tolerance)}"""
 
 
 def _identifiability_rows(ident, obs):
@@ -585,4 +653,80 @@ candidates of the default workspace to maximise O1; random sets of the same size
 - The paper's four poses have rank {first.rank} by the tolerance but a condition number of
   {first.condition_number:.1e}: their smallest kept singular values amplify measurement noise by
   that much, which is why a calibration with noise needs more and better-spread poses.
+"""
+
+
+def render_tolerance(tol):
+    """Markdown of section 8 (linear against nonlinear, importance, allocation)."""
+    sweep = tol["sweep"]
+    imp = tol["importance"].copy()
+    alloc = tol["allocation"]
+    n = tol["n_samples"]
+    for c in ("paper (eq. 21)", "variance share", "Sobol first", "Sobol total"):
+        imp[c] = (100 * imp[c]).round(2)
+    for c in ("first 95% CI", "total 95% CI"):
+        imp[c] = [f"[{100 * lo:.1f}, {100 * hi:.1f}]" for lo, hi in imp[c]]
+    imp.insert(0, "parameter", imp.index)
+    table = pd.DataFrame(alloc.table)
+    table["ratio"] = table["ratio"].round(3)
+    one = sweep[sweep["scale"] == 1.0].iloc[0]
+    ratio_cols = [c for c in sweep.columns if c.startswith("ratio ")]
+    within = bool((abs(one[ratio_cols] - 1) < 3 * one["se of ratio"]).all())
+    change_cols = [c for c in sweep.columns if c.startswith("change ")]
+    part = sweep[sweep[change_cols].abs().max(axis=1) > 1.0]
+    part_text = f"from a scale of {part['scale'].min():g} on" if len(part) else "nowhere in the sweep"
+    low, high = zip(*tol["importance"]["total 95% CI"])
+    share = tol["importance"]["variance share"].to_numpy()
+    n_within = int(np.sum((share >= np.array(low) - 0.005) & (share <= np.array(high) + 0.005)))
+    top_paper = imp.sort_values("paper (eq. 21)", ascending=False).index[:5].tolist()
+    top_var = imp.sort_values("variance share", ascending=False).index[:5].tolist()
+    return f"""## 8. The linear model against the nonlinear Monte Carlo (beyond the paper)
+
+`tolerance_study` solves the forward kinematics of {n} perturbed geometries (normal errors, standard
+deviation = tolerance) at {tol["n_poses"]} Sobol poses of the default workspace and compares the
+standard deviation of each pose-error component with eq. (19). Workspace mean of the ratio
+Monte Carlo / linear (standard error about 1/sqrt(2N) = {1 / np.sqrt(2 * n):.3f}; "se of ratio" is the
+bound reported by the study), against a global scale of the Table 1 tolerances; the same error
+samples (scaled) at every scale, so the "change" columns, relative to the smallest scale, show the
+nonlinearity without the sampling noise (`figures/tolerance_scale_sweep.{{csv,png}}`):
+
+{_md_table(sweep, "{:.4g}")}
+
+![sweep](figures/tolerance_scale_sweep.png)
+
+At the Table 1 tolerances (scale 1) the ratios are {", ".join(f"{one[c]:.3f}" for c in ratio_cols)}:
+the linear model of the paper is {"within" if within else "not within"} 3 standard errors of the Monte Carlo there
+({int(one["failed solves"])} of {n * tol["n_poses"]} perturbed poses near the singular edge of the workspace do not assemble and
+are left out). The two part (a change of more than 1 % from the linear limit) {part_text}; the poses
+near the forward singularity part first (column "worst pose ratio z"). At the large scales the
+solves that fail are the largest errors, so leaving them out also pulls the ratio down.
+
+### Importance of each parameter, three ways
+
+At the Table 1 tolerances, in %: the paper's percentages (eq. 21: the integrated column norm of
+`T_R`, independent of the tolerances), the workspace-integrated variance share of the position
+error (the integral of `T_R^2 sigma^2` normalised: the total-order Sobol index of the linear
+model with the pose drawn uniformly from the workspace), and first- and total-order Sobol indices
+of the position error estimated from the nonlinear model (`scipy.stats.sobol_indices`, 256 base
+samples, 32 poses, bootstrap 95 % intervals). `figures/importance.csv`.
+
+{_md_table(imp, "{:.2f}")}
+
+The variance share lies within the total-order interval (to 0.5 points) for {n_within} of 23
+parameters: at these tolerances the model is close to linear and the errors act additively
+(first and total order nearly equal, no interactions); the first-order estimates are the noisier. The paper's percentages rank differently (top five: {", ".join(top_paper)}; by
+variance share: {", ".join(top_var)}) because they are column norms, not variances: they weigh
+neither by the tolerance (the drive-limb offsets have the smallest, 0.05 mm) nor square the
+sensitivity (which favours the parameters with the largest sensitivity near the singular edge of
+the workspace, such as `L_m`), and they add position (mm) and quaternion rows.
+
+### Tolerance allocation
+
+Target: 95th percentile of the position error over the workspace at most {alloc.target:g} mm, at least cost
+with `cost_i = t_i(Table 1) / t_i` (the Table 1 set costs {alloc.reference_cost:.0f}). The Table 1 tolerances give
+a p95 of {one["p95 position / mm"]:.3f} mm. Linear allocation, checked with the nonlinear Monte Carlo
+({alloc.verify_samples} samples): p95 = {alloc.verified_value:.4f} mm; a fresh run with another seed gives
+{tol["fresh_p95"]:.4f} mm; cost {alloc.cost:.1f}. `figures/tolerance_allocation.csv`:
+
+{_md_table(table, "{:.4f}")}
 """

@@ -8,6 +8,7 @@ Modules follow the paper: :mod:`~ucr3core.quaternions` (eq. 1-3),
 :mod:`~ucr3core.identifiability` and :mod:`~ucr3core.compensation`. Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
 """
 
+from .allocation import ToleranceAllocation, allocate_tolerances
 from .calibration import (
     AccuracyReport,
     CalibrationResult,
@@ -23,6 +24,7 @@ from .constants import N_PARAMS, PAPER_ERRORS, PARAM_NAMES, TOLERANCES
 from .error_model import error_jacobian
 from .geometry import Geometry, vector_from_names
 from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
+from .montecarlo import ToleranceStudy, tolerance_study
 from .kinematics import (
     FK_STATUS,
     FKInfo,

@@ -124,6 +124,69 @@ def _rotate(q, phi, t, out):
     out[0], out[1], out[2], out[3] = o0 / n, o1 / n, o2 / n, o3 / n
 
 
+@njit(cache=True)
+def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, R, w, d, f, J, b, step, pt, qt, ft, wt, dt):
+    """Damped Newton for one pose; p, q are updated in place.
+    Returns (status, iterations, max |residual|)."""
+    norm0 = _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
+    st = _MAX_ITER
+    iters = 0
+    fmax = 0.0
+    for j in range(6):
+        fmax = max(fmax, abs(f[j]))
+    if np.isfinite(fmax) and fmax < tol:
+        st = _CONVERGED
+    elif np.isfinite(fmax):
+        for it in range(1, max_iter + 1):
+            _jacobian(w, d, uk, J)
+            for j in range(6):
+                b[j] = -f[j]
+            ratio = _solve6(J, b, step)
+            iters = it
+            if not (abs(ratio) > singular_ratio):
+                st = _SINGULAR
+                break
+            t = 1.0
+            normt = 0.0
+            for _ in range(7):
+                for j in range(3):
+                    pt[j] = p[j] + t * step[j]
+                _rotate(q, step[3:], t, qt)
+                normt = _residual(pt, qt, Ak, ak, uk, tk, R, wt, dt, ft)
+                if normt < norm0 or t <= 1.0 / 64.0:
+                    break
+                t *= 0.5
+            p[:] = pt
+            q[:] = qt
+            f[:] = ft
+            w[:, :] = wt
+            d[:, :] = dt
+            norm0 = normt
+            fmax = 0.0
+            for j in range(6):
+                fmax = max(fmax, abs(f[j]))
+            if not np.isfinite(fmax):
+                break
+            if fmax < tol:
+                st = _CONVERGED
+                break
+    fmax = 0.0
+    for j in range(6):
+        fmax = max(fmax, abs(f[j]))
+    if st == _CONVERGED:
+        _matrix(q, R)
+        _jacobian(w, d, uk, J)
+        for j in range(6):
+            b[j] = 0.0
+        ratio = _solve6(J, b, step)
+        if not (p[2] > 0 and R[2, 2] > 0 and (ratio > 0 or not home_only)):
+            st = _WRONG_BRANCH
+    if q[0] < 0:
+        for j in range(4):
+            q[j] = -q[j]
+    return st, iters, fmax
+
+
 @njit(cache=True, parallel=True)
 def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only):
     """Per-pose damped Newton; arrays as in ``_newton_numpy`` (A, a, u: (n, 3, 3))."""
@@ -133,82 +196,199 @@ def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only
     status = np.empty(n, dtype=np.int64)
     residual = np.empty(n)
     iters = np.zeros(n, dtype=np.int64)
-    tol2 = tol  # compared with max |f|
     for k in prange(n):
-        Ak, ak, uk, tk = A[k], a[k], u[k], target[k]
-        p = p_in[k].copy()
-        q = q_in[k].copy()
         R = np.empty((3, 3))
         w = np.empty((3, 3))
         d = np.empty((3, 3))
-        f = np.empty(6)
-        J = np.empty((6, 6))
-        b = np.empty(6)
-        step = np.empty(6)
-        pt = np.empty(3)
-        qt = np.empty(4)
-        ft = np.empty(6)
         wt = np.empty((3, 3))
         dt = np.empty((3, 3))
-        norm0 = _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
-        st = _MAX_ITER
-        fmax = 0.0
-        for j in range(6):
-            fmax = max(fmax, abs(f[j]))
-        if not np.isfinite(fmax):
-            st = _MAX_ITER
-        elif fmax < tol2:
-            st = _CONVERGED
-        else:
-            for it in range(1, max_iter + 1):
-                _jacobian(w, d, uk, J)
-                for j in range(6):
-                    b[j] = -f[j]
-                ratio = _solve6(J, b, step)
-                iters[k] = it
-                if not (abs(ratio) > singular_ratio):
-                    st = _SINGULAR
-                    break
-                t = 1.0
-                normt = 0.0
-                for _ in range(7):
-                    for j in range(3):
-                        pt[j] = p[j] + t * step[j]
-                    _rotate(q, step[3:], t, qt)
-                    normt = _residual(pt, qt, Ak, ak, uk, tk, R, wt, dt, ft)
-                    if normt < norm0 or t <= 1.0 / 64.0:
-                        break
-                    t *= 0.5
-                p[:] = pt
-                q[:] = qt
-                f[:] = ft
-                w[:, :] = wt
-                d[:, :] = dt
-                norm0 = normt
-                fmax = 0.0
-                for j in range(6):
-                    fmax = max(fmax, abs(f[j]))
-                if not np.isfinite(fmax):
-                    break
-                if fmax < tol2:
-                    st = _CONVERGED
-                    break
-        fmax = 0.0
-        for j in range(6):
-            fmax = max(fmax, abs(f[j]))
-        residual[k] = fmax
-        if st == _CONVERGED:
-            _matrix(q, R)
-            _jacobian(w, d, uk, J)
-            for j in range(6):
-                b[j] = 0.0
-            ratio = _solve6(J, b, step)
-            if not (p[2] > 0 and R[2, 2] > 0 and (ratio > 0 or not home_only)):
-                st = _WRONG_BRANCH
-        if q[0] < 0:
-            for j in range(4):
-                q[j] = -q[j]
+        J = np.empty((6, 6))
+        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        p = p_in[k].copy()
+        q = q_in[k].copy()
+        st, it, fmax = _solve_one(A[k], a[k], u[k], target[k], p, q, tol, max_iter, singular_ratio, home_only,
+                                  R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
         status[k] = st
+        iters[k] = it
+        residual[k] = fmax
         p_out[k] = p
         q_out[k] = q
     return p_out, q_out, status, residual, iters
+
+
+@njit(cache=True, parallel=True)
+def newton_grid(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
+    """Forward kinematics of B geometries at M commanded poses each.
+
+    A, a : (B, 3, 3) joints of each geometry; u : (3, 3) axes;
+    target : (B, M, 3) true limb lengths; p_in, q_in : (B, M, 3), (B, M, 4)
+    starting centres and quaternions. Home assembly mode only.
+    Returns p (B, M, 3), q (B, M, 4), status (B, M).
+    """
+    nb, m = target.shape[0], target.shape[1]
+    p_out = np.empty((nb, m, 3))
+    q_out = np.empty((nb, m, 4))
+    status = np.empty((nb, m), dtype=np.int64)
+    for kk in prange(nb * m):
+        bi = kk // m
+        mi = kk - bi * m
+        R = np.empty((3, 3))
+        w = np.empty((3, 3))
+        d = np.empty((3, 3))
+        wt = np.empty((3, 3))
+        dt = np.empty((3, 3))
+        J = np.empty((6, 6))
+        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        p = p_in[bi, mi].copy()
+        q = q_in[bi, mi].copy()
+        st, it, fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True,
+                                  R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
+        status[bi, mi] = st
+        p_out[bi, mi] = p
+        q_out[bi, mi] = q
+    return p_out, q_out, status
+
+
+@njit(cache=True)
+def _lu6(J, piv):
+    """In-place LU factorisation with partial pivoting of a 6 x 6 matrix; False if singular."""
+    for c in range(6):
+        p = c
+        big = abs(J[c, c])
+        for r in range(c + 1, 6):
+            if abs(J[r, c]) > big:
+                big = abs(J[r, c])
+                p = r
+        piv[c] = p
+        if big == 0.0 or not np.isfinite(big):
+            return False
+        if p != c:
+            for j in range(6):
+                J[c, j], J[p, j] = J[p, j], J[c, j]
+        inv = 1.0 / J[c, c]
+        for r in range(c + 1, 6):
+            J[r, c] *= inv
+            m = J[r, c]
+            if m != 0.0:
+                for j in range(c + 1, 6):
+                    J[r, j] -= m * J[c, j]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _lu_solve6(LU, piv, b):
+    """Solve in place with the factors of :func:`_lu6` (b becomes x)."""
+    for c in range(6):
+        p = piv[c]
+        if p != c:
+            b[c], b[p] = b[p], b[c]
+    for r in range(6):
+        s = b[r]
+        for j in range(r):
+            s -= LU[r, j] * b[j]
+        b[r] = s
+    for r in range(5, -1, -1):
+        s = b[r]
+        for j in range(r + 1, 6):
+            s -= LU[r, j] * b[j]
+        b[r] = s / LU[r, r]
+
+
+@njit(cache=True)
+def factor_jacobians(J):
+    """LU factors (M, 6, 6) and pivots (M, 6) of constraint Jacobians (M, 6, 6)."""
+    m = J.shape[0]
+    LU = J.copy()
+    piv = np.zeros((m, 6), dtype=np.int64)
+    ok = np.zeros(m, dtype=np.bool_)
+    for k in range(m):
+        ok[k] = _lu6(LU[k], piv[k])
+    return LU, piv, ok
+
+
+@njit(cache=True, parallel=True)
+def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter, singular_ratio, n_chord):
+    """Forward kinematics of B perturbed geometries at M commanded poses, for a tolerance study.
+
+    Each (sample, pose) starts from the linear prediction ``nominal + T_R dE``
+    and iterates with the nominal constraint Jacobian of that pose, factored
+    once and shared by all samples (a chord method: each step costs a residual
+    and a back substitution); what has not converged after ``n_chord`` steps
+    continues with the full damped Newton of :func:`_solve_one`. The home
+    assembly mode is checked at the end.
+
+    Returns poses (B, M, 7) and status (B, M).
+    """
+    nb, m = dE.shape[0], lengths.shape[0]
+    out = np.empty((nb, m, 7))
+    status = np.empty((nb, m), dtype=np.int64)
+    for kk in prange(nb * m):
+        bi = kk // m
+        mi = kk - bi * m
+        R = np.empty((3, 3))
+        w = np.empty((3, 3))
+        d = np.empty((3, 3))
+        wt = np.empty((3, 3))
+        dt = np.empty((3, 3))
+        J = np.empty((6, 6))
+        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        p = np.empty(3)
+        q = np.empty(4)
+        target = np.empty(3)
+        Ab, ab, Lb = A[bi], a[bi], L[bi]
+        # linear prediction
+        for j in range(6):
+            s = 0.0
+            for k in range(dE.shape[1]):
+                s += T_R[mi, j, k] * dE[bi, k]
+            b[j] = s
+        q[1] = nominal[mi, 4] + b[3]
+        q[2] = nominal[mi, 5] + b[4]
+        q[3] = nominal[mi, 6] + b[5]
+        q[0] = np.sqrt(max(1.0 - q[1] * q[1] - q[2] * q[2] - q[3] * q[3], 0.0))
+        _matrix(q, R)
+        for j in range(3):
+            p[j] = nominal[mi, j] + b[j] - R[j, 2] * Lb
+            target[j] = lengths[mi, j] + dr[bi, j]
+        st = _MAX_ITER
+        for it in range(n_chord):
+            _residual(p, q, Ab, ab, u, target, R, w, d, f)
+            fmax = 0.0
+            for j in range(6):
+                fmax = max(fmax, abs(f[j]))
+            if not np.isfinite(fmax):
+                break
+            if fmax < tol:
+                st = _CONVERGED
+                break
+            for j in range(6):
+                b[j] = -f[j]
+            _lu_solve6(LU[mi], piv[mi], b)
+            for j in range(3):
+                p[j] += b[j]
+            _rotate(q, b[3:], 1.0, step[:4])
+            q[:] = step[:4]
+        if st == _CONVERGED:
+            _jacobian(w, d, u, J)
+            for j in range(6):
+                b[j] = 0.0
+            ratio = _solve6(J, b, step)
+            if not (p[2] > 0 and R[2, 2] > 0 and ratio > 0):
+                st = _WRONG_BRANCH
+            if q[0] < 0:
+                for j in range(4):
+                    q[j] = -q[j]
+        else:
+            _matrix(q, R)
+            if not np.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
+                for j in range(3):
+                    p[j] = nominal[mi, j] - R[j, 2] * Lb
+            st, it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True,
+                                       R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
+        _matrix(q, R)
+        for j in range(3):
+            out[bi, mi, j] = p[j] + R[j, 2] * Lb
+        for j in range(4):
+            out[bi, mi, 3 + j] = q[j]
+        status[bi, mi] = st
+    return out, status

@@ -114,13 +114,34 @@ class Geometry:
             set_(self, name, float(value))
         set_(self, "errors", _frozen(errors))
         set_(self, "tolerances", _frozen(tol))
-        limb = errors[C.LIMB_OFFSET :].reshape(3, C.LIMB_STRIDE)
-        side = self.platform_radius * SQRT3 + errors[1]
-        set_(self, "platform_joints", _frozen(side / SQRT3 * RADIAL + limb[:, 1:4]))
-        set_(self, "base_joints", _frozen(self.base_radius * RADIAL + limb[:, 4:7]))
+        A, a, dr, L = self.joints_of(errors)
+        set_(self, "platform_joints", _frozen(a))
+        set_(self, "base_joints", _frozen(A))
         set_(self, "axes", _frozen(AXES))
-        set_(self, "length_offsets", _frozen(limb[:, 0]))
-        set_(self, "L_OE", self.end_effector_length + float(errors[0]))
+        set_(self, "length_offsets", _frozen(dr))
+        set_(self, "L_OE", float(L))
+
+    def joints_of(self, errors):
+        """Joints of this design with the errors ``errors`` (not added to its own).
+
+        Parameters
+        ----------
+        errors : ndarray, shape (..., 23)
+            Parameter errors, mm (a batch gives a batch of geometries).
+
+        Returns
+        -------
+        base_joints : ndarray, shape (..., 3, 3)
+        platform_joints : ndarray, shape (..., 3, 3)
+        length_offsets : ndarray, shape (..., 3)
+        L_OE : ndarray, shape (...)
+        """
+        errors = np.asarray(errors, dtype=float)
+        limb = errors[..., C.LIMB_OFFSET :].reshape(errors.shape[:-1] + (3, C.LIMB_STRIDE))
+        side = self.platform_radius * SQRT3 + errors[..., 1]
+        a = side[..., None, None] / SQRT3 * RADIAL + limb[..., 1:4]
+        A = self.base_radius * RADIAL + limb[..., 4:7]
+        return A, a, limb[..., 0], self.end_effector_length + errors[..., 0]
 
     @classmethod
     def paper(cls, eta=None):

@@ -1,0 +1,62 @@
+"""Tolerance-study benchmark (issue 4): 10,000 error samples over 1,000 workspace poses.
+
+10 million forward solves of perturbed geometries (Table 1 tolerances, normal),
+timed as one ``tolerance_study`` call (Sobol indices off), against the
+per-pose ``scipy.optimize.fsolve`` baseline of ``bench_fk`` measured in the
+same run; peak resident memory of the process is read from the OS.
+
+Run from the repository root: ``python -m benchmarks.bench_tolerance [--samples 10000] [--poses 1000]``
+"""
+
+import argparse
+import warnings
+import resource
+import time
+
+import numpy as np
+
+from benchmarks._machine import machine_line
+from benchmarks.bench_fk import fsolve_one
+from ucr3core import Geometry, Workspace, tolerance_study
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=10000)
+    ap.add_argument("--poses", type=int, default=1000)
+    ap.add_argument("--n-baseline", type=int, default=500)
+    ap.add_argument("--batch-size", type=int, default=None)
+    args = ap.parse_args(argv)
+    print(machine_line())
+    g = Geometry.paper()
+    ws = Workspace().sample(g, args.poses, rng=0)
+    tolerance_study(g, ws.lengths[:8], 4, rng=0, sobol_samples=0)  # JIT warm-up
+    rss0 = peak_rss_mb()
+    t = time.perf_counter()
+    study = tolerance_study(g, ws.lengths, args.samples, rng=1, nominal_poses=ws.poses, sobol_samples=0, batch_size=args.batch_size)
+    wall = time.perf_counter() - t
+    solves = args.samples * args.poses
+    rng = np.random.default_rng(3)
+    warnings.simplefilter("ignore", RuntimeWarning)  # fsolve's progress warnings on hard poses
+    t = time.perf_counter()
+    for k in range(args.n_baseline):
+        true = g.perturbed(g.tolerances * rng.standard_normal(23))
+        fsolve_one(true, ws.lengths[k % args.poses], ws.poses[k % args.poses])
+    base = args.n_baseline / (time.perf_counter() - t)
+    rate = solves / wall
+    print(f"tolerance study: {args.samples} samples x {args.poses} poses = {solves:.3g} forward solves")
+    print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches), {study.n_failed} solves not converged")
+    print(f"  study          : {rate:10.0f} solves/s")
+    print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses)")
+    print(f"  ratio          : {rate / base:10.1f} x")
+    print(f"  peak memory    : {peak_rss_mb():8.0f} MB resident (before the study: {rss0:.0f} MB)")
+    w = study.position_error.workspace
+    print(f"  position error over the workspace: mean {w['mean']:.4f} mm, p95 {w['p95']:.4f} mm, max {w['max']:.3f} mm")
+
+
+if __name__ == "__main__":
+    main()
