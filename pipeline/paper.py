@@ -270,7 +270,7 @@ def calibration_simulation(seed=0, n_spread=30, n_pool=400):
 SWEEP_SCALES = (0.01, 0.1, 0.3, 1.0, 2.0, 4.0)
 
 
-def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5):
+def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samples=256):
     """Section 8: the linear model against the nonlinear Monte Carlo, importance
     side by side, and a tolerance allocation. Returns a dict of frames."""
     nominal = Geometry.paper()
@@ -297,7 +297,7 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5):
     # common random numbers across scales: the change from the smallest scale isolates the nonlinearity
     for c in ("x", "z", "q1"):
         sweep[f"change {c} %"] = 100 * (sweep[f"ratio {c}"] / sweep[f"ratio {c}"].iloc[0] - 1)
-    st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 2, nominal_poses=sample.poses, sobol_samples=256, sobol_poses=32)
+    st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 2, nominal_poses=sample.poses, sobol_samples=sobol_samples, sobol_poses=32)
     imp = pd.DataFrame(
         {
             "paper (eq. 21)": [st.importance[n]["paper"] for n in PARAM_NAMES],
@@ -312,7 +312,7 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5):
     alloc = allocate_tolerances(nominal, sample.lengths, target, "p95", nominal_poses=sample.poses, verify_samples=n_samples, rng=seed)
     fresh = tolerance_study(nominal, sample.lengths, n_samples, alloc.tolerances, rng=seed + 1000, nominal_poses=sample.poses, sobol_samples=0)
     return {"sweep": sweep, "importance": imp, "study": st, "allocation": alloc, "fresh_p95": fresh.position_error.workspace["p95"],
-            "n_poses": n_poses, "n_samples": n_samples, "target": target}
+            "n_poses": n_poses, "n_samples": n_samples, "target": target, "sobol_samples": sobol_samples}
 
 
 def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
@@ -328,8 +328,9 @@ def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     fig4["workspace volume"] = scan.volume
     fig4["mean eq19 std"] = scan.mean_std
     claims = check_claims(fig3, fig3_grid, fig4[list(PARAM_NAMES)])
-    calib = calibration_simulation(seed)
-    tol = tolerance_checks(seed)
+    full = n_poses >= 1024  # the documented run; smaller ones (tests) shrink every study
+    calib = calibration_simulation(seed, n_spread=30 if full else 8, n_pool=400 if full else 60)
+    tol = tolerance_checks(seed, n_poses=256 if full else 48, n_samples=2000 if full else 200, sobol_samples=256 if full else 32)
     return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol)
 
 
@@ -707,7 +708,7 @@ At the Table 1 tolerances, in %: the paper's percentages (eq. 21: the integrated
 `T_R`, independent of the tolerances), the workspace-integrated variance share of the position
 error (the integral of `T_R^2 sigma^2` normalised: the total-order Sobol index of the linear
 model with the pose drawn uniformly from the workspace), and first- and total-order Sobol indices
-of the position error estimated from the nonlinear model (`scipy.stats.sobol_indices`, 256 base
+of the position error estimated from the nonlinear model (`scipy.stats.sobol_indices`, {tol["sobol_samples"]} base
 samples, 32 poses, bootstrap 95 % intervals). `figures/importance.csv`.
 
 {_md_table(imp, "{:.2f}")}

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import special, stats
+from scipy.stats import qmc
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
@@ -607,9 +608,35 @@ def _sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
         d = np.where(ok[..., None], poses[..., :3] - P[..., :3], lin)  # a failed solve gets its linear value
         return d.reshape(x.shape[1], -1).T
 
+    # Saltelli's A, B and AB matrices from one scrambled Sobol sequence of this
+    # study's stream, evaluated here; scipy computes the indices from them, and
+    # scipy.stats.bootstrap (seeded) their intervals.
+    d = len(active)
+    u = qmc.Sobol(d=2 * d, scramble=True, seed=rng).random(n)
     dists = [scipy_distribution(kinds[i], tol[i]) for i in active]
-    res = stats.sobol_indices(func=func, n=n, dists=dists, rng=rng)
-    boot = res.bootstrap(confidence_level=0.95, n_resamples=199)
+    A = np.stack([dist.ppf(u[:, k]) for k, dist in enumerate(dists)])
+    B = np.stack([dist.ppf(u[:, d + k]) for k, dist in enumerate(dists)])
+    AB = np.repeat(A[None], d, axis=0)
+    AB[np.arange(d), np.arange(d)] = B
+    f_A, f_B = func(A), func(B)
+    f_AB = func(np.concatenate(AB, axis=1)).reshape(f_A.shape[0], d, n).transpose(1, 0, 2)
+    res = stats.sobol_indices(func={"f_A": f_A, "f_B": f_B, "f_AB": f_AB}, n=n)
+
+    def statistic(idx, which):
+        idx = idx.astype(int)
+        r = stats.sobol_indices(func={"f_A": f_A[:, idx], "f_B": f_B[:, idx], "f_AB": f_AB[..., idx]}, n=n)
+        return getattr(r, which).ravel()
+
+    def interval(which):
+        b = stats.bootstrap(
+            (np.arange(n, dtype=float),), lambda idx: statistic(idx, which), vectorized=False, n_resamples=199,
+            confidence_level=0.95, method="percentile", rng=rng,
+        )
+        shape = res.first_order.shape
+        return b.confidence_interval.low.reshape(shape), b.confidence_interval.high.reshape(shape)
+
+    first_lo, first_hi = interval("first_order")
+    total_lo, total_hi = interval("total_order")
     # weights: the (linear-model) variance of each output, in the order of func's rows
     sigma = error_std(kinds, tol)
     weights = np.sum((T[:, :3] * sigma) ** 2, axis=-1).ravel()
@@ -624,8 +651,8 @@ def _sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
     total_ci = np.zeros((N_PARAMS, 2))
     first[active] = combine(res.first_order)
     total[active] = combine(res.total_order)
-    first_ci[active, 0] = combine(boot.first_order.confidence_interval.low)
-    first_ci[active, 1] = combine(boot.first_order.confidence_interval.high)
-    total_ci[active, 0] = combine(boot.total_order.confidence_interval.low)
-    total_ci[active, 1] = combine(boot.total_order.confidence_interval.high)
+    first_ci[active, 0] = combine(first_lo)
+    first_ci[active, 1] = combine(first_hi)
+    total_ci[active, 0] = combine(total_lo)
+    total_ci[active, 1] = combine(total_hi)
     return first, total, first_ci, total_ci
