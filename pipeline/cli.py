@@ -49,6 +49,73 @@ def _calibrate(args):
     return EXIT_OK if result.converged else EXIT_FAILED
 
 
+def _run(args):
+    from .runner import run_campaign
+
+    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet)
+    print(
+        f"campaign {report.campaign}: {report.n_runs} runs, {report.n_skipped} already complete, "
+        f"{report.n_completed} completed now, {report.n_failed} failed ({report.duration_s:.1f} s)"
+    )
+    for run_id, error in report.failures:
+        last = (error or "").strip().splitlines()[-1:] or ["?"]
+        print(f"  failed: {run_id}: {last[0]}  (traceback in {report.logs_root / report.campaign / run_id / 'error.txt'})")
+    print(f"results: {report.table_path} (and .csv); catalog: {report.logs_root / 'catalog.sqlite'}")
+    return EXIT_OK if report.ok else EXIT_FAILED
+
+
+def _status(args):
+    from .queries import status
+
+    for line in status(args.logs, args.campaign):
+        print(line)
+    return EXIT_OK
+
+
+def _show(args):
+    from .queries import show
+
+    print(show(args.logs, args.run))
+    return EXIT_OK
+
+
+def _table(args):
+    from .queries import table_text
+
+    print(table_text(args.logs, args.campaign, args.format, args.columns))
+    return EXIT_OK
+
+
+def _replay(args):
+    from .compare import replay
+
+    print(replay(args.logs, args.run, mcap=args.mcap))
+    return EXIT_OK
+
+
+def _compare(args):
+    from .compare import compare
+
+    if bool(args.runs) == bool(args.campaign):
+        raise ValueError("give either run ids or --campaign NAME")
+    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out)
+    table = result["table"]
+    shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
+    from .queries import MAIN_METRICS
+
+    shown += [c for c in MAIN_METRICS if c in table.columns]
+    if args.metric and args.metric in table.columns and args.metric not in shown:
+        shown.append(args.metric)
+    import pandas as pd
+
+    with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.5g}".format):
+        print(table[shown].to_string(index=False))
+    print("wrote:")
+    for path in result["files"]:
+        print(f"  {path}")
+    return EXIT_OK
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="ucr3", description="Tolerance analysis and calibration of a 3-UCR parallel manipulator.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -77,6 +144,52 @@ def build_parser():
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
     c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
     c.set_defaults(func=_calibrate)
+
+    r = sub.add_parser("run", help="run (or resume) a campaign from an experiment file",
+                       description="Expand the experiment file's sweep, skip the runs already complete, run the others "
+                       "in parallel, log every iteration (MCAP + rerun), update the catalog and write the results table.")
+    r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
+    r.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the file's execution.n_jobs, 2)")
+    r.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    r.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None, help="joblib backend (default: the file's, loky)")
+    r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_run)
+
+    st = sub.add_parser("status", help="runs per campaign and status, from the catalog")
+    st.add_argument("campaign", nargs="?", help="one campaign: list its runs")
+    st.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    st.set_defaults(func=_status)
+
+    sh = sub.add_parser("show", help="one run: parameters, status, metrics, files")
+    sh.add_argument("run", help="run id (or a unique prefix)")
+    sh.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    sh.set_defaults(func=_show)
+
+    tb = sub.add_parser("table", help="the results table of a campaign (one row per run)")
+    tb.add_argument("campaign")
+    tb.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    tb.add_argument("--format", choices=("text", "csv", "markdown"), default="text")
+    tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
+    tb.set_defaults(func=_table)
+
+    rp = sub.add_parser("replay", help="open a run's recording in the rerun viewer (or print its iterations)")
+    rp.add_argument("run", help="run id (or a unique prefix)")
+    rp.add_argument("--mcap", action="store_true", help="print the iteration table read back from the run's MCAP file")
+    rp.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    rp.set_defaults(func=_replay)
+
+    cp = sub.add_parser("compare", help="runs side by side: table, merged rerun recording, PNG plots",
+                        description="Compare runs (by id) or all complete runs of a campaign against a swept key: "
+                        "a table, one merged .rrd with each run under /runs/<run id>/, and PNG plots of the metric, the "
+                        "sensitivity shares, the workspace volume and the Monte Carlo percentiles against the key.")
+    cp.add_argument("runs", nargs="*", help="run ids (or unique prefixes)")
+    cp.add_argument("--campaign", help="compare the runs of this campaign")
+    cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
+    cp.add_argument("--metric", help="metric to plot (default by kind: position_p95, mean_eq19_std, after_rms_position)")
+    cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare or <logs>/compare)")
+    cp.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    cp.set_defaults(func=_compare)
     return parser
 
 
@@ -85,6 +198,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        print(f"ucr3 {args.command}: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
     except ValueError as exc:
         print(f"ucr3 {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

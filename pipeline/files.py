@@ -22,6 +22,7 @@ def atomic_path(path):
         yield pathlib.Path(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a log file is for reading
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -1,0 +1,118 @@
+"""The run catalog: one SQLite database (standard library ``sqlite3``, WAL mode)
+at the logs root, one row per run.
+
+Only the parent process of a campaign writes to it, in short transactions;
+WAL and a busy timeout make two campaigns running at once safe.
+"""
+
+import json
+import sqlite3
+import time
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+    run_id       TEXT PRIMARY KEY,
+    campaign     TEXT NOT NULL,
+    kind         TEXT NOT NULL,
+    config_hash  TEXT NOT NULL,
+    run_index    INTEGER,
+    params       TEXT NOT NULL,
+    seed         INTEGER,
+    status       TEXT NOT NULL,
+    created      REAL,
+    started      REAL,
+    finished     REAL,
+    duration_s   REAL,
+    metrics      TEXT,
+    code_version TEXT,
+    path         TEXT,
+    error        TEXT
+);
+CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
+"""
+STATUSES = ("queued", "running", "complete", "failed")
+
+
+class Catalog:
+    """Context manager over the catalog database (``<logs>/catalog.sqlite``)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA busy_timeout=60000")
+        self.db.executescript(SCHEMA)
+        self.db.row_factory = sqlite3.Row
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        if self.db is not None:
+            self.db.close()
+            self.db = None
+
+    def _write(self, sql, args):
+        for attempt in range(20):
+            try:
+                with self.db:
+                    self.db.execute("BEGIN IMMEDIATE")
+                    self.db.execute(sql, args)
+                return
+            except sqlite3.OperationalError as exc:  # locked beyond the timeout: retry
+                if "locked" not in str(exc) or attempt == 19:
+                    raise
+                time.sleep(0.05 * (attempt + 1))
+
+    def upsert(self, spec, status, path, code_version, **fields):
+        """Insert or update the row of a run (one row per run id, never two)."""
+        row = {
+            "run_id": spec.run_id,
+            "campaign": spec.campaign,
+            "kind": spec.config.kind,
+            "config_hash": spec.config_hash,
+            "run_index": spec.index,
+            "params": json.dumps(spec.params_dict, sort_keys=True),
+            "seed": spec.seed,
+            "status": status,
+            "path": str(path),
+            "code_version": code_version,
+            "created": time.time(),
+            **{k: (json.dumps(v, sort_keys=True) if k == "metrics" else v) for k, v in fields.items()},
+        }
+        cols = ", ".join(row)
+        marks = ", ".join("?" for _ in row)
+        updates = ", ".join(f"{k}=excluded.{k}" for k in row if k not in ("run_id", "created"))
+        self._write(f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values()))
+
+    def runs(self, campaign=None):
+        """Rows as dicts (params and metrics decoded), by campaign and index."""
+        sql = "SELECT * FROM runs" + (" WHERE campaign = ?" if campaign else "") + " ORDER BY campaign, run_index"
+        rows = self.db.execute(sql, (campaign,) if campaign else ()).fetchall()
+        out = []
+        for r in rows:
+            d = dict(r)
+            d["params"] = json.loads(d["params"]) if d["params"] else {}
+            d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            out.append(d)
+        return out
+
+    def run(self, run_id):
+        """The row of one run (exact id, or a unique prefix), or None."""
+        rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ?", (run_id, run_id + "%")).fetchall()
+        ids = sorted({r["run_id"] for r in rows})
+        if run_id in ids:
+            ids = [run_id]
+        if len(ids) != 1:
+            return None if not ids else ids
+        return next(r for r in self.runs() if r["run_id"] == ids[0])
+
+    def campaigns(self):
+        """``{campaign: {status: count}}``."""
+        out = {}
+        for r in self.db.execute("SELECT campaign, status, COUNT(*) AS n FROM runs GROUP BY campaign, status"):
+            out.setdefault(r["campaign"], {})[r["status"]] = r["n"]
+        return out

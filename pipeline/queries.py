@@ -1,0 +1,96 @@
+"""Read-only views of the logs root for the CLI: status, one run, a campaign table."""
+
+import json
+import pathlib
+
+import pandas as pd
+
+from .catalog import Catalog
+from .runner import load_table
+
+MAIN_METRICS = (
+    "position_p95", "position_max", "orientation_p95", "ratio_z", "n_failed",
+    "volume", "mean_eq19_std", "top_parameter",
+    "after_rms_position", "before_rms_position", "iterations", "converged", "rank",
+)
+
+
+def _catalog(logs_root):
+    path = pathlib.Path(logs_root) / "catalog.sqlite"
+    if not path.exists():
+        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml)")
+    return Catalog(path)
+
+
+def status(logs_root, campaign=None):
+    """Lines of text: per campaign the count of runs by status, or one campaign's runs."""
+    with _catalog(logs_root) as cat:
+        if campaign is None:
+            camps = cat.campaigns()
+            if not camps:
+                return ["no runs in the catalog"]
+            return [f"{name}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) for name, counts in sorted(camps.items())]
+        rows = cat.runs(campaign)
+        if not rows:
+            raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
+        lines = [f"{campaign}: {len(rows)} runs"]
+        for r in rows:
+            dur = f"{r['duration_s']:.2f} s" if r["duration_s"] else "-"
+            lines.append(f"  {r['run_id']}  {r['status']:<8} {dur:>9}  {json.dumps(r['params'], sort_keys=True)} seed={r['seed']}")
+        return lines
+
+
+def show(logs_root, run_id):
+    """A text report of one run."""
+    with _catalog(logs_root) as cat:
+        row = cat.run(run_id)
+    if row is None:
+        raise ValueError(f"no run {run_id!r} in the catalog under {logs_root!s}")
+    if isinstance(row, list):
+        raise ValueError(f"the run id prefix {run_id!r} is ambiguous: {', '.join(row[:5])}")
+    lines = [f"run {row['run_id']}", f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}", f"  config hash {row['config_hash']}",
+             f"  code {row['code_version']}", f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}"]
+    if row["duration_s"]:
+        lines.append(f"  duration {row['duration_s']:.3f} s")
+    path = pathlib.Path(row["path"])
+    lines.append(f"  folder {path}")
+    if path.exists():
+        lines.append("  files " + ", ".join(sorted(p.name for p in path.iterdir() if not p.name.startswith("."))))
+    if row["metrics"]:
+        lines.append("  metrics")
+        for k, v in row["metrics"].items():
+            lines.append(f"    {k:<28} {v:.6g}" if isinstance(v, float) else f"    {k:<28} {v}")
+    if row["error"]:
+        lines.append("  error")
+        lines.extend("    " + line for line in row["error"].strip().splitlines()[-6:])
+    return "\n".join(lines)
+
+
+def default_columns(table):
+    params = [c for c in table.columns if c.startswith("param_")]
+    metrics = [c for c in MAIN_METRICS if c in table.columns]
+    return ["run_id", *params, "seed", "status", *metrics]
+
+
+def table_text(logs_root, campaign, fmt="text", columns=None):
+    table = load_table(logs_root, campaign)
+    cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
+    missing = [c for c in cols if c not in table.columns]
+    if missing:
+        raise ValueError(f"The '--columns' option names unknown columns {missing}; the table has {list(table.columns)}")
+    t = table[cols]
+    if fmt == "csv":
+        return t.to_csv(index=False).rstrip()
+    if fmt == "markdown":
+        return t.to_markdown(index=False) if hasattr(pd.DataFrame, "to_markdown") and _has_tabulate() else t.to_string(index=False)
+    with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
+        return t.to_string(index=False)
+
+
+def _has_tabulate():
+    try:
+        import tabulate  # noqa: F401
+
+        return True
+    except ImportError:
+        return False

@@ -1,0 +1,206 @@
+"""The work of one run, per experiment kind: typed config in, data out.
+
+Each function takes a :class:`~pipeline.config.RunSpec` and returns a
+:class:`RunOutput` (flat metrics, the per-iteration history, arrays); it
+writes nothing. :func:`pipeline.runner.execute_run` does the files.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ucr3core import (
+    PAPER_ERRORS,
+    PARAM_NAMES,
+    Geometry,
+    Workspace,
+    calibrate,
+    pose_error_std,
+    select_poses,
+    sensitivity_coefficients,
+    simulate_measurements,
+    tolerance_study,
+    vector_from_names,
+)
+from ucr3core.calibration import structural_null_space
+
+from .measurements import load_geometry
+
+
+@dataclass
+class RunOutput:
+    """What a run computed.
+
+    ``metrics``: flat ``{name: number or str}`` (one table row);
+    ``history``: one dict per iteration (``iteration`` first, then scalars or
+    arrays); ``arrays``: named arrays kept with the run; ``scene``: what the
+    3D views need (geometry and poses).
+    """
+
+    metrics: dict
+    history: list
+    arrays: dict = field(default_factory=dict)
+    scene: dict = field(default_factory=dict)
+
+
+def build_geometry(gc):
+    """The geometry of a :class:`~pipeline.config.GeometryConfig` (file, then fixed errors)."""
+    if gc.file:
+        base = load_geometry(gc.file)
+    else:
+        base = Geometry(eta=gc.eta, platform_radius=gc.platform_radius, end_effector_length=gc.end_effector_length)
+    if gc.errors:
+        base = base.perturbed(vector_from_names(gc.errors, "geometry.errors", default=np.zeros(len(PARAM_NAMES))))
+    return base
+
+
+def build_workspace(wc):
+    return Workspace(z_range=wc.z_range, max_tilt=wc.max_tilt, stroke=wc.stroke, min_conditioning=wc.min_conditioning)
+
+
+def _distribution(tc):
+    if not tc.distributions:
+        return tc.distribution
+    return {n: tc.distributions.get(n, tc.distribution) for n in PARAM_NAMES}
+
+
+def _scene(geometry, poses, limit=64):
+    return {"geometry": geometry, "poses": np.asarray(poses)[:limit]}
+
+
+def run_sensitivity(spec, rng):
+    """Eq. (20)-(21) over a workspace sample, integrated in chunks (one history record each)."""
+    cfg = spec.config
+    geometry = build_geometry(cfg.geometry)
+    ws = build_workspace(cfg.workspace)
+    sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=rng, method=cfg.workspace.sampling)
+    s = cfg.sensitivity
+    chunks = np.array_split(np.arange(len(sample)), min(s.chunks, len(sample)))
+    tau = np.zeros(len(PARAM_NAMES))
+    history = []
+    done = 0
+    for i, rows in enumerate(chunks):
+        tau += sensitivity_coefficients(geometry, sample.poses[rows], sample.weights[rows], definition=s.definition, orientation_length=s.orientation_length)
+        done += len(rows)
+        history.append(
+            {
+                "iteration": i,
+                "n_poses": done,
+                "percentages": tau / tau.sum(),
+                "tau": tau.copy(),
+            }
+        )
+    shares = tau / tau.sum()
+    std = pose_error_std(geometry, sample.poses, total=True)
+    metrics = {
+        "volume": float(sample.volume),
+        "mean_eq19_std": float(np.mean(std)),
+        "max_eq19_std": float(np.max(std)),
+        "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
+        **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
+    }
+    return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, _scene(geometry, sample.poses))
+
+
+def run_tolerance(spec, rng):
+    """A Monte-Carlo tolerance study over a workspace sample (one history record per batch)."""
+    cfg = spec.config
+    geometry = build_geometry(cfg.geometry)
+    ws = build_workspace(cfg.workspace)
+    sample_rng, study_rng = rng.spawn(2)
+    sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+    t = cfg.tolerance
+    study = tolerance_study(
+        geometry,
+        sample.lengths,
+        t.n_samples,
+        distribution=_distribution(cfg.tolerances),
+        rng=study_rng,
+        batch_size=t.batch_size,
+        scale=cfg.tolerances.scale,
+        overrides=cfg.tolerances.overrides or None,
+        nominal_poses=sample.poses if geometry.is_nominal else None,
+        stop_rse=t.stop_rse,
+        sobol_samples=t.sobol_samples,
+        sobol_poses=t.sobol_poses,
+    )
+    metrics = {"volume": float(sample.volume), **study.summary(), "stopped_early": bool(study.stopped_early)}
+    for n in PARAM_NAMES:
+        imp = study.importance[n]
+        metrics[f"share_{n}"] = imp["variance_share"]
+        metrics[f"paper_{n}"] = imp["paper"]
+        if t.sobol_samples:
+            metrics[f"sobol_total_{n}"] = imp["sobol_total"]
+    arrays = {
+        "std": study.std,
+        "linear_std": study.linear_std,
+        "ratio": study.ratio,
+        "position_p95": study.position_error.per_pose["p95"],
+        "orientation_p95": study.orientation_error.per_pose["p95"],
+        "n_failed_per_pose": study.n_failed_per_pose,
+        "tolerances": study.tolerances,
+        "poses": sample.poses,
+    }
+    return RunOutput(metrics, study.history, arrays, _scene(geometry, sample.poses))
+
+
+def _true_errors(cfg, geometry, rng):
+    te = cfg.calibration.true_errors
+    if te == "paper":
+        return PAPER_ERRORS.copy()
+    if te == "random":
+        return geometry.tolerances * rng.uniform(-1.0, 1.0, len(PARAM_NAMES))
+    return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
+
+
+def run_calibration(spec, rng):
+    """A simulated calibration: true robot, measured poses with noise, held-out validation."""
+    from .paper import table3_lengths
+
+    cfg = spec.config
+    c = cfg.calibration
+    nominal = build_geometry(cfg.geometry)
+    ws = build_workspace(cfg.workspace)
+    err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
+    true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
+    if c.poses == "paper":
+        lengths, guess = table3_lengths(nominal)
+        branch = "any"
+    elif c.poses == "random":
+        s = ws.sample(nominal, c.n_poses, rng=pose_rng, method=cfg.workspace.sampling)
+        lengths, guess, branch = s.lengths, s.poses, "home"
+    else:
+        pool = ws.sample(nominal, max(c.pool, c.n_poses), rng=pose_rng)
+        sel = select_poses(nominal, pool.lengths, c.n_poses, index=c.poses, rng=pose_rng, n_random=0)
+        lengths, guess, branch = pool.lengths[sel.indices], pool.poses[sel.indices], "home"
+    measured, ok = simulate_measurements(true, lengths, c.position_noise, c.orientation_noise, rng=noise_rng, guess=guess, branch=branch)
+    if not ok.all():
+        raise RuntimeError(f"the true robot does not assemble at {int((~ok).sum())} of the measured poses")
+    validation = None
+    if c.n_validation:
+        v = ws.sample(nominal, c.n_validation, rng=val_rng)
+        v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
+        validation = (v.lengths[v_ok], v_meas[v_ok])
+    options = {"max_iter": c.max_iter}
+    if c.method == "paper":
+        options["tol"] = c.tol
+    if c.method == "lm":
+        options["loss"] = c.loss
+    result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
+    N = structural_null_space()
+    before = true.errors - nominal.errors
+    after = true.errors - result.dE
+    ident = lambda e: e - N @ (N.T @ e)  # noqa: E731  (the identifiable part)
+    metrics = {
+        **result.summary(),
+        "n_validation": 0 if validation is None else len(validation[0]),
+        "param_rms_before": float(np.sqrt(np.mean(ident(before) ** 2))),
+        "param_rms_after": float(np.sqrt(np.mean(ident(after) ** 2))),
+        "message": result.message,
+    }
+    arrays = {"dE": result.dE, "true_errors": true.errors, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
+    history = [{k: v for k, v in h.items()} for h in result.history]
+    return RunOutput(metrics, history, arrays, {"geometry": result.geometry, "poses": measured[:64]})
+
+
+RUNNERS = {"sensitivity": run_sensitivity, "tolerance": run_tolerance, "calibration": run_calibration}

@@ -1,0 +1,250 @@
+"""End-to-end tests of the campaign pipeline on small real campaigns."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.catalog import Catalog
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_campaign
+from pipeline.runner import is_complete, run_campaign
+
+TOLERANCE = """
+[experiment]
+name = "{name}"
+kind = "tolerance"
+seed = 5
+
+[workspace]
+n_poses = 16
+min_conditioning = 0.15
+
+[tolerance]
+n_samples = 48
+batch_size = 16
+sobol_samples = 0
+
+[sweep]
+grid = {{ "geometry.eta" = [1.2, 1.36], "tolerances.scale" = [0.5, 1.0] }}
+{extra}
+"""
+
+
+def write(tmp_path, text, name="camp.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+@pytest.fixture
+def small(tmp_path):
+    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
+
+
+def test_table_has_one_row_per_run_with_the_right_values(tmp_path, small):
+    report = run_campaign(small, logs_root=tmp_path / "logs", n_jobs=2, progress=False)
+    assert report.ok and report.n_runs == 4 and report.n_completed == 4
+    table = pd.read_parquet(report.table_path)
+    assert len(table) == 4 and (table["status"] == "complete").all()
+    assert list(table.columns[:6]) == ["run_id", "status", "kind", "param_geometry.eta", "param_tolerances.scale", "seed"]
+    assert sorted(zip(table["param_geometry.eta"], table["param_tolerances.scale"])) == [(1.2, 0.5), (1.2, 1.0), (1.36, 0.5), (1.36, 1.0)]
+    # the metrics are those of the run's own files, and physically ordered: twice the tolerance, about twice the error
+    for eta in (1.2, 1.36):
+        rows = table[table["param_geometry.eta"] == eta].set_index("param_tolerances.scale")
+        assert 1.7 < rows.loc[1.0, "position_p95"] / rows.loc[0.5, "position_p95"] < 2.3
+    shares = table[[c for c in table.columns if c.startswith("share_")]].sum(axis=1)
+    np.testing.assert_allclose(shares, 1.0, atol=1e-9)
+    csv = pd.read_csv(report.table_path.with_suffix(".csv"))
+    assert len(csv) == 4
+    with Catalog(tmp_path / "logs" / "catalog.sqlite") as cat:
+        rows = cat.runs("small")
+    assert [r["status"] for r in rows] == ["complete"] * 4
+    assert {r["run_id"] for r in rows} == set(table["run_id"])
+    assert all(r["code_version"].startswith("ucr3") and r["duration_s"] > 0 for r in rows)
+    assert rows[0]["metrics"]["position_p95"] == pytest.approx(table.set_index("run_id").loc[rows[0]["run_id"], "position_p95"])
+
+
+def test_second_run_does_no_work(tmp_path, small):
+    logs = tmp_path / "logs"
+    first = run_campaign(small, logs_root=logs, progress=False)
+    stamps = {p: p.stat().st_mtime_ns for p in logs.rglob("result.json")}
+    second = run_campaign(small, logs_root=logs, progress=False)
+    assert second.n_skipped == 4 and second.n_completed == 0 and second.ok
+    assert {p: p.stat().st_mtime_ns for p in logs.rglob("result.json")} == stamps
+    assert first.table_path.read_bytes() == second.table_path.read_bytes()
+
+
+def test_jobs_1_and_2_give_identical_tables(tmp_path, small):
+    a = run_campaign(small, logs_root=tmp_path / "a", n_jobs=1, progress=False)
+    b = run_campaign(small, logs_root=tmp_path / "b", n_jobs=2, progress=False)
+    pd.testing.assert_frame_equal(pd.read_parquet(a.table_path), pd.read_parquet(b.table_path))
+
+
+def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys):
+    cfg = write(
+        tmp_path,
+        """
+        [experiment]
+        name = "fails"
+        kind = "sensitivity"
+
+        [workspace]
+        n_poses = 32
+
+        [sweep]
+        grid = { "workspace.stroke" = [[250, 400], [1000, 1001], [240, 410]] }
+        """,
+    )
+    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet"]) == 1
+    out = capsys.readouterr().out
+    assert "1 failed" in out and "no reachable point" in out
+    table = pd.read_parquet(tmp_path / "logs" / "fails" / "results.parquet")
+    assert list(table["status"]) == ["complete", "failed", "complete"]
+    failed = table.loc[1, "run_id"]
+    assert "no reachable point" in (tmp_path / "logs" / "fails" / failed / "error.txt").read_text()
+    with Catalog(tmp_path / "logs" / "catalog.sqlite") as cat:
+        row = cat.run(failed)
+    assert row["status"] == "failed" and "Traceback" in row["error"]
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[experiment]\nkind = "tolerance"\n[tolerance]\nn_sample = 10\n', "'tolerance.n_sample' must be one of the keys"),
+        ('[experiment]\nkind = "tolerance"\n[geometry]\neta = "big"\n', "'geometry.eta' must be a number in \\[0.5, 4.0\\]; got 'big'"),
+        ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [1.0, 9.0] }\n', "'geometry.eta' must be a number in \\[0.5, 4.0\\]; got 9.0"),
+        ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [] }\n', "'sweep.grid.\"geometry.eta\"' must be a non-empty list"),
+        ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [1.2] }\nexclude = [{ "geometry.eta" = 1.2 }]\n', "at least one combination"),
+        ('[experiment]\nkind = "sim"\n', "'experiment.kind' must be one of \\['tolerance', 'sensitivity', 'calibration'\\]; got 'sim'"),
+        ('[experiment]\nkind = "tolerance"\n[tolerances.overrides]\nA9_z = 0.1\n', "'tolerances.overrides.A9_z' must be a parameter name"),
+        ('[experiment]\nkind = "tolerance"\n[execution]\nn_jobs = 0\n', "'execution.n_jobs' must be an integer in \\[1, 1024\\]; got 0"),
+        ("[experiment\nkind=1", "not valid TOML"),
+    ],
+)
+def test_bad_config_is_refused_and_nothing_written(tmp_path, capsys, text, message):
+    cfg = write(tmp_path, text, "bad.toml")
+    logs = tmp_path / "logs"
+    assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err
+    assert pytest.importorskip("re").search(message, err), err
+    assert not logs.exists()
+
+
+def test_sweep_expansion_is_deterministic_and_like_parameter_grid(tmp_path):
+    cfg = write(tmp_path, TOLERANCE.format(name="grid", extra='exclude = [{ "geometry.eta" = 1.2, "tolerances.scale" = 0.5 }]\nseeds = [3, 4]'))
+    c = load_campaign(cfg)
+    assert len(c.sweep) == 6
+    runs = c.runs()
+    assert [r.params for r in runs[:2]] == [(("geometry.eta", 1.2), ("tolerances.scale", 1.0))] * 2
+    assert [r.seed for r in runs[:2]] == [3, 4]
+    assert c.sweep[5] == c.sweep[-1]
+    assert [r.run_id for r in load_campaign(cfg).runs()] == [r.run_id for r in runs]
+    # the random stream is the campaign seed's spawn for the point, mixed with the seed value
+    a, b = runs[0].seed_sequence(), runs[1].seed_sequence()
+    assert a.generate_state(2).tolist() != b.generate_state(2).tolist()
+    assert np.random.SeedSequence([5, 3]).spawn(1)[0].generate_state(2).tolist() == a.generate_state(2).tolist()
+    with pytest.raises(IndexError):
+        c.sweep[6]
+
+
+def test_killed_campaign_is_completed_by_running_it_again(tmp_path):
+    cfg = write(
+        tmp_path,
+        """
+        [experiment]
+        name = "killed"
+        kind = "tolerance"
+
+        [workspace]
+        n_poses = 64
+
+        [tolerance]
+        n_samples = 400
+        batch_size = 50
+        sobol_samples = 0
+
+        [sweep]
+        grid = { "tolerances.scale" = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5, 1.7] }
+        """,
+    )
+    logs = tmp_path / "logs"
+    camp = logs / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"],
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(camp.glob("*/result.json"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = len(list(camp.glob("*/result.json")))
+    assert 2 <= done_before < 8, "the kill came too late to test anything"
+    campaign = load_campaign(cfg)
+    incomplete = [s for s in campaign.runs() if not is_complete(camp / s.run_id, s)]
+    assert incomplete  # resume sees what is missing
+    report = run_campaign(cfg, logs_root=logs, progress=False)
+    assert report.ok and report.n_skipped >= 2 and report.n_skipped + report.n_completed == 8
+    table = pd.read_parquet(report.table_path)
+    assert len(table) == 8 and table["run_id"].is_unique and (table["status"] == "complete").all()
+    with Catalog(logs / "catalog.sqlite") as cat:
+        rows = cat.runs("killed")
+    assert len(rows) == 8 and all(r["status"] == "complete" for r in rows)
+    assert all(is_complete(camp / s.run_id, s) for s in campaign.runs())
+    assert not list(logs.rglob("*.tmp"))
+
+
+def test_two_campaigns_at_once_share_the_catalog(tmp_path):
+    cfgs = [write(tmp_path, TOLERANCE.format(name=n, extra=""), f"{n}.toml") for n in ("one", "two")]
+    logs = tmp_path / "logs"
+    procs = [subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(c), "--logs", str(logs), "--jobs", "1", "--quiet"]) for c in cfgs]
+    assert [p.wait(timeout=300) for p in procs] == [0, 0]
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert cat.campaigns() == {"one": {"complete": 4}, "two": {"complete": 4}}
+
+
+def test_dask_backend_gives_the_local_results(tmp_path, small):
+    distributed = pytest.importorskip("distributed")
+    local = run_campaign(small, logs_root=tmp_path / "local", n_jobs=2, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = run_campaign(small, logs_root=tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address, progress=False)
+    assert remote.ok
+    pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(remote.table_path))
+
+
+def test_status_show_table_commands(tmp_path, small, capsys):
+    logs = str(tmp_path / "logs")
+    assert main(["run", str(small), "--logs", logs, "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["status", "--logs", logs]) == 0
+    assert "small: 4 complete" in capsys.readouterr().out
+    assert main(["table", "small", "--logs", logs, "--format", "csv"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("run_id,param_geometry.eta,param_tolerances.scale,seed,status") and len(out) == 5
+    run_id = out[1].split(",")[0]
+    assert main(["show", run_id[:-3], "--logs", logs]) == 0
+    shown = capsys.readouterr().out
+    assert f"run {run_id}" in shown and "position_p95" in shown and "run.mcap" in shown
+    assert main(["show", "nope", "--logs", logs]) == 2
+    assert "no run 'nope'" in capsys.readouterr().err
+    assert main(["table", "missing", "--logs", logs]) == 2
+
+
+@pytest.mark.parametrize("name", ["paper_sensitivity", "eta_scales", "paper_calibration", "tolerance_sweep", "calibration_poses"])
+def test_shipped_experiments_parse(name):
+    import pathlib
+
+    campaign = load_campaign(pathlib.Path(__file__).parent.parent / "experiments" / f"{name}.toml")
+    assert len(campaign.sweep) >= 2 and campaign.execution.n_jobs == 2
+    if name == "eta_scales":
+        etas = {r.params_dict["geometry.eta"] for r in campaign.runs()}
+        kinds = {r.config.kind for r in campaign.runs()}
+        assert len(etas) >= 5 and kinds == {"sensitivity", "tolerance"}

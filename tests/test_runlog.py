@@ -1,0 +1,184 @@
+"""Round trips of the per-iteration logs (MCAP and rerun), determinism, resume and compare."""
+
+import json
+import textwrap
+
+import jsonschema
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import load_campaign
+from pipeline.runlog import (
+    SCENE_TOPIC,
+    STEP_NS,
+    T0_NS,
+    TF_TOPIC,
+    TOPICS,
+    logs_complete,
+    read_mcap,
+    read_rrd_scalars,
+    rrd_compare,
+    rrd_verify,
+)
+from pipeline.runner import is_complete, run_campaign
+
+CONFIGS = {
+    "calibration": """
+        [experiment]
+        name = "logcal"
+        kind = "calibration"
+        [calibration]
+        n_poses = 12
+        n_validation = 20
+        method = "paper"
+        tol = 1e-9
+        [sweep]
+        grid = { "calibration.position_noise" = [0.0, 0.01] }
+        """,
+    "tolerance": """
+        [experiment]
+        name = "logtol"
+        kind = "tolerance"
+        [workspace]
+        n_poses = 16
+        [tolerance]
+        n_samples = 60
+        batch_size = 12
+        sobol_samples = 0
+        [sweep]
+        grid = { "tolerances.scale" = [0.5, 1.0] }
+        """,
+    "sensitivity": """
+        [experiment]
+        name = "logsens"
+        kind = "sensitivity"
+        [workspace]
+        n_poses = 64
+        [sensitivity]
+        chunks = 4
+        [sweep]
+        grid = { "geometry.eta" = [1.1, 1.36, 1.8] }
+        """,
+}
+
+
+def campaign(tmp_path, kind, root="logs"):
+    cfg = tmp_path / f"{kind}.toml"
+    cfg.write_text(textwrap.dedent(CONFIGS[kind]))
+    report = run_campaign(cfg, logs_root=tmp_path / root, progress=False)
+    assert report.ok
+    camp = load_campaign(cfg)
+    return cfg, [(s, tmp_path / root / camp.name / s.run_id) for s in camp.runs()]
+
+
+@pytest.mark.parametrize("kind", ["calibration", "tolerance", "sensitivity"])
+def test_mcap_round_trip(tmp_path, kind):
+    _, runs = campaign(tmp_path, kind)
+    spec, run_dir = runs[0]
+    history = json.loads((run_dir / "history.json").read_text())
+    summary, metadata, messages, attachments, schemas = read_mcap(run_dir / "run.mcap")
+    topic = TOPICS[kind]
+    # exactly one message per iteration, in order, equal to the history, valid against the schema
+    msgs = messages[topic]
+    assert [m["iteration"] for m in msgs] == [h["iteration"] for h in history] == list(range(len(history)))
+    name, schema = schemas[topic]
+    for m, h in zip(msgs, history):
+        jsonschema.validate(m, schema)
+        for k, v in h.items():
+            if isinstance(v, float):
+                assert m[k] == pytest.approx(v, rel=1e-15, abs=0), k
+            elif isinstance(v, list) and v and isinstance(v[0], float):
+                np.testing.assert_allclose(m[k], v, rtol=1e-15)
+            else:
+                assert m[k] == v, k
+    # the manipulator in Foxglove's well-known schemas, one per iteration
+    for t, sname in ((SCENE_TOPIC, "foxglove.SceneUpdate"), (TF_TOPIC, "foxglove.FrameTransform")):
+        assert len(messages[t]) == len(history) and schemas[t][0] == sname
+        for m in messages[t]:
+            jsonschema.validate(m, schemas[t][1])
+    ents = messages[SCENE_TOPIC][0]["entities"]
+    assert {e["id"] for e in ents} == {"base", "platform", "limbs", "end_effector"}
+    assert messages[TF_TOPIC][-1]["timestamp"] == {"sec": (T0_NS + (len(history) - 1) * STEP_NS) // 10**9, "nsec": 0}
+    # metadata, attachment, summary with statistics, zstd chunks
+    assert metadata["run"]["run_id"] == spec.run_id and metadata["run"]["config_hash"] == spec.config_hash
+    assert metadata["run"]["code_version"].startswith("ucr3")
+    assert json.loads(attachments["config.json"]) == json.loads(json.dumps(spec.resolved()))
+    assert summary.statistics.message_count == sum(len(v) for v in messages.values())
+    assert summary.statistics.channel_count == len(messages)
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+
+
+@pytest.mark.parametrize("kind", ["calibration", "tolerance"])
+def test_rrd_verifies_and_its_scalars_equal_the_history(tmp_path, kind):
+    _, runs = campaign(tmp_path, kind)
+    _, run_dir = runs[-1]
+    assert rrd_verify(run_dir / "run.rrd")
+    history = json.loads((run_dir / "history.json").read_text())
+    series = read_rrd_scalars(run_dir / "run.rrd")
+    key = "residual_norm" if kind == "calibration" else "rms_position"
+    it, values = series[f"/metrics/{key}"]
+    np.testing.assert_array_equal(it, [h["iteration"] for h in history])
+    np.testing.assert_allclose(values, [h[key] for h in history], rtol=1e-6)  # float32 precision is the bar; stored as float64
+    if kind == "calibration":
+        it, values = series["/parameters/r1"]
+        np.testing.assert_allclose(values, [h["dE"][2] for h in history], rtol=1e-6, atol=1e-12)
+
+
+def test_two_runs_of_one_config_give_identical_logs(tmp_path):
+    _, a = campaign(tmp_path, "sensitivity", "a")
+    _, b = campaign(tmp_path, "sensitivity", "b")
+    for (sa, da), (sb, db) in zip(a, b):
+        assert sa.run_id == sb.run_id
+        assert (da / "run.mcap").read_bytes() == (db / "run.mcap").read_bytes()
+        same, text = rrd_compare(da / "run.rrd", db / "run.rrd")
+        assert same, text
+
+
+def test_damaged_logs_make_the_run_incomplete_and_resume_redoes_it(tmp_path):
+    cfg, runs = campaign(tmp_path, "tolerance")
+    (spec0, dir0), (spec1, dir1) = runs
+    data = (dir0 / "run.mcap").read_bytes()
+    (dir0 / "run.mcap").write_bytes(data[: len(data) // 2])  # a half-written log
+    (dir1 / "run.rrd").write_bytes(b"not a recording")
+    assert not logs_complete(dir0) and not is_complete(dir0, spec0) and not is_complete(dir1, spec1)
+    report = run_campaign(cfg, logs_root=tmp_path / "logs", progress=False)
+    assert report.n_completed == 2 and report.ok
+    assert (dir0 / "run.mcap").read_bytes() == data and is_complete(dir1, spec1)
+
+
+def test_compare_an_eta_campaign(tmp_path, capsys):
+    cfg, runs = campaign(tmp_path, "sensitivity")
+    logs = str(tmp_path / "logs")
+    assert main(["compare", "--campaign", "logsens", "--by", "geometry.eta", "--logs", logs]) == 0
+    out = capsys.readouterr().out
+    assert "param_geometry.eta" in out
+    folder = tmp_path / "logs" / "logsens" / "compare"
+    table = (folder / "logsens_by_geometry.eta.csv").read_text().splitlines()
+    assert len(table) == 4 and "share_L_m" in table[0]
+    merged = folder / "logsens_by_geometry.eta.rrd"
+    assert rrd_verify(merged)
+    paths = set(read_rrd_scalars(merged))
+    for spec, _ in runs:
+        assert f"/runs/{spec.run_id}/metrics/n_poses" in paths
+    for png in ("shares", "volume", "mean_eq19_std"):
+        data = (folder / f"logsens_by_geometry.eta_sensitivity_{png}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["compare", runs[0][0].run_id, runs[1][0].run_id, "--logs", logs, "--by", "geometry.eta"]) == 0
+    assert main(["compare", "--campaign", "logsens", "--by", "geometry.size", "--logs", logs]) == 2
+    assert "'--by' option must be one of the swept keys ['geometry.eta']" in capsys.readouterr().err
+
+
+def test_replay(tmp_path, capsys, monkeypatch):
+    _, runs = campaign(tmp_path, "calibration")
+    spec, run_dir = runs[0]
+    logs = str(tmp_path / "logs")
+    assert main(["replay", spec.run_id, "--mcap", "--logs", logs]) == 0
+    out = capsys.readouterr().out
+    history = json.loads((run_dir / "history.json").read_text())
+    assert f"{len(history)} iterations" in out and "residual_norm" in out
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["replay", spec.run_id, "--logs", logs]) == 0
+    out = capsys.readouterr().out
+    assert "no display here" in out and "--web-viewer" in out and str(run_dir / "run.rrd") in out
