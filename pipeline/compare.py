@@ -17,25 +17,12 @@ import pandas as pd
 from ucr3core import PARAM_NAMES
 
 from . import figures
-from .catalog import Catalog
 from .files import atomic_path, write_frame_csv
 from .runlog import MCAP_NAME, RRD_NAME, TOPICS, read_mcap, rerun_executable, rrd_verify
+from .queries import find_run
 from .runner import load_table, read_json
 
 DEFAULT_METRIC = {"tolerance": "position_p95", "sensitivity": "mean_eq19_std", "calibration": "after_rms_position"}
-
-
-def _run_row(logs_root, run_id):
-    path = pathlib.Path(logs_root) / "catalog.sqlite"
-    if not path.exists():
-        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first")
-    with Catalog(path) as cat:
-        row = cat.run(run_id)
-    if row is None:
-        raise ValueError(f"no run {run_id!r} in the catalog under {logs_root!s}")
-    if isinstance(row, list):
-        raise ValueError(f"the run id prefix {run_id!r} is ambiguous: {', '.join(row[:5])}")
-    return row
 
 
 def iteration_table(mcap_path):
@@ -55,7 +42,7 @@ def has_display():
 def replay(logs_root, run_id, mcap=False, open_viewer=True):
     """``ucr3 replay``: open the recording in the rerun viewer, or explain how to view
     it without a display; with ``mcap`` return the iteration table from the MCAP file."""
-    row = _run_row(logs_root, run_id)
+    row = find_run(logs_root, run_id)
     run_dir = pathlib.Path(row["path"])
     if mcap:
         table, meta = iteration_table(run_dir / MCAP_NAME)
@@ -124,7 +111,7 @@ def compare(logs_root, runs=None, campaign=None, by=None, metric=None, out=None)
         out = pathlib.Path(out) if out else logs_root / campaign / "compare"
         label = campaign
     elif runs:
-        found = [_run_row(logs_root, r) for r in runs]
+        found = [find_run(logs_root, r) for r in runs]
         data = []
         for row in found:
             result = read_json(pathlib.Path(row["path"]) / "result.json") or {}

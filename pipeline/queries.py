@@ -40,14 +40,20 @@ def status(logs_root, campaign=None):
         return lines
 
 
-def show(logs_root, run_id):
-    """A text report of one run."""
+def find_run(logs_root, run_id):
+    """The catalog row of a run by id or unique prefix; ``ValueError`` otherwise."""
     with _catalog(logs_root) as cat:
         row = cat.run(run_id)
     if row is None:
         raise ValueError(f"no run {run_id!r} in the catalog under {logs_root!s}")
     if isinstance(row, list):
         raise ValueError(f"the run id prefix {run_id!r} is ambiguous: {', '.join(row[:5])}")
+    return row
+
+
+def show(logs_root, run_id):
+    """A text report of one run."""
+    row = find_run(logs_root, run_id)
     lines = [f"run {row['run_id']}", f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}", f"  config hash {row['config_hash']}",
              f"  code {row['code_version']}", f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}"]
     if row["duration_s"]:

@@ -85,29 +85,63 @@ def schema_of(record, title):
 
 
 # --------------------------------------------------------------------------- sinks
-class McapSink:
-    """JSON messages with JSON Schema in an MCAP file (zstd chunks, summary with
-    statistics, metadata, the resolved config as an attachment)."""
+class _FileSink:
+    """A sink that writes to a temporary file beside ``path`` and renames it into
+    place in :meth:`finish` (idempotent; on failure the temporary is removed)."""
 
-    def __init__(self, path, metadata, config_json):
-        from mcap.writer import CompressionType, Writer
-
+    def _open_tmp(self, path):
         self.path = pathlib.Path(path)
         fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        self._file = os.fdopen(fd, "wb")
-        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="ucr3")
-        self._writer.add_metadata("run", {k: str(v) for k, v in metadata.items()})
-        self._writer.add_attachment(T0_NS, T0_NS, "config.json", "application/json", config_json.encode())
-        self._channels = {}
         self._count = 0
         self._done = False
+        return fd
 
     def __enter__(self):
         return self
 
     def __exit__(self, exc_type, exc, tb):
         self.finish(success=exc_type is None)
+
+    def end_iteration(self):
+        self._count += 1
+        if self._count % FLUSH_EVERY == 0:
+            self._flush()
+
+    def _flush(self):
+        raise NotImplementedError
+
+    def _close(self):
+        raise NotImplementedError
+
+    def finish(self, success=True):
+        """Close the sink; rename the file into place when ``success`` (idempotent)."""
+        if self._done:
+            return
+        self._done = True
+        try:
+            self._close()
+        finally:
+            if success:
+                os.chmod(self._tmp, 0o644)
+                os.replace(self._tmp, self.path)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self._tmp)
+
+
+class McapSink(_FileSink):
+    """JSON messages with JSON Schema in an MCAP file (zstd chunks, summary with
+    statistics, metadata, the resolved config as an attachment)."""
+
+    def __init__(self, path, metadata, config_json):
+        from mcap.writer import CompressionType, Writer
+
+        self._file = os.fdopen(self._open_tmp(path), "wb")
+        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="ucr3")
+        self._writer.add_metadata("run", {k: str(v) for k, v in metadata.items()})
+        self._writer.add_attachment(T0_NS, T0_NS, "config.json", "application/json", config_json.encode())
+        self._channels = {}
 
     def channel(self, topic, schema_name, schema):
         if topic not in self._channels:
@@ -120,38 +154,24 @@ class McapSink:
         data = json.dumps(message, sort_keys=True, separators=(",", ":")).encode()
         self._writer.add_message(ch, log_time=ns, data=data, publish_time=ns, sequence=sequence)
 
-    def end_iteration(self):
-        self._count += 1
-        if self._count % FLUSH_EVERY == 0:
-            self._writer.flush()
+    def _flush(self):
+        self._writer.flush()
 
-    def finish(self, success=True):
-        """Close the file; rename it into place when ``success`` (idempotent)."""
-        if self._done:
-            return
-        self._done = True
+    def _close(self):
         try:
             self._writer.finish()
         finally:
             self._file.close()
-            if success:
-                os.chmod(self._tmp, 0o644)
-                os.replace(self._tmp, self.path)
-            else:
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(self._tmp)
 
 
-class RerunSink:
+class RerunSink(_FileSink):
     """One ``RecordingStream`` per run (never the global one), saved to an ``.rrd``."""
 
     def __init__(self, path, run_id, name, params, kind):
         import rerun as rr
 
         self.rr = rr
-        self.path = pathlib.Path(path)
-        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
+        os.close(self._open_tmp(path))
         self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False)
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
@@ -161,14 +181,6 @@ class RerunSink:
         if params:
             self.rec.send_property("parameters", rr.AnyValues(**{re.sub(r"\W", "_", k): v for k, v in params.items()}))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._count = 0
-        self._done = False
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        self.finish(success=exc_type is None)
 
     def time(self, i):
         self.rec.set_time("iteration", sequence=int(i))
@@ -197,26 +209,14 @@ class RerunSink:
         self.rec.log("world/limbs", rr.LineStrips3D([[A[i], a[i]] for i in range(3)], colors=[[240, 140, 25]]))
         self.rec.log("world/end_effector", rr.Points3D([E], radii=4.0, colors=[[215, 40, 40]]), rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]]))
 
-    def end_iteration(self):
-        self._count += 1
-        if self._count % FLUSH_EVERY == 0:
-            self.rec.flush()
+    def _flush(self):
+        self.rec.flush()
 
-    def finish(self, success=True):
-        """Flush, disconnect, and rename into place when ``success`` (idempotent)."""
-        if self._done:
-            return
-        self._done = True
+    def _close(self):
         try:
             self.rec.flush()
         finally:
             self.rec.disconnect()
-            if success:
-                os.chmod(self._tmp, 0o644)
-                os.replace(self._tmp, self.path)
-            else:
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(self._tmp)
 
 
 def blueprint(kind):

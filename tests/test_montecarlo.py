@@ -46,7 +46,7 @@ def test_same_numbers_whatever_the_number_of_threads(sample):
     try:
         numba.set_num_threads(1)
         a = tolerance_study(NOMINAL, sample.lengths, 200, **kwargs)
-        numba.set_num_threads(max(2, before))
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)  # all the threads there are
         b = tolerance_study(NOMINAL, sample.lengths, 200, **kwargs)
     finally:
         numba.set_num_threads(before)
