@@ -58,8 +58,9 @@ def replay(logs_root, run_id, mcap=False, open_viewer=True):
         return f"opened {rrd} in the rerun viewer"
     return (
         f"no display here: the recording is {rrd}\n"
-        f"  - in a browser: {exe or 'rerun'} --web-viewer {rrd}   (then open the printed http://localhost URL, "
-        "for instance through an SSH tunnel: ssh -L 9090:localhost:9090 ...)\n"
+        f"  - in a browser: {exe or 'rerun'} --web-viewer --bind 127.0.0.1 {rrd}\n"
+        "    then open the printed http://127.0.0.1:9090 URL (from another machine through an SSH tunnel:\n"
+        "    ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST)\n"
         f"  - or copy the file to a machine with a display and run: rerun {rrd.name}\n"
         f"  - the same iterations as a table: ucr3 replay {row['run_id']} --mcap"
     )
