@@ -125,9 +125,19 @@ def _rotate(q, phi, t, out):
 
 
 @njit(cache=True)
-def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, R, w, d, f, J, b, step, pt, qt, ft, wt, dt):
+def _work():
+    """Scratch arrays of one solve: R, w, d, f, J, b, step, pt, qt, ft, wt, dt."""
+    return (
+        np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(6), np.empty((6, 6)), np.empty(6),
+        np.empty(6), np.empty(3), np.empty(4), np.empty(6), np.empty((3, 3)), np.empty((3, 3)),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, work):
     """Damped Newton for one pose; p, q are updated in place.
     Returns (status, iterations, max |residual|)."""
+    R, w, d, f, J, b, step, pt, qt, ft, wt, dt = work
     norm0 = _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
     st = _MAX_ITER
     iters = 0
@@ -197,17 +207,9 @@ def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only
     residual = np.empty(n)
     iters = np.zeros(n, dtype=np.int64)
     for k in prange(n):
-        R = np.empty((3, 3))
-        w = np.empty((3, 3))
-        d = np.empty((3, 3))
-        wt = np.empty((3, 3))
-        dt = np.empty((3, 3))
-        J = np.empty((6, 6))
-        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
         p = p_in[k].copy()
         q = q_in[k].copy()
-        st, it, fmax = _solve_one(A[k], a[k], u[k], target[k], p, q, tol, max_iter, singular_ratio, home_only,
-                                  R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
+        st, it, fmax = _solve_one(A[k], a[k], u[k], target[k], p, q, tol, max_iter, singular_ratio, home_only, _work())
         status[k] = st
         iters[k] = it
         residual[k] = fmax
@@ -232,17 +234,9 @@ def newton_grid(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
     for kk in prange(nb * m):
         bi = kk // m
         mi = kk - bi * m
-        R = np.empty((3, 3))
-        w = np.empty((3, 3))
-        d = np.empty((3, 3))
-        wt = np.empty((3, 3))
-        dt = np.empty((3, 3))
-        J = np.empty((6, 6))
-        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
         p = p_in[bi, mi].copy()
         q = q_in[bi, mi].copy()
-        st, it, fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True,
-                                  R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
+        st, it, fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True, _work())
         status[bi, mi] = st
         p_out[bi, mi] = p
         q_out[bi, mi] = q
@@ -325,13 +319,8 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
     for kk in prange(nb * m):
         bi = kk // m
         mi = kk - bi * m
-        R = np.empty((3, 3))
-        w = np.empty((3, 3))
-        d = np.empty((3, 3))
-        wt = np.empty((3, 3))
-        dt = np.empty((3, 3))
-        J = np.empty((6, 6))
-        f, b, step, ft = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        work = _work()
+        R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
         p = np.empty(3)
         q = np.empty(4)
         target = np.empty(3)
@@ -383,8 +372,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
             if not np.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
                 for j in range(3):
                     p[j] = nominal[mi, j] - R[j, 2] * Lb
-            st, it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True,
-                                       R, w, d, f, J, b, step, np.empty(3), np.empty(4), ft, wt, dt)
+            st, it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True, work)
         _matrix(q, R)
         for j in range(3):
             out[bi, mi, j] = p[j] + R[j, 2] * Lb
