@@ -1,8 +1,10 @@
 """Per-iteration run logs: one logger interface, two sinks (MCAP and rerun).
 
-The core returns data (each study's ``history``, one record per iteration);
-the runner hands it to a :class:`RunLogger`, which fans every record out to
-its sinks. Sinks are context managers with an idempotent ``finish()`` that
+The core returns data (each study's ``history``, one record per iteration)
+and hands each record to an optional ``callback`` as soon as it is made; the
+runner passes a :class:`RunLogger`'s :meth:`~RunLogger.record`, which fans the
+record out to its sinks while the run computes, so a run killed part-way
+leaves temporary log files holding all but the last few iterations. Sinks are context managers with an idempotent ``finish()`` that
 always runs (also when logging raises), write to a temporary file renamed into
 place when whole, and flush every ``FLUSH_EVERY`` iterations.
 
@@ -253,9 +255,26 @@ class RunLogger:
             raise
         self._schema = None
         self._done = False
+        self._geometry = None
+        self._poses = None
+        self._last = 0
 
     def __enter__(self):
         return self
+
+    def scene(self, geometry, poses):
+        """The geometry and poses that the 3D views show, one pose per iteration in turn."""
+        self._geometry, self._poses = geometry, (None if poses is None else np.asarray(poses))
+
+    def record(self, record):
+        """Log a history record as it is made (the core's ``callback``)."""
+        i = int(record.get("iteration", self._last))
+        self._last = i
+        g = self._geometry
+        if g is not None and self.kind == "calibration" and "dE" in record:
+            g = g.replace(errors=np.asarray(record["dE"], dtype=float))  # the estimate of this step
+        pose = self._poses[i % len(self._poses)] if self._poses is not None and len(self._poses) else None
+        self.iteration(i, record, g, pose)
 
     def __exit__(self, exc_type, exc, tb):
         self.finish(success=exc_type is None)
@@ -320,17 +339,13 @@ def recording_name(spec):
 
 
 def write_run_logs(run_dir, spec, output, code_version):
-    """Write ``run.mcap`` and ``run.rrd`` for a finished run's output."""
+    """Write ``run.mcap`` and ``run.rrd`` from a finished run's output (the runner
+    logs while the run computes; this replays a history, for benchmarks)."""
     scene = output.scene or {}
-    geometry, poses = scene.get("geometry"), scene.get("poses")
     with RunLogger(run_dir, spec, code_version) as log:
+        log.scene(scene.get("geometry"), scene.get("poses"))
         for record in output.history:
-            i = int(record.get("iteration", 0))
-            g = geometry
-            if g is not None and spec.config.kind == "calibration" and "dE" in record:
-                g = geometry.replace(errors=np.asarray(record["dE"], dtype=float))
-            pose = poses[i % len(poses)] if poses is not None and len(poses) else None
-            log.iteration(i, record, g, pose)
+            log.record(record)
         last = int(output.history[-1]["iteration"]) if output.history else 0
         log.summary(last, output.metrics, output.arrays.get("percentages"))
 

@@ -97,7 +97,7 @@ def execute_run(spec, run_dir, code, threads=None):
 
     Returns ``{"status", "metrics", "started", "finished", "error"}``.
     """
-    from .runlog import write_run_logs
+    from .runlog import RunLogger
 
     run_dir = pathlib.Path(run_dir)
     started = time.time()
@@ -112,12 +112,14 @@ def execute_run(spec, run_dir, code, threads=None):
         run_dir.mkdir(parents=True)
         write_json(run_dir / "config.json", {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
-        output = RUNNERS[spec.config.kind](spec, rng)
+        with RunLogger(run_dir, spec, code) as log:  # logs each iteration as the run computes
+            output = RUNNERS[spec.config.kind](spec, rng, log)
+            last = int(output.history[-1]["iteration"]) if output.history else 0
+            log.summary(last, output.metrics, output.arrays.get("percentages"))
         write_json(run_dir / "history.json", output.history)
         with atomic_path(run_dir / "arrays.npz") as tmp:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **output.arrays)
-        write_run_logs(run_dir, spec, output, code)
         finished = time.time()
         result = {
             "status": "complete",

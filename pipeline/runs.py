@@ -43,6 +43,16 @@ class RunOutput:
     scene: dict = field(default_factory=dict)
 
 
+class NullObserver:
+    """What a run reports to while it computes (the pipeline passes a RunLogger)."""
+
+    def scene(self, geometry, poses):
+        """The geometry and the poses to show with the iterations."""
+
+    def record(self, record):
+        """One iteration record, as soon as it is made."""
+
+
 def build_geometry(gc):
     """The geometry of a :class:`~pipeline.config.GeometryConfig` (file, then fixed errors)."""
     if gc.file:
@@ -64,16 +74,24 @@ def _distribution(tc):
     return {n: tc.distributions.get(n, tc.distribution) for n in PARAM_NAMES}
 
 
-def _scene(geometry, poses, limit=64):
-    return {"geometry": geometry, "poses": np.asarray(poses)[:limit]}
+SCENE_POSES = 64
 
 
-def run_sensitivity(spec, rng):
+def _scene(geometry, poses, observer=None):
+    scene = {"geometry": geometry, "poses": np.asarray(poses)[:SCENE_POSES]}
+    if observer is not None:
+        observer.scene(scene["geometry"], scene["poses"])
+    return scene
+
+
+def run_sensitivity(spec, rng, observer=None):
     """Eq. (20)-(21) over a workspace sample, integrated in chunks (one history record each)."""
+    observer = observer or NullObserver()
     cfg = spec.config
     geometry = build_geometry(cfg.geometry)
     ws = build_workspace(cfg.workspace)
     sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=rng, method=cfg.workspace.sampling)
+    scene = _scene(geometry, sample.poses, observer)
     s = cfg.sensitivity
     chunks = np.array_split(np.arange(len(sample)), min(s.chunks, len(sample)))
     tau = np.zeros(len(PARAM_NAMES))
@@ -82,14 +100,8 @@ def run_sensitivity(spec, rng):
     for i, rows in enumerate(chunks):
         tau += sensitivity_coefficients(geometry, sample.poses[rows], sample.weights[rows], definition=s.definition, orientation_length=s.orientation_length)
         done += len(rows)
-        history.append(
-            {
-                "iteration": i,
-                "n_poses": done,
-                "percentages": tau / tau.sum(),
-                "tau": tau.copy(),
-            }
-        )
+        history.append({"iteration": i, "n_poses": done, "percentages": tau / tau.sum(), "tau": tau.copy()})
+        observer.record(history[-1])
     shares = tau / tau.sum()
     std = pose_error_std(geometry, sample.poses, total=True)
     metrics = {
@@ -99,16 +111,18 @@ def run_sensitivity(spec, rng):
         "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
         **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
     }
-    return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, _scene(geometry, sample.poses))
+    return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, scene)
 
 
-def run_tolerance(spec, rng):
+def run_tolerance(spec, rng, observer=None):
     """A Monte-Carlo tolerance study over a workspace sample (one history record per batch)."""
+    observer = observer or NullObserver()
     cfg = spec.config
     geometry = build_geometry(cfg.geometry)
     ws = build_workspace(cfg.workspace)
     sample_rng, study_rng = rng.spawn(2)
     sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+    scene = _scene(geometry, sample.poses, observer)
     t = cfg.tolerance
     study = tolerance_study(
         geometry,
@@ -123,6 +137,7 @@ def run_tolerance(spec, rng):
         stop_rse=t.stop_rse,
         sobol_samples=t.sobol_samples,
         sobol_poses=t.sobol_poses,
+        callback=observer.record,
     )
     metrics = {"volume": float(sample.volume), **study.summary(), "stopped_early": bool(study.stopped_early)}
     for n in PARAM_NAMES:
@@ -141,7 +156,7 @@ def run_tolerance(spec, rng):
         "tolerances": study.tolerances,
         "poses": sample.poses,
     }
-    return RunOutput(metrics, study.history, arrays, _scene(geometry, sample.poses))
+    return RunOutput(metrics, study.history, arrays, scene)
 
 
 def _true_errors(cfg, geometry, rng):
@@ -153,10 +168,11 @@ def _true_errors(cfg, geometry, rng):
     return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
 
 
-def run_calibration(spec, rng):
+def run_calibration(spec, rng, observer=None):
     """A simulated calibration: true robot, measured poses with noise, held-out validation."""
     from .paper import table3_lengths
 
+    observer = observer or NullObserver()
     cfg = spec.config
     c = cfg.calibration
     nominal = build_geometry(cfg.geometry)
@@ -181,7 +197,8 @@ def run_calibration(spec, rng):
         v = ws.sample(nominal, c.n_validation, rng=val_rng)
         v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
         validation = (v.lengths[v_ok], v_meas[v_ok])
-    options = {"max_iter": c.max_iter}
+    scene = _scene(nominal, measured, observer)
+    options = {"max_iter": c.max_iter, "callback": observer.record}
     if c.method == "paper":
         options["tol"] = c.tol
     if c.method == "lm":
@@ -200,7 +217,7 @@ def run_calibration(spec, rng):
     }
     arrays = {"dE": result.dE, "true_errors": true.errors, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
     history = [{k: v for k, v in h.items()} for h in result.history]
-    return RunOutput(metrics, history, arrays, {"geometry": result.geometry, "poses": measured[:64]})
+    return RunOutput(metrics, history, arrays, scene)
 
 
 RUNNERS = {"sensitivity": run_sensitivity, "tolerance": run_tolerance, "calibration": run_calibration}

@@ -182,3 +182,64 @@ def test_replay(tmp_path, capsys, monkeypatch):
     assert main(["replay", spec.run_id, "--logs", logs]) == 0
     out = capsys.readouterr().out
     assert "no display here" in out and "--web-viewer" in out and str(run_dir / "run.rrd") in out
+
+
+def _messages_in_partial_mcap(path, topic):
+    """Messages readable from a (possibly truncated) MCAP file, with mcap's streaming reader."""
+    from mcap.reader import NonSeekingReader
+
+    out = []
+    try:
+        with open(path, "rb") as f:
+            for _, channel, message in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False):
+                if channel.topic == topic:
+                    out.append(json.loads(message.data))
+    except Exception:  # the truncated end of a killed writer
+        pass
+    return out
+
+
+def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
+    """Logging happens while the run computes and flushes every few iterations."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cfg = tmp_path / "long.toml"
+    cfg.write_text(
+        textwrap.dedent(
+            """
+            [experiment]
+            name = "long"
+            kind = "tolerance"
+            [workspace]
+            n_poses = 100
+            [tolerance]
+            n_samples = 2000000
+            batch_size = 20
+            sobol_samples = 0
+            """
+        )
+    )
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "1", "--quiet"],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        msgs = []
+        while time.time() < deadline:
+            tmps = list(logs.glob("long/*/.run.mcap.*.tmp"))
+            if tmps:
+                msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
+                if len(msgs) >= 24:
+                    break
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
+    assert len(msgs) >= 24 and [m["iteration"] for m in msgs] == list(range(len(msgs)))
+    run_dir = tmps[0].parent
+    assert not (run_dir / "run.mcap").exists() and not (run_dir / "result.json").exists()  # incomplete, redone on resume

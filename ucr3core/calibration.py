@@ -52,6 +52,7 @@ from scipy.optimize import least_squares
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
+from .history import History
 from .kinematics import check_lengths, check_poses, forward_kinematics
 from .quaternions import (
     canonical_quaternion,
@@ -360,6 +361,7 @@ def calibrate(
     prior_sigma=None,
     rcond=RCOND,
     validation=None,
+    callback=None,
 ):
     """Identify the 23 parameter errors from measured poses.
 
@@ -405,6 +407,8 @@ def calibrate(
     validation : (lengths, measured_poses), optional
         Held-out poses not used for fitting; the result then reports the
         accuracy before and after calibration on them.
+    callback : callable, optional
+        Called with each iteration's history record as soon as it is made.
 
     Returns
     -------
@@ -431,7 +435,7 @@ def calibrate(
         )
     if method == "paper":
         est, history, converged, message = _successive_approximation(
-            start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond
+            start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond, History(callback)
         )
         prior = None
     else:
@@ -441,7 +445,9 @@ def calibrate(
                 raise ValueError(f"The 'prior_sigma' argument must be 23 positive numbers (mm); got {prior}")
         else:
             prior = None
-        est, history, converged, message = _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol)
+        est, history, converged, message = _least_squares(
+            start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol, History(callback)
+        )
     model, _ = _model(est, lengths, measured)
     r = (pose_error(model, measured) * w).ravel()
     J = identification_jacobian(est, model) * np.tile(w, len(model))[:, None]
@@ -450,7 +456,7 @@ def calibrate(
     result = CalibrationResult(
         geometry=est,
         dE=est.errors.copy(),
-        history=history,
+        history=list(history),
         converged=converged,
         method=method,
         rank=rank,
@@ -500,7 +506,7 @@ def default_sensitivity(geometry, n_poses=1024, rng=0):
     return sensitivity_percentages(geometry.nominal(), sample.poses, sample.weights)
 
 
-def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond):
+def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond, history):
     if sensitivity is False:
         scale = np.ones(N_PARAMS)
     elif sensitivity is None:
@@ -510,7 +516,6 @@ def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_t
         if scale.shape != (N_PARAMS,) or np.any(scale <= 0):
             raise ValueError(f"The 'sensitivity' argument must be 23 positive numbers; got shape {scale.shape}")
     est = start
-    history = []
     W = np.tile(w, len(measured))
     for it in range(max_iter + 1):
         model, ok = _model(est, lengths, measured)
@@ -537,7 +542,7 @@ def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_t
     raise AssertionError("unreachable")
 
 
-def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol):
+def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol, history):
     W = np.tile(w, len(measured))
     x0 = np.zeros(N_PARAMS)
     cache = {}
@@ -558,8 +563,6 @@ def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior,
             r = np.concatenate([r, (start.errors + x) / prior])
         return r
 
-    history = []
-
     def jac(x):
         g, model, ok = model_at(x)
         J = -identification_jacobian(g, np.where(ok[:, None], model, measured)) * W[:, None]
@@ -568,7 +571,7 @@ def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior,
         dS = pose_error(model, measured)
         step = x - (history[-1]["_x"] if history else x0)
         rec = _record(len(history), g, dS, w, step, 0)
-        rec["_x"] = x.copy()
+        rec["_x"] = x.copy()  # private: the callback does not get it
         history.append(rec)
         return J
 

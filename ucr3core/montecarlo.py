@@ -39,6 +39,7 @@ from scipy.stats import qmc
 from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
 from .geometry import check_errors, vector_from_names
+from .history import History
 from .kinematics import FK_TOL, SINGULAR_RATIO, check_lengths, check_poses, forward_kinematics
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion, quaternion_conjugate, quaternion_product, rotation_angle
 from .sensitivity import sensitivity_percentages
@@ -403,6 +404,7 @@ def tolerance_study(
     sobol_samples=128,
     sobol_poses=32,
     backend="auto",
+    callback=None,
 ):
     """Monte-Carlo tolerance study over a workspace sample (module docstring).
 
@@ -436,6 +438,8 @@ def tolerance_study(
         ``scipy.stats.sobol_indices`` on ``sobol_poses`` poses; 0 to skip.
     sobol_poses : int
     backend : {"auto", "numba", "numpy"}
+    callback : callable, optional
+        Called with each batch's history record as soon as it is made.
 
     Returns
     -------
@@ -483,7 +487,7 @@ def tolerance_study(
     ang_q = Quantiles(m, RANGE_SIGMAS * max(lin_ang.max(), 1e-300))
     rms_stream = Moments(())
     failed = np.zeros(m, dtype=np.int64)
-    history = []
+    history = History(callback)
     done = 0
     stopped = False
     while done < n_samples:
@@ -526,7 +530,7 @@ def tolerance_study(
     return ToleranceStudy(
         std=std, mean=components.mean, std_se=std_se, linear_std=linear, ratio=ratio, ratio_ci=ratio_ci,
         mean_ratio=mean_ratio, mean_ratio_se=mean_ratio_se, position_error=position, orientation_error=orientation,
-        importance=importance, n_samples=done, n_failed=int(failed.sum()), n_failed_per_pose=failed, history=history,
+        importance=importance, n_samples=done, n_failed=int(failed.sum()), n_failed_per_pose=failed, history=list(history),
         tolerances=tol, sigma=sigma, distributions=kinds, stopped_early=stopped, notes=notes,
     )
 
