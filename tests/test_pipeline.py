@@ -248,3 +248,33 @@ def test_shipped_experiments_parse(name):
         etas = {r.params_dict["geometry.eta"] for r in campaign.runs()}
         kinds = {r.config.kind for r in campaign.runs()}
         assert len(etas) >= 5 and kinds == {"sensitivity", "tolerance"}
+
+
+def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
+    """The geometry file that ucr3 calibrate writes is what [geometry] file = ... loads."""
+    from pipeline.measurements import write_geometry
+    from ucr3core import Geometry
+
+    true = Geometry.paper().perturbed(np.r_[[0.05] * 23])
+    write_geometry(tmp_path / "robot.geometry.json", true, {"method": "lm"})
+    cfg = write(
+        tmp_path,
+        """
+        [experiment]
+        name = "fromfile"
+        kind = "sensitivity"
+        [geometry]
+        file = "robot.geometry.json"
+        [workspace]
+        n_poses = 32
+        [sweep]
+        grid = { "sensitivity.definition" = ["paper", "unit"] }
+        """,
+    )
+    report = run_campaign(cfg, logs_root=tmp_path / "logs", progress=False)
+    assert report.ok
+    resolved = load_campaign(cfg).runs()[0].config.geometry
+    assert resolved.file == str(tmp_path / "robot.geometry.json")
+    missing = write(tmp_path, "[experiment]\nkind = 'sensitivity'\n[geometry]\nfile = 'nope.json'\n", "missing.toml")
+    with pytest.raises(ConfigError, match="'geometry.file' must be an existing geometry file"):
+        load_campaign(missing)
