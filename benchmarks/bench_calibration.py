@@ -46,7 +46,7 @@ def main(argv=None):
         ("lm, 2-point finite differences", {"method": "lm", "jacobian": "2-point"}),
         ("paper (successive approximation)", {"method": "paper"}),
     ):
-        t, r = best_time(lambda: calibrate(nominal, lengths, measured, validation=(held, held_measured), **kwargs), args.repeat)
+        t, r = best_time(lambda kw=kwargs: calibrate(nominal, lengths, measured, validation=(held, held_measured), **kw), args.repeat)
         rows.append((label, t, r))
     print(f"calibration of {args.n} poses (noise 0.01 mm, 1e-5), held-out accuracy on 200 poses")
     for label, t, r in rows:

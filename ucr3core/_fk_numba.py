@@ -340,7 +340,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
             p[j] = nominal[mi, j] + b[j] - R[j, 2] * Lb
             target[j] = lengths[mi, j] + dr[bi, j]
         st = _MAX_ITER
-        for it in range(n_chord):
+        for _ in range(n_chord):
             _residual(p, q, Ab, ab, u, target, R, w, d, f)
             fmax = 0.0
             for j in range(6):

@@ -59,7 +59,6 @@ from .quaternions import (
     matrix_from_quaternion,
     quaternion_conjugate,
     quaternion_from_matrix,
-    quaternion_from_rotation_vector,
     quaternion_product,
     rotation_angle,
 )
