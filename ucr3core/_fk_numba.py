@@ -124,6 +124,14 @@ def _rotate(q, phi, t, out):
     out[0], out[1], out[2], out[3] = o0 / n, o1 / n, o2 / n, o3 / n
 
 
+@njit(cache=True, inline="always")
+def _max_abs6(f):
+    m = 0.0
+    for j in range(6):
+        m = max(m, abs(f[j]))
+    return m
+
+
 @njit(cache=True)
 def _work():
     """Scratch arrays of one solve: R, w, d, f, J, b, step, pt, qt, ft, wt, dt."""
@@ -141,9 +149,7 @@ def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, w
     norm0 = _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
     st = _MAX_ITER
     iters = 0
-    fmax = 0.0
-    for j in range(6):
-        fmax = max(fmax, abs(f[j]))
+    fmax = _max_abs6(f)
     if np.isfinite(fmax) and fmax < tol:
         st = _CONVERGED
     elif np.isfinite(fmax):
@@ -172,17 +178,13 @@ def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, w
             w[:, :] = wt
             d[:, :] = dt
             norm0 = normt
-            fmax = 0.0
-            for j in range(6):
-                fmax = max(fmax, abs(f[j]))
+            fmax = _max_abs6(f)
             if not np.isfinite(fmax):
                 break
             if fmax < tol:
                 st = _CONVERGED
                 break
-    fmax = 0.0
-    for j in range(6):
-        fmax = max(fmax, abs(f[j]))
+    fmax = _max_abs6(f)
     if st == _CONVERGED:
         _matrix(q, R)
         _jacobian(w, d, uk, J)
@@ -342,9 +344,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
         st = _MAX_ITER
         for _ in range(n_chord):
             _residual(p, q, Ab, ab, u, target, R, w, d, f)
-            fmax = 0.0
-            for j in range(6):
-                fmax = max(fmax, abs(f[j]))
+            fmax = _max_abs6(f)
             if not np.isfinite(fmax):
                 break
             if fmax < tol:

@@ -365,23 +365,31 @@ def _residual(p, q, A, a, u, target):
 BACKENDS = ("auto", "numba", "numpy")
 
 
-def _newton(A, a, u, target, p, q, tol, max_iter, backend, home_only=True):
+def compiled_kernels(backend):
+    """The numba kernels module for ``backend`` ("auto", "numba"), or None for
+    the NumPy path ("numpy", or "auto" without numba)."""
     if backend not in BACKENDS:
         raise ValueError(f"The 'backend' parameter must be one of {BACKENDS}; got {backend!r}")
-    if backend != "numpy":
-        try:
-            from . import _fk_numba
-        except ImportError:
-            if backend == "numba":
-                raise
-        else:
-            n = target.shape[0]
-            shape = (n, 3, 3)
-            return _fk_numba.newton(
-                np.broadcast_to(A, shape), np.broadcast_to(a, shape), np.broadcast_to(u, shape),
-                np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
-                float(tol), int(max_iter), SINGULAR_RATIO, bool(home_only),
-            )
+    if backend == "numpy":
+        return None
+    try:
+        from . import _fk_numba
+    except ImportError:
+        if backend == "numba":
+            raise
+        return None
+    return _fk_numba
+
+
+def _newton(A, a, u, target, p, q, tol, max_iter, backend, home_only=True):
+    kernels = compiled_kernels(backend)
+    if kernels is not None:
+        shape = (target.shape[0], 3, 3)
+        return kernels.newton(
+            np.broadcast_to(A, shape), np.broadcast_to(a, shape), np.broadcast_to(u, shape),
+            np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
+            float(tol), int(max_iter), SINGULAR_RATIO, bool(home_only),
+        )
     return _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only)
 
 

@@ -40,7 +40,7 @@ from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
 from .geometry import check_errors, vector_from_names
 from .history import History
-from .kinematics import FK_TOL, SINGULAR_RATIO, check_lengths, check_poses, forward_kinematics
+from .kinematics import FK_TOL, SINGULAR_RATIO, check_lengths, check_poses, compiled_kernels, forward_kinematics
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion, quaternion_conjugate, quaternion_product, rotation_angle
 from .sensitivity import sensitivity_percentages
 
@@ -330,9 +330,7 @@ class _Grid:
 
     def lu(self):
         if self._lu is None:
-            from . import _fk_numba
-
-            self._lu = _fk_numba.factor_jacobians(self.J)[:2]
+            self._lu = compiled_kernels("numba").factor_jacobians(self.J)[:2]
         return self._lu
 
     def subset(self, rows):
@@ -344,20 +342,15 @@ def _batch_solve(grid, dE, backend):
     ``grid``: poses (B, M, 7), ok (B, M). Starts from the linear prediction."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
     A, a, dr, L = geometry.joints_of(geometry.errors + dE)
-    if backend != "numpy":
-        try:
-            from . import _fk_numba
-        except ImportError:
-            if backend == "numba":
-                raise
-        else:
-            LU, piv = grid.lu()
-            poses, status = _fk_numba.study_grid(
-                np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
-                np.ascontiguousarray(dr), lengths, nominal, np.ascontiguousarray(T_R), np.ascontiguousarray(dE),
-                LU, piv, FK_TOL, 50, SINGULAR_RATIO, 8,
-            )
-            return poses, status == 0
+    kernels = compiled_kernels(backend)
+    if kernels is not None:
+        LU, piv = grid.lu()
+        poses, status = kernels.study_grid(
+            np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
+            np.ascontiguousarray(dr), lengths, nominal, np.ascontiguousarray(T_R), np.ascontiguousarray(dE),
+            LU, piv, FK_TOL, 50, SINGULAR_RATIO, 8,
+        )
+        return poses, status == 0
     from .kinematics import _newton_numpy
 
     lin = np.einsum("mjk,bk->bmj", T_R, dE)
