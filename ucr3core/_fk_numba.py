@@ -66,43 +66,69 @@ def _jacobian(w, d, u, J):
 
 
 @njit(cache=True)
+def _lu6(J, piv):
+    """In-place LU factorisation with partial pivoting of a 6 x 6 matrix; False if singular."""
+    for c in range(6):
+        p = c
+        big = abs(J[c, c])
+        for r in range(c + 1, 6):
+            if abs(J[r, c]) > big:
+                big = abs(J[r, c])
+                p = r
+        piv[c] = p
+        if big == 0.0 or not np.isfinite(big):
+            return False
+        if p != c:
+            for j in range(6):
+                J[c, j], J[p, j] = J[p, j], J[c, j]
+        inv = 1.0 / J[c, c]
+        for r in range(c + 1, 6):
+            J[r, c] *= inv
+            m = J[r, c]
+            if m != 0.0:
+                for j in range(c + 1, 6):
+                    J[r, j] -= m * J[c, j]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _lu_solve6(LU, piv, b):
+    """Solve in place with the factors of :func:`_lu6` (b becomes x)."""
+    for c in range(6):
+        p = piv[c]
+        if p != c:
+            b[c], b[p] = b[p], b[c]
+    for r in range(6):
+        s = b[r]
+        for j in range(r):
+            s -= LU[r, j] * b[j]
+        b[r] = s
+    for r in range(5, -1, -1):
+        s = b[r]
+        for j in range(r + 1, 6):
+            s -= LU[r, j] * b[j]
+        b[r] = s / LU[r, r]
+
+
+@njit(cache=True)
 def _solve6(J, b, x):
-    """Solve J x = b by Gaussian elimination with partial pivoting (J, b are
-    overwritten); return the Hadamard ratio |det J| / prod |rows|."""
+    """Solve J x = b with the LU factors of :func:`_lu6` (J, b are overwritten);
+    return the signed Hadamard ratio det J / prod |rows| (0 when singular)."""
     hadamard = 1.0
     for i in range(6):
         s = 0.0
         for j in range(6):
             s += J[i, j] * J[i, j]
         hadamard *= np.sqrt(s)
+    piv = np.empty(6, dtype=np.int64)
+    if not _lu6(J, piv):
+        return 0.0
     det = 1.0
     for c in range(6):
-        piv = c
-        big = abs(J[c, c])
-        for r in range(c + 1, 6):
-            if abs(J[r, c]) > big:
-                big = abs(J[r, c])
-                piv = r
-        if big == 0.0 or not np.isfinite(big):
-            return 0.0
-        if piv != c:
-            for j in range(6):
-                J[c, j], J[piv, j] = J[piv, j], J[c, j]
-            b[c], b[piv] = b[piv], b[c]
-            det = -det
-        det *= J[c, c]
-        inv = 1.0 / J[c, c]
-        for r in range(c + 1, 6):
-            m = J[r, c] * inv
-            if m != 0.0:
-                for j in range(c, 6):
-                    J[r, j] -= m * J[c, j]
-                b[r] -= m * b[c]
-    for r in range(5, -1, -1):
-        s = b[r]
-        for j in range(r + 1, 6):
-            s -= J[r, j] * x[j]
-        x[r] = s / J[r, r]
+        det *= J[c, c] if piv[c] == c else -J[c, c]
+    _lu_solve6(J, piv, b)
+    for j in range(6):
+        x[j] = b[j]
     ratio = det / hadamard
     return ratio if np.isfinite(ratio) else 0.0
 
@@ -243,51 +269,6 @@ def newton_grid(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
         p_out[bi, mi] = p
         q_out[bi, mi] = q
     return p_out, q_out, status
-
-
-@njit(cache=True)
-def _lu6(J, piv):
-    """In-place LU factorisation with partial pivoting of a 6 x 6 matrix; False if singular."""
-    for c in range(6):
-        p = c
-        big = abs(J[c, c])
-        for r in range(c + 1, 6):
-            if abs(J[r, c]) > big:
-                big = abs(J[r, c])
-                p = r
-        piv[c] = p
-        if big == 0.0 or not np.isfinite(big):
-            return False
-        if p != c:
-            for j in range(6):
-                J[c, j], J[p, j] = J[p, j], J[c, j]
-        inv = 1.0 / J[c, c]
-        for r in range(c + 1, 6):
-            J[r, c] *= inv
-            m = J[r, c]
-            if m != 0.0:
-                for j in range(c + 1, 6):
-                    J[r, j] -= m * J[c, j]
-    return True
-
-
-@njit(cache=True, inline="always")
-def _lu_solve6(LU, piv, b):
-    """Solve in place with the factors of :func:`_lu6` (b becomes x)."""
-    for c in range(6):
-        p = piv[c]
-        if p != c:
-            b[c], b[p] = b[p], b[c]
-    for r in range(6):
-        s = b[r]
-        for j in range(r):
-            s -= LU[r, j] * b[j]
-        b[r] = s
-    for r in range(5, -1, -1):
-        s = b[r]
-        for j in range(r + 1, 6):
-            s -= LU[r, j] * b[j]
-        b[r] = s / LU[r, r]
 
 
 @njit(cache=True)
