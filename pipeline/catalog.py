@@ -2,10 +2,14 @@
 at the logs root, one row per run.
 
 Only the parent process of a campaign writes to it, in short transactions;
-WAL and a busy timeout make two campaigns running at once safe.
+WAL and a busy timeout make two campaigns running at once safe. SQLite answers
+"database is locked" at once, without waiting on the busy timeout, where waiting
+could deadlock (two connections switching a new file to WAL, or upgrading a
+read lock to a write lock); every such step is therefore retried with backoff.
 """
 
 import json
+import random
 import sqlite3
 import time
 
@@ -33,16 +37,28 @@ CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
 STATUSES = ("queued", "running", "complete", "failed")
 
 
+def _retry_locked(step, attempts=40):
+    """Run ``step()``, retrying with a growing, jittered pause (about 4 s in all)
+    while SQLite answers "database is locked" or "busy"; any other error is raised
+    at once, and so is the last one."""
+    for attempt in range(attempts):
+        try:
+            return step()
+        except sqlite3.OperationalError as exc:
+            if not any(word in str(exc) for word in ("locked", "busy")) or attempt == attempts - 1:
+                raise
+            time.sleep(0.005 * (attempt + 1) * (0.5 + random.random()))
+
+
 class Catalog:
     """Context manager over the catalog database (``<logs>/catalog.sqlite``)."""
 
     def __init__(self, path):
         self.path = str(path)
         self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA busy_timeout=60000")
-        self.db.executescript(SCHEMA)
         self.db.row_factory = sqlite3.Row
+        _retry_locked(lambda: self.db.execute("PRAGMA journal_mode=WAL"))
+        _retry_locked(lambda: self.db.executescript(SCHEMA))
 
     def __enter__(self):
         return self
@@ -56,16 +72,12 @@ class Catalog:
             self.db = None
 
     def _write(self, sql, args):
-        for attempt in range(20):
-            try:
-                with self.db:
-                    self.db.execute("BEGIN IMMEDIATE")
-                    self.db.execute(sql, args)
-                return
-            except sqlite3.OperationalError as exc:  # locked beyond the timeout: retry
-                if "locked" not in str(exc) or attempt == 19:
-                    raise
-                time.sleep(0.05 * (attempt + 1))
+        def transaction():
+            with self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.execute(sql, args)
+
+        _retry_locked(transaction)
 
     def upsert(self, spec, status, path, code_version, **fields):
         """Insert or update the row of a run (one row per run id, never two)."""

@@ -1,5 +1,6 @@
 """End-to-end tests of the campaign pipeline on small real campaigns."""
 
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -209,6 +210,31 @@ def test_two_campaigns_at_once_share_the_catalog(tmp_path):
     assert [p.wait(timeout=300) for p in procs] == [0, 0]
     with Catalog(logs / "catalog.sqlite") as cat:
         assert cat.campaigns() == {"one": {"complete": 4}, "two": {"complete": 4}}
+
+
+def _open_catalog(path, barrier, errors):
+    barrier.wait()
+    try:
+        with Catalog(path) as cat:
+            cat.campaigns()
+    except Exception as exc:  # reported to the parent, which asserts there are none
+        errors.put(repr(exc))
+
+
+def test_catalog_created_by_many_processes_at_once(tmp_path):
+    # Four processes released together on a new file: before the retry on
+    # "database is locked" about one trial in seven failed here.
+    ctx = multiprocessing.get_context("fork")
+    errors = ctx.Queue()
+    for trial in range(20):
+        barrier = ctx.Barrier(4)
+        procs = [ctx.Process(target=_open_catalog, args=(tmp_path / f"{trial}.sqlite", barrier, errors)) for _ in range(4)]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join(timeout=60)
+        assert [proc.exitcode for proc in procs] == [0, 0, 0, 0]
+    assert errors.empty(), errors.get()
 
 
 def test_dask_backend_gives_the_local_results(tmp_path, small):
