@@ -10,9 +10,12 @@ place when whole, and flush every ``FLUSH_EVERY`` iterations.
 
 Message time is simulated: iteration ``i`` is logged at
 ``T0_NS + i * STEP_NS`` and carries ``iteration`` as a field, so two runs of
-one config give the same files (byte-identical MCAP; ``rerun rrd compare
---unordered`` equal: rerun's batcher may cut chunks differently, which is why
-the comparison ignores their order).
+one config give the same files: byte-identical MCAP, and recordings that
+``rerun rrd compare`` finds equal. For the latter the rerun batcher never
+flushes on its own clock (``ChunkBatcherConfig.NEVER``): chunks are cut only at
+the sink's own flushes, every ``FLUSH_EVERY`` iterations, so they do not depend
+on how fast the run went. (The ``.rrd`` bytes still differ: rerun gives every
+chunk and row a fresh id.)
 """
 
 import contextlib
@@ -174,12 +177,13 @@ class RerunSink(_FileSink):
 
         self.rr = rr
         os.close(self._open_tmp(path))
-        self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False)
+        self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False, batcher_config=rr.ChunkBatcherConfig.NEVER())
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         self.rec.save(self._tmp, default_blueprint=blueprint(kind))
-        self.rec.send_recording_name(name)
-        self.rec.send_recording_start_time_nanos(T0_NS)
+        # name and start time in one chunk (send_recording_name and
+        # send_recording_start_time_nanos make two, flushed in either order)
+        self.rec.log("/__properties", rr.archetypes.RecordingInfo(start_time=T0_NS, name=name), static=True)
         if params:
             self.rec.send_property("parameters", rr.AnyValues(**{re.sub(r"\W", "_", k): v for k, v in params.items()}))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -371,10 +375,11 @@ def rrd_verify(path):
     return r.returncode == 0
 
 
-def rrd_compare(a, b):
-    """``rerun rrd compare --unordered``: the same data, whatever the order in
-    which rerun's asynchronous batcher wrote its chunks."""
-    r = rerun_cli("rrd", "compare", "--unordered", str(a), str(b))
+def rrd_compare(a, b, unordered=False):
+    """``rerun rrd compare [--unordered] A B``: ``(equal, what rerun printed)``.
+    ``unordered`` ignores the order of the chunks, for recordings written by
+    other tools whose batcher cut them on a timer."""
+    r = rerun_cli("rrd", "compare", *(["--unordered"] if unordered else []), str(a), str(b))
     return r.returncode == 0, (r.stdout + r.stderr).strip()
 
 

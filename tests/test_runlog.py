@@ -125,9 +125,12 @@ def test_rrd_verifies_and_its_scalars_equal_the_history(tmp_path, kind):
         np.testing.assert_allclose(values, [h["dE"][2] for h in history], rtol=1e-6, atol=1e-12)
 
 
-def test_two_runs_of_one_config_give_identical_logs(tmp_path):
-    _, a = campaign(tmp_path, "sensitivity", "a")
-    _, b = campaign(tmp_path, "sensitivity", "b")
+@pytest.mark.parametrize("kind", ["calibration", "tolerance", "sensitivity"])
+def test_two_runs_of_one_config_give_identical_logs(tmp_path, kind):
+    # plain ``rerun rrd compare`` (chunk order included): before the batcher was
+    # told never to flush on its own timer, 5 of 14 such comparisons differed
+    _, a = campaign(tmp_path, kind, "a")
+    _, b = campaign(tmp_path, kind, "b")
     for (sa, da), (sb, db) in zip(a, b):
         assert sa.run_id == sb.run_id
         assert (da / "run.mcap").read_bytes() == (db / "run.mcap").read_bytes()
