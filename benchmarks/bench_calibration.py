@@ -36,7 +36,7 @@ def main(argv=None):
     nominal = Geometry.paper()
     true = nominal.perturbed(nominal.tolerances * np.random.default_rng(0).uniform(-1, 1, 23))
     lengths = Workspace().sample(nominal, args.n, rng=1).lengths
-    measured, ok = simulate_measurements(true, lengths, 0.01, 1e-5, rng=2)
+    measured, _ok = simulate_measurements(true, lengths, 0.01, 1e-5, rng=2)
     held = Workspace().sample(nominal, 200, rng=3).lengths
     held_measured, _ = simulate_measurements(true, held)
     calibrate(nominal, lengths[:10], measured[:10], method="lm")  # warm-up (JIT)

@@ -9,9 +9,9 @@ Run from the repository root: ``python -m benchmarks.bench_tolerance [--samples 
 """
 
 import argparse
-import warnings
 import resource
 import time
+import warnings
 
 import numpy as np
 

@@ -14,7 +14,7 @@ def split_holdout(n, fraction, rng):
     """Row indices ``(fit, held_out)`` with ``round(fraction n)`` rows held out."""
     if not (0 <= fraction < 1):
         raise ValueError(f"The '--holdout' option must be in [0, 1); got {fraction!r}")
-    n_out = int(round(fraction * n)) if n >= MIN_POSES_FOR_HOLDOUT else 0
+    n_out = round(fraction * n) if n >= MIN_POSES_FOR_HOLDOUT else 0
     order = np.random.default_rng(rng).permutation(n)
     return np.sort(order[n_out:]), np.sort(order[:n_out])
 
@@ -57,8 +57,8 @@ def calibrate_file(path, out=None, method="lm", holdout=0.2, seed=0, geometry=No
     provenance = {
         "measurements": str(path),
         "method": method,
-        "n_fit": int(len(fit)),
-        "n_held_out": int(len(held)),
+        "n_fit": len(fit),
+        "n_held_out": len(held),
         "converged": bool(result.converged),
         "message": result.message,
         "rank": result.rank,

@@ -18,8 +18,8 @@ from ucr3core import PARAM_NAMES
 
 from . import figures
 from .files import atomic_path, write_frame_csv
-from .runlog import MCAP_NAME, RRD_NAME, TOPICS, read_mcap, rerun_executable, rrd_verify
 from .queries import find_run
+from .runlog import MCAP_NAME, RRD_NAME, TOPICS, read_mcap, rerun_executable, rrd_verify
 from .runner import load_table, read_json
 
 DEFAULT_METRIC = {"tolerance": "position_p95", "sensitivity": "mean_eq19_std", "calibration": "after_rms_position"}

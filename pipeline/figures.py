@@ -5,10 +5,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from .files import atomic_path  # noqa: E402
+from .files import atomic_path
 
 PNG_METADATA = {"Software": None}
 

@@ -14,19 +14,19 @@ from ucr3core import (
     PAPER_ERRORS,
     PARAM_NAMES,
     Geometry,
+    Workspace,
     allocate_tolerances,
     calibrate,
-    identifiability,
-    observability,
-    select_poses,
-    simulate_measurements,
-    tolerance_study,
-    Workspace,
     forward_kinematics,
+    identifiability,
     inverse_kinematics,
+    observability,
     pose_from_tilt,
+    select_poses,
     sensitivity_percentages,
     sensitivity_vs_eta,
+    simulate_measurements,
+    tolerance_study,
 )
 from ucr3core.constants import PAPER_ETA, PAPER_TABLE2, PAPER_TABLE2_COLUMNS, PAPER_TABLE3
 
@@ -226,7 +226,7 @@ def calibration_simulation(seed=0, n_spread=30, n_pool=400):
     nominal = Geometry.paper()
     true = nominal.perturbed(PAPER_ERRORS)
     lengths, nominal_poses = table3_lengths(nominal)
-    measured, ok = simulate_measurements(true, lengths, guess=nominal_poses, branch="any")
+    measured, _ok = simulate_measurements(true, lengths, guess=nominal_poses, branch="any")
     result = calibrate(nominal, lengths, measured, method="paper")
     cols = ["x_E", "y_E", "z_E", "q1", "q2", "q3"]
     t3 = {"group": np.arange(1, 5)}

@@ -324,7 +324,7 @@ class RunLogger:
         for s in self.sinks:
             try:
                 s.finish(success=success)
-            except Exception as exc:  # noqa: PERF203
+            except Exception as exc:
                 errors.append(exc)
         if errors and success:
             raise errors[0]

@@ -117,9 +117,8 @@ def execute_run(spec, run_dir, code, threads=None):
             last = int(output.history[-1]["iteration"]) if output.history else 0
             log.summary(last, output.metrics, output.arrays.get("percentages"))
         write_json(run_dir / "history.json", output.history)
-        with atomic_path(run_dir / "arrays.npz") as tmp:
-            with open(tmp, "wb") as f:
-                np.savez_compressed(f, **output.arrays)
+        with atomic_path(run_dir / "arrays.npz") as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **output.arrays)
         finished = time.time()
         result = {
             "status": "complete",

@@ -207,7 +207,7 @@ def run_calibration(spec, rng, observer=None):
     N = structural_null_space()
     before = true.errors - nominal.errors
     after = true.errors - result.dE
-    ident = lambda e: e - N @ (N.T @ e)  # noqa: E731  (the identifiable part)
+    ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
     metrics = {
         **result.summary(),
         "n_validation": 0 if validation is None else len(validation[0]),

@@ -5,6 +5,7 @@ from ucr3core import (
     PAPER_ERRORS,
     Geometry,
     Workspace,
+    accuracy,
     calibrate,
     compensate,
     forward_kinematics,
@@ -199,9 +200,25 @@ def test_history_records_each_iteration(robot):
     np.testing.assert_allclose(r.history[1]["dE"], r.history[0]["dE"] + r.history[0]["step"])
 
 
+def test_accuracy_counts_poses_that_do_not_assemble_and_leaves_them_out(robot):
+    true, fit, _ = robot
+    measured, _ = simulate_measurements(true, fit[:10])
+    whole = accuracy(NOMINAL, fit[:10], measured)
+    lengths = fit[:10].copy()
+    lengths[3] = [1000.0, 300.0, 300.0]  # no assembly of the model reaches this
+    report = accuracy(NOMINAL, lengths, measured)
+    keep = np.arange(10) != 3
+    expected = accuracy(NOMINAL, fit[:10][keep], measured[keep])
+    assert (report.n_poses, report.n_failed, whole.n_failed) == (10, 1, 0)
+    assert report.rms_position == pytest.approx(expected.rms_position, rel=1e-12) and np.isfinite(report.max_orientation)
+    none = accuracy(NOMINAL, np.tile([1000.0, 300.0, 300.0], (2, 1)), measured[:2])
+    assert none.n_failed == 2 and np.isnan(none.rms_position)
+    assert report.as_dict("after_")["after_n_failed"] == 1
+
+
 def test_compensation_reaches_the_targets(robot):
     """Commanding the corrected lengths on the true robot reaches the targets."""
-    true, fit, held = robot
+    true, fit, _held = robot
     measured, _ = simulate_measurements(true, fit)
     result = calibrate(NOMINAL, fit, measured, method="lm")
     targets = WS.sample(NOMINAL, 25, rng=11).poses

@@ -123,7 +123,7 @@ def test_other_assembly_mode_is_flagged():
     _, _, z, _, q1, q2 = PAPER_TABLE2[0, [0, 1, 5, 6, 7, 8]]
     pose = pose_from_tilt(g, z, q1, q2)
     lengths = inverse_kinematics(g, pose)
-    P, ok, info = forward_kinematics(g, lengths, guess=pose, return_info=True)
+    _P, ok, info = forward_kinematics(g, lengths, guess=pose, return_info=True)
     assert not ok and "another assembly mode" in info.reason
     home, ok = forward_kinematics(g, lengths)  # the home-branch solution is another pose
     assert ok and np.max(np.abs(home - pose)) > 10

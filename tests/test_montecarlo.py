@@ -29,7 +29,7 @@ def test_monte_carlo_matches_the_linear_model_at_small_tolerances(sample):
 
 
 def test_same_seed_same_numbers_whatever_the_batch_size(sample):
-    kwargs = dict(rng=7, nominal_poses=sample.poses, sobol_samples=0)
+    kwargs = {"rng": 7, "nominal_poses": sample.poses, "sobol_samples": 0}
     a = tolerance_study(NOMINAL, sample.lengths, 300, batch_size=300, **kwargs)
     b = tolerance_study(NOMINAL, sample.lengths, 300, batch_size=37, **kwargs)
     np.testing.assert_allclose(a.std, b.std, rtol=1e-12)
@@ -41,7 +41,7 @@ def test_same_seed_same_numbers_whatever_the_batch_size(sample):
 
 
 def test_same_numbers_whatever_the_number_of_threads(sample):
-    kwargs = dict(rng=7, nominal_poses=sample.poses, sobol_samples=0)
+    kwargs = {"rng": 7, "nominal_poses": sample.poses, "sobol_samples": 0}
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -55,7 +55,7 @@ def test_same_numbers_whatever_the_number_of_threads(sample):
 
 
 def test_compiled_and_numpy_paths_agree(sample):
-    kwargs = dict(rng=3, nominal_poses=sample.poses[:10], sobol_samples=0)
+    kwargs = {"rng": 3, "nominal_poses": sample.poses[:10], "sobol_samples": 0}
     a = tolerance_study(NOMINAL, sample.lengths[:10], 40, backend="numba", **kwargs)
     b = tolerance_study(NOMINAL, sample.lengths[:10], 40, backend="numpy", **kwargs)
     np.testing.assert_allclose(a.std, b.std, rtol=1e-8)

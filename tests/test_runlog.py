@@ -82,7 +82,7 @@ def test_mcap_round_trip(tmp_path, kind):
     # exactly one message per iteration, in order, equal to the history, valid against the schema
     msgs = messages[topic]
     assert [m["iteration"] for m in msgs] == [h["iteration"] for h in history] == list(range(len(history)))
-    name, schema = schemas[topic]
+    _name, schema = schemas[topic]
     for m, h in zip(msgs, history):
         jsonschema.validate(m, schema)
         for k, v in h.items():
@@ -151,7 +151,7 @@ def test_damaged_logs_make_the_run_incomplete_and_resume_redoes_it(tmp_path):
 
 
 def test_compare_an_eta_campaign(tmp_path, capsys):
-    cfg, runs = campaign(tmp_path, "sensitivity")
+    _cfg, runs = campaign(tmp_path, "sensitivity")
     logs = str(tmp_path / "logs")
     assert main(["compare", "--campaign", "logsens", "--by", "geometry.eta", "--logs", logs]) == 0
     out = capsys.readouterr().out

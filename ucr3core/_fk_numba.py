@@ -264,7 +264,7 @@ def newton_grid(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
         mi = kk - bi * m
         p = p_in[bi, mi].copy()
         q = q_in[bi, mi].copy()
-        st, it, fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True, _work())
+        st, _it, _fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True, _work())
         status[bi, mi] = st
         p_out[bi, mi] = p
         q_out[bi, mi] = q
@@ -353,7 +353,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
             if not np.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
                 for j in range(3):
                     p[j] = nominal[mi, j] - R[j, 2] * Lb
-            st, it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True, work)
+            st, _it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True, work)
         _matrix(q, R)
         for j in range(3):
             out[bi, mi, j] = p[j] + R[j, 2] * Lb

@@ -188,7 +188,10 @@ def simulate_measurements(
 class AccuracyReport:
     """Pose accuracy of a model against measurements.
 
-    Attributes are in mm (position error norm) and degrees (orientation angle).
+    Attributes are in mm (position error norm) and degrees (orientation angle),
+    over the ``n_poses - n_failed`` poses whose model assembles; ``n_failed``
+    poses where forward kinematics of the model does not converge are counted,
+    never averaged in (all statistics are NaN when every pose fails).
     """
 
     rms_position: float
@@ -196,21 +199,26 @@ class AccuracyReport:
     rms_orientation: float
     max_orientation: float
     n_poses: int
+    n_failed: int = 0
 
     def as_dict(self, prefix=""):
-        return {f"{prefix}{k}": getattr(self, k) for k in ("rms_position", "max_position", "rms_orientation", "max_orientation")}
+        return {f"{prefix}{k}": getattr(self, k) for k in ("rms_position", "max_position", "rms_orientation", "max_orientation", "n_failed")}
 
 
 def accuracy(geometry, lengths, measured_poses, branch="any"):
     """How well ``geometry`` predicts measured poses: an :class:`AccuracyReport`.
 
-    Model poses are forward kinematics of ``geometry`` from the measured
-    poses as guesses; a pose whose model does not assemble counts as NaN.
+    Model poses are forward kinematics of ``geometry`` at the commanded
+    ``(N, 3)`` lengths, with the measured ``(N, 7)`` poses as guesses.
     """
+    measured_poses = np.asarray(measured_poses, dtype=float)
     model, ok = forward_kinematics(geometry, lengths, measured_poses, branch=branch)
-    pos, ang = pose_error_magnitudes(model, measured_poses)
-    rms = lambda v: float(np.sqrt(np.mean(v**2)))  # noqa: E731
-    return AccuracyReport(rms(pos), float(np.max(pos)), rms(ang), float(np.max(ang)), int(len(pos)))
+    pos, ang = pose_error_magnitudes(model[ok], measured_poses[ok])
+    n, n_failed = len(ok), int(np.count_nonzero(~ok))
+    if n_failed == n:
+        return AccuracyReport(np.nan, np.nan, np.nan, np.nan, n, n_failed)
+    rms = lambda v: float(np.sqrt(np.mean(v**2)))
+    return AccuracyReport(rms(pos), float(np.max(pos)), rms(ang), float(np.max(ang)), n, n_failed)
 
 
 @dataclass
@@ -325,7 +333,7 @@ def standard_errors(J, residual, rcond=RCOND, prior_sigma=None):
         A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
         return np.sqrt(np.diag(np.linalg.inv(A)))
     c = _column_norms(J)
-    U, s, Vt = np.linalg.svd(J / c, full_matrices=True)
+    _U, s, Vt = np.linalg.svd(J / c, full_matrices=True)
     keep = s > rcond * s[0]
     rank = int(np.count_nonzero(keep))
     dof = J.shape[0] - rank
@@ -555,7 +563,7 @@ def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior,
         return cache[key]
 
     def residual(x):
-        g, model, ok = model_at(x)
+        _g, model, ok = model_at(x)
         r = np.where(np.isfinite(model).all(axis=-1, keepdims=True), pose_error(model, measured), 1e3)
         r = (r * w).ravel()
         if prior is not None:
@@ -588,7 +596,7 @@ def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior,
         max_nfev=max_iter * (N_PARAMS + 1) * 4,
     )
     if jacobian != "analytic":  # finite differences: only the solution is recorded
-        g, model, ok = model_at(res.x)
+        g, model, _ok = model_at(res.x)
         history.append(_record(0, g, pose_error(model, measured), w, res.x, 0))
     for rec in history:
         rec.pop("_x", None)

@@ -21,7 +21,7 @@ import numpy as np
 from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
-from .kinematics import _origin_from_pose, _limb_vectors, check_poses, forward_kinematics
+from .kinematics import _limb_vectors, _origin_from_pose, check_poses, forward_kinematics
 from .quaternions import angle_jacobian_from_quaternion_error
 
 _R_COLUMNS = [LIMB_OFFSET + LIMB_STRIDE * i for i in range(3)]

@@ -120,7 +120,7 @@ def identifiability(geometry, lengths, rtol=RTOL):
     Identifiability
     """
     Jn, c = _normalised_jacobian(geometry, lengths)
-    U, s, Vt = np.linalg.svd(Jn, full_matrices=True)
+    _U, s, Vt = np.linalg.svd(Jn, full_matrices=True)
     rank = int(np.count_nonzero(s > rtol * s[0]))
     null_n = Vt[rank:].T  # normalised coordinates
     null = null_n / c[:, None]  # dE = diag(1/c) v
@@ -279,8 +279,9 @@ def select_poses(geometry, candidate_lengths, n, index="O1", rng=None, n_random=
                     chosen, current, improved = trial, key, True
         if not improved:
             break
-    value = score(chosen)[1] if score(chosen)[0] else 0.0
-    random_values = np.array(
-        [(lambda key: key[1] if key[0] else 0.0)(score(list(rng.choice(m, n, replace=False)))) for _ in range(n_random)]
-    )
-    return PoseSelection(np.array(chosen), index, float(value), random_values, base)
+    def value(rows):  # the index, or 0 for a set that leaves a base parameter unidentified
+        full, v = score(rows)
+        return v if full else 0.0
+
+    random_values = np.array([value(list(rng.choice(m, n, replace=False))) for _ in range(n_random)])
+    return PoseSelection(np.array(chosen), index, float(value(chosen)), random_values, base)
