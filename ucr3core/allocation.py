@@ -31,6 +31,7 @@ from .error_model import error_jacobian
 from .geometry import check_errors
 from .kinematics import check_lengths, forward_kinematics
 from .montecarlo import error_std, errors_from_uniform, resolve_distributions, tolerance_study
+from .validation import check_choice
 
 METRICS = ("rms", "p50", "p95", "p99")
 
@@ -151,8 +152,7 @@ def allocate_tolerances(
     -------
     ToleranceAllocation
     """
-    if metric not in METRICS:
-        raise ValueError(f"The 'metric' parameter must be one of {METRICS}; got {metric!r}")
+    check_choice(metric, METRICS, "metric")
     target = float(target)
     if not (np.isfinite(target) and target > 0):
         raise ValueError(f"The 'target' parameter must be a positive length in mm; got {target!r}")

@@ -62,6 +62,7 @@ from .quaternions import (
     quaternion_product,
     rotation_angle,
 )
+from .validation import check_choice
 
 METHODS = ("paper", "lm", "map")
 #: Default measurement noise ``(position mm, quaternion component)`` used to
@@ -421,8 +422,7 @@ def calibrate(
     -------
     CalibrationResult
     """
-    if method not in METHODS:
-        raise ValueError(f"The 'method' parameter must be one of {METHODS}; got {method!r}")
+    check_choice(method, METHODS, "method")
     lengths = check_lengths(lengths)
     measured = check_poses(measured_poses, "measured_poses")
     if lengths.ndim != 2 or measured.shape[:-1] != lengths.shape[:-1]:

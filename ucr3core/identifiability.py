@@ -42,6 +42,7 @@ import scipy.linalg
 from .calibration import DEFAULT_NOISE, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
 from .kinematics import check_lengths, forward_kinematics
+from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the
 #: column-normalised J_R). The two structural null directions sit at 1e-16;
@@ -236,8 +237,7 @@ def select_poses(geometry, candidate_lengths, n, index="O1", rng=None, n_random=
     -------
     PoseSelection
     """
-    if index not in INDICES:
-        raise ValueError(f"The 'index' parameter must be one of {INDICES}; got {index!r}")
+    check_choice(index, INDICES, "index")
     candidate_lengths = check_lengths(candidate_lengths, "candidate_lengths")
     m = len(candidate_lengths)
     if int(n) != n or not (4 <= n <= m):

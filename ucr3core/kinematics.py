@@ -29,6 +29,7 @@ from .quaternions import (
     quaternion_from_rotation_vector,
     quaternion_product,
 )
+from .validation import check_choice
 
 #: Status codes of :func:`forward_kinematics`, indexed by ``FKInfo.status``.
 FK_STATUS = (
@@ -368,8 +369,7 @@ BACKENDS = ("auto", "numba", "numpy")
 def compiled_kernels(backend):
     """The numba kernels module for ``backend`` ("auto", "numba"), or None for
     the NumPy path ("numpy", or "auto" without numba)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"The 'backend' parameter must be one of {BACKENDS}; got {backend!r}")
+    check_choice(backend, BACKENDS, "backend")
     if backend == "numpy":
         return None
     try:

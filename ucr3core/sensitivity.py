@@ -33,14 +33,14 @@ from .constants import N_PARAMS
 from .error_model import error_jacobian
 from .geometry import Geometry, check_errors
 from .quaternions import angle_jacobian_from_quaternion_error
+from .validation import check_choice
 from .workspace import Workspace
 
 DEFINITIONS = ("paper", "unit")
 
 
 def _check_definition(definition):
-    if definition not in DEFINITIONS:
-        raise ValueError(f"The 'definition' parameter must be one of {DEFINITIONS}; got {definition!r}")
+    check_choice(definition, DEFINITIONS, "definition")
 
 
 def consistent_error_jacobian(TR, poses, orientation_length):
