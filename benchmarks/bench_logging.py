@@ -15,9 +15,9 @@ import numpy as np
 
 from benchmarks._machine import machine_line
 from pipeline.config import load_campaign
-from pipeline.runlog import MCAP_NAME, RRD_NAME, write_run_logs
-from pipeline.runner import code_version
-from pipeline.runs import run_tolerance
+from pipeline.execution.kinds import run_tolerance
+from pipeline.execution.runner import code_version
+from pipeline.tracking.logger import MCAP_NAME, RRD_NAME, write_run_logs
 
 CONFIG = """
 [experiment]

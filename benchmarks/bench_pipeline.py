@@ -15,8 +15,8 @@ import numpy as np
 
 from benchmarks._machine import machine_line
 from pipeline.config import load_campaign
-from pipeline.runner import code_version, execute_run, run_campaign
-from pipeline.runs import RUNNERS
+from pipeline.execution.kinds import RUNNERS
+from pipeline.execution.runner import code_version, execute_run, run_campaign
 
 CPU_BOUND = """
 [experiment]

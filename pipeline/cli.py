@@ -24,7 +24,7 @@ def _paper(args):
 def _calibrate(args):
     from ucr3core import PARAM_NAMES
 
-    from .calibrate import calibrate_file
+    from .io.calibrate import calibrate_file
 
     result, out = calibrate_file(
         args.measurements, out=args.out, method=args.method, holdout=args.holdout, seed=args.seed,
@@ -50,7 +50,7 @@ def _calibrate(args):
 
 
 def _run(args):
-    from .runner import run_campaign
+    from .execution.runner import run_campaign
 
     report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet)
     print(
@@ -65,7 +65,7 @@ def _run(args):
 
 
 def _status(args):
-    from .queries import status
+    from .views.queries import status
 
     for line in status(args.logs, args.campaign):
         print(line)
@@ -73,35 +73,35 @@ def _status(args):
 
 
 def _show(args):
-    from .queries import show
+    from .views.queries import show
 
     print(show(args.logs, args.run))
     return EXIT_OK
 
 
 def _table(args):
-    from .queries import table_text
+    from .views.queries import table_text
 
     print(table_text(args.logs, args.campaign, args.format, args.columns))
     return EXIT_OK
 
 
 def _replay(args):
-    from .compare import replay
+    from .views.replay import replay
 
     print(replay(args.logs, args.run, mcap=args.mcap))
     return EXIT_OK
 
 
 def _compare(args):
-    from .compare import compare
+    from .views.compare import compare
 
     if bool(args.runs) == bool(args.campaign):
         raise ValueError("give either run ids or --campaign NAME")
     result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out)
     table = result["table"]
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
-    from .queries import MAIN_METRICS
+    from .views.queries import MAIN_METRICS
 
     shown += [c for c in MAIN_METRICS if c in table.columns]
     if args.metric and args.metric in table.columns and args.metric not in shown:

@@ -141,7 +141,7 @@ def test_unidentifiable_directions_against_brute_force(robot):
 
 
 def test_paper_four_poses_rank_deficient_but_defined():
-    from pipeline.paper import table3_lengths
+    from ucr3core.paper_tables import table3_lengths
 
     true = NOMINAL.perturbed(PAPER_ERRORS)
     lengths, guess = table3_lengths()

@@ -13,7 +13,7 @@ from ucr3core import (
     pose_from_tilt,
     tilt_from_pose,
 )
-from ucr3core.constants import PAPER_TABLE2
+from ucr3core.paper_tables import PAPER_TABLE2
 
 from .conftest import WELL_CONDITIONED, random_errors
 

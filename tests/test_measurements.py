@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
-from pipeline.measurements import MeasurementError, load_geometry, read_measurements, write_geometry, write_measurements
+from pipeline.io.measurements import MeasurementError, load_geometry, read_measurements, write_geometry, write_measurements
 from ucr3core import Geometry, Workspace, forward_kinematics, simulate_measurements
 
 NOMINAL = Geometry.paper()

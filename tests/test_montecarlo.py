@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ucr3core import PARAM_NAMES, Geometry, Workspace, allocate_tolerances, tolerance_study
-from ucr3core.montecarlo import TRUNCATION, errors_from_uniform, resolve_tolerances
+from ucr3core.distributions import TRUNCATION, errors_from_uniform, resolve_tolerances
 
 NOMINAL = Geometry.paper()
 IDX = {n: i for i, n in enumerate(PARAM_NAMES)}
@@ -67,12 +67,12 @@ def test_zero_tolerance_has_zero_importance(sample):
         NOMINAL, sample.lengths[:20], 256, rng=2, overrides={"A1_z": 0.0}, nominal_poses=sample.poses[:20],
         sobol_samples=64, sobol_poses=8,
     )
-    imp = st.importance["A1_z"]
+    imp = st.importance.to_frame().loc["A1_z"]
     assert imp["variance_share"] == 0 and imp["sobol_first"] == 0 and imp["sobol_total"] == 0
     assert imp["paper"] > 0  # the paper's percentage is a property of the geometry alone
     assert st.tolerances[IDX["A1_z"]] == 0 and st.sigma[IDX["A1_z"]] == 0
-    shares = np.array([v["variance_share"] for v in st.importance.values()])
-    assert shares.sum() == pytest.approx(1.0)
+    shares = st.importance.variance_share
+    assert shares.shape == (23,) and shares.sum() == pytest.approx(1.0)
 
 
 def test_sobol_indices_against_the_variance_share(sample):
@@ -80,8 +80,8 @@ def test_sobol_indices_against_the_variance_share(sample):
     position error equal the linear variance share within their intervals."""
     st = tolerance_study(NOMINAL, sample.lengths, 16, rng=4, scale=0.1, nominal_poses=sample.poses, sobol_samples=512, sobol_poses=16)
     for name in ("L_m", "r1", "A1_z", "a1_y"):
-        imp = st.importance[name]
-        lo, hi = imp["sobol_total_ci"]
+        imp = st.importance.to_frame().loc[name]
+        lo, hi = imp["sobol_total_low"], imp["sobol_total_high"]
         share = imp["variance_share"]
         assert lo - 0.02 < share < hi + 0.02, (name, imp)
         assert abs(imp["sobol_first"] - share) < 0.1

@@ -4,7 +4,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.paper import eq9_as_printed, run_paper, table2
-from ucr3core.constants import PAPER_TABLE2
+from ucr3core.paper_tables import PAPER_TABLE2
 
 
 def test_table2_columns_that_reproduce():

@@ -12,10 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.catalog import Catalog
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
-from pipeline.runner import is_complete, run_campaign
+from pipeline.execution.runner import run_campaign
+from pipeline.tracking.catalog import Catalog
+from pipeline.tracking.store import is_complete
 
 TOLERANCE = """
 [experiment]
@@ -278,7 +279,7 @@ def test_shipped_experiments_parse(name):
 
 def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
     """The geometry file that ucr3 calibrate writes is what [geometry] file = ... loads."""
-    from pipeline.measurements import write_geometry
+    from pipeline.io.measurements import write_geometry
     from ucr3core import Geometry
 
     true = Geometry.paper().perturbed(np.r_[[0.05] * 23])

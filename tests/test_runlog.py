@@ -9,19 +9,12 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import load_campaign
-from pipeline.runlog import (
-    SCENE_TOPIC,
-    STEP_NS,
-    T0_NS,
-    TF_TOPIC,
-    TOPICS,
-    logs_complete,
-    read_mcap,
-    read_rrd_scalars,
-    rrd_compare,
-    rrd_verify,
-)
-from pipeline.runner import is_complete, run_campaign
+from pipeline.execution.runner import run_campaign
+from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS, logs_complete
+from pipeline.tracking.mcap_sink import read_mcap
+from pipeline.tracking.rerun_sink import read_rrd_scalars, rrd_compare, rrd_verify
+from pipeline.tracking.sink import STEP_NS, T0_NS
+from pipeline.tracking.store import is_complete
 
 CONFIGS = {
     "calibration": """

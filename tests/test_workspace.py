@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ucr3core import Geometry, Workspace, pose_from_tilt
-from ucr3core.constants import PAPER_TABLE2, PAPER_TABLE3
+from ucr3core.paper_tables import PAPER_TABLE2, PAPER_TABLE3
 
 
 def test_sample_is_reachable_and_within_limits():

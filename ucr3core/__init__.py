@@ -20,7 +20,7 @@ from .calibration import (
     simulate_measurements,
 )
 from .compensation import compensate
-from .constants import N_PARAMS, PAPER_ERRORS, PARAM_NAMES, TOLERANCES
+from .constants import N_PARAMS, PARAM_NAMES, TOLERANCES
 from .error_model import error_jacobian
 from .geometry import Geometry, vector_from_names
 from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
@@ -35,6 +35,7 @@ from .kinematics import (
     tilt_from_pose,
 )
 from .montecarlo import ToleranceStudy, tolerance_study
+from .paper_tables import PAPER_ERRORS
 from .quaternions import (
     angle_from_quaternion_error,
     matrix_from_quaternion,

@@ -23,17 +23,21 @@ where that exceeds the target, scaled down and checked again.
 """
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from .constants import N_PARAMS, PARAM_NAMES
+from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
 from .geometry import check_errors
 from .kinematics import check_lengths, forward_kinematics
-from .montecarlo import error_std, errors_from_uniform, resolve_distributions, tolerance_study
-from .validation import check_choice
+from .montecarlo import tolerance_study
+from .validation import check_choice, options
 
-METRICS = ("rms", "p50", "p95", "p99")
+#: Position-error statistics a tolerance allocation can target.
+Metric = Literal["rms", "p50", "p95", "p99"]
+METRICS = options(Metric)
 
 
 @dataclass(frozen=True)

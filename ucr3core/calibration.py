@@ -46,6 +46,7 @@ Weighting: the residual rows are divided by ``position_sigma`` (mm) and
 """
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -62,9 +63,17 @@ from .quaternions import (
     quaternion_product,
     rotation_angle,
 )
-from .validation import check_choice
+from .validation import check_choice, options
 
-METHODS = ("paper", "lm", "map")
+#: Solvers of :func:`calibrate`.
+Method = Literal["paper", "lm", "map"]
+METHODS = options(Method)
+#: Losses of the ``"lm"`` solver (``scipy.optimize.least_squares``).
+Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]
+LOSSES = options(Loss)
+#: How :func:`calibrate` gets ``J_R``: analytic or finite differences.
+JacobianMode = Literal["analytic", "2-point", "3-point"]
+JACOBIANS = options(JacobianMode)
 #: Default measurement noise ``(position mm, quaternion component)`` used to
 #: weight the ``"lm"`` and ``"map"`` residuals.
 DEFAULT_NOISE = (0.01, 1e-5)
@@ -429,8 +438,7 @@ def calibrate(
         raise ValueError(
             f"The 'lengths' and 'measured_poses' arguments must have shapes (N, 3) and (N, 7); got {lengths.shape} and {measured.shape}"
         )
-    if jacobian not in ("analytic", "2-point", "3-point"):
-        raise ValueError(f"The 'jacobian' parameter must be 'analytic', '2-point' or '3-point'; got {jacobian!r}")
+    check_choice(jacobian, JACOBIANS, "jacobian")
     w = _weights(method, position_sigma, orientation_sigma)
     start = geometry
     model, ok = _model(start, lengths, measured)

@@ -16,13 +16,20 @@ pose, with the ``dr_i`` columns of ``T_R`` as the Jacobian (a true length is
 the commanded one plus ``dr_i``, so both have the same effect).
 """
 
+from typing import Literal
+
 import numpy as np
 
 from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
-from .kinematics import _limb_vectors, _origin_from_pose, check_poses, forward_kinematics
+from .kinematics import check_poses, forward_kinematics, inverse_kinematics
 from .quaternions import angle_jacobian_from_quaternion_error
+from .validation import check_choice, options
+
+#: What :func:`compensate` matches.
+Match = Literal["pose", "position"]
+MATCHES = options(Match)
 
 _R_COLUMNS = [LIMB_OFFSET + LIMB_STRIDE * i for i in range(3)]
 
@@ -54,8 +61,7 @@ def compensate(geometry, target_poses, *, match="pose", orientation_length=None,
         Commanded lengths, mm; NaN where the target cannot be approached
         (forward kinematics fails on the way).
     """
-    if match not in ("pose", "position"):
-        raise ValueError(f"The 'match' parameter must be 'pose' or 'position'; got {match!r}")
+    check_choice(match, MATCHES, "match")
     targets = check_poses(target_poses, "target_poses")
     ell = geometry.end_effector_length if orientation_length is None else float(orientation_length)
     if not (np.isfinite(ell) and ell >= 0):
@@ -63,9 +69,7 @@ def compensate(geometry, target_poses, *, match="pose", orientation_length=None,
     batch = targets.shape[:-1]
     flat = targets.reshape(-1, 7)
     # start: the distances of the target pose, minus the offsets
-    p, D = _origin_from_pose(flat, geometry.L_OE)
-    _, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
-    r = np.linalg.norm(d, axis=-1) - geometry.length_offsets
+    r = inverse_kinematics(geometry, flat)
     poses = flat.copy()
     ok = np.ones(len(flat), dtype=bool)
     w = np.array([1.0, 1.0, 1.0] + [0.0 if match == "position" else ell] * 3)

@@ -37,7 +37,7 @@ import numpy as np
 
 from .constants import LIMB_OFFSET, LIMB_STRIDE, N_PARAMS
 from .geometry import RADIAL, SQRT3
-from .kinematics import _limb_vectors, _origin_from_pose, check_poses, constraint_jacobian
+from .kinematics import check_poses, loop_state
 
 
 def _skew(v):
@@ -108,11 +108,10 @@ def error_jacobian(geometry, poses):
     T_R : ndarray, shape (..., 6, 23)
     """
     poses = check_poses(poses)
-    p, D = _origin_from_pose(poses, geometry.L_OE)
-    w, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
-    Fx, e = constraint_jacobian(w, d, geometry.axes)
-    FE = parameter_jacobian(geometry, D, w, e)
-    dx = -np.linalg.solve(Fx, FE)
+    state = loop_state(geometry, poses)
+    D = state.rotation
+    FE = parameter_jacobian(geometry, D, state.w, state.unit)
+    dx = -np.linalg.solve(state.jacobian, FE)
     TR = output_jacobian(poses, D, geometry.L_OE) @ dx
     TR[..., :3, 0] += D[..., :, 2]
     return TR

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import constants as C
+from .validation import check_interval
 
 SQRT3 = np.sqrt(3.0)
 
@@ -30,14 +31,7 @@ AXES = _tangent(C.JOINT_ANGLES)
 
 def check_eta(eta, name="eta"):
     """Validate a structure scale ``eta = R_B / R_m``; returns it as a float."""
-    try:
-        value = float(eta)
-    except (TypeError, ValueError):
-        raise ValueError(f"The '{name}' parameter must be a number in {C.ETA_RANGE}; got {eta!r}") from None
-    lo, hi = C.ETA_RANGE
-    if not (np.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"The '{name}' parameter must be in [{lo:g}, {hi:g}]; got {eta!r}")
-    return value
+    return check_interval(eta, C.ETA_RANGE, name)
 
 
 def check_errors(dE, name="dE"):

@@ -19,8 +19,11 @@ and the six constraints that fix the pose are
 """
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .quaternions import (
     canonical_quaternion,
@@ -29,7 +32,19 @@ from .quaternions import (
     quaternion_from_rotation_vector,
     quaternion_product,
 )
-from .validation import check_choice
+from .validation import check_choice, options
+
+if TYPE_CHECKING:
+    from .geometry import Geometry
+
+#: Implementations of the forward-kinematics iteration: the compiled kernel
+#: (``"numba"``), the batched NumPy reference (``"numpy"``), or the kernel when
+#: numba is installed (``"auto"``).
+Backend = Literal["auto", "numba", "numpy"]
+BACKENDS = options(Backend)
+#: Which solutions :func:`forward_kinematics` accepts.
+Branch = Literal["home", "any"]
+BRANCHES = options(Branch)
 
 #: Status codes of :func:`forward_kinematics`, indexed by ``FKInfo.status``.
 FK_STATUS = (
@@ -90,15 +105,84 @@ def _limb_vectors(p, D, A, a):
     return w, p[..., None, :] + w - A
 
 
-def _origin_from_pose(poses, L_OE):
-    """Platform centre ``O'`` (..., 3) and orientation matrix D (..., 3, 3) of poses."""
+@dataclass(frozen=True)
+class LoopState:
+    """The three closed loops of eq. (4) at poses of a geometry.
+
+    Attributes
+    ----------
+    origin : ndarray, shape (..., 3)
+        Platform centre ``O'``, mm, base frame.
+    rotation : ndarray, shape (..., 3, 3)
+        Orientation matrix ``D`` (platform frame to base frame).
+    w : ndarray, shape (..., 3, 3)
+        ``D a_i``: the platform joints relative to ``O'`` in the base frame,
+        one row a limb, mm.
+    d : ndarray, shape (..., 3, 3)
+        Limb vectors ``A_i a_i = O' + D a_i - A_i``, one row a limb, mm.
+    axes : ndarray, shape (3, 3)
+        R-joint axes ``u_i``, one row a limb.
+    """
+
+    origin: np.ndarray
+    rotation: np.ndarray
+    w: np.ndarray
+    d: np.ndarray
+    axes: np.ndarray
+
+    @cached_property
+    def lengths(self) -> np.ndarray:
+        """True limb lengths ``|d_i|``, shape (..., 3), mm."""
+        return np.linalg.norm(self.d, axis=-1)
+
+    @cached_property
+    def planes(self) -> np.ndarray:
+        """Plane constraints ``d_i . u_i``, shape (..., 3), mm (zero on a valid pose)."""
+        return np.einsum("...ik,ik->...i", self.d, self.axes)
+
+    @cached_property
+    def unit(self) -> np.ndarray:
+        """Unit limb vectors ``e_i = d_i / |d_i|``, shape (..., 3, 3)."""
+        return constraint_jacobian(self.w, self.d, self.axes)[1]
+
+    @cached_property
+    def jacobian(self) -> np.ndarray:
+        """The constraint Jacobian of :func:`constraint_jacobian`, shape (..., 6, 6)."""
+        return constraint_jacobian(self.w, self.d, self.axes)[0]
+
+
+def loop_state(geometry: "Geometry", poses: ArrayLike) -> LoopState:
+    """The :class:`LoopState` of ``geometry`` at poses ``(..., 7)`` (checked).
+
+    One place assembles the chain pose -> ``O'``, ``D`` -> ``D a_i`` -> limb
+    vectors -> constraint Jacobian; inverse kinematics, the error model, the
+    workspace limits and the Monte Carlo share it.
+    """
+    poses = check_poses(poses)
     D = matrix_from_quaternion(poses[..., 3:])
-    return poses[..., :3] - D[..., :, 2] * np.asarray(L_OE)[..., None], D
+    origin = poses[..., :3] - D[..., :, 2] * np.asarray(geometry.L_OE)[..., None]
+    w, d = _limb_vectors(origin, D, geometry.base_joints, geometry.platform_joints)
+    return LoopState(origin, D, w, d, geometry.axes)
 
 
-def _pose_from_origin(p, q, L_OE):
+def origin_from_pose(poses: ArrayLike, L_OE: float) -> tuple[np.ndarray, np.ndarray]:
+    """Platform centre ``O'`` (..., 3) and the unit quaternion (..., 4) of poses.
+
+    The quaternion is normalised and made canonical (``q0 >= 0``); ``L_OE`` is
+    the true end-effector length, mm.
+    """
+    poses = np.asarray(poses, dtype=float)
+    q = canonical_quaternion(poses[..., 3:] / np.linalg.norm(poses[..., 3:], axis=-1, keepdims=True))
     D = matrix_from_quaternion(q)
-    return np.concatenate([p + D[..., :, 2] * np.asarray(L_OE)[..., None], q], axis=-1)
+    return poses[..., :3] - D[..., :, 2] * L_OE, q
+
+
+def pose_from_origin(origin: ArrayLike, q: ArrayLike, L_OE: ArrayLike) -> np.ndarray:
+    """Poses ``(..., 7)`` from the platform centre ``O'`` (..., 3), the unit
+    quaternion (..., 4) and the true end-effector length ``L_OE`` (mm, scalar or (...))."""
+    q = np.asarray(q, dtype=float)
+    D = matrix_from_quaternion(q)
+    return np.concatenate([np.asarray(origin, dtype=float) + D[..., :, 2] * np.asarray(L_OE)[..., None], q], axis=-1)
 
 
 def pose_from_tilt(geometry, z_E, q1, q2):
@@ -177,10 +261,7 @@ def inverse_kinematics(geometry, poses):
     lengths : ndarray, shape (..., 3)
         Commanded ``[r1, r2, r3]``, mm.
     """
-    poses = check_poses(poses)
-    p, D = _origin_from_pose(poses, geometry.L_OE)
-    _, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
-    return np.linalg.norm(d, axis=-1) - geometry.length_offsets
+    return loop_state(geometry, poses).lengths - geometry.length_offsets
 
 
 def constraint_residuals(geometry, poses, lengths):
@@ -189,18 +270,13 @@ def constraint_residuals(geometry, poses, lengths):
     ``[|d_1| - r_1 - dr_1, ..., d_1 . u_1, ...]`` in mm, with
     ``d_i = O' + D a_i - A_i``; all zero at an exact solution.
     """
-    poses = check_poses(poses)
+    state = loop_state(geometry, poses)
     lengths = check_lengths(lengths)
-    p, D = _origin_from_pose(poses, geometry.L_OE)
-    _, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
-    return np.concatenate(
-        [np.linalg.norm(d, axis=-1) - lengths - geometry.length_offsets, np.einsum("...ik,ik->...i", d, geometry.axes)],
-        axis=-1,
-    )
+    return np.concatenate([state.lengths - lengths - geometry.length_offsets, state.planes], axis=-1)
 
 
-def constraint_jacobian(w, d, u):
-    """Jacobian of the six constraints w.r.t. ``(dO', dtheta)``, shape (..., 6, 6).
+def constraint_jacobian(w: np.ndarray, d: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobian of the six constraints w.r.t. ``(dO', dtheta)``, and the unit limb vectors.
 
     The platform moves by ``dO'`` (mm, base frame) and rotates by a small
     base-frame rotation vector ``dtheta`` (rad): ``d_i`` changes by
@@ -213,6 +289,14 @@ def constraint_jacobian(w, d, u):
         ``D a_i`` and ``d_i`` per limb (rows).
     u : ndarray, shape (..., 3, 3)
         R-joint axes per limb (rows).
+
+    Returns
+    -------
+    J : ndarray, shape (..., 6, 6)
+        Rows 0-2 the limb lengths, rows 3-5 the planes; columns ``dO'`` (mm)
+        then ``dtheta`` (rad). ``det J > 0`` on the home assembly mode.
+    e : ndarray, shape (..., 3, 3)
+        Unit limb vectors ``e_i = d_i / |d_i|`` (rows).
     """
     e = d / np.linalg.norm(d, axis=-1, keepdims=True)
     u = np.broadcast_to(u, w.shape)
@@ -319,8 +403,7 @@ def forward_kinematics(
     lengths = check_lengths(lengths)
     if stroke is not None:
         check_stroke(lengths, stroke)
-    if branch not in ("home", "any"):
-        raise ValueError(f"The 'branch' parameter must be 'home' or 'any'; got {branch!r}")
+    check_choice(branch, BRANCHES, "branch")
     if guess is None:
         guess = home_guess(geometry, lengths)
     else:
@@ -329,18 +412,18 @@ def forward_kinematics(
     lengths = np.broadcast_to(lengths, batch + (3,))
     guess = np.broadcast_to(guess, batch + (7,))
     flat_len = lengths.reshape(-1, 3)
-    p, q, status, residual, iters = _newton(
+    p, q, status, residual, iters = newton(
         geometry.base_joints,
         geometry.platform_joints,
         geometry.axes,
         flat_len + geometry.length_offsets,
-        *_origin_and_quaternion(guess.reshape(-1, 7), geometry.L_OE),
+        *origin_from_pose(guess.reshape(-1, 7), geometry.L_OE),
         tol,
         max_iter,
         backend,
         branch == "home",
     )
-    poses = _pose_from_origin(p, q, geometry.L_OE)
+    poses = pose_from_origin(p, q, geometry.L_OE)
     ok = status == FK_CONVERGED
     poses[~ok] = np.nan
     poses = poses.reshape(batch + (7,))
@@ -350,12 +433,6 @@ def forward_kinematics(
     return poses, converged
 
 
-def _origin_and_quaternion(poses, L_OE):
-    q = canonical_quaternion(poses[..., 3:] / np.linalg.norm(poses[..., 3:], axis=-1, keepdims=True))
-    D = matrix_from_quaternion(q)
-    return poses[..., :3] - D[..., :, 2] * L_OE, q
-
-
 def _residual(p, q, A, a, u, target):
     D = matrix_from_quaternion(q)
     w, d = _limb_vectors(p, D, A, a)
@@ -363,7 +440,6 @@ def _residual(p, q, A, a, u, target):
     return f, w, d
 
 
-BACKENDS = ("auto", "numba", "numpy")
 
 
 def compiled_kernels(backend):
@@ -381,7 +457,27 @@ def compiled_kernels(backend):
     return _fk_numba
 
 
-def _newton(A, a, u, target, p, q, tol, max_iter, backend, home_only=True):
+def newton(A, a, u, target, p, q, tol, max_iter, backend="auto", home_only=True):
+    """The damped Newton iteration of :func:`forward_kinematics` on a flat batch.
+
+    Unchecked, for callers that prepared their arrays (the Monte Carlo).
+
+    Parameters
+    ----------
+    A, a, u : ndarray, shape (3, 3) or (n, 3, 3)
+        Base joints, platform joints (platform frame) and R-joint axes.
+    target : ndarray, shape (n, 3)
+        True limb lengths (commanded plus ``dr_i``), mm.
+    p, q : ndarray, shapes (n, 3) and (n, 4)
+        Starting platform centres (mm) and unit quaternions.
+    tol, max_iter, backend, home_only
+        As in :func:`forward_kinematics` (``home_only``: ``branch="home"``).
+
+    Returns
+    -------
+    p, q, status, residual, iterations : ndarray
+        Shapes (n, 3), (n, 4), (n,), (n,), (n,); ``status`` indexes :data:`FK_STATUS`.
+    """
     kernels = compiled_kernels(backend)
     if kernels is not None:
         shape = (target.shape[0], 3, 3)

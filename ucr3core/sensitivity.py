@@ -26,6 +26,7 @@ column norm are offered:
 """
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -33,10 +34,11 @@ from .constants import N_PARAMS
 from .error_model import error_jacobian
 from .geometry import Geometry, check_errors
 from .quaternions import angle_jacobian_from_quaternion_error
-from .validation import check_choice
+from .validation import check_choice, options
 from .workspace import Workspace
 
-DEFINITIONS = ("paper", "unit")
+Definition = Literal["paper", "unit"]
+DEFINITIONS = options(Definition)
 
 
 def _check_definition(definition):

@@ -10,7 +10,7 @@ since ``q1`` and ``q2`` are dimensionless). A point is reachable when
   (``2 asin(sqrt(q1^2 + q2^2))``) is at most ``max_tilt``;
 * the commanded limb lengths are within the actuator ``stroke``;
 * the pose is on the home assembly mode (``det J > 0`` for the constraint
-  Jacobian ``J`` of :func:`~ucr3core.kinematics.constraint_jacobian`) and away
+  Jacobian ``J`` of :func:`~ucr3core.kinematics.loop_state`) and away
   from forward singularities: the inverse condition number of ``J`` with its
   rotation columns scaled by ``1 / R_m`` (dimensionless) is at least
   ``min_conditioning``. It is 0.66 at the level home pose of the paper
@@ -28,11 +28,20 @@ mode, and are not reachable from the home pose (see
 """
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.stats import qmc
 
-from .kinematics import _limb_vectors, _origin_from_pose, constraint_jacobian, pose_from_tilt
+from .kinematics import loop_state, pose_from_tilt
+from .validation import Interval, check_choice, check_interval, options
+
+#: How :meth:`Workspace.sample` draws candidate points.
+Sampling = Literal["sobol", "random"]
+SAMPLINGS = options(Sampling)
+#: Ranges of the :class:`Workspace` limits.
+MAX_TILT_RANGE = Interval(0, 180, "neither")  # degrees
+MIN_CONDITIONING_RANGE = Interval(0, 1, "left")
 
 
 def _check_range(value, name, positive=False):
@@ -111,14 +120,8 @@ class Workspace:
     def __post_init__(self):
         object.__setattr__(self, "z_range", _check_range(self.z_range, "z_range"))
         object.__setattr__(self, "stroke", _check_range(self.stroke, "stroke", positive=True))
-        tilt = float(self.max_tilt)
-        if not (0 < tilt < 180):
-            raise ValueError(f"The 'max_tilt' parameter must be in (0, 180) degrees; got {self.max_tilt!r}")
-        object.__setattr__(self, "max_tilt", tilt)
-        c = float(self.min_conditioning)
-        if not (0 <= c < 1):
-            raise ValueError(f"The 'min_conditioning' parameter must be in [0, 1); got {self.min_conditioning!r}")
-        object.__setattr__(self, "min_conditioning", c)
+        object.__setattr__(self, "max_tilt", check_interval(self.max_tilt, MAX_TILT_RANGE, "max_tilt", "degrees"))
+        object.__setattr__(self, "min_conditioning", check_interval(self.min_conditioning, MIN_CONDITIONING_RANGE, "min_conditioning"))
 
     @property
     def q_bound(self):
@@ -150,11 +153,10 @@ class Workspace:
         in_tilt = 2 * np.arcsin(np.sqrt(np.minimum(s, 1.0))) <= np.deg2rad(self.max_tilt)
         in_tilt &= s < 1
         poses = pose_from_tilt(geometry, z, np.where(in_tilt, q1, 0.0), np.where(in_tilt, q2, 0.0))
-        p, D = _origin_from_pose(poses, geometry.L_OE)
-        w, d = _limb_vectors(p, D, geometry.base_joints, geometry.platform_joints)
-        lengths = np.linalg.norm(d, axis=-1) - geometry.length_offsets
+        state = loop_state(geometry, poses)
+        lengths = state.lengths - geometry.length_offsets
         in_stroke = np.all((lengths >= self.stroke[0]) & (lengths <= self.stroke[1]), axis=-1)
-        J, _ = constraint_jacobian(w, d, geometry.axes)
+        J = state.jacobian
         ok = in_box & in_tilt & in_stroke & (np.linalg.det(J) > 0)
         ok &= inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
         return ok, poses, lengths
@@ -199,8 +201,7 @@ class Workspace:
         if int(n) != n or n < 1:
             raise ValueError(f"The 'n' parameter must be a positive integer; got {n!r}")
         n = int(n)
-        if method not in ("sobol", "random"):
-            raise ValueError(f"The 'method' parameter must be 'sobol' or 'random'; got {method!r}")
+        check_choice(method, SAMPLINGS, "method")
         rng = np.random.default_rng(rng)
         sobol = qmc.Sobol(d=3, scramble=True, seed=rng) if method == "sobol" else None
         found, drawn, n_found, batch = [], 0, 0, max(1024, 1 << int(np.ceil(np.log2(2 * n))))

@@ -1,8 +1,10 @@
 """The work of one run, per experiment kind: typed config in, data out.
 
-Each function takes a :class:`~pipeline.config.RunSpec` and returns a
-:class:`RunOutput` (flat metrics, the per-iteration history, arrays); it
-writes nothing. :func:`pipeline.runner.execute_run` does the files.
+Each function takes a :class:`~pipeline.config.RunSpec`, the run's random
+generator and an observer (the run's logger), and returns a :class:`RunOutput`
+(flat metrics, the per-iteration history, arrays); it writes nothing.
+:func:`pipeline.execution.runner.execute_run` does the files. One runner per
+kind of :data:`pipeline.config.schema.KINDS`.
 """
 
 from dataclasses import dataclass, field
@@ -23,8 +25,10 @@ from ucr3core import (
     vector_from_names,
 )
 from ucr3core.calibration import structural_null_space
+from ucr3core.paper_tables import table3_lengths
 
-from .measurements import load_geometry
+from ..config.schema import KINDS
+from ..io.measurements import load_geometry
 
 
 @dataclass
@@ -140,12 +144,12 @@ def run_tolerance(spec, rng, observer=None):
         callback=observer.record,
     )
     metrics = {"volume": float(sample.volume), **study.summary(), "stopped_early": bool(study.stopped_early)}
-    for n in PARAM_NAMES:
-        imp = study.importance[n]
-        metrics[f"share_{n}"] = imp["variance_share"]
-        metrics[f"paper_{n}"] = imp["paper"]
+    imp = study.importance
+    for i, n in enumerate(PARAM_NAMES):
+        metrics[f"share_{n}"] = float(imp.variance_share[i])
+        metrics[f"paper_{n}"] = float(imp.paper[i])
         if t.sobol_samples:
-            metrics[f"sobol_total_{n}"] = imp["sobol_total"]
+            metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])
     arrays = {
         "std": study.std,
         "linear_std": study.linear_std,
@@ -170,8 +174,6 @@ def _true_errors(cfg, geometry, rng):
 
 def run_calibration(spec, rng, observer=None):
     """A simulated calibration: true robot, measured poses with noise, held-out validation."""
-    from .paper import table3_lengths
-
     observer = observer or NullObserver()
     cfg = spec.config
     c = cfg.calibration
@@ -220,4 +222,5 @@ def run_calibration(spec, rng, observer=None):
     return RunOutput(metrics, history, arrays, scene)
 
 
-RUNNERS = {"sensitivity": run_sensitivity, "tolerance": run_tolerance, "calibration": run_calibration}
+RUNNERS = {"tolerance": run_tolerance, "sensitivity": run_sensitivity, "calibration": run_calibration}
+assert tuple(RUNNERS) == KINDS, "one runner per kind of run"

@@ -1,69 +1,27 @@
-"""Replay and comparison of runs: ``ucr3 replay`` and ``ucr3 compare``.
+"""Comparison of runs: ``ucr3 compare``.
 
-Reading back uses the formats' own readers (``mcap``'s reader, rerun's
-``RrdReader``); the merged recording of a comparison puts each run's chunks
-under ``/runs/<run id>/...`` so the viewer overlays their series.
+A table of runs side by side, PNG plots against a swept key, and one merged
+recording (rerun's own reader and writer) that puts each run's chunks under
+``/runs/<run id>/...`` so the viewer overlays their series.
 """
 
-import os
 import pathlib
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 
 from ucr3core import PARAM_NAMES
+from ucr3core.constants import parameter_limb, parameter_part
 
+from ..io.files import atomic_path, write_frame_csv
+from ..io.jsonio import read_json
+from ..tracking.rerun_sink import RRD_NAME, rrd_verify
+from ..tracking.store import RESULT_NAME, load_table
 from . import figures
-from .files import atomic_path, write_frame_csv
 from .queries import find_run
-from .runlog import MCAP_NAME, RRD_NAME, TOPICS, read_mcap, rerun_executable, rrd_verify
-from .runner import load_table, read_json
 
 DEFAULT_METRIC = {"tolerance": "position_p95", "sensitivity": "mean_eq19_std", "calibration": "after_rms_position"}
-
-
-def iteration_table(mcap_path):
-    """The iteration records of a run's MCAP file, one row per iteration (scalar fields)."""
-    _, metadata, messages, _, _ = read_mcap(mcap_path)
-    kind = metadata.get("run", {}).get("kind")
-    topic = TOPICS.get(kind)
-    records = messages.get(topic, [])
-    rows = [{k: v for k, v in m.items() if not isinstance(v, (list, dict))} for m in records]
-    return pd.DataFrame(rows), metadata.get("run", {})
-
-
-def has_display():
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform in ("darwin", "win32")
-
-
-def replay(logs_root, run_id, mcap=False, open_viewer=True):
-    """``ucr3 replay``: open the recording in the rerun viewer, or explain how to view
-    it without a display; with ``mcap`` return the iteration table from the MCAP file."""
-    row = find_run(logs_root, run_id)
-    run_dir = pathlib.Path(row["path"])
-    if mcap:
-        table, meta = iteration_table(run_dir / MCAP_NAME)
-        head = f"run {row['run_id']} ({meta.get('kind')}), {len(table)} iterations from {run_dir / MCAP_NAME}"
-        with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.6g}".format):
-            return head + "\n" + table.to_string(index=False)
-    rrd = run_dir / RRD_NAME
-    if not rrd.exists():
-        raise ValueError(f"run {row['run_id']} has no recording at {rrd} (status {row['status']})")
-    exe = rerun_executable()
-    if open_viewer and has_display() and exe:
-        subprocess.Popen([exe, str(rrd)], env={**os.environ, "CI": os.environ.get("CI", "1")})
-        return f"opened {rrd} in the rerun viewer"
-    return (
-        f"no display here: the recording is {rrd}\n"
-        f"  - in a browser: {exe or 'rerun'} --web-viewer --bind 127.0.0.1 {rrd}\n"
-        "    then open the printed http://127.0.0.1:9090 URL (from another machine through an SSH tunnel:\n"
-        "    ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST)\n"
-        f"  - or copy the file to a machine with a display and run: rerun {rrd.name}\n"
-        f"  - the same iterations as a table: ucr3 replay {row['run_id']} --mcap"
-    )
 
 
 def _slug(text):
@@ -115,7 +73,7 @@ def compare(logs_root, runs=None, campaign=None, by=None, metric=None, out=None)
         found = [find_run(logs_root, r) for r in runs]
         data = []
         for row in found:
-            result = read_json(pathlib.Path(row["path"]) / "result.json") or {}
+            result = read_json(pathlib.Path(row["path"]) / RESULT_NAME) or {}
             data.append({"run_id": row["run_id"], "campaign": row["campaign"], "kind": row["kind"],
                          **{f"param_{k}": v for k, v in row["params"].items()}, "seed": row["seed"], **result.get("metrics", {})})
         table = pd.DataFrame(data)
@@ -183,9 +141,8 @@ def _plots(table, key, metric, out, name):
         if len(shares) == len(PARAM_NAMES):
             series = {c[len("share_"):]: 100 * grouped[c].mean().reindex(x).to_numpy(dtype=float) for c in shares}
             path = out / f"{name}{tag}_shares.png"
-            from .paper import _limb, _part
-
-            figures.line_chart(path, x, series, x_label, "share / %", f"sensitivity shares against {x_label} ({kind or 'runs'})", group_of=_part, style_of=_limb)
+            figures.line_chart(path, x, series, x_label, "share / %", f"sensitivity shares against {x_label} ({kind or 'runs'})",
+                               group_of=parameter_part, style_of=parameter_limb)
             paths.append(path)
         if "volume" in sub.columns and kind != "tolerance":
             path = out / f"{name}{tag}_volume.png"

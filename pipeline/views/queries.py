@@ -5,8 +5,8 @@ import pathlib
 
 import pandas as pd
 
-from .catalog import Catalog
-from .runner import load_table
+from ..tracking.catalog import Catalog
+from ..tracking.store import CATALOG_NAME, load_table
 
 MAIN_METRICS = (
     "position_p95", "position_max", "orientation_p95", "ratio_z", "n_failed",
@@ -16,7 +16,7 @@ MAIN_METRICS = (
 
 
 def _catalog(logs_root):
-    path = pathlib.Path(logs_root) / "catalog.sqlite"
+    path = pathlib.Path(logs_root) / CATALOG_NAME
     if not path.exists():
         raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml)")
     return Catalog(path)

@@ -1,4 +1,5 @@
-"""``ucr3 calibrate``: calibration of a real robot from a measurement file."""
+"""``ucr3 calibrate``: calibration of a real robot from a measurement file
+(:mod:`.measurements`), written as a geometry file with its provenance."""
 
 import numpy as np
 
@@ -25,7 +26,7 @@ def calibrate_file(path, out=None, method="lm", holdout=0.2, seed=0, geometry=No
     Parameters
     ----------
     path : path-like
-        Measurement file (see :mod:`pipeline.measurements`).
+        Measurement file (see :mod:`pipeline.io.measurements`).
     out : path-like, optional
         Geometry file to write (JSON); default ``<path stem>.geometry.json``
         beside the measurements.

@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .files import atomic_path
+from ..io.files import atomic_path
 
 PNG_METADATA = {"Software": None}
 

@@ -24,7 +24,8 @@ import pandas as pd
 from ucr3core import Geometry
 from ucr3core.quaternions import UNIT_ATOL, canonical_quaternion
 
-from .files import write_text
+from .files import atomic_path, write_text
+from .jsonio import to_builtin
 
 LENGTH_COLUMNS = ("r1", "r2", "r3")
 POSE_COLUMNS = ("x_E", "y_E", "z_E", "q0", "q1", "q2", "q3")
@@ -91,8 +92,6 @@ def read_measurements(path):
 
 def write_measurements(path, lengths, poses, extra=None):
     """Write a measurement file (CSV or Parquet by extension), atomically."""
-    from .files import atomic_path
-
     frame = pd.DataFrame(np.c_[lengths, poses], columns=list(COLUMNS))
     for k, v in (extra or {}).items():
         frame[k] = v
@@ -110,7 +109,7 @@ def write_geometry(path, geometry, provenance=None):
     data = geometry.to_dict()
     if provenance:
         data["calibration"] = provenance
-    write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
+    write_text(path, json.dumps(data, indent=2, sort_keys=False, default=to_builtin) + "\n")
     return pathlib.Path(path)
 
 
@@ -129,10 +128,3 @@ def load_geometry(path):
     except (TypeError, ValueError) as exc:
         raise MeasurementError(f"{path}: not a valid geometry: {exc}") from None
 
-
-def _json_default(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")

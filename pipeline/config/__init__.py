@@ -1,0 +1,15 @@
+"""Experiment configs: TOML in, frozen typed objects out.
+
+Owns the experiment-file schema and its checks (:mod:`.schema`), sweep
+expansion, run identity and seeds (:mod:`.sweep`) and the loading of a file
+into a :class:`~.load.Campaign` (:mod:`.load`). It may import
+:mod:`ucr3core` (whose option lists and defaults it derives its checks from),
+:mod:`pipeline.io` and the launcher names of :mod:`pipeline.execution.launchers`;
+nothing past the loader sees a string-keyed config dict.
+"""
+
+from .load import Campaign, load_campaign
+from .schema import ConfigError, RunConfig
+from .sweep import RunSpec, Sweep
+
+__all__ = ["Campaign", "ConfigError", "RunConfig", "RunSpec", "Sweep", "load_campaign"]

@@ -1,0 +1,164 @@
+"""Experiment files: TOML parsed once, at the boundary, into a :class:`Campaign`.
+
+The schema is documented in ``docs/configs.md``. Every error names the file,
+the dotted key, the expected and the received value, and is raised before
+anything runs (:class:`~pipeline.config.schema.ConfigError`, exit status 2 in
+the CLI).
+"""
+
+import dataclasses
+import pathlib
+import tomllib
+from dataclasses import dataclass
+
+from ucr3core.validation import Interval
+
+from ..execution.launchers import BACKENDS
+from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
+from .sweep import RunSpec, Sweep, set_dotted
+
+TOP_LEVEL = ("experiment", "sweep", "execution", *SECTIONS)
+SEED = Interval(0, 2**63 - 1, integer=True)
+REPEATS = Interval(1, 10**6, integer=True)
+N_JOBS = Interval(1, 1024, integer=True)
+
+
+EXECUTION_KEYS = tuple(f.name for f in dataclasses.fields(ExecutionConfig))
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A parsed experiment file."""
+
+    name: str
+    kind: str
+    description: str
+    seed: int
+    base: RunConfig
+    sweep: Sweep
+    execution: ExecutionConfig
+    path: str
+    raw: dict
+
+    def runs(self) -> list[RunSpec]:
+        """All runs, in expansion order."""
+        return [self.sweep.spec(self, i) for i in range(len(self.sweep))]
+
+
+def parse_sweep(c: Checker, raw: dict) -> Sweep:
+    """The ``[sweep]`` table as a :class:`Sweep` (keys, values and seeds checked)."""
+    sw = raw.get("sweep", {})
+    if not isinstance(sw, dict):
+        c.fail("sweep", "a table", sw)
+    allowed = {"grid", "grids", "exclude", "seeds", "repeats"}
+    for key in sw:
+        if key not in allowed:
+            c.fail(f"sweep.{key}", f"one of the keys {sorted(allowed)}", key)
+    if "grid" in sw and "grids" in sw:
+        c.fail("sweep", "either 'grid' or 'grids', not both", sorted(sw))
+    grids_raw = [sw["grid"]] if "grid" in sw else sw.get("grids", [{}])
+    if not isinstance(grids_raw, list) or not grids_raw:
+        c.fail("sweep.grids", "a non-empty list of tables {dotted key = [values]}", grids_raw)
+    grids = []
+    for gi, grid in enumerate(grids_raw):
+        where = "sweep.grid" if "grid" in sw else f"sweep.grids[{gi}]"
+        if not isinstance(grid, dict):
+            c.fail(where, "a table {dotted key = [values]}", grid)
+        items = []
+        for key in sorted(grid):
+            values = grid[key]
+            if not sweepable(key):
+                c.fail(f"{where}.\"{key}\"", "a dotted config key such as 'geometry.eta' or 'tolerances.scale'", key)
+            if not isinstance(values, list) or not values:
+                c.fail(f"{where}.\"{key}\"", "a non-empty list of values", values)
+            items.append((key, tuple(values)))
+        grids.append(tuple(items))
+    exclude = sw.get("exclude", [])
+    if not isinstance(exclude, list) or not all(isinstance(e, dict) for e in exclude):
+        c.fail("sweep.exclude", "a list of tables {dotted key = value}", exclude)
+    for e in exclude:
+        for key in e:
+            if not sweepable(key):
+                c.fail(f"sweep.exclude.\"{key}\"", "a dotted config key", key)
+    if "seeds" in sw and "repeats" in sw:
+        c.fail("sweep", "either 'seeds' or 'repeats', not both", sorted(sw))
+    if "seeds" in sw:
+        seeds = sw["seeds"]
+        if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+            c.fail("sweep.seeds", "a non-empty list of non-negative integers", seeds)
+        if len(set(seeds)) != len(seeds):
+            c.fail("sweep.seeds", "distinct seeds", seeds)
+    else:
+        repeats = c.number("sweep.repeats", sw.get("repeats", 1), REPEATS)
+        seeds = list(range(repeats))
+    sweep = Sweep(tuple(grids), tuple(dict(e) for e in exclude), tuple(seeds))
+    if len(sweep.points()) == 1 and sweep.points()[0] == () and any(grids_raw):
+        c.fail("sweep", "at least one combination left after 'exclude'", "an empty sweep")
+    if grids_raw != [{}] and not sweep.points():
+        c.fail("sweep", "at least one combination left after 'exclude'", "an empty sweep")
+    return sweep
+
+
+def load_campaign(path, overrides=None):
+    """Parse and validate an experiment file into a :class:`Campaign`.
+
+    Every run of the sweep is built (and so validated) here: a value out of
+    range in any combination is reported before anything runs.
+
+    Parameters
+    ----------
+    path : path-like
+    overrides : dict, optional
+        ``{dotted key: value}`` applied to the file's contents first (used by
+        the CLI's ``--jobs``).
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such experiment file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read: {exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    for key, value in (overrides or {}).items():
+        set_dotted(raw, key, value)
+    c = Checker(path)
+    for key in raw:
+        if key not in TOP_LEVEL:
+            c.fail(key, f"one of the tables {list(TOP_LEVEL)}", key)
+    exp = raw.get("experiment")
+    if not isinstance(exp, dict):
+        c.fail("experiment", "a table with at least 'kind'", exp)
+    for key in exp:
+        if key not in ("name", "kind", "description", "seed"):
+            c.fail(f"experiment.{key}", "one of the keys ['description', 'kind', 'name', 'seed']", key)
+    name = exp.get("name", path.stem)
+    if not (isinstance(name, str) and name and all(ch.isalnum() or ch in "-_" for ch in name)):
+        c.fail("experiment.name", "a name of letters, digits, '-' and '_'", name)
+    seed = c.number("experiment.seed", exp.get("seed", 0), SEED)
+    description = exp.get("description", "")
+    ex = raw.get("execution", {})
+    if not isinstance(ex, dict):
+        c.fail("execution", "a table", ex)
+    for key in ex:
+        if key not in EXECUTION_KEYS:
+            c.fail(f"execution.{key}", f"one of the keys {sorted(EXECUTION_KEYS)}", key)
+    execution = ExecutionConfig(
+        n_jobs=c.number("execution.n_jobs", ex.get("n_jobs", ExecutionConfig.n_jobs), N_JOBS),
+        backend=c.choice("execution.backend", ex.get("backend", ExecutionConfig.backend), BACKENDS),
+        scheduler=ex.get("scheduler"),
+        threads_per_run=c.number("execution.threads_per_run", ex.get("threads_per_run"), N_JOBS, allow_none=True),
+    )
+    if execution.backend == "dask" and not execution.scheduler:
+        c.fail("execution.scheduler", "the address of a Dask scheduler with backend 'dask'", None)
+    base = run_config(raw, path)
+    sweep = parse_sweep(c, raw)
+    campaign = Campaign(name, base.kind, str(description), seed, base, sweep, execution, str(path), raw)
+    specs = campaign.runs()  # validates every combination
+    ids = [s.run_id for s in specs]
+    if len(set(ids)) != len(ids):
+        c.fail("sweep", "combinations that give distinct runs", "duplicate runs")
+    return campaign

@@ -1,0 +1,102 @@
+"""Launchers: how a campaign's runs are spread over workers (joblib).
+
+One class per backend (Hydra's launcher plugins): :class:`SequentialLauncher`
+(in this process), :class:`LokyLauncher` (local worker processes) and
+:class:`DaskLauncher` (a Dask cluster, through joblib's ``dask`` backend).
+A launcher is a context manager; :meth:`Launcher.map` yields the results of
+``func(*args)`` for each job as they finish (in any order but for the
+sequential launcher). This module imports joblib and Dask only when used, so
+the config can take :data:`BACKENDS` from it cheaply.
+"""
+
+import contextlib
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, ClassVar, Literal
+
+from ucr3core.validation import options
+
+#: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
+Backend = Literal["loky", "dask", "sequential"]
+BACKENDS = options(Backend)
+
+
+class Launcher:
+    """Runs jobs with a joblib ``Parallel``; subclasses choose the backend."""
+
+    name: ClassVar[str]
+
+    def __init__(self, n_jobs: int = 1, scheduler: str | None = None):
+        self.n_jobs = n_jobs
+        self.scheduler = scheduler
+        self._stack = contextlib.ExitStack()
+
+    def __enter__(self) -> "Launcher":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+
+    def parallel(self):
+        raise NotImplementedError
+
+    def map(self, func: Callable[..., Any], jobs: Iterable[tuple]) -> Iterator[Any]:
+        """``func(*job)`` for each job, yielded as they finish."""
+        import joblib
+
+        return self.parallel()(joblib.delayed(func)(*job) for job in jobs)
+
+
+class SequentialLauncher(Launcher):
+    """Every run in this process, in order."""
+
+    name = "sequential"
+
+    def parallel(self):
+        import joblib
+
+        return joblib.Parallel(n_jobs=1, return_as="generator")
+
+
+class LokyLauncher(Launcher):
+    """Local worker processes (joblib's loky backend)."""
+
+    name = "loky"
+
+    def parallel(self):
+        import joblib
+
+        return joblib.Parallel(n_jobs=self.n_jobs, backend="loky", return_as="generator_unordered")
+
+
+class DaskLauncher(Launcher):
+    """The workers of a Dask cluster (``scheduler``: its address)."""
+
+    name = "dask"
+
+    def __enter__(self) -> "DaskLauncher":
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ValueError("The 'dask' backend needs the dask extra: pip install 'ucr3[dask]'") from None
+        import joblib
+
+        client = Client(self.scheduler, timeout=30)
+        self._stack.callback(client.close)
+        self._stack.enter_context(joblib.parallel_config(backend="dask"))
+        return self
+
+    def parallel(self):
+        import joblib
+
+        return joblib.Parallel(n_jobs=-1, return_as="generator_unordered")
+
+
+LAUNCHERS: dict[str, type[Launcher]] = {cls.name: cls for cls in (LokyLauncher, DaskLauncher, SequentialLauncher)}
+assert tuple(LAUNCHERS) == BACKENDS, "one launcher class per backend name"
+
+
+def make_launcher(backend: Backend, n_jobs: int, scheduler: str | None = None) -> Launcher:
+    """The launcher of ``backend``; one local job runs sequentially."""
+    if backend == "loky" and n_jobs == 1:
+        backend = "sequential"
+    return LAUNCHERS[backend](n_jobs, scheduler)

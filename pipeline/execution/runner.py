@@ -1,0 +1,232 @@
+"""The campaign runner: resume, the campaign loop, and one run in a worker.
+
+:func:`run_campaign` loads the experiment file, skips the runs already
+complete (:func:`pipeline.tracking.store.is_complete`), hands the others to a
+launcher (:mod:`.launchers`), records each in the catalog as it returns, and
+writes the results table. :func:`execute_run` does one run where the launcher
+put it: the kind's computation (:mod:`.kinds`) while its logger writes the
+MCAP and rerun files, then the run's files, ``result.json`` last; it never
+raises, and returns a :class:`RunReturn`. See :mod:`pipeline.tracking.store`
+for the layout under the logs root; every file is written to a temporary name
+and renamed when whole, so a campaign killed at any moment is completed by
+running it again.
+"""
+
+import contextlib
+import dataclasses
+import functools
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+import traceback
+from typing import Literal
+
+import numpy as np
+
+from ..config import load_campaign
+from ..io.files import atomic_path, write_text
+from ..io.jsonio import read_json, write_json
+from ..tracking.catalog import Catalog
+from ..tracking.logger import RunLogger
+from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, campaign_table, is_complete, write_table
+from .kinds import RUNNERS
+from .launchers import make_launcher
+
+
+@functools.lru_cache(maxsize=1)
+def code_version():
+    """``ucr3 <version>`` plus the git commit (and ``+dirty``) when run from a checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("ucr3")
+    except PackageNotFoundError:
+        v = "unknown"
+    here = pathlib.Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        if sha.returncode == 0:
+            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True, text=True, timeout=5)
+            return f"ucr3 {v}+g{sha.stdout.strip()}{'.dirty' if dirty.stdout.strip() else ''}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return f"ucr3 {v}"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunReturn:
+    """What a worker hands back for one run (the role of Hydra's ``JobReturn``).
+
+    Attributes
+    ----------
+    status : {"complete", "failed"}
+    metrics : dict
+        The run's flat metrics (one table row); empty when it failed.
+    started, finished : float
+        Wall-clock times, s since the epoch.
+    error : str or None
+        The traceback of a failed run.
+    """
+
+    status: Literal["complete", "failed"]
+    metrics: dict
+    started: float
+    finished: float
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "complete"
+
+    @property
+    def duration_s(self) -> float:
+        return self.finished - self.started
+
+
+def execute_run(spec, run_dir, code, threads=None) -> RunReturn:
+    """Do one run in a worker: compute, then write its files; never raises."""
+    run_dir = pathlib.Path(run_dir)
+    started = time.time()
+    if threads:
+        with contextlib.suppress(Exception):
+            import numba
+
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # what a killed or failed attempt left
+        run_dir.mkdir(parents=True)
+        write_json(run_dir / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
+        rng = np.random.default_rng(spec.seed_sequence())
+        with RunLogger(run_dir, spec, code) as log:  # logs each iteration as the run computes
+            output = RUNNERS[spec.config.kind](spec, rng, log)
+            last = int(output.history[-1]["iteration"]) if output.history else 0
+            log.summary(last, output.metrics, output.arrays.get("percentages"))
+        write_json(run_dir / HISTORY_NAME, output.history)
+        with atomic_path(run_dir / ARRAYS_NAME) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **output.arrays)
+        finished = time.time()
+        result = {
+            "status": "complete",
+            "run_id": spec.run_id,
+            "config_hash": spec.config_hash,
+            "campaign": spec.campaign,
+            "kind": spec.config.kind,
+            "params": spec.params_dict,
+            "seed": spec.seed,
+            "metrics": output.metrics,
+            "n_iterations": len(output.history),
+            "code_version": code,
+            "started": started,
+            "finished": finished,
+        }
+        write_json(run_dir / RESULT_NAME, result)
+        return RunReturn("complete", output.metrics, started, finished)
+    except Exception:  # failure isolation: the campaign goes on
+        tb = traceback.format_exc()
+        with contextlib.suppress(Exception):
+            run_dir.mkdir(parents=True, exist_ok=True)
+            write_text(run_dir / ERROR_NAME, tb)
+        return RunReturn("failed", {}, started, time.time(), tb)
+
+
+@dataclasses.dataclass
+class CampaignReport:
+    """What :func:`run_campaign` did."""
+
+    campaign: str
+    n_runs: int
+    n_skipped: int
+    n_completed: int
+    n_failed: int
+    failures: list
+    table_path: pathlib.Path
+    logs_root: pathlib.Path
+    duration_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.n_failed == 0
+
+
+def run_campaign(config_path, logs_root="logs", n_jobs=None, backend=None, scheduler=None, progress=True) -> CampaignReport:
+    """Run (or resume) a campaign; returns a :class:`CampaignReport`.
+
+    Runs already complete with the same config hash are skipped; failed and
+    incomplete ones are redone. Raises ``ConfigError`` before anything runs
+    when the config is bad.
+    """
+    t0 = time.time()
+    campaign = load_campaign(config_path)
+    ex = campaign.execution
+    n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)
+    backend = backend or ex.backend
+    scheduler = scheduler or ex.scheduler
+    if n_jobs < 1:
+        raise ValueError(f"The '--jobs' option must be a positive integer; got {n_jobs}")
+    if backend == "dask" and not scheduler:
+        raise ValueError("The '--scheduler' option is needed with '--backend dask' (the address of a Dask scheduler)")
+    specs = campaign.runs()
+    root = pathlib.Path(logs_root)
+    camp_dir = root / campaign.name
+    camp_dir.mkdir(parents=True, exist_ok=True)
+    for stale in camp_dir.glob(".*.tmp"):  # what a killed campaign left half-written
+        stale.unlink(missing_ok=True)
+    shutil.copyfile(campaign.path, camp_dir / ".campaign.toml.tmp")
+    os.replace(camp_dir / ".campaign.toml.tmp", camp_dir / "campaign.toml")
+    code = code_version()
+    threads = ex.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(n_jobs, len(specs))))
+    failures = []
+    with Catalog(root / CATALOG_NAME) as cat:
+        pending = []
+        for spec in specs:
+            run_dir = camp_dir / spec.run_id
+            if is_complete(run_dir, spec):
+                result = read_json(run_dir / RESULT_NAME)
+                cat.upsert(spec, "complete", run_dir, result.get("code_version", code), metrics=result.get("metrics"),
+                           started=result.get("started"), finished=result.get("finished"),
+                           duration_s=result.get("finished", 0) - result.get("started", 0), error=None)
+            else:
+                pending.append(spec)
+                cat.upsert(spec, "queued", run_dir, code)
+        skipped = len(specs) - len(pending)
+        bar = _progress(len(pending), campaign.name, progress)
+        if pending:
+            try:
+                with make_launcher(backend, n_jobs, scheduler) as launcher:
+                    jobs = ((i, spec, camp_dir / spec.run_id, code, threads) for i, spec in enumerate(pending))
+                    for i, out in launcher.map(_indexed, jobs):
+                        spec = pending[i]
+                        cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
+                                   finished=out.finished, duration_s=out.duration_s, error=out.error)
+                        if not out.ok:
+                            failures.append((spec.run_id, out.error))
+                        bar.update(1)
+            finally:
+                bar.close()
+        table = campaign_table(campaign, camp_dir)
+    table_path = write_table(table, camp_dir)
+    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
+
+
+def _indexed(i, spec, run_dir, code, threads):
+    return i, execute_run(spec, run_dir, code, threads)
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress(total, name, enabled):
+    if not enabled or not total:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=name, unit="run", file=sys.stderr, dynamic_ncols=True)

@@ -1,0 +1,9 @@
+"""What a run leaves behind, and reading it back: the layout of the logs root
+and the results tables (:mod:`.store`), the SQLite catalog (:mod:`.catalog`),
+the per-iteration logger (:mod:`.logger`) and its sinks (:mod:`.sink`,
+:mod:`.mcap_sink`, :mod:`.rerun_sink`), and the Foxglove messages of the
+manipulator (:mod:`.foxglove`).
+
+May import :mod:`ucr3core` (names and quaternions only) and :mod:`pipeline.io`;
+it knows nothing of configs beyond the run spec it is handed.
+"""

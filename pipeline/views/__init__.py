@@ -1,0 +1,7 @@
+"""Read-only views of the logs root: ``ucr3 status``, ``show`` and ``table``
+(:mod:`.queries`), ``ucr3 replay`` (:mod:`.replay`), ``ucr3 compare``
+(:mod:`.compare`) and the figure helpers (:mod:`.figures`).
+
+May import :mod:`ucr3core`, :mod:`pipeline.tracking` and :mod:`pipeline.io`;
+never writes into a run folder.
+"""

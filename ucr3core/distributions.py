@@ -1,0 +1,97 @@
+"""Error distributions of the 23 parameters: tolerances to standard deviations,
+and samples by inverse CDF.
+
+With ``t`` a parameter's tolerance (mm): ``"normal"`` has standard deviation
+``t`` (as the paper reads Table 1), ``"uniform"`` lies within ``+-t``
+(standard deviation ``t / sqrt 3``), ``"truncnorm"`` has standard deviation
+parameter ``t`` and is truncated at ``+-3 t``. Samples are drawn by inverse CDF
+from uniforms, so one stream of uniforms in sample order gives the same
+samples whatever the batch size.
+"""
+
+from typing import Literal
+
+import numpy as np
+from scipy import special, stats
+
+from .constants import N_PARAMS, PARAM_NAMES
+from .geometry import check_errors, vector_from_names
+from .validation import Interval, options
+
+#: Distributions of a parameter error.
+Distribution = Literal["normal", "uniform", "truncnorm"]
+DISTRIBUTIONS = options(Distribution)
+#: Truncation of ``"truncnorm"``, in standard deviations.
+TRUNCATION = 3.0
+#: Range of the global tolerance scale.
+SCALE_RANGE = Interval(0, None)
+_TRUNC_STD = float(stats.truncnorm(-TRUNCATION, TRUNCATION).std())
+
+
+def resolve_tolerances(geometry, tolerances=None, scale=1.0, overrides=None):
+    """The 23 tolerances of a study (mm): base (default Table 1), times ``scale``,
+    then per-parameter ``overrides`` ``{name: tolerance}`` (not scaled)."""
+    base = geometry.tolerances if tolerances is None else check_errors(tolerances, "tolerances")
+    if scale not in SCALE_RANGE:
+        raise ValueError(f"The 'scale' parameter must be a non-negative number; got {scale!r}")
+    scale = float(scale)
+    tol = base * scale
+    if overrides:
+        tol = vector_from_names(overrides, "overrides", default=tol)
+    if np.any(tol < 0) or not np.all(np.isfinite(tol)):
+        raise ValueError(f"The tolerances must be finite and non-negative; got {tol}")
+    return tol
+
+
+def resolve_distributions(distribution):
+    """Per-parameter distribution names (23,) from a name or ``{name: distribution}``
+    (unnamed parameters ``"normal"``)."""
+    if isinstance(distribution, str):
+        names = [distribution] * N_PARAMS
+    elif isinstance(distribution, dict):
+        unknown = sorted(set(distribution) - set(PARAM_NAMES))
+        if unknown:
+            raise ValueError(f"The 'distribution' argument has unknown parameter names {unknown}")
+        names = [distribution.get(n, "normal") for n in PARAM_NAMES]
+    else:
+        raise ValueError(f"The 'distribution' argument must be one of {DISTRIBUTIONS} or a dict of them; got {distribution!r}")
+    bad = sorted({n for n in names if n not in DISTRIBUTIONS})
+    if bad:
+        raise ValueError(f"The 'distribution' argument must be one of {DISTRIBUTIONS}; got {bad}")
+    return tuple(names)
+
+
+def error_std(distributions, tolerances):
+    """Standard deviation of each parameter error (23,), mm."""
+    factor = {"normal": 1.0, "uniform": 1.0 / np.sqrt(3.0), "truncnorm": _TRUNC_STD}
+    return np.array([factor[d] for d in distributions]) * tolerances
+
+
+def errors_from_uniform(u, distributions, tolerances):
+    """Parameter errors ``(..., 23)`` from uniforms in (0, 1) by inverse CDF."""
+    u = np.asarray(u, dtype=float)
+    out = np.empty_like(u)
+    kinds = np.array(distributions)
+    for kind in DISTRIBUTIONS:
+        cols = np.flatnonzero(kinds == kind)
+        if not cols.size:
+            continue
+        x = u[..., cols]
+        if kind == "normal":
+            z = special.ndtri(x)
+        elif kind == "uniform":
+            z = 2.0 * x - 1.0
+        else:
+            lo = special.ndtr(-TRUNCATION)
+            z = special.ndtri(lo + x * (1.0 - 2.0 * lo))
+        out[..., cols] = z * tolerances[cols]
+    return out
+
+
+def scipy_distribution(kind, tolerance):
+    """The frozen ``scipy.stats`` distribution of one parameter error."""
+    if kind == "normal":
+        return stats.norm(0.0, tolerance)
+    if kind == "uniform":
+        return stats.uniform(-tolerance, 2 * tolerance)
+    return stats.truncnorm(-TRUNCATION, TRUNCATION, scale=tolerance)

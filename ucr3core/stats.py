@@ -1,0 +1,156 @@
+"""Streaming statistics of Monte-Carlo samples: moments up to the fourth and
+fixed-bin quantiles, merged batch by batch so memory does not grow with the
+number of samples and the result does not depend on the batch size.
+
+* :class:`Moments`: count, mean and central moments 2-4 per element, merged
+  with the pairwise formulas of Chan et al. and Pebay (2008);
+* :class:`Quantiles`: per-pose histograms with fixed bins over ``[0, upper)``
+  (the caller sets ``upper`` from a linear model), values beyond kept exactly;
+* :func:`error_summary`: both as an :class:`ErrorSummary` per pose and over
+  the workspace.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PERCENTILES = (50, 95, 99)
+N_BINS = 4096
+
+
+class Moments:
+    """Streaming count, mean and central moments 2-4 of arrays, with masks.
+
+    :meth:`add` takes a batch ``(B, ...)`` and a mask ``(B, ...)``; batches are
+    merged with the pairwise formulas of Chan et al. and Pebay (2008).
+    """
+
+    def __init__(self, shape):
+        self.n = np.zeros(shape)
+        self.mean = np.zeros(shape)
+        self.m2 = np.zeros(shape)
+        self.m3 = np.zeros(shape)
+        self.m4 = np.zeros(shape)
+
+    def add(self, x, mask):
+        nb = mask.sum(axis=0).astype(float)
+        xs = np.where(mask, x, 0.0)
+        mb = np.divide(xs.sum(axis=0), nb, out=np.zeros_like(nb), where=nb > 0)
+        d = xs - mb
+        d *= mask
+        d2 = d * d
+        m2b, m3b, m4b = d2.sum(axis=0), (d2 * d).sum(axis=0), (d2 * d2).sum(axis=0)
+        na, n = self.n, self.n + nb
+        safe = np.where(n > 0, n, 1.0)
+        delta = mb - self.mean
+        self.m4 = (
+            self.m4 + m4b + delta**4 * na * nb * (na**2 - na * nb + nb**2) / safe**3
+            + 6 * delta**2 * (na**2 * m2b + nb**2 * self.m2) / safe**2
+            + 4 * delta * (na * m3b - nb * self.m3) / safe
+        )
+        self.m3 = self.m3 + m3b + delta**3 * na * nb * (na - nb) / safe**2 + 3 * delta * (na * m2b - nb * self.m2) / safe
+        self.m2 = self.m2 + m2b + delta**2 * na * nb / safe
+        self.mean = self.mean + delta * nb / safe
+        self.n = n
+
+    @property
+    def var(self):
+        return np.divide(self.m2, self.n - 1, out=np.full_like(self.m2, np.nan), where=self.n > 1)
+
+    @property
+    def std(self):
+        return np.sqrt(self.var)
+
+    @property
+    def std_se(self):
+        """Standard error of the standard deviation (delta method with the sample kurtosis)."""
+        n = np.where(self.n > 3, self.n, np.nan)
+        var = self.m2 / n
+        mu4 = self.m4 / n
+        var_of_var = np.maximum(mu4 - var**2 * (n - 3) / (n - 1), 0.0) / n
+        return np.sqrt(var_of_var) / (2.0 * np.sqrt(np.where(var > 0, var, np.nan)))
+
+
+class Quantiles:
+    """Fixed-bin histograms per pose with the values above the range kept exactly."""
+
+    def __init__(self, n_poses, upper, n_bins=N_BINS):
+        self.edges_hi = float(upper)
+        self.n_bins = n_bins
+        self.counts = np.zeros((n_poses, n_bins), dtype=np.int64)
+        self.over_pose = []
+        self.over_value = []
+        self.max = np.full(n_poses, -np.inf)
+
+    def add(self, x, mask):
+        """``x``, ``mask``: (B, M)."""
+        m = x.shape[1]
+        pose = np.broadcast_to(np.arange(m), x.shape)[mask]
+        v = x[mask]
+        self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
+        k = np.floor(v / self.edges_hi * self.n_bins).astype(np.int64)
+        inside = k < self.n_bins
+        flat = pose[inside] * self.n_bins + np.maximum(k[inside], 0)
+        self.counts += np.bincount(flat, minlength=self.counts.size).reshape(self.counts.shape)
+        if np.any(~inside):
+            self.over_pose.append(pose[~inside])
+            self.over_value.append(v[~inside])
+
+    def _overflow(self):
+        if not self.over_value:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        return np.concatenate(self.over_pose), np.concatenate(self.over_value)
+
+    def _percentiles(self, counts, pose, value, qs):
+        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) plus the exact
+        overflow values (``pose`` gives their row); returns {q: (K,)}."""
+        width = self.edges_hi / self.n_bins
+        cum = np.cumsum(counts, axis=1)
+        n_over = np.bincount(pose, minlength=len(counts)) if len(pose) else np.zeros(len(counts), dtype=np.int64)
+        n = cum[:, -1] + n_over
+        out = {}
+        for q in qs:
+            rank = q / 100.0 * n
+            k = np.minimum(np.argmax(cum >= rank[:, None], axis=1), self.n_bins - 1)
+            before = np.where(k > 0, np.take_along_axis(cum, np.maximum(k - 1, 0)[:, None], axis=1)[:, 0], 0)
+            here = counts[np.arange(len(counts)), k]
+            frac = np.divide(rank - before, here, out=np.zeros(len(counts)), where=here > 0)
+            v = (k + frac) * width
+            for row in np.flatnonzero(rank > cum[:, -1]):  # in the overflow: exact values
+                over = np.sort(value[pose == row])
+                v[row] = over[min(int(np.ceil(rank[row] - cum[row, -1])) - 1, len(over) - 1)]
+            v[n == 0] = np.nan
+            out[q] = v
+        return out
+
+    def percentiles(self, qs=PERCENTILES, per_pose=True):
+        """``({q: (M,) per pose} or None, {q: float over the workspace})``."""
+        pose, value = self._overflow()
+        workspace = self._percentiles(self.counts.sum(axis=0)[None], np.zeros(len(value), dtype=np.int64), value, qs)
+        workspace = {q: float(v[0]) for q, v in workspace.items()}
+        return (self._percentiles(self.counts, pose, value, qs) if per_pose else None), workspace
+
+
+@dataclass(frozen=True)
+class ErrorSummary:
+    """Statistics of an error magnitude (position mm, or orientation deg).
+
+    ``per_pose`` maps ``"mean", "std", "p50", "p95", "p99", "max"`` to (M,)
+    arrays; ``workspace`` to floats, over all poses and samples together.
+    """
+
+    per_pose: dict
+    workspace: dict
+
+
+def error_summary(moments, quantiles, per_pose=True):
+    """An :class:`ErrorSummary` of an error magnitude from its moments and quantiles
+    (per pose, and over the workspace: pooled moments, percentiles of all values)."""
+    per_pose_q, workspace = quantiles.percentiles(per_pose=per_pose)
+    n = moments.n.sum()
+    mean = float(np.sum(moments.mean * moments.n) / n) if n else np.nan
+    # pooled variance over the workspace: within-pose plus between-pose parts
+    m2 = float(np.sum(moments.m2) + np.sum(moments.n * (moments.mean - mean) ** 2)) if n else np.nan
+    pp = {"mean": moments.mean, "std": moments.std, **{f"p{q}": v for q, v in (per_pose_q or {}).items()}, "max": quantiles.max}
+    ws = {"mean": mean, "std": float(np.sqrt(m2 / (n - 1))) if n > 1 else np.nan, **{f"p{q}": v for q, v in workspace.items()}, "max": float(np.max(quantiles.max))}
+    return ErrorSummary(pp, ws)
