@@ -6,6 +6,12 @@ Exit status: 0 on success, 1 when runs failed, 2 on bad input.
 import argparse
 import sys
 
+from ucr3core.options import METHODS
+
+from .execution.launchers import BACKENDS, DEFAULT_BACKEND
+from .io.calibrate import DEFAULT_METHOD
+from .views import TABLE_FORMATS
+
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
@@ -138,7 +144,7 @@ def build_parser():
     )
     c.add_argument("measurements", help="measurement file (.csv or .parquet)")
     c.add_argument("--out", help="geometry file to write (default: <measurements>.geometry.json)")
-    c.add_argument("--method", choices=("paper", "lm", "map"), default="lm", help="solver (default: lm)")
+    c.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"solver (default: {DEFAULT_METHOD})")
     c.add_argument("--holdout", type=float, default=0.2, help="fraction of poses held out for validation (default: 0.2)")
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
@@ -151,7 +157,7 @@ def build_parser():
     r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
     r.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the file's execution.n_jobs, 2)")
     r.add_argument("--logs", default="logs", help="logs root (default: logs)")
-    r.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None, help="joblib backend (default: the file's, loky)")
+    r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_run)
@@ -169,7 +175,7 @@ def build_parser():
     tb = sub.add_parser("table", help="the results table of a campaign (one row per run)")
     tb.add_argument("campaign")
     tb.add_argument("--logs", default="logs", help="logs root (default: logs)")
-    tb.add_argument("--format", choices=("text", "csv", "markdown"), default="text")
+    tb.add_argument("--format", choices=TABLE_FORMATS, default=TABLE_FORMATS[0])
     tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
     tb.set_defaults(func=_table)
 

@@ -5,105 +5,17 @@ Modules follow the paper: :mod:`~ucr3core.quaternions` (eq. 1-3),
 (eq. 4, 8-10), :mod:`~ucr3core.error_model` (eq. 5-14),
 :mod:`~ucr3core.workspace` (the V of eq. 20) and :mod:`~ucr3core.sensitivity`
 (eq. 15-21), :mod:`~ucr3core.calibration` (eq. 22-29),
-:mod:`~ucr3core.identifiability` and :mod:`~ucr3core.compensation`. Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
+:mod:`~ucr3core.identifiability` and :mod:`~ucr3core.compensation`; the Monte
+Carlo of :mod:`~ucr3core.montecarlo` is built on
+:mod:`~ucr3core.distributions`, :mod:`~ucr3core.stats` and
+:mod:`~ucr3core.sobol`; :mod:`~ucr3core.paper_tables` holds the paper's
+printed numbers and :mod:`~ucr3core.options` every option list and range.
+Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
+
+The public names (``__init__.pyi``) are imported on first use, so that
+reading :mod:`ucr3core.options` (a command line's choices) loads no numerics.
 """
 
-from .allocation import ToleranceAllocation, allocate_tolerances
-from .calibration import (
-    AccuracyReport,
-    CalibrationResult,
-    accuracy,
-    calibrate,
-    identification_jacobian,
-    pose_error,
-    pose_error_matrix,
-    simulate_measurements,
-)
-from .compensation import compensate
-from .constants import N_PARAMS, PARAM_NAMES, TOLERANCES
-from .error_model import error_jacobian
-from .geometry import Geometry, vector_from_names
-from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
-from .kinematics import (
-    FK_STATUS,
-    FKInfo,
-    constraint_residuals,
-    forward_kinematics,
-    home_guess,
-    inverse_kinematics,
-    pose_from_tilt,
-    tilt_from_pose,
-)
-from .montecarlo import ToleranceStudy, tolerance_study
-from .paper_tables import PAPER_ERRORS
-from .quaternions import (
-    angle_from_quaternion_error,
-    matrix_from_quaternion,
-    quaternion_error_from_angle,
-    quaternion_from_matrix,
-    quaternion_from_rotation_vector,
-    quaternion_inverse,
-    quaternion_product,
-    rotation_angle,
-    rotation_vector_from_quaternion,
-)
-from .sensitivity import (
-    EtaScan,
-    pose_error_std,
-    sensitivity_coefficients,
-    sensitivity_percentages,
-    sensitivity_vs_eta,
-)
-from .workspace import Workspace, WorkspaceSample
+import lazy_loader
 
-__all__ = [
-    "FK_STATUS",
-    "N_PARAMS",
-    "PAPER_ERRORS",
-    "PARAM_NAMES",
-    "TOLERANCES",
-    "AccuracyReport",
-    "CalibrationResult",
-    "EtaScan",
-    "FKInfo",
-    "Geometry",
-    "Identifiability",
-    "PoseSelection",
-    "ToleranceAllocation",
-    "ToleranceStudy",
-    "Workspace",
-    "WorkspaceSample",
-    "accuracy",
-    "allocate_tolerances",
-    "angle_from_quaternion_error",
-    "calibrate",
-    "compensate",
-    "constraint_residuals",
-    "error_jacobian",
-    "forward_kinematics",
-    "home_guess",
-    "identifiability",
-    "identification_jacobian",
-    "inverse_kinematics",
-    "matrix_from_quaternion",
-    "observability",
-    "pose_error",
-    "pose_error_matrix",
-    "pose_error_std",
-    "pose_from_tilt",
-    "quaternion_error_from_angle",
-    "quaternion_from_matrix",
-    "quaternion_from_rotation_vector",
-    "quaternion_inverse",
-    "quaternion_product",
-    "rotation_angle",
-    "rotation_vector_from_quaternion",
-    "select_poses",
-    "sensitivity_coefficients",
-    "sensitivity_percentages",
-    "sensitivity_vs_eta",
-    "simulate_measurements",
-    "tilt_from_pose",
-    "tolerance_study",
-    "vector_from_names",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -23,7 +23,6 @@ where that exceeds the target, scaled down and checked again.
 """
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -33,11 +32,8 @@ from .error_model import error_jacobian
 from .geometry import check_errors
 from .kinematics import check_lengths, forward_kinematics
 from .montecarlo import tolerance_study
-from .validation import check_choice, options
-
-#: Position-error statistics a tolerance allocation can target.
-Metric = Literal["rms", "p50", "p95", "p99"]
-METRICS = options(Metric)
+from .options import METRICS
+from .validation import check_choice
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,6 @@ Weighting: the residual rows are divided by ``position_sigma`` (mm) and
 """
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -55,6 +54,7 @@ from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
 from .history import History
 from .kinematics import check_lengths, check_poses, forward_kinematics
+from .options import JACOBIANS, METHODS
 from .quaternions import (
     canonical_quaternion,
     matrix_from_quaternion,
@@ -63,17 +63,8 @@ from .quaternions import (
     quaternion_product,
     rotation_angle,
 )
-from .validation import check_choice, options
+from .validation import check_choice
 
-#: Solvers of :func:`calibrate`.
-Method = Literal["paper", "lm", "map"]
-METHODS = options(Method)
-#: Losses of the ``"lm"`` solver (``scipy.optimize.least_squares``).
-Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]
-LOSSES = options(Loss)
-#: How :func:`calibrate` gets ``J_R``: analytic or finite differences.
-JacobianMode = Literal["analytic", "2-point", "3-point"]
-JACOBIANS = options(JacobianMode)
 #: Default measurement noise ``(position mm, quaternion component)`` used to
 #: weight the ``"lm"`` and ``"map"`` residuals.
 DEFAULT_NOISE = (0.01, 1e-5)

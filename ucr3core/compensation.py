@@ -16,7 +16,6 @@ pose, with the ``dr_i`` columns of ``T_R`` as the Jacobian (a true length is
 the commanded one plus ``dr_i``, so both have the same effect).
 """
 
-from typing import Literal
 
 import numpy as np
 
@@ -24,12 +23,9 @@ from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
 from .kinematics import check_poses, forward_kinematics, inverse_kinematics
+from .options import MATCHES
 from .quaternions import angle_jacobian_from_quaternion_error
-from .validation import check_choice, options
-
-#: What :func:`compensate` matches.
-Match = Literal["pose", "position"]
-MATCHES = options(Match)
+from .validation import check_choice
 
 _R_COLUMNS = [LIMB_OFFSET + LIMB_STRIDE * i for i in range(3)]
 

@@ -9,8 +9,6 @@ base joints ``A_i`` on a circle of radius ``R_B = eta * R_m``, platform joints
 
 import numpy as np
 
-from .validation import Interval
-
 #: Platform triangle side ``L_m`` (Table 1), mm.
 PLATFORM_SIDE = 50.0 * np.sqrt(3.0)
 #: Platform joint circle radius ``R_m = L_m / sqrt(3)``, mm.
@@ -19,10 +17,6 @@ PLATFORM_RADIUS = 50.0
 BASE_RADIUS = 68.0
 #: The paper's structure scale ``eta = R_B / R_m``.
 PAPER_ETA = BASE_RADIUS / PLATFORM_RADIUS
-#: Range of the structure scale accepted by :class:`~ucr3core.Geometry`.
-#: Below 0.5 the base is so small that the limbs cross near the axis; above 4
-#: the limbs lie almost flat over the whole workspace.
-ETA_RANGE = Interval(0.5, 4.0)
 #: End-effector length ``L_O'E`` (Table 1), mm.
 END_EFFECTOR_LENGTH = 220.0
 #: Angular positions ``t_i`` of the joints of limbs 1, 2, 3 on their circles, rad.

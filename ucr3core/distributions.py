@@ -9,22 +9,16 @@ from uniforms, so one stream of uniforms in sample order gives the same
 samples whatever the batch size.
 """
 
-from typing import Literal
 
 import numpy as np
 from scipy import special, stats
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .geometry import check_errors, vector_from_names
-from .validation import Interval, options
+from .options import DISTRIBUTIONS, SCALE_RANGE
 
-#: Distributions of a parameter error.
-Distribution = Literal["normal", "uniform", "truncnorm"]
-DISTRIBUTIONS = options(Distribution)
 #: Truncation of ``"truncnorm"``, in standard deviations.
 TRUNCATION = 3.0
-#: Range of the global tolerance scale.
-SCALE_RANGE = Interval(0, None)
 _TRUNC_STD = float(stats.truncnorm(-TRUNCATION, TRUNCATION).std())
 
 

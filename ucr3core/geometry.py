@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import constants as C
+from .options import ETA_RANGE
 from .validation import check_interval
 
 SQRT3 = np.sqrt(3.0)
@@ -31,7 +32,7 @@ AXES = _tangent(C.JOINT_ANGLES)
 
 def check_eta(eta, name="eta"):
     """Validate a structure scale ``eta = R_B / R_m``; returns it as a float."""
-    return check_interval(eta, C.ETA_RANGE, name)
+    return check_interval(eta, ETA_RANGE, name)
 
 
 def check_errors(dE, name="dE"):

@@ -35,7 +35,6 @@ poses:
 """
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import scipy.linalg
@@ -43,15 +42,13 @@ import scipy.linalg
 from .calibration import DEFAULT_NOISE, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
 from .kinematics import check_lengths, forward_kinematics
-from .validation import check_choice, options
+from .options import INDICES
+from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the
 #: column-normalised J_R). The two structural null directions sit at 1e-16;
 #: ill-conditioned but identifiable directions reach 1e-8 with few poses.
 RTOL = 1e-10
-#: Observability indices of :func:`observability` and :func:`select_poses`.
-Index = Literal["O1", "O2", "O3", "O4"]
-INDICES = options(Index)
 
 
 @dataclass(frozen=True)

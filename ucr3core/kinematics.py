@@ -20,11 +20,12 @@ and the six constraints that fix the pose are
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .options import BACKENDS, BRANCHES
 from .quaternions import (
     canonical_quaternion,
     check_quaternion,
@@ -32,19 +33,11 @@ from .quaternions import (
     quaternion_from_rotation_vector,
     quaternion_product,
 )
-from .validation import check_choice, options
+from .validation import check_choice
 
 if TYPE_CHECKING:
     from .geometry import Geometry
 
-#: Implementations of the forward-kinematics iteration: the compiled kernel
-#: (``"numba"``), the batched NumPy reference (``"numpy"``), or the kernel when
-#: numba is installed (``"auto"``).
-Backend = Literal["auto", "numba", "numpy"]
-BACKENDS = options(Backend)
-#: Which solutions :func:`forward_kinematics` accepts.
-Branch = Literal["home", "any"]
-BRANCHES = options(Branch)
 
 #: Status codes of :func:`forward_kinematics`, indexed by ``FKInfo.status``.
 FK_STATUS = (
@@ -438,8 +431,6 @@ def _residual(p, q, A, a, u, target):
     w, d = _limb_vectors(p, D, A, a)
     f = np.concatenate([np.linalg.norm(d, axis=-1) - target, np.einsum("...ik,...ik->...i", d, u)], axis=-1)
     return f, w, d
-
-
 
 
 def compiled_kernels(backend):

@@ -36,25 +36,22 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .distributions import Distribution, error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
+from .distributions import error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
 from .error_model import error_jacobian
 from .geometry import Geometry
 from .history import History
-from .kinematics import FK_TOL, SINGULAR_RATIO, Backend, check_lengths, check_poses, compiled_kernels, forward_kinematics, loop_state, newton
+from .kinematics import FK_TOL, SINGULAR_RATIO, check_lengths, check_poses, compiled_kernels, forward_kinematics, loop_state, newton
+from .options import N_SAMPLES_RANGE, STOP_RSE_RANGE, Backend, Distribution
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion, quaternion_conjugate, quaternion_product, rotation_angle
 from .sensitivity import sensitivity_percentages
 from .sobol import sobol_indices
 from .stats import ErrorSummary, Moments, Quantiles, error_summary
-from .validation import Interval, check_interval
+from .validation import check_interval
 
 #: Histogram range of the percentiles, in linear-model standard deviations.
 RANGE_SIGMAS = 12.0
 #: Default number of (sample, pose) solves in one batch.
 BATCH_SOLVES = 250_000
-#: Range of ``n_samples``.
-N_SAMPLES_RANGE = Interval(2, None, integer=True)
-#: Range of ``stop_rse``.
-STOP_RSE_RANGE = Interval(0, 1, "neither")
 
 
 @dataclass(frozen=True)

@@ -26,19 +26,16 @@ column norm are offered:
 """
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from .constants import N_PARAMS
 from .error_model import error_jacobian
 from .geometry import Geometry, check_errors
+from .options import DEFINITIONS
 from .quaternions import angle_jacobian_from_quaternion_error
-from .validation import check_choice, options
+from .validation import check_choice
 from .workspace import Workspace
-
-Definition = Literal["paper", "unit"]
-DEFINITIONS = options(Definition)
 
 
 def _check_definition(definition):

@@ -28,20 +28,13 @@ mode, and are not reachable from the home pose (see
 """
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from scipy.stats import qmc
 
 from .kinematics import loop_state, pose_from_tilt
-from .validation import Interval, check_choice, check_interval, options
-
-#: How :meth:`Workspace.sample` draws candidate points.
-Sampling = Literal["sobol", "random"]
-SAMPLINGS = options(Sampling)
-#: Ranges of the :class:`Workspace` limits.
-MAX_TILT_RANGE = Interval(0, 180, "neither")  # degrees
-MIN_CONDITIONING_RANGE = Interval(0, 1, "left")
+from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS
+from .validation import check_choice, check_interval
 
 
 def _check_range(value, name, positive=False):

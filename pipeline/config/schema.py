@@ -18,14 +18,23 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ucr3core import PARAM_NAMES, Geometry, Workspace, calibrate, sensitivity_coefficients, tolerance_study
-from ucr3core.calibration import LOSSES, METHODS
-from ucr3core.constants import ETA_RANGE
-from ucr3core.distributions import DISTRIBUTIONS, SCALE_RANGE
-from ucr3core.identifiability import INDICES
-from ucr3core.montecarlo import STOP_RSE_RANGE
-from ucr3core.sensitivity import DEFINITIONS
+from ucr3core.options import (
+    DEFINITIONS,
+    DISTRIBUTIONS,
+    ETA_RANGE,
+    INDICES,
+    LOSSES,
+    MAX_TILT_RANGE,
+    METHODS,
+    MIN_CONDITIONING_RANGE,
+    SAMPLINGS,
+    SCALE_RANGE,
+    STOP_RSE_RANGE,
+)
 from ucr3core.validation import Interval, options
-from ucr3core.workspace import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS
+
+from ..execution.launchers import DEFAULT_BACKEND
+from ..io.calibrate import DEFAULT_METHOD
 
 #: The kinds of run an experiment file can ask for (one runner each, :mod:`pipeline.execution.kinds`).
 Kind = Literal["tolerance", "sensitivity", "calibration"]
@@ -93,7 +102,7 @@ class SensitivityConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    method: str = "lm"  # the pipeline's choice; calibrate() itself defaults to the paper's method
+    method: str = DEFAULT_METHOD  # the pipeline's choice; calibrate() itself defaults to the paper's method
     n_poses: int = 30
     n_validation: int = 100
     position_noise: float = 0.01
@@ -127,7 +136,7 @@ class ExecutionConfig:
     """The ``[execution]`` table: how a campaign runs (not part of any run's identity)."""
 
     n_jobs: int = 2
-    backend: str = "loky"
+    backend: str = DEFAULT_BACKEND
     scheduler: str | None = None
     threads_per_run: int | None = None  # numba threads in each run (default: cores // n_jobs)
 

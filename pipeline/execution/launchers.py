@@ -18,6 +18,8 @@ from ucr3core.validation import options
 #: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
 Backend = Literal["loky", "dask", "sequential"]
 BACKENDS = options(Backend)
+#: The backend of a campaign that names none.
+DEFAULT_BACKEND: Backend = "loky"
 
 
 class Launcher:

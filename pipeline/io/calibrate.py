@@ -3,10 +3,10 @@
 
 import numpy as np
 
-from ucr3core import Geometry, calibrate
+from ucr3core.options import Method
 
-from .measurements import load_geometry, read_measurements, write_geometry
-
+#: The solver of ``ucr3 calibrate`` and of calibration campaigns (Levenberg-Marquardt).
+DEFAULT_METHOD: Method = "lm"
 #: Below this many measured poses nothing is held out for validation.
 MIN_POSES_FOR_HOLDOUT = 10
 
@@ -20,7 +20,7 @@ def split_holdout(n, fraction, rng):
     return np.sort(order[n_out:]), np.sort(order[:n_out])
 
 
-def calibrate_file(path, out=None, method="lm", holdout=0.2, seed=0, geometry=None, eta=None, **options):
+def calibrate_file(path, out=None, method=DEFAULT_METHOD, holdout=0.2, seed=0, geometry=None, eta=None, **options):
     """Calibrate from a measurement file and write the calibrated geometry.
 
     Parameters
@@ -47,6 +47,10 @@ def calibrate_file(path, out=None, method="lm", holdout=0.2, seed=0, geometry=No
     (CalibrationResult, pathlib.Path)
     """
     import pathlib
+
+    from ucr3core import Geometry, calibrate
+
+    from .measurements import load_geometry, read_measurements, write_geometry
 
     path = pathlib.Path(path)
     lengths, poses, _ = read_measurements(path)

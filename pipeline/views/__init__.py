@@ -5,3 +5,6 @@
 May import :mod:`ucr3core`, :mod:`pipeline.tracking` and :mod:`pipeline.io`;
 never writes into a run folder.
 """
+
+#: Output formats of ``ucr3 table`` (the first is the default).
+TABLE_FORMATS = ("text", "csv", "markdown")

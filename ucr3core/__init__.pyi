@@ -1,0 +1,102 @@
+"""Public names of :mod:`ucr3core`, loaded on first use (``lazy_loader``)."""
+
+
+from .allocation import ToleranceAllocation, allocate_tolerances
+from .calibration import (
+    AccuracyReport,
+    CalibrationResult,
+    accuracy,
+    calibrate,
+    identification_jacobian,
+    pose_error,
+    pose_error_matrix,
+    simulate_measurements,
+)
+from .compensation import compensate
+from .constants import N_PARAMS, PARAM_NAMES, TOLERANCES
+from .error_model import error_jacobian
+from .geometry import Geometry, vector_from_names
+from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
+from .kinematics import (
+    FK_STATUS,
+    FKInfo,
+    constraint_residuals,
+    forward_kinematics,
+    home_guess,
+    inverse_kinematics,
+    pose_from_tilt,
+    tilt_from_pose,
+)
+from .montecarlo import ToleranceStudy, tolerance_study
+from .paper_tables import PAPER_ERRORS
+from .quaternions import (
+    angle_from_quaternion_error,
+    matrix_from_quaternion,
+    quaternion_error_from_angle,
+    quaternion_from_matrix,
+    quaternion_from_rotation_vector,
+    quaternion_inverse,
+    quaternion_product,
+    rotation_angle,
+    rotation_vector_from_quaternion,
+)
+from .sensitivity import (
+    EtaScan,
+    pose_error_std,
+    sensitivity_coefficients,
+    sensitivity_percentages,
+    sensitivity_vs_eta,
+)
+from .workspace import Workspace, WorkspaceSample
+
+__all__ = [
+    "FK_STATUS",
+    "N_PARAMS",
+    "PAPER_ERRORS",
+    "PARAM_NAMES",
+    "TOLERANCES",
+    "AccuracyReport",
+    "CalibrationResult",
+    "EtaScan",
+    "FKInfo",
+    "Geometry",
+    "Identifiability",
+    "PoseSelection",
+    "ToleranceAllocation",
+    "ToleranceStudy",
+    "Workspace",
+    "WorkspaceSample",
+    "accuracy",
+    "allocate_tolerances",
+    "angle_from_quaternion_error",
+    "calibrate",
+    "compensate",
+    "constraint_residuals",
+    "error_jacobian",
+    "forward_kinematics",
+    "home_guess",
+    "identifiability",
+    "identification_jacobian",
+    "inverse_kinematics",
+    "matrix_from_quaternion",
+    "observability",
+    "pose_error",
+    "pose_error_matrix",
+    "pose_error_std",
+    "pose_from_tilt",
+    "quaternion_error_from_angle",
+    "quaternion_from_matrix",
+    "quaternion_from_rotation_vector",
+    "quaternion_inverse",
+    "quaternion_product",
+    "rotation_angle",
+    "rotation_vector_from_quaternion",
+    "select_poses",
+    "sensitivity_coefficients",
+    "sensitivity_percentages",
+    "sensitivity_vs_eta",
+    "simulate_measurements",
+    "tilt_from_pose",
+    "tolerance_study",
+    "vector_from_names",
+]
