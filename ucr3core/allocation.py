@@ -152,6 +152,7 @@ def allocate_tolerances(
     -------
     ToleranceAllocation
     """
+    # validate
     check_choice(metric, METRICS, "metric")
     target = float(target)
     if not (np.isfinite(target) and target > 0):
@@ -165,48 +166,28 @@ def allocate_tolerances(
     if not (0 < lo < hi):
         raise ValueError(f"The 'bounds' parameter must be (min, max) with 0 < min < max; got {bounds!r}")
     kinds = resolve_distributions(distribution)
-    f = error_std(kinds, np.ones(N_PARAMS))
+    # set up
     if nominal_poses is None:
         nominal_poses, ok = forward_kinematics(geometry, lengths)
         if not ok.all():
             raise ValueError("The 'lengths' argument holds poses the geometry cannot reach")
-    T_pos = error_jacobian(geometry, nominal_poses)[:, :3]
-    A = np.mean(np.sum(T_pos**2, axis=1), axis=0)
-    seq = np.random.SeedSequence(rng)
-    lin_seed, mc_seed = seq.spawn(2)
-    U = np.random.default_rng(lin_seed).random((n_linear, N_PARAMS))
-
-    def value(scale):
-        return _linear_metric(T_pos, U, kinds, _proportions(A, f, k, scale, lo, hi), metric)
-
-    def solve(goal):
-        a, b = 1e-6, 1.0
-        while value(b) < goal and b < 1e6:
-            b *= 2.0
-        for _ in range(60):
-            mid = np.sqrt(a * b)
-            a, b = (mid, b) if value(mid) < goal else (a, mid)
-        return a
-
+    lin_seed, mc_seed = np.random.SeedSequence(rng).spawn(2)
+    linear = _LinearAllocation.of(geometry, nominal_poses, kinds, k, lo, hi, metric, np.random.default_rng(lin_seed).random((n_linear, N_PARAMS)))
+    # iterate: the linear allocation, checked by Monte Carlo and tightened where it misses
     goal = margin * target
-    scale = solve(goal)
-    tol = _proportions(A, f, k, scale, lo, hi)
+    tol = linear.tolerances(linear.solve(goal))
     verified = np.nan
     for _ in range(4):
         if not verify_samples:
             break
         study = tolerance_study(geometry, lengths, verify_samples, tol, distribution, rng=np.random.default_rng(mc_seed), nominal_poses=nominal_poses, sobol_samples=0)
-        if metric == "rms":
-            w = study.history[-1]["rms_position"]
-        else:
-            w = study.position_error.workspace[metric]
-        verified = float(w)
+        verified = float(study.history[-1]["rms_position"] if metric == "rms" else study.position_error.workspace[metric])
         if verified <= target:
             break
         goal *= margin * target / verified
-        scale = solve(goal)
-        tol = _proportions(A, f, k, scale, lo, hi)
-    linear_value = _linear_metric(T_pos, U, kinds, tol, metric)
+        tol = linear.tolerances(linear.solve(goal))
+    # summarise
+    linear_value = linear.value_of(tol)
     table = [
         {"parameter": n, "reference": float(r), "allocated": float(t), "ratio": float(t / r) if r > 0 else np.inf}
         for n, r, t in zip(PARAM_NAMES, reference, tol)
@@ -224,3 +205,44 @@ def allocate_tolerances(
         table=table,
         verify_samples=int(verify_samples),
     )
+
+
+@dataclass(frozen=True)
+class _LinearAllocation:
+    """The linear model of an allocation: tolerances of a given overall scale
+    (:func:`_proportions`) and their metric, and the scale that meets a goal."""
+
+    T_pos: np.ndarray  # (M, 3, 23) position rows of T_R
+    A: np.ndarray  # (23,) workspace mean of the squared column norms
+    f: np.ndarray  # (23,) standard deviation per unit tolerance
+    k: np.ndarray  # (23,) cost coefficients
+    kinds: tuple
+    lo: float
+    hi: float
+    metric: str
+    U: np.ndarray  # (n_linear, 23) common random uniforms
+
+    @classmethod
+    def of(cls, geometry, nominal_poses, kinds, k, lo, hi, metric, U):
+        T_pos = error_jacobian(geometry, nominal_poses)[:, :3]
+        A = np.mean(np.sum(T_pos**2, axis=1), axis=0)
+        return cls(T_pos, A, error_std(kinds, np.ones(N_PARAMS)), k, kinds, lo, hi, metric, U)
+
+    def tolerances(self, scale):
+        return _proportions(self.A, self.f, self.k, scale, self.lo, self.hi)
+
+    def value_of(self, tol):
+        return _linear_metric(self.T_pos, self.U, self.kinds, tol, self.metric)
+
+    def solve(self, goal):
+        """The scale whose tolerances give the metric ``goal`` (geometric bisection)."""
+        def value(scale):
+            return self.value_of(self.tolerances(scale))
+
+        a, b = 1e-6, 1.0
+        while value(b) < goal and b < 1e6:
+            b *= 2.0
+        for _ in range(60):
+            mid = np.sqrt(a * b)
+            a, b = (mid, b) if value(mid) < goal else (a, mid)
+        return a

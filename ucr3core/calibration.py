@@ -45,16 +45,20 @@ Weighting: the residual rows are divided by ``position_sigma`` (mm) and
 ``DEFAULT_NOISE`` (0.01 mm, 1e-5), which whitens the residuals.
 """
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
+from .geometry import Geometry
 from .history import History
 from .kinematics import check_lengths, check_poses, forward_kinematics
-from .options import JACOBIANS, METHODS
+from .options import JACOBIANS, LOSSES, METHODS, JacobianMode, Loss, Method
 from .quaternions import (
     canonical_quaternion,
     matrix_from_quaternion,
@@ -352,25 +356,99 @@ def _model(geometry, lengths, measured):
     return model, ok
 
 
+@dataclass(frozen=True)
+class PaperOptions:
+    """Options of the paper's successive approximation (``method="paper"``).
+
+    Attributes
+    ----------
+    tol : float
+        Stop when the weighted ``|dE_S|`` is below ``tol`` (the paper's 0.01).
+    sensitivity : array-like, shape (23,), False or None
+        ``tau_bar`` for the scaling of eq. (28); None: the eq. (21)
+        percentages of the start geometry over 1024 Sobol poses of the
+        default workspace; False: no scaling.
+    """
+
+    tol: float = 0.01
+    sensitivity: ArrayLike | bool | None = None
+
+
+@dataclass(frozen=True)
+class LMOptions:
+    """Options of damped least squares (``method="lm"``, ``scipy.optimize.least_squares``).
+
+    Attributes
+    ----------
+    loss : {"linear", "soft_l1", "huber", "cauchy", "arctan"}
+        ``"linear"`` (Levenberg-Marquardt) or a robust loss (trust-region reflective).
+    jacobian : {"analytic", "2-point", "3-point"}
+        Analytic ``J_R`` or finite differences (then the history holds the solution only).
+    """
+
+    loss: Loss = "linear"
+    jacobian: JacobianMode = "analytic"
+
+
+@dataclass(frozen=True)
+class MAPOptions:
+    """Options of the maximum a posteriori solver (``method="map"``).
+
+    Attributes
+    ----------
+    prior_sigma : array-like, shape (23,), optional
+        Prior standard deviations of the errors, mm (default: the start
+        geometry's tolerances, Table 1).
+    jacobian : {"analytic", "2-point", "3-point"}
+    """
+
+    prior_sigma: ArrayLike | None = None
+    jacobian: JacobianMode = "analytic"
+
+
+#: The options class of each method.
+METHOD_OPTIONS: dict[str, type] = {"paper": PaperOptions, "lm": LMOptions, "map": MAPOptions}
+MethodOptions = PaperOptions | LMOptions | MAPOptions
+
+
+def method_options(method: Method, **given) -> MethodOptions:
+    """The options object of ``method`` from the keyword arguments that were given
+    (not None); an argument of another method is a ``ValueError``."""
+    check_choice(method, METHODS, "method")
+    cls = METHOD_OPTIONS[method]
+    own = {f.name for f in dataclasses.fields(cls)}
+    for name, value in given.items():
+        if value is not None and name not in own:
+            users = [m for m, c in METHOD_OPTIONS.items() if name in {f.name for f in dataclasses.fields(c)}]
+            raise ValueError(f"The '{name}' parameter applies to method {' or '.join(map(repr, users))} only; got method {method!r}")
+    opts = cls(**{k: v for k, v in given.items() if k in own and v is not None})
+    if hasattr(opts, "jacobian"):
+        check_choice(opts.jacobian, JACOBIANS, "jacobian")
+    if hasattr(opts, "loss"):
+        check_choice(opts.loss, LOSSES, "loss")
+    return opts
+
+
 def calibrate(
-    geometry,
-    lengths,
-    measured_poses,
-    method="paper",
+    geometry: Geometry,
+    lengths: ArrayLike,
+    measured_poses: ArrayLike,
+    method: Method = "paper",
     *,
-    max_iter=50,
-    tol=0.01,
-    step_tol=1e-9,
-    sensitivity=None,
-    position_sigma=None,
-    orientation_sigma=None,
-    loss="linear",
-    jacobian="analytic",
-    prior_sigma=None,
-    rcond=RCOND,
-    validation=None,
-    callback=None,
-):
+    max_iter: int = 50,
+    step_tol: float = 1e-9,
+    position_sigma: float | None = None,
+    orientation_sigma: float | None = None,
+    rcond: float = RCOND,
+    validation: tuple[ArrayLike, ArrayLike] | None = None,
+    callback: Callable[[dict], None] | None = None,
+    options: MethodOptions | None = None,
+    tol: float | None = None,
+    sensitivity: ArrayLike | bool | None = None,
+    loss: Loss | None = None,
+    jacobian: JacobianMode | None = None,
+    prior_sigma: ArrayLike | None = None,
+) -> "CalibrationResult":
     """Identify the 23 parameter errors from measured poses.
 
     Parameters
@@ -388,28 +466,12 @@ def calibrate(
     max_iter : int
         Iterations at most (``"paper"``); ``"lm"`` and ``"map"`` allow
         ``4 max_iter (23 + 1)`` residual evaluations.
-    tol : float
-        ``"paper"``: stop when the weighted ``|dE_S|`` is below ``tol``
-        (the paper's 0.01).
     step_tol : float
         Stop when the step norm (mm) falls below ``step_tol``: with noise the
         residual never reaches ``tol`` (forward kinematics is solved to
         1e-11 mm, so steps below about 1e-10 mm are numerical noise).
-    sensitivity : array-like, shape (23,) or False, optional
-        ``tau_bar`` for eq. (28) (``"paper"`` only); by default the eq. (21)
-        percentages of ``geometry`` over 1024 Sobol poses of the default
-        workspace; ``False`` disables the scaling.
     position_sigma, orientation_sigma : float, optional
         Residual weights (module docstring).
-    loss : str
-        ``"linear"`` (Levenberg-Marquardt) or a robust loss of
-        ``least_squares`` (``"soft_l1"``, ``"huber"``, ``"cauchy"``,
-        ``"arctan"``; solved with trust-region reflective) for ``"lm"``.
-    jacobian : {"analytic", "2-point", "3-point"}
-        Analytic ``J_R`` or finite differences (for ``"lm"`` and ``"map"``;
-        with finite differences the history holds the solution only).
-    prior_sigma : array-like, shape (23,), optional
-        Prior standard deviations for ``"map"`` (default ``geometry.tolerances``).
     rcond : float
         Truncation of the SVD steps and of the numerical rank.
     validation : (lengths, measured_poses), optional
@@ -417,56 +479,84 @@ def calibrate(
         accuracy before and after calibration on them.
     callback : callable, optional
         Called with each iteration's history record as soon as it is made.
+    options : PaperOptions, LMOptions or MAPOptions, optional
+        The method's own options as one object; or give them one by one:
+    tol, sensitivity
+        Of ``"paper"`` (:class:`PaperOptions`).
+    loss
+        Of ``"lm"`` (:class:`LMOptions`).
+    jacobian
+        Of ``"lm"`` and ``"map"``.
+    prior_sigma
+        Of ``"map"`` (:class:`MAPOptions`).
 
     Returns
     -------
     CalibrationResult
     """
-    check_choice(method, METHODS, "method")
+    # validate
+    given = {"tol": tol, "sensitivity": sensitivity, "loss": loss, "jacobian": jacobian, "prior_sigma": prior_sigma}
+    if options is None:
+        options = method_options(method, **given)
+    elif not isinstance(options, METHOD_OPTIONS[check_choice(method, METHODS, "method")]) or any(v is not None for v in given.values()):
+        raise ValueError(f"The 'options' argument must be a {METHOD_OPTIONS[method].__name__} (and no separate method options); got {options!r}")
     lengths = check_lengths(lengths)
     measured = check_poses(measured_poses, "measured_poses")
     if lengths.ndim != 2 or measured.shape[:-1] != lengths.shape[:-1]:
         raise ValueError(
             f"The 'lengths' and 'measured_poses' arguments must have shapes (N, 3) and (N, 7); got {lengths.shape} and {measured.shape}"
         )
-    check_choice(jacobian, JACOBIANS, "jacobian")
     w = _weights(method, position_sigma, orientation_sigma)
+    prior = _prior(geometry, options)
+    if validation is not None:
+        validation = (check_lengths(validation[0], "validation[0]"), check_poses(validation[1], "validation[1]"))
+    # set up
     start = geometry
-    model, ok = _model(start, lengths, measured)
+    _model_or_raise(start, lengths, measured)
+    history = History(callback)
+    # iterate
+    if isinstance(options, PaperOptions):
+        est, converged, message = _successive_approximation(start, lengths, measured, w, max_iter, step_tol, rcond, options, history)
+    else:
+        est, converged, message = _least_squares(start, lengths, measured, w, max_iter, step_tol, options.jacobian, getattr(options, "loss", "linear"), prior, history)
+    # summarise
+    return _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, list(history), validation)
+
+
+def _prior(start, options):
+    """The MAP prior standard deviations (23,), or None for the other methods."""
+    if not isinstance(options, MAPOptions):
+        return None
+    prior = start.tolerances if options.prior_sigma is None else np.asarray(options.prior_sigma, dtype=float)
+    if prior.shape != (N_PARAMS,) or np.any(prior <= 0):
+        raise ValueError(f"The 'prior_sigma' argument must be 23 positive numbers (mm); got {prior}")
+    return prior
+
+
+def _model_or_raise(start, lengths, measured):
+    _model_poses, ok = _model(start, lengths, measured)
     if not ok.all():
         bad = np.flatnonzero(~ok)
         raise ValueError(
             f"The start geometry does not assemble at the commanded lengths of poses {bad.tolist()} "
             "(check the 'lengths' argument and its units, mm)"
         )
-    if method == "paper":
-        est, history, converged, message = _successive_approximation(
-            start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond, History(callback)
-        )
-        prior = None
-    else:
-        if method == "map":
-            prior = start.tolerances if prior_sigma is None else np.asarray(prior_sigma, dtype=float)
-            if prior.shape != (N_PARAMS,) or np.any(prior <= 0):
-                raise ValueError(f"The 'prior_sigma' argument must be 23 positive numbers (mm); got {prior}")
-        else:
-            prior = None
-        est, history, converged, message = _least_squares(
-            start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol, History(callback)
-        )
+
+
+def _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, history, validation):
+    """The :class:`CalibrationResult`: rank, standard errors and accuracy at the estimate."""
     model, _ = _model(est, lengths, measured)
     r = (pose_error(model, measured) * w).ravel()
     J = identification_jacobian(est, model) * np.tile(w, len(model))[:, None]
     rank = _numerical_rank(J, rcond)
-    se = standard_errors(J, r, rcond, prior_sigma=prior)
     result = CalibrationResult(
         geometry=est,
         dE=est.errors.copy(),
-        history=list(history),
+        history=history,
         converged=converged,
         method=method,
         rank=rank,
-        standard_errors=se,
+        standard_errors=standard_errors(J, r, rcond, prior_sigma=prior),
         fit=accuracy(est, lengths, measured),
         message=message,
         n_poses=len(measured),
@@ -483,8 +573,6 @@ def calibrate(
         )
     if validation is not None:
         v_len, v_meas = validation
-        v_len = check_lengths(v_len, "validation[0]")
-        v_meas = check_poses(v_meas, "validation[1]")
         result.validation = {"before": accuracy(start, v_len, v_meas), "after": accuracy(est, v_len, v_meas)}
     return result
 
@@ -512,7 +600,10 @@ def default_sensitivity(geometry, n_poses=1024, rng=0):
     return sensitivity_percentages(geometry.nominal(), sample.poses, sample.weights)
 
 
-def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_tol, sensitivity, rcond, history):
+def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, rcond, options, history):
+    """The paper's method: truncated-SVD steps of eq. (23) in the eq. (28) scaling.
+    Returns ``(estimate, converged, message)``."""
+    tol, sensitivity = options.tol, options.sensitivity
     if sensitivity is False:
         scale = np.ones(N_PARAMS)
     elif sensitivity is None:
@@ -526,15 +617,15 @@ def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_t
     for it in range(max_iter + 1):
         model, ok = _model(est, lengths, measured)
         if not ok.all():
-            return est, history, False, f"the estimate stopped assembling at poses {np.flatnonzero(~ok).tolist()} (iteration {it})"
+            return est, False, f"the estimate stopped assembling at poses {np.flatnonzero(~ok).tolist()} (iteration {it})"
         dS = pose_error(model, measured)
         norm = float(np.linalg.norm(dS * w))
         if norm < tol:
             history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), _numerical_rank(identification_jacobian(est, model), rcond)))
-            return est, history, True, f"|dE_S| = {norm:.3g} < {tol:g} after {it} iterations"
+            return est, True, f"|dE_S| = {norm:.3g} < {tol:g} after {it} iterations"
         if it == max_iter:
             history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), 0))
-            return est, history, False, f"no convergence in {max_iter} iterations (|dE_S| = {norm:.3g})"
+            return est, False, f"no convergence in {max_iter} iterations (|dE_S| = {norm:.3g})"
         J = identification_jacobian(est, model, scale) * W[:, None]
         x, rank = truncated_lstsq(J, (dS * w).ravel(), rcond, normalize=False)
         step = scale * x
@@ -544,11 +635,13 @@ def _successive_approximation(start, lengths, measured, w, max_iter, tol, step_t
             model, _ = _model(est, lengths, measured)
             dS = pose_error(model, measured)
             history.append(_record(it + 1, est, dS, w, np.zeros(N_PARAMS), rank))
-            return est, history, True, f"step below {step_tol:g} mm after {it + 1} iterations (|dE_S| = {np.linalg.norm(dS * w):.3g})"
+            return est, True, f"step below {step_tol:g} mm after {it + 1} iterations (|dE_S| = {np.linalg.norm(dS * w):.3g})"
     raise AssertionError("unreachable")
 
 
-def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior, step_tol, history):
+def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, loss, prior, history):
+    """Levenberg-Marquardt (or trust-region reflective with a robust loss), with
+    the MAP prior rows when ``prior`` is given. Returns ``(estimate, converged, message)``."""
     W = np.tile(w, len(measured))
     x0 = np.zeros(N_PARAMS)
     cache = {}
@@ -604,4 +697,4 @@ def _least_squares(start, lengths, measured, w, max_iter, loss, jacobian, prior,
     N = structural_null_space()
     x = res.x if prior is not None else res.x - N @ (N.T @ res.x)
     est = start.perturbed(x)
-    return est, history, bool(res.success), str(res.message)
+    return est, bool(res.success), str(res.message)

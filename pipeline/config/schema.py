@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ucr3core import PARAM_NAMES, Geometry, Workspace, calibrate, sensitivity_coefficients, tolerance_study
+from ucr3core.calibration import LMOptions, PaperOptions
 from ucr3core.options import (
     DEFINITIONS,
     DISTRIBUTIONS,
@@ -111,8 +112,8 @@ class CalibrationConfig:
     poses: str = "random"  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
     pool: int = 300
     max_iter: int = _default(calibrate, "max_iter")
-    tol: float = _default(calibrate, "tol")
-    loss: str = _default(calibrate, "loss")
+    tol: float = _default(PaperOptions, "tol")
+    loss: str = _default(LMOptions, "loss")
 
 
 @dataclass(frozen=True)
