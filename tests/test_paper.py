@@ -45,3 +45,19 @@ def test_bad_option_exit_status_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["paper", "--n-poses", "many"])
     assert exc.value.code == 2
+
+
+def test_report_states_the_computed_verdicts_and_findings(tmp_path):
+    """The Markdown is a template filled with computed values: its claim rows carry
+    the verdicts of the predicates, and a finding that turns out otherwise reads otherwise."""
+    from pipeline.paper.report import context, render
+
+    result = run_paper(tmp_path, n_poses=128, seed=1)
+    ctx = context(result, 128, 1)
+    doc = render(ctx)
+    for claim in result.claims:
+        assert f"| {claim.text} | **{claim.verdict}** | {claim.criterion} |" in doc
+    assert "the linear model of the paper is within 3 standard errors" in doc or "is not within 3 standard errors" in doc
+    flipped = render({**ctx, "linear_within": not ctx["linear_within"], "r23_reproduce": False, "reproduced": [], "not_reproduced": ["r2", "r3"]})
+    assert ("is not within 3 standard errors" in flipped) == ctx["linear_within"]
+    assert "`r2`, `r3` do not" in flipped and ", while `r2` and `r3` do" not in flipped

@@ -49,6 +49,8 @@ class PaperReproduction:
     volume: float
     calibration: dict = None
     tolerance: dict = None
+    printed: dict = None  # checks of the printed Tables 2 and 3 (printed_checks)
+    tilt_range: tuple = None  # smallest and largest tilt of the workspace sample, deg
     files: list = field(default_factory=list)
 
 
@@ -107,6 +109,45 @@ def r1_offset_fits(geometry=None):
         sol = least_squares(lambda x: r1(*unpack(x)) - printed.r1.to_numpy(), np.zeros(3))
         fits[name] = (sol.x, float(np.max(np.abs(sol.fun))))
     return fits, centre
+
+
+def r1_variants(geometry=None):
+    """Could a misreading of the model explain Table 2's printed r1? ``r1`` of each
+    group recomputed under each variant of the chain pose -> ``O'`` -> ``a_1`` -> length,
+    as ``{variant: largest |printed - variant| over the six groups, mm}``.
+
+    Variants: the correct chain; the pose with ``y_E`` of eq. (9) as printed; the
+    third **row** of ``D`` in eq. (4) instead of its column; ``D^T`` instead of
+    ``D``; eq. (3) as printed (element (2, 3) ``2(q1 q3 - q0 q1)``); and the joints
+    ``a_1``, ``A_1`` replaced by those of limb 2 or 3.
+    """
+    geometry = geometry or Geometry.paper()
+    printed = pd.DataFrame(PAPER_TABLE2, columns=PAPER_TABLE2_COLUMNS)
+    poses = pose_from_tilt(geometry, printed.z_E.to_numpy(), printed.q1.to_numpy(), printed.q2.to_numpy())
+    D = matrix_from_quaternion(poses[:, 3:])
+    q = poses[:, 3:]
+    D_eq3 = D.copy()
+    D_eq3[:, 1, 2] = 2 * (q[:, 1] * q[:, 3] - q[:, 0] * q[:, 1])
+    A, a, L = geometry.base_joints, geometry.platform_joints, geometry.L_OE
+
+    def r1(E, D, normal, joint=0, base=0):
+        centre = E - normal * L
+        return np.linalg.norm(centre + np.einsum("mij,j->mi", D, a[joint]) - A[base], axis=1)
+
+    E = poses[:, :3]
+    E9 = E.copy()
+    E9[:, 1] = eq9_as_printed(printed.q1.to_numpy(), printed.q2.to_numpy())
+    Dt = np.swapaxes(D, 1, 2)
+    variants = {
+        "the correct chain": r1(E, D, D[:, :, 2]),
+        "y_E of eq. (9) as printed": r1(E9, D, D[:, :, 2]),
+        "third row of D in eq. (4)": r1(E, D, D[:, 2, :]),
+        "D^T instead of D": r1(E, Dt, Dt[:, :, 2]),
+        "eq. (3) as printed": r1(E, D_eq3, D_eq3[:, :, 2]),
+        **{f"a_1 at a_{k + 1}": r1(E, D, D[:, :, 2], joint=k) for k in (1, 2)},
+        **{f"A_1 at A_{k + 1}": r1(E, D, D[:, :, 2], base=k) for k in (1, 2)},
+    }
+    return {name: float(np.max(np.abs(printed.r1.to_numpy() - v))) for name, v in variants.items()}
 
 
 def singular_tilt(geometry, z_E, q1, q2_max=0.9):
@@ -186,7 +227,7 @@ def calibration_simulation(seed=0, n_spread=30, n_pool=400):
 SWEEP_SCALES = (0.01, 0.1, 0.3, 1.0, 2.0, 4.0)
 
 
-def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samples=256):
+def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samples=256, sobol_poses=32):
     """Section 8: the linear model against the nonlinear Monte Carlo, importance
     side by side, and a tolerance allocation. Returns a dict of frames."""
     nominal = Geometry.paper()
@@ -213,7 +254,7 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samp
     # common random numbers across scales: the change from the smallest scale isolates the nonlinearity
     for c in ("x", "z", "q1"):
         sweep[f"change {c} %"] = 100 * (sweep[f"ratio {c}"] / sweep[f"ratio {c}"].iloc[0] - 1)
-    st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 2, nominal_poses=sample.poses, sobol_samples=sobol_samples, sobol_poses=32)
+    st = tolerance_study(nominal, sample.lengths, n_samples, rng=seed + 2, nominal_poses=sample.poses, sobol_samples=sobol_samples, sobol_poses=sobol_poses)
     imp = pd.DataFrame(
         {
             "paper (eq. 21)": st.importance.paper,
@@ -228,7 +269,49 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samp
     alloc = allocate_tolerances(nominal, sample.lengths, target, "p95", nominal_poses=sample.poses, verify_samples=n_samples, rng=seed)
     fresh = tolerance_study(nominal, sample.lengths, n_samples, alloc.tolerances, rng=seed + 1000, nominal_poses=sample.poses, sobol_samples=0)
     return {"sweep": sweep, "importance": imp, "study": st, "allocation": alloc, "fresh_p95": fresh.position_error.workspace["p95"],
-            "n_poses": n_poses, "n_samples": n_samples, "target": target, "sobol_samples": sobol_samples}
+            "n_poses": n_poses, "n_samples": n_samples, "target": target, "sobol_samples": sobol_samples, "sobol_poses": sobol_poses}
+
+
+def table3_check(geometry=None):
+    """Table 3 against the nominal model at its printed ``(z_E, q1, q2)``, and
+    whether the printed commanded lengths assemble on the robot with the paper's errors.
+
+    Returns a frame, one row per group: printed minus nominal inverse kinematics
+    of ``r1, r2, r3``, printed minus nominal ``x_E``, printed minus eq. (9) as
+    printed of ``y_E``, printed minus nominal ``y_E``, and ``printed lengths assemble``.
+    """
+    geometry = geometry or Geometry.paper()
+    poses = pose_from_tilt(geometry, PAPER_TABLE3[:, 5], PAPER_TABLE3[:, 6], PAPER_TABLE3[:, 7])
+    lengths = inverse_kinematics(geometry, poses)
+    true = geometry.perturbed(PAPER_ERRORS)
+    _, assembles = forward_kinematics(true, PAPER_TABLE3[:, :3], guess=poses, branch="any")
+    frame = pd.DataFrame({"group": np.arange(1, len(PAPER_TABLE3) + 1)})
+    for k, c in enumerate(("r1", "r2", "r3")):
+        frame[f"{c} - IK"] = PAPER_TABLE3[:, k] - lengths[:, k]
+    frame["x_E - nominal"] = PAPER_TABLE3[:, 3] - poses[:, 0]
+    frame["y_E - nominal"] = PAPER_TABLE3[:, 4] - poses[:, 1]
+    frame["y_E - printed eq. 9"] = PAPER_TABLE3[:, 4] - eq9_as_printed(PAPER_TABLE3[:, 6], PAPER_TABLE3[:, 7])
+    frame["printed lengths assemble"] = assembles
+    frame["tilt deg"] = np.degrees(2 * np.arcsin(np.hypot(PAPER_TABLE3[:, 6], PAPER_TABLE3[:, 7])))
+    frame["home assembly mode"] = np.linalg.det(loop_state(geometry, poses).jacobian) > 0
+    frame["in default workspace"] = Workspace().reachable(geometry, PAPER_TABLE3[:, 5:8])[0]
+    return frame
+
+
+def printed_checks(geometry=None):
+    """What the report says of the printed Tables 2 and 3: the forward singularity
+    beside Table 2's group 1, the r1 displacement fits and the platform centres,
+    and :func:`table3_check`."""
+    geometry = geometry or Geometry.paper()
+    fits, centre = r1_offset_fits(geometry)
+    return {
+        "q2_singular": singular_tilt(geometry, PAPER_TABLE2[0, 5], PAPER_TABLE2[0, 7]),
+        "singular_z_E": float(PAPER_TABLE2[0, 5]),
+        "r1_fits": fits,
+        "r1_variants": r1_variants(geometry),
+        "centre": centre,
+        "table3": table3_check(geometry),
+    }
 
 
 def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
@@ -247,6 +330,8 @@ def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     full = n_poses >= 1024  # the documented run; smaller ones (tests) shrink every study
     calib = calibration_simulation(seed, n_spread=30 if full else 8, n_pool=400 if full else 60)
     tol = tolerance_checks(seed, n_poses=256 if full else 48, n_samples=2000 if full else 200, sobol_samples=256 if full else 32)
-    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol)
+    tilts = np.degrees(2 * np.arcsin(np.hypot(sample.coords[:, 1], sample.coords[:, 2])))
+    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol, printed_checks(geometry),
+                             (float(tilts.min()), float(tilts.max())))
 
 
