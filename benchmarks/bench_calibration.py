@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from benchmarks._machine import machine_line
+from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, calibrate, simulate_measurements
 
 

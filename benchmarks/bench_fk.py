@@ -15,9 +15,9 @@ import time
 import numpy as np
 from scipy.optimize import fsolve
 
-from benchmarks._machine import machine_line
+from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, constraint_residuals, error_jacobian, forward_kinematics
-from ucr3core.kinematics import _origin_and_quaternion, _pose_from_origin
+from ucr3core.kinematics import origin_from_pose, pose_from_origin
 from ucr3core.quaternions import matrix_from_quaternion, quaternion_from_rotation_vector, quaternion_product
 
 
@@ -28,7 +28,7 @@ def fsolve_one(geometry, lengths, guess):
     tolerance as the batched solver (checked after the solve)."""
     A, a, u = geometry.base_joints, geometry.platform_joints, geometry.axes
     target = lengths + geometry.length_offsets
-    p_start, q_start = _origin_and_quaternion(guess[None], geometry.L_OE)
+    p_start, q_start = origin_from_pose(guess[None], geometry.L_OE)
     q_start = q_start[0]
 
     def residual(x):
@@ -38,7 +38,7 @@ def fsolve_one(geometry, lengths, guess):
 
     x = fsolve(residual, np.concatenate([p_start[0], np.zeros(3)]), xtol=1e-13)
     q = quaternion_product(quaternion_from_rotation_vector(x[3:]), q_start)
-    return _pose_from_origin(x[:3], q, geometry.L_OE), np.max(np.abs(residual(x)))
+    return pose_from_origin(x[:3], q, geometry.L_OE), np.max(np.abs(residual(x)))
 
 
 def main(argv=None):

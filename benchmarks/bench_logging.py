@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from benchmarks._machine import machine_line
+from benchmarks.machine import machine_line
 from pipeline.config import load_campaign
 from pipeline.execution.kinds import run_tolerance
 from pipeline.execution.runner import code_version

@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from benchmarks._machine import machine_line
+from benchmarks.machine import machine_line
 from benchmarks.bench_fk import fsolve_one
 from ucr3core import Geometry, Workspace, tolerance_study
 

@@ -1,0 +1,156 @@
+"""The architecture, checked on the source: private names stay in their module,
+each subpackage of pipeline/ imports only the layers its docstring allows, and
+the numerical core imports nothing of the pipeline."""
+
+import ast
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PACKAGES = ("ucr3core", "pipeline", "benchmarks", "tests")
+
+#: What each subpackage of pipeline/ may import of the others (its docstring says the same).
+ALLOWED = {
+    "io": set(),
+    "tracking": {"io"},
+    "config": {"io", "execution.launchers"},
+    "execution": {"config", "tracking", "io"},
+    "views": {"tracking", "io"},
+    "paper": {"io", "views"},
+}
+
+
+def modules():
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            yield path, ".".join(path.relative_to(ROOT).with_suffix("").parts)
+
+
+def resolve(module_name, is_package, node):
+    """The absolute module an ``ImportFrom`` node names."""
+    if not node.level:
+        return node.module or ""
+    parts = module_name.split(".")
+    base = parts if is_package else parts[:-1]
+    base = base[: len(base) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def imports(path, module_name):
+    """``(imported module, name or None, line)`` of every import of a file."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    is_package = path.name == "__init__.py"
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            target = resolve(module_name, is_package, node)
+            for alias in node.names:
+                yield target, alias.name, node.lineno
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, None, node.lineno
+
+
+def rel(path):
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+
+
+def is_private(name):
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def own_private_module(target, name):
+    """``from . import _fk_numba``: a package's private submodule, imported inside the package."""
+    return (ROOT / pathlib.Path(*target.split("."), f"{name}.py")).exists()
+
+
+def private_imports(files):
+    found = []
+    for path, module in files:
+        for target, name, line in imports(path, module):
+            parts = target.split(".")
+            if name and is_private(name) and target.split(".")[0] in PACKAGES and not own_private_module(target, name):
+                found.append(f"{rel(path)}:{line} imports {name} from {target}")
+            if any(is_private(p) for p in parts[1:]) and parts[0] in PACKAGES and not module.startswith(".".join(parts[:-1])):
+                found.append(f"{rel(path)}:{line} imports the private module {target}")
+    return found
+
+
+def test_no_module_imports_a_private_name_of_another():
+    found = private_imports(modules())
+    assert not found, "\n".join(found)
+
+
+def private_attributes(files):
+    found = []
+    for path, module in files:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        bound = {alias.asname or alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                 for alias in node.names if (ROOT / pathlib.Path(*resolve(module, path.name == "__init__.py", node).split("."), f"{alias.name}.py")).exists()}
+        bound |= {(alias.asname or alias.name).split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names
+                  if alias.name.split(".")[0] in PACKAGES}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in bound and is_private(node.attr):
+                found.append(f"{rel(path)}:{node.lineno} reads {node.value.id}.{node.attr}")
+    return found
+
+
+def test_no_module_reads_a_private_attribute_of_an_imported_module():
+    found = private_attributes(modules())
+    assert not found, "\n".join(found)
+
+
+def layer(module):
+    """``"config"`` for ``pipeline.config.load``; None outside pipeline's subpackages."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 2 and parts[0] == "pipeline" and parts[1] in ALLOWED else None
+
+
+def layer_violations(files, subpackage):
+    found = []
+    for path, module in files:
+        if layer(module) != subpackage:
+            continue
+        for target, _name, line in imports(path, module):
+            other = layer(target + ".x") if target.count(".") == 1 else layer(target)
+            if target.startswith("pipeline") and target.split(".")[1:2] in (["cli"],):
+                found.append(f"{rel(path)}:{line} imports the CLI")
+            if other is None or other == subpackage:
+                continue
+            rest = target.split(".", 2)[2] if target.count(".") >= 2 else ""
+            if other not in ALLOWED[subpackage] and f"{other}.{rest}".rstrip(".") not in ALLOWED[subpackage]:
+                found.append(f"{rel(path)}:{line} imports {target} (pipeline.{subpackage} may import {sorted(ALLOWED[subpackage]) or 'no other layer'})")
+    return found
+
+
+@pytest.mark.parametrize("subpackage", sorted(ALLOWED))
+def test_each_subpackage_imports_only_the_layers_it_may(subpackage):
+    found = layer_violations(modules(), subpackage)
+    assert not found, "\n".join(found)
+
+
+def test_the_core_imports_nothing_of_the_pipeline():
+    found = [f"{rel(path)}:{line} imports {target}" for path, module in modules() if module.startswith("ucr3core")
+             for target, _name, line in imports(path, module) if target.split(".")[0] == "pipeline"]
+    assert not found, "\n".join(found)
+
+
+def test_every_folder_says_what_it_owns():
+    for package in ("ucr3core", "pipeline", *(f"pipeline/{p}" for p in ALLOWED)):
+        doc = ast.get_docstring(ast.parse((ROOT / package / "__init__.py").read_text(encoding="utf-8")))
+        assert doc and len(doc) > 100, package
+
+
+def test_the_checks_see_a_violation(tmp_path):
+    """Planted in a copy of a real module, each kind of violation is found."""
+    path = ROOT / "pipeline" / "views" / "queries.py"
+    planted = tmp_path / "planted.py"
+    planted.write_text(path.read_text(encoding="utf-8") + (
+        "\nfrom ucr3core.kinematics import _limb_vectors\nfrom ..execution import runner\n"
+        "from ucr3core import kinematics\nkinematics._newton_numpy\n"), encoding="utf-8")
+    files = [(planted, "pipeline.views.planted")]
+    assert any("_limb_vectors" in f for f in private_imports(files))
+    assert any("kinematics._newton_numpy" in f for f in private_attributes(files))
+    assert any("pipeline.execution" in f for f in layer_violations(files, "views"))
+    clean = [(path, "pipeline.views.queries")]
+    assert not private_imports(clean) and not private_attributes(clean) and not layer_violations(clean, "views")
