@@ -105,7 +105,7 @@ def _compare(args):
     if bool(args.runs) == bool(args.campaign):
         raise ValueError("give either run ids or --campaign NAME")
     result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out)
-    table = result["table"]
+    table = result.table
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
     from .views.queries import MAIN_METRICS
 
@@ -117,7 +117,7 @@ def _compare(args):
     with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.5g}".format):
         print(table[shown].to_string(index=False))
     print("wrote:")
-    for path in result["files"]:
+    for path in result.files:
         print(f"  {path}")
     return EXIT_OK
 

@@ -25,14 +25,15 @@ where that exceeds the target, scaled down and checked again.
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
-from .geometry import check_errors
+from .geometry import Geometry, check_errors
 from .kinematics import check_lengths, forward_kinematics
 from .montecarlo import tolerance_study
-from .options import METRICS
+from .options import METRICS, Distribution, Metric
 from .validation import check_choice
 
 
@@ -104,21 +105,21 @@ def _proportions(A, f, k, scale, lo, hi):
 
 
 def allocate_tolerances(
-    geometry,
-    lengths,
-    target,
-    metric="p95",
+    geometry: Geometry,
+    lengths: ArrayLike,
+    target: float,
+    metric: Metric = "p95",
     *,
-    cost=None,
-    reference=None,
-    distribution="normal",
-    bounds=(1e-4, 1.0),
-    nominal_poses=None,
-    n_linear=1000,
-    verify_samples=2000,
-    rng=0,
-    margin=0.98,
-):
+    cost: ArrayLike | None = None,
+    reference: ArrayLike | None = None,
+    distribution: Distribution | dict[str, Distribution] = "normal",
+    bounds: tuple[float, float] = (1e-4, 1.0),
+    nominal_poses: ArrayLike | None = None,
+    n_linear: int = 1000,
+    verify_samples: int = 2000,
+    rng: int | None = 0,
+    margin: float = 0.98,
+) -> ToleranceAllocation:
     """Least-cost tolerances meeting a position-error target (module docstring).
 
     Parameters

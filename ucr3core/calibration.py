@@ -58,7 +58,7 @@ from .error_model import error_jacobian
 from .geometry import Geometry
 from .history import History
 from .kinematics import check_lengths, check_poses, forward_kinematics
-from .options import JACOBIANS, LOSSES, METHODS, JacobianMode, Loss, Method
+from .options import JACOBIANS, LOSSES, METHODS, Branch, JacobianMode, Loss, Method
 from .quaternions import (
     canonical_quaternion,
     matrix_from_quaternion,
@@ -77,7 +77,7 @@ DEFAULT_NOISE = (0.01, 1e-5)
 RCOND = 1e-10
 
 
-def structural_null_space():
+def structural_null_space() -> np.ndarray:
     """The two exact symmetries of the 23 parameters, orthonormal columns, (23, 2).
 
     Moving the three platform joints by ``d`` along ``Z'`` and lengthening the
@@ -100,7 +100,7 @@ def structural_null_space():
     return np.linalg.qr(np.stack([v1, v2], axis=1))[0]
 
 
-def homogeneous_from_pose(poses):
+def homogeneous_from_pose(poses: ArrayLike) -> np.ndarray:
     """``E_W`` of eq. (24): ``[[D_E, E_xyz], [0, 1]]``, shape (..., 4, 4)."""
     poses = np.asarray(poses, dtype=float)
     E = np.zeros(poses.shape[:-1] + (4, 4))
@@ -110,14 +110,14 @@ def homogeneous_from_pose(poses):
     return E
 
 
-def pose_error_matrix(model_poses, measured_poses):
+def pose_error_matrix(model_poses: ArrayLike, measured_poses: ArrayLike) -> np.ndarray:
     """``dE_W = E_W^-1 (E_WS - E_W)`` of eq. (25), shape (..., 4, 4)."""
     E = homogeneous_from_pose(model_poses)
     ES = homogeneous_from_pose(measured_poses)
     return np.linalg.solve(E, ES - E)
 
 
-def pose_error(model_poses, measured_poses):
+def pose_error(model_poses: ArrayLike, measured_poses: ArrayLike) -> np.ndarray:
     """Pose error ``[dx_E, dy_E, dz_E, dq1, dq2, dq3]`` of eq. (22), from eq. (25).
 
     Parameters
@@ -140,7 +140,7 @@ def pose_error(model_poses, measured_poses):
     return np.concatenate([dp, (qS - q)[..., 1:]], axis=-1)
 
 
-def pose_error_magnitudes(model_poses, measured_poses):
+def pose_error_magnitudes(model_poses: ArrayLike, measured_poses: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Position error norm (mm) and orientation error angle (deg), each (...)."""
     model_poses = np.asarray(model_poses, dtype=float)
     measured_poses = np.asarray(measured_poses, dtype=float)
@@ -149,7 +149,7 @@ def pose_error_magnitudes(model_poses, measured_poses):
     return pos, np.degrees(rotation_angle(rel))
 
 
-def identification_jacobian(geometry, poses, scale=None):
+def identification_jacobian(geometry: Geometry, poses: ArrayLike, scale: ArrayLike | None = None) -> np.ndarray:
     """``J_R`` of eq. (22, 27, 29): the ``T_R`` of each pose stacked, ``(6 N, 23)``.
 
     Parameters
@@ -167,8 +167,14 @@ def identification_jacobian(geometry, poses, scale=None):
 
 
 def simulate_measurements(
-    geometry, lengths, position_noise=0.0, orientation_noise=0.0, rng=None, guess=None, branch="home"
-):
+    geometry: Geometry,
+    lengths: ArrayLike,
+    position_noise: float = 0.0,
+    orientation_noise: float = 0.0,
+    rng: np.random.Generator | int | None = None,
+    guess: ArrayLike | None = None,
+    branch: Branch = "home",
+) -> tuple[np.ndarray, np.ndarray]:
     """Measured poses of a (true) geometry at commanded lengths, with noise.
 
     Forward kinematics of ``geometry``, then independent normal noise of
@@ -206,11 +212,11 @@ class AccuracyReport:
     n_poses: int
     n_failed: int = 0
 
-    def as_dict(self, prefix=""):
+    def as_dict(self, prefix: str = "") -> dict[str, float]:
         return {f"{prefix}{k}": getattr(self, k) for k in ("rms_position", "max_position", "rms_orientation", "max_orientation", "n_failed")}
 
 
-def accuracy(geometry, lengths, measured_poses, branch="any"):
+def accuracy(geometry: Geometry, lengths: ArrayLike, measured_poses: ArrayLike, branch: Branch = "any") -> "AccuracyReport":
     """How well ``geometry`` predicts measured poses: an :class:`AccuracyReport`.
 
     Model poses are forward kinematics of ``geometry`` at the commanded
@@ -257,7 +263,7 @@ class CalibrationResult:
     message : str
     """
 
-    geometry: object
+    geometry: Geometry
     dE: np.ndarray
     history: list
     converged: bool
@@ -265,16 +271,16 @@ class CalibrationResult:
     rank: int
     standard_errors: np.ndarray
     fit: AccuracyReport
-    validation: dict = None
+    validation: dict | None = None
     message: str = ""
     n_poses: int = 0
     notes: list = field(default_factory=list)
 
     @property
-    def n_iterations(self):
+    def n_iterations(self) -> int:
         return len(self.history)
 
-    def summary(self):
+    def summary(self) -> dict:
         """Flat ``{metric: value}`` of the result (for tables)."""
         out = {
             "method": self.method,
@@ -305,7 +311,7 @@ def _column_norms(J):
     return np.where(c > 0, c, 1.0)
 
 
-def truncated_lstsq(J, r, rcond=RCOND, normalize=True):
+def truncated_lstsq(J: np.ndarray, r: np.ndarray, rcond: float = RCOND, normalize: bool = True) -> tuple[np.ndarray, int]:
     """Minimum-norm least-squares solution of ``J x = r`` by truncated SVD.
 
     Singular values below ``rcond`` times the largest are dropped. With
@@ -326,7 +332,7 @@ def _numerical_rank(J, rcond=RCOND):
     return int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
 
 
-def standard_errors(J, residual, rcond=RCOND, prior_sigma=None):
+def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, prior_sigma: ArrayLike | None = None) -> np.ndarray:
     """Standard errors (23,) of least-squares estimates from the weighted Jacobian.
 
     Without a prior: ``s^2 pinv(J^T J)`` with ``s^2 = |r|^2 / (m - rank)``;
@@ -591,7 +597,7 @@ def _record(iteration, geometry, dS, w, step, rank):
     }
 
 
-def default_sensitivity(geometry, n_poses=1024, rng=0):
+def default_sensitivity(geometry: Geometry, n_poses: int = 1024, rng: np.random.Generator | int | None = 0) -> np.ndarray:
     """Eq. (21) percentages of ``geometry`` over its default workspace (the ``tau_bar`` of eq. 28)."""
     from .sensitivity import sensitivity_percentages
     from .workspace import Workspace

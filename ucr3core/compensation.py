@@ -18,19 +18,29 @@ the commanded one plus ``dr_i``, so both have the same effect).
 
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
+from .geometry import Geometry
 from .kinematics import check_poses, forward_kinematics, inverse_kinematics
-from .options import MATCHES
+from .options import MATCHES, Match
 from .quaternions import angle_jacobian_from_quaternion_error
 from .validation import check_choice
 
 _R_COLUMNS = [LIMB_OFFSET + LIMB_STRIDE * i for i in range(3)]
 
 
-def compensate(geometry, target_poses, *, match="pose", orientation_length=None, tol=1e-10, max_iter=30):
+def compensate(
+    geometry: Geometry,
+    target_poses: ArrayLike,
+    *,
+    match: Match = "pose",
+    orientation_length: float | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 30,
+) -> np.ndarray:
     """Corrected limb commands for target poses, with a (calibrated) geometry.
 
     Parameters

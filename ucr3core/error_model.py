@@ -34,9 +34,10 @@ from ``dE = dO' + dtheta x (D e_z L_O'E) + D e_z dL_OE`` and
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .constants import LIMB_OFFSET, LIMB_STRIDE, N_PARAMS
-from .geometry import RADIAL, SQRT3
+from .geometry import RADIAL, SQRT3, Geometry
 from .kinematics import check_poses, loop_state
 
 
@@ -47,7 +48,7 @@ def _skew(v):
     return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
 
 
-def parameter_jacobian(geometry, D, w, e):
+def parameter_jacobian(geometry: "Geometry", D: np.ndarray, w: np.ndarray, e: np.ndarray) -> np.ndarray:
     """``F_E``: derivative of the six constraints w.r.t. the 23 errors, (..., 6, 23).
 
     Parameters
@@ -76,7 +77,7 @@ def parameter_jacobian(geometry, D, w, e):
     return FE
 
 
-def output_jacobian(poses, D, L_OE):
+def output_jacobian(poses: np.ndarray, D: np.ndarray, L_OE: float) -> np.ndarray:
     """Map from ``(dO', dtheta)`` to ``dE_S = [dx_E, dy_E, dz_E, dq1, dq2, dq3]``, (..., 6, 6)."""
     batch = D.shape[:-2]
     M = np.zeros(batch + (6, 6))
@@ -87,7 +88,7 @@ def output_jacobian(poses, D, L_OE):
     return M
 
 
-def error_jacobian(geometry, poses):
+def error_jacobian(geometry: "Geometry", poses: ArrayLike) -> np.ndarray:
     """Error transmission matrix ``T_R`` of eq. (12)-(14), analytic.
 
     ``dE_S = T_R dE_R``: the first-order pose error of the end effector

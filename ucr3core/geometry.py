@@ -6,8 +6,10 @@ centre, Z' normal to the platform), lengths in mm.
 """
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import constants as C
 from .options import ETA_RANGE
@@ -30,12 +32,12 @@ RADIAL = _radial(C.JOINT_ANGLES)
 AXES = _tangent(C.JOINT_ANGLES)
 
 
-def check_eta(eta, name="eta"):
+def check_eta(eta: float, name: str = "eta") -> float:
     """Validate a structure scale ``eta = R_B / R_m``; returns it as a float."""
     return check_interval(eta, ETA_RANGE, name)
 
 
-def check_errors(dE, name="dE"):
+def check_errors(dE: ArrayLike, name: str = "dE") -> np.ndarray:
     """Validate a vector of the 23 parameter errors (mm, eq. 13 order)."""
     dE = np.asarray(dE, dtype=float)
     if dE.shape != (C.N_PARAMS,):
@@ -85,10 +87,10 @@ class Geometry:
     """
 
     eta: float = C.PAPER_ETA
-    errors: np.ndarray = None
+    errors: np.ndarray = field(default_factory=lambda: np.zeros(C.N_PARAMS))
     platform_radius: float = C.PLATFORM_RADIUS
     end_effector_length: float = C.END_EFFECTOR_LENGTH
-    tolerances: np.ndarray = None
+    tolerances: np.ndarray = field(default_factory=lambda: C.TOLERANCES.copy())
     base_joints: np.ndarray = field(init=False, repr=False)
     platform_joints: np.ndarray = field(init=False, repr=False)
     axes: np.ndarray = field(init=False, repr=False)
@@ -116,7 +118,7 @@ class Geometry:
         set_(self, "length_offsets", _frozen(dr))
         set_(self, "L_OE", float(L))
 
-    def joints_of(self, errors):
+    def joints_of(self, errors: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Joints of this design with the errors ``errors`` (not added to its own).
 
         Parameters
@@ -139,7 +141,7 @@ class Geometry:
         return A, a, limb[..., 0], self.end_effector_length + errors[..., 0]
 
     @classmethod
-    def paper(cls, eta=None):
+    def paper(cls, eta: float | None = None) -> "Geometry":
         """The nominal geometry of Table 1, at structure scale ``eta`` (default 68/50).
 
         Varying ``eta`` keeps the platform (``R_m = 50``) and scales the base.
@@ -147,34 +149,34 @@ class Geometry:
         return cls(eta=C.PAPER_ETA if eta is None else eta)
 
     @property
-    def base_radius(self):
+    def base_radius(self) -> float:
         """Nominal ``R_B = eta * R_m``, mm."""
         return self.eta * self.platform_radius
 
     @property
-    def is_nominal(self):
+    def is_nominal(self) -> bool:
         """True when all 23 errors are zero."""
         return not np.any(self.errors)
 
-    def perturbed(self, dE):
+    def perturbed(self, dE: ArrayLike) -> "Geometry":
         """This geometry with the errors ``dE`` (shape (23,), mm) added to its own."""
         return self.replace(errors=self.errors + check_errors(dE))
 
-    def nominal(self):
+    def nominal(self) -> "Geometry":
         """The same design with all errors zero."""
         return self.replace(errors=np.zeros(C.N_PARAMS))
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> "Geometry":
         """A copy with some constructor arguments changed."""
         kwargs = {k: getattr(self, k) for k in ("eta", "errors", "platform_radius", "end_effector_length", "tolerances")}
         kwargs.update(changes)
         return type(self)(**kwargs)
 
-    def errors_by_name(self):
+    def errors_by_name(self) -> dict[str, float]:
         """The 23 errors as ``{name: value}`` in eq. (13) order."""
         return dict(zip(C.PARAM_NAMES, self.errors.tolist()))
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for files); :meth:`from_dict` reads it back exactly."""
         return {
             "eta": self.eta,
@@ -185,7 +187,7 @@ class Geometry:
         }
 
     @classmethod
-    def from_dict(cls, data):
+    def from_dict(cls, data: dict[str, Any]) -> "Geometry":
         """Inverse of :meth:`to_dict`; unknown or missing parameter names raise ``ValueError``."""
         data = dict(data)
         for key in ("errors", "tolerances"):
@@ -196,12 +198,10 @@ class Geometry:
     def __eq__(self, other):
         if not isinstance(other, Geometry):
             return NotImplemented
-        return self.to_dict() == other.to_dict()
-
-    __hash__ = None
+        return self.to_dict() == other.to_dict()  # (defining __eq__ makes instances unhashable)
 
 
-def vector_from_names(values, name="values", default=None):
+def vector_from_names(values: dict[str, float], name: str = "values", default: ArrayLike | None = None) -> np.ndarray:
     """A (23,) vector from ``{parameter name: value}``.
 
     Parameters

@@ -34,15 +34,18 @@ poses:
 * O4 (Nahvi and Hollerbach, noise amplification index): ``s_L^2 / s_1``
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from .calibration import DEFAULT_NOISE, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
+from .geometry import Geometry
 from .kinematics import check_lengths, forward_kinematics
-from .options import INDICES
+from .options import INDICES, Index
 from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the
@@ -104,7 +107,7 @@ def _observability_jacobian(geometry, lengths, name="lengths"):
     return J * rows[:, None] * geometry.tolerances
 
 
-def identifiability(geometry, lengths, rtol=RTOL):
+def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL) -> "Identifiability":
     """Rank, singular values, unidentifiable combinations and base parameters of a pose set.
 
     Parameters
@@ -150,7 +153,7 @@ def _base_columns(base):
     return np.array([index[n] for n in base])
 
 
-def observability_from_jacobian(Jn, n_poses):
+def observability_from_jacobian(Jn: np.ndarray, n_poses: int) -> dict[str, float]:
     """O1-O4 of a scaled Jacobian (restricted to the wanted columns); dict."""
     s = np.linalg.svd(Jn, compute_uv=False)
     L = Jn.shape[1]
@@ -164,7 +167,7 @@ def observability_from_jacobian(Jn, n_poses):
     }
 
 
-def observability(geometry, lengths, base_parameters=None):
+def observability(geometry: Geometry, lengths: ArrayLike, base_parameters: Sequence[str] | None = None) -> dict[str, float]:
     """Observability indices O1-O4 of a pose set (module docstring).
 
     Parameters
@@ -211,7 +214,15 @@ class PoseSelection:
     base_parameters: tuple
 
 
-def select_poses(geometry, candidate_lengths, n, index="O1", rng=None, n_random=20, exchange_sweeps=2):
+def select_poses(
+    geometry: Geometry,
+    candidate_lengths: ArrayLike,
+    n: int,
+    index: Index = "O1",
+    rng: np.random.Generator | int | None = None,
+    n_random: int = 20,
+    exchange_sweeps: int = 2,
+) -> "PoseSelection":
     """Choose ``n`` poses from a candidate pool that maximise an observability index.
 
     Greedy forward selection (while the chosen set cannot yet identify all
@@ -256,7 +267,7 @@ def select_poses(geometry, candidate_lengths, n, index="O1", rng=None, n_random=
             return 1.0, observability_from_jacobian(J, len(rows))[index]
         return 0.0, float(np.sum(np.log(s[s > RTOL * s[0]])))  # progress before the set identifies every base parameter
 
-    chosen = []
+    chosen: list[int] = []
     for _ in range(n):
         best, best_key = None, None
         for c in range(m):
@@ -265,6 +276,8 @@ def select_poses(geometry, candidate_lengths, n, index="O1", rng=None, n_random=
             key = score(chosen + [c])
             if best_key is None or key > best_key:
                 best, best_key = c, key
+        if best is None:  # fewer candidates than poses wanted (checked above)
+            break
         chosen.append(best)
     for _ in range(exchange_sweeps):
         improved = False

@@ -20,12 +20,12 @@ and the six constraints that fix the pose are
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .options import BACKENDS, BRANCHES
+from .options import BACKENDS, BRANCHES, Backend, Branch
 from .quaternions import (
     canonical_quaternion,
     check_quaternion,
@@ -57,7 +57,7 @@ SINGULAR_RATIO = 1e-12
 FK_TOL = 1e-11
 
 
-def check_poses(poses, name="poses"):
+def check_poses(poses: ArrayLike, name: str = "poses") -> np.ndarray:
     """Validate poses ``(..., 7)`` with unit quaternions; returns a float array."""
     poses = np.asarray(poses, dtype=float)
     if poses.ndim < 1 or poses.shape[-1] != 7:
@@ -68,7 +68,7 @@ def check_poses(poses, name="poses"):
     return poses
 
 
-def check_lengths(lengths, name="lengths"):
+def check_lengths(lengths: ArrayLike, name: str = "lengths") -> np.ndarray:
     """Validate limb lengths ``(..., 3)``: finite and positive (mm)."""
     lengths = np.asarray(lengths, dtype=float)
     if lengths.ndim < 1 or lengths.shape[-1] != 3:
@@ -80,7 +80,7 @@ def check_lengths(lengths, name="lengths"):
     return lengths
 
 
-def check_stroke(lengths, stroke, name="lengths"):
+def check_stroke(lengths: np.ndarray, stroke: tuple[float, float], name: str = "lengths") -> np.ndarray:
     """Raise ``ValueError`` when a commanded length is outside ``stroke = (min, max)`` mm."""
     lo, hi = stroke
     bad = (lengths < lo) | (lengths > hi)
@@ -178,7 +178,7 @@ def pose_from_origin(origin: ArrayLike, q: ArrayLike, L_OE: ArrayLike) -> np.nda
     return np.concatenate([np.asarray(origin, dtype=float) + D[..., :, 2] * np.asarray(L_OE)[..., None], q], axis=-1)
 
 
-def pose_from_tilt(geometry, z_E, q1, q2):
+def pose_from_tilt(geometry: "Geometry", z_E: ArrayLike, q1: ArrayLike, q2: ArrayLike) -> np.ndarray:
     """The constrained pose of the nominal geometry from its 3 DOF (eq. 8-10 re-derived).
 
     With ``q3 = 0`` (eq. 10) and ``q0 = sqrt(1 - q1^2 - q2^2)``, the three plane
@@ -229,14 +229,14 @@ def pose_from_tilt(geometry, z_E, q1, q2):
     return np.concatenate([xy, z_E[..., None], q], axis=-1)
 
 
-def tilt_from_pose(poses):
+def tilt_from_pose(poses: ArrayLike) -> np.ndarray:
     """``(z_E, q1, q2)`` of poses, shape (..., 3); inverse of :func:`pose_from_tilt`."""
     poses = np.asarray(poses, dtype=float)
     q = canonical_quaternion(poses[..., 3:])
     return np.stack([poses[..., 2], q[..., 1], q[..., 2]], axis=-1)
 
 
-def inverse_kinematics(geometry, poses):
+def inverse_kinematics(geometry: "Geometry", poses: ArrayLike) -> np.ndarray:
     """Commanded limb lengths of poses (eq. 4), closed form.
 
     ``r_i = |O' + D a_i - A_i| - dr_i`` with the (possibly perturbed) joints of
@@ -257,7 +257,7 @@ def inverse_kinematics(geometry, poses):
     return loop_state(geometry, poses).lengths - geometry.length_offsets
 
 
-def constraint_residuals(geometry, poses, lengths):
+def constraint_residuals(geometry: "Geometry", poses: ArrayLike, lengths: ArrayLike) -> np.ndarray:
     """The six constraint residuals of poses at commanded lengths, shape (..., 6).
 
     ``[|d_1| - r_1 - dr_1, ..., d_1 . u_1, ...]`` in mm, with
@@ -317,12 +317,12 @@ class FKInfo:
     iterations: np.ndarray
 
     @property
-    def reason(self):
+    def reason(self) -> np.ndarray:
         """Status as text, array of str, shape (...)."""
         return np.asarray(FK_STATUS, dtype=object)[self.status]
 
 
-def home_guess(geometry, lengths):
+def home_guess(geometry: "Geometry", lengths: ArrayLike) -> np.ndarray:
     """A starting pose for forward kinematics: level platform at the mean limb length.
 
     ``q = 1`` and ``O' = (0, 0, z)`` with ``z = sqrt(rbar^2 - (R_B - R_m)^2)``,
@@ -339,9 +339,32 @@ def home_guess(geometry, lengths):
     return poses
 
 
+@overload
 def forward_kinematics(
-    geometry, lengths, guess=None, *, stroke=None, branch="home", tol=FK_TOL, max_iter=50, return_info=False, backend="auto"
-):
+    geometry: "Geometry", lengths: ArrayLike, guess: ArrayLike | None = ..., *, stroke: tuple[float, float] | None = ..., branch: Branch = ...,
+    tol: float = ..., max_iter: int = ..., return_info: Literal[False] = ..., backend: Backend = ...,
+) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@overload
+def forward_kinematics(
+    geometry: "Geometry", lengths: ArrayLike, guess: ArrayLike | None = ..., *, stroke: tuple[float, float] | None = ..., branch: Branch = ...,
+    tol: float = ..., max_iter: int = ..., return_info: Literal[True], backend: Backend = ...,
+) -> tuple[np.ndarray, np.ndarray, "FKInfo"]: ...
+
+
+def forward_kinematics(
+    geometry: "Geometry",
+    lengths: ArrayLike,
+    guess: ArrayLike | None = None,
+    *,
+    stroke: tuple[float, float] | None = None,
+    branch: Branch = "home",
+    tol: float = FK_TOL,
+    max_iter: int = 50,
+    return_info: bool = False,
+    backend: Backend = "auto",
+) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, "FKInfo"]:
     """Pose of the end effector from commanded limb lengths, for any geometry.
 
     Solves the six constraints (module docstring) by Newton's method on the
@@ -433,7 +456,7 @@ def _residual(p, q, A, a, u, target):
     return f, w, d
 
 
-def compiled_kernels(backend):
+def compiled_kernels(backend: Backend) -> Any:
     """The numba kernels module for ``backend`` ("auto", "numba"), or None for
     the NumPy path ("numpy", or "auto" without numba)."""
     check_choice(backend, BACKENDS, "backend")

@@ -150,7 +150,7 @@ class ToleranceStudy:
 
     def summary(self) -> dict:
         """Flat workspace-level metrics (for tables)."""
-        out = {"n_samples": self.n_samples, "n_failed": self.n_failed}
+        out: dict = {"n_samples": self.n_samples, "n_failed": self.n_failed}
         for prefix, s in (("position", self.position_error), ("orientation", self.orientation_error)):
             for k, v in s.workspace.items():
                 out[f"{prefix}_{k}"] = v
@@ -373,7 +373,8 @@ def tolerance_study(
     while acc.done < n_samples:
         b = min(batch_size, n_samples - acc.done)
         dE = errors_from_uniform(rng.random((b, N_PARAMS)), kinds, tol)
-        acc.add(*_batch_solve(grid, dE, backend), nominal)
+        poses, ok = _batch_solve(grid, dE, backend)
+        acc.add(poses, ok, nominal)
         record = acc.record(len(history))
         history.append(record)
         if stop_rse is not None and record["rms_position_rse"] < stop_rse and acc.done < n_samples:

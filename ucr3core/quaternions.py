@@ -11,12 +11,13 @@ the left: ``q_new = exp(theta) o q``.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: Tolerance on ``| |q| - 1 |`` accepted by :func:`check_quaternion`.
 UNIT_ATOL = 1e-6
 
 
-def check_quaternion(q, name="q", unit=True, atol=UNIT_ATOL):
+def check_quaternion(q: ArrayLike, name: str = "q", unit: bool = True, atol: float = UNIT_ATOL) -> np.ndarray:
     """Validate a quaternion array.
 
     Parameters
@@ -56,7 +57,7 @@ def check_quaternion(q, name="q", unit=True, atol=UNIT_ATOL):
     return q
 
 
-def matrix_from_quaternion(q):
+def matrix_from_quaternion(q: ArrayLike) -> np.ndarray:
     """Rotation matrix of unit quaternions, eq. (3).
 
     Eq. (3) is printed with element (2, 3) as ``2 (q1 q3 - q0 q1)``; the correct
@@ -95,7 +96,7 @@ def matrix_from_quaternion(q):
     return D
 
 
-def quaternion_from_matrix(D):
+def quaternion_from_matrix(D: ArrayLike) -> np.ndarray:
     """Unit quaternion of rotation matrices (inverse of eq. 3), with ``q0 >= 0``.
 
     Uses the largest of the four squared components for numerical stability
@@ -140,13 +141,13 @@ def quaternion_from_matrix(D):
     return canonical_quaternion(q)
 
 
-def canonical_quaternion(q):
+def canonical_quaternion(q: ArrayLike) -> np.ndarray:
     """The representative with ``q0 >= 0`` of each rotation, shape (..., 4)."""
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0, -q, q)
 
 
-def quaternion_product(p, q):
+def quaternion_product(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Hamilton product ``p o q`` (eq. 2's operation), shape (..., 4).
 
     ``matrix_from_quaternion(p o q) == matrix_from_quaternion(p) @ matrix_from_quaternion(q)``.
@@ -166,19 +167,19 @@ def quaternion_product(p, q):
     )
 
 
-def quaternion_conjugate(q):
+def quaternion_conjugate(q: ArrayLike) -> np.ndarray:
     """Conjugate ``(q0, -q1, -q2, -q3)``, shape (..., 4)."""
     q = np.asarray(q, dtype=float)
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def quaternion_inverse(q):
+def quaternion_inverse(q: ArrayLike) -> np.ndarray:
     """Inverse ``q^-1 = conj(q) / |q|^2`` (eq. 2: ``q^-1 o q = 1``), shape (..., 4)."""
     q = np.asarray(q, dtype=float)
     return quaternion_conjugate(q) / np.sum(q * q, axis=-1, keepdims=True)
 
 
-def quaternion_from_rotation_vector(theta):
+def quaternion_from_rotation_vector(theta: ArrayLike) -> np.ndarray:
     """Exponential map: the unit quaternion of the rotation vector ``theta``.
 
     Parameters
@@ -201,7 +202,7 @@ def quaternion_from_rotation_vector(theta):
     return np.concatenate([np.cos(half), k * theta], axis=-1)
 
 
-def rotation_vector_from_quaternion(q):
+def rotation_vector_from_quaternion(q: ArrayLike) -> np.ndarray:
     """Logarithmic map: the rotation vector (rad) of unit quaternions, shape (..., 3).
 
     The canonical form ``q0 >= 0`` is taken first, so the angle is in [0, pi].
@@ -215,13 +216,13 @@ def rotation_vector_from_quaternion(q):
     return k * v
 
 
-def rotation_angle(q):
+def rotation_angle(q: ArrayLike) -> np.ndarray:
     """Rotation angle (rad) of unit quaternions, in [0, pi], shape (...)."""
     q = np.asarray(q, dtype=float)
     return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 
 
-def quaternion_error_from_angle(q, theta):
+def quaternion_error_from_angle(q: ArrayLike, theta: ArrayLike) -> np.ndarray:
     """First-order quaternion change of a small rotation applied on the left.
 
     ``exp(theta) o q = q + dq + O(theta^2)`` with
@@ -245,7 +246,7 @@ def quaternion_error_from_angle(q, theta):
     return 0.5 * quaternion_product(np.concatenate([zero, theta], axis=-1), q)
 
 
-def angle_from_quaternion_error(q, dq_vector):
+def angle_from_quaternion_error(q: ArrayLike, dq_vector: ArrayLike) -> np.ndarray:
     """Small rotation vector (rad, base frame) of a quaternion error, inverse of
     :func:`quaternion_error_from_angle`.
 
@@ -275,7 +276,7 @@ def angle_from_quaternion_error(q, dq_vector):
     return 2.0 * quaternion_product(dq, quaternion_conjugate(q))[..., 1:]
 
 
-def angle_jacobian_from_quaternion_error(q):
+def angle_jacobian_from_quaternion_error(q: ArrayLike) -> np.ndarray:
     """Linear map from ``(dq1, dq2, dq3)`` to the small rotation vector, shape (..., 3, 3).
 
     ``angle_from_quaternion_error(q, dv) == angle_jacobian_from_quaternion_error(q) @ dv``.

@@ -26,13 +26,15 @@ column norm are offered:
 """
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS
 from .error_model import error_jacobian
 from .geometry import Geometry, check_errors
-from .options import DEFINITIONS
+from .options import DEFINITIONS, Definition
 from .quaternions import angle_jacobian_from_quaternion_error
 from .validation import check_choice
 from .workspace import Workspace
@@ -42,7 +44,7 @@ def _check_definition(definition):
     check_choice(definition, DEFINITIONS, "definition")
 
 
-def consistent_error_jacobian(TR, poses, orientation_length):
+def consistent_error_jacobian(TR: np.ndarray, poses: ArrayLike, orientation_length: float) -> np.ndarray:
     """``T_R`` with its orientation rows as displacements, shape (..., 6, 23).
 
     Rows 3-5 become ``orientation_length * dtheta`` (mm per mm) with
@@ -69,7 +71,15 @@ def _tolerances(geometry, tolerances):
     return geometry.tolerances if tolerances is None else check_errors(tolerances, "tolerances")
 
 
-def pose_error_std(geometry, poses, tolerances=None, *, total=False, definition="paper", orientation_length=None):
+def pose_error_std(
+    geometry: Geometry,
+    poses: ArrayLike,
+    tolerances: ArrayLike | None = None,
+    *,
+    total: bool = False,
+    definition: Definition = "paper",
+    orientation_length: float | None = None,
+) -> np.ndarray:
     """Linear-model standard deviation of the pose error (eq. 19).
 
     Parameters
@@ -98,7 +108,15 @@ def pose_error_std(geometry, poses, tolerances=None, *, total=False, definition=
     return np.sqrt(np.sum(var, axis=-1)) if total else np.sqrt(var)
 
 
-def sensitivity_coefficients(geometry, poses, weights=None, *, definition="paper", orientation_length=None, tolerances=None):
+def sensitivity_coefficients(
+    geometry: Geometry,
+    poses: ArrayLike,
+    weights: ArrayLike | None = None,
+    *,
+    definition: Definition = "paper",
+    orientation_length: float | None = None,
+    tolerances: ArrayLike | None = None,
+) -> np.ndarray:
     """``tau_R`` of eq. (20): the column norms of ``T_R`` integrated over the workspace.
 
     Parameters
@@ -134,7 +152,7 @@ def sensitivity_coefficients(geometry, poses, weights=None, *, definition="paper
     return w @ np.linalg.norm(TR, axis=-2)
 
 
-def sensitivity_percentages(geometry, poses, weights=None, **kwargs):
+def sensitivity_percentages(geometry: Geometry, poses: ArrayLike, weights: ArrayLike | None = None, **kwargs: Any) -> np.ndarray:
     """Sensitivity percentages ``tau_bar`` of eq. (21), as shares summing to 1.
 
     Takes the arguments of :func:`sensitivity_coefficients`; returns shape (23,)
@@ -165,7 +183,7 @@ class EtaScan:
     mean_std: np.ndarray
 
 
-def sensitivity_vs_eta(etas, workspace=None, n_poses=2048, rng=0, **kwargs):
+def sensitivity_vs_eta(etas: ArrayLike, workspace: "Workspace | None" = None, n_poses: int = 2048, rng: np.random.Generator | int | None = 0, **kwargs: Any) -> "EtaScan":
     """Eq. (21) percentages as a function of the structure scale (Fig. 4).
 
     Each eta gets the paper geometry (platform kept, base scaled) and its own

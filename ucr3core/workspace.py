@@ -28,13 +28,18 @@ mode, and are not reachable from the home pose (see
 """
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.stats import qmc
 
 from .kinematics import loop_state, pose_from_tilt
-from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS
+from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS, Sampling
 from .validation import check_choice, check_interval
+
+if TYPE_CHECKING:
+    from .geometry import Geometry
 
 
 def _check_range(value, name, positive=False):
@@ -47,7 +52,7 @@ def _check_range(value, name, positive=False):
     return lo, hi
 
 
-def inverse_condition(J, length):
+def inverse_condition(J: np.ndarray, length: float) -> np.ndarray:
     """``sigma_min / sigma_max`` of constraint Jacobians ``(..., 6, 6)`` whose
     rotation columns are divided by ``length`` (mm); 0 where not finite."""
     scale = np.array([1.0, 1.0, 1.0, 1.0 / length, 1.0 / length, 1.0 / length])
@@ -105,9 +110,9 @@ class Workspace:
         Jacobian (module docstring), in [0, 1).
     """
 
-    z_range: tuple = (300.0, 400.0)
+    z_range: tuple[float, float] = (300.0, 400.0)
     max_tilt: float = 85.0
-    stroke: tuple = (250.0, 400.0)
+    stroke: tuple[float, float] = (250.0, 400.0)
     min_conditioning: float = 0.05
 
     def __post_init__(self):
@@ -117,23 +122,23 @@ class Workspace:
         object.__setattr__(self, "min_conditioning", check_interval(self.min_conditioning, MIN_CONDITIONING_RANGE, "min_conditioning"))
 
     @property
-    def q_bound(self):
+    def q_bound(self) -> float:
         """Largest ``|q1|``, ``|q2|``: ``sin(max_tilt / 2)``."""
         return float(np.sin(np.deg2rad(self.max_tilt) / 2))
 
     @property
-    def box_volume(self):
+    def box_volume(self) -> float:
         """Volume of the ``(z_E, q1, q2)`` box that holds the workspace, mm."""
         return (self.z_range[1] - self.z_range[0]) * (2 * self.q_bound) ** 2
 
-    def box_from_unit(self, u):
+    def box_from_unit(self, u: ArrayLike) -> np.ndarray:
         """Map points of the unit cube ``(..., 3)`` to ``(z_E, q1, q2)`` in the box."""
         u = np.asarray(u, dtype=float)
         lo = np.array([self.z_range[0], -self.q_bound, -self.q_bound])
         hi = np.array([self.z_range[1], self.q_bound, self.q_bound])
         return lo + u * (hi - lo)
 
-    def reachable(self, geometry, coords):
+    def reachable(self, geometry: "Geometry", coords: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Which points ``(..., 3)`` of ``(z_E, q1, q2)`` are reachable; bool (...).
 
         Also returns the poses and commanded lengths of all points (NaN-free
@@ -154,7 +159,7 @@ class Workspace:
         ok &= inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
         return ok, poses, lengths
 
-    def grid(self, geometry, n_z=11, n_q=21):
+    def grid(self, geometry: "Geometry", n_z: int = 11, n_q: int = 21) -> WorkspaceSample:
         """The reachable points of a regular ``n_z x n_q x n_q`` grid over the box.
 
         The volume estimate is the box volume times the reachable fraction.
@@ -170,7 +175,7 @@ class Workspace:
         coords = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         return self._keep(geometry, coords, len(coords))
 
-    def sample(self, geometry, n, rng=None, method="sobol"):
+    def sample(self, geometry: "Geometry", n: int, rng: np.random.Generator | int | None = None, method: Sampling = "sobol") -> WorkspaceSample:
         """``n`` reachable points drawn uniformly over the workspace.
 
         Parameters
@@ -211,9 +216,9 @@ class Workspace:
             found.append(np.c_[coords[ok], index])
             drawn += batch
             n_found += len(index)
-        found = np.concatenate(found)[:n]
-        n_candidates = int(found[-1, 3]) + 1
-        return self._keep(geometry, found[:, :3], n_candidates, all_reachable=True)
+        points = np.concatenate(found)[:n]
+        n_candidates = int(points[-1, 3]) + 1
+        return self._keep(geometry, points[:, :3], n_candidates, all_reachable=True)
 
     def _keep(self, geometry, coords, n_candidates, all_reachable=False):
         ok, poses, lengths = self.reachable(geometry, coords)
@@ -224,6 +229,6 @@ class Workspace:
         weights = np.full(m, volume / m) if m else np.zeros(0)
         return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates))
 
-    def volume(self, geometry, n=4096, rng=0):
+    def volume(self, geometry: "Geometry", n: int = 4096, rng: np.random.Generator | int | None = 0) -> float:
         """Workspace volume in ``(z_E, q1, q2)`` coordinates, mm (Sobol estimate from ``n`` reachable points)."""
         return self.sample(geometry, n, rng=rng).volume

@@ -10,10 +10,12 @@ import dataclasses
 import pathlib
 import tomllib
 from dataclasses import dataclass
+from typing import Any
 
 from ucr3core.validation import Interval
 
 from ..execution.launchers import BACKENDS
+from ..io.files import PathLike
 from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
 from .sweep import RunSpec, Sweep, set_dotted
 
@@ -99,7 +101,7 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     return sweep
 
 
-def load_campaign(path, overrides=None):
+def load_campaign(path: PathLike, overrides: dict[str, Any] | None = None) -> Campaign:
     """Parse and validate an experiment file into a :class:`Campaign`.
 
     Every run of the sweep is built (and so validated) here: a value out of

@@ -15,7 +15,7 @@ import dataclasses
 import inspect
 import pathlib
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
 from ucr3core import PARAM_NAMES, Geometry, Workspace, calibrate, sensitivity_coefficients, tolerance_study
 from ucr3core.calibration import LMOptions, PaperOptions
@@ -34,7 +34,7 @@ from ucr3core.options import (
 )
 from ucr3core.validation import Interval, options
 
-from ..execution.launchers import DEFAULT_BACKEND
+from ..execution.launchers import DEFAULT_BACKEND, Backend
 from ..io.calibrate import DEFAULT_METHOD
 
 #: The kinds of run an experiment file can ask for (one runner each, :mod:`pipeline.execution.kinds`).
@@ -137,7 +137,7 @@ class ExecutionConfig:
     """The ``[execution]`` table: how a campaign runs (not part of any run's identity)."""
 
     n_jobs: int = 2
-    backend: str = DEFAULT_BACKEND
+    backend: Backend = DEFAULT_BACKEND
     scheduler: str | None = None
     threads_per_run: int | None = None  # numba threads in each run (default: cores // n_jobs)
 
@@ -175,7 +175,7 @@ class Checker:
     def __init__(self, path):
         self.path = path
 
-    def fail(self, key, expected, got):
+    def fail(self, key: str, expected: str, got: Any) -> NoReturn:
         raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}")
 
     def number(self, key, v, interval=NON_NEGATIVE, allow_none=False):

@@ -26,14 +26,14 @@ from typing import Literal
 
 import numpy as np
 
-from ..config import load_campaign
-from ..io.files import atomic_path, write_text
+from ..config import RunSpec, load_campaign
+from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog
 from ..tracking.logger import RunLogger
 from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, campaign_table, is_complete, write_table
 from .kinds import RUNNERS
-from .launchers import make_launcher
+from .launchers import Backend, make_launcher
 
 
 @functools.lru_cache(maxsize=1)
@@ -86,7 +86,7 @@ class RunReturn:
         return self.finished - self.started
 
 
-def execute_run(spec, run_dir, code, threads=None) -> RunReturn:
+def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None) -> RunReturn:
     """Do one run in a worker: compute, then write its files; never raises."""
     run_dir = pathlib.Path(run_dir)
     started = time.time()
@@ -94,7 +94,7 @@ def execute_run(spec, run_dir, code, threads=None) -> RunReturn:
         with contextlib.suppress(Exception):
             import numba
 
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]  # numba.config sets it at import
     try:
         if run_dir.exists():
             shutil.rmtree(run_dir)  # what a killed or failed attempt left
@@ -152,7 +152,14 @@ class CampaignReport:
         return self.n_failed == 0
 
 
-def run_campaign(config_path, logs_root="logs", n_jobs=None, backend=None, scheduler=None, progress=True) -> CampaignReport:
+def run_campaign(
+    config_path: PathLike,
+    logs_root: PathLike = "logs",
+    n_jobs: int | None = None,
+    backend: Backend | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> CampaignReport:
     """Run (or resume) a campaign; returns a :class:`CampaignReport`.
 
     Runs already complete with the same config hash are skipped; failed and
@@ -163,11 +170,11 @@ def run_campaign(config_path, logs_root="logs", n_jobs=None, backend=None, sched
     campaign = load_campaign(config_path)
     ex = campaign.execution
     n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)
-    backend = backend or ex.backend
+    launcher_backend: Backend = backend or ex.backend
     scheduler = scheduler or ex.scheduler
     if n_jobs < 1:
         raise ValueError(f"The '--jobs' option must be a positive integer; got {n_jobs}")
-    if backend == "dask" and not scheduler:
+    if launcher_backend == "dask" and not scheduler:
         raise ValueError("The '--scheduler' option is needed with '--backend dask' (the address of a Dask scheduler)")
     specs = campaign.runs()
     root = pathlib.Path(logs_root)
@@ -196,7 +203,7 @@ def run_campaign(config_path, logs_root="logs", n_jobs=None, backend=None, sched
         bar = _progress(len(pending), campaign.name, progress)
         if pending:
             try:
-                with make_launcher(backend, n_jobs, scheduler) as launcher:
+                with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
                     jobs = ((i, spec, camp_dir / spec.run_id, code, threads) for i, spec in enumerate(pending))
                     for i, out in launcher.map(_indexed, jobs):
                         spec = pending[i]

@@ -1,9 +1,17 @@
 """``ucr3 calibrate``: calibration of a real robot from a measurement file
 (:mod:`.measurements`), written as a geometry file with its provenance."""
 
+import pathlib
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from ucr3core.options import Method
+
+from .files import PathLike
+
+if TYPE_CHECKING:
+    from ucr3core import CalibrationResult
 
 #: The solver of ``ucr3 calibrate`` and of calibration campaigns (Levenberg-Marquardt).
 DEFAULT_METHOD: Method = "lm"
@@ -20,7 +28,16 @@ def split_holdout(n, fraction, rng):
     return np.sort(order[n_out:]), np.sort(order[:n_out])
 
 
-def calibrate_file(path, out=None, method=DEFAULT_METHOD, holdout=0.2, seed=0, geometry=None, eta=None, **options):
+def calibrate_file(
+    path: PathLike,
+    out: PathLike | None = None,
+    method: Method = DEFAULT_METHOD,
+    holdout: float = 0.2,
+    seed: int = 0,
+    geometry: PathLike | None = None,
+    eta: float | None = None,
+    **options: Any,
+) -> tuple["CalibrationResult", pathlib.Path]:
     """Calibrate from a measurement file and write the calibrated geometry.
 
     Parameters
@@ -46,8 +63,6 @@ def calibrate_file(path, out=None, method=DEFAULT_METHOD, holdout=0.2, seed=0, g
     -------
     (CalibrationResult, pathlib.Path)
     """
-    import pathlib
-
     from ucr3core import Geometry, calibrate
 
     from .measurements import load_geometry, read_measurements, write_geometry

@@ -7,6 +7,9 @@ import os
 import pathlib
 import tempfile
 
+#: A file or folder argument: a string or a path.
+PathLike = str | os.PathLike[str]
+
 
 @contextlib.contextmanager
 def atomic_path(path):

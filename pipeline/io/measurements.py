@@ -20,11 +20,12 @@ import pathlib
 
 import numpy as np
 import pandas as pd
+from numpy.typing import ArrayLike
 
 from ucr3core import Geometry
 from ucr3core.quaternions import UNIT_ATOL, canonical_quaternion
 
-from .files import atomic_path, write_text
+from .files import PathLike, atomic_path, write_text
 from .jsonio import to_builtin
 
 LENGTH_COLUMNS = ("r1", "r2", "r3")
@@ -36,7 +37,7 @@ class MeasurementError(ValueError):
     """A measurement or geometry file that cannot be used; the message names the file."""
 
 
-def read_measurements(path):
+def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
     """Read a measurement file; returns ``(lengths (N, 3), poses (N, 7), frame)``.
 
     Raises
@@ -90,7 +91,7 @@ def read_measurements(path):
     return lengths, poses, frame
 
 
-def write_measurements(path, lengths, poses, extra=None):
+def write_measurements(path: PathLike, lengths: ArrayLike, poses: ArrayLike, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:
     """Write a measurement file (CSV or Parquet by extension), atomically."""
     frame = pd.DataFrame(np.c_[lengths, poses], columns=list(COLUMNS))
     for k, v in (extra or {}).items():
@@ -104,7 +105,7 @@ def write_measurements(path, lengths, poses, extra=None):
     return path
 
 
-def write_geometry(path, geometry, provenance=None):
+def write_geometry(path: PathLike, geometry: Geometry, provenance: dict | None = None) -> pathlib.Path:
     """Write a geometry file (JSON) that :func:`load_geometry` reads back exactly."""
     data = geometry.to_dict()
     if provenance:
@@ -113,7 +114,7 @@ def write_geometry(path, geometry, provenance=None):
     return pathlib.Path(path)
 
 
-def load_geometry(path):
+def load_geometry(path: PathLike) -> Geometry:
     """Read a geometry file written by :func:`write_geometry` (or a calibration)."""
     path = pathlib.Path(path)
     try:

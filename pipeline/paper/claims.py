@@ -26,7 +26,9 @@ from ucr3core import PARAM_NAMES
 from ucr3core.constants import N_PARAMS
 
 Verdict = Literal["holds", "partly", "does not hold"]
-HOLDS, PARTLY, FAILS = "holds", "partly", "does not hold"
+HOLDS: Verdict = "holds"
+PARTLY: Verdict = "partly"
+FAILS: Verdict = "does not hold"
 
 #: A share "leads" (the paper: "greater sensitivity percentages") when it ranks
 #: in the top third of the 23 shares.

@@ -47,10 +47,10 @@ class PaperReproduction:
     fig4: pd.DataFrame
     claims: list
     volume: float
-    calibration: dict = None
-    tolerance: dict = None
-    printed: dict = None  # checks of the printed Tables 2 and 3 (printed_checks)
-    tilt_range: tuple = None  # smallest and largest tilt of the workspace sample, deg
+    calibration: dict | None = None
+    tolerance: dict | None = None
+    printed: dict | None = None  # checks of the printed Tables 2 and 3 (printed_checks)
+    tilt_range: tuple | None = None  # smallest and largest tilt of the workspace sample, deg
     files: list = field(default_factory=list)
 
 

@@ -18,10 +18,10 @@ from ucr3core import PARAM_NAMES, TOLERANCES, Workspace
 from ucr3core.constants import END_EFFECTOR_LENGTH, PAPER_ETA, PLATFORM_RADIUS, parameter_limb, parameter_part
 from ucr3core.paper_tables import PAPER_CALIBRATION_ITERATIONS, PAPER_CALIBRATION_TOL, PAPER_TABLE2, PAPER_TABLE2_DECIMALS
 
-from ..io.files import write_frame_csv, write_text
+from ..io.files import PathLike, write_frame_csv, write_text
 from ..views import figures
 from . import claims as C
-from .compute import reproduce
+from .compute import PaperReproduction, reproduce
 
 #: The files ``ucr3 paper`` writes under ``figures/``, in the order of the report.
 FIGURE_FILES = ("table2.csv", "fig3_sensitivity.{csv,png}", "fig4_sensitivity_vs_eta.{csv,png}", "table3.csv", "fig5_calibration.{csv,png}",
@@ -94,7 +94,7 @@ def write(result, out_dir, n_poses, seed):
     return result
 
 
-def run_paper(out_dir="docs", n_poses=4096, seed=0):
+def run_paper(out_dir: PathLike = "docs", n_poses: int = 4096, seed: int = 0) -> PaperReproduction:
     """``ucr3 paper``: compute and write the reproduction; returns a :class:`PaperReproduction`."""
     if int(n_poses) != n_poses or n_poses < 64:
         raise ValueError(f"The '--n-poses' option must be an integer >= 64; got {n_poses!r}")

@@ -7,6 +7,8 @@ recording (rerun's own reader and writer) that puts each run's chunks under
 
 import pathlib
 import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -14,7 +16,7 @@ import pandas as pd
 from ucr3core import PARAM_NAMES
 from ucr3core.constants import parameter_limb, parameter_part
 
-from ..io.files import atomic_path, write_frame_csv
+from ..io.files import PathLike, atomic_path, write_frame_csv
 from ..io.jsonio import read_json
 from ..tracking.rerun_sink import RRD_NAME, rrd_verify
 from ..tracking.store import RESULT_NAME, load_table
@@ -53,12 +55,37 @@ def merge_recordings(run_dirs, out_path, recording_id):
     return out_path
 
 
-def compare(logs_root, runs=None, campaign=None, by=None, metric=None, out=None):
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`compare` made.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        The runs side by side: run id, swept parameters, seed, metrics.
+    files : list of pathlib.Path
+        The table (CSV), the merged recording and the PNG plots, as written.
+    key : str or None
+        The ``param_`` column compared against.
+    """
+
+    table: pd.DataFrame
+    files: list[pathlib.Path]
+    key: str | None
+
+
+def compare(
+    logs_root: PathLike,
+    runs: Sequence[str] | None = None,
+    campaign: str | None = None,
+    by: str | None = None,
+    metric: str | None = None,
+    out: PathLike | None = None,
+) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
 
     Either ``runs`` (run ids) or ``campaign`` (all its complete runs); ``by`` is
-    the dotted key (or ``param_`` column) to compare against. Returns a dict of
-    the table and the paths written.
+    the dotted key (or ``param_`` column) to compare against.
     """
     logs_root = pathlib.Path(logs_root)
     if campaign:
@@ -106,7 +133,7 @@ def compare(logs_root, runs=None, campaign=None, by=None, metric=None, out=None)
     if key:
         plots = _plots(table, key, metric, out, name)
         files.extend(plots)
-    return {"table": side, "files": files, "key": key}
+    return Comparison(side, files, key)
 
 
 def _numeric(table, col):

@@ -5,8 +5,10 @@ import pathlib
 
 import pandas as pd
 
+from ..io.files import PathLike
 from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
+from . import TABLE_FORMATS
 
 MAIN_METRICS = (
     "position_p95", "position_max", "orientation_p95", "ratio_z", "n_failed",
@@ -22,7 +24,7 @@ def _catalog(logs_root):
     return Catalog(path)
 
 
-def status(logs_root, campaign=None):
+def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
     """Lines of text: per campaign the count of runs by status, or one campaign's runs."""
     with _catalog(logs_root) as cat:
         if campaign is None:
@@ -51,7 +53,7 @@ def find_run(logs_root, run_id):
     return row
 
 
-def show(logs_root, run_id):
+def show(logs_root: PathLike, run_id: str) -> str:
     """A text report of one run."""
     row = find_run(logs_root, run_id)
     lines = [f"run {row['run_id']}", f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}", f"  config hash {row['config_hash']}",
@@ -78,7 +80,7 @@ def default_columns(table):
     return ["run_id", *params, "seed", "status", *metrics]
 
 
-def table_text(logs_root, campaign, fmt="text", columns=None):
+def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], columns: str | None = None) -> str:
     table = load_table(logs_root, campaign)
     cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
     missing = [c for c in cols if c not in table.columns]

@@ -9,6 +9,7 @@ import sys
 
 import pandas as pd
 
+from ..io.files import PathLike
 from ..tracking.logger import TOPICS
 from ..tracking.mcap_sink import MCAP_NAME, read_mcap
 from ..tracking.rerun_sink import RRD_NAME, rerun_executable
@@ -29,7 +30,7 @@ def has_display():
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform in ("darwin", "win32")
 
 
-def replay(logs_root, run_id, mcap=False, open_viewer=True):
+def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bool = True) -> str:
     """``ucr3 replay``: open the recording in the rerun viewer, or explain how to view
     it without a display; with ``mcap`` return the iteration table from the MCAP file."""
     row = find_run(logs_root, run_id)
