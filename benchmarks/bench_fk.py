@@ -6,7 +6,12 @@
 baseline on the same inputs, the same starting guess and the same residual
 tolerance, in one run. Also times ``error_jacobian`` over 100,000 poses.
 
-Run from the repository root: ``python -m benchmarks.bench_fk [--n 20000] [--n-baseline 1000]``
+It reports how the home branch was solved (a certified Newton root from the
+guess, or the continuation: ``docs/kinematics.md``) and, with ``--against DIR``
+(another checkout), the batched solver timed in that checkout in turn with
+this one, as a ratio.
+
+Run from the repository root: ``python -m benchmarks.bench_fk [--n 20000] [--n-baseline 1000] [--against DIR]``
 """
 
 import argparse
@@ -41,12 +46,30 @@ def fsolve_one(geometry, lengths, guess):
     return pose_from_origin(x[:3], q, geometry.L_OE), np.max(np.abs(residual(x)))
 
 
+SOLVE = """
+import json, time
+import numpy as np
+from ucr3core import Geometry, Workspace, forward_kinematics
+nominal = Geometry.paper()
+geometry = nominal.perturbed(3 * nominal.tolerances * np.random.default_rng(1).standard_normal(23))
+sample = Workspace().sample(nominal, {n}, rng=2)
+forward_kinematics(geometry, sample.lengths[:100], sample.poses[:100])
+best = np.inf
+for _ in range({repeat}):
+    t = time.perf_counter()
+    poses, ok = forward_kinematics(geometry, sample.lengths, sample.poses)
+    best = min(best, time.perf_counter() - t)
+print(json.dumps({{"rate": {n} / best, "converged": int(ok.sum())}}))
+"""
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="poses for the batched solver")
     ap.add_argument("--n-baseline", type=int, default=1000, help="poses timed for the fsolve baseline (rate extrapolates)")
     ap.add_argument("--n-jacobian", type=int, default=100000)
     ap.add_argument("--repeat", type=int, default=5, help="timed runs of the batched solvers (best is kept)")
+    ap.add_argument("--against", default=None, help="another checkout to time side by side (subprocesses, in turn)")
     args = ap.parse_args(argv)
     print(machine_line())
     nominal = Geometry.paper()
@@ -85,6 +108,17 @@ def main(argv=None):
     print(f"  fsolve per pose: {rate_base:12.0f} solves/s  ({t_base:.3f} s for {nb}), worst residual {worst_b:.2e} mm")
     print(f"  ratio numba / fsolve: {rate_batch / rate_base:7.1f} x   (largest position difference {diff:.1e} mm)")
     print(f"  ratio NumPy / fsolve: {args.n / t_numpy / rate_base:7.1f} x")
+
+    _p, _ok, info = forward_kinematics(geometry, lengths, guess, return_info=True)
+    paths = np.bincount(info.path.ravel(), minlength=3) / args.n
+    print(f"  home branch: {100 * paths[0]:.3f} % certified Newton roots from the guess, {100 * paths[1]:.3f} % by deformation, "
+          f"{100 * paths[2]:.3f} % by the motion from home (continuation {100 * (1 - paths[0]):.3f} %)")
+    if args.against:
+        from benchmarks.against import alternate
+
+        here, there = alternate(SOLVE.format(n=args.n, repeat=args.repeat), args.against, 2)
+        print(f"  side by side with {args.against}: {here['rate']:.0f} against {there['rate']:.0f} solves/s, "
+              f"ratio {here['rate'] / there['rate']:.3f} (converged {here['converged']} and {there['converged']} of {args.n})")
 
     nj = args.n_jacobian
     jposes = np.concatenate([poses[ok]] * (nj // ok.sum() + 1))[:nj]

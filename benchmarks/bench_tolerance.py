@@ -5,7 +5,12 @@ timed as one ``tolerance_study`` call (Sobol indices off), against the
 per-pose ``scipy.optimize.fsolve`` baseline of ``bench_fk`` measured in the
 same run; peak resident memory of the process is read from the OS.
 
-Run from the repository root: ``python -m benchmarks.bench_tolerance [--samples 10000] [--poses 1000]``
+It also reports the fraction of (sample, pose) pairs that needed continuation
+(the rest are certified chord steps; ``docs/kinematics.md``) and, with
+``--against DIR`` (another checkout, e.g. ``git worktree add /tmp/before HEAD~1``),
+the same study timed in that checkout in turn with this one, as a ratio.
+
+Run from the repository root: ``python -m benchmarks.bench_tolerance [--samples 10000] [--poses 1000] [--against DIR]``
 """
 
 import argparse
@@ -15,13 +20,27 @@ import warnings
 
 import numpy as np
 
-from benchmarks.machine import machine_line
 from benchmarks.bench_fk import fsolve_one
+from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, tolerance_study
 
 
 def peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+STUDY = """
+import json, time
+from ucr3core import Geometry, Workspace, tolerance_study
+g = Geometry.paper()
+ws = Workspace().sample(g, {poses}, rng=0)
+tolerance_study(g, ws.lengths[:8], 4, rng=0, sobol_samples=0)
+t = time.perf_counter()
+st = tolerance_study(g, ws.lengths, {samples}, rng=1, nominal_poses=ws.poses, sobol_samples=0)
+wall = time.perf_counter() - t
+print(json.dumps({{"rate": {samples} * {poses} / wall, "wall": wall, "continued": getattr(st, "continuation_fraction", 0.0),
+                  "failed": st.n_failed, "p95": st.position_error.workspace["p95"], "max": st.position_error.workspace["max"]}}))
+"""
 
 
 def main(argv=None):
@@ -30,6 +49,8 @@ def main(argv=None):
     ap.add_argument("--poses", type=int, default=1000)
     ap.add_argument("--n-baseline", type=int, default=500)
     ap.add_argument("--batch-size", type=int, default=None)
+    ap.add_argument("--against", default=None, help="another checkout to time side by side (subprocesses, in turn)")
+    ap.add_argument("--repeat", type=int, default=2, help="runs of each checkout with --against (best kept)")
     args = ap.parse_args(argv)
     print(machine_line())
     g = Geometry.paper()
@@ -49,13 +70,24 @@ def main(argv=None):
     base = args.n_baseline / (time.perf_counter() - t)
     rate = solves / wall
     print(f"tolerance study: {args.samples} samples x {args.poses} poses = {solves:.3g} forward solves")
-    print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches), {study.n_failed} solves not converged")
+    print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches)")
+    print(f"  pairs          : {study.n_no_assembly} do not assemble ({100 * study.p_no_assembly_workspace:.3f} %), "
+          f"{study.n_solver_failures} solver failures; {100 * study.continuation_fraction:.3f} % needed continuation")
     print(f"  study          : {rate:10.0f} solves/s")
     print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses)")
     print(f"  ratio          : {rate / base:10.1f} x")
     print(f"  peak memory    : {peak_rss_mb():8.0f} MB resident (before the study: {rss0:.0f} MB)")
     w = study.position_error.workspace
     print(f"  position error over the workspace: mean {w['mean']:.4f} mm, p95 {w['p95']:.4f} mm, max {w['max']:.3f} mm")
+    if args.against:
+        from benchmarks.against import alternate
+
+        here, there = alternate(STUDY.format(samples=args.samples, poses=args.poses), args.against, args.repeat)
+        print(f"side by side with {args.against} ({args.repeat} runs each, in turn, best kept):")
+        for label, r in (("this checkout", here), ("the other", there)):
+            print(f"  {label:14s}: {r['rate']:10.0f} solves/s, {100 * r['continued']:.3f} % continued, {r['failed']} left out, "
+                  f"p95 {r['p95']:.4f} mm, max {r['max']:.3f} mm")
+        print(f"  rate ratio this / other: {here['rate'] / there['rate']:.3f}")
 
 
 if __name__ == "__main__":

@@ -117,16 +117,20 @@ def test_unreachable_lengths_are_flagged_not_silent():
     assert info.residual[2] < 1e-11
 
 
-def test_other_assembly_mode_is_flagged():
-    """Table 2's group 1 (tilt 89 deg) lies beyond the forward singularity."""
+def test_other_assembly_mode_is_not_the_home_branch():
+    """Table 2's group 1 (tilt 89 deg) lies beyond the forward singularity: on the
+    home branch the guess only speeds the solve up, it never chooses the branch, so
+    a guess on the other mode gives the home-aspect pose, as no guess does."""
     g = Geometry.paper()
     _, _, z, _, q1, q2 = PAPER_TABLE2[0, [0, 1, 5, 6, 7, 8]]
     pose = pose_from_tilt(g, z, q1, q2)
     lengths = inverse_kinematics(g, pose)
-    _P, ok, info = forward_kinematics(g, lengths, guess=pose, return_info=True)
-    assert not ok and "another assembly mode" in info.reason
     home, ok = forward_kinematics(g, lengths)  # the home-branch solution is another pose
     assert ok and np.max(np.abs(home - pose)) > 10
+    for backend in BACKENDS:
+        from_guess, ok = forward_kinematics(g, lengths, guess=pose, backend=backend)
+        assert ok
+        np.testing.assert_allclose(from_guess, home, rtol=0, atol=1e-9)
     for backend in BACKENDS:  # accepted on request, on the branch of the guess
         other, ok = forward_kinematics(g, lengths, guess=pose, branch="any", backend=backend)
         assert ok

@@ -111,7 +111,9 @@ def test_failures_are_counted_not_averaged():
     st = tolerance_study(NOMINAL, ws.lengths, 200, rng=1, scale=5.0, nominal_poses=ws.poses, sobol_samples=0)
     assert st.n_failed > 0 and st.n_failed == st.n_failed_per_pose.sum()
     assert np.all(np.isfinite(st.std)) and np.isfinite(st.position_error.workspace["max"])
-    assert st.notes and "did not converge" in st.notes[0]
+    assert st.notes and "do not assemble" in st.notes[0] and "conditional on assembly" in st.notes[0]
+    assert st.n_failed == st.n_no_assembly + st.n_solver_failures and st.n_solver_failures == 0
+    np.testing.assert_allclose(st.p_no_assembly, st.n_failed_per_pose / st.n_samples)
 
 
 def test_allocated_tolerances_meet_the_target_in_a_fresh_run(sample):

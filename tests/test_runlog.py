@@ -5,6 +5,7 @@ import textwrap
 
 import jsonschema
 import numpy as np
+import pandas as pd
 import pytest
 
 from pipeline.cli import main
@@ -239,3 +240,37 @@ def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
     assert len(msgs) >= 24 and [m["iteration"] for m in msgs] == list(range(len(msgs)))
     run_dir = tmps[0].parent
     assert not (run_dir / "run.mcap").exists() and not (run_dir / "result.json").exists()  # incomplete, redone on resume
+
+
+def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsys):
+    """p_no_assembly: a column of the results table, a field of every MCAP batch and a rerun
+    series, a per-pose array of the run, and a plot of the comparison."""
+    cfg = tmp_path / "edge.toml"
+    cfg.write_text(textwrap.dedent("""
+        [experiment]
+        name = "edge"
+        kind = "tolerance"
+        [workspace]
+        n_poses = 24
+        [tolerance]
+        n_samples = 80
+        batch_size = 40
+        sobol_samples = 0
+        [sweep]
+        grid = { "tolerances.scale" = [1.0, 4.0] }
+        """))
+    assert run_campaign(cfg, logs_root=tmp_path / "logs", progress=False).ok
+    table = pd.read_parquet(tmp_path / "logs" / "edge" / "results.parquet")
+    assert "p_no_assembly" in table and table["p_no_assembly"].iloc[1] > table["p_no_assembly"].iloc[0] >= 0
+    assert (table["n_solver_failures"] == 0).all()
+    run_dir = tmp_path / "logs" / "edge" / table["run_id"].iloc[1]
+    _summary, _meta, messages, _att, _schemas = read_mcap(run_dir / "run.mcap")
+    batches = messages[TOPICS["tolerance"]]
+    assert all("p_no_assembly" in m for m in batches) and batches[-1]["p_no_assembly"] == pytest.approx(table["p_no_assembly"].iloc[1])
+    assert "/metrics/p_no_assembly" in read_rrd_scalars(run_dir / "run.rrd")
+    per_pose = np.load(run_dir / "arrays.npz")["p_no_assembly"]
+    assert per_pose.shape == (24,) and per_pose.mean() == pytest.approx(table["p_no_assembly"].iloc[1])
+    assert main(["compare", "--campaign", "edge", "--by", "tolerances.scale", "--logs", str(tmp_path / "logs")]) == 0
+    assert (tmp_path / "logs" / "edge" / "compare" / "edge_by_tolerances.scale_tolerance_p_no_assembly.png").stat().st_size > 1000
+    assert main(["table", "edge", "--logs", str(tmp_path / "logs")]) == 0
+    assert "p_no_assembly" in capsys.readouterr().out

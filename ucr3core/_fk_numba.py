@@ -9,6 +9,9 @@ reference and the tests hold the two to each other.
 import numpy as np
 from numba import njit, prange
 
+from .kinematics import FOLD_GAP as fold_gap  # compile-time constants of the kernels
+from .kinematics import MOTION_STEP0
+
 # Status codes, as in ucr3core.kinematics.
 _CONVERGED, _MAX_ITER, _SINGULAR, _WRONG_BRANCH = 0, 1, 2, 3
 
@@ -283,22 +286,217 @@ def factor_jacobians(J):
     return LU, piv, ok
 
 
+# --------------------------------------------------------------------------- continuation
+# Status codes of the continuation, as in ucr3core.kinematics.
+_NO_ASSEMBLY, _STROKE = 4, 5
+# How the study solved a (sample, pose): the certified chord step, the
+# deformation path, the motion path from home.
+_BY_CHORD, _BY_DEFORMATION, _BY_MOTION = 0, 1, 2
+
+
+@njit(cache=True)
+def _track_work():
+    """Scratch of :func:`_track`: A, a (3, 3), t (3), g (6), v (6), pc (3), qc (4), Jc (6, 6), bc (6)."""
+    return (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(6), np.empty(6), np.empty(3), np.empty(4),
+            np.empty((6, 6)), np.empty(6))  # fmt: skip
+
+
+@njit(cache=True)
+def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio_change, work, twork):
+    """Follow the solution of the six constraints along ``s`` in [0, 1] for the
+    linear homotopy ``A0 + s dA``, ``a0 + s da``, target ``t0 + s dt`` (true
+    lengths), from the solution ``(p, q)`` at ``s = 0`` (updated in place).
+
+    Predictor: the tangent ``J x' = -df/ds``; corrector: Newton at the new ``s``
+    (at most ``max_corrector`` iterations, the residual falling each time).
+    A step is accepted when the corrector converges and the signed Hadamard
+    ratio of ``J`` keeps its sign and changes by less than ``ratio_change``
+    (either way); otherwise the step is halved. Steps double after a success.
+
+    Returns ``(reached, s, ratio at s, ratio at 0, s*)``: ``reached`` is False
+    when the step fell below ``h_min`` before ``s = 1`` (a fold, or a solver
+    failure: the caller tells them apart); ``s*`` is where the last two accepted
+    points put a quadratic fold (the squared ratio is linear in ``s`` there),
+    inf when the ratio was not falling.
+    """
+    R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    A, a, t, g, v, pc, qc, Jc, bc = twork
+    s = 0.0
+    h = h0
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = A0[i, j]
+            a[i, j] = a0[i, j]
+        t[i] = t0[i]
+    _residual(p, q, A, a, u, t, R, w, d, f)
+    _jacobian(w, d, u, J)
+    for j in range(6):
+        b[j] = 0.0
+    ratio0 = _solve6(J, b, step)
+    ratio = ratio0
+    s_prev, ratio_prev = -1.0, ratio0
+    while s < 1.0:
+        if h > 1.0 - s:
+            h = 1.0 - s
+        # tangent at s: J v = -df/ds
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = A0[i, j] + s * dA[i, j]
+                a[i, j] = a0[i, j] + s * da[i, j]
+            t[i] = t0[i] + s * dt[i]
+        _residual(p, q, A, a, u, t, R, w, d, f)
+        _jacobian(w, d, u, J)
+        for i in range(3):
+            m0 = R[0, 0] * da[i, 0] + R[0, 1] * da[i, 1] + R[0, 2] * da[i, 2] - dA[i, 0]
+            m1 = R[1, 0] * da[i, 0] + R[1, 1] * da[i, 1] + R[1, 2] * da[i, 2] - dA[i, 1]
+            m2 = R[2, 0] * da[i, 0] + R[2, 1] * da[i, 1] + R[2, 2] * da[i, 2] - dA[i, 2]
+            g[i] = -(J[i, 0] * m0 + J[i, 1] * m1 + J[i, 2] * m2 - dt[i])
+            g[3 + i] = -(u[i, 0] * m0 + u[i, 1] * m1 + u[i, 2] * m2)
+        ratio_here = _solve6(J, g, v)
+        if ratio_here == 0.0:
+            return False, s, ratio, ratio0, s
+        sn = s + h
+        last = sn >= 1.0
+        if last:
+            sn = 1.0
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = A0[i, j] + sn * dA[i, j]
+                a[i, j] = a0[i, j] + sn * da[i, j]
+            t[i] = t0[i] + sn * dt[i]
+        for j in range(3):
+            pc[j] = p[j] + h * v[j]
+        _rotate(q, v[3:], h, qc)
+        ok = False
+        prev = np.inf
+        target_tol = tol if last else 1e3 * tol
+        for _ in range(max_corrector):
+            _residual(pc, qc, A, a, u, t, R, w, d, f)
+            fm = _max_abs6(f)
+            if not np.isfinite(fm) or fm >= prev:
+                break
+            if fm < target_tol:
+                ok = True
+                break
+            prev = fm
+            _jacobian(w, d, u, Jc)
+            for j in range(6):
+                bc[j] = -f[j]
+            r = _solve6(Jc, bc, step)
+            if r == 0.0:
+                break
+            for j in range(3):
+                pc[j] += step[j]
+            _rotate(qc, step[3:], 1.0, b[:4])
+            for j in range(4):
+                qc[j] = b[j]
+        ratio_new = 0.0
+        if ok:
+            _jacobian(w, d, u, Jc)
+            for j in range(6):
+                bc[j] = 0.0
+            ratio_new = _solve6(Jc, bc, step)
+            q_ = ratio_new / ratio_here
+            ok = q_ > 1.0 / ratio_change and q_ < ratio_change
+        if ok:
+            for j in range(3):
+                p[j] = pc[j]
+            for j in range(4):
+                q[j] = qc[j]
+            s_prev, ratio_prev = s, ratio
+            s = sn
+            ratio = ratio_new
+            h = min(2.0 * h, 1.0)
+        else:
+            h *= 0.5
+            if h < h_min:
+                fall = ratio_prev * ratio_prev - ratio * ratio
+                s_star = s + ratio * ratio * (s - s_prev) / fall if s_prev >= 0 and fall > 0 else np.inf
+                return False, s, ratio, ratio0, s_star
+    return True, 1.0, ratio, ratio0, 1.0
+
+
+@njit(cache=True)
+def _continue_pair(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, home, p_home, q_home, tol, h0, h_min, max_corrector,
+                   ratio_change, fold_fraction, p, q, work, twork, zeros):
+    """The pose of the perturbed robot ``(Ab, ab, drb)`` at ``commanded`` lengths,
+    by continuation (see :func:`study_grid`). Fills ``p, q``; returns
+    ``(status, s at the fold or 1, how)``."""
+    dA = Ab - A0
+    da = ab - a0
+    # deformation of the geometry at fixed commanded lengths, from the nominal pose
+    for j in range(3):
+        p[j] = p_nom[j]
+    for j in range(4):
+        q[j] = q_nom[j]
+    reached, s, ratio, ratio0, s_star = _track(A0, a0, commanded + dr0, dA, da, drb - dr0, u, p, q, tol, h0, h_min, max_corrector,
+                                               ratio_change, work, twork)
+    if reached and ratio > 0:
+        return _CONVERGED, 1.0, _BY_DEFORMATION
+    return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
+                   fold_fraction, p, q, work, twork, zeros)
+
+
+@njit(cache=True)
+def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
+            fold_fraction, p, q, work, twork, zeros):
+    """The motion of the perturbed robot from its home pose to ``commanded``: the
+    geometry deformed at the home lengths, from the nominal home pose
+    ``(p_home, q_home)``, then the lengths from home to ``commanded`` at fixed
+    geometry. Returns ``(status, s, how)``."""
+    dA = Ab - A0
+    da = ab - a0
+    for j in range(3):
+        p[j] = p_home[j]
+    for j in range(4):
+        q[j] = q_home[j]
+    reached, s, ratio, ratio0, s_star = _track(A0, a0, home + dr0, dA, da, drb - dr0, u, p, q, tol, h0, h_min, max_corrector,
+                                               ratio_change, work, twork)
+    if not reached:
+        return _MAX_ITER, 0.0, _BY_MOTION
+    reached, s, ratio, ratio0, s_star = _track(Ab, ab, home + drb, zeros, zeros, commanded - home, u, p, q, tol, MOTION_STEP0, h_min,
+                                               max_corrector, ratio_change, work, twork)
+    if reached:
+        return _CONVERGED, 1.0, _BY_MOTION
+    if s_star - s < fold_gap or abs(ratio) < fold_fraction * abs(ratio0):  # a fold just ahead
+        return _NO_ASSEMBLY, min(s_star, 1.0), _BY_MOTION
+    return _MAX_ITER, s, _BY_MOTION
+
+
 @njit(cache=True, parallel=True)
-def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter, singular_ratio, n_chord):
-    """Forward kinematics of B perturbed geometries at M commanded poses, for a tolerance study.
+def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv, A0, a0, dr0, L0, home, p_home, q_home,
+               tol, n_chord, contraction, ratio_change, h0, h_min, max_corrector, fold_fraction):
+    """The pose of B perturbed geometries at M commanded poses, for a tolerance study.
 
-    Each (sample, pose) starts from the linear prediction ``nominal + T_R dE``
-    and iterates with the nominal constraint Jacobian of that pose, factored
-    once and shared by all samples (a chord method: each step costs a residual
-    and a back substitution); what has not converged after ``n_chord`` steps
-    continues with the full damped Newton of :func:`_solve_one`. The home
-    assembly mode is checked at the end.
+    The pose of a perturbed robot is the solution on the home aspect: the one
+    reached by driving it from its home pose along a straight path in length
+    space without meeting a singularity (:mod:`ucr3core.kinematics`). Each (sample, pose) is solved in the cheapest
+    way that is certified to give that solution:
 
-    Returns poses (B, M, 7) and status (B, M).
+    1. the chord iteration from the linear prediction ``nominal + T_R dE`` with
+       the nominal Jacobian of the pose (factored once, shared by all
+       samples), for ``n_chord`` steps, then full Newton steps; accepted when
+       every step is at most ``contraction`` times the one before (so the root
+       is the one within ``|first step| / (1 - contraction)`` of the
+       prediction, unique there) and the signed Hadamard ratio of ``J`` at the
+       root has the sign of the nominal one and is within a factor
+       ``ratio_change`` of it;
+    2. otherwise, continuation of the geometry from nominal to perturbed at
+       fixed commanded lengths, from the nominal pose;
+    3. where that meets a fold, the motion itself: the geometry deformed at the
+       home lengths, then the lengths from home to the commanded ones. A fold
+       met there is a result: the robot does not assemble at these lengths
+       (status 4, with the ``s`` at which it was met).
+
+    Returns poses (B, M, 7), status (B, M), s (B, M) (1 when solved, the fold's
+    ``s`` when not assembling) and how (B, M) (0 chord, 1 deformation, 2 motion).
     """
     nb, m = dE.shape[0], lengths.shape[0]
     out = np.empty((nb, m, 7))
     status = np.empty((nb, m), dtype=np.int64)
+    s_out = np.ones((nb, m))
+    how = np.zeros((nb, m), dtype=np.int64)
+    zeros = np.zeros((3, 3))
     for kk in prange(nb * m):
         bi = kk // m
         mi = kk - bi * m
@@ -308,7 +506,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
         q = np.empty(4)
         target = np.empty(3)
         Ab, ab, Lb = A[bi], a[bi], L[bi]
-        # linear prediction
+        # 1. the chord iteration from the linear prediction
         for j in range(6):
             s = 0.0
             for k in range(dE.shape[1]):
@@ -322,42 +520,151 @@ def study_grid(A, a, u, L, dr, lengths, nominal, T_R, dE, LU, piv, tol, max_iter
         for j in range(3):
             p[j] = nominal[mi, j] + b[j] - R[j, 2] * Lb
             target[j] = lengths[mi, j] + dr[bi, j]
-        st = _MAX_ITER
+        certified = False
+        previous = np.inf
+        steady = True
         for _ in range(n_chord):
             _residual(p, q, Ab, ab, u, target, R, w, d, f)
             fmax = _max_abs6(f)
             if not np.isfinite(fmax):
                 break
             if fmax < tol:
-                st = _CONVERGED
+                certified = steady
                 break
             for j in range(6):
                 b[j] = -f[j]
             _lu_solve6(LU[mi], piv[mi], b)
+            size = 0.0
+            for j in range(6):
+                size = max(size, abs(b[j]))
+            if size > contraction * previous:
+                steady = False
+            previous = size
             for j in range(3):
                 p[j] += b[j]
             _rotate(q, b[3:], 1.0, step[:4])
             q[:] = step[:4]
-        if st == _CONVERGED:
+        if steady and not certified and np.isfinite(p[0] + p[1] + p[2] + q[0]):
+            # still contracting: finish with full Newton steps, held to the same contraction
+            certified = _steady_newton(Ab, ab, u, target, p, q, tol, 50, contraction, work)
+            _residual(p, q, Ab, ab, u, target, R, w, d, f)
+        if certified:
             _jacobian(w, d, u, J)
             for j in range(6):
                 b[j] = 0.0
             ratio = _solve6(J, b, step)
-            if not (p[2] > 0 and R[2, 2] > 0 and ratio > 0):
-                st = _WRONG_BRANCH
-            if q[0] < 0:
-                for j in range(4):
-                    q[j] = -q[j]
-        else:
-            _matrix(q, R)
-            if not np.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
-                for j in range(3):
-                    p[j] = nominal[mi, j] - R[j, 2] * Lb
-            st, _it2, fmax = _solve_one(Ab, ab, u, target, p, q, tol, max_iter, singular_ratio, True, work)
+            change = ratio / nominal_ratio[mi]
+            certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
+        st = _CONVERGED
+        if not certified:
+            # 2-3. continuation, from the nominal pose of this point (O' from E)
+            twork = _track_work()
+            p_nom = np.empty(3)
+            q_nom = nominal[mi, 3:].copy()
+            _matrix(q_nom, R)
+            for j in range(3):
+                p_nom[j] = nominal[mi, j] - R[j, 2] * L0
+            st, s_fold, hw = _continue_pair(A0, a0, dr0, Ab, ab, dr[bi], u, lengths[mi], p_nom, q_nom, home, p_home, q_home, tol,
+                                            h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros)
+            s_out[bi, mi] = s_fold
+            how[bi, mi] = hw
+        if q[0] < 0:
+            for j in range(4):
+                q[j] = -q[j]
         _matrix(q, R)
         for j in range(3):
             out[bi, mi, j] = p[j] + R[j, 2] * Lb
         for j in range(4):
             out[bi, mi, 3 + j] = q[j]
         status[bi, mi] = st
-    return out, status
+    return out, status, s_out, how
+
+
+@njit(cache=True)
+def _steady_newton(Ak, ak, uk, tk, p, q, tol, max_iter, contraction, work):
+    """Full Newton steps from ``(p, q)`` (updated in place); True when it converged
+    with every step at most ``contraction`` times the one before."""
+    R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    qt = work[8]
+    previous = np.inf
+    for _ in range(max_iter):
+        _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
+        fm = _max_abs6(f)
+        if not np.isfinite(fm):
+            return False
+        if fm < tol:
+            return True
+        _jacobian(w, d, uk, J)
+        for j in range(6):
+            b[j] = -f[j]
+        if _solve6(J, b, step) == 0.0:
+            return False
+        size = 0.0
+        for j in range(6):
+            size = max(size, abs(step[j]))
+        if size > contraction * previous:
+            return False
+        previous = size
+        for j in range(3):
+            p[j] += step[j]
+        _rotate(q, step[3:], 1.0, qt)
+        for j in range(4):
+            q[j] = qt[j]
+    return False
+
+
+@njit(cache=True, parallel=True)
+def home_branch(A, a, u, target, commanded, p_in, q_in, guess_is_nominal, nominal_ratio, A0, a0, dr0, home, p_home, q_home,
+                tol, max_iter, contraction, ratio_change, h0, h_min, max_corrector, fold_fraction):
+    """Forward kinematics on the home aspect, pose by pose (``forward_kinematics(branch="home")``).
+
+    Full Newton from the guess, accepted when it converges steadily (every
+    step at most ``contraction`` times the one before), the guess is the
+    nominal pose of these lengths (``guess_is_nominal``) and the Hadamard ratio
+    of ``J`` at the root keeps the sign of the nominal one (``nominal_ratio``) and
+    changes by less than ``ratio_change``; otherwise the continuation of
+    :func:`study_grid` (deformation from the guess when it is the nominal pose,
+    then the motion from home). A, a: (n, 3, 3); u: (3, 3).
+
+    Returns p (n, 3), q (n, 4), status (n,), s (n,) and how (n,).
+    """
+    n = target.shape[0]
+    p_out = np.empty((n, 3))
+    q_out = np.empty((n, 4))
+    status = np.empty(n, dtype=np.int64)
+    s_out = np.ones(n)
+    how = np.zeros(n, dtype=np.int64)
+    zeros = np.zeros((3, 3))
+    for k in prange(n):
+        work = _work()
+        twork = _track_work()
+        R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+        p = p_in[k].copy()
+        q = q_in[k].copy()
+        certified = False
+        if guess_is_nominal[k] and _steady_newton(A[k], a[k], u, target[k], p, q, tol, max_iter, contraction, work):
+            _residual(p, q, A[k], a[k], u, target[k], R, w, d, f)
+            _jacobian(w, d, u, J)
+            for j in range(6):
+                b[j] = 0.0
+            ratio = _solve6(J, b, step)
+            change = ratio / nominal_ratio[k]
+            certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
+        st = _CONVERGED
+        if not certified:
+            if guess_is_nominal[k]:
+                st, s, hw = _continue_pair(A0, a0, dr0, A[k], a[k], target[k] - commanded[k], u, commanded[k], p_in[k], q_in[k], home,
+                                           p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work,
+                                           twork, zeros)
+            else:  # the guess is no nominal pose: the motion from home
+                st, s, hw = _motion(A0, a0, dr0, A[k], a[k], target[k] - commanded[k], u, commanded[k], home, p_home, q_home, tol, h0,
+                                    h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros)
+            s_out[k] = s
+            how[k] = hw
+        if q[0] < 0:
+            for j in range(4):
+                q[j] = -q[j]
+        p_out[k] = p
+        q_out[k] = q
+        status[k] = st
+    return p_out, q_out, status, s_out, how

@@ -46,8 +46,37 @@ FK_STATUS = (
     "singular constraint Jacobian",
     "converged to another assembly mode (platform below the base, upside down, "
     "or beyond a forward singularity from the home pose)",
+    "does not assemble: the motion from the home pose meets a singularity (a fold) before these lengths",
+    "beyond the actuator stroke",
 )
-FK_CONVERGED, FK_MAX_ITER, FK_SINGULAR, FK_WRONG_BRANCH = range(4)
+FK_CONVERGED, FK_MAX_ITER, FK_SINGULAR, FK_WRONG_BRANCH, FK_NO_ASSEMBLY, FK_STROKE = range(6)
+
+#: The home pose: the level platform with every commanded length at
+#: ``HOME_LENGTH`` mm, the middle of the default actuator stroke [250, 400] of
+#: :class:`~ucr3core.Workspace` (a home inside the stroke, so that the motion from
+#: it to any commanded lengths within the stroke stays within it).
+HOME_LENGTH = 325.0
+
+# Continuation (the pose of a perturbed robot, see forward_kinematics):
+#: a Newton or chord iteration certifies its root when every step is at most
+#: this fraction of the one before;
+CONTRACTION = 0.5
+#: and the signed Hadamard ratio of the constraint Jacobian keeps its sign and
+#: changes by less than this factor (either way) from the nominal pose; the same
+#: bound holds each continuation step.
+RATIO_CHANGE = 3.0
+#: First and smallest continuation step (in the path parameter s in [0, 1]: a
+#: fold is located to STEP_MIN), corrector iterations per step. The deformation
+#: of the geometry starts with the whole way (its tangent is the linear
+#: prediction), the motion from home with a quarter.
+STEP0, STEP_MIN, MAX_CORRECTOR = 1.0, 1e-5, 8
+MOTION_STEP0 = 0.25
+#: The steps fell below STEP_MIN at a fold when the last two accepted points put a
+#: quadratic fold (the squared Hadamard ratio linear in s) within FOLD_GAP ahead,
+#: or the ratio is below FOLD_FRACTION of its value at the start; otherwise it is
+#: a solver failure.
+FOLD_GAP = 1e-3
+FOLD_FRACTION = 0.05
 
 #: Below this Hadamard ratio ``|det J| / prod(|row|)`` the constraint Jacobian
 #: counts as singular.
@@ -309,17 +338,39 @@ class FKInfo:
     residual : ndarray, shape (...)
         Largest absolute constraint residual at the returned pose, mm.
     iterations : ndarray of int, shape (...)
-        Newton iterations used.
+        Newton iterations used (0 on the home branch, where the count is the continuation's).
+    s : ndarray, shape (...)
+        Where the motion from home met a fold, as the fraction of the way in
+        length space (``status`` 4); 1 elsewhere.
+    path : ndarray of int, shape (...)
+        How the home branch was solved: 0 a certified Newton root from the
+        guess, 1 the deformation of the geometry from the nominal pose, 2 the
+        motion from home (``docs/kinematics.md``).
     """
 
     status: np.ndarray
     residual: np.ndarray
     iterations: np.ndarray
+    s: np.ndarray | None = None
+    path: np.ndarray | None = None
 
     @property
     def reason(self) -> np.ndarray:
         """Status as text, array of str, shape (...)."""
         return np.asarray(FK_STATUS, dtype=object)[self.status]
+
+
+def home_pose(geometry: "Geometry") -> np.ndarray:
+    """The home pose of ``geometry`` (7,): the pose at the home lengths
+    ``HOME_LENGTH`` mm with the platform level for the nominal geometry (for a
+    perturbed one, nearly level), solved by Newton from the level guess."""
+    lengths = np.full(3, HOME_LENGTH)
+    p, q = origin_from_pose(home_guess(geometry, lengths), geometry.L_OE)
+    p, q, status, _, _ = newton(geometry.base_joints, geometry.platform_joints, geometry.axes, (lengths + geometry.length_offsets)[None],
+                                p[None], q[None], FK_TOL, 50, "auto", True)
+    if status[0] != FK_CONVERGED:
+        raise ValueError(f"The geometry has no home pose at the home lengths {HOME_LENGTH} mm: {FK_STATUS[status[0]]}")
+    return pose_from_origin(p[0], q[0], geometry.L_OE)
 
 
 def home_guess(geometry: "Geometry", lengths: ArrayLike) -> np.ndarray:
@@ -420,33 +471,133 @@ def forward_kinematics(
     if stroke is not None:
         check_stroke(lengths, stroke)
     check_choice(branch, BRANCHES, "branch")
-    if guess is None:
-        guess = home_guess(geometry, lengths)
-    else:
-        guess = check_poses(guess, "guess")
+    given = guess is not None
+    guess = home_guess(geometry, lengths) if guess is None else check_poses(guess, "guess")
     batch = np.broadcast_shapes(lengths.shape[:-1], guess.shape[:-1])
-    lengths = np.broadcast_to(lengths, batch + (3,))
-    guess = np.broadcast_to(guess, batch + (7,))
-    flat_len = lengths.reshape(-1, 3)
-    p, q, status, residual, iters = newton(
-        geometry.base_joints,
-        geometry.platform_joints,
-        geometry.axes,
-        flat_len + geometry.length_offsets,
-        *origin_from_pose(guess.reshape(-1, 7), geometry.L_OE),
-        tol,
-        max_iter,
-        backend,
-        branch == "home",
-    )
+    flat_len = np.broadcast_to(lengths, batch + (3,)).reshape(-1, 3)
+    flat_guess = np.broadcast_to(guess, batch + (7,)).reshape(-1, 7)
+    s_fold = np.ones(len(flat_len))
+    path = np.zeros(len(flat_len), dtype=int)
+    if branch == "home":
+        p, q, status, s_fold, path = _home_aspect(geometry, flat_len, flat_guess, given, tol, max_iter, backend)
+        f, w, d = _residual(p, q, geometry.base_joints, geometry.platform_joints, geometry.axes, flat_len + geometry.length_offsets)
+        residual = np.max(np.abs(f), axis=-1)
+        iters = np.zeros(len(flat_len), dtype=int)
+    else:
+        p, q, status, residual, iters = newton(
+            geometry.base_joints, geometry.platform_joints, geometry.axes, flat_len + geometry.length_offsets,
+            *origin_from_pose(flat_guess, geometry.L_OE), tol, max_iter, backend, False,
+        )
     poses = pose_from_origin(p, q, geometry.L_OE)
     ok = status == FK_CONVERGED
     poses[~ok] = np.nan
     poses = poses.reshape(batch + (7,))
     converged = ok.reshape(batch)
     if return_info:
-        return poses, converged, FKInfo(status.reshape(batch), residual.reshape(batch), iters.reshape(batch))
+        return poses, converged, FKInfo(status.reshape(batch), residual.reshape(batch), iters.reshape(batch), s_fold.reshape(batch), path.reshape(batch))
     return poses, converged
+
+
+def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
+    """``(p, q, status, s, path)`` of flat batches on the home aspect: a Newton root from
+    the guess where certified (:data:`CONTRACTION`, :data:`RATIO_CHANGE`), else
+    the continuation from the home pose (:func:`forward_kinematics`)."""
+    kernels = compiled_kernels("numba") if backend == "auto" and compiled_kernels("auto") is not None else compiled_kernels(backend)
+    nominal = geometry.nominal()
+    p0, q0 = origin_from_pose(guess, geometry.L_OE)
+    # the guess counts as the nominal pose of the lengths when the nominal geometry satisfies it
+    nominal_state = loop_state(nominal, guess)
+    nominal_residual = np.max(np.abs(np.concatenate([nominal_state.lengths - lengths - nominal.length_offsets, nominal_state.planes], axis=-1)), axis=-1)
+    guess_is_nominal = np.asarray(given & (nominal_residual < NOMINAL_GUESS_TOL))
+    nominal_ratio = signed_ratio(nominal_state.jacobian)
+    home = home_pose(nominal)
+    p_home, q_home = origin_from_pose(home, nominal.L_OE)
+    p_nom, q_nom = origin_from_pose(guess, nominal.L_OE)
+    n = len(lengths)
+    shape = (n, 3, 3)
+    target = lengths + geometry.length_offsets
+    A = np.ascontiguousarray(np.broadcast_to(geometry.base_joints, shape))
+    a = np.ascontiguousarray(np.broadcast_to(geometry.platform_joints, shape))
+    if kernels is None:  # the NumPy path: certified Newton here, the continuation in the compiled kernel
+        p, q, certified = steady_newton(A, a, geometry.axes, target, p0, q0, tol, max_iter)
+        ratio = signed_ratio(loop_state(geometry, pose_from_origin(p, q, geometry.L_OE)).jacobian) if n else np.zeros(0)
+        with np.errstate(all="ignore"):
+            change = ratio / nominal_ratio
+        R = matrix_from_quaternion(q)
+        certified &= guess_is_nominal & (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (R[:, 2, 2] > 0)
+        status = np.full(n, FK_CONVERGED)
+        s = np.ones(n)
+        how = np.zeros(n, dtype=np.int64)
+        rest = np.flatnonzero(~certified)
+        if rest.size:
+            from . import _fk_numba
+
+            pr, qr, status[rest], s[rest], how[rest] = _fk_numba.home_branch(
+                A[rest], a[rest], geometry.axes, target[rest], lengths[rest], np.where(guess_is_nominal[rest, None], p_nom[rest], p0[rest]),
+                q_nom[rest], guess_is_nominal[rest], np.where(guess_is_nominal[rest], nominal_ratio[rest], 1.0),
+                nominal.base_joints, nominal.platform_joints, nominal.length_offsets, np.full(3, HOME_LENGTH), p_home, q_home,
+                tol, max_iter, 0.0, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION,
+            )
+            p[rest], q[rest] = pr, qr
+        return p, canonical_quaternion(q), status, s, how
+    p, q, status, s, how = kernels.home_branch(
+        A, a, geometry.axes, np.ascontiguousarray(target), np.ascontiguousarray(lengths), np.ascontiguousarray(p_nom), np.ascontiguousarray(q_nom),
+        guess_is_nominal, np.where(guess_is_nominal, nominal_ratio, 1.0), nominal.base_joints, nominal.platform_joints, nominal.length_offsets,
+        np.full(3, HOME_LENGTH), p_home, q_home, tol, max_iter, CONTRACTION, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION,
+    )
+    return p, q, status, s, how
+
+
+#: A guess is the nominal pose of its lengths when the nominal constraints hold there to this, mm.
+NOMINAL_GUESS_TOL = 1e-6
+
+
+def signed_ratio(J: np.ndarray) -> np.ndarray:
+    """The signed Hadamard ratio ``det J / prod(row norms)`` of constraint Jacobians
+    (..., 6, 6): in [-1, 1], positive on the home assembly mode, 0 at a singularity
+    (and where not finite)."""
+    with np.errstate(all="ignore"):
+        ratio = np.linalg.det(J) / np.prod(np.linalg.norm(J, axis=-1), axis=-1)
+    return np.where(np.isfinite(ratio), ratio, 0.0)
+
+
+def jacobian_at(A: np.ndarray, a: np.ndarray, u: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Constraint Jacobians (n, 6, 6) of flat batches: joints ``A, a`` (n, 3, 3),
+    axes ``u``, platform centres ``p`` (n, 3) and quaternions ``q`` (n, 4)."""
+    w, d = _limb_vectors(p, matrix_from_quaternion(q), A, a)
+    return constraint_jacobian(w, d, np.broadcast_to(u, w.shape))[0]
+
+
+def steady_newton(A, a, u, target, p, q, tol, max_iter):
+    """Full Newton steps on flat batches; ``(p, q, certified)`` with ``certified``
+    where every step is at most :data:`CONTRACTION` times the one before."""
+    p, q = np.array(p, dtype=float), np.array(q, dtype=float)
+    n = len(target)
+    steady = np.ones(n, dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    previous = np.full(n, np.inf)
+    u = np.broadcast_to(u, A.shape)
+    for _ in range(max_iter + 1):
+        f, w, d = _residual(p, q, A, a, u, target)
+        fmax = np.max(np.abs(f), axis=-1)
+        done |= fmax < tol
+        active = np.flatnonzero(~done & steady & np.isfinite(fmax))
+        if not active.size:
+            break
+        J, _ = constraint_jacobian(w[active], d[active], u[active])
+        ratio = _hadamard_ratio(J)
+        good = ratio > SINGULAR_RATIO
+        J[~good] = np.eye(6)
+        step = -np.linalg.solve(J, f[active][..., None])[..., 0]
+        size = np.max(np.abs(step), axis=-1)
+        steady[active[~good | (size > CONTRACTION * previous[active])]] = False
+        previous[active] = size
+        move = active[steady[active]]
+        keep = steady[active]
+        p[move] += step[keep, :3]
+        q[move] = quaternion_product(quaternion_from_rotation_vector(step[keep, 3:]), q[move])
+        q[move] /= np.linalg.norm(q[move], axis=-1, keepdims=True)
+    return p, q, done & steady
 
 
 def _residual(p, q, A, a, u, target):

@@ -19,8 +19,12 @@ the nominal pose is accumulated batch by batch:
 * the linear model's standard deviation of eq. (19) per pose and component
   beside the Monte Carlo one, and their ratio with a confidence interval.
 
-Samples whose forward kinematics does not converge (an unreachable or
-singular perturbed pose) are counted and left out of every statistic.
+The pose of a perturbed robot is the one on its home aspect: the pose it
+reaches when driven from its home pose along a straight path in length space
+without crossing a singularity (:func:`~ucr3core.forward_kinematics`). A
+(sample, pose) whose motion meets a fold does not assemble: it is counted
+(``p_no_assembly``, per pose and over the workspace) and left out, so every
+moment and percentile is **conditional on assembly**.
 
 Error distributions are those of :mod:`~ucr3core.distributions` (inverse CDF
 from one stream of uniforms in sample order, so a seed gives the same samples
@@ -40,9 +44,38 @@ from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
 from .geometry import Geometry
 from .history import History
-from .kinematics import FK_TOL, SINGULAR_RATIO, check_lengths, check_poses, compiled_kernels, forward_kinematics, loop_state, newton
+from .kinematics import (
+    CONTRACTION,
+    FK_CONVERGED,
+    FK_NO_ASSEMBLY,
+    FK_STROKE,
+    FK_TOL,
+    FOLD_FRACTION,
+    HOME_LENGTH,
+    MAX_CORRECTOR,
+    RATIO_CHANGE,
+    STEP0,
+    STEP_MIN,
+    check_lengths,
+    check_poses,
+    compiled_kernels,
+    forward_kinematics,
+    home_pose,
+    jacobian_at,
+    loop_state,
+    origin_from_pose,
+    signed_ratio,
+    steady_newton,
+)
 from .options import N_SAMPLES_RANGE, STOP_RSE_RANGE, Backend, Distribution
-from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion, quaternion_conjugate, quaternion_product, rotation_angle
+from .quaternions import (
+    angle_jacobian_from_quaternion_error,
+    canonical_quaternion,
+    matrix_from_quaternion,
+    quaternion_conjugate,
+    quaternion_product,
+    rotation_angle,
+)
 from .sensitivity import sensitivity_percentages
 from .sobol import sobol_indices
 from .stats import ErrorSummary, Moments, Quantiles, error_summary
@@ -118,8 +151,19 @@ class ToleranceStudy:
         Position error norm (mm) and orientation error angle (deg).
     importance : Importance
     n_samples, n_failed : int
-        Error samples drawn; (sample, pose) solves that did not converge.
+        Error samples drawn; (sample, pose) pairs left out (not assembling, or a solver failure).
     n_failed_per_pose : ndarray, shape (M,)
+    n_no_assembly : int
+        Pairs that do not assemble: the motion of that robot from its home pose
+        meets a singularity before the commanded lengths (``fold_s``: where, as
+        the fraction of the way). A result, not noise: ``p_no_assembly`` (M,) is
+        the fraction of robots built to these tolerances that cannot reach each
+        pose, ``p_no_assembly_workspace`` over the workspace.
+    n_solver_failures : int
+        Pairs the solver could not settle (should be zero: a bug).
+    continuation_fraction : float
+        Fraction of pairs that needed the continuation (the rest were certified
+        chord steps from the linear prediction).
     history : list of dict
         One record per batch (running statistics and standard errors).
     tolerances, sigma : ndarray, shape (23,)
@@ -147,10 +191,39 @@ class ToleranceStudy:
     distributions: tuple
     stopped_early: bool = False
     notes: list = field(default_factory=list)
+    n_no_assembly: int = 0
+    p_no_assembly: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    n_solver_failures: int = 0
+    n_beyond_stroke: int = 0
+    continuation_fraction: float = 0.0
+    fold_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    position_quantiles: Quantiles | None = field(default=None, repr=False)
+
+    def position_percentile(self, q: float, count_no_assembly: bool = False) -> float:
+        """The ``q``-th percentile of the position error over the workspace, mm.
+
+        Conditional on assembly (as every statistic of the study); with
+        ``count_no_assembly`` the robots that do not assemble count as errors
+        larger than any (inf when they are more than ``100 - q`` percent).
+        """
+        if self.position_quantiles is None:
+            raise ValueError("this study kept no quantiles")
+        p = self.p_no_assembly_workspace if count_no_assembly else 0.0
+        level = q / (1.0 - p) if p < 1 else np.inf
+        if level > 100:
+            return float("inf")
+        return float(self.position_quantiles.percentiles((level,), per_pose=False)[1][level])
+
+    @property
+    def p_no_assembly_workspace(self) -> float:
+        """Fraction of (sample, pose) pairs that do not assemble, over the workspace."""
+        return float(self.n_no_assembly / (self.n_samples * len(self.p_no_assembly))) if len(self.p_no_assembly) else 0.0
 
     def summary(self) -> dict:
         """Flat workspace-level metrics (for tables)."""
-        out: dict = {"n_samples": self.n_samples, "n_failed": self.n_failed}
+        out: dict = {"n_samples": self.n_samples, "n_failed": self.n_failed, "p_no_assembly": self.p_no_assembly_workspace,
+                     "n_no_assembly": self.n_no_assembly, "n_solver_failures": self.n_solver_failures,
+                     "continuation_fraction": self.continuation_fraction}
         for prefix, s in (("position", self.position_error), ("orientation", self.orientation_error)):
             for k, v in s.workspace.items():
                 out[f"{prefix}_{k}"] = v
@@ -164,9 +237,12 @@ class _Grid:
     """What a study shares across samples: the nominal poses, ``T_R`` and the
     factored nominal constraint Jacobian of every pose."""
 
-    def __init__(self, geometry, lengths, nominal, T_R):
+    def __init__(self, geometry, lengths, nominal, T_R, home=None):
         self.geometry, self.lengths, self.nominal, self.T_R = geometry, lengths, nominal, T_R
         self.J = np.ascontiguousarray(loop_state(geometry, nominal).jacobian)
+        self.ratio = signed_ratio(self.J)
+        self.home = home_pose(geometry) if home is None else home
+        self.p_home, self.q_home = origin_from_pose(self.home, geometry.L_OE)
         self._lu = None
 
     def lu(self):
@@ -175,23 +251,31 @@ class _Grid:
         return self._lu
 
     def subset(self, rows):
-        return _Grid(self.geometry, self.lengths[rows], self.nominal[rows], self.T_R[rows])
+        return _Grid(self.geometry, self.lengths[rows], self.nominal[rows], self.T_R[rows], self.home)
 
 
 def _batch_solve(grid, dE, backend):
-    """Forward kinematics of ``B`` perturbed geometries at the ``M`` poses of
-    ``grid``: poses (B, M, 7), ok (B, M). Starts from the linear prediction."""
+    """The poses of ``B`` perturbed geometries at the ``M`` poses of ``grid`` on their
+    home aspect (:func:`~ucr3core.forward_kinematics`): poses (B, M, 7), status
+    (B, M) (:data:`~ucr3core.FK_STATUS`), s (B, M) (where a fold was met) and how
+    (B, M) (0: the certified chord step from the linear prediction, 1: the
+    deformation path, 2: the motion from home)."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
     A, a, dr, L = geometry.joints_of(geometry.errors + dE)
+    continuation = (CONTRACTION, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION)
+    home = (np.full(3, HOME_LENGTH), grid.p_home, grid.q_home)
+    design = (geometry.base_joints, geometry.platform_joints, geometry.length_offsets)
     kernels = compiled_kernels(backend)
     if kernels is not None:
         LU, piv = grid.lu()
-        poses, status = kernels.study_grid(
+        return kernels.study_grid(
             np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
-            np.ascontiguousarray(dr), lengths, nominal, np.ascontiguousarray(T_R), np.ascontiguousarray(dE),
-            LU, piv, FK_TOL, 50, SINGULAR_RATIO, 8,
+            np.ascontiguousarray(dr), lengths, nominal, grid.ratio, np.ascontiguousarray(T_R), np.ascontiguousarray(dE),
+            LU, piv, *design, geometry.L_OE, *home, FK_TOL, 8, *continuation,
         )
-        return poses, status == 0
+    # NumPy: Newton from the linear prediction here, certified as in the kernel; the rest by the compiled continuation
+    from . import _fk_numba
+
     lin = np.einsum("mjk,bk->bmj", T_R, dE)
     guess = np.broadcast_to(nominal, lin.shape[:2] + (7,)).copy()
     guess[..., :3] += lin[..., :3]
@@ -200,16 +284,30 @@ def _batch_solve(grid, dE, backend):
     guess[..., 4:] = qv
     D = matrix_from_quaternion(guess[..., 3:])
     p0 = guess[..., :3] - D[..., :, 2] * L[:, None, None]
-    target = lengths[None] + dr[:, None, :]
-    B, M = target.shape[:2]
+    target = (lengths[None] + dr[:, None, :]).reshape(-1, 3)
+    B, M = lin.shape[:2]
     shape = (B, M, 3, 3)
-    p, q, status, _, _ = newton(
-        np.broadcast_to(A[:, None], shape).reshape(-1, 3, 3), np.broadcast_to(a[:, None], shape).reshape(-1, 3, 3),
-        geometry.axes, target.reshape(-1, 3), p0.reshape(-1, 3), guess[..., 3:].reshape(-1, 4), FK_TOL, 50, "numpy",
-    )
+    Af, af = np.broadcast_to(A[:, None], shape).reshape(-1, 3, 3), np.broadcast_to(a[:, None], shape).reshape(-1, 3, 3)
+    p, q, certified = steady_newton(Af, af, geometry.axes, target, p0.reshape(-1, 3), guess[..., 3:].reshape(-1, 4), FK_TOL, 50)
+    Lf = np.repeat(L, M)
+    ratio = signed_ratio(jacobian_at(Af, af, geometry.axes, p, q))
+    change = ratio / np.tile(grid.ratio, B)
+    R = matrix_from_quaternion(q)
+    certified &= (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (R[:, 2, 2] > 0)
+    status, s, how = np.zeros(B * M, dtype=np.int64), np.ones(B * M), np.zeros(B * M, dtype=np.int64)
+    rest = np.flatnonzero(~certified)
+    if rest.size:
+        mi = rest % M
+        p_nom, q_nom = origin_from_pose(nominal[mi], geometry.L_OE)
+        pr, qr, status[rest], s[rest], how[rest] = _fk_numba.home_branch(
+            Af[rest], af[rest], geometry.axes, target[rest], lengths[mi], p_nom, q_nom, np.ones(rest.size, dtype=bool), grid.ratio[mi],
+            *design, *home, FK_TOL, 50, 0.0, *continuation[1:],
+        )
+        p[rest], q[rest] = pr, qr
+    q = canonical_quaternion(q)
     D = matrix_from_quaternion(q)
-    poses = np.concatenate([p + D[:, :, 2] * np.repeat(L, M)[:, None], q], axis=-1).reshape(B, M, 7)
-    return poses, (status == 0).reshape(B, M)
+    poses = np.concatenate([p + D[:, :, 2] * Lf[:, None], q], axis=-1).reshape(B, M, 7)
+    return poses, status.reshape(B, M), s.reshape(B, M), how.reshape(B, M)
 
 
 def _pose_errors(poses, nominal):
@@ -252,9 +350,20 @@ class _Accumulator:
         self.angle_q = Quantiles(m, RANGE_SIGMAS * max(linear.angle.max(), 1e-300))
         self.rms = Moments(())
         self.failed = np.zeros(m, dtype=np.int64)
+        self.no_assembly = np.zeros(m, dtype=np.int64)
+        self.continued = 0
+        self.beyond_stroke = 0
+        self.fold_s = []  # where the motion met the folds
         self.done = 0
 
-    def add(self, poses, ok, nominal):
+    def add(self, poses, status, s, how, nominal):
+        """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M)."""
+        ok = status == FK_CONVERGED
+        no = status == FK_NO_ASSEMBLY
+        self.no_assembly += no.sum(axis=0)
+        self.beyond_stroke += int(np.count_nonzero(status == FK_STROKE))
+        self.continued += int(np.count_nonzero(how))
+        self.fold_s.append(s[no])
         b = len(ok)
         comp, pos, ang = _pose_errors(np.where(ok[..., None], poses, nominal), nominal)
         self.components.add(comp, np.broadcast_to(ok[..., None], comp.shape))
@@ -281,6 +390,7 @@ class _Accumulator:
             "iteration": i,
             "n_samples": int(self.done),
             "n_failed": int(self.failed.sum()),
+            "p_no_assembly": float(self.no_assembly.sum() / (self.done * len(self.no_assembly))),
             "rms_position": float(rms),
             "rms_position_se": float(se),
             "rms_position_rse": float(se / rms) if rms > 0 else np.nan,
@@ -306,6 +416,7 @@ def tolerance_study(
     sobol_poses: int = 32,
     backend: Backend = "auto",
     callback: Callable[[dict], None] | None = None,
+    stroke: tuple[float, float] | None = None,
 ) -> ToleranceStudy:
     """Monte-Carlo tolerance study over a workspace sample (module docstring).
 
@@ -341,6 +452,9 @@ def tolerance_study(
     backend : {"auto", "numba", "numpy"}
     callback : callable, optional
         Called with each batch's history record as soon as it is made.
+    stroke : (float, float), optional
+        Actuator limits, mm: poses whose commanded lengths leave them end, for
+        every sample, beyond the actuator stroke (``n_beyond_stroke``) and are left out.
 
     Returns
     -------
@@ -367,14 +481,16 @@ def tolerance_study(
     grid = _Grid(geometry, lengths, nominal, error_jacobian(geometry, nominal))
     linear = _linear_model(grid, sigma)
     # iterate
+    outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
     acc = _Accumulator(m, linear)
     history = History(callback)
     stopped = False
     while acc.done < n_samples:
         b = min(batch_size, n_samples - acc.done)
         dE = errors_from_uniform(rng.random((b, N_PARAMS)), kinds, tol)
-        poses, ok = _batch_solve(grid, dE, backend)
-        acc.add(poses, ok, nominal)
+        poses, status, s, how = _batch_solve(grid, dE, backend)
+        status[:, outside] = FK_STROKE
+        acc.add(poses, status, s, how, nominal)
         record = acc.record(len(history))
         history.append(record)
         if stop_rse is not None and record["rms_position_rse"] < stop_rse and acc.done < n_samples:
@@ -419,13 +535,26 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
     # the per-pose standard errors bounds that of the average from above
     mean_ratio_se = np.array([np.mean(ratio_se[finite[:, j], j]) if finite[:, j].any() else np.nan for j in range(6)])
     n_failed = int(acc.failed.sum())
-    notes = [f"{n_failed} of {acc.done * m} (sample, pose) solves did not converge and are left out"] if n_failed else []
+    n_no = int(acc.no_assembly.sum())
+    n_stroke = acc.beyond_stroke
+    n_solves = acc.done * m
+    notes = []
+    if n_no:
+        notes.append(f"{n_no} of {n_solves} (sample, pose) pairs do not assemble (the motion from home meets a fold); "
+                     "the statistics are conditional on assembly")
+    if n_stroke:
+        notes.append(f"{n_stroke} of {n_solves} (sample, pose) pairs are beyond the actuator stroke; left out")
+    if n_failed - n_no - n_stroke:
+        notes.append(f"{n_failed - n_no - n_stroke} of {n_solves} solves failed (a solver failure: please report it); left out")
     return ToleranceStudy(
         std=std, mean=acc.components.mean, std_se=std_se, linear_std=linear.std, ratio=ratio, ratio_ci=ratio_ci,
         mean_ratio=mean_ratio, mean_ratio_se=mean_ratio_se,
         position_error=error_summary(acc.position, acc.position_q), orientation_error=error_summary(acc.angle, acc.angle_q),
         importance=importance, n_samples=acc.done, n_failed=n_failed, n_failed_per_pose=acc.failed, history=history,
         tolerances=tol, sigma=sigma, distributions=kinds, stopped_early=stopped, notes=notes,
+        n_no_assembly=n_no, p_no_assembly=acc.no_assembly / acc.done, n_solver_failures=n_failed - n_no - n_stroke, n_beyond_stroke=n_stroke,
+        continuation_fraction=acc.continued / n_solves, fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
+        position_quantiles=acc.position_q,
     )
 
 
@@ -466,7 +595,8 @@ def _position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
     def func(x):
         dE = np.zeros((x.shape[1], N_PARAMS))
         dE[:, active] = x.T
-        poses, ok = _batch_solve(sub, dE, backend)
+        poses, status, _s, _how = _batch_solve(sub, dE, backend)
+        ok = status == FK_CONVERGED
         lin = np.einsum("mjk,bk->bmj", T[:, :3], dE)
         d = np.where(ok[..., None], poses[..., :3] - P[..., :3], lin)  # a failed solve gets its linear value
         return d.reshape(x.shape[1], -1).T

@@ -157,6 +157,7 @@ def run_tolerance(spec, rng, observer=None):
         "position_p95": study.position_error.per_pose["p95"],
         "orientation_p95": study.orientation_error.per_pose["p95"],
         "n_failed_per_pose": study.n_failed_per_pose,
+        "p_no_assembly": study.p_no_assembly,
         "tolerances": study.tolerances,
         "poses": sample.poses,
     }

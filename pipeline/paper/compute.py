@@ -248,6 +248,10 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samp
                 "worst pose ratio z": float(np.nanmax(st.ratio[:, 2])),
                 "p95 position / mm": st.position_error.workspace["p95"],
                 "failed solves": st.n_failed,
+                "does not assemble %": 100 * st.p_no_assembly_workspace,
+                "p99 if assembled / mm": st.position_percentile(99),
+                "p99 of all robots / mm": st.position_percentile(99, count_no_assembly=True),
+                "solver failures": st.n_solver_failures,
             }
         )
     sweep = pd.DataFrame(rows)

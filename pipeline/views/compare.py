@@ -175,6 +175,11 @@ def _plots(table, key, metric, out, name):
             path = out / f"{name}{tag}_volume.png"
             figures.line_chart(path, x, {"workspace volume / mm": grouped["volume"].mean().reindex(x).to_numpy(dtype=float)}, x_label, "volume in (z_E, q1, q2) / mm", f"workspace volume against {x_label}")
             paths.append(path)
+        if "p_no_assembly" in sub.columns and _numeric(sub, "p_no_assembly").notna().any():
+            path = out / f"{name}{tag}_p_no_assembly.png"
+            figures.line_chart(path, x, {"does not assemble / %": 100 * grouped["p_no_assembly"].mean().reindex(x).to_numpy(dtype=float)}, x_label,
+                               "robots that cannot reach the pose / %", f"fraction of (robot, pose) pairs that do not assemble against {x_label}")
+            paths.append(path)
         pct = [c for c in ("position_p50", "position_p95", "position_p99") if c in sub.columns]
         if pct:
             path = out / f"{name}{tag}_percentiles.png"

@@ -11,7 +11,7 @@ from ..tracking.store import CATALOG_NAME, load_table
 from . import TABLE_FORMATS
 
 MAIN_METRICS = (
-    "position_p95", "position_max", "orientation_p95", "ratio_z", "n_failed",
+    "position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed",
     "volume", "mean_eq19_std", "top_parameter",
     "after_rms_position", "before_rms_position", "iterations", "converged", "rank",
 )
