@@ -137,7 +137,8 @@ class ToleranceStudy:
     Attributes
     ----------
     std, mean : ndarray, shape (M, 6)
-        Monte Carlo standard deviation and mean of ``[dx_E, dy_E, dz_E, dq1, dq2, dq3]``.
+        Monte Carlo standard deviation and mean of ``[dx_E, dy_E, dz_E, dq1, dq2, dq3]``,
+        conditional on assembly.
     std_se : ndarray, shape (M, 6)
         Standard error of ``std``.
     linear_std : ndarray, shape (M, 6)
@@ -148,7 +149,9 @@ class ToleranceStudy:
         Workspace average of ``ratio`` and its standard error (an upper
         bound: all poses share the same error samples).
     position_error, orientation_error : ErrorSummary
-        Position error norm (mm) and orientation error angle (deg).
+        Position error norm (mm) and orientation error angle (deg), over the
+        robots that assemble at each pose (conditional on assembly; see
+        :meth:`position_percentile` to count the others).
     importance : Importance
     n_samples, n_failed : int
         Error samples drawn; (sample, pose) pairs left out (not assembling, or a solver failure).
