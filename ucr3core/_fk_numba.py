@@ -289,6 +289,9 @@ def factor_jacobians(J):
 # --------------------------------------------------------------------------- continuation
 # Status codes of the continuation, as in ucr3core.kinematics.
 _NO_ASSEMBLY, _STROKE = 4, 5
+# A study pair the fast path did not certify (continue_grid takes it on): its
+# iteration converged, or it did not (then the deformation path is skipped).
+_UNCERTIFIED, _DIVERGED = -1, -2
 # How the study solved a (sample, pose): the certified chord step, the
 # deformation path, the motion path from home.
 _BY_CHORD, _BY_DEFORMATION, _BY_MOTION = 0, 1, 2
@@ -367,13 +370,15 @@ def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio
         for j in range(3):
             pc[j] = p[j] + h * v[j]
         _rotate(q, v[3:], h, qc)
+        predicted0, predicted1, predicted2 = pc[0], pc[1], pc[2]
         ok = False
         prev = np.inf
         target_tol = tol if last else 1e3 * tol
         for _ in range(max_corrector):
             _residual(pc, qc, A, a, u, t, R, w, d, f)
             fm = _max_abs6(f)
-            if not np.isfinite(fm) or fm >= prev:
+            # the residual must fall, until rounding dominates it (near a singularity, at the last step)
+            if not np.isfinite(fm) or (fm >= prev and fm > 1e3 * tol):
                 break
             if fm < target_tol:
                 ok = True
@@ -398,6 +403,11 @@ def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio
             ratio_new = _solve6(Jc, bc, step)
             q_ = ratio_new / ratio_here
             ok = q_ > 1.0 / ratio_change and q_ < ratio_change
+            if not ok and last and q_ > 0:
+                # the end of the path close to a fold beyond it: the ratio may fall faster, on the same
+                # branch (sign kept, the corrector no farther from the prediction than the step itself)
+                moved = np.sqrt((pc[0] - predicted0) ** 2 + (pc[1] - predicted1) ** 2 + (pc[2] - predicted2) ** 2)
+                ok = moved <= h * np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
         if ok:
             for j in range(3):
                 p[j] = pc[j]
@@ -418,10 +428,14 @@ def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio
 
 @njit(cache=True)
 def _continue_pair(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, home, p_home, q_home, tol, h0, h_min, max_corrector,
-                   ratio_change, fold_fraction, p, q, work, twork, zeros):
+                   ratio_change, fold_fraction, p, q, work, twork, zeros, deform=True):
     """The pose of the perturbed robot ``(Ab, ab, drb)`` at ``commanded`` lengths,
-    by continuation (see :func:`study_grid`). Fills ``p, q``; returns
-    ``(status, s at the fold or 1, how)``."""
+    by continuation (see :func:`study_grid`): the deformation path first when
+    ``deform`` (worth it where a fast iteration converged but was not
+    certified), then the motion. Fills ``p, q``; returns ``(status, s at the fold or 1, how)``."""
+    if not deform:
+        return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
+                       fold_fraction, p, q, work, twork, zeros)
     dA = Ab - A0
     da = ab - a0
     # deformation of the geometry at fixed commanded lengths, from the nominal pose
@@ -458,14 +472,13 @@ def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h
                                                max_corrector, ratio_change, work, twork)
     if reached:
         return _CONVERGED, 1.0, _BY_MOTION
-    if s_star - s < fold_gap or abs(ratio) < fold_fraction * abs(ratio0):  # a fold just ahead
+    if s_star - s < fold_gap or abs(ratio) < fold_fraction * abs(ratio0):  # a fold just ahead (to the resolution of STEP_MIN)
         return _NO_ASSEMBLY, min(s_star, 1.0), _BY_MOTION
     return _MAX_ITER, s, _BY_MOTION
 
 
 @njit(cache=True, parallel=True)
-def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv, A0, a0, dr0, L0, home, p_home, q_home,
-               tol, n_chord, contraction, ratio_change, h0, h_min, max_corrector, fold_fraction):
+def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv, tol, n_chord, contraction, ratio_change):
     """The pose of B perturbed geometries at M commanded poses, for a tolerance study.
 
     The pose of a perturbed robot is the solution on the home aspect: the one
@@ -476,7 +489,8 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
     1. the chord iteration from the linear prediction ``nominal + T_R dE`` with
        the nominal Jacobian of the pose (factored once, shared by all
        samples), for ``n_chord`` steps, then full Newton steps; accepted when
-       every step is at most ``contraction`` times the one before (so the root
+       the residual (for the chord, whose steps are ``J0^-1 f``) or the step
+       (for Newton) shrinks by at least ``contraction`` each time (so the root
        is the one within ``|first step| / (1 - contraction)`` of the
        prediction, unique there) and the signed Hadamard ratio of ``J`` at the
        root has the sign of the nominal one and is within a factor
@@ -488,15 +502,14 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
        met there is a result: the robot does not assemble at these lengths
        (status 4, with the ``s`` at which it was met).
 
-    Returns poses (B, M, 7), status (B, M), s (B, M) (1 when solved, the fold's
-    ``s`` when not assembling) and how (B, M) (0 chord, 1 deformation, 2 motion).
+    This kernel is the first step, over every pair: it returns poses (B, M, 7)
+    and status (B, M): 0 where certified, -1 where the iteration converged
+    uncertified, -2 where it did not converge; :func:`continue_grid` takes the
+    others through steps 2-3 (straight to 3 for -2).
     """
     nb, m = dE.shape[0], lengths.shape[0]
     out = np.empty((nb, m, 7))
     status = np.empty((nb, m), dtype=np.int64)
-    s_out = np.ones((nb, m))
-    how = np.zeros((nb, m), dtype=np.int64)
-    zeros = np.zeros((3, 3))
     for kk in prange(nb * m):
         bi = kk // m
         mi = kk - bi * m
@@ -521,6 +534,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
             p[j] = nominal[mi, j] + b[j] - R[j, 2] * Lb
             target[j] = lengths[mi, j] + dr[bi, j]
         certified = False
+        converged = False
         previous = np.inf
         steady = True
         for _ in range(n_chord):
@@ -530,23 +544,23 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
                 break
             if fmax < tol:
                 certified = steady
+                converged = True
                 break
+            # the chord step is J0^-1 f: the residual contracts as the steps do
+            if fmax > contraction * previous:
+                steady = False
+            previous = fmax
             for j in range(6):
                 b[j] = -f[j]
             _lu_solve6(LU[mi], piv[mi], b)
-            size = 0.0
-            for j in range(6):
-                size = max(size, abs(b[j]))
-            if size > contraction * previous:
-                steady = False
-            previous = size
             for j in range(3):
                 p[j] += b[j]
             _rotate(q, b[3:], 1.0, step[:4])
             q[:] = step[:4]
         if steady and not certified and np.isfinite(p[0] + p[1] + p[2] + q[0]):
             # still contracting: finish with full Newton steps, held to the same contraction
-            certified = _steady_newton(Ab, ab, u, target, p, q, tol, 50, contraction, work)
+            certified, _first = _steady_newton(Ab, ab, u, target, p, q, tol, 50, contraction, work)
+            converged = certified
             _residual(p, q, Ab, ab, u, target, R, w, d, f)
         if certified:
             _jacobian(w, d, u, J)
@@ -555,19 +569,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
             ratio = _solve6(J, b, step)
             change = ratio / nominal_ratio[mi]
             certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
-        st = _CONVERGED
-        if not certified:
-            # 2-3. continuation, from the nominal pose of this point (O' from E)
-            twork = _track_work()
-            p_nom = np.empty(3)
-            q_nom = nominal[mi, 3:].copy()
-            _matrix(q_nom, R)
-            for j in range(3):
-                p_nom[j] = nominal[mi, j] - R[j, 2] * L0
-            st, s_fold, hw = _continue_pair(A0, a0, dr0, Ab, ab, dr[bi], u, lengths[mi], p_nom, q_nom, home, p_home, q_home, tol,
-                                            h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros)
-            s_out[bi, mi] = s_fold
-            how[bi, mi] = hw
+        st = _CONVERGED if certified else (_UNCERTIFIED if converged else _DIVERGED)
         if q[0] < 0:
             for j in range(4):
                 q[j] = -q[j]
@@ -577,94 +579,171 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
         for j in range(4):
             out[bi, mi, 3 + j] = q[j]
         status[bi, mi] = st
+    return out, status
+
+
+@njit(cache=True, parallel=True)
+def continue_grid(pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, L0, home, p_home, q_home, tol, h0, h_min,
+                  max_corrector, ratio_change, fold_fraction):
+    """Steps 2-3 of :func:`study_grid` for the ``pairs`` (K, 2) (sample, pose) it did
+    not certify (``deform`` (K,): try the deformation path first): poses (K, 7),
+    status (K,), s (K,) and how (K,)."""
+    k_n = pairs.shape[0]
+    out = np.empty((k_n, 7))
+    status = np.empty(k_n, dtype=np.int64)
+    s_out = np.ones(k_n)
+    how = np.zeros(k_n, dtype=np.int64)
+    zeros = np.zeros((3, 3))
+    for k in prange(k_n):
+        bi, mi = pairs[k, 0], pairs[k, 1]
+        work = _work()
+        twork = _track_work()
+        R = work[0]
+        p = np.empty(3)
+        q = np.empty(4)
+        # from the nominal pose of this point (O' from E)
+        p_nom = np.empty(3)
+        q_nom = nominal[mi, 3:].copy()
+        _matrix(q_nom, R)
+        for j in range(3):
+            p_nom[j] = nominal[mi, j] - R[j, 2] * L0
+        st, s_fold, hw = _continue_pair(A0, a0, dr0, A[bi], a[bi], dr[bi], u, lengths[mi], p_nom, q_nom, home, p_home, q_home, tol, h0,
+                                        h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, deform[k])
+        if q[0] < 0:
+            for j in range(4):
+                q[j] = -q[j]
+        _matrix(q, R)
+        for j in range(3):
+            out[k, j] = p[j] + R[j, 2] * L[bi]
+        for j in range(4):
+            out[k, 3 + j] = q[j]
+        status[k] = st
+        s_out[k] = s_fold
+        how[k] = hw
     return out, status, s_out, how
 
 
 @njit(cache=True)
 def _steady_newton(Ak, ak, uk, tk, p, q, tol, max_iter, contraction, work):
-    """Full Newton steps from ``(p, q)`` (updated in place); True when it converged
-    with every step at most ``contraction`` times the one before."""
+    """Full Newton steps from ``(p, q)`` (updated in place); ``(converged steadily,
+    Hadamard ratio at the start)``: True when it converged with every step at most
+    ``contraction`` times the one before (the ratio is 0 when it started converged)."""
     R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
     qt = work[8]
     previous = np.inf
-    for _ in range(max_iter):
+    first = 0.0
+    for it in range(max_iter):
         _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
         fm = _max_abs6(f)
         if not np.isfinite(fm):
-            return False
+            return False, first
         if fm < tol:
-            return True
+            return True, first
         _jacobian(w, d, uk, J)
         for j in range(6):
             b[j] = -f[j]
-        if _solve6(J, b, step) == 0.0:
-            return False
+        ratio = _solve6(J, b, step)
+        if it == 0:
+            first = ratio
+        if ratio == 0.0:
+            return False, first
         size = 0.0
         for j in range(6):
             size = max(size, abs(step[j]))
         if size > contraction * previous:
-            return False
+            return False, first
         previous = size
         for j in range(3):
             p[j] += step[j]
         _rotate(q, step[3:], 1.0, qt)
         for j in range(4):
             q[j] = qt[j]
-    return False
+    return False, first
 
 
 @njit(cache=True, parallel=True)
-def home_branch(A, a, u, target, commanded, p_in, q_in, guess_is_nominal, nominal_ratio, A0, a0, dr0, home, p_home, q_home,
-                tol, max_iter, contraction, ratio_change, h0, h_min, max_corrector, fold_fraction):
+def home_branch(A, a, u, dr, L, commanded, guess, given, A0, a0, dr0, L0, home, p_home, q_home, tol, max_iter, contraction,
+                ratio_change, h0, h_min, max_corrector, fold_fraction, nominal_tol):
     """Forward kinematics on the home aspect, pose by pose (``forward_kinematics(branch="home")``).
 
-    Full Newton from the guess, accepted when it converges steadily (every
-    step at most ``contraction`` times the one before), the guess is the
-    nominal pose of these lengths (``guess_is_nominal``) and the Hadamard ratio
-    of ``J`` at the root keeps the sign of the nominal one (``nominal_ratio``) and
-    changes by less than ``ratio_change``; otherwise the continuation of
-    :func:`study_grid` (deformation from the guess when it is the nominal pose,
-    then the motion from home). A, a: (n, 3, 3); u: (3, 3).
+    One geometry (joints ``A, a`` (3, 3), length offsets ``dr``, end-effector
+    length ``L``) at ``n`` commanded lengths (n, 3), from guesses (n, 7); the
+    nominal geometry ``A0, a0, dr0, L0``. A guess ``given`` counts as the
+    nominal pose of its lengths when the nominal constraints hold there to
+    ``nominal_tol``. Full Newton from the guess is accepted when it converges
+    steadily (every step at most ``contraction`` times the one before), the
+    guess is the nominal pose, and the Hadamard ratio of ``J`` at the root is
+    positive and within a factor ``ratio_change`` of the one at the guess (the
+    first Newton step's, for this geometry); otherwise
+    the continuation of :func:`study_grid` (the deformation from the guess when
+    it is the nominal pose, then the motion from home).
 
-    Returns p (n, 3), q (n, 4), status (n,), s (n,) and how (n,).
+    Returns p (n, 3), q (n, 4), status (n,), residual (n,) (the largest
+    constraint residual at p, q, mm), s (n,) and how (n,).
     """
-    n = target.shape[0]
+    n = commanded.shape[0]
     p_out = np.empty((n, 3))
     q_out = np.empty((n, 4))
     status = np.empty(n, dtype=np.int64)
     s_out = np.ones(n)
     how = np.zeros(n, dtype=np.int64)
+    residual = np.empty(n)
     zeros = np.zeros((3, 3))
     for k in prange(n):
         work = _work()
-        twork = _track_work()
         R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
-        p = p_in[k].copy()
-        q = q_in[k].copy()
+        scratch = np.empty(17)  # one allocation: target, p, p_nom, q, q_nom
+        target, p, p_nom, q, q_nom = scratch[0:3], scratch[3:6], scratch[6:9], scratch[9:13], scratch[13:17]
+        for j in range(3):
+            target[j] = commanded[k, j] + dr[j]
+        # the guess: its quaternion (unit, q0 >= 0) and platform centre for this and for the nominal geometry
+        for j in range(4):
+            q[j] = guess[k, 3 + j]
+        nq = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        sign = -1.0 if q[0] < 0 else 1.0
+        for j in range(4):
+            q[j] = sign * q[j] / nq
+        _matrix(q, R)
+        for j in range(3):
+            p[j] = guess[k, j] - R[j, 2] * L
+            p_nom[j] = guess[k, j] - R[j, 2] * L0
+        for j in range(4):
+            q_nom[j] = q[j]
+        nominal = False
+        if given:
+            for j in range(3):
+                target[j] = commanded[k, j] + dr0[j]
+            _residual(p_nom, q_nom, A0, a0, u, target, R, w, d, f)
+            nominal = _max_abs6(f) < nominal_tol
+            for j in range(3):
+                target[j] = commanded[k, j] + dr[j]
         certified = False
-        if guess_is_nominal[k] and _steady_newton(A[k], a[k], u, target[k], p, q, tol, max_iter, contraction, work):
-            _residual(p, q, A[k], a[k], u, target[k], R, w, d, f)
-            _jacobian(w, d, u, J)
-            for j in range(6):
-                b[j] = 0.0
-            ratio = _solve6(J, b, step)
-            change = ratio / nominal_ratio[k]
-            certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
+        if nominal:
+            steady, first = _steady_newton(A, a, u, target, p, q, tol, max_iter, contraction, work)
+            if steady:  # (w, d and R are those of the root)
+                _jacobian(w, d, u, J)
+                for j in range(6):
+                    b[j] = 0.0
+                ratio = _solve6(J, b, step)
+                if first == 0.0:  # the guess was already a root: its own ratio
+                    first = ratio
+                change = ratio / first
+                certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
         st = _CONVERGED
-        if not certified:
-            if guess_is_nominal[k]:
-                st, s, hw = _continue_pair(A0, a0, dr0, A[k], a[k], target[k] - commanded[k], u, commanded[k], p_in[k], q_in[k], home,
-                                           p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work,
-                                           twork, zeros)
-            else:  # the guess is no nominal pose: the motion from home
-                st, s, hw = _motion(A0, a0, dr0, A[k], a[k], target[k] - commanded[k], u, commanded[k], home, p_home, q_home, tol, h0,
-                                    h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros)
+        if certified:
+            residual[k] = _max_abs6(f)
+        else:
+            twork = _track_work()
+            st, s, hw = _continue_pair(A0, a0, dr0, A, a, dr, u, commanded[k], p_nom, q_nom, home, p_home, q_home, tol, h0, h_min,
+                                       max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, nominal)
             s_out[k] = s
             how[k] = hw
+            _residual(p, q, A, a, u, target, R, w, d, f)
+            residual[k] = _max_abs6(f)
         if q[0] < 0:
             for j in range(4):
                 q[j] = -q[j]
         p_out[k] = p
         q_out[k] = q
         status[k] = st
-    return p_out, q_out, status, s_out, how
+    return p_out, q_out, status, residual, s_out, how

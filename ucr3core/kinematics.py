@@ -18,6 +18,7 @@ and the six constraints that fix the pose are
 (the limb stays in the plane normal to its R-joint axis ``u_i``).
 """
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Literal, overload
@@ -479,9 +480,7 @@ def forward_kinematics(
     s_fold = np.ones(len(flat_len))
     path = np.zeros(len(flat_len), dtype=int)
     if branch == "home":
-        p, q, status, s_fold, path = _home_aspect(geometry, flat_len, flat_guess, given, tol, max_iter, backend)
-        f, w, d = _residual(p, q, geometry.base_joints, geometry.platform_joints, geometry.axes, flat_len + geometry.length_offsets)
-        residual = np.max(np.abs(f), axis=-1)
+        p, q, status, residual, s_fold, path = _home_aspect(geometry, flat_len, flat_guess, given, tol, max_iter, backend)
         iters = np.zeros(len(flat_len), dtype=int)
     else:
         p, q, status, residual, iters = newton(
@@ -499,53 +498,53 @@ def forward_kinematics(
 
 
 def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
-    """``(p, q, status, s, path)`` of flat batches on the home aspect: a Newton root from
-    the guess where certified (:data:`CONTRACTION`, :data:`RATIO_CHANGE`), else
-    the continuation from the home pose (:func:`forward_kinematics`)."""
-    kernels = compiled_kernels("numba") if backend == "auto" and compiled_kernels("auto") is not None else compiled_kernels(backend)
-    nominal = geometry.nominal()
-    p0, q0 = origin_from_pose(guess, geometry.L_OE)
-    # the guess counts as the nominal pose of the lengths when the nominal geometry satisfies it
-    nominal_state = loop_state(nominal, guess)
-    nominal_residual = np.max(np.abs(np.concatenate([nominal_state.lengths - lengths - nominal.length_offsets, nominal_state.planes], axis=-1)), axis=-1)
-    guess_is_nominal = np.asarray(given & (nominal_residual < NOMINAL_GUESS_TOL))
-    nominal_ratio = signed_ratio(nominal_state.jacobian)
-    home = home_pose(nominal)
-    p_home, q_home = origin_from_pose(home, nominal.L_OE)
-    p_nom, q_nom = origin_from_pose(guess, nominal.L_OE)
-    n = len(lengths)
-    shape = (n, 3, 3)
-    target = lengths + geometry.length_offsets
-    A = np.ascontiguousarray(np.broadcast_to(geometry.base_joints, shape))
-    a = np.ascontiguousarray(np.broadcast_to(geometry.platform_joints, shape))
-    if kernels is None:  # the NumPy path: certified Newton here, the continuation in the compiled kernel
-        p, q, certified = steady_newton(A, a, geometry.axes, target, p0, q0, tol, max_iter)
-        ratio = signed_ratio(loop_state(geometry, pose_from_origin(p, q, geometry.L_OE)).jacobian) if n else np.zeros(0)
-        with np.errstate(all="ignore"):
-            change = ratio / nominal_ratio
-        R = matrix_from_quaternion(q)
-        certified &= guess_is_nominal & (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (R[:, 2, 2] > 0)
-        status = np.full(n, FK_CONVERGED)
-        s = np.ones(n)
-        how = np.zeros(n, dtype=np.int64)
-        rest = np.flatnonzero(~certified)
-        if rest.size:
-            from . import _fk_numba
+    """``(p, q, status, residual, s, path)`` of flat batches on the home aspect: a Newton root
+    from the guess where certified (:data:`CONTRACTION`, :data:`RATIO_CHANGE`),
+    else the continuation from the home pose (:func:`forward_kinematics`)."""
+    from . import _fk_numba  # the continuation is compiled (both backends)
 
-            pr, qr, status[rest], s[rest], how[rest] = _fk_numba.home_branch(
-                A[rest], a[rest], geometry.axes, target[rest], lengths[rest], np.where(guess_is_nominal[rest, None], p_nom[rest], p0[rest]),
-                q_nom[rest], guess_is_nominal[rest], np.where(guess_is_nominal[rest], nominal_ratio[rest], 1.0),
-                nominal.base_joints, nominal.platform_joints, nominal.length_offsets, np.full(3, HOME_LENGTH), p_home, q_home,
-                tol, max_iter, 0.0, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION,
-            )
-            p[rest], q[rest] = pr, qr
-        return p, canonical_quaternion(q), status, s, how
-    p, q, status, s, how = kernels.home_branch(
-        A, a, geometry.axes, np.ascontiguousarray(target), np.ascontiguousarray(lengths), np.ascontiguousarray(p_nom), np.ascontiguousarray(q_nom),
-        guess_is_nominal, np.where(guess_is_nominal, nominal_ratio, 1.0), nominal.base_joints, nominal.platform_joints, nominal.length_offsets,
-        np.full(3, HOME_LENGTH), p_home, q_home, tol, max_iter, CONTRACTION, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION,
-    )
-    return p, q, status, s, how
+    nominal = geometry.nominal()
+    p_home, q_home = nominal_home(nominal.base_radius, nominal.platform_radius)
+    n = len(lengths)
+    home = np.full(3, HOME_LENGTH)
+    args = (nominal.base_joints, nominal.platform_joints, nominal.length_offsets, nominal.L_OE, home, p_home, q_home, tol, max_iter)
+    continuation = (RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION, NOMINAL_GUESS_TOL)
+    A, a, dr, L = geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE
+    if compiled_kernels(backend) is not None:
+        return _fk_numba.home_branch(A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths), np.ascontiguousarray(guess), bool(given),
+                                     *args, CONTRACTION, *continuation)
+    # the NumPy path: the certified Newton here, the rest by the compiled continuation
+    p0, q0 = origin_from_pose(guess, L)
+    state = loop_state(nominal, guess)
+    nominal_residual = np.max(np.abs(np.concatenate([state.lengths - lengths - nominal.length_offsets, state.planes], axis=-1)), axis=-1)
+    nominal_ratio = signed_ratio(state.jacobian)
+    shape = (n, 3, 3)
+    An, an = np.broadcast_to(A, shape), np.broadcast_to(a, shape)
+    p, q, certified = steady_newton(An, an, geometry.axes, lengths + dr, p0, q0, tol, max_iter)
+    ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
+    with np.errstate(all="ignore"):
+        change = ratio / nominal_ratio
+    R = matrix_from_quaternion(q)
+    certified &= given & (nominal_residual < NOMINAL_GUESS_TOL) & (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE)
+    certified &= (p[:, 2] > 0) & (R[:, 2, 2] > 0)
+    status, s, how = np.full(n, FK_CONVERGED), np.ones(n), np.zeros(n, dtype=np.int64)
+    rest = np.flatnonzero(~certified)
+    if rest.size:
+        p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_numba.home_branch(
+            A, a, geometry.axes, dr, L, lengths[rest], guess[rest], bool(given), *args, 0.0, *continuation)
+    f, _w, _d = _residual(p, q, An, an, geometry.axes, lengths + dr)
+    return p, canonical_quaternion(q), status, np.max(np.abs(f), axis=-1), s, how
+
+
+@functools.lru_cache(maxsize=64)
+def nominal_home(base_radius: float, platform_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Platform centre (3,) and quaternion (4,) of the home pose of a nominal
+    geometry: level, with every limb at ``HOME_LENGTH`` (closed form)."""
+    z = np.sqrt(HOME_LENGTH**2 - (base_radius - platform_radius) ** 2)
+    p, q = np.array([0.0, 0.0, z]), np.array([1.0, 0.0, 0.0, 0.0])
+    p.setflags(write=False)
+    q.setflags(write=False)
+    return p, q
 
 
 #: A guess is the nominal pose of its lengths when the nominal constraints hold there to this, mm.

@@ -265,17 +265,23 @@ def _batch_solve(grid, dE, backend):
     deformation path, 2: the motion from home)."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
     A, a, dr, L = geometry.joints_of(geometry.errors + dE)
-    continuation = (CONTRACTION, RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION)
+    continuation = (CONTRACTION, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION)
     home = (np.full(3, HOME_LENGTH), grid.p_home, grid.q_home)
     design = (geometry.base_joints, geometry.platform_joints, geometry.length_offsets)
     kernels = compiled_kernels(backend)
     if kernels is not None:
         LU, piv = grid.lu()
-        return kernels.study_grid(
-            np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
-            np.ascontiguousarray(dr), lengths, nominal, grid.ratio, np.ascontiguousarray(T_R), np.ascontiguousarray(dE),
-            LU, piv, *design, geometry.L_OE, *home, FK_TOL, 8, *continuation,
-        )
+        A, a, L, dr = (np.ascontiguousarray(v) for v in (A, a, L, dr))
+        poses, status = kernels.study_grid(A, a, geometry.axes, L, dr, lengths, nominal, grid.ratio, np.ascontiguousarray(T_R),
+                                           np.ascontiguousarray(dE), LU, piv, FK_TOL, 8, CONTRACTION, RATIO_CHANGE)
+        s, how = np.ones(status.shape), np.zeros(status.shape, dtype=np.int64)
+        rest = np.argwhere(status < 0)
+        if len(rest):
+            p_r, st_r, s_r, how_r = kernels.continue_grid(rest, status[rest[:, 0], rest[:, 1]] == -1, A, a, geometry.axes, L, dr, lengths, nominal, *design, geometry.L_OE, *home,
+                                                          FK_TOL, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION)
+            i, j = rest[:, 0], rest[:, 1]
+            poses[i, j], status[i, j], s[i, j], how[i, j] = p_r, st_r, s_r, how_r
+        return poses, status, s, how
     # NumPy: Newton from the linear prediction here, certified as in the kernel; the rest by the compiled continuation
     from . import _fk_numba
 
@@ -300,13 +306,12 @@ def _batch_solve(grid, dE, backend):
     status, s, how = np.zeros(B * M, dtype=np.int64), np.ones(B * M), np.zeros(B * M, dtype=np.int64)
     rest = np.flatnonzero(~certified)
     if rest.size:
-        mi = rest % M
-        p_nom, q_nom = origin_from_pose(nominal[mi], geometry.L_OE)
-        pr, qr, status[rest], s[rest], how[rest] = _fk_numba.home_branch(
-            Af[rest], af[rest], geometry.axes, target[rest], lengths[mi], p_nom, q_nom, np.ones(rest.size, dtype=bool), grid.ratio[mi],
-            *design, *home, FK_TOL, 50, 0.0, *continuation[1:],
+        pairs = np.stack([rest // M, rest % M], axis=1)
+        poses_r, status[rest], s[rest], how[rest] = _fk_numba.continue_grid(
+            pairs, np.ones(rest.size, dtype=bool), np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
+            np.ascontiguousarray(dr), lengths, nominal, *design, geometry.L_OE, *home, FK_TOL, *continuation[1:],
         )
-        p[rest], q[rest] = pr, qr
+        p[rest], q[rest] = poses_r[:, :3] - matrix_from_quaternion(poses_r[:, 3:])[:, :, 2] * Lf[rest, None], poses_r[:, 3:]
     q = canonical_quaternion(q)
     D = matrix_from_quaternion(q)
     poses = np.concatenate([p + D[:, :, 2] * Lf[:, None], q], axis=-1).reshape(B, M, 7)
