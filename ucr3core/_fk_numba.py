@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit, prange
 
 from .kinematics import FOLD_GAP as fold_gap  # compile-time constants of the kernels
-from .kinematics import MOTION_STEP0
+from .kinematics import MOTION_STEP0, POLISH_RATIO
 
 # Status codes, as in ucr3core.kinematics.
 _CONVERGED, _MAX_ITER, _SINGULAR, _WRONG_BRANCH = 0, 1, 2, 3
@@ -569,6 +569,8 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
             ratio = _solve6(J, b, step)
             change = ratio / nominal_ratio[mi]
             certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
+            if certified and ratio < POLISH_RATIO:
+                _polish(Ab, ab, u, target, p, q, ratio, work)
         st = _CONVERGED if certified else (_UNCERTIFIED if converged else _DIVERGED)
         if q[0] < 0:
             for j in range(4):
@@ -609,6 +611,9 @@ def continue_grid(pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, 
             p_nom[j] = nominal[mi, j] - R[j, 2] * L0
         st, s_fold, hw = _continue_pair(A0, a0, dr0, A[bi], a[bi], dr[bi], u, lengths[mi], p_nom, q_nom, home, p_home, q_home, tol, h0,
                                         h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, deform[k])
+        if st == _CONVERGED:
+            target = lengths[mi] + dr[bi]
+            _polish(A[bi], a[bi], u, target, p, q, _ratio_at(A[bi], a[bi], u, target, p, q, work), work)
         if q[0] < 0:
             for j in range(4):
                 q[j] = -q[j]
@@ -659,6 +664,48 @@ def _steady_newton(Ak, ak, uk, tk, p, q, tol, max_iter, contraction, work):
         for j in range(4):
             q[j] = qt[j]
     return False, first
+
+
+@njit(cache=True)
+def _polish(Ak, ak, uk, tk, p, q, ratio, work):
+    """Near a singularity (``|ratio| < POLISH_RATIO``) a residual at the tolerance
+    still leaves the pose uncertain by ``residual / ratio``: up to three more Newton
+    steps, each kept only when the residual falls (p, q updated in place)."""
+    if abs(ratio) >= POLISH_RATIO:
+        return
+    R, w, d, f, J, b, step, pt, qt, ft, wt, dt = work
+    fm = np.inf
+    for _ in range(3):
+        _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
+        fm = _max_abs6(f)
+        if fm < 1e-14:
+            return
+        _jacobian(w, d, uk, J)
+        for j in range(6):
+            b[j] = -f[j]
+        if _solve6(J, b, step) == 0.0:
+            return
+        for j in range(3):
+            pt[j] = p[j] + step[j]
+        _rotate(q, step[3:], 1.0, qt)
+        _residual(pt, qt, Ak, ak, uk, tk, R, wt, dt, ft)
+        if not _max_abs6(ft) < fm:
+            return
+        for j in range(3):
+            p[j] = pt[j]
+        for j in range(4):
+            q[j] = qt[j]
+
+
+@njit(cache=True)
+def _ratio_at(Ak, ak, uk, tk, p, q, work):
+    """The signed Hadamard ratio of J at (p, q)."""
+    R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    _residual(p, q, Ak, ak, uk, tk, R, w, d, f)
+    _jacobian(w, d, uk, J)
+    for j in range(6):
+        b[j] = 0.0
+    return _solve6(J, b, step)
 
 
 @njit(cache=True, parallel=True)
@@ -731,6 +778,9 @@ def home_branch(A, a, u, dr, L, commanded, guess, given, A0, a0, dr0, L0, home, 
                 certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
         st = _CONVERGED
         if certified:
+            if abs(ratio) < POLISH_RATIO:
+                _polish(A, a, u, target, p, q, ratio, work)
+                _residual(p, q, A, a, u, target, R, w, d, f)
             residual[k] = _max_abs6(f)
         else:
             twork = _track_work()
@@ -738,6 +788,8 @@ def home_branch(A, a, u, dr, L, commanded, guess, given, A0, a0, dr0, L0, home, 
                                        max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, nominal)
             s_out[k] = s
             how[k] = hw
+            if st == _CONVERGED:
+                _polish(A, a, u, target, p, q, _ratio_at(A, a, u, target, p, q, work), work)
             _residual(p, q, A, a, u, target, R, w, d, f)
             residual[k] = _max_abs6(f)
         if q[0] < 0:

@@ -532,6 +532,11 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     if rest.size:
         p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_numba.home_branch(
             A, a, geometry.axes, dr, L, lengths[rest], guess[rest], bool(given), *args, 0.0, *continuation)
+    ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
+    near = np.flatnonzero((status == FK_CONVERGED) & (np.abs(ratio) < POLISH_RATIO))
+    if near.size:  # polish as the kernel does
+        pp, qq, _st, _r, _it = _newton_numpy(An[near], an[near], geometry.axes, (lengths + dr)[near], p[near], q[near], 1e-14, 3, False)
+        p[near], q[near] = pp, qq
     f, _w, _d = _residual(p, q, An, an, geometry.axes, lengths + dr)
     return p, canonical_quaternion(q), status, np.max(np.abs(f), axis=-1), s, how
 
@@ -546,6 +551,11 @@ def nominal_home(base_radius: float, platform_radius: float) -> tuple[np.ndarray
     q.setflags(write=False)
     return p, q
 
+
+#: Below this Hadamard ratio of J at a root (typical workspace poses: 1e-5 to 1e-4)
+#: a residual at the tolerance still leaves the pose uncertain by about
+#: residual / ratio: up to three more Newton steps polish it.
+POLISH_RATIO = 1e-6
 
 #: A guess is the nominal pose of its lengths when the nominal constraints hold there to this, mm.
 NOMINAL_GUESS_TOL = 1e-6
