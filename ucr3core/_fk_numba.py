@@ -436,19 +436,24 @@ def _continue_pair(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, home, p
     if not deform:
         return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
                        fold_fraction, p, q, work, twork, zeros)
-    dA = Ab - A0
-    da = ab - a0
-    # deformation of the geometry at fixed commanded lengths, from the nominal pose
-    for j in range(3):
-        p[j] = p_nom[j]
-    for j in range(4):
-        q[j] = q_nom[j]
-    reached, s, ratio, ratio0, s_star = _track(A0, a0, commanded + dr0, dA, da, drb - dr0, u, p, q, tol, h0, h_min, max_corrector,
-                                               ratio_change, work, twork)
-    if reached and ratio > 0:
+    if _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
         return _CONVERGED, 1.0, _BY_DEFORMATION
     return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
                    fold_fraction, p, q, work, twork, zeros)
+
+
+@njit(cache=True)
+def _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_start, q_start, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
+    """The geometry deformed from nominal ``(A0, a0, dr0)`` to perturbed ``(Ab, ab, drb)``
+    at fixed ``commanded`` lengths, from the nominal pose ``(p_start, q_start)``
+    there; fills ``p, q``. True when it reached the perturbed geometry on the home side."""
+    for j in range(3):
+        p[j] = p_start[j]
+    for j in range(4):
+        q[j] = q_start[j]
+    reached, _s, ratio, _ratio0, _s_star = _track(A0, a0, commanded + dr0, Ab - A0, ab - a0, drb - dr0, u, p, q, tol, h0, h_min,
+                                                  max_corrector, ratio_change, work, twork)
+    return reached and ratio > 0
 
 
 @njit(cache=True)
@@ -458,15 +463,7 @@ def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h
     geometry deformed at the home lengths, from the nominal home pose
     ``(p_home, q_home)``, then the lengths from home to ``commanded`` at fixed
     geometry. Returns ``(status, s, how)``."""
-    dA = Ab - A0
-    da = ab - a0
-    for j in range(3):
-        p[j] = p_home[j]
-    for j in range(4):
-        q[j] = q_home[j]
-    reached, s, ratio, ratio0, s_star = _track(A0, a0, home + dr0, dA, da, drb - dr0, u, p, q, tol, h0, h_min, max_corrector,
-                                               ratio_change, work, twork)
-    if not reached:
+    if not _deform(A0, a0, dr0, Ab, ab, drb, u, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
         return _MAX_ITER, 0.0, _BY_MOTION
     reached, s, ratio, ratio0, s_star = _track(Ab, ab, home + drb, zeros, zeros, commanded - home, u, p, q, tol, MOTION_STEP0, h_min,
                                                max_corrector, ratio_change, work, twork)
