@@ -298,6 +298,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
     assert run_campaign(config, logs_root=tmp_path, progress=False).ok
     table = pd.read_parquet(tmp_path / "tolerance_sweep" / "results.parquet").set_index("run_id")
     assert (table["n_solver_failures"] == 0).all() and table["orientation_max"].max() < 15.0
+    ratios = []
     for spec in load_campaign(config).runs():
         cfg = spec.config
         g = build_geometry(cfg.geometry)
@@ -308,3 +309,5 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
         dE = errors_from_uniform(replay.random((cfg.tolerance.n_samples, 23)), resolve_distributions("normal"), cfg.tolerances.scale * g.tolerances)
         linear = np.linalg.norm(np.einsum("mjk,bk->bmj", error_jacobian(g, sample.poses)[:, :3], dE), axis=-1).max()
         assert table.loc[spec.run_id, "position_max"] <= LINEAR_BOUND * linear, spec.params_dict
+        ratios.append(table.loc[spec.run_id, "position_max"] / linear)
+    print(f"largest accepted position error / largest linear prediction over the 18 runs: {max(ratios):.2f}")
