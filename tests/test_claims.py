@@ -24,10 +24,6 @@ def frames(s, grid=None, fig4=None):
     return fig3, fig3_grid, fig4
 
 
-def verdicts(s, **kw):
-    return {c.text.split(" (")[0][:40]: c.verdict for c in C.check_claims(*frames(s, **kw))}
-
-
 LEADERS = {n: 3.0 for n in ("L_m", "r1", "r2", "r3", "A1_z", "A2_z", "A3_z")}
 
 

@@ -87,10 +87,9 @@ def _fine_step(x, A, a, u, t0, dt, span, h_min=1e-6):
     """One coarse step of the reference, retried in halves: True and the new x when
     the span is crossed with converged Newton steps and det J > 0 at each."""
     s, h = 0.0, span / 2
-    args = lambda s: (A[None], a[None], u, (t0 + s / span * dt * span)[None])  # noqa: E731
     while s < span - 1e-15:
         h = min(h, span - s)
-        xn, res, det = newton(x[None], args(s + h), 6)
+        xn, res, det = newton(x[None], (A[None], a[None], u, (t0 + (s + h) * dt)[None]), 6)
         if res[0] < 1e-9 and det[0] > 0:
             x, s, h = xn[0], s + h, 2 * h
         else:
@@ -141,7 +140,7 @@ def check_against_reference(eta, n, scale, seed):
     rng = np.random.default_rng(seed)
     nominal, geometries, poses, lengths = pairs(eta, n, scale, rng)
     ref = reference_motion(geometries, lengths)
-    solved = ok_both = 0
+    solved = 0
     worst = 0.0
     for g, pose, L, E in zip(geometries, poses, lengths, ref):
         got, ok, info = forward_kinematics(g, L, guess=pose, return_info=True)
@@ -152,7 +151,6 @@ def check_against_reference(eta, n, scale, seed):
         solved += 1
         assert ok, f"the reference reaches these lengths, forward_kinematics says: {info.reason}"
         worst = max(worst, float(np.max(np.abs(got[:3] - E))))
-        ok_both += 1
     assert worst < 1e-8, worst
     return solved, n - solved
 
@@ -311,3 +309,19 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
         assert table.loc[spec.run_id, "position_max"] <= LINEAR_BOUND * linear, spec.params_dict
         ratios.append(table.loc[spec.run_id, "position_max"] / linear)
     print(f"largest accepted position error / largest linear prediction over the 18 runs: {max(ratios):.2f}")
+
+
+def test_the_home_pose():
+    """docs/kinematics.md: level, every commanded length at HOME_LENGTH (the middle of the
+    default stroke), z_E = 544.50 mm at eta = 1.36, well conditioned (0.69)."""
+    from ucr3core.kinematics import home_pose
+    from ucr3core.workspace import inverse_condition
+
+    g = Geometry.paper()
+    home = home_pose(g)
+    assert HOME_LENGTH == np.mean(Workspace().stroke)
+    np.testing.assert_allclose(inverse_kinematics(g, home), HOME_LENGTH, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(home[3:], [1, 0, 0, 0], atol=1e-12)
+    assert home[2] == pytest.approx(544.50, abs=0.005)
+    assert inverse_condition(loop_state(g, home).jacobian, g.platform_radius) == pytest.approx(0.69, abs=0.005)
+    assert inverse_condition(loop_state(g, home).jacobian, g.platform_radius) > 10 * Workspace().min_conditioning

@@ -249,31 +249,6 @@ def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only
     return p_out, q_out, status, residual, iters
 
 
-@njit(cache=True, parallel=True)
-def newton_grid(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio):
-    """Forward kinematics of B geometries at M commanded poses each.
-
-    A, a : (B, 3, 3) joints of each geometry; u : (3, 3) axes;
-    target : (B, M, 3) true limb lengths; p_in, q_in : (B, M, 3), (B, M, 4)
-    starting centres and quaternions. Home assembly mode only.
-    Returns p (B, M, 3), q (B, M, 4), status (B, M).
-    """
-    nb, m = target.shape[0], target.shape[1]
-    p_out = np.empty((nb, m, 3))
-    q_out = np.empty((nb, m, 4))
-    status = np.empty((nb, m), dtype=np.int64)
-    for kk in prange(nb * m):
-        bi = kk // m
-        mi = kk - bi * m
-        p = p_in[bi, mi].copy()
-        q = q_in[bi, mi].copy()
-        st, _it, _fmax = _solve_one(A[bi], a[bi], u, target[bi, mi], p, q, tol, max_iter, singular_ratio, True, _work())
-        status[bi, mi] = st
-        p_out[bi, mi] = p
-        q_out[bi, mi] = q
-    return p_out, q_out, status
-
-
 @njit(cache=True)
 def factor_jacobians(J):
     """LU factors (M, 6, 6) and pivots (M, 6) of constraint Jacobians (M, 6, 6)."""
@@ -288,10 +263,10 @@ def factor_jacobians(J):
 
 # --------------------------------------------------------------------------- continuation
 # Status codes of the continuation, as in ucr3core.kinematics.
-_NO_ASSEMBLY, _STROKE = 4, 5
+_NO_ASSEMBLY = 4
 # A study pair the fast path did not certify (continue_grid takes it on): its
 # iteration converged, or it did not (then the deformation path is skipped).
-_UNCERTIFIED, _DIVERGED = -1, -2
+UNCERTIFIED, DIVERGED = -1, -2
 # How the study solved a (sample, pose): the certified chord step, the
 # deformation path, the motion path from home.
 _BY_CHORD, _BY_DEFORMATION, _BY_MOTION = 0, 1, 2
@@ -568,7 +543,7 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, LU, piv
             certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
             if certified and ratio < POLISH_RATIO:
                 _polish(Ab, ab, u, target, p, q, ratio, work)
-        st = _CONVERGED if certified else (_UNCERTIFIED if converged else _DIVERGED)
+        st = _CONVERGED if certified else (UNCERTIFIED if converged else DIVERGED)
         if q[0] < 0:
             for j in range(4):
                 q[j] = -q[j]

@@ -522,11 +522,7 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     An, an = np.broadcast_to(A, shape), np.broadcast_to(a, shape)
     p, q, certified = steady_newton(An, an, geometry.axes, lengths + dr, p0, q0, tol, max_iter)
     ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
-    with np.errstate(all="ignore"):
-        change = ratio / nominal_ratio
-    R = matrix_from_quaternion(q)
-    certified &= given & (nominal_residual < NOMINAL_GUESS_TOL) & (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE)
-    certified &= (p[:, 2] > 0) & (R[:, 2, 2] > 0)
+    certified &= given & (nominal_residual < NOMINAL_GUESS_TOL) & certified_root(ratio, nominal_ratio, p, q)
     status, s, how = np.full(n, FK_CONVERGED), np.ones(n), np.zeros(n, dtype=np.int64)
     rest = np.flatnonzero(~certified)
     if rest.size:
@@ -568,6 +564,17 @@ def signed_ratio(J: np.ndarray) -> np.ndarray:
     with np.errstate(all="ignore"):
         ratio = np.linalg.det(J) / np.prod(np.linalg.norm(J, axis=-1), axis=-1)
     return np.where(np.isfinite(ratio), ratio, 0.0)
+
+
+def certified_root(ratio: np.ndarray, reference: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The certificate of a root on the home aspect, on flat batches: its Hadamard
+    ``ratio`` is positive and within a factor :data:`RATIO_CHANGE` of the
+    ``reference`` ratio (at the nominal pose), the platform centre ``p`` is above
+    the base and ``Z'`` (of the quaternion ``q``) points up. (The kernels apply the
+    same test, with the contraction of the iteration, pose by pose.)"""
+    with np.errstate(all="ignore"):
+        change = ratio / reference
+    return (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (matrix_from_quaternion(q)[:, 2, 2] > 0)
 
 
 def jacobian_at(A: np.ndarray, a: np.ndarray, u: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:

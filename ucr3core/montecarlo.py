@@ -56,6 +56,7 @@ from .kinematics import (
     RATIO_CHANGE,
     STEP0,
     STEP_MIN,
+    certified_root,
     check_lengths,
     check_poses,
     compiled_kernels,
@@ -64,6 +65,7 @@ from .kinematics import (
     jacobian_at,
     loop_state,
     origin_from_pose,
+    pose_from_origin,
     signed_ratio,
     steady_newton,
 )
@@ -264,27 +266,23 @@ def _batch_solve(grid, dE, backend):
     (B, M) (0: the certified chord step from the linear prediction, 1: the
     deformation path, 2: the motion from home)."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
-    A, a, dr, L = geometry.joints_of(geometry.errors + dE)
-    continuation = (CONTRACTION, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION)
-    home = (np.full(3, HOME_LENGTH), grid.p_home, grid.q_home)
-    design = (geometry.base_joints, geometry.platform_joints, geometry.length_offsets)
+    A, a, dr, L = (np.ascontiguousarray(v) for v in geometry.joints_of(geometry.errors + dE))
     kernels = compiled_kernels(backend)
     if kernels is not None:
         LU, piv = grid.lu()
-        A, a, L, dr = (np.ascontiguousarray(v) for v in (A, a, L, dr))
         poses, status = kernels.study_grid(A, a, geometry.axes, L, dr, lengths, nominal, grid.ratio, np.ascontiguousarray(T_R),
                                            np.ascontiguousarray(dE), LU, piv, FK_TOL, 8, CONTRACTION, RATIO_CHANGE)
-        s, how = np.ones(status.shape), np.zeros(status.shape, dtype=np.int64)
-        rest = np.argwhere(status < 0)
-        if len(rest):
-            p_r, st_r, s_r, how_r = kernels.continue_grid(rest, status[rest[:, 0], rest[:, 1]] == -1, A, a, geometry.axes, L, dr, lengths, nominal, *design, geometry.L_OE, *home,
-                                                          FK_TOL, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION)
-            i, j = rest[:, 0], rest[:, 1]
-            poses[i, j], status[i, j], s[i, j], how[i, j] = p_r, st_r, s_r, how_r
-        return poses, status, s, how
-    # NumPy: Newton from the linear prediction here, certified as in the kernel; the rest by the compiled continuation
+    else:
+        poses, status = _batch_newton_numpy(grid, dE, A, a, dr, L)
+    return _continue_uncertified(grid, poses, status, A, a, dr, L)
+
+
+def _batch_newton_numpy(grid, dE, A, a, dr, L):
+    """The NumPy fast path of :func:`_batch_solve`: Newton from the linear prediction,
+    certified as in the kernel; poses (B, M, 7) and status (B, M), UNCERTIFIED where not."""
     from . import _fk_numba
 
+    geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
     lin = np.einsum("mjk,bk->bmj", T_R, dE)
     guess = np.broadcast_to(nominal, lin.shape[:2] + (7,)).copy()
     guess[..., :3] += lin[..., :3]
@@ -298,24 +296,29 @@ def _batch_solve(grid, dE, backend):
     shape = (B, M, 3, 3)
     Af, af = np.broadcast_to(A[:, None], shape).reshape(-1, 3, 3), np.broadcast_to(a[:, None], shape).reshape(-1, 3, 3)
     p, q, certified = steady_newton(Af, af, geometry.axes, target, p0.reshape(-1, 3), guess[..., 3:].reshape(-1, 4), FK_TOL, 50)
-    Lf = np.repeat(L, M)
-    ratio = signed_ratio(jacobian_at(Af, af, geometry.axes, p, q))
-    change = ratio / np.tile(grid.ratio, B)
-    R = matrix_from_quaternion(q)
-    certified &= (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (R[:, 2, 2] > 0)
-    status, s, how = np.zeros(B * M, dtype=np.int64), np.ones(B * M), np.zeros(B * M, dtype=np.int64)
-    rest = np.flatnonzero(~certified)
-    if rest.size:
-        pairs = np.stack([rest // M, rest % M], axis=1)
-        poses_r, status[rest], s[rest], how[rest] = _fk_numba.continue_grid(
-            pairs, np.ones(rest.size, dtype=bool), np.ascontiguousarray(A), np.ascontiguousarray(a), geometry.axes, np.ascontiguousarray(L),
-            np.ascontiguousarray(dr), lengths, nominal, *design, geometry.L_OE, *home, FK_TOL, *continuation[1:],
-        )
-        p[rest], q[rest] = poses_r[:, :3] - matrix_from_quaternion(poses_r[:, 3:])[:, :, 2] * Lf[rest, None], poses_r[:, 3:]
+    certified &= certified_root(signed_ratio(jacobian_at(Af, af, geometry.axes, p, q)), np.tile(grid.ratio, B), p, q)
     q = canonical_quaternion(q)
-    D = matrix_from_quaternion(q)
-    poses = np.concatenate([p + D[:, :, 2] * Lf[:, None], q], axis=-1).reshape(B, M, 7)
-    return poses, status.reshape(B, M), s.reshape(B, M), how.reshape(B, M)
+    poses = pose_from_origin(p, q, np.repeat(L, M)).reshape(B, M, 7)
+    status = np.where(certified, FK_CONVERGED, _fk_numba.UNCERTIFIED).reshape(B, M)
+    return poses, status
+
+
+def _continue_uncertified(grid, poses, status, A, a, dr, L):
+    """Steps 2-3 of the study kernel (``continue_grid``) for the pairs the fast path
+    did not certify; returns poses, status, s and how, all (B, M)."""
+    from . import _fk_numba
+
+    geometry = grid.geometry
+    s, how = np.ones(status.shape), np.zeros(status.shape, dtype=np.int64)
+    rest = np.argwhere(status < 0)
+    if len(rest):
+        i, j = rest[:, 0], rest[:, 1]
+        poses[i, j], status[i, j], s[i, j], how[i, j] = _fk_numba.continue_grid(
+            rest, status[i, j] == _fk_numba.UNCERTIFIED, A, a, geometry.axes, L, dr, grid.lengths, grid.nominal,
+            geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE,
+            np.full(3, HOME_LENGTH), grid.p_home, grid.q_home, FK_TOL, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION,
+        )
+    return poses, status, s, how
 
 
 def _pose_errors(poses, nominal):
