@@ -27,7 +27,7 @@ from .kinematics import (
     pose_from_tilt,
     tilt_from_pose,
 )
-from .montecarlo import ToleranceStudy, tolerance_study
+from .montecarlo import ToleranceStudy, position_covariance, tolerance_study
 from .paper_tables import PAPER_ERRORS
 from .quaternions import (
     angle_from_quaternion_error,
@@ -42,6 +42,7 @@ from .quaternions import (
 )
 from .sensitivity import (
     EtaScan,
+    local_sensitivity,
     pose_error_std,
     sensitivity_coefficients,
     sensitivity_percentages,
@@ -78,12 +79,14 @@ __all__ = [
     "identifiability",
     "identification_jacobian",
     "inverse_kinematics",
+    "local_sensitivity",
     "matrix_from_quaternion",
     "observability",
     "pose_error",
     "pose_error_matrix",
     "pose_error_std",
     "pose_from_tilt",
+    "position_covariance",
     "quaternion_error_from_angle",
     "quaternion_from_matrix",
     "quaternion_from_rotation_vector",

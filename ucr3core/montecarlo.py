@@ -340,6 +340,17 @@ class _Linear:
     angle: np.ndarray  # (M,)
 
 
+def position_covariance(geometry: Geometry, poses: ArrayLike, sigma: ArrayLike) -> np.ndarray:
+    """Linear-model covariance of the end-effector position error (eq. 15, 19), mm^2.
+
+    ``Cov = T_p diag(sigma^2) T_p^T`` with ``T_p`` the position rows of ``T_R``
+    at ``poses`` (..., 7) and ``sigma`` (23,) the standard deviations of the
+    parameter errors, mm (:attr:`ToleranceStudy.sigma`). Returns (..., 3, 3).
+    """
+    T_p = error_jacobian(geometry, poses)[..., :3, :] * np.asarray(sigma, dtype=float)
+    return T_p @ np.swapaxes(T_p, -1, -2)
+
+
 def _linear_model(grid, sigma):
     T_R = grid.T_R
     angle_rows = angle_jacobian_from_quaternion_error(grid.nominal[:, 3:]) @ T_R[:, 3:]
@@ -390,11 +401,13 @@ class _Accumulator:
         self.done += b
 
     def record(self, i):
-        """The history record after batch ``i``: running RMS with its standard error, percentiles."""
+        """The history record after batch ``i``: running RMS with its standard error,
+        workspace percentiles, and the p95 position error of each pose (M,), mm."""
         ms = float(self.rms.mean)
         rms = np.sqrt(ms)
         se_ms = float(np.sqrt(self.rms.var / self.rms.n)) if self.rms.n > 1 else np.nan
         se = se_ms / (2 * rms) if rms > 0 else np.nan
+        p95_per_pose = self.position_q.percentiles(qs=(95,))[0][95]
         pos = error_summary(self.position, self.position_q, per_pose=False).workspace
         ang = error_summary(self.angle, self.angle_q, per_pose=False).workspace
         return {
@@ -407,6 +420,7 @@ class _Accumulator:
             "rms_position_rse": float(se / rms) if rms > 0 else np.nan,
             **{f"position_{k}": v for k, v in pos.items()},
             **{f"orientation_{k}": v for k, v in ang.items()},
+            "position_p95_per_pose": p95_per_pose,
         }
 
 

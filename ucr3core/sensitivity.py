@@ -146,10 +146,27 @@ def sensitivity_coefficients(
     w = np.full(m, 1.0 / m) if weights is None else np.asarray(weights, dtype=float)
     if w.shape != (m,) or np.any(w < 0) or not np.all(np.isfinite(w)):
         raise ValueError(f"The 'weights' argument must be {m} non-negative finite numbers; got shape {w.shape}")
+    return w @ local_sensitivity(geometry, poses, definition=definition, orientation_length=orientation_length, tolerances=tolerances)
+
+
+def local_sensitivity(
+    geometry: Geometry,
+    poses: ArrayLike,
+    *,
+    definition: Definition = "paper",
+    orientation_length: float | None = None,
+    tolerances: ArrayLike | None = None,
+) -> np.ndarray:
+    """The integrand of eq. (20) at each pose: the column norms of ``T_R``, shape (..., 23).
+
+    ``sensitivity_coefficients`` is its weighted sum over a workspace sample;
+    a row divided by its sum is the local share of each parameter at that pose.
+    Arguments as in :func:`sensitivity_coefficients`.
+    """
     TR = _jacobian(geometry, poses, definition, orientation_length)
     if tolerances is not None:
         TR = TR * check_errors(tolerances, "tolerances")
-    return w @ np.linalg.norm(TR, axis=-2)
+    return np.linalg.norm(TR, axis=-2)
 
 
 def sensitivity_percentages(geometry: Geometry, poses: ArrayLike, weights: ArrayLike | None = None, **kwargs: Any) -> np.ndarray:
