@@ -1,8 +1,18 @@
 """Comparison of runs: ``ucr3 compare``.
 
-A table of runs side by side, PNG plots against a swept key, and one merged
-recording (rerun's own reader and writer) that puts each run's chunks under
-``/runs/<run id>/...`` so the viewer overlays their series.
+Runs are grouped by every swept key but the seed: the ``--by`` key is the x
+axis, each combination of the other swept keys is its own line (or panel),
+and the seeds of one combination give the mean and its spread. Nothing is
+pooled over a swept key. Each comparison writes into a folder of its own,
+named from its arguments:
+
+- ``runs.csv``: the runs side by side (run id, swept keys, seed, metrics);
+- ``<kind>_<plot>.png`` with ``<kind>_<plot>.csv`` beside it: exactly the
+  plotted values (x, the other swept keys, the series, the mean over seeds,
+  their standard deviation, minimum and maximum, the number of seeds, the unit);
+- ``runs.rrd``: one recording with every run under ``/runs/<label>/...``
+  (its swept values) and a blueprint that overlays each metric of all runs
+  (:func:`pipeline.tracking.rerun_sink.merge_recordings`).
 """
 
 import pathlib
@@ -10,49 +20,64 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
 from ucr3core import PARAM_NAMES
 from ucr3core.constants import parameter_limb, parameter_part
 
-from ..io.files import PathLike, atomic_path, write_frame_csv
+from ..io.files import PathLike, write_frame_csv
 from ..io.jsonio import read_json
-from ..tracking.rerun_sink import RRD_NAME, rrd_verify
+from ..io.units import unit_of
+from ..tracking.rerun_sink import merge_recordings
 from ..tracking.store import RESULT_NAME, load_table
 from . import figures
 from .queries import find_run
 
 DEFAULT_METRIC = {"tolerance": "position_p95", "sensitivity": "mean_eq19_std", "calibration": "after_rms_position"}
+META = ("run_id", "status", "campaign", "kind")
+#: Plots of several series each, per kind: ``(file tag, title, y axis name, columns)``.
+SERIES_PLOTS = {
+    "tolerance": [("percentiles", "Monte Carlo position error percentiles", "position error", ["position_p50", "position_p95", "position_p99"]),
+                  ("orientation", "Monte Carlo orientation error percentiles", "orientation error", ["orientation_p50", "orientation_p95", "orientation_p99"]),
+                  ("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ["p_no_assembly"])],
+    "sensitivity": [("shares", "sensitivity percentages (Fig. 4)", "share", [f"share_{n}" for n in PARAM_NAMES]),
+                    ("volume", "workspace volume", "volume", ["volume"])],
+    "calibration": [("accuracy", "held-out RMS position error before and after calibration", "RMS position error", ["before_rms_position", "after_rms_position"]),
+                    ("parameters", "identifiable parameter error RMS", "parameter error RMS", ["param_rms_before", "param_rms_after"])],
+}
 
 
 def _slug(text):
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
+    return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", text).strip("_")
 
 
-def merge_recordings(run_dirs, out_path, recording_id):
-    """One ``.rrd`` with each run's chunks under ``/runs/<run id>/...`` (rerun's own reader and writer)."""
-    import rerun as rr
-    import rerun.chunk as rc
+def short_names(keys):
+    """``{param_ column: short name}``: the last dotted part, or more when two would clash."""
+    names = {k: k[len("param_"):] for k in keys}
+    for depth in (1, 2):
+        tails = {k: ".".join(v.split(".")[-depth:]) for k, v in names.items()}
+        if len(set(tails.values())) == len(tails):
+            return tails
+    return names
 
-    out_path = pathlib.Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_path) as tmp:
-        rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
-        rec.set_log_time_enabled(False)
-        rec.set_log_tick_enabled(False)
-        rec.save(str(tmp))
-        try:
-            rec.send_recording_name(f"comparison of {len(run_dirs)} runs")
-            for run_id, run_dir in run_dirs:
-                chunks = [c.with_entity_path(f"/runs/{run_id}{c.entity_path}") for c in rc.RrdReader(str(pathlib.Path(run_dir) / RRD_NAME)).store().stream()]
-                rec.send_chunks(chunks)
-            rec.flush()
-        finally:
-            rec.disconnect()
-    if not rrd_verify(out_path):
-        raise RuntimeError(f"the merged recording {out_path} does not pass 'rerun rrd verify'")
-    return out_path
+
+def run_labels(table):
+    """``{run_id: "eta=1.1, scale=0.5, seed=0"}``: each run by the swept values that vary."""
+    keys = [c for c in table.columns if c.startswith("param_") and table[c].nunique(dropna=False) > 1]
+    short = short_names(keys)
+    labels = {}
+    for _, row in table.iterrows():
+        parts = [f"{short[k]}={_fmt(row[k])}" for k in keys]
+        if "seed" in table.columns and table["seed"].nunique() > 1:
+            parts.append(f"seed={row['seed']}")
+        labels[row["run_id"]] = ", ".join(parts) or str(row["run_id"])
+    return labels
+
+
+def _fmt(v):
+    if isinstance(v, float) and v.is_integer():
+        return str(v)
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
 @dataclass(frozen=True)
@@ -64,14 +89,21 @@ class Comparison:
     table : pandas.DataFrame
         The runs side by side: run id, swept parameters, seed, metrics.
     files : list of pathlib.Path
-        The table (CSV), the merged recording and the PNG plots, as written.
+        The table (CSV), the merged recording, and each PNG plot with the CSV
+        of its plotted values, as written.
     key : str or None
         The ``param_`` column compared against.
+    folder : pathlib.Path
+        Where the files are.
+    plotted : dict of str to pandas.DataFrame
+        Per PNG file name, the values it shows (as in its CSV).
     """
 
     table: pd.DataFrame
     files: list[pathlib.Path]
     key: str | None
+    folder: pathlib.Path
+    plotted: dict
 
 
 def compare(
@@ -84,8 +116,13 @@ def compare(
 ) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
 
-    Either ``runs`` (run ids) or ``campaign`` (all its complete runs); ``by`` is
-    the dotted key (or ``param_`` column) to compare against.
+    Either ``runs`` (run ids or unique prefixes) or ``campaign`` (all its
+    complete runs); ``by`` is the dotted key (or ``param_`` column) on the x
+    axis; ``metric`` the metric of the main plot (default by kind, see
+    :data:`DEFAULT_METRIC`). The files go to ``out``, or to a folder named from
+    the arguments under ``<logs>/<campaign>/compare/`` (``<logs>/compare/`` for
+    run ids). Raises ``ValueError`` naming the argument for an unknown key,
+    metric, run or campaign.
     """
     logs_root = pathlib.Path(logs_root)
     if campaign:
@@ -94,8 +131,8 @@ def compare(
         if table.empty:
             raise ValueError(f"campaign {campaign!r} has no complete run to compare")
         rows = [(r, logs_root / campaign / r) for r in table["run_id"]]
-        out = pathlib.Path(out) if out else logs_root / campaign / "compare"
-        label = campaign
+        base = logs_root / campaign / "compare"
+        what = ""
     elif runs:
         found = [find_run(logs_root, r) for r in runs]
         data = []
@@ -105,84 +142,116 @@ def compare(
                          **{f"param_{k}": v for k, v in row["params"].items()}, "seed": row["seed"], **result.get("metrics", {})})
         table = pd.DataFrame(data)
         rows = [(row["run_id"], pathlib.Path(row["path"])) for row in found]
-        out = pathlib.Path(out) if out else logs_root / "compare"
-        label = "runs"
+        base = logs_root / "compare"
+        what = "+".join(r["run_id"][:8] for r in found) + "_"
     else:
         raise ValueError("give run ids or --campaign NAME")
+    params = [c for c in table.columns if c.startswith("param_")]
     key = None
     if by:
         key = by if by.startswith("param_") else f"param_{by}"
         if key not in table.columns:
             if by != "seed":
-                params = [c[len("param_"):] for c in table.columns if c.startswith("param_")]
-                raise ValueError(f"The '--by' option must be one of the swept keys {params} (or 'seed'); got {by!r}")
+                raise ValueError(f"The '--by' option must be one of the swept keys {[c[len('param_'):] for c in params]} (or 'seed'); got {by!r}")
             key = "seed"
-    files = []
-    name = _slug(f"{label}_by_{by}" if by else label)
-    cols = [c for c in table.columns if c.startswith("param_")] + ["seed"]
-    metric_cols = [c for c in table.columns if c not in cols and c not in ("run_id", "status", "campaign", "kind")]
-    side = table[["run_id", *cols, *metric_cols]]
+    metric_cols = [c for c in table.columns if c not in (*params, "seed", *META)]
+    numeric = [c for c in metric_cols if pd.to_numeric(table[c], errors="coerce").notna().any()]
+    if metric is not None and metric not in numeric:
+        raise ValueError(f"The '--metric' option must be one of the metrics of these runs {sorted(numeric)}; got {metric!r}")
+    folder = pathlib.Path(out) if out else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else ""))
+    side = table[["run_id", *params, "seed", *metric_cols]]
     if key:
-        side = side.sort_values([key, "seed"], kind="stable")
-    csv = out / f"{name}.csv"
-    write_frame_csv(csv, side, index=False)
-    files.append(csv)
-    merged = merge_recordings(rows, out / f"{name}.rrd", recording_id=f"compare-{name}")
-    files.append(merged)
-    plots = []
+        side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
+    files = [folder / "runs.csv"]
+    write_frame_csv(files[0], side, index=False)
+    labels = {}
+    kinds = table.groupby("kind", sort=False) if "kind" in table.columns else [(None, table)]
+    for kind, sub in kinds:  # the values that vary among the runs of one kind; the kind when there are several
+        prefix = f"{kind}: " if "kind" in table.columns and table["kind"].nunique() > 1 else ""
+        labels.update({r: prefix + label for r, label in run_labels(sub.dropna(axis=1, how="all")).items()})
+    files.append(merge_recordings([(labels[r], d) for r, d in rows], folder / "runs.rrd", recording_id=f"compare-{folder.name}",
+                                  name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else "")))
+    plotted = {}
     if key:
-        plots = _plots(table, key, metric, out, name)
-        files.extend(plots)
-    return Comparison(side, files, key)
+        for path, values in _plots(table, key, metric, folder):
+            plotted[path.name] = values
+            files.extend([path, path.with_suffix(".csv")])
+    return Comparison(side, files, key, folder, plotted)
 
 
-def _numeric(table, col):
-    return pd.to_numeric(table[col], errors="coerce")
+def plotted_values(table, key, columns):
+    """The values a comparison plot shows: per (x, other swept keys, series) the
+    mean over seeds, its spread and the number of seeds, in the series' unit.
 
-
-def _plots(table, key, metric, out, name):
-    """PNG plots against ``key``: the chosen metric; for sensitivity runs the 23
-    shares (Fig. 4) and the workspace volume; for tolerance runs the percentiles."""
-    paths = []
-    x_label = key[len("param_"):]
-    if "kind" in table.columns:
-        kinds = table["kind"]
-    else:
-        kinds = pd.Series([None] * len(table), index=table.index)
-    kind_of = {k: table[kinds == k] if k is not None else table for k in kinds.unique()}
-    for kind, sub in kind_of.items():
-        sub = sub.dropna(axis=1, how="all").copy()  # columns of the other kind of run
-        sub["_x"] = _numeric(sub, key)
-        if sub["_x"].isna().all():
+    ``table`` holds one kind of run; ``key`` is the x column; ``columns`` the
+    metric columns drawn (one series each). Rows with no value are left out.
+    """
+    others = [c for c in table.columns if c.startswith("param_") and c != key and table[c].nunique(dropna=False) > 1]
+    parts = []
+    for col in columns:
+        unit = unit_of(col)
+        values = pd.to_numeric(table[col], errors="coerce") * unit.scale
+        frame = table[[key, *others]].assign(_v=values).dropna(subset=["_v"])
+        if frame.empty:
             continue
-        grouped = sub.groupby("_x")
-        x = np.array(sorted(grouped.groups))
-        tag = f"_{kind}" if kind else ""
-        chosen = metric or DEFAULT_METRIC.get(kind) or next((m for m in DEFAULT_METRIC.values() if m in sub.columns), None)
-        if chosen and chosen in sub.columns and _numeric(sub, chosen).notna().any():
-            series = {chosen: grouped[chosen].mean().reindex(x).to_numpy(dtype=float)}
-            path = out / f"{name}{tag}_{_slug(chosen)}.png"
-            figures.line_chart(path, x, series, x_label, chosen, f"{chosen} against {x_label} (mean over seeds)")
-            paths.append(path)
-        shares = [f"share_{n}" for n in PARAM_NAMES if f"share_{n}" in sub.columns]
-        if len(shares) == len(PARAM_NAMES):
-            series = {c[len("share_"):]: 100 * grouped[c].mean().reindex(x).to_numpy(dtype=float) for c in shares}
-            path = out / f"{name}{tag}_shares.png"
-            figures.line_chart(path, x, series, x_label, "share / %", f"sensitivity shares against {x_label} ({kind or 'runs'})",
-                               group_of=parameter_part, style_of=parameter_limb)
-            paths.append(path)
-        if "volume" in sub.columns and kind != "tolerance":
-            path = out / f"{name}{tag}_volume.png"
-            figures.line_chart(path, x, {"workspace volume / mm": grouped["volume"].mean().reindex(x).to_numpy(dtype=float)}, x_label, "volume in (z_E, q1, q2) / mm", f"workspace volume against {x_label}")
-            paths.append(path)
-        if "p_no_assembly" in sub.columns and _numeric(sub, "p_no_assembly").notna().any():
-            path = out / f"{name}{tag}_p_no_assembly.png"
-            figures.line_chart(path, x, {"does not assemble / %": 100 * grouped["p_no_assembly"].mean().reindex(x).to_numpy(dtype=float)}, x_label,
-                               "robots that cannot reach the pose / %", f"fraction of (robot, pose) pairs that do not assemble against {x_label}")
-            paths.append(path)
-        pct = [c for c in ("position_p50", "position_p95", "position_p99") if c in sub.columns]
-        if pct:
-            path = out / f"{name}{tag}_percentiles.png"
-            figures.line_chart(path, x, {c: grouped[c].mean().reindex(x).to_numpy(dtype=float) for c in pct}, x_label, "position error / mm", f"Monte Carlo position error percentiles against {x_label}")
-            paths.append(path)
-    return paths
+        g = frame.groupby([key, *others], dropna=False, sort=True)["_v"]
+        stats = g.agg(mean="mean", sd="std", min="min", max="max", n_seeds="count").reset_index()
+        stats.insert(len(others) + 1, "series", col)
+        stats["unit"] = unit.label
+        parts.append(stats)
+    if not parts:
+        return None, others
+    return pd.concat(parts, ignore_index=True), others
+
+
+def _plots(table, key, metric, folder):
+    """``(PNG path, plotted values)`` per plot against ``key``: the chosen metric, and the
+    kind's series plots (:data:`SERIES_PLOTS`)."""
+    kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
+    x_name = key[len("param_"):]
+    out = []
+    for kind in kinds.unique():
+        sub = table[kinds == kind].dropna(axis=1, how="all")
+        if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
+            continue
+        chosen = metric or DEFAULT_METRIC.get(kind)
+        plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
+        plots += [(tag, title, y, [c for c in cols if c in sub.columns]) for tag, title, y, cols in SERIES_PLOTS.get(kind, []) if tag != chosen]
+        for tag, title, y, cols in plots:
+            values, others = plotted_values(sub, key, cols) if cols else (None, [])
+            if values is None:
+                continue
+            path = folder / f"{kind}_{tag}.png"
+            write_frame_csv(path.with_suffix(".csv"), values, index=False)
+            _draw(path, values, key, others, x_name, y, f"{title} against {x_name}", kind)
+            out.append((path, values))
+    return out
+
+
+def _draw(path, values, key, others, x_name, y_name, title, kind):
+    """Panels and lines of :func:`plotted_values`. With more than three series (the
+    23 shares) each combination of the other keys is a panel; otherwise the first
+    of two or more other keys makes the panels and the rest the lines (colour),
+    the series the line style."""
+    series = list(dict.fromkeys(values["series"]))
+    short = short_names(others)
+    facet = others if len(series) > 3 else others[:1] if len(others) > 1 else []
+    hue = [o for o in others if o not in facet]
+    panels = []
+    for pkey, pframe in (values.groupby(facet, dropna=False, sort=True) if facet else [((), values)]):
+        pkey = pkey if isinstance(pkey, tuple) else (pkey,)
+        lines = []
+        for (s, *hkey), lframe in pframe.groupby(["series", *hue], dropna=False, sort=False):
+            lframe = lframe.sort_values(key)
+            n_lo, n_hi = int(lframe["n_seeds"].min()), int(lframe["n_seeds"].max())
+            seeds = f"{n_lo} seed{'s' if n_hi > 1 else ''}" if n_lo == n_hi else f"{n_lo}-{n_hi} seeds"
+            parts = ([s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
+            param = s[len("share_"):] if s.startswith("share_") else None
+            lines.append(figures.Line(
+                label=f"{', '.join(parts) or s} ({seeds})",
+                x=lframe[key].to_numpy(float), y=lframe["mean"].to_numpy(float), lo=lframe["min"].to_numpy(float), hi=lframe["max"].to_numpy(float),
+                group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
+                style=parameter_limb(param) if param else series.index(s) if hue else 0,
+            ))
+        panels.append((", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey)), lines))
+    figures.panel_chart(path, panels, x_name, unit_of(series[0]).axis(y_name), f"{title} ({kind}; mean over seeds, band: min to max)")

@@ -1,6 +1,8 @@
 """Figures (matplotlib, Agg backend), written reproducibly: no timestamps or
 version strings in the PNG metadata, so the same data give the same bytes."""
 
+from dataclasses import dataclass
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -58,4 +60,57 @@ def line_chart(path, x, series, xlabel, ylabel, title, group_of=None, style_of=N
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(ncol=4, fontsize=7)
+    save(fig, path)
+
+
+@dataclass(frozen=True)
+class Line:
+    """One line of :func:`panel_chart`: the mean ``y`` at ``x`` with a band ``lo``..``hi``.
+
+    Lines of one ``group`` share a colour; ``style`` indexes solid, dashed,
+    dotted, dash-dot.
+    """
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    group: str = ""
+    style: int = 0
+
+
+def panel_chart(path, panels, xlabel, ylabel, title):
+    """Side-by-side panels sharing the y axis; ``panels`` is ``[(panel title, [Line, ...])]``.
+
+    A band is drawn where ``lo < hi`` (several seeds); the legend of each panel
+    names its lines.
+    """
+    n = len(panels)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 0.6), sharey=True, squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    styles = ["-", "--", ":", "-."]
+    colours: dict[str, int] = {}
+    many = max(len(lines) for _, lines in panels) > 8
+    for ax, (name, lines) in zip(axes.flat, panels):
+        for line in lines:
+            colour = cmap(colours.setdefault(line.group, len(colours)) % 10)
+            ax.plot(line.x, line.y, styles[line.style % 4], marker="o", ms=3, color=colour, label=line.label)
+            if np.any(line.hi > line.lo):
+                ax.fill_between(line.x, line.lo, line.hi, color=colour, alpha=0.15, linewidth=0)
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+        if n == 1:  # beside the plot, never over the lines
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=2 if many else 1, fontsize=6 if many else 8)
+        else:
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3 if many else 2, fontsize=6)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(ylabel)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
     save(fig, path)

@@ -1,0 +1,48 @@
+"""The unit of every metric and history field a run reports, in one table.
+
+Values are stored as the core computes them (mm, degrees, fractions); a
+:class:`Unit` says how to show them: ``scale`` multiplies the stored value
+(``100`` turns a fraction into %), ``label`` is what an axis shows.
+"""
+
+import re
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Unit:
+    """How to show a value: ``shown = scale * stored``, in ``label``."""
+
+    label: str
+    scale: float = 1.0
+
+    def axis(self, name: str) -> str:
+        """An axis label: ``name / unit`` (or just the name for counts)."""
+        return f"{name} / {self.label}" if self.label else name
+
+
+MM = Unit("mm")
+DEG = Unit("deg")
+PERCENT = Unit("%", 100.0)
+COUNT = Unit("")
+RATIO = Unit("1")
+
+#: (pattern, unit), first match wins; the patterns match whole names.
+_RULES: tuple[tuple[str, Unit], ...] = (
+    (r"(share|paper|sobol_first|sobol_total|percentages)(_.*)?", PERCENT),
+    (r"p_no_assembly|continuation_fraction|rms_position_rse", PERCENT),
+    (r"volume", Unit("mm (z_E, q1, q2): q1, q2 unitless")),
+    (r"(mean|max)_eq19_std", Unit("mm (eq. 19 total)")),
+    (r"(ratio|kappa|cond).*|.*_ratio", RATIO),
+    (r"n_.*|iterations|rank|converged|stopped_early", COUNT),
+    (r".*orientation.*|.*_angle.*|.*_deg", DEG),
+    (r".*position.*|param_rms_.*|fold_s|.*_mm|residual_norm|step_norm|d[EA]_.*", MM),
+)
+
+
+def unit_of(name: str) -> Unit:
+    """The :class:`Unit` of a metric or history field (``RATIO`` if unknown)."""
+    for pattern, unit in _RULES:
+        if re.fullmatch(pattern, name):
+            return unit
+    return RATIO
