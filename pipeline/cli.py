@@ -58,7 +58,16 @@ def _calibrate(args):
 def _run(args):
     from .execution.runner import run_campaign
 
-    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet)
+    live = None
+    if args.live is not None:
+        from .tracking.live import grpc_url, spawn_viewer
+
+        if args.live == "spawn":
+            live, message = spawn_viewer()
+            print(message)
+        else:
+            live = grpc_url(args.live)
+    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet, live=live)
     print(
         f"campaign {report.campaign}: {report.n_runs} runs, {report.n_skipped} already complete, "
         f"{report.n_completed} completed now, {report.n_failed} failed ({report.duration_s:.1f} s)"
@@ -160,6 +169,9 @@ def build_parser():
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--live", nargs="?", const="spawn", default=None, metavar="ADDR",
+                   help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
+                   "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
     r.set_defaults(func=_run)
 
     st = sub.add_parser("status", help="runs per campaign and status, from the catalog")

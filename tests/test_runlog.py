@@ -14,7 +14,7 @@ from pipeline.execution.runner import run_campaign
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS, logs_complete
 from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import read_rrd_scalars, rrd_compare, rrd_verify
-from pipeline.tracking.sink import STEP_NS, T0_NS
+from pipeline.tracking.sink import T0_NS
 from pipeline.tracking.store import is_complete
 
 CONFIGS = {
@@ -86,14 +86,12 @@ def test_mcap_round_trip(tmp_path, kind):
                 np.testing.assert_allclose(m[k], v, rtol=1e-15)
             else:
                 assert m[k] == v, k
-    # the manipulator in Foxglove's well-known schemas, one per iteration
-    for t, sname in ((SCENE_TOPIC, "foxglove.SceneUpdate"), (TF_TOPIC, "foxglove.FrameTransform")):
-        assert len(messages[t]) == len(history) and schemas[t][0] == sname
-        for m in messages[t]:
-            jsonschema.validate(m, schemas[t][1])
-    ents = messages[SCENE_TOPIC][0]["entities"]
-    assert {e["id"] for e in ents} == {"base", "platform", "limbs", "end_effector"}
-    assert messages[TF_TOPIC][-1]["timestamp"] == {"sec": (T0_NS + (len(history) - 1) * STEP_NS) // 10**9, "nsec": 0}
+    # the manipulator in Foxglove's published protobuf schemas, once, at the first iteration's time, in metres
+    scene, tf = messages[SCENE_TOPIC], messages[TF_TOPIC]
+    assert len(scene) == len(tf) == 1 and schemas[SCENE_TOPIC] == ("foxglove.SceneUpdate", "protobuf") and schemas[TF_TOPIC] == ("foxglove.FrameTransform", "protobuf")
+    assert {"base", "platform", "limbs", "end_effector", "points"} <= {e.id for e in scene[0].entities}
+    assert tf[0].timestamp.seconds == T0_NS // 10**9 and tf[0].parent_frame_id == "base" and tf[0].child_frame_id == "platform"
+    assert 0.15 < tf[0].translation.z < 0.5  # the platform centre about 300 mm above the base, in metres
     # metadata, attachment, summary with statistics, zstd chunks
     assert metadata["run"]["run_id"] == spec.run_id and metadata["run"]["config_hash"] == spec.config_hash
     assert metadata["run"]["code_version"].startswith("ucr3")
@@ -111,12 +109,12 @@ def test_rrd_verifies_and_its_scalars_equal_the_history(tmp_path, kind):
     history = json.loads((run_dir / "history.json").read_text())
     series = read_rrd_scalars(run_dir / "run.rrd")
     key = "residual_norm" if kind == "calibration" else "rms_position"
-    it, values = series[f"/metrics/{key}"]
+    it, values = series[f"/history/{key}"]
     np.testing.assert_array_equal(it, [h["iteration"] for h in history])
     np.testing.assert_allclose(values, [h[key] for h in history], rtol=1e-6)  # float32 precision is the bar; stored as float64
     if kind == "calibration":
-        it, values = series["/parameters/r1"]
-        np.testing.assert_allclose(values, [h["dE"][2] for h in history], rtol=1e-6, atol=1e-12)
+        it, values = series["/estimate/r1"]
+        np.testing.assert_allclose(values, [h["dE_identifiable"][2] for h in history], rtol=1e-6, atol=1e-12)
 
 
 @pytest.mark.parametrize("kind", ["calibration", "tolerance", "sensitivity"])
@@ -150,17 +148,17 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     assert main(["compare", "--campaign", "logsens", "--by", "geometry.eta", "--logs", logs]) == 0
     out = capsys.readouterr().out
     assert "param_geometry.eta" in out
-    folder = tmp_path / "logs" / "logsens" / "compare"
-    table = (folder / "logsens_by_geometry.eta.csv").read_text().splitlines()
+    folder = tmp_path / "logs" / "logsens" / "compare" / "by_geometry.eta"
+    table = (folder / "runs.csv").read_text().splitlines()
     assert len(table) == 4 and "share_L_m" in table[0]
-    merged = folder / "logsens_by_geometry.eta.rrd"
+    merged = folder / "runs.rrd"
     assert rrd_verify(merged)
     paths = set(read_rrd_scalars(merged))
-    for spec, _ in runs:
-        assert f"/runs/{spec.run_id}/metrics/n_poses" in paths
+    for label in ("eta_1.1", "eta_1.36", "eta_1.8"):
+        assert f"/runs/{label}/history/n_poses" in paths
     for png in ("shares", "volume", "mean_eq19_std"):
-        data = (folder / f"logsens_by_geometry.eta_sensitivity_{png}.png").read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        data = (folder / f"sensitivity_{png}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and (folder / f"sensitivity_{png}.csv").exists()
     assert main(["compare", runs[0][0].run_id, runs[1][0].run_id, "--logs", logs, "--by", "geometry.eta"]) == 0
     assert main(["compare", "--campaign", "logsens", "--by", "geometry.size", "--logs", logs]) == 2
     assert "'--by' option must be one of the swept keys ['geometry.eta']" in capsys.readouterr().err
@@ -267,10 +265,10 @@ def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsy
     _summary, _meta, messages, _att, _schemas = read_mcap(run_dir / "run.mcap")
     batches = messages[TOPICS["tolerance"]]
     assert all("p_no_assembly" in m for m in batches) and batches[-1]["p_no_assembly"] == pytest.approx(table["p_no_assembly"].iloc[1])
-    assert "/metrics/p_no_assembly" in read_rrd_scalars(run_dir / "run.rrd")
+    assert "/history/p_no_assembly" in read_rrd_scalars(run_dir / "run.rrd")
     per_pose = np.load(run_dir / "arrays.npz")["p_no_assembly"]
     assert per_pose.shape == (24,) and per_pose.mean() == pytest.approx(table["p_no_assembly"].iloc[1])
     assert main(["compare", "--campaign", "edge", "--by", "tolerances.scale", "--logs", str(tmp_path / "logs")]) == 0
-    assert (tmp_path / "logs" / "edge" / "compare" / "edge_by_tolerances.scale_tolerance_p_no_assembly.png").stat().st_size > 1000
+    assert (tmp_path / "logs" / "edge" / "compare" / "by_tolerances.scale" / "tolerance_p_no_assembly.png").stat().st_size > 1000
     assert main(["table", "edge", "--logs", str(tmp_path / "logs")]) == 0
     assert "p_no_assembly" in capsys.readouterr().out

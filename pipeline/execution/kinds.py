@@ -16,8 +16,12 @@ from ucr3core import (
     PARAM_NAMES,
     Geometry,
     Workspace,
+    accuracy,
     calibrate,
+    forward_kinematics,
+    local_sensitivity,
     pose_error_std,
+    position_covariance,
     select_poses,
     sensitivity_coefficients,
     simulate_measurements,
@@ -29,6 +33,7 @@ from ucr3core.paper_tables import table3_lengths
 
 from ..config.schema import KINDS
 from ..io.measurements import load_geometry
+from ..tracking.view import Bars, RunView
 
 
 @dataclass
@@ -37,14 +42,16 @@ class RunOutput:
 
     ``metrics``: flat ``{name: number or str}`` (one table row);
     ``history``: one dict per iteration (``iteration`` first, then scalars or
-    arrays); ``arrays``: named arrays kept with the run; ``scene``: what the
-    3D views need (geometry and poses).
+    arrays); ``arrays``: named arrays kept with the run; ``scene``: the
+    geometry and the poses shown while the run computes; ``view``: what the
+    recording shows at the end (:class:`~pipeline.tracking.view.RunView`).
     """
 
     metrics: dict
     history: list
     arrays: dict = field(default_factory=dict)
     scene: dict = field(default_factory=dict)
+    view: RunView | None = None
 
 
 class NullObserver:
@@ -55,6 +62,10 @@ class NullObserver:
 
     def record(self, record):
         """One iteration record, as soon as it is made."""
+
+
+#: Poses at which a tolerance run's recording draws the linear error ellipsoids.
+N_ELLIPSOIDS = 6
 
 
 def build_geometry(gc):
@@ -115,7 +126,19 @@ def run_sensitivity(spec, rng, observer=None):
         "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
         **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
     }
-    return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, scene)
+    top = int(np.argmax(shares))
+    local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
+    local_share = 100 * local[:, top] / local.sum(axis=1)
+    shown = int(np.argmax(local_share))
+    view = RunView(
+        geometry=geometry, pose=sample.poses[shown],
+        pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local share {local_share[shown]:.3g} %)",
+        points=sample.poses[:, :3], values=local_share,
+        value_label=f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %",
+        bars={"percentages": Bars("sensitivity percentages (eq. 21)", "%", PARAM_NAMES, 100 * shares)},
+        notes=f"{len(sample)} workspace poses in {len(chunks)} chunks; the bars are the running eq. (21) percentages after each chunk.",
+    )
+    return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, scene, view)
 
 
 def run_tolerance(spec, rng, observer=None):
@@ -161,7 +184,24 @@ def run_tolerance(spec, rng, observer=None):
         "tolerances": study.tolerances,
         "poses": sample.poses,
     }
-    return RunOutput(metrics, study.history, arrays, scene)
+    return RunOutput(metrics, study.history, arrays, scene, _tolerance_view(geometry, sample.poses, study))
+
+
+def _tolerance_view(geometry, poses, study):
+    """The robot at the worst pose (largest p95 position error), the workspace coloured by
+    p95, 95 % linear error ellipsoids at poses spread over the p95 range, the importance bars."""
+    p95 = np.asarray(study.position_error.per_pose["p95"], dtype=float)
+    order = np.argsort(np.where(np.isfinite(p95), p95, -np.inf))
+    worst = int(order[-1])
+    picks = np.unique(order[np.linspace(0, len(order) - 1, min(N_ELLIPSOIDS, len(order))).round().astype(int)])
+    cov = position_covariance(geometry.nominal(), poses[picks], study.sigma)
+    return RunView(
+        geometry=geometry, pose=poses[worst], pose_title=f"the nominal robot at the worst pose of the study (pose {worst}, p95 position error {p95[worst]:.3g} mm)",
+        points=poses[:, :3], values=p95, value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm",
+        ellipsoids=(poses[picks, :3], cov),
+        bars={"importance": Bars("share of the position error variance (linear model)", "%", PARAM_NAMES, 100 * study.importance.variance_share)},
+        notes=f"Ellipsoids: the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best to the worst, to scale.",
+    )
 
 
 def _true_errors(cfg, geometry, rng):
@@ -201,13 +241,23 @@ def run_calibration(spec, rng, observer=None):
         v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
         validation = (v.lengths[v_ok], v_meas[v_ok])
     scene = _scene(nominal, measured, observer)
-    options = {"max_iter": c.max_iter, "callback": observer.record}
+    N = structural_null_space()
+    history = []
+
+    def record(h):  # the core's record, plus the identifiable estimate and the held-out error
+        dE = np.asarray(h["dE"], dtype=float)
+        extra = {"dE_identifiable": dE - N @ (N.T @ dE)}
+        if validation is not None:
+            extra["validation_rms_position"] = accuracy(nominal.replace(errors=dE), *validation).rms_position
+        history.append({**h, **extra})
+        observer.record(history[-1])
+
+    options = {"max_iter": c.max_iter, "callback": record}
     if c.method == "paper":
         options["tol"] = c.tol
     if c.method == "lm":
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
-    N = structural_null_space()
     before = true.errors - nominal.errors
     after = true.errors - result.dE
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
@@ -219,8 +269,19 @@ def run_calibration(spec, rng, observer=None):
         "message": result.message,
     }
     arrays = {"dE": result.dE, "true_errors": true.errors, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
-    history = [{k: v for k, v in h.items()} for h in result.history]
-    return RunOutput(metrics, history, arrays, scene)
+    model, ok = forward_kinematics(result.geometry, lengths, measured)
+    error = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.nan)
+    shown = int(np.nanargmax(error)) if np.isfinite(error).any() else 0
+    view = RunView(
+        geometry=nominal, overlay=result.geometry, pose=measured[shown],
+        pose_title=f"the nominal (blue) and the calibrated (green) robot at measured pose {shown}, the worst fitted ({error[shown]:.3g} mm)",
+        points=measured[:, :3], values=error, value_label=f"the {len(measured)} measured end-effector positions; colour: position error of the calibrated model / mm",
+        bars={"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))},
+        notes=("**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
+               "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii), "
+               "as the final parameter errors are. The bars are true - estimate, projected the same way."),
+    )
+    return RunOutput(metrics, history, arrays, scene, view)
 
 
 RUNNERS = {"tolerance": run_tolerance, "sensitivity": run_sensitivity, "calibration": run_calibration}

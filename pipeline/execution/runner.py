@@ -86,8 +86,9 @@ class RunReturn:
         return self.finished - self.started
 
 
-def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None) -> RunReturn:
-    """Do one run in a worker: compute, then write its files; never raises."""
+def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None, live: str | None = None) -> RunReturn:
+    """Do one run in a worker: compute, then write its files; never raises.
+    ``live``: a ``rerun+http://`` URL the recording also streams to."""
     run_dir = pathlib.Path(run_dir)
     started = time.time()
     if threads:
@@ -101,10 +102,10 @@ def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None
         run_dir.mkdir(parents=True)
         write_json(run_dir / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
-        with RunLogger(run_dir, spec, code) as log:  # logs each iteration as the run computes
+        with RunLogger(run_dir, spec, code, live=live) as log:  # logs each iteration as the run computes
             output = RUNNERS[spec.config.kind](spec, rng, log)
             last = int(output.history[-1]["iteration"]) if output.history else 0
-            log.summary(last, output.metrics, output.arrays.get("percentages"))
+            log.summary(last, output.metrics, output.view)
         write_json(run_dir / HISTORY_NAME, output.history)
         with atomic_path(run_dir / ARRAYS_NAME) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, **output.arrays)
@@ -159,12 +160,14 @@ def run_campaign(
     backend: Backend | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    live: str | None = None,
 ) -> CampaignReport:
     """Run (or resume) a campaign; returns a :class:`CampaignReport`.
 
     Runs already complete with the same config hash are skipped; failed and
     incomplete ones are redone. Raises ``ConfigError`` before anything runs
-    when the config is bad.
+    when the config is bad. ``live``: a ``rerun+http://host:port/proxy`` URL
+    that every run's recording also streams to (:mod:`pipeline.tracking.live`).
     """
     t0 = time.time()
     campaign = load_campaign(config_path)
@@ -204,7 +207,7 @@ def run_campaign(
         if pending:
             try:
                 with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
-                    jobs = ((i, spec, camp_dir / spec.run_id, code, threads) for i, spec in enumerate(pending))
+                    jobs = ((i, spec, camp_dir / spec.run_id, code, threads, live) for i, spec in enumerate(pending))
                     for i, out in launcher.map(_indexed, jobs):
                         spec = pending[i]
                         cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
@@ -219,8 +222,8 @@ def run_campaign(
     return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
 
 
-def _indexed(i, spec, run_dir, code, threads):
-    return i, execute_run(spec, run_dir, code, threads)
+def _indexed(i, spec, run_dir, code, threads, live):
+    return i, execute_run(spec, run_dir, code, threads, live)
 
 
 class _NoBar:

@@ -1,8 +1,10 @@
 """What a run leaves behind, and reading it back: the layout of the logs root
 and the results tables (:mod:`.store`), the SQLite catalog (:mod:`.catalog`),
 the per-iteration logger (:mod:`.logger`) and its sinks (:mod:`.sink`,
-:mod:`.mcap_sink`, :mod:`.rerun_sink`), and the Foxglove messages of the
-manipulator (:mod:`.foxglove`).
+:mod:`.mcap_sink`, :mod:`.rerun_sink` with each kind's blueprint and the
+comparison recording), what a recording shows at the end of a run
+(:mod:`.view`), the Foxglove protobuf messages of the manipulator in metres
+(:mod:`.foxglove`), and live streaming to a viewer (:mod:`.live`).
 
 May import :mod:`ucr3core` (names and quaternions only) and :mod:`pipeline.io`;
 it knows nothing of configs beyond the run spec it is handed.

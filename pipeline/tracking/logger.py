@@ -17,21 +17,34 @@ import numpy as np
 from ucr3core import PARAM_NAMES
 
 from ..io.jsonio import plain
+from ..io.units import unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
 from .rerun_sink import RRD_NAME, RerunSink, rrd_verify
 from .sink import iteration_time
+from .view import COLORMAP, Bars, colormap
 
 TOPICS = {"calibration": "/calibration/iteration", "tolerance": "/tolerance/batch", "sensitivity": "/sensitivity/chunk"}
 SCENE_TOPIC = "/manipulator/scene"
 TF_TOPIC = "/tf"
 SUMMARY_TOPIC = "/run/summary"
+#: Colours of the percentile series (light to dark: p50, p95, p99) and the RMS.
+SERIES_COLORS = {"p50": (120, 190, 230), "p95": (30, 110, 190), "p99": (10, 40, 100), "position": (215, 40, 40)}
+#: Colours of the 23 parameters' bars, by part (base, platform, limbs, end effector).
+PART_COLORS = {"base": (90, 90, 100), "platform": (40, 115, 215), "limb": (240, 140, 25), "end effector": (215, 40, 40)}
 
 
 class RunLogger:
-    """Fans per-iteration records out to the MCAP and rerun sinks of one run."""
+    """Fans per-iteration records out to the MCAP and rerun sinks of one run.
 
-    def __init__(self, run_dir, spec, code_version):
+    Every scalar field of a record goes to ``history/<field>`` in the
+    recording (with its unit in the legend) and the whole record to the kind's
+    MCAP topic; the kind's designed views read from these (see
+    :func:`.rerun_sink.blueprint`). With ``live`` (a ``rerun+http://`` URL)
+    the recording also streams to that viewer; the files are the same.
+    """
+
+    def __init__(self, run_dir, spec, code_version, live=None):
         run_dir = pathlib.Path(run_dir)
         self.spec = spec
         self.kind = spec.config.kind
@@ -42,68 +55,104 @@ class RunLogger:
         try:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)
-            self.rerun = RerunSink(run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, self.kind)
+            self.rerun = RerunSink(run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, self.kind, live=live)
             self.sinks.append(self.rerun)
         except BaseException:
             self.finish(success=False)
             raise
         self._schema = None
         self._done = False
-        self._geometry = None
-        self._poses = None
+        self._points = None
         self._last = 0
 
     def __enter__(self):
         return self
 
     def scene(self, geometry, poses):
-        """The geometry and poses that the 3D views show, one pose per iteration in turn."""
-        self._geometry, self._poses = geometry, (None if poses is None else np.asarray(poses))
+        """The workspace sample (or the measured poses) whose end-effector positions
+        the 3D view shows as points, coloured as the run goes."""
+        if poses is not None and len(poses):
+            self._points = np.asarray(poses, dtype=float)[:, :3]
+            self.rerun.time(0)
+            self.rerun.points("world/points", self._points, [[150, 150, 150]])
 
     def record(self, record):
         """Log a history record as it is made (the core's ``callback``)."""
         i = int(record.get("iteration", self._last))
         self._last = i
-        g = self._geometry
-        if g is not None and self.kind == "calibration" and "dE" in record:
-            g = g.replace(errors=np.asarray(record["dE"], dtype=float))  # the estimate of this step
-        pose = self._poses[i % len(self._poses)] if self._poses is not None and len(self._poses) else None
-        self.iteration(i, record, g, pose)
+        self.iteration(i, record)
 
     def __exit__(self, exc_type, exc, tb):
         self.finish(success=exc_type is None)
 
-    def iteration(self, i, record, geometry=None, pose=None):
-        """Log one iteration record (and the manipulator at ``pose``)."""
+    def iteration(self, i, record):
+        """Log one iteration record: the MCAP message, the history series and the kind's views."""
         message = {"iteration": int(i), **{k: plain(v) for k, v in record.items() if k != "iteration"}}
         if self._schema is None:
             self._schema = schema_of(message, f"ucr3{self.topic.replace('/', '.')}")
         ns = iteration_time(i)
         self.mcap.write(self.topic, self._schema["title"], self._schema, message, ns, i)
-        self.rerun.time(i)
-        scalars = {k: v for k, v in message.items() if k != "iteration" and not isinstance(v, (list, dict, str))}
-        self.rerun.scalars("metrics", scalars)
-        if "dE" in record:  # calibration: each parameter's error estimate
-            self.rerun.scalars("parameters", dict(zip(PARAM_NAMES, np.asarray(record["dE"], dtype=float))))
+        rr = self.rerun
+        rr.time(i)
+        for k, v in message.items():
+            if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+                rr.scalar(f"history/{k}", v, name=unit_of(k).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
+        if "rms_position" in record and np.isfinite(record.get("rms_position_se", np.nan)):
+            mid, se = record["rms_position"], record["rms_position_se"]
+            rr.scalar("derived/rms_position/upper", mid + se, name="+1 standard error", color=[160, 160, 160], width=1.0)
+            rr.scalar("derived/rms_position/lower", mid - se, name="-1 standard error", color=[160, 160, 160], width=1.0)
+        if "p_no_assembly" in record:
+            rr.scalar("derived/no_assembly_percent", 100 * record["p_no_assembly"], name="does not assemble / %")
+        if "position_p95_per_pose" in record and self._points is not None:
+            colors, lo, hi = colormap(record["position_p95_per_pose"])
+            rr.points("world/points", self._points, colors)
+            rr.document("notes", f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
+                        f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.")
+        if "dE_identifiable" in record:
+            for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
+                rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
         if "percentages" in record:
-            self.rerun.bars("sensitivity/percentages", record["percentages"])
-        if geometry is not None and pose is not None:
-            self.mcap.write(SCENE_TOPIC, "foxglove.SceneUpdate", foxglove.SCENE_UPDATE, foxglove.scene_update(geometry, pose, ns), ns, i)
-            self.mcap.write(TF_TOPIC, "foxglove.FrameTransform", foxglove.FRAME_TRANSFORM, foxglove.frame_transform(geometry, pose, ns), ns, i)
-            self.rerun.manipulator(geometry, pose)
+            pct = 100 * np.asarray(record["percentages"], dtype=float)
+            rr.bars("bars/percentages", Bars("sensitivity percentages", "%", PARAM_NAMES, pct), colors=_part_colors())
+            for name, v in zip(PARAM_NAMES, pct):
+                rr.scalar(f"running/{name}", v, name=f"{name} / %")
         for s in self.sinks:
             s.end_iteration()
 
-    def summary(self, i, metrics, percentages=None):
-        """The final metrics, at the time of the last iteration."""
+    def summary(self, i, metrics, view=None):
+        """The final metrics, at the time of the last iteration, and what the
+        run's :class:`~.view.RunView` shows (the MCAP scene at the first iteration's
+        time, so that Foxglove shows it over the whole run)."""
         message = {"iteration": int(i), **{k: plain(v) for k, v in metrics.items()}}
         ns = iteration_time(i)
         self.mcap.write(SUMMARY_TOPIC, "ucr3.run.summary", schema_of(message, "ucr3.run.summary"), message, ns, i)
-        self.rerun.time(i)
-        if percentages is not None:
-            self.rerun.bars("sensitivity/percentages", percentages)
+        rr = self.rerun
+        rr.time(i)
+        if view is not None:
+            self._view(view)
         text = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in list(metrics.items())[:12])
-        self.rerun.text(f"{self.spec.run_id} done: {text}")
+        rr.text(f"{self.spec.run_id} done: {text}")
+
+    def _view(self, view):
+        rr = self.rerun
+        t0 = iteration_time(0)
+        if view.geometry is not None and view.pose is not None:
+            rr.manipulator("world/robot", view.geometry, view.pose)
+            if view.overlay is not None:
+                rr.manipulator("world/calibrated", view.overlay, view.pose, platform_color=(30, 180, 90))
+            self.mcap.write_protobuf(TF_TOPIC, foxglove.frame_transform(view.geometry, view.pose, t0), t0, 0)
+        notes = [f"**Robot**: {view.pose_title}." if view.pose_title else ""]
+        if view.points is not None and view.values is not None:
+            colors, lo, hi = colormap(view.values)
+            rr.points("world/points", view.points, colors)
+            notes.append(f"**Points**: {view.value_label}, coloured ({COLORMAP}): dark purple = {lo:.3g}, yellow = {hi:.3g}.")
+        if view.ellipsoids is not None:
+            rr.ellipsoids("world/ellipsoids", *view.ellipsoid_axes())
+        for name, bars in view.bars.items():
+            rr.bars(f"bars/{name}", bars, colors=_part_colors() if tuple(bars.names) == tuple(PARAM_NAMES) else None)
+        notes += [view.notes, "Lengths in the 3D view are in metres (Z up); the core computes in mm."]
+        rr.document("notes", "\n\n".join(n for n in notes if n))
+        self.mcap.write_protobuf(SCENE_TOPIC, foxglove.scene_update(view, t0), t0, 0)
 
     def finish(self, success=True):
         """Finish every sink (idempotent); files appear only when all succeeded."""
@@ -118,6 +167,15 @@ class RunLogger:
                 errors.append(exc)
         if errors and success:
             raise errors[0]
+
+
+def part_of(name):
+    """Where a parameter sits: base joints ``A``, platform ``a`` and ``L_m``, limbs ``r``, end effector ``L_OE``."""
+    return {"A": "base", "a": "platform", "r": "limb"}.get(name[0], "end effector" if name == "L_OE" else "platform")
+
+
+def _part_colors():
+    return [PART_COLORS[part_of(n)] for n in PARAM_NAMES]
 
 
 def recording_name(spec):
@@ -135,7 +193,7 @@ def write_run_logs(run_dir, spec, output, code_version):
         for record in output.history:
             log.record(record)
         last = int(output.history[-1]["iteration"]) if output.history else 0
-        log.summary(last, output.metrics, output.arrays.get("percentages"))
+        log.summary(last, output.metrics, output.view)
 
 
 def logs_complete(run_dir):

@@ -1,6 +1,9 @@
-"""The MCAP sink: JSON messages with JSON Schema in an MCAP file (zstd chunks,
-a summary with statistics, the run's metadata, the resolved config as an
-attachment), and reading MCAP files back with mcap's own reader."""
+"""The MCAP sink: the project's own topics as JSON messages with JSON Schema,
+Foxglove's scene and transform topics as protobuf messages with their
+published schemas (``mcap-protobuf-support`` registers them), in one MCAP
+file (zstd chunks, a summary with statistics, the run's metadata, the
+resolved config as an attachment); and reading MCAP files back with mcap's
+own reader."""
 
 import json
 import os
@@ -57,6 +60,15 @@ class McapSink(FileSink):
         data = json.dumps(message, sort_keys=True, separators=(",", ":")).encode()
         self._writer.add_message(ch, log_time=ns, data=data, publish_time=ns, sequence=sequence)
 
+    def write_protobuf(self, topic, message, ns, sequence):
+        """A protobuf message (its class's schema registered once per topic)."""
+        if topic not in self._channels:
+            from mcap_protobuf.schema import register_schema
+
+            sid = register_schema(self._writer, type(message))
+            self._channels[topic] = self._writer.register_channel(topic, "protobuf", sid)
+        self._writer.add_message(self._channels[topic], log_time=ns, data=message.SerializeToString(deterministic=True), publish_time=ns, sequence=sequence)
+
     def _flush(self):
         self._writer.flush()
 
@@ -68,8 +80,11 @@ class McapSink(FileSink):
 
 
 def read_mcap(path):
-    """``(summary, metadata, {topic: [decoded JSON messages]}, attachments)`` with mcap's reader."""
+    """``(summary, metadata, {topic: [messages]}, attachments, {topic: (schema name, schema)})``
+    with mcap's reader: JSON messages as dicts with their JSON Schema, protobuf
+    messages decoded by ``mcap-protobuf-support`` (schema: ``"protobuf"``)."""
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
 
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -78,9 +93,16 @@ def read_mcap(path):
         attachments = {a.name: a.data for a in reader.iter_attachments()}
         messages = {}
         schemas = {}
+        decoders = {}
         for schema, channel, message in reader.iter_messages(log_time_order=True):
-            messages.setdefault(channel.topic, []).append(json.loads(message.data))
-            schemas[channel.topic] = (schema.name, json.loads(schema.data))
+            if channel.message_encoding == "json":
+                messages.setdefault(channel.topic, []).append(json.loads(message.data))
+                schemas[channel.topic] = (schema.name, json.loads(schema.data))
+                continue
+            if schema.id not in decoders:
+                decoders[schema.id] = DecoderFactory().decoder_for(channel.message_encoding, schema)
+            messages.setdefault(channel.topic, []).append(decoders[schema.id](message.data))
+            schemas[channel.topic] = (schema.name, schema.encoding)
     return summary, metadata, messages, attachments, schemas
 
 

@@ -18,16 +18,20 @@ import sys
 
 import numpy as np
 
+from ..io.files import atomic_path
 from . import foxglove
+from .foxglove import M_PER_MM
 from .sink import T0_NS, FileSink
 
 RRD_NAME = "run.rrd"
 
 
 class RerunSink(FileSink):
-    """One ``RecordingStream`` per run (never the global one), saved to an ``.rrd``."""
+    """One ``RecordingStream`` per run (never the global one), saved to an ``.rrd``
+    with the blueprint of its kind (:func:`blueprint`); with ``live`` (a
+    ``rerun+http://`` URL) the same stream also goes to a viewer."""
 
-    def __init__(self, path, run_id, name, params, kind):
+    def __init__(self, path, run_id, name, params, kind, live=None):
         import rerun as rr
 
         self.rr = rr
@@ -35,40 +39,65 @@ class RerunSink(FileSink):
         self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False, batcher_config=rr.ChunkBatcherConfig.NEVER())
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
-        self.rec.save(self._tmp, default_blueprint=blueprint(kind))
+        if live:
+            self.rec.set_sinks(rr.FileSink(self._tmp), rr.GrpcSink(live), default_blueprint=blueprint(kind))
+        else:
+            self.rec.save(self._tmp, default_blueprint=blueprint(kind))
         # name and start time in one chunk (send_recording_name and
         # send_recording_start_time_nanos make two, flushed in either order)
         self.rec.log("/__properties", rr.archetypes.RecordingInfo(start_time=T0_NS, name=name), static=True)
         if params:
             self.rec.send_property("parameters", rr.AnyValues(**{re.sub(r"\W", "_", k): v for k, v in params.items()}))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._named = set()
 
     def time(self, i):
         self.rec.set_time("iteration", sequence=int(i))
 
-    def scalars(self, prefix, values):
-        for k, v in values.items():
-            if isinstance(v, (bool, np.bool_)) or v is None:
-                continue
-            if isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v):
-                self.rec.log(f"{prefix}/{k}", self.rr.Scalars([float(v)]))
+    def scalar(self, path, value, name=None, color=None, width=None):
+        """One value of the series at ``path``; its legend ``name`` (with unit) is
+        logged once, static, and flushed before the first value (a static and a
+        temporal chunk of one entity in one flush come out in either order, and
+        the recordings of two runs would differ)."""
+        if path not in self._named:
+            self._named.add(path)
+            self.rec.log(path, self.rr.SeriesLines(names=name or path.rsplit("/", 1)[-1], colors=color, widths=width), static=True)
+            self.rec.flush()
+        self.rec.log(path, self.rr.Scalars([float(value)]))
 
-    def bars(self, path, values):
-        self.rec.log(path, self.rr.BarChart(np.asarray(values, dtype=float)))
+    def bars(self, path, bars, colors=None):
+        """A bar chart labelled by name: one entity ``path/<name>`` per bar (the legend
+        names them), at abscissa 0, 1, ...; ``bars`` is a :class:`~.view.Bars`."""
+        for k, (name, value) in enumerate(zip(bars.names, bars.values)):
+            color = None if colors is None else colors[k]
+            self.rec.log(f"{path}/{name}", self.rr.BarChart([float(value)], abscissa=[k], color=color))
 
     def text(self, message):
         self.rec.log("log", self.rr.TextLog(message))
 
-    def manipulator(self, geometry, pose):
+    def document(self, path, markdown, static=False):
+        self.rec.log(path, self.rr.TextDocument(markdown, media_type=self.rr.MediaType.MARKDOWN), static=static)
+
+    def points(self, path, positions_mm, colors, radius_mm=3.0, labels=None):
+        self.rec.log(path, self.rr.Points3D(np.asarray(positions_mm) * M_PER_MM, colors=colors, radii=radius_mm * M_PER_MM, labels=labels))
+
+    def ellipsoids(self, path, centers_mm, half_mm, quats_xyzw):
         rr = self.rr
-        A, a, origin, E = foxglove.manipulator_points(geometry, pose)
-        self.rec.log("world/base", rr.LineStrips3D([np.vstack([A, A[:1]])], colors=[[90, 90, 100]]), rr.Points3D(A, radii=4.0))
-        self.rec.log("world/platform", rr.Transform3D(translation=origin, quaternion=rr.Quaternion(xyzw=foxglove.xyzw(pose[3:]))))
-        pj = geometry.platform_joints
-        self.rec.log("world/platform/joints", rr.Points3D(pj, radii=3.0, colors=[[40, 115, 215]]))
-        self.rec.log("world/platform/triangle", rr.LineStrips3D([np.vstack([pj, pj[:1]])], colors=[[40, 115, 215]]))
-        self.rec.log("world/limbs", rr.LineStrips3D([[A[i], a[i]] for i in range(3)], colors=[[240, 140, 25]]))
-        self.rec.log("world/end_effector", rr.Points3D([E], radii=4.0, colors=[[215, 40, 40]]), rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]]))
+        self.rec.log(path, rr.Ellipsoids3D(centers=centers_mm * M_PER_MM, half_sizes=half_mm * M_PER_MM, quaternions=[rr.Quaternion(xyzw=q) for q in quats_xyzw],
+                                           colors=[[215, 50, 150, 120]], fill_mode=rr.components.FillMode.Solid), static=True)
+
+    def manipulator(self, path, geometry, pose, platform_color=(40, 115, 215), static=True):
+        """The manipulator at ``pose`` (mm in, metres out) under ``path``."""
+        rr = self.rr
+        A, a, origin, E = (x * M_PER_MM for x in foxglove.manipulator_points(geometry, pose))
+        log = lambda p, *arch: self.rec.log(f"{path}/{p}", *arch, static=static)
+        log("base", rr.LineStrips3D([np.vstack([A, A[:1]])], colors=[[90, 90, 100]], radii=1.5 * M_PER_MM), rr.Points3D(A, radii=4.0 * M_PER_MM, colors=[[90, 90, 100]]))
+        log("platform", rr.Transform3D(translation=origin, quaternion=rr.Quaternion(xyzw=foxglove.xyzw(np.asarray(pose)[3:]))))
+        pj = geometry.platform_joints * M_PER_MM
+        log("platform/joints", rr.Points3D(pj, radii=3.0 * M_PER_MM, colors=[platform_color]))
+        log("platform/triangle", rr.LineStrips3D([np.vstack([pj, pj[:1]])], colors=[platform_color], radii=1.5 * M_PER_MM))
+        log("limbs", rr.LineStrips3D([[A[i], a[i]] for i in range(3)], colors=[[240, 140, 25]], radii=2.0 * M_PER_MM))
+        log("end_effector", rr.Points3D([E], radii=4.0 * M_PER_MM, colors=[[215, 40, 40]]), rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]], radii=1.0 * M_PER_MM))
 
     def _flush(self):
         self.rec.flush()
@@ -80,16 +109,119 @@ class RerunSink(FileSink):
             self.rec.disconnect()
 
 
+#: The views of each kind's recording: ``(view name, contents)``; time series
+#: take their legend names from the ``SeriesLines`` the logger writes.
+TOLERANCE_SERIES = (
+    ("running RMS position error / mm, band: ±1 standard error", ["history/rms_position", "derived/rms_position/**"]),
+    ("position error percentiles / mm", ["history/position_p50", "history/position_p95", "history/position_p99"]),
+    ("orientation error percentiles / deg", ["history/orientation_p50", "history/orientation_p95", "history/orientation_p99"]),
+    ("does not assemble / % of (robot, pose) pairs", ["derived/no_assembly_percent"]),
+)
+CALIBRATION_SERIES = (
+    ("residual norm (eq. 28 scaling)", ["history/residual_norm"]),
+    ("RMS position error at the measured poses / mm", ["history/position_rms"]),
+    ("held-out RMS position error / mm", ["history/validation_rms_position"]),
+    ("estimate, identifiable part / mm (projected off the 2 null combinations)", ["estimate/**"]),
+)
+
+
 def blueprint(kind):
-    """The default viewer layout: the manipulator in 3D, the time series, the bar chart, the log."""
+    """The layout a run's recording opens on: the 3D scene with its notes on the
+    left, the kind's named views with units on the right."""
     import rerun.blueprint as rrb
 
-    side = [rrb.TimeSeriesView(origin="metrics", name="metrics")]
-    if kind == "calibration":
-        side.append(rrb.TimeSeriesView(origin="parameters", name="parameter errors"))
-    side.append(rrb.BarChartView(origin="sensitivity", name="sensitivity percentages"))
-    side.append(rrb.TextLogView(origin="log", name="log"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial3DView(origin="world", name="manipulator"), rrb.Vertical(*side), column_shares=[3, 2]), collapse_panels=True)
+    scene = {"tolerance": "workspace: end effector coloured by p95 position error; 95 % linear error ellipsoids (m)",
+             "calibration": "nominal (blue) and calibrated (green) robot; measured poses coloured by position error after calibration (m)",
+             "sensitivity": "workspace: end effector coloured by the local share of the top parameter (m)"}[kind]
+    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene), rrb.TextDocumentView(origin="notes", name="notes and colour legend"), row_shares=[4, 1])
+    if kind == "tolerance":
+        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in TOLERANCE_SERIES]
+        right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))
+    elif kind == "calibration":
+        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in CALIBRATION_SERIES]
+        right.append(rrb.BarChartView(origin="bars/final_errors", name="final parameter errors (true - estimate, identifiable part) / mm"))
+    else:
+        right = [rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
+                 rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %")]
+    right.append(rrb.TextLogView(origin="log", name="log"))
+    return rrb.Blueprint(rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=True)
+
+
+#: The series a comparison recording overlays, one view each (those the runs have).
+COMPARED_SERIES = (
+    "/history/rms_position", "/history/position_p50", "/history/position_p95", "/history/position_p99", "/history/orientation_p95",
+    "/derived/no_assembly_percent", "/history/residual_norm", "/history/position_rms", "/history/validation_rms_position",
+    "/running/L_m", "/running/r1", "/running/A1_x",
+)
+
+
+#: One colour per run in a comparison (matplotlib's tab10).
+RUN_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+
+
+def merge_recordings(runs, out_path, recording_id, name):
+    """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
+    that compares: per metric one time series view overlaying all runs (each
+    series named by its run's label), and the runs' 3D views in one tab.
+
+    ``runs`` is ``[(label, run folder)]``; labels are the runs' swept values.
+    """
+    import rerun as rr
+    import rerun.chunk as rc
+
+    out_path = pathlib.Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    slugs = [_entity_part(label) for label, _ in runs]
+    series = {}  # entity paths under the run that are overlaid
+    series_done = []
+    with atomic_path(out_path) as tmp:
+        rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
+        rec.set_log_time_enabled(False)
+        rec.set_log_tick_enabled(False)
+        rec.save(str(tmp))
+        try:
+            rec.send_recording_name(name)
+            for slug, (label, run_dir) in zip(slugs, runs):
+                chunks = []
+                for c in rc.RrdReader(str(pathlib.Path(run_dir) / RRD_NAME)).store().stream():
+                    if c.entity_path in COMPARED_SERIES and not c.is_static:
+                        series.setdefault(c.entity_path, None)
+                    chunks.append(c.with_entity_path(f"/runs/{slug}{c.entity_path}"))
+                rec.send_chunks(chunks)
+                color = RUN_COLORS[len(series_done) % len(RUN_COLORS)]
+                series_done.append(slug)
+                for path in series:  # the legend names the run, not the series; one colour per run
+                    rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=color, widths=2.0), static=True)
+            rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], sorted(series)), make_active=True, make_default=True)
+            rec.flush()
+        finally:
+            rec.disconnect()
+    if not rrd_verify(out_path):
+        raise RuntimeError(f"the merged recording {out_path} does not pass 'rerun rrd verify'")
+    return out_path
+
+
+def comparison_blueprint(slugs, labels, paths):
+    """Tab "metrics": one time series per entity path, overlaying the runs; tab "3D":
+    each run's 3D view, titled by its label."""
+    import rerun.blueprint as rrb
+
+    from ..io.units import unit_of
+
+    views = []
+    for path in paths:
+        field = path.rsplit("/", 1)[-1]
+        unit = "%" if path.startswith(("/running/", "/derived/no_assembly")) else unit_of(field).label
+        title = f"sensitivity percentage of {field}" if path.startswith("/running/") else {"no_assembly_percent": "does not assemble"}.get(field, field.replace("_", " "))
+        views.append(rrb.TimeSeriesView(name=f"{title} / {unit}" if unit else title, contents=[f"/runs/{s}{path}" for s in slugs]))
+    scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
+    return rrb.Blueprint(rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0),
+                         collapse_panels=True)
+
+
+def _entity_part(label):
+    """An entity path part from a run label (``eta=1.1, scale=0.5`` -> ``eta_1.1__scale_0.5``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "", label.replace(", ", "__").replace(": ", "__").replace("=", "_")) or "run"
 
 
 def rerun_executable():
@@ -134,3 +266,34 @@ def read_rrd_scalars(path):
         it.extend(batch["iteration"])
         vals.extend(v[0] if isinstance(v, list) else v for v in batch[col])
     return {k: (np.array(i), np.array(v)) for k, (i, v) in out.items()}
+
+
+def blueprint_views(path):
+    """``{view name: view class}`` of the default blueprint stored in an ``.rrd``."""
+    import rerun.chunk as rc
+
+    reader = rc.RrdReader(str(path))
+    views = {}
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch().to_pydict()
+            names = batch.get("ViewBlueprint:display_name")
+            classes = batch.get("ViewBlueprint:class_identifier")
+            if names and classes:
+                views[names[-1][0]] = classes[-1][0]
+    return views
+
+
+def read_rrd_column(path, entity, component):
+    """The rows of one component of one entity: ``[(iteration or None, value)]``, in file order."""
+    import rerun.chunk as rc
+
+    rows = []
+    for chunk in rc.RrdReader(str(path)).store().stream():
+        if chunk.entity_path != entity:
+            continue
+        batch = chunk.to_record_batch().to_pydict()
+        if component in batch:
+            its = batch.get("iteration", [None] * len(batch[component]))
+            rows.extend(zip(its, batch[component]))
+    return rows

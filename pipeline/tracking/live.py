@@ -1,0 +1,72 @@
+"""Live viewing: ``ucr3 run CONFIG --live [ADDR]`` streams every run's recording
+to a rerun viewer while the campaign computes, beside the files (which are
+the same with and without ``--live``).
+
+Without ``ADDR`` a viewer is spawned on this machine, its gRPC server bound
+to 127.0.0.1 (the native viewer where there is a display, else the web
+viewer, whose address is printed); ``ADDR`` connects to a running viewer or
+``rerun --serve-grpc`` proxy: a port, ``host:port`` or a
+``rerun+http://host:port/proxy`` URL.
+"""
+
+import os
+import re
+import socket
+import subprocess
+import time
+
+from .rerun_sink import rerun_executable
+
+DEFAULT_PORT = 9876
+LOOPBACK = "127.0.0.1"
+
+
+def grpc_url(addr: str) -> str:
+    """The ``rerun+http://host:port/proxy`` URL of ``addr`` (a port, ``host:port`` or such a URL).
+
+    Raises ``ValueError`` naming ``--live`` for anything else.
+    """
+    addr = str(addr).strip()
+    if re.fullmatch(r"\d{1,5}", addr):
+        return f"rerun+http://{LOOPBACK}:{int(addr)}/proxy"
+    m = re.fullmatch(r"([A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})", addr)
+    if m:
+        return f"rerun+http://{m.group(1)}:{int(m.group(2))}/proxy"
+    if re.fullmatch(r"rerun(\+https?)?://[^/\s]+/proxy", addr):
+        return addr
+    raise ValueError(f"The '--live' option must be a port, host:port or a rerun+http://host:port/proxy URL; got {addr!r}")
+
+
+def _listening(port, host=LOOPBACK):
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
+
+
+def spawn_viewer(port: int = DEFAULT_PORT, display: bool | None = None) -> tuple[str, str]:
+    """A local viewer bound to loopback: ``(gRPC URL, what to tell the user)``.
+
+    Reuses a viewer already listening on ``port``; otherwise starts the native
+    viewer (with a display) or the web viewer (without), and waits for it.
+    """
+    url = f"rerun+http://{LOOPBACK}:{port}/proxy"
+    if _listening(port):
+        return url, f"live: streaming to the viewer already listening on {url}"
+    exe = rerun_executable()
+    if not exe:
+        raise RuntimeError("the 'rerun' command of rerun-sdk was not found (pip install rerun-sdk)")
+    if display is None:
+        display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    args = [exe, "--bind", LOOPBACK, "--port", str(port)]
+    if not display:
+        args += ["--web-viewer", "--web-viewer-port", str(port + 214)]  # 9876 -> 10090
+    subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": os.environ.get("CI", "1")}, start_new_session=True)
+    for _ in range(100):
+        if _listening(port):
+            break
+        time.sleep(0.1)
+    else:
+        raise RuntimeError(f"the rerun viewer did not start listening on {LOOPBACK}:{port}")
+    if display:
+        return url, f"live: streaming to a new rerun viewer ({url})"
+    return url, f"live: no display here; open http://{LOOPBACK}:{port + 214}/?url=rerun%2Bhttp%3A%2F%2F{LOOPBACK}%3A{port}%2Fproxy in a browser"

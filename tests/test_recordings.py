@@ -1,0 +1,252 @@
+"""What a user sees of a campaign: comparisons that never pool a swept key, the
+recording of each run kind (blueprint, labelled bars, identifiable estimate,
+metres), Foxglove-native MCAP, and live streaming to a viewer."""
+
+import contextlib
+import json
+import socket
+import subprocess
+import textwrap
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+from pipeline.cli import main
+from pipeline.config import load_campaign
+from pipeline.execution.runner import run_campaign
+from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS
+from pipeline.tracking.mcap_sink import read_mcap
+from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
+from pipeline.views.compare import compare
+from ucr3core import PARAM_NAMES
+from ucr3core.calibration import structural_null_space
+
+from .test_runlog import CONFIGS, campaign
+
+SWEEP = """
+    [experiment]
+    name = "grid"
+    kind = "tolerance"
+    [workspace]
+    n_poses = 12
+    [tolerance]
+    n_samples = 40
+    batch_size = 20
+    sobol_samples = 0
+    [sweep]
+    grid = { "tolerances.scale" = [0.5, 2.0], "geometry.eta" = [1.2, 1.6] }
+    seeds = [0, 1]
+    """
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("grid")
+    cfg = tmp / "grid.toml"
+    cfg.write_text(textwrap.dedent(SWEEP))
+    assert run_campaign(cfg, logs_root=tmp / "logs", progress=False).ok
+    return tmp / "logs"
+
+
+def test_a_comparison_never_pools_a_swept_key(grid):
+    result = compare(grid, campaign="grid", by="geometry.eta")
+    runs = pd.read_csv(result.folder / "runs.csv")
+    assert result.folder == grid / "grid" / "compare" / "by_geometry.eta" and len(runs) == 8
+    for png, values in result.plotted.items():
+        on_disk = pd.read_csv(result.folder / png.replace(".png", ".csv"))
+        assert len(on_disk) == len(values) and set(on_disk.columns) >= {"param_geometry.eta", "param_tolerances.scale", "series", "mean", "sd", "min", "max", "n_seeds", "unit"}
+        for _, row in on_disk.iterrows():  # each value is the mean over the seeds of its own (x, other keys) group
+            group = runs[(runs["param_geometry.eta"] == row["param_geometry.eta"]) & (runs["param_tolerances.scale"] == row["param_tolerances.scale"])]
+            scale = 100.0 if row["unit"] == "%" else 1.0
+            values_ = group[row["series"]] * scale
+            assert len(group) == row["n_seeds"] == 2 and group["seed"].tolist() == [0, 1]
+            assert row["mean"] == pytest.approx(values_.mean(), rel=1e-7) and row["min"] == pytest.approx(values_.min(), rel=1e-7)
+            assert row["max"] == pytest.approx(values_.max(), rel=1e-7) and row["sd"] == pytest.approx(values_.std(), rel=1e-7)
+        assert not on_disk.duplicated(["param_geometry.eta", "param_tolerances.scale", "series"]).any()
+    p95 = pd.read_csv(result.folder / "tolerance_position_p95.csv")
+    assert len(p95) == 4 and (p95["unit"] == "mm").all()
+    assert (result.folder / "tolerance_p_no_assembly.csv").exists() and set(pd.read_csv(result.folder / "tolerance_p_no_assembly.csv")["unit"]) == {"%"}
+    other = compare(grid, campaign="grid", by="tolerances.scale", metric="orientation_p95")
+    assert other.folder.name == "by_tolerances.scale_orientation_p95" and (result.folder / "runs.csv").exists()
+
+
+def test_an_unknown_metric_lists_the_available_ones(grid, capsys):
+    assert main(["compare", "--campaign", "grid", "--by", "geometry.eta", "--metric", "p95", "--logs", str(grid)]) == 2
+    err = capsys.readouterr().err
+    assert "'--metric' option must be one of the metrics" in err and "'position_p95'" in err and "got 'p95'" in err
+
+
+def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
+    result = compare(grid, campaign="grid", by="geometry.eta")
+    rrd = result.folder / "runs.rrd"
+    views = blueprint_views(rrd)
+    assert views["position p95 / mm"] == "TimeSeries" and views["rms position / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
+    labels = {n for n, c in views.items() if c == "3D"}
+    assert len(labels) == 8 and "eta=1.2, scale=0.5, seed=0" in labels
+    names = read_rrd_column(rrd, "/runs/eta_1.2__scale_0.5__seed_0/history/position_p95", "SeriesLines:names")
+    assert names[-1][1] == ["eta=1.2, scale=0.5, seed=0"]
+    series = read_rrd_scalars(rrd)
+    assert sum(p.endswith("/history/position_p95") for p in series) == 8
+
+
+@pytest.fixture(scope="module")
+def kinds(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("kinds")
+    return {kind: campaign(tmp, kind)[1][-1] for kind in CONFIGS}
+
+
+EXPECTED_VIEWS = {
+    "tolerance": {"running RMS position error / mm, band: ±1 standard error": "TimeSeries", "position error percentiles / mm": "TimeSeries",
+                  "orientation error percentiles / deg": "TimeSeries", "does not assemble / % of (robot, pose) pairs": "TimeSeries",
+                  "importance of the 23 parameters: share of the position error variance / %": "BarChart"},
+    "calibration": {"residual norm (eq. 28 scaling)": "TimeSeries", "held-out RMS position error / mm": "TimeSeries",
+                    "final parameter errors (true - estimate, identifiable part) / mm": "BarChart"},
+    "sensitivity": {"sensitivity percentages (eq. 21) / %, running per chunk": "BarChart", "sensitivity percentages per chunk / %": "TimeSeries"},
+}
+BARS = {"tolerance": "importance", "calibration": "final_errors", "sensitivity": "percentages"}
+
+
+@pytest.mark.parametrize("kind", sorted(CONFIGS))
+def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, kind):
+    _spec, run_dir = kinds[kind]
+    rrd = run_dir / "run.rrd"
+    views = blueprint_views(rrd)
+    assert EXPECTED_VIEWS[kind].items() <= views.items()
+    assert sum(c == "3D" for c in views.values()) == 1 and "notes and colour legend" in views
+    # the bar chart carries the 23 parameter names, one bar each
+    for name in PARAM_NAMES:
+        assert read_rrd_column(rrd, f"/bars/{BARS[kind]}/{name}", "BarChart:values"), name
+    # 3D in metres: the points are the poses' end-effector positions / 1000
+    arrays = np.load(run_dir / "arrays.npz")
+    positions = (arrays["measured"] if kind == "calibration" else arrays["poses"])[:, :3]
+    points = np.array(read_rrd_column(rrd, "/world/points", "Points3D:positions")[-1][1])
+    np.testing.assert_allclose(points, positions / 1000, rtol=1e-6)
+    assert 0.1 < np.median(points[:, 2]) < 1.0  # hundreds of mm above the base, in m
+    # the robot drawn once, at one meaningful pose (static), not per iteration
+    limbs = read_rrd_column(rrd, "/world/robot/limbs", "LineStrips3D:strips")
+    assert len(limbs) == 1 and limbs[0][0] is None
+
+
+def test_the_calibration_estimate_is_logged_off_the_null_combinations(kinds):
+    _spec, run_dir = kinds["calibration"]
+    series = read_rrd_scalars(run_dir / "run.rrd")
+    history = json.loads((run_dir / "history.json").read_text())
+    E = np.stack([series[f"/estimate/{n}"][1] for n in PARAM_NAMES], axis=1)  # (iterations, 23)
+    assert E.shape == (len(history), 23)
+    N = structural_null_space()
+    raw = np.array([h["dE"] for h in history])
+    assert np.abs(raw @ N).max() > 1e-3 or np.allclose(raw @ N, 0)  # what the raw estimate has along N
+    np.testing.assert_allclose(E @ N, 0.0, atol=1e-5)  # float32 in the recording
+    np.testing.assert_allclose(E, raw - (raw @ N) @ N.T, atol=1e-5 * max(1.0, np.abs(raw).max()))
+    held_out = series["/history/validation_rms_position"][1]
+    assert len(held_out) == len(history) and held_out[-1] < held_out[0]
+
+
+@pytest.mark.parametrize("kind", ["tolerance", "calibration"])
+def test_the_mcap_scene_is_foxglove_protobuf_in_metres_and_rerun_converts_it(kinds, kind, tmp_path):
+    _spec, run_dir = kinds[kind]
+    _summary, _meta, messages, _att, schemas = read_mcap(run_dir / "run.mcap")
+    assert schemas[SCENE_TOPIC] == ("foxglove.SceneUpdate", "protobuf") and schemas[TF_TOPIC] == ("foxglove.FrameTransform", "protobuf")
+    raw = _raw_messages(run_dir / "run.mcap")
+    assert len(raw[SCENE_TOPIC]) == len(raw[TF_TOPIC]) == 1
+    scene, tf = SceneUpdate.FromString(raw[SCENE_TOPIC][0]), FrameTransform.FromString(raw[TF_TOPIC][0])  # Foxglove's own classes
+    assert scene.SerializeToString(deterministic=True) == raw[SCENE_TOPIC][0] and str(scene) == str(messages[SCENE_TOPIC][0])
+    assert tf.parent_frame_id == "base" and tf.child_frame_id == "platform" and 0.15 < tf.translation.z < 0.5
+    ids = {e.id for e in scene.entities}
+    assert {"base", "platform", "limbs", "end_effector", "points"} <= ids
+    assert ("ellipsoids" in ids) == (kind == "tolerance") and ("calibrated/platform" in ids) == (kind == "calibration")
+    base = next(e for e in scene.entities if e.id == "base")
+    radius = np.hypot(base.spheres[0].pose.position.x, base.spheres[0].pose.position.y)
+    assert 0.05 < radius < 1.0  # the base radius, hundreds of mm, in metres
+    assert isinstance(messages[TOPICS[kind]][0], dict)  # the project's topics stay JSON
+    out = tmp_path / "converted.rrd"
+    r = rerun_cli("mcap", "convert", str(run_dir / "run.mcap"), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert read_rrd_column(out, TF_TOPIC, "Transform3D:translation")
+    assert read_rrd_column(out, SCENE_TOPIC, "foxglove.SceneUpdate:message")
+    for topic in (TF_TOPIC, SCENE_TOPIC):
+        assert not read_rrd_column(out, topic, "McapMessage:data"), topic
+    stats = rerun_cli("rrd", "stats", str(out))
+    assert stats.returncode == 0 and "Transform3D:translation" in stats.stdout
+
+
+def _raw_messages(path):
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages():
+            out.setdefault(channel.topic, []).append(message.data)
+    return out
+
+
+def test_the_shipped_foxglove_layout_names_topics_and_fields_that_exist(kinds):
+    from pathlib import Path
+
+    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
+    fields = {}
+    for kind, (_spec, run_dir) in kinds.items():
+        _s, _m, messages, _a, _sc = read_mcap(run_dir / "run.mcap")
+        fields[TOPICS[kind]] = set(messages[TOPICS[kind]][0])
+        fields[SCENE_TOPIC] = set()
+    panels = layout["configById"]
+    assert any(k.startswith("3D!") and SCENE_TOPIC in v["topics"] for k, v in panels.items())
+    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]]
+    assert plotted
+    for path in plotted:
+        topic, field = path.rsplit(".", 1)
+        assert field in fields[topic], path
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert set(leaves(layout["layout"])) == set(panels)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _saving_server(path):
+    """``rerun --serve-grpc --save PATH`` on loopback: a headless viewer that keeps what it receives."""
+    port = _free_port()
+    proc = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"CI": "1", "PATH": "/usr/bin:/bin"})
+    try:
+        for _ in range(100):
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        yield f"127.0.0.1:{port}"
+    finally:
+        proc.send_signal(2)
+        proc.wait(timeout=20)
+
+
+def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
+    import rerun.chunk as rc
+
+    cfg = tmp_path / "live.toml"
+    cfg.write_text(textwrap.dedent(CONFIGS["tolerance"]))
+    received = tmp_path / "received.rrd"
+    with _saving_server(received) as addr:
+        assert main(["run", str(cfg), "--live", addr, "--quiet", "--logs", str(tmp_path / "live")]) == 0
+    assert run_campaign(cfg, logs_root=tmp_path / "files", progress=False).ok
+    reader = rc.RrdReader(str(received))
+    streams = {e.recording_id: e for e in reader.recordings()}
+    specs = load_campaign(cfg).runs()
+    assert set(streams) == {s.run_id for s in specs}
+    for spec in specs:
+        live_dir, plain_dir = tmp_path / "live" / spec.campaign / spec.run_id, tmp_path / "files" / spec.campaign / spec.run_id
+        n_file = sum(c.num_rows for c in rc.RrdReader(str(live_dir / "run.rrd")).store().stream())
+        assert sum(c.num_rows for c in reader.stream(store=streams[spec.run_id])) == n_file > 50
+        assert (live_dir / "run.mcap").read_bytes() == (plain_dir / "run.mcap").read_bytes()
+    assert main(["run", str(cfg), "--live", "not an address", "--logs", str(tmp_path / "bad")]) == 2
