@@ -197,15 +197,18 @@ def build_parser():
     rp.add_argument("--logs", default="logs", help="logs root (default: logs)")
     rp.set_defaults(func=_replay)
 
-    cp = sub.add_parser("compare", help="runs side by side: table, merged rerun recording, PNG plots",
-                        description="Compare runs (by id) or all complete runs of a campaign against a swept key: "
-                        "a table, one merged .rrd with each run under /runs/<run id>/, and PNG plots of the metric, the "
-                        "sensitivity shares, the workspace volume and the Monte Carlo percentiles against the key.")
+    cp = sub.add_parser("compare", help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
+                        description="Compare runs (by id) or all complete runs of a campaign against a swept key, never pooling "
+                        "the other swept keys: each of their combinations is its own line (or panel), the seeds give the mean "
+                        "and a min-max band. Writes, into a folder named from the arguments: runs.csv, a PNG per plot with a CSV "
+                        "of exactly what it shows, and runs.rrd with each run under /runs/<its swept values>/ and a blueprint "
+                        "that overlays the runs per metric.")
     cp.add_argument("runs", nargs="*", help="run ids (or unique prefixes)")
     cp.add_argument("--campaign", help="compare the runs of this campaign")
     cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
-    cp.add_argument("--metric", help="metric to plot (default by kind: position_p95, mean_eq19_std, after_rms_position)")
-    cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare or <logs>/compare)")
+    cp.add_argument("--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); "
+                    "an unknown one lists those available")
+    cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
     cp.add_argument("--logs", default="logs", help="logs root (default: logs)")
     cp.set_defaults(func=_compare)
     return parser

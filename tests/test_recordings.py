@@ -4,6 +4,8 @@ metres), Foxglove-native MCAP, and live streaming to a viewer."""
 
 import contextlib
 import json
+import os
+import signal
 import socket
 import subprocess
 import textwrap
@@ -116,7 +118,7 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
     rrd = run_dir / "run.rrd"
     views = blueprint_views(rrd)
     assert EXPECTED_VIEWS[kind].items() <= views.items()
-    assert sum(c == "3D" for c in views.values()) == 1 and "notes and colour legend" in views
+    assert sum(c == "3D" for c in views.values()) == 1 and views["notes and colour legend"] == "TextDocument" and views["colour scale of the points"] == "2D"
     # the bar chart carries the 23 parameter names, one bar each
     for name in PARAM_NAMES:
         assert read_rrd_column(rrd, f"/bars/{BARS[kind]}/{name}", "BarChart:values"), name
@@ -126,6 +128,15 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
     points = np.array(read_rrd_column(rrd, "/world/points", "Points3D:positions")[-1][1])
     np.testing.assert_allclose(points, positions / 1000, rtol=1e-6)
     assert 0.1 < np.median(points[:, 2]) < 1.0  # hundreds of mm above the base, in m
+    # a colour scale: the gradient, and its ends labelled with the values and the unit
+    assert read_rrd_column(rrd, "/legend/gradient", "Image:buffer")
+    ticks = read_rrd_column(rrd, "/legend/ticks", "Points2D:labels")[-1][1]
+    unit = "%" if kind == "sensitivity" else "mm"
+    lo, mid, hi = (float(t.split()[0]) for t in ticks)
+    assert all(t.endswith(f" {unit}") for t in ticks) and lo < mid < hi
+    if kind == "tolerance":
+        p95 = arrays["position_p95"]
+        assert (lo, hi) == (float(f"{p95.min():.3g}"), float(f"{p95.max():.3g}"))
     # the robot drawn once, at one meaningful pose (static), not per iteration
     limbs = read_rrd_column(rrd, "/world/robot/limbs", "LineStrips3D:strips")
     assert len(limbs) == 1 and limbs[0][0] is None
@@ -218,7 +229,7 @@ def _saving_server(path):
     """``rerun --serve-grpc --save PATH`` on loopback: a headless viewer that keeps what it receives."""
     port = _free_port()
     proc = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"CI": "1", "PATH": "/usr/bin:/bin"})
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"CI": "1", "PATH": "/usr/bin:/bin"}, start_new_session=True)
     try:
         for _ in range(100):
             with socket.socket() as s:
@@ -226,8 +237,8 @@ def _saving_server(path):
                     break
             time.sleep(0.1)
         yield f"127.0.0.1:{port}"
-    finally:
-        proc.send_signal(2)
+    finally:  # SIGINT to the group (the ``rerun`` wrapper and the binary it runs): the server closes the file and exits
+        os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=20)
 
 

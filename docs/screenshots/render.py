@@ -3,9 +3,10 @@
 Runs the campaigns if their runs are missing (``ucr3 run``), serves each
 recording with the web viewer that ships with rerun-sdk, bound to 127.0.0.1
 only, and saves what headless Chromium (Debian's ``chromium`` package,
-software WebGL) shows into ``docs/screenshots/``::
+software WebGL, driven by Playwright so that the script waits until the
+viewer has drawn) shows into ``docs/screenshots/``::
 
-    apt-get install -y chromium          # once
+    apt-get install -y chromium && .venv/bin/pip install playwright    # once
     .venv/bin/python docs/screenshots/render.py [--logs logs] [--chromium /usr/bin/chromium]
 
 One screenshot per run kind (tolerance, calibration, sensitivity) and one of
@@ -17,10 +18,10 @@ import contextlib
 import os
 import pathlib
 import shutil
+import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 import urllib.parse
 import urllib.request
@@ -59,12 +60,17 @@ def run_dir(logs, campaign, where):
     return logs / campaign / table["run_id"].iloc[0]
 
 
+def settle_time(rrd):
+    """Seconds to let a recording stream into the software-rendered viewer: 10 s and 6 s per MB."""
+    return 10.0 + 6.0 * pathlib.Path(rrd).stat().st_size / 1e6
+
+
 @contextlib.contextmanager
 def web_viewer(rrd):
     """``rerun --web-viewer`` on loopback serving ``rrd``; yields the viewer's URL."""
     grpc, http = free_port(), free_port()
     proc = subprocess.Popen([rerun_executable(), "--web-viewer", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(http), str(rrd)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "1"})
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "1"}, start_new_session=True)
     try:
         for _ in range(100):
             with contextlib.suppress(OSError):
@@ -72,22 +78,30 @@ def web_viewer(rrd):
                 break
             time.sleep(0.1)
         yield f"http://127.0.0.1:{http}/?url=" + urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
-    finally:
-        proc.terminate()
+    finally:  # the whole group: the ``rerun`` wrapper and the viewer binary it starts
+        os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=10)
 
 
-def screenshot(chromium, url, path, size=(1600, 1000), wait_ms=30000, attempts=4):
-    """Chromium's ``--screenshot`` after ``wait_ms`` of virtual time; the viewer's
-    WebAssembly sometimes loads slower than that, so a frame that is still the
-    loading screen (a nearly uniform picture, under 40 kB) is taken again, longer."""
-    for attempt in range(attempts):
-        with tempfile.TemporaryDirectory() as profile:
-            subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--window-size={size[0]},{size[1]}",
-                            f"--virtual-time-budget={wait_ms * (attempt + 1)}", f"--screenshot={path}", url], check=True, capture_output=True, timeout=300)
-        if path.stat().st_size > 40_000:
-            break
-    print(f"wrote {path} ({path.stat().st_size} bytes, attempt {attempt + 1})")
+def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=120.0):
+    """Open ``url`` in headless Chromium (driven by Playwright, with the system's
+    browser: nothing is downloaded), wait until the viewer has drawn its canvas
+    and for ``settle_s`` more (the recording streams in: give large ones longer),
+    and save the page. Raises when it never draws."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS[1:])
+        try:
+            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.goto(url, timeout=timeout_s * 1000)
+            page.wait_for_selector("canvas", state="visible", timeout=timeout_s * 1000)
+            page.wait_for_function("() => !document.body.innerText.includes('Loading')", timeout=timeout_s * 1000)
+            page.wait_for_timeout(settle_s * 1000)  # the recording streams in and the views lay out
+            page.screenshot(path=str(path))
+        finally:
+            browser.close()
+    print(f"wrote {path} ({path.stat().st_size} bytes)")
 
 
 def main(argv=None):
@@ -100,12 +114,12 @@ def main(argv=None):
     logs = pathlib.Path(args.logs)
     for campaign in sorted({c for _, c, _ in SHOTS}):
         run_campaign(ROOT / "experiments" / f"{campaign}.toml", logs_root=logs, progress=False)
-    for name, campaign, where in SHOTS:
-        with web_viewer(run_dir(logs, campaign, where) / "run.rrd") as url:
-            screenshot(args.chromium, url, OUT / f"rerun_{name}.png")
+    recordings = [(name, run_dir(logs, campaign, where) / "run.rrd") for name, campaign, where in SHOTS]
     comparison = compare(logs, campaign="eta_scales", by="geometry.eta")
-    with web_viewer(comparison.folder / "runs.rrd") as url:
-        screenshot(args.chromium, url, OUT / "rerun_comparison.png")
+    recordings.append(("comparison", comparison.folder / "runs.rrd"))
+    for name, rrd in recordings:
+        with web_viewer(rrd) as url:
+            screenshot(args.chromium, url, OUT / f"rerun_{name}.png", settle_s=settle_time(rrd))
     shutil.copyfile(comparison.folder / "sensitivity_shares.png", OUT / "compare_eta_scales_shares.png")
     shutil.copyfile(comparison.folder / "tolerance_position_p95.png", OUT / "compare_eta_scales_position_p95.png")
     return 0

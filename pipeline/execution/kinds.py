@@ -33,6 +33,7 @@ from ucr3core.paper_tables import table3_lengths
 
 from ..config.schema import KINDS
 from ..io.measurements import load_geometry
+from ..tracking.foxglove import manipulator_points
 from ..tracking.view import Bars, RunView
 
 
@@ -135,6 +136,7 @@ def run_sensitivity(spec, rng, observer=None):
         pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local share {local_share[shown]:.3g} %)",
         points=sample.poses[:, :3], values=local_share,
         value_label=f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %",
+        value_unit="%",
         bars={"percentages": Bars("sensitivity percentages (eq. 21)", "%", PARAM_NAMES, 100 * shares)},
         notes=f"{len(sample)} workspace poses in {len(chunks)} chunks; the bars are the running eq. (21) percentages after each chunk.",
     )
@@ -195,13 +197,16 @@ def _tolerance_view(geometry, poses, study):
     worst = int(order[-1])
     picks = np.unique(order[np.linspace(0, len(order) - 1, min(N_ELLIPSOIDS, len(order))).round().astype(int)])
     cov = position_covariance(geometry.nominal(), poses[picks], study.sigma)
-    return RunView(
+    view = RunView(
         geometry=geometry, pose=poses[worst], pose_title=f"the nominal robot at the worst pose of the study (pose {worst}, p95 position error {p95[worst]:.3g} mm)",
-        points=poses[:, :3], values=p95, value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm",
+        points=poses[:, :3], values=p95, value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm", value_unit="mm",
         ellipsoids=(poses[picks, :3], cov),
         bars={"importance": Bars("share of the position error variance (linear model)", "%", PARAM_NAMES, 100 * study.importance.variance_share)},
-        notes=f"Ellipsoids: the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best to the worst, to scale.",
     )
+    half = view.ellipsoid_axes()[1]
+    view.notes = (f"**Ellipsoids** (magenta): the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best "
+                  f"to the worst, to scale: half-axes from {half.min():.2g} to {half.max():.2g} mm (zoom in to see them).")
+    return view
 
 
 def _true_errors(cfg, geometry, rng):
@@ -276,12 +281,22 @@ def run_calibration(spec, rng, observer=None):
         geometry=nominal, overlay=result.geometry, pose=measured[shown],
         pose_title=f"the nominal (blue) and the calibrated (green) robot at measured pose {shown}, the worst fitted ({error[shown]:.3g} mm)",
         points=measured[:, :3], values=error, value_label=f"the {len(measured)} measured end-effector positions; colour: position error of the calibrated model / mm",
+        value_unit="mm",
         bars={"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))},
-        notes=("**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
+        notes=(f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
+               "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
+               "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
                "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii), "
                "as the final parameter errors are. The bars are true - estimate, projected the same way."),
     )
     return RunOutput(metrics, history, arrays, scene, view)
+
+
+def _joint_shift(a, b, pose):
+    """The largest distance between corresponding joints of two geometries at one pose, mm."""
+    A1, a1, _, _ = manipulator_points(a, pose)
+    A2, a2, _, _ = manipulator_points(b, pose)
+    return float(np.max(np.linalg.norm(np.vstack([A1 - A2, a1 - a2]), axis=1)))
 
 
 RUNNERS = {"tolerance": run_tolerance, "sensitivity": run_sensitivity, "calibration": run_calibration}

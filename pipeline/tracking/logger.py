@@ -106,6 +106,7 @@ class RunLogger:
         if "position_p95_per_pose" in record and self._points is not None:
             colors, lo, hi = colormap(record["position_p95_per_pose"])
             rr.points("world/points", self._points, colors)
+            rr.colorbar("legend", lo, hi, "mm")
             rr.document("notes", f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
                         f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.")
         if "dE_identifiable" in record:
@@ -145,6 +146,7 @@ class RunLogger:
         if view.points is not None and view.values is not None:
             colors, lo, hi = colormap(view.values)
             rr.points("world/points", view.points, colors)
+            rr.colorbar("legend", lo, hi, view.value_unit)
             notes.append(f"**Points**: {view.value_label}, coloured ({COLORMAP}): dark purple = {lo:.3g}, yellow = {hi:.3g}.")
         if view.ellipsoids is not None:
             rr.ellipsoids("world/ellipsoids", *view.ellipsoid_axes())

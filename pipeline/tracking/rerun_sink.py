@@ -78,13 +78,26 @@ class RerunSink(FileSink):
     def document(self, path, markdown, static=False):
         self.rec.log(path, self.rr.TextDocument(markdown, media_type=self.rr.MediaType.MARKDOWN), static=static)
 
-    def points(self, path, positions_mm, colors, radius_mm=3.0, labels=None):
+    def points(self, path, positions_mm, colors, radius_mm=2.5, labels=None):
         self.rec.log(path, self.rr.Points3D(np.asarray(positions_mm) * M_PER_MM, colors=colors, radii=radius_mm * M_PER_MM, labels=labels))
+
+    def colorbar(self, path, lo, hi, unit):
+        """The colour scale of the points: a gradient image with its ends and middle labelled."""
+        from .view import colormap
+
+        rgba, _, _ = colormap(np.linspace(lo, hi, 256), lo, hi)
+        pad = 40  # dark margins and a dark band below, room for the labels
+        image = np.full((56, 256 + 2 * pad, 3), 25, dtype=np.uint8)
+        image[:24, pad:pad + 256] = (255 * rgba[None, :, :3]).round().astype(np.uint8)
+        self.rec.log(f"{path}/gradient", self.rr.Image(image))
+        ticks = [(pad + 0.5, lo), (pad + 128.0, 0.5 * (lo + hi)), (pad + 255.5, hi)]
+        self.rec.log(f"{path}/ticks", self.rr.Points2D([[x, 27.0] for x, _ in ticks], labels=[f"{v:.3g} {unit}" for _, v in ticks],
+                                                       radii=1.0, colors=[[235, 235, 235]], show_labels=True))
 
     def ellipsoids(self, path, centers_mm, half_mm, quats_xyzw):
         rr = self.rr
         self.rec.log(path, rr.Ellipsoids3D(centers=centers_mm * M_PER_MM, half_sizes=half_mm * M_PER_MM, quaternions=[rr.Quaternion(xyzw=q) for q in quats_xyzw],
-                                           colors=[[215, 50, 150, 120]], fill_mode=rr.components.FillMode.Solid), static=True)
+                                           colors=[[230, 30, 160]], fill_mode=rr.components.FillMode.Solid), static=True)
 
     def manipulator(self, path, geometry, pose, platform_color=(40, 115, 215), static=True):
         """The manipulator at ``pose`` (mm in, metres out) under ``path``."""
@@ -133,7 +146,8 @@ def blueprint(kind):
     scene = {"tolerance": "workspace: end effector coloured by p95 position error; 95 % linear error ellipsoids (m)",
              "calibration": "nominal (blue) and calibrated (green) robot; measured poses coloured by position error after calibration (m)",
              "sensitivity": "workspace: end effector coloured by the local share of the top parameter (m)"}[kind]
-    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene), rrb.TextDocumentView(origin="notes", name="notes and colour legend"), row_shares=[4, 1])
+    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene), rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
+                        rrb.TextDocumentView(origin="notes", name="notes and colour legend"), row_shares=[8, 1.6, 2])
     if kind == "tolerance":
         right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in TOLERANCE_SERIES]
         right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))

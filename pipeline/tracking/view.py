@@ -59,7 +59,8 @@ class RunView:
     points : (M, 3) array or None
         End-effector positions, mm (workspace sample or measured poses).
     values : (M,) array or None
-        The value that colours each point; ``value_label`` names it, with unit.
+        The value that colours each point; ``value_label`` names it, ``value_unit``
+        is its unit (on the colour scale).
     ellipsoids : ((K, 3) centres mm, (K, 3, 3) covariances mm^2) or None
         Linear-model position error covariances, drawn as 95 % ellipsoids.
     bars : dict of str to Bars
@@ -75,6 +76,7 @@ class RunView:
     points: np.ndarray | None = None
     values: np.ndarray | None = None
     value_label: str = ""
+    value_unit: str = ""
     ellipsoids: tuple | None = None
     bars: dict = field(default_factory=dict)
     notes: str = ""

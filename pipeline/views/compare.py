@@ -75,6 +75,7 @@ def run_labels(table):
 
 
 def _fmt(v):
+    """A swept value as a label shows it: ``1.0``, ``1.36``, ``paper``."""
     if isinstance(v, float) and v.is_integer():
         return str(v)
     return f"{v:.6g}" if isinstance(v, float) else str(v)
