@@ -79,6 +79,17 @@ def _run(args):
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
+def _verify(args):
+    from .execution.verify import verify
+
+    report = verify(args.logs, args.campaign)
+    for run_id, problems in report.damaged:
+        print(f"  damaged: {run_id}: {'; '.join(problems)}")
+    print(f"verified {report.checked} complete runs: {len(report.damaged)} damaged"
+          + (" (marked for redoing: run the campaign again)" if report.damaged else ""))
+    return EXIT_OK if report.ok else EXIT_FAILED
+
+
 def _status(args):
     from .views.queries import status
 
@@ -173,6 +184,15 @@ def build_parser():
                    help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
                    "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
     r.set_defaults(func=_run)
+
+    vf = sub.add_parser("verify", help="check every file of the complete runs; mark damaged ones for redoing",
+                        description="Resume checks each complete run in O(1): its result.json and the sizes of its files. "
+                        "verify reads them all: SHA-256 against result.json, rerun rrd verify, the MCAP summary. A damaged "
+                        "run is marked 'damaged' in the catalog and redone by the next 'ucr3 run' of its campaign. "
+                        "Exit status 1 when any run is damaged.")
+    vf.add_argument("campaign", nargs="?", help="one campaign (default: all)")
+    vf.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    vf.set_defaults(func=_verify)
 
     st = sub.add_parser("status", help="runs per campaign and status, from the catalog")
     st.add_argument("campaign", nargs="?", help="one campaign: list its runs")

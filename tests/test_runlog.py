@@ -272,3 +272,31 @@ def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsy
     assert (tmp_path / "logs" / "edge" / "compare" / "by_tolerances.scale" / "tolerance_p_no_assembly.png").stat().st_size > 1000
     assert main(["table", "edge", "--logs", str(tmp_path / "logs")]) == 0
     assert "p_no_assembly" in capsys.readouterr().out
+
+
+def test_resume_checks_sizes_and_verify_catches_what_sizes_miss(tmp_path, capsys):
+    """result.json records every file's size and SHA-256: resume compares sizes (O(1) per
+    run); ``ucr3 verify`` compares contents, marks the damaged run, and the next run redoes it."""
+    cfg, runs = campaign(tmp_path, "tolerance")
+    logs = str(tmp_path / "logs")
+    (spec0, dir0), (spec1, dir1) = runs
+    result = json.loads((dir0 / "result.json").read_text())
+    assert set(result["files"]) == {"config.json", "history.json", "arrays.npz", "run.mcap", "run.rrd"}
+    assert all(rec["size"] == (dir0 / n).stat().st_size and len(rec["sha256"]) == 64 for n, rec in result["files"].items())
+    good = (dir0 / "run.mcap").read_bytes()
+    # a truncated file: resume sees it by its size
+    (dir0 / "run.mcap").write_bytes(good[:-100])
+    assert not is_complete(dir0, spec0) and is_complete(dir1, spec1)
+    # the same size, other bytes: only verify sees it
+    (dir0 / "run.mcap").write_bytes(good[:200] + bytes(b ^ 0xFF for b in good[200:210]) + good[210:])
+    assert is_complete(dir0, spec0)
+    assert main(["verify", "--logs", logs]) == 1
+    out = capsys.readouterr().out
+    assert f"damaged: {spec0.run_id}: run.mcap does not match its recorded SHA-256" in out and "verified 2 complete runs: 1 damaged" in out
+    assert not is_complete(dir0, spec0) and (dir0 / "result.damaged.json").exists()
+    assert main(["status", "logtol", "--logs", logs]) == 0 and "damaged" in capsys.readouterr().out
+    report = run_campaign(cfg, logs_root=tmp_path / "logs", progress=False)
+    assert report.n_skipped == 1 and report.n_completed == 1
+    assert (dir0 / "run.mcap").read_bytes() == good
+    assert main(["verify", "logtol", "--logs", logs]) == 0 and "verified 2 complete runs: 0 damaged" in capsys.readouterr().out
+    assert main(["verify", "nope", "--logs", logs]) == 2

@@ -31,7 +31,7 @@ from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog
 from ..tracking.logger import RunLogger
-from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, campaign_table, is_complete, write_table
+from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, campaign_table, file_record, is_complete, write_table
 from .kinds import RUNNERS
 from .launchers import Backend, make_launcher
 
@@ -123,6 +123,7 @@ def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None
             "code_version": code,
             "started": started,
             "finished": finished,
+            "files": file_record(run_dir),
         }
         write_json(run_dir / RESULT_NAME, result)
         return RunReturn("complete", output.metrics, started, finished)

@@ -34,7 +34,7 @@ CREATE TABLE IF NOT EXISTS runs (
 );
 CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
 """
-STATUSES = ("queued", "running", "complete", "failed")
+STATUSES = ("queued", "running", "complete", "failed", "damaged")
 
 
 def _retry_locked(step, attempts=40):
@@ -99,6 +99,12 @@ class Catalog:
         marks = ", ".join("?" for _ in row)
         updates = ", ".join(f"{k}=excluded.{k}" for k in row if k not in ("run_id", "created"))
         self._write(f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values()))
+
+    def set_status(self, run_id, status, error=None):
+        """Change the status of one run (``ucr3 verify`` marks damaged runs)."""
+        if status not in STATUSES:
+            raise ValueError(f"The 'status' argument must be one of {STATUSES}; got {status!r}")
+        self._write("UPDATE runs SET status = ?, error = ? WHERE run_id = ?", [status, error, run_id])
 
     def runs(self, campaign=None):
         """Rows as dicts (params and metrics decoded), by campaign and index."""

@@ -16,18 +16,23 @@ Layout under the logs root (``logs/`` by default)::
     <campaign>/<run_id>/error.txt     the traceback of a failed run
 
 Every file is written to a temporary name and renamed when whole; a run
-counts as complete only when ``result.json`` says so for the same config hash
-and its logs read back, so a campaign killed at any moment is completed by
-running it again.
+counts as complete only when ``result.json`` (written last) says so for the
+same config hash and every file it lists has the size it records, so a
+campaign killed at any moment is completed by running it again. That check
+is O(1) per run (one small read and a few ``stat`` calls); the full one
+(SHA-256 of every file, ``rerun rrd verify``, the MCAP summary) is
+:func:`verify_run`, behind ``ucr3 verify``.
 """
 
+import hashlib
+import os
 import pathlib
 
 import pandas as pd
 
 from ..io.files import atomic_path
 from ..io.jsonio import read_json
-from .logger import logs_complete
+from .logger import MCAP_NAME, RRD_NAME, logs_complete
 
 CATALOG_NAME = "catalog.sqlite"
 CONFIG_NAME = "config.json"
@@ -36,12 +41,74 @@ ARRAYS_NAME = "arrays.npz"
 RESULT_NAME = "result.json"
 ERROR_NAME = "error.txt"
 
+#: The files of a complete run that ``result.json`` records (size and SHA-256).
+RUN_FILES = (CONFIG_NAME, HISTORY_NAME, ARRAYS_NAME, MCAP_NAME, RRD_NAME)
+#: Where ``ucr3 verify`` moves the ``result.json`` of a damaged run (so that it is redone).
+DAMAGED_NAME = "result.damaged.json"
+
+
+def sha256_file(path, block=1 << 20):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def file_record(run_dir, names=RUN_FILES):
+    """``{name: {"size": bytes, "sha256": hex}}`` of a run's files, for ``result.json``."""
+    run_dir = pathlib.Path(run_dir)
+    return {n: {"size": (run_dir / n).stat().st_size, "sha256": sha256_file(run_dir / n)} for n in names}
+
+
 def is_complete(run_dir, spec):
-    """A run is complete when its ``result.json`` says so for this config hash and its logs verify."""
-    result = read_json(pathlib.Path(run_dir) / RESULT_NAME)
+    """A run is complete when its ``result.json`` says so for this config hash and
+    every file it records is there with its recorded size (O(1) per run).
+
+    A ``result.json`` written before file records existed falls back to reading
+    the logs back (:func:`~pipeline.tracking.logger.logs_complete`).
+    """
+    run_dir = pathlib.Path(run_dir)
+    result = read_json(run_dir / RESULT_NAME)
     if not result or result.get("status") != "complete" or result.get("config_hash") != spec.config_hash:
         return False
-    return logs_complete(run_dir)
+    files = result.get("files")
+    if files is None:
+        return logs_complete(run_dir)
+    for name, rec in files.items():
+        try:
+            if os.stat(run_dir / name).st_size != rec["size"]:
+                return False
+        except (OSError, KeyError, TypeError):
+            return False
+    return True
+
+
+def verify_run(run_dir):
+    """The problems of a complete run's folder: ``[]`` when every recorded file has
+    its size and SHA-256 and the logs read back (``rerun rrd verify``, the MCAP summary)."""
+    run_dir = pathlib.Path(run_dir)
+    result = read_json(run_dir / RESULT_NAME)
+    if not result or result.get("status") != "complete":
+        return [f"{RESULT_NAME} missing or not complete"]
+    problems = []
+    for name, rec in (result.get("files") or {}).items():
+        path = run_dir / name
+        if not path.exists():
+            problems.append(f"{name} missing")
+        elif path.stat().st_size != rec.get("size"):
+            problems.append(f"{name} has {path.stat().st_size} bytes, {rec.get('size')} recorded")
+        elif sha256_file(path) != rec.get("sha256"):
+            problems.append(f"{name} does not match its recorded SHA-256")
+    if not problems and not logs_complete(run_dir):
+        problems.append("the logs do not read back (MCAP summary or rerun rrd verify)")
+    return problems
+
+
+def mark_damaged(run_dir):
+    """Move ``result.json`` aside (to :data:`DAMAGED_NAME`), so the next ``ucr3 run`` redoes the run."""
+    run_dir = pathlib.Path(run_dir)
+    os.replace(run_dir / RESULT_NAME, run_dir / DAMAGED_NAME)
 
 
 def campaign_table(campaign, camp_dir):

@@ -1,0 +1,49 @@
+"""``ucr3 verify [CAMPAIGN]``: the full check of complete runs, which resume skips.
+
+Resume trusts a run whose ``result.json`` matches its config hash and whose
+files have their recorded sizes (:func:`pipeline.tracking.store.is_complete`,
+O(1) per run). ``verify`` reads every file: SHA-256 against ``result.json``,
+``rerun rrd verify`` and the MCAP summary. A damaged run has its
+``result.json`` moved aside and its catalog row marked ``damaged``, so the
+next ``ucr3 run`` of its campaign redoes it; nothing else is touched.
+"""
+
+import pathlib
+from dataclasses import dataclass, field
+
+from ..io.files import PathLike
+from ..tracking.catalog import Catalog
+from ..tracking.store import CATALOG_NAME, mark_damaged, verify_run
+
+
+@dataclass
+class VerifyReport:
+    """What :func:`verify` found: ``checked`` runs, ``damaged`` as ``(run id, problems)``."""
+
+    checked: int = 0
+    damaged: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.damaged
+
+
+def verify(logs_root: PathLike, campaign: str | None = None) -> VerifyReport:
+    """Check every complete run (of ``campaign``, or of all); mark the damaged ones for redoing."""
+    path = pathlib.Path(logs_root) / CATALOG_NAME
+    if not path.exists():
+        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml)")
+    report = VerifyReport()
+    with Catalog(path) as cat:
+        rows = [r for r in cat.runs(campaign) if r["status"] == "complete"]
+        if campaign and not cat.runs(campaign):
+            raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
+        for row in rows:
+            report.checked += 1
+            problems = verify_run(row["path"])
+            if problems:
+                if (pathlib.Path(row["path"]) / "result.json").exists():
+                    mark_damaged(row["path"])
+                cat.set_status(row["run_id"], "damaged", error="; ".join(problems))
+                report.damaged.append((row["run_id"], problems))
+    return report
