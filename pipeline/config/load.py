@@ -7,6 +7,7 @@ the CLI).
 """
 
 import dataclasses
+import functools
 import pathlib
 import tomllib
 from dataclasses import dataclass
@@ -43,8 +44,12 @@ class Campaign:
     raw: dict
 
     def runs(self) -> list[RunSpec]:
-        """All runs, in expansion order."""
-        return [self.sweep.spec(self, i) for i in range(len(self.sweep))]
+        """All runs, in expansion order (built once per campaign)."""
+        return list(self._runs)
+
+    @functools.cached_property
+    def _runs(self) -> tuple[RunSpec, ...]:
+        return tuple(self.sweep.spec(self, i) for i in range(len(self.sweep)))
 
 
 def parse_sweep(c: Checker, raw: dict) -> Sweep:

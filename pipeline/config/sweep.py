@@ -13,6 +13,7 @@ workers nor on their order.
 
 import copy
 import dataclasses
+import functools
 import hashlib
 import itertools
 from dataclasses import dataclass
@@ -71,31 +72,41 @@ class Sweep:
     exclude: tuple  # of dicts
     seeds: tuple
 
-    def points(self):
-        out = []
+    @functools.cached_property
+    def _points(self):
+        """The points in expansion order, each once (a set finds the repeats across grids)."""
+        out, seen = [], set()
+        excludes = [tuple(ex.items()) for ex in self.exclude]
         for grid in self.grids:
             keys = [k for k, _ in grid]
             for values in itertools.product(*(v for _, v in grid)):
                 point = tuple(zip(keys, values))
-                if any(all(dict(point).get(k) == v for k, v in ex.items()) for ex in self.exclude):
+                as_dict = dict(point)
+                if any(all(k in as_dict and as_dict[k] == v for k, v in ex) for ex in excludes):
                     continue
-                if point not in out:
+                key = canonical_json(point)
+                if key not in seen:
+                    seen.add(key)
                     out.append(point)
         return out or [()]
 
+    def points(self):
+        """The swept points, ``[((key, value), ...), ...]`` in expansion order (computed once)."""
+        return self._points
+
     def __len__(self):
-        return len(self.points()) * len(self.seeds)
+        return len(self._points) * len(self.seeds)
 
     def __getitem__(self, i):
-        points = self.points()
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"sweep index {i} out of range for {len(self)} runs")
-        i %= len(self)
-        return points[i // len(self.seeds)], self.seeds[i % len(self.seeds)], i // len(self.seeds)
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"sweep index {i} out of range for {n} runs")
+        i %= n
+        return self._points[i // len(self.seeds)], self.seeds[i % len(self.seeds)], i // len(self.seeds)
 
     def spec(self, campaign, i):
         point, seed, point_index = self[i]
-        cfg = copy.deepcopy(campaign.raw)
+        cfg = copy.deepcopy({k: v for k, v in campaign.raw.items() if k != "sweep"})  # the sweep table is not a run's
         for key, value in point:
             set_dotted(cfg, key, value)
         run_config = schema.run_config(cfg, campaign.path)

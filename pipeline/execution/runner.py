@@ -192,17 +192,18 @@ def run_campaign(
     threads = ex.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(n_jobs, len(specs))))
     failures = []
     with Catalog(root / CATALOG_NAME) as cat:
-        pending = []
+        pending, rows = [], []
         for spec in specs:
             run_dir = camp_dir / spec.run_id
             if is_complete(run_dir, spec):
                 result = read_json(run_dir / RESULT_NAME)
-                cat.upsert(spec, "complete", run_dir, result.get("code_version", code), metrics=result.get("metrics"),
-                           started=result.get("started"), finished=result.get("finished"),
-                           duration_s=result.get("finished", 0) - result.get("started", 0), error=None)
+                rows.append((spec, "complete", run_dir, result.get("code_version", code),
+                             {"metrics": result.get("metrics"), "started": result.get("started"), "finished": result.get("finished"),
+                              "duration_s": result.get("finished", 0) - result.get("started", 0), "error": None}))
             else:
                 pending.append(spec)
-                cat.upsert(spec, "queued", run_dir, code)
+                rows.append((spec, "queued", run_dir, code, {}))
+        cat.upsert_many(rows)  # one transaction for the whole campaign
         skipped = len(specs) - len(pending)
         bar = _progress(len(pending), campaign.name, progress)
         if pending:

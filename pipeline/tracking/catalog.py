@@ -81,6 +81,24 @@ class Catalog:
 
     def upsert(self, spec, status, path, code_version, **fields):
         """Insert or update the row of a run (one row per run id, never two)."""
+        self.upsert_many([(spec, status, path, code_version, fields)])
+
+    def upsert_many(self, rows):
+        """:meth:`upsert` of many runs in one transaction: ``rows`` of
+        ``(spec, status, path, code_version, fields)`` (resume records thousands at once)."""
+        statements = [self._upsert_sql(*row) for row in rows]
+
+        def transaction():
+            with self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                for sql, args in statements:
+                    self.db.execute(sql, args)
+
+        if statements:
+            _retry_locked(transaction)
+
+    @staticmethod
+    def _upsert_sql(spec, status, path, code_version, fields):
         row = {
             "run_id": spec.run_id,
             "campaign": spec.campaign,
@@ -98,7 +116,7 @@ class Catalog:
         cols = ", ".join(row)
         marks = ", ".join("?" for _ in row)
         updates = ", ".join(f"{k}=excluded.{k}" for k in row if k not in ("run_id", "created"))
-        self._write(f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values()))
+        return f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values())
 
     def set_status(self, run_id, status, error=None):
         """Change the status of one run (``ucr3 verify`` marks damaged runs)."""
