@@ -2,6 +2,7 @@
 
 import multiprocessing
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -305,3 +306,32 @@ def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
     missing = write(tmp_path, "[experiment]\nkind = 'sensitivity'\n[geometry]\nfile = 'nope.json'\n", "missing.toml")
     with pytest.raises(ConfigError, match="'geometry.file' must be an existing geometry file"):
         load_campaign(missing)
+
+
+def test_dask_workers_without_the_parents_filesystem_give_the_local_results(tmp_path, small, monkeypatch):
+    """Workers in another working directory, the logs root relative to the parent's: had a
+    worker written the run folder itself, it would have landed in the worker's folder."""
+    distributed = pytest.importorskip("distributed")
+    import shutil
+
+    local = run_campaign(small, logs_root=tmp_path / "local", n_jobs=2, progress=False)
+    parent, elsewhere = tmp_path / "parent", tmp_path / "elsewhere"
+    parent.mkdir()
+    elsewhere.mkdir()
+    monkeypatch.chdir(parent)
+    dask = shutil.which("dask", path=str(pathlib.Path(sys.executable).parent))
+    with distributed.LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        workers = [subprocess.Popen([dask, "worker", cluster.scheduler_address, "--nthreads", "1", "--no-dashboard", "--local-directory", str(elsewhere)],
+                                    cwd=elsewhere, env={**os.environ, "TMPDIR": str(elsewhere)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                   for _ in range(2)]
+        try:
+            with distributed.Client(cluster.scheduler_address) as client:
+                client.wait_for_workers(2, timeout=60)
+            remote = run_campaign(small, logs_root="logs", backend="dask", scheduler=cluster.scheduler_address, progress=False)
+        finally:
+            for w in workers:
+                w.terminate()
+                w.wait(timeout=30)
+    assert remote.ok and remote.n_completed == 4
+    assert not (elsewhere / "logs").exists() and not list(elsewhere.glob("ucr3-*"))  # the workers wrote nothing that stayed
+    pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(parent / "logs" / "small" / "results.parquet"))

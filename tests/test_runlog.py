@@ -219,13 +219,15 @@ def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
         )
     )
     logs = tmp_path / "logs"
+    scratch = tmp_path / "scratch"  # the worker's own folder: it never writes the logs root
+    scratch.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "1", "--quiet"],
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)})
     try:
         deadline = time.time() + 120
         msgs = []
         while time.time() < deadline:
-            tmps = list(logs.glob("long/*/.run.mcap.*.tmp"))
+            tmps = list(scratch.glob("ucr3-long-*/.run.mcap.*.tmp"))
             if tmps:
                 msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
                 if len(msgs) >= 24:
@@ -236,8 +238,8 @@ def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
         proc.wait()
     msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
     assert len(msgs) >= 24 and [m["iteration"] for m in msgs] == list(range(len(msgs)))
-    run_dir = tmps[0].parent
-    assert not (run_dir / "run.mcap").exists() and not (run_dir / "result.json").exists()  # incomplete, redone on resume
+    assert not (tmps[0].parent / "run.mcap").exists()
+    assert not list(logs.glob("long/long-*/result.json")) and not list(logs.glob("long/long-*/run.mcap"))  # incomplete, redone on resume
 
 
 def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsys):

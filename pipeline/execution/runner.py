@@ -3,13 +3,14 @@
 :func:`run_campaign` loads the experiment file, skips the runs already
 complete (:func:`pipeline.tracking.store.is_complete`), hands the others to a
 launcher (:mod:`.launchers`), records each in the catalog as it returns, and
-writes the results table. :func:`execute_run` does one run where the launcher
+writes the results table. :func:`compute_run` does one run where the launcher
 put it: the kind's computation (:mod:`.kinds`) while its logger writes the
-MCAP and rerun files, then the run's files, ``result.json`` last; it never
-raises, and returns a :class:`RunReturn`. See :mod:`pipeline.tracking.store`
-for the layout under the logs root; every file is written to a temporary name
-and renamed when whole, so a campaign killed at any moment is completed by
-running it again.
+MCAP and rerun files, in a scratch folder of the worker's own; it returns the
+files with a :class:`RunReturn` and never raises. The parent is the only
+writer of the logs root (:func:`commit_run`), so the workers of a cluster need
+no shared filesystem. See :mod:`pipeline.tracking.store` for the layout under
+the logs root; every file is written to a temporary name and renamed when
+whole, so a campaign killed at any moment is completed by running it again.
 """
 
 import contextlib
@@ -20,6 +21,7 @@ import pathlib
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import traceback
 from typing import Literal
@@ -31,7 +33,7 @@ from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog
 from ..tracking.logger import RunLogger
-from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, campaign_table, file_record, is_complete, write_table
+from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, RUN_FILES, campaign_table, file_record, is_complete, write_table
 from .kinds import RUNNERS
 from .launchers import Backend, make_launcher
 
@@ -69,6 +71,11 @@ class RunReturn:
         Wall-clock times, s since the epoch.
     error : str or None
         The traceback of a failed run.
+    files : dict of str to bytes
+        The run's files (``config.json``, ``history.json``, ``arrays.npz``, the
+        logs), written by the parent: workers never write the logs root.
+    result : dict or None
+        The ``result.json`` of a complete run (file sizes and SHA-256 included).
     """
 
     status: Literal["complete", "failed"]
@@ -76,6 +83,8 @@ class RunReturn:
     started: float
     finished: float
     error: str | None = None
+    files: dict = dataclasses.field(default_factory=dict)
+    result: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -86,30 +95,43 @@ class RunReturn:
         return self.finished - self.started
 
 
-def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None, live: str | None = None) -> RunReturn:
-    """Do one run in a worker: compute, then write its files; never raises.
-    ``live``: a ``rerun+http://`` URL the recording also streams to."""
-    run_dir = pathlib.Path(run_dir)
+#: The most a run may hand back to the parent (its files together), bytes. A
+#: run above it fails with a message saying so; the shipped campaigns' runs
+#: are tens to hundreds of KiB, the 10-million-solve study about 1 MiB.
+MAX_RUN_BYTES = 256 * 1024**2
+
+
+def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str | None = None, scratch_root: PathLike | None = None) -> RunReturn:
+    """Do one run in a worker: compute it in a scratch folder of the worker's own
+    (under ``scratch_root``, default the system's temporary folder), read its
+    files back and remove the folder; never raises.
+
+    The folder is named ``ucr3-<run id>-...``: a run killed part-way leaves its
+    logs there, all but the last few iterations (see :mod:`pipeline.tracking.sink`).
+    """
     started = time.time()
     if threads:
         with contextlib.suppress(Exception):
             import numba
 
             numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]  # numba.config sets it at import
+    scratch = None
     try:
-        if run_dir.exists():
-            shutil.rmtree(run_dir)  # what a killed or failed attempt left
-        run_dir.mkdir(parents=True)
-        write_json(run_dir / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
+        scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-", dir=scratch_root))
+        write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
-        with RunLogger(run_dir, spec, code, live=live) as log:  # logs each iteration as the run computes
+        with RunLogger(scratch, spec, code, live=live) as log:  # logs each iteration as the run computes
             output = RUNNERS[spec.config.kind](spec, rng, log)
             last = int(output.history[-1]["iteration"]) if output.history else 0
             log.summary(last, output.metrics, output.view)
-        write_json(run_dir / HISTORY_NAME, output.history)
-        with atomic_path(run_dir / ARRAYS_NAME) as tmp, open(tmp, "wb") as f:
+        write_json(scratch / HISTORY_NAME, output.history)
+        with atomic_path(scratch / ARRAYS_NAME) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, **output.arrays)
         finished = time.time()
+        total = sum((scratch / n).stat().st_size for n in RUN_FILES)
+        if total > MAX_RUN_BYTES:
+            raise RuntimeError(f"the run's files hold {total / 1024**2:.0f} MiB, more than the {MAX_RUN_BYTES / 1024**2:.0f} MiB a worker may hand "
+                               "back to the parent (MAX_RUN_BYTES): make it smaller (fewer poses, samples or iterations) or split it")
         result = {
             "status": "complete",
             "run_id": spec.run_id,
@@ -123,16 +145,55 @@ def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None
             "code_version": code,
             "started": started,
             "finished": finished,
-            "files": file_record(run_dir),
+            "files": file_record(scratch),
         }
-        write_json(run_dir / RESULT_NAME, result)
-        return RunReturn("complete", output.metrics, started, finished)
+        files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
+        shutil.rmtree(scratch, ignore_errors=True)
+        return RunReturn("complete", output.metrics, started, finished, files=files, result=result)
     except Exception:  # failure isolation: the campaign goes on
-        tb = traceback.format_exc()
-        with contextlib.suppress(Exception):
-            run_dir.mkdir(parents=True, exist_ok=True)
-            write_text(run_dir / ERROR_NAME, tb)
-        return RunReturn("failed", {}, started, time.time(), tb)
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+        return RunReturn("failed", {}, started, time.time(), traceback.format_exc())
+
+
+def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None, live: str | None = None) -> RunReturn:
+    """One run computed here (:func:`compute_run`) and its files committed to ``run_dir``."""
+    out = compute_run(spec, code, threads, live)
+    commit_run(run_dir, out)
+    return out
+
+
+def commit_run(run_dir: PathLike, out: RunReturn) -> None:
+    """Write what a worker returned into the run folder (the parent's job).
+
+    A complete run's files go to a new folder beside ``run_dir``, ``result.json``
+    last, which then replaces ``run_dir`` whole; a failed run's folder gets its
+    ``error.txt``.
+    """
+    run_dir = pathlib.Path(run_dir)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    if not out.ok:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # what an earlier attempt left
+        run_dir.mkdir()
+        write_text(run_dir / ERROR_NAME, out.error or "")
+        return
+    incoming = pathlib.Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=".incoming", dir=run_dir.parent))
+    try:
+        for name, data in out.files.items():
+            with atomic_path(incoming / name) as tmp:
+                tmp.write_bytes(data)
+        write_json(incoming / RESULT_NAME, out.result)
+        os.chmod(incoming, 0o755)
+        if run_dir.exists():
+            old = run_dir.with_name(f".{run_dir.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(run_dir, old)
+            shutil.rmtree(old, ignore_errors=True)
+        os.replace(incoming, run_dir)
+    except BaseException:
+        shutil.rmtree(incoming, ignore_errors=True)
+        raise
 
 
 @dataclasses.dataclass
@@ -186,6 +247,8 @@ def run_campaign(
     camp_dir.mkdir(parents=True, exist_ok=True)
     for stale in camp_dir.glob(".*.tmp"):  # what a killed campaign left half-written
         stale.unlink(missing_ok=True)
+    for stale in (*camp_dir.glob(".*.incoming"), *camp_dir.glob(".*.old")):  # run folders it was committing
+        shutil.rmtree(stale, ignore_errors=True)
     shutil.copyfile(campaign.path, camp_dir / ".campaign.toml.tmp")
     os.replace(camp_dir / ".campaign.toml.tmp", camp_dir / "campaign.toml")
     code = code_version()
@@ -209,9 +272,10 @@ def run_campaign(
         if pending:
             try:
                 with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
-                    jobs = ((i, spec, camp_dir / spec.run_id, code, threads, live) for i, spec in enumerate(pending))
+                    jobs = ((i, spec, code, threads, live) for i, spec in enumerate(pending))
                     for i, out in launcher.map(_indexed, jobs):
                         spec = pending[i]
+                        commit_run(camp_dir / spec.run_id, out)
                         cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
                                    finished=out.finished, duration_s=out.duration_s, error=out.error)
                         if not out.ok:
@@ -224,8 +288,8 @@ def run_campaign(
     return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
 
 
-def _indexed(i, spec, run_dir, code, threads, live):
-    return i, execute_run(spec, run_dir, code, threads, live)
+def _indexed(i, spec, code, threads, live):
+    return i, compute_run(spec, code, threads, live)
 
 
 class _NoBar:
