@@ -1,5 +1,6 @@
 """End-to-end tests of the campaign pipeline on small real campaigns."""
 
+import json
 import multiprocessing
 import os
 import pathlib
@@ -335,3 +336,40 @@ def test_dask_workers_without_the_parents_filesystem_give_the_local_results(tmp_
     assert remote.ok and remote.n_completed == 4
     assert not (elsewhere / "logs").exists() and not list(elsewhere.glob("ucr3-*"))  # the workers wrote nothing that stayed
     pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(parent / "logs" / "small" / "results.parquet"))
+
+
+def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, small, monkeypatch):
+    """A slow first compilation (simulated: 2 s) is announced once in the parent and recorded
+    apart from the runs' durations (workers compile nothing more: numba's cache is shared)."""
+    import pipeline.execution.runner as runner
+
+    said = []
+    calls = []
+
+    def slow_compile():
+        calls.append(1)
+        if len(calls) == 1:
+            time.sleep(2.0)
+            return 2.0
+        return 0.0
+
+    monkeypatch.setattr(runner, "ensure_compiled", slow_compile)
+    assert runner.compile_in_parent(said.append) == 2.0
+    assert said[0].startswith("compiling the numba kernels, once per installation") and said[1] == "compiled in 2 s (cached for the next runs)"
+    said.clear()
+    assert runner.compile_in_parent(said.append) == 0.0 and said == []  # cached: nothing to say
+    # a worker that compiles before its first run (a cluster's, say): 3 s, recorded apart
+    counter = iter([0.0, 3.0])
+
+    def first_run_compiles():
+        seconds = next(counter, 0.0)
+        time.sleep(seconds)
+        return seconds
+
+    monkeypatch.setattr(runner, "ensure_compiled", first_run_compiles)
+    report = run_campaign(small, logs_root=tmp_path / "logs", n_jobs=1, progress=False)  # sequential: this process
+    results = [json.loads((tmp_path / "logs" / "small" / r / "result.json").read_text()) for r in pd.read_parquet(report.table_path)["run_id"]]
+    assert sorted(r["compile_s"] for r in results) == [0.0, 0.0, 0.0, 3.0]
+    assert all(r["finished"] - r["started"] < 3.0 for r in results)
+    with Catalog(tmp_path / "logs" / "catalog.sqlite") as cat:
+        assert all(row["duration_s"] < 3.0 for row in cat.runs("small"))

@@ -662,8 +662,9 @@ def newton(A, a, u, target, p, q, tol, max_iter, backend="auto", home_only=True)
     kernels = compiled_kernels(backend)
     if kernels is not None:
         shape = (target.shape[0], 3, 3)
+        # writable C-ordered (n, 3, 3) arrays whatever the caller's layout or broadcast: one compiled signature
         return kernels.newton(
-            np.broadcast_to(A, shape), np.broadcast_to(a, shape), np.broadcast_to(u, shape),
+            *(np.require(np.broadcast_to(x, shape), requirements=["C", "W"]) for x in (A, a, u)),
             np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
             float(tol), int(max_iter), SINGULAR_RATIO, bool(home_only),
         )

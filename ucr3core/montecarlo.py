@@ -310,7 +310,7 @@ def _continue_uncertified(grid, poses, status, A, a, dr, L):
 
     geometry = grid.geometry
     s, how = np.ones(status.shape), np.zeros(status.shape, dtype=np.int64)
-    rest = np.argwhere(status < 0)
+    rest = np.ascontiguousarray(np.argwhere(status < 0))  # C order whatever argwhere returns: one compiled signature
     if len(rest):
         i, j = rest[:, 0], rest[:, 1]
         poses[i, j], status[i, j], s[i, j], how[i, j] = _fk_numba.continue_grid(

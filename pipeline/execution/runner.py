@@ -20,13 +20,17 @@ import os
 import pathlib
 import shutil
 import subprocess
+import socket
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from typing import Literal
 
 import numpy as np
+
+from ucr3core.warmup import ensure_compiled
 
 from ..config import RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path, write_text
@@ -76,6 +80,10 @@ class RunReturn:
         logs), written by the parent: workers never write the logs root.
     result : dict or None
         The ``result.json`` of a complete run (file sizes and SHA-256 included).
+    compile_s : float
+        Seconds the worker spent compiling kernels before this run (not in its duration).
+    worker : str
+        ``host:pid`` of the process that computed it.
     """
 
     status: Literal["complete", "failed"]
@@ -85,6 +93,8 @@ class RunReturn:
     error: str | None = None
     files: dict = dataclasses.field(default_factory=dict)
     result: dict | None = None
+    compile_s: float = 0.0
+    worker: str = ""
 
     @property
     def ok(self) -> bool:
@@ -109,12 +119,13 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
     The folder is named ``ucr3-<run id>-...``: a run killed part-way leaves its
     logs there, all but the last few iterations (see :mod:`pipeline.tracking.sink`).
     """
-    started = time.time()
     if threads:
         with contextlib.suppress(Exception):
             import numba
 
             numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]  # numba.config sets it at import
+    compile_s = ensure_compiled()  # once per worker process, kept out of the run's duration
+    started = time.time()
     scratch = None
     try:
         scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-", dir=scratch_root))
@@ -145,15 +156,46 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
             "code_version": code,
             "started": started,
             "finished": finished,
+            "compile_s": compile_s,
+            "worker": worker_name(),
             "files": file_record(scratch),
         }
         files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
         shutil.rmtree(scratch, ignore_errors=True)
-        return RunReturn("complete", output.metrics, started, finished, files=files, result=result)
+        return RunReturn("complete", output.metrics, started, finished, files=files, result=result, compile_s=compile_s, worker=worker_name())
     except Exception:  # failure isolation: the campaign goes on
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
-        return RunReturn("failed", {}, started, time.time(), traceback.format_exc())
+        return RunReturn("failed", {}, started, time.time(), traceback.format_exc(), compile_s=compile_s, worker=worker_name())
+
+
+def worker_name() -> str:
+    """``host:pid`` of this process."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+#: Compiling longer than this (s) in the parent means numba's cache was cold: say so.
+COMPILE_NOTICE_AFTER_S = 1.5
+#: What the first compilation took on the reference machine (docs/benchmarks.md), s.
+COMPILE_TYPICAL_S = 50
+
+
+def compile_in_parent(notify) -> float:
+    """Compile the kernels here before any worker starts (numba caches them on disk
+    for the workers); ``notify(text)`` is told when that takes more than a moment."""
+    done = threading.Event()
+    timer = threading.Timer(COMPILE_NOTICE_AFTER_S, lambda: done.is_set() or notify(
+        f"compiling the numba kernels, once per installation: about {COMPILE_TYPICAL_S} s on 2 cores ..."))
+    timer.daemon = True
+    timer.start()
+    try:
+        seconds = ensure_compiled()
+    finally:
+        done.set()
+        timer.cancel()
+    if seconds > COMPILE_NOTICE_AFTER_S:
+        notify(f"compiled in {seconds:.0f} s (cached for the next runs)")
+    return seconds
 
 
 def execute_run(spec: RunSpec, run_dir: PathLike, code: str, threads: int | None = None, live: str | None = None) -> RunReturn:
@@ -268,6 +310,8 @@ def run_campaign(
                 rows.append((spec, "queued", run_dir, code, {}))
         cat.upsert_many(rows)  # one transaction for the whole campaign
         skipped = len(specs) - len(pending)
+        if pending and launcher_backend != "dask":  # a cluster's workers compile on their own machines
+            compile_in_parent(lambda text: print(f"ucr3: {text}", file=sys.stderr, flush=True))
         bar = _progress(len(pending), campaign.name, progress)
         if pending:
             try:
