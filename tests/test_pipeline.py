@@ -1,5 +1,6 @@
 """End-to-end tests of the campaign pipeline on small real campaigns."""
 
+import contextlib
 import json
 import multiprocessing
 import os
@@ -373,3 +374,77 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
     assert all(r["finished"] - r["started"] < 3.0 for r in results)
     with Catalog(tmp_path / "logs" / "catalog.sqlite") as cat:
         assert all(row["duration_s"] < 3.0 for row in cat.runs("small"))
+
+
+def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_again(tmp_path, capsys):
+    """SIGKILL to the campaign process only: its loky workers notice within seconds and exit;
+    ``ucr3 status`` shows the runs it had in flight as interrupted; running it again completes."""
+    cfg = write(tmp_path, """
+        [experiment]
+        name = "killed"
+        kind = "tolerance"
+        [workspace]
+        n_poses = 100
+        [tolerance]
+        n_samples = 12000
+        batch_size = 200
+        sobol_samples = 0
+        [sweep]
+        grid = { "tolerances.scale" = [0.5, 1.0] }
+        [execution]
+        n_jobs = 2
+        """)
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers = []
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            if (logs / "catalog.sqlite").exists():
+                with Catalog(logs / "catalog.sqlite") as cat:
+                    running = [r for r in cat.runs("killed") if r["status"] == "running"]
+                children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+                workers = [int(c) for c in children if _computing(int(c))]
+                if len(running) == 2 and len(workers) >= 2:
+                    break
+            time.sleep(0.2)
+        assert len(running) == 2 and len(workers) >= 2, "the campaign never had its two runs in flight"
+        time.sleep(1.0)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    t = time.time()
+    while time.time() - t < 15 and any(_exists(w) for w in workers):
+        time.sleep(0.2)
+    left = [w for w in workers if _exists(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    assert not left, f"workers still computing {time.time() - t:.1f} s after the campaign was killed"
+    assert main(["status", "killed", "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("interrupted") == 2, out
+    report = run_campaign(cfg, logs_root=logs, progress=False)
+    assert report.ok and report.n_completed == 2
+    with Catalog(logs / "catalog.sqlite") as cat:
+        rows = cat.runs("killed")
+    assert [r["status"] for r in rows] == ["complete", "complete"] and all(r["worker"] for r in rows)
+
+
+def _exists(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by its dead parent's reaper) counts as gone
+    with contextlib.suppress(OSError):
+        return pathlib.Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    return False
+
+
+def _computing(pid):
+    """A loky worker (a Python child of the campaign process, not its resource tracker)."""
+    with contextlib.suppress(OSError):
+        cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        return "python" in cmd and "resource_tracker" not in cmd
+    return False

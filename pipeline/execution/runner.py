@@ -35,7 +35,7 @@ from ucr3core.warmup import ensure_compiled
 from ..config import RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
-from ..tracking.catalog import Catalog
+from ..tracking.catalog import Catalog, owner_alive
 from ..tracking.logger import RunLogger
 from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, RUN_FILES, campaign_table, file_record, is_complete, write_table
 from .kinds import RUNNERS
@@ -296,7 +296,9 @@ def run_campaign(
     code = code_version()
     threads = ex.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(n_jobs, len(specs))))
     failures = []
+    owner = worker_name()  # this campaign process: its rows read as interrupted once it is gone
     with Catalog(root / CATALOG_NAME) as cat:
+        cat.mark_interrupted()  # what a killed campaign left queued or running
         pending, rows = [], []
         for spec in specs:
             run_dir = camp_dir / spec.run_id
@@ -304,10 +306,11 @@ def run_campaign(
                 result = read_json(run_dir / RESULT_NAME)
                 rows.append((spec, "complete", run_dir, result.get("code_version", code),
                              {"metrics": result.get("metrics"), "started": result.get("started"), "finished": result.get("finished"),
-                              "duration_s": result.get("finished", 0) - result.get("started", 0), "error": None}))
+                              "duration_s": result.get("finished", 0) - result.get("started", 0), "error": None,
+                              "worker": result.get("worker")}))
             else:
                 pending.append(spec)
-                rows.append((spec, "queued", run_dir, code, {}))
+                rows.append((spec, "queued", run_dir, code, {"owner": owner, "worker": None}))
         cat.upsert_many(rows)  # one transaction for the whole campaign
         skipped = len(specs) - len(pending)
         if pending and launcher_backend != "dask":  # a cluster's workers compile on their own machines
@@ -316,12 +319,16 @@ def run_campaign(
         if pending:
             try:
                 with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
-                    jobs = ((i, spec, code, threads, live) for i, spec in enumerate(pending))
-                    for i, out in launcher.map(_indexed, jobs):
+                    def dispatched():  # joblib takes each job when it hands it to a worker
+                        for i, spec in enumerate(pending):
+                            cat.set_status(spec.run_id, "running", owner=owner)
+                            yield i, spec, code, threads, live, owner
+
+                    for i, out in launcher.map(_indexed, dispatched()):
                         spec = pending[i]
                         commit_run(camp_dir / spec.run_id, out)
                         cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
-                                   finished=out.finished, duration_s=out.duration_s, error=out.error)
+                                   finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker)
                         if not out.ok:
                             failures.append((spec.run_id, out.error))
                         bar.update(1)
@@ -332,8 +339,63 @@ def run_campaign(
     return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
 
 
-def _indexed(i, spec, code, threads, live):
-    return i, compute_run(spec, code, threads, live)
+def _indexed(i, spec, code, threads, live, owner):
+    with parent_watchdog(owner):
+        return i, compute_run(spec, code, threads, live)
+
+
+#: How often a worker checks that its campaign process is still there, s.
+WATCHDOG_PERIOD_S = 1.0
+
+
+@contextlib.contextmanager
+def parent_watchdog(owner):
+    """While a worker computes a run for the campaign process ``owner`` (``host:pid``),
+    a daemon thread checks every second that it is still there and ends the
+    worker (``os._exit``) when it is not, so a killed campaign leaves no worker
+    computing for nobody. On a Dask worker (where the campaign may be on another
+    host) the campaign's going away shows as the task being released by the
+    scheduler. Does nothing in the campaign's own process (the sequential launcher)."""
+    if owner == worker_name():
+        yield
+        return
+    dask_task = _dask_task()  # (worker, key) when this runs as a Dask task: read in the task's own thread
+    stop = threading.Event()
+
+    def gone():
+        if not owner_alive(owner):
+            return True
+        if dask_task is not None:
+            worker, key = dask_task
+            task = worker.state.tasks.get(key)
+            return task is None or task.state in ("cancelled", "released", "forgotten")
+        return False
+
+    def watch():
+        while not stop.wait(WATCHDOG_PERIOD_S):
+            if gone():
+                os._exit(3)
+
+    threading.Thread(target=watch, name="ucr3-parent-watchdog", daemon=True).start()
+    try:
+        yield
+    finally:
+        stop.set()
+
+
+def _dask_task():
+    try:
+        from distributed import get_worker
+        from distributed.worker import thread_state
+    except ImportError:
+        return None
+    key = getattr(thread_state, "key", None)
+    if key is None:
+        return None
+    try:
+        return get_worker(), key
+    except ValueError:
+        return None
 
 
 class _NoBar:

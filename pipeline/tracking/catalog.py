@@ -9,8 +9,11 @@ read lock to a write lock); every such step is therefore retried with backoff.
 """
 
 import json
+import os
 import random
+import socket
 import sqlite3
+import threading
 import time
 
 SCHEMA = """
@@ -30,11 +33,15 @@ CREATE TABLE IF NOT EXISTS runs (
     metrics      TEXT,
     code_version TEXT,
     path         TEXT,
-    error        TEXT
+    error        TEXT,
+    owner        TEXT,
+    worker       TEXT
 );
 CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
 """
-STATUSES = ("queued", "running", "complete", "failed", "damaged")
+STATUSES = ("queued", "running", "complete", "failed", "damaged", "interrupted")
+#: Columns added after the first release, for catalogs made before them.
+ADDED_COLUMNS = {"owner": "TEXT", "worker": "TEXT"}
 
 
 def _retry_locked(step, attempts=40):
@@ -50,15 +57,38 @@ def _retry_locked(step, attempts=40):
             time.sleep(0.005 * (attempt + 1) * (0.5 + random.random()))
 
 
+def owner_alive(owner):
+    """Whether the ``host:pid`` process of a campaign still runs (on this host; a row
+    owned on another host, or with no owner, is taken to be alive)."""
+    if not owner or ":" not in owner:
+        return False
+    host, _, pid = owner.rpartition(":")
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, ValueError):
+        return True
+    return True
+
+
 class Catalog:
     """Context manager over the catalog database (``<logs>/catalog.sqlite``)."""
 
     def __init__(self, path):
         self.path = str(path)
-        self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
+        self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
         self.db.row_factory = sqlite3.Row
+        self._lock = threading.RLock()
         _retry_locked(lambda: self.db.execute("PRAGMA journal_mode=WAL"))
         _retry_locked(lambda: self.db.executescript(SCHEMA))
+        have = {r["name"] for r in self.db.execute("PRAGMA table_info(runs)")}
+        for name, kind in ADDED_COLUMNS.items():
+            if name not in have:
+                _retry_locked(lambda: self.db.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}"))
 
     def __enter__(self):
         return self
@@ -73,7 +103,7 @@ class Catalog:
 
     def _write(self, sql, args):
         def transaction():
-            with self.db:
+            with self._lock, self.db:
                 self.db.execute("BEGIN IMMEDIATE")
                 self.db.execute(sql, args)
 
@@ -89,7 +119,7 @@ class Catalog:
         statements = [self._upsert_sql(*row) for row in rows]
 
         def transaction():
-            with self.db:
+            with self._lock, self.db:
                 self.db.execute("BEGIN IMMEDIATE")
                 for sql, args in statements:
                     self.db.execute(sql, args)
@@ -118,27 +148,54 @@ class Catalog:
         updates = ", ".join(f"{k}=excluded.{k}" for k in row if k not in ("run_id", "created"))
         return f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values())
 
-    def set_status(self, run_id, status, error=None):
-        """Change the status of one run (``ucr3 verify`` marks damaged runs)."""
+    def set_status(self, run_id, status, error=None, **fields):
+        """Change the status of one run (and any other columns given): ``running`` when
+        dispatched, ``damaged`` from ``ucr3 verify``."""
         if status not in STATUSES:
             raise ValueError(f"The 'status' argument must be one of {STATUSES}; got {status!r}")
-        self._write("UPDATE runs SET status = ?, error = ? WHERE run_id = ?", [status, error, run_id])
+        sets = ", ".join(["status = ?", "error = ?", *(f"{k} = ?" for k in fields)])
+        self._write(f"UPDATE runs SET {sets} WHERE run_id = ?", [status, error, *fields.values(), run_id])
+
+    def mark_interrupted(self, alive=None):
+        """Rows left ``queued`` or ``running`` by a campaign process that is gone become
+        ``interrupted``; returns how many. ``alive(owner)`` tells whether the
+        ``host:pid`` owner still runs (default: this host's processes)."""
+        alive = alive or owner_alive
+        with self._lock:
+            rows = self.db.execute("SELECT run_id, owner FROM runs WHERE status IN ('queued', 'running')").fetchall()
+        gone = [r["run_id"] for r in rows if not alive(r["owner"])]
+        if gone:
+            def transaction():
+                with self._lock, self.db:
+                    self.db.execute("BEGIN IMMEDIATE")
+                    self.db.executemany("UPDATE runs SET status = 'interrupted' WHERE run_id = ? AND status IN ('queued', 'running')", [(g,) for g in gone])
+
+            _retry_locked(transaction)
+        return len(gone)
 
     def runs(self, campaign=None):
         """Rows as dicts (params and metrics decoded), by campaign and index."""
         sql = "SELECT * FROM runs" + (" WHERE campaign = ?" if campaign else "") + " ORDER BY campaign, run_index"
-        rows = self.db.execute(sql, (campaign,) if campaign else ()).fetchall()
+        with self._lock:
+            rows = self.db.execute(sql, (campaign,) if campaign else ()).fetchall()
+        alive = {}  # a row left queued or running by a campaign process that is gone reads as interrupted
         out = []
         for r in rows:
             d = dict(r)
             d["params"] = json.loads(d["params"]) if d["params"] else {}
             d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            if d["status"] in ("queued", "running"):
+                if d["owner"] not in alive:
+                    alive[d["owner"]] = owner_alive(d["owner"])
+                if not alive[d["owner"]]:
+                    d["status"] = "interrupted"
             out.append(d)
         return out
 
     def run(self, run_id):
         """The row of one run (exact id, or a unique prefix), or None."""
-        rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ?", (run_id, run_id + "%")).fetchall()
+        with self._lock:
+            rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ?", (run_id, run_id + "%")).fetchall()
         ids = sorted({r["run_id"] for r in rows})
         if run_id in ids:
             ids = [run_id]
@@ -147,8 +204,9 @@ class Catalog:
         return next(r for r in self.runs() if r["run_id"] == ids[0])
 
     def campaigns(self):
-        """``{campaign: {status: count}}``."""
-        out = {}
-        for r in self.db.execute("SELECT campaign, status, COUNT(*) AS n FROM runs GROUP BY campaign, status"):
-            out.setdefault(r["campaign"], {})[r["status"]] = r["n"]
+        """``{campaign: {status: count}}`` (rows of a campaign process that is gone count as interrupted)."""
+        out: dict = {}
+        for r in self.runs():
+            counts = out.setdefault(r["campaign"], {})
+            counts[r["status"]] = counts.get(r["status"], 0) + 1
         return out

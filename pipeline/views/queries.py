@@ -60,6 +60,8 @@ def show(logs_root: PathLike, run_id: str) -> str:
              f"  code {row['code_version']}", f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}"]
     if row["duration_s"]:
         lines.append(f"  duration {row['duration_s']:.3f} s")
+    if row.get("worker"):
+        lines.append(f"  computed by {row['worker']} (host:pid) for the campaign process {row.get('owner') or '?'}")
     path = pathlib.Path(row["path"])
     lines.append(f"  folder {path}")
     if path.exists():
