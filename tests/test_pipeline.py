@@ -448,3 +448,27 @@ def _computing(pid):
         cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         return "python" in cmd and "resource_tracker" not in cmd
     return False
+
+
+def test_a_large_sweep_loads_lazily_and_still_refuses_a_bad_value(tmp_path):
+    """Above VALIDATE_EVERY_RUN_UP_TO runs, each swept value is checked once and the runs are
+    built when needed: 100 x 30 points x 2 seeds load at once; one bad value is named."""
+    from pipeline.config.load import VALIDATE_EVERY_RUN_UP_TO
+
+    etas = ", ".join(f"{1.0 + i / 100:.2f}" for i in range(100))
+    scales = ", ".join(f"{0.1 * (i + 1):.1f}" for i in range(30))
+    text = f"""
+        [experiment]
+        name = "big"
+        kind = "tolerance"
+        [sweep]
+        grid = {{ "geometry.eta" = [{etas}], "tolerances.scale" = [{scales}] }}
+        seeds = [0, 1]
+        """
+    camp = load_campaign(write(tmp_path, text))
+    assert len(camp.sweep) == 6000 > VALIDATE_EVERY_RUN_UP_TO
+    last = camp.runs()[-1]
+    assert last.params_dict == {"geometry.eta": 1.99, "tolerances.scale": 3.0} and last.seed == 1
+    assert len({s.run_id for s in camp.runs()}) == 6000
+    with pytest.raises(ConfigError, match="geometry.eta"):
+        load_campaign(write(tmp_path, text.replace("1.50,", "-1.50,"), name="bad.toml"))

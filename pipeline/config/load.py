@@ -164,8 +164,38 @@ def load_campaign(path: PathLike, overrides: dict[str, Any] | None = None) -> Ca
     base = run_config(raw, path)
     sweep = parse_sweep(c, raw)
     campaign = Campaign(name, base.kind, str(description), seed, base, sweep, execution, str(path), raw)
-    specs = campaign.runs()  # validates every combination
-    ids = [s.run_id for s in specs]
-    if len(set(ids)) != len(ids):
-        c.fail("sweep", "combinations that give distinct runs", "duplicate runs")
+    if len(sweep) <= VALIDATE_EVERY_RUN_UP_TO:
+        specs = campaign.runs()  # builds, and so validates, every combination
+        ids = [s.run_id for s in specs]
+        if len(set(ids)) != len(ids):
+            c.fail("sweep", "combinations that give distinct runs", "duplicate runs")
+    else:
+        validate_values(campaign)
     return campaign
+
+
+#: Campaigns up to this many runs have every run built (and so validated) when
+#: loaded; larger ones have each swept value checked once (:func:`validate_values`)
+#: and their runs built when they are needed.
+VALIDATE_EVERY_RUN_UP_TO = 2000
+
+
+def validate_values(campaign: Campaign) -> None:
+    """Check each swept value once: the base config with only that key set must be a
+    valid run config. The schema's checks are per key, so this catches what
+    building every combination would, at the cost of the sum of the value
+    counts rather than their product."""
+    import copy
+
+    base = {k: v for k, v in campaign.raw.items() if k != "sweep"}
+    seen = set()
+    for grid in campaign.sweep.grids:
+        for key, values in grid:
+            for value in values:
+                marker = (key, repr(value))
+                if marker in seen:
+                    continue
+                seen.add(marker)
+                cfg = copy.deepcopy(base)
+                set_dotted(cfg, key, value)
+                run_config(cfg, campaign.path)
