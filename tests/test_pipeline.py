@@ -472,3 +472,25 @@ def test_a_large_sweep_loads_lazily_and_still_refuses_a_bad_value(tmp_path):
     assert len({s.run_id for s in camp.runs()}) == 6000
     with pytest.raises(ConfigError, match="geometry.eta"):
         load_campaign(write(tmp_path, text.replace("1.50,", "-1.50,"), name="bad.toml"))
+
+
+def test_a_run_reports_the_fraction_it_has_done(tmp_path, small):
+    """Each iteration writes the fraction done for the campaign's progress bar (batches of a
+    tolerance study here: 48 samples in batches of 16, so 1/3, 2/3, 1)."""
+    from pipeline.execution import runner
+
+    spec = load_campaign(small).runs()[0]
+    seen = []
+    real = runner.ProgressObserver.record
+
+    def spy(self, record):
+        real(self, record)
+        seen.append(runner.read_progress(tmp_path, [spec.run_id])[spec.run_id])
+
+    import unittest.mock
+
+    with unittest.mock.patch.object(runner.ProgressObserver, "record", spy):
+        out = runner.compute_run(spec, "test", progress_dir=tmp_path)
+    total = runner.expected_iterations(spec)
+    assert out.ok and len(seen) == total == len(json.loads(out.files["history.json"]))
+    np.testing.assert_allclose(seen, np.arange(1, total + 1) / total, atol=1e-4)

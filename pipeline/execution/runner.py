@@ -111,13 +111,16 @@ class RunReturn:
 MAX_RUN_BYTES = 256 * 1024**2
 
 
-def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str | None = None, scratch_root: PathLike | None = None) -> RunReturn:
+def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str | None = None, scratch_root: PathLike | None = None,
+                progress_dir: PathLike | None = None) -> RunReturn:
     """Do one run in a worker: compute it in a scratch folder of the worker's own
     (under ``scratch_root``, default the system's temporary folder), read its
     files back and remove the folder; never raises.
 
     The folder is named ``ucr3-<run id>-...``: a run killed part-way leaves its
     logs there, all but the last few iterations (see :mod:`pipeline.tracking.sink`).
+    With ``progress_dir`` (the campaign's, on this host) each iteration writes
+    ``<run id>`` there: the fraction of the run done, for the progress bar.
     """
     if threads:
         with contextlib.suppress(Exception):
@@ -132,7 +135,7 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
         with RunLogger(scratch, spec, code, live=live) as log:  # logs each iteration as the run computes
-            output = RUNNERS[spec.config.kind](spec, rng, log)
+            output = RUNNERS[spec.config.kind](spec, rng, ProgressObserver(log, spec, progress_dir))
             last = int(output.history[-1]["iteration"]) if output.history else 0
             log.summary(last, output.metrics, output.view)
         write_json(scratch / HISTORY_NAME, output.history)
@@ -167,6 +170,48 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
         return RunReturn("failed", {}, started, time.time(), traceback.format_exc(), compile_s=compile_s, worker=worker_name())
+
+
+def expected_iterations(spec: RunSpec) -> int:
+    """How many iteration records a run makes (at most: a study may stop early)."""
+    cfg = spec.config
+    if cfg.kind == "tolerance":
+        return max(1, -(-cfg.tolerance.n_samples // cfg.tolerance.batch_size))
+    if cfg.kind == "sensitivity":
+        return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))
+    return max(1, cfg.calibration.max_iter + 1)
+
+
+class ProgressObserver:
+    """The run's logger, plus the fraction done written to ``progress_dir/<run id>``
+    after each iteration (best effort: a worker on another host has no such folder)."""
+
+    def __init__(self, log, spec, progress_dir):
+        self.log = log
+        self.path = pathlib.Path(progress_dir) / spec.run_id if progress_dir else None
+        self.total = expected_iterations(spec)
+        self.done = 0
+
+    def scene(self, geometry, poses):
+        self.log.scene(geometry, poses)
+
+    def record(self, record):
+        self.log.record(record)
+        self.done += 1
+        if self.path is not None:
+            with contextlib.suppress(OSError):
+                tmp = self.path.with_name(f".{self.path.name}.tmp")
+                tmp.write_text(f"{min(1.0, self.done / self.total):.4f}")
+                os.replace(tmp, self.path)
+
+
+def read_progress(progress_dir, run_ids):
+    """The fractions done of the runs in flight (``{run id: fraction}``) from ``progress_dir``."""
+    out = {}
+    for run_id in run_ids:
+        with contextlib.suppress(OSError, ValueError):
+            out[run_id] = float((pathlib.Path(progress_dir) / run_id).read_text())
+    return out
 
 
 def worker_name() -> str:
@@ -315,14 +360,15 @@ def run_campaign(
         skipped = len(specs) - len(pending)
         if pending and launcher_backend != "dask":  # a cluster's workers compile on their own machines
             compile_in_parent(lambda text: print(f"ucr3: {text}", file=sys.stderr, flush=True))
-        bar = _progress(len(pending), campaign.name, progress)
+        bar = CampaignProgress(len(pending), campaign.name, progress)
         if pending:
             try:
                 with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
                     def dispatched():  # joblib takes each job when it hands it to a worker
                         for i, spec in enumerate(pending):
                             cat.set_status(spec.run_id, "running", owner=owner)
-                            yield i, spec, code, threads, live, owner
+                            bar.dispatched(spec.run_id)
+                            yield i, spec, code, threads, live, owner, bar.dir
 
                     for i, out in launcher.map(_indexed, dispatched()):
                         spec = pending[i]
@@ -331,7 +377,7 @@ def run_campaign(
                                    finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker)
                         if not out.ok:
                             failures.append((spec.run_id, out.error))
-                        bar.update(1)
+                        bar.finished(spec.run_id)
             finally:
                 bar.close()
         table = campaign_table(campaign, camp_dir)
@@ -339,9 +385,9 @@ def run_campaign(
     return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
 
 
-def _indexed(i, spec, code, threads, live, owner):
+def _indexed(i, spec, code, threads, live, owner, progress_dir):
     with parent_watchdog(owner):
-        return i, compute_run(spec, code, threads, live)
+        return i, compute_run(spec, code, threads, live, progress_dir=progress_dir)
 
 
 #: How often a worker checks that its campaign process is still there, s.
@@ -398,17 +444,58 @@ def _dask_task():
         return None
 
 
-class _NoBar:
-    def update(self, n):
-        pass
+class CampaignProgress:
+    """The campaign's progress bar (tqdm, on stderr): runs done, plus the fractions of
+    the runs in flight, which workers on this host write to a folder of the
+    campaign's own (:class:`ProgressObserver`) and a thread reads twice a second."""
+
+    POLL_S = 0.5
+
+    def __init__(self, total, name, enabled):
+        self.bar = None
+        self.dir = None
+        self.done = 0
+        self.in_flight: set = set()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        if enabled and total:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=name, unit="run", file=sys.stderr, dynamic_ncols=True,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total} runs [{elapsed}<{remaining}]")
+            self.dir = tempfile.mkdtemp(prefix="ucr3-progress-")
+            threading.Thread(target=self._poll, name="ucr3-progress", daemon=True).start()
+
+    def dispatched(self, run_id):
+        with self._lock:
+            self.in_flight.add(run_id)
+
+    def finished(self, run_id):
+        with self._lock:
+            self.in_flight.discard(run_id)
+            self.done += 1
+        if self.dir:
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(self.dir, run_id))
+        self._show()
+
+    def _show(self):
+        if self.bar is None:
+            return
+        with self._lock:
+            partial = sum(read_progress(self.dir, list(self.in_flight)).values()) if self.dir else 0.0
+            self.bar.n = min(self.bar.total, self.done + partial)
+        self.bar.refresh()
+
+    def _poll(self):
+        while not self._stop.wait(self.POLL_S):
+            with contextlib.suppress(Exception):
+                self._show()
 
     def close(self):
-        pass
-
-
-def _progress(total, name, enabled):
-    if not enabled or not total:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=name, unit="run", file=sys.stderr, dynamic_ncols=True)
+        self._stop.set()
+        if self.bar is not None:
+            self.bar.n = self.done
+            self.bar.close()
+        if self.dir:
+            shutil.rmtree(self.dir, ignore_errors=True)
