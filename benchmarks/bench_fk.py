@@ -46,6 +46,42 @@ def fsolve_one(geometry, lengths, guess):
     return pose_from_origin(x[:3], q, geometry.L_OE), np.max(np.abs(residual(x)))
 
 
+def fsolve_lean(A, a, u, target, p0, R0):
+    """The fastest plain-SciPy per-pose solver we could write: ``fsolve`` on the six
+    constraints in ``(O', rotation vector relative to R0)`` with a bare NumPy residual
+    (a Rodrigues matrix, 3 limb vectors, 3 plane constraints; no validation, no
+    broadcasting, no quaternion helpers). ``A``, ``a``, ``u`` (3, 3), ``target`` (3,)
+    the true limb lengths, ``p0`` (3,), ``R0`` (3, 3) the guess. Returns ``(p, R, residual)``."""
+    eye = np.eye(3)
+
+    def rotation(w):
+        t = np.sqrt(w @ w)
+        if t < 1e-12:
+            return eye
+        k = w / t
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        return eye + np.sin(t) * K + (1.0 - np.cos(t)) * (K @ K)
+
+    def residual(x):
+        d = x[:3] + a @ (rotation(x[3:]) @ R0).T - A
+        return np.concatenate([np.sqrt((d * d).sum(axis=1)) - target, (d * u).sum(axis=1)])
+
+    x = fsolve(residual, np.concatenate([p0, np.zeros(3)]), xtol=1e-13)
+    return x[:3], rotation(x[3:]) @ R0, np.max(np.abs(residual(x)))
+
+
+def lean_baseline_rate(geometries, lengths, guesses):
+    """Solves per second of :func:`fsolve_lean` over the given problems (set up outside the timer)."""
+    problems = []
+    for g, L, guess in zip(geometries, lengths, guesses):
+        p0, q0 = origin_from_pose(guess[None], g.L_OE)
+        problems.append((g.base_joints, g.platform_joints, g.axes, L + g.length_offsets, p0[0], matrix_from_quaternion(q0[0])))
+    t = time.perf_counter()
+    for prob in problems:
+        fsolve_lean(*prob)
+    return len(problems) / (time.perf_counter() - t)
+
+
 SOLVE = """
 import json, time
 import numpy as np
@@ -101,13 +137,16 @@ def main(argv=None):
         diff = max(diff, np.max(np.abs(pose_b[:3] - poses[k, :3])))
     t_base = time.perf_counter() - t
     rate_base = nb / t_base
+    rate_lean = lean_baseline_rate([geometry] * nb, lengths[:nb], guess[:nb])
+    fastest = max(rate_base, rate_lean)
 
     print(f"forward kinematics, {args.n} poses, perturbed geometry (eta {geometry.eta:.2f})")
     print(f"  batched numba  : {rate_batch:12.0f} solves/s  ({t_batch:.3f} s, best of {args.repeat}), converged {ok.sum()}/{args.n}, worst residual {res:.2e} mm")
     print(f"  batched NumPy  : {args.n / t_numpy:12.0f} solves/s  ({t_numpy:.3f} s), same iteration (reference path)")
     print(f"  fsolve per pose: {rate_base:12.0f} solves/s  ({t_base:.3f} s for {nb}), worst residual {worst_b:.2e} mm")
-    print(f"  ratio numba / fsolve: {rate_batch / rate_base:7.1f} x   (largest position difference {diff:.1e} mm)")
-    print(f"  ratio NumPy / fsolve: {args.n / t_numpy / rate_base:7.1f} x")
+    print(f"  lean fsolve    : {rate_lean:12.0f} solves/s  (a bare NumPy residual: the fastest plain-SciPy baseline)")
+    print(f"  ratio numba / fastest fsolve: {rate_batch / fastest:7.1f} x   (largest position difference {diff:.1e} mm; {rate_batch / rate_base:.1f} x the first)")
+    print(f"  ratio NumPy / fastest fsolve: {args.n / t_numpy / fastest:7.1f} x")
 
     _p, _ok, info = forward_kinematics(geometry, lengths, guess, return_info=True)
     paths = np.bincount(info.path.ravel(), minlength=3) / args.n

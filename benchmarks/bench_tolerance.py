@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from benchmarks.bench_fk import fsolve_one
+from benchmarks.bench_fk import fsolve_one, lean_baseline_rate
 from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, tolerance_study
 
@@ -63,19 +63,22 @@ def main(argv=None):
     solves = args.samples * args.poses
     rng = np.random.default_rng(3)
     warnings.simplefilter("ignore", RuntimeWarning)  # fsolve's progress warnings on hard poses
+    robots = [g.perturbed(g.tolerances * rng.standard_normal(23)) for _ in range(args.n_baseline)]  # set up outside the timers
+    picks = [k % args.poses for k in range(args.n_baseline)]
     t = time.perf_counter()
-    for k in range(args.n_baseline):
-        true = g.perturbed(g.tolerances * rng.standard_normal(23))
-        fsolve_one(true, ws.lengths[k % args.poses], ws.poses[k % args.poses])
+    for true, k in zip(robots, picks):
+        fsolve_one(true, ws.lengths[k], ws.poses[k])
     base = args.n_baseline / (time.perf_counter() - t)
+    lean = lean_baseline_rate(robots, ws.lengths[picks], ws.poses[picks])
     rate = solves / wall
     print(f"tolerance study: {args.samples} samples x {args.poses} poses = {solves:.3g} forward solves")
     print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches)")
     print(f"  pairs          : {study.n_no_assembly} do not assemble ({100 * study.p_no_assembly_workspace:.3f} %), "
           f"{study.n_solver_failures} solver failures; {100 * study.continuation_fraction:.3f} % needed continuation")
     print(f"  study          : {rate:10.0f} solves/s")
-    print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses)")
-    print(f"  ratio          : {rate / base:10.1f} x")
+    print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses; quaternion helpers in the residual)")
+    print(f"  lean fsolve    : {lean:10.0f} solves/s  (per pose, a bare NumPy residual: the fastest plain-SciPy baseline)")
+    print(f"  ratio          : {rate / max(base, lean):10.1f} x the fastest baseline ({rate / base:.1f} x the first)")
     print(f"  peak memory    : {peak_rss_mb():8.0f} MB resident (before the study: {rss0:.0f} MB)")
     w = study.position_error.workspace
     print(f"  position error over the workspace: mean {w['mean']:.4f} mm, p95 {w['p95']:.4f} mm, max {w['max']:.3f} mm")
