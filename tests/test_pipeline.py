@@ -395,8 +395,10 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
         n_jobs = 2
         """)
     logs = tmp_path / "logs"
+    scratch = tmp_path / "scratch"  # the workers' own folders
+    scratch.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)})
     workers = []
     try:
         deadline = time.time() + 120
@@ -421,6 +423,7 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
     for w in left:
         os.kill(w, signal.SIGKILL)
     assert not left, f"workers still computing {time.time() - t:.1f} s after the campaign was killed"
+    assert len(list(scratch.glob("ucr3-killed-*/.run.mcap.*.tmp"))) == 2  # what the two runs had logged is still there
     assert main(["status", "killed", "--logs", str(logs)]) == 0
     out = capsys.readouterr().out
     assert out.count("interrupted") == 2, out
