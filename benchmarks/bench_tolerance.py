@@ -43,6 +43,28 @@ print(json.dumps({{"rate": {samples} * {poses} / wall, "wall": wall, "continued"
 """
 
 
+def profile(n_poses, n_samples=2000, top=8):
+    """Where a study spends its time: the functions with the most time of their own."""
+    import cProfile
+    import pstats
+
+    print(machine_line())
+    g = Geometry.paper()
+    ws = Workspace().sample(g, n_poses, rng=0)
+    tolerance_study(g, ws.lengths[:8], 4, rng=0, sobol_samples=0)  # JIT warm-up
+    prof = cProfile.Profile()
+    prof.enable()
+    tolerance_study(g, ws.lengths, n_samples, rng=1, nominal_poses=ws.poses, sobol_samples=0)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    total = stats.total_tt  # type: ignore[attr-defined]
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]  # type: ignore[attr-defined]
+    print(f"tolerance study, {n_samples} samples x {n_poses} poses, {total:.2f} s under cProfile; own time by function:")
+    for (file, line, name), (_cc, _nc, tt, _ct, _callers) in rows:
+        where = "/".join(file.split("/")[-2:]) if "/" in file else file
+        print(f"  {100 * tt / total:5.1f} %  {name}  ({where}:{line})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=10000)
@@ -51,7 +73,10 @@ def main(argv=None):
     ap.add_argument("--batch-size", type=int, default=None)
     ap.add_argument("--against", default=None, help="another checkout to time side by side (subprocesses, in turn)")
     ap.add_argument("--repeat", type=int, default=2, help="runs of each checkout with --against (best kept)")
+    ap.add_argument("--profile", action="store_true", help="only profile a study of 2,000 samples (cProfile): the share of each function")
     args = ap.parse_args(argv)
+    if args.profile:
+        return profile(args.poses)
     print(machine_line())
     g = Geometry.paper()
     ws = Workspace().sample(g, args.poses, rng=0)

@@ -497,3 +497,29 @@ def test_a_run_reports_the_fraction_it_has_done(tmp_path, small):
     total = runner.expected_iterations(spec)
     assert out.ok and len(seen) == total == len(json.loads(out.files["history.json"]))
     np.testing.assert_allclose(seen, np.arange(1, total + 1) / total, atol=1e-4)
+
+
+def test_a_catalog_from_before_the_owner_and_worker_columns_is_migrated(tmp_path, small):
+    """A catalog made before ``owner``/``worker`` existed gets them on opening; its runs left
+    queued (no owner recorded) read as interrupted, and the next run completes them."""
+    import sqlite3
+
+    from pipeline.tracking.catalog import SCHEMA
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    old_schema = SCHEMA.replace(",\n    owner        TEXT,\n    worker       TEXT", "")
+    assert "owner" not in old_schema
+    db = sqlite3.connect(logs / "catalog.sqlite")
+    db.executescript(old_schema)
+    spec = load_campaign(small).runs()[0]
+    db.execute("INSERT INTO runs (run_id, campaign, kind, config_hash, params, status) VALUES (?, ?, ?, ?, '{}', 'queued')",
+               (spec.run_id, spec.campaign, spec.config.kind, spec.config_hash))
+    db.commit()
+    db.close()
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert {"owner", "worker"} <= {r["name"] for r in cat.db.execute("PRAGMA table_info(runs)")}
+        assert cat.runs("small")[0]["status"] == "interrupted"
+    assert run_campaign(small, logs_root=logs, progress=False).n_completed == 4
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert [r["status"] for r in cat.runs("small")] == ["complete"] * 4

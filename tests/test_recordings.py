@@ -150,7 +150,7 @@ def test_the_calibration_estimate_is_logged_off_the_null_combinations(kinds):
     assert E.shape == (len(history), 23)
     N = structural_null_space()
     raw = np.array([h["dE"] for h in history])
-    assert np.abs(raw @ N).max() > 1e-3 or np.allclose(raw @ N, 0)  # what the raw estimate has along N
+    assert np.abs(raw @ N).max() > 1e-3  # the raw estimate does move along N (0.06 mm here): the projection is not vacuous
     np.testing.assert_allclose(E @ N, 0.0, atol=1e-5)  # float32 in the recording
     np.testing.assert_allclose(E, raw - (raw @ N) @ N.T, atol=1e-5 * max(1.0, np.abs(raw).max()))
     held_out = series["/history/validation_rms_position"][1]

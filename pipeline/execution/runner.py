@@ -19,8 +19,8 @@ import functools
 import os
 import pathlib
 import shutil
-import subprocess
 import socket
+import subprocess
 import sys
 import tempfile
 import threading
@@ -37,7 +37,19 @@ from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog, owner_alive
 from ..tracking.logger import RunLogger
-from ..tracking.store import ARRAYS_NAME, CATALOG_NAME, CONFIG_NAME, ERROR_NAME, HISTORY_NAME, RESULT_NAME, RUN_FILES, campaign_table, file_record, is_complete, write_table
+from ..tracking.store import (
+    ARRAYS_NAME,
+    CATALOG_NAME,
+    CONFIG_NAME,
+    ERROR_NAME,
+    HISTORY_NAME,
+    RESULT_NAME,
+    RUN_FILES,
+    campaign_table,
+    file_record,
+    is_complete,
+    write_table,
+)
 from .kinds import RUNNERS
 from .launchers import Backend, make_launcher
 

@@ -88,7 +88,19 @@ class Catalog:
         have = {r["name"] for r in self.db.execute("PRAGMA table_info(runs)")}
         for name, kind in ADDED_COLUMNS.items():
             if name not in have:
-                _retry_locked(lambda: self.db.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}"))
+                self._add_column(name, kind)
+
+    def _add_column(self, name, kind):
+        """``ALTER TABLE runs ADD COLUMN`` for a catalog made before the column existed
+        (another process migrating the same file at once is not an error)."""
+        def step():
+            try:
+                self.db.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
+            except sqlite3.OperationalError as exc:
+                if "duplicate column" not in str(exc):
+                    raise
+
+        _retry_locked(step)
 
     def __enter__(self):
         return self
