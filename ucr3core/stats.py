@@ -18,6 +18,34 @@ PERCENTILES = (50, 95, 99)
 N_BINS = 4096
 
 
+def batch_kernels():
+    """The compiled batch updates, or None without numba."""
+    try:
+        from . import _stats_numba
+    except ImportError:
+        return None
+    return _stats_numba
+
+
+def _batch_moments(x, mask):
+    """Count, mean and central sums of powers 2-4 over the batch axis of ``x`` (B, ...)
+    where ``mask``: five arrays of the trailing shape."""
+    x = np.asarray(x, dtype=float)
+    shape = x.shape[1:]
+    kernels = batch_kernels()
+    if kernels is not None and x.ndim >= 1 and x.size:
+        flat = np.ascontiguousarray(x.reshape(len(x), -1))
+        m = np.ascontiguousarray(np.broadcast_to(mask, x.shape).reshape(len(x), -1), dtype=np.bool_)
+        return tuple(a.reshape(shape) for a in kernels.batch_moments(flat, m))
+    nb = mask.sum(axis=0).astype(float)
+    xs = np.where(mask, x, 0.0)
+    mb = np.divide(xs.sum(axis=0), nb, out=np.zeros_like(nb), where=nb > 0)
+    d = xs - mb
+    d *= mask
+    d2 = d * d
+    return nb, mb, d2.sum(axis=0), (d2 * d).sum(axis=0), (d2 * d2).sum(axis=0)
+
+
 class Moments:
     """Streaming count, mean and central moments 2-4 of arrays, with masks.
 
@@ -33,13 +61,7 @@ class Moments:
         self.m4 = np.zeros(shape)
 
     def add(self, x, mask):
-        nb = mask.sum(axis=0).astype(float)
-        xs = np.where(mask, x, 0.0)
-        mb = np.divide(xs.sum(axis=0), nb, out=np.zeros_like(nb), where=nb > 0)
-        d = xs - mb
-        d *= mask
-        d2 = d * d
-        m2b, m3b, m4b = d2.sum(axis=0), (d2 * d).sum(axis=0), (d2 * d2).sum(axis=0)
+        nb, mb, m2b, m3b, m4b = _batch_moments(x, mask)
         na, n = self.n, self.n + nb
         safe = np.where(n > 0, n, 1.0)
         delta = mb - self.mean
@@ -84,17 +106,23 @@ class Quantiles:
 
     def add(self, x, mask):
         """``x``, ``mask``: (B, M)."""
-        m = x.shape[1]
-        pose = np.broadcast_to(np.arange(m), x.shape)[mask]
-        v = x[mask]
-        self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
-        k = np.floor(v / self.edges_hi * self.n_bins).astype(np.int64)
-        inside = k < self.n_bins
-        flat = pose[inside] * self.n_bins + np.maximum(k[inside], 0)
-        self.counts += np.bincount(flat, minlength=self.counts.size).reshape(self.counts.shape)
-        if np.any(~inside):
-            self.over_pose.append(pose[~inside])
-            self.over_value.append(v[~inside])
+        kernels = batch_kernels()
+        if kernels is not None:
+            pose, value = kernels.histogram_add(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(mask, dtype=np.bool_),
+                                                self.edges_hi, self.n_bins, self.counts, self.max)
+        else:
+            m = x.shape[1]
+            pose = np.broadcast_to(np.arange(m), x.shape)[mask]
+            v = x[mask]
+            self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
+            k = np.floor(v / self.edges_hi * self.n_bins).astype(np.int64)
+            inside = k < self.n_bins
+            flat = pose[inside] * self.n_bins + np.maximum(k[inside], 0)
+            self.counts += np.bincount(flat, minlength=self.counts.size).reshape(self.counts.shape)
+            pose, value = pose[~inside], v[~inside]
+        if len(pose):
+            self.over_pose.append(pose)
+            self.over_value.append(value)
 
     def _overflow(self):
         if not self.over_value:
