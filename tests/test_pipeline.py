@@ -8,6 +8,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 
@@ -182,9 +183,11 @@ def test_killed_campaign_is_completed_by_running_it_again(tmp_path):
     )
     logs = tmp_path / "logs"
     camp = logs / "killed"
+    scratch = tmp_path / "scratch"  # where the killed workers' partial runs stay (not the machine's /tmp)
+    scratch.mkdir()
     proc = subprocess.Popen(
         [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"],
-        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)},
     )
     deadline = time.time() + 120
     while time.time() < deadline and len(list(camp.glob("*/result.json"))) < 2:
@@ -376,7 +379,7 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
         assert all(row["duration_s"] < 3.0 for row in cat.runs("small"))
 
 
-def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_again(tmp_path, capsys):
+def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_again(tmp_path, capsys, monkeypatch):
     """SIGKILL to the campaign process only: its loky workers notice within seconds and exit;
     ``ucr3 status`` shows the runs it had in flight as interrupted; running it again completes."""
     cfg = write(tmp_path, """
@@ -427,8 +430,14 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
     assert main(["status", "killed", "--logs", str(logs)]) == 0
     out = capsys.readouterr().out
     assert out.count("interrupted") == 2, out
-    report = run_campaign(cfg, logs_root=logs, progress=False)
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    tempfile.tempdir = None  # read TMPDIR again (in this process: the runs go sequentially here)
+    try:
+        report = run_campaign(cfg, logs_root=logs, n_jobs=1, progress=False)
+    finally:
+        tempfile.tempdir = None
     assert report.ok and report.n_completed == 2
+    assert not list(scratch.glob("ucr3-killed-*"))  # the complete runs supersede the partial ones
     with Catalog(logs / "catalog.sqlite") as cat:
         rows = cat.runs("killed")
     assert [r["status"] for r in rows] == ["complete", "complete"] and all(r["worker"] for r in rows)

@@ -130,7 +130,8 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
     files back and remove the folder; never raises.
 
     The folder is named ``ucr3-<run id>-...``: a run killed part-way leaves its
-    logs there, all but the last few iterations (see :mod:`pipeline.tracking.sink`).
+    logs there, all but the last few iterations (see :mod:`pipeline.tracking.sink`),
+    until an attempt of the same run completes on that machine and removes them.
     With ``progress_dir`` (the campaign's, on this host) each iteration writes
     ``<run id>`` there: the fraction of the run done, for the progress bar.
     """
@@ -177,6 +178,8 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         }
         files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
         shutil.rmtree(scratch, ignore_errors=True)
+        for stale in scratch.parent.glob(f"ucr3-{spec.run_id}-*"):  # what killed attempts of this run left: superseded now
+            shutil.rmtree(stale, ignore_errors=True)
         return RunReturn("complete", output.metrics, started, finished, files=files, result=result, compile_s=compile_s, worker=worker_name())
     except Exception:  # failure isolation: the campaign goes on
         if scratch is not None:
