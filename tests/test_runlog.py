@@ -13,7 +13,7 @@ from pipeline.config import load_campaign
 from pipeline.execution.runner import run_campaign
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS, logs_complete
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import read_rrd_scalars, rrd_compare, rrd_verify
+from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_verify
 from pipeline.tracking.sink import T0_NS
 from pipeline.tracking.store import is_complete
 
@@ -156,6 +156,12 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     paths = set(read_rrd_scalars(merged))
     for label in ("eta_1.1", "eta_1.36", "eta_1.8"):
         assert f"/runs/{label}/history/n_poses" in paths
+    # the comparison overlays the three largest sensitivity percentages of these runs
+    runs_table = pd.read_csv(folder / "runs.csv")
+    shares = runs_table[[c for c in runs_table.columns if c.startswith("share_")]].mean().sort_values(ascending=False)
+    top = {c[len("share_"):] for c in shares.index[:3]}
+    views = blueprint_views(merged)
+    assert {n[len("sensitivity percentage of "):-len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top
     for png in ("shares", "volume", "mean_eq19_std"):
         data = (folder / f"sensitivity_{png}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and (folder / f"sensitivity_{png}.csv").exists()

@@ -156,9 +156,10 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
             np.savez_compressed(f, **output.arrays)
         finished = time.time()
         total = sum((scratch / n).stat().st_size for n in RUN_FILES)
-        if total > MAX_RUN_BYTES:
+        if total > MAX_RUN_BYTES:  # checked before reading them into memory
             raise RuntimeError(f"the run's files hold {total / 1024**2:.0f} MiB, more than the {MAX_RUN_BYTES / 1024**2:.0f} MiB a worker may hand "
                                "back to the parent (MAX_RUN_BYTES): make it smaller (fewer poses, samples or iterations) or split it")
+        files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
         result = {
             "status": "complete",
             "run_id": spec.run_id,
@@ -174,9 +175,8 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
             "finished": finished,
             "compile_s": compile_s,
             "worker": worker_name(),
-            "files": file_record(scratch),
+            "files": file_record(files),
         }
-        files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
         shutil.rmtree(scratch, ignore_errors=True)
         for stale in scratch.parent.glob(f"ucr3-{spec.run_id}-*"):  # what killed attempts of this run left: superseded now
             shutil.rmtree(stale, ignore_errors=True)

@@ -165,8 +165,9 @@ def blueprint(kind):
 COMPARED_SERIES = (
     "/history/rms_position", "/history/position_p50", "/history/position_p95", "/history/position_p99", "/history/orientation_p95",
     "/derived/no_assembly_percent", "/history/residual_norm", "/history/position_rms", "/history/validation_rms_position",
-    "/running/L_m", "/running/r1", "/running/A1_x",
 )
+#: How many sensitivity percentages a comparison overlays: the largest, on average over the runs.
+COMPARED_PERCENTAGES = 3
 
 
 #: One colour per run in a comparison (matplotlib's tab10).
@@ -176,7 +177,9 @@ RUN_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148
 def merge_recordings(runs, out_path, recording_id, name):
     """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
     that compares: per metric one time series view overlaying all runs (each
-    series named by its run's label), and the runs' 3D views in one tab.
+    series named by its run's label, one colour per run), for the metrics of
+    :data:`COMPARED_SERIES` the runs have and the :data:`COMPARED_PERCENTAGES`
+    largest sensitivity percentages; the runs' 3D views in one tab.
 
     ``runs`` is ``[(label, run folder)]``; labels are the runs' swept values.
     """
@@ -186,8 +189,8 @@ def merge_recordings(runs, out_path, recording_id, name):
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     slugs = [_entity_part(label) for label, _ in runs]
-    series = {}  # entity paths under the run that are overlaid
-    series_done = []
+    present = {}  # per run, the compared series it has
+    finals: dict = {}  # per sensitivity percentage, its last value in each run that has it
     with atomic_path(out_path) as tmp:
         rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
         rec.set_log_time_enabled(False)
@@ -195,18 +198,27 @@ def merge_recordings(runs, out_path, recording_id, name):
         rec.save(str(tmp))
         try:
             rec.send_recording_name(name)
-            for slug, (label, run_dir) in zip(slugs, runs):
-                chunks = []
+            for slug, (_label, run_dir) in zip(slugs, runs):
+                chunks, have, last = [], set(), {}
                 for c in rc.RrdReader(str(pathlib.Path(run_dir) / RRD_NAME)).store().stream():
-                    if c.entity_path in COMPARED_SERIES and not c.is_static:
-                        series.setdefault(c.entity_path, None)
+                    if not c.is_static and (c.entity_path in COMPARED_SERIES or c.entity_path.startswith("/running/")):
+                        have.add(c.entity_path)
+                        if c.entity_path.startswith("/running/"):
+                            values = c.to_record_batch().to_pydict().get("Scalars:scalars")
+                            if values:
+                                last[c.entity_path] = values[-1][0]
                     chunks.append(c.with_entity_path(f"/runs/{slug}{c.entity_path}"))
                 rec.send_chunks(chunks)
-                color = RUN_COLORS[len(series_done) % len(RUN_COLORS)]
-                series_done.append(slug)
-                for path in series:  # the legend names the run, not the series; one colour per run
-                    rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=color, widths=2.0), static=True)
-            rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], sorted(series)), make_active=True, make_default=True)
+                present[slug] = have
+                for path, value in last.items():
+                    finals.setdefault(path, []).append(value)
+            top = sorted(finals, key=lambda p: -sum(finals[p]) / len(finals[p]))[:COMPARED_PERCENTAGES]
+            compared = [p for p in COMPARED_SERIES if any(p in h for h in present.values())] + top
+            for k, (slug, (label, _)) in enumerate(zip(slugs, runs)):
+                for path in compared:  # the legend names the run, not the series; one colour per run
+                    if path in present[slug]:
+                        rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=RUN_COLORS[k % len(RUN_COLORS)], widths=2.0), static=True)
+            rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], compared), make_active=True, make_default=True)
             rec.flush()
         finally:
             rec.disconnect()

@@ -55,10 +55,9 @@ def sha256_file(path, block=1 << 20):
     return h.hexdigest()
 
 
-def file_record(run_dir, names=RUN_FILES):
-    """``{name: {"size": bytes, "sha256": hex}}`` of a run's files, for ``result.json``."""
-    run_dir = pathlib.Path(run_dir)
-    return {n: {"size": (run_dir / n).stat().st_size, "sha256": sha256_file(run_dir / n)} for n in names}
+def file_record(files):
+    """``{name: {"size": bytes, "sha256": hex}}`` of a run's files (``{name: contents}``), for ``result.json``."""
+    return {n: {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()} for n, data in files.items()}
 
 
 def is_complete(run_dir, spec):

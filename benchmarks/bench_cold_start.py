@@ -1,0 +1,52 @@
+"""Cold-start benchmark (issue 12): the README's main job with an empty numba cache
+(as on a fresh clone) and then with the cache warm, and what the runs record.
+
+Run from the repository root: ``python -m benchmarks.bench_cold_start``. Each
+pass runs ``ucr3 run experiments/tolerance_sweep.toml`` in a subprocess with
+``NUMBA_CACHE_DIR`` pointed at one temporary folder (empty for the first pass)
+and a fresh logs root.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+from benchmarks.machine import machine_line
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def main_job(cache, logs, config):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    t = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "pipeline", "run", str(config), "--logs", str(logs), "--quiet"],
+                         capture_output=True, text=True, env=env, cwd=ROOT, check=True)
+    wall = time.perf_counter() - t
+    results = [json.loads(p.read_text()) for p in pathlib.Path(logs).glob("*/*/result.json")]
+    return wall, out.stderr.strip().splitlines(), results
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "experiments" / "tolerance_sweep.toml"))
+    args = ap.parse_args(argv)
+    print(machine_line())
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        for label in ("cold (empty numba cache)", "warm"):
+            wall, said, results = main_job(tmp / "numba-cache", tmp / label.split()[0], args.config)
+            durations = [r["finished"] - r["started"] for r in results]
+            compile_s = [r["compile_s"] for r in results]
+            print(f"{label}: {len(results)} runs in {wall:.1f} s; longest recorded run {max(durations):.2f} s, "
+                  f"largest compile_s of a run {max(compile_s):.2f} s")
+            for line in said:
+                print(f"  {line}")
+
+
+if __name__ == "__main__":
+    main()
