@@ -325,3 +325,37 @@ def test_the_home_pose():
     assert home[2] == pytest.approx(544.50, abs=0.005)
     assert inverse_condition(loop_state(g, home).jacobian, g.platform_radius) == pytest.approx(0.69, abs=0.005)
     assert inverse_condition(loop_state(g, home).jacobian, g.platform_radius) > 10 * Workspace().min_conditioning
+
+
+def test_the_study_lanes_and_the_lone_solver_give_the_same_certified_roots():
+    """study_grid solves the samples of a pose in lanes (the nominal pivots, first-order
+    rotation updates); the lone solver (partial pivoting, ``study_grid_alone``) is the same
+    iteration one pair at a time: the same status for every pair, the same roots to
+    1e-9 mm, and those roots are the constraints' roots (Newton to the floor)."""
+    from ucr3core import _fk_numba
+    from ucr3core.distributions import errors_from_uniform, resolve_distributions
+    from ucr3core.error_model import error_jacobian
+    from ucr3core.kinematics import CONTRACTION, FK_TOL, RATIO_CHANGE, origin_from_pose, pose_from_origin, signed_ratio
+
+    rng = np.random.default_rng(11)
+    nominal = Geometry.paper(1.36)
+    poses = np.concatenate([near_singular_poses(nominal, 5, rng), Workspace().sample(nominal, 15, rng=rng).poses])
+    lengths = inverse_kinematics(nominal, poses)
+    J = np.ascontiguousarray(loop_state(nominal, poses).jacobian)
+    n = 2 * _fk_numba.LANES + 13  # full blocks of lanes and a short one
+    dE = errors_from_uniform(rng.random((n, 23)), resolve_distributions("normal"), 2.0 * nominal.tolerances)
+    A, a, dr, L = (np.ascontiguousarray(v) for v in nominal.joints_of(nominal.errors + dE))
+    args = (A, a, nominal.axes, L, dr, lengths, poses, signed_ratio(J), np.ascontiguousarray(error_jacobian(nominal, poses)), dE)
+    lanes, status = _fk_numba.study_grid(*args, _fk_numba.factor_jacobians(J)[1], FK_TOL, CONTRACTION, RATIO_CHANGE)
+    alone, alone_status = _fk_numba.study_grid_alone(*args, FK_TOL, CONTRACTION, RATIO_CHANGE)
+    certified = status == 0
+    assert 0.5 < certified.mean() < 1.0 and np.any(status == -1) and np.any(status == -2)  # some pairs are left to the continuation
+    np.testing.assert_array_equal(status, alone_status)
+    np.testing.assert_allclose(lanes[certified][:, :3], alone[certified][:, :3], rtol=0, atol=1e-9)
+    # the roots: Newton steps from the lanes' poses bring the residual to the floor and move them by under 1e-9 mm
+    b, m = np.nonzero(certified)
+    p, q = origin_from_pose(lanes[b, m], L[b][:, None])
+    P, Q, _st, res, _it = _fk_numba.newton(A[b], a[b], np.broadcast_to(nominal.axes, (len(b), 3, 3)).copy(), lengths[m] + dr[b],
+                                           p, q, 1e-14, 5, 0.0, False)
+    assert np.max(res) < 1e-13
+    np.testing.assert_allclose(lanes[b, m, :3], pose_from_origin(P, Q, L[b])[:, :3], rtol=0, atol=1e-9)

@@ -40,5 +40,44 @@ def test_compiled_histograms_equal_the_numpy_ones_overflow_included(monkeypatch)
     assert len(pose_c) > 10
     np.testing.assert_array_equal(pose_c, pose_p)
     np.testing.assert_array_equal(value_c, value_p)
+    np.testing.assert_array_equal(compiled.workspace, plain.workspace)
+    np.testing.assert_array_equal(compiled.workspace, compiled.counts.sum(axis=0))
+    np.testing.assert_array_equal(compiled.inside, compiled.counts.sum(axis=1))
+    with monkeypatch.context() as m:
+        m.setattr(stats, "batch_kernels", lambda: None)
+        plain_per_pose, plain_workspace = plain.percentiles()
+    per_pose, workspace = compiled.percentiles()
+    assert workspace == plain_workspace
     for q in (50, 95, 99):
-        np.testing.assert_array_equal(compiled.percentiles()[0][q], plain.percentiles()[0][q])
+        np.testing.assert_array_equal(per_pose[q], plain_per_pose[q])
+    # the ranks of empty rows, of rank 0 and of rows whose ranks fall in the overflow
+    counts = np.zeros((3, 8), dtype=np.int64)
+    counts[1, 2], counts[2, 7] = 5, 1
+    ranks = np.array([[0.0, 0.0], [2.5, 9.0], [1.0, 4.0]])
+    first, before, here = stats.batch_kernels().histogram_ranks(counts, ranks)
+    cum = np.cumsum(counts, axis=1)
+    expect = np.argmax(cum[:, None, :] >= ranks[:, :, None], axis=2)
+    np.testing.assert_array_equal(first, expect)
+    np.testing.assert_array_equal(here, np.take_along_axis(counts, expect, axis=1))
+    np.testing.assert_array_equal(before, np.where(expect > 0, np.take_along_axis(cum, np.maximum(expect - 1, 0), axis=1), 0))
+
+
+def test_compiled_pose_errors_equal_the_numpy_ones():
+    from ucr3core import Geometry, Workspace
+    from ucr3core.quaternions import quaternion_conjugate, quaternion_product, rotation_angle
+
+    nominal = Workspace().sample(Geometry(), 12, rng=0).poses
+    rng = np.random.default_rng(2)
+    poses = np.broadcast_to(nominal, (5, 12, 7)).copy()
+    poses[..., :3] += rng.normal(scale=0.5, size=(5, 12, 3))
+    q = poses[..., 3:] + rng.normal(scale=1e-3, size=(5, 12, 4))
+    poses[..., 3:] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    ok = rng.random((5, 12)) > 0.3
+    comp, pos, ang = stats.batch_kernels().pose_errors(poses, ok, nominal)
+    dp = np.where(ok[..., None], poses[..., :3] - nominal[:, :3], 0.0)
+    dq = np.where(ok[..., None], poses[..., 4:] - nominal[:, 4:], 0.0)
+    angle = np.degrees(rotation_angle(quaternion_product(quaternion_conjugate(nominal[:, 3:]), poses[..., 3:])))
+    np.testing.assert_allclose(comp, np.concatenate([dp, dq], axis=-1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(pos, np.linalg.norm(dp, axis=-1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ang, np.where(ok, angle, 0.0), rtol=1e-12, atol=1e-12)
+    assert np.all(pos[~ok] == 0) and np.all(pos[ok] > 0)

@@ -1,64 +1,137 @@
-"""Compiled batch updates of the streaming statistics of :mod:`ucr3core.stats`:
-one pass over a (B, K) batch instead of a chain of NumPy temporaries.
+"""Compiled batch updates of the streaming statistics of :mod:`ucr3core.stats`
+and of the pose errors of a study batch: one pass over a (B, M) batch,
+parallel over poses or columns, instead of a chain of NumPy temporaries.
 
 Same arithmetic as the NumPy expressions they replace, but for the order of
 the sums (sequential here, pairwise in NumPy): moments agree to a few ulps,
-histogram counts and overflow values exactly.
+histogram counts, overflow values and percentiles exactly.
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+_CHUNK = 64  # columns of a batch per task
 
 
-@njit(cache=True)
-def histogram_add(x, mask, hi, n_bins, counts, maxes):
+@njit(cache=True, parallel=True, error_model="numpy")
+def histogram_add(x, mask, hi, n_bins, counts, maxes, workspace, inside):
     """Add the masked values of ``x`` (B, M) to the per-pose histograms ``counts``
-    (M, n_bins) of bin width ``hi / n_bins`` and to the running ``maxes`` (M,),
-    in place; returns the poses and values above the range, in row-major order."""
+    (M, n_bins) of bin width ``hi / n_bins``, to the workspace histogram
+    ``workspace`` (n_bins,), to the row sums ``inside`` (M,) and to the running
+    ``maxes`` (M,), in place; returns the (B, M) mask of the values above the range."""
     B, M = x.shape
-    over_pose = np.empty(B * M, dtype=np.int64)
-    over_value = np.empty(B * M)
-    n_over = 0
-    for b in range(B):
-        for m in range(M):
-            if mask[b, m]:
+    over = np.zeros((B, M), dtype=np.bool_)
+    n_chunks = (M + _CHUNK - 1) // _CHUNK
+    chunk_workspace = np.zeros((n_chunks, n_bins), dtype=np.int64)
+    for c in prange(n_chunks):  # poses in chunks (a chunk's histograms are its task's alone), samples in order
+        for b in range(B):
+            for m in range(c * _CHUNK, min(M, (c + 1) * _CHUNK)):
+                if not mask[b, m]:
+                    continue
                 v = x[b, m]
                 if v > maxes[m]:
                     maxes[m] = v
                 k = np.int64(np.floor(v / hi * n_bins))
                 if k < n_bins:
-                    counts[m, max(k, 0)] += 1
+                    k = max(k, 0)
+                    counts[m, k] += 1
+                    inside[m] += 1
+                    chunk_workspace[c, k] += 1
                 else:
-                    over_pose[n_over] = m
-                    over_value[n_over] = v
-                    n_over += 1
-    return over_pose[:n_over], over_value[:n_over]
+                    over[b, m] = True
+    for c in range(n_chunks):
+        for k in range(n_bins):
+            workspace[k] += chunk_workspace[c, k]
+    return over
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True, error_model="numpy")
+def histogram_ranks(counts, ranks):
+    """For each row of ``counts`` (K, n_bins) and each rank of ``ranks`` (K, Q): the
+    first bin whose cumulative count reaches the rank (0 if none, as NumPy's
+    ``argmax`` of no True), the cumulative count before it and its own count:
+    three (K, Q) int64 arrays."""
+    K, n_bins = counts.shape
+    Q = ranks.shape[1]
+    first = np.full((K, Q), -1, dtype=np.int64)
+    before = np.zeros((K, Q), dtype=np.int64)
+    here = np.zeros((K, Q), dtype=np.int64)
+    for r in prange(K):
+        cum = 0
+        left = Q
+        for k in range(n_bins):
+            c = counts[r, k]
+            nxt = cum + c
+            for j in range(Q):
+                if first[r, j] < 0 and nxt >= ranks[r, j]:
+                    first[r, j], before[r, j], here[r, j] = k, cum, c
+                    left -= 1
+            if left == 0:
+                break
+            cum = nxt
+        for j in range(Q):
+            if first[r, j] < 0:
+                first[r, j], before[r, j], here[r, j] = 0, 0, counts[r, 0]
+    return first, before, here
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def batch_moments(x, mask):
     """Count, mean and central sums of powers 2-4 of the masked values of each column
     of ``x`` (B, K): five (K,) arrays (mean 0 where the count is 0)."""
     B, K = x.shape
     nb = np.zeros(K)
     mb = np.zeros(K)
-    for b in range(B):
-        for k in range(K):
-            if mask[b, k]:
-                nb[k] += 1.0
-                mb[k] += x[b, k]
-    for k in range(K):
-        if nb[k] > 0:
-            mb[k] /= nb[k]
     m2 = np.zeros(K)
     m3 = np.zeros(K)
     m4 = np.zeros(K)
-    for b in range(B):
-        for k in range(K):
-            if mask[b, k]:
-                d = x[b, k] - mb[k]
-                d2 = d * d
-                m2[k] += d2
-                m3[k] += d2 * d
-                m4[k] += d2 * d2
+    for c in prange((K + _CHUNK - 1) // _CHUNK):
+        lo, hi = c * _CHUNK, min(K, (c + 1) * _CHUNK)
+        for b in range(B):
+            for k in range(lo, hi):
+                if mask[b, k]:
+                    nb[k] += 1.0
+                    mb[k] += x[b, k]
+        for k in range(lo, hi):
+            if nb[k] > 0:
+                mb[k] /= nb[k]
+        for b in range(B):
+            for k in range(lo, hi):
+                if mask[b, k]:
+                    d = x[b, k] - mb[k]
+                    d2 = d * d
+                    m2[k] += d2
+                    m3[k] += d2 * d
+                    m4[k] += d2 * d2
     return nb, mb, m2, m3, m4
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pose_errors(poses, ok, nominal):
+    """The errors of the poses (B, M, 7) from the nominal ones (M, 7) where ``ok``
+    (B, M) (zero elsewhere): components (B, M, 6) (dE_p, mm, and the vector part
+    of dq), position norm (B, M), mm, and rotation angle of ``conj(q_nom) o q``
+    (B, M), deg."""
+    B, M = ok.shape
+    comp = np.zeros((B, M, 6))
+    pos = np.zeros((B, M))
+    ang = np.zeros((B, M))
+    for b in prange(B):
+        for m in range(M):
+            if not ok[b, m]:
+                continue
+            n2 = 0.0
+            for j in range(3):
+                dpj = poses[b, m, j] - nominal[m, j]
+                comp[b, m, j] = dpj
+                n2 += dpj * dpj
+                comp[b, m, 3 + j] = poses[b, m, 4 + j] - nominal[m, 4 + j]
+            pos[b, m] = np.sqrt(n2)
+            p0, p1, p2, p3 = nominal[m, 3], -nominal[m, 4], -nominal[m, 5], -nominal[m, 6]
+            q0, q1, q2, q3 = poses[b, m, 3], poses[b, m, 4], poses[b, m, 5], poses[b, m, 6]
+            r0 = p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3
+            r1 = p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2
+            r2 = p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1
+            r3 = p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0
+            ang[b, m] = np.degrees(2.0 * np.arctan2(np.sqrt(r1 * r1 + r2 * r2 + r3 * r3), abs(r0)))
+    return comp, pos, ang

@@ -80,7 +80,7 @@ from .quaternions import (
 )
 from .sensitivity import sensitivity_percentages
 from .sobol import sobol_indices
-from .stats import ErrorSummary, Moments, Quantiles, error_summary
+from .stats import ErrorSummary, Moments, Quantiles, batch_kernels, error_summary
 from .validation import check_interval
 
 #: Histogram range of the percentiles, in linear-model standard deviations.
@@ -168,7 +168,7 @@ class ToleranceStudy:
         Pairs the solver could not settle (should be zero: a bug).
     continuation_fraction : float
         Fraction of pairs that needed the continuation (the rest were certified
-        chord steps from the linear prediction).
+        Newton iterations from the linear prediction).
     history : list of dict
         One record per batch (running statistics and standard errors).
     tolerances, sigma : ndarray, shape (23,)
@@ -248,12 +248,14 @@ class _Grid:
         self.ratio = signed_ratio(self.J)
         self.home = home_pose(geometry) if home is None else home
         self.p_home, self.q_home = origin_from_pose(self.home, geometry.L_OE)
-        self._lu = None
+        self._pivots = None
 
-    def lu(self):
-        if self._lu is None:
-            self._lu = compiled_kernels("numba").factor_jacobians(self.J)[:2]
-        return self._lu
+    def pivots(self):
+        """The row pivots (M, 6) of partial pivoting on the nominal Jacobians (the study kernel factors
+        every sample's Jacobian of a pose with them)."""
+        if self._pivots is None:
+            self._pivots = compiled_kernels("numba").factor_jacobians(self.J)[1]
+        return self._pivots
 
     def subset(self, rows):
         return _Grid(self.geometry, self.lengths[rows], self.nominal[rows], self.T_R[rows], self.home)
@@ -263,15 +265,14 @@ def _batch_solve(grid, dE, backend):
     """The poses of ``B`` perturbed geometries at the ``M`` poses of ``grid`` on their
     home aspect (:func:`~ucr3core.forward_kinematics`): poses (B, M, 7), status
     (B, M) (:data:`~ucr3core.FK_STATUS`), s (B, M) (where a fold was met) and how
-    (B, M) (0: the certified chord step from the linear prediction, 1: the
+    (B, M) (0: the certified Newton iteration from the linear prediction, 1: the
     deformation path, 2: the motion from home)."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
     A, a, dr, L = (np.ascontiguousarray(v) for v in geometry.joints_of(geometry.errors + dE))
     kernels = compiled_kernels(backend)
     if kernels is not None:
-        LU, piv = grid.lu()
         poses, status = kernels.study_grid(A, a, geometry.axes, L, dr, lengths, nominal, grid.ratio, np.ascontiguousarray(T_R),
-                                           np.ascontiguousarray(dE), LU, piv, FK_TOL, 8, CONTRACTION, RATIO_CHANGE)
+                                           np.ascontiguousarray(dE), grid.pivots(), FK_TOL, CONTRACTION, RATIO_CHANGE)
     else:
         poses, status = _batch_newton_numpy(grid, dE, A, a, dr, L)
     return _continue_uncertified(grid, poses, status, A, a, dr, L)
@@ -321,8 +322,13 @@ def _continue_uncertified(grid, poses, status, A, a, dr, L):
     return poses, status, s, how
 
 
-def _pose_errors(poses, nominal):
-    """Components (B, M, 6), position norm (B, M) mm, orientation angle (B, M) deg."""
+def _pose_errors(poses, ok, nominal):
+    """The errors of ``poses`` (B, M, 7) from ``nominal`` (M, 7) where ``ok`` (B, M), zero
+    elsewhere: components (B, M, 6), position norm (B, M) mm, orientation angle (B, M) deg."""
+    kernels = batch_kernels()
+    if kernels is not None:
+        return kernels.pose_errors(np.ascontiguousarray(poses), np.ascontiguousarray(ok), np.ascontiguousarray(nominal))
+    poses = np.where(ok[..., None], poses, nominal)
     dp = poses[..., :3] - nominal[..., :3]
     dq = poses[..., 4:] - nominal[..., 4:]
     rel = quaternion_product(quaternion_conjugate(nominal[..., 3:]), poses[..., 3:])
@@ -387,7 +393,7 @@ class _Accumulator:
         self.continued += int(np.count_nonzero(how))
         self.fold_s.append(s[no])
         b = len(ok)
-        comp, pos, ang = _pose_errors(np.where(ok[..., None], poses, nominal), nominal)
+        comp, pos, ang = _pose_errors(poses, ok, nominal)
         self.components.add(comp, np.broadcast_to(ok[..., None], comp.shape))
         self.position.add(pos, ok)
         self.angle.add(ang, ok)

@@ -100,6 +100,8 @@ class Quantiles:
         self.edges_hi = float(upper)
         self.n_bins = n_bins
         self.counts = np.zeros((n_poses, n_bins), dtype=np.int64)
+        self.workspace = np.zeros(n_bins, dtype=np.int64)  # the sum of the rows of counts, kept as they grow
+        self.inside = np.zeros(n_poses, dtype=np.int64)  # the sum of each row of counts
         self.over_pose = []
         self.over_value = []
         self.max = np.full(n_poses, -np.inf)
@@ -108,8 +110,10 @@ class Quantiles:
         """``x``, ``mask``: (B, M)."""
         kernels = batch_kernels()
         if kernels is not None:
-            pose, value = kernels.histogram_add(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(mask, dtype=np.bool_),
-                                                self.edges_hi, self.n_bins, self.counts, self.max)
+            x = np.ascontiguousarray(x, dtype=float)
+            over = kernels.histogram_add(x, np.ascontiguousarray(mask, dtype=np.bool_), self.edges_hi, self.n_bins, self.counts, self.max,
+                                         self.workspace, self.inside)
+            pose, value = np.nonzero(over)[1], x[over]
         else:
             m = x.shape[1]
             pose = np.broadcast_to(np.arange(m), x.shape)[mask]
@@ -117,8 +121,10 @@ class Quantiles:
             self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
             k = np.floor(v / self.edges_hi * self.n_bins).astype(np.int64)
             inside = k < self.n_bins
-            flat = pose[inside] * self.n_bins + np.maximum(k[inside], 0)
-            self.counts += np.bincount(flat, minlength=self.counts.size).reshape(self.counts.shape)
+            k = np.maximum(k[inside], 0)
+            self.counts += np.bincount(pose[inside] * self.n_bins + k, minlength=self.counts.size).reshape(self.counts.shape)
+            self.workspace += np.bincount(k, minlength=self.n_bins)
+            self.inside += np.bincount(pose[inside], minlength=m)
             pose, value = pose[~inside], v[~inside]
         if len(pose):
             self.over_pose.append(pose)
@@ -129,24 +135,29 @@ class Quantiles:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         return np.concatenate(self.over_pose), np.concatenate(self.over_value)
 
-    def _percentiles(self, counts, pose, value, qs):
-        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) plus the exact
-        overflow values (``pose`` gives their row); returns {q: (K,)}."""
+    def _percentiles(self, counts, total, pose, value, qs):
+        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) (``total`` (K,): the
+        row sums) plus the exact overflow values (``pose`` gives their row); returns {q: (K,)}."""
         width = self.edges_hi / self.n_bins
-        cum = np.cumsum(counts, axis=1)
         n_over = np.bincount(pose, minlength=len(counts)) if len(pose) else np.zeros(len(counts), dtype=np.int64)
-        n = cum[:, -1] + n_over
+        n = total + n_over
+        ranks = np.stack([q / 100.0 * n for q in qs], axis=1)  # (K, Q)
+        kernels = batch_kernels()
+        if kernels is not None:
+            first, before, here = kernels.histogram_ranks(np.ascontiguousarray(counts), ranks)
+        else:
+            cum = np.cumsum(counts, axis=1)
+            first = np.argmax(cum[:, None, :] >= ranks[:, :, None], axis=2)
+            before = np.where(first > 0, np.take_along_axis(cum, np.maximum(first - 1, 0), axis=1), 0)
+            here = np.take_along_axis(counts, first, axis=1)
         out = {}
-        for q in qs:
-            rank = q / 100.0 * n
-            k = np.minimum(np.argmax(cum >= rank[:, None], axis=1), self.n_bins - 1)
-            before = np.where(k > 0, np.take_along_axis(cum, np.maximum(k - 1, 0)[:, None], axis=1)[:, 0], 0)
-            here = counts[np.arange(len(counts)), k]
-            frac = np.divide(rank - before, here, out=np.zeros(len(counts)), where=here > 0)
+        for j, q in enumerate(qs):
+            rank, k = ranks[:, j], first[:, j]
+            frac = np.divide(rank - before[:, j], here[:, j], out=np.zeros(len(counts)), where=here[:, j] > 0)
             v = (k + frac) * width
-            for row in np.flatnonzero(rank > cum[:, -1]):  # in the overflow: exact values
+            for row in np.flatnonzero(rank > total):  # in the overflow: exact values
                 over = np.sort(value[pose == row])
-                v[row] = over[min(int(np.ceil(rank[row] - cum[row, -1])) - 1, len(over) - 1)]
+                v[row] = over[min(int(np.ceil(rank[row] - total[row])) - 1, len(over) - 1)]
             v[n == 0] = np.nan
             out[q] = v
         return out
@@ -154,9 +165,9 @@ class Quantiles:
     def percentiles(self, qs=PERCENTILES, per_pose=True):
         """``({q: (M,) per pose} or None, {q: float over the workspace})``."""
         pose, value = self._overflow()
-        workspace = self._percentiles(self.counts.sum(axis=0)[None], np.zeros(len(value), dtype=np.int64), value, qs)
+        workspace = self._percentiles(self.workspace[None], self.workspace.sum(keepdims=True), np.zeros(len(value), dtype=np.int64), value, qs)
         workspace = {q: float(v[0]) for q, v in workspace.items()}
-        return (self._percentiles(self.counts, pose, value, qs) if per_pose else None), workspace
+        return (self._percentiles(self.counts, self.inside, pose, value, qs) if per_pose else None), workspace
 
 
 @dataclass(frozen=True)
