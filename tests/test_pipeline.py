@@ -245,12 +245,30 @@ def test_catalog_created_by_many_processes_at_once(tmp_path):
 
 
 def test_dask_backend_gives_the_local_results(tmp_path, small):
+    """... and the progress inside its runs reaches the parent's bar as Dask events
+    (each run of ``small``: 3 batches, so fractions 1/3, 2/3, 1)."""
+    import unittest.mock
+
+    from pipeline.execution import runner
+
     distributed = pytest.importorskip("distributed")
     local = run_campaign(small, logs_root=tmp_path / "local", n_jobs=2, progress=False)
+    reports = []
+    real = runner.CampaignProgress.report
+
+    def spy(self, run_id, fraction):
+        reports.append((run_id, fraction))
+        real(self, run_id, fraction)
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
-        remote = run_campaign(small, logs_root=tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address, progress=False)
+        with unittest.mock.patch.object(runner.CampaignProgress, "report", spy):
+            remote = run_campaign(small, logs_root=tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address, progress=True)
     assert remote.ok
     pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(remote.table_path))
+    ids = {spec.run_id for spec in load_campaign(small).runs()}
+    assert reports and {run for run, _ in reports} <= ids
+    assert {round(f, 4) for _, f in reports} <= {0.3333, 0.6667, 1.0}
+    assert len({run for run, f in reports if f < 1}) >= len(ids) // 2  # from inside the runs, not only at their ends
 
 
 def test_status_show_table_commands(tmp_path, small, capsys):

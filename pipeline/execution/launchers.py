@@ -18,6 +18,8 @@ from ucr3core.validation import options
 #: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
 Backend = Literal["loky", "dask", "sequential"]
 BACKENDS = options(Backend)
+#: The Dask event topic of the progress inside runs.
+PROGRESS_TOPIC = "ucr3-progress"
 #: The backend of a campaign that names none.
 DEFAULT_BACKEND: Backend = "loky"
 
@@ -40,6 +42,11 @@ class Launcher:
 
     def parallel(self):
         raise NotImplementedError
+
+    def subscribe_progress(self, callback: Callable[[str, float], None]) -> None:
+        """Have ``callback(run_id, fraction)`` called with the progress that workers
+        publish from inside their runs (:data:`PROGRESS_TOPIC`); local workers
+        write theirs to a folder instead (``pipeline.execution.runner``)."""
 
     def map(self, func: Callable[..., Any], jobs: Iterable[tuple]) -> Iterator[Any]:
         """``func(*job)`` for each job, yielded as they finish."""
@@ -83,9 +90,21 @@ class DaskLauncher(Launcher):
         import joblib
 
         client = Client(self.scheduler, timeout=30)
+        self.client = client
         self._stack.callback(client.close)
         self._stack.enter_context(joblib.parallel_config(backend="dask"))
         return self
+
+    def subscribe_progress(self, callback: Callable[[str, float], None]) -> None:
+        """Workers publish ``{"run": id, "fraction": f}`` events on :data:`PROGRESS_TOPIC`
+        (``Worker.log_event``); the scheduler forwards them to this client."""
+
+        def handler(event):
+            msg = event[1]
+            callback(str(msg["run"]), float(msg["fraction"]))
+
+        self.client.subscribe_topic(PROGRESS_TOPIC, handler)
+        self._stack.callback(self.client.unsubscribe_topic, PROGRESS_TOPIC)
 
     def parallel(self):
         import joblib

@@ -51,7 +51,7 @@ from ..tracking.store import (
     write_table,
 )
 from .kinds import RUNNERS
-from .launchers import Backend, make_launcher
+from .launchers import PROGRESS_TOPIC, Backend, make_launcher
 
 
 @functools.lru_cache(maxsize=1)
@@ -198,12 +198,16 @@ def expected_iterations(spec: RunSpec) -> int:
 
 
 class ProgressObserver:
-    """The run's logger, plus the fraction done written to ``progress_dir/<run id>``
-    after each iteration (best effort: a worker on another host has no such folder)."""
+    """The run's logger, plus the fraction done after each iteration: published as a
+    Dask event (:data:`~pipeline.execution.launchers.PROGRESS_TOPIC`) when the run is
+    a Dask task, else written to ``progress_dir/<run id>`` (the campaign's folder on
+    this host). Best effort: progress never fails a run."""
 
     def __init__(self, log, spec, progress_dir):
         self.log = log
-        self.path = pathlib.Path(progress_dir) / spec.run_id if progress_dir else None
+        self.run_id = spec.run_id
+        self.dask = _dask_task()  # read in the task's own thread
+        self.path = pathlib.Path(progress_dir) / spec.run_id if progress_dir and self.dask is None else None
         self.total = expected_iterations(spec)
         self.done = 0
 
@@ -213,10 +217,14 @@ class ProgressObserver:
     def record(self, record):
         self.log.record(record)
         self.done += 1
+        fraction = min(1.0, self.done / self.total)
+        if self.dask is not None:
+            with contextlib.suppress(Exception):
+                self.dask[0].log_event(PROGRESS_TOPIC, {"run": self.run_id, "fraction": fraction})
         if self.path is not None:
             with contextlib.suppress(OSError):
                 tmp = self.path.with_name(f".{self.path.name}.tmp")
-                tmp.write_text(f"{min(1.0, self.done / self.total):.4f}")
+                tmp.write_text(f"{fraction:.4f}")
                 os.replace(tmp, self.path)
 
 
@@ -379,6 +387,7 @@ def run_campaign(
         if pending:
             try:
                 with make_launcher(launcher_backend, n_jobs, scheduler) as launcher:
+                    launcher.subscribe_progress(bar.report)
                     def dispatched():  # joblib takes each job when it hands it to a worker
                         for i, spec in enumerate(pending):
                             cat.set_status(spec.run_id, "running", owner=owner)
@@ -462,7 +471,8 @@ def _dask_task():
 class CampaignProgress:
     """The campaign's progress bar (tqdm, on stderr): runs done, plus the fractions of
     the runs in flight, which workers on this host write to a folder of the
-    campaign's own (:class:`ProgressObserver`) and a thread reads twice a second."""
+    campaign's own (:class:`ProgressObserver`) and a thread reads twice a second,
+    and Dask workers publish as events (:meth:`report`)."""
 
     POLL_S = 0.5
 
@@ -471,6 +481,7 @@ class CampaignProgress:
         self.dir = None
         self.done = 0
         self.in_flight: set = set()
+        self.reported: dict = {}  # fractions published by Dask workers
         self._lock = threading.Lock()
         self._stop = threading.Event()
         if enabled and total:
@@ -485,9 +496,15 @@ class CampaignProgress:
         with self._lock:
             self.in_flight.add(run_id)
 
+    def report(self, run_id, fraction):
+        with self._lock:
+            if run_id in self.in_flight:
+                self.reported[run_id] = fraction
+
     def finished(self, run_id):
         with self._lock:
             self.in_flight.discard(run_id)
+            self.reported.pop(run_id, None)
             self.done += 1
         if self.dir:
             with contextlib.suppress(OSError):
@@ -498,7 +515,8 @@ class CampaignProgress:
         if self.bar is None:
             return
         with self._lock:
-            partial = sum(read_progress(self.dir, list(self.in_flight)).values()) if self.dir else 0.0
+            fractions = {**(read_progress(self.dir, list(self.in_flight)) if self.dir else {}), **self.reported}
+            partial = sum(fractions.values())
             self.bar.n = min(self.bar.total, self.done + partial)
         self.bar.refresh()
 
