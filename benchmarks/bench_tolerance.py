@@ -71,6 +71,7 @@ def main(argv=None):
     ap.add_argument("--poses", type=int, default=1000)
     ap.add_argument("--n-baseline", type=int, default=500)
     ap.add_argument("--batch-size", type=int, default=None)
+    ap.add_argument("--best-of", type=int, default=3, help="timings of the study and of each baseline (best kept)")
     ap.add_argument("--against", default=None, help="another checkout to time side by side (subprocesses, in turn)")
     ap.add_argument("--repeat", type=int, default=2, help="runs of each checkout with --against (best kept)")
     ap.add_argument("--profile", action="store_true", help="only profile a study of 2,000 samples (cProfile): the share of each function")
@@ -82,26 +83,30 @@ def main(argv=None):
     ws = Workspace().sample(g, args.poses, rng=0)
     tolerance_study(g, ws.lengths[:8], 4, rng=0, sobol_samples=0)  # JIT warm-up
     rss0 = peak_rss_mb()
-    t = time.perf_counter()
-    study = tolerance_study(g, ws.lengths, args.samples, rng=1, nominal_poses=ws.poses, sobol_samples=0, batch_size=args.batch_size)
-    wall = time.perf_counter() - t
+    wall = np.inf
+    for _ in range(args.best_of):  # the machine is shared: the best of a few, for the study and for the baselines alike
+        t = time.perf_counter()
+        study = tolerance_study(g, ws.lengths, args.samples, rng=1, nominal_poses=ws.poses, sobol_samples=0, batch_size=args.batch_size)
+        wall = min(wall, time.perf_counter() - t)
     solves = args.samples * args.poses
     rng = np.random.default_rng(3)
     warnings.simplefilter("ignore", RuntimeWarning)  # fsolve's progress warnings on hard poses
     robots = [g.perturbed(g.tolerances * rng.standard_normal(23)) for _ in range(args.n_baseline)]  # set up outside the timers
     picks = [k % args.poses for k in range(args.n_baseline)]
-    t = time.perf_counter()
-    for true, k in zip(robots, picks):
-        fsolve_one(true, ws.lengths[k], ws.poses[k])
-    base = args.n_baseline / (time.perf_counter() - t)
-    lean = lean_baseline_rate(robots, ws.lengths[picks], ws.poses[picks])
+    base = lean = 0.0
+    for _ in range(args.best_of):
+        t = time.perf_counter()
+        for true, k in zip(robots, picks):
+            fsolve_one(true, ws.lengths[k], ws.poses[k])
+        base = max(base, args.n_baseline / (time.perf_counter() - t))
+        lean = max(lean, lean_baseline_rate(robots, ws.lengths[picks], ws.poses[picks]))
     rate = solves / wall
     print(f"tolerance study: {args.samples} samples x {args.poses} poses = {solves:.3g} forward solves")
-    print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches)")
+    print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches; best of {args.best_of})")
     print(f"  pairs          : {study.n_no_assembly} do not assemble ({100 * study.p_no_assembly_workspace:.3f} %), "
           f"{study.n_solver_failures} solver failures; {100 * study.continuation_fraction:.3f} % needed continuation")
     print(f"  study          : {rate:10.0f} solves/s")
-    print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses; quaternion helpers in the residual)")
+    print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses, best of {args.best_of}; quaternion helpers in the residual)")
     print(f"  lean fsolve    : {lean:10.0f} solves/s  (per pose, a bare NumPy residual: the fastest plain-SciPy baseline)")
     print(f"  ratio          : {rate / max(base, lean):10.1f} x the fastest baseline ({rate / base:.1f} x the first)")
     print(f"  peak memory    : {peak_rss_mb():8.0f} MB resident (before the study: {rss0:.0f} MB)")
