@@ -4,15 +4,22 @@ Exit status: 0 on success, 1 when runs failed, 2 on bad input.
 """
 
 import argparse
+import os
 import sys
 
 from ucr3core.options import METHODS
 
 from .execution.launchers import BACKENDS, DEFAULT_BACKEND
+from .execution.states import RERUN, STATES
 from .io.calibrate import DEFAULT_METHOD
 from .views import TABLE_FORMATS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def default_logs() -> str:
+    """The default logs root: $UCR3_LOGS, else ./logs (the --logs flag wins)."""
+    return os.environ.get("UCR3_LOGS") or "logs"
 
 
 def _paper(args):
@@ -55,9 +62,26 @@ def _calibrate(args):
     return EXIT_OK if result.converged else EXIT_FAILED
 
 
+def _plan(args):
+    from .execution.runner import plan_campaign
+
+    rows = plan_campaign(args.config, args.logs, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
+    width = max(len("parameters"), *(len(", ".join(f"{k}={v}" for k, v in r["params"].items())) for r in rows))
+    id_width = max(len(r["run_id"]) for r in rows)
+    print(f"{'run':{id_width}}  {'parameters':{width}}  {'seed':>4}  state     action")
+    for r in rows:
+        params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
+        print(f"{r['run_id']:{id_width}}  {params:{width}}  {r['seed']:>4}  {r['state']:8}  {'run' if r['redo'] else 'keep'}")
+    counts = {s: sum(r["state"] == s for r in rows) for s in STATES}
+    print(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + f"; {sum(r['redo'] for r in rows)} to run (nothing written)")
+    return EXIT_OK
+
+
 def _run(args):
     from .execution.runner import run_campaign
 
+    if args.dry_run:
+        return _plan(args)
     live = None
     if args.live is not None:
         from .tracking.live import grpc_url, spawn_viewer
@@ -67,7 +91,8 @@ def _run(args):
             print(message)
         else:
             live = grpc_url(args.live)
-    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet, live=live)
+    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet,
+                          live=live, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
     print(
         f"campaign {report.campaign}: {report.n_runs} runs, {report.n_skipped} already complete, "
         f"{report.n_completed} completed now, {report.n_failed} failed ({report.duration_s:.1f} s)"
@@ -142,8 +167,26 @@ def _compare(args):
     return EXIT_OK
 
 
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"ucr3 {version('ucr3')}"
+    except PackageNotFoundError:
+        return "ucr3 (not installed)"
+
+
+def _overrides_and_staleness(p):
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="set a dotted config key (tolerance.n_samples=100), or sweep it (geometry.eta=1.1,1.36,1.8); values are TOML")
+    p.add_argument("--reuse-stale", action="store_true", help="keep complete runs made by another numerical core (default: redo them)")
+    p.add_argument("--rerun", choices=RERUN, default=None, help="redo these runs even if complete: failed, stale or all")
+
+
 def build_parser():
+    LOGS = default_logs()  # noqa: N806 (read when the command runs)
     parser = argparse.ArgumentParser(prog="ucr3", description="Tolerance analysis and calibration of a 3-UCR parallel manipulator.")
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser(
         "paper",
@@ -175,8 +218,10 @@ def build_parser():
                        description="Expand the experiment file's sweep, skip the runs already complete, run the others "
                        "in parallel, log every iteration (MCAP + rerun), update the catalog and write the results table.")
     r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
+    _overrides_and_staleness(r)
+    r.add_argument("--dry-run", action="store_true", help="list every run with its state and what would be done; write nothing (as 'ucr3 plan')")
     r.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the file's execution.n_jobs, 2)")
-    r.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    r.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -185,28 +230,35 @@ def build_parser():
                    "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
     r.set_defaults(func=_run)
 
+    pl = sub.add_parser("plan", help="list every run of a campaign with its id, parameters and state, and what 'run' would do; writes nothing",
+                        description="States: complete, stale (made by another numerical core), failed, to do.")
+    pl.add_argument("config", help="experiment file (TOML)")
+    _overrides_and_staleness(pl)
+    pl.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    pl.set_defaults(func=_plan, command="plan")
+
     vf = sub.add_parser("verify", help="check every file of the complete runs; mark damaged ones for redoing",
                         description="Resume checks each complete run in O(1): its result.json and the sizes of its files. "
                         "verify reads them all: SHA-256 against result.json, rerun rrd verify, the MCAP summary. A damaged "
                         "run is marked 'damaged' in the catalog and redone by the next 'ucr3 run' of its campaign. "
                         "Exit status 1 when any run is damaged.")
     vf.add_argument("campaign", nargs="?", help="one campaign (default: all)")
-    vf.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    vf.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     vf.set_defaults(func=_verify)
 
     st = sub.add_parser("status", help="runs per campaign and status, from the catalog")
     st.add_argument("campaign", nargs="?", help="one campaign: list its runs")
-    st.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    st.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     st.set_defaults(func=_status)
 
     sh = sub.add_parser("show", help="one run: parameters, status, metrics, files")
     sh.add_argument("run", help="run id (or a unique prefix)")
-    sh.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    sh.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     sh.set_defaults(func=_show)
 
     tb = sub.add_parser("table", help="the results table of a campaign (one row per run)")
     tb.add_argument("campaign")
-    tb.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    tb.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     tb.add_argument("--format", choices=TABLE_FORMATS, default=TABLE_FORMATS[0])
     tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
     tb.set_defaults(func=_table)
@@ -214,7 +266,7 @@ def build_parser():
     rp = sub.add_parser("replay", help="open a run's recording in the rerun viewer (or print its iterations)")
     rp.add_argument("run", help="run id (or a unique prefix)")
     rp.add_argument("--mcap", action="store_true", help="print the iteration table read back from the run's MCAP file")
-    rp.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    rp.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     rp.set_defaults(func=_replay)
 
     cp = sub.add_parser("compare", help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
@@ -229,14 +281,19 @@ def build_parser():
     cp.add_argument("--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); "
                     "an unknown one lists those available")
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
-    cp.add_argument("--logs", default="logs", help="logs root (default: logs)")
+    cp.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     cp.set_defaults(func=_compare)
     return parser
 
 
 def main(argv=None):
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)  # KEY=VALUE overrides may also come after the options
+    if extra:
+        if hasattr(args, "overrides") and all("=" in x and not x.startswith("-") for x in extra):
+            args.overrides = [*args.overrides, *extra]
+        else:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -6,6 +6,7 @@ anything runs (:class:`~pipeline.config.schema.ConfigError`, exit status 2 in
 the CLI).
 """
 
+import copy
 import dataclasses
 import functools
 import pathlib
@@ -18,6 +19,7 @@ from ucr3core.validation import Interval
 from ..execution.launchers import BACKENDS
 from ..io.files import PathLike
 from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
+from .overrides import apply_overrides
 from .sweep import RunSpec, Sweep, set_dotted
 
 TOP_LEVEL = ("experiment", "sweep", "execution", *SECTIONS)
@@ -42,6 +44,7 @@ class Campaign:
     execution: ExecutionConfig
     path: str
     raw: dict
+    overrides: tuple = ()  # the command line's KEY=VALUE, applied to the file's contents (raw holds the result)
 
     def runs(self) -> list[RunSpec]:
         """All runs, in expansion order (built once per campaign)."""
@@ -106,7 +109,7 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     return sweep
 
 
-def load_campaign(path: PathLike, overrides: dict[str, Any] | None = None) -> Campaign:
+def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any] | None" = None) -> Campaign:
     """Parse and validate an experiment file into a :class:`Campaign`.
 
     Every run of the sweep is built (and so validated) here: a value out of
@@ -114,24 +117,39 @@ def load_campaign(path: PathLike, overrides: dict[str, Any] | None = None) -> Ca
 
     Parameters
     ----------
-    path : path-like
-    overrides : dict, optional
-        ``{dotted key: value}`` applied to the file's contents first (used by
-        the CLI's ``--jobs``).
+    path : path-like or dict
+        The experiment file, or a dict of the same structure.
+    overrides : list of str or dict, optional
+        Hydra-style ``"key=value"`` / ``"key=a,b,c"`` strings (a sweep axis;
+        :mod:`pipeline.config.overrides`), or ``{dotted key: value}``, applied
+        to the file's contents before they are checked.
     """
-    path = pathlib.Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such experiment file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot be read: {exc}") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    for key, value in (overrides or {}).items():
-        set_dotted(raw, key, value)
+    if isinstance(path, dict):  # the contents of an experiment file, built in Python (relative files: from the current folder)
+        raw, path = copy.deepcopy(path), pathlib.Path("<dict>")
+    else:
+        path = pathlib.Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: no such experiment file") from None
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot be read: {exc}") from None
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if overrides:
+        raw = apply_overrides(raw, overrides)
+        try:
+            return _campaign(path, raw, tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items()))
+        except ConfigError as exc:
+            keys = [str(o).partition("=")[0] for o in overrides]
+            named = [str(o) for o, k in zip(overrides, keys) if k in str(exc) or k.split(".")[0] == "sweep" and "sweep" in str(exc)]
+            raise ConfigError(f"{exc} (set on the command line: {', '.join(named)})" if named else str(exc)) from None
+    return _campaign(path, raw, ())
+
+
+def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     c = Checker(path)
     for key in raw:
         if key not in TOP_LEVEL:
@@ -163,7 +181,7 @@ def load_campaign(path: PathLike, overrides: dict[str, Any] | None = None) -> Ca
         c.fail("execution.scheduler", "the address of a Dask scheduler with backend 'dask'", None)
     base = run_config(raw, path)
     sweep = parse_sweep(c, raw)
-    campaign = Campaign(name, base.kind, str(description), seed, base, sweep, execution, str(path), raw)
+    campaign = Campaign(name, base.kind, str(description), seed, base, sweep, execution, str(path), raw, overrides)
     if len(sweep) <= VALIDATE_EVERY_RUN_UP_TO:
         specs = campaign.runs()  # builds, and so validates, every combination
         ids = [s.run_id for s in specs]

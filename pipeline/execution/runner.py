@@ -32,10 +32,11 @@ import numpy as np
 
 from ucr3core.warmup import ensure_compiled
 
-from ..config import RunSpec, load_campaign
+from ..config import Campaign, RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog, owner_alive
+from ..tracking.fingerprint import core_fingerprint
 from ..tracking.logger import RunLogger
 from ..tracking.store import (
     ARRAYS_NAME,
@@ -52,6 +53,7 @@ from ..tracking.store import (
 )
 from .kinds import RUNNERS
 from .launchers import PROGRESS_TOPIC, Backend, make_launcher
+from .states import STATES, Rerun, redo
 
 
 @functools.lru_cache(maxsize=1)
@@ -306,6 +308,51 @@ def commit_run(run_dir: PathLike, out: RunReturn) -> None:
         raise
 
 
+def run_state(run_dir: pathlib.Path, spec: RunSpec, core: str) -> str:
+    """One of :data:`STATES` for the run ``spec`` in ``run_dir`` (O(1): the sizes and
+    the record of ``result.json``), ``core`` the current :func:`core_fingerprint`."""
+    if is_complete(run_dir, spec):
+        return "complete" if read_json(run_dir / RESULT_NAME).get("core") == core else "stale"
+    return "failed" if (run_dir / ERROR_NAME).exists() else "to do"
+
+
+def plan_campaign(config: "PathLike | dict | Campaign", logs_root: PathLike = "logs", overrides=None, reuse_stale: bool = False,
+                  rerun: "Rerun | None" = None) -> list[dict]:
+    """What ``ucr3 run`` would do, writing nothing: one dict per run with ``run_id``,
+    ``params``, ``seed``, ``state`` (:data:`STATES`) and ``redo`` (bool)."""
+    campaign = as_campaign(config, overrides)
+    camp_dir = pathlib.Path(logs_root) / campaign.name
+    core = core_fingerprint()
+    out = []
+    for spec in campaign.runs():
+        state = run_state(camp_dir / spec.run_id, spec, core)
+        out.append({"run_id": spec.run_id, "params": spec.params_dict, "seed": spec.seed, "state": state, "redo": redo(state, reuse_stale, rerun)})
+    return out
+
+
+def as_campaign(config: "PathLike | dict | Campaign", overrides=None) -> Campaign:
+    """The :class:`~pipeline.config.Campaign` of an experiment file, a dict of the same
+    structure or a campaign, with ``overrides`` applied (not to a Campaign: it is final)."""
+    if isinstance(config, Campaign):
+        if overrides:
+            raise ValueError("The 'overrides' argument applies to an experiment file or dict, not to a Campaign (load it with them)")
+        return config
+    return load_campaign(config, overrides)
+
+
+def write_campaign_file(campaign: Campaign, path: pathlib.Path) -> None:
+    """The campaign as it runs, to ``path``: the experiment file itself, or (overrides
+    applied, or a campaign from a dict) its resolved contents as TOML."""
+    import tomli_w
+
+    with atomic_path(path) as tmp:
+        if campaign.overrides or not os.path.isfile(campaign.path):
+            header = f"# {campaign.path} with {' '.join(campaign.overrides)}\n" if campaign.overrides else f"# from {campaign.path}\n"
+            tmp.write_text(header + tomli_w.dumps(campaign.raw), encoding="utf-8")
+        else:
+            shutil.copyfile(campaign.path, tmp)
+
+
 @dataclasses.dataclass
 class CampaignReport:
     """What :func:`run_campaign` did."""
@@ -326,23 +373,31 @@ class CampaignReport:
 
 
 def run_campaign(
-    config_path: PathLike,
+    config_path: "PathLike | dict | Campaign",
     logs_root: PathLike = "logs",
     n_jobs: int | None = None,
     backend: Backend | None = None,
     scheduler: str | None = None,
     progress: bool = True,
     live: str | None = None,
+    overrides: "list[str] | dict | None" = None,
+    reuse_stale: bool = False,
+    rerun: "Rerun | None" = None,
 ) -> CampaignReport:
     """Run (or resume) a campaign; returns a :class:`CampaignReport`.
 
-    Runs already complete with the same config hash are skipped; failed and
-    incomplete ones are redone. Raises ``ConfigError`` before anything runs
-    when the config is bad. ``live``: a ``rerun+http://host:port/proxy`` URL
-    that every run's recording also streams to (:mod:`pipeline.tracking.live`).
+    ``config_path``: an experiment file, a dict of the same structure, or a
+    :class:`~pipeline.config.Campaign`; ``overrides``: ``"key=value"`` /
+    ``"key=a,b,c"`` strings (:mod:`pipeline.config.overrides`). Runs already
+    complete with the same config hash and numerical core are skipped; failed,
+    incomplete and stale ones (made by another core) are redone, stale ones
+    kept with ``reuse_stale``; ``rerun`` ("failed", "stale", "all") forces those. Raises ``ConfigError`` before anything runs when the config is
+    bad. ``live``: a ``rerun+http://host:port/proxy`` URL that every run's
+    recording also streams to (:mod:`pipeline.tracking.live`).
     """
     t0 = time.time()
-    campaign = load_campaign(config_path)
+    redo("complete", reuse_stale, rerun)  # checks 'rerun' before anything is written
+    campaign = as_campaign(config_path, overrides)
     ex = campaign.execution
     n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)
     launcher_backend: Backend = backend or ex.backend
@@ -359,9 +414,9 @@ def run_campaign(
         stale.unlink(missing_ok=True)
     for stale in (*camp_dir.glob(".*.incoming"), *camp_dir.glob(".*.old")):  # run folders it was committing
         shutil.rmtree(stale, ignore_errors=True)
-    shutil.copyfile(campaign.path, camp_dir / ".campaign.toml.tmp")
-    os.replace(camp_dir / ".campaign.toml.tmp", camp_dir / "campaign.toml")
+    write_campaign_file(campaign, camp_dir / "campaign.toml")
     code = code_version()
+    core = core_fingerprint()
     threads = ex.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(n_jobs, len(specs))))
     failures = []
     owner = worker_name()  # this campaign process: its rows read as interrupted once it is gone
@@ -370,12 +425,12 @@ def run_campaign(
         pending, rows = [], []
         for spec in specs:
             run_dir = camp_dir / spec.run_id
-            if is_complete(run_dir, spec):
+            if not redo(run_state(run_dir, spec, core), reuse_stale, rerun):
                 result = read_json(run_dir / RESULT_NAME)
                 rows.append((spec, "complete", run_dir, result.get("code_version", code),
                              {"metrics": result.get("metrics"), "started": result.get("started"), "finished": result.get("finished"),
                               "duration_s": result.get("finished", 0) - result.get("started", 0), "error": None,
-                              "worker": result.get("worker")}))
+                              "worker": result.get("worker"), "core": result.get("core")}))
             else:
                 pending.append(spec)
                 rows.append((spec, "queued", run_dir, code, {"owner": owner, "worker": None}))
@@ -396,9 +451,12 @@ def run_campaign(
 
                     for i, out in launcher.map(_indexed, dispatched()):
                         spec = pending[i]
+                        if out.result is not None:
+                            out.result["core"] = core  # the parent's: the core that dispatched the run is the one it was made by
                         commit_run(camp_dir / spec.run_id, out)
                         cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
-                                   finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker)
+                                   finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker,
+                                   core=core)
                         if not out.ok:
                             failures.append((spec.run_id, out.error))
                         bar.finished(spec.run_id)

@@ -16,6 +16,8 @@ import sqlite3
 import threading
 import time
 
+from .fingerprint import core_fingerprint
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
     run_id       TEXT PRIMARY KEY,
@@ -35,13 +37,14 @@ CREATE TABLE IF NOT EXISTS runs (
     path         TEXT,
     error        TEXT,
     owner        TEXT,
-    worker       TEXT
+    worker       TEXT,
+    core         TEXT
 );
 CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
 """
 STATUSES = ("queued", "running", "complete", "failed", "damaged", "interrupted")
 #: Columns added after the first release, for catalogs made before them.
-ADDED_COLUMNS = {"owner": "TEXT", "worker": "TEXT"}
+ADDED_COLUMNS = {"owner": "TEXT", "worker": "TEXT", "core": "TEXT"}
 
 
 def _retry_locked(step, attempts=40):
@@ -186,16 +189,20 @@ class Catalog:
         return len(gone)
 
     def runs(self, campaign=None):
-        """Rows as dicts (params and metrics decoded), by campaign and index."""
+        """Rows as dicts (params and metrics decoded), by campaign and index; a complete run
+        made by another numerical core (:mod:`.fingerprint`) reads as ``stale``."""
         sql = "SELECT * FROM runs" + (" WHERE campaign = ?" if campaign else "") + " ORDER BY campaign, run_index"
         with self._lock:
             rows = self.db.execute(sql, (campaign,) if campaign else ()).fetchall()
         alive = {}  # a row left queued or running by a campaign process that is gone reads as interrupted
+        core = core_fingerprint()
         out = []
         for r in rows:
             d = dict(r)
             d["params"] = json.loads(d["params"]) if d["params"] else {}
             d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
+                d["status"] = "stale"
             if d["status"] in ("queued", "running"):
                 if d["owner"] not in alive:
                     alive[d["owner"]] = owner_alive(d["owner"])

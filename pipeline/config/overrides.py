@@ -1,0 +1,121 @@
+"""Command-line overrides, Hydra style (``ucr3 run CONFIG key=value ...``).
+
+* ``key=value`` sets the dotted config key (``tolerance.n_samples=100``); the
+  value is a TOML value (``1.5``, ``true``, ``[300, 400]``, ``"text"``), or a
+  bare word taken as a string (``tolerances.distribution=uniform``). A key the
+  file sweeps is then swept no more: it has that one value.
+* ``key=a,b,c`` sweeps the key over those values (Hydra's multirun syntax): an
+  axis added to the sweep's grid (to each grid, with ``grids``), replacing the
+  file's values of that key.
+* ``sweep.seeds=0,1,2`` (or any ``sweep.*`` key) sets that key of the
+  ``[sweep]`` table, a comma list becoming a list.
+
+Overrides edit the file's contents before they are checked, so an override is
+the same as editing the file: the same checks (an error names the override),
+the same run identities.
+"""
+
+import copy
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
+from .schema import ConfigError, sweepable
+from .sweep import set_dotted
+
+_OPEN, _CLOSE = "[{", "]}"
+
+
+@dataclass(frozen=True)
+class Override:
+    """One ``key=value`` of the command line: ``values`` has one value to set, or
+    several to sweep."""
+
+    text: str
+    key: str
+    values: tuple
+
+    @property
+    def sweeps(self) -> bool:
+        return len(self.values) > 1
+
+
+def parse_override(text: str) -> Override:
+    """``"key=value"`` or ``"key=a,b,c"`` as an :class:`Override`; ConfigError when malformed."""
+    key, sep, value = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part.isidentifier() for part in key.split(".")):
+        raise ConfigError(f"override {text!r}: expected KEY=VALUE with a dotted key such as tolerance.n_samples=100 or geometry.eta=1.1,1.36")
+    pieces = _split(value, text)
+    return Override(str(text), key, tuple(_value(piece, text) for piece in pieces))
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+    """A copy of the file's contents ``raw`` with the ``overrides`` applied: strings
+    ``"key=value"`` (or :class:`Override`), or a dict ``{dotted key: value}`` (each
+    value set as given, nothing swept)."""
+    raw = copy.deepcopy(raw)
+    if isinstance(overrides, dict):
+        items = [Override(f"{k}={v!r}", k, (v,)) for k, v in overrides.items()]
+    else:
+        items = [o if isinstance(o, Override) else parse_override(o) for o in overrides]
+    for o in items:
+        _apply(raw, o)
+    return raw
+
+
+def _apply(raw, o):
+    top = o.key.split(".")[0]
+    if top == "sweep":
+        set_dotted(raw, o.key, list(o.values) if o.sweeps else o.values[0])
+        return
+    if o.sweeps:
+        if not sweepable(o.key):
+            raise ConfigError(f"override {o.text!r}: {o.key} cannot be swept (a sweep takes a run config key such as geometry.eta or "
+                              "tolerances.scale); give it one value")
+        sweep = raw.setdefault("sweep", {})
+        if not isinstance(sweep, dict):
+            raise ConfigError(f"override {o.text!r}: the file's 'sweep' is not a table")
+        grids = sweep["grids"] if isinstance(sweep.get("grids"), list) else [sweep.setdefault("grid", {})]
+        for grid in grids:
+            if isinstance(grid, dict):
+                grid[o.key] = list(o.values)
+        return
+    set_dotted(raw, o.key, o.values[0])
+    sweep = raw.get("sweep")
+    if isinstance(sweep, dict):  # a key set on the command line is swept no more
+        for grid in [sweep.get("grid")] + list(sweep.get("grids") or []):
+            if isinstance(grid, dict):
+                grid.pop(o.key, None)
+
+
+def _split(value, text):
+    """The comma-separated pieces of ``value`` outside brackets, braces and quotes."""
+    pieces, depth, quote, start = [], 0, None, 0
+    for i, ch in enumerate(value):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in _OPEN:
+            depth += 1
+        elif ch in _CLOSE:
+            depth -= 1
+        elif ch == "," and depth == 0:
+            pieces.append(value[start:i])
+            start = i + 1
+    pieces.append(value[start:])
+    pieces = [p.strip() for p in pieces]
+    if depth or quote or any(not p for p in pieces):
+        raise ConfigError(f"override {text!r}: expected a value, or values separated by commas (a,b,c); got {value!r}")
+    return pieces
+
+
+def _value(piece: str, text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {piece}")["v"]
+    except tomllib.TOMLDecodeError:
+        if piece[0] in _OPEN + "\"'" or not all(ch.isalnum() or ch in "-_./" for ch in piece):
+            raise ConfigError(f"override {text!r}: {piece!r} is not a TOML value (numbers, true/false, [arrays], \"strings\") "
+                              "or a bare word") from None
+        return piece

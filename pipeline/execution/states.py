@@ -1,0 +1,21 @@
+"""The states of a run in its logs, and which of them ``ucr3 run`` computes again."""
+
+from typing import Literal
+
+#: complete; stale (complete, made by another numerical core); failed; to do (not, or not fully, there).
+STATES = ("complete", "stale", "failed", "to do")
+Rerun = Literal["failed", "stale", "all"]
+#: The choices of ``--rerun``.
+RERUN: tuple[str, ...] = ("failed", "stale", "all")
+
+
+def redo(state: str, reuse_stale: bool = False, rerun: "Rerun | None" = None) -> bool:
+    """Whether ``ucr3 run`` computes a run in ``state`` again: failed and to-do runs
+    always, stale ones unless ``reuse_stale``, everything with ``rerun="all"``."""
+    if rerun is not None and rerun not in RERUN:
+        raise ValueError(f"The 'rerun' argument must be one of {RERUN}; got {rerun!r}")
+    if state not in STATES:
+        raise ValueError(f"The 'state' argument must be one of {STATES}; got {state!r}")
+    if rerun == "all" or state in ("failed", "to do"):
+        return True
+    return state == "stale" and (not reuse_stale or rerun == "stale")

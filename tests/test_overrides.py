@@ -1,0 +1,148 @@
+"""Command-line overrides (Hydra style), dry runs and stale results (issue 13, parts 1-2)."""
+
+import json
+import os
+import shutil
+
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_campaign
+from pipeline.config.overrides import parse_override
+from pipeline.execution.runner import plan_campaign, run_campaign
+from pipeline.tracking.catalog import Catalog
+from pipeline.tracking.fingerprint import ENV
+from tests.test_pipeline import TOLERANCE, write
+
+
+@pytest.fixture
+def small(tmp_path):
+    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
+
+
+def tree(root):
+    """Every file under ``root`` with its size and modification time (to see that nothing was written)."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*")} if root.exists() else {}
+
+
+def test_an_override_is_the_same_as_editing_the_file(tmp_path, small):
+    edited = write(tmp_path, TOLERANCE.format(name="small", extra="").replace("n_samples = 48", "n_samples = 32"), name="edited.toml")
+    by_override = load_campaign(small, ["tolerance.n_samples=32"])
+    by_edit = load_campaign(edited)
+    assert [s.run_id for s in by_override.runs()] == [s.run_id for s in by_edit.runs()]
+    assert all(s.config.tolerance.n_samples == 32 for s in by_override.runs())
+    assert [s.run_id for s in load_campaign(small).runs()] != [s.run_id for s in by_edit.runs()]
+
+
+def test_a_sweep_override_adds_an_axis_or_replaces_one(small):
+    three = load_campaign(small, ["tolerances.distribution=normal,uniform"])  # a new axis: bare words are strings
+    assert len(three.runs()) == 8 and {s.params_dict["tolerances.distribution"] for s in three.runs()} == {"normal", "uniform"}
+    replaced = load_campaign(small, ["geometry.eta=1.1,1.5,1.8"])
+    assert len(replaced.runs()) == 6 and {s.params_dict["geometry.eta"] for s in replaced.runs()} == {1.1, 1.5, 1.8}
+    fixed = load_campaign(small, ["geometry.eta=1.5"])  # a swept key set once is swept no more
+    assert len(fixed.runs()) == 2 and all(s.config.geometry.eta == 1.5 for s in fixed.runs())
+    assert "geometry.eta" not in fixed.runs()[0].params_dict
+    seeds = load_campaign(small, ["sweep.seeds=0,1,2"])
+    assert len(seeds.runs()) == 12
+    assert parse_override("workspace.z_range=[300, 400]").values == ([300, 400],)
+    assert parse_override("workspace.z_range=[300,400],[350,450]").values == ([300, 400], [350, 450])
+
+
+@pytest.mark.parametrize("override, named", [
+    ("tolerance.n_samples=abc", "tolerance.n_samples"),
+    ("tolerance.n_sample=5", "tolerance.n_sample"),
+    ("geometry.eta=", "expected a value"),
+    ("noequals", "KEY=VALUE"),
+    ("experiment.seed=1,2", "cannot be swept"),
+    ("geometry.eta=[1,2", "expected a value"),
+])
+def test_a_bad_override_exits_2_naming_it_and_writes_nothing(tmp_path, small, capsys, override, named):
+    logs = tmp_path / "logs"
+    assert main(["run", str(small), override, "--logs", str(logs), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert named in err and (override in err or "KEY=VALUE" in err or "expected a value" in err)
+    assert not logs.exists()
+    with pytest.raises(ConfigError):
+        load_campaign(small, [override])
+
+
+def test_cli_overrides_run_the_resolved_campaign_and_record_it(tmp_path, small):
+    logs = tmp_path / "logs"
+    assert main(["run", str(small), "--logs", str(logs), "--quiet", "tolerance.n_samples=32", "geometry.eta=1.2"]) == 0
+    runs = sorted((logs / "small").glob("small-*"))
+    assert len(runs) == 2
+    for run in runs:
+        cfg = json.loads((run / "config.json").read_text())["config"]
+        assert cfg["tolerance"]["n_samples"] == 32 and cfg["geometry"]["eta"] == 1.2
+    recorded = logs / "small" / "campaign.toml"
+    assert "tolerance.n_samples=32" in recorded.read_text().splitlines()[0]
+    assert {s.run_id for s in load_campaign(recorded).runs()} == {r.name for r in runs}  # the recorded file gives the same runs
+
+
+def test_dry_run_lists_each_state_and_writes_nothing(tmp_path, small, capsys):
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False).ok
+    specs = load_campaign(small).runs()
+    (logs / "small" / specs[0].run_id / "result.json").unlink()  # to do
+    (logs / "small" / specs[1].run_id / "result.json").unlink()
+    (logs / "small" / specs[1].run_id / "error.txt").write_text("Traceback: ...")  # failed
+    before = tree(logs)
+    capsys.readouterr()
+    assert main(["run", str(small), "--logs", str(logs), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert tree(logs) == before
+    lines = {line.split()[0]: line for line in out.splitlines() if line.startswith("small-")}
+    assert "to do" in lines[specs[0].run_id] and " failed " in lines[specs[1].run_id]
+    assert all(" complete " in lines[s.run_id] and lines[s.run_id].endswith("keep") for s in specs[2:])
+    assert "4 runs: 2 complete, 1 failed, 1 to do; 2 to run (nothing written)" in out
+    assert main(["plan", str(small), "--logs", str(logs)]) == 0
+    assert capsys.readouterr().out == out
+    states = {r["run_id"]: r["state"] for r in plan_campaign(small, logs)}
+    assert states[specs[0].run_id] == "to do" and states[specs[1].run_id] == "failed"
+
+
+def test_results_of_another_core_are_stale(tmp_path, small, monkeypatch, capsys):
+    """The core fingerprint changed (the test hook, not an edit of the source): status says
+    stale, --reuse-stale keeps the runs, run redoes them, --rerun all forces."""
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False).n_completed == 4
+    first = {p.parent.name: p.stat().st_mtime_ns for p in (logs / "small").glob("*/result.json")}
+    monkeypatch.setenv(ENV, "core-another")
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert {r["status"] for r in cat.runs("small")} == {"stale"}
+    capsys.readouterr()
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    assert "stale" in capsys.readouterr().out
+    assert {r["state"] for r in plan_campaign(small, logs)} == {"stale"}
+    kept = run_campaign(small, logs_root=logs, progress=False, reuse_stale=True)
+    assert kept.n_skipped == 4 and kept.n_completed == 0
+    redone = run_campaign(small, logs_root=logs, progress=False)
+    assert redone.n_skipped == 0 and redone.n_completed == 4
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert {r["status"] for r in cat.runs("small")} == {"complete"}
+    assert run_campaign(small, logs_root=logs, progress=False).n_skipped == 4
+    assert run_campaign(small, logs_root=logs, progress=False, rerun="all").n_completed == 4
+    assert all(p.stat().st_mtime_ns > first[p.parent.name] for p in (logs / "small").glob("*/result.json"))  # rewritten
+    monkeypatch.delenv(ENV)
+    assert {r["state"] for r in plan_campaign(small, logs)} == {"stale"}  # back on this core, the runs of "another" are stale
+
+
+def test_ucr3_logs_sets_the_default_logs_root(tmp_path, small, monkeypatch, capsys):
+    logs = tmp_path / "elsewhere"
+    monkeypatch.setenv("UCR3_LOGS", str(logs))
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(small), "--quiet", "tolerance.n_samples=16"]) == 0
+    assert (logs / "catalog.sqlite").exists() and not (tmp_path / "logs").exists()
+    capsys.readouterr()
+    assert main(["status"]) == 0
+    assert "small" in capsys.readouterr().out
+    other = tmp_path / "flag"
+    assert main(["plan", str(small), "--logs", str(other), "tolerance.n_samples=16"]) == 0  # the flag wins
+    shutil.rmtree(logs)
+    assert not other.exists() and os.environ["UCR3_LOGS"] == str(logs)
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("ucr3 ")
