@@ -167,6 +167,13 @@ def _compare(args):
     return EXIT_OK
 
 
+def _completion(args):
+    import shtab
+
+    print(shtab.complete(build_parser(), shell=args.shell))
+    return EXIT_OK
+
+
 def _version():
     from importlib.metadata import PackageNotFoundError, version
 
@@ -230,12 +237,16 @@ def build_parser():
                    "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
     r.set_defaults(func=_run)
 
+    co = sub.add_parser("completion", help="print the shell completion script (shtab): ucr3 completion bash > ~/.local/share/bash-completion/completions/ucr3")
+    co.add_argument("shell", choices=("bash", "zsh", "tcsh"))
+    co.set_defaults(func=_completion)
+
     pl = sub.add_parser("plan", help="list every run of a campaign with its id, parameters and state, and what 'run' would do; writes nothing",
                         description="States: complete, stale (made by another numerical core), failed, to do.")
     pl.add_argument("config", help="experiment file (TOML)")
     _overrides_and_staleness(pl)
     pl.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
-    pl.set_defaults(func=_plan, command="plan")
+    pl.set_defaults(func=_plan)
 
     vf = sub.add_parser("verify", help="check every file of the complete runs; mark damaged ones for redoing",
                         description="Resume checks each complete run in O(1): its result.json and the sizes of its files. "
@@ -296,6 +307,9 @@ def main(argv=None):
             parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
+    except BrokenPipeError:  # the output piped to a reader that stopped (head, less): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except KeyboardInterrupt:
         print(f"ucr3 {args.command}: interrupted; run the same command again to resume", file=sys.stderr)
         return 130

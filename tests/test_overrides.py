@@ -146,3 +146,39 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.startswith("ucr3 ")
+
+
+def test_table_and_show_print_units_and_markdown_is_a_table(tmp_path, small, capsys):
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False).ok
+    capsys.readouterr()
+    assert main(["table", "small", "--logs", str(logs), "--format", "markdown"]) == 0
+    md = capsys.readouterr().out.splitlines()
+    assert md[0].startswith("|") and set(md[1]) <= set("|-: ") and len(md) == 2 + 4  # header, rule, one row per run
+    assert "position_p95 [mm]" in md[0] and "orientation_p95 [deg]" in md[0] and "p_no_assembly [%]" in md[0]
+    assert main(["table", "small", "--logs", str(logs)]) == 0
+    text = capsys.readouterr().out
+    assert "position_p95 [mm]" in text
+    assert main(["table", "small", "--logs", str(logs), "--format", "csv"]) == 0
+    assert "position_p95," in capsys.readouterr().out.splitlines()[0] + ","  # CSV: the stored names and values
+    run_id = load_campaign(small).runs()[0].run_id
+    assert main(["show", run_id, "--logs", str(logs)]) == 0
+    shown = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines() if line.startswith("    ")}
+    assert shown["position_p95"][1] == "mm" and shown["orientation_p95"][1] == "deg" and shown["p_no_assembly"][1] == "%"
+    with Catalog(logs / "catalog.sqlite") as cat:
+        p = cat.run(run_id)["metrics"]["p_no_assembly"]
+    assert float(shown["p_no_assembly"][0]) == pytest.approx(100 * p, rel=1e-5)  # stored as a fraction, shown in %
+
+
+def test_no_metric_is_named_like_a_parameter_column():
+    """The table's parameter columns are ``param_<key>``: no metric may look like one."""
+    from pipeline.execution import kinds
+
+    source = open(kinds.__file__).read()
+    assert '"param_' not in source
+
+
+def test_completion_script_knows_the_commands(capsys):
+    assert main(["completion", "bash"]) == 0
+    script = capsys.readouterr().out
+    assert all(verb in script for verb in ("run", "plan", "status", "compare", "verify"))

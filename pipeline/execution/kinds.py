@@ -269,8 +269,8 @@ def run_calibration(spec, rng, observer=None):
     metrics = {
         **result.summary(),
         "n_validation": 0 if validation is None else len(validation[0]),
-        "param_rms_before": float(np.sqrt(np.mean(ident(before) ** 2))),
-        "param_rms_after": float(np.sqrt(np.mean(ident(after) ** 2))),
+        "error_rms_before": float(np.sqrt(np.mean(ident(before) ** 2))),
+        "error_rms_after": float(np.sqrt(np.mean(ident(after) ** 2))),
         "message": result.message,
     }
     arrays = {"dE": result.dE, "true_errors": true.errors, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}

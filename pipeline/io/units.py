@@ -36,7 +36,7 @@ _RULES: tuple[tuple[str, Unit], ...] = (
     (r"(ratio|kappa|cond).*|.*_ratio", RATIO),
     (r"n_.*|iterations|rank|converged|stopped_early", COUNT),
     (r".*orientation.*|.*_angle.*|.*_deg", DEG),
-    (r".*position.*|param_rms_.*|fold_s|.*_mm|residual_norm|step_norm|d[EA]_.*", MM),
+    (r".*position.*|error_rms_.*|fold_s|.*_mm|residual_norm|step_norm|d[EA]_.*", MM),
 )
 
 

@@ -43,7 +43,7 @@ SERIES_PLOTS = {
     "sensitivity": [("shares", "sensitivity percentages (Fig. 4)", "share", [f"share_{n}" for n in PARAM_NAMES]),
                     ("volume", "workspace volume", "volume", ["volume"])],
     "calibration": [("accuracy", "held-out RMS position error before and after calibration", "RMS position error", ["before_rms_position", "after_rms_position"]),
-                    ("parameters", "identifiable parameter error RMS", "parameter error RMS", ["param_rms_before", "param_rms_after"])],
+                    ("parameters", "identifiable parameter error RMS", "parameter error RMS", ["error_rms_before", "error_rms_after"])],
 }
 
 

@@ -6,6 +6,7 @@ import pathlib
 import pandas as pd
 
 from ..io.files import PathLike
+from ..io.units import unit_of
 from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
 from . import TABLE_FORMATS
@@ -69,7 +70,7 @@ def show(logs_root: PathLike, run_id: str) -> str:
     if row["metrics"]:
         lines.append("  metrics")
         for k, v in row["metrics"].items():
-            lines.append(f"    {k:<28} {v:.6g}" if isinstance(v, float) else f"    {k:<28} {v}")
+            lines.append(f"    {k:<28} {shown(k, v)}")
     if row["error"]:
         lines.append("  error")
         lines.extend("    " + line for line in row["error"].strip().splitlines()[-6:])
@@ -89,18 +90,33 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
     if missing:
         raise ValueError(f"The '--columns' option names unknown columns {missing}; the table has {list(table.columns)}")
     t = table[cols]
-    if fmt == "csv":
+    if fmt == "csv":  # machine-readable: the stored values under their names (units in docs/tracking.md)
         return t.to_csv(index=False).rstrip()
+    t = with_units(t)
     if fmt == "markdown":
-        return t.to_markdown(index=False) if hasattr(pd.DataFrame, "to_markdown") and _has_tabulate() else t.to_string(index=False)
+        return t.to_markdown(index=False, floatfmt=".5g")
     with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
         return t.to_string(index=False)
 
 
-def _has_tabulate():
-    try:
-        import tabulate  # noqa: F401
+def with_units(table: pd.DataFrame) -> pd.DataFrame:
+    """The table as shown: each metric column scaled to its unit (:func:`~pipeline.io.units.unit_of`)
+    and named ``name [unit]``; parameters, seed, ids and status as they are."""
+    out = {}
+    for col in table.columns:
+        if col in ("run_id", "status", "kind", "seed", "campaign") or col.startswith("param_") or not pd.api.types.is_numeric_dtype(table[col]):
+            out[col] = table[col]
+            continue
+        unit = unit_of(col)
+        out[f"{col} [{unit.label}]" if unit.label else col] = table[col] * unit.scale if unit.scale != 1.0 else table[col]
+    return pd.DataFrame(out)
 
-        return True
-    except ImportError:
-        return False
+
+def shown(name: str, value) -> str:
+    """One metric value with its unit, as ``show`` prints it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    unit = unit_of(name)
+    v = value * unit.scale
+    text = f"{v:.6g}" if isinstance(v, float) else str(v)
+    return f"{text} {unit.label}" if unit.label else text
