@@ -8,7 +8,7 @@ import pathlib
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-PACKAGES = ("ucr3core", "pipeline", "benchmarks", "tests")
+PACKAGES = ("ucr3core", "pipeline", "ucr3", "benchmarks", "tests")
 
 #: What each subpackage of pipeline/ may import of the others (its docstring says the same).
 ALLOWED = {

@@ -182,3 +182,29 @@ def test_completion_script_knows_the_commands(capsys):
     assert main(["completion", "bash"]) == 0
     script = capsys.readouterr().out
     assert all(verb in script for verb in ("run", "plan", "status", "compare", "verify"))
+
+
+def test_the_python_api_takes_a_path_a_dict_or_a_campaign(tmp_path, small):
+    import tomllib
+
+    import pandas as pd
+
+    import ucr3
+
+    logs = tmp_path / "logs"
+    by_path = ucr3.run_campaign(small, logs_root=logs, progress=False, overrides=["geometry.eta=1.2"])
+    assert isinstance(by_path.table, pd.DataFrame) and len(by_path.table) == 2
+    pd.testing.assert_frame_equal(by_path.table, ucr3.load_results("small", logs=logs))
+    raw = tomllib.loads(small.read_text())
+    del raw["sweep"]["grid"]["geometry.eta"]  # what the override did: eta set once, swept no more
+    raw["geometry"] = {"eta": 1.2}
+    by_dict = ucr3.run_campaign(raw, logs_root=logs, progress=False)
+    assert by_dict.n_skipped == 2  # the same runs: a dict is the file's contents
+    campaign = ucr3.load_campaign(small)
+    by_campaign = ucr3.run_campaign(campaign, logs_root=logs, progress=False)
+    assert by_campaign.n_runs == 4 and by_campaign.n_skipped == 0
+    assert len(ucr3.load_results(campaign, logs=logs)) == 4 and len(by_campaign.table) == 4
+    with pytest.raises(ValueError, match="overrides"):
+        ucr3.run_campaign(campaign, logs_root=logs, overrides=["geometry.eta=1.5"])
+    with pytest.raises(ValueError, match="no results table"):
+        ucr3.load_results("nothing", logs=logs)

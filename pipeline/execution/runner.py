@@ -29,6 +29,7 @@ import traceback
 from typing import Literal
 
 import numpy as np
+import pandas as pd
 
 from ucr3core.warmup import ensure_compiled
 
@@ -366,6 +367,7 @@ class CampaignReport:
     table_path: pathlib.Path
     logs_root: pathlib.Path
     duration_s: float
+    table: "pd.DataFrame | None" = None  # the results table (as table_path holds it)
 
     @property
     def ok(self) -> bool:
@@ -464,7 +466,8 @@ def run_campaign(
                 bar.close()
         table = campaign_table(campaign, camp_dir)
     table_path = write_table(table, camp_dir)
-    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0)
+    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0,
+                          table)
 
 
 def _indexed(i, spec, code, threads, live, owner, progress_dir):
