@@ -37,29 +37,31 @@ def _paper(args):
 def _calibrate(args):
     from ucr3core import PARAM_NAMES
 
-    from .io.calibrate import calibrate_file
+    from .execution.calibrate import calibrate_measurements
 
-    result, out = calibrate_file(
-        args.measurements, out=args.out, method=args.method, holdout=args.holdout, seed=args.seed,
-        geometry=args.geometry, eta=args.eta,
-    )
-    print(f"method {result.method}: {'converged' if result.converged else 'NOT converged'} ({result.message}), "
-          f"{result.n_iterations} iterations, rank {result.rank} of 23, {result.n_poses} poses fitted")
-    for note in result.notes:
-        print(f"note: {note}")
-    print(f"fit: RMS position {result.fit.rms_position:.4g} mm, RMS orientation {result.fit.rms_orientation:.4g} deg")
-    if result.validation:
-        b, a = result.validation["before"], result.validation["after"]
-        print(f"held-out ({a.n_poses} poses): RMS position {b.rms_position:.4g} -> {a.rms_position:.4g} mm, "
-              f"max {b.max_position:.4g} -> {a.max_position:.4g} mm; RMS orientation {b.rms_orientation:.4g} -> "
-              f"{a.rms_orientation:.4g} deg")
+    run = calibrate_measurements(args.measurements, out=args.out, logs_root=args.logs, method=args.method, holdout=args.holdout, seed=args.seed,
+                                 geometry=args.geometry, eta=args.eta)
+    m = run.metrics
+    print(f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
+          f"{m['iterations']} iterations, rank {m['rank']} of 23, {m['n_poses']} poses fitted")
+    print(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
+    if "after_rms_position" in m:
+        print(f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
+              f"max {m['before_max_position']:.4g} -> {m['after_max_position']:.4g} mm; RMS orientation {m['before_rms_orientation']:.4g} -> "
+              f"{m['after_rms_orientation']:.4g} deg")
     else:
         print("held-out: none (fewer than 10 poses, or --holdout 0)")
-    print(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>11}")
-    for name, v, se in zip(PARAM_NAMES, result.dE, result.standard_errors):
-        print(f"{name:>9} {v:+14.5f} {se:11.5f}")
-    print(f"wrote {out}")
-    return EXIT_OK if result.converged else EXIT_FAILED
+    print(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>17}")
+    for name, v, se in zip(PARAM_NAMES, run.dE, run.standard_errors):
+        print(f"{name:>9} {v:+14.5f} {se:17.5f}" if se < float("inf") else f"{name:>9} {v:+14.5f} {'not identifiable':>17}")
+    if run.unidentifiable:
+        print(f"not identifiable from end-effector poses ({', '.join(run.unidentifiable)}): these combinations change no pose, "
+              "so the fit cannot tell their parameters apart (docs/calibration.md):")
+        for combo in run.null_combinations:
+            print("  " + " ".join(f"{c:+.3f} {n}" for n, c in combo.items()))
+    print(f"run {run.run_dir.name}: logs in {run.run_dir} (ucr3 replay {run.run_dir.name})")
+    print(f"wrote {run.geometry_file}")
+    return EXIT_OK if m["converged"] else EXIT_FAILED
 
 
 def _plan(args):
@@ -174,6 +176,15 @@ def _completion(args):
     return EXIT_OK
 
 
+def _export(args):
+    from .tracking.mlflow_export import export_mlflow
+
+    report = export_mlflow(args.logs, args.campaign, tracking_uri=args.tracking_uri)
+    print(f"MLflow experiment {report.experiment!r} at {report.tracking_uri}: {len(report.created)} runs exported, "
+          f"{len(report.skipped)} already there")
+    return EXIT_OK
+
+
 def _version():
     from importlib.metadata import PackageNotFoundError, version
 
@@ -219,6 +230,7 @@ def build_parser():
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
     c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
+    c.add_argument("--logs", default=LOGS, help=f"logs root of the calibration run (default: $UCR3_LOGS or logs; now {LOGS})")
     c.set_defaults(func=_calibrate)
 
     r = sub.add_parser("run", help="run (or resume) a campaign from an experiment file",
@@ -236,6 +248,13 @@ def build_parser():
                    help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
                    "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
     r.set_defaults(func=_run)
+
+    ex = sub.add_parser("export", help="export a campaign's runs to another tracker: mlflow (pip install 'ucr3[mlflow]')")
+    ex.add_argument("target", choices=("mlflow",))
+    ex.add_argument("campaign")
+    ex.add_argument("--tracking-uri", default=None, help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI or ./mlruns), e.g. sqlite:///mlflow.db")
+    ex.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    ex.set_defaults(func=_export)
 
     co = sub.add_parser("completion", help="print the shell completion script (shtab): ucr3 completion bash > ~/.local/share/bash-completion/completions/ucr3")
     co.add_argument("shell", choices=("bash", "zsh", "tcsh"))

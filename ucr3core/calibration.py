@@ -50,6 +50,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
@@ -344,15 +345,15 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
         A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
         return np.sqrt(np.diag(np.linalg.inv(A)))
     c = _column_norms(J)
-    _U, s, Vt = np.linalg.svd(J / c, full_matrices=True)
+    _U, s, Vt = np.linalg.svd(J / c, full_matrices=False)  # U is (rows, 23), not (rows, rows): memory linear in the poses
     keep = s > rcond * s[0]
     rank = int(np.count_nonzero(keep))
     dof = J.shape[0] - rank
     s2 = float(residual @ residual) / dof if dof > 0 else np.nan
-    V = Vt.T
-    cov = (V[:, :rank] / s[:rank] ** 2) @ V[:, :rank].T
+    V = Vt[:rank].T
+    cov = (V / s[:rank] ** 2) @ V.T
     se = np.sqrt(s2 * np.diag(cov)) / c
-    null = V[:, rank:]
+    null = scipy.linalg.null_space(Vt[:rank]) if rank < J.shape[1] else np.zeros((J.shape[1], 0))  # all of it, also with fewer rows than 23
     in_null = np.linalg.norm(null, axis=1) > 1e-6
     return np.where(in_null, np.inf, se)
 

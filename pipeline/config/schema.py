@@ -114,6 +114,11 @@ class CalibrationConfig:
     max_iter: int = _default(calibrate, "max_iter")
     tol: float = _default(PaperOptions, "tol")
     loss: str = _default(LMOptions, "loss")
+    # real data: a measurement file (relative to the config) instead of simulated poses
+    measurements: str | None = None
+    holdout: float = 0.2  # fraction of the file's poses held out for validation (none below 10 poses)
+    holdout_seed: int = 0  # seed of that split (as ucr3 calibrate --seed)
+    measurements_sha256: str | None = None  # set by the loader: the file's contents are part of the run's identity
 
 
 @dataclass(frozen=True)
@@ -158,6 +163,8 @@ POSITIVE = Interval(0, None, "neither")
 NON_NEGATIVE = Interval(0, None)
 ERROR_MM = Interval(-10, 10)  # a fixed or true parameter error, mm
 TOLERANCE_MM = Interval(0, 10)
+HOLDOUT = Interval(0, 1, "left")  # [0, 1)
+SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
 N_POSES = Interval(1, 100000, integer=True)
 N_SAMPLES = Interval(2, 10**8, integer=True)
 BATCH_SIZE = Interval(1, 10**7, integer=True)
@@ -232,6 +239,23 @@ def _geometry_file(c, value, path):
     return str(f)
 
 
+def _measurement_file(c, value, path):
+    """The absolute path of a measurement file and the SHA-256 of its contents, read and
+    checked here (:func:`~pipeline.io.measurements.read_measurements`) so a bad file is
+    refused before anything runs."""
+    from ..io.measurements import MeasurementError, measurement_digest
+
+    if not isinstance(value, str) or not value:
+        c.fail("calibration.measurements", "a path to a measurement file (.csv or .parquet)", value)
+    f = pathlib.Path(value)
+    if not f.is_absolute():
+        f = (pathlib.Path(path).parent / f).resolve()
+    try:
+        return str(f), measurement_digest(f)
+    except MeasurementError as exc:
+        c.fail("calibration.measurements", "a readable measurement file", str(exc))
+
+
 def run_config(raw: dict, path) -> RunConfig:
     """Validate every section of the (sweep-applied) file contents ``raw`` and build the typed :class:`RunConfig`."""
     c = Checker(path)
@@ -284,6 +308,12 @@ def run_config(raw: dict, path) -> RunConfig:
     k["max_iter"] = c.number("calibration.max_iter", k["max_iter"], MAX_ITER)
     k["tol"] = c.number("calibration.tol", k["tol"], POSITIVE)
     k["loss"] = c.choice("calibration.loss", k["loss"], LOSSES)
+    k["holdout"] = c.number("calibration.holdout", k["holdout"], HOLDOUT)
+    k["holdout_seed"] = c.number("calibration.holdout_seed", k["holdout_seed"], SEED_VALUE)
+    if k["measurements_sha256"] is not None and (raw.get("calibration") or {}).get("measurements_sha256") is not None:
+        c.fail("calibration.measurements_sha256", "no value: ucr3 sets it from the measurement file", k["measurements_sha256"])
+    if k["measurements"] is not None:
+        k["measurements"], k["measurements_sha256"] = _measurement_file(c, k["measurements"], path)
     return RunConfig(
         kind=kind,
         geometry=GeometryConfig(**g),

@@ -32,7 +32,8 @@ from ucr3core.calibration import structural_null_space
 from ucr3core.paper_tables import table3_lengths
 
 from ..config.schema import KINDS
-from ..io.measurements import load_geometry
+from ..io.calibrate import split_holdout
+from ..io.measurements import load_geometry, read_measurements
 from ..tracking.foxglove import manipulator_points
 from ..tracking.view import Bars, RunView
 
@@ -219,11 +220,18 @@ def _true_errors(cfg, geometry, rng):
 
 
 def run_calibration(spec, rng, observer=None):
-    """A simulated calibration: true robot, measured poses with noise, held-out validation."""
+    """A calibration: from a measurement file (``calibration.measurements``: real data,
+    a part held out for validation), or simulated (true robot, measured poses with
+    noise, held-out validation on fresh poses)."""
     observer = observer or NullObserver()
     cfg = spec.config
     c = cfg.calibration
     nominal = build_geometry(cfg.geometry)
+    if c.measurements is not None:
+        lengths, measured, _ = read_measurements(c.measurements)
+        fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
+        validation = (lengths[held], measured[held]) if len(held) else None
+        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation, None, observer, source=f"the {len(fit)} fitted poses of {c.measurements}")
     ws = build_workspace(cfg.workspace)
     err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
     true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
@@ -245,6 +253,12 @@ def run_calibration(spec, rng, observer=None):
         v = ws.sample(nominal, c.n_validation, rng=val_rng)
         v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
         validation = (v.lengths[v_ok], v_meas[v_ok])
+    return _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source=f"the {len(measured)} measured end-effector positions")
+
+
+def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source):
+    """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
+    simulated robot (None for real data: no true errors to compare with)."""
     scene = _scene(nominal, measured, observer)
     N = structural_null_space()
     history = []
@@ -263,31 +277,33 @@ def run_calibration(spec, rng, observer=None):
     if c.method == "lm":
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
-    before = true.errors - nominal.errors
-    after = true.errors - result.dE
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
-    metrics = {
-        **result.summary(),
-        "n_validation": 0 if validation is None else len(validation[0]),
-        "error_rms_before": float(np.sqrt(np.mean(ident(before) ** 2))),
-        "error_rms_after": float(np.sqrt(np.mean(ident(after) ** 2))),
-        "message": result.message,
-    }
-    arrays = {"dE": result.dE, "true_errors": true.errors, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
+    metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
+    arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
+    if true is not None:
+        after = true.errors - result.dE
+        metrics["error_rms_before"] = float(np.sqrt(np.mean(ident(true.errors - nominal.errors) ** 2)))
+        metrics["error_rms_after"] = float(np.sqrt(np.mean(ident(after) ** 2)))
+        arrays["true_errors"] = true.errors
+        bars = {"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))}
+        bars_note = "The bars are true - estimate, projected the same way."
+    else:
+        bars = {"estimate": Bars("identified parameter errors, identifiable part", "mm", PARAM_NAMES, ident(result.dE))}
+        bars_note = "Real data: no true errors to compare with; the bars are the identified errors, projected the same way."
     model, ok = forward_kinematics(result.geometry, lengths, measured)
     error = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.nan)
     shown = int(np.nanargmax(error)) if np.isfinite(error).any() else 0
     view = RunView(
         geometry=nominal, overlay=result.geometry, pose=measured[shown],
         pose_title=f"the nominal (blue) and the calibrated (green) robot at measured pose {shown}, the worst fitted ({error[shown]:.3g} mm)",
-        points=measured[:, :3], values=error, value_label=f"the {len(measured)} measured end-effector positions; colour: position error of the calibrated model / mm",
+        points=measured[:, :3], values=error, value_label=f"{source}; colour: position error of the calibrated model / mm",
         value_unit="mm",
-        bars={"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))},
+        bars=bars,
         notes=(f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
                "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
                "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
-               "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii), "
-               "as the final parameter errors are. The bars are true - estimate, projected the same way."),
+               "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). "
+               + bars_note),
     )
     return RunOutput(metrics, history, arrays, scene, view)
 

@@ -15,6 +15,8 @@ Other columns are kept but not used. Quaternions must be unit within 1e-6
 Geometry file: JSON, ``Geometry.to_dict()`` plus provenance under ``"calibration"``.
 """
 
+import functools
+import hashlib
 import json
 import pathlib
 
@@ -89,6 +91,25 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
         raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[row]:.9g}); columns q0..q3 must be a unit quaternion")
     poses[:, 3:] = canonical_quaternion(poses[:, 3:] / norm[:, None])
     return lengths, poses, frame
+
+
+@functools.lru_cache(maxsize=64)
+def _digest(path: str, size: int, mtime_ns: int) -> str:
+    read_measurements(path)  # checked: a file that cannot calibrate is refused when the config is loaded
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+
+
+def measurement_digest(path: PathLike) -> str:
+    """The SHA-256 of a measurement file that :func:`read_measurements` accepts (checked
+    once per file version: cached by size and modification time); MeasurementError otherwise."""
+    path = pathlib.Path(path)
+    try:
+        st = path.stat()
+    except OSError:
+        raise MeasurementError(f"{path}: no such measurement file") from None
+    if not path.is_file():
+        raise MeasurementError(f"{path}: not a file")
+    return _digest(str(path), st.st_size, st.st_mtime_ns)
 
 
 def write_measurements(path: PathLike, lengths: ArrayLike, poses: ArrayLike, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:

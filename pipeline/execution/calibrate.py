@@ -1,0 +1,75 @@
+"""``ucr3 calibrate FILE``: a calibration from a measurement file, run as a campaign of one
+run (a catalog row, per-iteration MCAP and rerun logs, replay and comparison), then
+written as a geometry file with its provenance."""
+
+import dataclasses
+import pathlib
+import re
+
+import numpy as np
+
+from ucr3core import PARAM_NAMES
+
+from ..config import load_campaign
+from ..io.files import PathLike
+from ..io.jsonio import read_json
+from ..io.measurements import write_geometry
+from ..tracking.store import ARRAYS_NAME, RESULT_NAME
+from .kinds import build_geometry
+from .runner import CampaignReport, run_campaign
+
+
+@dataclasses.dataclass
+class CalibrationRun:
+    """What ``ucr3 calibrate`` made: the run's folder, metrics and arrays, the geometry file,
+    and the parameters it could not identify (with the combinations that hide them)."""
+
+    report: CampaignReport
+    run_dir: pathlib.Path
+    metrics: dict
+    dE: np.ndarray
+    standard_errors: np.ndarray
+    geometry_file: pathlib.Path
+    unidentifiable: tuple
+    null_combinations: list
+
+
+def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_root: PathLike = "logs", method: str = "lm", holdout: float = 0.2,
+                           seed: int = 0, geometry: PathLike | None = None, eta: float | None = None) -> CalibrationRun:
+    """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
+    under ``logs_root``) and write the calibrated geometry to ``out`` (default
+    ``<path stem>.geometry.json`` beside the measurements). Raises ValueError (ConfigError)
+    for a bad file or argument before anything is computed."""
+    from ucr3core import identifiability
+
+    path = pathlib.Path(path).resolve()
+    out = pathlib.Path(out) if out else path.with_name(path.stem + ".geometry.json")
+    if out.is_dir():
+        raise ValueError(f"The '--out' option names a folder ({out}); expected a geometry file to write (.json)")
+    name = "calibrate_" + re.sub(r"[^A-Za-z0-9_-]", "_", path.stem)[:80]
+    geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
+    config = {"experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"}, "geometry": geo,
+              "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}}
+    campaign = load_campaign(config)  # every check, before anything is written
+    report = run_campaign(campaign, logs_root=logs_root, progress=False)
+    spec = campaign.runs()[0]
+    run_dir = pathlib.Path(logs_root) / campaign.name / spec.run_id
+    if not report.ok:
+        raise RuntimeError(f"the calibration run failed: {report.failures[0][1].strip().splitlines()[-1]} (traceback in {run_dir / 'error.txt'})")
+    result = read_json(run_dir / RESULT_NAME)
+    with np.load(run_dir / ARRAYS_NAME) as arrays:
+        dE, se, lengths = arrays["dE"], arrays["standard_errors"], arrays["lengths"]
+    start = build_geometry(spec.config.geometry)
+    calibrated = start.replace(errors=dE)
+    unidentifiable = tuple(n for n, v in zip(PARAM_NAMES, se) if not np.isfinite(v))
+    combos = identifiability(calibrated, lengths).null_combinations if unidentifiable else []
+    metrics = result["metrics"]
+    write_geometry(out, calibrated, {
+        "measurements": str(path), "method": method, "run": spec.run_id, "logs": str(run_dir),
+        "n_fit": metrics.get("n_poses"), "n_held_out": metrics.get("n_validation"), "converged": bool(metrics.get("converged")),
+        "message": metrics.get("message"), "rank": metrics.get("rank"),
+        "standard_errors": {n: (float(v) if np.isfinite(v) else None) for n, v in zip(PARAM_NAMES, se)},
+        "not_identifiable": {"parameters": list(unidentifiable), "null_combinations": combos},
+        "summary": metrics,
+    })
+    return CalibrationRun(report, run_dir, metrics, dE, se, out, unidentifiable, combos)

@@ -1,0 +1,120 @@
+"""Export a campaign's runs to MLflow (``ucr3 export mlflow CAMPAIGN``; the optional
+extra ``pip install 'ucr3[mlflow]'``).
+
+One MLflow run per complete ucr3 run, in the MLflow experiment named after the
+campaign:
+
+* **parameters**: the swept values (``geometry.eta``, ...), ``seed``, ``kind``,
+  and every key of the resolved run config as ``config.<section>.<key>``;
+* **metrics**: each numeric field of the run's history at its iteration (the
+  MLflow step), then the run's final metrics at the last step, unless the last
+  history record already holds that value (so MLflow's latest value of a
+  metric is the run's final one);
+* **tags**: ``ucr3.run_id``, ``ucr3.config_hash``, ``ucr3.code_version``,
+  ``ucr3.core``, ``ucr3.campaign``, ``ucr3.kind``, ``ucr3.worker``;
+* **artifacts**: the files of the run folder (MCAP, rerun recording, JSON, arrays).
+
+Exporting again adds nothing: a ucr3 run already in the experiment (same
+``ucr3.run_id`` tag) is skipped. The logs are only read.
+"""
+
+import dataclasses
+import math
+import pathlib
+
+from ..io.files import PathLike
+from ..io.jsonio import read_json
+from .store import CONFIG_NAME, HISTORY_NAME, RESULT_NAME
+
+#: MLflow's limits per ``log_batch`` call.
+_MAX_METRICS, _MAX_PARAMS = 1000, 100
+#: MLflow's limit on a parameter value's length.
+_MAX_PARAM_CHARS = 6000
+
+
+@dataclasses.dataclass
+class ExportReport:
+    """What :func:`export_mlflow` did: MLflow run ids by ucr3 run id, created and skipped."""
+
+    experiment: str
+    tracking_uri: str
+    created: dict
+    skipped: dict
+
+
+def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None = None) -> ExportReport:
+    """Export the complete runs of ``campaign`` under ``logs_root`` to the MLflow tracking
+    store ``tracking_uri`` (default: MLflow's, ``$MLFLOW_TRACKING_URI`` or ``./mlruns``)."""
+    try:
+        import mlflow
+        from mlflow.entities import Metric, Param, RunStatus, RunTag
+        from mlflow.tracking import MlflowClient
+    except ImportError:
+        raise ValueError("Exporting to MLflow needs the mlflow extra: pip install 'ucr3[mlflow]'") from None
+    camp_dir = pathlib.Path(logs_root) / campaign
+    if not camp_dir.is_dir():
+        raise ValueError(f"no campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
+    runs = [(d, read_json(d / RESULT_NAME)) for d in sorted(camp_dir.iterdir()) if d.is_dir() and (d / RESULT_NAME).exists()]
+    runs = [(d, r) for d, r in runs if r and r.get("status") == "complete"]
+    if tracking_uri:
+        mlflow.set_tracking_uri(tracking_uri)
+    client = MlflowClient()
+    experiment = client.get_experiment_by_name(campaign)
+    experiment_id = experiment.experiment_id if experiment else client.create_experiment(campaign)
+    existing = {r.data.tags.get("ucr3.run_id"): r.info.run_id
+                for r in client.search_runs([experiment_id], max_results=50000) if "ucr3.run_id" in r.data.tags}
+    created, skipped = {}, {}
+    for run_dir, result in runs:
+        run_id = result["run_id"]
+        if run_id in existing:
+            skipped[run_id] = existing[run_id]
+            continue
+        started, finished = int(1000 * result.get("started", 0)), int(1000 * result.get("finished", 0))
+        tags = {"ucr3.run_id": run_id, "ucr3.config_hash": result.get("config_hash"), "ucr3.code_version": result.get("code_version"),
+                "ucr3.core": result.get("core"), "ucr3.campaign": result.get("campaign"), "ucr3.kind": result.get("kind"),
+                "ucr3.worker": result.get("worker")}
+        run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
+        mid = run.info.run_id
+        params = {**{str(k): v for k, v in (result.get("params") or {}).items()}, "seed": result.get("seed"), "kind": result.get("kind")}
+        params.update(_flatten((read_json(run_dir / CONFIG_NAME) or {}).get("config", {}), "config"))
+        plist = [Param(k, str(v)[:_MAX_PARAM_CHARS]) for k, v in params.items()]
+        history = read_json(run_dir / HISTORY_NAME) or []
+        metrics: list = []
+        last = 0
+        for record in history:
+            step = int(record.get("iteration", len(metrics)))
+            last = max(last, step)
+            metrics += [Metric(k, v, started, step) for k, v in _scalars(record).items() if k != "iteration"]
+        at_last = _scalars(history[-1]) if history else {}
+        metrics += [Metric(k, v, finished, last) for k, v in _scalars(result.get("metrics") or {}).items() if at_last.get(k) != v]
+        for i in range(0, len(plist), _MAX_PARAMS):
+            client.log_batch(mid, params=plist[i:i + _MAX_PARAMS])
+        for i in range(0, len(metrics), _MAX_METRICS):
+            client.log_batch(mid, metrics=metrics[i:i + _MAX_METRICS])
+        client.log_batch(mid, tags=[RunTag("mlflow.source.name", f"ucr3 {campaign}")])
+        client.log_artifacts(mid, str(run_dir))
+        client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)
+        created[run_id] = mid
+    return ExportReport(campaign, mlflow.get_tracking_uri(), created, skipped)
+
+
+def _scalars(record: dict) -> dict:
+    """The finite numeric scalars of a record (booleans as 0/1)."""
+    out = {}
+    for k, v in record.items():
+        if isinstance(v, bool):
+            out[k] = float(v)
+        elif isinstance(v, (int, float)) and math.isfinite(v):
+            out[k] = float(v)
+    return out
+
+
+def _flatten(d: dict, prefix: str) -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key))
+        else:
+            out[key] = v
+    return out

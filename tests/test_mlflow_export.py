@@ -1,0 +1,48 @@
+"""``ucr3 export mlflow`` against a local MLflow SQLite store (issue 13, part 6)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.execution.runner import run_campaign
+from tests.test_pipeline import TOLERANCE, write
+
+mlflow = pytest.importorskip("mlflow")
+
+
+def test_export_round_trip_and_twice_adds_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MLflow puts a SQLite store's artifacts under ./mlruns
+    small = write(tmp_path, TOLERANCE.format(name="small", extra=""))
+    logs = tmp_path / "logs"
+    report = run_campaign(small, logs_root=logs, progress=False)
+    assert report.n_completed == 4
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 0
+    assert "4 runs exported, 0 already there" in capsys.readouterr().out
+    assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 0
+    assert "0 runs exported, 4 already there" in capsys.readouterr().out
+    mlflow.set_tracking_uri(uri)
+    found = mlflow.search_runs(experiment_names=["small"])
+    assert len(found) == 4 and set(found["tags.ucr3.run_id"]) == set(report.table["run_id"])
+    client = mlflow.tracking.MlflowClient()
+    for _, row in report.table.iterrows():
+        ml = found[found["tags.ucr3.run_id"] == row["run_id"]].iloc[0]
+        result = json.loads((logs / "small" / row["run_id"] / "result.json").read_text())
+        assert ml["params.geometry.eta"] == str(row["param_geometry.eta"]) and ml["params.tolerances.scale"] == str(row["param_tolerances.scale"])
+        assert ml["params.seed"] == str(row["seed"]) and ml["params.config.tolerance.n_samples"] == "48"
+        assert ml["tags.ucr3.config_hash"] == result["config_hash"] and ml["tags.ucr3.code_version"] == result["code_version"]
+        for metric in ("position_p95", "orientation_p95", "p_no_assembly", "share_r1"):
+            assert ml[f"metrics.{metric}"] == pytest.approx(result["metrics"][metric], rel=1e-12)
+        history = json.loads((logs / "small" / row["run_id"] / "history.json").read_text())
+        steps = client.get_metric_history(ml["run_id"], "n_samples")
+        assert [m.step for m in steps] == [h["iteration"] for h in history] and [m.value for m in steps] == [16, 32, 48]
+        artifacts = {a.path for a in client.list_artifacts(ml["run_id"])}
+        assert {"run.mcap", "run.rrd", "result.json", "history.json"} <= artifacts
+        assert np.isfinite(ml["metrics.position_p95"])
+
+
+def test_export_of_a_missing_campaign_exits_2(tmp_path, capsys):
+    assert main(["export", "mlflow", "nothing", "--tracking-uri", f"sqlite:///{tmp_path / 'm.db'}", "--logs", str(tmp_path)]) == 2
+    assert "no campaign 'nothing'" in capsys.readouterr().err

@@ -1,0 +1,79 @@
+"""Real-data calibration as a tracked run (issue 13, part 5): the shipped example file
+through ``ucr3 calibrate`` and through a campaign, to the same geometry."""
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_campaign
+from pipeline.execution.runner import run_campaign
+from pipeline.io.calibrate import calibrate_file
+from pipeline.io.measurements import load_geometry, read_measurements
+from pipeline.io.simulate import simulate_file
+from ucr3core import PARAM_NAMES
+from ucr3core.calibration import structural_null_space
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "experiments" / "data" / "robot_measurements.csv"
+CONFIG = ROOT / "experiments" / "robot_calibration.toml"
+
+
+def test_the_shipped_example_is_what_its_command_makes(tmp_path):
+    truth = json.loads(EXAMPLE.with_name("robot_measurements.truth.json").read_text())
+    assert truth["made_by"].startswith("python -m pipeline.io.simulate robot_measurements.csv")
+    again = simulate_file(tmp_path / "robot_measurements.csv")  # the defaults are the shipped file's
+    a, b = read_measurements(EXAMPLE), read_measurements(again)
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
+
+
+def test_the_example_calibrates_the_same_through_ucr3_calibrate_and_a_campaign(tmp_path, capsys):
+    geo = tmp_path / "robot.geometry.json"
+    assert main(["calibrate", str(EXAMPLE), "--out", str(geo), "--logs", str(tmp_path / "logs")]) == 0
+    out = capsys.readouterr().out
+    assert "not identifiable" in out and "L_OE" in out and "inf" not in out
+    by_cli = load_geometry(geo)
+    report = run_campaign(CONFIG, logs_root=tmp_path / "campaign", progress=False)
+    assert report.ok and report.n_runs == 1
+    run_dir = tmp_path / "campaign" / "robot_calibration" / load_campaign(CONFIG).runs()[0].run_id
+    with np.load(run_dir / "arrays.npz") as arrays:
+        dE = arrays["dE"]
+    np.testing.assert_allclose(by_cli.errors, dE, rtol=0, atol=1e-12)
+    direct, _ = calibrate_file(EXAMPLE, out=tmp_path / "direct.json")  # the Python function, no run
+    np.testing.assert_allclose(direct.dE, dE, rtol=0, atol=1e-9)
+    # against the truth the file was made from: held-out poses to the noise level (0.01 mm per axis: sqrt(3) x 0.01 as a norm),
+    # the identifiable part of the errors more than halved (48 noisy poses pin some of them only to their standard errors)
+    truth = json.loads(EXAMPLE.with_name("robot_measurements.truth.json").read_text())
+    true = np.array([truth["true_errors_mm"][n] for n in PARAM_NAMES])
+    N = structural_null_space()
+    ident = lambda e: e - N @ (N.T @ e)
+    metrics = report.table.iloc[0]
+    assert metrics["after_rms_position"] < 1.5 * np.sqrt(3) * truth["position_noise_mm"] < 0.05 * metrics["before_rms_position"]
+    assert np.sqrt(np.mean(ident(true - dE) ** 2)) < 0.5 * np.sqrt(np.mean(ident(true) ** 2))
+    provenance = json.loads(geo.read_text())["calibration"]
+    assert set(provenance["not_identifiable"]["parameters"]) >= {"L_OE", "L_m"} and len(provenance["not_identifiable"]["null_combinations"]) == 2
+    assert provenance["standard_errors"]["L_OE"] is None and provenance["standard_errors"]["r1"] > 0
+    # the run is a run: catalog row, replay of its iterations from MCAP
+    assert main(["replay", report.table["run_id"][0], "--mcap", "--logs", str(tmp_path / "campaign")]) == 0
+    iterations = capsys.readouterr().out
+    assert int(report.table["iterations"][0]) >= 2 and "residual_norm" in iterations
+
+
+def test_the_measurement_file_is_part_of_the_identity_and_checked_when_loaded(tmp_path):
+    data = tmp_path / "m.csv"
+    data.write_bytes(EXAMPLE.read_bytes())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[experiment]\nkind = "calibration"\n[calibration]\nmeasurements = "m.csv"\n')
+    first = load_campaign(cfg).runs()[0].run_id
+    lines = data.read_text().splitlines()
+    data.write_text("\n".join(lines[:-1]) + "\n")  # one pose less: another run
+    assert load_campaign(cfg).runs()[0].run_id != first
+    data.write_text("r1,r2\n1,2\n")
+    with pytest.raises(ConfigError, match="calibration.measurements"):
+        load_campaign(cfg)
+    cfg.write_text('[experiment]\nkind = "calibration"\n[calibration]\nmeasurements = "nothing.csv"\n')
+    with pytest.raises(ConfigError, match="calibration.measurements.*no such measurement file"):
+        load_campaign(cfg)
