@@ -327,7 +327,7 @@ def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
     resolved = load_campaign(cfg).runs()[0].config.geometry
     assert resolved.file == str(tmp_path / "robot.geometry.json")
     missing = write(tmp_path, "[experiment]\nkind = 'sensitivity'\n[geometry]\nfile = 'nope.json'\n", "missing.toml")
-    with pytest.raises(ConfigError, match="'geometry.file' must be an existing geometry file"):
+    with pytest.raises(ConfigError, match="'geometry.file' must be a readable geometry file; got .*nope.json: no such geometry file"):
         load_campaign(missing)
 
 

@@ -65,6 +65,7 @@ class GeometryConfig:
     end_effector_length: float = _default(Geometry, "end_effector_length")
     file: str | None = None  # a geometry JSON (for instance a calibrated robot)
     errors: dict = field(default_factory=dict)  # fixed errors {name: mm} on top
+    file_sha256: str | None = None  # set by the loader: the geometry file's contents are part of the run's identity
 
 
 @dataclass(frozen=True)
@@ -229,14 +230,20 @@ def _section(check, raw, name, cls):
 
 
 def _geometry_file(c, value, path):
-    if not isinstance(value, str):
+    """The absolute path of a geometry file and the SHA-256 of its contents, read and
+    checked here (a regular file of at most MAX_GEOMETRY_BYTES that
+    :func:`~pipeline.io.measurements.load_geometry` accepts, with finite values)."""
+    from ..io.measurements import MeasurementError, geometry_digest
+
+    if not isinstance(value, str) or not value:
         c.fail("geometry.file", "a path to a geometry JSON file", value)
     f = pathlib.Path(value)
     if not f.is_absolute():
         f = (pathlib.Path(path).parent / f).resolve()
-    if not f.exists():
-        c.fail("geometry.file", "an existing geometry file", str(f))
-    return str(f)
+    try:
+        return str(f), geometry_digest(f)
+    except MeasurementError as exc:
+        c.fail("geometry.file", "a readable geometry file", str(exc))
 
 
 def _measurement_file(c, value, path):
@@ -265,8 +272,10 @@ def run_config(raw: dict, path) -> RunConfig:
     g["eta"] = c.number("geometry.eta", g["eta"], ETA_RANGE)
     g["platform_radius"] = c.number("geometry.platform_radius", g["platform_radius"], POSITIVE)
     g["end_effector_length"] = c.number("geometry.end_effector_length", g["end_effector_length"], POSITIVE)
+    if g["file_sha256"] is not None and (raw.get("geometry") or {}).get("file_sha256") is not None:
+        c.fail("geometry.file_sha256", "no value: ucr3 sets it from the geometry file", g["file_sha256"])
     if g["file"] is not None:
-        g["file"] = _geometry_file(c, g["file"], path)
+        g["file"], g["file_sha256"] = _geometry_file(c, g["file"], path)
     g["errors"] = c.names("geometry.errors", g["errors"], lambda k, x: c.number(k, x, ERROR_MM))
     t = _section(c, raw, "tolerances", TolerancesConfig)
     t["scale"] = c.number("tolerances.scale", t["scale"], SCALE_RANGE)

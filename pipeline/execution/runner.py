@@ -331,6 +331,34 @@ def plan_campaign(config: "PathLike | dict | Campaign", logs_root: PathLike = "l
     return out
 
 
+#: The lock file of a running campaign, in its folder: ``host:pid`` of the process holding it.
+LOCK_NAME = ".lock"
+
+
+@contextlib.contextmanager
+def campaign_lock(camp_dir: pathlib.Path, name: str):
+    """Hold ``<camp_dir>/.lock`` (``fcntl.flock``: the kernel releases it when the process
+    ends, so a killed campaign leaves no stale lock) while a campaign runs; a second
+    ``ucr3 run`` of the same campaign gets ValueError "campaign X is running (pid N)"
+    (exit 2) instead of computing every run twice. Different campaigns do not wait for
+    each other."""
+    import fcntl
+
+    path = camp_dir / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            raise ValueError(f"campaign {name} is running ({holder.replace(':', ', pid ')}); wait for it to end, or stop it, then run again") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, worker_name().encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def as_campaign(config: "PathLike | dict | Campaign", overrides=None) -> Campaign:
     """The :class:`~pipeline.config.Campaign` of an experiment file, a dict of the same
     structure or a campaign, with ``overrides`` applied (not to a Campaign: it is final)."""
@@ -412,6 +440,12 @@ def run_campaign(
     root = pathlib.Path(logs_root)
     camp_dir = root / campaign.name
     camp_dir.mkdir(parents=True, exist_ok=True)
+    with campaign_lock(camp_dir, campaign.name):  # one writer per campaign
+        return _run_locked(campaign, specs, root, camp_dir, ex, n_jobs, launcher_backend, scheduler, progress, live, reuse_stale, rerun, t0)
+
+
+def _run_locked(campaign, specs, root, camp_dir, ex, n_jobs, launcher_backend, scheduler, progress, live, reuse_stale, rerun, t0):
+    """The body of :func:`run_campaign`, with the campaign's lock held."""
     for stale in camp_dir.glob(".*.tmp"):  # what a killed campaign left half-written
         stale.unlink(missing_ok=True)
     for stale in (*camp_dir.glob(".*.incoming"), *camp_dir.glob(".*.old")):  # run folders it was committing

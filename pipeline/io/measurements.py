@@ -93,23 +93,42 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
     return lengths, poses, frame
 
 
+#: The largest files a config may reference, bytes (a measurement file of 520,000 poses is about 100 MB).
+MAX_MEASUREMENT_BYTES = 2 * 1024**3
+MAX_GEOMETRY_BYTES = 16 * 1024**2
+
+
 @functools.lru_cache(maxsize=64)
-def _digest(path: str, size: int, mtime_ns: int) -> str:
-    read_measurements(path)  # checked: a file that cannot calibrate is refused when the config is loaded
+def _digest(path: str, size: int, mtime_ns: int, kind: str) -> str:
+    # checked: a file that cannot be used is refused when the config is loaded
+    read_measurements(path) if kind == "measurement" else load_geometry(path)
     return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
 
 
-def measurement_digest(path: PathLike) -> str:
-    """The SHA-256 of a measurement file that :func:`read_measurements` accepts (checked
-    once per file version: cached by size and modification time); MeasurementError otherwise."""
+def _checked_digest(path: PathLike, kind: str, limit: int) -> str:
     path = pathlib.Path(path)
     try:
         st = path.stat()
     except OSError:
-        raise MeasurementError(f"{path}: no such measurement file") from None
+        raise MeasurementError(f"{path}: no such {kind} file") from None
     if not path.is_file():
-        raise MeasurementError(f"{path}: not a file")
-    return _digest(str(path), st.st_size, st.st_mtime_ns)
+        raise MeasurementError(f"{path}: not a regular file (a {kind} file is expected)")
+    if st.st_size > limit:
+        raise MeasurementError(f"{path}: {st.st_size} bytes, more than the {limit} a {kind} file may have")
+    return _digest(str(path), st.st_size, st.st_mtime_ns, kind)
+
+
+def measurement_digest(path: PathLike) -> str:
+    """The SHA-256 of a measurement file that :func:`read_measurements` accepts (a regular
+    file of at most MAX_MEASUREMENT_BYTES; checked once per file version: cached by size
+    and modification time); MeasurementError otherwise."""
+    return _checked_digest(path, "measurement", MAX_MEASUREMENT_BYTES)
+
+
+def geometry_digest(path: PathLike) -> str:
+    """The SHA-256 of a geometry file that :func:`load_geometry` accepts (a regular file of
+    at most MAX_GEOMETRY_BYTES); MeasurementError otherwise."""
+    return _checked_digest(path, "geometry", MAX_GEOMETRY_BYTES)
 
 
 def write_measurements(path: PathLike, lengths: ArrayLike, poses: ArrayLike, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:
@@ -144,9 +163,17 @@ def load_geometry(path: PathLike) -> Geometry:
         raise MeasurementError(f"{path}: no such geometry file") from None
     except json.JSONDecodeError as exc:
         raise MeasurementError(f"{path}: not a JSON geometry file: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MeasurementError(f"{path}: cannot be read as a JSON geometry file: {exc}") from None
+    if not isinstance(data, dict):
+        raise MeasurementError(f"{path}: not a JSON geometry file: expected an object {{\"eta\": ..., \"errors\": ...}}, got {type(data).__name__}")
     data.pop("calibration", None)
     try:
-        return Geometry.from_dict(data)
-    except (TypeError, ValueError) as exc:
+        geometry = Geometry.from_dict(data)
+    except (TypeError, ValueError, KeyError, AttributeError) as exc:
         raise MeasurementError(f"{path}: not a valid geometry: {exc}") from None
+    values = np.array([geometry.eta, geometry.platform_radius, geometry.end_effector_length, *geometry.errors], dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise MeasurementError(f"{path}: not a valid geometry: non-finite values (eta, radii, lengths and errors must be finite)")
+    return geometry
 
