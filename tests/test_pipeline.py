@@ -407,8 +407,8 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
         [workspace]
         n_poses = 100
         [tolerance]
-        n_samples = 12000
-        batch_size = 200
+        n_samples = 60000
+        batch_size = 500
         sobol_samples = 0
         [sweep]
         grid = { "tolerances.scale" = [0.5, 1.0] }
