@@ -109,7 +109,9 @@ def _run(args):
 def _verify(args):
     from .execution.verify import verify
 
-    report = verify(args.logs, args.campaign)
+    report = verify(args.logs, args.campaign, rebuild_catalog=args.rebuild_catalog)
+    if report.rebuilt is not None:
+        print(f"rebuilt the catalog from the run folders: {report.rebuilt} runs")
     for run_id, problems in report.damaged:
         print(f"  damaged: {run_id}: {'; '.join(problems)}")
     print(f"verified {report.checked} complete runs: {len(report.damaged)} damaged"
@@ -273,6 +275,7 @@ def build_parser():
                         "run is marked 'damaged' in the catalog and redone by the next 'ucr3 run' of its campaign. "
                         "Exit status 1 when any run is damaged.")
     vf.add_argument("campaign", nargs="?", help="one campaign (default: all)")
+    vf.add_argument("--rebuild-catalog", action="store_true", help="first rebuild the catalog from the run folders' result.json files")
     vf.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
     vf.set_defaults(func=_verify)
 

@@ -2,6 +2,7 @@
 bad input refused before anything runs."""
 
 import json
+import pathlib
 import threading
 
 import pytest
@@ -100,3 +101,84 @@ def test_a_geometry_file_with_nan_is_refused(tmp_path):
     cfg = write(tmp_path, TINY.format(name="g", extra="").replace("[sweep]", '[geometry]\nfile = "robot.geometry.json"\n\n[sweep]'))
     with pytest.raises(ConfigError, match="geometry.file"):
         load_campaign(cfg)
+
+
+def _snapshot(root):
+    """Every file's size and modification time, but SQLite's -wal and -shm: a read-only connection to a
+    WAL database makes them where the folder lets it (on a read-only root it opens the file as immutable)."""
+    return {p.relative_to(root): (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*") if not p.name.endswith(("-wal", "-shm"))}
+
+
+@pytest.fixture
+def done(tmp_path, monkeypatch):
+    """A complete tiny campaign run from one folder with a relative logs root."""
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["run", str(small), "--logs", "logs", "--quiet"]) == 0
+    monkeypatch.chdir(tmp_path)
+    return work / "logs", load_campaign(small).runs()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "zeroed header", "overwritten pages"])
+def test_a_damaged_catalog_is_rebuilt_from_the_run_folders(done, damage, capsys):
+    logs, specs = done
+    catalog = logs / "catalog.sqlite"
+    data = bytearray(catalog.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 3]
+    elif damage == "garbage":
+        data = bytearray(b"\x8f garbage " * (len(data) // 10))
+    elif damage == "zeroed header":
+        data[:100] = bytes(100)
+    else:
+        page = 4096
+        for k in (1, 2):
+            data[k * page:(k + 1) * page] = bytes(range(256)) * (page // 256)
+    catalog.write_bytes(bytes(data))
+    capsys.readouterr()
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    out, err = capsys.readouterr()
+    assert out.count(" complete ") == len(specs), out
+    assert "catalog" in err and "run folders" in err
+    assert main(["run", str(logs / "small" / "campaign.toml"), "--logs", str(logs), "--quiet"]) == 0  # rebuilt on disk, nothing redone
+    out, err = capsys.readouterr()
+    assert f"{len(specs)} already complete" in out
+    with Catalog(catalog) as cat:
+        assert {r["run_id"] for r in cat.runs("small")} == {s.run_id for s in specs}
+
+
+def test_verify_rebuilds_the_catalog_on_request(done, capsys):
+    logs, specs = done
+    (logs / "catalog.sqlite").unlink()
+    assert main(["verify", "--rebuild-catalog", "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert f"rebuilt the catalog from the run folders: {len(specs)} runs" in out and f"verified {len(specs)} complete runs: 0 damaged" in out
+
+
+def test_read_only_commands_write_nothing_and_find_runs_from_anywhere(done, capsys, tmp_path):
+    logs, specs = done  # run from tmp_path/work with --logs logs: the cwd is now tmp_path
+    before = _snapshot(logs)
+    run_id = specs[0].run_id
+    assert main(["status", "--logs", str(logs)]) == 0
+    assert main(["show", run_id, "--logs", str(logs)]) == 0
+    shown = capsys.readouterr().out
+    assert "run.mcap" in shown and "result.json" in shown  # the folder is found although the run was started elsewhere
+    assert main(["replay", run_id, "--mcap", "--logs", str(logs)]) == 0
+    assert main(["table", "small", "--logs", str(logs)]) == 0
+    assert _snapshot(logs) == before
+    with Catalog(logs / "catalog.sqlite", readonly=True) as cat:
+        assert all(pathlib.Path(r["path"]).is_absolute() and pathlib.Path(r["path"]).is_dir() for r in cat.runs("small"))
+
+
+def test_a_missing_catalog_is_read_from_the_folders_without_writing(done, capsys):
+    logs, specs = done
+    (logs / "catalog.sqlite").unlink()
+    for extra in logs.glob("catalog.sqlite-*"):
+        extra.unlink()
+    capsys.readouterr()
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    out, err = capsys.readouterr()
+    assert out.count(" complete ") == len(specs) and "is missing" in err
+    assert not (logs / "catalog.sqlite").exists()  # status only reads

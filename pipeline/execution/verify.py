@@ -22,20 +22,26 @@ class VerifyReport:
 
     checked: int = 0
     damaged: list = field(default_factory=list)
+    rebuilt: int | None = None  # runs read from the folders by --rebuild-catalog
 
     @property
     def ok(self) -> bool:
         return not self.damaged
 
 
-def verify(logs_root: PathLike, campaign: str | None = None) -> VerifyReport:
-    """Check every complete run (of ``campaign``, or of all); mark the damaged ones for redoing."""
+def verify(logs_root: PathLike, campaign: str | None = None, rebuild_catalog: bool = False) -> VerifyReport:
+    """Check every complete run (of ``campaign``, or of all); mark the damaged ones for redoing.
+    ``rebuild_catalog``: first replace the catalog's rows by what the run folders say
+    (:meth:`~pipeline.tracking.catalog.Catalog.rebuild`)."""
     path = pathlib.Path(logs_root) / CATALOG_NAME
-    if not path.exists():
-        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml)")
+    if not path.exists() and not rebuild_catalog:
+        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml), or rebuild it "
+                         "from the run folders (ucr3 verify --rebuild-catalog)")
     report = VerifyReport()
     with Catalog(path) as cat:
-        rows = [r for r in cat.runs(campaign) if r["status"] == "complete"]
+        if rebuild_catalog:
+            report.rebuilt = cat.rebuild()
+        rows = [r for r in cat.runs(campaign) if r["status"] in ("complete", "stale")]
         if campaign and not cat.runs(campaign):
             raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
         for row in rows:

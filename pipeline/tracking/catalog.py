@@ -10,9 +10,11 @@ read lock to a write lock); every such step is therefore retried with backoff.
 
 import json
 import os
+import pathlib
 import random
 import socket
 import sqlite3
+import sys
 import threading
 import time
 
@@ -78,20 +80,96 @@ def owner_alive(owner):
 
 
 class Catalog:
-    """Context manager over the catalog database (``<logs>/catalog.sqlite``)."""
+    """Context manager over the catalog database (``<logs>/catalog.sqlite``).
 
-    def __init__(self, path):
+    The catalog is a cache of the run folders: every row can be rebuilt from the
+    folders' ``result.json`` / ``config.json`` (:meth:`rebuild`). A catalog that
+    cannot be opened or fails SQLite's ``quick_check`` is moved aside
+    (``catalog.sqlite.damaged-<time>``) and rebuilt, with a message on stderr.
+    ``readonly=True`` (the commands that only read) opens it read-only, so they
+    work on a read-only logs root; there a damaged or missing catalog is rebuilt
+    in memory.
+    """
+
+    def __init__(self, path, readonly=False):
         self.path = str(path)
-        # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
-        self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
-        self.db.row_factory = sqlite3.Row
+        self.root = pathlib.Path(path).resolve().parent
+        self.readonly = readonly
         self._lock = threading.RLock()
+        self.db = None
+        try:
+            self._open()
+        except sqlite3.DatabaseError as exc:
+            self.close()
+            self._recover(exc)
+
+    def _open(self):
+        if self.readonly:
+            if not os.path.exists(self.path):
+                raise sqlite3.DatabaseError("no catalog file")
+            try:
+                self.db = self._connect(f"file:{self.path}?mode=ro")
+                self.db.execute("SELECT count(*) FROM runs").fetchone()
+            except sqlite3.OperationalError:  # a read-only folder where the WAL's shared memory cannot be made
+                self.close()
+                self.db = self._connect(f"file:{self.path}?immutable=1")
+            _check(self.db)
+            return
+        # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
+        self.db = self._connect(self.path, uri=False)
         _retry_locked(lambda: self.db.execute("PRAGMA journal_mode=WAL"))
         _retry_locked(lambda: self.db.executescript(SCHEMA))
+        _check(self.db)
         have = {r["name"] for r in self.db.execute("PRAGMA table_info(runs)")}
         for name, kind in ADDED_COLUMNS.items():
             if name not in have:
                 self._add_column(name, kind)
+
+    @staticmethod
+    def _connect(target, uri=True):
+        db = sqlite3.connect(target, timeout=60.0, isolation_level=None, check_same_thread=False, uri=uri)
+        db.row_factory = sqlite3.Row
+        return db
+
+    def _recover(self, exc):
+        """Rebuild the catalog from the run folders: on disk (the damaged file moved aside),
+        or in memory when read-only."""
+        missing = not os.path.exists(self.path)
+        if self.readonly or not os.access(self.root, os.W_OK):
+            self.db = self._connect(":memory:", uri=False)
+            self.db.executescript(SCHEMA)
+            n = self.rebuild()
+            if not missing or n:
+                print(f"ucr3: the catalog {self.path} {'is missing' if missing else f'cannot be read ({exc})'}; "
+                      f"read {n} runs from the run folders instead", file=sys.stderr)
+            return
+        kept = None
+        if not missing:
+            kept = f"{self.path}.damaged-{time.strftime('%Y%m%dT%H%M%S')}"
+            for suffix in ("", "-wal", "-shm"):
+                if os.path.exists(self.path + suffix):
+                    os.replace(self.path + suffix, kept + suffix)
+        self._open()
+        n = self.rebuild()
+        if kept:
+            print(f"ucr3: the catalog {self.path} could not be opened ({exc}); rebuilt it from the run folders ({n} runs); "
+                  f"the damaged file is kept as {kept}", file=sys.stderr)
+
+    def rebuild(self):
+        """Replace every row by what the run folders under the logs root say; returns the
+        number of runs found (complete: ``result.json``; failed: ``error.txt``; else interrupted)."""
+        rows = list(_rows_from_folders(self.root))
+
+        def transaction():
+            with self._lock, self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.execute("DELETE FROM runs")
+                for row in rows:
+                    cols = ", ".join(row)
+                    self.db.execute(f"INSERT INTO runs ({cols}) VALUES ({', '.join('?' for _ in row)})", list(row.values()))
+
+        _retry_locked(transaction)
+        return len(rows)
 
     def _add_column(self, name, kind):
         """``ALTER TABLE runs ADD COLUMN`` for a catalog made before the column existed
@@ -153,7 +231,7 @@ class Catalog:
             "params": json.dumps(spec.params_dict, sort_keys=True),
             "seed": spec.seed,
             "status": status,
-            "path": str(path),
+            "path": str(pathlib.Path(path).resolve()),
             "code_version": code_version,
             "created": time.time(),
             **{k: (json.dumps(v, sort_keys=True) if k == "metrics" else v) for k, v in fields.items()},
@@ -201,12 +279,13 @@ class Catalog:
             d = dict(r)
             d["params"] = json.loads(d["params"]) if d["params"] else {}
             d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
+            d["path"] = str(self.root / d["campaign"] / d["run_id"])  # where it is, wherever `ucr3 run` was started
             if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
                 d["status"] = "stale"
             if d["status"] in ("queued", "running"):
-                if d["owner"] not in alive:
-                    alive[d["owner"]] = owner_alive(d["owner"])
-                if not alive[d["owner"]]:
+                if d.get("owner") not in alive:
+                    alive[d.get("owner")] = owner_alive(d.get("owner"))
+                if not alive[d.get("owner")]:
                     d["status"] = "interrupted"
             out.append(d)
         return out
@@ -229,3 +308,38 @@ class Catalog:
             counts = out.setdefault(r["campaign"], {})
             counts[r["status"]] = counts.get(r["status"], 0) + 1
         return out
+
+
+def _check(db):
+    """SQLite's ``quick_check``; DatabaseError when it finds damage."""
+    result = db.execute("PRAGMA quick_check").fetchone()[0]
+    if result != "ok":
+        raise sqlite3.DatabaseError(f"quick_check: {result}")
+    db.execute("SELECT count(*) FROM runs").fetchone()
+
+
+def _rows_from_folders(root):
+    """Catalog rows (dicts) of the run folders ``<root>/<campaign>/<run id>/``."""
+    from ..io.jsonio import read_json
+
+    for camp in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        found = []
+        for run in sorted(p for p in camp.iterdir() if p.is_dir() and (p / "config.json").exists()):
+            cfg = read_json(run / "config.json") or {}
+            res = read_json(run / "result.json") or {}
+            if not cfg.get("run_id"):
+                continue
+            complete = res.get("status") == "complete"
+            error = run / "error.txt"
+            status = "complete" if complete else ("failed" if error.exists() else "interrupted")
+            started, finished = res.get("started"), res.get("finished")
+            found.append(((cfg.get("spawn_key") or [0])[-1], cfg.get("seed", 0), {
+                "run_id": cfg["run_id"], "campaign": cfg.get("campaign", camp.name), "kind": res.get("kind") or (cfg.get("config") or {}).get("kind", "?"),
+                "config_hash": cfg.get("config_hash", ""), "params": json.dumps(cfg.get("params") or {}, sort_keys=True), "seed": cfg.get("seed"),
+                "status": status, "created": time.time(), "started": started, "finished": finished,
+                "duration_s": (finished - started) if complete and started and finished else None,
+                "metrics": json.dumps(res.get("metrics") or {}, sort_keys=True), "code_version": res.get("code_version"), "path": str(run),
+                "error": error.read_text(errors="replace")[-4000:] if status == "failed" else None, "worker": res.get("worker"), "core": res.get("core"),
+            }))
+        for index, (_, _, row) in enumerate(sorted(found, key=lambda t: (t[0], str(t[1])))):
+            yield {**row, "run_index": index}

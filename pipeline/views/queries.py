@@ -19,10 +19,12 @@ MAIN_METRICS = (
 
 
 def _catalog(logs_root):
-    path = pathlib.Path(logs_root) / CATALOG_NAME
-    if not path.exists():
-        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml)")
-    return Catalog(path)
+    """The catalog, opened read-only (these views never write; a damaged or missing one is
+    read from the run folders instead)."""
+    root = pathlib.Path(logs_root)
+    if not root.is_dir():
+        raise ValueError(f"no logs root {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml), or name it with --logs or $UCR3_LOGS")
+    return Catalog(root / CATALOG_NAME, readonly=True)
 
 
 def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
