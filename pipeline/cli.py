@@ -5,6 +5,7 @@ Exit status: 0 on success, 1 when runs failed, 2 on bad input.
 
 import argparse
 import os
+import sqlite3
 import sys
 
 from ucr3core.options import METHODS
@@ -338,6 +339,13 @@ def main(argv=None):
     except ValueError as exc:
         print(f"ucr3 {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:  # disk full, no permission, ...: one line (files are written atomically: nothing half-written)
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"ucr3 {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_FAILED
+    except sqlite3.Error as exc:  # the catalog's database could not be written (disk full, I/O error)
+        print(f"ucr3 {args.command}: error: the catalog could not be written: {exc}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

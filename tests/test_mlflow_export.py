@@ -17,7 +17,7 @@ def test_export_round_trip_and_twice_adds_nothing(tmp_path, capsys, monkeypatch)
     small = write(tmp_path, TOLERANCE.format(name="small", extra=""))
     logs = tmp_path / "logs"
     report = run_campaign(small, logs_root=logs, progress=False)
-    assert report.n_completed == 4
+    assert report.n_completed == 4, report.failures
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 0
     assert "4 runs exported, 0 already there" in capsys.readouterr().out

@@ -182,3 +182,90 @@ def test_a_missing_catalog_is_read_from_the_folders_without_writing(done, capsys
     out, err = capsys.readouterr()
     assert out.count(" complete ") == len(specs) and "is missing" in err
     assert not (logs / "catalog.sqlite").exists()  # status only reads
+
+
+def test_a_run_removes_only_the_scratch_of_its_dead_attempts(tmp_path):
+    """The same run computed for two logs roots on one machine: neither removes the other's
+    scratch folder (it did, and the other run failed); a killed attempt's folder is removed."""
+    import subprocess
+    import sys
+
+    from pipeline.execution.runner import compute_run
+
+    spec = load_campaign(write(tmp_path, TINY.format(name="small", extra=""))).runs()[0]
+    alive = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    try:
+        other = tmp_path / f"ucr3-{spec.run_id}-{alive.pid}-abc123"
+        killed = tmp_path / f"ucr3-{spec.run_id}-{dead.pid}-def456"
+        other.mkdir()
+        killed.mkdir()
+        out = compute_run(spec, "test", scratch_root=tmp_path)
+        assert out.ok
+        assert other.exists() and not killed.exists()
+        assert not [p for p in tmp_path.glob(f"ucr3-{spec.run_id}-*") if p not in (other,)]  # its own is gone too
+    finally:
+        alive.kill()
+        alive.wait()
+
+
+def test_a_full_disk_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from pipeline.execution import runner
+
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "logs" / "small" / "campaign.toml"))
+
+    monkeypatch.setattr(runner, "write_campaign_file", full)
+    assert main(["run", str(small), "--logs", str(tmp_path / "logs"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"ucr3 run: error: No space left on device ({tmp_path / 'logs' / 'small' / 'campaign.toml'})"]
+
+
+@pytest.mark.parametrize("body, key", [
+    ('[experiment]\nname = "' + "a" * 250 + '"\nkind = "tolerance"\n', "experiment.name"),
+    ('[experiment]\nkind = "tolerance"\n[execution]\nn_jobs = 99999999999999999999\n', "execution.n_jobs"),
+    ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 1e400\n', "tolerances.scale"),
+    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = 5\n', "execution.scheduler"),
+    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://10.1.2.3:8786"\n', "beyond this machine"),
+    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://127.0.0.1:9"\n', "does not answer"),
+    ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 0\n', "tolerances.scale"),
+    ('[experiment]\nkind = "tolerance"\ndescription = {a = 1}\n', "experiment.description"),
+    ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = {}\n', "sweep.grid"),
+    ('[experiment]\nkind = "tol\udcff"\n', "not UTF-8"),
+])
+def test_bad_input_exits_2_naming_it_and_writes_nothing(tmp_path, capsys, body, key):
+    cfg = tmp_path / "c.toml"
+    cfg.write_bytes(body.encode("utf-8", "surrogateescape"))
+    logs = tmp_path / "logs"
+    assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert key in err and "Traceback" not in err
+    assert not logs.exists()
+
+
+def test_a_bom_is_read_and_the_logs_root_must_be_a_folder(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_bytes(b"\xef\xbb\xbf" + TINY.format(name="bom", extra="").encode())
+    assert len(load_campaign(cfg).runs()) == 4
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["run", str(cfg), "--logs", str(afile), "--quiet"]) == 2
+    assert "names a file" in capsys.readouterr().err
+    assert main(["compare", "--campaign", "../x/y", "--by", "geometry.eta", "--logs", str(tmp_path)]) == 2
+    assert "campaign name" in capsys.readouterr().err
+
+
+def test_replay_starts_the_viewer_on_loopback_only(done, monkeypatch):
+    from pipeline.views import replay as replay_module
+
+    logs, specs = done
+    started = []
+    monkeypatch.setattr(replay_module, "has_display", lambda: True)
+    monkeypatch.setattr(replay_module.subprocess, "Popen", lambda args, **kw: started.append(args))
+    replay_module.replay(logs, specs[0].run_id)
+    assert started and started[0][1:3] == ["--bind", "127.0.0.1"]

@@ -47,7 +47,7 @@ DEFINITIONS = options(Definition)
 Distribution = Literal["normal", "uniform", "truncnorm"]
 DISTRIBUTIONS = options(Distribution)
 #: Range of the global tolerance scale.
-SCALE_RANGE = Interval(0, None)
+SCALE_RANGE = Interval(0, None, "neither")  # > 0: zero tolerances everywhere leave nothing to study (single ones: overrides)
 #: Range of ``n_samples`` of :func:`~ucr3core.tolerance_study`.
 N_SAMPLES_RANGE = Interval(2, None, integer=True)
 #: Range of ``stop_rse`` of :func:`~ucr3core.tolerance_study`.

@@ -10,6 +10,7 @@ import copy
 import dataclasses
 import functools
 import pathlib
+import re
 import tomllib
 from dataclasses import dataclass
 from typing import Any
@@ -17,7 +18,7 @@ from typing import Any
 from ucr3core.validation import Interval
 
 from ..execution.launchers import BACKENDS
-from ..io.files import PathLike
+from ..io.files import MAX_NAME, PathLike, valid_name
 from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
 from .overrides import apply_overrides
 from .sweep import RunSpec, Sweep, set_dotted
@@ -66,6 +67,8 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
             c.fail(f"sweep.{key}", f"one of the keys {sorted(allowed)}", key)
     if "grid" in sw and "grids" in sw:
         c.fail("sweep", "either 'grid' or 'grids', not both", sorted(sw))
+    if "grid" in sw and sw["grid"] == {}:
+        c.fail("sweep.grid", "a non-empty table {dotted key = [values]} (or no 'grid' at all: one run per seed)", {})
     grids_raw = [sw["grid"]] if "grid" in sw else sw.get("grids", [{}])
     if not isinstance(grids_raw, list) or not grids_raw:
         c.fail("sweep.grids", "a non-empty list of tables {dotted key = [values]}", grids_raw)
@@ -129,11 +132,17 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
     else:
         path = pathlib.Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            if not path.is_file() and path.exists():
+                raise ConfigError(f"{path}: not a regular file (an experiment file, TOML, is expected)")
+            text = path.read_bytes()[: MAX_CONFIG_BYTES + 1].decode("utf-8-sig")  # a BOM some editors write is not an error
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such experiment file") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{path}: not UTF-8 text (TOML files are UTF-8): byte {exc.start} is {exc.object[exc.start:exc.start + 1]!r}") from None
         except OSError as exc:
             raise ConfigError(f"{path}: cannot be read: {exc}") from None
+        if len(text) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES} bytes: not an experiment file")
         try:
             raw = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -161,8 +170,10 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
         if key not in ("name", "kind", "description", "seed"):
             c.fail(f"experiment.{key}", "one of the keys ['description', 'kind', 'name', 'seed']", key)
     name = exp.get("name", path.stem)
-    if not (isinstance(name, str) and name and all(ch.isalnum() or ch in "-_" for ch in name)):
-        c.fail("experiment.name", "a name of letters, digits, '-' and '_'", name)
+    if not valid_name(name):
+        c.fail("experiment.name", f"a name of at most {MAX_NAME} ASCII letters, digits, '-' and '_'", name)
+    if not isinstance(exp.get("description", ""), str):
+        c.fail("experiment.description", "a string", exp.get("description"))
     seed = c.number("experiment.seed", exp.get("seed", 0), SEED)
     description = exp.get("description", "")
     ex = raw.get("execution", {})
@@ -174,7 +185,7 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     execution = ExecutionConfig(
         n_jobs=c.number("execution.n_jobs", ex.get("n_jobs", ExecutionConfig.n_jobs), N_JOBS),
         backend=c.choice("execution.backend", ex.get("backend", ExecutionConfig.backend), BACKENDS),
-        scheduler=ex.get("scheduler"),
+        scheduler=_scheduler(c, ex.get("scheduler")),
         threads_per_run=c.number("execution.threads_per_run", ex.get("threads_per_run"), N_JOBS, allow_none=True),
     )
     if execution.backend == "dask" and not execution.scheduler:
@@ -190,6 +201,18 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     else:
         validate_values(campaign)
     return campaign
+
+
+#: Experiment files above this size are refused unread.
+MAX_CONFIG_BYTES = 16 * 1024**2
+
+
+def _scheduler(c, value):
+    if value is None:
+        return None
+    if not (isinstance(value, str) and re.fullmatch(r"(tcp|tls|ucx|inproc)://[^\s/]+(:\d+)?/?|[A-Za-z0-9.\-\[\]:]+:\d+", value)):
+        c.fail("execution.scheduler", "a Dask scheduler address such as 'tcp://127.0.0.1:8786'", value)
+    return value
 
 
 #: Campaigns up to this many runs have every run built (and so validated) when

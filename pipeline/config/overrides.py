@@ -87,6 +87,10 @@ def _apply(raw, o):
         for grid in [sweep.get("grid")] + list(sweep.get("grids") or []):
             if isinstance(grid, dict):
                 grid.pop(o.key, None)
+        if sweep.get("grid") == {}:
+            del sweep["grid"]
+        if isinstance(sweep.get("grids"), list):
+            sweep["grids"] = [g for g in sweep["grids"] if g != {}] or [{}]
 
 
 def _split(value, text):

@@ -116,6 +116,31 @@ LAUNCHERS: dict[str, type[Launcher]] = {cls.name: cls for cls in (LokyLauncher, 
 assert tuple(LAUNCHERS) == BACKENDS, "one launcher class per backend name"
 
 
+def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
+    """Before a campaign writes anything: a scheduler outside loopback must be named on the
+    command line (``--scheduler``), not only in an experiment file someone may have shared
+    (Dask unpickles what its scheduler sends: only trusted endpoints), and it must answer
+    within ``timeout`` s. ValueError otherwise."""
+    import ipaddress
+    import socket
+    import urllib.parse
+
+    parsed = urllib.parse.urlsplit(address if "://" in address else f"tcp://{address}")
+    host, port = parsed.hostname or "", parsed.port or 8786
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False
+    if not loopback and not explicit:
+        raise ValueError(f"The experiment file's execution.scheduler names {host!r}, a host beyond this machine: pass it on the command line "
+                         f"(--scheduler {address}) to confirm; Dask runs what its scheduler sends, so use only endpoints you trust")
+    if parsed.scheme in ("tcp", "tls"):
+        try:
+            socket.create_connection((host, port), timeout=timeout).close()
+        except OSError as exc:
+            raise ValueError(f"The Dask scheduler {address} does not answer ({exc}); start it (dask scheduler) or check the address") from None
+
+
 def make_launcher(backend: Backend, n_jobs: int, scheduler: str | None = None) -> Launcher:
     """The launcher of ``backend``; one local job runs sequentially."""
     if backend == "loky" and n_jobs == 1:

@@ -53,7 +53,7 @@ from ..tracking.store import (
     write_table,
 )
 from .kinds import RUNNERS
-from .launchers import PROGRESS_TOPIC, Backend, make_launcher
+from .launchers import PROGRESS_TOPIC, Backend, check_scheduler, make_launcher
 from .states import STATES, Rerun, redo
 
 
@@ -147,7 +147,7 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
     started = time.time()
     scratch = None
     try:
-        scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-", dir=scratch_root))
+        scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-{os.getpid()}-", dir=scratch_root))
         write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
         with RunLogger(scratch, spec, code, live=live) as log:  # logs each iteration as the run computes
@@ -182,12 +182,20 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         }
         shutil.rmtree(scratch, ignore_errors=True)
         for stale in scratch.parent.glob(f"ucr3-{spec.run_id}-*"):  # what killed attempts of this run left: superseded now
-            shutil.rmtree(stale, ignore_errors=True)
+            if not _scratch_in_use(stale):
+                shutil.rmtree(stale, ignore_errors=True)
         return RunReturn("complete", output.metrics, started, finished, files=files, result=result, compile_s=compile_s, worker=worker_name())
     except Exception:  # failure isolation: the campaign goes on
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
         return RunReturn("failed", {}, started, time.time(), traceback.format_exc(), compile_s=compile_s, worker=worker_name())
+
+
+def _scratch_in_use(folder: pathlib.Path) -> bool:
+    """Whether a run's scratch folder ``ucr3-<run id>-<pid>-<random>`` belongs to a process
+    that still runs (the same run may be computing for another logs root on this machine)."""
+    pid = folder.name.rsplit("-", 2)[-2] if folder.name.count("-") >= 3 else ""
+    return pid.isdigit() and int(pid) != os.getpid() and owner_alive(f"{socket.gethostname()}:{pid}")
 
 
 def expected_iterations(spec: RunSpec) -> int:
@@ -431,13 +439,18 @@ def run_campaign(
     ex = campaign.execution
     n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)
     launcher_backend: Backend = backend or ex.backend
+    explicit_scheduler = scheduler is not None
     scheduler = scheduler or ex.scheduler
     if n_jobs < 1:
         raise ValueError(f"The '--jobs' option must be a positive integer; got {n_jobs}")
     if launcher_backend == "dask" and not scheduler:
         raise ValueError("The '--scheduler' option is needed with '--backend dask' (the address of a Dask scheduler)")
+    if launcher_backend == "dask" and scheduler:
+        check_scheduler(scheduler, explicit_scheduler)
     specs = campaign.runs()
     root = pathlib.Path(logs_root)
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"The '--logs' option names a file ({root}); expected a folder (the logs root, made if missing)")
     camp_dir = root / campaign.name
     camp_dir.mkdir(parents=True, exist_ok=True)
     with campaign_lock(camp_dir, campaign.name):  # one writer per campaign

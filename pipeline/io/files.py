@@ -43,3 +43,20 @@ def write_frame_csv(path, frame, **kwargs):
     """Write a pandas DataFrame as CSV atomically (full float precision)."""
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, float_format="%.10g", **kwargs)
+
+
+#: Campaign names: at most this many characters (a run id adds 13, its scratch folder 20 more:
+#: well inside the 255 bytes of a file name on every filesystem).
+MAX_NAME = 100
+
+
+def valid_name(name: object) -> bool:
+    """A campaign name: 1 to MAX_NAME ASCII letters, digits, '-' and '_' (so never a path)."""
+    return isinstance(name, str) and 0 < len(name) <= MAX_NAME and name.isascii() and all(ch.isalnum() or ch in "-_" for ch in name)
+
+
+def check_name(name: object, argument: str = "campaign") -> str:
+    """``name`` when it is a valid campaign name; ValueError naming the argument otherwise."""
+    if not valid_name(name):
+        raise ValueError(f"The '{argument}' argument must be a campaign name (1 to {MAX_NAME} ASCII letters, digits, '-' and '_'); got {name!r}")
+    return str(name)

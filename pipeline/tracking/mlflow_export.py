@@ -22,7 +22,7 @@ import dataclasses
 import math
 import pathlib
 
-from ..io.files import PathLike
+from ..io.files import PathLike, check_name
 from ..io.jsonio import read_json
 from .store import CONFIG_NAME, HISTORY_NAME, RESULT_NAME
 
@@ -51,7 +51,7 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
         from mlflow.tracking import MlflowClient
     except ImportError:
         raise ValueError("Exporting to MLflow needs the mlflow extra: pip install 'ucr3[mlflow]'") from None
-    camp_dir = pathlib.Path(logs_root) / campaign
+    camp_dir = pathlib.Path(logs_root) / check_name(campaign)
     if not camp_dir.is_dir():
         raise ValueError(f"no campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
     runs = [(d, read_json(d / RESULT_NAME)) for d in sorted(camp_dir.iterdir()) if d.is_dir() and (d / RESULT_NAME).exists()]

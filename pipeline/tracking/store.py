@@ -30,7 +30,7 @@ import pathlib
 
 import pandas as pd
 
-from ..io.files import atomic_path
+from ..io.files import atomic_path, check_name
 from ..io.jsonio import read_json
 from .logger import MCAP_NAME, RRD_NAME, logs_complete
 
@@ -140,7 +140,7 @@ def write_table(table, camp_dir):
 
 
 def load_table(logs_root, campaign):
-    path = pathlib.Path(logs_root) / campaign / "results.parquet"
+    path = pathlib.Path(logs_root) / check_name(campaign) / "results.parquet"
     if not path.exists():
         raise ValueError(f"no results table for campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
     return pd.read_parquet(path)

@@ -22,6 +22,8 @@ def _catalog(logs_root):
     """The catalog, opened read-only (these views never write; a damaged or missing one is
     read from the run folders instead)."""
     root = pathlib.Path(logs_root)
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"The '--logs' option names a file ({root}); expected the logs root folder")
     if not root.is_dir():
         raise ValueError(f"no logs root {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml), or name it with --logs or $UCR3_LOGS")
     return Catalog(root / CATALOG_NAME, readonly=True)

@@ -45,7 +45,8 @@ def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bo
         raise ValueError(f"run {row['run_id']} has no recording at {rrd} (status {row['status']})")
     exe = rerun_executable()
     if open_viewer and has_display() and exe:
-        subprocess.Popen([exe, str(rrd)], env={**os.environ, "CI": os.environ.get("CI", "1")})
+        # the viewer's own servers listen on loopback only (rerun's default is every interface)
+        subprocess.Popen([exe, "--bind", "127.0.0.1", str(rrd)], env={**os.environ, "CI": os.environ.get("CI", "1")})
         return f"opened {rrd} in the rerun viewer"
     return (
         f"no display here: the recording is {rrd}\n"
