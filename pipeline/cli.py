@@ -45,6 +45,8 @@ def _calibrate(args):
     m = run.metrics
     print(f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
           f"{m['iterations']} iterations, rank {m['rank']} of 23, {m['n_poses']} poses fitted")
+    for note in (m.get("notes") or "").splitlines():
+        print(f"note: {note}")
     print(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
     if "after_rms_position" in m:
         print(f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
@@ -205,7 +207,7 @@ def _overrides_and_staleness(p):
 
 
 def build_parser():
-    LOGS = default_logs()  # noqa: N806 (read when the command runs)
+    LOGS = default_logs()
     parser = argparse.ArgumentParser(prog="ucr3", description="Tolerance analysis and calibration of a 3-UCR parallel manipulator.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

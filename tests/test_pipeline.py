@@ -93,7 +93,12 @@ def test_jobs_1_and_2_give_identical_tables(tmp_path, small):
     pd.testing.assert_frame_equal(pd.read_parquet(a.table_path), pd.read_parquet(b.table_path))
 
 
-def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys):
+def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys, monkeypatch):
+    """A run that raises while it computes (here: its runner, for the middle stroke) fails alone;
+    the others complete and the failure is recorded with its traceback. (A workspace with no
+    reachable pose, which used to fail here, is now refused when the config loads.)"""
+    from pipeline.execution import runner
+
     cfg = write(
         tmp_path,
         """
@@ -105,10 +110,18 @@ def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys):
         n_poses = 32
 
         [sweep]
-        grid = { "workspace.stroke" = [[250, 400], [1000, 1001], [240, 410]] }
+        grid = { "workspace.stroke" = [[250, 400], [245, 405], [240, 410]] }
         """,
     )
-    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet"]) == 1
+    real = runner.RUNNERS["sensitivity"]
+
+    def flaky(spec, rng, observer=None):
+        if list(spec.config.workspace.stroke) == [245, 405]:
+            raise ValueError("no reachable point (a failure while computing)")
+        return real(spec, rng, observer)
+
+    monkeypatch.setitem(runner.RUNNERS, "sensitivity", flaky)
+    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet", "--jobs", "1"]) == 1  # this process: the patch applies
     out = capsys.readouterr().out
     assert "1 failed" in out and "no reachable point" in out
     table = pd.read_parquet(tmp_path / "logs" / "fails" / "results.parquet")

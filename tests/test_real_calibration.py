@@ -77,3 +77,41 @@ def test_the_measurement_file_is_part_of_the_identity_and_checked_when_loaded(tm
     cfg.write_text('[experiment]\nkind = "calibration"\n[calibration]\nmeasurements = "nothing.csv"\n')
     with pytest.raises(ConfigError, match="calibration.measurements.*no such measurement file"):
         load_campaign(cfg)
+
+
+@pytest.fixture
+def frame():
+    import pandas as pd
+
+    return pd.read_csv(EXAMPLE)
+
+
+def _calibrate(tmp_path, frame, capsys, name="m.csv"):
+    path = tmp_path / name
+    frame.to_csv(path, index=False)
+    code = main(["calibrate", str(path), "--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "g.json")])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_suspicious_measurements_calibrate_with_notes(tmp_path, frame, capsys):
+    import pandas as pd
+
+    code, out, _ = _calibrate(tmp_path, pd.concat([frame.iloc[[0]]] * 40), capsys)
+    assert "39 duplicates" in out and "held-out rows" in out and "not independent" in out
+    shifted = frame.copy()
+    shifted["z_E"] += 50.0
+    code, out, _ = _calibrate(tmp_path, shifted, capsys, name="offset.csv")
+    assert code == 0 and "measured z_E is +49" in out and "systematic" in out and "far beyond the tolerances (A1_z +50" in out
+
+
+@pytest.mark.parametrize("change, expected", [
+    (lambda f: f.iloc[:3], "3 measured poses; a calibration needs at least 4"),
+    (lambda f: f.assign(r1=[*f["r1"][:55], 5000.0, *f["r1"][56:]]), "does not assemble at row 56 ("),
+    (lambda f: f.assign(x_E=f["x_E"] / 1000, y_E=f["y_E"] / 1000, z_E=f["z_E"] / 1000), "the positions look like metres"),
+    (lambda f: f.assign(q0=f["q1"], q1=f["q2"], q2=f["q3"], q3=f["q0"]), "the quaternions look scalar-last"),
+])
+def test_measurements_that_cannot_calibrate_exit_2_naming_the_row(tmp_path, frame, capsys, change, expected):
+    code, _, err = _calibrate(tmp_path, change(frame), capsys)
+    assert code == 2 and expected in err and "Traceback" not in err
+    assert not (tmp_path / "logs").exists() and not (tmp_path / "g.json").exists()

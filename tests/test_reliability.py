@@ -237,6 +237,8 @@ def test_a_full_disk_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
     ('[experiment]\nkind = "tolerance"\ndescription = {a = 1}\n', "experiment.description"),
     ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = {}\n', "sweep.grid"),
     ('[experiment]\nkind = "tol\udcff"\n', "not UTF-8"),
+    ('[experiment]\nkind = "tolerance"\n[workspace]\nz_range = [0.0, 1.0]\n', "'workspace' must be a workspace with reachable poses"),
+    ('[experiment]\nkind = "tolerance"\n[geometry]\nplatform_radius = 1e9\n', "'workspace' must be a workspace with reachable poses"),
 ])
 def test_bad_input_exits_2_naming_it_and_writes_nothing(tmp_path, capsys, body, key):
     cfg = tmp_path / "c.toml"

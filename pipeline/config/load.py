@@ -19,8 +19,9 @@ from ucr3core.validation import Interval
 
 from ..execution.launchers import BACKENDS
 from ..io.files import MAX_NAME, PathLike, valid_name
-from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
+from .build import unreachable, unusable_measurements
 from .overrides import apply_overrides
+from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
 from .sweep import RunSpec, Sweep, set_dotted
 
 TOP_LEVEL = ("experiment", "sweep", "execution", *SECTIONS)
@@ -198,6 +199,17 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
         ids = [s.run_id for s in specs]
         if len(set(ids)) != len(ids):
             c.fail("sweep", "combinations that give distinct runs", "duplicate runs")
+        for spec in specs:  # a workspace with no reachable pose for its geometry; measurements that cannot calibrate
+            cfg = spec.config
+            if cfg.kind == "calibration" and cfg.calibration.measurements is not None:
+                why = unusable_measurements(cfg.geometry, cfg.calibration)
+                if why:
+                    c.fail("calibration.measurements", "measurements that the start geometry can calibrate", why)
+            uses_workspace = cfg.kind != "calibration" or (cfg.calibration.measurements is None and cfg.calibration.poses != "paper")
+            why = unreachable(cfg.geometry, cfg.workspace) if uses_workspace else None
+            if why:
+                where = ", ".join(f"{k}={v}" for k, v in spec.params_dict.items())
+                c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why)
     else:
         validate_values(campaign)
     return campaign

@@ -10,12 +10,12 @@ import numpy as np
 
 from ucr3core import PARAM_NAMES
 
-from ..config import load_campaign
+from ..config import ConfigError, load_campaign
+from ..config.build import build_geometry
 from ..io.files import PathLike
 from ..io.jsonio import read_json
 from ..io.measurements import write_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME
-from .kinds import build_geometry
 from .runner import CampaignReport, run_campaign
 
 
@@ -50,7 +50,13 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
     geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
     config = {"experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"}, "geometry": geo,
               "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}}
-    campaign = load_campaign(config)  # every check, before anything is written
+    try:
+        campaign = load_campaign(config)  # every check, before anything is written
+    except ConfigError as exc:  # name the file (the campaign is built here, not a file of the user's)
+        message = str(exc).removeprefix("<dict>: ")
+        if message.startswith("'calibration.measurements' must be") and "; got '" in message:
+            message = message.split("; got '", 1)[1].removesuffix("'")  # the file's own message: path, row, reason
+        raise ConfigError(message) from None
     report = run_campaign(campaign, logs_root=logs_root, progress=False)
     spec = campaign.runs()[0]
     run_dir = pathlib.Path(logs_root) / campaign.name / spec.run_id

@@ -14,8 +14,6 @@ import numpy as np
 from ucr3core import (
     PAPER_ERRORS,
     PARAM_NAMES,
-    Geometry,
-    Workspace,
     accuracy,
     calibrate,
     forward_kinematics,
@@ -31,9 +29,10 @@ from ucr3core import (
 from ucr3core.calibration import structural_null_space
 from ucr3core.paper_tables import table3_lengths
 
+from ..config.build import build_geometry, build_workspace
 from ..config.schema import KINDS
-from ..io.calibrate import split_holdout
-from ..io.measurements import load_geometry, read_measurements
+from ..io.calibrate import check_measurements, split_holdout
+from ..io.measurements import read_measurements
 from ..tracking.foxglove import manipulator_points
 from ..tracking.view import Bars, RunView
 
@@ -66,23 +65,10 @@ class NullObserver:
         """One iteration record, as soon as it is made."""
 
 
+#: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
+FAR_BEYOND_TOLERANCE = 20
 #: Poses at which a tolerance run's recording draws the linear error ellipsoids.
 N_ELLIPSOIDS = 6
-
-
-def build_geometry(gc):
-    """The geometry of a :class:`~pipeline.config.GeometryConfig` (file, then fixed errors)."""
-    if gc.file:
-        base = load_geometry(gc.file)
-    else:
-        base = Geometry(eta=gc.eta, platform_radius=gc.platform_radius, end_effector_length=gc.end_effector_length)
-    if gc.errors:
-        base = base.perturbed(vector_from_names(gc.errors, "geometry.errors", default=np.zeros(len(PARAM_NAMES))))
-    return base
-
-
-def build_workspace(wc):
-    return Workspace(z_range=wc.z_range, max_tilt=wc.max_tilt, stroke=wc.stroke, min_conditioning=wc.min_conditioning)
 
 
 def _distribution(tc):
@@ -230,8 +216,10 @@ def run_calibration(spec, rng, observer=None):
     if c.measurements is not None:
         lengths, measured, _ = read_measurements(c.measurements)
         fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
+        notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
         validation = (lengths[held], measured[held]) if len(held) else None
-        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation, None, observer, source=f"the {len(fit)} fitted poses of {c.measurements}")
+        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation, None, observer, source=f"the {len(fit)} fitted poses of {c.measurements}",
+                              notes=notes)
     ws = build_workspace(cfg.workspace)
     err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
     true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
@@ -256,7 +244,7 @@ def run_calibration(spec, rng, observer=None):
     return _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source=f"the {len(measured)} measured end-effector positions")
 
 
-def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source):
+def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source, notes=()):
     """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
     simulated robot (None for real data: no true errors to compare with)."""
     scene = _scene(nominal, measured, observer)
@@ -278,7 +266,14 @@ def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, so
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
+    far = [f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)" for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
+           if t > 0 and abs(v) > FAR_BEYOND_TOLERANCE * t]
+    if far:
+        notes = [*notes, (f"identified errors far beyond the tolerances ({', '.join(far[:4])}{', ...' if len(far) > 4 else ''}): check the "
+                          "measurements for an offset, wrong units or the wrong frame before using this geometry")]
     metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
+    if notes or result.notes:
+        metrics["notes"] = "\n".join([*notes, *result.notes])
     arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
     if true is not None:
         after = true.errors - result.dE

@@ -54,7 +54,7 @@ from ..tracking.store import (
 )
 from .kinds import RUNNERS
 from .launchers import PROGRESS_TOPIC, Backend, check_scheduler, make_launcher
-from .states import STATES, Rerun, redo
+from .states import Rerun, redo
 
 
 @functools.lru_cache(maxsize=1)

@@ -19,6 +19,66 @@ DEFAULT_METHOD: Method = "lm"
 MIN_POSES_FOR_HOLDOUT = 10
 
 
+#: Fewest measured poses a calibration takes: 6 equations each for 21 identifiable parameters.
+MIN_CALIBRATION_POSES = 4
+
+
+def _rows(indices, limit=8):
+    """``rows 3, 17 and 40`` (data rows of the file, counted from 1 as read_measurements does)."""
+    rows = [str(int(i) + 1) for i in indices]
+    shown = ", ".join(rows[:limit]) + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
+    return f"row{'s' if len(rows) > 1 else ''} {shown}"
+
+
+def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list[str]:
+    """Refuse (MeasurementError) what cannot calibrate and return notes on what looks wrong,
+    every row named by its row in the file ``path``:
+
+    * fewer than MIN_CALIBRATION_POSES poses;
+    * rows where the start geometry does not assemble at the commanded lengths (from the
+      measured pose as the guess), with a hint when the positions look like metres or the
+      quaternions scalar-last;
+    * notes: identical rows; held-out rows equal to fitted rows (``fit``, ``held``: the
+      split); a systematic offset (the mean position error of the start model in one axis
+      above 1 mm and 3 standard deviations).
+    """
+    from ucr3core import forward_kinematics
+
+    from .measurements import MeasurementError
+
+    n = len(lengths)
+    if n < MIN_CALIBRATION_POSES:
+        raise MeasurementError(f"{path}: {n} measured pose{'s' if n != 1 else ''}; a calibration needs at least {MIN_CALIBRATION_POSES} "
+                               "(6 equations each for the 21 identifiable parameters)")
+    model, ok = forward_kinematics(start, lengths, poses, branch="any")
+    if not ok.all():
+        hints = []
+        if np.median(np.linalg.norm(poses[:, :3], axis=1)) < 10:
+            hints.append("the positions look like metres: x_E, y_E, z_E are mm")
+        if np.median(np.abs(poses[:, 3])) < np.median(np.abs(poses[:, 6])):
+            hints.append("the quaternions look scalar-last: q0 is the scalar part")
+        hint = "; ".join(hints) or "check r1..r3 (mm, commanded lengths) and the poses (mm; unit quaternion, scalar first; base frame)"
+        raise MeasurementError(f"{path}: the start geometry does not assemble at {_rows(np.flatnonzero(~ok))} ({hint})")
+    notes = []
+    table = np.column_stack([lengths, poses])
+    _, inverse, counts = np.unique(table, axis=0, return_inverse=True, return_counts=True)
+    if (counts > 1).any():
+        dup = np.flatnonzero(counts[inverse] > 1)
+        notes.append(f"{path}: {_rows(dup)} repeat other rows exactly ({int((counts - 1).sum())} duplicates): they add no information")
+        if fit is not None and held is not None and len(held):
+            shared = np.intersect1d(inverse[fit], inverse[held])
+            if len(shared):
+                rows = np.flatnonzero(np.isin(inverse, shared) & np.isin(np.arange(n), held))
+                notes.append(f"{path}: held-out {_rows(rows)} equal fitted rows: the held-out error is not independent of the fit")
+    offset = poses[:, :3] - model[:, :3]
+    mean, sd = offset.mean(axis=0), offset.std(axis=0)
+    for axis, m, s in zip(("x_E", "y_E", "z_E"), mean, sd):
+        if abs(m) > 1.0 and abs(m) > 3 * s:
+            notes.append(f"{path}: the measured {axis} is {m:+.3g} mm from the start model on average (spread {s:.3g} mm): a systematic "
+                         "offset (a tracker frame or target offset?) that the calibration would absorb into the joint positions")
+    return notes
+
+
 def split_holdout(n, fraction, rng):
     """Row indices ``(fit, held_out)`` with ``round(fraction n)`` rows held out."""
     if not (0 <= fraction < 1):

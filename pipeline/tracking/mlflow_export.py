@@ -102,9 +102,7 @@ def _scalars(record: dict) -> dict:
     """The finite numeric scalars of a record (booleans as 0/1)."""
     out = {}
     for k, v in record.items():
-        if isinstance(v, bool):
-            out[k] = float(v)
-        elif isinstance(v, (int, float)) and math.isfinite(v):
+        if isinstance(v, bool) or (isinstance(v, (int, float)) and math.isfinite(v)):
             out[k] = float(v)
     return out
 
