@@ -345,6 +345,9 @@ def main(argv=None):
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         print(f"ucr3 {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return EXIT_FAILED
+    except MemoryError as exc:
+        print(f"ucr3 {args.command}: error: out of memory ({exc}): make the problem smaller (fewer poses, samples or runs)", file=sys.stderr)
+        return EXIT_FAILED
     except sqlite3.Error as exc:  # the catalog's database could not be written (disk full, I/O error)
         print(f"ucr3 {args.command}: error: the catalog could not be written: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -65,6 +65,28 @@ def test_the_same_campaign_started_twice_at_once_20_times(tmp_path):
             assert {r["run_id"]: r["status"] for r in cat.runs("small")} == {f: "complete" for f in folders}
 
 
+def test_the_same_campaign_started_twice_at_once_by_two_processes(tmp_path):
+    """As above with two `ucr3 run` processes (the lock is the kernel's, per open file): one
+    exits 0, the other 0 (everything complete by then) or 2 naming the first."""
+    import os
+    import subprocess
+    import sys
+
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    logs = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "pipeline", "run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    assert all("is running" in err for code, err in results if code == 2)
+    folders = sorted(p.name for p in (logs / "small").glob("small-*"))
+    assert len(folders) == len(load_campaign(small).runs()) and not list((logs / "small").glob("small-*/error.txt"))
+    with Catalog(logs / "catalog.sqlite") as cat:
+        assert {r["run_id"]: r["status"] for r in cat.runs("small")} == {f: "complete" for f in folders}
+
+
 def test_a_geometry_file_is_part_of_the_identity(tmp_path):
     geo = tmp_path / "robot.geometry.json"
     write_geometry(geo, Geometry.paper(1.36))
@@ -271,3 +293,25 @@ def test_replay_starts_the_viewer_on_loopback_only(done, monkeypatch):
     monkeypatch.setattr(replay_module.subprocess, "Popen", lambda args, **kw: started.append(args))
     replay_module.replay(logs, specs[0].run_id)
     assert started and started[0][1:3] == ["--bind", "127.0.0.1"]
+
+
+def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows():
+    """60,000 rows: a (rows x rows) left factor would be 28.8 GB (the old full SVD); the thin one
+    gives the same standard errors as the covariance formula, with the null space found."""
+    import numpy as np
+
+    from ucr3core.calibration import standard_errors, thin_svd
+
+    rng = np.random.default_rng(0)
+    J = rng.standard_normal((60000, 23))
+    J[:, 22] = J[:, 0] + J[:, 1]  # one exact null combination
+    r = rng.standard_normal(60000)
+    se = standard_errors(J, r)
+    assert np.isinf(se[[0, 1, 22]]).all() and np.isfinite(se[2:22]).all()
+    small = J[:200, 2:22]
+    s2 = float(np.sum(r[:200] ** 2)) / (200 - 20)  # r: the residual at the solution, as the calibration passes it
+    expect = np.sqrt(s2 * np.diag(np.linalg.inv(small.T @ small)))
+    np.testing.assert_allclose(standard_errors(small, r[:200]), expect, rtol=1e-8)
+    s, Vt = thin_svd(J)
+    np.testing.assert_allclose(s, np.linalg.svd(J, compute_uv=False), rtol=1e-10)
+    assert Vt.shape == (23, 23)

@@ -163,8 +163,18 @@ def identification_jacobian(geometry: Geometry, poses: ArrayLike, scale: ArrayLi
         Column factors: the sensitivity percentages ``tau_bar`` for the
         offsets of eq. (28) (``J_R`` w.r.t. ``de_R = de_E / tau_bar``).
     """
-    J = error_jacobian(geometry, poses).reshape(-1, N_PARAMS)
-    return J if scale is None else J * np.asarray(scale, dtype=float)
+    poses = np.asarray(poses, dtype=float)
+    J = np.empty((6 * len(poses), N_PARAMS))
+    for lo in range(0, len(poses), JACOBIAN_CHUNK):  # in chunks: the temporaries of eq. (12)-(14) stay small
+        hi = min(len(poses), lo + JACOBIAN_CHUNK)
+        J[6 * lo:6 * hi] = error_jacobian(geometry, poses[lo:hi]).reshape(-1, N_PARAMS)
+    if scale is not None:
+        J *= np.asarray(scale, dtype=float)
+    return J
+
+
+#: Poses per block of :func:`identification_jacobian` (memory of its temporaries: about 30 KB a pose).
+JACOBIAN_CHUNK = 8192
 
 
 def simulate_measurements(
@@ -328,6 +338,15 @@ def truncated_lstsq(J: np.ndarray, r: np.ndarray, rcond: float = RCOND, normaliz
     return x / c, int(np.count_nonzero(keep))
 
 
+def thin_svd(J):
+    """Singular values and right singular vectors of ``J`` (rows, 23) without its (rows, rows)
+    left factor: memory linear in the rows (the SVD of the 23 x 23 R of its QR when tall)."""
+    if J.shape[0] > 4 * J.shape[1]:
+        J = np.linalg.qr(J, mode="r")
+    _U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    return s, Vt
+
+
 def _numerical_rank(J, rcond=RCOND):
     s = np.linalg.svd(J / _column_norms(J), compute_uv=False)
     return int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
@@ -345,7 +364,7 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
         A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
         return np.sqrt(np.diag(np.linalg.inv(A)))
     c = _column_norms(J)
-    _U, s, Vt = np.linalg.svd(J / c, full_matrices=False)  # U is (rows, 23), not (rows, rows): memory linear in the poses
+    s, Vt = thin_svd(J / c)  # no (rows, rows) left factor: memory linear in the poses
     keep = s > rcond * s[0]
     rank = int(np.count_nonzero(keep))
     dof = J.shape[0] - rank

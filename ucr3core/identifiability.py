@@ -41,7 +41,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .calibration import DEFAULT_NOISE, identification_jacobian
+from .calibration import DEFAULT_NOISE, thin_svd, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
 from .geometry import Geometry
 from .kinematics import check_lengths, forward_kinematics
@@ -124,9 +124,9 @@ def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL) 
     Identifiability
     """
     Jn, c = _normalised_jacobian(geometry, lengths)
-    _U, s, Vt = np.linalg.svd(Jn, full_matrices=True)
+    s, Vt = thin_svd(Jn)
     rank = int(np.count_nonzero(s > rtol * s[0]))
-    null_n = Vt[rank:].T  # normalised coordinates
+    null_n = scipy.linalg.null_space(Vt[:rank]) if rank < N_PARAMS else np.zeros((N_PARAMS, 0))  # normalised coordinates
     null = null_n / c[:, None]  # dE = diag(1/c) v
     null = null / np.linalg.norm(null, axis=0, keepdims=True) if null.size else null
     # A readable basis: each combination has its own leading parameter (chosen

@@ -19,6 +19,10 @@ from ..tracking.store import ARRAYS_NAME, RESULT_NAME
 from .runner import CampaignReport, run_campaign
 
 
+#: Poses (an even subset of the fitted ones) from which the unidentifiable combinations are named.
+NULL_POSES = 2000
+
+
 @dataclasses.dataclass
 class CalibrationRun:
     """What ``ucr3 calibrate`` made: the run's folder, metrics and arrays, the geometry file,
@@ -68,7 +72,8 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
     start = build_geometry(spec.config.geometry)
     calibrated = start.replace(errors=dE)
     unidentifiable = tuple(n for n, v in zip(PARAM_NAMES, se) if not np.isfinite(v))
-    combos = identifiability(calibrated, lengths).null_combinations if unidentifiable else []
+    # the combinations that hide them, named from (at most) NULL_POSES of the fitted poses: the structural ones need few
+    combos = identifiability(calibrated, lengths[:: max(1, len(lengths) // NULL_POSES)]).null_combinations if unidentifiable else []
     metrics = result["metrics"]
     write_geometry(out, calibrated, {
         "measurements": str(path), "method": method, "run": spec.run_id, "logs": str(run_dir),
