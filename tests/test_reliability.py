@@ -295,7 +295,7 @@ def test_replay_starts_the_viewer_on_loopback_only(done, monkeypatch):
     assert started and started[0][1:3] == ["--bind", "127.0.0.1"]
 
 
-def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows():
+def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monkeypatch):
     """60,000 rows: a (rows x rows) left factor would be 28.8 GB (the old full SVD); the thin one
     gives the same standard errors as the covariance formula, with the null space found."""
     import numpy as np
@@ -312,6 +312,12 @@ def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows():
     s2 = float(np.sum(r[:200] ** 2)) / (200 - 20)  # r: the residual at the solution, as the calibration passes it
     expect = np.sqrt(s2 * np.diag(np.linalg.inv(small.T @ small)))
     np.testing.assert_allclose(standard_errors(small, r[:200]), expect, rtol=1e-8)
-    s, Vt = thin_svd(J)
-    np.testing.assert_allclose(s, np.linalg.svd(J, compute_uv=False), rtol=1e-10)
+    from ucr3core import calibration
+
+    monkeypatch.setattr(calibration, "QR_BLOCK", 7000)  # several blocks of rows
+    s, Vt = thin_svd(J, np.arange(1, 24))
+    _, s_full, Vt_full = np.linalg.svd(J / np.arange(1, 24), full_matrices=False)
+    np.testing.assert_allclose(s[:22], s_full[:22], rtol=1e-10)
+    assert s[22] < 1e-12 * s[0] and s_full[22] < 1e-12 * s[0]  # the null direction: zero to roundoff
+    np.testing.assert_allclose(np.abs(Vt[:21]), np.abs(Vt_full[:21]), atol=1e-9)  # up to sign (the last two: tiny and equal-ish)
     assert Vt.shape == (23, 23)

@@ -318,7 +318,7 @@ def _weights(method, position_sigma, orientation_sigma):
 
 
 def _column_norms(J):
-    c = np.linalg.norm(J, axis=0)
+    c = np.sqrt(np.einsum("ij,ij->j", J, J))  # no squared copy of J
     return np.where(c > 0, c, 1.0)
 
 
@@ -338,17 +338,27 @@ def truncated_lstsq(J: np.ndarray, r: np.ndarray, rcond: float = RCOND, normaliz
     return x / c, int(np.count_nonzero(keep))
 
 
-def thin_svd(J):
-    """Singular values and right singular vectors of ``J`` (rows, 23) without its (rows, rows)
-    left factor: memory linear in the rows (the SVD of the 23 x 23 R of its QR when tall)."""
+def thin_svd(J, column_scale=None):
+    """Singular values and right singular vectors of ``J / column_scale`` (rows, 23) without its
+    (rows, rows) left factor: the SVD of the 23 x 23 R of its QR, computed over blocks of
+    QR_BLOCK rows (R of the stacked R's of the blocks), so no copy of ``J`` is made."""
+    c = np.ones(J.shape[1]) if column_scale is None else np.asarray(column_scale, dtype=float)
     if J.shape[0] > 4 * J.shape[1]:
-        J = np.linalg.qr(J, mode="r")
-    _U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        R = np.zeros((0, J.shape[1]))
+        for lo in range(0, J.shape[0], QR_BLOCK):
+            R = np.linalg.qr(np.vstack([R, J[lo:lo + QR_BLOCK] / c]), mode="r")
+    else:
+        R = J / c
+    _U, s, Vt = np.linalg.svd(R, full_matrices=False)
     return s, Vt
 
 
+#: Rows per block of :func:`thin_svd`.
+QR_BLOCK = 65536
+
+
 def _numerical_rank(J, rcond=RCOND):
-    s = np.linalg.svd(J / _column_norms(J), compute_uv=False)
+    s = thin_svd(J, _column_norms(J))[0]
     return int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
 
 
@@ -364,7 +374,7 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
         A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
         return np.sqrt(np.diag(np.linalg.inv(A)))
     c = _column_norms(J)
-    s, Vt = thin_svd(J / c)  # no (rows, rows) left factor: memory linear in the poses
+    s, Vt = thin_svd(J, c)  # no (rows, rows) left factor, no copy of J: memory linear in the poses
     keep = s > rcond * s[0]
     rank = int(np.count_nonzero(keep))
     dof = J.shape[0] - rank
@@ -573,7 +583,8 @@ def _result(start, est, lengths, measured, w, rcond, prior, method, converged, m
     """The :class:`CalibrationResult`: rank, standard errors and accuracy at the estimate."""
     model, _ = _model(est, lengths, measured)
     r = (pose_error(model, measured) * w).ravel()
-    J = identification_jacobian(est, model) * np.tile(w, len(model))[:, None]
+    J = identification_jacobian(est, model)
+    J *= np.tile(w, len(model))[:, None]
     rank = _numerical_rank(J, rcond)
     result = CalibrationResult(
         geometry=est,
@@ -690,7 +701,8 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
 
     def jac(x):
         g, model, ok = model_at(x)
-        J = -identification_jacobian(g, np.where(ok[:, None], model, measured)) * W[:, None]
+        J = identification_jacobian(g, np.where(ok[:, None], model, measured))
+        J *= -W[:, None]  # in place: no second (6 N, 23) array
         if prior is not None:
             J = np.vstack([J, np.diag(1.0 / prior)])
         dS = pose_error(model, measured)
