@@ -563,3 +563,30 @@ def test_a_catalog_from_before_the_owner_and_worker_columns_is_migrated(tmp_path
     assert run_campaign(small, logs_root=logs, progress=False).n_completed == 4
     with Catalog(logs / "catalog.sqlite") as cat:
         assert [r["status"] for r in cat.runs("small")] == ["complete"] * 4
+
+
+def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use():
+    """compile_kernels() (what a campaign runs in the parent before its workers start) leaves
+    nothing to compile for a run of each shipped campaign: no run's duration holds compilation."""
+    from numba.core.registry import CPUDispatcher
+
+    from pipeline.execution.kinds import RUNNERS
+    from ucr3core import _fk_numba, _stats_numba
+    from ucr3core.warmup import compile_kernels
+
+    def signatures():
+        return {(mod.__name__, name): set(f.signatures) for mod in (_fk_numba, _stats_numba)
+                for name, f in vars(mod).items() if isinstance(f, CPUDispatcher)}
+
+    compile_kernels()
+    before = signatures()
+    root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
+    for path in sorted(root.glob("*.toml")):
+        kinds_seen = set()
+        for spec in load_campaign(path).runs():
+            if spec.config.kind in kinds_seen:
+                continue
+            kinds_seen.add(spec.config.kind)
+            RUNNERS[spec.config.kind](spec, np.random.default_rng(spec.seed_sequence()))
+    new = {k: v - before.get(k, set()) for k, v in signatures().items() if v - before.get(k, set())}
+    assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"

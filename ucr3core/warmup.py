@@ -29,8 +29,9 @@ def compile_kernels() -> float:
     forward_kinematics(g, sample.lengths, sample.poses)
     forward_kinematics(g.perturbed(g.tolerances * 0.5), sample.lengths)
     tolerance_study(g, sample.lengths, 8, rng=np.random.default_rng(0), batch_size=8, nominal_poses=sample.poses, sobol_samples=0)
-    # errors large enough that some pairs need the continuation (and some do not assemble)
-    tolerance_study(g, sample.lengths, 64, rng=np.random.default_rng(0), batch_size=64, scale=8.0, nominal_poses=sample.poses, sobol_samples=0)
+    # errors large enough that some pairs need the continuation (and some do not assemble): 16 x the tolerances, since
+    # the Newton fast path certifies nearly every pair at 8 x (tests/test_pipeline.py checks that nothing is left to compile)
+    tolerance_study(g, sample.lengths, 64, rng=np.random.default_rng(0), batch_size=64, scale=16.0, nominal_poses=sample.poses, sobol_samples=0)
     return time.perf_counter() - t
 
 
