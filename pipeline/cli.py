@@ -13,14 +13,11 @@ from ucr3core.options import METHODS
 from .execution.launchers import BACKENDS, DEFAULT_BACKEND
 from .execution.states import RERUN, STATES
 from .io.calibrate import DEFAULT_METHOD
+from .io.files import default_logs
 from .views import TABLE_FORMATS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
-
-def default_logs() -> str:
-    """The default logs root: $UCR3_LOGS, else ./logs (the --logs flag wins)."""
-    return os.environ.get("UCR3_LOGS") or "logs"
 
 
 def _paper(args):
@@ -199,6 +196,10 @@ def _version():
         return "ucr3 (not installed)"
 
 
+def _logs_option(p, default):
+    p.add_argument("--logs", default=default, help=f"logs root (default: $UCR3_LOGS or logs; now {default})")
+
+
 def _overrides_and_staleness(p):
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                    help="set a dotted config key (tolerance.n_samples=100), or sweep it (geometry.eta=1.1,1.36,1.8); values are TOML")
@@ -235,7 +236,7 @@ def build_parser():
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
     c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
-    c.add_argument("--logs", default=LOGS, help=f"logs root of the calibration run (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(c, LOGS)  # where the calibration run is logged
     c.set_defaults(func=_calibrate)
 
     r = sub.add_parser("run", help="run (or resume) a campaign from an experiment file",
@@ -245,7 +246,7 @@ def build_parser():
     _overrides_and_staleness(r)
     r.add_argument("--dry-run", action="store_true", help="list every run with its state and what would be done; write nothing (as 'ucr3 plan')")
     r.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the file's execution.n_jobs, 2)")
-    r.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(r, LOGS)
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -258,7 +259,7 @@ def build_parser():
     ex.add_argument("target", choices=("mlflow",))
     ex.add_argument("campaign")
     ex.add_argument("--tracking-uri", default=None, help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI or ./mlruns), e.g. sqlite:///mlflow.db")
-    ex.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(ex, LOGS)
     ex.set_defaults(func=_export)
 
     co = sub.add_parser("completion", help="print the shell completion script (shtab): ucr3 completion bash > ~/.local/share/bash-completion/completions/ucr3")
@@ -269,7 +270,7 @@ def build_parser():
                         description="States: complete, stale (made by another numerical core), failed, to do.")
     pl.add_argument("config", help="experiment file (TOML)")
     _overrides_and_staleness(pl)
-    pl.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(pl, LOGS)
     pl.set_defaults(func=_plan)
 
     vf = sub.add_parser("verify", help="check every file of the complete runs; mark damaged ones for redoing",
@@ -279,22 +280,22 @@ def build_parser():
                         "Exit status 1 when any run is damaged.")
     vf.add_argument("campaign", nargs="?", help="one campaign (default: all)")
     vf.add_argument("--rebuild-catalog", action="store_true", help="first rebuild the catalog from the run folders' result.json files")
-    vf.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(vf, LOGS)
     vf.set_defaults(func=_verify)
 
     st = sub.add_parser("status", help="runs per campaign and status, from the catalog")
     st.add_argument("campaign", nargs="?", help="one campaign: list its runs")
-    st.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(st, LOGS)
     st.set_defaults(func=_status)
 
     sh = sub.add_parser("show", help="one run: parameters, status, metrics, files")
     sh.add_argument("run", help="run id (or a unique prefix)")
-    sh.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(sh, LOGS)
     sh.set_defaults(func=_show)
 
     tb = sub.add_parser("table", help="the results table of a campaign (one row per run)")
     tb.add_argument("campaign")
-    tb.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(tb, LOGS)
     tb.add_argument("--format", choices=TABLE_FORMATS, default=TABLE_FORMATS[0])
     tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
     tb.set_defaults(func=_table)
@@ -302,7 +303,7 @@ def build_parser():
     rp = sub.add_parser("replay", help="open a run's recording in the rerun viewer (or print its iterations)")
     rp.add_argument("run", help="run id (or a unique prefix)")
     rp.add_argument("--mcap", action="store_true", help="print the iteration table read back from the run's MCAP file")
-    rp.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(rp, LOGS)
     rp.set_defaults(func=_replay)
 
     cp = sub.add_parser("compare", help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
@@ -317,7 +318,7 @@ def build_parser():
     cp.add_argument("--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); "
                     "an unknown one lists those available")
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
-    cp.add_argument("--logs", default=LOGS, help=f"logs root (default: $UCR3_LOGS or logs; now {LOGS})")
+    _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
     return parser
 

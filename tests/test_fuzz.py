@@ -6,7 +6,6 @@ and write nothing when they answer 2. CI runs a few hundred examples, ``-m slow`
 import pathlib
 import string
 
-import numpy as np
 import pandas as pd
 import pytest
 import tomli_w
@@ -144,12 +143,10 @@ def test_hostile_measurement_files_get_an_answer_not_a_traceback(tmp_path, capsy
     path = tmp_path / "m.csv"
     path.write_bytes(data)
     logs, out = tmp_path / "cal-logs", tmp_path / "g.json"
-    for leftover in (out,):
-        leftover.unlink(missing_ok=True)
+    out.unlink(missing_ok=True)  # hypothesis reuses tmp_path across examples
     code = main(["calibrate", str(path), "--logs", str(logs), "--out", str(out)])
     err = capsys.readouterr().err
     assert code in (0, 1, 2), code
     assert "Traceback" not in err, err
     if code == 2:
         assert not out.exists()
-    assert np.isfinite(code)

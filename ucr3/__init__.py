@@ -10,13 +10,11 @@
 :mod:`ucr3core`.
 """
 
-import os
-
 import pandas as pd
 
 from pipeline.config import Campaign, ConfigError, load_campaign
 from pipeline.execution.runner import CampaignReport, plan_campaign, run_campaign
-from pipeline.io.files import PathLike
+from pipeline.io.files import PathLike, default_logs
 from pipeline.tracking.store import load_table
 
 __all__ = ["Campaign", "CampaignReport", "ConfigError", "load_campaign", "load_results", "plan_campaign", "run_campaign"]
@@ -28,4 +26,4 @@ def load_results(campaign: "str | Campaign", logs: "PathLike | None" = None) -> 
 
     Raises ValueError when the campaign has no table there (it has not run)."""
     name = campaign.name if isinstance(campaign, Campaign) else str(campaign)
-    return load_table(logs if logs is not None else os.environ.get("UCR3_LOGS") or "logs", name)
+    return load_table(logs if logs is not None else default_logs(), name)

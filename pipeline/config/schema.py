@@ -47,7 +47,12 @@ TRUE_ERRORS = ("random", "paper")
 
 
 class ConfigError(ValueError):
-    """A config that cannot be run; the message names the file and the dotted key."""
+    """A config that cannot be run; the message names the file and the dotted key
+    (also as ``key``, with the received value as ``got``, when one key is at fault)."""
+
+    def __init__(self, message: str, key: str | None = None, got: Any = None):
+        super().__init__(message)
+        self.key, self.got = key, got
 
 
 def _default(owner: Any, name: str) -> Any:
@@ -184,7 +189,7 @@ class Checker:
         self.path = path
 
     def fail(self, key: str, expected: str, got: Any) -> NoReturn:
-        raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}")
+        raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}", key, got)
 
     def number(self, key, v, interval=NON_NEGATIVE, allow_none=False):
         """``v`` as a float (an int for an integer interval) when it lies in ``interval``."""

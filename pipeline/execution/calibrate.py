@@ -18,7 +18,6 @@ from ..io.measurements import write_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME
 from .runner import CampaignReport, run_campaign
 
-
 #: Poses (an even subset of the fitted ones) from which the unidentifiable combinations are named.
 NULL_POSES = 2000
 
@@ -56,11 +55,10 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
               "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}}
     try:
         campaign = load_campaign(config)  # every check, before anything is written
-    except ConfigError as exc:  # name the file (the campaign is built here, not a file of the user's)
-        message = str(exc).removeprefix("<dict>: ")
-        if message.startswith("'calibration.measurements' must be") and "; got '" in message:
-            message = message.split("; got '", 1)[1].removesuffix("'")  # the file's own message: path, row, reason
-        raise ConfigError(message) from None
+    except ConfigError as exc:  # the campaign is built here, not a file of the user's: the measurement file's own message
+        if exc.key == "calibration.measurements" and isinstance(exc.got, str):
+            raise ConfigError(exc.got) from None
+        raise ConfigError(str(exc).removeprefix("<dict>: ")) from None
     report = run_campaign(campaign, logs_root=logs_root, progress=False)
     spec = campaign.runs()[0]
     run_dir = pathlib.Path(logs_root) / campaign.name / spec.run_id

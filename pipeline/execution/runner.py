@@ -54,7 +54,7 @@ from ..tracking.store import (
 )
 from .kinds import RUNNERS
 from .launchers import PROGRESS_TOPIC, Backend, check_scheduler, make_launcher
-from .states import Rerun, redo
+from .states import Rerun, check_rerun, redo
 
 
 @functools.lru_cache(maxsize=1)
@@ -434,7 +434,7 @@ def run_campaign(
     recording also streams to (:mod:`pipeline.tracking.live`).
     """
     t0 = time.time()
-    redo("complete", reuse_stale, rerun)  # checks 'rerun' before anything is written
+    check_rerun(rerun)  # before anything is written
     campaign = as_campaign(config_path, overrides)
     ex = campaign.execution
     n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)

@@ -12,10 +12,15 @@ RERUN: tuple[str, ...] = ("failed", "stale", "all")
 def redo(state: str, reuse_stale: bool = False, rerun: "Rerun | None" = None) -> bool:
     """Whether ``ucr3 run`` computes a run in ``state`` again: failed and to-do runs
     always, stale ones unless ``reuse_stale``, everything with ``rerun="all"``."""
-    if rerun is not None and rerun not in RERUN:
-        raise ValueError(f"The 'rerun' argument must be one of {RERUN}; got {rerun!r}")
+    check_rerun(rerun)
     if state not in STATES:
         raise ValueError(f"The 'state' argument must be one of {STATES}; got {state!r}")
     if rerun == "all" or state in ("failed", "to do"):
         return True
     return state == "stale" and (not reuse_stale or rerun == "stale")
+
+
+def check_rerun(rerun: "Rerun | None") -> None:
+    """ValueError unless ``rerun`` is None or one of :data:`RERUN`."""
+    if rerun is not None and rerun not in RERUN:
+        raise ValueError(f"The 'rerun' argument must be one of {RERUN}; got {rerun!r}")

@@ -60,3 +60,10 @@ def check_name(name: object, argument: str = "campaign") -> str:
     if not valid_name(name):
         raise ValueError(f"The '{argument}' argument must be a campaign name (1 to {MAX_NAME} ASCII letters, digits, '-' and '_'); got {name!r}")
     return str(name)
+
+
+def default_logs() -> str:
+    """The default logs root: ``$UCR3_LOGS``, else ``logs`` (relative to the current folder)."""
+    import os
+
+    return os.environ.get("UCR3_LOGS") or "logs"
