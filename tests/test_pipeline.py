@@ -433,7 +433,7 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
     scratch.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--quiet"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)})
-    workers = []
+    workers, running, logged = [], [], []
     try:
         deadline = time.time() + 120
         while time.time() < deadline:
@@ -442,10 +442,11 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
                     running = [r for r in cat.runs("killed") if r["status"] == "running"]
                 children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
                 workers = [int(c) for c in children if _computing(int(c))]
-                if len(running) == 2 and len(workers) >= 2:
+                logged = list(scratch.glob("ucr3-killed-*/.run.mcap.*.tmp"))  # past the workers' start-up: logging iterations
+                if len(running) == 2 and len(workers) >= 2 and len(logged) == 2:
                     break
             time.sleep(0.2)
-        assert len(running) == 2 and len(workers) >= 2, "the campaign never had its two runs in flight"
+        assert len(running) == 2 and len(workers) >= 2 and len(logged) == 2, "the campaign never had its two runs in flight"
         time.sleep(1.0)
     finally:
         proc.send_signal(signal.SIGKILL)
