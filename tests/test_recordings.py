@@ -261,3 +261,23 @@ def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
         assert sum(c.num_rows for c in reader.stream(store=streams[spec.run_id])) == n_file > 50
         assert (live_dir / "run.mcap").read_bytes() == (plain_dir / "run.mcap").read_bytes()
     assert main(["run", str(cfg), "--live", "not an address", "--logs", str(tmp_path / "bad")]) == 2
+
+
+def test_the_foxglove_scene_draws_at_most_scene_points_spheres_with_the_worst_among_them():
+    """A real-data calibration of 12,000 poses: 5,000 spheres (not one protobuf object per pose),
+    evenly spaced, the point of the largest error among them, and the scene says how many of how many."""
+    from pipeline.tracking import foxglove
+    from pipeline.tracking.view import RunView
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-100, 100, (12000, 3))
+    values = rng.uniform(0, 1, 12000)
+    values[7777] = 5.0  # the worst, off the even spacing
+    scene = foxglove.scene_update(RunView(points=points, values=values), 0)
+    entity = next(e for e in scene.entities if e.id == "points")
+    assert len(entity.spheres) == foxglove.SCENE_POINTS
+    drawn = np.array([[s.pose.position.x, s.pose.position.y, s.pose.position.z] for s in entity.spheres]) * 1000
+    assert np.min(np.linalg.norm(drawn - points[7777], axis=1)) < 1e-9
+    assert {(kv.key, kv.value) for kv in entity.metadata} == {("shown", f"{foxglove.SCENE_POINTS} of 12000 points")}
+    small = foxglove.scene_update(RunView(points=points[:300], values=values[:300]), 0)
+    assert len(next(e for e in small.entities if e.id == "points").spheres) == 300  # all of them

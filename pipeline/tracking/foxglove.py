@@ -10,6 +10,7 @@ project's are scalar-first ``(q0, q1, q2, q3)``, converted by :func:`xyzw`.
 import numpy as np
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
@@ -22,6 +23,10 @@ from google.protobuf.timestamp_pb2 import Timestamp
 
 from ucr3core.quaternions import matrix_from_quaternion
 
+#: The most points drawn as spheres in the scene (a real-data calibration can have 100,000s of
+#: poses: one protobuf sphere each would take gigabytes and no viewer draws them usefully);
+#: rerun's recording keeps them all.
+SCENE_POINTS = 5000
 #: Metres per millimetre: every position written for a viewer is in metres.
 M_PER_MM = 1e-3
 BASE_FRAME = "base"
@@ -103,13 +108,28 @@ def scene_update(view, ns):
             entities += manipulator_entities(view.overlay, view.pose, ns, prefix="calibrated/", platform_color=COLORS["overlay"])
     if view.points is not None:
         colors = view.colors() if view.values is not None else np.tile([0.6, 0.6, 0.6, 1.0], (len(view.points), 1))
+        shown = shown_points(len(view.points), view.values)
         entities.append(SceneEntity(timestamp=_stamp(ns), frame_id=BASE_FRAME, id="points",
-                                    spheres=[_sphere(p, 4.0, c) for p, c in zip(view.points, colors)]))
+                                    spheres=[_sphere(view.points[i], 4.0, colors[i]) for i in shown],
+                                    metadata=[KeyValuePair(key="shown", value=f"{len(shown)} of {len(view.points)} points")]))
     if view.ellipsoids is not None:
         centers, half, quats = view.ellipsoid_axes()
         entities.append(SceneEntity(timestamp=_stamp(ns), frame_id=BASE_FRAME, id="ellipsoids",
                                     spheres=[_sphere(c, 0.0, (0.85, 0.2, 0.6, 0.5), axes=2 * h, q_xyzw=q) for c, h, q in zip(centers, half, quats)]))
     return SceneUpdate(entities=entities)
+
+
+def shown_points(n, values=None, most=None):
+    """Indices of the points drawn in the scene: all of them up to ``most`` (SCENE_POINTS), else
+    ``most`` evenly spaced ones, with the point of the largest finite value among them."""
+    most = SCENE_POINTS if most is None else most
+    if n <= most:
+        return np.arange(n)
+    shown = np.unique(np.linspace(0, n - 1, most).round().astype(int))
+    if values is not None and np.isfinite(values).any():
+        worst = int(np.nanargmax(np.where(np.isfinite(values), values, np.nan)))
+        shown = np.union1d(shown[:-1] if worst not in shown else shown, [worst])
+    return shown
 
 
 def frame_transform(geometry, pose, ns):
