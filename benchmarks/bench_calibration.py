@@ -1,10 +1,14 @@
-"""Calibration benchmark (issue 3): 100 poses, analytic Jacobian against finite differences.
+"""Calibration benchmark (issues 3, 14): 100 poses, analytic Jacobian against finite differences.
 
 A true robot with errors uniform within the Table 1 tolerances (seed 0), 100
 Sobol poses of the default workspace, measurements with 0.01 mm / 1e-5 noise;
-Levenberg-Marquardt (``calibrate(method="lm")``) with the analytic ``J_R``
-and with ``scipy``'s 2-point finite differences, timed side by side (best of
-``--repeat``), and the paper's successive approximation.
+Levenberg-Marquardt (``calibrate(method="lm")``: on the reduced system, in
+blocks of poses) with the analytic ``J_R``; the same with ``solver="minpack"``
+(``scipy.optimize.least_squares(method="lm")`` on the whole Jacobian, the
+solver before issue 14), and how far apart the two estimates are; ``scipy``'s
+2-point finite differences; and the paper's successive approximation, each a
+whole ``calibrate`` call (standard errors and accuracy reports included), timed
+side by side (best of ``--repeat``).
 
 Run from the repository root: ``python -m benchmarks.bench_calibration``
 """
@@ -43,6 +47,7 @@ def main(argv=None):
     rows = []
     for label, kwargs in (
         ("lm, analytic J_R", {"method": "lm"}),
+        ("lm, analytic J_R, MINPACK", {"method": "lm", "solver": "minpack"}),
         ("lm, 2-point finite differences", {"method": "lm", "jacobian": "2-point"}),
         ("paper (successive approximation)", {"method": "paper"}),
     ):
@@ -53,8 +58,10 @@ def main(argv=None):
         a = r.validation["after"]
         its = f"{r.n_iterations:3d} iterations" if "finite" not in label else "iterations not recorded"
         print(f"  {label:34s}: {t:7.3f} s, {its}, held-out RMS position {a.rms_position:.4f} mm")
-    print(f"  ratio finite differences / analytic: {rows[1][1] / rows[0][1]:.1f} x")
-
+    gap = np.max(np.abs(rows[0][2].dE - rows[1][2].dE))
+    print(f"  the two analytic lm solvers' estimates are {gap:.1e} mm apart")
+    print(f"  ratio finite differences / analytic: {rows[2][1] / rows[0][1]:.1f} x; MINPACK (whole Jacobian) / reduced system: "
+          f"{rows[1][1] / rows[0][1]:.2f} x")
 
 if __name__ == "__main__":
     main()

@@ -101,6 +101,69 @@ def test_noisy_calibration_meets_the_targets(robot):
         assert np.all(np.isfinite(result.standard_errors[[2, 3, 6, 7, 8]]))
 
 
+def test_the_reduced_system_is_the_least_squares_problem_of_all_its_rows():
+    """R, qtr of blocks of rows: the same |A x - r| for every x, hence the same normal equations."""
+    from ucr3core.calibration import reduce_rows
+
+    rng = np.random.default_rng(0)
+    A, r = rng.standard_normal((1000, 23)), rng.standard_normal(1000)
+    system = reduce_rows((A[lo:lo + 64], r[lo:lo + 64]) for lo in range(0, 1000, 64))  # 15 blocks and a short one
+    assert system.rows == 1000 and system.R.shape == (24, 23)
+    np.testing.assert_allclose(system.R.T @ system.R, A.T @ A, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(system.R.T @ system.qtr, A.T @ r, rtol=1e-12, atol=1e-10)
+    for x in rng.standard_normal((5, 23)):
+        assert np.linalg.norm(system.R @ x - system.qtr) == pytest.approx(np.linalg.norm(A @ x - r), rel=1e-12)
+    assert system.rss == pytest.approx(r @ r, rel=1e-12)
+
+
+@pytest.mark.parametrize("method", ["lm", "map"])
+def test_levenberg_marquardt_on_the_reduced_system_reaches_the_minimum_of_scipys(robot, method, monkeypatch):
+    """The default solver of "lm" and "map" (blocks of poses, never the whole Jacobian) against
+    solver="minpack" (scipy.optimize.least_squares(method="lm") on the whole Jacobian) on the
+    same weighted problem: the same estimate to 1e-6 of each tolerance, the same cost to 1e-10."""
+    from ucr3core import calibration as C
+
+    monkeypatch.setattr(C, "JACOBIAN_CHUNK", 7)  # 40 poses: 5 blocks and a short one
+    true, fit, _ = robot
+    measured, _ = simulate_measurements(true, fit, 0.01, 1e-5, rng=7)
+    ours = calibrate(NOMINAL, fit, measured, method=method)
+    minpack = calibrate(NOMINAL, fit, measured, method=method, solver="minpack", step_tol=1e-12)
+    assert ours.converged and minpack.converged, (ours.message, minpack.message)
+    assert "step below" in ours.message and "xtol" in minpack.message  # two solvers indeed
+    assert np.all(np.abs(ours.dE - minpack.dE) <= 1e-6 * NOMINAL.tolerances)
+    w = 1 / np.repeat(C.DEFAULT_NOISE, 3)
+
+    def cost(g):  # the weighted sum of squares each minimises (with the prior's rows for MAP)
+        r = pose_error(forward_kinematics(g, fit, measured, branch="any")[0], measured) * w
+        return float(np.sum(r**2)) + (float(np.sum((g.errors / NOMINAL.tolerances) ** 2)) if method == "map" else 0.0)
+
+    assert cost(ours.geometry) == pytest.approx(cost(minpack.geometry), rel=1e-10)
+    assert abs(ours.dE - true.errors).max() > 1e-4  # noise: the minimum is not the truth, the comparison means something
+
+
+def test_damped_least_squares_never_holds_the_whole_jacobian(monkeypatch):
+    """20,000 poses: the (120,000 x 23) Jacobian is 22 MB; "lm" allocates at most half of it
+    at any moment (numpy's allocations, as tracemalloc sees them), in blocks of 256 poses."""
+    import tracemalloc
+
+    from ucr3core import calibration as C
+
+    monkeypatch.setattr(C, "JACOBIAN_CHUNK", 256)
+    rng = np.random.default_rng(5)
+    true = NOMINAL.perturbed(NOMINAL.tolerances * rng.uniform(-1, 1, 23))
+    lengths = WS.sample(NOMINAL, 20000, rng=6).lengths
+    measured, _ = simulate_measurements(true, lengths, 0.01, 1e-5, rng=7)
+    jacobian_bytes = 6 * len(lengths) * 23 * 8
+    tracemalloc.start()
+    try:
+        result = calibrate(NOMINAL, lengths, measured, method="lm")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert result.converged and result.rank == 21
+    assert peak < jacobian_bytes / 2, f"peak {peak / 1e6:.1f} MB, Jacobian {jacobian_bytes / 1e6:.1f} MB"
+
+
 def test_standard_errors_match_the_spread_over_noise_draws(robot):
     true, fit, _ = robot
     ids = [2, 3, 6, 8]  # r1, a1_x, A1_x, A1_z: identifiable

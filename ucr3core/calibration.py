@@ -30,10 +30,21 @@ Successive approximation (eq. 23)
     (minimum-norm) least-squares solution, with singular values below
     ``rcond`` times the largest (of the column-normalised matrix) dropped.
 
-Other solvers: damped least squares (``"lm"``, ``scipy.optimize.least_squares``:
-Levenberg-Marquardt, or trust-region reflective with a robust loss) and a
-maximum a posteriori variant (``"map"``) with the Table 1 tolerances as prior
-standard deviations of the errors. Along the two exact symmetries of the
+Other solvers: damped least squares (``"lm"``: Levenberg-Marquardt, or
+``scipy.optimize.least_squares``' trust-region reflective with a robust loss)
+and a maximum a posteriori variant (``"map"``) with the Table 1 tolerances as
+prior standard deviations of the errors.
+
+Memory: every step works on the :class:`ReducedSystem` of the weighted
+``J_R`` and ``dE_S``, the 24 x 23 triangular factor of their QR accumulated
+over blocks of ``JACOBIAN_CHUNK`` poses (the least-squares problem of all the
+rows, exactly), so the (6 N, 23) Jacobian is never held: the paper's
+truncated-SVD steps, the rank and the standard errors are those of the small
+factor, and ``"lm"`` / ``"map"`` run MINPACK's Levenberg-Marquardt iteration
+(the one ``scipy.optimize.least_squares(method="lm")`` runs, on the whole
+Jacobian) on it. Memory is linear in the poses, about 1 KB a pose beyond the
+data. The robust losses and the finite-difference Jacobians go through scipy,
+on the whole Jacobian. Along the two exact symmetries of the
 parameters (:func:`structural_null_space`) the data say nothing: the paper's
 minimum-norm steps do not move there, Levenberg-Marquardt can drift there by
 millimetres, so its change from the start is projected off them (which
@@ -51,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
@@ -59,7 +71,7 @@ from .error_model import error_jacobian
 from .geometry import Geometry
 from .history import History
 from .kinematics import check_lengths, check_poses, forward_kinematics
-from .options import JACOBIANS, LOSSES, METHODS, Branch, JacobianMode, Loss, Method
+from .options import JACOBIANS, LOSSES, METHODS, SOLVERS, Branch, JacobianMode, Loss, Method, Solver
 from .quaternions import (
     canonical_quaternion,
     matrix_from_quaternion,
@@ -131,7 +143,15 @@ def pose_error(model_poses: ArrayLike, measured_poses: ArrayLike) -> np.ndarray:
         Position error in the base frame (mm) and quaternion-component error,
         the coordinates of :func:`~ucr3core.error_jacobian`.
     """
-    model_poses = np.asarray(model_poses, dtype=float)
+    model_poses, measured_poses = np.broadcast_arrays(np.asarray(model_poses, dtype=float), np.asarray(measured_poses, dtype=float))
+    model, measured = model_poses.reshape(-1, 7), measured_poses.reshape(-1, 7)
+    out = np.empty((len(model), 6))
+    for lo in range(0, len(model), JACOBIAN_CHUNK):  # in chunks: the (4, 4) matrices of eq. (25) stay small
+        out[lo:lo + JACOBIAN_CHUNK] = _pose_error(model[lo:lo + JACOBIAN_CHUNK], measured[lo:lo + JACOBIAN_CHUNK])
+    return out.reshape(model_poses.shape[:-1] + (6,))
+
+
+def _pose_error(model_poses, measured_poses):
     dEW = pose_error_matrix(model_poses, measured_poses)
     D = matrix_from_quaternion(model_poses[..., 3:])
     dp = np.einsum("...ij,...j->...i", D, dEW[..., :3, 3])
@@ -329,13 +349,74 @@ def truncated_lstsq(J: np.ndarray, r: np.ndarray, rcond: float = RCOND, normaliz
     ``normalize`` the SVD is of the column-normalised ``J`` (the minimum norm
     is then taken in those units); without, of ``J`` itself (the paper's
     ``(J^T J)^-1 J^T`` as a pseudo-inverse, so that a column scaling such as
-    eq. (28) decides which minimum-norm step is taken). Returns ``(x, rank)``.
+    eq. (28) decides which minimum-norm step is taken). ``J, r`` may be the
+    ``R, qtr`` of a :class:`ReducedSystem` (the same solution). Returns ``(x, rank)``.
     """
     c = _column_norms(J) if normalize else np.ones(J.shape[1])
     U, s, Vt = np.linalg.svd(J / c, full_matrices=False)
     keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros_like(s, dtype=bool)
     x = Vt[keep].T @ ((U[:, keep].T @ r) / s[keep])
     return x / c, int(np.count_nonzero(keep))
+
+
+@dataclass(frozen=True)
+class ReducedSystem:
+    """A linear least-squares problem ``min |A x - r|`` of many rows, held small.
+
+    ``R`` (k, n) and ``qtr`` (k,), k <= n + 1 (n = 23 here), are the triangular
+    factor of the QR of ``[A | r]`` split into its first n columns and its last: for every
+    ``x``, ``|A x - r| = |R x - qtr|`` exactly, so the least-squares solutions,
+    the singular values and right singular vectors of ``A`` (its column norms
+    too) are those of ``R``. ``rows`` is the number of rows of ``A`` (for the
+    degrees of freedom) and ``rss = |r|^2``.
+    """
+
+    R: np.ndarray
+    qtr: np.ndarray
+    rows: int
+
+    @property
+    def rss(self) -> float:
+        return float(self.qtr @ self.qtr)
+
+
+def reduce_rows(blocks) -> ReducedSystem:
+    """The :class:`ReducedSystem` of the rows ``(A, r)`` of ``blocks`` (A: (m_i, n), r: (m_i,)),
+    stacked: the QR of each block on top of the R so far, so memory is that of one block."""
+    Rr: np.ndarray | None = None
+    rows = 0
+    for A, r in blocks:
+        Ar = np.column_stack([A, r])
+        Rr = np.asarray(np.linalg.qr(Ar if Rr is None else np.vstack([Rr, Ar]), mode="r"))
+        rows += len(r)
+    if Rr is None:
+        raise ValueError("The 'blocks' argument must hold at least one block of rows; got none")
+    return ReducedSystem(Rr[:, :-1], Rr[:, -1], rows)
+
+
+def _system(geometry, model, measured, w, scale=None, prior=None, dS=None):
+    """The :class:`ReducedSystem` of the Gauss-Newton step at ``geometry``: ``A = J_R`` weighted
+    (columns times ``scale``), ``r`` the weighted ``dE_S`` (eq. 22; ``dS``, (N, 6), when already
+    computed), built over blocks of JACOBIAN_CHUNK poses, so the (6 N, 23) ``J_R`` is never
+    held; with ``prior``, the MAP rows ``-x / prior`` for the residuals
+    ``(start errors + x) / prior`` after them."""
+    dS = pose_error(model, measured) if dS is None else dS
+
+    def blocks():
+        W = np.tile(w, JACOBIAN_CHUNK)
+        for lo in range(0, len(model), JACOBIAN_CHUNK):
+            A = identification_jacobian(geometry, model[lo:lo + JACOBIAN_CHUNK], scale)
+            A *= W[:len(A), None]
+            yield A, (dS[lo:lo + JACOBIAN_CHUNK] * w).ravel()
+        if prior is not None:
+            yield -np.diag(1.0 / prior), geometry.errors / prior
+
+    return reduce_rows(blocks())
+
+
+def _residual_ss(geometry, dS, w, prior=None):
+    """``|r|^2`` of the weighted ``dE_S`` (N, 6) and the MAP rows."""
+    return float(np.sum((dS * w) ** 2)) + (float(np.sum((geometry.errors / prior) ** 2)) if prior is not None else 0.0)
 
 
 def thin_svd(J, column_scale=None):
@@ -370,19 +451,26 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
     With a prior (MAP, whitened residuals): the posterior covariance
     ``(J^T J + diag(1 / prior_sigma^2))^-1``.
     """
+    system = reduce_rows((J[lo:lo + QR_BLOCK], residual[lo:lo + QR_BLOCK]) for lo in range(0, max(len(J), 1), QR_BLOCK))
+    return _standard_errors(system, rcond, prior_sigma)
+
+
+def _standard_errors(system, rcond=RCOND, prior_sigma=None):
+    """:func:`standard_errors` from the :class:`ReducedSystem` of ``(J, residual)``."""
+    R = system.R
     if prior_sigma is not None:
-        A = J.T @ J + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
+        A = R.T @ R + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
         return np.sqrt(np.diag(np.linalg.inv(A)))
-    c = _column_norms(J)
-    s, Vt = thin_svd(J, c)  # no (rows, rows) left factor, no copy of J: memory linear in the poses
+    c = _column_norms(R)
+    s, Vt = thin_svd(R, c)
     keep = s > rcond * s[0]
     rank = int(np.count_nonzero(keep))
-    dof = J.shape[0] - rank
-    s2 = float(residual @ residual) / dof if dof > 0 else np.nan
+    dof = system.rows - rank
+    s2 = system.rss / dof if dof > 0 else np.nan
     V = Vt[:rank].T
     cov = (V / s[:rank] ** 2) @ V.T
     se = np.sqrt(s2 * np.diag(cov)) / c
-    null = scipy.linalg.null_space(Vt[:rank]) if rank < J.shape[1] else np.zeros((J.shape[1], 0))  # all of it, also with fewer rows than 23
+    null = scipy.linalg.null_space(Vt[:rank]) if rank < R.shape[1] else np.zeros((R.shape[1], 0))  # all of it, also with fewer rows than 23
     in_null = np.linalg.norm(null, axis=1) > 1e-6
     return np.where(in_null, np.inf, se)
 
@@ -412,18 +500,26 @@ class PaperOptions:
 
 @dataclass(frozen=True)
 class LMOptions:
-    """Options of damped least squares (``method="lm"``, ``scipy.optimize.least_squares``).
+    """Options of damped least squares (``method="lm"``).
 
     Attributes
     ----------
     loss : {"linear", "soft_l1", "huber", "cauchy", "arctan"}
-        ``"linear"`` (Levenberg-Marquardt) or a robust loss (trust-region reflective).
+        ``"linear"`` (Levenberg-Marquardt on the reduced system) or a robust
+        loss (``scipy.optimize.least_squares``' trust-region reflective, on the
+        whole Jacobian).
     jacobian : {"analytic", "2-point", "3-point"}
         Analytic ``J_R`` or finite differences (then the history holds the solution only).
+    solver : {"reduced", "minpack"}
+        With the linear loss and the analytic ``J_R``: Levenberg-Marquardt on the reduced
+        system (memory linear in the poses), or ``scipy.optimize.least_squares(method="lm")``
+        (MINPACK) on the whole Jacobian, the reference it is tested against. The robust losses
+        and finite differences always go through scipy.
     """
 
     loss: Loss = "linear"
     jacobian: JacobianMode = "analytic"
+    solver: Solver = "reduced"
 
 
 @dataclass(frozen=True)
@@ -436,10 +532,13 @@ class MAPOptions:
         Prior standard deviations of the errors, mm (default: the start
         geometry's tolerances, Table 1).
     jacobian : {"analytic", "2-point", "3-point"}
+    solver : {"reduced", "minpack"}
+        As :class:`LMOptions`.
     """
 
     prior_sigma: ArrayLike | None = None
     jacobian: JacobianMode = "analytic"
+    solver: Solver = "reduced"
 
 
 #: The options class of each method.
@@ -462,6 +561,8 @@ def method_options(method: Method, **given) -> MethodOptions:
         check_choice(opts.jacobian, JACOBIANS, "jacobian")
     if hasattr(opts, "loss"):
         check_choice(opts.loss, LOSSES, "loss")
+    if hasattr(opts, "solver"):
+        check_choice(opts.solver, SOLVERS, "solver")
     return opts
 
 
@@ -484,6 +585,7 @@ def calibrate(
     loss: Loss | None = None,
     jacobian: JacobianMode | None = None,
     prior_sigma: ArrayLike | None = None,
+    solver: Solver | None = None,
 ) -> "CalibrationResult":
     """Identify the 23 parameter errors from measured poses.
 
@@ -497,15 +599,17 @@ def calibrate(
         Measured end-effector poses (unit quaternions).
     method : {"paper", "lm", "map"}
         Successive approximation of eq. (23) with the scaling of eq. (28);
-        damped least squares (``scipy.optimize.least_squares``); or MAP
-        with the tolerances as prior standard deviations.
+        damped least squares (Levenberg-Marquardt); or MAP with the
+        tolerances as prior standard deviations.
     max_iter : int
         Iterations at most (``"paper"``); ``"lm"`` and ``"map"`` allow
         ``4 max_iter (23 + 1)`` residual evaluations.
     step_tol : float
-        Stop when the step norm (mm) falls below ``step_tol``: with noise the
-        residual never reaches ``tol`` (forward kinematics is solved to
-        1e-11 mm, so steps below about 1e-10 mm are numerical noise).
+        ``"paper"``: stop when the step norm (mm) falls below ``step_tol``: with
+        noise the residual never reaches ``tol`` (forward kinematics is solved
+        to 1e-11 mm, so steps below about 1e-10 mm are numerical noise).
+        ``"lm"``, ``"map"``: when the step, in tolerance units, is below
+        ``step_tol`` times the estimate in those units (MINPACK's ``xtol``).
     position_sigma, orientation_sigma : float, optional
         Residual weights (module docstring).
     rcond : float
@@ -521,7 +625,7 @@ def calibrate(
         Of ``"paper"`` (:class:`PaperOptions`).
     loss
         Of ``"lm"`` (:class:`LMOptions`).
-    jacobian
+    jacobian, solver
         Of ``"lm"`` and ``"map"``.
     prior_sigma
         Of ``"map"`` (:class:`MAPOptions`).
@@ -531,7 +635,7 @@ def calibrate(
     CalibrationResult
     """
     # validate
-    given = {"tol": tol, "sensitivity": sensitivity, "loss": loss, "jacobian": jacobian, "prior_sigma": prior_sigma}
+    given = {"tol": tol, "sensitivity": sensitivity, "loss": loss, "jacobian": jacobian, "prior_sigma": prior_sigma, "solver": solver}
     if options is None:
         options = method_options(method, **given)
     elif not isinstance(options, METHOD_OPTIONS[check_choice(method, METHODS, "method")]) or any(v is not None for v in given.values()):
@@ -553,6 +657,10 @@ def calibrate(
     # iterate
     if isinstance(options, PaperOptions):
         est, converged, message = _successive_approximation(start, lengths, measured, w, max_iter, step_tol, rcond, options, history)
+    elif options.jacobian == "analytic" and getattr(options, "loss", "linear") == "linear" and options.solver == "reduced":
+        est, converged, message = _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior, history)
+        if prior is None:
+            est = _off_symmetries(start, est)
     else:
         est, converged, message = _least_squares(start, lengths, measured, w, max_iter, step_tol, options.jacobian, getattr(options, "loss", "linear"), prior, history)
     # summarise
@@ -582,10 +690,8 @@ def _model_or_raise(start, lengths, measured):
 def _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, history, validation):
     """The :class:`CalibrationResult`: rank, standard errors and accuracy at the estimate."""
     model, _ = _model(est, lengths, measured)
-    r = (pose_error(model, measured) * w).ravel()
-    J = identification_jacobian(est, model)
-    J *= np.tile(w, len(model))[:, None]
-    rank = _numerical_rank(J, rcond)
+    system = _system(est, model, measured, w)  # the data rows only
+    rank = _numerical_rank(system.R, rcond)
     result = CalibrationResult(
         geometry=est,
         dE=est.errors.copy(),
@@ -593,7 +699,7 @@ def _result(start, est, lengths, measured, w, rcond, prior, method, converged, m
         converged=converged,
         method=method,
         rank=rank,
-        standard_errors=standard_errors(J, r, rcond, prior_sigma=prior),
+        standard_errors=_standard_errors(system, rcond, prior_sigma=prior),
         fit=accuracy(est, lengths, measured),
         message=message,
         n_poses=len(measured),
@@ -650,7 +756,6 @@ def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, r
         if scale.shape != (N_PARAMS,) or np.any(scale <= 0):
             raise ValueError(f"The 'sensitivity' argument must be 23 positive numbers; got shape {scale.shape}")
     est = start
-    W = np.tile(w, len(measured))
     for it in range(max_iter + 1):
         model, ok = _model(est, lengths, measured)
         if not ok.all():
@@ -658,13 +763,13 @@ def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, r
         dS = pose_error(model, measured)
         norm = float(np.linalg.norm(dS * w))
         if norm < tol:
-            history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), _numerical_rank(identification_jacobian(est, model), rcond)))
+            history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), _numerical_rank(_system(est, model, measured, w).R, rcond)))
             return est, True, f"|dE_S| = {norm:.3g} < {tol:g} after {it} iterations"
         if it == max_iter:
             history.append(_record(it, est, dS, w, np.zeros(N_PARAMS), 0))
             return est, False, f"no convergence in {max_iter} iterations (|dE_S| = {norm:.3g})"
-        J = identification_jacobian(est, model, scale) * W[:, None]
-        x, rank = truncated_lstsq(J, (dS * w).ravel(), rcond, normalize=False)
+        system = _system(est, model, measured, w, scale)
+        x, rank = truncated_lstsq(system.R, system.qtr, rcond, normalize=False)
         step = scale * x
         history.append(_record(it, est, dS, w, step, rank))
         est = est.perturbed(step)
@@ -674,6 +779,66 @@ def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, r
             history.append(_record(it + 1, est, dS, w, np.zeros(N_PARAMS), rank))
             return est, True, f"step below {step_tol:g} mm after {it + 1} iterations (|dE_S| = {np.linalg.norm(dS * w):.3g})"
     raise AssertionError("unreachable")
+
+
+def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior, history):
+    """Levenberg-Marquardt on the :class:`ReducedSystem` (at most 24 x 23) of each iterate, with
+    the MAP prior rows when ``prior`` is given: the (6 N, 23) Jacobian is never held, so memory is
+    that of the poses and of one block of JACOBIAN_CHUNK poses.
+
+    The iteration of MINPACK's ``lmder`` (which ``scipy.optimize.least_squares(method="lm")``
+    runs; More 1978) in the variables ``z = x / tolerances``: a trust region of radius ``delta``
+    (100 at the start); the step is Gauss-Newton's when it fits, else the damped step
+    ``(B^T B + lam I)^-1 B^T r`` whose length is ``delta``, ``lam`` found from the SVD of the
+    small ``B``; a step is taken when it achieves at least 1e-4 of the predicted reduction.
+    Stops when the step is below ``step_tol`` relative to the estimate, both scaled.
+    Returns ``(estimate, converged, message)``."""
+    d = 1.0 / start.tolerances if np.all(start.tolerances > 0) else np.ones(N_PARAMS)
+    max_nfev = max_iter * (N_PARAMS + 1) * 4
+    x, g = np.zeros(N_PARAMS), start
+    model, _ok = _model(g, lengths, measured)
+    dS = pose_error(model, measured)
+    system = _system(g, model, measured, w, prior=prior, dS=dS)
+    history.append(_record(0, g, dS, w, np.zeros(N_PARAMS), 0))
+    delta = 100.0
+    for nfev in range(1, max_nfev):
+        z = _trust_region_step(system.R / d, system.qtr, delta)
+        step = z / d
+        predicted = system.rss - float(np.sum((system.qtr - system.R @ step) ** 2))
+        trial = start.perturbed(x + step)
+        trial_model, ok = _model(trial, lengths, measured)
+        trial_dS = pose_error(trial_model, measured) if ok.all() else None
+        actual = system.rss - (_residual_ss(trial, trial_dS, w, prior) if trial_dS is not None else np.inf)
+        rho = actual / predicted if predicted > 0 else -1.0
+        size = float(np.linalg.norm(z))
+        small = size <= step_tol * (step_tol + np.linalg.norm(d * x))
+        if rho < 0.25:
+            delta = 0.25 * size
+        elif rho > 0.75 and size >= 0.95 * delta:
+            delta = 2 * size
+        if rho >= 1e-4:
+            x, g, model, dS = x + step, trial, trial_model, trial_dS
+            system = _system(g, model, measured, w, prior=prior, dS=dS)
+            history.append(_record(len(history), g, dS, w, step, 0))
+        if small or predicted <= 1e-15 * system.rss:
+            return g, True, (f"step below {step_tol:g} of the estimate (in tolerance units) after {len(history) - 1} iterations, "
+                             f"{nfev + 1} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})")
+    return g, False, f"no convergence in {max_nfev} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})"
+
+
+def _trust_region_step(B, b, delta, rcond=RCOND):
+    """The minimiser of ``|B z - b|`` with ``|z| <= delta``: the minimum-norm Gauss-Newton step
+    (singular values below ``rcond`` of the largest dropped) when it fits, else
+    ``z(lam) = V diag(s / (s^2 + lam)) U^T b`` with ``|z(lam)| = delta``."""
+    U, s, Vt = np.linalg.svd(B, full_matrices=False)
+    beta = U.T @ b
+    keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros(s.shape, dtype=bool)
+    gauss_newton = Vt[keep].T @ (beta[keep] / s[keep])
+    if np.linalg.norm(gauss_newton) <= delta:
+        return gauss_newton
+    size = lambda lam: np.linalg.norm(s * beta / (s**2 + lam)) - delta
+    lam = scipy.optimize.brentq(size, 0.0, np.linalg.norm(s * beta) / delta, xtol=1e-14, rtol=1e-12)
+    return Vt.T @ (s * beta / (s**2 + lam))
 
 
 def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, loss, prior, history):
@@ -730,9 +895,13 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
         history.append(_record(0, g, pose_error(model, measured), w, res.x, 0))
     for rec in history:
         rec.pop("_x", None)
-    # Levenberg-Marquardt has no preference along the exact symmetries and can
-    # drift there by millimetres: remove that component (the poses do not change).
+    est = start.perturbed(res.x)
+    return (est if prior is not None else _off_symmetries(start, est)), bool(res.success), str(res.message)
+
+
+def _off_symmetries(start, est):
+    """``est`` with its change from ``start`` along the exact symmetries removed: damped least
+    squares has no preference there and can drift by millimetres (the poses do not change)."""
     N = structural_null_space()
-    x = res.x if prior is not None else res.x - N @ (N.T @ res.x)
-    est = start.perturbed(x)
-    return est, bool(res.success), str(res.message)
+    x = est.errors - start.errors
+    return start.perturbed(x - N @ (N.T @ x))

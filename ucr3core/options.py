@@ -68,6 +68,10 @@ LOSSES = options(Loss)
 #: How :func:`~ucr3core.calibrate` gets ``J_R``: analytic or finite differences.
 JacobianMode = Literal["analytic", "2-point", "3-point"]
 JACOBIANS = options(JacobianMode)
+#: The least-squares solver of ``"lm"`` and ``"map"`` (linear loss, analytic ``J_R``): on the
+#: reduced system (memory linear in the poses) or scipy's MINPACK on the whole Jacobian.
+Solver = Literal["reduced", "minpack"]
+SOLVERS = options(Solver)
 
 # identifiability
 #: Observability indices of :func:`~ucr3core.observability` and :func:`~ucr3core.select_poses`.
