@@ -127,7 +127,9 @@ def measurement_files(draw):
         elif edit == "duplicate rows":
             frame = pd.concat([frame, frame.iloc[: draw(st.integers(1, 5))]])
         elif edit == "scale column":
-            frame[column] = frame[column] * draw(st.sampled_from([1e-3, -1.0, 1e3, 0.0]))
+            factor = draw(st.sampled_from([1e-3, -1.0, 1e3, 0.0]))
+            if frame[column].dtype.kind in "fi":  # a column an earlier edit made text stays as it is
+                frame[column] = frame[column] * factor
         else:
             frame[column] = frame[column].astype(object)
             frame.loc[frame.index[row], column] = draw(st.text(max_size=5))
