@@ -5,6 +5,7 @@ Exit status: 0 on success, 1 when runs failed, 2 on bad input.
 
 import argparse
 import os
+import pathlib
 import sqlite3
 import sys
 
@@ -14,6 +15,7 @@ from .execution.launchers import BACKENDS, DEFAULT_BACKEND
 from .execution.states import RERUN, STATES
 from .io.calibrate import DEFAULT_METHOD
 from .io.files import default_logs
+from .tracking.store import CATALOG_NAME
 from .views import TABLE_FORMATS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -350,7 +352,8 @@ def main(argv=None):
         print(f"ucr3 {args.command}: error: out of memory ({exc}): make the problem smaller (fewer poses, samples or runs)", file=sys.stderr)
         return EXIT_FAILED
     except sqlite3.Error as exc:  # the catalog's database could not be written (disk full, I/O error)
-        print(f"ucr3 {args.command}: error: the catalog could not be written: {exc}", file=sys.stderr)
+        where = f" ({pathlib.Path(args.logs) / CATALOG_NAME})" if getattr(args, "logs", None) else ""
+        print(f"ucr3 {args.command}: error: the catalog{where} could not be written: {exc}", file=sys.stderr)
         return EXIT_FAILED
 
 

@@ -321,3 +321,92 @@ def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monk
     assert s[22] < 1e-12 * s[0] and s_full[22] < 1e-12 * s[0]  # the null direction: zero to roundoff
     np.testing.assert_allclose(np.abs(Vt[:21]), np.abs(Vt_full[:21]), atol=1e-9)  # up to sign (the last two: tiny and equal-ish)
     assert Vt.shape == (23, 23)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A real 2 MiB file system (tmpfs) with about 50 KiB free: a disk that fills during a run."""
+    import shutil
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if shutil.which("mount") is None or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True, check=False).returncode:
+        pytest.skip("mounting a small tmpfs needs root (CAP_SYS_ADMIN)")
+    try:
+        (disk / "filler").write_bytes(b"\0" * 2_045_000)
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+def _ucr3(args, env=None, timeout=180):
+    """The CLI in a process of its own (a full disk may leave rerun's writer dead in it)."""
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, **(env or {})}, check=False)
+
+
+def _own_lines(stderr):
+    """stderr without rerun's own log lines (they name the same cause, in rerun's words)."""
+    return [line for line in stderr.splitlines() if line.strip() and "re_log_encoding" not in line and "re_sdk" not in line]
+
+
+@pytest.mark.parametrize("full", ["scratch", "logs"])
+def test_a_disk_that_fills_during_a_run_is_one_line_exit_1_and_nothing_half_written(tmp_path, small_disk, full):
+    """A real full disk under the workers' scratch folders (rerun's file writer dies there) or
+    under the logs root (the parent's writes): exit 1 with one line naming the file, within
+    seconds (not rerun's wait without end), no half-written run folder; with room again the
+    same command completes the campaign."""
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    logs = small_disk / "logs" if full == "logs" else tmp_path / "logs"
+    env = {"TMPDIR": str(small_disk)} if full == "scratch" else {}
+    proc = _ucr3(["run", str(small), "--logs", str(logs), "--quiet", "execution.n_jobs=1"], env=env)
+    assert proc.returncode == 1, proc.stderr
+    lines = _own_lines(proc.stderr)
+    assert len(lines) == 1 and str(small_disk) in lines[0], lines
+    assert lines[0].startswith("ucr3 run: error: No space left on device (") or lines[0].startswith(
+        f"ucr3 run: error: the catalog ({logs / 'catalog.sqlite'}) could not be written: database or disk is full"), lines
+    assert "Traceback" not in proc.stderr
+    camp = logs / "small"
+    assert not list(camp.glob(".*.incoming")) and not [p for p in camp.glob("small-*") if not (p / "result.json").exists() and not (p / "error.txt").exists()]
+    assert not list(small_disk.glob("ucr3-small-*"))  # the scratch folders went with the failure
+    (small_disk / "filler").unlink()
+    if full == "logs":
+        again = _ucr3(["run", str(small), "--logs", str(logs), "--quiet"])
+        assert again.returncode == 0, again.stderr
+        assert len(list(camp.glob("small-*/result.json"))) == len(load_campaign(small).runs())
+
+
+def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_in_one_line(tmp_path):
+    """A logs root on a file system mounted read-only (root ignores permission bits; a
+    read-only mount it cannot): status, show, table and replay --mcap work; run exits 1 with
+    one line naming the file it could not write."""
+    import shutil
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if shutil.which("mount") is None or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True, check=False).returncode:
+        pytest.skip("mounting a tmpfs needs root (CAP_SYS_ADMIN)")
+    try:
+        small = write(tmp_path, TINY.format(name="small", extra=""))
+        logs = disk / "logs"
+        assert _ucr3(["run", str(small), "--logs", str(logs), "--quiet"]).returncode == 0
+        run_id = load_campaign(small).runs()[0].run_id
+        assert subprocess.run(["mount", "-o", "remount,ro", str(disk)], capture_output=True, check=False).returncode == 0
+        with pytest.raises(OSError):
+            (logs / "probe").write_text("x")  # read-only for root too
+        for args in (["status"], ["show", run_id], ["table", "small"], ["replay", run_id, "--mcap"]):
+            proc = _ucr3([*args, "--logs", str(logs)])
+            assert proc.returncode == 0 and "Traceback" not in proc.stderr, (args, proc.stderr)
+        assert _ucr3(["status", "--logs", str(logs)]).stdout.strip() == "small: 4 complete"
+        other = write(tmp_path, TINY.format(name="other", extra=""), name="other.toml")
+        proc = _ucr3(["run", str(other), "--logs", str(logs), "--quiet"])
+        lines = _own_lines(proc.stderr)
+        assert proc.returncode == 1 and len(lines) == 1 and "Read-only file system" in lines[0] and str(logs) in lines[0], proc.stderr
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)

@@ -10,6 +10,7 @@ the config can take :data:`BACKENDS` from it cheaply.
 """
 
 import contextlib
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, ClassVar, Literal
 
@@ -49,10 +50,16 @@ class Launcher:
         write theirs to a folder instead (``pipeline.execution.runner``)."""
 
     def map(self, func: Callable[..., Any], jobs: Iterable[tuple]) -> Iterator[Any]:
-        """``func(*job)`` for each job, yielded as they finish."""
+        """``func(*job)`` for each job, yielded as they finish. When the caller stops early (an
+        error writing a result), joblib cancels the jobs still running without its warning:
+        the caller reports the error."""
         import joblib
 
-        return self.parallel()(joblib.delayed(func)(*job) for job in jobs)
+        results = self.parallel()(joblib.delayed(func)(*job) for job in jobs)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*tasks which were still being processed by the workers have been cancelled",
+                                    category=UserWarning)
+            yield from results
 
 
 class SequentialLauncher(Launcher):

@@ -15,6 +15,7 @@ whole, so a campaign killed at any moment is completed by running it again.
 
 import contextlib
 import dataclasses
+import errno
 import functools
 import os
 import pathlib
@@ -99,6 +100,9 @@ class RunReturn:
         Seconds the worker spent compiling kernels before this run (not in its duration).
     worker : str
         ``host:pid`` of the process that computed it.
+    os_error : (errno, strerror, filename) or None
+        A failed run's :data:`STORAGE_ERRNOS` error (a full or read-only disk): the parent
+        stops the campaign with it rather than fail every run the same way.
     """
 
     status: Literal["complete", "failed"]
@@ -110,6 +114,7 @@ class RunReturn:
     result: dict | None = None
     compile_s: float = 0.0
     worker: str = ""
+    os_error: tuple | None = None
 
     @property
     def ok(self) -> bool:
@@ -185,10 +190,15 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
             if not _scratch_in_use(stale):
                 shutil.rmtree(stale, ignore_errors=True)
         return RunReturn("complete", output.metrics, started, finished, files=files, result=result, compile_s=compile_s, worker=worker_name())
-    except Exception:  # failure isolation: the campaign goes on
+    except Exception as exc:  # failure isolation: the campaign goes on (but not on a full disk)
         if scratch is not None:
             shutil.rmtree(scratch, ignore_errors=True)
-        return RunReturn("failed", {}, started, time.time(), traceback.format_exc(), compile_s=compile_s, worker=worker_name())
+        storage = (exc.errno, exc.strerror, exc.filename) if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS else None
+        return RunReturn("failed", {}, started, time.time(), traceback.format_exc(), compile_s=compile_s, worker=worker_name(), os_error=storage)
+
+
+#: Errors of the disk, not of the run (full, over quota, read-only): every run would fail alike.
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
 
 
 def _scratch_in_use(folder: pathlib.Path) -> bool:
@@ -312,8 +322,10 @@ def commit_run(run_dir: PathLike, out: RunReturn) -> None:
             os.replace(run_dir, old)
             shutil.rmtree(old, ignore_errors=True)
         os.replace(incoming, run_dir)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(incoming, ignore_errors=True)
+        if isinstance(exc, OSError) and exc.filename and pathlib.Path(exc.filename).parent == incoming:  # name the run's file, not the scratch copy
+            raise type(exc)(exc.errno, exc.strerror, str(run_dir / pathlib.Path(exc.filename).name)) from exc
         raise
 
 
@@ -502,6 +514,8 @@ def _run_locked(campaign, specs, root, camp_dir, ex, n_jobs, launcher_backend, s
                         spec = pending[i]
                         if out.result is not None:
                             out.result["core"] = core  # the parent's: the core that dispatched the run is the one it was made by
+                        if out.os_error:  # the worker's disk: stop here, one line (the run stays to do)
+                            raise OSError(*out.os_error)
                         commit_run(camp_dir / spec.run_id, out)
                         cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
                                    finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker,

@@ -9,6 +9,8 @@ config give recordings that ``rerun rrd compare`` finds equal. (The ``.rrd``
 bytes still differ: rerun gives every chunk and row a fresh id.)
 """
 
+import atexit
+import errno
 import os
 import pathlib
 import re
@@ -24,6 +26,37 @@ from .foxglove import M_PER_MM
 from .sink import T0_NS, FileSink
 
 RRD_NAME = "run.rrd"
+#: Seconds a flush of a recording may take (a local file: milliseconds) before its writer is
+#: taken for dead.
+FLUSH_TIMEOUT_S = 10.0
+#: Free bytes below which a failed write is put down to a full disk.
+FULL_DISK_BYTES = 1024**2
+#: Recording streams whose file writer died (see :func:`leave_rerun_behind`).
+ABANDONED: list = []
+
+
+def leave_rerun_behind(rec):
+    """Keep ``rec``, whose file writer died, referenced until the process ends, and have the
+    process end without rerun's exit hook: deleting the stream, disconnecting it or rerun's
+    hook would each wait for the dead writer forever (rerun 0.41). An exit hook registered
+    after rerun's runs before it and ends the process (exit status 1) once the streams are
+    flushed; worker processes end with ``os._exit`` anyway."""
+    if not ABANDONED:
+        atexit.register(_exit_now)
+    ABANDONED.append(rec)
+
+
+def _write_error(path, exc):
+    """The ``OSError`` naming ``path`` for rerun's ``RuntimeError`` ``exc`` of a failed write:
+    ENOSPC when the disk is full (rerun's message does not say so), else EIO with rerun's words."""
+    full = shutil.disk_usage(pathlib.Path(path).parent).free < FULL_DISK_BYTES
+    return OSError(errno.ENOSPC if full else errno.EIO, "No space left on device" if full else f"rerun could not write the recording ({exc})", str(path))
+
+
+def _exit_now():
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(1)
 
 
 class RerunSink(FileSink):
@@ -39,10 +72,13 @@ class RerunSink(FileSink):
         self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False, batcher_config=rr.ChunkBatcherConfig.NEVER())
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
-        if live:
-            self.rec.set_sinks(rr.FileSink(self._tmp), rr.GrpcSink(live), default_blueprint=blueprint(kind))
-        else:
-            self.rec.save(self._tmp, default_blueprint=blueprint(kind))
+        try:
+            if live:
+                self.rec.set_sinks(rr.FileSink(self._tmp), rr.GrpcSink(live), default_blueprint=blueprint(kind))
+            else:
+                self.rec.save(self._tmp, default_blueprint=blueprint(kind))
+        except RuntimeError as exc:  # rerun's words for a failed write
+            raise _write_error(self._tmp, exc) from exc
         # name and start time in one chunk (send_recording_name and
         # send_recording_start_time_nanos make two, flushed in either order)
         self.rec.log("/__properties", rr.archetypes.RecordingInfo(start_time=T0_NS, name=name), static=True)
@@ -62,7 +98,7 @@ class RerunSink(FileSink):
         if path not in self._named:
             self._named.add(path)
             self.rec.log(path, self.rr.SeriesLines(names=name or path.rsplit("/", 1)[-1], colors=color, widths=width), static=True)
-            self.rec.flush()
+            self._flush_or_raise()
         self.rec.log(path, self.rr.Scalars([float(value)]))
 
     def bars(self, path, bars, colors=None):
@@ -113,13 +149,22 @@ class RerunSink(FileSink):
         log("end_effector", rr.Points3D([E], radii=4.0 * M_PER_MM, colors=[[215, 40, 40]]), rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]], radii=1.0 * M_PER_MM))
 
     def _flush(self):
-        self.rec.flush()
+        self._flush_or_raise()
 
     def _close(self):
+        self._flush_or_raise()
+        self.rec.disconnect()
+
+    def _flush_or_raise(self):
+        """Flush the recording to its file within FLUSH_TIMEOUT_S, or raise an ``OSError`` naming
+        the file. rerun's file writer stops at the first failed write (a full disk) and logs why,
+        but its flush and its disconnect then wait for it forever (rerun 0.41), and so does the
+        interpreter at exit: the stream is left behind (:func:`leave_rerun_behind`)."""
         try:
-            self.rec.flush()
-        finally:
-            self.rec.disconnect()
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            leave_rerun_behind(self.rec)
+            raise _write_error(self._tmp, exc) from exc
 
 
 #: The views of each kind's recording: ``(view name, contents)``; time series
