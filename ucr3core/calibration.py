@@ -42,8 +42,8 @@ rows, exactly), so the (6 N, 23) Jacobian is never held: the paper's
 truncated-SVD steps, the rank and the standard errors are those of the small
 factor, and ``"lm"`` / ``"map"`` run MINPACK's Levenberg-Marquardt iteration
 (the one ``scipy.optimize.least_squares(method="lm")`` runs, on the whole
-Jacobian) on it. Memory is linear in the poses, about 1 KB a pose beyond the
-data. The robust losses and the finite-difference Jacobians go through scipy,
+Jacobian) on it. Memory is linear in the poses (``docs/benchmarks.md``). The
+robust losses and the finite-difference Jacobians go through scipy,
 on the whole Jacobian. Along the two exact symmetries of the
 parameters (:func:`structural_null_space`) the data say nothing: the paper's
 minimum-norm steps do not move there, Levenberg-Marquardt can drift there by
@@ -425,9 +425,7 @@ def thin_svd(J, column_scale=None):
     QR_BLOCK rows (R of the stacked R's of the blocks), so no copy of ``J`` is made."""
     c = np.ones(J.shape[1]) if column_scale is None else np.asarray(column_scale, dtype=float)
     if J.shape[0] > 4 * J.shape[1]:
-        R = np.zeros((0, J.shape[1]))
-        for lo in range(0, J.shape[0], QR_BLOCK):
-            R = np.linalg.qr(np.vstack([R, J[lo:lo + QR_BLOCK] / c]), mode="r")
+        R = reduce_rows((J[lo:lo + QR_BLOCK] / c, np.zeros(len(J[lo:lo + QR_BLOCK]))) for lo in range(0, J.shape[0], QR_BLOCK)).R
     else:
         R = J / c
     _U, s, Vt = np.linalg.svd(R, full_matrices=False)

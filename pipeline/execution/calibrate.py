@@ -14,6 +14,7 @@ from ..config import ConfigError, load_campaign
 from ..config.build import build_geometry
 from ..io.files import PathLike
 from ..io.jsonio import read_json
+from ..io.calibrate import geometry_provenance
 from ..io.measurements import write_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME
 from .runner import CampaignReport, run_campaign
@@ -73,12 +74,6 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
     # the combinations that hide them, named from (at most) NULL_POSES of the fitted poses: the structural ones need few
     combos = identifiability(calibrated, lengths[:: max(1, len(lengths) // NULL_POSES)]).null_combinations if unidentifiable else []
     metrics = result["metrics"]
-    write_geometry(out, calibrated, {
-        "measurements": str(path), "method": method, "run": spec.run_id, "logs": str(run_dir),
-        "n_fit": metrics.get("n_poses"), "n_held_out": metrics.get("n_validation"), "converged": bool(metrics.get("converged")),
-        "message": metrics.get("message"), "rank": metrics.get("rank"),
-        "standard_errors": {n: (float(v) if np.isfinite(v) else None) for n, v in zip(PARAM_NAMES, se)},
-        "not_identifiable": {"parameters": list(unidentifiable), "null_combinations": combos},
-        "summary": metrics,
-    })
+    write_geometry(out, calibrated, geometry_provenance(path, method, metrics, se, metrics.get("message"), metrics.get("n_validation", 0), run=spec.run_id,
+                                                       logs=str(run_dir.resolve()), not_identifiable={"parameters": list(unidentifiable), "null_combinations": combos}))
     return CalibrationRun(report, run_dir, metrics, dE, se, out, unidentifiable, combos)

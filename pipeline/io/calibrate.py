@@ -134,16 +134,29 @@ def calibrate_file(
     validation = (lengths[held], poses[held]) if len(held) else None
     result = calibrate(start, lengths[fit], poses[fit], method=method, validation=validation, **options)
     out = pathlib.Path(out) if out else path.with_name(path.stem + ".geometry.json")
-    provenance = {
-        "measurements": str(path),
-        "method": method,
-        "n_fit": len(fit),
-        "n_held_out": len(held),
-        "converged": bool(result.converged),
-        "message": result.message,
-        "rank": result.rank,
-        "standard_errors": dict(zip(start.errors_by_name(), [float(v) if np.isfinite(v) else None for v in result.standard_errors])),
-        "summary": {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in result.summary().items()},
-    }
+    provenance = geometry_provenance(path, method, result.summary(), result.standard_errors, result.message, len(held))
     write_geometry(out, result.geometry, provenance)
     return result, out
+
+
+def geometry_provenance(path: PathLike, method: str, summary: dict, standard_errors, message: str, n_held_out: int, **extra: Any) -> dict:
+    """The ``"calibration"`` block of a calibrated geometry file, from the measurement file
+    ``path``, the ``summary`` (``CalibrationResult.summary()``, or a calibration run's metrics:
+    the same keys) and the standard errors (23,) (``None`` where not identifiable); ``extra``
+    (the run id, its logs, the parameters not identifiable) is added as given."""
+    from ucr3core import PARAM_NAMES
+
+    from .jsonio import plain
+
+    return {
+        "measurements": str(path),
+        "method": method,
+        **extra,
+        "n_fit": int(summary["n_poses"]),
+        "n_held_out": int(n_held_out),
+        "converged": bool(summary["converged"]),
+        "message": message,
+        "rank": int(summary["rank"]),
+        "standard_errors": {n: (float(v) if np.isfinite(v) else None) for n, v in zip(PARAM_NAMES, standard_errors)},
+        "summary": plain(summary),
+    }

@@ -46,6 +46,24 @@ def leave_rerun_behind(rec):
     ABANDONED.append(rec)
 
 
+def flush_or_raise(rec, path):
+    """Flush ``rec`` to its file ``path`` within FLUSH_TIMEOUT_S, or raise an ``OSError`` naming
+    the file. rerun's file writer stops at the first failed write (a full disk) and logs why,
+    but its flush and its disconnect then wait for it forever (rerun 0.41), and so does the
+    interpreter at exit: the stream is left behind (:func:`leave_rerun_behind`)."""
+    try:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    except RuntimeError as exc:
+        leave_rerun_behind(rec)
+        raise _write_error(path, exc) from exc
+
+
+def disconnect(rec):
+    """``rec.disconnect()``, unless its writer died (that would wait forever)."""
+    if not any(r is rec for r in ABANDONED):
+        rec.disconnect()
+
+
 def _write_error(path, exc):
     """The ``OSError`` naming ``path`` for rerun's ``RuntimeError`` ``exc`` of a failed write:
     ENOSPC when the disk is full (rerun's message does not say so), else EIO with rerun's words."""
@@ -156,15 +174,7 @@ class RerunSink(FileSink):
         self.rec.disconnect()
 
     def _flush_or_raise(self):
-        """Flush the recording to its file within FLUSH_TIMEOUT_S, or raise an ``OSError`` naming
-        the file. rerun's file writer stops at the first failed write (a full disk) and logs why,
-        but its flush and its disconnect then wait for it forever (rerun 0.41), and so does the
-        interpreter at exit: the stream is left behind (:func:`leave_rerun_behind`)."""
-        try:
-            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-        except RuntimeError as exc:
-            leave_rerun_behind(self.rec)
-            raise _write_error(self._tmp, exc) from exc
+        flush_or_raise(self.rec, self._tmp)
 
 
 #: The views of each kind's recording: ``(view name, contents)``; time series
@@ -240,7 +250,10 @@ def merge_recordings(runs, out_path, recording_id, name):
         rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
         rec.set_log_time_enabled(False)
         rec.set_log_tick_enabled(False)
-        rec.save(str(tmp))
+        try:
+            rec.save(str(tmp))
+        except RuntimeError as exc:  # rerun's words for a failed write
+            raise _write_error(tmp, exc) from exc
         try:
             rec.send_recording_name(name)
             for slug, (_label, run_dir) in zip(slugs, runs):
@@ -264,9 +277,9 @@ def merge_recordings(runs, out_path, recording_id, name):
                     if path in present[slug]:
                         rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=RUN_COLORS[k % len(RUN_COLORS)], widths=2.0), static=True)
             rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], compared), make_active=True, make_default=True)
-            rec.flush()
+            flush_or_raise(rec, tmp)
         finally:
-            rec.disconnect()
+            disconnect(rec)
     if not rrd_verify(out_path):
         raise RuntimeError(f"the merged recording {out_path} does not pass 'rerun rrd verify'")
     return out_path
