@@ -15,7 +15,7 @@ import numpy as np
 
 from benchmarks.machine import machine_line
 from pipeline.config import load_campaign
-from pipeline.execution.kinds import run_tolerance
+from pipeline.kinds import get
 from pipeline.execution.runner import code_version
 from pipeline.tracking.logger import MCAP_NAME, RRD_NAME, write_run_logs
 
@@ -45,9 +45,10 @@ def main(argv=None):
         spec = load_campaign(cfg).runs()[0]
         warm = tmp / "warm.toml"
         warm.write_text(textwrap.dedent(CONFIG.format(poses=8, samples=4)))
-        run_tolerance(load_campaign(warm).runs()[0], np.random.default_rng(0))  # JIT warm-up
+        tolerance = get("tolerance")
+        tolerance.run(load_campaign(warm).runs()[0], np.random.default_rng(0))  # JIT warm-up
         t = time.perf_counter()
-        output = run_tolerance(spec, np.random.default_rng(spec.seed_sequence()))
+        output = tolerance.run(spec, np.random.default_rng(spec.seed_sequence()))
         t_run = time.perf_counter() - t
         code = code_version()
         times = []
@@ -55,7 +56,7 @@ def main(argv=None):
             d = tmp / f"run{k}"
             d.mkdir()
             t = time.perf_counter()
-            write_run_logs(d, spec, output, code)
+            write_run_logs(d, spec, output, code, tolerance)
             times.append(time.perf_counter() - t)
         t_log = min(times)
         n = len(output.history)

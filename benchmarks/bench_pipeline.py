@@ -15,7 +15,7 @@ import numpy as np
 
 from benchmarks.machine import machine_line
 from pipeline.config import load_campaign
-from pipeline.execution.kinds import RUNNERS
+from pipeline.kinds import get
 from pipeline.execution.runner import code_version, execute_run, run_campaign
 
 CPU_BOUND = """
@@ -82,7 +82,7 @@ def main(argv=None):
         t_expand = (time.perf_counter() - t) / len(specs)
         t = time.perf_counter()
         for spec in specs:
-            RUNNERS[spec.config.kind](spec, np.random.default_rng(spec.seed_sequence()))
+            get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
         t_compute = (time.perf_counter() - t) / len(specs)
         code = code_version()
         t = time.perf_counter()

@@ -158,9 +158,9 @@ def _compare(args):
     result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out)
     table = result.table
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
-    from .views.queries import MAIN_METRICS
+    from .views.queries import main_metrics
 
-    shown += [c for c in MAIN_METRICS if c in table.columns]
+    shown += [c for c in main_metrics() if c in table.columns]
     if args.metric and args.metric in table.columns and args.metric not in shown:
         shown.append(args.metric)
     import pandas as pd

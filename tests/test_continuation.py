@@ -235,7 +235,7 @@ def test_the_433_mm_run_accepts_no_distant_pose():
     import pathlib
 
     from pipeline.config import load_campaign
-    from pipeline.execution.kinds import build_geometry, build_workspace
+    from pipeline.kinds.build import build_geometry, build_workspace
     from ucr3core import error_jacobian
     from ucr3core.distributions import errors_from_uniform, resolve_distributions
 
@@ -287,7 +287,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
     import pandas as pd
 
     from pipeline.config import load_campaign
-    from pipeline.execution.kinds import build_geometry, build_workspace
+    from pipeline.kinds.build import build_geometry, build_workspace
     from pipeline.execution.runner import run_campaign
     from ucr3core import error_jacobian
     from ucr3core.distributions import errors_from_uniform, resolve_distributions

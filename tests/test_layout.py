@@ -14,9 +14,10 @@ PACKAGES = ("ucr3core", "pipeline", "ucr3", "benchmarks", "tests")
 ALLOWED = {
     "io": set(),
     "tracking": {"io"},
-    "config": {"io", "execution.launchers"},
-    "execution": {"config", "tracking", "io"},
-    "views": {"tracking", "io"},
+    "kinds": {"tracking", "io"},
+    "config": {"io", "kinds", "execution.launchers"},
+    "execution": {"config", "tracking", "io", "kinds"},
+    "views": {"tracking", "io", "kinds"},
     "paper": {"io", "views"},
 }
 
@@ -139,6 +140,46 @@ def test_every_folder_says_what_it_owns():
     for package in ("ucr3core", "pipeline", *(f"pipeline/{p}" for p in ALLOWED)):
         doc = ast.get_docstring(ast.parse((ROOT / package / "__init__.py").read_text(encoding="utf-8")))
         assert doc and len(doc) > 100, package
+
+
+def kind_name_branches(files, names):
+    """Where code outside pipeline/kinds/ tells kinds apart by name: a comparison with a
+    kind's name (``==``, ``!=``, ``in``, ``not in``), a ``match`` case on one, or a table
+    keyed by two or more of them."""
+    found = []
+
+    def named(node):
+        if isinstance(node, ast.Constant) and node.value in names:
+            return True
+        return isinstance(node, (ast.Tuple, ast.List, ast.Set)) and any(isinstance(e, ast.Constant) and e.value in names for e in node.elts)
+
+    for path, module in files:
+        if module.startswith("pipeline.kinds"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Compare) and any(named(n) for n in (node.left, *node.comparators)):
+                found.append(f"{rel(path)}:{node.lineno} compares with a kind's name")
+            elif isinstance(node, ast.MatchValue) and named(node.value):
+                found.append(f"{rel(path)}:{node.lineno} matches a kind's name")
+            elif isinstance(node, ast.Dict) and sum(isinstance(k, ast.Constant) and k.value in names for k in node.keys) >= 2:
+                found.append(f"{rel(path)}:{node.lineno} keys a table by kinds' names")
+    return found
+
+
+def pipeline_modules():
+    return [(path, module) for path, module in modules() if module.split(".")[0] in ("pipeline", "ucr3")]
+
+
+def test_no_code_outside_the_kinds_branches_on_a_kind_name(tmp_path):
+    from pipeline.kinds import names
+
+    found = kind_name_branches(pipeline_modules(), set(names()))
+    assert not found, "\n".join(found)
+    planted = tmp_path / "planted.py"  # the check sees each form, planted in a copy of a real module
+    planted.write_text((ROOT / "pipeline" / "views" / "compare.py").read_text(encoding="utf-8") + (
+        "\nif spec.config.kind == 'tolerance':\n    pass\nok = kind in ('x', 'calibration')\nTOPICS = {'tolerance': 1, 'sensitivity': 2}\n"
+        "match kind:\n    case 'sensitivity':\n        pass\n"), encoding="utf-8")
+    assert len(kind_name_branches([(planted, "pipeline.views.planted")], set(names()))) == 4
 
 
 def test_the_checks_see_a_violation(tmp_path):

@@ -12,6 +12,7 @@ from pipeline.config import schema
 from pipeline.config.load import load_campaign
 from pipeline.execution import launchers
 from pipeline.io.calibrate import DEFAULT_METHOD
+from pipeline.kinds.calibration import CalibrationConfig
 from ucr3core import Geometry, Workspace, calibrate, options, tolerance_study
 from ucr3core.calibration import LMOptions, PaperOptions
 
@@ -24,7 +25,7 @@ def choices(parser, command, flag):
 def test_cli_choices_are_the_declared_lists():
     parser = build_parser()
     assert choices(parser, "calibrate", "--method").choices is options.METHODS
-    assert choices(parser, "calibrate", "--method").default == DEFAULT_METHOD == schema.CalibrationConfig.method
+    assert choices(parser, "calibrate", "--method").default == DEFAULT_METHOD == CalibrationConfig.method
     assert choices(parser, "run", "--backend").choices is launchers.BACKENDS
 
 
@@ -35,8 +36,8 @@ def test_config_defaults_are_the_cores():
     for f in ("eta", "platform_radius", "end_effector_length"):
         assert getattr(schema.GeometryConfig(), f) == getattr(Geometry(), f), f
     assert schema.TolerancesConfig.scale == inspect.signature(tolerance_study).parameters["scale"].default
-    assert schema.CalibrationConfig.max_iter == inspect.signature(calibrate).parameters["max_iter"].default
-    assert schema.CalibrationConfig.tol == PaperOptions.tol and schema.CalibrationConfig.loss == LMOptions.loss
+    assert CalibrationConfig.max_iter == inspect.signature(calibrate).parameters["max_iter"].default
+    assert CalibrationConfig.tol == PaperOptions.tol and CalibrationConfig.loss == LMOptions.loss
     assert schema.ExecutionConfig.backend == launchers.DEFAULT_BACKEND
     assert set(launchers.LAUNCHERS) == set(launchers.BACKENDS)
 

@@ -172,10 +172,12 @@ def test_table_and_show_print_units_and_markdown_is_a_table(tmp_path, small, cap
 
 def test_no_metric_is_named_like_a_parameter_column():
     """The table's parameter columns are ``param_<key>``: no metric may look like one."""
-    from pipeline.execution import kinds
+    import pathlib
 
-    source = open(kinds.__file__).read()
-    assert '"param_' not in source
+    import pipeline.kinds
+
+    for path in pathlib.Path(pipeline.kinds.__file__).parent.glob("*.py"):
+        assert '"param_' not in path.read_text(), path
 
 
 def test_completion_script_knows_the_commands(capsys):

@@ -113,14 +113,17 @@ def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys, monkeypa
         grid = { "workspace.stroke" = [[250, 400], [245, 405], [240, 410]] }
         """,
     )
-    real = runner.RUNNERS["sensitivity"]
+    from pipeline.kinds import get
+
+    kind = get("sensitivity")
+    real = kind.run
 
     def flaky(spec, rng, observer=None):
         if list(spec.config.workspace.stroke) == [245, 405]:
             raise ValueError("no reachable point (a failure while computing)")
         return real(spec, rng, observer)
 
-    monkeypatch.setitem(runner.RUNNERS, "sensitivity", flaky)
+    monkeypatch.setattr(kind, "run", flaky)
     assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet", "--jobs", "1"]) == 1  # this process: the patch applies
     out = capsys.readouterr().out
     assert "1 failed" in out and "no reachable point" in out
@@ -571,7 +574,7 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
     nothing to compile for a run of each shipped campaign: no run's duration holds compilation."""
     from numba.core.registry import CPUDispatcher
 
-    from pipeline.execution.kinds import RUNNERS
+    from pipeline.kinds import get
     from ucr3core import _fk_numba, _stats_numba
     from ucr3core.warmup import compile_kernels
 
@@ -588,6 +591,6 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
             if spec.config.kind in kinds_seen:
                 continue
             kinds_seen.add(spec.config.kind)
-            RUNNERS[spec.config.kind](spec, np.random.default_rng(spec.seed_sequence()))
+            get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
     new = {k: v - before.get(k, set()) for k, v in signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"

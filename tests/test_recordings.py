@@ -20,7 +20,8 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from pipeline.cli import main
 from pipeline.config import load_campaign
 from pipeline.execution.runner import run_campaign
-from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS
+from pipeline.kinds import get as kind_of
+from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC
 from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
 from pipeline.views.compare import compare
@@ -173,7 +174,7 @@ def test_the_mcap_scene_is_foxglove_protobuf_in_metres_and_rerun_converts_it(kin
     base = next(e for e in scene.entities if e.id == "base")
     radius = np.hypot(base.spheres[0].pose.position.x, base.spheres[0].pose.position.y)
     assert 0.05 < radius < 1.0  # the base radius, hundreds of mm, in metres
-    assert isinstance(messages[TOPICS[kind]][0], dict)  # the project's topics stay JSON
+    assert isinstance(messages[kind_of(kind).topic][0], dict)  # the project's topics stay JSON
     out = tmp_path / "converted.rrd"
     r = rerun_cli("mcap", "convert", str(run_dir / "run.mcap"), "-o", str(out))
     assert r.returncode == 0, r.stderr
@@ -202,7 +203,7 @@ def test_the_shipped_foxglove_layout_names_topics_and_fields_that_exist(kinds):
     fields = {}
     for kind, (_spec, run_dir) in kinds.items():
         _s, _m, messages, _a, _sc = read_mcap(run_dir / "run.mcap")
-        fields[TOPICS[kind]] = set(messages[TOPICS[kind]][0])
+        fields[kind_of(kind).topic] = set(messages[kind_of(kind).topic][0])
         fields[SCENE_TOPIC] = set()
     panels = layout["configById"]
     assert any(k.startswith("3D!") and SCENE_TOPIC in v["topics"] for k, v in panels.items())

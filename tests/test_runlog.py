@@ -11,7 +11,8 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import load_campaign
 from pipeline.execution.runner import run_campaign
-from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, TOPICS, logs_complete
+from pipeline.kinds import get as kind_of
+from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, logs_complete
 from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_verify
 from pipeline.tracking.sink import T0_NS
@@ -72,7 +73,7 @@ def test_mcap_round_trip(tmp_path, kind):
     spec, run_dir = runs[0]
     history = json.loads((run_dir / "history.json").read_text())
     summary, metadata, messages, attachments, schemas = read_mcap(run_dir / "run.mcap")
-    topic = TOPICS[kind]
+    topic = kind_of(kind).topic
     # exactly one message per iteration, in order, equal to the history, valid against the schema
     msgs = messages[topic]
     assert [m["iteration"] for m in msgs] == [h["iteration"] for h in history] == list(range(len(history)))
@@ -235,14 +236,14 @@ def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
         while time.time() < deadline:
             tmps = list(scratch.glob("ucr3-long-*/.run.mcap.*.tmp"))
             if tmps:
-                msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
+                msgs = _messages_in_partial_mcap(tmps[0], kind_of("tolerance").topic)
                 if len(msgs) >= 24:
                     break
             time.sleep(0.2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    msgs = _messages_in_partial_mcap(tmps[0], TOPICS["tolerance"])
+    msgs = _messages_in_partial_mcap(tmps[0], kind_of("tolerance").topic)
     assert len(msgs) >= 24 and [m["iteration"] for m in msgs] == list(range(len(msgs)))
     assert not (tmps[0].parent / "run.mcap").exists()
     assert not list(logs.glob("long/long-*/result.json")) and not list(logs.glob("long/long-*/run.mcap"))  # incomplete, redone on resume
@@ -271,7 +272,7 @@ def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsy
     assert (table["n_solver_failures"] == 0).all()
     run_dir = tmp_path / "logs" / "edge" / table["run_id"].iloc[1]
     _summary, _meta, messages, _att, _schemas = read_mcap(run_dir / "run.mcap")
-    batches = messages[TOPICS["tolerance"]]
+    batches = messages[kind_of("tolerance").topic]
     assert all("p_no_assembly" in m for m in batches) and batches[-1]["p_no_assembly"] == pytest.approx(table["p_no_assembly"].iloc[1])
     assert "/history/p_no_assembly" in read_rrd_scalars(run_dir / "run.rrd")
     per_pose = np.load(run_dir / "arrays.npz")["p_no_assembly"]

@@ -1,9 +1,12 @@
 """Experiment configs: TOML in, frozen typed objects out.
 
-Owns the experiment-file schema and its checks (:mod:`.schema`), sweep
-expansion, run identity and seeds (:mod:`.sweep`) and the loading of a file
-into a :class:`~.load.Campaign` (:mod:`.load`). It may import
+Owns the experiment-file schema and its checks (:mod:`.schema`: the shared
+sections, the checker, the assembly of a run's config from them and the
+kinds' own sections), Hydra-style command-line overrides (:mod:`.overrides`),
+sweep expansion, run identity and seeds (:mod:`.sweep`) and the loading of a
+file into a :class:`~.load.Campaign` (:mod:`.load`). It may import
 :mod:`ucr3core` (whose option lists and defaults it derives its checks from),
+:mod:`pipeline.kinds` (each kind's section and checks, asked by name),
 :mod:`pipeline.io` and the launcher names of :mod:`pipeline.execution.launchers`;
 nothing past the loader sees a string-keyed config dict.
 """

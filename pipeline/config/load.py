@@ -19,12 +19,18 @@ from ucr3core.validation import Interval
 
 from ..execution.launchers import BACKENDS
 from ..io.files import MAX_NAME, PathLike, valid_name
-from .build import unreachable, unusable_measurements
+from ..kinds import registry
+from ..kinds.build import unreachable
 from .overrides import apply_overrides
-from .schema import SECTIONS, Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sweepable
+from .schema import Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sections, sweepable
 from .sweep import RunSpec, Sweep, set_dotted
 
-TOP_LEVEL = ("experiment", "sweep", "execution", *SECTIONS)
+OWN_TABLES = ("experiment", "sweep", "execution")
+
+
+def top_level() -> tuple:
+    """The tables an experiment file may hold: its own, then every section."""
+    return (*OWN_TABLES, *sections())
 SEED = Interval(0, 2**63 - 1, integer=True)
 REPEATS = Interval(1, 10**6, integer=True)
 N_JOBS = Interval(1, 1024, integer=True)
@@ -161,9 +167,10 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
 
 def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     c = Checker(path)
+    tables = top_level()
     for key in raw:
-        if key not in TOP_LEVEL:
-            c.fail(key, f"one of the tables {list(TOP_LEVEL)}", key)
+        if key not in tables:
+            c.fail(key, f"one of the tables {list(tables)}", key)
     exp = raw.get("experiment")
     if not isinstance(exp, dict):
         c.fail("experiment", "a table with at least 'kind'", exp)
@@ -201,12 +208,11 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
             c.fail("sweep", "combinations that give distinct runs", "duplicate runs")
         for spec in specs:  # a workspace with no reachable pose for its geometry; measurements that cannot calibrate
             cfg = spec.config
-            if cfg.kind == "calibration" and cfg.calibration.measurements is not None:
-                why = unusable_measurements(cfg.geometry, cfg.calibration)
-                if why:
-                    c.fail("calibration.measurements", "measurements that the start geometry can calibrate", why)
-            uses_workspace = cfg.kind != "calibration" or (cfg.calibration.measurements is None and cfg.calibration.poses != "paper")
-            why = unreachable(cfg.geometry, cfg.workspace) if uses_workspace else None
+            kind = registry.get(cfg.kind)
+            failed = kind.check_run(cfg)
+            if failed:
+                c.fail(*failed)
+            why = unreachable(cfg.geometry, cfg.workspace) if kind.uses_workspace(cfg) else None
             if why:
                 where = ", ".join(f"{k}={v}" for k, v in spec.params_dict.items())
                 c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why)

@@ -1,9 +1,11 @@
 """Running campaigns: the runner (resume, the campaign loop, one run in a
 worker, :mod:`.runner`), the launchers that spread runs over workers (loky,
-Dask, sequential: :mod:`.launchers`) and the work of each kind of run
-(:mod:`.kinds`).
+Dask, sequential: :mod:`.launchers`), the states a run can be in and what
+``--rerun`` redoes (:mod:`.states`), ``ucr3 verify`` (:mod:`.verify`) and
+``ucr3 calibrate`` as a one-run campaign (:mod:`.calibrate`). The work of each
+kind of run is its kind's (:mod:`pipeline.kinds`).
 
-May import :mod:`ucr3core`, :mod:`pipeline.config`, :mod:`pipeline.tracking`
-and :mod:`pipeline.io`. Kept free of imports here, so that the config can read
+May import :mod:`ucr3core`, :mod:`pipeline.config`, :mod:`pipeline.kinds`,
+:mod:`pipeline.tracking` and :mod:`pipeline.io`. Kept free of imports here, so that the config can read
 the launcher names without loading the runner.
 """

@@ -11,7 +11,7 @@ import numpy as np
 from ucr3core import PARAM_NAMES
 
 from ..config import ConfigError, load_campaign
-from ..config.build import build_geometry
+from ..kinds.build import build_geometry
 from ..io.files import PathLike
 from ..io.jsonio import read_json
 from ..io.calibrate import geometry_provenance

@@ -4,7 +4,7 @@
 complete (:func:`pipeline.tracking.store.is_complete`), hands the others to a
 launcher (:mod:`.launchers`), records each in the catalog as it returns, and
 writes the results table. :func:`compute_run` does one run where the launcher
-put it: the kind's computation (:mod:`.kinds`) while its logger writes the
+put it: the kind's computation (:mod:`pipeline.kinds`) while its logger writes the
 MCAP and rerun files, in a scratch folder of the worker's own; it returns the
 files with a :class:`RunReturn` and never raises. The parent is the only
 writer of the logs root (:func:`commit_run`), so the workers of a cluster need
@@ -35,6 +35,7 @@ import pandas as pd
 from ucr3core.warmup import ensure_compiled
 
 from ..config import Campaign, RunSpec, load_campaign
+from ..kinds import registry
 from ..io.files import PathLike, atomic_path, write_text
 from ..io.jsonio import read_json, write_json
 from ..tracking.catalog import Catalog, owner_alive
@@ -53,7 +54,6 @@ from ..tracking.store import (
     is_complete,
     write_table,
 )
-from .kinds import RUNNERS
 from .launchers import PROGRESS_TOPIC, Backend, check_scheduler, make_launcher
 from .states import Rerun, check_rerun, redo
 
@@ -155,8 +155,9 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-{os.getpid()}-", dir=scratch_root))
         write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
         rng = np.random.default_rng(spec.seed_sequence())
-        with RunLogger(scratch, spec, code, live=live) as log:  # logs each iteration as the run computes
-            output = RUNNERS[spec.config.kind](spec, rng, ProgressObserver(log, spec, progress_dir))
+        kind = registry.get(spec.config.kind)
+        with RunLogger(scratch, spec, code, kind, live=live) as log:  # logs each iteration as the run computes
+            output = kind.run(spec, rng, ProgressObserver(log, spec, progress_dir))
             last = int(output.history[-1]["iteration"]) if output.history else 0
             log.summary(last, output.metrics, output.view)
         write_json(scratch / HISTORY_NAME, output.history)
@@ -210,12 +211,7 @@ def _scratch_in_use(folder: pathlib.Path) -> bool:
 
 def expected_iterations(spec: RunSpec) -> int:
     """How many iteration records a run makes (at most: a study may stop early)."""
-    cfg = spec.config
-    if cfg.kind == "tolerance":
-        return max(1, -(-cfg.tolerance.n_samples // cfg.tolerance.batch_size))
-    if cfg.kind == "sensitivity":
-        return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))
-    return max(1, cfg.calibration.max_iter + 1)
+    return registry.get(spec.config.kind).expected_iterations(spec.config)
 
 
 class ProgressObserver:

@@ -20,11 +20,10 @@ from ..io.jsonio import plain
 from ..io.units import unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
-from .rerun_sink import RRD_NAME, RerunSink, rrd_verify
+from .rerun_sink import RRD_NAME, RerunSink, run_blueprint, rrd_verify
 from .sink import iteration_time
 from .view import COLORMAP, Bars, colormap
 
-TOPICS = {"calibration": "/calibration/iteration", "tolerance": "/tolerance/batch", "sensitivity": "/sensitivity/chunk"}
 SCENE_TOPIC = "/manipulator/scene"
 TF_TOPIC = "/tf"
 SUMMARY_TOPIC = "/run/summary"
@@ -39,23 +38,26 @@ class RunLogger:
 
     Every scalar field of a record goes to ``history/<field>`` in the
     recording (with its unit in the legend) and the whole record to the kind's
-    MCAP topic; the kind's designed views read from these (see
-    :func:`.rerun_sink.blueprint`). With ``live`` (a ``rerun+http://`` URL)
-    the recording also streams to that viewer; the files are the same.
+    MCAP topic; the kind (a :class:`pipeline.kinds.RunKind`) draws the rest of
+    each record (``kind.log_record``) and lays out the recording
+    (``kind.scene_title``, ``kind.views()``, :func:`.rerun_sink.run_blueprint`).
+    With ``live`` (a ``rerun+http://`` URL) the recording also streams to that
+    viewer; the files are the same.
     """
 
-    def __init__(self, run_dir, spec, code_version, live=None):
+    def __init__(self, run_dir, spec, code_version, kind, live=None):
         run_dir = pathlib.Path(run_dir)
         self.spec = spec
-        self.kind = spec.config.kind
-        self.topic = TOPICS[self.kind]
-        metadata = {"run_id": spec.run_id, "config_hash": spec.config_hash, "code_version": code_version, "campaign": spec.campaign, "kind": self.kind}
+        self.kind = kind
+        self.topic = kind.topic
+        metadata = {"run_id": spec.run_id, "config_hash": spec.config_hash, "code_version": code_version, "campaign": spec.campaign, "kind": kind.name}
         config_json = json.dumps(spec.resolved(), sort_keys=True, indent=1, default=plain)
         self.sinks = []
         try:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)
-            self.rerun = RerunSink(run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, self.kind, live=live)
+            self.rerun = RerunSink(run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict,
+                                   run_blueprint(kind.scene_title, kind.views()), live=live)
             self.sinks.append(self.rerun)
         except BaseException:
             self.finish(success=False)
@@ -97,26 +99,7 @@ class RunLogger:
         for k, v in message.items():
             if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
                 rr.scalar(f"history/{k}", v, name=unit_of(k).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
-        if "rms_position" in record and np.isfinite(record.get("rms_position_se", np.nan)):
-            mid, se = record["rms_position"], record["rms_position_se"]
-            rr.scalar("derived/rms_position/upper", mid + se, name="+1 standard error", color=[160, 160, 160], width=1.0)
-            rr.scalar("derived/rms_position/lower", mid - se, name="-1 standard error", color=[160, 160, 160], width=1.0)
-        if "p_no_assembly" in record:
-            rr.scalar("derived/no_assembly_percent", 100 * record["p_no_assembly"], name="does not assemble / %")
-        if "position_p95_per_pose" in record and self._points is not None:
-            colors, lo, hi = colormap(record["position_p95_per_pose"])
-            rr.points("world/points", self._points, colors)
-            rr.colorbar("legend", lo, hi, "mm")
-            rr.document("notes", f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
-                        f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.")
-        if "dE_identifiable" in record:
-            for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
-                rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
-        if "percentages" in record:
-            pct = 100 * np.asarray(record["percentages"], dtype=float)
-            rr.bars("bars/percentages", Bars("sensitivity percentages", "%", PARAM_NAMES, pct), colors=_part_colors())
-            for name, v in zip(PARAM_NAMES, pct):
-                rr.scalar(f"running/{name}", v, name=f"{name} / %")
+        self.kind.log_record(rr, record, self._points)
         for s in self.sinks:
             s.end_iteration()
 
@@ -151,7 +134,7 @@ class RunLogger:
         if view.ellipsoids is not None:
             rr.ellipsoids("world/ellipsoids", *view.ellipsoid_axes())
         for name, bars in view.bars.items():
-            rr.bars(f"bars/{name}", bars, colors=_part_colors() if tuple(bars.names) == tuple(PARAM_NAMES) else None)
+            rr.bars(f"bars/{name}", bars, colors=part_colors() if tuple(bars.names) == tuple(PARAM_NAMES) else None)
         notes += [view.notes, "Lengths in the 3D view are in metres (Z up); the core computes in mm."]
         rr.document("notes", "\n\n".join(n for n in notes if n))
         self.mcap.write_protobuf(SCENE_TOPIC, foxglove.scene_update(view, t0), t0, 0)
@@ -176,7 +159,7 @@ def part_of(name):
     return {"A": "base", "a": "platform", "r": "limb"}.get(name[0], "end effector" if name == "L_OE" else "platform")
 
 
-def _part_colors():
+def part_colors():
     return [PART_COLORS[part_of(n)] for n in PARAM_NAMES]
 
 
@@ -186,11 +169,11 @@ def recording_name(spec):
     return f"{spec.campaign}: {params + ', ' if params else ''}seed={spec.seed}"
 
 
-def write_run_logs(run_dir, spec, output, code_version):
+def write_run_logs(run_dir, spec, output, code_version, kind):
     """Write ``run.mcap`` and ``run.rrd`` from a finished run's output (the runner
     logs while the run computes; this replays a history, for benchmarks)."""
     scene = output.scene or {}
-    with RunLogger(run_dir, spec, code_version) as log:
+    with RunLogger(run_dir, spec, code_version, kind) as log:
         log.scene(scene.get("geometry"), scene.get("poses"))
         for record in output.history:
             log.record(record)

@@ -17,6 +17,7 @@ import re
 import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,10 +80,10 @@ def _exit_now():
 
 class RerunSink(FileSink):
     """One ``RecordingStream`` per run (never the global one), saved to an ``.rrd``
-    with the blueprint of its kind (:func:`blueprint`); with ``live`` (a
+    with ``blueprint`` as its default layout (:func:`run_blueprint`); with ``live`` (a
     ``rerun+http://`` URL) the same stream also goes to a viewer."""
 
-    def __init__(self, path, run_id, name, params, kind, live=None):
+    def __init__(self, path, run_id, name, params, blueprint, live=None):
         import rerun as rr
 
         self.rr = rr
@@ -92,9 +93,9 @@ class RerunSink(FileSink):
         self.rec.set_log_tick_enabled(False)
         try:
             if live:
-                self.rec.set_sinks(rr.FileSink(self._tmp), rr.GrpcSink(live), default_blueprint=blueprint(kind))
+                self.rec.set_sinks(rr.FileSink(self._tmp), rr.GrpcSink(live), default_blueprint=blueprint)
             else:
-                self.rec.save(self._tmp, default_blueprint=blueprint(kind))
+                self.rec.save(self._tmp, default_blueprint=blueprint)
         except RuntimeError as exc:  # rerun's words for a failed write
             raise _write_error(self._tmp, exc) from exc
         # name and start time in one chunk (send_recording_name and
@@ -177,66 +178,58 @@ class RerunSink(FileSink):
         flush_or_raise(self.rec, self._tmp)
 
 
-#: The views of each kind's recording: ``(view name, contents)``; time series
-#: take their legend names from the ``SeriesLines`` the logger writes.
-TOLERANCE_SERIES = (
-    ("running RMS position error / mm, band: ±1 standard error", ["history/rms_position", "derived/rms_position/**"]),
-    ("position error percentiles / mm", ["history/position_p50", "history/position_p95", "history/position_p99"]),
-    ("orientation error percentiles / deg", ["history/orientation_p50", "history/orientation_p95", "history/orientation_p99"]),
-    ("does not assemble / % of (robot, pose) pairs", ["derived/no_assembly_percent"]),
-)
-CALIBRATION_SERIES = (
-    ("residual norm (eq. 28 scaling)", ["history/residual_norm"]),
-    ("RMS position error at the measured poses / mm", ["history/position_rms"]),
-    ("held-out RMS position error / mm", ["history/validation_rms_position"]),
-    ("estimate, identifiable part / mm (projected off the 2 null combinations)", ["estimate/**"]),
-)
-
-
-def blueprint(kind):
-    """The layout a run's recording opens on: the 3D scene with its notes on the
-    left, the kind's named views with units on the right."""
+def run_blueprint(scene_title, views):
+    """The layout a run's recording opens on: the 3D scene (``scene_title``) with its
+    colour scale and notes on the left, the kind's named ``views`` (rerun blueprint
+    views) and the log on the right."""
     import rerun.blueprint as rrb
 
-    scene = {"tolerance": "workspace: end effector coloured by p95 position error; 95 % linear error ellipsoids (m)",
-             "calibration": "nominal (blue) and calibrated (green) robot; measured poses coloured by position error after calibration (m)",
-             "sensitivity": "workspace: end effector coloured by the local share of the top parameter (m)"}[kind]
-    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene), rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
+    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene_title), rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
                         rrb.TextDocumentView(origin="notes", name="notes and colour legend"), row_shares=[8, 1.6, 2])
-    if kind == "tolerance":
-        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in TOLERANCE_SERIES]
-        right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))
-    elif kind == "calibration":
-        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in CALIBRATION_SERIES]
-        right.append(rrb.BarChartView(origin="bars/final_errors", name="final parameter errors (true - estimate, identifiable part) / mm"))
-    else:
-        right = [rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
-                 rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %")]
-    right.append(rrb.TextLogView(origin="log", name="log"))
+    right = [*views, rrb.TextLogView(origin="log", name="log")]
     return rrb.Blueprint(rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=True)
 
 
-#: The series a comparison recording overlays, one view each (those the runs have).
-COMPARED_SERIES = (
-    "/history/rms_position", "/history/position_p50", "/history/position_p95", "/history/position_p99", "/history/orientation_p95",
-    "/derived/no_assembly_percent", "/history/residual_norm", "/history/position_rms", "/history/validation_rms_position",
-)
-#: How many sensitivity percentages a comparison overlays: the largest, on average over the runs.
-COMPARED_PERCENTAGES = 3
+@dataclass(frozen=True)
+class Compared:
+    """A recorded series that a comparison recording overlays, one view for all runs.
+
+    ``path`` is an entity path (``/history/position_p95``), or a folder ending in
+    ``/`` (``/running/``) of which the ``top`` series with the largest last value,
+    on average over the runs, are overlaid. ``title`` (may hold ``{field}``, the
+    path's last part) and ``unit`` name the view; by default the field's name and
+    its unit (:func:`pipeline.io.units.unit_of`).
+    """
+
+    path: str
+    title: str | None = None
+    unit: str | None = None
+    top: int = 0
+
+    def matches(self, entity_path):
+        return entity_path.startswith(self.path) if self.top else entity_path == self.path
+
+    def view_name(self, path):
+        from ..io.units import unit_of
+
+        field = path.rsplit("/", 1)[-1]
+        unit = unit_of(field).label if self.unit is None else self.unit
+        title = field.replace("_", " ") if self.title is None else self.title.format(field=field)
+        return f"{title} / {unit}" if unit else title
 
 
 #: One colour per run in a comparison (matplotlib's tab10).
 RUN_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 
 
-def merge_recordings(runs, out_path, recording_id, name):
+def merge_recordings(runs, out_path, recording_id, name, compared=()):
     """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
-    that compares: per metric one time series view overlaying all runs (each
-    series named by its run's label, one colour per run), for the metrics of
-    :data:`COMPARED_SERIES` the runs have and the :data:`COMPARED_PERCENTAGES`
-    largest sensitivity percentages; the runs' 3D views in one tab.
+    that compares: one time series view per :class:`Compared` series the runs have
+    (each series named by its run's label, one colour per run), the runs' 3D
+    views in one tab.
 
-    ``runs`` is ``[(label, run folder)]``; labels are the runs' swept values.
+    ``runs`` is ``[(label, run folder)]``; labels are the runs' swept values;
+    ``compared`` the series to overlay (the runs' kinds say which: ``kind.compared``).
     """
     import rerun as rr
     import rerun.chunk as rc
@@ -244,8 +237,10 @@ def merge_recordings(runs, out_path, recording_id, name):
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     slugs = [_entity_part(label) for label, _ in runs]
+    exact = [c for c in compared if not c.top]
+    ranked = [c for c in compared if c.top]
     present = {}  # per run, the compared series it has
-    finals: dict = {}  # per sensitivity percentage, its last value in each run that has it
+    finals: dict = {}  # per series of a ranked folder, its last value in each run that has it
     with atomic_path(out_path) as tmp:
         rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
         rec.set_log_time_enabled(False)
@@ -259,9 +254,9 @@ def merge_recordings(runs, out_path, recording_id, name):
             for slug, (_label, run_dir) in zip(slugs, runs):
                 chunks, have, last = [], set(), {}
                 for c in rc.RrdReader(str(pathlib.Path(run_dir) / RRD_NAME)).store().stream():
-                    if not c.is_static and (c.entity_path in COMPARED_SERIES or c.entity_path.startswith("/running/")):
+                    if not c.is_static and any(s.matches(c.entity_path) for s in compared):
                         have.add(c.entity_path)
-                        if c.entity_path.startswith("/running/"):
+                        if any(s.matches(c.entity_path) for s in ranked):
                             values = c.to_record_batch().to_pydict().get("Scalars:scalars")
                             if values:
                                 last[c.entity_path] = values[-1][0]
@@ -270,13 +265,15 @@ def merge_recordings(runs, out_path, recording_id, name):
                 present[slug] = have
                 for path, value in last.items():
                     finals.setdefault(path, []).append(value)
-            top = sorted(finals, key=lambda p: -sum(finals[p]) / len(finals[p]))[:COMPARED_PERCENTAGES]
-            compared = [p for p in COMPARED_SERIES if any(p in h for h in present.values())] + top
+            shown = [(s, s.path) for s in exact if any(s.path in h for h in present.values())]
+            for s in ranked:
+                mine = [p for p in finals if s.matches(p)]
+                shown += [(s, p) for p in sorted(mine, key=lambda p: -sum(finals[p]) / len(finals[p]))[: s.top]]
             for k, (slug, (label, _)) in enumerate(zip(slugs, runs)):
-                for path in compared:  # the legend names the run, not the series; one colour per run
+                for _, path in shown:  # the legend names the run, not the series; one colour per run
                     if path in present[slug]:
                         rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=RUN_COLORS[k % len(RUN_COLORS)], widths=2.0), static=True)
-            rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], compared), make_active=True, make_default=True)
+            rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], shown), make_active=True, make_default=True)
             flush_or_raise(rec, tmp)
         finally:
             disconnect(rec)
@@ -285,19 +282,12 @@ def merge_recordings(runs, out_path, recording_id, name):
     return out_path
 
 
-def comparison_blueprint(slugs, labels, paths):
-    """Tab "metrics": one time series per entity path, overlaying the runs; tab "3D":
-    each run's 3D view, titled by its label."""
+def comparison_blueprint(slugs, labels, shown):
+    """Tab "metrics": one time series per ``(Compared, entity path)`` of ``shown``,
+    overlaying the runs; tab "3D": each run's 3D view, titled by its label."""
     import rerun.blueprint as rrb
 
-    from ..io.units import unit_of
-
-    views = []
-    for path in paths:
-        field = path.rsplit("/", 1)[-1]
-        unit = "%" if path.startswith(("/running/", "/derived/no_assembly")) else unit_of(field).label
-        title = f"sensitivity percentage of {field}" if path.startswith("/running/") else {"no_assembly_percent": "does not assemble"}.get(field, field.replace("_", " "))
-        views.append(rrb.TimeSeriesView(name=f"{title} / {unit}" if unit else title, contents=[f"/runs/{s}{path}" for s in slugs]))
+    views = [rrb.TimeSeriesView(name=s.view_name(path), contents=[f"/runs/{slug}{path}" for slug in slugs]) for s, path in shown]
     scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
     return rrb.Blueprint(rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0),
                          collapse_panels=True)

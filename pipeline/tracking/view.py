@@ -1,6 +1,6 @@
 """What a run's recording shows besides its iterations: a :class:`RunView`.
 
-The run kinds (:mod:`pipeline.execution.kinds`) fill one at the end of a run;
+The run kinds (:mod:`pipeline.kinds`) fill one at the end of a run;
 the sinks draw it (rerun: :mod:`.rerun_sink`; Foxglove: :mod:`.foxglove`).
 Positions are in mm here, as the core computes them; the sinks write metres.
 """

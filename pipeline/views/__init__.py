@@ -2,7 +2,8 @@
 (:mod:`.queries`), ``ucr3 replay`` (:mod:`.replay`), ``ucr3 compare``
 (:mod:`.compare`) and the figure helpers (:mod:`.figures`).
 
-May import :mod:`ucr3core`, :mod:`pipeline.tracking` and :mod:`pipeline.io`;
+May import :mod:`ucr3core`, :mod:`pipeline.kinds` (each kind's metrics, plots
+and topic, asked by name), :mod:`pipeline.tracking` and :mod:`pipeline.io`;
 never writes into a run folder.
 """
 

@@ -22,29 +22,18 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from ucr3core import PARAM_NAMES
 from ucr3core.constants import parameter_limb, parameter_part
 
 from ..io.files import PathLike, write_frame_csv
 from ..io.jsonio import read_json
 from ..io.units import unit_of
+from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
 from ..tracking.store import RESULT_NAME, load_table
 from . import figures
 from .queries import find_run
 
-DEFAULT_METRIC = {"tolerance": "position_p95", "sensitivity": "mean_eq19_std", "calibration": "after_rms_position"}
 META = ("run_id", "status", "campaign", "kind")
-#: Plots of several series each, per kind: ``(file tag, title, y axis name, columns)``.
-SERIES_PLOTS = {
-    "tolerance": [("percentiles", "Monte Carlo position error percentiles", "position error", ["position_p50", "position_p95", "position_p99"]),
-                  ("orientation", "Monte Carlo orientation error percentiles", "orientation error", ["orientation_p50", "orientation_p95", "orientation_p99"]),
-                  ("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ["p_no_assembly"])],
-    "sensitivity": [("shares", "sensitivity percentages (Fig. 4)", "share", [f"share_{n}" for n in PARAM_NAMES]),
-                    ("volume", "workspace volume", "volume", ["volume"])],
-    "calibration": [("accuracy", "held-out RMS position error before and after calibration", "RMS position error", ["before_rms_position", "after_rms_position"]),
-                    ("parameters", "identifiable parameter error RMS", "parameter error RMS", ["error_rms_before", "error_rms_after"])],
-}
 
 
 def _slug(text):
@@ -119,8 +108,8 @@ def compare(
 
     Either ``runs`` (run ids or unique prefixes) or ``campaign`` (all its
     complete runs); ``by`` is the dotted key (or ``param_`` column) on the x
-    axis; ``metric`` the metric of the main plot (default by kind, see
-    :data:`DEFAULT_METRIC`). The files go to ``out``, or to a folder named from
+    axis; ``metric`` the metric of the main plot (default: each kind's
+    ``default_metric``). The files go to ``out``, or to a folder named from
     the arguments under ``<logs>/<campaign>/compare/`` (``<logs>/compare/`` for
     run ids). Raises ``ValueError`` naming the argument for an unknown key,
     metric, run or campaign.
@@ -170,8 +159,10 @@ def compare(
     for kind, sub in kinds:  # the values that vary among the runs of one kind; the kind when there are several
         prefix = f"{kind}: " if "kind" in table.columns and table["kind"].nunique() > 1 else ""
         labels.update({r: prefix + label for r, label in run_labels(sub.dropna(axis=1, how="all")).items()})
+    present = set(table["kind"]) if "kind" in table.columns else set()
+    compared = [s for k in registry.all_kinds() if k.name in present for s in k.compared]
     files.append(merge_recordings([(labels[r], d) for r, d in rows], folder / "runs.rrd", recording_id=f"compare-{folder.name}",
-                                  name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else "")))
+                                  name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""), compared=compared))
     plotted = {}
     if key:
         for path, values in _plots(table, key, metric, folder):
@@ -207,7 +198,7 @@ def plotted_values(table, key, columns):
 
 def _plots(table, key, metric, folder):
     """``(PNG path, plotted values)`` per plot against ``key``: the chosen metric, and the
-    kind's series plots (:data:`SERIES_PLOTS`)."""
+    kind's series plots (``kind.plots``)."""
     kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
     x_name = key[len("param_"):]
     out = []
@@ -215,9 +206,10 @@ def _plots(table, key, metric, folder):
         sub = table[kinds == kind].dropna(axis=1, how="all")
         if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
             continue
-        chosen = metric or DEFAULT_METRIC.get(kind)
+        known = registry.lookup(kind)
+        chosen = metric or (known.default_metric if known else None)
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
-        plots += [(tag, title, y, [c for c in cols if c in sub.columns]) for tag, title, y, cols in SERIES_PLOTS.get(kind, []) if tag != chosen]
+        plots += [(p.tag, p.title, p.y, [c for c in p.columns if c in sub.columns]) for p in (known.plots if known else ()) if p.tag != chosen]
         for tag, title, y, cols in plots:
             values, others = plotted_values(sub, key, cols) if cols else (None, [])
             if values is None:

@@ -7,15 +7,14 @@ import pandas as pd
 
 from ..io.files import PathLike
 from ..io.units import unit_of
+from ..kinds import registry
 from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
 from . import TABLE_FORMATS
 
-MAIN_METRICS = (
-    "position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed",
-    "volume", "mean_eq19_std", "top_parameter",
-    "after_rms_position", "before_rms_position", "iterations", "converged", "rank",
-)
+def main_metrics() -> tuple[str, ...]:
+    """The metrics a table shows by default: each kind's ``columns``, in the registry's order."""
+    return tuple(dict.fromkeys(c for kind in registry.all_kinds() for c in kind.columns))
 
 
 def _catalog(logs_root):
@@ -83,7 +82,7 @@ def show(logs_root: PathLike, run_id: str) -> str:
 
 def default_columns(table):
     params = [c for c in table.columns if c.startswith("param_")]
-    metrics = [c for c in MAIN_METRICS if c in table.columns]
+    metrics = [c for c in main_metrics() if c in table.columns]
     return ["run_id", *params, "seed", "status", *metrics]
 
 

@@ -10,7 +10,7 @@ import sys
 import pandas as pd
 
 from ..io.files import PathLike
-from ..tracking.logger import TOPICS
+from ..kinds import registry
 from ..tracking.mcap_sink import MCAP_NAME, read_mcap
 from ..tracking.rerun_sink import RRD_NAME, rerun_executable
 from .queries import find_run
@@ -20,8 +20,8 @@ def iteration_table(mcap_path):
     """The iteration records of a run's MCAP file, one row per iteration (scalar fields)."""
     _, metadata, messages, _, _ = read_mcap(mcap_path)
     kind = metadata.get("run", {}).get("kind")
-    topic = TOPICS.get(kind)
-    records = messages.get(topic, [])
+    known = registry.lookup(kind)
+    records = messages.get(known.topic, []) if known else []
     rows = [{k: v for k, v in m.items() if not isinstance(v, (list, dict))} for m in records]
     return pd.DataFrame(rows), metadata.get("run", {})
 

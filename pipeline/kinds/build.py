@@ -1,4 +1,4 @@
-"""The core's objects of a run config: its geometry and workspace."""
+"""The core's objects of the sections every kind shares: the geometry and the workspace."""
 
 import numpy as np
 
@@ -36,23 +36,3 @@ def unreachable(gc, wc) -> str | None:
         except ValueError as exc:
             _REACHABLE[key] = str(exc)
     return _REACHABLE[key]
-
-
-_USABLE: dict = {}
-
-
-def unusable_measurements(gc, kc) -> str | None:
-    """Why the measurement file of the calibration config ``kc`` cannot calibrate the
-    geometry ``gc`` (:func:`~pipeline.io.calibrate.check_measurements`), or None."""
-    from ..io.calibrate import check_measurements
-    from ..io.measurements import MeasurementError, read_measurements
-
-    key = (kc.measurements_sha256, repr(gc))
-    if key not in _USABLE:
-        lengths, poses, _ = read_measurements(kc.measurements)
-        try:
-            check_measurements(kc.measurements, build_geometry(gc), lengths, poses)
-            _USABLE[key] = None
-        except MeasurementError as exc:
-            _USABLE[key] = str(exc)
-    return _USABLE[key]

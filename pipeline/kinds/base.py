@@ -1,0 +1,199 @@
+"""What a run kind is: the :class:`RunKind` protocol, the :class:`Kind` base class
+with its defaults, and what a run hands back (:class:`RunOutput`).
+
+Everything that varies from one kind of run to another is an attribute or a
+method of its kind object; the rest of the pipeline asks the object (found
+by name in :mod:`.registry`) and never branches on the name.
+"""
+
+import dataclasses
+import inspect
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from ucr3core.validation import Interval
+
+from ..tracking.rerun_sink import Compared
+from ..tracking.view import RunView
+
+#: Limits the sections share (each kind declares its own beside its section).
+ANY = Interval()
+POSITIVE = Interval(0, None, "neither")
+NON_NEGATIVE = Interval(0, None)
+ERROR_MM = Interval(-10, 10)  # a fixed or true parameter error, mm
+
+#: How many workspace poses a run's scene shows while it computes.
+SCENE_POSES = 64
+
+
+def default_of(owner: Any, name: str) -> Any:
+    """The default of ``name``: a dataclass field of ``owner``, or a parameter of the function ``owner``."""
+    if dataclasses.is_dataclass(owner):
+        return {f.name: f.default for f in dataclasses.fields(owner)}[name]
+    return inspect.signature(owner).parameters[name].default
+
+
+@dataclass
+class RunOutput:
+    """What a run computed.
+
+    ``metrics``: flat ``{name: number or str}`` (one table row);
+    ``history``: one dict per iteration (``iteration`` first, then scalars or
+    arrays); ``arrays``: named arrays kept with the run; ``scene``: the
+    geometry and the poses shown while the run computes; ``view``: what the
+    recording shows at the end (:class:`~pipeline.tracking.view.RunView`).
+    """
+
+    metrics: dict
+    history: list
+    arrays: dict = field(default_factory=dict)
+    scene: dict = field(default_factory=dict)
+    view: RunView | None = None
+
+
+class NullObserver:
+    """What a run reports to while it computes (the pipeline passes a RunLogger)."""
+
+    def scene(self, geometry, poses):
+        """The geometry and the poses to show with the iterations."""
+
+    def record(self, record):
+        """One iteration record, as soon as it is made."""
+
+
+def show_scene(geometry, poses, observer=None) -> dict:
+    """The run's scene (the geometry and its first :data:`SCENE_POSES` poses), shown to ``observer``."""
+    scene = {"geometry": geometry, "poses": np.asarray(poses)[:SCENE_POSES]}
+    if observer is not None:
+        observer.scene(scene["geometry"], scene["poses"])
+    return scene
+
+
+@dataclass(frozen=True)
+class Plot:
+    """A comparison plot of several metric columns against the compared key:
+    ``tag`` names its file (``<kind>_<tag>.png``), ``title`` and ``y`` its title and y axis."""
+
+    tag: str
+    title: str
+    y: str
+    columns: tuple[str, ...]
+
+
+@runtime_checkable
+class RunKind(Protocol):
+    """What the pipeline asks of a kind of run (``experiment.kind = <name>``).
+
+    Attributes
+    ----------
+    name : str
+        The value of ``experiment.kind``.
+    section : str or None
+        The experiment-file table the kind owns (``[tolerance]``), or None.
+    config : type or None
+        The frozen dataclass of that table; its field defaults are the defaults.
+    in_every_run : bool
+        Whether the section is part of every run's config (and identity) whatever its
+        kind: True for the first three kinds, so that their run ids did not change when
+        kinds became objects; a new kind's section is part of its own runs only.
+    topic : str
+        The MCAP topic of its iteration records.
+    scene_title : str
+        The title of the 3D view of its recording.
+    default_metric : str or None
+        The metric ``ucr3 compare`` plots first.
+    plots : tuple of Plot
+        The comparison plots of several series.
+    compared : tuple of Compared
+        The recorded series a comparison recording overlays.
+    columns : tuple of str
+        The metrics the results table shows by default.
+    named_tables : tuple of str
+        The dotted keys of its section's tables whose keys are parameter names
+        (``calibration.true_errors``): each ``<table>.<parameter>`` can be swept.
+    """
+
+    name: str
+    section: str | None
+    config: type | None
+    in_every_run: bool
+    topic: str
+    scene_title: str
+    default_metric: str | None
+    plots: tuple[Plot, ...]
+    compared: tuple[Compared, ...]
+    columns: tuple[str, ...]
+    named_tables: tuple[str, ...]
+
+    def check(self, check: Any, values: dict) -> Any:
+        """The section's typed object from its values (file values over the defaults);
+        ``check`` is the file's :class:`~pipeline.config.schema.Checker`."""
+
+    def check_run(self, cfg: Any) -> tuple[str, str, str] | None:
+        """A costlier check of one run's config when the campaign loads:
+        ``(key, expected, why)`` when it cannot run, else None."""
+
+    def uses_workspace(self, cfg: Any) -> bool:
+        """Whether a run of this config samples the ``[workspace]``."""
+
+    def run(self, spec: Any, rng: np.random.Generator, observer: Any = None) -> RunOutput:
+        """Compute one run (a :class:`~pipeline.config.RunSpec`) with its random stream;
+        report each iteration record to ``observer`` as it is made; write nothing."""
+
+    def expected_iterations(self, cfg: Any) -> int:
+        """How many iteration records a run of ``cfg`` makes (at most)."""
+
+    def log_record(self, rerun: Any, record: dict, points: np.ndarray | None) -> None:
+        """Draw what the kind's recording shows of one record, beyond the ``history/<field>``
+        series every record gets (``rerun`` is the run's :class:`~pipeline.tracking.rerun_sink.RerunSink`,
+        ``points`` the scene's end-effector positions, mm, or None)."""
+
+    def views(self) -> list:
+        """The right column of the recording's layout: rerun blueprint views."""
+
+
+class Kind:
+    """Defaults of a :class:`RunKind`: no section, one iteration, no extra drawing.
+
+    A new kind subclasses this, sets ``name`` and ``topic`` and writes :meth:`run`;
+    see ``docs/kinds.md``.
+    """
+
+    name: ClassVar[str] = ""
+    section: ClassVar[str | None] = None
+    config: ClassVar[type | None] = None
+    in_every_run: ClassVar[bool] = False
+    topic: ClassVar[str] = ""
+    scene_title: ClassVar[str] = "workspace (m)"
+    default_metric: ClassVar[str | None] = None
+    plots: ClassVar[tuple[Plot, ...]] = ()
+    compared: ClassVar[tuple[Compared, ...]] = ()
+    columns: ClassVar[tuple[str, ...]] = ()
+    named_tables: ClassVar[tuple[str, ...]] = ()
+
+    def check(self, check, values: dict):
+        """The section's dataclass from ``values``, unchecked (override to check each key)."""
+        return self.config(**values) if self.config is not None else None
+
+    def check_run(self, cfg) -> tuple[str, str, str] | None:
+        return None
+
+    def uses_workspace(self, cfg) -> bool:
+        return True
+
+    def run(self, spec, rng, observer=None) -> RunOutput:
+        raise NotImplementedError(f"the kind {self.name!r} does not say how to run")
+
+    def expected_iterations(self, cfg) -> int:
+        return 1
+
+    def log_record(self, rerun, record, points) -> None:
+        return None
+
+    def views(self) -> list:
+        return []
+
+    def __repr__(self) -> str:
+        return f"<run kind {self.name!r}>"

@@ -1,0 +1,288 @@
+"""The calibration kind: the structure calibration of eq. (22)-(29) from a
+measurement file (``calibration.measurements``: real data, a part held out for
+validation) or from simulated measurements; one iteration record per solver
+iteration; its section is ``[calibration]``."""
+
+import pathlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ucr3core import PAPER_ERRORS, PARAM_NAMES, accuracy, calibrate, forward_kinematics, select_poses, simulate_measurements, vector_from_names
+from ucr3core.calibration import LMOptions, PaperOptions, structural_null_space
+from ucr3core.identifiability import INDICES
+from ucr3core.options import LOSSES, METHODS
+from ucr3core.paper_tables import table3_lengths
+from ucr3core.validation import Interval
+
+from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
+from ..io.measurements import MeasurementError, measurement_digest, read_measurements
+from ..tracking.foxglove import manipulator_points
+from ..tracking.rerun_sink import Compared
+from ..tracking.view import Bars, RunView
+from .base import ERROR_MM, NON_NEGATIVE, POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .build import build_geometry, build_workspace
+
+#: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
+FAR_BEYOND_TOLERANCE = 20
+#: Where a simulated calibration's poses come from, besides the core's observability indices.
+POSE_SOURCES = ("random", "paper", *INDICES)
+#: The true errors of a simulated calibration, when not a table of values.
+TRUE_ERRORS = ("random", "paper")
+CALIBRATION_POSES = Interval(4, 100000, integer=True)
+N_VALIDATION = Interval(0, 100000, integer=True)
+MAX_ITER = Interval(1, 10000, integer=True)
+HOLDOUT = Interval(0, 1, "left")  # [0, 1)
+SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """The ``[calibration]`` table: the method and its options, and either simulated
+    measurements (true errors, poses, noise) or a measurement file with a held-out part."""
+
+    method: str = DEFAULT_METHOD  # the pipeline's choice; calibrate() itself defaults to the paper's method
+    n_poses: int = 30
+    n_validation: int = 100
+    position_noise: float = 0.01
+    orientation_noise: float = 1e-5
+    true_errors: Any = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}
+    poses: str = "random"  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
+    pool: int = 300
+    max_iter: int = default_of(calibrate, "max_iter")
+    tol: float = default_of(PaperOptions, "tol")
+    loss: str = default_of(LMOptions, "loss")
+    # real data: a measurement file (relative to the config) instead of simulated poses
+    measurements: str | None = None
+    holdout: float = 0.2  # fraction of the file's poses held out for validation (none below 10 poses)
+    holdout_seed: int = 0  # seed of that split (as ucr3 calibrate --seed)
+    measurements_sha256: str | None = None  # set by the loader: the file's contents are part of the run's identity
+
+
+#: The views of a calibration run's recording: ``(view name, contents)``.
+SERIES = (
+    ("residual norm (eq. 28 scaling)", ["history/residual_norm"]),
+    ("RMS position error at the measured poses / mm", ["history/position_rms"]),
+    ("held-out RMS position error / mm", ["history/validation_rms_position"]),
+    ("estimate, identifiable part / mm (projected off the 2 null combinations)", ["estimate/**"]),
+)
+
+
+def _measurement_file(c, value):
+    """The absolute path of a measurement file and the SHA-256 of its contents, read and
+    checked here (:func:`~pipeline.io.measurements.read_measurements`) so a bad file is
+    refused before anything runs."""
+    if not isinstance(value, str) or not value:
+        c.fail("calibration.measurements", "a path to a measurement file (.csv or .parquet)", value)
+    f = pathlib.Path(value)
+    if not f.is_absolute():
+        f = (pathlib.Path(c.path).parent / f).resolve()
+    try:
+        return str(f), measurement_digest(f)
+    except MeasurementError as exc:
+        c.fail("calibration.measurements", "a readable measurement file", str(exc))
+
+
+_USABLE: dict = {}
+
+
+def unusable_measurements(gc, kc) -> str | None:
+    """Why the measurement file of the calibration config ``kc`` cannot calibrate the
+    geometry ``gc`` (:func:`~pipeline.io.calibrate.check_measurements`), or None."""
+    key = (kc.measurements_sha256, repr(gc))
+    if key not in _USABLE:
+        lengths, poses, _ = read_measurements(kc.measurements)
+        try:
+            check_measurements(kc.measurements, build_geometry(gc), lengths, poses)
+            _USABLE[key] = None
+        except MeasurementError as exc:
+            _USABLE[key] = str(exc)
+    return _USABLE[key]
+
+
+class CalibrationKind(Kind):
+    name = "calibration"
+    section = "calibration"
+    config = CalibrationConfig
+    in_every_run = True
+    topic = "/calibration/iteration"
+    scene_title = "nominal (blue) and calibrated (green) robot; measured poses coloured by position error after calibration (m)"
+    default_metric = "after_rms_position"
+    columns = ("after_rms_position", "before_rms_position", "iterations", "converged", "rank")
+    plots = (
+        Plot("accuracy", "held-out RMS position error before and after calibration", "RMS position error", ("before_rms_position", "after_rms_position")),
+        Plot("parameters", "identifiable parameter error RMS", "parameter error RMS", ("error_rms_before", "error_rms_after")),
+    )
+    named_tables = ("calibration.true_errors",)
+    compared = (Compared("/history/residual_norm"), Compared("/history/position_rms"), Compared("/history/validation_rms_position"))
+
+    def check(self, c, k):
+        k["method"] = c.choice("calibration.method", k["method"], METHODS)
+        k["n_poses"] = c.number("calibration.n_poses", k["n_poses"], CALIBRATION_POSES)
+        k["n_validation"] = c.number("calibration.n_validation", k["n_validation"], N_VALIDATION)
+        k["position_noise"] = c.number("calibration.position_noise", k["position_noise"], NON_NEGATIVE)
+        k["orientation_noise"] = c.number("calibration.orientation_noise", k["orientation_noise"], NON_NEGATIVE)
+        te = k["true_errors"]
+        if isinstance(te, dict):
+            k["true_errors"] = c.names("calibration.true_errors", te, lambda kk, x: c.number(kk, x, ERROR_MM))
+        else:
+            c.choice("calibration.true_errors", te, TRUE_ERRORS)
+        k["poses"] = c.choice("calibration.poses", k["poses"], POSE_SOURCES)
+        k["pool"] = c.number("calibration.pool", k["pool"], CALIBRATION_POSES)
+        k["max_iter"] = c.number("calibration.max_iter", k["max_iter"], MAX_ITER)
+        k["tol"] = c.number("calibration.tol", k["tol"], POSITIVE)
+        k["loss"] = c.choice("calibration.loss", k["loss"], LOSSES)
+        k["holdout"] = c.number("calibration.holdout", k["holdout"], HOLDOUT)
+        k["holdout_seed"] = c.number("calibration.holdout_seed", k["holdout_seed"], SEED_VALUE)
+        if k["measurements_sha256"] is not None and c.given("calibration.measurements_sha256"):
+            c.fail("calibration.measurements_sha256", "no value: ucr3 sets it from the measurement file", k["measurements_sha256"])
+        if k["measurements"] is not None:
+            k["measurements"], k["measurements_sha256"] = _measurement_file(c, k["measurements"])
+        return CalibrationConfig(**k)
+
+    def check_run(self, cfg):
+        if cfg.calibration.measurements is not None:
+            why = unusable_measurements(cfg.geometry, cfg.calibration)
+            if why:
+                return "calibration.measurements", "measurements that the start geometry can calibrate", why
+        return None
+
+    def uses_workspace(self, cfg):
+        return cfg.calibration.measurements is None and cfg.calibration.poses != "paper"
+
+    def expected_iterations(self, cfg):
+        return max(1, cfg.calibration.max_iter + 1)
+
+    def run(self, spec, rng, observer=None):
+        """A calibration: from a measurement file (``calibration.measurements``: real data,
+        a part held out for validation), or simulated (true robot, measured poses with
+        noise, held-out validation on fresh poses)."""
+        return _run(spec, rng, observer)
+
+    def log_record(self, rr, record, points):
+        """The estimate in identifiable coordinates, one series per parameter."""
+        if "dE_identifiable" in record:
+            for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
+                rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
+
+    def views(self):
+        import rerun.blueprint as rrb
+
+        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        right.append(rrb.BarChartView(origin="bars/final_errors", name="final parameter errors (true - estimate, identifiable part) / mm"))
+        return right
+
+
+def _true_errors(cfg, geometry, rng):
+    te = cfg.calibration.true_errors
+    if te == "paper":
+        return PAPER_ERRORS.copy()
+    if te == "random":
+        return geometry.tolerances * rng.uniform(-1.0, 1.0, len(PARAM_NAMES))
+    return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
+
+
+def _run(spec, rng, observer=None):
+    """A calibration: from a measurement file (``calibration.measurements``: real data,
+    a part held out for validation), or simulated (true robot, measured poses with
+    noise, held-out validation on fresh poses)."""
+    observer = observer or NullObserver()
+    cfg = spec.config
+    c = cfg.calibration
+    nominal = build_geometry(cfg.geometry)
+    if c.measurements is not None:
+        lengths, measured, _ = read_measurements(c.measurements)
+        fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
+        notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
+        validation = (lengths[held], measured[held]) if len(held) else None
+        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation, None, observer, source=f"the {len(fit)} fitted poses of {c.measurements}",
+                              notes=notes)
+    ws = build_workspace(cfg.workspace)
+    err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
+    true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
+    if c.poses == "paper":
+        lengths, guess = table3_lengths(nominal)
+        branch = "any"
+    elif c.poses == "random":
+        s = ws.sample(nominal, c.n_poses, rng=pose_rng, method=cfg.workspace.sampling)
+        lengths, guess, branch = s.lengths, s.poses, "home"
+    else:
+        pool = ws.sample(nominal, max(c.pool, c.n_poses), rng=pose_rng)
+        sel = select_poses(nominal, pool.lengths, c.n_poses, index=c.poses, rng=pose_rng, n_random=0)
+        lengths, guess, branch = pool.lengths[sel.indices], pool.poses[sel.indices], "home"
+    measured, ok = simulate_measurements(true, lengths, c.position_noise, c.orientation_noise, rng=noise_rng, guess=guess, branch=branch)
+    if not ok.all():
+        raise RuntimeError(f"the true robot does not assemble at {int((~ok).sum())} of the measured poses")
+    validation = None
+    if c.n_validation:
+        v = ws.sample(nominal, c.n_validation, rng=val_rng)
+        v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
+        validation = (v.lengths[v_ok], v_meas[v_ok])
+    return _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source=f"the {len(measured)} measured end-effector positions")
+
+
+def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source, notes=()):
+    """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
+    simulated robot (None for real data: no true errors to compare with)."""
+    scene = show_scene(nominal, measured, observer)
+    N = structural_null_space()
+    history = []
+
+    def record(h):  # the core's record, plus the identifiable estimate and the held-out error
+        dE = np.asarray(h["dE"], dtype=float)
+        extra = {"dE_identifiable": dE - N @ (N.T @ dE)}
+        if validation is not None:
+            extra["validation_rms_position"] = accuracy(nominal.replace(errors=dE), *validation).rms_position
+        history.append({**h, **extra})
+        observer.record(history[-1])
+
+    options = {"max_iter": c.max_iter, "callback": record}
+    if c.method == "paper":
+        options["tol"] = c.tol
+    if c.method == "lm":
+        options["loss"] = c.loss
+    result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
+    ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
+    far = [f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)" for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
+           if t > 0 and abs(v) > FAR_BEYOND_TOLERANCE * t]
+    if far:
+        notes = [*notes, (f"identified errors far beyond the tolerances ({', '.join(far[:4])}{', ...' if len(far) > 4 else ''}): check the "
+                          "measurements for an offset, wrong units or the wrong frame before using this geometry")]
+    metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
+    if notes or result.notes:
+        metrics["notes"] = "\n".join([*notes, *result.notes])
+    arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
+    if true is not None:
+        after = true.errors - result.dE
+        metrics["error_rms_before"] = float(np.sqrt(np.mean(ident(true.errors - nominal.errors) ** 2)))
+        metrics["error_rms_after"] = float(np.sqrt(np.mean(ident(after) ** 2)))
+        arrays["true_errors"] = true.errors
+        bars = {"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))}
+        bars_note = "The bars are true - estimate, projected the same way."
+    else:
+        bars = {"estimate": Bars("identified parameter errors, identifiable part", "mm", PARAM_NAMES, ident(result.dE))}
+        bars_note = "Real data: no true errors to compare with; the bars are the identified errors, projected the same way."
+    model, ok = forward_kinematics(result.geometry, lengths, measured)
+    error = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.nan)
+    shown = int(np.nanargmax(error)) if np.isfinite(error).any() else 0
+    view = RunView(
+        geometry=nominal, overlay=result.geometry, pose=measured[shown],
+        pose_title=f"the nominal (blue) and the calibrated (green) robot at measured pose {shown}, the worst fitted ({error[shown]:.3g} mm)",
+        points=measured[:, :3], values=error, value_label=f"{source}; colour: position error of the calibrated model / mm",
+        value_unit="mm",
+        bars=bars,
+        notes=(f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
+               "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
+               "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
+               "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). "
+               + bars_note),
+    )
+    return RunOutput(metrics, history, arrays, scene, view)
+
+
+def _joint_shift(a, b, pose):
+    """The largest distance between corresponding joints of two geometries at one pose, mm."""
+    A1, a1, _, _ = manipulator_points(a, pose)
+    A2, a2, _, _ = manipulator_points(b, pose)
+    return float(np.max(np.linalg.norm(np.vstack([A1 - A2, a1 - a2]), axis=1)))

@@ -1,0 +1,96 @@
+"""The registry of run kinds: ``experiment.kind`` name -> kind object.
+
+The shipped kinds are listed in :data:`KINDS` as ``"module:Class"`` and
+imported when first asked for, so that the config loader can name the kinds
+without loading their numerics. More kinds come from :func:`register` (in
+this process) or from the ``UCR3_KINDS`` environment variable, a comma-
+separated list of ``module:Class`` read in every process (the workers of a
+campaign too), the way Hydra finds its plugins by module path.
+"""
+
+import importlib
+import os
+
+from .base import RunKind
+
+#: The shipped kinds, in the order their sections appear in a run's config.
+KINDS = {
+    "tolerance": "pipeline.kinds.tolerance:ToleranceKind",
+    "sensitivity": "pipeline.kinds.sensitivity:SensitivityKind",
+    "calibration": "pipeline.kinds.calibration:CalibrationKind",
+}
+#: Extra kinds for every process: ``module:Class[,module:Class...]``.
+ENV = "UCR3_KINDS"
+
+_registered: dict[str, RunKind] = {}
+_loaded: dict[str, RunKind] = {}
+
+
+def _load(target: str) -> RunKind:
+    module, _, attr = target.partition(":")
+    try:
+        obj = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"the run kind {target!r} cannot be imported: {exc}") from exc
+    kind = obj() if isinstance(obj, type) else obj
+    if not isinstance(kind, RunKind):
+        raise TypeError(f"{target} is not a run kind (see pipeline.kinds.RunKind)")
+    return kind
+
+
+def _from_env() -> list[str]:
+    return [t.strip() for t in os.environ.get(ENV, "").split(",") if t.strip()]
+
+
+def register(kind: RunKind) -> RunKind:
+    """Add ``kind`` (an object, or a class to instantiate) to this process's registry; returns it."""
+    kind = kind() if isinstance(kind, type) else kind
+    if not isinstance(kind, RunKind):
+        raise TypeError(f"{kind!r} is not a run kind (see pipeline.kinds.RunKind)")
+    _registered[kind.name] = kind
+    return kind
+
+
+def unregister(name: str) -> None:
+    """Remove a kind added with :func:`register` (tests)."""
+    _registered.pop(name, None)
+
+
+def all_kinds() -> list[RunKind]:
+    """Every kind: the shipped ones in their order, then those of ``UCR3_KINDS``, then :func:`register`'s."""
+    out: dict[str, RunKind] = {}
+    for name, target in KINDS.items():
+        if name not in _loaded:
+            _loaded[name] = _load(target)
+        out[name] = _loaded[name]
+    for target in _from_env():
+        if target not in _loaded:
+            _loaded[target] = _load(target)
+        out.setdefault(_loaded[target].name, _loaded[target])
+    for name, kind in _registered.items():
+        out[name] = kind
+    return list(out.values())
+
+
+def names() -> tuple[str, ...]:
+    """The names ``experiment.kind`` accepts."""
+    return tuple(k.name for k in all_kinds())
+
+
+def lookup(name: str | None) -> RunKind | None:
+    """The kind called ``name``, or None (a run of a kind this installation does not have)."""
+    if name in _registered:
+        return _registered[name]
+    if name in KINDS:
+        if name not in _loaded:
+            _loaded[name] = _load(KINDS[name])
+        return _loaded[name]
+    return next((k for k in all_kinds() if k.name == name), None)
+
+
+def get(name: str) -> RunKind:
+    """The kind called ``name``; ``ValueError`` naming the known kinds when there is none."""
+    kind = lookup(name)
+    if kind is None:
+        raise ValueError(f"The run kind must be one of {list(names())}; got {name!r}")
+    return kind

@@ -1,0 +1,110 @@
+"""The sensitivity kind: the statistical sensitivity of eq. (20)-(21) over a
+workspace sample, integrated in chunks (one iteration record each); its
+section is ``[sensitivity]``."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ucr3core import PARAM_NAMES, local_sensitivity, pose_error_std, sensitivity_coefficients
+from ucr3core.options import DEFINITIONS
+from ucr3core.validation import Interval
+
+from ..tracking.logger import part_colors
+from ..tracking.rerun_sink import Compared
+from ..tracking.view import Bars, RunView
+from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .build import build_geometry, build_workspace
+
+CHUNKS = Interval(1, 1000, integer=True)
+
+
+@dataclass(frozen=True)
+class SensitivityConfig:
+    """The ``[sensitivity]`` table: the definition of eq. (20), the orientation length, the chunks."""
+
+    definition: str = default_of(sensitivity_coefficients, "definition")
+    orientation_length: float | None = None
+    chunks: int = 8
+
+
+class SensitivityKind(Kind):
+    name = "sensitivity"
+    section = "sensitivity"
+    config = SensitivityConfig
+    in_every_run = True
+    topic = "/sensitivity/chunk"
+    scene_title = "workspace: end effector coloured by the local share of the top parameter (m)"
+    default_metric = "mean_eq19_std"
+    columns = ("volume", "mean_eq19_std", "top_parameter")
+    plots = (
+        Plot("shares", "sensitivity percentages (Fig. 4)", "share", tuple(f"share_{n}" for n in PARAM_NAMES)),
+        Plot("volume", "workspace volume", "volume", ("volume",)),
+    )
+    #: A comparison overlays the 3 percentages that are largest on average over its runs.
+    compared = (Compared("/running/", "sensitivity percentage of {field}", "%", top=3),)
+
+    def check(self, c, s):
+        s["definition"] = c.choice("sensitivity.definition", s["definition"], DEFINITIONS)
+        s["orientation_length"] = c.number("sensitivity.orientation_length", s["orientation_length"], POSITIVE, allow_none=True)
+        s["chunks"] = c.number("sensitivity.chunks", s["chunks"], CHUNKS)
+        return SensitivityConfig(**s)
+
+    def expected_iterations(self, cfg):
+        return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))
+
+    def run(self, spec, rng, observer=None):
+        """Eq. (20)-(21) over a workspace sample, integrated in chunks (one history record each)."""
+        observer = observer or NullObserver()
+        cfg = spec.config
+        geometry = build_geometry(cfg.geometry)
+        ws = build_workspace(cfg.workspace)
+        sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=rng, method=cfg.workspace.sampling)
+        scene = show_scene(geometry, sample.poses, observer)
+        s = cfg.sensitivity
+        chunks = np.array_split(np.arange(len(sample)), min(s.chunks, len(sample)))
+        tau = np.zeros(len(PARAM_NAMES))
+        history = []
+        done = 0
+        for i, rows in enumerate(chunks):
+            tau += sensitivity_coefficients(geometry, sample.poses[rows], sample.weights[rows], definition=s.definition, orientation_length=s.orientation_length)
+            done += len(rows)
+            history.append({"iteration": i, "n_poses": done, "percentages": tau / tau.sum(), "tau": tau.copy()})
+            observer.record(history[-1])
+        shares = tau / tau.sum()
+        std = pose_error_std(geometry, sample.poses, total=True)
+        metrics = {
+            "volume": float(sample.volume),
+            "mean_eq19_std": float(np.mean(std)),
+            "max_eq19_std": float(np.max(std)),
+            "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
+            **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
+        }
+        top = int(np.argmax(shares))
+        local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
+        local_share = 100 * local[:, top] / local.sum(axis=1)
+        shown = int(np.argmax(local_share))
+        view = RunView(
+            geometry=geometry, pose=sample.poses[shown],
+            pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local share {local_share[shown]:.3g} %)",
+            points=sample.poses[:, :3], values=local_share,
+            value_label=f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %",
+            value_unit="%",
+            bars={"percentages": Bars("sensitivity percentages (eq. 21)", "%", PARAM_NAMES, 100 * shares)},
+            notes=f"{len(sample)} workspace poses in {len(chunks)} chunks; the bars are the running eq. (21) percentages after each chunk.",
+        )
+        return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, scene, view)
+
+    def log_record(self, rr, record, points):
+        """The running eq. (21) percentages: the bars and one series per parameter."""
+        if "percentages" in record:
+            pct = 100 * np.asarray(record["percentages"], dtype=float)
+            rr.bars("bars/percentages", Bars("sensitivity percentages", "%", PARAM_NAMES, pct), colors=part_colors())
+            for name, v in zip(PARAM_NAMES, pct):
+                rr.scalar(f"running/{name}", v, name=f"{name} / %")
+
+    def views(self):
+        import rerun.blueprint as rrb
+
+        return [rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
+                rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %")]

@@ -1,0 +1,171 @@
+"""The tolerance kind: a Monte-Carlo tolerance study of the pose error over a
+workspace sample (:func:`ucr3core.tolerance_study`), one iteration record per
+batch of error samples; its section is ``[tolerance]``."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ucr3core import PARAM_NAMES, position_covariance, tolerance_study
+from ucr3core.options import STOP_RSE_RANGE
+from ucr3core.validation import Interval
+
+from ..tracking.rerun_sink import Compared
+from ..tracking.view import COLORMAP, Bars, RunView, colormap
+from .base import Kind, Plot, RunOutput, NullObserver, show_scene
+from .build import build_geometry, build_workspace
+
+#: Poses at which a tolerance run's recording draws the linear error ellipsoids.
+N_ELLIPSOIDS = 6
+N_SAMPLES = Interval(2, 10**8, integer=True)
+BATCH_SIZE = Interval(1, 10**7, integer=True)
+SOBOL_SAMPLES = Interval(0, 2**16, integer=True)
+SOBOL_POSES = Interval(1, 10000, integer=True)
+
+
+@dataclass(frozen=True)
+class ToleranceConfig:
+    """The ``[tolerance]`` table: sample count and batches, early stop, Sobol indices."""
+
+    n_samples: int = 2000
+    batch_size: int = 250
+    stop_rse: float | None = None
+    sobol_samples: int = 128
+    sobol_poses: int = 32
+
+
+#: The views of a tolerance run's recording: ``(view name, contents)``; time series
+#: take their legend names from the ``SeriesLines`` the logger writes.
+SERIES = (
+    ("running RMS position error / mm, band: ±1 standard error", ["history/rms_position", "derived/rms_position/**"]),
+    ("position error percentiles / mm", ["history/position_p50", "history/position_p95", "history/position_p99"]),
+    ("orientation error percentiles / deg", ["history/orientation_p50", "history/orientation_p95", "history/orientation_p99"]),
+    ("does not assemble / % of (robot, pose) pairs", ["derived/no_assembly_percent"]),
+)
+
+
+def _distribution(tc):
+    if not tc.distributions:
+        return tc.distribution
+    return {n: tc.distributions.get(n, tc.distribution) for n in PARAM_NAMES}
+
+
+class ToleranceKind(Kind):
+    name = "tolerance"
+    section = "tolerance"
+    config = ToleranceConfig
+    in_every_run = True
+    topic = "/tolerance/batch"
+    scene_title = "workspace: end effector coloured by p95 position error; 95 % linear error ellipsoids (m)"
+    default_metric = "position_p95"
+    columns = ("position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed")
+    plots = (
+        Plot("percentiles", "Monte Carlo position error percentiles", "position error", ("position_p50", "position_p95", "position_p99")),
+        Plot("orientation", "Monte Carlo orientation error percentiles", "orientation error", ("orientation_p50", "orientation_p95", "orientation_p99")),
+        Plot("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ("p_no_assembly",)),
+    )
+    compared = (
+        Compared("/history/rms_position"), Compared("/history/position_p50"), Compared("/history/position_p95"), Compared("/history/position_p99"),
+        Compared("/history/orientation_p95"), Compared("/derived/no_assembly_percent", "does not assemble", "%"),
+    )
+
+    def check(self, c, t):
+        t["n_samples"] = c.number("tolerance.n_samples", t["n_samples"], N_SAMPLES)
+        t["batch_size"] = c.number("tolerance.batch_size", t["batch_size"], BATCH_SIZE)
+        t["stop_rse"] = c.number("tolerance.stop_rse", t["stop_rse"], STOP_RSE_RANGE, allow_none=True)
+        t["sobol_samples"] = c.number("tolerance.sobol_samples", t["sobol_samples"], SOBOL_SAMPLES)
+        if t["sobol_samples"] and t["sobol_samples"] & (t["sobol_samples"] - 1):
+            c.fail("tolerance.sobol_samples", "0 or a power of 2", t["sobol_samples"])
+        t["sobol_poses"] = c.number("tolerance.sobol_poses", t["sobol_poses"], SOBOL_POSES)
+        return ToleranceConfig(**t)
+
+    def expected_iterations(self, cfg):
+        return max(1, -(-cfg.tolerance.n_samples // cfg.tolerance.batch_size))
+
+    def run(self, spec, rng, observer=None):
+        """A Monte-Carlo tolerance study over a workspace sample (one history record per batch)."""
+        observer = observer or NullObserver()
+        cfg = spec.config
+        geometry = build_geometry(cfg.geometry)
+        ws = build_workspace(cfg.workspace)
+        sample_rng, study_rng = rng.spawn(2)
+        sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+        scene = show_scene(geometry, sample.poses, observer)
+        t = cfg.tolerance
+        study = tolerance_study(
+            geometry,
+            sample.lengths,
+            t.n_samples,
+            distribution=_distribution(cfg.tolerances),
+            rng=study_rng,
+            batch_size=t.batch_size,
+            scale=cfg.tolerances.scale,
+            overrides=cfg.tolerances.overrides or None,
+            nominal_poses=sample.poses if geometry.is_nominal else None,
+            stop_rse=t.stop_rse,
+            sobol_samples=t.sobol_samples,
+            sobol_poses=t.sobol_poses,
+            callback=observer.record,
+        )
+        metrics = {"volume": float(sample.volume), **study.summary(), "stopped_early": bool(study.stopped_early)}
+        imp = study.importance
+        for i, n in enumerate(PARAM_NAMES):
+            metrics[f"share_{n}"] = float(imp.variance_share[i])
+            metrics[f"paper_{n}"] = float(imp.paper[i])
+            if t.sobol_samples:
+                metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])
+        arrays = {
+            "std": study.std,
+            "linear_std": study.linear_std,
+            "ratio": study.ratio,
+            "position_p95": study.position_error.per_pose["p95"],
+            "orientation_p95": study.orientation_error.per_pose["p95"],
+            "n_failed_per_pose": study.n_failed_per_pose,
+            "p_no_assembly": study.p_no_assembly,
+            "tolerances": study.tolerances,
+            "poses": sample.poses,
+        }
+        return RunOutput(metrics, study.history, arrays, scene, _view(geometry, sample.poses, study))
+
+    def log_record(self, rr, record, points):
+        """The ±1 standard error band of the running RMS, the share that does not assemble,
+        the workspace points coloured by the running per-pose p95."""
+        if "rms_position" in record and np.isfinite(record.get("rms_position_se", np.nan)):
+            mid, se = record["rms_position"], record["rms_position_se"]
+            rr.scalar("derived/rms_position/upper", mid + se, name="+1 standard error", color=[160, 160, 160], width=1.0)
+            rr.scalar("derived/rms_position/lower", mid - se, name="-1 standard error", color=[160, 160, 160], width=1.0)
+        if "p_no_assembly" in record:
+            rr.scalar("derived/no_assembly_percent", 100 * record["p_no_assembly"], name="does not assemble / %")
+        if "position_p95_per_pose" in record and points is not None:
+            colors, lo, hi = colormap(record["position_p95_per_pose"])
+            rr.points("world/points", points, colors)
+            rr.colorbar("legend", lo, hi, "mm")
+            rr.document("notes", f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
+                        f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.")
+
+    def views(self):
+        import rerun.blueprint as rrb
+
+        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))
+        return right
+
+
+def _view(geometry, poses, study):
+    """The robot at the worst pose (largest p95 position error), the workspace coloured by
+    p95, 95 % linear error ellipsoids at poses spread over the p95 range, the importance bars."""
+    p95 = np.asarray(study.position_error.per_pose["p95"], dtype=float)
+    order = np.argsort(np.where(np.isfinite(p95), p95, -np.inf))
+    worst = int(order[-1])
+    picks = np.unique(order[np.linspace(0, len(order) - 1, min(N_ELLIPSOIDS, len(order))).round().astype(int)])
+    cov = position_covariance(geometry.nominal(), poses[picks], study.sigma)
+    view = RunView(
+        geometry=geometry, pose=poses[worst], pose_title=f"the nominal robot at the worst pose of the study (pose {worst}, p95 position error {p95[worst]:.3g} mm)",
+        points=poses[:, :3], values=p95, value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm", value_unit="mm",
+        ellipsoids=(poses[picks, :3], cov),
+        bars={"importance": Bars("share of the position error variance (linear model)", "%", PARAM_NAMES, 100 * study.importance.variance_share)},
+    )
+    half = view.ellipsoid_axes()[1]
+    view.notes = (f"**Ellipsoids** (magenta): the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best "
+                  f"to the worst, to scale: half-axes from {half.min():.2g} to {half.max():.2g} mm (zoom in to see them).")
+    return view

@@ -1,0 +1,97 @@
+"""Run kinds are objects: a kind registered from outside the pipeline (the toy kind of
+``tests/toy_kind.py``) runs through ``ucr3 run``, ``status``, ``table``, ``compare`` and
+``replay`` with no other module touched, and the registry refuses what is not a kind."""
+
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
+import pandas as pd
+import pytest
+
+from pipeline.cli import main
+from pipeline.kinds import Kind, get, names, register, registry, unregister
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+TOY = """
+[experiment]
+name = "toys"
+kind = "toy"
+
+[sweep]
+grid = { "toy.x" = [1.0, 2.0, 3.0] }
+"""
+
+
+def test_a_toy_kind_runs_through_every_command(tmp_path, monkeypatch, capsys):
+    cfg = tmp_path / "toys.toml"
+    cfg.write_text(textwrap.dedent(TOY))
+    logs = tmp_path / "logs"
+    env = {**os.environ, registry.ENV: "tests.toy_kind:ToyKind", "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"],
+                         capture_output=True, text=True, env=env, timeout=600)  # real loky workers: they find the kind by UCR3_KINDS
+    assert run.returncode == 0, run.stdout + run.stderr
+    monkeypatch.setenv(registry.ENV, "tests.toy_kind:ToyKind")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert "toy" in names()
+
+    assert main(["status", "toys", "--logs", str(logs)]) == 0
+    assert capsys.readouterr().out.count("complete") >= 3
+    assert main(["table", "toys", "--logs", str(logs), "--format", "csv"]) == 0
+    import io
+
+    table = pd.read_csv(io.StringIO(capsys.readouterr().out))
+    assert sorted(table["square"]) == [1.0, 4.0, 9.0]  # x squared: the toy's own metric
+    assert main(["compare", "--campaign", "toys", "--by", "toy.x", "--logs", str(logs)]) == 0
+    capsys.readouterr()
+    folder = logs / "toys" / "compare" / "by_toy.x"
+    plotted = pd.read_csv(folder / "toy_square.csv")
+    assert list(plotted["mean"]) == [1.0, 4.0, 9.0] and (folder / "toy_square.png").stat().st_size > 0
+    assert (folder / "runs.rrd").exists()
+    run_id = table.loc[table["square"] == 9.0, "run_id"].iloc[0]
+    assert main(["replay", run_id, "--mcap", "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert "(toy), 1 iterations" in out and "9" in out.splitlines()[-1]
+    assert main(["replay", run_id, "--logs", str(logs)]) == 0
+    assert "run.rrd" in capsys.readouterr().out
+
+
+def test_the_toy_section_is_its_own_runs_only(tmp_path):
+    """A new kind's section joins the config (and the identity) of its own runs only, so
+    that adding a kind changes no other run's id."""
+    from pipeline.config import load_campaign
+    from tests.toy_kind import ToyKind
+
+    register(ToyKind)
+    try:
+        cfg = tmp_path / "t.toml"
+        cfg.write_text(textwrap.dedent(TOY))
+        toy = load_campaign(cfg).runs()[0].config
+        assert toy.toy.x == 1.0 and "toy" in toy.to_dict()
+        other = tmp_path / "s.toml"
+        other.write_text('[experiment]\nkind = "sensitivity"\n')
+        before = load_campaign(other).runs()[0]
+        assert "toy" not in before.config.to_dict()
+    finally:
+        unregister("toy")
+    assert load_campaign(other).runs()[0].run_id == before.run_id
+    assert "toy" not in names()
+
+
+def test_the_registry_refuses_what_is_not_a_kind(monkeypatch):
+    with pytest.raises(TypeError, match="not a run kind"):
+        register(object())
+    with pytest.raises(ValueError, match=r"must be one of \['tolerance', 'sensitivity', 'calibration'\]; got 'nope'"):
+        get("nope")
+    monkeypatch.setenv(registry.ENV, "tests.no_such_module:Kind")
+    with pytest.raises(ValueError, match="tests.no_such_module:Kind' cannot be imported"):
+        names()
+
+
+def test_every_shipped_kind_satisfies_the_protocol():
+    for kind in registry.all_kinds():
+        assert isinstance(kind, Kind) and kind.topic.startswith("/") and kind.section == kind.name
+        assert kind.default_metric and kind.plots and kind.compared and kind.views()

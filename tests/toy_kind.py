@@ -1,0 +1,32 @@
+"""A toy run kind, the smallest a kind can be: one section, one iteration, one metric.
+
+``tests/test_kinds.py`` registers it (``UCR3_KINDS=tests.toy_kind:ToyKind``) and runs
+it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same lines.
+"""
+
+from dataclasses import dataclass
+
+from pipeline.kinds import Kind, RunOutput
+from pipeline.tracking.rerun_sink import Compared
+
+
+@dataclass(frozen=True)
+class ToyConfig:
+    x: float = 2.0
+
+
+class ToyKind(Kind):
+    name = "toy"
+    section = "toy"
+    config = ToyConfig
+    topic = "/toy/iteration"
+    default_metric = "square"
+    columns = ("square",)
+    compared = (Compared("/history/square"),)
+
+    def run(self, spec, rng, observer=None):
+        x = spec.config.toy.x
+        record = {"iteration": 0, "square": x * x, "noise": float(rng.standard_normal())}
+        if observer is not None:
+            observer.record(record)
+        return RunOutput({"square": x * x}, [record])
