@@ -9,7 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ucr3core import FK_STATUS, Geometry, Workspace, forward_kinematics, inverse_kinematics, pose_from_tilt, tolerance_study
-from ucr3core.kinematics import FK_NO_ASSEMBLY, HOME_LENGTH, loop_state
+from ucr3core.fk_constants import FK_NO_ASSEMBLY, HOME_LENGTH
+from ucr3core.kinematics import loop_state
 
 ETAS = (1.0, 1.36, 2.0)
 N_STEPS = 400
@@ -200,7 +201,9 @@ def test_the_missed_case_is_solved():
     """eta = 1.0, errors of 3 tolerances, a tilt of 84.5 deg: the nominal pose lies past this
     robot's singularity; Newton from it lands on the other mode (what forward kinematics used
     to report as not assembling), while the motion from home reaches a pose 37 mm away."""
-    from ucr3core.kinematics import FK_WRONG_BRANCH, constraint_residuals, newton, origin_from_pose
+    from ucr3core.fk_constants import FK_WRONG_BRANCH
+    from ucr3core.forward import newton
+    from ucr3core.kinematics import constraint_residuals, origin_from_pose
 
     nominal = Geometry.paper(1.0)
     sample = Workspace().sample(nominal, 4000, rng=11)
@@ -314,7 +317,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
 def test_the_home_pose():
     """docs/kinematics.md: level, every commanded length at HOME_LENGTH (the middle of the
     default stroke), z_E = 544.50 mm at eta = 1.36, well conditioned (0.69)."""
-    from ucr3core.kinematics import home_pose
+    from ucr3core.forward import home_pose
     from ucr3core.workspace import inverse_condition
 
     g = Geometry.paper()
@@ -335,7 +338,9 @@ def test_the_study_lanes_and_the_lone_solver_give_the_same_certified_roots():
     from ucr3core import _fk_numba
     from ucr3core.distributions import errors_from_uniform, resolve_distributions
     from ucr3core.error_model import error_jacobian
-    from ucr3core.kinematics import CONTRACTION, FK_TOL, RATIO_CHANGE, origin_from_pose, pose_from_origin, signed_ratio
+    from ucr3core.fk_constants import CONTRACTION, FK_TOL, RATIO_CHANGE
+    from ucr3core.forward import signed_ratio
+    from ucr3core.kinematics import origin_from_pose, pose_from_origin
 
     rng = np.random.default_rng(11)
     nominal = Geometry.paper(1.36)

@@ -575,11 +575,11 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
     from numba.core.registry import CPUDispatcher
 
     from pipeline.kinds import get
-    from ucr3core import _fk_numba, _stats_numba
+    from ucr3core import _fk_continuation, _fk_lanes, _fk_newton, _stats_numba
     from ucr3core.warmup import compile_kernels
 
     def signatures():
-        return {(mod.__name__, name): set(f.signatures) for mod in (_fk_numba, _stats_numba)
+        return {(mod.__name__, name): set(f.signatures) for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
                 for name, f in vars(mod).items() if isinstance(f, CPUDispatcher)}
 
     compile_kernels()

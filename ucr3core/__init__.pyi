@@ -17,17 +17,11 @@ from .constants import N_PARAMS, PARAM_NAMES, TOLERANCES
 from .error_model import error_jacobian
 from .geometry import Geometry, vector_from_names
 from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
-from .kinematics import (
-    FK_STATUS,
-    FKInfo,
-    constraint_residuals,
-    forward_kinematics,
-    home_guess,
-    inverse_kinematics,
-    pose_from_tilt,
-    tilt_from_pose,
-)
+from .fk_constants import FK_STATUS
+from .forward import FKInfo, forward_kinematics, home_guess, home_pose
+from .kinematics import LoopState, constraint_residuals, inverse_kinematics, loop_state, pose_from_tilt, tilt_from_pose
 from .montecarlo import ToleranceStudy, position_covariance, tolerance_study
+from .perturbed import PerturbedPoses, StudyGrid, solve_perturbed
 from .paper_tables import PAPER_ERRORS
 from .quaternions import (
     angle_from_quaternion_error,
@@ -62,7 +56,10 @@ __all__ = [
     "FKInfo",
     "Geometry",
     "Identifiability",
+    "LoopState",
+    "PerturbedPoses",
     "PoseSelection",
+    "StudyGrid",
     "ToleranceAllocation",
     "ToleranceStudy",
     "Workspace",
@@ -76,10 +73,12 @@ __all__ = [
     "error_jacobian",
     "forward_kinematics",
     "home_guess",
+    "home_pose",
     "identifiability",
     "identification_jacobian",
     "inverse_kinematics",
     "local_sensitivity",
+    "loop_state",
     "matrix_from_quaternion",
     "observability",
     "pose_error",
@@ -99,6 +98,7 @@ __all__ = [
     "sensitivity_percentages",
     "sensitivity_vs_eta",
     "simulate_measurements",
+    "solve_perturbed",
     "tilt_from_pose",
     "tolerance_study",
     "vector_from_names",

@@ -70,7 +70,8 @@ from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian
 from .geometry import Geometry
 from .history import History
-from .kinematics import check_lengths, check_poses, forward_kinematics
+from .forward import forward_kinematics
+from .kinematics import check_lengths, check_poses
 from .options import JACOBIANS, LOSSES, METHODS, SOLVERS, Branch, JacobianMode, Loss, Method, Solver
 from .quaternions import (
     canonical_quaternion,

@@ -24,7 +24,8 @@ from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
 from .geometry import Geometry
-from .kinematics import check_poses, forward_kinematics, inverse_kinematics
+from .forward import forward_kinematics
+from .kinematics import check_poses, inverse_kinematics
 from .options import MATCHES, Match
 from .quaternions import angle_jacobian_from_quaternion_error
 from .validation import check_choice

@@ -44,7 +44,8 @@ from numpy.typing import ArrayLike
 from .calibration import DEFAULT_NOISE, thin_svd, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
 from .geometry import Geometry
-from .kinematics import check_lengths, forward_kinematics
+from .forward import forward_kinematics
+from .kinematics import check_lengths
 from .options import INDICES, Index
 from .validation import check_choice
 

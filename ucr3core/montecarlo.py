@@ -42,38 +42,15 @@ from numpy.typing import ArrayLike
 from .constants import N_PARAMS, PARAM_NAMES
 from .distributions import error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
 from .error_model import error_jacobian
+from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
+from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
-from .kinematics import (
-    CONTRACTION,
-    FK_CONVERGED,
-    FK_NO_ASSEMBLY,
-    FK_STROKE,
-    FK_TOL,
-    FOLD_FRACTION,
-    HOME_LENGTH,
-    MAX_CORRECTOR,
-    RATIO_CHANGE,
-    STEP0,
-    STEP_MIN,
-    certified_root,
-    check_lengths,
-    check_poses,
-    compiled_kernels,
-    forward_kinematics,
-    home_pose,
-    jacobian_at,
-    loop_state,
-    origin_from_pose,
-    pose_from_origin,
-    signed_ratio,
-    steady_newton,
-)
+from .kinematics import check_lengths, check_poses
 from .options import N_SAMPLES_RANGE, STOP_RSE_RANGE, Backend, Distribution
+from .perturbed import StudyGrid, solve_perturbed
 from .quaternions import (
     angle_jacobian_from_quaternion_error,
-    canonical_quaternion,
-    matrix_from_quaternion,
     quaternion_conjugate,
     quaternion_product,
     rotation_angle,
@@ -238,90 +215,6 @@ class ToleranceStudy:
 
 
 # --------------------------------------------------------------------------- the study
-class _Grid:
-    """What a study shares across samples: the nominal poses, ``T_R`` and the
-    factored nominal constraint Jacobian of every pose."""
-
-    def __init__(self, geometry, lengths, nominal, T_R, home=None):
-        self.geometry, self.lengths, self.nominal, self.T_R = geometry, lengths, nominal, T_R
-        self.J = np.ascontiguousarray(loop_state(geometry, nominal).jacobian)
-        self.ratio = signed_ratio(self.J)
-        self.home = home_pose(geometry) if home is None else home
-        self.p_home, self.q_home = origin_from_pose(self.home, geometry.L_OE)
-        self._pivots = None
-
-    def pivots(self):
-        """The row pivots (M, 6) of partial pivoting on the nominal Jacobians (the study kernel factors
-        every sample's Jacobian of a pose with them)."""
-        if self._pivots is None:
-            self._pivots = compiled_kernels("numba").factor_jacobians(self.J)[1]
-        return self._pivots
-
-    def subset(self, rows):
-        return _Grid(self.geometry, self.lengths[rows], self.nominal[rows], self.T_R[rows], self.home)
-
-
-def _batch_solve(grid, dE, backend):
-    """The poses of ``B`` perturbed geometries at the ``M`` poses of ``grid`` on their
-    home aspect (:func:`~ucr3core.forward_kinematics`): poses (B, M, 7), status
-    (B, M) (:data:`~ucr3core.FK_STATUS`), s (B, M) (where a fold was met) and how
-    (B, M) (0: the certified Newton iteration from the linear prediction, 1: the
-    deformation path, 2: the motion from home)."""
-    geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
-    A, a, dr, L = (np.ascontiguousarray(v) for v in geometry.joints_of(geometry.errors + dE))
-    kernels = compiled_kernels(backend)
-    if kernels is not None:
-        poses, status = kernels.study_grid(A, a, geometry.axes, L, dr, lengths, nominal, grid.ratio, np.ascontiguousarray(T_R),
-                                           np.ascontiguousarray(dE), grid.pivots(), FK_TOL, CONTRACTION, RATIO_CHANGE)
-    else:
-        poses, status = _batch_newton_numpy(grid, dE, A, a, dr, L)
-    return _continue_uncertified(grid, poses, status, A, a, dr, L)
-
-
-def _batch_newton_numpy(grid, dE, A, a, dr, L):
-    """The NumPy fast path of :func:`_batch_solve`: Newton from the linear prediction,
-    certified as in the kernel; poses (B, M, 7) and status (B, M), UNCERTIFIED where not."""
-    from . import _fk_numba
-
-    geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
-    lin = np.einsum("mjk,bk->bmj", T_R, dE)
-    guess = np.broadcast_to(nominal, lin.shape[:2] + (7,)).copy()
-    guess[..., :3] += lin[..., :3]
-    qv = guess[..., 4:] + lin[..., 3:]
-    guess[..., 3] = np.sqrt(np.maximum(1.0 - np.sum(qv * qv, axis=-1), 0.0))
-    guess[..., 4:] = qv
-    D = matrix_from_quaternion(guess[..., 3:])
-    p0 = guess[..., :3] - D[..., :, 2] * L[:, None, None]
-    target = (lengths[None] + dr[:, None, :]).reshape(-1, 3)
-    B, M = lin.shape[:2]
-    shape = (B, M, 3, 3)
-    Af, af = np.broadcast_to(A[:, None], shape).reshape(-1, 3, 3), np.broadcast_to(a[:, None], shape).reshape(-1, 3, 3)
-    p, q, certified = steady_newton(Af, af, geometry.axes, target, p0.reshape(-1, 3), guess[..., 3:].reshape(-1, 4), FK_TOL, 50)
-    certified &= certified_root(signed_ratio(jacobian_at(Af, af, geometry.axes, p, q)), np.tile(grid.ratio, B), p, q)
-    q = canonical_quaternion(q)
-    poses = pose_from_origin(p, q, np.repeat(L, M)).reshape(B, M, 7)
-    status = np.where(certified, FK_CONVERGED, _fk_numba.UNCERTIFIED).reshape(B, M)
-    return poses, status
-
-
-def _continue_uncertified(grid, poses, status, A, a, dr, L):
-    """Steps 2-3 of the study kernel (``continue_grid``) for the pairs the fast path
-    did not certify; returns poses, status, s and how, all (B, M)."""
-    from . import _fk_numba
-
-    geometry = grid.geometry
-    s, how = np.ones(status.shape), np.zeros(status.shape, dtype=np.int64)
-    rest = np.ascontiguousarray(np.argwhere(status < 0))  # C order whatever argwhere returns: one compiled signature
-    if len(rest):
-        i, j = rest[:, 0], rest[:, 1]
-        poses[i, j], status[i, j], s[i, j], how[i, j] = _fk_numba.continue_grid(
-            rest, status[i, j] == _fk_numba.UNCERTIFIED, A, a, geometry.axes, L, dr, grid.lengths, grid.nominal,
-            geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE,
-            np.full(3, HOME_LENGTH), grid.p_home, grid.q_home, FK_TOL, STEP0, STEP_MIN, MAX_CORRECTOR, RATIO_CHANGE, FOLD_FRACTION,
-        )
-    return poses, status, s, how
-
-
 def _pose_errors(poses, ok, nominal):
     """The errors of ``poses`` (B, M, 7) from ``nominal`` (M, 7) where ``ok`` (B, M), zero
     elsewhere: components (B, M, 6), position norm (B, M) mm, orientation angle (B, M) deg."""
@@ -509,7 +402,7 @@ def tolerance_study(
     rng = np.random.default_rng(rng)
     sobol_rng = rng.spawn(1)[0]
     nominal = _nominal_poses(geometry, lengths, nominal_poses)
-    grid = _Grid(geometry, lengths, nominal, error_jacobian(geometry, nominal))
+    grid = StudyGrid(geometry, lengths, nominal, error_jacobian(geometry, nominal))
     linear = _linear_model(grid, sigma)
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
@@ -519,7 +412,7 @@ def tolerance_study(
     while acc.done < n_samples:
         b = min(batch_size, n_samples - acc.done)
         dE = errors_from_uniform(rng.random((b, N_PARAMS)), kinds, tol)
-        poses, status, s, how = _batch_solve(grid, dE, backend)
+        poses, status, s, how = solve_perturbed(grid, dE, backend=backend)
         status[:, outside] = FK_STROKE
         acc.add(poses, status, s, how, nominal)
         record = acc.record(len(history))
@@ -626,7 +519,7 @@ def _position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
     def func(x):
         dE = np.zeros((x.shape[1], N_PARAMS))
         dE[:, active] = x.T
-        poses, status, _s, _how = _batch_solve(sub, dE, backend)
+        poses, status, _s, _how = solve_perturbed(sub, dE, backend=backend)
         ok = status == FK_CONVERGED
         lin = np.einsum("mjk,bk->bmj", T[:, :3], dE)
         d = np.where(ok[..., None], poses[..., :3] - P[..., :3], lin)  # a failed solve gets its linear value

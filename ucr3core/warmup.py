@@ -17,7 +17,7 @@ def compile_kernels() -> float:
     import numpy as np
 
     from .geometry import Geometry
-    from .kinematics import compiled_kernels, forward_kinematics
+    from .forward import compiled_kernels, forward_kinematics
     from .montecarlo import tolerance_study
     from .workspace import Workspace
 
