@@ -136,6 +136,85 @@ def test_the_core_imports_nothing_of_the_pipeline():
     assert not found, "\n".join(found)
 
 
+def runtime_imports(path, module_name):
+    """The modules of PACKAGES a file imports when it runs (at any depth, in functions too),
+    leaving out type-only imports under ``if TYPE_CHECKING:``."""
+    is_package = path.name == "__init__.py"
+    found = set()
+
+    def visit(node):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            return
+        if isinstance(node, ast.ImportFrom):
+            target = resolve(module_name, is_package, node)
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                found.add(sub if (ROOT / pathlib.Path(*sub.split("."))).with_suffix(".py").exists() else target)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(path.read_text(encoding="utf-8")))
+    return {m for m in found if m.split(".")[0] in PACKAGES}
+
+
+def import_cycles(graph):
+    """The cycles of a ``{module: imported modules}`` graph, each as a list of modules."""
+    cycles, state = [], {}
+
+    def walk(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                walk(nxt, [*stack, nxt])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            walk(node, [node])
+    return cycles
+
+
+def core_graph():
+    return {module: {m for m in runtime_imports(path, module) if m.startswith("ucr3core.")}
+            for path, module in modules() if module.startswith("ucr3core.")}
+
+
+def test_the_core_has_no_import_cycle():
+    """The modules of ucr3core import one another in layers (lazy imports in functions count)."""
+    graph = core_graph()
+    assert graph["ucr3core.forward"] >= {"ucr3core.kinematics", "ucr3core.fk_constants"}  # the graph sees the imports
+    assert not import_cycles(graph), import_cycles(graph)
+    planted = {**graph, "ucr3core.fk_constants": {"ucr3core.forward"}}  # the kernels' constants importing the solver back
+    assert any("ucr3core.fk_constants" in c for c in import_cycles(planted))
+
+
+#: The most positional parameters a function of pipeline/ takes (self aside): past it, keywords.
+MAX_POSITIONAL = 6
+
+
+def long_signatures(files):
+    found = []
+    for path, _module in files:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                names = [a.arg for a in (*node.args.posonlyargs, *node.args.args) if a.arg not in ("self", "cls")]
+                if len(names) > MAX_POSITIONAL:
+                    found.append(f"{rel(path)}:{node.lineno} {node.name} takes {len(names)} positional parameters")
+    return found
+
+
+def test_no_function_of_the_pipeline_takes_more_than_six_positional_parameters(tmp_path):
+    found = long_signatures(pipeline_modules())
+    assert not found, "\n".join(found)
+    planted = tmp_path / "planted.py"
+    planted.write_text("def f(a, b, c, d, e, f, g):\n    pass\n\n\ndef ok(self, a, b, c, d, e, f, *, g):\n    pass\n")
+    assert long_signatures([(planted, "pipeline.planted")]) == [f"{planted}:1 f takes 7 positional parameters"]
+
+
 def test_every_folder_says_what_it_owns():
     for package in ("ucr3core", "pipeline", *(f"pipeline/{p}" for p in ALLOWED)):
         doc = ast.get_docstring(ast.parse((ROOT / package / "__init__.py").read_text(encoding="utf-8")))

@@ -404,7 +404,9 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
         time.sleep(seconds)
         return seconds
 
-    monkeypatch.setattr(runner, "ensure_compiled", first_run_compiles)
+    from pipeline.execution import worker
+
+    monkeypatch.setattr(worker, "ensure_compiled", first_run_compiles)
     report = run_campaign(small, logs_root=tmp_path / "logs", n_jobs=1, progress=False)  # sequential: this process
     results = [json.loads((tmp_path / "logs" / "small" / r / "result.json").read_text()) for r in pd.read_parquet(report.table_path)["run_id"]]
     assert sorted(r["compile_s"] for r in results) == [0.0, 0.0, 0.0, 3.0]
@@ -524,21 +526,22 @@ def test_a_large_sweep_loads_lazily_and_still_refuses_a_bad_value(tmp_path):
 def test_a_run_reports_the_fraction_it_has_done(tmp_path, small):
     """Each iteration writes the fraction done for the campaign's progress bar (batches of a
     tolerance study here: 48 samples in batches of 16, so 1/3, 2/3, 1)."""
-    from pipeline.execution import runner
+    from pipeline.execution import progress, worker
+    from pipeline.kinds import get
 
     spec = load_campaign(small).runs()[0]
     seen = []
-    real = runner.ProgressObserver.record
+    real = progress.ProgressObserver.record
 
     def spy(self, record):
         real(self, record)
-        seen.append(runner.read_progress(tmp_path, [spec.run_id])[spec.run_id])
+        seen.append(progress.read_progress(tmp_path, [spec.run_id])[spec.run_id])
 
     import unittest.mock
 
-    with unittest.mock.patch.object(runner.ProgressObserver, "record", spy):
-        out = runner.compute_run(spec, "test", progress_dir=tmp_path)
-    total = runner.expected_iterations(spec)
+    with unittest.mock.patch.object(progress.ProgressObserver, "record", spy):
+        out = worker.compute_run(spec, "test", progress_dir=tmp_path)
+    total = get(spec.config.kind).expected_iterations(spec.config)
     assert out.ok and len(seen) == total == len(json.loads(out.files["history.json"]))
     np.testing.assert_allclose(seen, np.arange(1, total + 1) / total, atol=1e-4)
 

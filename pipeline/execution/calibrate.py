@@ -38,7 +38,7 @@ class CalibrationRun:
     null_combinations: list
 
 
-def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_root: PathLike = "logs", method: str = "lm", holdout: float = 0.2,
+def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_root: PathLike = "logs", *, method: str = "lm", holdout: float = 0.2,
                            seed: int = 0, geometry: PathLike | None = None, eta: float | None = None) -> CalibrationRun:
     """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
     under ``logs_root``) and write the calibrated geometry to ``out`` (default

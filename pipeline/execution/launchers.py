@@ -25,6 +25,22 @@ PROGRESS_TOPIC = "ucr3-progress"
 DEFAULT_BACKEND: Backend = "loky"
 
 
+def current_dask_task():
+    """``(worker, key)`` when this thread runs a Dask task, else None (read in the task's own thread)."""
+    try:
+        from distributed import get_worker
+        from distributed.worker import thread_state
+    except ImportError:
+        return None
+    key = getattr(thread_state, "key", None)
+    if key is None:
+        return None
+    try:
+        return get_worker(), key
+    except ValueError:
+        return None
+
+
 class Launcher:
     """Runs jobs with a joblib ``Parallel``; subclasses choose the backend."""
 

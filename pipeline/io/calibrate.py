@@ -91,6 +91,7 @@ def split_holdout(n, fraction, rng):
 def calibrate_file(
     path: PathLike,
     out: PathLike | None = None,
+    *,
     method: Method = DEFAULT_METHOD,
     holdout: float = 0.2,
     seed: int = 0,

@@ -196,7 +196,7 @@ def _run(spec, rng, observer=None):
         fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
         notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
         validation = (lengths[held], measured[held]) if len(held) else None
-        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation, None, observer, source=f"the {len(fit)} fitted poses of {c.measurements}",
+        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation=validation, true=None, observer=observer, source=f"the {len(fit)} fitted poses of {c.measurements}",
                               notes=notes)
     ws = build_workspace(cfg.workspace)
     err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
@@ -219,10 +219,10 @@ def _run(spec, rng, observer=None):
         v = ws.sample(nominal, c.n_validation, rng=val_rng)
         v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
         validation = (v.lengths[v_ok], v_meas[v_ok])
-    return _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source=f"the {len(measured)} measured end-effector positions")
+    return _calibrate_run(c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions")
 
 
-def _calibrate_run(c, nominal, lengths, measured, validation, true, observer, source, notes=()):
+def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer, source, notes=()):
     """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
     simulated robot (None for real data: no true errors to compare with)."""
     scene = show_scene(nominal, measured, observer)

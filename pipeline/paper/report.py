@@ -55,9 +55,9 @@ def write(result, out_dir, n_poses, seed):
         fig_dir / "fig4_sensitivity_vs_eta.png",
         shares.index.to_numpy(),
         {n: 100 * shares[n].to_numpy() for n in PARAM_NAMES},
-        "structure scale eta = R_B / R_m",
-        "sensitivity percentage / %",
-        "Fig. 4: sensitivity percentages against eta (paper definition; limb 1 solid, 2 dashed, 3 dotted)",
+        xlabel="structure scale eta = R_B / R_m",
+        ylabel="sensitivity percentage / %",
+        title="Fig. 4: sensitivity percentages against eta (paper definition; limb 1 solid, 2 dashed, 3 dotted)",
         group_of=parameter_part,
         style_of=parameter_limb,
     )
@@ -81,9 +81,9 @@ def write(result, out_dir, n_poses, seed):
         fig_dir / "tolerance_scale_sweep.png",
         tol["sweep"]["scale"].to_numpy(),
         {c: tol["sweep"][c].to_numpy() for c in tol["sweep"].columns if c.startswith("ratio ")},
-        "tolerance scale (x Table 1)",
-        "Monte Carlo std / linear std (workspace mean)",
-        "Linear model against nonlinear Monte Carlo",
+        xlabel="tolerance scale (x Table 1)",
+        ylabel="Monte Carlo std / linear std (workspace mean)",
+        title="Linear model against nonlinear Monte Carlo",
         log_x=True,
     )
     files.append(fig_dir / "tolerance_scale_sweep.png")

@@ -27,11 +27,13 @@ is O(1) per run (one small read and a few ``stat`` calls); the full one
 import hashlib
 import os
 import pathlib
+import shutil
+import tempfile
 
 import pandas as pd
 
-from ..io.files import atomic_path, check_name
-from ..io.jsonio import read_json
+from ..io.files import atomic_path, check_name, write_text
+from ..io.jsonio import read_json, write_json
 from .logger import MCAP_NAME, RRD_NAME, logs_complete
 
 CATALOG_NAME = "catalog.sqlite"
@@ -144,3 +146,40 @@ def load_table(logs_root, campaign):
     if not path.exists():
         raise ValueError(f"no results table for campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
     return pd.read_parquet(path)
+
+
+def commit_run(run_dir, out) -> None:
+    """Write what a worker returned (a :class:`~pipeline.execution.worker.RunReturn`:
+    its ``ok``, ``files``, ``result`` and ``error``) into the run folder, the
+    parent's job: the store is the only writer of the logs root.
+
+    A complete run's files go to a new folder beside ``run_dir``, ``result.json``
+    last, which then replaces ``run_dir`` whole; a failed run's folder gets its
+    ``error.txt``.
+    """
+    run_dir = pathlib.Path(run_dir)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    if not out.ok:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # what an earlier attempt left
+        run_dir.mkdir()
+        write_text(run_dir / ERROR_NAME, out.error or "")
+        return
+    incoming = pathlib.Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=".incoming", dir=run_dir.parent))
+    try:
+        for name, data in out.files.items():
+            with atomic_path(incoming / name) as tmp:
+                tmp.write_bytes(data)
+        write_json(incoming / RESULT_NAME, out.result)
+        os.chmod(incoming, 0o755)
+        if run_dir.exists():
+            old = run_dir.with_name(f".{run_dir.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(run_dir, old)
+            shutil.rmtree(old, ignore_errors=True)
+        os.replace(incoming, run_dir)
+    except BaseException as exc:
+        shutil.rmtree(incoming, ignore_errors=True)
+        if isinstance(exc, OSError) and exc.filename and pathlib.Path(exc.filename).parent == incoming:  # name the run's file, not the scratch copy
+            raise type(exc)(exc.errno, exc.strerror, str(run_dir / pathlib.Path(exc.filename).name)) from exc
+        raise

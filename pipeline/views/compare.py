@@ -216,12 +216,12 @@ def _plots(table, key, metric, folder):
                 continue
             path = folder / f"{kind}_{tag}.png"
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
-            _draw(path, values, key, others, x_name, y, f"{title} against {x_name}", kind)
+            _draw(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind)
             out.append((path, values))
     return out
 
 
-def _draw(path, values, key, others, x_name, y_name, title, kind):
+def _draw(path, values, key, others, *, x_name, y_name, title, kind):
     """Panels and lines of :func:`plotted_values`. With more than three series (the
     23 shares) each combination of the other keys is a panel; otherwise the first
     of two or more other keys makes the panels and the rest the lines (colour),

@@ -38,7 +38,7 @@ def bar_chart(path, names, series, ylabel, title):
     save(fig, path)
 
 
-def line_chart(path, x, series, xlabel, ylabel, title, group_of=None, style_of=None, log_x=False):
+def line_chart(path, x, series, *, xlabel, ylabel, title, group_of=None, style_of=None, log_x=False):
     """Lines of ``series`` (``{label: (len(x),) values}``) against ``x``.
 
     ``group_of(label)`` gives lines of one group one colour; ``style_of(label)``
