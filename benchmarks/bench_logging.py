@@ -15,8 +15,8 @@ import numpy as np
 
 from benchmarks.machine import machine_line
 from pipeline.config import load_campaign
-from pipeline.kinds import get
 from pipeline.execution.runner import code_version
+from pipeline.kinds import get
 from pipeline.tracking.logger import MCAP_NAME, RRD_NAME, write_run_logs
 
 CONFIG = """

@@ -9,7 +9,7 @@ import pathlib
 import sqlite3
 import sys
 
-from ucr3core.options import METHODS
+from ucr3core import METHODS
 
 from .execution.launchers import BACKENDS, DEFAULT_BACKEND
 from .execution.states import RERUN, STATES

@@ -290,8 +290,8 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
     import pandas as pd
 
     from pipeline.config import load_campaign
-    from pipeline.kinds.build import build_geometry, build_workspace
     from pipeline.execution.runner import run_campaign
+    from pipeline.kinds.build import build_geometry, build_workspace
     from ucr3core import error_jacobian
     from ucr3core.distributions import errors_from_uniform, resolve_distributions
 

@@ -183,6 +183,32 @@ def core_graph():
             for path, module in modules() if module.startswith("ucr3core.")}
 
 
+def core_imports_past_its_face(files):
+    """Imports of the core by the pipeline that pass by ``ucr3core``'s public names: a
+    submodule (``from ucr3core.kinematics import ...``) or a name ``__init__.pyi`` does not list."""
+    import ucr3core
+
+    public = set(ucr3core.__all__)
+    found = []
+    for path, module in files:
+        for target, name, line in imports(path, module):
+            if target.split(".")[0] != "ucr3core":
+                continue
+            if target != "ucr3core":
+                found.append(f"{rel(path)}:{line} imports {target} (use 'from ucr3core import ...')")
+            elif name is not None and name not in public:
+                found.append(f"{rel(path)}:{line} imports {name}, which ucr3core/__init__.pyi does not list")
+    return found
+
+
+def test_the_pipeline_imports_the_core_only_by_its_public_names(tmp_path):
+    found = core_imports_past_its_face(pipeline_modules())
+    assert not found, "\n".join(found)
+    planted = tmp_path / "planted.py"
+    planted.write_text("from ucr3core.kinematics import loop_state\nfrom ucr3core import _fk_numba, loop_state\n")
+    assert len(core_imports_past_its_face([(planted, "pipeline.planted")])) == 2
+
+
 def test_the_core_has_no_import_cycle():
     """The modules of ucr3core import one another in layers (lazy imports in functions count)."""
     graph = core_graph()

@@ -14,7 +14,7 @@ from pipeline.execution import launchers
 from pipeline.io.calibrate import DEFAULT_METHOD
 from pipeline.kinds.calibration import CalibrationConfig
 from ucr3core import Geometry, Workspace, calibrate, options, tolerance_study
-from ucr3core.calibration import LMOptions, PaperOptions
+from ucr3core.calibration_options import LMOptions, PaperOptions
 
 
 def choices(parser, command, flag):
@@ -76,5 +76,5 @@ def test_every_option_literal_has_its_tuple():
     literals = {n for n, v in names.items() if getattr(v, "__origin__", None) is not None or type(v).__name__ == "_LiteralGenericAlias"}
     assert literals, "no Literal found"
     for n in literals:
-        tuples = [v for v in names.values() if isinstance(v, tuple) and v == options.options(names[n])]
+        tuples = [v for v in names.values() if isinstance(v, tuple) and v == options.literal_options(names[n])]
         assert tuples, f"{n} has no derived tuple"

@@ -97,7 +97,6 @@ def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys, monkeypa
     """A run that raises while it computes (here: its runner, for the middle stroke) fails alone;
     the others complete and the failure is recorded with its traceback. (A workspace with no
     reachable pose, which used to fail here, is now refused when the config loads.)"""
-    from pipeline.execution import runner
 
     cfg = write(
         tmp_path,

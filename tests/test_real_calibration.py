@@ -14,7 +14,7 @@ from pipeline.io.calibrate import calibrate_file
 from pipeline.io.measurements import load_geometry, read_measurements
 from pipeline.io.simulate import simulate_file
 from ucr3core import PARAM_NAMES
-from ucr3core.calibration import structural_null_space
+from ucr3core.measurement import structural_null_space
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "experiments" / "data" / "robot_measurements.csv"

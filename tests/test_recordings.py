@@ -26,7 +26,7 @@ from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
 from pipeline.views.compare import compare
 from ucr3core import PARAM_NAMES
-from ucr3core.calibration import structural_null_space
+from ucr3core.measurement import structural_null_space
 
 from .test_runlog import CONFIGS, campaign
 

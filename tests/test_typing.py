@@ -83,3 +83,29 @@ def test_the_check_sees_a_missing_hint():
         return x
 
     assert missing_hints(bare) == ["x", "return"]
+
+
+def numpydoc_gaps(func):
+    """The numpydoc sections a function's docstring lacks: Parameters when it takes any,
+    Returns when it returns something."""
+    doc = inspect.getdoc(func) or ""
+    sig = inspect.signature(func)
+    gaps = []
+    if sig.parameters and "Parameters\n----------" not in doc:
+        gaps.append("Parameters")
+    if sig.return_annotation not in (None, "None", inspect.Signature.empty) and "Returns\n-------" not in doc:
+        gaps.append("Returns")
+    return gaps
+
+
+@pytest.mark.parametrize("name", [n for n in ucr3core.__all__ if inspect.isfunction(getattr(ucr3core, n))])
+def test_every_public_function_of_the_core_documents_its_parameters_and_returns(name):
+    assert not numpydoc_gaps(getattr(ucr3core, name)), f"{name}: no numpydoc section {numpydoc_gaps(getattr(ucr3core, name))}"
+
+
+def test_the_numpydoc_check_sees_a_missing_section():
+    def f(x: int) -> int:
+        """Twice ``x``."""
+        return 2 * x
+
+    assert numpydoc_gaps(f) == ["Parameters", "Returns"]

@@ -1,30 +1,57 @@
-"""Public names of :mod:`ucr3core`, loaded on first use (``lazy_loader``)."""
-
+"""Public names of :mod:`ucr3core`, loaded on first use (``lazy_loader``): everything the
+pipeline uses of the core (``tests/test_layout.py`` holds it to importing nothing else)."""
 
 from .allocation import ToleranceAllocation, allocate_tolerances
-from .calibration import (
-    AccuracyReport,
-    CalibrationResult,
-    accuracy,
-    calibrate,
-    identification_jacobian,
-    pose_error,
-    pose_error_matrix,
-    simulate_measurements,
-)
+from .calibration import CalibrationResult, calibrate
+from .calibration_options import LMOptions, MAPOptions, PaperOptions, method_options
 from .compensation import compensate
-from .constants import N_PARAMS, PARAM_NAMES, TOLERANCES
+from .constants import END_EFFECTOR_LENGTH, N_PARAMS, PAPER_ETA, PARAM_NAMES, PLATFORM_RADIUS, TOLERANCES, parameter_limb, parameter_part
 from .error_model import error_jacobian
-from .geometry import Geometry, vector_from_names
-from .identifiability import Identifiability, PoseSelection, identifiability, observability, select_poses
 from .fk_constants import FK_STATUS
 from .forward import FKInfo, forward_kinematics, home_guess, home_pose
+from .geometry import Geometry, vector_from_names
+from .identifiability import INDICES, Identifiability, PoseSelection, identifiability, observability, select_poses
 from .kinematics import LoopState, constraint_residuals, inverse_kinematics, loop_state, pose_from_tilt, tilt_from_pose
+from .measurement import (
+    DEFAULT_NOISE,
+    AccuracyReport,
+    accuracy,
+    identification_jacobian,
+    pose_error,
+    pose_error_magnitudes,
+    pose_error_matrix,
+    simulate_measurements,
+    structural_null_space,
+)
 from .montecarlo import ToleranceStudy, position_covariance, tolerance_study
+from .options import (
+    DEFINITIONS,
+    DISTRIBUTIONS,
+    ETA_RANGE,
+    LOSSES,
+    MAX_TILT_RANGE,
+    METHODS,
+    MIN_CONDITIONING_RANGE,
+    SAMPLINGS,
+    SCALE_RANGE,
+    STOP_RSE_RANGE,
+    Method,
+)
+from .paper_tables import (
+    PAPER_CALIBRATION_ITERATIONS,
+    PAPER_CALIBRATION_TOL,
+    PAPER_ERRORS,
+    PAPER_TABLE2,
+    PAPER_TABLE2_COLUMNS,
+    PAPER_TABLE2_DECIMALS,
+    PAPER_TABLE3,
+    table3_lengths,
+)
 from .perturbed import PerturbedPoses, StudyGrid, solve_perturbed
-from .paper_tables import PAPER_ERRORS
 from .quaternions import (
+    UNIT_ATOL,
     angle_from_quaternion_error,
+    canonical_quaternion,
     matrix_from_quaternion,
     quaternion_error_from_angle,
     quaternion_from_matrix,
@@ -34,6 +61,7 @@ from .quaternions import (
     rotation_angle,
     rotation_vector_from_quaternion,
 )
+from .reduced import ReducedSystem, reduce_rows, standard_errors, thin_svd, truncated_lstsq
 from .sensitivity import (
     EtaScan,
     local_sensitivity,
@@ -42,23 +70,53 @@ from .sensitivity import (
     sensitivity_percentages,
     sensitivity_vs_eta,
 )
+from .validation import Interval, literal_options
+from .warmup import ensure_compiled
 from .workspace import Workspace, WorkspaceSample
 
 __all__ = [
+    "DEFAULT_NOISE",
+    "DEFINITIONS",
+    "DISTRIBUTIONS",
+    "END_EFFECTOR_LENGTH",
+    "ETA_RANGE",
     "FK_STATUS",
+    "INDICES",
+    "LOSSES",
+    "MAX_TILT_RANGE",
+    "METHODS",
+    "MIN_CONDITIONING_RANGE",
     "N_PARAMS",
+    "PAPER_CALIBRATION_ITERATIONS",
+    "PAPER_CALIBRATION_TOL",
     "PAPER_ERRORS",
+    "PAPER_ETA",
+    "PAPER_TABLE2",
+    "PAPER_TABLE2_COLUMNS",
+    "PAPER_TABLE2_DECIMALS",
+    "PAPER_TABLE3",
     "PARAM_NAMES",
+    "PLATFORM_RADIUS",
+    "SAMPLINGS",
+    "SCALE_RANGE",
+    "STOP_RSE_RANGE",
     "TOLERANCES",
+    "UNIT_ATOL",
     "AccuracyReport",
     "CalibrationResult",
     "EtaScan",
     "FKInfo",
     "Geometry",
     "Identifiability",
+    "Interval",
+    "LMOptions",
     "LoopState",
+    "MAPOptions",
+    "Method",
+    "PaperOptions",
     "PerturbedPoses",
     "PoseSelection",
+    "ReducedSystem",
     "StudyGrid",
     "ToleranceAllocation",
     "ToleranceStudy",
@@ -68,8 +126,10 @@ __all__ = [
     "allocate_tolerances",
     "angle_from_quaternion_error",
     "calibrate",
+    "canonical_quaternion",
     "compensate",
     "constraint_residuals",
+    "ensure_compiled",
     "error_jacobian",
     "forward_kinematics",
     "home_guess",
@@ -77,11 +137,16 @@ __all__ = [
     "identifiability",
     "identification_jacobian",
     "inverse_kinematics",
+    "literal_options",
     "local_sensitivity",
     "loop_state",
     "matrix_from_quaternion",
+    "method_options",
     "observability",
+    "parameter_limb",
+    "parameter_part",
     "pose_error",
+    "pose_error_magnitudes",
     "pose_error_matrix",
     "pose_error_std",
     "pose_from_tilt",
@@ -91,6 +156,7 @@ __all__ = [
     "quaternion_from_rotation_vector",
     "quaternion_inverse",
     "quaternion_product",
+    "reduce_rows",
     "rotation_angle",
     "rotation_vector_from_quaternion",
     "select_poses",
@@ -99,7 +165,12 @@ __all__ = [
     "sensitivity_vs_eta",
     "simulate_measurements",
     "solve_perturbed",
+    "standard_errors",
+    "structural_null_space",
+    "table3_lengths",
+    "thin_svd",
     "tilt_from_pose",
     "tolerance_study",
+    "truncated_lstsq",
     "vector_from_names",
 ]

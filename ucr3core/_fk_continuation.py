@@ -14,8 +14,8 @@ constraints and against continuation in small steps. Built on
 import numpy as np
 from numba import njit, prange
 
-from .fk_constants import BY_DEFORMATION, BY_MOTION, FK_CONVERGED, FK_MAX_ITER, FK_NO_ASSEMBLY, FOLD_GAP, MOTION_STEP0, POLISH_RATIO
 from ._fk_newton import constraint_residual, jacobian, matrix, max_abs6, newton_work, polish, ratio_at, rotate, solve6, steady_newton
+from .fk_constants import BY_DEFORMATION, BY_MOTION, FK_CONVERGED, FK_MAX_ITER, FK_NO_ASSEMBLY, FOLD_GAP, MOTION_STEP0, POLISH_RATIO
 
 
 @njit(cache=True, error_model="numpy")

@@ -11,9 +11,8 @@ continuation (:mod:`._fk_continuation`), called by the caller.
 import numpy as np
 from numba import njit, prange
 
-from .fk_constants import DIVERGED, FK_CONVERGED, POLISH_RATIO, UNCERTIFIED
 from ._fk_newton import constraint_residual, jacobian, matrix, newton_work, polish, rotate, solve6, steady_newton
-
+from .fk_constants import DIVERGED, FK_CONVERGED, POLISH_RATIO, UNCERTIFIED
 
 # The lanes of study_grid: samples solved together, and the rows of their state S (rows, LANES).
 LANES = 32

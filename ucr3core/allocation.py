@@ -30,8 +30,8 @@ from numpy.typing import ArrayLike
 from .constants import N_PARAMS, PARAM_NAMES
 from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
-from .geometry import Geometry, check_errors
 from .forward import forward_kinematics
+from .geometry import Geometry, check_errors
 from .kinematics import check_lengths
 from .montecarlo import tolerance_study
 from .options import METRICS, Distribution, Metric

@@ -20,12 +20,12 @@ the commanded one plus ``dr_i``, so both have the same effect).
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .calibration import pose_error
 from .constants import LIMB_OFFSET, LIMB_STRIDE
 from .error_model import error_jacobian
-from .geometry import Geometry
 from .forward import forward_kinematics
+from .geometry import Geometry
 from .kinematics import check_poses, inverse_kinematics
+from .measurement import pose_error
 from .options import MATCHES, Match
 from .quaternions import angle_jacobian_from_quaternion_error
 from .validation import check_choice

@@ -52,11 +52,33 @@ TOLERANCES = np.array([0.1, 0.1] + [0.05] + [0.08] * 6 + [0.05] + [0.08] * 6 + [
 
 
 def parameter_limb(name: str) -> int:
-    """0, 1, 2 for the parameters of limbs 1, 2, 3 (0 for ``L_OE`` and ``L_m``)."""
+    """0, 1, 2 for the parameters of limbs 1, 2, 3 (0 for ``L_OE`` and ``L_m``).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PARAM_NAMES`.
+
+    Returns
+    -------
+    int
+        The limb index, 0-2.
+    """
     digits = [c for c in name if c.isdigit()]
     return int(digits[0]) - 1 if digits else 0
 
 
 def parameter_part(name: str) -> str:
-    """The parameter name without its limb number (``A2_z`` -> ``A_z``)."""
+    """The parameter name without its limb number (``A2_z`` -> ``A_z``).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PARAM_NAMES`.
+
+    Returns
+    -------
+    str
+        The name with its digit removed.
+    """
     return "".join(c for c in name if not c.isdigit())

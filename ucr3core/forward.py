@@ -82,7 +82,23 @@ class FKInfo:
 def home_pose(geometry: "Geometry") -> np.ndarray:
     """The home pose of ``geometry`` (7,): the pose at the home lengths
     ``HOME_LENGTH`` mm with the platform level for the nominal geometry (for a
-    perturbed one, nearly level), solved by Newton from the level guess."""
+    perturbed one, nearly level), solved by Newton from the level guess.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Nominal or perturbed.
+
+    Returns
+    -------
+    ndarray, shape (7,)
+        ``[x_E, y_E, z_E, q0, q1, q2, q3]``, mm, base frame.
+
+    Raises
+    ------
+    ValueError
+        When Newton does not converge there (a geometry without a home pose).
+    """
     lengths = np.full(3, HOME_LENGTH)
     p, q = origin_from_pose(home_guess(geometry, lengths), geometry.L_OE)
     p, q, status, _, _ = newton(geometry.base_joints, geometry.platform_joints, geometry.axes, (lengths + geometry.length_offsets)[None],
@@ -97,6 +113,18 @@ def home_guess(geometry: "Geometry", lengths: ArrayLike) -> np.ndarray:
 
     ``q = 1`` and ``O' = (0, 0, z)`` with ``z = sqrt(rbar^2 - (R_B - R_m)^2)``,
     ``rbar`` the mean true limb length; shape (..., 7).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Nominal or perturbed (its length offsets ``dr_i`` count).
+    lengths : array-like, shape (..., 3)
+        Commanded limb lengths, mm.
+
+    Returns
+    -------
+    ndarray, shape (..., 7)
+        The level poses, ``[0, 0, z + L_OE, 1, 0, 0, 0]``.
     """
     lengths = np.asarray(lengths, dtype=float)
     rbar = np.mean(lengths + geometry.length_offsets, axis=-1)

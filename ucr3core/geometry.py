@@ -212,6 +212,16 @@ def vector_from_names(values: dict[str, float], name: str = "values", default: A
         Argument name used in errors.
     default : array-like, shape (23,), optional
         Values of the names not given; when None every name is required.
+
+    Returns
+    -------
+    ndarray, shape (23,)
+        In eq. (13) order (:data:`PARAM_NAMES`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or a missing name without ``default``.
     """
     unknown = sorted(set(values) - set(C.PARAM_NAMES))
     if unknown:

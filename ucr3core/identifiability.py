@@ -41,12 +41,13 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .calibration import DEFAULT_NOISE, thin_svd, identification_jacobian
 from .constants import N_PARAMS, PARAM_NAMES
-from .geometry import Geometry
 from .forward import forward_kinematics
+from .geometry import Geometry
 from .kinematics import check_lengths
+from .measurement import DEFAULT_NOISE, identification_jacobian
 from .options import INDICES, Index
+from .reduced import thin_svd
 from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the

@@ -133,6 +133,18 @@ def loop_state(geometry: "Geometry", poses: ArrayLike) -> LoopState:
     One place assembles the chain pose -> ``O'``, ``D`` -> ``D a_i`` -> limb
     vectors -> constraint Jacobian; inverse kinematics, the error model, the
     workspace limits and the Monte Carlo share it.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Nominal or perturbed.
+    poses : array-like, shape (..., 7)
+        ``[x_E, y_E, z_E, q0, q1, q2, q3]``, mm, base frame (unit quaternions).
+
+    Returns
+    -------
+    LoopState
+        Platform centres, rotations, limb vectors and constraint Jacobians, each over the leading axes.
     """
     poses = check_poses(poses)
     D = matrix_from_quaternion(poses[..., 3:])
@@ -213,7 +225,18 @@ def pose_from_tilt(geometry: "Geometry", z_E: ArrayLike, q1: ArrayLike, q2: Arra
 
 
 def tilt_from_pose(poses: ArrayLike) -> np.ndarray:
-    """``(z_E, q1, q2)`` of poses, shape (..., 3); inverse of :func:`pose_from_tilt`."""
+    """``(z_E, q1, q2)`` of poses, shape (..., 3); inverse of :func:`pose_from_tilt`.
+
+    Parameters
+    ----------
+    poses : array-like, shape (..., 7)
+        ``[x_E, y_E, z_E, q0, q1, q2, q3]``, mm, base frame.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``[z_E, q1, q2]`` (mm, and the quaternion's first two vector components).
+    """
     poses = np.asarray(poses, dtype=float)
     q = canonical_quaternion(poses[..., 3:])
     return np.stack([poses[..., 2], q[..., 1], q[..., 2]], axis=-1)
@@ -245,6 +268,20 @@ def constraint_residuals(geometry: "Geometry", poses: ArrayLike, lengths: ArrayL
 
     ``[|d_1| - r_1 - dr_1, ..., d_1 . u_1, ...]`` in mm, with
     ``d_i = O' + D a_i - A_i``; all zero at an exact solution.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Nominal or perturbed.
+    poses : array-like, shape (..., 7)
+        ``[x_E, y_E, z_E, q0, q1, q2, q3]``, mm, base frame.
+    lengths : array-like, shape (..., 3)
+        Commanded limb lengths, mm.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        The three length residuals (mm), then the three plane residuals ``d_i . u_i`` (mm).
     """
     state = loop_state(geometry, poses)
     lengths = check_lengths(lengths)

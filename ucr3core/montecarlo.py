@@ -245,6 +245,20 @@ def position_covariance(geometry: Geometry, poses: ArrayLike, sigma: ArrayLike) 
     ``Cov = T_p diag(sigma^2) T_p^T`` with ``T_p`` the position rows of ``T_R``
     at ``poses`` (..., 7) and ``sigma`` (23,) the standard deviations of the
     parameter errors, mm (:attr:`ToleranceStudy.sigma`). Returns (..., 3, 3).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The nominal geometry.
+    poses : array-like, shape (..., 7)
+        Poses, mm, base frame.
+    sigma : array-like, shape (23,)
+        Standard deviations of the 23 parameter errors, mm.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        The covariance of ``[dx_E, dy_E, dz_E]``, mm^2, base frame.
     """
     T_p = error_jacobian(geometry, poses)[..., :3, :] * np.asarray(sigma, dtype=float)
     return T_p @ np.swapaxes(T_p, -1, -2)

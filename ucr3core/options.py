@@ -10,17 +10,17 @@ This module imports nothing heavy, so a command line can read it at once.
 
 from typing import Literal
 
-from .validation import Interval, options
+from .validation import Interval, literal_options
 
 # kinematics
 #: Implementations of the forward-kinematics iteration: the compiled kernel
 #: (``"numba"``), the batched NumPy reference (``"numpy"``), or the kernel when
 #: numba is installed (``"auto"``).
 Backend = Literal["auto", "numba", "numpy"]
-BACKENDS = options(Backend)
+BACKENDS = literal_options(Backend)
 #: Which solutions :func:`~ucr3core.forward_kinematics` accepts.
 Branch = Literal["home", "any"]
-BRANCHES = options(Branch)
+BRANCHES = literal_options(Branch)
 
 # geometry
 #: Range of the structure scale ``eta = R_B / R_m`` accepted by
@@ -31,7 +31,7 @@ ETA_RANGE = Interval(0.5, 4.0)
 # workspace
 #: How :meth:`~ucr3core.Workspace.sample` draws candidate points.
 Sampling = Literal["sobol", "random"]
-SAMPLINGS = options(Sampling)
+SAMPLINGS = literal_options(Sampling)
 #: Range of ``Workspace.max_tilt``, degrees.
 MAX_TILT_RANGE = Interval(0, 180, "neither")
 #: Range of ``Workspace.min_conditioning``.
@@ -40,12 +40,12 @@ MIN_CONDITIONING_RANGE = Interval(0, 1, "left")
 # sensitivity
 #: Definitions of the sensitivity coefficients of eq. (20).
 Definition = Literal["paper", "unit"]
-DEFINITIONS = options(Definition)
+DEFINITIONS = literal_options(Definition)
 
 # distributions and Monte Carlo
 #: Distributions of a parameter error.
 Distribution = Literal["normal", "uniform", "truncnorm"]
-DISTRIBUTIONS = options(Distribution)
+DISTRIBUTIONS = literal_options(Distribution)
 #: Range of the global tolerance scale.
 SCALE_RANGE = Interval(0, None, "neither")  # > 0: zero tolerances everywhere leave nothing to study (single ones: overrides)
 #: Range of ``n_samples`` of :func:`~ucr3core.tolerance_study`.
@@ -56,29 +56,29 @@ STOP_RSE_RANGE = Interval(0, 1, "neither")
 # allocation
 #: Position-error statistics a tolerance allocation can target.
 Metric = Literal["rms", "p50", "p95", "p99"]
-METRICS = options(Metric)
+METRICS = literal_options(Metric)
 
 # calibration
 #: Solvers of :func:`~ucr3core.calibrate`.
 Method = Literal["paper", "lm", "map"]
-METHODS = options(Method)
+METHODS = literal_options(Method)
 #: Losses of the ``"lm"`` solver (``scipy.optimize.least_squares``).
 Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]
-LOSSES = options(Loss)
+LOSSES = literal_options(Loss)
 #: How :func:`~ucr3core.calibrate` gets ``J_R``: analytic or finite differences.
 JacobianMode = Literal["analytic", "2-point", "3-point"]
-JACOBIANS = options(JacobianMode)
+JACOBIANS = literal_options(JacobianMode)
 #: The least-squares solver of ``"lm"`` and ``"map"`` (linear loss, analytic ``J_R``): on the
 #: reduced system (memory linear in the poses) or scipy's MINPACK on the whole Jacobian.
 Solver = Literal["reduced", "minpack"]
-SOLVERS = options(Solver)
+SOLVERS = literal_options(Solver)
 
 # identifiability
 #: Observability indices of :func:`~ucr3core.observability` and :func:`~ucr3core.select_poses`.
 Index = Literal["O1", "O2", "O3", "O4"]
-INDICES = options(Index)
+INDICES = literal_options(Index)
 
 # compensation
 #: What :func:`~ucr3core.compensate` matches.
 Match = Literal["pose", "position"]
-MATCHES = options(Match)
+MATCHES = literal_options(Match)

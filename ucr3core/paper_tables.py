@@ -62,6 +62,11 @@ def table3_lengths(geometry: Geometry | None = None) -> tuple[np.ndarray, np.nda
         mm.
     poses : ndarray, shape (4, 7)
         The nominal poses of the printed ``(z_E, q1, q2)``.
+
+    Parameters
+    ----------
+    geometry : Geometry, optional
+        The nominal geometry (default ``Geometry.paper()``).
     """
     geometry = geometry or Geometry.paper()
     poses = pose_from_tilt(geometry, PAPER_TABLE3[:, 5], PAPER_TABLE3[:, 6], PAPER_TABLE3[:, 7])

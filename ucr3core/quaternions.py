@@ -142,7 +142,18 @@ def quaternion_from_matrix(D: ArrayLike) -> np.ndarray:
 
 
 def canonical_quaternion(q: ArrayLike) -> np.ndarray:
-    """The representative with ``q0 >= 0`` of each rotation, shape (..., 4)."""
+    """The representative with ``q0 >= 0`` of each rotation, shape (..., 4).
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 4)
+        Quaternions ``[q0, q1, q2, q3]`` (scalar first).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``q`` where ``q0 >= 0``, ``-q`` elsewhere (the same rotation).
+    """
     q = np.asarray(q, dtype=float)
     return np.where(q[..., :1] < 0, -q, q)
 
@@ -151,6 +162,15 @@ def quaternion_product(p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Hamilton product ``p o q`` (eq. 2's operation), shape (..., 4).
 
     ``matrix_from_quaternion(p o q) == matrix_from_quaternion(p) @ matrix_from_quaternion(q)``.
+
+    Parameters
+    ----------
+    p, q : array-like, shape (..., 4)
+        Quaternions, scalar first; broadcast against each other.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
     """
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -174,7 +194,17 @@ def quaternion_conjugate(q: ArrayLike) -> np.ndarray:
 
 
 def quaternion_inverse(q: ArrayLike) -> np.ndarray:
-    """Inverse ``q^-1 = conj(q) / |q|^2`` (eq. 2: ``q^-1 o q = 1``), shape (..., 4)."""
+    """Inverse ``q^-1 = conj(q) / |q|^2`` (eq. 2: ``q^-1 o q = 1``), shape (..., 4).
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 4)
+        Quaternions, scalar first (not necessarily unit).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
     q = np.asarray(q, dtype=float)
     return quaternion_conjugate(q) / np.sum(q * q, axis=-1, keepdims=True)
 
@@ -206,6 +236,16 @@ def rotation_vector_from_quaternion(q: ArrayLike) -> np.ndarray:
     """Logarithmic map: the rotation vector (rad) of unit quaternions, shape (..., 3).
 
     The canonical form ``q0 >= 0`` is taken first, so the angle is in [0, pi].
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 4)
+        Unit quaternions, scalar first.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Axis times angle, rad.
     """
     q = canonical_quaternion(q)
     v = q[..., 1:]
@@ -217,7 +257,18 @@ def rotation_vector_from_quaternion(q: ArrayLike) -> np.ndarray:
 
 
 def rotation_angle(q: ArrayLike) -> np.ndarray:
-    """Rotation angle (rad) of unit quaternions, in [0, pi], shape (...)."""
+    """Rotation angle (rad) of unit quaternions, in [0, pi], shape (...).
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 4)
+        Unit quaternions, scalar first.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``2 atan2(|q_v|, |q0|)``, rad.
+    """
     q = np.asarray(q, dtype=float)
     return 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 

@@ -162,6 +162,20 @@ def local_sensitivity(
     ``sensitivity_coefficients`` is its weighted sum over a workspace sample;
     a row divided by its sum is the local share of each parameter at that pose.
     Arguments as in :func:`sensitivity_coefficients`.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The nominal geometry.
+    poses : array-like, shape (..., 7)
+        Workspace poses, mm, base frame.
+    definition, orientation_length, tolerances
+        As in :func:`sensitivity_coefficients`.
+
+    Returns
+    -------
+    ndarray, shape (..., 23)
+        Per pose and parameter, eq. (20)'s integrand (the unit of ``definition``).
     """
     TR = _jacobian(geometry, poses, definition, orientation_length)
     if tolerances is not None:
@@ -174,6 +188,22 @@ def sensitivity_percentages(geometry: Geometry, poses: ArrayLike, weights: Array
 
     Takes the arguments of :func:`sensitivity_coefficients`; returns shape (23,)
     in eq. (13) order (:data:`PARAM_NAMES`).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The nominal geometry.
+    poses : array-like, shape (M, 7)
+        Workspace poses, mm, base frame.
+    weights : array-like, shape (M,), optional
+        Quadrature weights of the poses over the workspace (equal by default).
+    **kwargs
+        ``definition``, ``orientation_length``, ``tolerances`` of :func:`sensitivity_coefficients`.
+
+    Returns
+    -------
+    ndarray, shape (23,)
+        ``tau_bar``, non-negative, summing to 1.
     """
     tau = sensitivity_coefficients(geometry, poses, weights, **kwargs)
     return tau / np.sum(tau)

@@ -17,11 +17,27 @@ from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
 
-def options(literal: Any) -> tuple[str, ...]:
-    """The names of a ``Literal[...]`` type, in declaration order."""
+def literal_options(literal: Any) -> tuple[str, ...]:
+    """The names of a ``Literal[...]`` type, in declaration order.
+
+    Parameters
+    ----------
+    literal : typing.Literal of str
+        For instance ``Literal["paper", "lm", "map"]``.
+
+    Returns
+    -------
+    tuple of str
+        Its values.
+
+    Raises
+    ------
+    TypeError
+        When ``literal`` is not a ``Literal`` of strings.
+    """
     names = get_args(literal)
     if not names or not all(isinstance(n, str) for n in names):
-        raise TypeError(f"options() takes a Literal of strings; got {literal!r}")
+        raise TypeError(f"literal_options() takes a Literal of strings; got {literal!r}")
     return tuple(names)
 
 

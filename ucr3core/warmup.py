@@ -16,8 +16,8 @@ def compile_kernels() -> float:
     (about a second when numba's cache is warm; tens of seconds the first time)."""
     import numpy as np
 
-    from .geometry import Geometry
     from .forward import compiled_kernels, forward_kinematics
+    from .geometry import Geometry
     from .montecarlo import tolerance_study
     from .workspace import Workspace
 
@@ -39,7 +39,13 @@ _COMPILED = False
 
 
 def ensure_compiled() -> float:
-    """:func:`compile_kernels` once per process: its seconds the first time, then 0."""
+    """:func:`compile_kernels` once per process: its seconds the first time, then 0.
+
+    Returns
+    -------
+    float
+        Seconds spent compiling in this call.
+    """
     global _COMPILED
     if _COMPILED:
         return 0.0

@@ -15,7 +15,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
-from ucr3core.validation import Interval
+from ucr3core import Interval
 
 from ..execution.launchers import BACKENDS
 from ..io.files import MAX_NAME, PathLike, valid_name

@@ -17,9 +17,19 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Any, NoReturn
 
-from ucr3core import PARAM_NAMES, Geometry, Workspace, tolerance_study
-from ucr3core.options import DISTRIBUTIONS, ETA_RANGE, MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS, SCALE_RANGE
-from ucr3core.validation import Interval
+from ucr3core import (
+    DISTRIBUTIONS,
+    ETA_RANGE,
+    MAX_TILT_RANGE,
+    MIN_CONDITIONING_RANGE,
+    PARAM_NAMES,
+    SAMPLINGS,
+    SCALE_RANGE,
+    Geometry,
+    Interval,
+    Workspace,
+    tolerance_study,
+)
 
 from ..execution.launchers import DEFAULT_BACKEND, Backend
 from ..kinds import registry

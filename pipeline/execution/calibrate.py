@@ -11,11 +11,11 @@ import numpy as np
 from ucr3core import PARAM_NAMES
 
 from ..config import ConfigError, load_campaign
-from ..kinds.build import build_geometry
+from ..io.calibrate import geometry_provenance
 from ..io.files import PathLike
 from ..io.jsonio import read_json
-from ..io.calibrate import geometry_provenance
 from ..io.measurements import write_geometry
+from ..kinds.build import build_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME
 from .runner import CampaignReport, run_campaign
 

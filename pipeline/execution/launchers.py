@@ -14,11 +14,11 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, ClassVar, Literal
 
-from ucr3core.validation import options
+from ucr3core import literal_options
 
 #: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
 Backend = Literal["loky", "dask", "sequential"]
-BACKENDS = options(Backend)
+BACKENDS = literal_options(Backend)
 #: The Dask event topic of the progress inside runs.
 PROGRESS_TOPIC = "ucr3-progress"
 #: The backend of a campaign that names none.

@@ -23,7 +23,7 @@ import time
 
 import pandas as pd
 
-from ucr3core.warmup import ensure_compiled
+from ucr3core import ensure_compiled
 
 from ..config import Campaign, RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path

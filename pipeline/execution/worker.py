@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from ucr3core.warmup import ensure_compiled
+from ucr3core import ensure_compiled
 
 from ..config import RunSpec
 from ..io.files import PathLike, atomic_path

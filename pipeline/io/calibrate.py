@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ucr3core.options import Method
+from ucr3core import Method
 
 from .files import PathLike
 

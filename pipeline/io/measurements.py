@@ -24,8 +24,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
-from ucr3core import Geometry
-from ucr3core.quaternions import UNIT_ATOL, canonical_quaternion
+from ucr3core import UNIT_ATOL, Geometry, canonical_quaternion
 
 from .files import PathLike, atomic_path, write_text
 from .jsonio import to_builtin

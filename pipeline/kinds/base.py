@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from ucr3core.validation import Interval
+from ucr3core import Interval
 
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import RunView

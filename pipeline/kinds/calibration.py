@@ -9,12 +9,24 @@ from typing import Any
 
 import numpy as np
 
-from ucr3core import PAPER_ERRORS, PARAM_NAMES, accuracy, calibrate, forward_kinematics, select_poses, simulate_measurements, vector_from_names
-from ucr3core.calibration import LMOptions, PaperOptions, structural_null_space
-from ucr3core.identifiability import INDICES
-from ucr3core.options import LOSSES, METHODS
-from ucr3core.paper_tables import table3_lengths
-from ucr3core.validation import Interval
+from ucr3core import (
+    INDICES,
+    LOSSES,
+    METHODS,
+    PAPER_ERRORS,
+    PARAM_NAMES,
+    Interval,
+    LMOptions,
+    PaperOptions,
+    accuracy,
+    calibrate,
+    forward_kinematics,
+    select_poses,
+    simulate_measurements,
+    structural_null_space,
+    table3_lengths,
+    vector_from_names,
+)
 
 from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements

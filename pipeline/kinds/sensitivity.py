@@ -6,9 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, local_sensitivity, pose_error_std, sensitivity_coefficients
-from ucr3core.options import DEFINITIONS
-from ucr3core.validation import Interval
+from ucr3core import DEFINITIONS, PARAM_NAMES, Interval, local_sensitivity, pose_error_std, sensitivity_coefficients
 
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared

@@ -6,13 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, position_covariance, tolerance_study
-from ucr3core.options import STOP_RSE_RANGE
-from ucr3core.validation import Interval
+from ucr3core import PARAM_NAMES, STOP_RSE_RANGE, Interval, position_covariance, tolerance_study
 
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
-from .base import Kind, Plot, RunOutput, NullObserver, show_scene
+from .base import Kind, NullObserver, Plot, RunOutput, show_scene
 from .build import build_geometry, build_workspace
 
 #: Poses at which a tolerance run's recording draws the linear error ellipsoids.

@@ -22,8 +22,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 
-from ucr3core import PARAM_NAMES
-from ucr3core.constants import N_PARAMS
+from ucr3core import N_PARAMS, PARAM_NAMES
 
 Verdict = Literal["holds", "partly", "does not hold"]
 HOLDS: Verdict = "holds"

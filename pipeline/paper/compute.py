@@ -12,6 +12,9 @@ import pandas as pd
 
 from ucr3core import (
     PAPER_ERRORS,
+    PAPER_TABLE2,
+    PAPER_TABLE2_COLUMNS,
+    PAPER_TABLE3,
     PARAM_NAMES,
     Geometry,
     Workspace,
@@ -20,6 +23,7 @@ from ucr3core import (
     forward_kinematics,
     identifiability,
     inverse_kinematics,
+    loop_state,
     matrix_from_quaternion,
     observability,
     pose_from_tilt,
@@ -27,10 +31,9 @@ from ucr3core import (
     sensitivity_percentages,
     sensitivity_vs_eta,
     simulate_measurements,
+    table3_lengths,
     tolerance_study,
 )
-from ucr3core.kinematics import loop_state
-from ucr3core.paper_tables import PAPER_TABLE2, PAPER_TABLE2_COLUMNS, PAPER_TABLE3, table3_lengths
 
 from .claims import check_claims
 

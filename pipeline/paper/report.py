@@ -14,9 +14,20 @@ import jinja2
 import numpy as np
 import pandas as pd
 
-from ucr3core import PARAM_NAMES, TOLERANCES, Workspace
-from ucr3core.constants import END_EFFECTOR_LENGTH, PAPER_ETA, PLATFORM_RADIUS, parameter_limb, parameter_part
-from ucr3core.paper_tables import PAPER_CALIBRATION_ITERATIONS, PAPER_CALIBRATION_TOL, PAPER_TABLE2, PAPER_TABLE2_DECIMALS
+from ucr3core import (
+    END_EFFECTOR_LENGTH,
+    PAPER_CALIBRATION_ITERATIONS,
+    PAPER_CALIBRATION_TOL,
+    PAPER_ETA,
+    PAPER_TABLE2,
+    PAPER_TABLE2_DECIMALS,
+    PARAM_NAMES,
+    PLATFORM_RADIUS,
+    TOLERANCES,
+    Workspace,
+    parameter_limb,
+    parameter_part,
+)
 
 from ..io.files import PathLike, write_frame_csv, write_text
 from ..views import figures

@@ -21,7 +21,7 @@ from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from ucr3core.quaternions import matrix_from_quaternion
+from ucr3core import matrix_from_quaternion
 
 #: The most points drawn as spheres in the scene (a real-data calibration can have 100,000s of
 #: poses: one protobuf sphere each would take gigabytes and no viewer draws them usefully);

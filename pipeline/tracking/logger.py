@@ -20,9 +20,9 @@ from ..io.jsonio import plain
 from ..io.units import unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
-from .rerun_sink import RRD_NAME, RerunSink, run_blueprint, rrd_verify
+from .rerun_sink import RRD_NAME, RerunSink, rrd_verify, run_blueprint
 from .sink import iteration_time
-from .view import COLORMAP, Bars, colormap
+from .view import COLORMAP, colormap
 
 SCENE_TOPIC = "/manipulator/scene"
 TF_TOPIC = "/tf"

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ucr3core.quaternions import quaternion_from_matrix
+from ucr3core import quaternion_from_matrix
 
 #: The colour map of coloured points (perceptually uniform, readable in grey).
 COLORMAP = "viridis"

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from ucr3core.constants import parameter_limb, parameter_part
+from ucr3core import parameter_limb, parameter_part
 
 from ..io.files import PathLike, write_frame_csv
 from ..io.jsonio import read_json

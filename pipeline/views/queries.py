@@ -12,6 +12,7 @@ from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
 from . import TABLE_FORMATS
 
+
 def main_metrics() -> tuple[str, ...]:
     """The metrics a table shows by default: each kind's ``columns``, in the registry's order."""
     return tuple(dict.fromkeys(c for kind in registry.all_kinds() for c in kind.columns))
