@@ -33,15 +33,15 @@ def histogram_add(x, mask, hi, n_bins, counts, maxes, workspace, inside):
                     maxes[m] = v
                 k = np.int64(np.floor(v / hi * n_bins))
                 if k < n_bins:
-                    k = max(k, 0)
+                    k = max(k, np.int64(0))
                     counts[m, k] += 1
                     inside[m] += 1
                     chunk_workspace[c, k] += 1
                 else:
                     over[b, m] = True
     for c in range(n_chunks):
-        for k in range(n_bins):
-            workspace[k] += chunk_workspace[c, k]
+        for j in range(n_bins):
+            workspace[j] += chunk_workspace[c, j]
     return over
 
 

@@ -453,7 +453,7 @@ def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior,
             delta = 0.25 * size
         elif rho > 0.75 and size >= 0.95 * delta:
             delta = 2 * size
-        if rho >= 1e-4:
+        if rho >= 1e-4 and trial_dS is not None:  # (a finite actual reduction has trial_dS)
             x, g, model, dS = x + step, trial, trial_model, trial_dS
             system = _system(g, model, measured, w, prior=prior, dS=dS)
             history.append(_record(len(history), g, dS, w, step, 0))
@@ -468,7 +468,7 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
     the MAP prior rows when ``prior`` is given. Returns ``(estimate, converged, message)``."""
     W = np.tile(w, len(measured))
     x0 = np.zeros(N_PARAMS)
-    cache = {}
+    cache: dict = {}
 
     def model_at(x):
         key = x.tobytes()

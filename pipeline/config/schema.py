@@ -25,8 +25,10 @@ from ucr3core import (
     PARAM_NAMES,
     SAMPLINGS,
     SCALE_RANGE,
+    Distribution,
     Geometry,
     Interval,
+    Sampling,
     Workspace,
     tolerance_study,
 )
@@ -52,16 +54,16 @@ class GeometryConfig:
     platform_radius: float = default_of(Geometry, "platform_radius")
     end_effector_length: float = default_of(Geometry, "end_effector_length")
     file: str | None = None  # a geometry JSON (for instance a calibrated robot)
-    errors: dict = field(default_factory=dict)  # fixed errors {name: mm} on top
+    errors: dict[str, float] = field(default_factory=dict)  # fixed errors {name: mm} on top
     file_sha256: str | None = None  # set by the loader: the geometry file's contents are part of the run's identity
 
 
 @dataclass(frozen=True)
 class TolerancesConfig:
     scale: float = default_of(tolerance_study, "scale")
-    overrides: dict = field(default_factory=dict)
-    distribution: str = default_of(tolerance_study, "distribution")
-    distributions: dict = field(default_factory=dict)
+    overrides: dict[str, float] = field(default_factory=dict)
+    distribution: Distribution = default_of(tolerance_study, "distribution")
+    distributions: dict[str, Distribution] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,7 @@ class WorkspaceConfig:
     stroke: tuple = default_of(Workspace, "stroke")
     min_conditioning: float = default_of(Workspace, "min_conditioning")
     n_poses: int = 256
-    sampling: str = default_of(Workspace.sample, "method")
+    sampling: Sampling = default_of(Workspace.sample, "method")
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,15 @@ def sections() -> dict:
     return {**SHARED_SECTIONS, **{k.section: k.config for k in registry.all_kinds() if k.section}}
 
 
+def _default_value(f: dataclasses.Field) -> Any:
+    """The default of a dataclass field (its default, or its factory's value)."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    raise TypeError(f"the section field {f.name!r} has no default")
+
+
 class Checker:
     """Checks of one file's values; every failure is a :class:`ConfigError` naming the file and key."""
 
@@ -151,7 +162,7 @@ class Checker:
         for key in data:
             if key not in fields:
                 self.fail(f"{name}.{key}", f"one of the keys {sorted(fields)}", key)
-        return {k: data.get(k, f.default if f.default is not dataclasses.MISSING else f.default_factory()) for k, f in fields.items()}
+        return {k: data.get(k, _default_value(f)) for k, f in fields.items()}
 
     def fail(self, key: str, expected: str, got: Any) -> NoReturn:
         raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}", key, got)

@@ -5,11 +5,11 @@ iteration; its section is ``[calibration]``."""
 
 import pathlib
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from ucr3core import (
+    Branch,
     INDICES,
     LOSSES,
     METHODS,
@@ -17,6 +17,8 @@ from ucr3core import (
     PARAM_NAMES,
     Interval,
     LMOptions,
+    Loss,
+    Method,
     PaperOptions,
     accuracy,
     calibrate,
@@ -54,17 +56,17 @@ class CalibrationConfig:
     """The ``[calibration]`` table: the method and its options, and either simulated
     measurements (true errors, poses, noise) or a measurement file with a held-out part."""
 
-    method: str = DEFAULT_METHOD  # the pipeline's choice; calibrate() itself defaults to the paper's method
+    method: Method = DEFAULT_METHOD  # the pipeline's choice; calibrate() itself defaults to the paper's method
     n_poses: int = 30
     n_validation: int = 100
     position_noise: float = 0.01
     orientation_noise: float = 1e-5
-    true_errors: Any = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}
+    true_errors: str | dict[str, float] = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}
     poses: str = "random"  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
     pool: int = 300
     max_iter: int = default_of(calibrate, "max_iter")
     tol: float = default_of(PaperOptions, "tol")
-    loss: str = default_of(LMOptions, "loss")
+    loss: Loss = default_of(LMOptions, "loss")
     # real data: a measurement file (relative to the config) instead of simulated poses
     measurements: str | None = None
     holdout: float = 0.2  # fraction of the file's poses held out for validation (none below 10 poses)
@@ -181,7 +183,7 @@ class CalibrationKind(Kind):
     def views(self):
         import rerun.blueprint as rrb
 
-        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        right: list = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
         right.append(rrb.BarChartView(origin="bars/final_errors", name="final parameter errors (true - estimate, identifiable part) / mm"))
         return right
 
@@ -215,7 +217,7 @@ def _run(spec, rng, observer=None):
     true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
     if c.poses == "paper":
         lengths, guess = table3_lengths(nominal)
-        branch = "any"
+        branch: Branch = "any"
     elif c.poses == "random":
         s = ws.sample(nominal, c.n_poses, rng=pose_rng, method=cfg.workspace.sampling)
         lengths, guess, branch = s.lengths, s.poses, "home"

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import DEFINITIONS, PARAM_NAMES, Interval, local_sensitivity, pose_error_std, sensitivity_coefficients
+from ucr3core import DEFINITIONS, PARAM_NAMES, Definition, Interval, local_sensitivity, pose_error_std, sensitivity_coefficients
 
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared
@@ -21,7 +21,7 @@ CHUNKS = Interval(1, 1000, integer=True)
 class SensitivityConfig:
     """The ``[sensitivity]`` table: the definition of eq. (20), the orientation length, the chunks."""
 
-    definition: str = default_of(sensitivity_coefficients, "definition")
+    definition: Definition = default_of(sensitivity_coefficients, "definition")
     orientation_length: float | None = None
     chunks: int = 8
 

@@ -144,7 +144,7 @@ class ToleranceKind(Kind):
     def views(self):
         import rerun.blueprint as rrb
 
-        right = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        right: list = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
         right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))
         return right
 

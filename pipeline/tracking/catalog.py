@@ -96,7 +96,7 @@ class Catalog:
         self.root = pathlib.Path(path).resolve().parent
         self.readonly = readonly
         self._lock = threading.RLock()
-        self.db = None
+        self._db: sqlite3.Connection | None = None
         try:
             self._open()
         except sqlite3.DatabaseError as exc:
@@ -108,15 +108,15 @@ class Catalog:
             if not os.path.exists(self.path):
                 raise sqlite3.DatabaseError("no catalog file")
             try:
-                self.db = self._connect(f"file:{self.path}?mode=ro")
+                self._db = self._connect(f"file:{self.path}?mode=ro")
                 self.db.execute("SELECT count(*) FROM runs").fetchone()
             except sqlite3.OperationalError:  # a read-only folder where the WAL's shared memory cannot be made
                 self.close()
-                self.db = self._connect(f"file:{self.path}?immutable=1")
+                self._db = self._connect(f"file:{self.path}?immutable=1")
             _check(self.db)
             return
         # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
-        self.db = self._connect(self.path, uri=False)
+        self._db = self._connect(self.path, uri=False)
         _retry_locked(lambda: self.db.execute("PRAGMA journal_mode=WAL"))
         _retry_locked(lambda: self.db.executescript(SCHEMA))
         _check(self.db)
@@ -136,7 +136,7 @@ class Catalog:
         or in memory when read-only."""
         missing = not os.path.exists(self.path)
         if self.readonly or not os.access(self.root, os.W_OK):
-            self.db = self._connect(":memory:", uri=False)
+            self._db = self._connect(":memory:", uri=False)
             self.db.executescript(SCHEMA)
             n = self.rebuild()
             if not missing or n:
@@ -189,10 +189,17 @@ class Catalog:
     def __exit__(self, *exc):
         self.close()
 
+    @property
+    def db(self) -> sqlite3.Connection:
+        """The open connection (``RuntimeError`` once the catalog is closed)."""
+        if self._db is None:
+            raise RuntimeError(f"the catalog {self.path} is closed")
+        return self._db
+
     def close(self):
-        if self.db is not None:
-            self.db.close()
-            self.db = None
+        if self._db is not None:
+            self._db.close()
+            self._db = None
 
     def _write(self, sql, args):
         def transaction():

@@ -21,7 +21,7 @@ from ..io.units import unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
 from .rerun_sink import RRD_NAME, RerunSink, rrd_verify, run_blueprint
-from .sink import iteration_time
+from .sink import Sink, iteration_time
 from .view import COLORMAP, colormap
 
 SCENE_TOPIC = "/manipulator/scene"
@@ -52,7 +52,7 @@ class RunLogger:
         self.topic = kind.topic
         metadata = {"run_id": spec.run_id, "config_hash": spec.config_hash, "code_version": code_version, "campaign": spec.campaign, "kind": kind.name}
         config_json = json.dumps(spec.resolved(), sort_keys=True, indent=1, default=plain)
-        self.sinks = []
+        self.sinks: list[Sink] = []
         try:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)

@@ -91,10 +91,12 @@ def read_mcap(path):
         summary = reader.get_summary()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: a.data for a in reader.iter_attachments()}
-        messages = {}
-        schemas = {}
-        decoders = {}
+        messages: dict[str, list] = {}
+        schemas: dict[str, tuple] = {}
+        decoders: dict = {}
         for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if schema is None:
+                raise ValueError(f"{path}: the channel {channel.topic} has no schema")
             if channel.message_encoding == "json":
                 messages.setdefault(channel.topic, []).append(json.loads(message.data))
                 schemas[channel.topic] = (schema.name, json.loads(schema.data))

@@ -330,7 +330,7 @@ def read_rrd_scalars(path):
     """``{entity path: (iterations, values)}`` of the scalar series of an ``.rrd`` (``RrdReader``)."""
     import rerun.chunk as rc
 
-    out = {}
+    out: dict = {}
     for chunk in rc.RrdReader(str(path)).store().stream():
         batch = chunk.to_record_batch().to_pydict()
         col = next((k for k in batch if k.endswith("Scalars:scalars")), None)
@@ -362,7 +362,7 @@ def read_rrd_column(path, entity, component):
     """The rows of one component of one entity: ``[(iteration or None, value)]``, in file order."""
     import rerun.chunk as rc
 
-    rows = []
+    rows: list = []
     for chunk in rc.RrdReader(str(path)).store().stream():
         if chunk.entity_path != entity:
             continue

@@ -13,6 +13,7 @@ import contextlib
 import os
 import pathlib
 import tempfile
+from typing import Protocol, runtime_checkable
 
 #: Simulated clock: 2011-01-01T00:00:00Z (the paper's year), one second per iteration.
 T0_NS = 1_293_840_000 * 1_000_000_000
@@ -23,6 +24,21 @@ FLUSH_EVERY = 8
 def iteration_time(i: int) -> int:
     """The message time of iteration ``i``, ns."""
     return T0_NS + int(i) * STEP_NS
+
+
+@runtime_checkable
+class Sink(Protocol):
+    """What a run logger asks of each of its sinks (:class:`~.logger.RunLogger`): to be told
+    that an iteration's records are all written (it may flush), and to finish, once
+    (idempotent), keeping its file only on ``success``. A context manager."""
+
+    def end_iteration(self) -> None: ...
+
+    def finish(self, success: bool = True) -> None: ...
+
+    def __enter__(self) -> "Sink": ...
+
+    def __exit__(self, exc_type, exc, tb) -> None: ...
 
 
 class FileSink:

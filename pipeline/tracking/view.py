@@ -86,6 +86,8 @@ class RunView:
 
     def ellipsoid_axes(self, level=CHI3_95):
         """``(centres (K, 3) mm, half-axes (K, 3) mm, quaternions (K, 4) xyzw)`` of the ellipsoids."""
+        if self.ellipsoids is None:
+            raise ValueError("this view has no ellipsoids")
         centers, cov = self.ellipsoids
         w, V = np.linalg.eigh(np.asarray(cov, dtype=float))
         V = V * np.where(np.linalg.det(V) < 0, -1.0, 1.0)[:, None, None]  # proper rotations

@@ -47,7 +47,7 @@ def line_chart(path, x, series, *, xlabel, ylabel, title, group_of=None, style_o
     fig, ax = plt.subplots(figsize=(9, 5))
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
-    colours = {}
+    colours: dict = {}
     for label, values in series.items():
         group = group_of(label) if group_of else label
         colour = cmap(colours.setdefault(group, len(colours)) % 10)
