@@ -60,8 +60,8 @@ def main(argv=None):
         print(f"  {label:34s}: {t:7.3f} s, {its}, held-out RMS position {a.rms_position:.4f} mm")
     gap = np.max(np.abs(rows[0][2].dE - rows[1][2].dE))
     print(f"  the two analytic lm solvers' estimates are {gap:.1e} mm apart")
-    print(f"  ratio finite differences / analytic: {rows[2][1] / rows[0][1]:.1f} x; MINPACK (whole Jacobian) / reduced system: "
-          f"{rows[1][1] / rows[0][1]:.2f} x")
+    print(f"  ratio finite differences / analytic: {rows[2][1] / rows[0][1]:.1f} x; MINPACK (whole Jacobian) / reduced system: {rows[1][1] / rows[0][1]:.2f} x")
+
 
 if __name__ == "__main__":
     main()

@@ -26,13 +26,15 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         path = Path(tmp) / "big.csv"
-        subprocess.run([sys.executable, "-c", f"from pipeline.io.simulate import simulate_file; simulate_file({str(path)!r}, n_poses={args.poses})"],
-                       check=True)
+        subprocess.run(
+            [sys.executable, "-c", f"from pipeline.io.simulate import simulate_file; simulate_file({str(path)!r}, n_poses={args.poses})"], check=True
+        )
         made = time.perf_counter() - t
         t = time.perf_counter()
         with open(Path(tmp) / "out.txt", "w+") as out, open(Path(tmp) / "err.txt", "w+") as err:
-            proc = subprocess.Popen([sys.executable, "-m", "pipeline", "calibrate", str(path), "--logs", str(Path(tmp) / "logs")],
-                                    stdout=out, stderr=err, text=True)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "pipeline", "calibrate", str(path), "--logs", str(Path(tmp) / "logs")], stdout=out, stderr=err, text=True
+            )
             _pid, status, usage = os.wait4(proc.pid, 0)  # this child's tree only
             wall = time.perf_counter() - t
             returncode = os.waitstatus_to_exitcode(status)

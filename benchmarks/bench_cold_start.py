@@ -24,8 +24,9 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 def main_job(cache, logs, config):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     t = time.perf_counter()
-    out = subprocess.run([sys.executable, "-m", "pipeline", "run", str(config), "--logs", str(logs), "--quiet"],
-                         capture_output=True, text=True, env=env, cwd=ROOT, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", str(config), "--logs", str(logs), "--quiet"], capture_output=True, text=True, env=env, cwd=ROOT, check=True
+    )
     wall = time.perf_counter() - t
     results = [json.loads(p.read_text()) for p in pathlib.Path(logs).glob("*/*/result.json")]
     return wall, out.stderr.strip().splitlines(), results
@@ -42,8 +43,9 @@ def main(argv=None):
             wall, said, results = main_job(tmp / "numba-cache", tmp / label.split()[0], args.config)
             durations = [r["finished"] - r["started"] for r in results]
             compile_s = [r["compile_s"] for r in results]
-            print(f"{label}: {len(results)} runs in {wall:.1f} s; longest recorded run {max(durations):.2f} s, "
-                  f"largest compile_s of a run {max(compile_s):.2f} s")
+            print(
+                f"{label}: {len(results)} runs in {wall:.1f} s; longest recorded run {max(durations):.2f} s, largest compile_s of a run {max(compile_s):.2f} s"
+            )
             for line in said:
                 print(f"  {line}")
 

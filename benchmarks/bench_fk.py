@@ -141,23 +141,31 @@ def main(argv=None):
     fastest = max(rate_base, rate_lean)
 
     print(f"forward kinematics, {args.n} poses, perturbed geometry (eta {geometry.eta:.2f})")
-    print(f"  batched numba  : {rate_batch:12.0f} solves/s  ({t_batch:.3f} s, best of {args.repeat}), converged {ok.sum()}/{args.n}, worst residual {res:.2e} mm")
+    print(
+        f"  batched numba  : {rate_batch:12.0f} solves/s  ({t_batch:.3f} s, best of {args.repeat}), converged {ok.sum()}/{args.n}, worst residual {res:.2e} mm"
+    )
     print(f"  batched NumPy  : {args.n / t_numpy:12.0f} solves/s  ({t_numpy:.3f} s), same iteration (reference path)")
     print(f"  fsolve per pose: {rate_base:12.0f} solves/s  ({t_base:.3f} s for {nb}), worst residual {worst_b:.2e} mm")
     print(f"  lean fsolve    : {rate_lean:12.0f} solves/s  (a bare NumPy residual: the fastest plain-SciPy baseline)")
-    print(f"  ratio numba / fastest fsolve: {rate_batch / fastest:7.1f} x   (largest position difference {diff:.1e} mm; {rate_batch / rate_base:.1f} x the first)")
+    print(
+        f"  ratio numba / fastest fsolve: {rate_batch / fastest:7.1f} x   (largest position difference {diff:.1e} mm; {rate_batch / rate_base:.1f} x the first)"
+    )
     print(f"  ratio NumPy / fastest fsolve: {args.n / t_numpy / fastest:7.1f} x")
 
     _p, _ok, info = forward_kinematics(geometry, lengths, guess, return_info=True)
     paths = np.bincount(info.path.ravel(), minlength=3) / args.n
-    print(f"  home branch: {100 * paths[0]:.3f} % certified Newton roots from the guess, {100 * paths[1]:.3f} % by deformation, "
-          f"{100 * paths[2]:.3f} % by the motion from home (continuation {100 * (1 - paths[0]):.3f} %)")
+    print(
+        f"  home branch: {100 * paths[0]:.3f} % certified Newton roots from the guess, {100 * paths[1]:.3f} % by deformation, "
+        f"{100 * paths[2]:.3f} % by the motion from home (continuation {100 * (1 - paths[0]):.3f} %)"
+    )
     if args.against:
         from benchmarks.against import alternate
 
         here, there = alternate(SOLVE.format(n=args.n, repeat=args.repeat), args.against, 2)
-        print(f"  side by side with {args.against}: {here['rate']:.0f} against {there['rate']:.0f} solves/s, "
-              f"ratio {here['rate'] / there['rate']:.3f} (converged {here['converged']} and {there['converged']} of {args.n})")
+        print(
+            f"  side by side with {args.against}: {here['rate']:.0f} against {there['rate']:.0f} solves/s, "
+            f"ratio {here['rate'] / there['rate']:.3f} (converged {here['converged']} and {there['converged']} of {args.n})"
+        )
 
     nj = args.n_jacobian
     jposes = np.concatenate([poses[ok]] * (nj // ok.sum() + 1))[:nj]

@@ -56,8 +56,9 @@ print(json.dumps({"pairs": n, "worst_mm": worst}))
 
 
 def measure(where):
-    out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=where, capture_output=True, text=True, check=True,
-                         env={**__import__("os").environ, "PYTHONPATH": where})
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT], cwd=where, capture_output=True, text=True, check=True, env={**__import__("os").environ, "PYTHONPATH": where}
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

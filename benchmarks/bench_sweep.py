@@ -25,11 +25,16 @@ seeds = [{seeds}]
 
 def campaign_file(tmp, n_eta, n_scale, n_poses, n_seeds):
     path = pathlib.Path(tmp) / f"big{n_eta}x{n_scale}x{n_poses}x{n_seeds}.toml"
-    path.write_text(textwrap.dedent(CONFIG.format(
-        etas=", ".join(f"{1.0 + 1.5 * i / max(1, n_eta - 1):.6f}" for i in range(n_eta)),
-        scales=", ".join(f"{0.25 + i * 0.25:.2f}" for i in range(n_scale)),
-        poses=", ".join(str(64 + 8 * i) for i in range(n_poses)),
-        seeds=", ".join(str(i) for i in range(n_seeds)))))
+    path.write_text(
+        textwrap.dedent(
+            CONFIG.format(
+                etas=", ".join(f"{1.0 + 1.5 * i / max(1, n_eta - 1):.6f}" for i in range(n_eta)),
+                scales=", ".join(f"{0.25 + i * 0.25:.2f}" for i in range(n_scale)),
+                poses=", ".join(str(64 + 8 * i) for i in range(n_poses)),
+                seeds=", ".join(str(i) for i in range(n_seeds)),
+            )
+        )
+    )
     return path
 
 
@@ -43,8 +48,10 @@ def main(argv=None):
         camp = load_campaign(big)
         n = len(camp.sweep)
         t_load = time.perf_counter() - t
-        print(f"sweep of {len(camp.sweep.points())} points x {len(camp.sweep.seeds)} seeds = {n} runs: "
-              f"loaded (expanded, every swept value validated) in {t_load:.2f} s")
+        print(
+            f"sweep of {len(camp.sweep.points())} points x {len(camp.sweep.seeds)} seeds = {n} runs: "
+            f"loaded (expanded, every swept value validated) in {t_load:.2f} s"
+        )
         t = time.perf_counter()
         camp.sweep[n - 1]
         print(f"  the last point by index: {1e3 * (time.perf_counter() - t):.3f} ms")

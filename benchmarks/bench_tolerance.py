@@ -103,8 +103,10 @@ def main(argv=None):
     rate = solves / wall
     print(f"tolerance study: {args.samples} samples x {args.poses} poses = {solves:.3g} forward solves")
     print(f"  wall time      : {wall:8.2f} s  ({len(study.history)} batches; best of {args.best_of})")
-    print(f"  pairs          : {study.n_no_assembly} do not assemble ({100 * study.p_no_assembly_workspace:.3f} %), "
-          f"{study.n_solver_failures} solver failures; {100 * study.continuation_fraction:.3f} % needed continuation")
+    print(
+        f"  pairs          : {study.n_no_assembly} do not assemble ({100 * study.p_no_assembly_workspace:.3f} %), "
+        f"{study.n_solver_failures} solver failures; {100 * study.continuation_fraction:.3f} % needed continuation"
+    )
     print(f"  study          : {rate:10.0f} solves/s")
     print(f"  fsolve baseline: {base:10.0f} solves/s  (per pose, {args.n_baseline} poses, best of {args.best_of}; quaternion helpers in the residual)")
     print(f"  lean fsolve    : {lean:10.0f} solves/s  (per pose, a bare NumPy residual: the fastest plain-SciPy baseline)")
@@ -118,8 +120,10 @@ def main(argv=None):
         here, there = alternate(STUDY.format(samples=args.samples, poses=args.poses), args.against, args.repeat)
         print(f"side by side with {args.against} ({args.repeat} runs each, in turn, best kept):")
         for label, r in (("this checkout", here), ("the other", there)):
-            print(f"  {label:14s}: {r['rate']:10.0f} solves/s, {100 * r['continued']:.3f} % continued, {r['failed']} left out, "
-                  f"p95 {r['p95']:.4f} mm, max {r['max']:.3f} mm")
+            print(
+                f"  {label:14s}: {r['rate']:10.0f} solves/s, {100 * r['continued']:.3f} % continued, {r['failed']} left out, "
+                f"p95 {r['p95']:.4f} mm, max {r['max']:.3f} mm"
+            )
         print(f"  rate ratio this / other: {here['rate'] / there['rate']:.3f}")
 
 

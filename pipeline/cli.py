@@ -21,7 +21,6 @@ from .views import TABLE_FORMATS
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
-
 def _paper(args):
     from .paper import run_paper
 
@@ -39,26 +38,33 @@ def _calibrate(args):
 
     from .execution.calibrate import calibrate_measurements
 
-    run = calibrate_measurements(args.measurements, out=args.out, logs_root=args.logs, method=args.method, holdout=args.holdout, seed=args.seed,
-                                 geometry=args.geometry, eta=args.eta)
+    run = calibrate_measurements(
+        args.measurements, out=args.out, logs_root=args.logs, method=args.method, holdout=args.holdout, seed=args.seed, geometry=args.geometry, eta=args.eta
+    )
     m = run.metrics
-    print(f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
-          f"{m['iterations']} iterations, rank {m['rank']} of 23, {m['n_poses']} poses fitted")
+    print(
+        f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
+        f"{m['iterations']} iterations, rank {m['rank']} of 23, {m['n_poses']} poses fitted"
+    )
     for note in (m.get("notes") or "").splitlines():
         print(f"note: {note}")
     print(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
     if "after_rms_position" in m:
-        print(f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
-              f"max {m['before_max_position']:.4g} -> {m['after_max_position']:.4g} mm; RMS orientation {m['before_rms_orientation']:.4g} -> "
-              f"{m['after_rms_orientation']:.4g} deg")
+        print(
+            f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
+            f"max {m['before_max_position']:.4g} -> {m['after_max_position']:.4g} mm; RMS orientation {m['before_rms_orientation']:.4g} -> "
+            f"{m['after_rms_orientation']:.4g} deg"
+        )
     else:
         print("held-out: none (fewer than 10 poses, or --holdout 0)")
     print(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>17}")
     for name, v, se in zip(PARAM_NAMES, run.dE, run.standard_errors):
         print(f"{name:>9} {v:+14.5f} {se:17.5f}" if se < float("inf") else f"{name:>9} {v:+14.5f} {'not identifiable':>17}")
     if run.unidentifiable:
-        print(f"not identifiable from end-effector poses ({', '.join(run.unidentifiable)}): these combinations change no pose, "
-              "so the fit cannot tell their parameters apart (docs/calibration.md):")
+        print(
+            f"not identifiable from end-effector poses ({', '.join(run.unidentifiable)}): these combinations change no pose, "
+            "so the fit cannot tell their parameters apart (docs/calibration.md):"
+        )
         for combo in run.null_combinations:
             print("  " + " ".join(f"{c:+.3f} {n}" for n, c in combo.items()))
     print(f"run {run.run_dir.name}: logs in {run.run_dir} (ucr3 replay {run.run_dir.name})")
@@ -95,8 +101,18 @@ def _run(args):
             print(message)
         else:
             live = grpc_url(args.live)
-    report = run_campaign(args.config, logs_root=args.logs, n_jobs=args.jobs, backend=args.backend, scheduler=args.scheduler, progress=not args.quiet,
-                          live=live, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
+    report = run_campaign(
+        args.config,
+        logs_root=args.logs,
+        n_jobs=args.jobs,
+        backend=args.backend,
+        scheduler=args.scheduler,
+        progress=not args.quiet,
+        live=live,
+        overrides=args.overrides,
+        reuse_stale=args.reuse_stale,
+        rerun=args.rerun,
+    )
     print(
         f"campaign {report.campaign}: {report.n_runs} runs, {report.n_skipped} already complete, "
         f"{report.n_completed} completed now, {report.n_failed} failed ({report.duration_s:.1f} s)"
@@ -116,8 +132,9 @@ def _verify(args):
         print(f"rebuilt the catalog from the run folders: {report.rebuilt} runs")
     for run_id, problems in report.damaged:
         print(f"  damaged: {run_id}: {'; '.join(problems)}")
-    print(f"verified {report.checked} complete runs: {len(report.damaged)} damaged"
-          + (" (marked for redoing: run the campaign again)" if report.damaged else ""))
+    print(
+        f"verified {report.checked} complete runs: {len(report.damaged)} damaged" + (" (marked for redoing: run the campaign again)" if report.damaged else "")
+    )
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
@@ -184,8 +201,7 @@ def _export(args):
     from .tracking.mlflow_export import export_mlflow
 
     report = export_mlflow(args.logs, args.campaign, tracking_uri=args.tracking_uri)
-    print(f"MLflow experiment {report.experiment!r} at {report.tracking_uri}: {len(report.created)} runs exported, "
-          f"{len(report.skipped)} already there")
+    print(f"MLflow experiment {report.experiment!r} at {report.tracking_uri}: {len(report.created)} runs exported, {len(report.skipped)} already there")
     return EXIT_OK
 
 
@@ -203,8 +219,12 @@ def _logs_option(p, default):
 
 
 def _overrides_and_staleness(p):
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
-                   help="set a dotted config key (tolerance.n_samples=100), or sweep it (geometry.eta=1.1,1.36,1.8); values are TOML")
+    p.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="set a dotted config key (tolerance.n_samples=100), or sweep it (geometry.eta=1.1,1.36,1.8); values are TOML",
+    )
     p.add_argument("--reuse-stale", action="store_true", help="keep complete runs made by another numerical core (default: redo them)")
     p.add_argument("--rerun", choices=RERUN, default=None, help="redo these runs even if complete: failed, stale or all")
 
@@ -241,9 +261,12 @@ def build_parser():
     _logs_option(c, LOGS)  # where the calibration run is logged
     c.set_defaults(func=_calibrate)
 
-    r = sub.add_parser("run", help="run (or resume) a campaign from an experiment file",
-                       description="Expand the experiment file's sweep, skip the runs already complete, run the others "
-                       "in parallel, log every iteration (MCAP + rerun), update the catalog and write the results table.")
+    r = sub.add_parser(
+        "run",
+        help="run (or resume) a campaign from an experiment file",
+        description="Expand the experiment file's sweep, skip the runs already complete, run the others "
+        "in parallel, log every iteration (MCAP + rerun), update the catalog and write the results table.",
+    )
     r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
     _overrides_and_staleness(r)
     r.add_argument("--dry-run", action="store_true", help="list every run with its state and what would be done; write nothing (as 'ucr3 plan')")
@@ -252,9 +275,15 @@ def build_parser():
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--live", nargs="?", const="spawn", default=None, metavar="ADDR",
-                   help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
-                   "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same")
+    r.add_argument(
+        "--live",
+        nargs="?",
+        const="spawn",
+        default=None,
+        metavar="ADDR",
+        help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
+        "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same",
+    )
     r.set_defaults(func=_run)
 
     ex = sub.add_parser("export", help="export a campaign's runs to another tracker: mlflow (pip install 'ucr3[mlflow]')")
@@ -268,18 +297,24 @@ def build_parser():
     co.add_argument("shell", choices=("bash", "zsh", "tcsh"))
     co.set_defaults(func=_completion)
 
-    pl = sub.add_parser("plan", help="list every run of a campaign with its id, parameters and state, and what 'run' would do; writes nothing",
-                        description="States: complete, stale (made by another numerical core), failed, to do.")
+    pl = sub.add_parser(
+        "plan",
+        help="list every run of a campaign with its id, parameters and state, and what 'run' would do; writes nothing",
+        description="States: complete, stale (made by another numerical core), failed, to do.",
+    )
     pl.add_argument("config", help="experiment file (TOML)")
     _overrides_and_staleness(pl)
     _logs_option(pl, LOGS)
     pl.set_defaults(func=_plan)
 
-    vf = sub.add_parser("verify", help="check every file of the complete runs; mark damaged ones for redoing",
-                        description="Resume checks each complete run in O(1): its result.json and the sizes of its files. "
-                        "verify reads them all: SHA-256 against result.json, rerun rrd verify, the MCAP summary. A damaged "
-                        "run is marked 'damaged' in the catalog and redone by the next 'ucr3 run' of its campaign. "
-                        "Exit status 1 when any run is damaged.")
+    vf = sub.add_parser(
+        "verify",
+        help="check every file of the complete runs; mark damaged ones for redoing",
+        description="Resume checks each complete run in O(1): its result.json and the sizes of its files. "
+        "verify reads them all: SHA-256 against result.json, rerun rrd verify, the MCAP summary. A damaged "
+        "run is marked 'damaged' in the catalog and redone by the next 'ucr3 run' of its campaign. "
+        "Exit status 1 when any run is damaged.",
+    )
     vf.add_argument("campaign", nargs="?", help="one campaign (default: all)")
     vf.add_argument("--rebuild-catalog", action="store_true", help="first rebuild the catalog from the run folders' result.json files")
     _logs_option(vf, LOGS)
@@ -308,17 +343,21 @@ def build_parser():
     _logs_option(rp, LOGS)
     rp.set_defaults(func=_replay)
 
-    cp = sub.add_parser("compare", help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
-                        description="Compare runs (by id) or all complete runs of a campaign against a swept key, never pooling "
-                        "the other swept keys: each of their combinations is its own line (or panel), the seeds give the mean "
-                        "and a min-max band. Writes, into a folder named from the arguments: runs.csv, a PNG per plot with a CSV "
-                        "of exactly what it shows, and runs.rrd with each run under /runs/<its swept values>/ and a blueprint "
-                        "that overlays the runs per metric.")
+    cp = sub.add_parser(
+        "compare",
+        help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
+        description="Compare runs (by id) or all complete runs of a campaign against a swept key, never pooling "
+        "the other swept keys: each of their combinations is its own line (or panel), the seeds give the mean "
+        "and a min-max band. Writes, into a folder named from the arguments: runs.csv, a PNG per plot with a CSV "
+        "of exactly what it shows, and runs.rrd with each run under /runs/<its swept values>/ and a blueprint "
+        "that overlays the runs per metric.",
+    )
     cp.add_argument("runs", nargs="*", help="run ids (or unique prefixes)")
     cp.add_argument("--campaign", help="compare the runs of this campaign")
     cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
-    cp.add_argument("--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); "
-                    "an unknown one lists those available")
+    cp.add_argument(
+        "--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); an unknown one lists those available"
+    )
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)

@@ -107,7 +107,7 @@ def test_the_reduced_system_is_the_least_squares_problem_of_all_its_rows():
 
     rng = np.random.default_rng(0)
     A, r = rng.standard_normal((1000, 23)), rng.standard_normal(1000)
-    system = reduce_rows((A[lo:lo + 64], r[lo:lo + 64]) for lo in range(0, 1000, 64))  # 15 blocks and a short one
+    system = reduce_rows((A[lo : lo + 64], r[lo : lo + 64]) for lo in range(0, 1000, 64))  # 15 blocks and a short one
     assert system.rows == 1000 and system.R.shape == (24, 23)
     np.testing.assert_allclose(system.R.T @ system.R, A.T @ A, rtol=1e-12, atol=1e-10)
     np.testing.assert_allclose(system.R.T @ system.qtr, A.T @ r, rtol=1e-12, atol=1e-10)

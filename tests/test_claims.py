@@ -79,8 +79,10 @@ def test_eta_claim_fails_when_shares_move_and_leaders_change():
     a = shares(**lead)
     swapped = shares(**{**lead, "r1": 0.95, "a1_x": 1.05})  # r1 leaves the leaders, a1_x joins; nothing moves by 5 points
     moved = shares(**{**lead, "L_m": 8.0})  # the same leaders, but L_m grows by far more than 5 points
+
     def claim(*rows):
         return by_text(C.check_claims(*frames(a, fig4=pd.DataFrame(list(rows), index=[1.0, 2.0]))), "With the structure scale")
+
     assert claim(a, a).verdict == "holds"
     assert claim(a, swapped).verdict == "partly" and "not the same parameters" in claim(a, swapped).evidence
     assert claim(a, moved).verdict == "partly"

@@ -64,8 +64,7 @@ def reference_motion(geometries, lengths, n_steps=N_STEPS):
         xn, res, det = newton(x[idx], (A[idx], a[idx], u, t[idx]), 5)
         bad = ~((res < 1e-9) & (det > 0))
         for j in idx[bad]:  # fine steps for the ones in trouble
-            ok, xj = _fine_step(x[j], A[j], a[j], u, home[j] + (k - 1) / n_steps * (lengths[j] - home[j]) + dr[j],
-                                lengths[j] - home[j], 1.0 / n_steps)
+            ok, xj = _fine_step(x[j], A[j], a[j], u, home[j] + (k - 1) / n_steps * (lengths[j] - home[j]) + dr[j], lengths[j] - home[j], 1.0 / n_steps)
             if ok:
                 x[j] = xj
             else:
@@ -110,7 +109,7 @@ def near_singular_poses(geometry, n, rng, fraction=(0.95, 1.0)):
         phi = rng.uniform(0, 2 * np.pi)
         c, s = np.cos(phi), np.sin(phi)
 
-        def det(r):
+        def det(r, z=z, c=c, s=s):
             return np.linalg.det(loop_state(geometry, pose_from_tilt(geometry, z, r * c, r * s)).jacobian)
 
         rs = np.linspace(0.0, 0.95, 96)
@@ -249,8 +248,16 @@ def test_the_433_mm_run_accepts_no_distant_pose():
     sample_rng, study_rng = np.random.default_rng(spec.seed_sequence()).spawn(2)
     sample = build_workspace(cfg.workspace).sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
     rows = [2]
-    st = tolerance_study(geometry, sample.lengths[rows], cfg.tolerance.n_samples, rng=study_rng, batch_size=cfg.tolerance.batch_size,
-                         scale=cfg.tolerances.scale, nominal_poses=sample.poses[rows], sobol_samples=0)
+    st = tolerance_study(
+        geometry,
+        sample.lengths[rows],
+        cfg.tolerance.n_samples,
+        rng=study_rng,
+        batch_size=cfg.tolerance.batch_size,
+        scale=cfg.tolerances.scale,
+        nominal_poses=sample.poses[rows],
+        sobol_samples=0,
+    )
     # the same samples, drawn again: the largest linear prediction of the study at this pose
     _, again = np.random.default_rng(spec.seed_sequence()).spawn(2)
     again = np.random.default_rng(again)
@@ -360,7 +367,6 @@ def test_the_study_lanes_and_the_lone_solver_give_the_same_certified_roots():
     # the roots: Newton steps from the lanes' poses bring the residual to the floor and move them by under 1e-9 mm
     b, m = np.nonzero(certified)
     p, q = origin_from_pose(lanes[b, m], L[b][:, None])
-    P, Q, _st, res, _it = _fk_numba.newton(A[b], a[b], np.broadcast_to(nominal.axes, (len(b), 3, 3)).copy(), lengths[m] + dr[b],
-                                           p, q, 1e-14, 5, 0.0, False)
+    P, Q, _st, res, _it = _fk_numba.newton(A[b], a[b], np.broadcast_to(nominal.axes, (len(b), 3, 3)).copy(), lengths[m] + dr[b], p, q, 1e-14, 5, 0.0, False)
     assert np.max(res) < 1e-13
     np.testing.assert_allclose(lanes[b, m, :3], pose_from_origin(P, Q, L[b])[:, :3], rtol=0, atol=1e-9)

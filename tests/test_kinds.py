@@ -30,8 +30,9 @@ def test_a_toy_kind_runs_through_every_command(tmp_path, monkeypatch, capsys):
     cfg.write_text(textwrap.dedent(TOY))
     logs = tmp_path / "logs"
     env = {**os.environ, registry.ENV: "tests.toy_kind:ToyKind", "PYTHONPATH": str(ROOT)}
-    run = subprocess.run([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"],
-                         capture_output=True, text=True, env=env, timeout=600)  # real loky workers: they find the kind by UCR3_KINDS
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"], capture_output=True, text=True, env=env, timeout=600
+    )  # real loky workers: they find the kind by UCR3_KINDS
     assert run.returncode == 0, run.stdout + run.stderr
     monkeypatch.setenv(registry.ENV, "tests.toy_kind:ToyKind")
     monkeypatch.delenv("DISPLAY", raising=False)

@@ -86,10 +86,20 @@ def private_attributes(files):
     found = []
     for path, module in files:
         tree = ast.parse(path.read_text(encoding="utf-8"))
-        bound = {alias.asname or alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
-                 for alias in node.names if (ROOT / pathlib.Path(*resolve(module, path.name == "__init__.py", node).split("."), f"{alias.name}.py")).exists()}
-        bound |= {(alias.asname or alias.name).split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names
-                  if alias.name.split(".")[0] in PACKAGES}
+        bound = {
+            alias.asname or alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom)
+            for alias in node.names
+            if (ROOT / pathlib.Path(*resolve(module, path.name == "__init__.py", node).split("."), f"{alias.name}.py")).exists()
+        }
+        bound |= {
+            (alias.asname or alias.name).split(".")[0]
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Import)
+            for alias in node.names
+            if alias.name.split(".")[0] in PACKAGES
+        }
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in bound and is_private(node.attr):
                 found.append(f"{rel(path)}:{node.lineno} reads {node.value.id}.{node.attr}")
@@ -131,8 +141,13 @@ def test_each_subpackage_imports_only_the_layers_it_may(subpackage):
 
 
 def test_the_core_imports_nothing_of_the_pipeline():
-    found = [f"{rel(path)}:{line} imports {target}" for path, module in modules() if module.startswith("ucr3core")
-             for target, _name, line in imports(path, module) if target.split(".")[0] == "pipeline"]
+    found = [
+        f"{rel(path)}:{line} imports {target}"
+        for path, module in modules()
+        if module.startswith("ucr3core")
+        for target, _name, line in imports(path, module)
+        if target.split(".")[0] == "pipeline"
+    ]
     assert not found, "\n".join(found)
 
 
@@ -167,7 +182,7 @@ def import_cycles(graph):
         state[node] = "open"
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == "open":
-                cycles.append(stack[stack.index(nxt):] + [nxt])
+                cycles.append(stack[stack.index(nxt) :] + [nxt])
             elif nxt not in state:
                 walk(nxt, [*stack, nxt])
         state[node] = "done"
@@ -179,8 +194,7 @@ def import_cycles(graph):
 
 
 def core_graph():
-    return {module: {m for m in runtime_imports(path, module) if m.startswith("ucr3core.")}
-            for path, module in modules() if module.startswith("ucr3core.")}
+    return {module: {m for m in runtime_imports(path, module) if m.startswith("ucr3core.")} for path, module in modules() if module.startswith("ucr3core.")}
 
 
 def core_imports_past_its_face(files):
@@ -281,9 +295,14 @@ def test_no_code_outside_the_kinds_branches_on_a_kind_name(tmp_path):
     found = kind_name_branches(pipeline_modules(), set(names()))
     assert not found, "\n".join(found)
     planted = tmp_path / "planted.py"  # the check sees each form, planted in a copy of a real module
-    planted.write_text((ROOT / "pipeline" / "views" / "compare.py").read_text(encoding="utf-8") + (
-        "\nif spec.config.kind == 'tolerance':\n    pass\nok = kind in ('x', 'calibration')\nTOPICS = {'tolerance': 1, 'sensitivity': 2}\n"
-        "match kind:\n    case 'sensitivity':\n        pass\n"), encoding="utf-8")
+    planted.write_text(
+        (ROOT / "pipeline" / "views" / "compare.py").read_text(encoding="utf-8")
+        + (
+            "\nif spec.config.kind == 'tolerance':\n    pass\nok = kind in ('x', 'calibration')\nTOPICS = {'tolerance': 1, 'sensitivity': 2}\n"
+            "match kind:\n    case 'sensitivity':\n        pass\n"
+        ),
+        encoding="utf-8",
+    )
     assert len(kind_name_branches([(planted, "pipeline.views.planted")], set(names()))) == 4
 
 
@@ -291,9 +310,11 @@ def test_the_checks_see_a_violation(tmp_path):
     """Planted in a copy of a real module, each kind of violation is found."""
     path = ROOT / "pipeline" / "views" / "queries.py"
     planted = tmp_path / "planted.py"
-    planted.write_text(path.read_text(encoding="utf-8") + (
-        "\nfrom ucr3core.kinematics import _limb_vectors\nfrom ..execution import runner\n"
-        "from ucr3core import kinematics\nkinematics._newton_numpy\n"), encoding="utf-8")
+    planted.write_text(
+        path.read_text(encoding="utf-8")
+        + ("\nfrom ucr3core.kinematics import _limb_vectors\nfrom ..execution import runner\nfrom ucr3core import kinematics\nkinematics._newton_numpy\n"),
+        encoding="utf-8",
+    )
     files = [(planted, "pipeline.views.planted")]
     assert any("_limb_vectors" in f for f in private_imports(files))
     assert any("kinematics._newton_numpy" in f for f in private_attributes(files))

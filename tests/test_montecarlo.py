@@ -64,8 +64,14 @@ def test_compiled_and_numpy_paths_agree(sample):
 
 def test_zero_tolerance_has_zero_importance(sample):
     st = tolerance_study(
-        NOMINAL, sample.lengths[:20], 256, rng=2, overrides={"A1_z": 0.0}, nominal_poses=sample.poses[:20],
-        sobol_samples=64, sobol_poses=8,
+        NOMINAL,
+        sample.lengths[:20],
+        256,
+        rng=2,
+        overrides={"A1_z": 0.0},
+        nominal_poses=sample.poses[:20],
+        sobol_samples=64,
+        sobol_poses=8,
     )
     imp = st.importance.to_frame().loc["A1_z"]
     assert imp["variance_share"] == 0 and imp["sobol_first"] == 0 and imp["sobol_total"] == 0

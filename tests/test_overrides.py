@@ -48,14 +48,17 @@ def test_a_sweep_override_adds_an_axis_or_replaces_one(small):
     assert parse_override("workspace.z_range=[300,400],[350,450]").values == ([300, 400], [350, 450])
 
 
-@pytest.mark.parametrize("override, named", [
-    ("tolerance.n_samples=abc", "tolerance.n_samples"),
-    ("tolerance.n_sample=5", "tolerance.n_sample"),
-    ("geometry.eta=", "expected a value"),
-    ("noequals", "KEY=VALUE"),
-    ("experiment.seed=1,2", "cannot be swept"),
-    ("geometry.eta=[1,2", "expected a value"),
-])
+@pytest.mark.parametrize(
+    "override, named",
+    [
+        ("tolerance.n_samples=abc", "tolerance.n_samples"),
+        ("tolerance.n_sample=5", "tolerance.n_sample"),
+        ("geometry.eta=", "expected a value"),
+        ("noequals", "KEY=VALUE"),
+        ("experiment.seed=1,2", "cannot be swept"),
+        ("geometry.eta=[1,2", "expected a value"),
+    ],
+)
 def test_a_bad_override_exits_2_naming_it_and_writes_nothing(tmp_path, small, capsys, override, named):
     logs = tmp_path / "logs"
     assert main(["run", str(small), override, "--logs", str(logs), "--quiet"]) == 2

@@ -202,7 +202,10 @@ def test_killed_campaign_is_completed_by_running_it_again(tmp_path):
     scratch.mkdir()
     proc = subprocess.Popen(
         [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "2", "--quiet"],
-        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)},
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(scratch)},
     )
     deadline = time.time() + 120
     while time.time() < deadline and len(list(camp.glob("*/result.json"))) < 2:
@@ -359,9 +362,16 @@ def test_dask_workers_without_the_parents_filesystem_give_the_local_results(tmp_
     monkeypatch.chdir(parent)
     dask = shutil.which("dask", path=str(pathlib.Path(sys.executable).parent))
     with distributed.LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
-        workers = [subprocess.Popen([dask, "worker", cluster.scheduler_address, "--nthreads", "1", "--no-dashboard", "--local-directory", str(elsewhere)],
-                                    cwd=elsewhere, env={**os.environ, "TMPDIR": str(elsewhere)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                   for _ in range(2)]
+        workers = [
+            subprocess.Popen(
+                [dask, "worker", cluster.scheduler_address, "--nthreads", "1", "--no-dashboard", "--local-directory", str(elsewhere)],
+                cwd=elsewhere,
+                env={**os.environ, "TMPDIR": str(elsewhere)},
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            for _ in range(2)
+        ]
         try:
             with distributed.Client(cluster.scheduler_address) as client:
                 client.wait_for_workers(2, timeout=60)
@@ -417,7 +427,9 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
 def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_again(tmp_path, capsys, monkeypatch):
     """SIGKILL to the campaign process only: its loky workers notice within seconds and exit;
     ``ucr3 status`` shows the runs it had in flight as interrupted; running it again completes."""
-    cfg = write(tmp_path, """
+    cfg = write(
+        tmp_path,
+        """
         [experiment]
         name = "killed"
         kind = "tolerance"
@@ -431,12 +443,17 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
         grid = { "tolerances.scale" = [0.5, 1.0] }
         [execution]
         n_jobs = 2
-        """)
+        """,
+    )
     logs = tmp_path / "logs"
     scratch = tmp_path / "scratch"  # the workers' own folders
     scratch.mkdir()
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(scratch)},
+    )
     workers, running, logged = [], [], []
     try:
         deadline = time.time() + 120
@@ -559,8 +576,10 @@ def test_a_catalog_from_before_the_owner_and_worker_columns_is_migrated(tmp_path
     db = sqlite3.connect(logs / "catalog.sqlite")
     db.executescript(old_schema)
     spec = load_campaign(small).runs()[0]
-    db.execute("INSERT INTO runs (run_id, campaign, kind, config_hash, params, status) VALUES (?, ?, ?, ?, '{}', 'queued')",
-               (spec.run_id, spec.campaign, spec.config.kind, spec.config_hash))
+    db.execute(
+        "INSERT INTO runs (run_id, campaign, kind, config_hash, params, status) VALUES (?, ?, ?, ?, '{}', 'queued')",
+        (spec.run_id, spec.campaign, spec.config.kind, spec.config_hash),
+    )
     db.commit()
     db.close()
     with Catalog(logs / "catalog.sqlite") as cat:
@@ -581,8 +600,12 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
     from ucr3core.warmup import compile_kernels
 
     def signatures():
-        return {(mod.__name__, name): set(f.signatures) for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
-                for name, f in vars(mod).items() if isinstance(f, CPUDispatcher)}
+        return {
+            (mod.__name__, name): set(f.signatures)
+            for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
+            for name, f in vars(mod).items()
+            if isinstance(f, CPUDispatcher)
+        }
 
     compile_kernels()
     before = signatures()

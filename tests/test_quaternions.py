@@ -69,7 +69,9 @@ def test_batch_equals_single_item(v):
     batch = np.stack([q, -q, q[[1, 0, 3, 2]]])
     for i in range(3):
         np.testing.assert_array_equal(Q.matrix_from_quaternion(batch)[i], Q.matrix_from_quaternion(batch[i]))
-        np.testing.assert_array_equal(Q.quaternion_from_matrix(Q.matrix_from_quaternion(batch))[i], Q.quaternion_from_matrix(Q.matrix_from_quaternion(batch[i])))
+        np.testing.assert_array_equal(
+            Q.quaternion_from_matrix(Q.matrix_from_quaternion(batch))[i], Q.quaternion_from_matrix(Q.matrix_from_quaternion(batch[i]))
+        )
 
 
 @pytest.mark.parametrize(

@@ -105,12 +105,15 @@ def test_suspicious_measurements_calibrate_with_notes(tmp_path, frame, capsys):
     assert code == 0 and "measured z_E is +49" in out and "systematic" in out and "far beyond the tolerances (A1_z +50" in out
 
 
-@pytest.mark.parametrize("change, expected", [
-    (lambda f: f.iloc[:3], "3 measured poses; a calibration needs at least 4"),
-    (lambda f: f.assign(r1=[*f["r1"][:55], 5000.0, *f["r1"][56:]]), "does not assemble at row 56 ("),
-    (lambda f: f.assign(x_E=f["x_E"] / 1000, y_E=f["y_E"] / 1000, z_E=f["z_E"] / 1000), "the positions look like metres"),
-    (lambda f: f.assign(q0=f["q1"], q1=f["q2"], q2=f["q3"], q3=f["q0"]), "the quaternions look scalar-last"),
-])
+@pytest.mark.parametrize(
+    "change, expected",
+    [
+        (lambda f: f.iloc[:3], "3 measured poses; a calibration needs at least 4"),
+        (lambda f: f.assign(r1=[*f["r1"][:55], 5000.0, *f["r1"][56:]]), "does not assemble at row 56 ("),
+        (lambda f: f.assign(x_E=f["x_E"] / 1000, y_E=f["y_E"] / 1000, z_E=f["z_E"] / 1000), "the positions look like metres"),
+        (lambda f: f.assign(q0=f["q1"], q1=f["q2"], q2=f["q3"], q3=f["q0"]), "the quaternions look scalar-last"),
+    ],
+)
 def test_measurements_that_cannot_calibrate_exit_2_naming_the_row(tmp_path, frame, capsys, change, expected):
     code, _, err = _calibrate(tmp_path, change(frame), capsys)
     assert code == 2 and expected in err and "Traceback" not in err

@@ -61,7 +61,17 @@ def test_a_comparison_never_pools_a_swept_key(grid):
     assert result.folder == grid / "grid" / "compare" / "by_geometry.eta" and len(runs) == 8
     for png, values in result.plotted.items():
         on_disk = pd.read_csv(result.folder / png.replace(".png", ".csv"))
-        assert len(on_disk) == len(values) and set(on_disk.columns) >= {"param_geometry.eta", "param_tolerances.scale", "series", "mean", "sd", "min", "max", "n_seeds", "unit"}
+        assert len(on_disk) == len(values) and set(on_disk.columns) >= {
+            "param_geometry.eta",
+            "param_tolerances.scale",
+            "series",
+            "mean",
+            "sd",
+            "min",
+            "max",
+            "n_seeds",
+            "unit",
+        }
         for _, row in on_disk.iterrows():  # each value is the mean over the seeds of its own (x, other keys) group
             group = runs[(runs["param_geometry.eta"] == row["param_geometry.eta"]) & (runs["param_tolerances.scale"] == row["param_tolerances.scale"])]
             scale = 100.0 if row["unit"] == "%" else 1.0
@@ -103,11 +113,18 @@ def kinds(tmp_path_factory):
 
 
 EXPECTED_VIEWS = {
-    "tolerance": {"running RMS position error / mm, band: ±1 standard error": "TimeSeries", "position error percentiles / mm": "TimeSeries",
-                  "orientation error percentiles / deg": "TimeSeries", "does not assemble / % of (robot, pose) pairs": "TimeSeries",
-                  "importance of the 23 parameters: share of the position error variance / %": "BarChart"},
-    "calibration": {"residual norm (eq. 28 scaling)": "TimeSeries", "held-out RMS position error / mm": "TimeSeries",
-                    "final parameter errors (true - estimate, identifiable part) / mm": "BarChart"},
+    "tolerance": {
+        "running RMS position error / mm, band: ±1 standard error": "TimeSeries",
+        "position error percentiles / mm": "TimeSeries",
+        "orientation error percentiles / deg": "TimeSeries",
+        "does not assemble / % of (robot, pose) pairs": "TimeSeries",
+        "importance of the 23 parameters: share of the position error variance / %": "BarChart",
+    },
+    "calibration": {
+        "residual norm (eq. 28 scaling)": "TimeSeries",
+        "held-out RMS position error / mm": "TimeSeries",
+        "final parameter errors (true - estimate, identifiable part) / mm": "BarChart",
+    },
     "sensitivity": {"sensitivity percentages (eq. 21) / %, running per chunk": "BarChart", "sensitivity percentages per chunk / %": "TimeSeries"},
 }
 BARS = {"tolerance": "importance", "calibration": "final_errors", "sensitivity": "percentages"}
@@ -229,8 +246,13 @@ def _free_port():
 def _saving_server(path):
     """``rerun --serve-grpc --save PATH`` on loopback: a headless viewer that keeps what it receives."""
     port = _free_port()
-    proc = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"CI": "1", "PATH": "/usr/bin:/bin"}, start_new_session=True)
+    proc = subprocess.Popen(
+        [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={"CI": "1", "PATH": "/usr/bin:/bin"},
+        start_new_session=True,
+    )
     try:
         for _ in range(100):
             with socket.socket() as s:

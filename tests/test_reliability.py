@@ -43,7 +43,7 @@ def test_the_same_campaign_started_twice_at_once_20_times(tmp_path):
         barrier = threading.Barrier(2)
         outcomes = []
 
-        def go():
+        def go(barrier=barrier, outcomes=outcomes, logs=logs):
             barrier.wait()
             try:
                 outcomes.append(run_campaign(small, logs_root=logs, n_jobs=1, progress=False))
@@ -90,19 +90,24 @@ def test_the_same_campaign_started_twice_at_once_by_two_processes(tmp_path):
 def test_a_geometry_file_is_part_of_the_identity(tmp_path):
     geo = tmp_path / "robot.geometry.json"
     write_geometry(geo, Geometry.paper(1.36))
-    cfg = write(tmp_path, TINY.format(name="g", extra="").replace("[sweep]", '[geometry]\nfile = "robot.geometry.json"\n\n[sweep]')
-                .replace('"geometry.eta" = [1.2, 1.36], ', ""))
+    cfg = write(
+        tmp_path,
+        TINY.format(name="g", extra="").replace("[sweep]", '[geometry]\nfile = "robot.geometry.json"\n\n[sweep]').replace('"geometry.eta" = [1.2, 1.36], ', ""),
+    )
     first = {s.run_id for s in load_campaign(cfg).runs()}
     write_geometry(geo, Geometry.paper(1.8))
     assert {s.run_id for s in load_campaign(cfg).runs()}.isdisjoint(first)
 
 
-@pytest.mark.parametrize("content, expected", [
-    ("{not json", "not a JSON geometry file"),
-    ('{"wrong": 1}', "not a valid geometry"),
-    ("[1, 2]", "expected an object"),
-    (None, "not a regular file"),
-])
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        ("{not json", "not a JSON geometry file"),
+        ('{"wrong": 1}', "not a valid geometry"),
+        ("[1, 2]", "expected an object"),
+        (None, "not a regular file"),
+    ],
+)
 def test_a_bad_geometry_file_is_refused_when_loaded(tmp_path, content, expected):
     geo = tmp_path / "robot.geometry.json"
     if content is None:
@@ -157,7 +162,7 @@ def test_a_damaged_catalog_is_rebuilt_from_the_run_folders(done, damage, capsys)
     else:
         page = 4096
         for k in (1, 2):
-            data[k * page:(k + 1) * page] = bytes(range(256)) * (page // 256)
+            data[k * page : (k + 1) * page] = bytes(range(256)) * (page // 256)
     catalog.write_bytes(bytes(data))
     capsys.readouterr()
     assert main(["status", "small", "--logs", str(logs)]) == 0
@@ -248,20 +253,23 @@ def test_a_full_disk_is_one_line_and_exit_1(tmp_path, monkeypatch, capsys):
     assert err == [f"ucr3 run: error: No space left on device ({tmp_path / 'logs' / 'small' / 'campaign.toml'})"]
 
 
-@pytest.mark.parametrize("body, key", [
-    ('[experiment]\nname = "' + "a" * 250 + '"\nkind = "tolerance"\n', "experiment.name"),
-    ('[experiment]\nkind = "tolerance"\n[execution]\nn_jobs = 99999999999999999999\n', "execution.n_jobs"),
-    ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 1e400\n', "tolerances.scale"),
-    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = 5\n', "execution.scheduler"),
-    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://10.1.2.3:8786"\n', "beyond this machine"),
-    ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://127.0.0.1:9"\n', "does not answer"),
-    ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 0\n', "tolerances.scale"),
-    ('[experiment]\nkind = "tolerance"\ndescription = {a = 1}\n', "experiment.description"),
-    ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = {}\n', "sweep.grid"),
-    ('[experiment]\nkind = "tol\udcff"\n', "not UTF-8"),
-    ('[experiment]\nkind = "tolerance"\n[workspace]\nz_range = [0.0, 1.0]\n', "'workspace' must be a workspace with reachable poses"),
-    ('[experiment]\nkind = "tolerance"\n[geometry]\nplatform_radius = 1e9\n', "'workspace' must be a workspace with reachable poses"),
-])
+@pytest.mark.parametrize(
+    "body, key",
+    [
+        ('[experiment]\nname = "' + "a" * 250 + '"\nkind = "tolerance"\n', "experiment.name"),
+        ('[experiment]\nkind = "tolerance"\n[execution]\nn_jobs = 99999999999999999999\n', "execution.n_jobs"),
+        ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 1e400\n', "tolerances.scale"),
+        ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = 5\n', "execution.scheduler"),
+        ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://10.1.2.3:8786"\n', "beyond this machine"),
+        ('[experiment]\nkind = "tolerance"\n[execution]\nbackend = "dask"\nscheduler = "tcp://127.0.0.1:9"\n', "does not answer"),
+        ('[experiment]\nkind = "tolerance"\n[tolerances]\nscale = 0\n', "tolerances.scale"),
+        ('[experiment]\nkind = "tolerance"\ndescription = {a = 1}\n', "experiment.description"),
+        ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = {}\n', "sweep.grid"),
+        ('[experiment]\nkind = "tol\udcff"\n', "not UTF-8"),
+        ('[experiment]\nkind = "tolerance"\n[workspace]\nz_range = [0.0, 1.0]\n', "'workspace' must be a workspace with reachable poses"),
+        ('[experiment]\nkind = "tolerance"\n[geometry]\nplatform_radius = 1e9\n', "'workspace' must be a workspace with reachable poses"),
+    ],
+)
 def test_bad_input_exits_2_naming_it_and_writes_nothing(tmp_path, capsys, body, key):
     cfg = tmp_path / "c.toml"
     cfg.write_bytes(body.encode("utf-8", "surrogateescape"))
@@ -331,7 +339,10 @@ def small_disk(tmp_path):
 
     disk = tmp_path / "disk"
     disk.mkdir()
-    if shutil.which("mount") is None or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True, check=False).returncode:
+    if (
+        shutil.which("mount") is None
+        or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True, check=False).returncode
+    ):
         pytest.skip("mounting a small tmpfs needs root (CAP_SYS_ADMIN)")
     try:
         (disk / "filler").write_bytes(b"\0" * 2_045_000)
@@ -346,8 +357,9 @@ def _ucr3(args, env=None, timeout=180):
     import subprocess
     import sys
 
-    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, **(env or {})}, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})}, check=False
+    )
 
 
 def _own_lines(stderr):
@@ -369,7 +381,8 @@ def test_a_disk_that_fills_during_a_run_is_one_line_exit_1_and_nothing_half_writ
     lines = _own_lines(proc.stderr)
     assert len(lines) == 1 and str(small_disk) in lines[0], lines
     assert lines[0].startswith("ucr3 run: error: No space left on device (") or lines[0].startswith(
-        f"ucr3 run: error: the catalog ({logs / 'catalog.sqlite'}) could not be written: database or disk is full"), lines
+        f"ucr3 run: error: the catalog ({logs / 'catalog.sqlite'}) could not be written: database or disk is full"
+    ), lines
     assert "Traceback" not in proc.stderr
     camp = logs / "small"
     assert not list(camp.glob(".*.incoming")) and not [p for p in camp.glob("small-*") if not (p / "result.json").exists() and not (p / "error.txt").exists()]
@@ -390,7 +403,10 @@ def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_i
 
     disk = tmp_path / "disk"
     disk.mkdir()
-    if shutil.which("mount") is None or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True, check=False).returncode:
+    if (
+        shutil.which("mount") is None
+        or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True, check=False).returncode
+    ):
         pytest.skip("mounting a tmpfs needs root (CAP_SYS_ADMIN)")
     try:
         small = write(tmp_path, TINY.format(name="small", extra=""))

@@ -89,7 +89,11 @@ def test_mcap_round_trip(tmp_path, kind):
                 assert m[k] == v, k
     # the manipulator in Foxglove's published protobuf schemas, once, at the first iteration's time, in metres
     scene, tf = messages[SCENE_TOPIC], messages[TF_TOPIC]
-    assert len(scene) == len(tf) == 1 and schemas[SCENE_TOPIC] == ("foxglove.SceneUpdate", "protobuf") and schemas[TF_TOPIC] == ("foxglove.FrameTransform", "protobuf")
+    assert (
+        len(scene) == len(tf) == 1
+        and schemas[SCENE_TOPIC] == ("foxglove.SceneUpdate", "protobuf")
+        and schemas[TF_TOPIC] == ("foxglove.FrameTransform", "protobuf")
+    )
     assert {"base", "platform", "limbs", "end_effector", "points"} <= {e.id for e in scene[0].entities}
     assert tf[0].timestamp.seconds == T0_NS // 10**9 and tf[0].parent_frame_id == "base" and tf[0].child_frame_id == "platform"
     assert 0.15 < tf[0].translation.z < 0.5  # the platform centre about 300 mm above the base, in metres
@@ -160,9 +164,9 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     # the comparison overlays the three largest sensitivity percentages of these runs
     runs_table = pd.read_csv(folder / "runs.csv")
     shares = runs_table[[c for c in runs_table.columns if c.startswith("share_")]].mean().sort_values(ascending=False)
-    top = {c[len("share_"):] for c in shares.index[:3]}
+    top = {c[len("share_") :] for c in shares.index[:3]}
     views = blueprint_views(merged)
-    assert {n[len("sensitivity percentage of "):-len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top
+    assert {n[len("sensitivity percentage of ") : -len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top
     for png in ("shares", "volume", "mean_eq19_std"):
         data = (folder / f"sensitivity_{png}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and (folder / f"sensitivity_{png}.csv").exists()
@@ -228,8 +232,13 @@ def test_a_killed_run_keeps_all_but_the_last_few_iterations(tmp_path):
     logs = tmp_path / "logs"
     scratch = tmp_path / "scratch"  # the worker's own folder: it never writes the logs root
     scratch.mkdir()
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "1", "--quiet"],
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "TMPDIR": str(scratch)})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(cfg), "--logs", str(logs), "--jobs", "1", "--quiet"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(scratch)},
+    )
     try:
         deadline = time.time() + 120
         msgs = []
@@ -253,7 +262,8 @@ def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsy
     """p_no_assembly: a column of the results table, a field of every MCAP batch and a rerun
     series, a per-pose array of the run, and a plot of the comparison."""
     cfg = tmp_path / "edge.toml"
-    cfg.write_text(textwrap.dedent("""
+    cfg.write_text(
+        textwrap.dedent("""
         [experiment]
         name = "edge"
         kind = "tolerance"
@@ -265,7 +275,8 @@ def test_the_share_that_does_not_assemble_is_a_metric_everywhere(tmp_path, capsy
         sobol_samples = 0
         [sweep]
         grid = { "tolerances.scale" = [1.0, 4.0] }
-        """))
+        """)
+    )
     assert run_campaign(cfg, logs_root=tmp_path / "logs", progress=False).ok
     table = pd.read_parquet(tmp_path / "logs" / "edge" / "results.parquet")
     assert "p_no_assembly" in table and table["p_no_assembly"].iloc[1] > table["p_no_assembly"].iloc[0] >= 0

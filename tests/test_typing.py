@@ -68,6 +68,7 @@ def test_public_api_is_annotated(name, func):
 
 def test_option_hints_are_the_option_lists():
     """The Literal of each option argument is the single list the checks use."""
+
     def hint(func, name):
         return typing.get_args(inspect.signature(func).parameters[name].annotation)
 

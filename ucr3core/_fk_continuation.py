@@ -148,19 +148,46 @@ def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio
 
 
 @njit(cache=True, error_model="numpy")
-def _continue_pair(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, home, p_home, q_home, tol, h0, h_min, max_corrector,
-                   ratio_change, fold_fraction, p, q, work, twork, zeros, deform=True):
+def _continue_pair(
+    A0,
+    a0,
+    dr0,
+    Ab,
+    ab,
+    drb,
+    u,
+    commanded,
+    p_nom,
+    q_nom,
+    home,
+    p_home,
+    q_home,
+    tol,
+    h0,
+    h_min,
+    max_corrector,
+    ratio_change,
+    fold_fraction,
+    p,
+    q,
+    work,
+    twork,
+    zeros,
+    deform=True,
+):
     """The pose of the perturbed robot ``(Ab, ab, drb)`` at ``commanded`` lengths,
     by continuation (see :func:`study_grid`): the deformation path first when
     ``deform`` (worth it where a fast iteration converged but was not
     certified), then the motion. Fills ``p, q``; returns ``(status, s at the fold or 1, how)``."""
     if not deform:
-        return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
-                       fold_fraction, p, q, work, twork, zeros)
+        return _motion(
+            A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros
+        )
     if _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_nom, q_nom, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
         return FK_CONVERGED, 1.0, BY_DEFORMATION
-    return _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
-                   fold_fraction, p, q, work, twork, zeros)
+    return _motion(
+        A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros
+    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -172,22 +199,23 @@ def _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_start, q_start, tol, h0, h
         p[j] = p_start[j]
     for j in range(4):
         q[j] = q_start[j]
-    reached, _s, ratio, _ratio0, _s_star = _track(A0, a0, commanded + dr0, Ab - A0, ab - a0, drb - dr0, u, p, q, tol, h0, h_min,
-                                                  max_corrector, ratio_change, work, twork)
+    reached, _s, ratio, _ratio0, _s_star = _track(
+        A0, a0, commanded + dr0, Ab - A0, ab - a0, drb - dr0, u, p, q, tol, h0, h_min, max_corrector, ratio_change, work, twork
+    )
     return reached and ratio > 0
 
 
 @njit(cache=True, error_model="numpy")
-def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change,
-            fold_fraction, p, q, work, twork, zeros):
+def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros):
     """The motion of the perturbed robot from its home pose to ``commanded``: the
     geometry deformed at the home lengths, from the nominal home pose
     ``(p_home, q_home)``, then the lengths from home to ``commanded`` at fixed
     geometry. Returns ``(status, s, how)``."""
     if not _deform(A0, a0, dr0, Ab, ab, drb, u, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
         return FK_MAX_ITER, 0.0, BY_MOTION
-    reached, s, ratio, ratio0, s_star = _track(Ab, ab, home + drb, zeros, zeros, commanded - home, u, p, q, tol, MOTION_STEP0, h_min,
-                                               max_corrector, ratio_change, work, twork)
+    reached, s, ratio, ratio0, s_star = _track(
+        Ab, ab, home + drb, zeros, zeros, commanded - home, u, p, q, tol, MOTION_STEP0, h_min, max_corrector, ratio_change, work, twork
+    )
     if reached:
         return FK_CONVERGED, 1.0, BY_MOTION
     if s_star - s < FOLD_GAP or abs(ratio) < fold_fraction * abs(ratio0):  # a fold just ahead (to the resolution of STEP_MIN)
@@ -196,8 +224,9 @@ def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def continue_grid(pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, L0, home, p_home, q_home, tol, h0, h_min,
-                  max_corrector, ratio_change, fold_fraction):
+def continue_grid(
+    pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, L0, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction
+):
     """Steps 2-3 of :func:`study_grid` for the ``pairs`` (K, 2) (sample, pose) it did
     not certify (``deform`` (K,): try the deformation path first): poses (K, 7),
     status (K,), s (K,) and how (K,)."""
@@ -220,8 +249,33 @@ def continue_grid(pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, 
         matrix(q_nom, R)
         for j in range(3):
             p_nom[j] = nominal[mi, j] - R[j, 2] * L0
-        st, s_fold, hw = _continue_pair(A0, a0, dr0, A[bi], a[bi], dr[bi], u, lengths[mi], p_nom, q_nom, home, p_home, q_home, tol, h0,
-                                        h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, deform[k])
+        st, s_fold, hw = _continue_pair(
+            A0,
+            a0,
+            dr0,
+            A[bi],
+            a[bi],
+            dr[bi],
+            u,
+            lengths[mi],
+            p_nom,
+            q_nom,
+            home,
+            p_home,
+            q_home,
+            tol,
+            h0,
+            h_min,
+            max_corrector,
+            ratio_change,
+            fold_fraction,
+            p,
+            q,
+            work,
+            twork,
+            zeros,
+            deform[k],
+        )
         if st == FK_CONVERGED:  # Newton steps to the floor of the residual, as the fast path's last step
             polish(A[bi], a[bi], u, lengths[mi] + dr[bi], p, q, 0.0, work)
         if q[0] < 0:
@@ -239,8 +293,32 @@ def continue_grid(pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, 
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def home_branch(A, a, u, dr, L, commanded, guess, given, A0, a0, dr0, L0, home, p_home, q_home, tol, max_iter, contraction,
-                ratio_change, h0, h_min, max_corrector, fold_fraction, nominal_tol):
+def home_branch(
+    A,
+    a,
+    u,
+    dr,
+    L,
+    commanded,
+    guess,
+    given,
+    A0,
+    a0,
+    dr0,
+    L0,
+    home,
+    p_home,
+    q_home,
+    tol,
+    max_iter,
+    contraction,
+    ratio_change,
+    h0,
+    h_min,
+    max_corrector,
+    fold_fraction,
+    nominal_tol,
+):
     """Forward kinematics on the home aspect, pose by pose (``forward_kinematics(branch="home")``).
 
     One geometry (joints ``A, a`` (3, 3), length offsets ``dr``, end-effector
@@ -314,8 +392,33 @@ def home_branch(A, a, u, dr, L, commanded, guess, given, A0, a0, dr0, L0, home, 
             residual[k] = max_abs6(f)
         else:
             twork = _track_work()
-            st, s, hw = _continue_pair(A0, a0, dr0, A, a, dr, u, commanded[k], p_nom, q_nom, home, p_home, q_home, tol, h0, h_min,
-                                       max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, nominal)
+            st, s, hw = _continue_pair(
+                A0,
+                a0,
+                dr0,
+                A,
+                a,
+                dr,
+                u,
+                commanded[k],
+                p_nom,
+                q_nom,
+                home,
+                p_home,
+                q_home,
+                tol,
+                h0,
+                h_min,
+                max_corrector,
+                ratio_change,
+                fold_fraction,
+                p,
+                q,
+                work,
+                twork,
+                zeros,
+                nominal,
+            )
             s_out[k] = s
             how[k] = hw
             if st == FK_CONVERGED:

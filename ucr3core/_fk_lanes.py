@@ -82,14 +82,30 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, piv, to
         ipiv = np.empty(6, dtype=np.int64)
         for b0 in range(0, nb, LANES):
             n = min(LANES, nb - b0)
-            _lanes_solve(S, state, n, b0, AT, aT, drT, dET, L, u, lengths[mi], nominal[mi], nominal_ratio[mi], T_R[mi], piv[mi], tol,
-                         contraction, ratio_change)
+            _lanes_solve(S, state, n, b0, AT, aT, drT, dET, L, u, lengths[mi], nominal[mi], nominal_ratio[mi], T_R[mi], piv[mi], tol, contraction, ratio_change)
             for l in range(n):
                 bi = b0 + l
                 st = state[l]
                 if st == _LANE_ALONE:
-                    st = _study_pair(A[bi], a[bi], u, L[bi], dr[bi], lengths[mi], nominal[mi], nominal_ratio[mi], T_R[mi], dE[bi], tol,
-                                     contraction, ratio_change, work, scratch, ipiv, out[bi, mi])
+                    st = _study_pair(
+                        A[bi],
+                        a[bi],
+                        u,
+                        L[bi],
+                        dr[bi],
+                        lengths[mi],
+                        nominal[mi],
+                        nominal_ratio[mi],
+                        T_R[mi],
+                        dE[bi],
+                        tol,
+                        contraction,
+                        ratio_change,
+                        work,
+                        scratch,
+                        ipiv,
+                        out[bi, mi],
+                    )
                 else:
                     _lane_pose(S, l, L[bi], out[bi, mi])
                 status[bi, mi] = st
@@ -346,8 +362,25 @@ def study_grid_alone(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, t
         scratch = np.empty(10)
         ipiv = np.empty(6, dtype=np.int64)
         for bi in range(nb):
-            status[bi, mi] = _study_pair(A[bi], a[bi], u, L[bi], dr[bi], lengths[mi], nominal[mi], nominal_ratio[mi], T_R[mi], dE[bi], tol,
-                                         contraction, ratio_change, work, scratch, ipiv, out[bi, mi])
+            status[bi, mi] = _study_pair(
+                A[bi],
+                a[bi],
+                u,
+                L[bi],
+                dr[bi],
+                lengths[mi],
+                nominal[mi],
+                nominal_ratio[mi],
+                T_R[mi],
+                dE[bi],
+                tol,
+                contraction,
+                ratio_change,
+                work,
+                scratch,
+                ipiv,
+                out[bi, mi],
+            )
     return out, status
 
 

@@ -182,7 +182,9 @@ def allocate_tolerances(
     for _ in range(4):
         if not verify_samples:
             break
-        study = tolerance_study(geometry, lengths, verify_samples, tol, distribution, rng=np.random.default_rng(mc_seed), nominal_poses=nominal_poses, sobol_samples=0)
+        study = tolerance_study(
+            geometry, lengths, verify_samples, tol, distribution, rng=np.random.default_rng(mc_seed), nominal_poses=nominal_poses, sobol_samples=0
+        )
         verified = float(study.history[-1]["rms_position"] if metric == "rms" else study.position_error.workspace[metric])
         if verified <= target:
             break
@@ -238,6 +240,7 @@ class _LinearAllocation:
 
     def solve(self, goal):
         """The scale whose tolerances give the metric ``goal`` (geometric bisection)."""
+
         def value(scale):
             return self.value_of(self.tolerances(scale))
 

@@ -184,9 +184,9 @@ def _system(geometry, model, measured, w, scale=None, prior=None, dS=None):
         chunk = measurement.JACOBIAN_CHUNK  # one setting for the pose errors, the Jacobian and these blocks
         W = np.tile(w, chunk)
         for lo in range(0, len(model), chunk):
-            A = identification_jacobian(geometry, model[lo:lo + chunk], scale)
-            A *= W[:len(A), None]
-            yield A, (dS[lo:lo + chunk] * w).ravel()
+            A = identification_jacobian(geometry, model[lo : lo + chunk], scale)
+            A *= W[: len(A), None]
+            yield A, (dS[lo : lo + chunk] * w).ravel()
         if prior is not None:
             yield -np.diag(1.0 / prior), geometry.errors / prior
 
@@ -280,9 +280,7 @@ def calibrate(
     lengths = check_lengths(lengths)
     measured = check_poses(measured_poses, "measured_poses")
     if lengths.ndim != 2 or measured.shape[:-1] != lengths.shape[:-1]:
-        raise ValueError(
-            f"The 'lengths' and 'measured_poses' arguments must have shapes (N, 3) and (N, 7); got {lengths.shape} and {measured.shape}"
-        )
+        raise ValueError(f"The 'lengths' and 'measured_poses' arguments must have shapes (N, 3) and (N, 7); got {lengths.shape} and {measured.shape}")
     w = _weights(method, position_sigma, orientation_sigma)
     prior = _prior(geometry, options)
     if validation is not None:
@@ -299,7 +297,9 @@ def calibrate(
         if prior is None:
             est = _off_symmetries(start, est)
     else:
-        est, converged, message = _least_squares(start, lengths, measured, w, max_iter, step_tol, options.jacobian, getattr(options, "loss", "linear"), prior, history)
+        est, converged, message = _least_squares(
+            start, lengths, measured, w, max_iter, step_tol, options.jacobian, getattr(options, "loss", "linear"), prior, history
+        )
     # summarise
     return _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, list(history), validation)
 
@@ -319,8 +319,7 @@ def _model_or_raise(start, lengths, measured):
     if not ok.all():
         bad = np.flatnonzero(~ok)
         raise ValueError(
-            f"The start geometry does not assemble at the commanded lengths of poses {bad.tolist()} "
-            "(check the 'lengths' argument and its units, mm)"
+            f"The start geometry does not assemble at the commanded lengths of poses {bad.tolist()} (check the 'lengths' argument and its units, mm)"
         )
 
 
@@ -458,8 +457,14 @@ def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior,
             system = _system(g, model, measured, w, prior=prior, dS=dS)
             history.append(_record(len(history), g, dS, w, step, 0))
         if small or predicted <= 1e-15 * system.rss:
-            return g, True, (f"step below {step_tol:g} of the estimate (in tolerance units) after {len(history) - 1} iterations, "
-                             f"{nfev + 1} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})")
+            return (
+                g,
+                True,
+                (
+                    f"step below {step_tol:g} of the estimate (in tolerance units) after {len(history) - 1} iterations, "
+                    f"{nfev + 1} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})"
+                ),
+            )
     return g, False, f"no convergence in {max_nfev} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})"
 
 

@@ -16,7 +16,6 @@ pose, with the ``dr_i`` columns of ``T_R`` as the Jacobian (a true length is
 the commanded one plus ``dr_i``, so both have the same effect).
 """
 
-
 import numpy as np
 from numpy.typing import ArrayLike
 

@@ -9,7 +9,6 @@ from uniforms, so one stream of uniforms in sample order gives the same
 samples whatever the batch size.
 """
 
-
 import numpy as np
 from scipy import special, stats
 

@@ -10,8 +10,7 @@ FK_STATUS = (
     "converged",
     "no convergence (lengths unreachable, or the guess is on another branch)",
     "singular constraint Jacobian",
-    "converged to another assembly mode (platform below the base, upside down, "
-    "or beyond a forward singularity from the home pose)",
+    "converged to another assembly mode (platform below the base, upside down, or beyond a forward singularity from the home pose)",
     "does not assemble: the motion from the home pose meets a singularity (a fold) before these lengths",
     "beyond the actuator stroke",
 )

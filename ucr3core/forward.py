@@ -101,8 +101,9 @@ def home_pose(geometry: "Geometry") -> np.ndarray:
     """
     lengths = np.full(3, HOME_LENGTH)
     p, q = origin_from_pose(home_guess(geometry, lengths), geometry.L_OE)
-    p, q, status, _, _ = newton(geometry.base_joints, geometry.platform_joints, geometry.axes, (lengths + geometry.length_offsets)[None],
-                                p[None], q[None], FK_TOL, 50, "auto", True)
+    p, q, status, _, _ = newton(
+        geometry.base_joints, geometry.platform_joints, geometry.axes, (lengths + geometry.length_offsets)[None], p[None], q[None], FK_TOL, 50, "auto", True
+    )
     if status[0] != FK_CONVERGED:
         raise ValueError(f"The geometry has no home pose at the home lengths {HOME_LENGTH} mm: {FK_STATUS[status[0]]}")
     return pose_from_origin(p[0], q[0], geometry.L_OE)
@@ -139,15 +140,31 @@ def home_guess(geometry: "Geometry", lengths: ArrayLike) -> np.ndarray:
 
 @overload
 def forward_kinematics(
-    geometry: "Geometry", lengths: ArrayLike, guess: ArrayLike | None = ..., *, stroke: tuple[float, float] | None = ..., branch: Branch = ...,
-    tol: float = ..., max_iter: int = ..., return_info: Literal[False] = ..., backend: Backend = ...,
+    geometry: "Geometry",
+    lengths: ArrayLike,
+    guess: ArrayLike | None = ...,
+    *,
+    stroke: tuple[float, float] | None = ...,
+    branch: Branch = ...,
+    tol: float = ...,
+    max_iter: int = ...,
+    return_info: Literal[False] = ...,
+    backend: Backend = ...,
 ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @overload
 def forward_kinematics(
-    geometry: "Geometry", lengths: ArrayLike, guess: ArrayLike | None = ..., *, stroke: tuple[float, float] | None = ..., branch: Branch = ...,
-    tol: float = ..., max_iter: int = ..., return_info: Literal[True], backend: Backend = ...,
+    geometry: "Geometry",
+    lengths: ArrayLike,
+    guess: ArrayLike | None = ...,
+    *,
+    stroke: tuple[float, float] | None = ...,
+    branch: Branch = ...,
+    tol: float = ...,
+    max_iter: int = ...,
+    return_info: Literal[True],
+    backend: Backend = ...,
 ) -> tuple[np.ndarray, np.ndarray, "FKInfo"]: ...
 
 
@@ -230,8 +247,15 @@ def forward_kinematics(
         iters = np.zeros(len(flat_len), dtype=int)
     else:
         p, q, status, residual, iters = newton(
-            geometry.base_joints, geometry.platform_joints, geometry.axes, flat_len + geometry.length_offsets,
-            *origin_from_pose(flat_guess, geometry.L_OE), tol, max_iter, backend, False,
+            geometry.base_joints,
+            geometry.platform_joints,
+            geometry.axes,
+            flat_len + geometry.length_offsets,
+            *origin_from_pose(flat_guess, geometry.L_OE),
+            tol,
+            max_iter,
+            backend,
+            False,
         )
     poses = pose_from_origin(p, q, geometry.L_OE)
     ok = status == FK_CONVERGED
@@ -257,8 +281,9 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     continuation = (RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION, NOMINAL_GUESS_TOL)
     A, a, dr, L = geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE
     if compiled_kernels(backend) is not None:
-        return _fk_continuation.home_branch(A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths), np.ascontiguousarray(guess), bool(given),
-                                     *args, CONTRACTION, *continuation)
+        return _fk_continuation.home_branch(
+            A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths), np.ascontiguousarray(guess), bool(given), *args, CONTRACTION, *continuation
+        )
     # the NumPy path: the certified Newton here, the rest by the compiled continuation
     p0, q0 = origin_from_pose(guess, L)
     state = loop_state(nominal, guess)
@@ -273,7 +298,8 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     rest = np.flatnonzero(~certified)
     if rest.size:
         p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_continuation.home_branch(
-            A, a, geometry.axes, dr, L, lengths[rest], guess[rest], bool(given), *args, 0.0, *continuation)
+            A, a, geometry.axes, dr, L, lengths[rest], guess[rest], bool(given), *args, 0.0, *continuation
+        )
     ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
     near = np.flatnonzero((status == FK_CONVERGED) & (np.abs(ratio) < POLISH_RATIO))
     if near.size:  # polish as the kernel does
@@ -294,7 +320,6 @@ def nominal_home(base_radius: float, platform_radius: float) -> tuple[np.ndarray
     return p, q
 
 
-
 def signed_ratio(J: np.ndarray) -> np.ndarray:
     """The signed Hadamard ratio ``det J / prod(row norms)`` of constraint Jacobians
     (..., 6, 6): in [-1, 1], positive on the home assembly mode, 0 at a singularity
@@ -313,9 +338,6 @@ def certified_root(ratio: np.ndarray, reference: np.ndarray, p: np.ndarray, q: n
     with np.errstate(all="ignore"):
         change = ratio / reference
     return (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (matrix_from_quaternion(q)[:, 2, 2] > 0)
-
-
-
 
 
 def steady_newton(A, a, u, target, p, q, tol, max_iter):
@@ -399,8 +421,13 @@ def newton(A, a, u, target, p, q, tol, max_iter, backend="auto", home_only=True)
         # writable C-ordered (n, 3, 3) arrays whatever the caller's layout or broadcast: one compiled signature
         return kernels.newton(
             *(np.require(np.broadcast_to(x, shape), requirements=["C", "W"]) for x in (A, a, u)),
-            np.ascontiguousarray(target), np.ascontiguousarray(p), np.ascontiguousarray(q),
-            float(tol), int(max_iter), SINGULAR_RATIO, bool(home_only),
+            np.ascontiguousarray(target),
+            np.ascontiguousarray(p),
+            np.ascontiguousarray(q),
+            float(tol),
+            int(max_iter),
+            SINGULAR_RATIO,
+            bool(home_only),
         )
     return _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only)
 

@@ -294,6 +294,7 @@ def select_poses(
                     chosen, current, improved = trial, key, True
         if not improved:
             break
+
     def value(rows):  # the index, or 0 for a set that leaves a base parameter unidentified
         full, v = score(rows)
         return v if full else 0.0

@@ -69,9 +69,7 @@ def check_stroke(lengths: np.ndarray, stroke: tuple[float, float], name: str = "
     bad = (lengths < lo) | (lengths > hi)
     if np.any(bad):
         index = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(
-            f"The '{name}' argument must be within the stroke [{lo:g}, {hi:g}] mm; got {float(lengths[index])!r} at index {index}"
-        )
+        raise ValueError(f"The '{name}' argument must be within the stroke [{lo:g}, {hi:g}] mm; got {float(lengths[index])!r} at index {index}")
     return lengths
 
 

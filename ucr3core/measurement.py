@@ -34,7 +34,6 @@ from .quaternions import (
 DEFAULT_NOISE = (0.01, 1e-5)
 
 
-
 def structural_null_space() -> np.ndarray:
     """The two exact symmetries of the 23 parameters, orthonormal columns, (23, 2).
 
@@ -109,7 +108,7 @@ def pose_error(model_poses: ArrayLike, measured_poses: ArrayLike) -> np.ndarray:
     model, measured = model_poses.reshape(-1, 7), measured_poses.reshape(-1, 7)
     out = np.empty((len(model), 6))
     for lo in range(0, len(model), JACOBIAN_CHUNK):  # in chunks: the (4, 4) matrices of eq. (25) stay small
-        out[lo:lo + JACOBIAN_CHUNK] = _pose_error(model[lo:lo + JACOBIAN_CHUNK], measured[lo:lo + JACOBIAN_CHUNK])
+        out[lo : lo + JACOBIAN_CHUNK] = _pose_error(model[lo : lo + JACOBIAN_CHUNK], measured[lo : lo + JACOBIAN_CHUNK])
     return out.reshape(model_poses.shape[:-1] + (6,))
 
 
@@ -167,7 +166,7 @@ def identification_jacobian(geometry: Geometry, poses: ArrayLike, scale: ArrayLi
     J = np.empty((6 * len(poses), N_PARAMS))
     for lo in range(0, len(poses), JACOBIAN_CHUNK):  # in chunks: the temporaries of eq. (12)-(14) stay small
         hi = min(len(poses), lo + JACOBIAN_CHUNK)
-        J[6 * lo:6 * hi] = error_jacobian(geometry, poses[lo:hi]).reshape(-1, N_PARAMS)
+        J[6 * lo : 6 * hi] = error_jacobian(geometry, poses[lo:hi]).reshape(-1, N_PARAMS)
     if scale is not None:
         J *= np.asarray(scale, dtype=float)
     return J

@@ -203,9 +203,14 @@ class ToleranceStudy:
 
     def summary(self) -> dict:
         """Flat workspace-level metrics (for tables)."""
-        out: dict = {"n_samples": self.n_samples, "n_failed": self.n_failed, "p_no_assembly": self.p_no_assembly_workspace,
-                     "n_no_assembly": self.n_no_assembly, "n_solver_failures": self.n_solver_failures,
-                     "continuation_fraction": self.continuation_fraction}
+        out: dict = {
+            "n_samples": self.n_samples,
+            "n_failed": self.n_failed,
+            "p_no_assembly": self.p_no_assembly_workspace,
+            "n_no_assembly": self.n_no_assembly,
+            "n_solver_failures": self.n_solver_failures,
+            "continuation_fraction": self.continuation_fraction,
+        }
         for prefix, s in (("position", self.position_error), ("orientation", self.orientation_error)):
             for k, v in s.workspace.items():
                 out[f"{prefix}_{k}"] = v
@@ -478,20 +483,40 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
     n_solves = acc.done * m
     notes = []
     if n_no:
-        notes.append(f"{n_no} of {n_solves} (sample, pose) pairs do not assemble (the motion from home meets a fold); "
-                     "the statistics are conditional on assembly")
+        notes.append(
+            f"{n_no} of {n_solves} (sample, pose) pairs do not assemble (the motion from home meets a fold); the statistics are conditional on assembly"
+        )
     if n_stroke:
         notes.append(f"{n_stroke} of {n_solves} (sample, pose) pairs are beyond the actuator stroke; left out")
     if n_failed - n_no - n_stroke:
         notes.append(f"{n_failed - n_no - n_stroke} of {n_solves} solves failed (a solver failure: please report it); left out")
     return ToleranceStudy(
-        std=std, mean=acc.components.mean, std_se=std_se, linear_std=linear.std, ratio=ratio, ratio_ci=ratio_ci,
-        mean_ratio=mean_ratio, mean_ratio_se=mean_ratio_se,
-        position_error=error_summary(acc.position, acc.position_q), orientation_error=error_summary(acc.angle, acc.angle_q),
-        importance=importance, n_samples=acc.done, n_failed=n_failed, n_failed_per_pose=acc.failed, history=history,
-        tolerances=tol, sigma=sigma, distributions=kinds, stopped_early=stopped, notes=notes,
-        n_no_assembly=n_no, p_no_assembly=acc.no_assembly / acc.done, n_solver_failures=n_failed - n_no - n_stroke, n_beyond_stroke=n_stroke,
-        continuation_fraction=acc.continued / n_solves, fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
+        std=std,
+        mean=acc.components.mean,
+        std_se=std_se,
+        linear_std=linear.std,
+        ratio=ratio,
+        ratio_ci=ratio_ci,
+        mean_ratio=mean_ratio,
+        mean_ratio_se=mean_ratio_se,
+        position_error=error_summary(acc.position, acc.position_q),
+        orientation_error=error_summary(acc.angle, acc.angle_q),
+        importance=importance,
+        n_samples=acc.done,
+        n_failed=n_failed,
+        n_failed_per_pose=acc.failed,
+        history=history,
+        tolerances=tol,
+        sigma=sigma,
+        distributions=kinds,
+        stopped_early=stopped,
+        notes=notes,
+        n_no_assembly=n_no,
+        p_no_assembly=acc.no_assembly / acc.done,
+        n_solver_failures=n_failed - n_no - n_stroke,
+        n_beyond_stroke=n_stroke,
+        continuation_fraction=acc.continued / n_solves,
+        fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
         position_quantiles=acc.position_q,
     )
 

@@ -123,8 +123,19 @@ def solve_perturbed(grid: StudyGrid, dE: np.ndarray, *, backend: Backend = "auto
     kernels = compiled_kernels(backend)
     if kernels is not None:
         poses, status = kernels.study_grid(
-            A=A, a=a, u=geometry.axes, L=L, dr=dr, lengths=grid.lengths, nominal=grid.nominal, nominal_ratio=grid.ratio,
-            T_R=np.ascontiguousarray(grid.T_R), dE=np.ascontiguousarray(dE), piv=grid.pivots(), tol=FK_TOL, contraction=CONTRACTION,
+            A=A,
+            a=a,
+            u=geometry.axes,
+            L=L,
+            dr=dr,
+            lengths=grid.lengths,
+            nominal=grid.nominal,
+            nominal_ratio=grid.ratio,
+            T_R=np.ascontiguousarray(grid.T_R),
+            dE=np.ascontiguousarray(dE),
+            piv=grid.pivots(),
+            tol=FK_TOL,
+            contraction=CONTRACTION,
             ratio_change=RATIO_CHANGE,
         )
     else:
@@ -167,9 +178,27 @@ def _continue_uncertified(grid, poses, status, A, a, dr, L):
     if len(rest):
         i, j = rest[:, 0], rest[:, 1]
         poses[i, j], status[i, j], s[i, j], how[i, j] = _fk_continuation.continue_grid(
-            pairs=rest, deform=status[i, j] == UNCERTIFIED, A=A, a=a, u=geometry.axes, L=L, dr=dr, lengths=grid.lengths, nominal=grid.nominal,
-            A0=geometry.base_joints, a0=geometry.platform_joints, dr0=geometry.length_offsets, L0=geometry.L_OE,
-            home=np.full(3, HOME_LENGTH), p_home=grid.p_home, q_home=grid.q_home, tol=FK_TOL, h0=STEP0, h_min=STEP_MIN,
-            max_corrector=MAX_CORRECTOR, ratio_change=RATIO_CHANGE, fold_fraction=FOLD_FRACTION,
+            pairs=rest,
+            deform=status[i, j] == UNCERTIFIED,
+            A=A,
+            a=a,
+            u=geometry.axes,
+            L=L,
+            dr=dr,
+            lengths=grid.lengths,
+            nominal=grid.nominal,
+            A0=geometry.base_joints,
+            a0=geometry.platform_joints,
+            dr0=geometry.length_offsets,
+            L0=geometry.L_OE,
+            home=np.full(3, HOME_LENGTH),
+            p_home=grid.p_home,
+            q_home=grid.q_home,
+            tol=FK_TOL,
+            h0=STEP0,
+            h_min=STEP_MIN,
+            max_corrector=MAX_CORRECTOR,
+            ratio_change=RATIO_CHANGE,
+            fold_fraction=FOLD_FRACTION,
         )
     return poses, status, s, how

@@ -50,10 +50,7 @@ def check_quaternion(q: ArrayLike, name: str = "q", unit: bool = True, atol: flo
         norm = np.linalg.norm(q, axis=-1)
         bad = np.abs(norm - 1.0) > atol
         if np.any(bad):
-            raise ValueError(
-                f"The '{name}' argument must hold unit quaternions (| |q| - 1 | <= {atol:g}); "
-                f"got norm {float(norm[bad].flat[0])!r}"
-            )
+            raise ValueError(f"The '{name}' argument must hold unit quaternions (| |q| - 1 | <= {atol:g}); got norm {float(norm[bad].flat[0])!r}")
     return q
 
 
@@ -116,9 +113,7 @@ def quaternion_from_matrix(D: ArrayLike) -> np.ndarray:
         raise ValueError(f"The 'D' argument must have shape (..., 3, 3); got {D.shape}")
     d00, d11, d22 = D[..., 0, 0], D[..., 1, 1], D[..., 2, 2]
     # 4 q_k^2 for k = 0..3
-    sq = np.stack(
-        [1 + d00 + d11 + d22, 1 + d00 - d11 - d22, 1 - d00 + d11 - d22, 1 - d00 - d11 + d22], axis=-1
-    )
+    sq = np.stack([1 + d00 + d11 + d22, 1 + d00 - d11 - d22, 1 - d00 + d11 - d22, 1 - d00 - d11 + d22], axis=-1)
     k = np.argmax(sq, axis=-1)
     s = np.sqrt(np.maximum(np.take_along_axis(sq, k[..., None], axis=-1)[..., 0], 0.0))
     # Off-diagonal combinations: 4 q0 q1, 4 q0 q2, 4 q0 q3, 4 q1 q2, 4 q1 q3, 4 q2 q3

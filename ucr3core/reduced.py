@@ -128,7 +128,7 @@ def thin_svd(J: np.ndarray, column_scale: ArrayLike | None = None) -> tuple[np.n
     """
     c = np.ones(J.shape[1]) if column_scale is None else np.asarray(column_scale, dtype=float)
     if J.shape[0] > 4 * J.shape[1]:
-        R = reduce_rows((J[lo:lo + QR_BLOCK] / c, np.zeros(len(J[lo:lo + QR_BLOCK]))) for lo in range(0, J.shape[0], QR_BLOCK)).R
+        R = reduce_rows((J[lo : lo + QR_BLOCK] / c, np.zeros(len(J[lo : lo + QR_BLOCK]))) for lo in range(0, J.shape[0], QR_BLOCK)).R
     else:
         R = J / c
     _U, s, Vt = np.linalg.svd(R, full_matrices=False)
@@ -168,7 +168,7 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
     ndarray, shape (23,)
         In the units of the estimates (mm); ``inf`` where not identifiable.
     """
-    system = reduce_rows((J[lo:lo + QR_BLOCK], residual[lo:lo + QR_BLOCK]) for lo in range(0, max(len(J), 1), QR_BLOCK))
+    system = reduce_rows((J[lo : lo + QR_BLOCK], residual[lo : lo + QR_BLOCK]) for lo in range(0, max(len(J), 1), QR_BLOCK))
     return reduced_standard_errors(system, rcond, prior_sigma)
 
 

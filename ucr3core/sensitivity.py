@@ -230,7 +230,9 @@ class EtaScan:
     mean_std: np.ndarray
 
 
-def sensitivity_vs_eta(etas: ArrayLike, workspace: "Workspace | None" = None, n_poses: int = 2048, rng: np.random.Generator | int | None = 0, **kwargs: Any) -> "EtaScan":
+def sensitivity_vs_eta(
+    etas: ArrayLike, workspace: "Workspace | None" = None, n_poses: int = 2048, rng: np.random.Generator | int | None = 0, **kwargs: Any
+) -> "EtaScan":
     """Eq. (21) percentages as a function of the structure scale (Fig. 4).
 
     Each eta gets the paper geometry (platform kept, base scaled) and its own

@@ -99,8 +99,13 @@ def sobol_indices(
 
     def interval(which):
         b = stats.bootstrap(
-            (np.arange(n, dtype=float),), lambda idx: statistic(idx, which), vectorized=False, n_resamples=n_resamples,
-            confidence_level=0.95, method="percentile", rng=rng,
+            (np.arange(n, dtype=float),),
+            lambda idx: statistic(idx, which),
+            vectorized=False,
+            n_resamples=n_resamples,
+            confidence_level=0.95,
+            method="percentile",
+            rng=rng,
         )
         shape = res.first_order.shape
         return np.stack([b.confidence_interval.low.reshape(shape), b.confidence_interval.high.reshape(shape)], axis=-1)

@@ -66,7 +66,9 @@ class Moments:
         safe = np.where(n > 0, n, 1.0)
         delta = mb - self.mean
         self.m4 = (
-            self.m4 + m4b + delta**4 * na * nb * (na**2 - na * nb + nb**2) / safe**3
+            self.m4
+            + m4b
+            + delta**4 * na * nb * (na**2 - na * nb + nb**2) / safe**3
             + 6 * delta**2 * (na**2 * m2b + nb**2 * self.m2) / safe**2
             + 4 * delta * (na * m3b - nb * self.m3) / safe
         )
@@ -111,8 +113,9 @@ class Quantiles:
         kernels = batch_kernels()
         if kernels is not None:
             x = np.ascontiguousarray(x, dtype=float)
-            over = kernels.histogram_add(x, np.ascontiguousarray(mask, dtype=np.bool_), self.edges_hi, self.n_bins, self.counts, self.max,
-                                         self.workspace, self.inside)
+            over = kernels.histogram_add(
+                x, np.ascontiguousarray(mask, dtype=np.bool_), self.edges_hi, self.n_bins, self.counts, self.max, self.workspace, self.inside
+            )
             pose, value = np.nonzero(over)[1], x[over]
         else:
             m = x.shape[1]
@@ -191,5 +194,10 @@ def error_summary(moments, quantiles, per_pose=True):
     # pooled variance over the workspace: within-pose plus between-pose parts
     m2 = float(np.sum(moments.m2) + np.sum(moments.n * (moments.mean - mean) ** 2)) if n else np.nan
     pp = {"mean": moments.mean, "std": moments.std, **{f"p{q}": v for q, v in (per_pose_q or {}).items()}, "max": quantiles.max}
-    ws = {"mean": mean, "std": float(np.sqrt(m2 / (n - 1))) if n > 1 else np.nan, **{f"p{q}": v for q, v in workspace.items()}, "max": float(np.max(quantiles.max))}
+    ws = {
+        "mean": mean,
+        "std": float(np.sqrt(m2 / (n - 1))) if n > 1 else np.nan,
+        **{f"p{q}": v for q, v in workspace.items()},
+        "max": float(np.max(quantiles.max)),
+    }
     return ErrorSummary(pp, ws)

@@ -41,8 +41,18 @@ SHOTS = [
     ("sensitivity", "eta_scales", {"param_geometry.eta": 1.36, "kind": "sensitivity"}),
 ]
 #: Chromium flags for this machine: headless, no network beyond loopback, software rendering.
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--hide-scrollbars",
+]
 
 
 def free_port():
@@ -69,8 +79,13 @@ def settle_time(rrd):
 def web_viewer(rrd):
     """``rerun --web-viewer`` on loopback serving ``rrd``; yields the viewer's URL."""
     grpc, http = free_port(), free_port()
-    proc = subprocess.Popen([rerun_executable(), "--web-viewer", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(http), str(rrd)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "1"}, start_new_session=True)
+    proc = subprocess.Popen(
+        [rerun_executable(), "--web-viewer", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(http), str(rrd)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "CI": "1"},
+        start_new_session=True,
+    )
     try:
         for _ in range(100):
             with contextlib.suppress(OSError):

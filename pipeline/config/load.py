@@ -31,6 +31,8 @@ OWN_TABLES = ("experiment", "sweep", "execution")
 def top_level() -> tuple:
     """The tables an experiment file may hold: its own, then every section."""
     return (*OWN_TABLES, *sections())
+
+
 SEED = Interval(0, 2**63 - 1, integer=True)
 REPEATS = Interval(1, 10**6, integer=True)
 N_JOBS = Interval(1, 1024, integer=True)
@@ -88,9 +90,9 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
         for key in sorted(grid):
             values = grid[key]
             if not sweepable(key):
-                c.fail(f"{where}.\"{key}\"", "a dotted config key such as 'geometry.eta' or 'tolerances.scale'", key)
+                c.fail(f'{where}."{key}"', "a dotted config key such as 'geometry.eta' or 'tolerances.scale'", key)
             if not isinstance(values, list) or not values:
-                c.fail(f"{where}.\"{key}\"", "a non-empty list of values", values)
+                c.fail(f'{where}."{key}"', "a non-empty list of values", values)
             items.append((key, tuple(values)))
         grids.append(tuple(items))
     exclude = sw.get("exclude", [])
@@ -99,7 +101,7 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     for e in exclude:
         for key in e:
             if not sweepable(key):
-                c.fail(f"sweep.exclude.\"{key}\"", "a dotted config key", key)
+                c.fail(f'sweep.exclude."{key}"', "a dotted config key", key)
     if "seeds" in sw and "repeats" in sw:
         c.fail("sweep", "either 'seeds' or 'repeats', not both", sorted(sw))
     if "seeds" in sw:
@@ -145,7 +147,7 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such experiment file") from None
         except UnicodeDecodeError as exc:
-            raise ConfigError(f"{path}: not UTF-8 text (TOML files are UTF-8): byte {exc.start} is {exc.object[exc.start:exc.start + 1]!r}") from None
+            raise ConfigError(f"{path}: not UTF-8 text (TOML files are UTF-8): byte {exc.start} is {exc.object[exc.start : exc.start + 1]!r}") from None
         except OSError as exc:
             raise ConfigError(f"{path}: cannot be read: {exc}") from None
         if len(text) > MAX_CONFIG_BYTES:

@@ -71,8 +71,9 @@ def _apply(raw, o):
         return
     if o.sweeps:
         if not sweepable(o.key):
-            raise ConfigError(f"override {o.text!r}: {o.key} cannot be swept (a sweep takes a run config key such as geometry.eta or "
-                              "tolerances.scale); give it one value")
+            raise ConfigError(
+                f"override {o.text!r}: {o.key} cannot be swept (a sweep takes a run config key such as geometry.eta or tolerances.scale); give it one value"
+            )
         sweep = raw.setdefault("sweep", {})
         if not isinstance(sweep, dict):
             raise ConfigError(f"override {o.text!r}: the file's 'sweep' is not a table")
@@ -120,6 +121,5 @@ def _value(piece: str, text: str) -> Any:
         return tomllib.loads(f"v = {piece}")["v"]
     except tomllib.TOMLDecodeError:
         if piece[0] in _OPEN + "\"'" or not all(ch.isalnum() or ch in "-_./" for ch in piece):
-            raise ConfigError(f"override {text!r}: {piece!r} is not a TOML value (numbers, true/false, [arrays], \"strings\") "
-                              "or a bare word") from None
+            raise ConfigError(f'override {text!r}: {piece!r} is not a TOML value (numbers, true/false, [arrays], "strings") or a bare word') from None
         return piece

@@ -110,7 +110,6 @@ class ExecutionConfig:
     threads_per_run: int | None = None  # numba threads in each run (default: cores // n_jobs)
 
 
-
 #: The sections every kind shares (each kind adds its own, :mod:`pipeline.kinds`).
 SHARED_SECTIONS = {
     "geometry": GeometryConfig,
@@ -276,4 +275,3 @@ def sweepable(key: str) -> bool:
         return True
     head, _, name = key.rpartition(".")
     return head in named_tables() and name in PARAM_NAMES
-

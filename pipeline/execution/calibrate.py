@@ -38,8 +38,17 @@ class CalibrationRun:
     null_combinations: list
 
 
-def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_root: PathLike = "logs", *, method: str = "lm", holdout: float = 0.2,
-                           seed: int = 0, geometry: PathLike | None = None, eta: float | None = None) -> CalibrationRun:
+def calibrate_measurements(
+    path: PathLike,
+    out: PathLike | None = None,
+    logs_root: PathLike = "logs",
+    *,
+    method: str = "lm",
+    holdout: float = 0.2,
+    seed: int = 0,
+    geometry: PathLike | None = None,
+    eta: float | None = None,
+) -> CalibrationRun:
     """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
     under ``logs_root``) and write the calibrated geometry to ``out`` (default
     ``<path stem>.geometry.json`` beside the measurements). Raises ValueError (ConfigError)
@@ -52,8 +61,11 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
         raise ValueError(f"The '--out' option names a folder ({out}); expected a geometry file to write (.json)")
     name = "calibrate_" + re.sub(r"[^A-Za-z0-9_-]", "_", path.stem)[:80]
     geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
-    config = {"experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"}, "geometry": geo,
-              "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}}
+    config = {
+        "experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"},
+        "geometry": geo,
+        "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed},
+    }
     try:
         campaign = load_campaign(config)  # every check, before anything is written
     except ConfigError as exc:  # the campaign is built here, not a file of the user's: the measurement file's own message
@@ -74,6 +86,19 @@ def calibrate_measurements(path: PathLike, out: PathLike | None = None, logs_roo
     # the combinations that hide them, named from (at most) NULL_POSES of the fitted poses: the structural ones need few
     combos = identifiability(calibrated, lengths[:: max(1, len(lengths) // NULL_POSES)]).null_combinations if unidentifiable else []
     metrics = result["metrics"]
-    write_geometry(out, calibrated, geometry_provenance(path, method, metrics, se, metrics.get("message"), metrics.get("n_validation", 0), run=spec.run_id,
-                                                       logs=str(run_dir.resolve()), not_identifiable={"parameters": list(unidentifiable), "null_combinations": combos}))
+    write_geometry(
+        out,
+        calibrated,
+        geometry_provenance(
+            path,
+            method,
+            metrics,
+            se,
+            metrics.get("message"),
+            metrics.get("n_validation", 0),
+            run=spec.run_id,
+            logs=str(run_dir.resolve()),
+            not_identifiable={"parameters": list(unidentifiable), "null_combinations": combos},
+        ),
+    )
     return CalibrationRun(report, run_dir, metrics, dE, se, out, unidentifiable, combos)

@@ -73,8 +73,7 @@ class Launcher:
 
         results = self.parallel()(joblib.delayed(func)(*job) for job in jobs)
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r".*tasks which were still being processed by the workers have been cancelled",
-                                    category=UserWarning)
+            warnings.filterwarnings("ignore", message=r".*tasks which were still being processed by the workers have been cancelled", category=UserWarning)
             yield from results
 
 
@@ -155,8 +154,10 @@ def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
     except ValueError:
         loopback = False
     if not loopback and not explicit:
-        raise ValueError(f"The experiment file's execution.scheduler names {host!r}, a host beyond this machine: pass it on the command line "
-                         f"(--scheduler {address}) to confirm; Dask runs what its scheduler sends, so use only endpoints you trust")
+        raise ValueError(
+            f"The experiment file's execution.scheduler names {host!r}, a host beyond this machine: pass it on the command line "
+            f"(--scheduler {address}) to confirm; Dask runs what its scheduler sends, so use only endpoints you trust"
+        )
     if parsed.scheme in ("tcp", "tls"):
         try:
             socket.create_connection((host, port), timeout=timeout).close()

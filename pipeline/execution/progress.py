@@ -73,8 +73,9 @@ class CampaignProgress:
         if enabled and total:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=name, unit="run", file=sys.stderr, dynamic_ncols=True,
-                            bar_format="{l_bar}{bar}| {n:.1f}/{total} runs [{elapsed}<{remaining}]")
+            self.bar = tqdm(
+                total=total, desc=name, unit="run", file=sys.stderr, dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.1f}/{total} runs [{elapsed}<{remaining}]"
+            )
             self.dir = tempfile.mkdtemp(prefix="ucr3-progress-")
             threading.Thread(target=self._poll, name="ucr3-progress", daemon=True).start()
 

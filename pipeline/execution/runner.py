@@ -51,8 +51,10 @@ def compile_in_parent(notify) -> float:
     """Compile the kernels here before any worker starts (numba caches them on disk
     for the workers); ``notify(text)`` is told when that takes more than a moment."""
     done = threading.Event()
-    timer = threading.Timer(COMPILE_NOTICE_AFTER_S, lambda: done.is_set() or notify(
-        f"compiling the numba kernels, once per installation: about {COMPILE_TYPICAL_S} s on 2 cores ..."))
+    timer = threading.Timer(
+        COMPILE_NOTICE_AFTER_S,
+        lambda: done.is_set() or notify(f"compiling the numba kernels, once per installation: about {COMPILE_TYPICAL_S} s on 2 cores ..."),
+    )
     timer.daemon = True
     timer.start()
     try:
@@ -80,8 +82,9 @@ def run_state(run_dir: pathlib.Path, spec: RunSpec, core: str) -> str:
     return "failed" if (run_dir / ERROR_NAME).exists() else "to do"
 
 
-def plan_campaign(config: "PathLike | dict | Campaign", logs_root: PathLike = "logs", overrides=None, reuse_stale: bool = False,
-                  rerun: "Rerun | None" = None) -> list[dict]:
+def plan_campaign(
+    config: "PathLike | dict | Campaign", logs_root: PathLike = "logs", overrides=None, reuse_stale: bool = False, rerun: "Rerun | None" = None
+) -> list[dict]:
     """What ``ucr3 run`` would do, writing nothing: one dict per run with ``run_id``,
     ``params``, ``seed``, ``state`` (:data:`STATES`) and ``redo`` (bool)."""
     campaign = as_campaign(config, overrides)
@@ -259,10 +262,23 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
             run_dir = camp_dir / spec.run_id
             if not redo(run_state(run_dir, spec, core), launch.reuse_stale, launch.rerun):
                 result = read_json(run_dir / RESULT_NAME)
-                rows.append((spec, "complete", run_dir, result.get("code_version", code),
-                             {"metrics": result.get("metrics"), "started": result.get("started"), "finished": result.get("finished"),
-                              "duration_s": result.get("finished", 0) - result.get("started", 0), "error": None,
-                              "worker": result.get("worker"), "core": result.get("core")}))
+                rows.append(
+                    (
+                        spec,
+                        "complete",
+                        run_dir,
+                        result.get("code_version", code),
+                        {
+                            "metrics": result.get("metrics"),
+                            "started": result.get("started"),
+                            "finished": result.get("finished"),
+                            "duration_s": result.get("finished", 0) - result.get("started", 0),
+                            "error": None,
+                            "worker": result.get("worker"),
+                            "core": result.get("core"),
+                        },
+                    )
+                )
             else:
                 pending.append(spec)
                 rows.append((spec, "queued", run_dir, code, {"owner": owner, "worker": None}))
@@ -290,9 +306,20 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
                         if out.os_error:  # the worker's disk: stop here, one line (the run stays to do)
                             raise OSError(*out.os_error)
                         commit_run(camp_dir / spec.run_id, out)
-                        cat.upsert(spec, out.status, camp_dir / spec.run_id, code, metrics=out.metrics, started=out.started,
-                                   finished=out.finished, duration_s=out.duration_s, error=out.error, owner=owner, worker=out.worker,
-                                   core=core)
+                        cat.upsert(
+                            spec,
+                            out.status,
+                            camp_dir / spec.run_id,
+                            code,
+                            metrics=out.metrics,
+                            started=out.started,
+                            finished=out.finished,
+                            duration_s=out.duration_s,
+                            error=out.error,
+                            owner=owner,
+                            worker=out.worker,
+                            core=core,
+                        )
                         if not out.ok:
                             failures.append((spec.run_id, out.error))
                         bar.finished(spec.run_id)
@@ -300,5 +327,4 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
                 bar.close()
         table = campaign_table(campaign, camp_dir)
     table_path = write_table(table, camp_dir)
-    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0,
-                          table)
+    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0, table)

@@ -35,8 +35,10 @@ def verify(logs_root: PathLike, campaign: str | None = None, rebuild_catalog: bo
     (:meth:`~pipeline.tracking.catalog.Catalog.rebuild`)."""
     path = pathlib.Path(logs_root) / CATALOG_NAME
     if not path.exists() and not rebuild_catalog:
-        raise ValueError(f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml), or rebuild it "
-                         "from the run folders (ucr3 verify --rebuild-catalog)")
+        raise ValueError(
+            f"no catalog under {logs_root!s}: run a campaign first (ucr3 run experiments/<name>.toml), or rebuild it "
+            "from the run folders (ucr3 verify --rebuild-catalog)"
+        )
     report = VerifyReport()
     with Catalog(path) as cat:
         if rebuild_catalog:

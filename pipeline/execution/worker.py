@@ -109,8 +109,9 @@ class RunReturn:
 MAX_RUN_BYTES = 256 * 1024**2
 
 
-def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str | None = None, scratch_root: PathLike | None = None,
-                progress_dir: PathLike | None = None) -> RunReturn:
+def compute_run(
+    spec: RunSpec, code: str, threads: int | None = None, live: str | None = None, scratch_root: PathLike | None = None, progress_dir: PathLike | None = None
+) -> RunReturn:
     """Do one run in a worker: compute it in a scratch folder of the worker's own
     (under ``scratch_root``, default the system's temporary folder), read its
     files back and remove the folder; never raises.
@@ -144,8 +145,10 @@ def compute_run(spec: RunSpec, code: str, threads: int | None = None, live: str 
         finished = time.time()
         total = sum((scratch / n).stat().st_size for n in RUN_FILES)
         if total > MAX_RUN_BYTES:  # checked before reading them into memory
-            raise RuntimeError(f"the run's files hold {total / 1024**2:.0f} MiB, more than the {MAX_RUN_BYTES / 1024**2:.0f} MiB a worker may hand "
-                               "back to the parent (MAX_RUN_BYTES): make it smaller (fewer poses, samples or iterations) or split it")
+            raise RuntimeError(
+                f"the run's files hold {total / 1024**2:.0f} MiB, more than the {MAX_RUN_BYTES / 1024**2:.0f} MiB a worker may hand "
+                "back to the parent (MAX_RUN_BYTES): make it smaller (fewer poses, samples or iterations) or split it"
+            )
         files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
         result = {
             "status": "complete",

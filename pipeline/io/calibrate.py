@@ -48,8 +48,10 @@ def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list
 
     n = len(lengths)
     if n < MIN_CALIBRATION_POSES:
-        raise MeasurementError(f"{path}: {n} measured pose{'s' if n != 1 else ''}; a calibration needs at least {MIN_CALIBRATION_POSES} "
-                               "(6 equations each for the 21 identifiable parameters)")
+        raise MeasurementError(
+            f"{path}: {n} measured pose{'s' if n != 1 else ''}; a calibration needs at least {MIN_CALIBRATION_POSES} "
+            "(6 equations each for the 21 identifiable parameters)"
+        )
     model, ok = forward_kinematics(start, lengths, poses, branch="any")
     if not ok.all():
         hints = []
@@ -74,8 +76,10 @@ def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list
     mean, sd = offset.mean(axis=0), offset.std(axis=0)
     for axis, m, s in zip(("x_E", "y_E", "z_E"), mean, sd):
         if abs(m) > 1.0 and abs(m) > 3 * s:
-            notes.append(f"{path}: the measured {axis} is {m:+.3g} mm from the start model on average (spread {s:.3g} mm): a systematic "
-                         "offset (a tracker frame or target offset?) that the calibration would absorb into the joint positions")
+            notes.append(
+                f"{path}: the measured {axis} is {m:+.3g} mm from the start model on average (spread {s:.3g} mm): a systematic "
+                "offset (a tracker frame or target offset?) that the calibration would absorb into the joint positions"
+            )
     return notes
 
 

@@ -165,7 +165,7 @@ def load_geometry(path: PathLike) -> Geometry:
     except (OSError, UnicodeDecodeError) as exc:
         raise MeasurementError(f"{path}: cannot be read as a JSON geometry file: {exc}") from None
     if not isinstance(data, dict):
-        raise MeasurementError(f"{path}: not a JSON geometry file: expected an object {{\"eta\": ..., \"errors\": ...}}, got {type(data).__name__}")
+        raise MeasurementError(f'{path}: not a JSON geometry file: expected an object {{"eta": ..., "errors": ...}}, got {type(data).__name__}')
     data.pop("calibration", None)
     try:
         geometry = Geometry.from_dict(data)
@@ -175,4 +175,3 @@ def load_geometry(path: PathLike) -> Geometry:
     if not np.all(np.isfinite(values)):
         raise MeasurementError(f"{path}: not a valid geometry: non-finite values (eta, radii, lengths and errors must be finite)")
     return geometry
-

@@ -17,8 +17,9 @@ from .files import PathLike, write_text
 from .measurements import write_measurements
 
 
-def simulate_file(out: PathLike, n_poses: int = 60, seed: int = 2011, eta: float = 1.36, position_noise: float = 0.01,
-                  orientation_noise: float = 1e-5) -> pathlib.Path:
+def simulate_file(
+    out: PathLike, n_poses: int = 60, seed: int = 2011, eta: float = 1.36, position_noise: float = 0.01, orientation_noise: float = 1e-5
+) -> pathlib.Path:
     """A robot built to Table 1 tolerances (true errors uniform within them), measured at
     ``n_poses`` Sobol poses of the default workspace with normal noise (mm; per
     quaternion component); returns the path of the measurement file."""
@@ -37,8 +38,10 @@ def simulate_file(out: PathLike, n_poses: int = 60, seed: int = 2011, eta: float
     truth = {
         "true_errors_mm": {k: float(v) for k, v in true.errors_by_name().items()},
         "made_by": f"python -m pipeline.io.simulate {out.name} --poses {n_poses} --seed {seed} --eta {eta} "
-                   f"--position-noise {position_noise} --orientation-noise {orientation_noise}",
-        "nominal": {"eta": eta}, "position_noise_mm": position_noise, "orientation_noise": orientation_noise,
+        f"--position-noise {position_noise} --orientation-noise {orientation_noise}",
+        "nominal": {"eta": eta},
+        "position_noise_mm": position_noise,
+        "orientation_noise": orientation_noise,
     }
     write_text(out.with_name(out.stem + ".truth.json"), json.dumps(truth, indent=2) + "\n")
     return out

@@ -9,12 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ucr3core import (
-    Branch,
     INDICES,
     LOSSES,
     METHODS,
     PAPER_ERRORS,
     PARAM_NAMES,
+    Branch,
     Interval,
     LMOptions,
     Loss,
@@ -210,8 +210,17 @@ def _run(spec, rng, observer=None):
         fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
         notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
         validation = (lengths[held], measured[held]) if len(held) else None
-        return _calibrate_run(c, nominal, lengths[fit], measured[fit], validation=validation, true=None, observer=observer, source=f"the {len(fit)} fitted poses of {c.measurements}",
-                              notes=notes)
+        return _calibrate_run(
+            c,
+            nominal,
+            lengths[fit],
+            measured[fit],
+            validation=validation,
+            true=None,
+            observer=observer,
+            source=f"the {len(fit)} fitted poses of {c.measurements}",
+            notes=notes,
+        )
     ws = build_workspace(cfg.workspace)
     err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
     true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
@@ -233,7 +242,9 @@ def _run(spec, rng, observer=None):
         v = ws.sample(nominal, c.n_validation, rng=val_rng)
         v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
         validation = (v.lengths[v_ok], v_meas[v_ok])
-    return _calibrate_run(c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions")
+    return _calibrate_run(
+        c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions"
+    )
 
 
 def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer, source, notes=()):
@@ -258,11 +269,19 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
-    far = [f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)" for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
-           if t > 0 and abs(v) > FAR_BEYOND_TOLERANCE * t]
+    far = [
+        f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)"
+        for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
+        if t > 0 and abs(v) > FAR_BEYOND_TOLERANCE * t
+    ]
     if far:
-        notes = [*notes, (f"identified errors far beyond the tolerances ({', '.join(far[:4])}{', ...' if len(far) > 4 else ''}): check the "
-                          "measurements for an offset, wrong units or the wrong frame before using this geometry")]
+        notes = [
+            *notes,
+            (
+                f"identified errors far beyond the tolerances ({', '.join(far[:4])}{', ...' if len(far) > 4 else ''}): check the "
+                "measurements for an offset, wrong units or the wrong frame before using this geometry"
+            ),
+        ]
     metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
     if notes or result.notes:
         metrics["notes"] = "\n".join([*notes, *result.notes])
@@ -281,16 +300,21 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
     error = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.nan)
     shown = int(np.nanargmax(error)) if np.isfinite(error).any() else 0
     view = RunView(
-        geometry=nominal, overlay=result.geometry, pose=measured[shown],
+        geometry=nominal,
+        overlay=result.geometry,
+        pose=measured[shown],
         pose_title=f"the nominal (blue) and the calibrated (green) robot at measured pose {shown}, the worst fitted ({error[shown]:.3g} mm)",
-        points=measured[:, :3], values=error, value_label=f"{source}; colour: position error of the calibrated model / mm",
+        points=measured[:, :3],
+        values=error,
+        value_label=f"{source}; colour: position error of the calibrated model / mm",
         value_unit="mm",
         bars=bars,
-        notes=(f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
-               "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
-               "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
-               "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). "
-               + bars_note),
+        notes=(
+            f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
+            "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
+            "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
+            "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). " + bars_note
+        ),
     )
     return RunOutput(metrics, history, arrays, scene, view)
 

@@ -65,7 +65,9 @@ class SensitivityKind(Kind):
         history = []
         done = 0
         for i, rows in enumerate(chunks):
-            tau += sensitivity_coefficients(geometry, sample.poses[rows], sample.weights[rows], definition=s.definition, orientation_length=s.orientation_length)
+            tau += sensitivity_coefficients(
+                geometry, sample.poses[rows], sample.weights[rows], definition=s.definition, orientation_length=s.orientation_length
+            )
             done += len(rows)
             history.append({"iteration": i, "n_poses": done, "percentages": tau / tau.sum(), "tau": tau.copy()})
             observer.record(history[-1])
@@ -83,10 +85,14 @@ class SensitivityKind(Kind):
         local_share = 100 * local[:, top] / local.sum(axis=1)
         shown = int(np.argmax(local_share))
         view = RunView(
-            geometry=geometry, pose=sample.poses[shown],
+            geometry=geometry,
+            pose=sample.poses[shown],
             pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local share {local_share[shown]:.3g} %)",
-            points=sample.poses[:, :3], values=local_share,
-            value_label=f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %",
+            points=sample.poses[:, :3],
+            values=local_share,
+            value_label=(
+                f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %"
+            ),
             value_unit="%",
             bars={"percentages": Bars("sensitivity percentages (eq. 21)", "%", PARAM_NAMES, 100 * shares)},
             notes=f"{len(sample)} workspace poses in {len(chunks)} chunks; the bars are the running eq. (21) percentages after each chunk.",
@@ -104,5 +110,7 @@ class SensitivityKind(Kind):
     def views(self):
         import rerun.blueprint as rrb
 
-        return [rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
-                rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %")]
+        return [
+            rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
+            rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %"),
+        ]

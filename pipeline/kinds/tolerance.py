@@ -63,8 +63,12 @@ class ToleranceKind(Kind):
         Plot("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ("p_no_assembly",)),
     )
     compared = (
-        Compared("/history/rms_position"), Compared("/history/position_p50"), Compared("/history/position_p95"), Compared("/history/position_p99"),
-        Compared("/history/orientation_p95"), Compared("/derived/no_assembly_percent", "does not assemble", "%"),
+        Compared("/history/rms_position"),
+        Compared("/history/position_p50"),
+        Compared("/history/position_p95"),
+        Compared("/history/position_p99"),
+        Compared("/history/orientation_p95"),
+        Compared("/derived/no_assembly_percent", "does not assemble", "%"),
     )
 
     def check(self, c, t):
@@ -138,8 +142,11 @@ class ToleranceKind(Kind):
             colors, lo, hi = colormap(record["position_p95_per_pose"])
             rr.points("world/points", points, colors)
             rr.colorbar("legend", lo, hi, "mm")
-            rr.document("notes", f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
-                        f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.")
+            rr.document(
+                "notes",
+                f"**Points**: end-effector positions of the workspace sample, coloured ({COLORMAP}) by the p95 position error "
+                f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.",
+            )
 
     def views(self):
         import rerun.blueprint as rrb
@@ -158,12 +165,19 @@ def _view(geometry, poses, study):
     picks = np.unique(order[np.linspace(0, len(order) - 1, min(N_ELLIPSOIDS, len(order))).round().astype(int)])
     cov = position_covariance(geometry.nominal(), poses[picks], study.sigma)
     view = RunView(
-        geometry=geometry, pose=poses[worst], pose_title=f"the nominal robot at the worst pose of the study (pose {worst}, p95 position error {p95[worst]:.3g} mm)",
-        points=poses[:, :3], values=p95, value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm", value_unit="mm",
+        geometry=geometry,
+        pose=poses[worst],
+        pose_title=f"the nominal robot at the worst pose of the study (pose {worst}, p95 position error {p95[worst]:.3g} mm)",
+        points=poses[:, :3],
+        values=p95,
+        value_label="end-effector positions of the workspace sample; colour: p95 position error at that pose / mm",
+        value_unit="mm",
         ellipsoids=(poses[picks, :3], cov),
         bars={"importance": Bars("share of the position error variance (linear model)", "%", PARAM_NAMES, 100 * study.importance.variance_share)},
     )
     half = view.ellipsoid_axes()[1]
-    view.notes = (f"**Ellipsoids** (magenta): the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best "
-                  f"to the worst, to scale: half-axes from {half.min():.2g} to {half.max():.2g} mm (zoom in to see them).")
+    view.notes = (
+        f"**Ellipsoids** (magenta): the linear model's 95 % position error ellipsoids (eq. 15, 19) at {len(picks)} poses from the best "
+        f"to the worst, to scale: half-axes from {half.min():.2g} to {half.max():.2g} mm (zoom in to see them)."
+    )
     return view

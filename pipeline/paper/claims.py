@@ -129,59 +129,69 @@ def check_claims(fig3: pd.DataFrame, fig3_grid: pd.DataFrame, fig4: pd.DataFrame
     claims = []
 
     grid_sym, sample_sym = asymmetry(fig3_grid["paper"]), asymmetry(s)
-    claims.append(Claim(
-        "Parameters of the symmetrical limbs 2 and 3 (A2, a2 against A3, a3) have similar effect",
-        symmetric_limbs(grid_sym),
-        f"on a grid symmetric under x -> -x every limb-2 share equals its limb-3 twin to {SYMMETRY_TOL:g} (relative)",
-        f"largest relative difference between a limb-2 share and its limb-3 twin: {grid_sym:.1e} on the symmetric grid, "
-        f"{sample_sym:.1%} on the Sobol sample (sampling noise)",
-    ))
+    claims.append(
+        Claim(
+            "Parameters of the symmetrical limbs 2 and 3 (A2, a2 against A3, a3) have similar effect",
+            symmetric_limbs(grid_sym),
+            f"on a grid symmetric under x -> -x every limb-2 share equals its limb-3 twin to {SYMMETRY_TOL:g} (relative)",
+            f"largest relative difference between a limb-2 share and its limb-3 twin: {grid_sym:.1e} on the symmetric grid, "
+            f"{sample_sym:.1%} on the Sobol sample (sampling noise)",
+        )
+    )
 
     r = ["r1", "r2", "r3"]
-    claims.append(Claim(
-        "The drive limbs (actuator errors r_i) have greater sensitivity percentages",
-        leading(s, r),
-        f"r1, r2 and r3 all rank in {top}",
-        f"r1, r2, r3: {_pct(s[r])} against a mean share of {mean:.2%}; ranks {', '.join(str(rank[n]) for n in r)} of {len(s)}",
-    ))
+    claims.append(
+        Claim(
+            "The drive limbs (actuator errors r_i) have greater sensitivity percentages",
+            leading(s, r),
+            f"r1, r2 and r3 all rank in {top}",
+            f"r1, r2, r3: {_pct(s[r])} against a mean share of {mean:.2%}; ranks {', '.join(str(rank[n]) for n in r)} of {len(s)}",
+        )
+    )
 
     az = ["A1_z", "A2_z", "A3_z"]
     in_plane = s[[n for n in PARAM_NAMES if n[0] == "A" and n[-1] != "z"]]
-    claims.append(Claim(
-        "The base-joint errors along Z (A_iz) have greater sensitivity percentages and must be controlled",
-        leading(s, az),
-        f"A1_z, A2_z and A3_z all rank in {top}",
-        f"A1_z, A2_z, A3_z: {_pct(s[az])}; ranks {', '.join(str(rank[n]) for n in az)} of {len(s)} "
-        f"(the in-plane base errors A_ix, A_iy: {in_plane.min():.2%} to {in_plane.max():.2%})",
-    ))
+    claims.append(
+        Claim(
+            "The base-joint errors along Z (A_iz) have greater sensitivity percentages and must be controlled",
+            leading(s, az),
+            f"A1_z, A2_z and A3_z all rank in {top}",
+            f"A1_z, A2_z, A3_z: {_pct(s[az])}; ranks {', '.join(str(rank[n]) for n in az)} of {len(s)} "
+            f"(the in-plane base errors A_ix, A_iy: {in_plane.min():.2%} to {in_plane.max():.2%})",
+        )
+    )
 
     platform = [n for n in PARAM_NAMES if n[0] == "a"]
     small = ["L_OE", *platform]
     a = s[platform]
     above = [n for n in small if s[n] >= mean]
     largest = s.idxmax()
-    claims.append(Claim(
-        "The platform-joint errors (a_i) and the end-effector error (L_O'E) have less sensitivity percentages",
-        trailing(s, small),
-        f"L_O'E and all nine a_i components are below the mean share ({mean:.2%})",
-        f"L_O'E: {s['L_OE']:.2%} (rank {rank['L_OE']}); a_iz: {a.filter(like='_z').min():.2%} to {a.filter(like='_z').max():.2%}; "
-        f"in-plane a_ix, a_iy: {a.drop(a.filter(like='_z').index).min():.2%} to {a.drop(a.filter(like='_z').index).max():.2%}; "
-        f"{len(above)} of {len(small)} at or above the mean ({', '.join(above) or 'none'}). "
-        f"The largest share of all is {largest} ({s[largest]:.2%}, rank 1){', which the paper does not mention' if largest == 'L_m' else ''}",
-    ))
+    claims.append(
+        Claim(
+            "The platform-joint errors (a_i) and the end-effector error (L_O'E) have less sensitivity percentages",
+            trailing(s, small),
+            f"L_O'E and all nine a_i components are below the mean share ({mean:.2%})",
+            f"L_O'E: {s['L_OE']:.2%} (rank {rank['L_OE']}); a_iz: {a.filter(like='_z').min():.2%} to {a.filter(like='_z').max():.2%}; "
+            f"in-plane a_ix, a_iy: {a.drop(a.filter(like='_z').index).min():.2%} to {a.drop(a.filter(like='_z').index).max():.2%}; "
+            f"{len(above)} of {len(small)} at or above the mean ({', '.join(above) or 'none'}). "
+            f"The largest share of all is {largest} ({s[largest]:.2%}, rank 1){', which the paper does not mention' if largest == 'L_m' else ''}",
+        )
+    )
 
     change = 100 * (fig4.max() - fig4.min())
     leaders = [frozenset(row.nlargest(LEADING_RANK).index) for _, row in fig4.iterrows()]
     same = all(t == leaders[0] for t in leaders)
-    claims.append(Claim(
-        "With the structure scale eta the sensitivity percentages do not change obviously (Fig. 4)",
-        insensitive_to_eta(float(change.max()), same),
-        f"no share moves by {OBVIOUS_CHANGE:g} percentage points or more over the scan, and the {LEADING_RANK} largest shares "
-        "are the same parameters at every eta",
-        f"over eta = {fig4.index.min():g} to {fig4.index.max():g}, each in its own reachable workspace, the largest change is "
-        f"{change.max():.2f} points ({change.idxmax()}); the {LEADING_RANK} largest shares are "
-        + (f"the same parameters at every eta ({', '.join(sorted(leaders[0]))})" if same else "not the same parameters at every eta"),
-    ))
+    claims.append(
+        Claim(
+            "With the structure scale eta the sensitivity percentages do not change obviously (Fig. 4)",
+            insensitive_to_eta(float(change.max()), same),
+            f"no share moves by {OBVIOUS_CHANGE:g} percentage points or more over the scan, and the {LEADING_RANK} largest shares "
+            "are the same parameters at every eta",
+            f"over eta = {fig4.index.min():g} to {fig4.index.max():g}, each in its own reachable workspace, the largest change is "
+            f"{change.max():.2f} points ({change.idxmax()}); the {LEADING_RANK} largest shares are "
+            + (f"the same parameters at every eta ({', '.join(sorted(leaders[0]))})" if same else "not the same parameters at every eta"),
+        )
+    )
     return claims
 
 

@@ -57,7 +57,11 @@ class PaperReproduction:
     files: list = field(default_factory=list)
 
 
-def eq9_as_printed(q1, q2, L_m=50 * np.sqrt(3), L_OE=220.0):
+#: The platform side of Table 1, L_m = sqrt(3) R_m with R_m = 50 mm.
+PAPER_L_M = 50 * np.sqrt(3)
+
+
+def eq9_as_printed(q1, q2, L_m=PAPER_L_M, L_OE=220.0):
     """y_E of eq. (9) as printed, for the comparison with Table 2."""
     q0 = np.sqrt(1 - q1**2 - q2**2)
     return L_m / (2 * np.sqrt(3)) * (-1 - 2 * q1**2 + 4 * q2**2) - 2 * q0 * q1 * L_OE
@@ -109,7 +113,7 @@ def r1_offset_fits(geometry=None):
 
     fits = {}
     for name, unpack in (("A_1", lambda x: (x, 0.0)), ("a_1", lambda x: (0.0, x))):
-        sol = least_squares(lambda x: r1(*unpack(x)) - printed.r1.to_numpy(), np.zeros(3))
+        sol = least_squares(lambda x, unpack=unpack: r1(*unpack(x)) - printed.r1.to_numpy(), np.zeros(3))
         fits[name] = (sol.x, float(np.max(np.abs(sol.fun))))
     return fits, centre
 
@@ -172,9 +176,7 @@ def _shares(geometry, sample):
         {
             "paper": sensitivity_percentages(geometry, sample.poses, sample.weights),
             "unit": sensitivity_percentages(geometry, sample.poses, sample.weights, definition="unit"),
-            "paper, tolerance-weighted": sensitivity_percentages(
-                geometry, sample.poses, sample.weights, tolerances=geometry.tolerances
-            ),
+            "paper, tolerance-weighted": sensitivity_percentages(geometry, sample.poses, sample.weights, tolerances=geometry.tolerances),
         },
         index=pd.Index(PARAM_NAMES, name="parameter"),
     )
@@ -208,8 +210,11 @@ def calibration_simulation(seed=0, n_spread=30, n_pool=400):
     selection = select_poses(nominal, pool.lengths, n_spread, index="O1", rng=seed)
     rng = np.random.default_rng(seed)
     random_rows = rng.choice(n_pool, n_spread, replace=False)
-    sets = {"paper's 4 poses (Table 3)": lengths, f"{n_spread} poses selected (O1)": pool.lengths[selection.indices],
-            f"{n_spread} random poses": pool.lengths[random_rows]}
+    sets = {
+        "paper's 4 poses (Table 3)": lengths,
+        f"{n_spread} poses selected (O1)": pool.lengths[selection.indices],
+        f"{n_spread} random poses": pool.lengths[random_rows],
+    }
     ident = {name: identifiability(nominal, L) for name, L in sets.items()}
     base = selection.base_parameters
     obs = {name: observability(nominal, L, base) for name, L in sets.items()}
@@ -275,8 +280,18 @@ def tolerance_checks(seed=0, n_poses=256, n_samples=2000, target=0.5, sobol_samp
     )
     alloc = allocate_tolerances(nominal, sample.lengths, target, "p95", nominal_poses=sample.poses, verify_samples=n_samples, rng=seed)
     fresh = tolerance_study(nominal, sample.lengths, n_samples, alloc.tolerances, rng=seed + 1000, nominal_poses=sample.poses, sobol_samples=0)
-    return {"sweep": sweep, "importance": imp, "study": st, "allocation": alloc, "fresh_p95": fresh.position_error.workspace["p95"],
-            "n_poses": n_poses, "n_samples": n_samples, "target": target, "sobol_samples": sobol_samples, "sobol_poses": sobol_poses}
+    return {
+        "sweep": sweep,
+        "importance": imp,
+        "study": st,
+        "allocation": alloc,
+        "fresh_p95": fresh.position_error.workspace["p95"],
+        "n_poses": n_poses,
+        "n_samples": n_samples,
+        "target": target,
+        "sobol_samples": sobol_samples,
+        "sobol_poses": sobol_poses,
+    }
 
 
 def table3_check(geometry=None):
@@ -338,7 +353,6 @@ def reproduce(n_poses=4096, seed=0, etas=FIG4_ETAS, workspace=None):
     calib = calibration_simulation(seed, n_spread=30 if full else 8, n_pool=400 if full else 60)
     tol = tolerance_checks(seed, n_poses=256 if full else 48, n_samples=2000 if full else 200, sobol_samples=256 if full else 32)
     tilts = np.degrees(2 * np.arcsin(np.hypot(sample.coords[:, 1], sample.coords[:, 2])))
-    return PaperReproduction(table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol, printed_checks(geometry),
-                             (float(tilts.min()), float(tilts.max())))
-
-
+    return PaperReproduction(
+        table2(geometry, workspace), fig3, fig4, claims, sample.volume, calib, tol, printed_checks(geometry), (float(tilts.min()), float(tilts.max()))
+    )

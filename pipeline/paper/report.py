@@ -35,8 +35,16 @@ from . import claims as C
 from .compute import PaperReproduction, reproduce
 
 #: The files ``ucr3 paper`` writes under ``figures/``, in the order of the report.
-FIGURE_FILES = ("table2.csv", "fig3_sensitivity.{csv,png}", "fig4_sensitivity_vs_eta.{csv,png}", "table3.csv", "fig5_calibration.{csv,png}",
-                "tolerance_scale_sweep.{csv,png}", "importance.csv", "tolerance_allocation.csv")
+FIGURE_FILES = (
+    "table2.csv",
+    "fig3_sensitivity.{csv,png}",
+    "fig4_sensitivity_vs_eta.{csv,png}",
+    "table3.csv",
+    "fig5_calibration.{csv,png}",
+    "tolerance_scale_sweep.{csv,png}",
+    "importance.csv",
+    "tolerance_allocation.csv",
+)
 
 
 def write(result, out_dir, n_poses, seed):
@@ -130,7 +138,6 @@ def md_table(frame, floatfmt="{:.3f}"):
     return "\n".join(lines)
 
 
-
 # --------------------------------------------------------------------------- the values of the report
 def _vec(v):
     return "(" + ", ".join(f"{x:+.1f}" for x in v) + ")"
@@ -161,8 +168,16 @@ def _identifiability_rows(ident, obs):
 
 def context(result, n_poses, seed) -> dict:
     """Every value ``report.md`` shows, computed from ``result`` (a :class:`~.compute.PaperReproduction`)."""
-    ctx = {"n_poses": n_poses, "seed": seed, "files": ", ".join(f"`{f}`" for f in FIGURE_FILES), "eta": PAPER_ETA,
-           "L_OE": END_EFFECTOR_LENGTH, "R_m": PLATFORM_RADIUS, "leading_rank": C.LEADING_RANK, "volume": result.volume}
+    ctx = {
+        "n_poses": n_poses,
+        "seed": seed,
+        "files": ", ".join(f"`{f}`" for f in FIGURE_FILES),
+        "eta": PAPER_ETA,
+        "L_OE": END_EFFECTOR_LENGTH,
+        "R_m": PLATFORM_RADIUS,
+        "leading_rank": C.LEADING_RANK,
+        "volume": result.volume,
+    }
     ctx.update(_table2_context(result))
     ctx.update(_workspace_context(result))
     ctx.update(_sensitivity_context(result))
@@ -190,8 +205,9 @@ def _table2_context(result):
     home = t2["home-branch FK recovers pose"].to_numpy()
     q2s = printed["q2_singular"]
     t3 = printed["table3"]
-    off_home = [{"group": int(g), "tilt": float(t), "beyond": bool(q2s < abs(PAPER_TABLE2[int(g) - 1, 8]))}
-                for g, t in zip(t2["group"][~home], t2["tilt deg"][~home])]
+    off_home = [
+        {"group": int(g), "tilt": float(t), "beyond": bool(q2s < abs(PAPER_TABLE2[int(g) - 1, 8]))} for g, t in zip(t2["group"][~home], t2["tilt deg"][~home])
+    ]
     return {
         "table2": md_table(side),
         "table2_status": md_table(t2[["group", "tilt deg", "home-branch FK recovers pose", "in default workspace"]], "{:.1f}"),
@@ -211,14 +227,18 @@ def _table2_context(result):
         "r23_reproduce": ok["r2"] and ok["r3"],
         "r1_variants_text": "; ".join(f"{v:.1f} mm with {k}" for k, v in printed["r1_variants"].items()),
         "r1_explained": [k for k, v in printed["r1_variants"].items() if v <= 0.5 * 10.0 ** -PAPER_TABLE2_DECIMALS["r1"] + 1e-9],
-        "fit_A1": _vec(fits["A_1"][0]), "fit_A1_res": fits["A_1"][1], "fit_a1": _vec(fits["a_1"][0]), "fit_a1_res": fits["a_1"][1],
+        "fit_A1": _vec(fits["A_1"][0]),
+        "fit_A1_res": fits["A_1"][1],
+        "fit_a1": _vec(fits["a_1"][0]),
+        "fit_a1_res": fits["a_1"][1],
         "centre_heights": sorted({f"{z:.3f}" for z in centre[:, 2]}),
         "parasitic_dev": float(np.max(np.abs(centre[:, :2] - PLATFORM_RADIUS * np.c_[-2 * q1 * q2, q2**2 - q1**2]))),
         "t3_r23_dev": float(np.max(np.abs(t3[["r2 - IK", "r3 - IK"]].to_numpy()))),
         "t3_x_dev": float(np.max(np.abs(t3["x_E - nominal"]))),
         "t3_y_dev": float(np.min(np.abs(t3["y_E - nominal"]))),
         "t3_eq9_dev": float(np.max(np.abs(t3["y_E - printed eq. 9"]))),
-        "t3_r1_min": float(t3["r1 - IK"].min()), "t3_r1_max": float(t3["r1 - IK"].max()),
+        "t3_r1_min": float(t3["r1 - IK"].min()),
+        "t3_r1_max": float(t3["r1 - IK"].max()),
         "t3_n_not_assembling": int((~t3["printed lengths assemble"]).sum()),
         "t3_off_home": [int(g) for g in t3["group"][~t3["home assembly mode"]]],
         "t3_off_home_tilts": [f"{t:.0f}" for t in t3["tilt deg"][~t3["home assembly mode"]]],
@@ -235,8 +255,14 @@ def _workspace_context(result):
     t2, t3 = result.table2, result.printed["table3"]
     home = np.r_[t2["home-branch FK recovers pose"], t3["home assembly mode"]].astype(bool)
     inside = np.r_[t2["in default workspace"], t3["in default workspace"]].astype(bool)
-    return {"ws": ws, "covers_tables": bool(inside[home].all()), "n_home": int(home.sum()), "n_home_in_ws": int((home & inside).sum()),
-            "tilt_min": result.tilt_range[0], "tilt_max": result.tilt_range[1]}
+    return {
+        "ws": ws,
+        "covers_tables": bool(inside[home].all()),
+        "n_home": int(home.sum()),
+        "n_home_in_ws": int((home & inside).sum()),
+        "tilt_min": result.tilt_range[0],
+        "tilt_max": result.tilt_range[1],
+    }
 
 
 def _sensitivity_context(result):
@@ -273,23 +299,33 @@ def _calibration_context(calib):
     q3 = calib["measured_q3"]
     return {
         "table3": md_table(t3.drop(columns=[c for c in t3.columns if c.startswith(("r2", "r3"))]), "{:.4f}"),
-        "q3_min": float(q3.min()), "q3_max": float(q3.max()),
-        "paper_tol": PAPER_CALIBRATION_TOL, "paper_iterations": PAPER_CALIBRATION_ITERATIONS,
-        "calib_message": result.message, "calib_iterations": int(sum(h["step_norm"] > 0 for h in result.history)),
-        "calib_rank": result.rank, "jr_rows": 6 * result.n_poses,
+        "q3_min": float(q3.min()),
+        "q3_max": float(q3.max()),
+        "paper_tol": PAPER_CALIBRATION_TOL,
+        "paper_iterations": PAPER_CALIBRATION_ITERATIONS,
+        "calib_message": result.message,
+        "calib_iterations": int(sum(h["step_norm"] > 0 for h in result.history)),
+        "calib_rank": result.rank,
+        "jr_rows": 6 * result.n_poses,
         "calib_history": md_table(calib["history"], "{:.3g}"),
         "fig5": md_table(f5, "{:+.4f}"),
         "n_improved": int(np.sum(np.abs(fig5["calibrated"]) < np.abs(fig5["uncalibrated"]))),
-        "grown": grown, "grown_unidentifiable": unidentifiable,
+        "grown": grown,
+        "grown_unidentifiable": unidentifiable,
         "final_residual": result.history[-1]["residual_norm"],
-        "n_base": len(spread.base_parameters), "n_pool": calib["n_pool"],
-        "random_o1_mean": float(sel.random_values.mean()), "random_o1_max": float(sel.random_values.max()), "n_random": len(sel.random_values),
+        "n_base": len(spread.base_parameters),
+        "n_pool": calib["n_pool"],
+        "random_o1_mean": float(sel.random_values.mean()),
+        "random_o1_max": float(sel.random_values.max()),
+        "n_random": len(sel.random_values),
         "selected_o1": sel.value,
         "identifiability": md_table(_identifiability_rows(ident, calib["observability"]), "{:.3g}"),
         "max_rank": max(I.rank for I in ident.values()),
         "null_combinations": [_combo_text(c) for c in spread.null_combinations],
         "base_parameters": list(spread.base_parameters),
-        "paper_set_rank": paper_set.rank, "paper_set_condition": paper_set.condition_number, "spread_condition": spread.condition_number,
+        "paper_set_rank": paper_set.rank,
+        "paper_set_condition": paper_set.condition_number,
+        "spread_condition": spread.condition_number,
     }
 
 
@@ -320,32 +356,47 @@ def _tolerance_context(tol):
     top_paper = imp.sort_values("paper (eq. 21)", ascending=False).index[:5].tolist()
     top_var = imp.sort_values("variance share", ascending=False).index[:5].tolist()
     return {
-        "mc_n": n, "mc_poses": tol["n_poses"], "mc_se": 1 / np.sqrt(2 * n),
+        "mc_n": n,
+        "mc_poses": tol["n_poses"],
+        "mc_se": 1 / np.sqrt(2 * n),
         "sweep": md_table(sweep, "{:.4g}"),
         "ratios_at_1": ", ".join(f"{one[c]:.3f}" for c in ratio_cols),
         "linear_within": bool((abs(one[ratio_cols] - 1) < 3 * one["se of ratio"]).all()),
-        "failed_at_1": int(one["failed solves"]), "solves_at_1": n * tol["n_poses"],
+        "failed_at_1": int(one["failed solves"]),
+        "solves_at_1": n * tol["n_poses"],
         "part_scale": None if first_part is None else float(sweep.loc[first_part, "scale"]),
         "worst_parts_first": bool(len(worst_parts) and (first_part is None or worst_parts.index.min() < first_part)),
         "failed_grow": bool(np.all(np.diff(failed) >= 0) and failed[-1] > failed[0]),
         "failed_text": ", ".join(f"{int(f)} at {s:g}" for s, f in zip(sweep["scale"], failed)),
         "solver_failures": int(sweep["solver failures"].sum()),
-        "no_assembly_at_1": float(one["does not assemble %"]), "p99_at_1": float(one["p99 if assembled / mm"]),
-        "p99_all_at_1": float(one["p99 of all robots / mm"]), "inf": float("inf"),
-        "p99_first": float(sweep["p99 if assembled / mm"].iloc[0]), "p99_last": float(sweep["p99 if assembled / mm"].iloc[-1]),
-        "no_first": float(sweep["does not assemble %"].iloc[0]), "no_last": float(sweep["does not assemble %"].iloc[-1]),
-        "sobol_samples": tol["sobol_samples"], "sobol_poses": tol["sobol_poses"],
+        "no_assembly_at_1": float(one["does not assemble %"]),
+        "p99_at_1": float(one["p99 if assembled / mm"]),
+        "p99_all_at_1": float(one["p99 of all robots / mm"]),
+        "inf": float("inf"),
+        "p99_first": float(sweep["p99 if assembled / mm"].iloc[0]),
+        "p99_last": float(sweep["p99 if assembled / mm"].iloc[-1]),
+        "no_first": float(sweep["does not assemble %"].iloc[0]),
+        "no_last": float(sweep["does not assemble %"].iloc[-1]),
+        "sobol_samples": tol["sobol_samples"],
+        "sobol_poses": tol["sobol_poses"],
         "importance": md_table(imp, "{:.2f}"),
         "n_within": int(np.sum((share >= np.array(low) - 0.005) & (share <= np.array(high) + 0.005))),
         "first_total_gap": float(100 * np.nanmax(np.abs(raw["Sobol first"] - raw["Sobol total"]))),
         "additive": bool(np.nanmax(np.abs(raw["Sobol first"] - raw["Sobol total"])) < 0.01),
         "first_ci_width": float(100 * np.nanmean(first_hi - first_lo)),
         "total_ci_width": float(100 * np.nanmean(np.array(high) - np.array(low))),
-        "same_top_five": top_paper == top_var, "top_paper": top_paper, "top_var": top_var,
+        "same_top_five": top_paper == top_var,
+        "top_paper": top_paper,
+        "top_var": top_var,
         "allocation": md_table(table, "{:.4f}"),
-        "alloc_target": alloc.target, "alloc_reference_cost": alloc.reference_cost, "p95_at_1": one["p95 position / mm"],
-        "alloc_verify_samples": alloc.verify_samples, "alloc_verified": alloc.verified_value, "alloc_meets": alloc.meets_target,
-        "fresh_p95": tol["fresh_p95"], "alloc_cost": alloc.cost,
+        "alloc_target": alloc.target,
+        "alloc_reference_cost": alloc.reference_cost,
+        "p95_at_1": one["p95 position / mm"],
+        "alloc_verify_samples": alloc.verify_samples,
+        "alloc_verified": alloc.verified_value,
+        "alloc_meets": alloc.meets_target,
+        "fresh_p95": tol["fresh_p95"],
+        "alloc_cost": alloc.cost,
     }
 
 

@@ -140,8 +140,10 @@ class Catalog:
             self.db.executescript(SCHEMA)
             n = self.rebuild()
             if not missing or n:
-                print(f"ucr3: the catalog {self.path} {'is missing' if missing else f'cannot be read ({exc})'}; "
-                      f"read {n} runs from the run folders instead", file=sys.stderr)
+                print(
+                    f"ucr3: the catalog {self.path} {'is missing' if missing else f'cannot be read ({exc})'}; read {n} runs from the run folders instead",
+                    file=sys.stderr,
+                )
             return
         kept = None
         if not missing:
@@ -152,8 +154,10 @@ class Catalog:
         self._open()
         n = self.rebuild()
         if kept:
-            print(f"ucr3: the catalog {self.path} could not be opened ({exc}); rebuilt it from the run folders ({n} runs); "
-                  f"the damaged file is kept as {kept}", file=sys.stderr)
+            print(
+                f"ucr3: the catalog {self.path} could not be opened ({exc}); rebuilt it from the run folders ({n} runs); the damaged file is kept as {kept}",
+                file=sys.stderr,
+            )
 
     def rebuild(self):
         """Replace every row by what the run folders under the logs root say; returns the
@@ -174,6 +178,7 @@ class Catalog:
     def _add_column(self, name, kind):
         """``ALTER TABLE runs ADD COLUMN`` for a catalog made before the column existed
         (another process migrating the same file at once is not an error)."""
+
         def step():
             try:
                 self.db.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
@@ -265,6 +270,7 @@ class Catalog:
             rows = self.db.execute("SELECT run_id, owner FROM runs WHERE status IN ('queued', 'running')").fetchall()
         gone = [r["run_id"] for r in rows if not alive(r["owner"])]
         if gone:
+
             def transaction():
                 with self._lock, self.db:
                     self.db.execute("BEGIN IMMEDIATE")
@@ -340,13 +346,30 @@ def _rows_from_folders(root):
             error = run / "error.txt"
             status = "complete" if complete else ("failed" if error.exists() else "interrupted")
             started, finished = res.get("started"), res.get("finished")
-            found.append(((cfg.get("spawn_key") or [0])[-1], cfg.get("seed", 0), {
-                "run_id": cfg["run_id"], "campaign": cfg.get("campaign", camp.name), "kind": res.get("kind") or (cfg.get("config") or {}).get("kind", "?"),
-                "config_hash": cfg.get("config_hash", ""), "params": json.dumps(cfg.get("params") or {}, sort_keys=True), "seed": cfg.get("seed"),
-                "status": status, "created": time.time(), "started": started, "finished": finished,
-                "duration_s": (finished - started) if complete and started and finished else None,
-                "metrics": json.dumps(res.get("metrics") or {}, sort_keys=True), "code_version": res.get("code_version"), "path": str(run),
-                "error": error.read_text(errors="replace")[-4000:] if status == "failed" else None, "worker": res.get("worker"), "core": res.get("core"),
-            }))
+            found.append(
+                (
+                    (cfg.get("spawn_key") or [0])[-1],
+                    cfg.get("seed", 0),
+                    {
+                        "run_id": cfg["run_id"],
+                        "campaign": cfg.get("campaign", camp.name),
+                        "kind": res.get("kind") or (cfg.get("config") or {}).get("kind", "?"),
+                        "config_hash": cfg.get("config_hash", ""),
+                        "params": json.dumps(cfg.get("params") or {}, sort_keys=True),
+                        "seed": cfg.get("seed"),
+                        "status": status,
+                        "created": time.time(),
+                        "started": started,
+                        "finished": finished,
+                        "duration_s": (finished - started) if complete and started and finished else None,
+                        "metrics": json.dumps(res.get("metrics") or {}, sort_keys=True),
+                        "code_version": res.get("code_version"),
+                        "path": str(run),
+                        "error": error.read_text(errors="replace")[-4000:] if status == "failed" else None,
+                        "worker": res.get("worker"),
+                        "core": res.get("core"),
+                    },
+                )
+            )
         for index, (_, _, row) in enumerate(sorted(found, key=lambda t: (t[0], str(t[1])))):
             yield {**row, "run_index": index}

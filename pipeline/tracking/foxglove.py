@@ -68,8 +68,10 @@ def _color(rgba):
 
 
 def _pose(p=(0.0, 0.0, 0.0), q_xyzw=(0.0, 0.0, 0.0, 1.0)):
-    return Pose(position=Vector3(x=float(p[0]) * M_PER_MM, y=float(p[1]) * M_PER_MM, z=float(p[2]) * M_PER_MM),
-                orientation=Quaternion(x=q_xyzw[0], y=q_xyzw[1], z=q_xyzw[2], w=q_xyzw[3]))
+    return Pose(
+        position=Vector3(x=float(p[0]) * M_PER_MM, y=float(p[1]) * M_PER_MM, z=float(p[2]) * M_PER_MM),
+        orientation=Quaternion(x=q_xyzw[0], y=q_xyzw[1], z=q_xyzw[2], w=q_xyzw[3]),
+    )
 
 
 def _sphere(p, d_mm, rgba, axes=None, q_xyzw=(0.0, 0.0, 0.0, 1.0)):
@@ -87,13 +89,28 @@ def manipulator_entities(geometry, pose, ns, prefix="", platform_color=COLORS["p
     t = _stamp(ns)
     limbs = [p for i in range(3) for p in (A[i], a[i])]
     return [
-        SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=f"{prefix}base", spheres=[_sphere(p, 8.0, COLORS["base"]) for p in A],
-                    lines=[_line(LinePrimitive.LINE_LOOP, A, COLORS["base"], 3.0)]),
-        SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=f"{prefix}platform", spheres=[_sphere(p, 6.0, platform_color) for p in a],
-                    lines=[_line(LinePrimitive.LINE_LOOP, a, platform_color, 3.0)]),
+        SceneEntity(
+            timestamp=t,
+            frame_id=BASE_FRAME,
+            id=f"{prefix}base",
+            spheres=[_sphere(p, 8.0, COLORS["base"]) for p in A],
+            lines=[_line(LinePrimitive.LINE_LOOP, A, COLORS["base"], 3.0)],
+        ),
+        SceneEntity(
+            timestamp=t,
+            frame_id=BASE_FRAME,
+            id=f"{prefix}platform",
+            spheres=[_sphere(p, 6.0, platform_color) for p in a],
+            lines=[_line(LinePrimitive.LINE_LOOP, a, platform_color, 3.0)],
+        ),
         SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=f"{prefix}limbs", lines=[_line(LinePrimitive.LINE_LIST, limbs, COLORS["limb"], 4.0)]),
-        SceneEntity(timestamp=t, frame_id=BASE_FRAME, id=f"{prefix}end_effector", spheres=[_sphere(E, 8.0, COLORS["effector"])],
-                    lines=[_line(LinePrimitive.LINE_STRIP, [origin, E], COLORS["effector"], 2.0)]),
+        SceneEntity(
+            timestamp=t,
+            frame_id=BASE_FRAME,
+            id=f"{prefix}end_effector",
+            spheres=[_sphere(E, 8.0, COLORS["effector"])],
+            lines=[_line(LinePrimitive.LINE_STRIP, [origin, E], COLORS["effector"], 2.0)],
+        ),
     ]
 
 
@@ -109,13 +126,25 @@ def scene_update(view, ns):
     if view.points is not None:
         colors = view.colors() if view.values is not None else np.tile([0.6, 0.6, 0.6, 1.0], (len(view.points), 1))
         shown = shown_points(len(view.points), view.values)
-        entities.append(SceneEntity(timestamp=_stamp(ns), frame_id=BASE_FRAME, id="points",
-                                    spheres=[_sphere(view.points[i], 4.0, colors[i]) for i in shown],
-                                    metadata=[KeyValuePair(key="shown", value=f"{len(shown)} of {len(view.points)} points")]))
+        entities.append(
+            SceneEntity(
+                timestamp=_stamp(ns),
+                frame_id=BASE_FRAME,
+                id="points",
+                spheres=[_sphere(view.points[i], 4.0, colors[i]) for i in shown],
+                metadata=[KeyValuePair(key="shown", value=f"{len(shown)} of {len(view.points)} points")],
+            )
+        )
     if view.ellipsoids is not None:
         centers, half, quats = view.ellipsoid_axes()
-        entities.append(SceneEntity(timestamp=_stamp(ns), frame_id=BASE_FRAME, id="ellipsoids",
-                                    spheres=[_sphere(c, 0.0, (0.85, 0.2, 0.6, 0.5), axes=2 * h, q_xyzw=q) for c, h, q in zip(centers, half, quats)]))
+        entities.append(
+            SceneEntity(
+                timestamp=_stamp(ns),
+                frame_id=BASE_FRAME,
+                id="ellipsoids",
+                spheres=[_sphere(c, 0.0, (0.85, 0.2, 0.6, 0.5), axes=2 * h, q_xyzw=q) for c, h, q in zip(centers, half, quats)],
+            )
+        )
     return SceneUpdate(entities=entities)
 
 
@@ -136,6 +165,10 @@ def frame_transform(geometry, pose, ns):
     """``foxglove.FrameTransform`` from ``base`` to ``platform`` (translation ``O'``, metres)."""
     _, _, origin, _ = manipulator_points(geometry, pose)
     x, y, z, w = xyzw(np.asarray(pose, dtype=float)[3:])
-    return FrameTransform(timestamp=_stamp(ns), parent_frame_id=BASE_FRAME, child_frame_id=PLATFORM_FRAME,
-                          translation=Vector3(x=float(origin[0]) * M_PER_MM, y=float(origin[1]) * M_PER_MM, z=float(origin[2]) * M_PER_MM),
-                          rotation=Quaternion(x=x, y=y, z=z, w=w))
+    return FrameTransform(
+        timestamp=_stamp(ns),
+        parent_frame_id=BASE_FRAME,
+        child_frame_id=PLATFORM_FRAME,
+        translation=Vector3(x=float(origin[0]) * M_PER_MM, y=float(origin[1]) * M_PER_MM, z=float(origin[2]) * M_PER_MM),
+        rotation=Quaternion(x=x, y=y, z=z, w=w),
+    )

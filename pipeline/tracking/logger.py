@@ -56,8 +56,9 @@ class RunLogger:
         try:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)
-            self.rerun = RerunSink(run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict,
-                                   run_blueprint(kind.scene_title, kind.views()), live=live)
+            self.rerun = RerunSink(
+                run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, run_blueprint(kind.scene_title, kind.views()), live=live
+            )
             self.sinks.append(self.rerun)
         except BaseException:
             self.finish(success=False)

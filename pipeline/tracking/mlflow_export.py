@@ -61,8 +61,7 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
     client = MlflowClient()
     experiment = client.get_experiment_by_name(campaign)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(campaign)
-    existing = {r.data.tags.get("ucr3.run_id"): r.info.run_id
-                for r in client.search_runs([experiment_id], max_results=50000) if "ucr3.run_id" in r.data.tags}
+    existing = {r.data.tags.get("ucr3.run_id"): r.info.run_id for r in client.search_runs([experiment_id], max_results=50000) if "ucr3.run_id" in r.data.tags}
     created, skipped = {}, {}
     for run_dir, result in runs:
         run_id = result["run_id"]
@@ -70,9 +69,15 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
             skipped[run_id] = existing[run_id]
             continue
         started, finished = int(1000 * result.get("started", 0)), int(1000 * result.get("finished", 0))
-        tags = {"ucr3.run_id": run_id, "ucr3.config_hash": result.get("config_hash"), "ucr3.code_version": result.get("code_version"),
-                "ucr3.core": result.get("core"), "ucr3.campaign": result.get("campaign"), "ucr3.kind": result.get("kind"),
-                "ucr3.worker": result.get("worker")}
+        tags = {
+            "ucr3.run_id": run_id,
+            "ucr3.config_hash": result.get("config_hash"),
+            "ucr3.code_version": result.get("code_version"),
+            "ucr3.core": result.get("core"),
+            "ucr3.campaign": result.get("campaign"),
+            "ucr3.kind": result.get("kind"),
+            "ucr3.worker": result.get("worker"),
+        }
         run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
         mid = run.info.run_id
         params = {**{str(k): v for k, v in (result.get("params") or {}).items()}, "seed": result.get("seed"), "kind": result.get("kind")}
@@ -88,9 +93,9 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
         at_last = _scalars(history[-1]) if history else {}
         metrics += [Metric(k, v, finished, last) for k, v in _scalars(result.get("metrics") or {}).items() if at_last.get(k) != v]
         for i in range(0, len(plist), _MAX_PARAMS):
-            client.log_batch(mid, params=plist[i:i + _MAX_PARAMS])
+            client.log_batch(mid, params=plist[i : i + _MAX_PARAMS])
         for i in range(0, len(metrics), _MAX_METRICS):
-            client.log_batch(mid, metrics=metrics[i:i + _MAX_METRICS])
+            client.log_batch(mid, metrics=metrics[i : i + _MAX_METRICS])
         client.log_batch(mid, tags=[RunTag("mlflow.source.name", f"ucr3 {campaign}")])
         client.log_artifacts(mid, str(run_dir))
         client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)

@@ -143,29 +143,50 @@ class RerunSink(FileSink):
         rgba, _, _ = colormap(np.linspace(lo, hi, 256), lo, hi)
         pad = 40  # dark margins and a dark band below, room for the labels
         image = np.full((56, 256 + 2 * pad, 3), 25, dtype=np.uint8)
-        image[:24, pad:pad + 256] = (255 * rgba[None, :, :3]).round().astype(np.uint8)
+        image[:24, pad : pad + 256] = (255 * rgba[None, :, :3]).round().astype(np.uint8)
         self.rec.log(f"{path}/gradient", self.rr.Image(image))
         ticks = [(pad + 0.5, lo), (pad + 128.0, 0.5 * (lo + hi)), (pad + 255.5, hi)]
-        self.rec.log(f"{path}/ticks", self.rr.Points2D([[x, 27.0] for x, _ in ticks], labels=[f"{v:.3g} {unit}" for _, v in ticks],
-                                                       radii=1.0, colors=[[235, 235, 235]], show_labels=True))
+        self.rec.log(
+            f"{path}/ticks",
+            self.rr.Points2D(
+                [[x, 27.0] for x, _ in ticks], labels=[f"{v:.3g} {unit}" for _, v in ticks], radii=1.0, colors=[[235, 235, 235]], show_labels=True
+            ),
+        )
 
     def ellipsoids(self, path, centers_mm, half_mm, quats_xyzw):
         rr = self.rr
-        self.rec.log(path, rr.Ellipsoids3D(centers=centers_mm * M_PER_MM, half_sizes=half_mm * M_PER_MM, quaternions=[rr.Quaternion(xyzw=q) for q in quats_xyzw],
-                                           colors=[[230, 30, 160]], fill_mode=rr.components.FillMode.Solid), static=True)
+        self.rec.log(
+            path,
+            rr.Ellipsoids3D(
+                centers=centers_mm * M_PER_MM,
+                half_sizes=half_mm * M_PER_MM,
+                quaternions=[rr.Quaternion(xyzw=q) for q in quats_xyzw],
+                colors=[[230, 30, 160]],
+                fill_mode=rr.components.FillMode.Solid,
+            ),
+            static=True,
+        )
 
     def manipulator(self, path, geometry, pose, platform_color=(40, 115, 215), static=True):
         """The manipulator at ``pose`` (mm in, metres out) under ``path``."""
         rr = self.rr
         A, a, origin, E = (x * M_PER_MM for x in foxglove.manipulator_points(geometry, pose))
         log = lambda p, *arch: self.rec.log(f"{path}/{p}", *arch, static=static)
-        log("base", rr.LineStrips3D([np.vstack([A, A[:1]])], colors=[[90, 90, 100]], radii=1.5 * M_PER_MM), rr.Points3D(A, radii=4.0 * M_PER_MM, colors=[[90, 90, 100]]))
+        log(
+            "base",
+            rr.LineStrips3D([np.vstack([A, A[:1]])], colors=[[90, 90, 100]], radii=1.5 * M_PER_MM),
+            rr.Points3D(A, radii=4.0 * M_PER_MM, colors=[[90, 90, 100]]),
+        )
         log("platform", rr.Transform3D(translation=origin, quaternion=rr.Quaternion(xyzw=foxglove.xyzw(np.asarray(pose)[3:]))))
         pj = geometry.platform_joints * M_PER_MM
         log("platform/joints", rr.Points3D(pj, radii=3.0 * M_PER_MM, colors=[platform_color]))
         log("platform/triangle", rr.LineStrips3D([np.vstack([pj, pj[:1]])], colors=[platform_color], radii=1.5 * M_PER_MM))
         log("limbs", rr.LineStrips3D([[A[i], a[i]] for i in range(3)], colors=[[240, 140, 25]], radii=2.0 * M_PER_MM))
-        log("end_effector", rr.Points3D([E], radii=4.0 * M_PER_MM, colors=[[215, 40, 40]]), rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]], radii=1.0 * M_PER_MM))
+        log(
+            "end_effector",
+            rr.Points3D([E], radii=4.0 * M_PER_MM, colors=[[215, 40, 40]]),
+            rr.LineStrips3D([[origin, E]], colors=[[215, 40, 40]], radii=1.0 * M_PER_MM),
+        )
 
     def _flush(self):
         self._flush_or_raise()
@@ -184,8 +205,12 @@ def run_blueprint(scene_title, views):
     views) and the log on the right."""
     import rerun.blueprint as rrb
 
-    left = rrb.Vertical(rrb.Spatial3DView(origin="world", name=scene_title), rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
-                        rrb.TextDocumentView(origin="notes", name="notes and colour legend"), row_shares=[8, 1.6, 2])
+    left = rrb.Vertical(
+        rrb.Spatial3DView(origin="world", name=scene_title),
+        rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
+        rrb.TextDocumentView(origin="notes", name="notes and colour legend"),
+        row_shares=[8, 1.6, 2],
+    )
     right = [*views, rrb.TextLogView(origin="log", name="log")]
     return rrb.Blueprint(rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=True)
 
@@ -219,7 +244,18 @@ class Compared:
 
 
 #: One colour per run in a comparison (matplotlib's tab10).
-RUN_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+RUN_COLORS = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
 
 
 def merge_recordings(runs, out_path, recording_id, name, compared=()):
@@ -289,8 +325,9 @@ def comparison_blueprint(slugs, labels, shown):
 
     views = [rrb.TimeSeriesView(name=s.view_name(path), contents=[f"/runs/{slug}{path}" for slug in slugs]) for s, path in shown]
     scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
-    return rrb.Blueprint(rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0),
-                         collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0), collapse_panels=True
+    )
 
 
 def _entity_part(label):

@@ -42,7 +42,7 @@ def _slug(text):
 
 def short_names(keys):
     """``{param_ column: short name}``: the last dotted part, or more when two would clash."""
-    names = {k: k[len("param_"):] for k in keys}
+    names = {k: k[len("param_") :] for k in keys}
     for depth in (1, 2):
         tails = {k: ".".join(v.split(".")[-depth:]) for k, v in names.items()}
         if len(set(tails.values())) == len(tails):
@@ -128,8 +128,16 @@ def compare(
         data = []
         for row in found:
             result = read_json(pathlib.Path(row["path"]) / RESULT_NAME) or {}
-            data.append({"run_id": row["run_id"], "campaign": row["campaign"], "kind": row["kind"],
-                         **{f"param_{k}": v for k, v in row["params"].items()}, "seed": row["seed"], **result.get("metrics", {})})
+            data.append(
+                {
+                    "run_id": row["run_id"],
+                    "campaign": row["campaign"],
+                    "kind": row["kind"],
+                    **{f"param_{k}": v for k, v in row["params"].items()},
+                    "seed": row["seed"],
+                    **result.get("metrics", {}),
+                }
+            )
         table = pd.DataFrame(data)
         rows = [(row["run_id"], pathlib.Path(row["path"])) for row in found]
         base = logs_root / "compare"
@@ -142,7 +150,7 @@ def compare(
         key = by if by.startswith("param_") else f"param_{by}"
         if key not in table.columns:
             if by != "seed":
-                raise ValueError(f"The '--by' option must be one of the swept keys {[c[len('param_'):] for c in params]} (or 'seed'); got {by!r}")
+                raise ValueError(f"The '--by' option must be one of the swept keys {[c[len('param_') :] for c in params]} (or 'seed'); got {by!r}")
             key = "seed"
     metric_cols = [c for c in table.columns if c not in (*params, "seed", *META)]
     numeric = [c for c in metric_cols if pd.to_numeric(table[c], errors="coerce").notna().any()]
@@ -161,8 +169,15 @@ def compare(
         labels.update({r: prefix + label for r, label in run_labels(sub.dropna(axis=1, how="all")).items()})
     present = set(table["kind"]) if "kind" in table.columns else set()
     compared = [s for k in registry.all_kinds() if k.name in present for s in k.compared]
-    files.append(merge_recordings([(labels[r], d) for r, d in rows], folder / "runs.rrd", recording_id=f"compare-{folder.name}",
-                                  name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""), compared=compared))
+    files.append(
+        merge_recordings(
+            [(labels[r], d) for r, d in rows],
+            folder / "runs.rrd",
+            recording_id=f"compare-{folder.name}",
+            name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""),
+            compared=compared,
+        )
+    )
     plotted = {}
     if key:
         for path, values in _plots(table, key, metric, folder):
@@ -200,7 +215,7 @@ def _plots(table, key, metric, folder):
     """``(PNG path, plotted values)`` per plot against ``key``: the chosen metric, and the
     kind's series plots (``kind.plots``)."""
     kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
-    x_name = key[len("param_"):]
+    x_name = key[len("param_") :]
     out = []
     for kind in kinds.unique():
         sub = table[kinds == kind].dropna(axis=1, how="all")
@@ -231,7 +246,7 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind):
     facet = others if len(series) > 3 else others[:1] if len(others) > 1 else []
     hue = [o for o in others if o not in facet]
     panels = []
-    for pkey, pframe in (values.groupby(facet, dropna=False, sort=True) if facet else [((), values)]):
+    for pkey, pframe in values.groupby(facet, dropna=False, sort=True) if facet else [((), values)]:
         pkey = pkey if isinstance(pkey, tuple) else (pkey,)
         lines = []
         for (s, *hkey), lframe in pframe.groupby(["series", *hue], dropna=False, sort=False):
@@ -239,12 +254,17 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind):
             n_lo, n_hi = int(lframe["n_seeds"].min()), int(lframe["n_seeds"].max())
             seeds = f"{n_lo} seed{'s' if n_hi > 1 else ''}" if n_lo == n_hi else f"{n_lo}-{n_hi} seeds"
             parts = ([s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
-            param = s[len("share_"):] if s.startswith("share_") else None
-            lines.append(figures.Line(
-                label=f"{', '.join(parts) or s} ({seeds})",
-                x=lframe[key].to_numpy(float), y=lframe["mean"].to_numpy(float), lo=lframe["min"].to_numpy(float), hi=lframe["max"].to_numpy(float),
-                group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
-                style=parameter_limb(param) if param else series.index(s) if hue else 0,
-            ))
+            param = s[len("share_") :] if s.startswith("share_") else None
+            lines.append(
+                figures.Line(
+                    label=f"{', '.join(parts) or s} ({seeds})",
+                    x=lframe[key].to_numpy(float),
+                    y=lframe["mean"].to_numpy(float),
+                    lo=lframe["min"].to_numpy(float),
+                    hi=lframe["max"].to_numpy(float),
+                    group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
+                    style=parameter_limb(param) if param else series.index(s) if hue else 0,
+                )
+            )
         panels.append((", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey)), lines))
     figures.panel_chart(path, panels, x_name, unit_of(series[0]).axis(y_name), f"{title} ({kind}; mean over seeds, band: min to max)")

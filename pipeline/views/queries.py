@@ -61,8 +61,13 @@ def find_run(logs_root, run_id):
 def show(logs_root: PathLike, run_id: str) -> str:
     """A text report of one run."""
     row = find_run(logs_root, run_id)
-    lines = [f"run {row['run_id']}", f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}", f"  config hash {row['config_hash']}",
-             f"  code {row['code_version']}", f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}"]
+    lines = [
+        f"run {row['run_id']}",
+        f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}",
+        f"  config hash {row['config_hash']}",
+        f"  code {row['code_version']}",
+        f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}",
+    ]
     if row["duration_s"]:
         lines.append(f"  duration {row['duration_s']:.3f} s")
     if row.get("worker"):
