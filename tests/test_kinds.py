@@ -41,6 +41,8 @@ def test_a_toy_kind_runs_through_every_command(tmp_path, monkeypatch, capsys):
 
     assert main(["status", "toys", "--logs", str(logs)]) == 0
     assert capsys.readouterr().out.count("complete") >= 3
+    assert main(["table", "toys", "--logs", str(logs)]) == 0
+    assert "square [mm^2]" in capsys.readouterr().out  # the toy's own unit
     assert main(["table", "toys", "--logs", str(logs), "--format", "csv"]) == 0
     import io
 
@@ -50,7 +52,7 @@ def test_a_toy_kind_runs_through_every_command(tmp_path, monkeypatch, capsys):
     capsys.readouterr()
     folder = logs / "toys" / "compare" / "by_toy.x"
     plotted = pd.read_csv(folder / "toy_square.csv")
-    assert list(plotted["mean"]) == [1.0, 4.0, 9.0] and (folder / "toy_square.png").stat().st_size > 0
+    assert list(plotted["mean"]) == [1.0, 4.0, 9.0] and set(plotted["unit"]) == {"mm^2"} and (folder / "toy_square.png").stat().st_size > 0
     assert (folder / "runs.rrd").exists()
     run_id = table.loc[table["square"] == 9.0, "run_id"].iloc[0]
     assert main(["replay", run_id, "--mcap", "--logs", str(logs)]) == 0

@@ -6,6 +6,7 @@ it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same 
 
 from dataclasses import dataclass
 
+from pipeline.io.units import Unit
 from pipeline.kinds import Kind, RunOutput
 from pipeline.tracking.rerun_sink import Compared
 
@@ -22,6 +23,7 @@ class ToyKind(Kind):
     topic = "/toy/iteration"
     default_metric = "square"
     columns = ("square",)
+    units = (("square", Unit("mm^2")),)
     compared = (Compared("/history/square"),)
 
     def run(self, spec, rng, observer=None):

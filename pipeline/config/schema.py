@@ -163,6 +163,23 @@ class Checker:
                 self.fail(f"{name}.{key}", f"one of the keys {sorted(fields)}", key)
         return {k: data.get(k, _default_value(f)) for k, f in fields.items()}
 
+    def file(self, key: str, value: Any, digest: Any, what: str, readable: str) -> tuple[str, str]:
+        """The absolute path of the file that ``key`` names (relative to the experiment file)
+        and ``digest(path)``, the SHA-256 of its contents, which reads and checks it here so that
+        a bad file is refused before anything runs; ``what`` and ``readable`` say what was
+        expected of the value and of the file."""
+        from ..io.measurements import MeasurementError
+
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"a path to {what}", value)
+        f = pathlib.Path(value)
+        if not f.is_absolute():
+            f = (pathlib.Path(self.path).parent / f).resolve()
+        try:
+            return str(f), digest(f)
+        except MeasurementError as exc:
+            self.fail(key, readable, str(exc))
+
     def fail(self, key: str, expected: str, got: Any) -> NoReturn:
         raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}", key, got)
 
@@ -197,23 +214,6 @@ class Checker:
         return dict(sorted(v.items()))
 
 
-def _geometry_file(c, value, path):
-    """The absolute path of a geometry file and the SHA-256 of its contents, read and
-    checked here (a regular file of at most MAX_GEOMETRY_BYTES that
-    :func:`~pipeline.io.measurements.load_geometry` accepts, with finite values)."""
-    from ..io.measurements import MeasurementError, geometry_digest
-
-    if not isinstance(value, str) or not value:
-        c.fail("geometry.file", "a path to a geometry JSON file", value)
-    f = pathlib.Path(value)
-    if not f.is_absolute():
-        f = (pathlib.Path(path).parent / f).resolve()
-    try:
-        return str(f), geometry_digest(f)
-    except MeasurementError as exc:
-        c.fail("geometry.file", "a readable geometry file", str(exc))
-
-
 def run_config(raw: dict, path) -> RunConfig:
     """Validate every section of the (sweep-applied) file contents ``raw`` and build the typed :class:`RunConfig`."""
     c = Checker(path, raw)
@@ -226,7 +226,9 @@ def run_config(raw: dict, path) -> RunConfig:
     if g["file_sha256"] is not None and c.given("geometry.file_sha256"):
         c.fail("geometry.file_sha256", "no value: ucr3 sets it from the geometry file", g["file_sha256"])
     if g["file"] is not None:
-        g["file"], g["file_sha256"] = _geometry_file(c, g["file"], path)
+        from ..io.measurements import geometry_digest  # a regular file of at most MAX_GEOMETRY_BYTES that load_geometry accepts
+
+        g["file"], g["file_sha256"] = c.file("geometry.file", g["file"], geometry_digest, "a geometry JSON file", "a readable geometry file")
     g["errors"] = c.names("geometry.errors", g["errors"], lambda k, x: c.number(k, x, ERROR_MM))
     t = c.section("tolerances", TolerancesConfig)
     t["scale"] = c.number("tolerances.scale", t["scale"], SCALE_RANGE)

@@ -27,7 +27,8 @@ PERCENT = Unit("%", 100.0)
 COUNT = Unit("")
 RATIO = Unit("1")
 
-#: (pattern, unit), first match wins; the patterns match whole names.
+#: (pattern, unit), first match wins; the patterns match whole names. A kind adds the units
+#: of its own names (``kind.units``, :mod:`pipeline.kinds`), which come first.
 _RULES: tuple[tuple[str, Unit], ...] = (
     (r"(share|paper|sobol_first|sobol_total|percentages)(_.*)?", PERCENT),
     (r"p_no_assembly|continuation_fraction|rms_position_rse", PERCENT),
@@ -40,9 +41,11 @@ _RULES: tuple[tuple[str, Unit], ...] = (
 )
 
 
-def unit_of(name: str) -> Unit:
-    """The :class:`Unit` of a metric or history field (``RATIO`` if unknown)."""
-    for pattern, unit in _RULES:
+def unit_of(name: str, rules: tuple[tuple[str, Unit], ...] = ()) -> Unit:
+    """The :class:`Unit` of a metric or history field (``RATIO`` if unknown): the first of
+    ``rules`` (a kind's own, ``kind.units``) whose pattern matches the whole name, else of the
+    shared table."""
+    for pattern, unit in (*rules, *_RULES):
         if re.fullmatch(pattern, name):
             return unit
     return RATIO

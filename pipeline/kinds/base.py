@@ -15,6 +15,7 @@ import numpy as np
 
 from ucr3core import Interval
 
+from ..io.units import Unit
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import RunView
 
@@ -110,6 +111,9 @@ class RunKind(Protocol):
         The recorded series a comparison recording overlays.
     columns : tuple of str
         The metrics the results table shows by default.
+    units : tuple of (str, Unit)
+        The units of its own metrics and history fields, ``(pattern, Unit)`` matched on
+        whole names before the shared table of :mod:`pipeline.io.units`.
     named_tables : tuple of str
         The dotted keys of its section's tables whose keys are parameter names
         (``calibration.true_errors``): each ``<table>.<parameter>`` can be swept.
@@ -125,6 +129,7 @@ class RunKind(Protocol):
     plots: tuple[Plot, ...]
     compared: tuple[Compared, ...]
     columns: tuple[str, ...]
+    units: tuple[tuple[str, Unit], ...]
     named_tables: tuple[str, ...]
 
     def check(self, check: Any, values: dict) -> Any:
@@ -171,6 +176,7 @@ class Kind:
     plots: ClassVar[tuple[Plot, ...]] = ()
     compared: ClassVar[tuple[Compared, ...]] = ()
     columns: ClassVar[tuple[str, ...]] = ()
+    units: ClassVar[tuple[tuple[str, Unit], ...]] = ()
     named_tables: ClassVar[tuple[str, ...]] = ()
 
     def check(self, check, values: dict):

@@ -3,7 +3,6 @@ measurement file (``calibration.measurements``: real data, a part held out for
 validation) or from simulated measurements; one iteration record per solver
 iteration; its section is ``[calibration]``."""
 
-import pathlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,21 +82,6 @@ SERIES = (
 )
 
 
-def _measurement_file(c, value):
-    """The absolute path of a measurement file and the SHA-256 of its contents, read and
-    checked here (:func:`~pipeline.io.measurements.read_measurements`) so a bad file is
-    refused before anything runs."""
-    if not isinstance(value, str) or not value:
-        c.fail("calibration.measurements", "a path to a measurement file (.csv or .parquet)", value)
-    f = pathlib.Path(value)
-    if not f.is_absolute():
-        f = (pathlib.Path(c.path).parent / f).resolve()
-    try:
-        return str(f), measurement_digest(f)
-    except MeasurementError as exc:
-        c.fail("calibration.measurements", "a readable measurement file", str(exc))
-
-
 _USABLE: dict = {}
 
 
@@ -152,7 +136,9 @@ class CalibrationKind(Kind):
         if k["measurements_sha256"] is not None and c.given("calibration.measurements_sha256"):
             c.fail("calibration.measurements_sha256", "no value: ucr3 sets it from the measurement file", k["measurements_sha256"])
         if k["measurements"] is not None:
-            k["measurements"], k["measurements_sha256"] = _measurement_file(c, k["measurements"])
+            k["measurements"], k["measurements_sha256"] = c.file(
+                "calibration.measurements", k["measurements"], measurement_digest, "a measurement file (.csv or .parquet)", "a readable measurement file"
+            )
         return CalibrationConfig(**k)
 
     def check_run(self, cfg):

@@ -11,6 +11,8 @@ campaign too), the way Hydra finds its plugins by module path.
 import importlib
 import os
 
+from ..io import units
+from ..io.units import Unit
 from .base import RunKind
 
 #: The shipped kinds, in the order their sections appear in a run's config.
@@ -86,6 +88,12 @@ def lookup(name: str | None) -> RunKind | None:
             _loaded[name] = _load(KINDS[name])
         return _loaded[name]
     return next((k for k in all_kinds() if k.name == name), None)
+
+
+def unit_of(name: str) -> Unit:
+    """The unit of a metric or history field, whatever kind of run made it: the kinds' own
+    units first (in the registry's order), then the shared table (:func:`pipeline.io.units.unit_of`)."""
+    return units.unit_of(name, tuple(rule for kind in all_kinds() for rule in kind.units))
 
 
 def get(name: str) -> RunKind:

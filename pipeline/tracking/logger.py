@@ -99,7 +99,7 @@ class RunLogger:
         rr.time(i)
         for k, v in message.items():
             if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
-                rr.scalar(f"history/{k}", v, name=unit_of(k).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
+                rr.scalar(f"history/{k}", v, name=unit_of(k, self.kind.units).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
         self.kind.log_record(rr, record, self._points)
         for s in self.sinks:
             s.end_iteration()

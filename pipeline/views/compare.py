@@ -26,7 +26,7 @@ from ucr3core import parameter_limb, parameter_part
 
 from ..io.files import PathLike, write_frame_csv
 from ..io.jsonio import read_json
-from ..io.units import unit_of
+from ..io.units import Unit, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
 from ..tracking.store import RESULT_NAME, load_table
@@ -186,17 +186,18 @@ def compare(
     return Comparison(side, files, key, folder, plotted)
 
 
-def plotted_values(table, key, columns):
+def plotted_values(table, key, columns, units=()):
     """The values a comparison plot shows: per (x, other swept keys, series) the
     mean over seeds, its spread and the number of seeds, in the series' unit.
 
     ``table`` holds one kind of run; ``key`` is the x column; ``columns`` the
-    metric columns drawn (one series each). Rows with no value are left out.
+    metric columns drawn (one series each); ``units`` the kind's own unit rules
+    (``kind.units``). Rows with no value are left out.
     """
     others = [c for c in table.columns if c.startswith("param_") and c != key and table[c].nunique(dropna=False) > 1]
     parts = []
     for col in columns:
-        unit = unit_of(col)
+        unit = unit_of(col, units)
         values = pd.to_numeric(table[col], errors="coerce") * unit.scale
         frame = table[[key, *others]].assign(_v=values).dropna(subset=["_v"])
         if frame.empty:
@@ -226,7 +227,7 @@ def _plots(table, key, metric, folder):
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
         plots += [(p.tag, p.title, p.y, [c for c in p.columns if c in sub.columns]) for p in (known.plots if known else ()) if p.tag != chosen]
         for tag, title, y, cols in plots:
-            values, others = plotted_values(sub, key, cols) if cols else (None, [])
+            values, others = plotted_values(sub, key, cols, known.units if known else ()) if cols else (None, [])
             if values is None:
                 continue
             path = folder / f"{kind}_{tag}.png"
@@ -267,4 +268,4 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind):
                 )
             )
         panels.append((", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey)), lines))
-    figures.panel_chart(path, panels, x_name, unit_of(series[0]).axis(y_name), f"{title} ({kind}; mean over seeds, band: min to max)")
+    figures.panel_chart(path, panels, x_name, Unit(values["unit"].iloc[0]).axis(y_name), f"{title} ({kind}; mean over seeds, band: min to max)")

@@ -6,7 +6,6 @@ import pathlib
 import pandas as pd
 
 from ..io.files import PathLike
-from ..io.units import unit_of
 from ..kinds import registry
 from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
@@ -109,14 +108,14 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
 
 
 def with_units(table: pd.DataFrame) -> pd.DataFrame:
-    """The table as shown: each metric column scaled to its unit (:func:`~pipeline.io.units.unit_of`)
+    """The table as shown: each metric column scaled to its unit (:func:`~pipeline.kinds.registry.unit_of`)
     and named ``name [unit]``; parameters, seed, ids and status as they are."""
     out = {}
     for col in table.columns:
         if col in ("run_id", "status", "kind", "seed", "campaign") or col.startswith("param_") or not pd.api.types.is_numeric_dtype(table[col]):
             out[col] = table[col]
             continue
-        unit = unit_of(col)
+        unit = registry.unit_of(col)
         out[f"{col} [{unit.label}]" if unit.label else col] = table[col] * unit.scale if unit.scale != 1.0 else table[col]
     return pd.DataFrame(out)
 
@@ -125,7 +124,7 @@ def shown(name: str, value) -> str:
     """One metric value with its unit, as ``show`` prints it."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return str(value)
-    unit = unit_of(name)
+    unit = registry.unit_of(name)
     v = value * unit.scale
     text = f"{v:.6g}" if isinstance(v, float) else str(v)
     return f"{text} {unit.label}" if unit.label else text
