@@ -9,7 +9,9 @@ calibration from the shipped measurement file, a sweep to compare). The code
 version and the core fingerprint are pinned, so that a moved line of code
 changes no byte. Compared byte for byte: each run's ``run.mcap``,
 ``history.json``, ``config.json`` and the arrays (each array's bytes: the
-``.npz`` zip stamps the time), ``result.json`` without its times, the results
+``.npz`` zip stamps the time), what each ``run.rrd`` and the comparison's
+``runs.rrd`` hold (entities, columns and values, the blueprint's views; rerun
+gives every row a fresh id), ``result.json`` without its times, the results
 tables, the output of ``ucr3 status``/``table``/``show``/``replay --mcap``/``plan``,
 and every CSV and PNG of ``ucr3 compare``. Wall-clock fields (times, durations,
 worker names) are masked. Not a test: it takes a minute and needs two checkouts.
@@ -92,6 +94,22 @@ def _masked(text: str, logs: pathlib.Path) -> str:
     return TIMES.sub("<t>", MASK.sub(r"\1<masked>", text))
 
 
+def rrd_digest(path: pathlib.Path) -> str:
+    """What a recording holds, without rerun's fresh ids: per entity (static or not) its columns
+    and values, sorted, and the views of its default blueprint; as a SHA-256."""
+    import rerun.chunk as rc
+
+    from pipeline.tracking.rerun_sink import blueprint_views
+
+    rows = []
+    for chunk in rc.RrdReader(str(path)).store().stream():
+        batch = chunk.to_record_batch().to_pydict()
+        batch.pop("rerun.controls.RowId", None)
+        rows.append(json.dumps([chunk.entity_path, chunk.is_static, batch], sort_keys=True, default=repr))
+    views = json.dumps(blueprint_views(path), sort_keys=True)
+    return hashlib.sha256(("\n".join(sorted(rows)) + views).encode()).hexdigest()
+
+
 def _cli(*argv) -> str:
     from pipeline.cli import main
 
@@ -132,6 +150,7 @@ def produce(out: pathlib.Path) -> dict:
             found[f"cli/replay_{key}"] = _masked(_cli("replay", run.name, "--mcap", "--logs", str(logs)), logs)
             for f in ("run.mcap", "history.json", "config.json"):
                 found[f"{key}/{f}"] = hashlib.sha256((run / f).read_bytes()).hexdigest()
+            found[f"{key}/run.rrd"] = rrd_digest(run / "run.rrd")
             with np.load(run / "arrays.npz") as npz:
                 for a in sorted(npz.files):
                     arr = npz[a]
@@ -147,6 +166,8 @@ def produce(out: pathlib.Path) -> dict:
         for f in sorted(folder.rglob("*")):
             if f.suffix in (".csv", ".png"):
                 found[f"compare/{f.relative_to(logs)}"] = hashlib.sha256(f.read_bytes()).hexdigest()
+            elif f.suffix == ".rrd":
+                found[f"compare/{f.relative_to(logs)}"] = rrd_digest(f)
     return found
 
 

@@ -184,9 +184,7 @@ def _true_errors(cfg, geometry, rng):
 
 
 def _run(spec, rng, observer=None):
-    """A calibration: from a measurement file (``calibration.measurements``: real data,
-    a part held out for validation), or simulated (true robot, measured poses with
-    noise, held-out validation on fresh poses)."""
+    """:meth:`CalibrationKind.run`."""
     observer = observer or NullObserver()
     cfg = spec.config
     c = cfg.calibration
