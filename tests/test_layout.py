@@ -262,9 +262,10 @@ def test_every_folder_says_what_it_owns():
 
 
 def kind_name_branches(files, names):
-    """Where code outside pipeline/kinds/ tells kinds apart by name: a comparison with a
-    kind's name (``==``, ``!=``, ``in``, ``not in``), a ``match`` case on one, or a table
-    keyed by two or more of them."""
+    """Where code outside pipeline/kinds/ tells kinds apart: a comparison with a kind's name
+    (``==``, ``!=``, ``in``, ``not in``), a ``match`` case on one, a table keyed by two or more
+    of them, or a test of a record for a key (``"percentages" in record``) other than the
+    ``iteration`` every record has."""
     found = []
 
     def named(node):
@@ -282,6 +283,15 @@ def kind_name_branches(files, names):
                 found.append(f"{rel(path)}:{node.lineno} matches a kind's name")
             elif isinstance(node, ast.Dict) and sum(isinstance(k, ast.Constant) and k.value in names for k in node.keys) >= 2:
                 found.append(f"{rel(path)}:{node.lineno} keys a table by kinds' names")
+            elif (
+                isinstance(node, ast.Compare)
+                and isinstance(node.ops[0], (ast.In, ast.NotIn))
+                and isinstance(node.left, ast.Constant)
+                and node.left.value != "iteration"
+                and isinstance(node.comparators[0], ast.Name)
+                and "record" in node.comparators[0].id
+            ):
+                found.append(f"{rel(path)}:{node.lineno} recognises a kind by a key of its record ({node.left.value!r})")
     return found
 
 
