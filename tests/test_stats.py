@@ -81,3 +81,48 @@ def test_compiled_pose_errors_equal_the_numpy_ones():
     np.testing.assert_allclose(pos, np.linalg.norm(dp, axis=-1), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(ang, np.where(ok, angle, 0.0), rtol=1e-12, atol=1e-12)
     assert np.all(pos[~ok] == 0) and np.all(pos[ok] > 0)
+
+
+def test_per_pose_ranges_resolve_each_pose_to_its_own_scale(monkeypatch):
+    """Issue 21, part 3: pose m's histogram spans [0, upper[m]), so a pose whose errors are
+    100 x smaller than another's is resolved 100 x finer; the workspace histogram keeps its
+    own range. Compiled and NumPy paths agree exactly; the percentiles agree with the exact
+    ones of the stored values to within a bin (interpolation inside it), and the workspace
+    percentiles with those of all values."""
+    rng = np.random.default_rng(3)
+    scale = np.array([0.01, 0.1, 1.0, 1.0, 0.05])
+    upper = 12 * scale
+    compiled = stats.Quantiles(5, upper, n_bins=256, workspace_upper=12.0)
+    plain = stats.Quantiles(5, upper, n_bins=256, workspace_upper=12.0)
+    values, masks = [], []
+    for _ in range(4):
+        x = np.abs(rng.standard_normal((400, 5))) * scale * rng.choice([1.0, 20.0], size=(400, 5), p=[0.99, 0.01])  # a tail beyond 12 sigma
+        mask = rng.random((400, 5)) > 0.1
+        compiled.add(x, mask)
+        with monkeypatch.context() as m:
+            m.setattr(stats, "batch_kernels", lambda: None)
+            plain.add(x, mask)
+        values.append(x)
+        masks.append(mask)
+    np.testing.assert_array_equal(compiled.counts, plain.counts)
+    np.testing.assert_array_equal(compiled.workspace, plain.workspace)
+    np.testing.assert_array_equal(compiled.inside, plain.inside)
+    per_pose, workspace = compiled.percentiles()
+    with monkeypatch.context() as m:
+        m.setattr(stats, "batch_kernels", lambda: None)
+        plain_per_pose, plain_workspace = plain.percentiles()
+    assert workspace == plain_workspace
+    x, mask = np.concatenate(values), np.concatenate(masks)
+    for q in (50, 95, 99):
+        np.testing.assert_array_equal(per_pose[q], plain_per_pose[q])
+        exact = np.array([np.percentile(x[mask[:, m], m], q, method="inverted_cdf") for m in range(5)])
+        assert np.all(np.abs(per_pose[q] - exact) <= upper / 256 * 1.0001), (q, per_pose[q] - exact, upper / 256)
+        assert abs(workspace[q] - np.percentile(x[mask], q, method="inverted_cdf")) <= 12.0 / 256
+    assert np.max(np.abs(per_pose[95][0] - np.percentile(x[mask[:, 0], 0], 95))) < 12 * 0.01 / 256 * 2  # the small pose: to 1e-3 mm, not 0.05
+
+
+def test_quantiles_refuse_a_range_that_cannot_hold_values():
+    with pytest.raises(ValueError, match="'upper' argument must be positive"):
+        stats.Quantiles(3, [1.0, 0.0, 2.0])
+    with pytest.raises(ValueError, match="'workspace_upper' argument must be at least the largest 'upper'"):
+        stats.Quantiles(3, [1.0, 3.0, 2.0], workspace_upper=2.5)

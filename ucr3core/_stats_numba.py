@@ -14,11 +14,12 @@ _CHUNK = 64  # columns of a batch per task
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def histogram_add(x, mask, hi, n_bins, counts, maxes, workspace, inside):
+def histogram_add(x, mask, hi, hi_workspace, n_bins, counts, maxes, workspace, inside):
     """Add the masked values of ``x`` (B, M) to the per-pose histograms ``counts``
-    (M, n_bins) of bin width ``hi / n_bins``, to the workspace histogram
-    ``workspace`` (n_bins,), to the row sums ``inside`` (M,) and to the running
-    ``maxes`` (M,), in place; returns the (B, M) mask of the values above the range."""
+    (M, n_bins) (pose m's bins of width ``hi[m] / n_bins``), to the workspace histogram
+    ``workspace`` (n_bins,) of bin width ``hi_workspace / n_bins``, to the row sums
+    ``inside`` (M,) and to the running ``maxes`` (M,), in place; returns the (B, M) mask
+    of the values above their pose's range."""
     B, M = x.shape
     over = np.zeros((B, M), dtype=np.bool_)
     n_chunks = (M + _CHUNK - 1) // _CHUNK
@@ -31,14 +32,16 @@ def histogram_add(x, mask, hi, n_bins, counts, maxes, workspace, inside):
                 v = x[b, m]
                 if v > maxes[m]:
                     maxes[m] = v
-                k = np.int64(np.floor(v / hi * n_bins))
+                k = np.int64(np.floor(v / hi[m] * n_bins))
                 if k < n_bins:
                     k = max(k, np.int64(0))
                     counts[m, k] += 1
                     inside[m] += 1
-                    chunk_workspace[c, k] += 1
                 else:
                     over[b, m] = True
+                kw = np.int64(np.floor(v / hi_workspace * n_bins))
+                if kw < n_bins:
+                    chunk_workspace[c, max(kw, np.int64(0))] += 1
     for c in range(n_chunks):
         for j in range(n_bins):
             workspace[j] += chunk_workspace[c, j]

@@ -14,7 +14,8 @@ the nominal pose is accumulated batch by batch:
 * the position error norm (mm) and the orientation error angle (deg): mean,
   standard deviation, maximum, and the 50th, 95th and 99th percentiles, per
   pose and over the workspace, from fixed-bin histograms whose range is set
-  by the linear model (12 linear standard deviations, 4096 bins; values
+  by the linear model (4096 bins over 12 linear standard deviations of each
+  pose for its own histogram, of the largest for the workspace's; values
   beyond are kept exactly), so the result does not depend on the batch size;
 * the linear model's standard deviation of eq. (19) per pose and component
   beside the Monte Carlo one, and their ratio with a confidence interval.
@@ -62,6 +63,9 @@ from .validation import check_interval
 
 #: Histogram range of the percentiles, in linear-model standard deviations.
 RANGE_SIGMAS = 12.0
+#: No pose's histogram range falls below this fraction of the largest (a pose whose linear
+#: deviation is nearly zero still gets a range that holds its nonlinear errors' bulk).
+MIN_RANGE_FRACTION = 1e-3
 #: Default number of (sample, pose) solves in one batch.
 BATCH_SOLVES = 250_000
 
@@ -280,14 +284,24 @@ def _linear_model(grid, sigma):
     )
 
 
+def _quantiles(m, linear_std):
+    """The histograms of an error magnitude at ``m`` poses: pose ``k``'s over ``RANGE_SIGMAS``
+    times its own linear standard deviation (at least MIN_RANGE_FRACTION of the largest), so
+    its percentiles are resolved to 12 / 4096 = 0.3 % of that deviation; the workspace's over
+    ``RANGE_SIGMAS`` times the largest."""
+    top = max(float(np.max(linear_std, initial=0.0)), 1e-300)
+    upper = RANGE_SIGMAS * np.maximum(np.asarray(linear_std, dtype=float), MIN_RANGE_FRACTION * top)
+    return Quantiles(m, upper, workspace_upper=RANGE_SIGMAS * top)
+
+
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
     def __init__(self, m, linear):
         self.components = Moments((m, 6))
         self.position, self.angle = Moments(m), Moments(m)
-        self.position_q = Quantiles(m, RANGE_SIGMAS * max(linear.position.max(), 1e-300))
-        self.angle_q = Quantiles(m, RANGE_SIGMAS * max(linear.angle.max(), 1e-300))
+        self.position_q = _quantiles(m, linear.position)
+        self.angle_q = _quantiles(m, linear.angle)
         self.rms = Moments(())
         self.failed = np.zeros(m, dtype=np.int64)
         self.no_assembly = np.zeros(m, dtype=np.int64)

@@ -4,8 +4,10 @@ number of samples and the result does not depend on the batch size.
 
 * :class:`Moments`: count, mean and central moments 2-4 per element, merged
   with the pairwise formulas of Chan et al. and Pebay (2008);
-* :class:`Quantiles`: per-pose histograms with fixed bins over ``[0, upper)``
-  (the caller sets ``upper`` from a linear model), values beyond kept exactly;
+* :class:`Quantiles`: per-pose histograms with fixed bins over ``[0, upper)``,
+  ``upper`` per pose (the caller sets it from each pose's linear standard
+  deviation), and a workspace histogram over its own range, values beyond
+  kept exactly;
 * :func:`error_summary`: both as an :class:`ErrorSummary` per pose and over
   the workspace.
 """
@@ -96,10 +98,23 @@ class Moments:
 
 
 class Quantiles:
-    """Fixed-bin histograms per pose with the values above the range kept exactly."""
+    """Fixed-bin histograms per pose, and one over the workspace, with the values above
+    their range kept exactly.
 
-    def __init__(self, n_poses, upper, n_bins=N_BINS):
-        self.edges_hi = float(upper)
+    ``upper`` is the range of each pose's histogram, a float or (M,); pose ``m``'s
+    bins are ``upper[m] / n_bins`` wide, so a percentile is resolved to that width
+    (linear interpolation inside a bin). ``workspace_upper`` is the range of the
+    workspace histogram (default the largest ``upper``); values above a range are
+    kept exactly and enter the percentiles as they are.
+    """
+
+    def __init__(self, n_poses, upper, n_bins=N_BINS, workspace_upper=None):
+        self.edges_hi = np.array(np.broadcast_to(np.asarray(upper, dtype=float), (n_poses,)))
+        if not np.all(self.edges_hi > 0):
+            raise ValueError(f"The 'upper' argument must be positive; got {upper!r}")
+        self.workspace_hi = float(np.max(self.edges_hi, initial=1e-300) if workspace_upper is None else workspace_upper)
+        if self.workspace_hi < np.max(self.edges_hi, initial=0.0):
+            raise ValueError(f"The 'workspace_upper' argument must be at least the largest 'upper'; got {workspace_upper!r}")
         self.n_bins = n_bins
         self.counts = np.zeros((n_poses, n_bins), dtype=np.int64)
         self.workspace = np.zeros(n_bins, dtype=np.int64)  # the sum of the rows of counts, kept as they grow
@@ -114,7 +129,15 @@ class Quantiles:
         if kernels is not None:
             x = np.ascontiguousarray(x, dtype=float)
             over = kernels.histogram_add(
-                x, np.ascontiguousarray(mask, dtype=np.bool_), self.edges_hi, self.n_bins, self.counts, self.max, self.workspace, self.inside
+                x,
+                np.ascontiguousarray(mask, dtype=np.bool_),
+                self.edges_hi,
+                self.workspace_hi,
+                self.n_bins,
+                self.counts,
+                self.max,
+                self.workspace,
+                self.inside,
             )
             pose, value = np.nonzero(over)[1], x[over]
         else:
@@ -122,11 +145,12 @@ class Quantiles:
             pose = np.broadcast_to(np.arange(m), x.shape)[mask]
             v = x[mask]
             self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
-            k = np.floor(v / self.edges_hi * self.n_bins).astype(np.int64)
+            k = np.floor(v / self.edges_hi[pose] * self.n_bins).astype(np.int64)
             inside = k < self.n_bins
+            kw = np.floor(v / self.workspace_hi * self.n_bins).astype(np.int64)
+            self.workspace += np.bincount(np.maximum(kw[kw < self.n_bins], 0), minlength=self.n_bins)
             k = np.maximum(k[inside], 0)
             self.counts += np.bincount(pose[inside] * self.n_bins + k, minlength=self.counts.size).reshape(self.counts.shape)
-            self.workspace += np.bincount(k, minlength=self.n_bins)
             self.inside += np.bincount(pose[inside], minlength=m)
             pose, value = pose[~inside], v[~inside]
         if len(pose):
@@ -138,10 +162,11 @@ class Quantiles:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         return np.concatenate(self.over_pose), np.concatenate(self.over_value)
 
-    def _percentiles(self, counts, total, pose, value, qs):
-        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) (``total`` (K,): the
-        row sums) plus the exact overflow values (``pose`` gives their row); returns {q: (K,)}."""
-        width = self.edges_hi / self.n_bins
+    def _percentiles(self, counts, total, pose, value, qs, upper):
+        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) of range ``upper`` (K,)
+        (``total`` (K,): the row sums) plus the exact overflow values (``pose`` gives their
+        row); returns {q: (K,)}."""
+        width = np.asarray(upper, dtype=float) / self.n_bins
         n_over = np.bincount(pose, minlength=len(counts)) if len(pose) else np.zeros(len(counts), dtype=np.int64)
         n = total + n_over
         ranks = np.stack([q / 100.0 * n for q in qs], axis=1)  # (K, Q)
@@ -168,9 +193,12 @@ class Quantiles:
     def percentiles(self, qs=PERCENTILES, per_pose=True):
         """``({q: (M,) per pose} or None, {q: float over the workspace})``."""
         pose, value = self._overflow()
-        workspace = self._percentiles(self.workspace[None], self.workspace.sum(keepdims=True), np.zeros(len(value), dtype=np.int64), value, qs)
+        above = value[np.floor(value / self.workspace_hi * self.n_bins) >= self.n_bins]  # beyond the workspace histogram, as add() binned them
+        workspace = self._percentiles(
+            self.workspace[None], self.workspace.sum(keepdims=True), np.zeros(len(above), dtype=np.int64), above, qs, np.array([self.workspace_hi])
+        )
         workspace = {q: float(v[0]) for q, v in workspace.items()}
-        return (self._percentiles(self.counts, self.inside, pose, value, qs) if per_pose else None), workspace
+        return (self._percentiles(self.counts, self.inside, pose, value, qs, self.edges_hi) if per_pose else None), workspace
 
 
 @dataclass(frozen=True)
