@@ -289,8 +289,9 @@ def _quantiles(m, linear_std):
     times its own linear standard deviation (at least MIN_RANGE_FRACTION of the largest), so
     its percentiles are resolved to 12 / 4096 = 0.3 % of that deviation; the workspace's over
     ``RANGE_SIGMAS`` times the largest."""
-    top = max(float(np.max(linear_std, initial=0.0)), 1e-300)
-    upper = RANGE_SIGMAS * np.maximum(np.asarray(linear_std, dtype=float), MIN_RANGE_FRACTION * top)
+    std = np.nan_to_num(np.asarray(linear_std, dtype=float), nan=0.0, posinf=0.0)  # a pose without a linear deviation gets the floor
+    top = max(float(np.max(std, initial=0.0)), 1e-300)
+    upper = RANGE_SIGMAS * np.maximum(std, MIN_RANGE_FRACTION * top)
     return Quantiles(m, upper, workspace_upper=RANGE_SIGMAS * top)
 
 

@@ -139,11 +139,11 @@ def solve_perturbed(grid: StudyGrid, dE: np.ndarray, *, backend: Backend = "auto
             ratio_change=RATIO_CHANGE,
         )
     else:
-        poses, status = _newton_numpy(grid, dE, A, a, dr, L)
+        poses, status = _fast_path_numpy(grid, dE, A, a, dr, L)
     return PerturbedPoses(*_continue_uncertified(grid, poses, status, A, a, dr, L))
 
 
-def _newton_numpy(grid, dE, A, a, dr, L):
+def _fast_path_numpy(grid, dE, A, a, dr, L):
     """The NumPy fast path of :func:`solve_perturbed`: Newton from the linear prediction,
     certified as in the kernel; poses (B, M, 7) and status (B, M), UNCERTIFIED where not."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R

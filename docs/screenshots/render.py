@@ -70,6 +70,10 @@ def run_dir(logs, campaign, where):
     return logs / campaign / table["run_id"].iloc[0]
 
 
+#: Seconds between two screenshots that must be the same for the viewer to count as drawn.
+STABLE_S = 8.0
+
+
 def settle_time(rrd):
     """Seconds to let a recording stream into the software-rendered viewer: 10 s and 6 s per MB."""
     return 10.0 + 6.0 * pathlib.Path(rrd).stat().st_size / 1e6
@@ -98,11 +102,11 @@ def web_viewer(rrd):
         proc.wait(timeout=10)
 
 
-def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=120.0):
+def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=600.0):
     """Open ``url`` in headless Chromium (driven by Playwright, with the system's
-    browser: nothing is downloaded), wait until the viewer has drawn its canvas
-    and for ``settle_s`` more (the recording streams in: give large ones longer),
-    and save the page. Raises when it never draws."""
+    browser: nothing is downloaded), wait until the viewer has drawn its canvas,
+    for ``settle_s`` more, then until two screenshots ``STABLE_S`` apart are the same
+    (the recording has streamed in), and save the page. Raises when it never settles."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -113,7 +117,19 @@ def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=
             page.wait_for_selector("canvas", state="visible", timeout=timeout_s * 1000)
             page.wait_for_function("() => !document.body.innerText.includes('Loading')", timeout=timeout_s * 1000)
             page.wait_for_timeout(settle_s * 1000)  # the recording streams in and the views lay out
-            page.screenshot(path=str(path))
+            # then until the picture stops changing: a large recording streams in for minutes on a
+            # software rasterizer (the viewer draws on a canvas, so the page has no text to wait for)
+            deadline = time.monotonic() + timeout_s
+            shot = page.screenshot()
+            while time.monotonic() < deadline:
+                page.wait_for_timeout(STABLE_S * 1000)
+                again = page.screenshot()
+                if again == shot:
+                    break
+                shot = again
+            else:
+                raise RuntimeError(f"the viewer was still drawing {path.name} after {timeout_s:.0f} s")
+            path.write_bytes(shot)
         finally:
             browser.close()
     print(f"wrote {path} ({path.stat().st_size} bytes)")

@@ -158,7 +158,50 @@ class CalibrationKind(Kind):
         """A calibration: from a measurement file (``calibration.measurements``: real data,
         a part held out for validation), or simulated (true robot, measured poses with
         noise, held-out validation on fresh poses)."""
-        return _run(spec, rng, observer)
+        observer = observer or NullObserver()
+        cfg = spec.config
+        c = cfg.calibration
+        nominal = build_geometry(cfg.geometry)
+        if c.measurements is not None:
+            lengths, measured, _ = read_measurements(c.measurements)
+            fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
+            notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
+            validation = (lengths[held], measured[held]) if len(held) else None
+            return _calibrate_run(
+                c,
+                nominal,
+                lengths[fit],
+                measured[fit],
+                validation=validation,
+                true=None,
+                observer=observer,
+                source=f"the {len(fit)} fitted poses of {c.measurements}",
+                notes=notes,
+            )
+        ws = build_workspace(cfg.workspace)
+        err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
+        true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
+        if c.poses == "paper":
+            lengths, guess = table3_lengths(nominal)
+            branch: Branch = "any"
+        elif c.poses == "random":
+            s = ws.sample(nominal, c.n_poses, rng=pose_rng, method=cfg.workspace.sampling)
+            lengths, guess, branch = s.lengths, s.poses, "home"
+        else:
+            pool = ws.sample(nominal, max(c.pool, c.n_poses), rng=pose_rng)
+            sel = select_poses(nominal, pool.lengths, c.n_poses, index=c.poses, rng=pose_rng, n_random=0)
+            lengths, guess, branch = pool.lengths[sel.indices], pool.poses[sel.indices], "home"
+        measured, ok = simulate_measurements(true, lengths, c.position_noise, c.orientation_noise, rng=noise_rng, guess=guess, branch=branch)
+        if not ok.all():
+            raise RuntimeError(f"the true robot does not assemble at {int((~ok).sum())} of the measured poses")
+        validation = None
+        if c.n_validation:
+            v = ws.sample(nominal, c.n_validation, rng=val_rng)
+            v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
+            validation = (v.lengths[v_ok], v_meas[v_ok])
+        return _calibrate_run(
+            c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions"
+        )
 
     def log_record(self, rr, record, points):
         """The estimate in identifiable coordinates, one series per parameter."""
@@ -181,54 +224,6 @@ def _true_errors(cfg, geometry, rng):
     if te == "random":
         return geometry.tolerances * rng.uniform(-1.0, 1.0, len(PARAM_NAMES))
     return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
-
-
-def _run(spec, rng, observer=None):
-    """:meth:`CalibrationKind.run`."""
-    observer = observer or NullObserver()
-    cfg = spec.config
-    c = cfg.calibration
-    nominal = build_geometry(cfg.geometry)
-    if c.measurements is not None:
-        lengths, measured, _ = read_measurements(c.measurements)
-        fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
-        notes = check_measurements(c.measurements, nominal, lengths, measured, fit, held)
-        validation = (lengths[held], measured[held]) if len(held) else None
-        return _calibrate_run(
-            c,
-            nominal,
-            lengths[fit],
-            measured[fit],
-            validation=validation,
-            true=None,
-            observer=observer,
-            source=f"the {len(fit)} fitted poses of {c.measurements}",
-            notes=notes,
-        )
-    ws = build_workspace(cfg.workspace)
-    err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
-    true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
-    if c.poses == "paper":
-        lengths, guess = table3_lengths(nominal)
-        branch: Branch = "any"
-    elif c.poses == "random":
-        s = ws.sample(nominal, c.n_poses, rng=pose_rng, method=cfg.workspace.sampling)
-        lengths, guess, branch = s.lengths, s.poses, "home"
-    else:
-        pool = ws.sample(nominal, max(c.pool, c.n_poses), rng=pose_rng)
-        sel = select_poses(nominal, pool.lengths, c.n_poses, index=c.poses, rng=pose_rng, n_random=0)
-        lengths, guess, branch = pool.lengths[sel.indices], pool.poses[sel.indices], "home"
-    measured, ok = simulate_measurements(true, lengths, c.position_noise, c.orientation_noise, rng=noise_rng, guess=guess, branch=branch)
-    if not ok.all():
-        raise RuntimeError(f"the true robot does not assemble at {int((~ok).sum())} of the measured poses")
-    validation = None
-    if c.n_validation:
-        v = ws.sample(nominal, c.n_validation, rng=val_rng)
-        v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
-        validation = (v.lengths[v_ok], v_meas[v_ok])
-    return _calibrate_run(
-        c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions"
-    )
 
 
 def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer, source, notes=()):

@@ -28,16 +28,24 @@ _registered: dict[str, RunKind] = {}
 _loaded: dict[str, RunKind] = {}
 
 
-def _load(target: str) -> RunKind:
-    module, _, attr = target.partition(":")
-    try:
-        obj = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"the run kind {target!r} cannot be imported: {exc}") from exc
+def _as_kind(obj, what) -> RunKind:
+    """``obj``, or an instance of it when it is a class, checked to be a :class:`RunKind`."""
     kind = obj() if isinstance(obj, type) else obj
     if not isinstance(kind, RunKind):
-        raise TypeError(f"{target} is not a run kind (see pipeline.kinds.RunKind)")
+        raise TypeError(f"{what} is not a run kind (see pipeline.kinds.RunKind)")
     return kind
+
+
+def _cached(target: str) -> RunKind:
+    """The kind object of ``"module:Class"``, imported and made once per process."""
+    if target not in _loaded:
+        module, _, attr = target.partition(":")
+        try:
+            obj = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"the run kind {target!r} cannot be imported: {exc}") from exc
+        _loaded[target] = _as_kind(obj, target)
+    return _loaded[target]
 
 
 def _from_env() -> list[str]:
@@ -46,9 +54,7 @@ def _from_env() -> list[str]:
 
 def register(kind: RunKind) -> RunKind:
     """Add ``kind`` (an object, or a class to instantiate) to this process's registry; returns it."""
-    kind = kind() if isinstance(kind, type) else kind
-    if not isinstance(kind, RunKind):
-        raise TypeError(f"{kind!r} is not a run kind (see pipeline.kinds.RunKind)")
+    kind = _as_kind(kind, repr(kind))
     _registered[kind.name] = kind
     return kind
 
@@ -59,18 +65,13 @@ def unregister(name: str) -> None:
 
 
 def all_kinds() -> list[RunKind]:
-    """Every kind: the shipped ones in their order, then those of ``UCR3_KINDS``, then :func:`register`'s."""
-    out: dict[str, RunKind] = {}
-    for name, target in KINDS.items():
-        if name not in _loaded:
-            _loaded[name] = _load(target)
-        out[name] = _loaded[name]
+    """Every kind: the shipped ones in their order, then those of ``UCR3_KINDS``, then :func:`register`'s
+    (which replace one of the same name)."""
+    out = {name: _cached(target) for name, target in KINDS.items()}
     for target in _from_env():
-        if target not in _loaded:
-            _loaded[target] = _load(target)
-        out.setdefault(_loaded[target].name, _loaded[target])
-    for name, kind in _registered.items():
-        out[name] = kind
+        kind = _cached(target)
+        out.setdefault(kind.name, kind)
+    out.update(_registered)
     return list(out.values())
 
 
@@ -84,9 +85,7 @@ def lookup(name: str | None) -> RunKind | None:
     if name in _registered:
         return _registered[name]
     if name in KINDS:
-        if name not in _loaded:
-            _loaded[name] = _load(KINDS[name])
-        return _loaded[name]
+        return _cached(KINDS[name])
     return next((k for k in all_kinds() if k.name == name), None)
 
 

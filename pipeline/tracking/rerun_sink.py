@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io.files import atomic_path
+from ..io.units import unit_of
 from . import foxglove
 from .foxglove import M_PER_MM
 from .sink import T0_NS, FileSink
@@ -235,8 +236,6 @@ class Compared:
         return entity_path.startswith(self.path) if self.top else entity_path == self.path
 
     def view_name(self, path):
-        from ..io.units import unit_of
-
         field = path.rsplit("/", 1)[-1]
         unit = unit_of(field).label if self.unit is None else self.unit
         title = field.replace("_", " ") if self.title is None else self.title.format(field=field)
