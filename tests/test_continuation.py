@@ -245,7 +245,8 @@ def test_the_433_mm_run_accepts_no_distant_pose():
     spec = next(s for s in load_campaign(config).runs() if s.params_dict == {"geometry.eta": 1.36, "tolerances.scale": 2.0} and s.seed == 0)
     cfg = spec.config
     geometry = build_geometry(cfg.geometry)
-    sample_rng, study_rng = np.random.default_rng(spec.seed_sequence()).spawn(2)
+    stream = np.random.SeedSequence(list(spec.seed_entropy), spawn_key=(spec.point_index,))  # the run's stream then: independent streams
+    sample_rng, study_rng = np.random.default_rng(stream).spawn(2)
     sample = build_workspace(cfg.workspace).sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
     rows = [2]
     st = tolerance_study(
@@ -259,7 +260,7 @@ def test_the_433_mm_run_accepts_no_distant_pose():
         sobol_samples=0,
     )
     # the same samples, drawn again: the largest linear prediction of the study at this pose
-    _, again = np.random.default_rng(spec.seed_sequence()).spawn(2)
+    _, again = np.random.default_rng(np.random.SeedSequence(list(spec.seed_entropy), spawn_key=(spec.point_index,))).spawn(2)
     again = np.random.default_rng(again)
     again.spawn(1)
     dE = errors_from_uniform(again.random((cfg.tolerance.n_samples, 23)), resolve_distributions("normal"), 2.0 * geometry.tolerances)
@@ -298,7 +299,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
 
     from pipeline.config import load_campaign
     from pipeline.execution.runner import run_campaign
-    from pipeline.kinds.build import build_geometry, build_workspace
+    from pipeline.kinds.build import build_geometry, pose_set
     from ucr3core import error_jacobian
     from ucr3core.distributions import errors_from_uniform, resolve_distributions
 
@@ -311,7 +312,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
         cfg = spec.config
         g = build_geometry(cfg.geometry)
         sample_rng, study_rng = np.random.default_rng(spec.seed_sequence()).spawn(2)
-        sample = build_workspace(cfg.workspace).sample(g.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+        sample = pose_set(spec, g, sample_rng).sample
         replay = np.random.default_rng(study_rng)
         replay.spawn(1)
         dE = errors_from_uniform(replay.random((cfg.tolerance.n_samples, 23)), resolve_distributions("normal"), cfg.tolerances.scale * g.tolerances)

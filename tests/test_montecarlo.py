@@ -104,11 +104,24 @@ def test_distributions():
     assert np.abs(errors_from_uniform(u, ("uniform",) * 23, tol)).max() <= 0.1
 
 
-def test_early_stop_and_history(sample):
-    st = tolerance_study(NOMINAL, sample.lengths, 5000, rng=5, batch_size=100, stop_rse=0.02, nominal_poses=sample.poses, sobol_samples=0)
-    assert st.stopped_early and st.n_samples < 5000
-    assert st.history[-1]["rms_position_rse"] < 0.02 <= st.history[-2]["rms_position_rse"]
+def test_a_study_stops_at_its_precision_and_records_it(sample):
+    """Issue 21, part 6: with the poses as the population (a task), the interval narrows with
+    the samples and the study stops after the first batch whose interval meets the target;
+    the recorded interval meets it and the one before did not. With the poses a sample, their
+    part of the interval does not shrink with more samples: a target below it is not met, and
+    the study says so."""
+    from ucr3core.montecarlo import relative_half_width
+
+    common = dict(rng=5, batch_size=100, nominal_poses=sample.poses, sobol_samples=0, stop_metric="position_rms")
+    st = tolerance_study(NOMINAL, sample.lengths, 5000, stop_half_width=0.02, pose_variance=False, **common)
+    assert st.stopped_early and st.n_samples < 5000 and st.stop["met"]
+    reached = [relative_half_width(h, "position_rms") for h in st.history]
+    assert reached[-1] <= 0.02 < reached[-2] and st.stop["reached"] == reached[-1]
     assert [h["n_samples"] for h in st.history] == list(range(100, st.n_samples + 1, 100))
+    lo, hi = st.history[-1]["position_rms_ci_low"], st.history[-1]["position_rms_ci_high"]
+    assert (hi - lo) / 2 <= 0.02 * st.history[-1]["position_rms"]
+    sampled = tolerance_study(NOMINAL, sample.lengths, 600, stop_half_width=0.02, **common)
+    assert not sampled.stopped_early and not sampled.stop["met"] and sampled.n_samples == 600 and sampled.stop["reached"] > 0.02
 
 
 def test_failures_are_counted_not_averaged():
@@ -147,7 +160,9 @@ def test_allocated_tolerances_meet_the_target_in_a_fresh_run(sample):
         ({"overrides": {"A9_z": 0.1}}, "unknown parameter names \\['A9_z'\\]"),
         ({"batch_size": 0}, "'batch_size' parameter must be a positive integer"),
         ({"sobol_samples": 100}, "'sobol_samples' parameter must be 0 or a power of 2"),
-        ({"stop_rse": 2.0}, "'stop_rse' parameter must be in \\(0, 1\\)"),
+        ({"stop_half_width": 2.0}, "'stop_half_width' parameter must be in \\(0, 1\\)"),
+        ({"stop_metric": "position_max"}, "'stop_metric' parameter must be one of"),
+        ({"pose_ids": [0, 1]}, "'pose_ids' argument must hold 3 non-negative integers"),
     ],
 )
 def test_bad_input(sample, kwargs, message):

@@ -65,7 +65,7 @@ def test_table_has_one_row_per_run_with_the_right_values(tmp_path, small):
     for eta in (1.2, 1.36):
         rows = table[table["param_geometry.eta"] == eta].set_index("param_tolerances.scale")
         assert 1.7 < rows.loc[1.0, "position_p95"] / rows.loc[0.5, "position_p95"] < 2.3
-    shares = table[[c for c in table.columns if c.startswith("share_")]].sum(axis=1)
+    shares = table[[c for c in table.columns if c.startswith("share_") and not c.endswith(("_ci_low", "_ci_high"))]].sum(axis=1)
     np.testing.assert_allclose(shares, 1.0, atol=1e-9)
     csv = pd.read_csv(report.table_path.with_suffix(".csv"))
     assert len(csv) == 4

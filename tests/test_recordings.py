@@ -97,7 +97,7 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     result = compare(grid, campaign="grid", by="geometry.eta")
     rrd = result.folder / "runs.rrd"
     views = blueprint_views(rrd)
-    assert views["position p95 / mm"] == "TimeSeries" and views["rms position / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
+    assert views["position p95 / mm"] == "TimeSeries" and views["position rms / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
     labels = {n for n, c in views.items() if c == "3D"}
     assert len(labels) == 8 and "eta=1.2, scale=0.5, seed=0" in labels
     names = read_rrd_column(rrd, "/runs/eta_1.2__scale_0.5__seed_0/history/position_p95", "SeriesLines:names")
@@ -114,8 +114,8 @@ def kinds(tmp_path_factory):
 
 EXPECTED_VIEWS = {
     "tolerance": {
-        "running RMS position error / mm, band: ±1 standard error": "TimeSeries",
-        "position error percentiles / mm": "TimeSeries",
+        "running RMS position error / mm, band: 95 % interval": "TimeSeries",
+        "position error percentiles / mm, band: 95 % interval of p95": "TimeSeries",
         "orientation error percentiles / deg": "TimeSeries",
         "does not assemble / % of (robot, pose) pairs": "TimeSeries",
         "importance of the 23 parameters: share of the position error variance / %": "BarChart",

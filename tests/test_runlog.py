@@ -113,7 +113,7 @@ def test_rrd_verifies_and_its_scalars_equal_the_history(tmp_path, kind):
     assert rrd_verify(run_dir / "run.rrd")
     history = json.loads((run_dir / "history.json").read_text())
     series = read_rrd_scalars(run_dir / "run.rrd")
-    key = "residual_norm" if kind == "calibration" else "rms_position"
+    key = "residual_norm" if kind == "calibration" else "position_rms"
     it, values = series[f"/history/{key}"]
     np.testing.assert_array_equal(it, [h["iteration"] for h in history])
     np.testing.assert_allclose(values, [h[key] for h in history], rtol=1e-6)  # float32 precision is the bar; stored as float64

@@ -14,17 +14,14 @@ _CHUNK = 64  # columns of a batch per task
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def histogram_add(x, mask, hi, hi_workspace, n_bins, counts, maxes, workspace, inside):
+def histogram_add(x, mask, hi, n_bins, counts, maxes, inside):
     """Add the masked values of ``x`` (B, M) to the per-pose histograms ``counts``
-    (M, n_bins) (pose m's bins of width ``hi[m] / n_bins``), to the workspace histogram
-    ``workspace`` (n_bins,) of bin width ``hi_workspace / n_bins``, to the row sums
-    ``inside`` (M,) and to the running ``maxes`` (M,), in place; returns the (B, M) mask
-    of the values above their pose's range."""
+    (M, n_bins) (pose m's bins of width ``hi[m] / n_bins``), to the row sums ``inside``
+    (M,) and to the running ``maxes`` (M,), in place; returns the (B, M) mask of the
+    values above their pose's range."""
     B, M = x.shape
     over = np.zeros((B, M), dtype=np.bool_)
-    n_chunks = (M + _CHUNK - 1) // _CHUNK
-    chunk_workspace = np.zeros((n_chunks, n_bins), dtype=np.int64)
-    for c in prange(n_chunks):  # poses in chunks (a chunk's histograms are its task's alone), samples in order
+    for c in prange((M + _CHUNK - 1) // _CHUNK):  # poses in chunks (a chunk's histograms are its task's alone), samples in order
         for b in range(B):
             for m in range(c * _CHUNK, min(M, (c + 1) * _CHUNK)):
                 if not mask[b, m]:
@@ -34,18 +31,47 @@ def histogram_add(x, mask, hi, hi_workspace, n_bins, counts, maxes, workspace, i
                     maxes[m] = v
                 k = np.int64(np.floor(v / hi[m] * n_bins))
                 if k < n_bins:
-                    k = max(k, np.int64(0))
-                    counts[m, k] += 1
+                    counts[m, max(k, np.int64(0))] += 1
                     inside[m] += 1
                 else:
                     over[b, m] = True
-                kw = np.int64(np.floor(v / hi_workspace * n_bins))
-                if kw < n_bins:
-                    chunk_workspace[c, max(kw, np.int64(0))] += 1
-    for c in range(n_chunks):
-        for j in range(n_bins):
-            workspace[j] += chunk_workspace[c, j]
     return over
+
+
+@njit(cache=True, error_model="numpy")
+def grouped_add(x, mask, sample_group, pose_group, hi, n_bins, counts_s, counts_p, sums_s, sums_p):
+    """Add the masked values of ``x`` (B, M) to the histograms of range ``[0, hi)`` of their
+    sample's group (``counts_s`` (G, n_bins), row ``sample_group[b]``) and of their pose's
+    group (``counts_p`` (H, n_bins), row ``pose_group[m]``), and their count, sum and sum of
+    squares to ``sums_s`` (G, 3) and ``sums_p`` (H, 3), in place; returns the (B, M) mask of
+    the values above the range and the largest value (-inf if none). One pass, serial: a
+    few nanoseconds a value."""
+    B, M = x.shape
+    over = np.zeros((B, M), dtype=np.bool_)
+    largest = -np.inf
+    for b in range(B):
+        g = sample_group[b]
+        for m in range(M):
+            if not mask[b, m]:
+                continue
+            v = x[b, m]
+            h = pose_group[m]
+            sums_s[g, 0] += 1.0
+            sums_s[g, 1] += v
+            sums_s[g, 2] += v * v
+            sums_p[h, 0] += 1.0
+            sums_p[h, 1] += v
+            sums_p[h, 2] += v * v
+            if v > largest:
+                largest = v
+            k = np.int64(np.floor(v / hi * n_bins))
+            if k < n_bins:
+                k = max(k, np.int64(0))
+                counts_s[g, k] += 1
+                counts_p[h, k] += 1
+            else:
+                over[b, m] = True
+    return over, largest
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -185,7 +185,7 @@ def allocate_tolerances(
         study = tolerance_study(
             geometry, lengths, verify_samples, tol, distribution, rng=np.random.default_rng(mc_seed), nominal_poses=nominal_poses, sobol_samples=0
         )
-        verified = float(study.history[-1]["rms_position"] if metric == "rms" else study.position_error.workspace[metric])
+        verified = float(study.position_error.workspace[metric])
         if verified <= target:
             break
         goal *= margin * target / verified

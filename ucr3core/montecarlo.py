@@ -13,10 +13,15 @@ the nominal pose is accumulated batch by batch:
   samples);
 * the position error norm (mm) and the orientation error angle (deg): mean,
   standard deviation, maximum, and the 50th, 95th and 99th percentiles, per
-  pose and over the workspace, from fixed-bin histograms whose range is set
-  by the linear model (4096 bins over 12 linear standard deviations of each
-  pose for its own histogram, of the largest for the workspace's; values
-  beyond are kept exactly), so the result does not depend on the batch size;
+  pose and over the workspace (there also the RMS), from fixed-bin histograms
+  whose range is set by the linear model (4096 bins over 12 linear standard
+  deviations of each pose for its own histogram, of the largest for the
+  workspace's; values beyond are kept exactly), so the result does not depend
+  on the batch size;
+* a 95 % interval on every workspace statistic but the max, and on the share
+  that does not assemble and the variance shares, honest for both sources of
+  sampling, the error samples and the workspace poses (a grouped jackknife:
+  :mod:`~ucr3core.intervals`);
 * the linear model's standard deviation of eq. (19) per pose and component
   beside the Monte Carlo one, and their ratio with a confidence interval.
 
@@ -47,8 +52,9 @@ from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
+from .intervals import GROUPS, WorkspaceErrors, jackknife_interval
 from .kinematics import check_lengths, check_poses
-from .options import N_SAMPLES_RANGE, STOP_RSE_RANGE, Backend, Distribution
+from .options import N_SAMPLES_RANGE, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution
 from .perturbed import StudyGrid, solve_perturbed
 from .quaternions import (
     angle_jacobian_from_quaternion_error,
@@ -59,7 +65,7 @@ from .quaternions import (
 from .sensitivity import sensitivity_percentages
 from .sobol import sobol_indices
 from .stats import ErrorSummary, Moments, Quantiles, batch_kernels, error_summary
-from .validation import check_interval
+from .validation import check_choice, check_interval
 
 #: Histogram range of the percentiles, in linear-model standard deviations.
 RANGE_SIGMAS = 12.0
@@ -89,6 +95,9 @@ class Importance:
         model); NaN when not estimated, 0 for a zero tolerance.
     sobol_first_ci, sobol_total_ci : ndarray, shape (23, 2)
         Their bootstrap 95 % intervals ``(low, high)``.
+    variance_share_ci, variance_share_orientation_ci : ndarray, shape (23, 2)
+        The 95 % intervals of the variance shares over the sampling of the poses
+        (a grouped jackknife, :mod:`~ucr3core.intervals`; zero width for a task's poses).
     """
 
     paper: np.ndarray
@@ -98,6 +107,8 @@ class Importance:
     sobol_first_ci: np.ndarray
     sobol_total: np.ndarray
     sobol_total_ci: np.ndarray
+    variance_share_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
+    variance_share_orientation_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
 
     def to_frame(self):
         """A ``pandas.DataFrame`` indexed by parameter name, one column per
@@ -107,7 +118,7 @@ class Importance:
         columns = {}
         for name in ("paper", "variance_share", "variance_share_orientation", "sobol_first", "sobol_total"):
             columns[name] = getattr(self, name)
-            if name.startswith("sobol_"):
+            if name != "paper":
                 ci = getattr(self, f"{name}_ci")
                 columns[f"{name}_low"], columns[f"{name}_high"] = ci[:, 0], ci[:, 1]
         return pd.DataFrame(columns, index=pd.Index(PARAM_NAMES, name="parameter"))
@@ -134,7 +145,10 @@ class ToleranceStudy:
     position_error, orientation_error : ErrorSummary
         Position error norm (mm) and orientation error angle (deg), over the
         robots that assemble at each pose (conditional on assembly; see
-        :meth:`position_percentile` to count the others).
+        :meth:`position_percentile` to count the others), the workspace
+        statistics with their 95 % intervals (``workspace_ci``).
+    p_no_assembly_ci : (float, float)
+        The 95 % interval of :attr:`p_no_assembly_workspace`.
     importance : Importance
     n_samples, n_failed : int
         Error samples drawn; (sample, pose) pairs left out (not assembling, or a solver failure).
@@ -151,7 +165,13 @@ class ToleranceStudy:
         Fraction of pairs that needed the continuation (the rest were certified
         Newton iterations from the linear prediction).
     history : list of dict
-        One record per batch (running statistics and standard errors).
+        One record per batch (the running workspace statistics and their intervals).
+    stopped_early : bool
+        Whether the study stopped before ``n_samples`` at its precision target.
+    stop : dict
+        ``metric``, ``half_width`` (the target, None without one), ``met`` (whether
+        the last record met it) and ``reached`` (the relative half-width of the
+        metric's interval at the end).
     tolerances, sigma : ndarray, shape (23,)
         Tolerances and standard deviations of the parameter errors, mm.
     distributions : tuple of str
@@ -183,7 +203,9 @@ class ToleranceStudy:
     n_beyond_stroke: int = 0
     continuation_fraction: float = 0.0
     fold_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    position_quantiles: Quantiles | None = field(default=None, repr=False)
+    position_workspace: WorkspaceErrors | None = field(default=None, repr=False)
+    p_no_assembly_ci: tuple = (np.nan, np.nan)
+    stop: dict = field(default_factory=dict)
 
     def position_percentile(self, q: float, count_no_assembly: bool = False) -> float:
         """The ``q``-th percentile of the position error over the workspace, mm.
@@ -192,13 +214,13 @@ class ToleranceStudy:
         ``count_no_assembly`` the robots that do not assemble count as errors
         larger than any (inf when they are more than ``100 - q`` percent).
         """
-        if self.position_quantiles is None:
+        if self.position_workspace is None:
             raise ValueError("this study kept no quantiles")
         p = self.p_no_assembly_workspace if count_no_assembly else 0.0
         level = q / (1.0 - p) if p < 1 else np.inf
         if level > 100:
             return float("inf")
-        return float(self.position_quantiles.percentiles((level,), per_pose=False)[1][level])
+        return float(self.position_workspace.replicates((level,))[f"p{level}"][0])
 
     @property
     def p_no_assembly_workspace(self) -> float:
@@ -206,11 +228,14 @@ class ToleranceStudy:
         return float(self.n_no_assembly / (self.n_samples * len(self.p_no_assembly))) if len(self.p_no_assembly) else 0.0
 
     def summary(self) -> dict:
-        """Flat workspace-level metrics (for tables)."""
+        """Flat workspace-level metrics (for tables): each statistic with an interval also
+        as ``<name>_ci_low`` and ``<name>_ci_high``."""
         out: dict = {
             "n_samples": self.n_samples,
             "n_failed": self.n_failed,
             "p_no_assembly": self.p_no_assembly_workspace,
+            "p_no_assembly_ci_low": self.p_no_assembly_ci[0],
+            "p_no_assembly_ci_high": self.p_no_assembly_ci[1],
             "n_no_assembly": self.n_no_assembly,
             "n_solver_failures": self.n_solver_failures,
             "continuation_fraction": self.continuation_fraction,
@@ -218,6 +243,8 @@ class ToleranceStudy:
         for prefix, s in (("position", self.position_error), ("orientation", self.orientation_error)):
             for k, v in s.workspace.items():
                 out[f"{prefix}_{k}"] = v
+                if k in s.workspace_ci:
+                    out[f"{prefix}_{k}_ci_low"], out[f"{prefix}_{k}_ci_high"] = s.workspace_ci[k]
         for j, c in enumerate(("x", "y", "z", "q1", "q2", "q3")):
             out[f"ratio_{c}"] = float(self.mean_ratio[j])
         return out
@@ -284,28 +311,49 @@ def _linear_model(grid, sigma):
     )
 
 
-def _quantiles(m, linear_std):
-    """The histograms of an error magnitude at ``m`` poses: pose ``k``'s over ``RANGE_SIGMAS``
-    times its own linear standard deviation (at least MIN_RANGE_FRACTION of the largest), so
-    its percentiles are resolved to 12 / 4096 = 0.3 % of that deviation; the workspace's over
-    ``RANGE_SIGMAS`` times the largest."""
+def _ranges(linear_std):
+    """The histogram ranges of an error magnitude from its linear standard deviation at
+    each pose: pose ``k``'s ``RANGE_SIGMAS`` times its own (at least MIN_RANGE_FRACTION of
+    the largest), so its percentiles are resolved to 12 / 4096 = 0.3 % of that deviation;
+    the workspace's ``RANGE_SIGMAS`` times the largest. Returns ``(upper (M,), workspace)``."""
     std = np.nan_to_num(np.asarray(linear_std, dtype=float), nan=0.0, posinf=0.0)  # a pose without a linear deviation gets the floor
     top = max(float(np.max(std, initial=0.0)), 1e-300)
-    upper = RANGE_SIGMAS * np.maximum(std, MIN_RANGE_FRACTION * top)
-    return Quantiles(m, upper, workspace_upper=RANGE_SIGMAS * top)
+    return RANGE_SIGMAS * np.maximum(std, MIN_RANGE_FRACTION * top), RANGE_SIGMAS * top
+
+
+class _Magnitude:
+    """An error magnitude (position norm or orientation angle): per-pose moments and
+    histograms, and the workspace's, by group (:class:`~ucr3core.intervals.WorkspaceErrors`)."""
+
+    def __init__(self, linear_std, pose_group):
+        upper, workspace_upper = _ranges(linear_std)
+        self.moments = Moments(len(upper))
+        self.quantiles = Quantiles(len(upper), upper)
+        self.workspace = WorkspaceErrors(workspace_upper, pose_group)
+
+    def add(self, x, ok, first_sample):
+        self.moments.add(x, ok)
+        self.quantiles.add(x, ok)
+        self.workspace.add(x, ok, first_sample)
+
+    def summary(self, per_pose=True, pose_variance=True):
+        return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance)
 
 
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear):
+    def __init__(self, m, linear, pose_group, pose_variance):
         self.components = Moments((m, 6))
-        self.position, self.angle = Moments(m), Moments(m)
-        self.position_q = _quantiles(m, linear.position)
-        self.angle_q = _quantiles(m, linear.angle)
-        self.rms = Moments(())
+        self.position = _Magnitude(linear.position, pose_group)
+        self.angle = _Magnitude(linear.angle, pose_group)
+        self.pose_group = pose_group
+        self.pose_variance = pose_variance
+        self.layout = self.position.workspace.layout
         self.failed = np.zeros(m, dtype=np.int64)
         self.no_assembly = np.zeros(m, dtype=np.int64)
+        self.samples_by_group = np.zeros(self.layout.n_sample_groups, dtype=np.int64)
+        self.no_assembly_by_group = np.zeros(self.layout.n_sample_groups, dtype=np.int64)
         self.continued = 0
         self.beyond_stroke = 0
         self.fold_s = []  # where the motion met the folds
@@ -315,46 +363,66 @@ class _Accumulator:
         """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M)."""
         ok = status == FK_CONVERGED
         no = status == FK_NO_ASSEMBLY
+        b = len(ok)
+        groups = (self.done + np.arange(b)) % self.layout.n_sample_groups
         self.no_assembly += no.sum(axis=0)
+        self.samples_by_group += np.bincount(groups, minlength=len(self.samples_by_group))
+        self.no_assembly_by_group += np.bincount(groups, no.sum(axis=1), minlength=len(self.samples_by_group)).astype(np.int64)
         self.beyond_stroke += int(np.count_nonzero(status == FK_STROKE))
         self.continued += int(np.count_nonzero(how))
         self.fold_s.append(s[no])
-        b = len(ok)
         comp, pos, ang = _pose_errors(poses, ok, nominal)
         self.components.add(comp, np.broadcast_to(ok[..., None], comp.shape))
-        self.position.add(pos, ok)
-        self.angle.add(ang, ok)
-        self.position_q.add(pos, ok)
-        self.angle_q.add(ang, ok)
+        self.position.add(pos, ok, self.done)
+        self.angle.add(ang, ok, self.done)
         self.failed += (~ok).sum(axis=0)
-        n_ok = ok.sum(axis=1)
-        per_sample = np.divide((np.where(ok, pos, 0.0) ** 2).sum(axis=1), n_ok, out=np.full(b, np.nan), where=n_ok > 0)
-        good = np.isfinite(per_sample)
-        self.rms.add(per_sample[good], np.ones(good.sum(), bool))
         self.done += b
 
+    def no_assembly_rows(self):
+        """The share of (sample, pose) pairs that do not assemble, over all pairs (row 0) and
+        with each group left out (:class:`~ucr3core.intervals.Layout`)."""
+        m = len(self.no_assembly)
+        H = self.layout.n_pose_groups
+        pairs = self.layout.leave_one_out(self.samples_by_group * m, self.done * np.bincount(self.pose_group, minlength=H))
+        no = self.layout.leave_one_out(self.no_assembly_by_group, np.bincount(self.pose_group, self.no_assembly, minlength=H))
+        return np.divide(no, pairs, out=np.full(len(pairs), np.nan), where=pairs > 0)
+
+    def workspace(self, per_pose=False):
+        """The workspace statistics ``{name: value}`` and their intervals ``{name: (low, high)}``
+        (position, orientation, p_no_assembly), and the summaries of both magnitudes."""
+        pos = self.position.summary(per_pose, self.pose_variance)
+        ang = self.angle.summary(per_pose, self.pose_variance)
+        values, ci = {}, {}
+        for prefix, summary in (("position", pos), ("orientation", ang)):
+            values.update({f"{prefix}_{k}": v for k, v in summary.workspace.items()})
+            ci.update({f"{prefix}_{k}": v for k, v in summary.workspace_ci.items()})
+        rows = self.no_assembly_rows()
+        lo, hi, _ = jackknife_interval(rows, self.layout, self.pose_variance)
+        values["p_no_assembly"] = float(rows[0])
+        ci["p_no_assembly"] = (float(max(lo, 0.0)), float(min(hi, 1.0)))
+        return values, ci, pos, ang
+
     def record(self, i):
-        """The history record after batch ``i``: running RMS with its standard error,
-        workspace percentiles, and the p95 position error of each pose (M,), mm."""
-        ms = float(self.rms.mean)
-        rms = np.sqrt(ms)
-        se_ms = float(np.sqrt(self.rms.var / self.rms.n)) if self.rms.n > 1 else np.nan
-        se = se_ms / (2 * rms) if rms > 0 else np.nan
-        p95_per_pose = self.position_q.percentiles(qs=(95,))[0][95]
-        pos = error_summary(self.position, self.position_q, per_pose=False).workspace
-        ang = error_summary(self.angle, self.angle_q, per_pose=False).workspace
-        return {
-            "iteration": i,
-            "n_samples": int(self.done),
-            "n_failed": int(self.failed.sum()),
-            "p_no_assembly": float(self.no_assembly.sum() / (self.done * len(self.no_assembly))),
-            "rms_position": float(rms),
-            "rms_position_se": float(se),
-            "rms_position_rse": float(se / rms) if rms > 0 else np.nan,
-            **{f"position_{k}": v for k, v in pos.items()},
-            **{f"orientation_{k}": v for k, v in ang.items()},
-            "position_p95_per_pose": p95_per_pose,
-        }
+        """The history record after batch ``i``: the workspace statistics with their 95 %
+        intervals (``<name>_ci_low``, ``<name>_ci_high``) and the p95 position error of each
+        pose (M,), mm."""
+        values, ci, _, _ = self.workspace()
+        out = {"iteration": i, "n_samples": int(self.done), "n_failed": int(self.failed.sum())}
+        for name, v in values.items():
+            out[name] = v
+            if name in ci:
+                out[f"{name}_ci_low"], out[f"{name}_ci_high"] = ci[name]
+        out["position_p95_per_pose"] = self.position.quantiles.percentiles(qs=(95,))[95]
+        return out
+
+
+def relative_half_width(record: dict, metric: str) -> float:
+    """Half the width of the interval of ``metric`` in a study record, relative to its
+    value (inf where not finite)."""
+    v, lo, hi = (record.get(k, np.nan) for k in (metric, f"{metric}_ci_low", f"{metric}_ci_high"))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = 0.5 * (hi - lo) / abs(v)
+    return float(r) if np.isfinite(r) else float("inf")
 
 
 def tolerance_study(
@@ -369,7 +437,10 @@ def tolerance_study(
     scale: float = 1.0,
     overrides: dict[str, float] | None = None,
     nominal_poses: ArrayLike | None = None,
-    stop_rse: float | None = None,
+    stop_metric: str = "position_p95",
+    stop_half_width: float | None = None,
+    pose_ids: ArrayLike | None = None,
+    pose_variance: bool = True,
     sobol_samples: int = 128,
     sobol_poses: int = 32,
     backend: Backend = "auto",
@@ -400,9 +471,21 @@ def tolerance_study(
         ``{parameter name: tolerance}`` applied after ``scale``.
     nominal_poses : array-like, shape (M, 7), optional
         Nominal poses of ``lengths`` (default: forward kinematics of ``geometry``).
-    stop_rse : float, optional
-        Stop after the batch where the relative standard error of the
-        workspace RMS position error falls below this.
+    stop_metric : str
+        The workspace statistic whose precision ends the study early (one of
+        :data:`~ucr3core.options.STOP_METRICS`), with ``stop_half_width``.
+    stop_half_width : float, optional
+        Stop after the batch where the 95 % interval of ``stop_metric`` is at most
+        this wide on each side, relative to its value (``stop_met`` says whether
+        it was reached before ``n_samples``).
+    pose_ids : array-like of int, shape (M,), optional
+        An id of each pose (default ``0 .. M-1``): pose ``k`` is in the pose group
+        ``pose_ids[k] mod GROUPS`` of the intervals, so two studies whose poses are
+        candidates of one sequence (:meth:`~ucr3core.Workspace.candidates`) group a
+        common pose alike.
+    pose_variance : bool
+        Whether the poses are a sample of the workspace, whose sampling counts in the
+        intervals (``False`` when they are the population: a task's poses).
     sobol_samples : int
         Base sample size (power of 2) of the Sobol indices estimated with
         ``scipy.stats.sobol_indices`` on ``sobol_poses`` poses; 0 to skip.
@@ -425,8 +508,10 @@ def tolerance_study(
     m = len(lengths)
     n_samples = int(check_interval(n_samples, N_SAMPLES_RANGE, "n_samples"))
     batch_size = _check_batch_size(batch_size, n_samples, m)
-    if stop_rse is not None:
-        check_interval(stop_rse, STOP_RSE_RANGE, "stop_rse")
+    check_choice(stop_metric, STOP_METRICS, "stop_metric")
+    if stop_half_width is not None:
+        check_interval(stop_half_width, STOP_HALF_WIDTH_RANGE, "stop_half_width")
+    pose_group = _pose_groups(pose_ids, m)
     if sobol_samples and (int(sobol_samples) != sobol_samples or sobol_samples < 2 or (int(sobol_samples) & (int(sobol_samples) - 1))):
         raise ValueError(f"The 'sobol_samples' parameter must be 0 or a power of 2; got {sobol_samples!r}")
     tol = resolve_tolerances(geometry, tolerances, scale, overrides)
@@ -440,9 +525,9 @@ def tolerance_study(
     linear = _linear_model(grid, sigma)
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
-    acc = _Accumulator(m, linear)
+    acc = _Accumulator(m, linear, pose_group, bool(pose_variance))
     history = History(callback)
-    stopped = False
+    stopped = met = False
     while acc.done < n_samples:
         b = min(batch_size, n_samples - acc.done)
         dE = errors_from_uniform(rng.random((b, N_PARAMS)), kinds, tol)
@@ -451,12 +536,25 @@ def tolerance_study(
         acc.add(poses, status, s, how, nominal)
         record = acc.record(len(history))
         history.append(record)
-        if stop_rse is not None and record["rms_position_rse"] < stop_rse and acc.done < n_samples:
-            stopped = True
+        if stop_half_width is not None and relative_half_width(record, stop_metric) <= stop_half_width:
+            met = True
+            stopped = acc.done < n_samples
             break
     # summarise
-    importance = _importance(grid, linear.angle_rows, sigma, tol, kinds, sobol_samples, sobol_poses, sobol_rng, backend)
-    return _summarise(acc, linear, importance, list(history), tol, sigma, kinds, stopped, m)
+    importance = _importance(grid, linear.angle_rows, sigma, tol, kinds, sobol_samples, sobol_poses, sobol_rng, backend, acc)
+    study = _summarise(acc, linear, importance, list(history), tol, sigma, kinds, stopped, m)
+    study.stop = {"metric": stop_metric, "half_width": stop_half_width, "met": met, "reached": relative_half_width(history[-1], stop_metric)}
+    return study
+
+
+def _pose_groups(pose_ids, m):
+    """Each pose's group of the intervals, ``pose_ids mod GROUPS`` (M,)."""
+    if pose_ids is None:
+        return np.arange(m) % GROUPS
+    ids = np.asarray(pose_ids)
+    if ids.shape != (m,) or not np.issubdtype(ids.dtype, np.integer) or (m and ids.min() < 0):
+        raise ValueError(f"The 'pose_ids' argument must hold {m} non-negative integers; got {pose_ids!r}")
+    return ids % GROUPS
 
 
 def _check_batch_size(batch_size, n_samples, m):
@@ -496,6 +594,7 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
     n_no = int(acc.no_assembly.sum())
     n_stroke = acc.beyond_stroke
     n_solves = acc.done * m
+    _, ci, position, orientation = acc.workspace(per_pose=True)
     notes = []
     if n_no:
         notes.append(
@@ -514,8 +613,8 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
         ratio_ci=ratio_ci,
         mean_ratio=mean_ratio,
         mean_ratio_se=mean_ratio_se,
-        position_error=error_summary(acc.position, acc.position_q),
-        orientation_error=error_summary(acc.angle, acc.angle_q),
+        position_error=position,
+        orientation_error=orientation,
         importance=importance,
         n_samples=acc.done,
         n_failed=n_failed,
@@ -532,17 +631,33 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
         n_beyond_stroke=n_stroke,
         continuation_fraction=acc.continued / n_solves,
         fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
-        position_quantiles=acc.position_q,
+        position_workspace=acc.position.workspace,
+        p_no_assembly_ci=ci["p_no_assembly"],
     )
 
 
-def _importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, rng, backend):
+def _shares(per_pose, acc):
+    """The variance shares (23,) of per-pose contributions (M, 23) and their intervals
+    (23, 2) over the sampling of the poses (the error samples do not enter them)."""
+    lay = acc.layout
+    by_pose_group = np.zeros((lay.n_pose_groups, N_PARAMS))
+    np.add.at(by_pose_group, acc.pose_group, per_pose)
+    total = by_pose_group.sum(axis=0)
+    rows = np.concatenate([np.broadcast_to(total, (1 + lay.n_sample_groups, N_PARAMS)), total - by_pose_group])
+    total = rows.sum(axis=1, keepdims=True)
+    rows = np.divide(rows, total, out=np.zeros_like(rows), where=total > 0)
+    if not acc.pose_variance:
+        return rows[0], np.stack([rows[0], rows[0]], axis=-1)
+    lo, hi, _ = jackknife_interval(rows, lay, pose_variance=True)
+    zero = rows[0] == 0  # a zero tolerance: no share, no interval width
+    return rows[0], np.stack([np.where(zero, 0.0, np.maximum(lo, 0.0)), np.where(zero, 0.0, np.minimum(hi, 1.0))], axis=-1)
+
+
+def _importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, rng, backend, acc):
     T_R = grid.T_R
     paper = sensitivity_percentages(grid.geometry, grid.nominal)
-    var_pos = np.sum((T_R[:, :3] * sigma) ** 2, axis=(0, 1))
-    var_ang = np.sum((ang_rows * sigma) ** 2, axis=(0, 1))
-    share = var_pos / var_pos.sum() if var_pos.sum() > 0 else np.zeros(N_PARAMS)
-    share_ang = var_ang / var_ang.sum() if var_ang.sum() > 0 else np.zeros(N_PARAMS)
+    share, share_ci = _shares(np.sum((T_R[:, :3] * sigma) ** 2, axis=1), acc)
+    share_ang, share_ang_ci = _shares(np.sum((ang_rows * sigma) ** 2, axis=1), acc)
     first = np.full(N_PARAMS, np.nan)
     total = np.full(N_PARAMS, np.nan)
     first_ci = np.full((N_PARAMS, 2), np.nan)
@@ -553,7 +668,7 @@ def _importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, r
         for out in (first, total, first_ci, total_ci):
             out[...] = 0.0
         first[active], total[active], first_ci[active], total_ci[active] = s.first, s.total, s.first_ci, s.total_ci
-    return Importance(paper.astype(float), share, share_ang, first, first_ci, total, total_ci)
+    return Importance(paper.astype(float), share, share_ang, first, first_ci, total, total_ci, share_ci, share_ang_ci)
 
 
 def _position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):

@@ -50,8 +50,13 @@ DISTRIBUTIONS = literal_options(Distribution)
 SCALE_RANGE = Interval(0, None, "neither")  # > 0: zero tolerances everywhere leave nothing to study (single ones: overrides)
 #: Range of ``n_samples`` of :func:`~ucr3core.tolerance_study`.
 N_SAMPLES_RANGE = Interval(2, None, integer=True)
-#: Range of ``stop_rse`` of :func:`~ucr3core.tolerance_study`.
-STOP_RSE_RANGE = Interval(0, 1, "neither")
+#: Range of ``stop_half_width`` of :func:`~ucr3core.tolerance_study` (relative half-width of a 95 % interval).
+STOP_HALF_WIDTH_RANGE = Interval(0, 1, "neither")
+#: The workspace statistics a study can be run to a precision of (``stop_metric``): each has a 95 % interval.
+STOP_METRICS = (
+    *(f"{m}_{s}" for m in ("position", "orientation") for s in ("mean", "std", "rms", "p50", "p95", "p99")),
+    "p_no_assembly",
+)
 
 # allocation
 #: Position-error statistics a tolerance allocation can target.

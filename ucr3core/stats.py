@@ -6,10 +6,9 @@ number of samples and the result does not depend on the batch size.
   with the pairwise formulas of Chan et al. and Pebay (2008);
 * :class:`Quantiles`: per-pose histograms with fixed bins over ``[0, upper)``,
   ``upper`` per pose (the caller sets it from each pose's linear standard
-  deviation), and a workspace histogram over its own range, values beyond
-  kept exactly;
-* :func:`error_summary`: both as an :class:`ErrorSummary` per pose and over
-  the workspace.
+  deviation), values beyond kept exactly;
+* :func:`error_summary`: them and the workspace statistics with their intervals
+  (:mod:`~ucr3core.intervals`) as an :class:`ErrorSummary`.
 """
 
 from dataclasses import dataclass
@@ -97,27 +96,56 @@ class Moments:
         return np.sqrt(var_of_var) / (2.0 * np.sqrt(np.where(var > 0, var, np.nan)))
 
 
+def histogram_percentiles(counts, total, rows, values, qs, upper):
+    """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) of range ``upper`` (K,) (bins
+    ``upper / n_bins`` wide, linear interpolation inside a bin), ``total`` (K,) its row sums,
+    plus exact values above the range: ``values`` with the row ``rows`` each belongs to.
+    Returns ``{q: (K,)}`` (NaN for a row without values)."""
+    counts = np.asarray(counts)
+    n_bins = counts.shape[1]
+    width = np.asarray(upper, dtype=float) / n_bins
+    n_over = np.bincount(rows, minlength=len(counts)) if len(rows) else np.zeros(len(counts), dtype=np.int64)
+    n = total + n_over
+    ranks = np.stack([q / 100.0 * n for q in qs], axis=1)  # (K, Q)
+    kernels = batch_kernels()
+    if kernels is not None:
+        first, before, here = kernels.histogram_ranks(np.ascontiguousarray(counts), np.ascontiguousarray(ranks))
+    else:
+        cum = np.cumsum(counts, axis=1)
+        first = np.argmax(cum[:, None, :] >= ranks[:, :, None], axis=2)
+        before = np.where(first > 0, np.take_along_axis(cum, np.maximum(first - 1, 0), axis=1), 0)
+        here = np.take_along_axis(counts, first, axis=1)
+    out = {}
+    in_overflow: np.ndarray | list = np.flatnonzero(ranks.max(axis=1, initial=0) > total) if len(counts) else []
+    by_row = {int(r): np.sort(values[rows == r]) for r in in_overflow}
+    for j, q in enumerate(qs):
+        rank, k = ranks[:, j], first[:, j]
+        frac = np.divide(rank - before[:, j], here[:, j], out=np.zeros(len(counts)), where=here[:, j] > 0)
+        v = (k + frac) * width
+        for row in np.flatnonzero(rank > total):  # in the overflow: exact values
+            over = by_row[int(row)]
+            v[row] = over[min(int(np.ceil(rank[row] - total[row])) - 1, len(over) - 1)]
+        v[n == 0] = np.nan
+        out[q] = v
+    return out
+
+
 class Quantiles:
-    """Fixed-bin histograms per pose, and one over the workspace, with the values above
-    their range kept exactly.
+    """Fixed-bin histograms per pose, with the values above their range kept exactly.
 
     ``upper`` is the range of each pose's histogram, a float or (M,); pose ``m``'s
     bins are ``upper[m] / n_bins`` wide, so a percentile is resolved to that width
-    (linear interpolation inside a bin). ``workspace_upper`` is the range of the
-    workspace histogram (default the largest ``upper``); values above a range are
-    kept exactly and enter the percentiles as they are.
+    (linear interpolation inside a bin); values above a range are kept exactly and
+    enter the percentiles as they are. (The workspace's histograms, by group, are
+    :class:`~ucr3core.intervals.WorkspaceErrors`.)
     """
 
-    def __init__(self, n_poses, upper, n_bins=N_BINS, workspace_upper=None):
+    def __init__(self, n_poses, upper, n_bins=N_BINS):
         self.edges_hi = np.array(np.broadcast_to(np.asarray(upper, dtype=float), (n_poses,)))
         if not np.all(self.edges_hi > 0):
             raise ValueError(f"The 'upper' argument must be positive; got {upper!r}")
-        self.workspace_hi = float(np.max(self.edges_hi, initial=1e-300) if workspace_upper is None else workspace_upper)
-        if self.workspace_hi < np.max(self.edges_hi, initial=0.0):
-            raise ValueError(f"The 'workspace_upper' argument must be at least the largest 'upper'; got {workspace_upper!r}")
         self.n_bins = n_bins
         self.counts = np.zeros((n_poses, n_bins), dtype=np.int64)
-        self.workspace = np.zeros(n_bins, dtype=np.int64)  # the sum of the rows of counts, kept as they grow
         self.inside = np.zeros(n_poses, dtype=np.int64)  # the sum of each row of counts
         self.over_pose = []
         self.over_value = []
@@ -128,17 +156,7 @@ class Quantiles:
         kernels = batch_kernels()
         if kernels is not None:
             x = np.ascontiguousarray(x, dtype=float)
-            over = kernels.histogram_add(
-                x,
-                np.ascontiguousarray(mask, dtype=np.bool_),
-                self.edges_hi,
-                self.workspace_hi,
-                self.n_bins,
-                self.counts,
-                self.max,
-                self.workspace,
-                self.inside,
-            )
+            over = kernels.histogram_add(x, np.ascontiguousarray(mask, dtype=np.bool_), self.edges_hi, self.n_bins, self.counts, self.max, self.inside)
             pose, value = np.nonzero(over)[1], x[over]
         else:
             m = x.shape[1]
@@ -147,8 +165,6 @@ class Quantiles:
             self.max = np.maximum(self.max, np.max(np.where(mask, x, -np.inf), axis=0))
             k = np.floor(v / self.edges_hi[pose] * self.n_bins).astype(np.int64)
             inside = k < self.n_bins
-            kw = np.floor(v / self.workspace_hi * self.n_bins).astype(np.int64)
-            self.workspace += np.bincount(np.maximum(kw[kw < self.n_bins], 0), minlength=self.n_bins)
             k = np.maximum(k[inside], 0)
             self.counts += np.bincount(pose[inside] * self.n_bins + k, minlength=self.counts.size).reshape(self.counts.shape)
             self.inside += np.bincount(pose[inside], minlength=m)
@@ -162,43 +178,10 @@ class Quantiles:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         return np.concatenate(self.over_pose), np.concatenate(self.over_value)
 
-    def _percentiles(self, counts, total, pose, value, qs, upper):
-        """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) of range ``upper`` (K,)
-        (``total`` (K,): the row sums) plus the exact overflow values (``pose`` gives their
-        row); returns {q: (K,)}."""
-        width = np.asarray(upper, dtype=float) / self.n_bins
-        n_over = np.bincount(pose, minlength=len(counts)) if len(pose) else np.zeros(len(counts), dtype=np.int64)
-        n = total + n_over
-        ranks = np.stack([q / 100.0 * n for q in qs], axis=1)  # (K, Q)
-        kernels = batch_kernels()
-        if kernels is not None:
-            first, before, here = kernels.histogram_ranks(np.ascontiguousarray(counts), ranks)
-        else:
-            cum = np.cumsum(counts, axis=1)
-            first = np.argmax(cum[:, None, :] >= ranks[:, :, None], axis=2)
-            before = np.where(first > 0, np.take_along_axis(cum, np.maximum(first - 1, 0), axis=1), 0)
-            here = np.take_along_axis(counts, first, axis=1)
-        out = {}
-        for j, q in enumerate(qs):
-            rank, k = ranks[:, j], first[:, j]
-            frac = np.divide(rank - before[:, j], here[:, j], out=np.zeros(len(counts)), where=here[:, j] > 0)
-            v = (k + frac) * width
-            for row in np.flatnonzero(rank > total):  # in the overflow: exact values
-                over = np.sort(value[pose == row])
-                v[row] = over[min(int(np.ceil(rank[row] - total[row])) - 1, len(over) - 1)]
-            v[n == 0] = np.nan
-            out[q] = v
-        return out
-
-    def percentiles(self, qs=PERCENTILES, per_pose=True):
-        """``({q: (M,) per pose} or None, {q: float over the workspace})``."""
+    def percentiles(self, qs=PERCENTILES):
+        """``{q: (M,)}``: each pose's percentiles."""
         pose, value = self._overflow()
-        above = value[np.floor(value / self.workspace_hi * self.n_bins) >= self.n_bins]  # beyond the workspace histogram, as add() binned them
-        workspace = self._percentiles(
-            self.workspace[None], self.workspace.sum(keepdims=True), np.zeros(len(above), dtype=np.int64), above, qs, np.array([self.workspace_hi])
-        )
-        workspace = {q: float(v[0]) for q, v in workspace.items()}
-        return (self._percentiles(self.counts, self.inside, pose, value, qs, self.edges_hi) if per_pose else None), workspace
+        return histogram_percentiles(self.counts, self.inside, pose, value, qs, self.edges_hi)
 
 
 @dataclass(frozen=True)
@@ -206,26 +189,21 @@ class ErrorSummary:
     """Statistics of an error magnitude (position mm, or orientation deg).
 
     ``per_pose`` maps ``"mean", "std", "p50", "p95", "p99", "max"`` to (M,)
-    arrays; ``workspace`` to floats, over all poses and samples together.
+    arrays; ``workspace`` maps them and ``"rms"`` to floats, over all poses and
+    samples together; ``workspace_ci`` maps each workspace statistic but the max to
+    its 95 % interval ``(low, high)`` (:mod:`~ucr3core.intervals`).
     """
 
     per_pose: dict
     workspace: dict
+    workspace_ci: dict
 
 
-def error_summary(moments, quantiles, per_pose=True):
-    """An :class:`ErrorSummary` of an error magnitude from its moments and quantiles
-    (per pose, and over the workspace: pooled moments, percentiles of all values)."""
-    per_pose_q, workspace = quantiles.percentiles(per_pose=per_pose)
-    n = moments.n.sum()
-    mean = float(np.sum(moments.mean * moments.n) / n) if n else np.nan
-    # pooled variance over the workspace: within-pose plus between-pose parts
-    m2 = float(np.sum(moments.m2) + np.sum(moments.n * (moments.mean - mean) ** 2)) if n else np.nan
-    pp = {"mean": moments.mean, "std": moments.std, **{f"p{q}": v for q, v in (per_pose_q or {}).items()}, "max": quantiles.max}
-    ws = {
-        "mean": mean,
-        "std": float(np.sqrt(m2 / (n - 1))) if n > 1 else np.nan,
-        **{f"p{q}": v for q, v in workspace.items()},
-        "max": float(np.max(quantiles.max)),
-    }
-    return ErrorSummary(pp, ws)
+def error_summary(moments, quantiles, workspace, per_pose=True, pose_variance=True):
+    """An :class:`ErrorSummary` of an error magnitude from its per-pose moments and
+    quantiles and its workspace accumulator (:class:`~ucr3core.intervals.WorkspaceErrors`:
+    the statistics over all values, with their intervals; ``pose_variance``: whether the
+    poses are a sample whose sampling counts in them)."""
+    ws, ci = workspace.summary(pose_variance=pose_variance)
+    pp = {"mean": moments.mean, "std": moments.std, **{f"p{q}": v for q, v in quantiles.percentiles().items()}, "max": quantiles.max} if per_pose else {}
+    return ErrorSummary(pp, ws, ci)

@@ -27,7 +27,7 @@ mode, and are not reachable from the home pose (see
 ``docs/paper-reproduction.md``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,6 +40,13 @@ from .validation import check_choice, check_interval
 
 if TYPE_CHECKING:
     from .geometry import Geometry
+
+
+#: Why a design cannot drive to a pose (:meth:`Workspace.task`), by index.
+UNREACHABLE = ("", "its lengths are beyond the actuator stroke", "it is not on the home assembly mode", "it is near a forward singularity")
+#: How far a task pose may be from the mechanism's constraint: x_E, y_E (mm) and q3.
+POSITION_ATOL = 1e-3
+POSE_ATOL = 1e-6
 
 
 def _check_range(value, name, positive=False):
@@ -80,6 +87,9 @@ class WorkspaceSample:
         Volume element of each point (``volume / M``), for eq. (20).
     n_candidates : int
         Points of the box drawn to find these.
+    index : ndarray of int, shape (M,)
+        Each point's index in the sequence of candidates (of a grid: in the grid), so
+        that samples of two designs drawn from one sequence name their common points alike.
     """
 
     coords: np.ndarray
@@ -88,6 +98,7 @@ class WorkspaceSample:
     volume: float
     weights: np.ndarray
     n_candidates: int
+    index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __len__(self):
         return len(self.coords)
@@ -151,13 +162,61 @@ class Workspace:
         in_tilt = 2 * np.arcsin(np.sqrt(np.minimum(s, 1.0))) <= np.deg2rad(self.max_tilt)
         in_tilt &= s < 1
         poses = pose_from_tilt(geometry, z, np.where(in_tilt, q1, 0.0), np.where(in_tilt, q2, 0.0))
+        lengths, why = self._drive(geometry, poses)
+        return in_box & in_tilt & (why == 0), poses, lengths
+
+    def _drive(self, geometry, poses):
+        """The commanded lengths of ``poses`` (..., 7) and why each cannot be driven: an index
+        of :data:`UNREACHABLE` (0: it can)."""
         state = loop_state(geometry, poses)
         lengths = state.lengths - geometry.length_offsets
-        in_stroke = np.all((lengths >= self.stroke[0]) & (lengths <= self.stroke[1]), axis=-1)
         J = state.jacobian
-        ok = in_box & in_tilt & in_stroke & (np.linalg.det(J) > 0)
-        ok &= inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
-        return ok, poses, lengths
+        in_stroke = np.all((lengths >= self.stroke[0]) & (lengths <= self.stroke[1]), axis=-1)
+        home = np.linalg.det(J) > 0
+        conditioned = inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
+        why = np.where(~in_stroke, 1, np.where(~home, 2, np.where(~conditioned, 3, 0)))
+        return lengths, why
+
+    def task(self, geometry: "Geometry", poses: ArrayLike) -> tuple[WorkspaceSample, list[tuple[int, str]]]:
+        """A task's poses as a design reaches them: every pose of ``poses`` (M, 7) the design
+        can drive to (its commanded lengths within the stroke, on the home assembly mode, an
+        inverse condition number of at least ``min_conditioning``; the box limits
+        ``z_range`` and ``max_tilt`` do not apply: the task sets the poses).
+
+        Returns
+        -------
+        sample : WorkspaceSample
+            The reachable poses, ``index`` their rows in ``poses``; its volume is NaN (a task
+            is not a sample of a volume) and each pose's weight 1.
+        unreachable : list of (int, str)
+            The row of each pose the design cannot reach and why.
+
+        Raises
+        ------
+        ValueError
+            When a pose is not one of this mechanism (``q3 != 0``, or ``x_E, y_E`` not those
+            that ``(z_E, q1, q2)`` constrain, :func:`~ucr3core.pose_from_tilt`), naming its row.
+        """
+        poses = np.asarray(poses, dtype=float)
+        if poses.ndim != 2 or poses.shape[1] != 7 or not len(poses):
+            raise ValueError(f"The 'poses' argument must have shape (M, 7) with M >= 1; got {poses.shape}")
+        q = poses[:, 3:] * np.where(poses[:, 3:4] < 0, -1.0, 1.0)
+        s = q[:, 1] ** 2 + q[:, 2] ** 2
+        bad = (np.abs(q[:, 3]) > POSE_ATOL) | (s >= 1)
+        constrained = pose_from_tilt(geometry.nominal(), poses[:, 2], np.where(bad, 0.0, q[:, 1]), np.where(bad, 0.0, q[:, 2]))
+        bad |= np.any(np.abs(constrained[:, :2] - poses[:, :2]) > POSITION_ATOL, axis=-1)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"row {row + 1} is not a pose of this mechanism: with q3 = 0, (z_E, q1, q2) = {tuple(np.round(poses[row, [2, 4, 5]], 9))} "
+                f"constrain x_E, y_E = {tuple(np.round(constrained[row, :2], 6))} mm (got {tuple(poses[row, :2])}, q3 = {poses[row, 6]:.3g})"
+            )
+        lengths, why = self._drive(geometry, constrained)
+        ok = why == 0
+        coords = np.c_[constrained[:, 2], constrained[:, 4], constrained[:, 5]]
+        index = np.flatnonzero(ok)
+        sample = WorkspaceSample(coords[ok], constrained[ok], lengths[ok], float("nan"), np.ones(len(index)), len(poses), index)
+        return sample, [(int(r), UNREACHABLE[why[r]]) for r in np.flatnonzero(~ok)]
 
     def grid(self, geometry: "Geometry", n_z: int = 11, n_q: int = 21) -> WorkspaceSample:
         """The reachable points of a regular ``n_z x n_q x n_q`` grid over the box.
@@ -173,7 +232,7 @@ class Workspace:
             np.linspace(-self.q_bound, self.q_bound, int(n_q)),
         )
         coords = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        return self._keep(geometry, coords, len(coords))
+        return self._keep(geometry, coords, np.arange(len(coords)), len(coords))
 
     def sample(self, geometry: "Geometry", n: int, rng: np.random.Generator | int | None = None, method: Sampling = "sobol") -> WorkspaceSample:
         """``n`` reachable points drawn uniformly over the workspace.
@@ -199,35 +258,83 @@ class Workspace:
         if int(n) != n or n < 1:
             raise ValueError(f"The 'n' parameter must be a positive integer; got {n!r}")
         n = int(n)
-        check_choice(method, SAMPLINGS, "method")
-        rng = np.random.default_rng(rng)
-        sobol = qmc.Sobol(d=3, scramble=True, seed=rng) if method == "sobol" else None
-        found, drawn, n_found, batch = [], 0, 0, max(1024, 1 << int(np.ceil(np.log2(2 * n))))
-        while n_found < n:
+        found, n_found, drawn = [], 0, 0
+        for index, u in self._sequence(rng, method, 2 * n):
+            coords = self.box_from_unit(u)
+            ok = self.reachable(geometry, coords)[0]
+            found.append(np.c_[coords[ok], index[ok]])
+            n_found += int(ok.sum())
+            drawn = int(index[-1]) + 1
+            if n_found >= n:
+                break
             if drawn >= 2**16 and n_found < 1e-4 * drawn:
                 raise ValueError(
                     f"The workspace {self} holds (almost) no reachable point for this geometry "
                     f"(eta={geometry.eta:g}): {n_found} of {drawn} candidates were reachable"
                 )
-            u = sobol.random(batch) if sobol is not None else rng.random((batch, 3))
-            coords = self.box_from_unit(u)
-            ok = self.reachable(geometry, coords)[0]
-            index = drawn + np.flatnonzero(ok)
-            found.append(np.c_[coords[ok], index])
-            drawn += batch
-            n_found += len(index)
         points = np.concatenate(found)[:n]
-        n_candidates = int(points[-1, 3]) + 1
-        return self._keep(geometry, points[:, :3], n_candidates, all_reachable=True)
+        index = points[:, 3].astype(np.int64)
+        return self._keep(geometry, points[:, :3], index, int(index[-1]) + 1, all_reachable=True)
 
-    def _keep(self, geometry, coords, n_candidates, all_reachable=False):
+    def candidates(self, geometry: "Geometry", n_candidates: int, rng: np.random.Generator | int | None = None, method: Sampling = "sobol") -> WorkspaceSample:
+        """The reachable points among the first ``n_candidates`` points of the box's
+        sequence: what a design reaches of a set of candidates common to every design
+        (the same ``rng`` gives the same candidates whatever the geometry and limits of the
+        box; a point a design cannot reach is dropped, not replaced).
+
+        Parameters
+        ----------
+        geometry : Geometry
+        n_candidates : int
+            Points of the sequence to try (for instance ``n_candidates`` of another
+            design's :meth:`sample`, so that this one is scored on its candidates).
+        rng, method
+            As for :meth:`sample`.
+
+        Returns
+        -------
+        WorkspaceSample
+            ``index`` says which candidates were reached; the volume is the box volume
+            times the reached fraction.
+
+        Raises
+        ------
+        ValueError
+            When the design reaches none of the candidates.
+        """
+        if int(n_candidates) != n_candidates or n_candidates < 1:
+            raise ValueError(f"The 'n_candidates' parameter must be a positive integer; got {n_candidates!r}")
+        n_candidates = int(n_candidates)
+        u = next(self._sequence(rng, method, n_candidates))[1][:n_candidates]
+        coords = self.box_from_unit(u)
+        sample = self._keep(geometry, coords, np.arange(n_candidates), n_candidates)
+        if not len(sample):
+            raise ValueError(f"The workspace {self} holds none of the {n_candidates} candidates for this geometry (eta={geometry.eta:g})")
+        return sample
+
+    def _sequence(self, rng, method, n):
+        """Batches ``(candidate indices, points of the unit cube)`` of the candidate sequence:
+        scrambled Sobol points (``scipy.stats.qmc.Sobol``) or uniform random ones, in
+        order, so that the same ``rng`` gives the same candidates whatever the batch sizes:
+        batches of a power of two >= ``n`` (at least 1024)."""
+        check_choice(method, SAMPLINGS, "method")
+        rng = np.random.default_rng(rng)
+        sobol = qmc.Sobol(d=3, scramble=True, seed=rng) if method == "sobol" else None
+        batch = max(1024, 1 << int(np.ceil(np.log2(n))))
+        drawn = 0
+        while True:
+            u = sobol.random(batch) if sobol is not None else rng.random((batch, 3))
+            yield drawn + np.arange(batch), u
+            drawn += batch
+
+    def _keep(self, geometry, coords, index, n_candidates, all_reachable=False):
         ok, poses, lengths = self.reachable(geometry, coords)
         if not all_reachable:
-            coords, poses, lengths = coords[ok], poses[ok], lengths[ok]
+            coords, poses, lengths, index = coords[ok], poses[ok], lengths[ok], index[ok]
         m = len(coords)
         volume = self.box_volume * (m / n_candidates)
         weights = np.full(m, volume / m) if m else np.zeros(0)
-        return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates))
+        return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates), np.asarray(index, dtype=np.int64))
 
     def volume(self, geometry: "Geometry", n: int = 4096, rng: np.random.Generator | int | None = 0) -> float:
         """Workspace volume in ``(z_E, q1, q2)`` coordinates, mm (Sobol estimate from ``n`` reachable points)."""

@@ -70,7 +70,7 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     sw = raw.get("sweep", {})
     if not isinstance(sw, dict):
         c.fail("sweep", "a table", sw)
-    allowed = {"grid", "grids", "exclude", "seeds", "repeats"}
+    allowed = {"grid", "grids", "exclude", "seeds", "repeats", "common_random_numbers"}
     for key in sw:
         if key not in allowed:
             c.fail(f"sweep.{key}", f"one of the keys {sorted(allowed)}", key)
@@ -113,7 +113,10 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     else:
         repeats = c.number("sweep.repeats", sw.get("repeats", 1), REPEATS)
         seeds = list(range(repeats))
-    sweep = Sweep(tuple(grids), tuple(dict(e) for e in exclude), tuple(seeds))
+    crn = sw.get("common_random_numbers", True)
+    if not isinstance(crn, bool):
+        c.fail("sweep.common_random_numbers", "true or false", crn)
+    sweep = Sweep(tuple(grids), tuple(dict(e) for e in exclude), tuple(seeds), crn)
     if len(sweep.points()) == 1 and sweep.points()[0] == () and any(grids_raw):
         c.fail("sweep", "at least one combination left after 'exclude'", "an empty sweep")
     if grids_raw != [{}] and not sweep.points():

@@ -74,6 +74,8 @@ class WorkspaceConfig:
     min_conditioning: float = default_of(Workspace, "min_conditioning")
     n_poses: int = 256
     sampling: Sampling = default_of(Workspace.sample, "method")
+    poses: str | None = None  # a task pose file (CSV or Parquet): every design is scored on exactly these poses
+    poses_sha256: str | None = None  # set by the loader: the pose file's contents are part of the run's identity
 
 
 @dataclass(frozen=True)
@@ -242,6 +244,14 @@ def run_config(raw: dict, path) -> RunConfig:
     w["min_conditioning"] = c.number("workspace.min_conditioning", w["min_conditioning"], MIN_CONDITIONING_RANGE)
     w["n_poses"] = c.number("workspace.n_poses", w["n_poses"], N_POSES)
     w["sampling"] = c.choice("workspace.sampling", w["sampling"], SAMPLINGS)
+    if w["poses_sha256"] is not None and c.given("workspace.poses_sha256"):
+        c.fail("workspace.poses_sha256", "no value: ucr3 sets it from the pose file", w["poses_sha256"])
+    if w["poses"] is not None:
+        from ..io.measurements import pose_file_digest  # a regular file that read_task_poses accepts
+
+        w["poses"], w["poses_sha256"] = c.file(
+            "workspace.poses", w["poses"], pose_file_digest, "a task pose file (CSV or Parquet)", "a readable task pose file"
+        )
     own = {}
     for k in registry.all_kinds():  # a kind's section is checked when the file has it, kept in the runs it belongs to
         if k.section and k.config is not None and (k.in_every_run or k.name == kind or k.section in raw):
@@ -255,6 +265,18 @@ def run_config(raw: dict, path) -> RunConfig:
         workspace=WorkspaceConfig(**w),
         sections=own,
     )
+
+
+#: Keys that are not a design's: sizes, sampling methods and the task; with common random
+#: numbers, runs that differ in them get streams of their own.
+NOT_DESIGN = ("workspace.n_poses", "workspace.sampling", "workspace.poses")
+
+
+def is_design_key(key: str) -> bool:
+    """Whether a dotted key is a design key: of the geometry, the tolerances or the
+    workspace limits. Runs of a campaign that differ only in design keys share their random
+    streams when common random numbers are on (:mod:`pipeline.config.sweep`)."""
+    return key.split(".")[0] in ("geometry", "tolerances", "workspace") and key not in NOT_DESIGN
 
 
 def valid_keys() -> set:

@@ -7,8 +7,15 @@ a :class:`RunSpec`: the resolved config of that run, its swept values and
 seed, and its identity, the SHA-256 of the canonical JSON of the resolved
 config (``config_hash``; the run id is ``<campaign>-<first 12 hex digits>``).
 Each run's random stream is ``SeedSequence([campaign seed, seed])`` spawned at
-the index of its sweep point, so results depend neither on the number of
-workers nor on their order.
+its stream index, so results depend neither on the number of workers nor on
+their order. With common random numbers (``[sweep] common_random_numbers``, the
+default) the stream index is that of the run's values of the keys that are not
+design keys (:func:`~pipeline.config.schema.is_design_key`: the sizes, the
+kind, ...): runs that differ only in design keys share their streams (the same
+standardized error draws, the same workspace candidates), and the first such
+point of the sweep is their **reference**, whose workspace sample sets the
+candidates every design of the group is scored on. Without, the stream index
+is the point's index (independent streams).
 """
 
 import copy
@@ -34,9 +41,13 @@ class RunSpec:
     config: RunConfig
     params: tuple  # ((dotted key, value), ...) of the swept values, sorted
     seed: int  # the seed value (from the sweep's seeds / repeats)
-    seed_entropy: tuple  # (campaign seed, seed value); spawn key (point index,)
+    seed_entropy: tuple  # (campaign seed, seed value); spawn key (stream index,)
     point_index: int
     config_hash: str
+    stream_index: int = 0  # the point index, or with common random numbers that of its stream group
+    common_random_numbers: bool = True
+    reference: RunConfig | None = None  # with common random numbers, the config of the group's first point
+    reference_params: tuple = ()
 
     @property
     def run_id(self):
@@ -47,19 +58,24 @@ class RunSpec:
         return dict(self.params)
 
     def seed_sequence(self):
-        """The run's random stream: ``SeedSequence([campaign seed, seed]).spawn(n)[point_index]``."""
-        return np.random.SeedSequence(list(self.seed_entropy), spawn_key=(self.point_index,))
+        """The run's random stream: ``SeedSequence([campaign seed, seed], spawn_key=(stream index,))``."""
+        return np.random.SeedSequence(list(self.seed_entropy), spawn_key=(self.stream_index,))
 
     def resolved(self):
-        """The resolved config as plain data (what the hash covers)."""
-        return {
+        """The resolved config as plain data (what the hash covers): with common random
+        numbers, the reference's swept values too (they set the workspace candidates)."""
+        out = {
             "campaign": self.campaign,
             "params": dict(self.params),
             "seed": self.seed,
             "seed_entropy": list(self.seed_entropy),
-            "spawn_key": [self.point_index],
+            "spawn_key": [self.stream_index],
+            "common_random_numbers": self.common_random_numbers,
             "config": self.config.to_dict(),
         }
+        if self.common_random_numbers:
+            out["reference"] = dict(self.reference_params)
+        return out
 
 
 # --------------------------------------------------------------------------- sweep expansion
@@ -71,6 +87,7 @@ class Sweep:
     grids: tuple  # of tuples ((key, values), ...)
     exclude: tuple  # of dicts
     seeds: tuple
+    common_random_numbers: bool = True
 
     @functools.cached_property
     def _points(self):
@@ -94,6 +111,21 @@ class Sweep:
         """The swept points, ``[((key, value), ...), ...]`` in expansion order (computed once)."""
         return self._points
 
+    @functools.cached_property
+    def _streams(self):
+        """Each point's stream index and the index of its reference point: with common random
+        numbers, the points with the same values of the keys that are not design keys form a
+        group (in order of first appearance), whose first point is the reference."""
+        if not self.common_random_numbers:
+            return [(i, i) for i in range(len(self._points))]
+        groups: dict = {}
+        out = []
+        for i, point in enumerate(self._points):
+            key = canonical_json([(k, v) for k, v in point if not schema.is_design_key(k)])
+            stream, first = groups.setdefault(key, (len(groups), i))
+            out.append((stream, first))
+        return out
+
     def __len__(self):
         return len(self._points) * len(self.seeds)
 
@@ -106,13 +138,43 @@ class Sweep:
 
     def spec(self, campaign, i):
         point, seed, point_index = self[i]
+        stream, first = self._streams[point_index]
+        run_config = self._config(campaign, point)
+        reference = self._points[first]
+        spec = RunSpec(
+            campaign.name,
+            i,
+            run_config,
+            tuple(point),
+            int(seed),
+            (int(campaign.seed), int(seed)),
+            point_index,
+            "",
+            stream_index=stream,
+            common_random_numbers=self.common_random_numbers,
+            reference=(run_config if first == point_index else self._reference(campaign, first)) if self.common_random_numbers else None,
+            reference_params=tuple(reference) if self.common_random_numbers else (),
+        )
+        digest = hashlib.sha256(canonical_json(spec.resolved()).encode()).hexdigest()
+        return dataclasses.replace(spec, config_hash=digest)
+
+    def _reference(self, campaign, first):
+        """The run config of the reference point ``first`` (built once per campaign)."""
+        cache = self._references
+        if (id(campaign), first) not in cache:
+            cache[(id(campaign), first)] = self._config(campaign, self._points[first])
+        return cache[(id(campaign), first)]
+
+    @functools.cached_property
+    def _references(self) -> dict:
+        return {}
+
+    def _config(self, campaign, point):
+        """The run config of a point: the file's contents with the point's values set."""
         cfg = copy.deepcopy({k: v for k, v in campaign.raw.items() if k != "sweep"})  # the sweep table is not a run's
         for key, value in point:
             set_dotted(cfg, key, value)
-        run_config = schema.run_config(cfg, campaign.path)
-        spec = RunSpec(campaign.name, i, run_config, tuple(point), int(seed), (int(campaign.seed), int(seed)), point_index, "")
-        digest = hashlib.sha256(canonical_json(spec.resolved()).encode()).hexdigest()
-        return dataclasses.replace(spec, config_hash=digest)
+        return schema.run_config(cfg, campaign.path)
 
 
 def set_dotted(cfg: dict, key: str, value) -> None:

@@ -132,7 +132,7 @@ def compute_run(
     scratch = None
     try:
         scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ucr3-{spec.run_id}-{os.getpid()}-", dir=scratch_root))
-        write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id})
+        write_json(scratch / CONFIG_NAME, {**spec.resolved(), "config_hash": spec.config_hash, "run_id": spec.run_id, "point_index": spec.point_index})
         rng = np.random.default_rng(spec.seed_sequence())
         kind = registry.get(spec.config.kind)
         with RunLogger(scratch, spec, code, kind, live=live) as log:  # logs each iteration as the run computes

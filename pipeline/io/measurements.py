@@ -38,6 +38,54 @@ class MeasurementError(ValueError):
     """A measurement or geometry file that cannot be used; the message names the file."""
 
 
+def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.DataFrame]:
+    """The finite numeric ``columns`` of a CSV or Parquet file: ``({column: (N,)}, frame)``;
+    MeasurementError naming the file, the column and the row otherwise."""
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise MeasurementError(f"{path}: no such {what} file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".csv":
+            frame = pd.read_csv(path)
+        elif suffix in (".parquet", ".pq"):
+            frame = pd.read_parquet(path)
+        else:
+            raise MeasurementError(f"{path}: unknown {what} format {suffix!r}; expected .csv or .parquet")
+    except MeasurementError:
+        raise
+    except Exception as exc:  # pandas / pyarrow parse errors
+        raise MeasurementError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from exc
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise MeasurementError(f"{path}: missing column(s) {missing}; expected {list(columns)} (lengths in mm, unit quaternion q0..q3)")
+    if len(frame) == 0:
+        raise MeasurementError(f"{path}: holds no {what} rows")
+    data = {}
+    for c in columns:
+        values = pd.to_numeric(frame[c], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raw = frame[c].iloc[row]
+            raw = raw.item() if isinstance(raw, np.generic) else raw
+            raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {raw!r}")
+        data[c] = values
+    return data, frame
+
+
+def _poses(path: PathLike, data: dict) -> np.ndarray:
+    """The poses (N, 7) of the pose columns, quaternions checked unit and made canonical."""
+    poses = np.stack([data[c] for c in POSE_COLUMNS], axis=-1)
+    norm = np.linalg.norm(poses[:, 3:], axis=-1)
+    bad = np.abs(norm - 1) > UNIT_ATOL
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[row]:.9g}); columns q0..q3 must be a unit quaternion")
+    poses[:, 3:] = canonical_quaternion(poses[:, 3:] / norm[:, None])
+    return poses
+
+
 def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
     """Read a measurement file; returns ``(lengths (N, 3), poses (N, 7), frame)``.
 
@@ -48,48 +96,26 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
         non-finite values, non-positive lengths, non-unit quaternions; the
         message names the file, the column and the row.
     """
-    path = pathlib.Path(path)
-    if not path.exists():
-        raise MeasurementError(f"{path}: no such measurement file")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".csv":
-            frame = pd.read_csv(path)
-        elif suffix in (".parquet", ".pq"):
-            frame = pd.read_parquet(path)
-        else:
-            raise MeasurementError(f"{path}: unknown measurement format {suffix!r}; expected .csv or .parquet")
-    except MeasurementError:
-        raise
-    except Exception as exc:  # pandas / pyarrow parse errors
-        raise MeasurementError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from exc
-    missing = [c for c in COLUMNS if c not in frame.columns]
-    if missing:
-        raise MeasurementError(f"{path}: missing column(s) {missing}; expected {list(COLUMNS)} (lengths in mm, unit quaternion q0..q3)")
-    if len(frame) == 0:
-        raise MeasurementError(f"{path}: holds no measurement rows")
-    data = {}
-    for c in COLUMNS:
-        values = pd.to_numeric(frame[c], errors="coerce").to_numpy(dtype=float)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            row = int(np.flatnonzero(bad)[0])
-            raw = frame[c].iloc[row]
-            raw = raw.item() if isinstance(raw, np.generic) else raw
-            raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {raw!r}")
-        data[c] = values
+    data, frame = _read_table(path, COLUMNS, "measurement")
     lengths = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
     if np.any(lengths <= 0):
         row, col = np.argwhere(lengths <= 0)[0]
         raise MeasurementError(f"{path}: column {LENGTH_COLUMNS[col]!r} row {row + 1} must be a positive length in mm; got {lengths[row, col]}")
-    poses = np.stack([data[c] for c in POSE_COLUMNS], axis=-1)
-    norm = np.linalg.norm(poses[:, 3:], axis=-1)
-    bad = np.abs(norm - 1) > UNIT_ATOL
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[row]:.9g}); columns q0..q3 must be a unit quaternion")
-    poses[:, 3:] = canonical_quaternion(poses[:, 3:] / norm[:, None])
-    return lengths, poses, frame
+    return lengths, _poses(path, data), frame
+
+
+def read_task_poses(path: PathLike) -> np.ndarray:
+    """Read a task pose file (CSV or Parquet, columns ``x_E, y_E, z_E, q0, q1, q2, q3``: mm,
+    base frame, and the unit quaternion of the platform, the convention of the measurement
+    file; other columns are ignored); returns the poses (M, 7).
+
+    Raises
+    ------
+    MeasurementError
+        As :func:`read_measurements`, naming the file, the column and the row.
+    """
+    data, _ = _read_table(path, POSE_COLUMNS, "task pose")
+    return _poses(path, data)
 
 
 #: The largest files a config may reference, bytes (a measurement file of 520,000 poses is about 100 MB).
@@ -100,7 +126,7 @@ MAX_GEOMETRY_BYTES = 16 * 1024**2
 @functools.lru_cache(maxsize=64)
 def _digest(path: str, size: int, mtime_ns: int, kind: str) -> str:
     # checked: a file that cannot be used is refused when the config is loaded
-    read_measurements(path) if kind == "measurement" else load_geometry(path)
+    {"measurement": read_measurements, "geometry": load_geometry, "task pose": read_task_poses}[kind](path)
     return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
 
 
@@ -122,6 +148,12 @@ def measurement_digest(path: PathLike) -> str:
     file of at most MAX_MEASUREMENT_BYTES; checked once per file version: cached by size
     and modification time); MeasurementError otherwise."""
     return _checked_digest(path, "measurement", MAX_MEASUREMENT_BYTES)
+
+
+def pose_file_digest(path: PathLike) -> str:
+    """The SHA-256 of a task pose file that :func:`read_task_poses` accepts (a regular file of
+    at most MAX_MEASUREMENT_BYTES); MeasurementError otherwise."""
+    return _checked_digest(path, "task pose", MAX_MEASUREMENT_BYTES)
 
 
 def geometry_digest(path: PathLike) -> str:

@@ -31,14 +31,24 @@ RATIO = Unit("1")
 #: of its own names (``kind.units``, :mod:`pipeline.kinds`), which come first.
 _RULES: tuple[tuple[str, Unit], ...] = (
     (r"(share|paper|sobol_first|sobol_total|percentages)(_.*)?", PERCENT),
-    (r"p_no_assembly|continuation_fraction|rms_position_rse", PERCENT),
+    (r"(p_no_assembly|continuation_fraction)(_ci_low|_ci_high)?", PERCENT),
+    (r"stop_half_width_reached", PERCENT),
     (r"volume", Unit("mm (z_E, q1, q2): q1, q2 unitless")),
     (r"(mean|max)_eq19_std", Unit("mm (eq. 19 total)")),
     (r"(ratio|kappa|cond).*|.*_ratio", RATIO),
-    (r"(.*_)?n_.*|iterations|rank|converged|stopped_early", COUNT),
+    (r"(.*_)?n_.*|iterations|rank|converged|stopped_early|stop_met", COUNT),
     (r".*orientation.*|.*_angle.*|.*_deg", DEG),
     (r".*position.*|error_rms_.*|fold_s|.*_mm|residual_norm|step_norm|d[EA]_.*", MM),
 )
+
+
+#: The suffixes of the bounds of a statistic's 95 % interval (``position_p95_ci_low``).
+CI_SUFFIXES = ("_ci_low", "_ci_high")
+
+
+def interval_of(name: str) -> tuple[str, str]:
+    """The names of the bounds of the interval of the statistic ``name``."""
+    return f"{name}{CI_SUFFIXES[0]}", f"{name}{CI_SUFFIXES[1]}"
 
 
 def unit_of(name: str, rules: tuple[tuple[str, Unit], ...] = ()) -> Unit:

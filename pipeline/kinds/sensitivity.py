@@ -12,7 +12,7 @@ from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
-from .build import build_geometry, build_workspace
+from .build import build_geometry, pose_set
 
 CHUNKS = Interval(1, 1000, integer=True)
 
@@ -56,8 +56,8 @@ class SensitivityKind(Kind):
         observer = observer or NullObserver()
         cfg = spec.config
         geometry = build_geometry(cfg.geometry)
-        ws = build_workspace(cfg.workspace)
-        sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=rng, method=cfg.workspace.sampling)
+        poses = pose_set(spec, geometry, rng)
+        sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
         s = cfg.sensitivity
         chunks = np.array_split(np.arange(len(sample)), min(s.chunks, len(sample)))
@@ -74,12 +74,14 @@ class SensitivityKind(Kind):
         shares = tau / tau.sum()
         std = pose_error_std(geometry, sample.poses, total=True)
         metrics = {
-            "volume": float(sample.volume),
+            **poses.metrics(),
             "mean_eq19_std": float(np.mean(std)),
             "max_eq19_std": float(np.max(std)),
             "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
             **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
         }
+        if poses.notes():
+            metrics["notes"] = "\n".join(poses.notes())
         top = int(np.argmax(shares))
         local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
         local_share = 100 * local[:, top] / local.sum(axis=1)

@@ -6,12 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, STOP_RSE_RANGE, Interval, position_covariance, tolerance_study
+from ucr3core import PARAM_NAMES, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, position_covariance, tolerance_study
 
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
 from .base import Kind, NullObserver, Plot, RunOutput, show_scene
-from .build import build_geometry, build_workspace
+from .build import build_geometry, pose_set
 
 #: Poses at which a tolerance run's recording draws the linear error ellipsoids.
 N_ELLIPSOIDS = 6
@@ -23,23 +23,32 @@ SOBOL_POSES = Interval(1, 10000, integer=True)
 
 @dataclass(frozen=True)
 class ToleranceConfig:
-    """The ``[tolerance]`` table: sample count and batches, early stop, Sobol indices."""
+    """The ``[tolerance]`` table: sample count and batches, the precision to stop at, Sobol indices."""
 
     n_samples: int = 2000
     batch_size: int = 250
-    stop_rse: float | None = None
+    stop_metric: str = "position_p95"
+    stop_half_width: float | None = None
     sobol_samples: int = 128
     sobol_poses: int = 32
+    stop_rse: None = None  # replaced by stop_metric and stop_half_width: refused with a message saying so
 
 
 #: The views of a tolerance run's recording: ``(view name, contents)``; time series
 #: take their legend names from the ``SeriesLines`` the logger writes.
 SERIES = (
-    ("running RMS position error / mm, band: ±1 standard error", ["history/rms_position", "derived/rms_position/**"]),
-    ("position error percentiles / mm", ["history/position_p50", "history/position_p95", "history/position_p99"]),
+    ("running RMS position error / mm, band: 95 % interval", ["history/position_rms", "derived/position_rms/**"]),
+    (
+        "position error percentiles / mm, band: 95 % interval of p95",
+        ["history/position_p50", "history/position_p95", "history/position_p99", "derived/position_p95/**"],
+    ),
     ("orientation error percentiles / deg", ["history/orientation_p50", "history/orientation_p95", "history/orientation_p99"]),
     ("does not assemble / % of (robot, pose) pairs", ["derived/no_assembly_percent"]),
 )
+
+
+#: The statistics whose 95 % interval the recording draws as a band.
+BANDS = ("position_rms", "position_p95")
 
 
 def _distribution(tc):
@@ -63,7 +72,7 @@ class ToleranceKind(Kind):
         Plot("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ("p_no_assembly",)),
     )
     compared = (
-        Compared("/history/rms_position"),
+        Compared("/history/position_rms"),
         Compared("/history/position_p50"),
         Compared("/history/position_p95"),
         Compared("/history/position_p99"),
@@ -74,7 +83,15 @@ class ToleranceKind(Kind):
     def check(self, c, t):
         t["n_samples"] = c.number("tolerance.n_samples", t["n_samples"], N_SAMPLES)
         t["batch_size"] = c.number("tolerance.batch_size", t["batch_size"], BATCH_SIZE)
-        t["stop_rse"] = c.number("tolerance.stop_rse", t["stop_rse"], STOP_RSE_RANGE, allow_none=True)
+        if t["stop_rse"] is not None:
+            c.fail(
+                "tolerance.stop_rse",
+                "no value: it is replaced by 'stop_metric' and 'stop_half_width' (the relative half-width of the metric's "
+                '95 % interval; stop_rse = r on the RMS is about stop_metric = "position_rms", stop_half_width = 1.96 r)',
+                t["stop_rse"],
+            )
+        t["stop_metric"] = c.choice("tolerance.stop_metric", t["stop_metric"], STOP_METRICS)
+        t["stop_half_width"] = c.number("tolerance.stop_half_width", t["stop_half_width"], STOP_HALF_WIDTH_RANGE, allow_none=True)
         t["sobol_samples"] = c.number("tolerance.sobol_samples", t["sobol_samples"], SOBOL_SAMPLES)
         if t["sobol_samples"] and t["sobol_samples"] & (t["sobol_samples"] - 1):
             c.fail("tolerance.sobol_samples", "0 or a power of 2", t["sobol_samples"])
@@ -89,9 +106,9 @@ class ToleranceKind(Kind):
         observer = observer or NullObserver()
         cfg = spec.config
         geometry = build_geometry(cfg.geometry)
-        ws = build_workspace(cfg.workspace)
         sample_rng, study_rng = rng.spawn(2)
-        sample = ws.sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+        poses = pose_set(spec, geometry, sample_rng)
+        sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
         t = cfg.tolerance
         study = tolerance_study(
@@ -104,15 +121,25 @@ class ToleranceKind(Kind):
             scale=cfg.tolerances.scale,
             overrides=cfg.tolerances.overrides or None,
             nominal_poses=sample.poses if geometry.is_nominal else None,
-            stop_rse=t.stop_rse,
+            stop_metric=t.stop_metric,
+            stop_half_width=t.stop_half_width,
+            pose_ids=sample.index,
+            pose_variance=poses.pose_variance,
             sobol_samples=t.sobol_samples,
             sobol_poses=t.sobol_poses,
             callback=observer.record,
         )
-        metrics = {"volume": float(sample.volume), **study.summary(), "stopped_early": bool(study.stopped_early)}
+        metrics = {**poses.metrics(), **study.summary(), "stopped_early": bool(study.stopped_early)}
+        if t.stop_half_width is not None:
+            metrics["stop_met"] = bool(study.stop["met"])
+        metrics["stop_half_width_reached"] = float(study.stop["reached"])
+        notes = [*poses.notes(), *study.notes]
+        if notes:
+            metrics["notes"] = "\n".join(notes)
         imp = study.importance
         for i, n in enumerate(PARAM_NAMES):
             metrics[f"share_{n}"] = float(imp.variance_share[i])
+            metrics[f"share_{n}_ci_low"], metrics[f"share_{n}_ci_high"] = (float(v) for v in imp.variance_share_ci[i])
             metrics[f"paper_{n}"] = float(imp.paper[i])
             if t.sobol_samples:
                 metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])
@@ -126,16 +153,18 @@ class ToleranceKind(Kind):
             "p_no_assembly": study.p_no_assembly,
             "tolerances": study.tolerances,
             "poses": sample.poses,
+            "pose_index": sample.index,
         }
         return RunOutput(metrics, study.history, arrays, scene, _view(geometry, sample.poses, study))
 
     def log_record(self, rr, record, points):
-        """The ±1 standard error band of the running RMS, the share that does not assemble,
+        """The 95 % interval bands of the running RMS and p95, the share that does not assemble,
         the workspace points coloured by the running per-pose p95."""
-        if "rms_position" in record and np.isfinite(record.get("rms_position_se", np.nan)):
-            mid, se = record["rms_position"], record["rms_position_se"]
-            rr.scalar("derived/rms_position/upper", mid + se, name="+1 standard error", color=[160, 160, 160], width=1.0)
-            rr.scalar("derived/rms_position/lower", mid - se, name="-1 standard error", color=[160, 160, 160], width=1.0)
+        for metric in BANDS:
+            lo, hi = record.get(f"{metric}_ci_low", np.nan), record.get(f"{metric}_ci_high", np.nan)
+            if np.isfinite(lo) and np.isfinite(hi):
+                rr.scalar(f"derived/{metric}/upper", hi, name=f"{metric}: 95 % interval", color=[160, 160, 160], width=1.0)
+                rr.scalar(f"derived/{metric}/lower", lo, name=f"{metric}: 95 % interval", color=[160, 160, 160], width=1.0)
         if "p_no_assembly" in record:
             rr.scalar("derived/no_assembly_percent", 100 * record["p_no_assembly"], name="does not assemble / %")
         if "position_p95_per_pose" in record and points is not None:

@@ -348,7 +348,7 @@ def _rows_from_folders(root):
             started, finished = res.get("started"), res.get("finished")
             found.append(
                 (
-                    (cfg.get("spawn_key") or [0])[-1],
+                    cfg.get("point_index", (cfg.get("spawn_key") or [0])[-1]),  # the sweep's order (older runs: the spawn key was the point)
                     cfg.get("seed", 0),
                     {
                         "run_id": cfg["run_id"],

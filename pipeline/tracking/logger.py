@@ -17,7 +17,7 @@ import numpy as np
 from ucr3core import PARAM_NAMES
 
 from ..io.jsonio import plain
-from ..io.units import unit_of
+from ..io.units import CI_SUFFIXES, unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
 from .rerun_sink import RRD_NAME, RerunSink, rrd_verify, run_blueprint
@@ -36,9 +36,10 @@ PART_COLORS = {"base": (90, 90, 100), "platform": (40, 115, 215), "limb": (240, 
 class RunLogger:
     """Fans per-iteration records out to the MCAP and rerun sinks of one run.
 
-    Every scalar field of a record goes to ``history/<field>`` in the
-    recording (with its unit in the legend) and the whole record to the kind's
-    MCAP topic; the kind (a :class:`pipeline.kinds.RunKind`) draws the rest of
+    Every scalar field of a record but the bounds of intervals (``*_ci_low``,
+    ``*_ci_high``: the kind draws them as bands where it shows the statistic) goes
+    to ``history/<field>`` in the recording (with its unit in the legend) and the
+    whole record to the kind's MCAP topic; the kind (a :class:`pipeline.kinds.RunKind`) draws the rest of
     each record (``kind.log_record``) and lays out the recording
     (``kind.scene_title``, ``kind.views()``, :func:`.rerun_sink.run_blueprint`).
     With ``live`` (a ``rerun+http://`` URL) the recording also streams to that
@@ -98,7 +99,7 @@ class RunLogger:
         rr = self.rerun
         rr.time(i)
         for k, v in message.items():
-            if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+            if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and not k.endswith(CI_SUFFIXES):
                 rr.scalar(f"history/{k}", v, name=unit_of(k, self.kind.units).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
         self.kind.log_record(rr, record, self._points)
         for s in self.sinks:

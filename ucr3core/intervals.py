@@ -1,0 +1,211 @@
+"""Confidence intervals of the workspace statistics of a Monte-Carlo study.
+
+A workspace statistic of a tolerance study (the mean, standard deviation, RMS
+and percentiles of an error magnitude over all (sample, pose) pairs, the share
+of pairs that do not assemble, the variance shares of the parameters) has two
+sources of sampling: the error samples and the workspace poses. The pairs are
+not independent units: the poses of one error sample share its errors, and the
+samples at one pose share that pose. The interval here is a **grouped
+(delete-a-group) jackknife over each source**:
+
+* error sample ``i`` is in sample group ``i mod G``, pose ``k`` in pose group
+  ``id_k mod H``, its candidate index (so two designs scored on common candidates
+  group the same poses alike, and their paired difference has an interval from
+  the same groups); ``G = H = GROUPS``, the empty groups left out;
+* each source's variance is the jackknife variance
+  ``(g - 1) / g * sum_j (theta_(-j) - mean(theta_(-.)))^2`` of the statistic
+  recomputed with one group of that source left out (Shao and Wu 1989: the
+  delete-d jackknife is consistent for sample quantiles when the groups are large,
+  as here, where a group holds ``N / G`` samples of ``M`` poses each);
+* the two variances are added: the samples and the poses are drawn
+  independently, so the variance of a statistic over the pairs is the samples'
+  part plus the poses' part plus an interaction of order ``1 / (N M)``, which the
+  sum counts twice (Owen's pigeonhole bootstrap, 2007): the interval errs on the
+  wide side by that term;
+* the interval is ``estimate +- t * se`` with the Student quantile at the
+  Welch-Satterthwaite degrees of freedom of the two parts (31 for one source).
+
+When the poses are the population (a task pose file) only the samples' part
+counts (``pose_variance=False``). Why this method rather than a bootstrap: a
+group is one histogram row, so the statistic of each left-out group comes from
+one subtraction of rows (``1 + G + H`` rows, microseconds), the accumulation
+costs one increment more per solve, and the same group structure in two runs
+that share their random streams gives their paired difference its interval
+(:func:`paired_interval`) with no resampling weights to share.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from .stats import N_BINS, PERCENTILES, batch_kernels, histogram_percentiles
+
+#: Groups of error samples, and of poses, of the jackknife.
+GROUPS = 32
+#: Confidence level of every interval.
+LEVEL = 0.95
+#: The workspace statistics of an error magnitude that get an interval (the max has none).
+STATISTICS = ("mean", "std", "rms", *(f"p{q}" for q in PERCENTILES))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which rows of a replicate array are which: row 0 the estimate, rows
+    ``1 .. G`` each with one sample group left out, rows ``G + 1 .. G + H`` each
+    with one pose group left out."""
+
+    n_sample_groups: int = GROUPS
+    n_pose_groups: int = GROUPS
+
+    @property
+    def n_rows(self) -> int:
+        return 1 + self.n_sample_groups + self.n_pose_groups
+
+    @property
+    def sample_rows(self) -> slice:
+        return slice(1, 1 + self.n_sample_groups)
+
+    @property
+    def pose_rows(self) -> slice:
+        return slice(1 + self.n_sample_groups, self.n_rows)
+
+    def leave_one_out(self, by_sample_group: np.ndarray, by_pose_group: np.ndarray) -> np.ndarray:
+        """The replicate rows of an additive quantity given per group of each source
+        (``(G, ...)`` and ``(H, ...)``, each summing to the total): ``(1 + G + H, ...)``."""
+        total = by_sample_group.sum(axis=0)
+        return np.concatenate([total[None], total - by_sample_group, total - by_pose_group])
+
+
+def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
+    """The interval of the statistics ``theta`` (``layout.n_rows``, S): row 0 the estimates,
+    the others their leave-one-group-out values (NaN for an empty group: left out).
+
+    Returns
+    -------
+    low, high, se : ndarray, shape (S,)
+        The ``level`` interval ``estimate +- t se`` and the standard error (module docstring);
+        NaN where the estimate is not finite or fewer than two groups of each counted source
+        have a value.
+    """
+    theta = np.asarray(theta, dtype=float)
+    squeeze = theta.ndim == 1
+    theta = theta.reshape(len(theta), -1)
+    est = theta[0]
+    parts = [(theta[layout.sample_rows])] + ([theta[layout.pose_rows]] if pose_variance else [])
+    var = np.zeros(theta.shape[1])
+    welch = np.zeros(theta.shape[1])
+    valid = np.isfinite(est)
+    for rows in parts:
+        ok = np.isfinite(rows)
+        g = ok.sum(axis=0)
+        valid &= g >= 2
+        mean = np.divide(np.where(ok, rows, 0.0).sum(axis=0), g, out=np.zeros_like(est), where=g > 0)
+        v = (g - 1) / np.maximum(g, 1) * np.where(ok, (rows - mean) ** 2, 0.0).sum(axis=0)
+        var += v
+        welch += np.divide(v * v, g - 1, out=np.zeros_like(est), where=g > 1)
+    df = np.divide(var * var, welch, out=np.full_like(est, np.inf), where=welch > 0)
+    se = np.sqrt(var)
+    half = scipy_stats.t.ppf(0.5 + level / 2, np.where(np.isfinite(df), df, 1e12)) * se
+    low, high = np.where(valid, est - half, np.nan), np.where(valid, est + half, np.nan)
+    se = np.where(valid, se, np.nan)
+    return (low[0], high[0], se[0]) if squeeze else (low, high, se)
+
+
+def paired_interval(theta_a: np.ndarray, theta_b: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
+    """The interval of ``a - b`` from the replicate rows of two runs that share their
+    random streams and their groups (same samples, same candidate poses): the jackknife of
+    the row-wise differences (:func:`jackknife_interval`)."""
+    return jackknife_interval(np.asarray(theta_a, dtype=float) - np.asarray(theta_b, dtype=float), layout, pose_variance, level)
+
+
+class WorkspaceErrors:
+    """An error magnitude over all (sample, pose) pairs of a study, kept by sample group
+    and by pose group (module docstring), with the values above the range kept exactly.
+
+    Parameters
+    ----------
+    upper : float
+        Range of the histograms ``[0, upper)``: ``N_BINS`` bins.
+    pose_group : array-like of int, shape (M,)
+        Each pose's group, in ``[0, GROUPS)``.
+    """
+
+    def __init__(self, upper: float, pose_group, n_bins: int = N_BINS, layout: Layout = Layout()):
+        self.upper = float(upper)
+        if not self.upper > 0:
+            raise ValueError(f"The 'upper' argument must be positive; got {upper!r}")
+        self.layout = layout
+        self.pose_group = np.ascontiguousarray(pose_group, dtype=np.int64)
+        if self.pose_group.size and not (0 <= self.pose_group.min() and self.pose_group.max() < layout.n_pose_groups):
+            raise ValueError(f"The 'pose_group' argument must hold groups in [0, {layout.n_pose_groups}); got {self.pose_group!r}")
+        self.n_bins = n_bins
+        G, H = layout.n_sample_groups, layout.n_pose_groups
+        self.counts_s = np.zeros((G, n_bins), dtype=np.int64)
+        self.counts_p = np.zeros((H, n_bins), dtype=np.int64)
+        self.sums_s = np.zeros((G, 3))  # count, sum, sum of squares
+        self.sums_p = np.zeros((H, 3))
+        self.over: list[np.ndarray] = []  # (sample group, pose group, value) of the values above the range
+        self.max = -np.inf
+
+    def add(self, x, mask, first_sample: int) -> None:
+        """``x``, ``mask``: (B, M), the errors of samples ``first_sample ..`` at the poses."""
+        x = np.ascontiguousarray(x, dtype=float)
+        mask = np.ascontiguousarray(mask, dtype=np.bool_)
+        g = (first_sample + np.arange(len(x))) % self.layout.n_sample_groups
+        kernels = batch_kernels()
+        if kernels is not None:
+            over, largest = kernels.grouped_add(x, mask, g, self.pose_group, self.upper, self.n_bins, self.counts_s, self.counts_p, self.sums_s, self.sums_p)
+        else:
+            gs = np.broadcast_to(g[:, None], x.shape)[mask]
+            hs = np.broadcast_to(self.pose_group[None, :], x.shape)[mask]
+            v = x[mask]
+            largest = float(v.max(initial=-np.inf))
+            for sums, grp in ((self.sums_s, gs), (self.sums_p, hs)):
+                n = len(sums)
+                sums += np.stack([np.bincount(grp, minlength=n), np.bincount(grp, v, minlength=n), np.bincount(grp, v * v, minlength=n)], axis=1)
+            k = np.floor(v / self.upper * self.n_bins).astype(np.int64)
+            inside = k < self.n_bins
+            k = np.maximum(k[inside], 0)
+            for counts, grp in ((self.counts_s, gs), (self.counts_p, hs)):
+                counts += np.bincount(grp[inside] * self.n_bins + k, minlength=counts.size).reshape(counts.shape)
+            over = np.zeros(x.shape, dtype=bool)
+            over[mask] = ~inside
+        self.max = max(self.max, float(largest))
+        if over.any():
+            b, m = np.nonzero(over)
+            self.over.append(np.stack([g[b], self.pose_group[m], x[over]], axis=1))
+
+    def replicates(self, qs=PERCENTILES) -> dict:
+        """``{statistic: (1 + G + H,)}``: each of :data:`STATISTICS` (and ``"n"``, the count)
+        over all values (row 0) and with each group left out (:class:`Layout`)."""
+        lay = self.layout
+        sums = lay.leave_one_out(self.sums_s, self.sums_p)
+        n, s1, s2 = sums[:, 0], sums[:, 1], sums[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean = s1 / n
+            var = np.maximum(s2 - n * mean * mean, 0.0) / (n - 1)
+            out = {"n": n, "mean": mean, "std": np.sqrt(np.where(n > 1, var, np.nan)), "rms": np.sqrt(s2 / n)}
+        counts = lay.leave_one_out(self.counts_s, self.counts_p)
+        over = np.concatenate(self.over) if self.over else np.zeros((0, 3))
+        G = lay.n_sample_groups
+        rows, values = [np.zeros(len(over), dtype=np.int64)], [over[:, 2]]  # every value above the range is in row 0
+        for j in range(lay.n_rows - 1):  # and in each leave-one-out row but its own group's
+            keep = over[:, 0] != j if j < G else over[:, 1] != j - G
+            rows.append(np.full(int(keep.sum()), j + 1, dtype=np.int64))
+            values.append(over[keep, 2])
+        total = counts.sum(axis=1)
+        pct = histogram_percentiles(counts, total, np.concatenate(rows), np.concatenate(values), qs, np.full(lay.n_rows, self.upper))
+        for q, v in pct.items():
+            out[f"p{q}"] = v
+        return out
+
+    def summary(self, pose_variance: bool = True) -> tuple[dict, dict]:
+        """``({statistic: value}, {statistic: (low, high)})`` over the workspace: the
+        :data:`STATISTICS` and the max, and the intervals of all but the max."""
+        rep = self.replicates()
+        theta = np.stack([rep[s] for s in STATISTICS], axis=1)
+        low, high, _ = jackknife_interval(theta, self.layout, pose_variance)
+        values = {s: float(rep[s][0]) for s in STATISTICS}
+        values["max"] = float(self.max) if self.max > -np.inf else np.nan
+        return values, {s: (float(lo), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}
