@@ -172,7 +172,7 @@ def _compare(args):
 
     if bool(args.runs) == bool(args.campaign):
         raise ValueError("give either run ids or --campaign NAME")
-    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out)
+    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out, baseline=args.baseline)
     table = result.table
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
     from .views.queries import main_metrics
@@ -184,6 +184,8 @@ def _compare(args):
 
     with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.5g}".format):
         print(table[shown].to_string(index=False))
+    for line in result.differences():
+        print(line)
     print("wrote:")
     for path in result.files:
         print(f"  {path}")
@@ -347,8 +349,9 @@ def build_parser():
         "compare",
         help="runs side by side, grouped by every swept key: table, PNG plots with their values, a comparison recording",
         description="Compare runs (by id) or all complete runs of a campaign against a swept key, never pooling "
-        "the other swept keys: each of their combinations is its own line (or panel), the seeds give the mean "
-        "and a min-max band. Writes, into a folder named from the arguments: runs.csv, a PNG per plot with a CSV "
+        "the other swept keys: each of their combinations is its own line (or panel), the seeds give the mean, "
+        "each point carries its 95 % interval, and a second row shows each design minus the baseline (paired). "
+        "Writes, into a folder named from the arguments: runs.csv, a PNG per plot with a CSV "
         "of exactly what it shows, and runs.rrd with each run under /runs/<its swept values>/ and a blueprint "
         "that overlays the runs per metric.",
     )
@@ -357,6 +360,11 @@ def build_parser():
     cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
     cp.add_argument(
         "--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); an unknown one lists those available"
+    )
+    cp.add_argument(
+        "--baseline",
+        help="the value of --by that every other design is compared with: a second panel shows each design minus it, with the 95 %% interval "
+        "of the paired difference (default: the first value)",
     )
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
     _logs_option(cp, LOGS)

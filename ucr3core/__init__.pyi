@@ -11,6 +11,7 @@ from .fk_constants import FK_STATUS
 from .forward import FKInfo, forward_kinematics, home_guess, home_pose
 from .geometry import Geometry, vector_from_names
 from .identifiability import INDICES, Identifiability, PoseSelection, identifiability, observability, select_poses
+from .intervals import GROUPS, LEVEL, STATISTICS, Layout, jackknife_interval, jackknife_se, paired_interval, statistic_rows, t_half_width
 from .kinematics import LoopState, constraint_residuals, inverse_kinematics, loop_state, pose_from_tilt, tilt_from_pose
 from .measurement import (
     DEFAULT_NOISE,
@@ -132,6 +133,15 @@ __all__ = [
     "StudyGrid",
     "ToleranceAllocation",
     "ToleranceStudy",
+    "GROUPS",
+    "LEVEL",
+    "STATISTICS",
+    "Layout",
+    "jackknife_interval",
+    "jackknife_se",
+    "t_half_width",
+    "paired_interval",
+    "statistic_rows",
     "Workspace",
     "WorkspaceSample",
     "accuracy",

@@ -77,22 +77,15 @@ class Layout:
         return np.concatenate([total[None], total - by_sample_group, total - by_pose_group])
 
 
-def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
-    """The interval of the statistics ``theta`` (``layout.n_rows``, S): row 0 the estimates,
-    the others their leave-one-group-out values (NaN for an empty group: left out).
-
-    Returns
-    -------
-    low, high, se : ndarray, shape (S,)
-        The ``level`` interval ``estimate +- t se`` and the standard error (module docstring);
-        NaN where the estimate is not finite or fewer than two groups of each counted source
-        have a value.
-    """
+def jackknife_se(theta: np.ndarray, layout: Layout, pose_variance: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The standard errors of the statistics ``theta`` (``layout.n_rows``, S) (row 0 the
+    estimates, the others their leave-one-group-out values, NaN for an empty group: left
+    out) and their Welch-Satterthwaite degrees of freedom, each (S,) (module docstring); NaN
+    where the estimate is not finite or fewer than two groups of a counted source have a value."""
     theta = np.asarray(theta, dtype=float)
-    squeeze = theta.ndim == 1
     theta = theta.reshape(len(theta), -1)
     est = theta[0]
-    parts = [(theta[layout.sample_rows])] + ([theta[layout.pose_rows]] if pose_variance else [])
+    parts = [theta[layout.sample_rows]] + ([theta[layout.pose_rows]] if pose_variance else [])
     var = np.zeros(theta.shape[1])
     welch = np.zeros(theta.shape[1])
     valid = np.isfinite(est)
@@ -105,10 +98,32 @@ def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = 
         var += v
         welch += np.divide(v * v, g - 1, out=np.zeros_like(est), where=g > 1)
     df = np.divide(var * var, welch, out=np.full_like(est, np.inf), where=welch > 0)
-    se = np.sqrt(var)
-    half = scipy_stats.t.ppf(0.5 + level / 2, np.where(np.isfinite(df), df, 1e12)) * se
-    low, high = np.where(valid, est - half, np.nan), np.where(valid, est + half, np.nan)
-    se = np.where(valid, se, np.nan)
+    return np.where(valid, np.sqrt(var), np.nan), np.where(valid, df, np.nan)
+
+
+def t_half_width(se, df, level: float = LEVEL):
+    """``t * se``: the half-width of a ``level`` interval (Student's t at ``df``, the normal
+    quantile for infinite ``df``)."""
+    df = np.asarray(df, dtype=float)
+    return scipy_stats.t.ppf(0.5 + level / 2, np.where(np.isfinite(df) | np.isnan(df), df, 1e12)) * np.asarray(se, dtype=float)
+
+
+def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
+    """The interval of the statistics ``theta`` (``layout.n_rows``, S): row 0 the estimates,
+    the others their leave-one-group-out values (NaN for an empty group: left out).
+
+    Returns
+    -------
+    low, high, se : ndarray, shape (S,)
+        The ``level`` interval ``estimate +- t se`` and the standard error
+        (:func:`jackknife_se`; module docstring); NaN where the standard error is.
+    """
+    theta = np.asarray(theta, dtype=float)
+    squeeze = theta.ndim == 1
+    est = theta.reshape(len(theta), -1)[0]
+    se, df = jackknife_se(theta, layout, pose_variance)
+    half = t_half_width(se, df, level)
+    low, high = est - half, est + half
     return (low[0], high[0], se[0]) if squeeze else (low, high, se)
 
 
@@ -209,3 +224,54 @@ class WorkspaceErrors:
         values = {s: float(rep[s][0]) for s in STATISTICS}
         values["max"] = float(self.max) if self.max > -np.inf else np.nan
         return values, {s: (float(lo), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}
+
+
+def _statistic(v: np.ndarray, name: str) -> float:
+    """A statistic of :data:`STATISTICS` of the values ``v`` (1-D, finite)."""
+    if not len(v):
+        return float("nan")
+    if name == "mean":
+        return float(np.mean(v))
+    if name == "std":
+        return float(np.std(v, ddof=1)) if len(v) > 1 else float("nan")
+    if name == "rms":
+        return float(np.sqrt(np.mean(v * v)))
+    return float(np.percentile(v, float(name[1:])))
+
+
+def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, layout: Layout = Layout()) -> np.ndarray:
+    """A workspace statistic of per-(sample, pose) errors and its leave-one-group-out values.
+
+    Parameters
+    ----------
+    errors : ndarray, shape (N, M)
+        An error magnitude of sample ``i`` at pose ``k`` (NaN where the pair is left out: it
+        does not assemble), in sample order.
+    pose_ids : ndarray of int, shape (M,)
+        The poses' candidate indices (their groups are ``pose_ids mod GROUPS``).
+    statistic : str
+        One of :data:`STATISTICS` (percentiles with NumPy's linear interpolation).
+
+    Returns
+    -------
+    ndarray, shape (layout.n_rows,)
+        Row 0 the statistic over all pairs, then with each sample group left out, then with
+        each pose group left out (NaN for an empty group), as :func:`jackknife_interval` takes.
+    """
+    if statistic not in STATISTICS:
+        raise ValueError(f"The 'statistic' argument must be one of {STATISTICS}; got {statistic!r}")
+    errors = np.asarray(errors, dtype=float)
+    pose_ids = np.asarray(pose_ids)
+    if errors.ndim != 2 or pose_ids.shape != errors.shape[1:]:
+        raise ValueError(f"The 'errors' (N, M) and 'pose_ids' (M,) arguments must agree; got {errors.shape} and {pose_ids.shape}")
+    sample_group = np.arange(len(errors)) % layout.n_sample_groups
+    pose_group = pose_ids % layout.n_pose_groups
+    finite = np.isfinite(errors)
+    rows = [_statistic(errors[finite], statistic)]
+    for g in range(layout.n_sample_groups):
+        keep = sample_group != g
+        rows.append(_statistic(errors[keep][finite[keep]], statistic) if (~keep).any() else np.nan)
+    for h in range(layout.n_pose_groups):
+        keep = pose_group != h
+        rows.append(_statistic(errors[:, keep][finite[:, keep]], statistic) if (~keep).any() else np.nan)
+    return np.array(rows)

@@ -168,6 +168,13 @@ class ToleranceStudy:
         One record per batch (the running workspace statistics and their intervals).
     stopped_early : bool
         Whether the study stopped before ``n_samples`` at its precision target.
+    replicates : dict
+        ``{statistic name: (1 + G + H,)}``: each workspace statistic with an interval over all
+        pairs and with each group left out, for paired differences with a study that shares
+        this one's streams and poses (:func:`~ucr3core.intervals.paired_interval`).
+    errors : dict
+        With ``keep_errors``: ``{"position": (N, M), "orientation": (N, M)}`` float32, mm and
+        deg, NaN where the pair is left out; else empty.
     stop : dict
         ``metric``, ``half_width`` (the target, None without one), ``met`` (whether
         the last record met it) and ``reached`` (the relative half-width of the
@@ -204,6 +211,8 @@ class ToleranceStudy:
     continuation_fraction: float = 0.0
     fold_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     position_workspace: WorkspaceErrors | None = field(default=None, repr=False)
+    errors: dict = field(default_factory=dict, repr=False)
+    replicates: dict = field(default_factory=dict, repr=False)
     p_no_assembly_ci: tuple = (np.nan, np.nan)
     stop: dict = field(default_factory=dict)
 
@@ -343,7 +352,7 @@ class _Magnitude:
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear, pose_group, pose_variance):
+    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False):
         self.components = Moments((m, 6))
         self.position = _Magnitude(linear.position, pose_group)
         self.angle = _Magnitude(linear.angle, pose_group)
@@ -358,6 +367,7 @@ class _Accumulator:
         self.beyond_stroke = 0
         self.fold_s = []  # where the motion met the folds
         self.done = 0
+        self.kept: tuple[list, list] | None = ([], []) if keep_errors else None  # float32 (B, M) per batch: position, angle
 
     def add(self, poses, status, s, how, nominal):
         """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M)."""
@@ -377,6 +387,9 @@ class _Accumulator:
         self.angle.add(ang, ok, self.done)
         self.failed += (~ok).sum(axis=0)
         self.done += b
+        if self.kept is not None:
+            for kept, x in zip(self.kept, (pos, ang)):
+                kept.append(np.where(ok, x, np.nan).astype(np.float32))
 
     def no_assembly_rows(self):
         """The share of (sample, pose) pairs that do not assemble, over all pairs (row 0) and
@@ -401,6 +414,16 @@ class _Accumulator:
         values["p_no_assembly"] = float(rows[0])
         ci["p_no_assembly"] = (float(max(lo, 0.0)), float(min(hi, 1.0)))
         return values, ci, pos, ang
+
+    def replicate_rows(self):
+        """``{statistic name: (1 + G + H,)}``: each workspace statistic with an interval, over
+        all pairs and with each group left out (:class:`~ucr3core.intervals.Layout`)."""
+        out = {}
+        for prefix, mag in (("position", self.position), ("orientation", self.angle)):
+            rows = mag.workspace.replicates()
+            out.update({f"{prefix}_{k}": v for k, v in rows.items() if k != "n"})
+        out["p_no_assembly"] = self.no_assembly_rows()
+        return out
 
     def record(self, i):
         """The history record after batch ``i``: the workspace statistics with their 95 %
@@ -441,6 +464,7 @@ def tolerance_study(
     stop_half_width: float | None = None,
     pose_ids: ArrayLike | None = None,
     pose_variance: bool = True,
+    keep_errors: bool = False,
     sobol_samples: int = 128,
     sobol_poses: int = 32,
     backend: Backend = "auto",
@@ -486,6 +510,10 @@ def tolerance_study(
     pose_variance : bool
         Whether the poses are a sample of the workspace, whose sampling counts in the
         intervals (``False`` when they are the population: a task's poses).
+    keep_errors : bool
+        Keep every (sample, pose) position error (mm) and orientation angle (deg) as float32,
+        NaN where the pair is left out (``errors``; 8 bytes a solve), for statistics over any
+        subset of the poses afterwards (:func:`~ucr3core.intervals.statistic_rows`).
     sobol_samples : int
         Base sample size (power of 2) of the Sobol indices estimated with
         ``scipy.stats.sobol_indices`` on ``sobol_poses`` poses; 0 to skip.
@@ -525,7 +553,7 @@ def tolerance_study(
     linear = _linear_model(grid, sigma)
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
-    acc = _Accumulator(m, linear, pose_group, bool(pose_variance))
+    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors))
     history = History(callback)
     stopped = met = False
     while acc.done < n_samples:
@@ -632,6 +660,8 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
         continuation_fraction=acc.continued / n_solves,
         fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
         position_workspace=acc.position.workspace,
+        replicates=acc.replicate_rows(),
+        errors={} if acc.kept is None else {k: np.concatenate(v) for k, v in zip(("position", "orientation"), acc.kept)},
         p_no_assembly_ci=ci["p_no_assembly"],
     )
 

@@ -19,6 +19,9 @@ N_SAMPLES = Interval(2, 10**8, integer=True)
 BATCH_SIZE = Interval(1, 10**7, integer=True)
 SOBOL_SAMPLES = Interval(0, 2**16, integer=True)
 SOBOL_POSES = Interval(1, 10000, integer=True)
+#: A run keeps every (sample, pose) error (float32, 8 bytes a solve, in ``arrays.npz``) up to
+#: this many solves, so that ``ucr3 compare`` can pair designs over the poses they all reach.
+KEEP_ERRORS_UP_TO = 2**21
 
 
 @dataclass(frozen=True)
@@ -125,6 +128,7 @@ class ToleranceKind(Kind):
             stop_half_width=t.stop_half_width,
             pose_ids=sample.index,
             pose_variance=poses.pose_variance,
+            keep_errors=t.n_samples * len(sample) <= KEEP_ERRORS_UP_TO,
             sobol_samples=t.sobol_samples,
             sobol_poses=t.sobol_poses,
             callback=observer.record,
@@ -154,6 +158,9 @@ class ToleranceKind(Kind):
             "tolerances": study.tolerances,
             "poses": sample.poses,
             "pose_index": sample.index,
+            "replicate_names": np.array(list(study.replicates)),
+            "replicates": np.stack(list(study.replicates.values()), axis=1),
+            **{f"{k}_errors": v for k, v in study.errors.items()},
         }
         return RunOutput(metrics, study.history, arrays, scene, _view(geometry, sample.poses, study))
 

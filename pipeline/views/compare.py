@@ -9,7 +9,10 @@ named from its arguments:
 - ``runs.csv``: the runs side by side (run id, swept keys, seed, metrics);
 - ``<kind>_<plot>.png`` with ``<kind>_<plot>.csv`` beside it: exactly the
   plotted values (x, the other swept keys, the series, the mean over seeds,
-  their standard deviation, minimum and maximum, the number of seeds, the unit);
+  their standard deviation, minimum and maximum, the number of seeds, the unit;
+  for a statistic with an interval its 95 % interval ``ci_low``, ``ci_high``, and
+  with more than one x value the paired difference from the baseline design with
+  its interval, :mod:`.paired`);
 - ``runs.rrd``: one recording with every run under ``/runs/<label>/...``
   (its swept values) and a blueprint that overlays each metric of all runs
   (:func:`pipeline.tracking.rerun_sink.merge_recordings`).
@@ -20,20 +23,23 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 from ucr3core import parameter_limb, parameter_part
 
 from ..io.files import PathLike, write_frame_csv
 from ..io.jsonio import read_json
-from ..io.units import Unit, unit_of
+from ..io.units import Unit, interval_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
 from ..tracking.store import RESULT_NAME, load_table
-from . import figures
+from . import figures, paired
 from .queries import find_run
 
 META = ("run_id", "status", "campaign", "kind")
+#: The normal quantile of a 95 % interval (the runs' intervals are turned into standard errors with it).
+Z95 = 1.959963984540054
 
 
 def _slug(text):
@@ -87,6 +93,8 @@ class Comparison:
         Where the files are.
     plotted : dict of str to pandas.DataFrame
         Per PNG file name, the values it shows (as in its CSV).
+    baseline : object
+        The x value the differences are taken from (None without ``by``).
     """
 
     table: pd.DataFrame
@@ -94,6 +102,31 @@ class Comparison:
     key: str | None
     folder: pathlib.Path
     plotted: dict
+    baseline: object = None
+
+    def differences(self) -> list[str]:
+        """One line per plotted statistic with paired differences: each design minus the
+        baseline with its 95 % interval, in the statistic's unit, and which differ from it."""
+        out = []
+        for name, values in self.plotted.items():
+            if "diff" not in values.columns or values["series"].nunique() != 1 or values["diff"].isna().all():
+                continue
+            d = values.dropna(subset=["diff"])
+            d = d[[not paired._same(x, self.baseline) for x in d[self.key]]]
+            if d.empty:
+                continue
+            x_name = self.key[len("param_") :] if self.key else ""
+            unit = d["unit"].iloc[0]
+            over = f"over the {int(d['n_common_poses'].min())} poses all reach" if (d["over"] == "common poses").all() else "over their own poses"
+            parts = [
+                f"{_fmt(r[self.key])}: {r['diff']:+.3g} [{r['diff_ci_low']:+.3g}, {r['diff_ci_high']:+.3g}]{'*' if r['distinguishable'] else ''}"
+                for _, r in d.iterrows()
+            ]
+            out.append(
+                f"{name[:-4]}: minus {x_name}={_fmt(self.baseline)} ({unit}, 95 % interval, {over}, "
+                f"{'paired' if d['paired'].all() else 'independent'}; * differs from 0): " + "; ".join(parts)
+            )
+        return out
 
 
 def compare(
@@ -103,16 +136,18 @@ def compare(
     by: str | None = None,
     metric: str | None = None,
     out: PathLike | None = None,
+    baseline: object = None,
 ) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
 
     Either ``runs`` (run ids or unique prefixes) or ``campaign`` (all its
     complete runs); ``by`` is the dotted key (or ``param_`` column) on the x
     axis; ``metric`` the metric of the main plot (default: each kind's
-    ``default_metric``). The files go to ``out``, or to a folder named from
-    the arguments under ``<logs>/<campaign>/compare/`` (``<logs>/compare/`` for
-    run ids). Raises ``ValueError`` naming the argument for an unknown key,
-    metric, run or campaign.
+    ``default_metric``); ``baseline`` the value of ``by`` whose design the
+    others are compared with (default the first). The files go to ``out``, or to
+    a folder named from the arguments under ``<logs>/<campaign>/compare/``
+    (``<logs>/compare/`` for run ids). Raises ``ValueError`` naming the argument
+    for an unknown key, metric, baseline, run or campaign.
     """
     logs_root = pathlib.Path(logs_root)
     if campaign:
@@ -180,10 +215,17 @@ def compare(
     )
     plotted = {}
     if key:
-        for path, values in _plots(table, key, metric, folder):
+        xs = sorted(table[key].dropna().unique().tolist(), key=paired._order)
+        if baseline is None:
+            baseline = xs[0] if xs else None
+        elif not any(paired._same(x, baseline) for x in xs):
+            raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {baseline!r}")
+        else:
+            baseline = next(x for x in xs if paired._same(x, baseline))
+        for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])
-    return Comparison(side, files, key, folder, plotted)
+    return Comparison(side, files, key, folder, plotted, baseline)
 
 
 def plotted_values(table, key, columns, units=()):
@@ -202,8 +244,19 @@ def plotted_values(table, key, columns, units=()):
         frame = table[[key, *others]].assign(_v=values).dropna(subset=["_v"])
         if frame.empty:
             continue
-        g = frame.groupby([key, *others], dropna=False, sort=True)["_v"]
-        stats = g.agg(mean="mean", sd="std", min="min", max="max", n_seeds="count").reset_index()
+        low, high = interval_of(col)
+        if low in table.columns and high in table.columns:  # each run's 95 % interval: its standard error
+            half = (pd.to_numeric(table[high], errors="coerce") - pd.to_numeric(table[low], errors="coerce")) * unit.scale / 2
+            frame = frame.assign(_lo=pd.to_numeric(table[low], errors="coerce") * unit.scale, _hi=pd.to_numeric(table[high], errors="coerce") * unit.scale)
+            frame = frame.assign(_se2=(half / Z95) ** 2)
+        g = frame.groupby([key, *others], dropna=False, sort=True)
+        stats = g["_v"].agg(mean="mean", sd="std", min="min", max="max", n_seeds="count").reset_index()
+        if "_se2" in frame.columns:
+            # one seed: the run's interval; several: the mean's, the seeds independent
+            one = stats["n_seeds"] == 1
+            se = np.sqrt(g["_se2"].sum().to_numpy()) / stats["n_seeds"].to_numpy()
+            stats["ci_low"] = np.where(one, g["_lo"].first().to_numpy(), stats["mean"] - Z95 * se)
+            stats["ci_high"] = np.where(one, g["_hi"].first().to_numpy(), stats["mean"] + Z95 * se)
         stats.insert(len(others) + 1, "series", col)
         stats["unit"] = unit.label
         parts.append(stats)
@@ -212,9 +265,10 @@ def plotted_values(table, key, columns, units=()):
     return pd.concat(parts, ignore_index=True), others
 
 
-def _plots(table, key, metric, folder):
+def _plots(table, key, metric, folder, baseline, folders):
     """``(PNG path, plotted values)`` per plot against ``key``: the chosen metric, and the
-    kind's series plots (``kind.plots``)."""
+    kind's series plots (``kind.plots``); with more than one x value, each with the paired
+    differences from the ``baseline`` design (:mod:`.paired`)."""
     kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
     x_name = key[len("param_") :]
     out = []
@@ -230,42 +284,87 @@ def _plots(table, key, metric, folder):
             values, others = plotted_values(sub, key, cols, known.units if known else ()) if cols else (None, [])
             if values is None:
                 continue
+            if sub[key].nunique() > 1:
+                diffs = paired.paired_differences(sub, key, cols, baseline, folders)
+                if not diffs.empty:
+                    scale = diffs["series"].map(lambda s: unit_of(s, known.units if known else ()).scale)  # noqa: B023 - called here
+                    for c in ("diff", "diff_ci_low", "diff_ci_high"):
+                        diffs[c] = diffs[c] * scale
+                    values = values.merge(diffs, on=[key, *others, "series"], how="left")
             path = folder / f"{kind}_{tag}.png"
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
-            _draw(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind)
+            _draw(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline)
             out.append((path, values))
     return out
 
 
-def _draw(path, values, key, others, *, x_name, y_name, title, kind):
+def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=None):
     """Panels and lines of :func:`plotted_values`. With more than three series (the
     23 shares) each combination of the other keys is a panel; otherwise the first
     of two or more other keys makes the panels and the rest the lines (colour),
-    the series the line style."""
+    the series the line style. The band is each point's 95 % interval where the
+    series has one (else the min to max over seeds); with paired differences a
+    second row of panels shows each design minus the baseline with its interval,
+    filled markers where the interval excludes zero."""
     series = list(dict.fromkeys(values["series"]))
     short = short_names(others)
     facet = others if len(series) > 3 else others[:1] if len(others) > 1 else []
     hue = [o for o in others if o not in facet]
-    panels = []
+    intervals = "ci_low" in values.columns and values["ci_low"].notna().any()
+    has_diff = "diff" in values.columns and values["diff"].notna().any()
+    panels, diff_panels = [], []
     for pkey, pframe in values.groupby(facet, dropna=False, sort=True) if facet else [((), values)]:
         pkey = pkey if isinstance(pkey, tuple) else (pkey,)
-        lines = []
+        lines, diffs = [], []
         for (s, *hkey), lframe in pframe.groupby(["series", *hue], dropna=False, sort=False):
             lframe = lframe.sort_values(key)
             n_lo, n_hi = int(lframe["n_seeds"].min()), int(lframe["n_seeds"].max())
             seeds = f"{n_lo} seed{'s' if n_hi > 1 else ''}" if n_lo == n_hi else f"{n_lo}-{n_hi} seeds"
             parts = ([s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
             param = s[len("share_") :] if s.startswith("share_") else None
-            lines.append(
-                figures.Line(
-                    label=f"{', '.join(parts) or s} ({seeds})",
-                    x=lframe[key].to_numpy(float),
-                    y=lframe["mean"].to_numpy(float),
-                    lo=lframe["min"].to_numpy(float),
-                    hi=lframe["max"].to_numpy(float),
-                    group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
-                    style=parameter_limb(param) if param else series.index(s) if hue else 0,
-                )
+            band = ("ci_low", "ci_high") if intervals and lframe["ci_low"].notna().all() else ("min", "max")
+            line = figures.Line(
+                label=f"{', '.join(parts) or s} ({seeds})",
+                x=lframe[key].to_numpy(float),
+                y=lframe["mean"].to_numpy(float),
+                lo=lframe[band[0]].to_numpy(float),
+                hi=lframe[band[1]].to_numpy(float),
+                group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
+                style=parameter_limb(param) if param else series.index(s) if hue else 0,
             )
-        panels.append((", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey)), lines))
-    figures.panel_chart(path, panels, x_name, Unit(values["unit"].iloc[0]).axis(y_name), f"{title} ({kind}; mean over seeds, band: min to max)")
+            lines.append(line)
+            if has_diff:
+                d = lframe.dropna(subset=["diff"])
+                diffs.append(
+                    figures.Line(
+                        label=line.label,
+                        x=d[key].to_numpy(float),
+                        y=d["diff"].to_numpy(float),
+                        lo=d["diff_ci_low"].to_numpy(float),
+                        hi=d["diff_ci_high"].to_numpy(float),
+                        group=line.group,
+                        style=line.style,
+                        marked=d["distinguishable"].to_numpy(bool),
+                    )
+                )
+        name = ", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey))
+        panels.append((name, lines))
+        diff_panels.append((name, diffs))
+    band_text = "band: 95 % interval" if intervals else "band: min to max over seeds"
+    unit = Unit(values["unit"].iloc[0])
+    below = None
+    if has_diff:
+        d = values.dropna(subset=["diff"])
+        if (d["over"] == "common poses").all():
+            lost = d.groupby(key)["n_poses_lost"].max()
+            lost_text = ", ".join(f"{_fmt(x)}: {int(n)}" for x, n in lost.items() if n) or "none"
+            over = f"the {int(d['n_common_poses'].min())} poses every design reaches (poses lost: {lost_text})"
+        else:
+            over = "each design's own poses"
+        pairing = "paired: shared random streams" if d["paired"].all() else "independent streams"
+        below = (
+            diff_panels,
+            unit.axis(f"difference from {x_name}={_fmt(baseline)}"),
+            f"each design minus {x_name}={_fmt(baseline)} over {over}; {pairing}; bars: 95 % interval, filled: excludes 0",
+        )
+    figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; mean over seeds, {band_text})", differences=below)

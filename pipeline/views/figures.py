@@ -78,23 +78,29 @@ class Line:
     hi: np.ndarray
     group: str = ""
     style: int = 0
+    marked: np.ndarray | None = None  # differences: the points whose interval excludes zero (filled markers)
 
 
-def panel_chart(path, panels, xlabel, ylabel, title):
+def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     """Side-by-side panels sharing the y axis; ``panels`` is ``[(panel title, [Line, ...])]``.
 
-    A band is drawn where ``lo < hi`` (several seeds); the legend of each panel
-    names its lines.
+    A band is drawn where ``lo < hi`` (an interval, or several seeds); the legend of each
+    panel names its lines. ``differences``, ``([(panel title, [Line, ...])], y label,
+    caption)``, adds a row of panels below, one per panel above: each line's difference from
+    a baseline with its interval as error bars, a zero line, filled markers where the line's
+    ``marked`` is true (the interval excludes zero) and open ones elsewhere.
     """
     n = len(panels)
     cols = min(n, 3)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 0.6), sharey=True, squeeze=False)
+    extra = rows if differences else 0
+    fig, axes = plt.subplots(rows + extra, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 3.4 * extra + 0.6), squeeze=False)
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     colours: dict[str, int] = {}
     many = max(len(lines) for _, lines in panels) > 8
-    for ax, (name, lines) in zip(axes.flat, panels):
+    top = axes[:rows]
+    for ax, (name, lines) in zip(top.flat, panels):
         for line in lines:
             colour = cmap(colours.setdefault(line.group, len(colours)) % 10)
             ax.plot(line.x, line.y, styles[line.style % 4], marker="o", ms=3, color=colour, label=line.label)
@@ -107,10 +113,41 @@ def panel_chart(path, panels, xlabel, ylabel, title):
             ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=2 if many else 1, fontsize=6 if many else 8)
         else:
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3 if many else 2, fontsize=6)
-    for ax in axes[:, 0]:
+    _share_y(top, n)
+    for ax in top[:, 0]:
         ax.set_ylabel(ylabel)
-    for ax in list(axes.flat)[n:]:
+    for ax in list(top.flat)[n:]:
         ax.set_visible(False)
+    if differences:
+        diff_panels, diff_label, caption = differences
+        bottom = axes[rows:]
+        for ax, (name, lines) in zip(bottom.flat, diff_panels):
+            ax.axhline(0.0, color="black", linewidth=0.8)
+            for line in lines:
+                colour = cmap(colours.setdefault(line.group, len(colours)) % 10)
+                err = np.vstack([line.y - line.lo, line.hi - line.y])
+                ax.errorbar(line.x, line.y, yerr=err, fmt="none", ecolor=colour, elinewidth=1.2, capsize=3)
+                marked = np.zeros(len(line.x), bool) if line.marked is None else line.marked
+                ax.plot(line.x[marked], line.y[marked], "o", ms=5, color=colour, linestyle="none")
+                ax.plot(line.x[~marked], line.y[~marked], "o", ms=5, markerfacecolor="white", markeredgecolor=colour, linestyle="none")
+            ax.set_title(name, fontsize=10)
+            ax.set_xlabel(xlabel)
+            ax.grid(alpha=0.3)
+        _share_y(bottom, n)
+        for ax in bottom[:, 0]:
+            ax.set_ylabel(diff_label)
+        for ax in list(bottom.flat)[n:]:
+            ax.set_visible(False)
+        fig.text(0.5, 0.0, caption, ha="center", va="top", fontsize=8, wrap=True)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     save(fig, path)
+
+
+def _share_y(axes, n):
+    """One y range over the first ``n`` panels of a block of axes."""
+    shown = list(axes.flat)[:n]
+    lo = min(ax.get_ylim()[0] for ax in shown)
+    hi = max(ax.get_ylim()[1] for ax in shown)
+    for ax in shown:
+        ax.set_ylim(lo, hi)

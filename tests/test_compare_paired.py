@@ -1,0 +1,106 @@
+"""Issue 21, part 4: ``ucr3 compare`` shows each point's interval and each design minus a
+baseline with the interval of the paired difference, computed over the poses every design
+reaches; its CSV carries both, and the paired interval is the one computed by hand from the
+two runs' per-sample errors."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as sps
+
+from pipeline.cli import main
+from pipeline.execution.runner import run_campaign
+from pipeline.views.compare import compare
+
+CAMPAIGN = """
+[experiment]
+name = "pair"
+kind = "tolerance"
+seed = 11
+
+[workspace]
+n_poses = 40
+
+[tolerance]
+n_samples = 96
+batch_size = 48
+sobol_samples = 0
+
+[sweep]
+grid = {{ "geometry.eta" = [1.3, 1.42, 2.2] }}
+{sweep}
+"""
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pair")
+    for name, sweep in (("pair", ""), ("indep", "common_random_numbers = false")):
+        path = root / f"{name}.toml"
+        path.write_text(CAMPAIGN.format(sweep=sweep).replace('name = "pair"', f'name = "{name}"'))
+        assert run_campaign(path, logs_root=root / "logs", progress=False, n_jobs=2).ok
+    return root / "logs"
+
+
+def _by_hand(errors_a, ids_a, errors_b, ids_b, q=95, groups=32):
+    """The paired difference of the workspace p95 over the common poses and its 95 % interval,
+    from the kept (sample, pose) errors, without the package's jackknife."""
+    common = np.intersect1d(ids_a, ids_b)
+    ea, eb = errors_a[:, np.isin(ids_a, common)], errors_b[:, np.isin(ids_b, common)]
+    ids = ids_a[np.isin(ids_a, common)]
+    assert np.array_equal(ids, ids_b[np.isin(ids_b, common)])
+
+    def p(e):
+        v = e[np.isfinite(e)]
+        return np.percentile(v, q)
+
+    d0 = p(ea) - p(eb)
+    parts = []
+    sample_group = np.arange(len(ea)) % groups
+    by_samples = [p(ea[sample_group != g]) - p(eb[sample_group != g]) for g in range(groups)]
+    by_poses = [p(ea[:, ids % groups != h]) - p(eb[:, ids % groups != h]) for h in np.unique(ids % groups)]
+    for rows in (np.array(by_samples), np.array(by_poses)):
+        g = len(rows)
+        parts.append(((g - 1) / g * np.sum((rows - rows.mean()) ** 2), g - 1))
+    var = sum(v for v, _ in parts)
+    df = var**2 / sum(v**2 / k for v, k in parts)
+    half = sps.t.ppf(0.975, df) * np.sqrt(var)
+    return d0, d0 - half, d0 + half, len(common)
+
+
+def test_the_paired_interval_is_the_one_computed_by_hand(logs):
+    result = compare(logs, campaign="pair", by="geometry.eta", baseline="1.3")
+    csv = pd.read_csv(result.folder / "tolerance_position_p95.csv").set_index("param_geometry.eta")
+    assert result.baseline == 1.3 and (csv["paired"]).all() and (csv["over"] == "common poses").all()
+    table = result.table.set_index("param_geometry.eta")
+    arrays = {}
+    for eta in (1.3, 1.42, 2.2):
+        with np.load(logs / "pair" / table.loc[eta, "run_id"] / "arrays.npz") as f:
+            arrays[eta] = (f["position_errors"].astype(float), f["pose_index"])
+    common = np.intersect1d(np.intersect1d(arrays[1.3][1], arrays[1.42][1]), arrays[2.2][1])  # every design's
+    for eta in (1.42, 2.2):
+        ea, ia = arrays[eta]
+        eb, ib = arrays[1.3]
+        keep_a, keep_b = np.isin(ia, common), np.isin(ib, common)
+        d, lo, hi, n = _by_hand(ea[:, keep_a], ia[keep_a], eb[:, keep_b], ib[keep_b])
+        row = csv.loc[eta]
+        assert row["n_common_poses"] == n == len(common) and row["n_poses_lost"] == len(ia) - n
+        np.testing.assert_allclose([row["diff"], row["diff_ci_low"], row["diff_ci_high"]], [d, lo, hi], rtol=1e-9)
+        assert row["distinguishable"] == (not lo <= 0 <= hi)
+        # each point carries its run's own interval
+        np.testing.assert_allclose([row["ci_low"], row["ci_high"]], table.loc[eta, ["position_p95_ci_low", "position_p95_ci_high"]].to_numpy(float), rtol=1e-9)
+    assert csv.loc[1.3, "diff"] == 0 and csv.loc[1.3, "diff_ci_low"] == csv.loc[1.3, "diff_ci_high"] == 0
+
+
+def test_shared_streams_narrow_the_difference_and_the_figure_says_how_it_was_paired(logs):
+    paired = pd.read_csv(compare(logs, campaign="pair", by="geometry.eta").folder / "tolerance_position_p95.csv").set_index("param_geometry.eta")
+    indep = pd.read_csv(compare(logs, campaign="indep", by="geometry.eta").folder / "tolerance_position_p95.csv").set_index("param_geometry.eta")
+    assert not indep["paired"].any() and (indep["over"] == "own poses").all()  # independent candidates: no common poses to pair
+    width = lambda f, eta: f.loc[eta, "diff_ci_high"] - f.loc[eta, "diff_ci_low"]  # noqa: E731
+    assert width(paired, 1.42) < 0.6 * width(indep, 1.42)
+
+
+def test_a_baseline_that_is_not_a_value_is_refused(logs, capsys):
+    assert main(["compare", "--campaign", "pair", "--by", "geometry.eta", "--baseline", "3", "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert "'--baseline' option must be one of the values of geometry.eta ['1.3', '1.42', '2.2']; got '3'" in err
