@@ -35,7 +35,7 @@ def main(argv=None):
     print(f"  bin / p95, each pose's own range   : largest {100 * own_range.max():.3f} %, median {100 * np.median(own_range):.3f} %")
     print(f"  finer by {one_range.max() / own_range.max():.1f} x at the coarsest pose")
     ws_p95 = study.position_error.workspace["p95"]
-    ws_bin = study.position_quantiles.workspace_hi / N_BINS
+    ws_bin = study.position_workspace.upper / N_BINS
     print(f"  workspace p95 {ws_p95:.4f} mm, its bin {ws_bin:.4f} mm ({100 * ws_bin / ws_p95:.3f} %)")
 
 

@@ -181,7 +181,7 @@ def test_the_study_gives_the_forward_kinematics_of_the_nominal_guess():
     poses = np.concatenate([near_singular_poses(nominal, 6, rng), Workspace().sample(nominal, 6, rng=rng).poses])
     lengths = inverse_kinematics(nominal, poses)
     n = 64
-    st = tolerance_study(nominal, lengths, n, rng=5, scale=3.0, nominal_poses=poses, sobol_samples=0)
+    st = tolerance_study(nominal, lengths, n, rng=5, scale=3.0, nominal_poses=poses, sobol_samples=0, sampling="random")
     assert st.n_solver_failures == 0 and st.n_no_assembly > 0
     study_rng = np.random.default_rng(5)
     study_rng.spawn(1)  # the study's Sobol stream

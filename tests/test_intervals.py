@@ -13,10 +13,13 @@ SEEDS = 100
 METRICS = ("position_p95", "position_rms", "orientation_p95", "position_mean")
 
 
-@pytest.fixture(scope="module")
-def coverage():
+@pytest.fixture(scope="module", params=[("sobol", True), ("random", False)], ids=["sobol+control", "random"])
+def coverage(request):
     """The small case over SEEDS seeds (poses drawn uniformly at random: the jackknife's
-    independent units) against a reference run with 32 x the samples and 32 x the poses."""
+    independent units) against a reference run with 32 x the samples and 32 x the poses, with
+    the default sampling (randomized QMC, the linear model as control variate of the mean
+    square) and with plain random sampling."""
+    sampling, control = request.param
     ws = Workspace()
     n, m = SMALL
     ref_poses = ws.sample(NOMINAL, 32 * m, rng=12345, method="random")
@@ -24,7 +27,8 @@ def coverage():
     runs = []
     for seed in range(SEEDS):
         s = ws.sample(NOMINAL, m, rng=seed, method="random")
-        runs.append(tolerance_study(NOMINAL, s.lengths, n, rng=10_000 + seed, nominal_poses=s.poses, sobol_samples=0).summary())
+        kw = dict(nominal_poses=s.poses, sobol_samples=0, sampling=sampling, control_variates=control)
+        runs.append(tolerance_study(NOMINAL, s.lengths, n, rng=10_000 + seed, **kw).summary())
     return ref, runs
 
 
@@ -62,3 +66,22 @@ def test_with_task_poses_only_the_samples_count():
     sampled = tolerance_study(NOMINAL, poses.lengths, 64, rng=100, nominal_poses=poses.poses, sobol_samples=0).summary()
     assert hits >= 34  # of 40: 85 %; a binomial sd of 3.4 points at 95 %
     assert np.mean(widths) < 0.8 * (sampled["position_p95_ci_high"] - sampled["position_p95_ci_low"])
+
+
+def test_randomized_qmc_is_batch_independent_and_the_control_narrows_the_rms():
+    """Sample i is the next point of scramble i mod 32 whatever the batches; the linear model as
+    control variate of the mean square narrows the RMS's interval (the same samples) and the
+    controlled estimate lies in the plain one's interval."""
+    s = Workspace().sample(NOMINAL, 24, rng=2)
+    kw = dict(nominal_poses=s.poses, sobol_samples=0, pose_variance=False)
+    a = tolerance_study(NOMINAL, s.lengths, 256, rng=3, batch_size=256, **kw)
+    b = tolerance_study(NOMINAL, s.lengths, 256, rng=3, batch_size=37, **kw)
+    assert a.position_error.workspace == b.position_error.workspace and a.summary() == pytest.approx(b.summary(), rel=1e-12)
+    plain = tolerance_study(NOMINAL, s.lengths, 256, rng=3, control_variates=False, **kw).summary()
+    controlled = a.summary()
+    assert controlled["position_p95"] == plain["position_p95"]  # the control touches the mean square only
+    width = lambda r: r["position_rms_ci_high"] - r["position_rms_ci_low"]  # noqa: E731
+    assert width(controlled) < 0.6 * width(plain)
+    assert plain["position_rms_ci_low"] < controlled["position_rms"] < plain["position_rms_ci_high"]
+    with pytest.raises(ValueError, match="'sampling' parameter must be one of"):
+        tolerance_study(NOMINAL, s.lengths, 8, sampling="halton", **kw)

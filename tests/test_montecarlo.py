@@ -112,16 +112,16 @@ def test_a_study_stops_at_its_precision_and_records_it(sample):
     the study says so."""
     from ucr3core.montecarlo import relative_half_width
 
-    common = dict(rng=5, batch_size=100, nominal_poses=sample.poses, sobol_samples=0, stop_metric="position_rms")
-    st = tolerance_study(NOMINAL, sample.lengths, 5000, stop_half_width=0.02, pose_variance=False, **common)
+    common = dict(rng=5, batch_size=100, nominal_poses=sample.poses, sobol_samples=0, stop_metric="position_p95")
+    st = tolerance_study(NOMINAL, sample.lengths, 5000, stop_half_width=0.03, pose_variance=False, **common)
     assert st.stopped_early and st.n_samples < 5000 and st.stop["met"]
-    reached = [relative_half_width(h, "position_rms") for h in st.history]
-    assert reached[-1] <= 0.02 < reached[-2] and st.stop["reached"] == reached[-1]
+    reached = [relative_half_width(h, "position_p95") for h in st.history]
+    assert len(reached) >= 3 and reached[-1] <= 0.03 < reached[-2] and st.stop["reached"] == reached[-1]
     assert [h["n_samples"] for h in st.history] == list(range(100, st.n_samples + 1, 100))
-    lo, hi = st.history[-1]["position_rms_ci_low"], st.history[-1]["position_rms_ci_high"]
-    assert (hi - lo) / 2 <= 0.02 * st.history[-1]["position_rms"]
-    sampled = tolerance_study(NOMINAL, sample.lengths, 600, stop_half_width=0.02, **common)
-    assert not sampled.stopped_early and not sampled.stop["met"] and sampled.n_samples == 600 and sampled.stop["reached"] > 0.02
+    lo, hi = st.history[-1]["position_p95_ci_low"], st.history[-1]["position_p95_ci_high"]
+    assert (hi - lo) / 2 <= 0.03 * st.history[-1]["position_p95"]
+    sampled = tolerance_study(NOMINAL, sample.lengths, 600, stop_half_width=0.03, **common)
+    assert not sampled.stopped_early and not sampled.stop["met"] and sampled.n_samples == 600 and sampled.stop["reached"] > 0.03
 
 
 def test_failures_are_counted_not_averaged():

@@ -74,6 +74,34 @@ def grouped_add(x, mask, sample_group, pose_group, hi, n_bins, counts_s, counts_
     return over, largest
 
 
+@njit(cache=True, error_model="numpy")
+def control_add(y, c, mu, mask, sample_group, pose_group, sums_s, sums_p):
+    """Add, over the masked (sample, pose) pairs of a batch, the count and the sums of ``y``,
+    ``c``, ``mu`` (M,: the known mean of ``c`` at the pose), ``y c`` and ``c c`` to the rows of
+    their sample group (``sums_s`` (G, 6)) and pose group (``sums_p`` (H, 6)), in place: the
+    sums of a control-variate estimator of the mean of ``y`` (serial, one pass)."""
+    B, M = y.shape
+    for b in range(B):
+        g = sample_group[b]
+        for m in range(M):
+            if not mask[b, m]:
+                continue
+            h = pose_group[m]
+            yv, cv, mv = y[b, m], c[b, m], mu[m]
+            sums_s[g, 0] += 1.0
+            sums_s[g, 1] += yv
+            sums_s[g, 2] += cv
+            sums_s[g, 3] += mv
+            sums_s[g, 4] += yv * cv
+            sums_s[g, 5] += cv * cv
+            sums_p[h, 0] += 1.0
+            sums_p[h, 1] += yv
+            sums_p[h, 2] += cv
+            sums_p[h, 3] += mv
+            sums_p[h, 4] += yv * cv
+            sums_p[h, 5] += cv * cv
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def histogram_ranks(counts, ranks):
     """For each row of ``counts`` (K, n_bins) and each rank of ``ranks`` (K, Q): the

@@ -9,8 +9,11 @@ from uniforms, so one stream of uniforms in sample order gives the same
 samples whatever the batch size.
 """
 
+import warnings
+
 import numpy as np
 from scipy import special, stats
+from scipy.stats import qmc
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .geometry import check_errors, vector_from_names
@@ -88,3 +91,35 @@ def scipy_distribution(kind, tolerance):
     if kind == "uniform":
         return stats.uniform(-tolerance, 2 * tolerance)
     return stats.truncnorm(-TRUNCATION, TRUNCATION, scale=tolerance)
+
+
+class UniformStream:
+    """The uniforms of the error samples, in sample order, so that a seed gives the same
+    samples whatever the batch sizes.
+
+    ``"random"``: ``rng.random((b, 23))``, one stream. ``"sobol"``: randomized quasi-Monte
+    Carlo: ``groups`` independently scrambled Sobol sequences (``scipy.stats.qmc.Sobol``,
+    Owen scrambling, each seeded by a child of ``rng``), sample ``i`` the next point of
+    sequence ``i mod groups``; the samples of one group are one randomized QMC estimate, and
+    the groups are independent replicates (the sample groups of the intervals,
+    :mod:`~ucr3core.intervals`, which are ``i mod GROUPS`` too).
+    """
+
+    def __init__(self, rng: np.random.Generator, method: str = "random", groups: int = 32, dim: int = 23):
+        self.rng, self.method, self.groups, self.dim = rng, method, groups, dim
+        self.engines = [qmc.Sobol(d=dim, scramble=True, seed=child) for child in rng.spawn(groups)] if method == "sobol" else []
+        self.done = 0
+
+    def draw(self, b: int) -> np.ndarray:
+        """The uniforms ``(b, dim)`` of the next ``b`` samples."""
+        if self.method != "sobol":
+            return self.rng.random((b, self.dim))
+        group = (self.done + np.arange(b)) % self.groups
+        out = np.empty((b, self.dim))
+        with warnings.catch_warnings():  # the balance of a scramble holds at powers of 2 of its own draws, whatever the batch
+            warnings.filterwarnings("ignore", message="The balance properties of Sobol", category=UserWarning)
+            for g in np.unique(group):
+                rows = group == g
+                out[rows] = self.engines[g].random(int(rows.sum()))
+        self.done += b
+        return out

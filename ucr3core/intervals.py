@@ -78,10 +78,24 @@ class Layout:
 
 
 def jackknife_se(theta: np.ndarray, layout: Layout, pose_variance: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """The standard errors of the statistics ``theta`` (``layout.n_rows``, S) (row 0 the
-    estimates, the others their leave-one-group-out values, NaN for an empty group: left
-    out) and their Welch-Satterthwaite degrees of freedom, each (S,) (module docstring); NaN
-    where the estimate is not finite or fewer than two groups of a counted source have a value."""
+    """The standard errors of statistics from their leave-one-group-out values (module docstring).
+
+    Parameters
+    ----------
+    theta : ndarray, shape (layout.n_rows,) or (layout.n_rows, S)
+        Row 0 the estimates, the others their leave-one-group-out values (NaN for an empty
+        group: left out), as :meth:`WorkspaceErrors.replicates` and :func:`statistic_rows` give.
+    layout : Layout
+        Which rows are which.
+    pose_variance : bool
+        Whether the pose groups' part counts (False when the poses are the population).
+
+    Returns
+    -------
+    se, df : ndarray, shape (S,)
+        The standard errors and their Welch-Satterthwaite degrees of freedom; NaN where the
+        estimate is not finite or fewer than two groups of a counted source have a value.
+    """
     theta = np.asarray(theta, dtype=float)
     theta = theta.reshape(len(theta), -1)
     est = theta[0]
@@ -101,22 +115,48 @@ def jackknife_se(theta: np.ndarray, layout: Layout, pose_variance: bool = True) 
     return np.where(valid, np.sqrt(var), np.nan), np.where(valid, df, np.nan)
 
 
-def t_half_width(se, df, level: float = LEVEL):
-    """``t * se``: the half-width of a ``level`` interval (Student's t at ``df``, the normal
-    quantile for infinite ``df``)."""
+def t_half_width(se: "np.ndarray | float", df: "np.ndarray | float", level: float = LEVEL) -> np.ndarray:
+    """The half-width ``t * se`` of a ``level`` interval.
+
+    Parameters
+    ----------
+    se : array-like
+        Standard errors, in the statistic's unit.
+    df : array-like
+        Their degrees of freedom (Student's t; infinite: the normal quantile).
+    level : float
+        The confidence level, in (0, 1).
+
+    Returns
+    -------
+    ndarray
+        The half-widths, in the statistic's unit (NaN where ``se`` or ``df`` is).
+    """
     df = np.asarray(df, dtype=float)
     return scipy_stats.t.ppf(0.5 + level / 2, np.where(np.isfinite(df) | np.isnan(df), df, 1e12)) * np.asarray(se, dtype=float)
 
 
-def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
-    """The interval of the statistics ``theta`` (``layout.n_rows``, S): row 0 the estimates,
-    the others their leave-one-group-out values (NaN for an empty group: left out).
+def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL) -> tuple:
+    """The interval of statistics from their leave-one-group-out values.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (layout.n_rows,) or (layout.n_rows, S)
+        Row 0 the estimates, the others their leave-one-group-out values (NaN for an empty
+        group: left out).
+    layout : Layout
+        Which rows are which.
+    pose_variance : bool
+        Whether the pose groups' part counts (False when the poses are the population).
+    level : float
+        The confidence level, in (0, 1).
 
     Returns
     -------
     low, high, se : ndarray, shape (S,)
         The ``level`` interval ``estimate +- t se`` and the standard error
-        (:func:`jackknife_se`; module docstring); NaN where the standard error is.
+        (:func:`jackknife_se`; module docstring); NaN where the standard error is; floats
+        for a 1-D ``theta``.
     """
     theta = np.asarray(theta, dtype=float)
     squeeze = theta.ndim == 1
@@ -127,16 +167,35 @@ def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = 
     return (low[0], high[0], se[0]) if squeeze else (low, high, se)
 
 
-def paired_interval(theta_a: np.ndarray, theta_b: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL):
-    """The interval of ``a - b`` from the replicate rows of two runs that share their
-    random streams and their groups (same samples, same candidate poses): the jackknife of
-    the row-wise differences (:func:`jackknife_interval`)."""
+def paired_interval(theta_a: np.ndarray, theta_b: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL) -> tuple:
+    """The interval of the paired difference ``a - b`` of two studies that share their random
+    streams and their groups (the same samples, the same candidate poses).
+
+    Parameters
+    ----------
+    theta_a, theta_b : ndarray, shape (layout.n_rows,) or (layout.n_rows, S)
+        The two studies' statistics and leave-one-group-out values (:attr:`ToleranceStudy.replicates`).
+    layout : Layout
+        Which rows are which.
+    pose_variance : bool
+        Whether the pose groups' part counts.
+    level : float
+        The confidence level, in (0, 1).
+
+    Returns
+    -------
+    low, high, se : ndarray or float
+        The interval and standard error of the difference: the jackknife of the row-wise
+        differences (:func:`jackknife_interval`).
+    """
     return jackknife_interval(np.asarray(theta_a, dtype=float) - np.asarray(theta_b, dtype=float), layout, pose_variance, level)
 
 
 class WorkspaceErrors:
     """An error magnitude over all (sample, pose) pairs of a study, kept by sample group
-    and by pose group (module docstring), with the values above the range kept exactly.
+    and by pose group (module docstring), with the values above the range kept exactly;
+    with a :attr:`control` (:class:`ControlledMean` of the squares), the RMS is the root of
+    its controlled mean square.
 
     Parameters
     ----------
@@ -162,6 +221,7 @@ class WorkspaceErrors:
         self.sums_p = np.zeros((H, 3))
         self.over: list[np.ndarray] = []  # (sample group, pose group, value) of the values above the range
         self.max = -np.inf
+        self.control: ControlledMean | None = None  # the mean square with a control variate (the RMS's), if any
 
     def add(self, x, mask, first_sample: int) -> None:
         """``x``, ``mask``: (B, M), the errors of samples ``first_sample ..`` at the poses."""
@@ -213,6 +273,8 @@ class WorkspaceErrors:
         pct = histogram_percentiles(counts, total, np.concatenate(rows), np.concatenate(values), qs, np.full(lay.n_rows, self.upper))
         for q, v in pct.items():
             out[f"p{q}"] = v
+        if self.control is not None:
+            out["rms"] = np.sqrt(np.maximum(self.control.rows(), 0.0))
         return out
 
     def summary(self, pose_variance: bool = True) -> tuple[dict, dict]:
@@ -224,6 +286,49 @@ class WorkspaceErrors:
         values = {s: float(rep[s][0]) for s in STATISTICS}
         values["max"] = float(self.max) if self.max > -np.inf else np.nan
         return values, {s: (float(lo), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}
+
+
+class ControlledMean:
+    """The mean of ``y`` over the (sample, pose) pairs with a control variate ``c`` whose
+    mean ``mu`` at each pose is known: ``mean(y) - beta (mean(c) - mean(mu))``, ``beta =
+    cov(y, c) / var(c)`` over the pairs, kept by sample group and by pose group so that each
+    left-out group's estimate (its own ``beta`` too) is one subtraction of sums.
+
+    The control removes the part of the error samples' noise that ``c`` follows (a fraction
+    ``rho^2`` of it, ``rho`` the correlation of ``y`` and ``c``); the poses' part stays, since
+    ``mu`` follows the poses as ``c`` does.
+    """
+
+    def __init__(self, pose_group, layout: Layout = Layout()):
+        self.layout = layout
+        self.pose_group = np.ascontiguousarray(pose_group, dtype=np.int64)
+        self.sums_s = np.zeros((layout.n_sample_groups, 6))  # n, y, c, mu, y c, c c
+        self.sums_p = np.zeros((layout.n_pose_groups, 6))
+
+    def add(self, y, c, mu, mask, first_sample: int) -> None:
+        """``y``, ``c``, ``mask``: (B, M) for samples ``first_sample ..``; ``mu``: (M,)."""
+        y, c = (np.ascontiguousarray(a, dtype=float) for a in (y, c))
+        mu = np.ascontiguousarray(mu, dtype=float)
+        mask = np.ascontiguousarray(mask, dtype=np.bool_)
+        g = (first_sample + np.arange(len(y))) % self.layout.n_sample_groups
+        kernels = batch_kernels()
+        if kernels is not None:
+            kernels.control_add(y, c, mu, mask, g, self.pose_group, self.sums_s, self.sums_p)
+            return
+        m = np.broadcast_to(mu, y.shape)
+        columns = [np.ones_like(y), y, c, m, y * c, c * c]
+        for sums, grp in ((self.sums_s, np.broadcast_to(g[:, None], y.shape)), (self.sums_p, np.broadcast_to(self.pose_group[None, :], y.shape))):
+            for j, col in enumerate(columns):
+                sums[:, j] += np.bincount(grp[mask], col[mask], minlength=len(sums))
+
+    def rows(self) -> np.ndarray:
+        """The controlled mean over all pairs and with each group left out, ``(1 + G + H,)``."""
+        n, sy, sc, smu, syc, scc = self.layout.leave_one_out(self.sums_s, self.sums_p).T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            y, c, mu = sy / n, sc / n, smu / n
+            var = scc / n - c * c
+            beta = np.where(var > 0, (syc / n - y * c) / var, 0.0)
+            return np.where(n > 0, y - beta * (c - mu), np.nan)
 
 
 def _statistic(v: np.ndarray, name: str) -> float:

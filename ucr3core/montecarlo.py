@@ -46,15 +46,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .distributions import error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
+from .distributions import UniformStream, error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
 from .error_model import error_jacobian
 from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
-from .intervals import GROUPS, WorkspaceErrors, jackknife_interval
+from .intervals import GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval
 from .kinematics import check_lengths, check_poses
-from .options import N_SAMPLES_RANGE, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution
+from .options import N_SAMPLES_RANGE, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution, Sampling
 from .perturbed import StudyGrid, solve_perturbed
 from .quaternions import (
     angle_jacobian_from_quaternion_error,
@@ -211,6 +211,7 @@ class ToleranceStudy:
     continuation_fraction: float = 0.0
     fold_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     position_workspace: WorkspaceErrors | None = field(default=None, repr=False)
+    position_quantiles: Quantiles | None = field(default=None, repr=False)
     errors: dict = field(default_factory=dict, repr=False)
     replicates: dict = field(default_factory=dict, repr=False)
     p_no_assembly_ci: tuple = (np.nan, np.nan)
@@ -332,18 +333,26 @@ def _ranges(linear_std):
 
 class _Magnitude:
     """An error magnitude (position norm or orientation angle): per-pose moments and
-    histograms, and the workspace's, by group (:class:`~ucr3core.intervals.WorkspaceErrors`)."""
+    histograms, and the workspace's, by group (:class:`~ucr3core.intervals.WorkspaceErrors`);
+    with ``control``, the mean square over the workspace gets the squared norm of the linear
+    model's prediction as a control variate, whose mean at each pose is the linear variance
+    (eq. 19: ``linear_std ** 2``)."""
 
-    def __init__(self, linear_std, pose_group):
+    def __init__(self, linear_std, pose_group, control=False):
         upper, workspace_upper = _ranges(linear_std)
         self.moments = Moments(len(upper))
         self.quantiles = Quantiles(len(upper), upper)
         self.workspace = WorkspaceErrors(workspace_upper, pose_group)
+        self.mu = np.nan_to_num(np.asarray(linear_std, dtype=float) ** 2, nan=0.0, posinf=0.0)
+        if control:
+            self.workspace.control = ControlledMean(pose_group)
 
-    def add(self, x, ok, first_sample):
+    def add(self, x, ok, first_sample, linear_sq=None):
         self.moments.add(x, ok)
         self.quantiles.add(x, ok)
         self.workspace.add(x, ok, first_sample)
+        if self.workspace.control is not None:
+            self.workspace.control.add(x * x, linear_sq, self.mu, ok, first_sample)
 
     def summary(self, per_pose=True, pose_variance=True):
         return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance)
@@ -352,10 +361,10 @@ class _Magnitude:
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False):
+    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, control=False):
         self.components = Moments((m, 6))
-        self.position = _Magnitude(linear.position, pose_group)
-        self.angle = _Magnitude(linear.angle, pose_group)
+        self.position = _Magnitude(linear.position, pose_group, control)
+        self.angle = _Magnitude(linear.angle, pose_group, control)
         self.pose_group = pose_group
         self.pose_variance = pose_variance
         self.layout = self.position.workspace.layout
@@ -369,8 +378,10 @@ class _Accumulator:
         self.done = 0
         self.kept: tuple[list, list] | None = ([], []) if keep_errors else None  # float32 (B, M) per batch: position, angle
 
-    def add(self, poses, status, s, how, nominal):
-        """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M)."""
+    def add(self, poses, status, s, how, nominal, linear_sq=(None, None)):
+        """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M); ``linear_sq``,
+        the squared norms (B, M) of the linear model's position and angle predictions (the
+        controls)."""
         ok = status == FK_CONVERGED
         no = status == FK_NO_ASSEMBLY
         b = len(ok)
@@ -383,8 +394,8 @@ class _Accumulator:
         self.fold_s.append(s[no])
         comp, pos, ang = _pose_errors(poses, ok, nominal)
         self.components.add(comp, np.broadcast_to(ok[..., None], comp.shape))
-        self.position.add(pos, ok, self.done)
-        self.angle.add(ang, ok, self.done)
+        self.position.add(pos, ok, self.done, linear_sq[0])
+        self.angle.add(ang, ok, self.done, linear_sq[1])
         self.failed += (~ok).sum(axis=0)
         self.done += b
         if self.kept is not None:
@@ -465,6 +476,8 @@ def tolerance_study(
     pose_ids: ArrayLike | None = None,
     pose_variance: bool = True,
     keep_errors: bool = False,
+    sampling: Sampling = "sobol",
+    control_variates: bool = True,
     sobol_samples: int = 128,
     sobol_poses: int = 32,
     backend: Backend = "auto",
@@ -510,6 +523,16 @@ def tolerance_study(
     pose_variance : bool
         Whether the poses are a sample of the workspace, whose sampling counts in the
         intervals (``False`` when they are the population: a task's poses).
+    sampling : {"random", "sobol"}
+        How the error samples are drawn: independent uniforms, or randomized quasi-Monte
+        Carlo (32 independently scrambled Sobol sequences, sample ``i`` from sequence ``i mod
+        32``: :class:`~ucr3core.distributions.UniformStream`), whose intervals come from the
+        independent scrambles (the sample groups of the jackknife). The Sobol indices draw
+        their own samples either way.
+    control_variates : bool
+        Give the mean square of the position and orientation errors over the workspace (the
+        RMS) the linear model's prediction as a control variate (its mean, eq. 19, is known
+        at each pose: :class:`~ucr3core.intervals.ControlledMean`).
     keep_errors : bool
         Keep every (sample, pose) position error (mm) and orientation angle (deg) as float32,
         NaN where the pair is left out (``errors``; 8 bytes a solve), for statistics over any
@@ -537,6 +560,7 @@ def tolerance_study(
     n_samples = int(check_interval(n_samples, N_SAMPLES_RANGE, "n_samples"))
     batch_size = _check_batch_size(batch_size, n_samples, m)
     check_choice(stop_metric, STOP_METRICS, "stop_metric")
+    check_choice(sampling, SAMPLINGS, "sampling")
     if stop_half_width is not None:
         check_interval(stop_half_width, STOP_HALF_WIDTH_RANGE, "stop_half_width")
     pose_group = _pose_groups(pose_ids, m)
@@ -548,20 +572,22 @@ def tolerance_study(
     sigma = error_std(kinds, tol)
     rng = np.random.default_rng(rng)
     sobol_rng = rng.spawn(1)[0]
+    uniforms = UniformStream(rng.spawn(1)[0] if sampling == "sobol" else rng, sampling, GROUPS)
     nominal = _nominal_poses(geometry, lengths, nominal_poses)
     grid = StudyGrid(geometry, lengths, nominal, error_jacobian(geometry, nominal))
     linear = _linear_model(grid, sigma)
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
-    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors))
+    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors), bool(control_variates))
+    controls = _controls(grid, linear) if control_variates else None
     history = History(callback)
     stopped = met = False
     while acc.done < n_samples:
         b = min(batch_size, n_samples - acc.done)
-        dE = errors_from_uniform(rng.random((b, N_PARAMS)), kinds, tol)
+        dE = errors_from_uniform(uniforms.draw(b), kinds, tol)
         poses, status, s, how = solve_perturbed(grid, dE, backend=backend)
         status[:, outside] = FK_STROKE
-        acc.add(poses, status, s, how, nominal)
+        acc.add(poses, status, s, how, nominal, controls(dE) if controls else (None, None))
         record = acc.record(len(history))
         history.append(record)
         if stop_half_width is not None and relative_half_width(record, stop_metric) <= stop_half_width:
@@ -573,6 +599,20 @@ def tolerance_study(
     study = _summarise(acc, linear, importance, list(history), tol, sigma, kinds, stopped, m)
     study.stop = {"metric": stop_metric, "half_width": stop_half_width, "met": met, "reached": relative_half_width(history[-1], stop_metric)}
     return study
+
+
+def _controls(grid, linear):
+    """The function of a batch's errors ``dE`` (B, 23) that gives the squared norms (B, M) of the
+    linear model's position (mm^2) and orientation angle (deg^2) predictions."""
+    m = len(grid.lengths)
+    rows = np.concatenate([grid.T_R[:, :3].reshape(3 * m, N_PARAMS), np.degrees(linear.angle_rows).reshape(3 * m, N_PARAMS)]).T
+
+    def squares(dE):
+        lin = (dE @ rows).reshape(len(dE), 2, m, 3)
+        sq = np.einsum("bkmj,bkmj->bkm", lin, lin)
+        return sq[:, 0], sq[:, 1]
+
+    return squares
 
 
 def _pose_groups(pose_ids, m):
@@ -660,6 +700,7 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
         continuation_fraction=acc.continued / n_solves,
         fold_s=np.concatenate(acc.fold_s) if acc.fold_s else np.zeros(0),
         position_workspace=acc.position.workspace,
+        position_quantiles=acc.position.quantiles,
         replicates=acc.replicate_rows(),
         errors={} if acc.kept is None else {k: np.concatenate(v) for k, v in zip(("position", "orientation"), acc.kept)},
         p_no_assembly_ci=ci["p_no_assembly"],

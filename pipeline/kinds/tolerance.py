@@ -6,11 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, position_covariance, tolerance_study
+from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study
 
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
-from .base import Kind, NullObserver, Plot, RunOutput, show_scene
+from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
 
 #: Poses at which a tolerance run's recording draws the linear error ellipsoids.
@@ -32,6 +32,8 @@ class ToleranceConfig:
     batch_size: int = 250
     stop_metric: str = "position_p95"
     stop_half_width: float | None = None
+    sampling: Sampling = default_of(tolerance_study, "sampling")
+    control_variates: bool = default_of(tolerance_study, "control_variates")
     sobol_samples: int = 128
     sobol_poses: int = 32
     stop_rse: None = None  # replaced by stop_metric and stop_half_width: refused with a message saying so
@@ -95,6 +97,9 @@ class ToleranceKind(Kind):
             )
         t["stop_metric"] = c.choice("tolerance.stop_metric", t["stop_metric"], STOP_METRICS)
         t["stop_half_width"] = c.number("tolerance.stop_half_width", t["stop_half_width"], STOP_HALF_WIDTH_RANGE, allow_none=True)
+        t["sampling"] = c.choice("tolerance.sampling", t["sampling"], SAMPLINGS)
+        if not isinstance(t["control_variates"], bool):
+            c.fail("tolerance.control_variates", "true or false", t["control_variates"])
         t["sobol_samples"] = c.number("tolerance.sobol_samples", t["sobol_samples"], SOBOL_SAMPLES)
         if t["sobol_samples"] and t["sobol_samples"] & (t["sobol_samples"] - 1):
             c.fail("tolerance.sobol_samples", "0 or a power of 2", t["sobol_samples"])
@@ -129,6 +134,8 @@ class ToleranceKind(Kind):
             pose_ids=sample.index,
             pose_variance=poses.pose_variance,
             keep_errors=t.n_samples * len(sample) <= KEEP_ERRORS_UP_TO,
+            sampling=t.sampling,
+            control_variates=t.control_variates,
             sobol_samples=t.sobol_samples,
             sobol_poses=t.sobol_poses,
             callback=observer.record,

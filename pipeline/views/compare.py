@@ -112,7 +112,7 @@ class Comparison:
             if "diff" not in values.columns or values["series"].nunique() != 1 or values["diff"].isna().all():
                 continue
             d = values.dropna(subset=["diff"])
-            d = d[[not paired._same(x, self.baseline) for x in d[self.key]]]
+            d = d[[not paired.same_value(x, self.baseline) for x in d[self.key]]]
             if d.empty:
                 continue
             x_name = self.key[len("param_") :] if self.key else ""
@@ -136,6 +136,7 @@ def compare(
     by: str | None = None,
     metric: str | None = None,
     out: PathLike | None = None,
+    *,
     baseline: object = None,
 ) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
@@ -215,13 +216,13 @@ def compare(
     )
     plotted = {}
     if key:
-        xs = sorted(table[key].dropna().unique().tolist(), key=paired._order)
+        xs = sorted(table[key].dropna().unique().tolist(), key=paired.order_key)
         if baseline is None:
             baseline = xs[0] if xs else None
-        elif not any(paired._same(x, baseline) for x in xs):
+        elif not any(paired.same_value(x, baseline) for x in xs):
             raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {baseline!r}")
         else:
-            baseline = next(x for x in xs if paired._same(x, baseline))
+            baseline = next(x for x in xs if paired.same_value(x, baseline))
         for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])

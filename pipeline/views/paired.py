@@ -119,12 +119,12 @@ def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders
         for _, line in sub.groupby("seed", sort=True):
             found = {x: data.get(r) for x, r in zip(line[key], line["run_id"])}
             runs = {x: v for x, v in found.items() if v is not None}
-            base = next((v for x, v in runs.items() if _same(x, baseline)), None)
+            base = next((v for x, v in runs.items() if same_value(x, baseline)), None)
             if base is None or len(runs) < len(found):
                 continue
             per_seed.append((runs, base, _common(list(runs.values()))))
         for col in columns:
-            for x in sorted({x for runs, _, _ in per_seed for x in runs}, key=_order):
+            for x in sorted({x for runs, _, _ in per_seed for x in runs}, key=order_key):
                 diffs = [_difference(runs[x], base, col, common) for runs, base, common in per_seed if x in runs]
                 diffs = [d for d in diffs if d is not None]
                 if not diffs:
@@ -165,14 +165,16 @@ def _common(runs: list) -> np.ndarray | None:
     return None
 
 
-def _same(x, baseline) -> bool:
+def same_value(x, baseline) -> bool:
+    """Whether a swept value is ``baseline`` (numbers compared as numbers: ``"1.0"`` is 1)."""
     try:
         return bool(np.isclose(float(x), float(baseline), rtol=1e-12, atol=0.0))
     except (TypeError, ValueError):
         return str(x) == str(baseline)
 
 
-def _order(x):
+def order_key(x):
+    """The sort key of swept values: numbers by value, then the others as text."""
     try:
         return (0, float(x), "")
     except (TypeError, ValueError):
