@@ -186,3 +186,24 @@ def test_jackknife_interval_of_a_mean_is_the_grouped_standard_error():
     assert est - low == pytest.approx(high - est, rel=1e-12)
     d_low, d_high, d_se = intervals.paired_interval(rows + 1.0, rows, lay)
     assert d_se == pytest.approx(0.0, abs=1e-12) and d_low == pytest.approx(1.0) and d_high == pytest.approx(1.0)
+
+
+def test_a_study_without_the_compiled_statistics_gives_the_same_numbers(monkeypatch):
+    """The NumPy paths of the grouped histograms, the control variate's sums and quadratic
+    forms and the pose errors give the study the compiled paths give (to rounding)."""
+    from ucr3core import Geometry, Workspace, tolerance_study
+
+    g = Geometry()
+    s = Workspace().sample(g, 20, rng=1)
+    kw = dict(nominal_poses=s.poses, sobol_samples=0, rng=4, batch_size=40)
+    compiled = tolerance_study(g, s.lengths, 120, **kw)
+    with monkeypatch.context() as m:
+        m.setattr(stats, "batch_kernels", lambda: None)
+        m.setattr(intervals, "batch_kernels", lambda: None)
+        import ucr3core.montecarlo as mc
+
+        m.setattr(mc, "batch_kernels", lambda: None)
+        plain = tolerance_study(g, s.lengths, 120, **kw)
+    assert compiled.summary() == pytest.approx(plain.summary(), rel=1e-9, abs=1e-12)
+    for name, rows in compiled.replicates.items():
+        np.testing.assert_allclose(rows, plain.replicates[name], rtol=1e-9, atol=1e-12, err_msg=name)

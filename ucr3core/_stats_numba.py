@@ -74,32 +74,39 @@ def grouped_add(x, mask, sample_group, pose_group, hi, n_bins, counts_s, counts_
     return over, largest
 
 
-@njit(cache=True, error_model="numpy")
-def control_add(y, c, mu, mask, sample_group, pose_group, sums_s, sums_p):
-    """Add, over the masked (sample, pose) pairs of a batch, the count and the sums of ``y``,
-    ``c``, ``mu`` (M,: the known mean of ``c`` at the pose), ``y c`` and ``c c`` to the rows of
-    their sample group (``sums_s`` (G, 6)) and pose group (``sums_p`` (H, 6)), in place: the
-    sums of a control-variate estimator of the mean of ``y`` (serial, one pass)."""
-    B, M = y.shape
-    for b in range(B):
-        g = sample_group[b]
+@njit(cache=True, parallel=True, error_model="numpy")
+def quadratic_forms(dE, Q):
+    """``c[b, h] = dE[b] . Q[h] . dE[b]`` for errors ``dE`` (B, K) and forms ``Q`` (H, K, K):
+    (B, H), parallel over samples (no BLAS threads to compete with the solver's)."""
+    B, K = dE.shape
+    H = Q.shape[0]
+    out = np.zeros((B, H))
+    for b in prange(B):
+        for h in range(H):
+            acc = 0.0
+            for i in range(K):
+                row = 0.0
+                for j in range(K):
+                    row += Q[h, i, j] * dE[b, j]
+                acc += dE[b, i] * row
+            out[b, h] = acc
+    return out
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def group_squares(x, mask, pose_group, n_groups):
+    """Per sample and pose group, the sum of the squares of the masked values of ``x`` (B, M)
+    and their count: two (B, n_groups) arrays."""
+    B, M = x.shape
+    sums = np.zeros((B, n_groups))
+    counts = np.zeros((B, n_groups))
+    for b in prange(B):
         for m in range(M):
-            if not mask[b, m]:
-                continue
-            h = pose_group[m]
-            yv, cv, mv = y[b, m], c[b, m], mu[m]
-            sums_s[g, 0] += 1.0
-            sums_s[g, 1] += yv
-            sums_s[g, 2] += cv
-            sums_s[g, 3] += mv
-            sums_s[g, 4] += yv * cv
-            sums_s[g, 5] += cv * cv
-            sums_p[h, 0] += 1.0
-            sums_p[h, 1] += yv
-            sums_p[h, 2] += cv
-            sums_p[h, 3] += mv
-            sums_p[h, 4] += yv * cv
-            sums_p[h, 5] += cv * cv
+            if mask[b, m]:
+                h = pose_group[m]
+                sums[b, h] += x[b, m] * x[b, m]
+                counts[b, h] += 1.0
+    return sums, counts
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -289,46 +289,65 @@ class WorkspaceErrors:
 
 
 class ControlledMean:
-    """The mean of ``y`` over the (sample, pose) pairs with a control variate ``c`` whose
-    mean ``mu`` at each pose is known: ``mean(y) - beta (mean(c) - mean(mu))``, ``beta =
-    cov(y, c) / var(c)`` over the pairs, kept by sample group and by pose group so that each
-    left-out group's estimate (its own ``beta`` too) is one subtraction of sums.
+    """The mean of an error's square over the (sample, pose) pairs with the linear model's
+    prediction as control variate, kept by (sample group, pose group).
 
-    The control removes the part of the error samples' noise that ``c`` follows (a fraction
-    ``rho^2`` of it, ``rho`` the correlation of ``y`` and ``c``); the poses' part stays, since
-    ``mu`` follows the poses as ``c`` does.
+    The unit is the cell of one error sample and one pose group: ``y`` the sum of the squared
+    errors of its poses that assemble, ``c = dE^T Q_h dE`` the sum of the squared linear
+    predictions at all its poses (``Q_h = sum T^T T`` over the group's poses: a 23 x 23
+    quadratic form per group, so the control costs a few hundred flops per sample, not per
+    solve), whose mean ``mu_h`` is known (the sum of the poses' linear variances, eq. 19). The
+    estimate is ``sum(y) / n - beta (sum(c) / (N M) - sum(mu) / M)``, ``beta`` the regression
+    of ``y`` on ``c`` over the cells; every left-out group's estimate (its own ``beta`` too)
+    comes from the same sums less that group's row or column.
+
+    The control removes the part of the error samples' noise that the linear model follows (a
+    fraction ``rho^2`` of it, ``rho`` the correlation of ``y`` and ``c``); the poses' part stays,
+    since ``mu`` follows the poses as ``c`` does.
     """
 
-    def __init__(self, pose_group, layout: Layout = Layout()):
+    def __init__(self, quadratic, mu, pose_counts, layout: Layout = Layout()):
         self.layout = layout
-        self.pose_group = np.ascontiguousarray(pose_group, dtype=np.int64)
-        self.sums_s = np.zeros((layout.n_sample_groups, 6))  # n, y, c, mu, y c, c c
-        self.sums_p = np.zeros((layout.n_pose_groups, 6))
+        self.quadratic = np.ascontiguousarray(quadratic, dtype=float)  # (H, 23, 23)
+        self.mu = np.asarray(mu, dtype=float)  # (H,)
+        self.pose_counts = np.asarray(pose_counts, dtype=float)  # (H,)
+        G, H = layout.n_sample_groups, layout.n_pose_groups
+        self.cells = np.zeros((G, H, 5))  # pairs that assemble, sum y, sum c, sum y c, sum c c
+        self.samples = np.zeros(G)
 
-    def add(self, y, c, mu, mask, first_sample: int) -> None:
-        """``y``, ``c``, ``mask``: (B, M) for samples ``first_sample ..``; ``mu``: (M,)."""
-        y, c = (np.ascontiguousarray(a, dtype=float) for a in (y, c))
-        mu = np.ascontiguousarray(mu, dtype=float)
-        mask = np.ascontiguousarray(mask, dtype=np.bool_)
-        g = (first_sample + np.arange(len(y))) % self.layout.n_sample_groups
+    def add(self, y, n_ok, dE, first_sample: int) -> None:
+        """One batch: ``y`` (B, H) the sums of the squared errors of each sample's assembled
+        poses of each pose group, ``n_ok`` (B, H) their counts, ``dE`` (B, 23) the errors."""
         kernels = batch_kernels()
         if kernels is not None:
-            kernels.control_add(y, c, mu, mask, g, self.pose_group, self.sums_s, self.sums_p)
-            return
-        m = np.broadcast_to(mu, y.shape)
-        columns = [np.ones_like(y), y, c, m, y * c, c * c]
-        for sums, grp in ((self.sums_s, np.broadcast_to(g[:, None], y.shape)), (self.sums_p, np.broadcast_to(self.pose_group[None, :], y.shape))):
-            for j, col in enumerate(columns):
-                sums[:, j] += np.bincount(grp[mask], col[mask], minlength=len(sums))
+            c = kernels.quadratic_forms(np.ascontiguousarray(dE, dtype=float), self.quadratic)
+        else:
+            c = np.einsum("bi,hij,bj->bh", dE, self.quadratic, dE)
+        g = (first_sample + np.arange(len(y))) % self.layout.n_sample_groups
+        np.add.at(self.cells, g, np.stack([n_ok, y, c, y * c, c * c], axis=-1))  # (B, H, 5) into (G, H, 5)
+        np.add.at(self.samples, g, 1.0)
 
     def rows(self) -> np.ndarray:
-        """The controlled mean over all pairs and with each group left out, ``(1 + G + H,)``."""
-        n, sy, sc, smu, syc, scc = self.layout.leave_one_out(self.sums_s, self.sums_p).T
+        """The controlled mean over all pairs and with each group left out, ``(1 + G + H,)``:
+        ``(sum(y) - beta (sum(c) - N sum(mu))) / n``, the sums over the row's cells, ``N`` its
+        samples, ``n`` its pairs that assemble, ``beta`` the slope of ``y`` on ``c`` over its
+        cells (those of the non-empty pose groups)."""
+        lay = self.layout
+        cells = self.cells
+        sums = lay.leave_one_out(cells.sum(axis=1), cells.sum(axis=0))  # (K, 5)
+        n = self.samples.sum()
+        samples = np.r_[n, n - self.samples, np.full(lay.n_pose_groups, n)]
+        live = self.pose_counts > 0
+        groups = np.r_[np.full(1 + lay.n_sample_groups, live.sum()), live.sum() - live]
+        mu = np.r_[np.full(1 + lay.n_sample_groups, self.mu.sum()), self.mu.sum() - self.mu]
+        n_ok, sy, sc, syc, scc = sums.T
+        n_cells = samples * groups
         with np.errstate(divide="ignore", invalid="ignore"):
-            y, c, mu = sy / n, sc / n, smu / n
-            var = scc / n - c * c
-            beta = np.where(var > 0, (syc / n - y * c) / var, 0.0)
-            return np.where(n > 0, y - beta * (c - mu), np.nan)
+            y_cell, c_cell = sy / n_cells, sc / n_cells
+            var = scc / n_cells - c_cell * c_cell
+            beta = np.where(var > 0, (syc / n_cells - y_cell * c_cell) / var, 0.0)
+            est = (sy - beta * (sc - samples * mu)) / n_ok
+        return np.where(n_ok > 0, est, np.nan)
 
 
 def _statistic(v: np.ndarray, name: str) -> float:

@@ -334,25 +334,39 @@ def _ranges(linear_std):
 class _Magnitude:
     """An error magnitude (position norm or orientation angle): per-pose moments and
     histograms, and the workspace's, by group (:class:`~ucr3core.intervals.WorkspaceErrors`);
-    with ``control``, the mean square over the workspace gets the squared norm of the linear
-    model's prediction as a control variate, whose mean at each pose is the linear variance
-    (eq. 19: ``linear_std ** 2``)."""
+    with ``rows`` (M, 3, 23), the linear model's rows of the magnitude's vector, the mean
+    square over the workspace gets the squared norm of the linear prediction as a control
+    variate (:class:`~ucr3core.intervals.ControlledMean`), whose mean at each pose is the
+    linear variance (eq. 19: ``linear_std ** 2``)."""
 
-    def __init__(self, linear_std, pose_group, control=False):
+    def __init__(self, linear_std, pose_group, rows=None, sigma=None):
         upper, workspace_upper = _ranges(linear_std)
         self.moments = Moments(len(upper))
         self.quantiles = Quantiles(len(upper), upper)
         self.workspace = WorkspaceErrors(workspace_upper, pose_group)
-        self.mu = np.nan_to_num(np.asarray(linear_std, dtype=float) ** 2, nan=0.0, posinf=0.0)
-        if control:
-            self.workspace.control = ControlledMean(pose_group)
+        self.pose_group = pose_group
+        if rows is not None:
+            H = self.workspace.layout.n_pose_groups
+            gram = np.einsum("mjk,mjl->mkl", rows, rows)  # (M, 23, 23)
+            quadratic = np.zeros((H, N_PARAMS, N_PARAMS))
+            np.add.at(quadratic, pose_group, gram)
+            mu = np.bincount(pose_group, np.einsum("mkk,k->m", gram, np.asarray(sigma) ** 2), minlength=H)
+            self.workspace.control = ControlledMean(quadratic, mu, np.bincount(pose_group, minlength=H))
 
-    def add(self, x, ok, first_sample, linear_sq=None):
+    def add(self, x, ok, first_sample, dE=None):
         self.moments.add(x, ok)
         self.quantiles.add(x, ok)
         self.workspace.add(x, ok, first_sample)
-        if self.workspace.control is not None:
-            self.workspace.control.add(x * x, linear_sq, self.mu, ok, first_sample)
+        control = self.workspace.control
+        if control is not None:
+            kernels = batch_kernels()
+            H = control.layout.n_pose_groups
+            if kernels is not None:
+                y, n_ok = kernels.group_squares(np.ascontiguousarray(x), np.ascontiguousarray(ok), self.pose_group, H)
+            else:
+                y = np.stack([np.bincount(self.pose_group, np.where(o, v * v, 0.0), minlength=H) for v, o in zip(x, ok)])
+                n_ok = np.stack([np.bincount(self.pose_group, o.astype(float), minlength=H) for o in ok])
+            control.add(y, n_ok, dE, first_sample)
 
     def summary(self, per_pose=True, pose_variance=True):
         return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance)
@@ -361,10 +375,11 @@ class _Magnitude:
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, control=False):
+    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, controls=None):
         self.components = Moments((m, 6))
-        self.position = _Magnitude(linear.position, pose_group, control)
-        self.angle = _Magnitude(linear.angle, pose_group, control)
+        position_rows, angle_rows, sigma = controls if controls else (None, None, None)
+        self.position = _Magnitude(linear.position, pose_group, position_rows, sigma)
+        self.angle = _Magnitude(linear.angle, pose_group, angle_rows, sigma)
         self.pose_group = pose_group
         self.pose_variance = pose_variance
         self.layout = self.position.workspace.layout
@@ -378,10 +393,9 @@ class _Accumulator:
         self.done = 0
         self.kept: tuple[list, list] | None = ([], []) if keep_errors else None  # float32 (B, M) per batch: position, angle
 
-    def add(self, poses, status, s, how, nominal, linear_sq=(None, None)):
-        """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M); ``linear_sq``,
-        the squared norms (B, M) of the linear model's position and angle predictions (the
-        controls)."""
+    def add(self, poses, status, s, how, nominal, dE=None):
+        """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M); the batch's
+        errors ``dE`` (B, 23) (for the controls)."""
         ok = status == FK_CONVERGED
         no = status == FK_NO_ASSEMBLY
         b = len(ok)
@@ -394,8 +408,8 @@ class _Accumulator:
         self.fold_s.append(s[no])
         comp, pos, ang = _pose_errors(poses, ok, nominal)
         self.components.add(comp, np.broadcast_to(ok[..., None], comp.shape))
-        self.position.add(pos, ok, self.done, linear_sq[0])
-        self.angle.add(ang, ok, self.done, linear_sq[1])
+        self.position.add(pos, ok, self.done, dE)
+        self.angle.add(ang, ok, self.done, dE)
         self.failed += (~ok).sum(axis=0)
         self.done += b
         if self.kept is not None:
@@ -578,8 +592,8 @@ def tolerance_study(
     linear = _linear_model(grid, sigma)
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
-    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors), bool(control_variates))
-    controls = _controls(grid, linear) if control_variates else None
+    controls = (grid.T_R[:, :3], np.degrees(linear.angle_rows), sigma) if control_variates else None
+    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors), controls)
     history = History(callback)
     stopped = met = False
     while acc.done < n_samples:
@@ -587,7 +601,7 @@ def tolerance_study(
         dE = errors_from_uniform(uniforms.draw(b), kinds, tol)
         poses, status, s, how = solve_perturbed(grid, dE, backend=backend)
         status[:, outside] = FK_STROKE
-        acc.add(poses, status, s, how, nominal, controls(dE) if controls else (None, None))
+        acc.add(poses, status, s, how, nominal, dE)
         record = acc.record(len(history))
         history.append(record)
         if stop_half_width is not None and relative_half_width(record, stop_metric) <= stop_half_width:
@@ -599,20 +613,6 @@ def tolerance_study(
     study = _summarise(acc, linear, importance, list(history), tol, sigma, kinds, stopped, m)
     study.stop = {"metric": stop_metric, "half_width": stop_half_width, "met": met, "reached": relative_half_width(history[-1], stop_metric)}
     return study
-
-
-def _controls(grid, linear):
-    """The function of a batch's errors ``dE`` (B, 23) that gives the squared norms (B, M) of the
-    linear model's position (mm^2) and orientation angle (deg^2) predictions."""
-    m = len(grid.lengths)
-    rows = np.concatenate([grid.T_R[:, :3].reshape(3 * m, N_PARAMS), np.degrees(linear.angle_rows).reshape(3 * m, N_PARAMS)]).T
-
-    def squares(dE):
-        lin = (dE @ rows).reshape(len(dE), 2, m, 3)
-        sq = np.einsum("bkmj,bkmj->bkm", lin, lin)
-        return sq[:, 0], sq[:, 1]
-
-    return squares
 
 
 def _pose_groups(pose_ids, m):
