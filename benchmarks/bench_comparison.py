@@ -70,6 +70,7 @@ def to_precision(poses, seeds, target=0.01, cap=2**16):
     used = {}
     for name, kw in (("default (RQMC + control variate)", {}), ("plain random", {"sampling": "random", "control_variates": False})):
         counts, times = [], []
+        study(1.36, poses, 64, 99, **kw)  # compiled and warm before the clock
         for seed in range(seeds):
             t = time.perf_counter()
             st = study(1.36, poses, cap, seed, batch_size=256, stop_half_width=target, **kw)

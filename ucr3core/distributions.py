@@ -108,7 +108,19 @@ class UniformStream:
     def __init__(self, rng: np.random.Generator, method: str = "random", groups: int = 32, dim: int = 23):
         self.rng, self.method, self.groups, self.dim = rng, method, groups, dim
         self.engines = [qmc.Sobol(d=dim, scramble=True, seed=child) for child in rng.spawn(groups)] if method == "sobol" else []
+        self.buffers = [np.zeros((0, dim)) for _ in self.engines]  # each scramble's points drawn ahead, in order
         self.done = 0
+
+    def _next(self, g: int, n: int) -> np.ndarray:
+        """The next ``n`` points of scramble ``g`` (drawn from it in blocks of a power of 2, so
+        that its balance holds at every block's end and a batch costs one call per scramble
+        at most)."""
+        buf = self.buffers[g]
+        if len(buf) < n:
+            block = 1 << int(np.ceil(np.log2(max(n - len(buf), 64))))
+            buf = np.concatenate([buf, self.engines[g].random(block)])
+        self.buffers[g] = buf[n:]
+        return buf[:n]
 
     def draw(self, b: int) -> np.ndarray:
         """The uniforms ``(b, dim)`` of the next ``b`` samples."""
@@ -120,6 +132,6 @@ class UniformStream:
             warnings.filterwarnings("ignore", message="The balance properties of Sobol", category=UserWarning)
             for g in np.unique(group):
                 rows = group == g
-                out[rows] = self.engines[g].random(int(rows.sum()))
+                out[rows] = self._next(int(g), int(rows.sum()))
         self.done += b
         return out
