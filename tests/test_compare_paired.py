@@ -42,7 +42,7 @@ def logs(tmp_path_factory):
     return root / "logs"
 
 
-def _by_hand(errors_a, ids_a, errors_b, ids_b, q=95, groups=32):
+def _by_hand(errors_a, ids_a, errors_b, ids_b, q=95, sample_groups=16, pose_groups=32):
     """The paired difference of the workspace p95 over the common poses and its 95 % interval,
     from the kept (sample, pose) errors, without the package's jackknife."""
     common = np.intersect1d(ids_a, ids_b)
@@ -56,9 +56,9 @@ def _by_hand(errors_a, ids_a, errors_b, ids_b, q=95, groups=32):
 
     d0 = p(ea) - p(eb)
     parts = []
-    sample_group = np.arange(len(ea)) % groups
-    by_samples = [p(ea[sample_group != g]) - p(eb[sample_group != g]) for g in range(groups)]
-    by_poses = [p(ea[:, ids % groups != h]) - p(eb[:, ids % groups != h]) for h in np.unique(ids % groups)]
+    sample_group = np.arange(len(ea)) % sample_groups
+    by_samples = [p(ea[sample_group != g]) - p(eb[sample_group != g]) for g in range(sample_groups)]
+    by_poses = [p(ea[:, ids % pose_groups != h]) - p(eb[:, ids % pose_groups != h]) for h in np.unique(ids % pose_groups)]
     for rows in (np.array(by_samples), np.array(by_poses)):
         g = len(rows)
         parts.append(((g - 1) / g * np.sum((rows - rows.mean()) ** 2), g - 1))

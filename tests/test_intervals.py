@@ -69,7 +69,7 @@ def test_with_task_poses_only_the_samples_count():
 
 
 def test_randomized_qmc_is_batch_independent_and_the_control_narrows_the_rms():
-    """Sample i is the next point of scramble i mod 32 whatever the batches; the linear model as
+    """Sample i is the next point of scramble i mod 16 whatever the batches; the linear model as
     control variate of the mean square narrows the RMS's interval (the same samples) and the
     controlled estimate lies in the plain one's interval."""
     s = Workspace().sample(NOMINAL, 24, rng=2)
@@ -77,8 +77,8 @@ def test_randomized_qmc_is_batch_independent_and_the_control_narrows_the_rms():
     a = tolerance_study(NOMINAL, s.lengths, 256, rng=3, batch_size=256, **kw)
     b = tolerance_study(NOMINAL, s.lengths, 256, rng=3, batch_size=37, **kw)
     assert a.position_error.workspace == b.position_error.workspace and a.summary() == pytest.approx(b.summary(), rel=1e-12)
-    plain = tolerance_study(NOMINAL, s.lengths, 256, rng=3, control_variates=False, **kw).summary()
-    controlled = a.summary()
+    plain = tolerance_study(NOMINAL, s.lengths, 256, rng=3, control_variates=False, sampling="random", **kw).summary()
+    controlled = tolerance_study(NOMINAL, s.lengths, 256, rng=3, sampling="random", **kw).summary()
     assert controlled["position_p95"] == plain["position_p95"]  # the control touches the mean square only
     width = lambda r: r["position_rms_ci_high"] - r["position_rms_ci_low"]  # noqa: E731
     assert width(controlled) < 0.6 * width(plain)

@@ -125,7 +125,7 @@ def test_quantiles_refuse_a_range_that_cannot_hold_values():
     with pytest.raises(ValueError, match="'upper' argument must be positive"):
         intervals.WorkspaceErrors(0.0, [0, 1, 2])
     with pytest.raises(ValueError, match="'pose_group' argument must hold groups in"):
-        intervals.WorkspaceErrors(1.0, [0, 1, intervals.GROUPS])
+        intervals.WorkspaceErrors(1.0, [0, 1, intervals.POSE_GROUPS])
 
 
 def test_workspace_errors_leave_each_group_out_exactly(monkeypatch):
@@ -152,7 +152,7 @@ def test_workspace_errors_leave_each_group_out_exactly(monkeypatch):
     width = 6.0 / 512
     for row, keep in (
         [(0, mask)]
-        + [(1 + g, mask & (sample_group[:, None] != g)) for g in (0, 5, 31)]
+        + [(1 + g, mask & (sample_group[:, None] != g)) for g in (0, 5, lay.n_sample_groups - 1)]
         + [(1 + lay.n_sample_groups + h, mask & (pose_group[None, :] != h)) for h in np.unique(pose_group)[:3]]
     ):
         v = x[keep]

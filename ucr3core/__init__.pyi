@@ -11,7 +11,7 @@ from .fk_constants import FK_STATUS
 from .forward import FKInfo, forward_kinematics, home_guess, home_pose
 from .geometry import Geometry, vector_from_names
 from .identifiability import INDICES, Identifiability, PoseSelection, identifiability, observability, select_poses
-from .intervals import GROUPS, LEVEL, STATISTICS, Layout, jackknife_interval, jackknife_se, paired_interval, statistic_rows, t_half_width
+from .intervals import LEVEL, POSE_GROUPS, SAMPLE_GROUPS, STATISTICS, Layout, jackknife_interval, jackknife_se, paired_interval, statistic_rows, t_half_width
 from .kinematics import LoopState, constraint_residuals, inverse_kinematics, loop_state, pose_from_tilt, tilt_from_pose
 from .measurement import (
     DEFAULT_NOISE,
@@ -133,7 +133,8 @@ __all__ = [
     "StudyGrid",
     "ToleranceAllocation",
     "ToleranceStudy",
-    "GROUPS",
+    "POSE_GROUPS",
+    "SAMPLE_GROUPS",
     "LEVEL",
     "STATISTICS",
     "Layout",

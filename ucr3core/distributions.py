@@ -102,10 +102,10 @@ class UniformStream:
     Owen scrambling, each seeded by a child of ``rng``), sample ``i`` the next point of
     sequence ``i mod groups``; the samples of one group are one randomized QMC estimate, and
     the groups are independent replicates (the sample groups of the intervals,
-    :mod:`~ucr3core.intervals`, which are ``i mod GROUPS`` too).
+    :mod:`~ucr3core.intervals`, which are ``i mod SAMPLE_GROUPS`` too).
     """
 
-    def __init__(self, rng: np.random.Generator, method: str = "random", groups: int = 32, dim: int = 23):
+    def __init__(self, rng: np.random.Generator, method: str = "random", groups: int = 16, dim: int = 23):
         self.rng, self.method, self.groups, self.dim = rng, method, groups, dim
         self.engines = [qmc.Sobol(d=dim, scramble=True, seed=child) for child in rng.spawn(groups)] if method == "sobol" else []
         self.buffers = [np.zeros((0, dim)) for _ in self.engines]  # each scramble's points drawn ahead, in order

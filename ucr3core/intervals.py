@@ -11,7 +11,10 @@ samples at one pose share that pose. The interval here is a **grouped
 * error sample ``i`` is in sample group ``i mod G``, pose ``k`` in pose group
   ``id_k mod H``, its candidate index (so two designs scored on common candidates
   group the same poses alike, and their paired difference has an interval from
-  the same groups); ``G = H = GROUPS``, the empty groups left out;
+  the same groups); ``G = SAMPLE_GROUPS = 16`` (with randomized QMC the groups are
+  its independent scrambles, and fewer, longer scrambles converge faster: 16 of
+  them divide the variance of the p95 by 11 at 4,096 samples, 32 by 4),
+  ``H = POSE_GROUPS = 32``; the empty groups are left out;
 * each source's variance is the jackknife variance
   ``(g - 1) / g * sum_j (theta_(-j) - mean(theta_(-.)))^2`` of the statistic
   recomputed with one group of that source left out (Shao and Wu 1989: the
@@ -23,7 +26,7 @@ samples at one pose share that pose. The interval here is a **grouped
   sum counts twice (Owen's pigeonhole bootstrap, 2007): the interval errs on the
   wide side by that term;
 * the interval is ``estimate +- t * se`` with the Student quantile at the
-  Welch-Satterthwaite degrees of freedom of the two parts (31 for one source).
+  Welch-Satterthwaite degrees of freedom of the two parts (15 for the samples alone).
 
 When the poses are the population (a task pose file) only the samples' part
 counts (``pose_variance=False``). Why this method rather than a bootstrap: a
@@ -41,8 +44,10 @@ from scipy import stats as scipy_stats
 
 from .stats import N_BINS, PERCENTILES, batch_kernels, histogram_percentiles
 
-#: Groups of error samples, and of poses, of the jackknife.
-GROUPS = 32
+#: Groups of error samples of the jackknife (with randomized QMC: its independent scrambles).
+SAMPLE_GROUPS = 16
+#: Groups of poses of the jackknife.
+POSE_GROUPS = 32
 #: Confidence level of every interval.
 LEVEL = 0.95
 #: The workspace statistics of an error magnitude that get an interval (the max has none).
@@ -55,8 +60,8 @@ class Layout:
     ``1 .. G`` each with one sample group left out, rows ``G + 1 .. G + H`` each
     with one pose group left out."""
 
-    n_sample_groups: int = GROUPS
-    n_pose_groups: int = GROUPS
+    n_sample_groups: int = SAMPLE_GROUPS
+    n_pose_groups: int = POSE_GROUPS
 
     @property
     def n_rows(self) -> int:
@@ -202,7 +207,7 @@ class WorkspaceErrors:
     upper : float
         Range of the histograms ``[0, upper)``: ``N_BINS`` bins.
     pose_group : array-like of int, shape (M,)
-        Each pose's group, in ``[0, GROUPS)``.
+        Each pose's group, in ``[0, POSE_GROUPS)``.
     """
 
     def __init__(self, upper: float, pose_group, n_bins: int = N_BINS, layout: Layout = Layout()):
@@ -372,7 +377,7 @@ def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, lay
         An error magnitude of sample ``i`` at pose ``k`` (NaN where the pair is left out: it
         does not assemble), in sample order.
     pose_ids : ndarray of int, shape (M,)
-        The poses' candidate indices (their groups are ``pose_ids mod GROUPS``).
+        The poses' candidate indices (their groups are ``pose_ids mod POSE_GROUPS``).
     statistic : str
         One of :data:`STATISTICS` (percentiles with NumPy's linear interpolation).
 

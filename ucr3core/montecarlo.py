@@ -52,7 +52,7 @@ from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
-from .intervals import GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval
+from .intervals import POSE_GROUPS, SAMPLE_GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval
 from .kinematics import check_lengths, check_poses
 from .options import N_SAMPLES_RANGE, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution, Sampling
 from .perturbed import StudyGrid, solve_perturbed
@@ -531,7 +531,7 @@ def tolerance_study(
         it was reached before ``n_samples``).
     pose_ids : array-like of int, shape (M,), optional
         An id of each pose (default ``0 .. M-1``): pose ``k`` is in the pose group
-        ``pose_ids[k] mod GROUPS`` of the intervals, so two studies whose poses are
+        ``pose_ids[k] mod POSE_GROUPS`` of the intervals, so two studies whose poses are
         candidates of one sequence (:meth:`~ucr3core.Workspace.candidates`) group a
         common pose alike.
     pose_variance : bool
@@ -539,8 +539,8 @@ def tolerance_study(
         intervals (``False`` when they are the population: a task's poses).
     sampling : {"random", "sobol"}
         How the error samples are drawn: independent uniforms, or randomized quasi-Monte
-        Carlo (32 independently scrambled Sobol sequences, sample ``i`` from sequence ``i mod
-        32``: :class:`~ucr3core.distributions.UniformStream`), whose intervals come from the
+        Carlo (16 independently scrambled Sobol sequences, sample ``i`` from sequence ``i mod
+        16``: :class:`~ucr3core.distributions.UniformStream`), whose intervals come from the
         independent scrambles (the sample groups of the jackknife). The Sobol indices draw
         their own samples either way.
     control_variates : bool
@@ -586,7 +586,7 @@ def tolerance_study(
     sigma = error_std(kinds, tol)
     rng = np.random.default_rng(rng)
     sobol_rng = rng.spawn(1)[0]
-    uniforms = UniformStream(rng.spawn(1)[0] if sampling == "sobol" else rng, sampling, GROUPS)
+    uniforms = UniformStream(rng.spawn(1)[0] if sampling == "sobol" else rng, sampling, SAMPLE_GROUPS)
     nominal = _nominal_poses(geometry, lengths, nominal_poses)
     grid = StudyGrid(geometry, lengths, nominal, error_jacobian(geometry, nominal))
     linear = _linear_model(grid, sigma)
@@ -616,13 +616,13 @@ def tolerance_study(
 
 
 def _pose_groups(pose_ids, m):
-    """Each pose's group of the intervals, ``pose_ids mod GROUPS`` (M,)."""
+    """Each pose's group of the intervals, ``pose_ids mod POSE_GROUPS`` (M,)."""
     if pose_ids is None:
-        return np.arange(m) % GROUPS
+        return np.arange(m) % POSE_GROUPS
     ids = np.asarray(pose_ids)
     if ids.shape != (m,) or not np.issubdtype(ids.dtype, np.integer) or (m and ids.min() < 0):
         raise ValueError(f"The 'pose_ids' argument must hold {m} non-negative integers; got {pose_ids!r}")
-    return ids % GROUPS
+    return ids % POSE_GROUPS
 
 
 def _check_batch_size(batch_size, n_samples, m):
