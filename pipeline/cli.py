@@ -182,8 +182,10 @@ def _compare(args):
         shown.append(args.metric)
     import pandas as pd
 
+    from .views.queries import with_units
+
     with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.5g}".format):
-        print(table[shown].to_string(index=False))
+        print(with_units(table[shown], intervals=table).to_string(index=False))
     for line in result.differences():
         print(line)
     print("wrote:")

@@ -6,6 +6,7 @@ import pathlib
 import pandas as pd
 
 from ..io.files import PathLike
+from ..io.units import interval_of
 from ..kinds import registry
 from ..tracking.catalog import Catalog
 from ..tracking.store import CATALOG_NAME, load_table
@@ -100,24 +101,35 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
     t = table[cols]
     if fmt == "csv":  # machine-readable: the stored values under their names (units in docs/tracking.md)
         return t.to_csv(index=False).rstrip()
-    t = with_units(t)
+    t = with_units(t, intervals=table)
     if fmt == "markdown":
         return t.to_markdown(index=False, floatfmt=".5g")
     with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
         return t.to_string(index=False)
 
 
-def with_units(table: pd.DataFrame) -> pd.DataFrame:
+def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd.DataFrame:
     """The table as shown: each metric column scaled to its unit (:func:`~pipeline.kinds.registry.unit_of`)
-    and named ``name [unit]``; parameters, seed, ids and status as they are."""
+    and named ``name [unit]``; parameters, seed, ids and status as they are. With ``intervals``
+    (the full table), a metric whose 95 % interval is there (``<name>_ci_low``, ``_ci_high``)
+    and not shown itself is shown as ``value [low, high]``."""
     out = {}
     for col in table.columns:
         if col in ("run_id", "status", "kind", "seed", "campaign") or col.startswith("param_") or not pd.api.types.is_numeric_dtype(table[col]):
             out[col] = table[col]
             continue
         unit = registry.unit_of(col)
-        out[f"{col} [{unit.label}]" if unit.label else col] = table[col] * unit.scale if unit.scale != 1.0 else table[col]
-    return pd.DataFrame(out)
+        name = f"{col} [{unit.label}]" if unit.label else col
+        values = table[col] * unit.scale if unit.scale != 1.0 else table[col]
+        low, high = interval_of(col)
+        if intervals is not None and low in intervals.columns and high in intervals.columns and low not in table.columns:
+            lo, hi = (intervals.loc[table.index, c] * unit.scale for c in (low, high))
+            out[f"{name} (95 % interval)"] = [
+                f"{v:.5g} [{a:.4g}, {b:.4g}]" if pd.notna(a) and pd.notna(b) else (f"{v:.5g}" if pd.notna(v) else "NaN") for v, a, b in zip(values, lo, hi)
+            ]
+            continue
+        out[name] = values
+    return pd.DataFrame(out, index=table.index)
 
 
 def shown(name: str, value) -> str:
