@@ -368,7 +368,7 @@ def build_parser():
         help="the value of --by that every other design is compared with: a second panel shows each design minus it, with the 95 %% interval "
         "of the paired difference (default: the first value)",
     )
-    cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>] or <logs>/compare/<ids>_by_<KEY>)")
+    cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>][_baseline_<VALUE>] or <logs>/compare/<ids>_by_<KEY>)")
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
     return parser

@@ -100,6 +100,17 @@ def test_shared_streams_narrow_the_difference_and_the_figure_says_how_it_was_pai
     assert width(paired, 1.42) < 0.6 * width(indep, 1.42)
 
 
+def test_the_command_prints_each_difference_with_its_interval(logs, capsys):
+    assert main(["compare", "--campaign", "pair", "--by", "geometry.eta", "--baseline", "1.42", "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    line = next(s for s in out.splitlines() if s.startswith("tolerance_position_p95: minus geometry.eta=1.42"))
+    csv = pd.read_csv(logs / "pair" / "compare" / "by_geometry.eta_baseline_1.42" / "tolerance_position_p95.csv").set_index("param_geometry.eta")
+    for eta in (1.3, 2.2):
+        r = csv.loc[eta]
+        assert f"{eta}: {r['diff']:+.3g} [{r['diff_ci_low']:+.3g}, {r['diff_ci_high']:+.3g}]{'*' if r['distinguishable'] else ''}" in line
+    assert "position_p95 [mm] (95 % interval)" in out  # the table's numbers carry their intervals
+
+
 def test_a_baseline_that_is_not_a_value_is_refused(logs, capsys):
     assert main(["compare", "--campaign", "pair", "--by", "geometry.eta", "--baseline", "3", "--logs", str(logs)]) == 2
     err = capsys.readouterr().err

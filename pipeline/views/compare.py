@@ -104,6 +104,12 @@ class Comparison:
     plotted: dict
     baseline: object = None
 
+    def _diff_text(self, d) -> str:
+        return "; ".join(
+            f"{_fmt(r[self.key])}: {r['diff']:+.3g} [{r['diff_ci_low']:+.3g}, {r['diff_ci_high']:+.3g}]{'*' if r['distinguishable'] else ''}"
+            for _, r in d.iterrows()
+        )
+
     def differences(self) -> list[str]:
         """One line per plotted statistic with paired differences: each design minus the
         baseline with its 95 % interval, in the statistic's unit, and which differ from it."""
@@ -118,14 +124,14 @@ class Comparison:
             x_name = self.key[len("param_") :] if self.key else ""
             unit = d["unit"].iloc[0]
             over = f"over the {int(d['n_common_poses'].min())} poses all reach" if (d["over"] == "common poses").all() else "over their own poses"
-            parts = [
-                f"{_fmt(r[self.key])}: {r['diff']:+.3g} [{r['diff_ci_low']:+.3g}, {r['diff_ci_high']:+.3g}]{'*' if r['distinguishable'] else ''}"
-                for _, r in d.iterrows()
-            ]
-            out.append(
-                f"{name[:-4]}: minus {x_name}={_fmt(self.baseline)} ({unit}, 95 % interval, {over}, "
-                f"{'paired' if d['paired'].all() else 'independent'}; * differs from 0): " + "; ".join(parts)
-            )
+            others = [c for c in d.columns if c.startswith("param_") and c != self.key]
+            short = short_names(others)
+            pairing = "paired" if d["paired"].all() else "independent"
+            head = f"{name[:-4]}: minus {x_name}={_fmt(self.baseline)} ({unit}, 95 % interval, {over}, {pairing}; * differs from 0)"
+            out.append(head + (":" if others else ": ") + ("" if others else self._diff_text(d)))
+            for combo, line in d.groupby(others, sort=True) if others else []:
+                combo = combo if isinstance(combo, tuple) else (combo,)
+                out.append("  " + ", ".join(f"{short[o]}={_fmt(v)}" for o, v in zip(others, combo)) + ": " + self._diff_text(line))
         return out
 
 
@@ -192,7 +198,11 @@ def compare(
     numeric = [c for c in metric_cols if pd.to_numeric(table[c], errors="coerce").notna().any()]
     if metric is not None and metric not in numeric:
         raise ValueError(f"The '--metric' option must be one of the metrics of these runs {sorted(numeric)}; got {metric!r}")
-    folder = pathlib.Path(out) if out else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else ""))
+    folder = (
+        pathlib.Path(out)
+        if out
+        else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else "") + (f"_baseline_{baseline}" if baseline is not None else ""))
+    )
     side = table[["run_id", *params, "seed", *metric_cols]]
     if key:
         side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
