@@ -284,13 +284,14 @@ class WorkspaceErrors:
 
     def summary(self, pose_variance: bool = True) -> tuple[dict, dict]:
         """``({statistic: value}, {statistic: (low, high)})`` over the workspace: the
-        :data:`STATISTICS` and the max, and the intervals of all but the max."""
+        :data:`STATISTICS` and the max, and the intervals of all but the max (an error
+        magnitude's statistics are not negative: a lower bound below 0 is 0)."""
         rep = self.replicates()
         theta = np.stack([rep[s] for s in STATISTICS], axis=1)
         low, high, _ = jackknife_interval(theta, self.layout, pose_variance)
         values = {s: float(rep[s][0]) for s in STATISTICS}
         values["max"] = float(self.max) if self.max > -np.inf else np.nan
-        return values, {s: (float(lo), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}
+        return values, {s: (float(max(lo, 0.0)), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}  # magnitudes: never below 0
 
 
 class ControlledMean:
