@@ -9,10 +9,12 @@ and the control variate buy, measured.
 2. **Samples to a precision.** On the same task poses (the poses the population, so only the
    error samples count), the samples a study needs to reach a relative half-width of 1 % on
    position_p95 (``stop_half_width``), with the default sampling (randomized QMC and the
-   control variate) and with plain random sampling, over 3 seeds each, and their time.
+   control variate) and with plain random sampling, over 8 seeds each, and their time.
 3. **Variance reduction factors** of each statistic at a fixed size (``--n``), over seeds:
    the variance with plain random sampling over that with RQMC, with the control variate,
-   and with both.
+   and with both; and at the main job's size (``experiments/tolerance_sweep.toml``: eta 1.36,
+   Table 1 tolerances, 1,000 samples over its 200 workspace poses, the poses held fixed, so
+   the factor is that of the error sampling's part of the variance).
 
 Run from the repository root: ``python -m benchmarks.bench_comparison [--poses 96] [--samples 500] [--seeds 8]``
 """
@@ -82,7 +84,7 @@ def to_precision(poses, seeds, target=0.01, cap=2**16):
     print(f"   fewer samples with the default: {b / a:.2f} x (goal >= 3)")
 
 
-def reduction(poses, n, seeds):
+def reduction(poses, n, seeds, label=None):
     variants = {
         "random": {"sampling": "random", "control_variates": False},
         "RQMC": {"sampling": "sobol", "control_variates": False},
@@ -92,8 +94,8 @@ def reduction(poses, n, seeds):
     values = {}
     for name, kw in variants.items():
         values[name] = np.array([[study(1.36, poses, n, seed, **kw).summary()[s] for s in STATS] for seed in range(seeds)])
-    base = values["random"].var(axis=0, ddof=1)
-    print(f"3. variance reduction factor over {seeds} seeds, {len(poses)} task poses x {n} samples (variance with plain random / with):")
+    base = values["random"].var(axis=0, ddof=1)  # a ratio of two variances over 48 seeds is known to within 0.56-1.8 x (F, 47 and 47 df)
+    print(f"3. variance reduction factor over {seeds} seeds, {label or f'{len(poses)} task poses'} x {n} samples (variance with plain random / with):")
     print("   " + " " * 34 + "".join(f"{s:>17s}" for s in STATS))
     for name, v in values.items():
         print(f"   {name:34s}" + "".join(f"{b / x:17.2f}" for b, x in zip(base, v.var(axis=0, ddof=1))))
@@ -112,9 +114,11 @@ def main(argv=None):
     if "1" in args.parts:
         paired(poses, args.samples, args.seeds)
     if "2" in args.parts:
-        to_precision(poses, 3)
+        to_precision(poses, 8)
     if "3" in args.parts:
-        reduction(poses, args.n, 16)
+        reduction(poses, args.n, 48)
+        main_job = Workspace().sample(Geometry(eta=1.36), 200, rng=0).poses
+        reduction(main_job, 1000, 48, "the main job's 200 poses (eta 1.36, scale 1)")
 
 
 if __name__ == "__main__":
