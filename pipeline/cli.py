@@ -87,6 +87,17 @@ def _plan(args):
     return EXIT_OK
 
 
+def _jobs(text):
+    """``--jobs``: an integer in [1, 1024], as the file's ``execution.n_jobs``."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 1024:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 1024]; got {str(text)[:80]!r}")
+    return n
+
+
 def _run(args):
     from .execution.runner import run_campaign
 
@@ -274,7 +285,7 @@ def build_parser():
     r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
     _overrides_and_staleness(r)
     r.add_argument("--dry-run", action="store_true", help="list every run with its state and what would be done; write nothing (as 'ucr3 plan')")
-    r.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the file's execution.n_jobs, 2)")
+    r.add_argument("--jobs", type=_jobs, default=None, help="parallel workers, 1 to 1024 (default: the file's execution.n_jobs, 2)")
     _logs_option(r, LOGS)
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")

@@ -18,7 +18,7 @@ from typing import Any
 from ucr3core import Interval
 
 from ..execution.launchers import BACKENDS
-from ..io.files import MAX_NAME, PathLike, valid_name
+from ..io.files import MAX_NAME, PathLike, quoted, valid_name
 from ..kinds import registry
 from ..kinds.build import unreachable
 from .overrides import apply_overrides
@@ -165,7 +165,7 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
             return _campaign(path, raw, tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items()))
         except ConfigError as exc:
             keys = [str(o).partition("=")[0] for o in overrides]
-            named = [str(o) for o, k in zip(overrides, keys) if k in str(exc) or k.split(".")[0] == "sweep" and "sweep" in str(exc)]
+            named = [quoted(str(o))[1:-1] for o, k in zip(overrides, keys) if k in str(exc) or k.split(".")[0] == "sweep" and "sweep" in str(exc)]
             raise ConfigError(f"{exc} (set on the command line: {', '.join(named)})" if named else str(exc)) from None
     return _campaign(path, raw, ())
 

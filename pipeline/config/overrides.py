@@ -20,6 +20,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
+from ..io.files import quoted
 from .schema import ConfigError, sweepable
 from .sweep import set_dotted
 
@@ -41,11 +42,18 @@ class Override:
 
 
 def parse_override(text: str) -> Override:
-    """``"key=value"`` or ``"key=a,b,c"`` as an :class:`Override`; ConfigError when malformed."""
+    """``"key=value"`` or ``"key=a,b,c"`` as an :class:`Override`; ConfigError when malformed.
+
+    The value alone is parsed, as one TOML value (or a bare word): a control character (a
+    newline: a second line of TOML), a table header or a second assignment in it is refused,
+    so an override can only set its own key."""
     key, sep, value = str(text).partition("=")
     key = key.strip()
     if not sep or not key or any(not part.isidentifier() for part in key.split(".")):
-        raise ConfigError(f"override {text!r}: expected KEY=VALUE with a dotted key such as tolerance.n_samples=100 or geometry.eta=1.1,1.36")
+        raise ConfigError(f"override {quoted(text)}: expected KEY=VALUE with a dotted key such as tolerance.n_samples=100 or geometry.eta=1.1,1.36")
+    bad = next((ch for ch in str(text) if ord(ch) < 32 or ord(ch) == 127), None)
+    if bad is not None:
+        raise ConfigError(f"override {quoted(text)}: a control character ({bad!r}) in an override is refused: an override sets one key to one value")
     pieces = _split(value, text)
     return Override(str(text), key, tuple(_value(piece, text) for piece in pieces))
 
@@ -72,11 +80,12 @@ def _apply(raw, o):
     if o.sweeps:
         if not sweepable(o.key):
             raise ConfigError(
-                f"override {o.text!r}: {o.key} cannot be swept (a sweep takes a run config key such as geometry.eta or tolerances.scale); give it one value"
+                f"override {quoted(o.text)}: {o.key} cannot be swept (a sweep takes a run config key such as geometry.eta or tolerances.scale); "
+                "give it one value"
             )
         sweep = raw.setdefault("sweep", {})
         if not isinstance(sweep, dict):
-            raise ConfigError(f"override {o.text!r}: the file's 'sweep' is not a table")
+            raise ConfigError(f"override {quoted(o.text)}: the file's 'sweep' is not a table")
         grids = sweep["grids"] if isinstance(sweep.get("grids"), list) else [sweep.setdefault("grid", {})]
         for grid in grids:
             if isinstance(grid, dict):
@@ -112,14 +121,19 @@ def _split(value, text):
     pieces.append(value[start:])
     pieces = [p.strip() for p in pieces]
     if depth or quote or any(not p for p in pieces):
-        raise ConfigError(f"override {text!r}: expected a value, or values separated by commas (a,b,c); got {value!r}")
+        raise ConfigError(f"override {quoted(text)}: expected a value, or values separated by commas (a,b,c); got {quoted(value)}")
     return pieces
 
 
 def _value(piece: str, text: str) -> Any:
     try:
-        return tomllib.loads(f"v = {piece}")["v"]
+        parsed = tomllib.loads(f"v = {piece}")
     except tomllib.TOMLDecodeError:
         if piece[0] in _OPEN + "\"'" or not all(ch.isalnum() or ch in "-_./" for ch in piece):
-            raise ConfigError(f'override {text!r}: {piece!r} is not a TOML value (numbers, true/false, [arrays], "strings") or a bare word') from None
+            raise ConfigError(
+                f'override {quoted(text)}: {quoted(piece)} is not a TOML value (numbers, true/false, [arrays], "strings") or a bare word'
+            ) from None
         return piece
+    if set(parsed) != {"v"}:  # more than the value: another assignment or a table
+        raise ConfigError(f"override {quoted(text)}: {quoted(piece)} is more than one TOML value (an override sets one key to one value)")
+    return parsed["v"]

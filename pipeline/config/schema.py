@@ -34,6 +34,7 @@ from ucr3core import (
 )
 
 from ..execution.launchers import DEFAULT_BACKEND, Backend
+from ..io.files import QUOTE_CHARS, quoted
 from ..kinds import registry
 from ..kinds.base import ANY, ERROR_MM, NON_NEGATIVE, POSITIVE, default_of
 
@@ -183,7 +184,8 @@ class Checker:
             self.fail(key, readable, str(exc))
 
     def fail(self, key: str, expected: str, got: Any) -> NoReturn:
-        raise ConfigError(f"{self.path}: '{key}' must be {expected}; got {got!r}", key, got)
+        shown = key if len(key) <= QUOTE_CHARS else quoted(key)[1:-1]
+        raise ConfigError(f"{self.path}: '{shown}' must be {expected}; got {quoted(got)}", key, got)
 
     def number(self, key, v, interval=NON_NEGATIVE, allow_none=False):
         """``v`` as a float (an int for an integer interval) when it lies in ``interval``."""

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io.files import quoted
 from ..io.jsonio import canonical_json
 from . import schema
 from .schema import RunConfig
@@ -178,9 +179,12 @@ class Sweep:
 
 
 def set_dotted(cfg: dict, key: str, value) -> None:
-    """Set ``cfg["a"]["b"] = value`` for ``key = "a.b"`` (tables created as needed)."""
+    """Set ``cfg["a"]["b"] = value`` for ``key = "a.b"`` (tables created as needed); a
+    :class:`~pipeline.config.schema.ConfigError` when a part of the key is a value, not a table."""
     parts = key.split(".")
     node = cfg
-    for p in parts[:-1]:
+    for i, p in enumerate(parts[:-1]):
         node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise schema.ConfigError(f"'{key}': '{'.'.join(parts[: i + 1])}' is a value ({quoted(node)}), not a table: nothing can be set below it", key, value)
     node[parts[-1]] = value

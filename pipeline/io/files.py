@@ -53,6 +53,19 @@ def write_frame_csv(path, frame, **kwargs):
 MAX_NAME = 100
 
 
+#: How many characters of a received value or key a message quotes.
+QUOTE_CHARS = 80
+
+
+def quoted(value: object) -> str:
+    """``repr(value)`` for a message, cut to about QUOTE_CHARS characters with its length
+    said (a 10 MB cell or a 3,000-character key is not echoed whole)."""
+    text = repr(value)
+    if len(text) <= QUOTE_CHARS:
+        return text
+    return f"{text[: QUOTE_CHARS - 3]}... ({len(text)} characters)"
+
+
 def valid_name(name: object) -> bool:
     """A campaign name: 1 to MAX_NAME ASCII letters, digits, '-' and '_' (so never a path)."""
     return isinstance(name, str) and 0 < len(name) <= MAX_NAME and name.isascii() and all(ch.isalnum() or ch in "-_" for ch in name)

@@ -27,14 +27,14 @@ def grpc_url(addr: str) -> str:
     Raises ``ValueError`` naming ``--live`` for anything else.
     """
     addr = str(addr).strip()
+    expected = "a port (1 to 65535), host:port or a rerun+http://host:port/proxy URL"
+    m = re.fullmatch(r"(\d{1,5})", addr) or re.fullmatch(r"(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})", addr)
+    m = m or re.fullmatch(r"rerun(?:\+https?)?://(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\])(?::(\d{1,5}))?/proxy", addr)
+    if not m or (m.group(1) is not None and not 1 <= int(m.group(1)) <= 65535):
+        raise ValueError(f"The '--live' option must be {expected}; got {addr[:80]!r}")
     if re.fullmatch(r"\d{1,5}", addr):
         return f"rerun+http://{LOOPBACK}:{int(addr)}/proxy"
-    m = re.fullmatch(r"([A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})", addr)
-    if m:
-        return f"rerun+http://{m.group(1)}:{int(m.group(2))}/proxy"
-    if re.fullmatch(r"rerun(\+https?)?://[^/\s]+/proxy", addr):
-        return addr
-    raise ValueError(f"The '--live' option must be a port, host:port or a rerun+http://host:port/proxy URL; got {addr!r}")
+    return addr if addr.startswith("rerun") else f"rerun+http://{addr}/proxy"
 
 
 def _listening(port, host=LOOPBACK):

@@ -1,0 +1,90 @@
+"""Issue 22 (reliability, third pass), the classes closed so far: nothing reaches TOML
+unparsed (3), options checked before anything runs (4), structure errors in overrides are
+messages (2, overrides), and no message echoes a received value or key without a limit (12).
+Each is a class: every case of it exits 2 with one line, naming the argument, and writes
+nothing."""
+
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_campaign
+from pipeline.config.overrides import parse_override
+from tests.test_overrides import tree
+from tests.test_pipeline import TOLERANCE, write
+
+
+@pytest.fixture
+def small(tmp_path):
+    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('tolerance.n_samples=40\nfoo = "bar"', "a control character .* in an override is refused"),
+        ("tolerance.n_samples=40\r", "a control character"),
+        ("tolerance.n_samples=40\x00", "a control character"),
+        ("tolerance.n_samples=40 foo = 1", "is not a TOML value"),
+        ("tolerance.n_samples=40\n[execution]\nn_jobs = 9", "a control character"),
+        ("geometry.eta=[1.0]\nx=1", "a control character"),
+    ],
+)
+def test_an_override_sets_its_own_key_and_nothing_else(text, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_override(text)
+
+
+def test_what_passes_the_check_is_one_value():
+    # on one line, TOML can only give the one value: an inline table is one value, a comment is nothing
+    assert parse_override("geometry.errors={ r1 = 0.01 }").values == ({"r1": 0.01},)
+    assert parse_override('tolerance.n_samples=40 # foo = "bar"').values == (40,)
+
+
+def test_an_override_below_a_value_is_a_message_not_a_traceback(small, capsys, tmp_path):
+    before = tree(tmp_path)
+    assert main(["run", str(small), "tolerance.n_samples.x=1", "--logs", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert "'tolerance.n_samples' is a value (48), not a table" in err and "Traceback" not in err
+    assert tree(tmp_path) == before
+    with pytest.raises(ConfigError, match="'tolerance.n_samples' is a value"):
+        load_campaign(small, ["tolerance.n_samples.deeper.still=1"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--live", "70000"], "'--live' option must be a port (1 to 65535)"),
+        (["--live", "localhost:0"], "'--live' option must be a port (1 to 65535)"),
+        (["--live", "rerun+http://h:99999/proxy"], "'--live' option must be"),
+        (["--jobs", "5000"], "argument --jobs: must be an integer in [1, 1024]; got '5000'"),
+        (["--jobs", "0"], "argument --jobs: must be an integer in [1, 1024]"),
+    ],
+)
+def test_options_are_checked_before_anything_runs_or_is_written(small, tmp_path, capsys, args, message):
+    before = tree(tmp_path)
+    with pytest.raises(SystemExit) if args[0] == "--jobs" else _nothing():
+        assert main(["run", str(small), "--logs", str(tmp_path / "logs"), *args]) == 2
+    assert message in capsys.readouterr().err
+    assert tree(tmp_path) == before
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_messages_quote_at_most_80_characters_of_a_value_or_key(small, tmp_path, capsys):
+    long_value = "9" * 3000
+    long_key = "k" * 3000
+    for override in (f"geometry.eta={long_value}", f"geometry.{long_key}=1", f"tolerance.n_samples=[{'1,' * 2000}1]"):
+        assert main(["run", str(small), override, "--logs", str(tmp_path / "logs")]) == 2
+        err = capsys.readouterr().err
+        assert len(err) < 600, (override[:40], len(err), err[:300])
+        assert "characters)" in err
+    cell = write(tmp_path, TOLERANCE.format(name="small", extra="").replace("n_samples = 48", f'n_samples = "{"x" * 100000}"'), name="cell.toml")
+    assert main(["run", str(cell), "--logs", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert len(err) < 600 and "(100002 characters)" in err
