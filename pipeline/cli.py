@@ -39,7 +39,15 @@ def _calibrate(args):
     from .execution.calibrate import calibrate_measurements
 
     run = calibrate_measurements(
-        args.measurements, out=args.out, logs_root=args.logs, method=args.method, holdout=args.holdout, seed=args.seed, geometry=args.geometry, eta=args.eta
+        args.measurements,
+        out=args.out,
+        logs_root=args.logs,
+        method=args.method,
+        holdout=args.holdout,
+        seed=args.seed,
+        geometry=args.geometry,
+        eta=args.eta,
+        force=args.force,
     )
     m = run.metrics
     print(
@@ -267,7 +275,8 @@ def build_parser():
         "fraction of the poses for validation; write the calibrated geometry as JSON.",
     )
     c.add_argument("measurements", help="measurement file (.csv or .parquet)")
-    c.add_argument("--out", help="geometry file to write (default: <measurements>.geometry.json)")
+    c.add_argument("--out", help="geometry file to write (default: <measurements>.geometry.json); never one of the inputs")
+    c.add_argument("--force", action="store_true", help="replace --out even when it is an existing file that ucr3 did not write")
     c.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"solver (default: {DEFAULT_METHOD})")
     c.add_argument("--holdout", type=float, default=0.2, help="fraction of poses held out for validation (default: 0.2)")
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")

@@ -88,3 +88,44 @@ def test_messages_quote_at_most_80_characters_of_a_value_or_key(small, tmp_path,
     assert main(["run", str(cell), "--logs", str(tmp_path / "logs")]) == 2
     err = capsys.readouterr().err
     assert len(err) < 600 and "(100002 characters)" in err
+
+
+def _sha(path):
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_calibrate_never_writes_over_one_of_its_inputs(tmp_path, capsys, monkeypatch):
+    """Class 1: an output that resolves to an input (the same path spelled three ways, a
+    symlink, a hard link) is refused with exit 2 and nothing written; an existing file ucr3 did
+    not write is refused unless --force; its own geometry file it replaces."""
+    import os
+    import pathlib
+    import shutil
+
+    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    m = tmp_path / "m.csv"
+    shutil.copy(data, m)
+    (tmp_path / "link.csv").symlink_to(m)
+    os.link(m, tmp_path / "hard.csv")
+    digest = _sha(m)
+    monkeypatch.chdir(tmp_path)
+    logs = tmp_path / "logs"
+    for out in ("m.csv", "./m.csv", str(tmp_path / ".." / tmp_path.name / "m.csv"), "link.csv", "hard.csv"):
+        assert main(["calibrate", "m.csv", "--out", out, "--logs", str(logs)]) == 2, out
+        assert "names an input of this command" in capsys.readouterr().err
+    start = tmp_path / "start.json"
+    start.write_text('{"eta": 1.36}')
+    assert main(["calibrate", "m.csv", "--geometry", "start.json", "--out", "start.json", "--logs", str(logs)]) == 2
+    assert "names an input of this command" in capsys.readouterr().err
+    assert _sha(m) == digest and not logs.exists()
+    foreign = tmp_path / "notes.json"
+    foreign.write_text('{"mine": true}')
+    assert main(["calibrate", "m.csv", "--out", "notes.json", "--logs", str(logs)]) == 2
+    assert "existing file that ucr3 did not write" in capsys.readouterr().err and foreign.read_text() == '{"mine": true}'
+    assert main(["calibrate", "m.csv", "--out", "notes.json", "--force", "--logs", str(logs)]) == 0
+    assert '"calibration"' in foreign.read_text()
+    assert main(["calibrate", "m.csv", "--out", "notes.json", "--logs", str(logs)]) == 0  # its own file: replaced
+    capsys.readouterr()
+    assert _sha(m) == digest

@@ -180,12 +180,14 @@ class Checker:
             f = (pathlib.Path(self.path).parent / f).resolve()
         try:
             return str(f), digest(f)
-        except MeasurementError as exc:
-            self.fail(key, readable, str(exc))
+        except MeasurementError as exc:  # the file's own message, whole: it names the file, the row and the column
+            self.fail(key, readable, str(exc), cut=False)
 
-    def fail(self, key: str, expected: str, got: Any) -> NoReturn:
+    def fail(self, key: str, expected: str, got: Any, cut: bool = True) -> NoReturn:
+        """Refuse ``key``: the message quotes at most about 80 characters of the key and of the
+        received value ``got`` (all of it with ``cut=False``: a file's own message)."""
         shown = key if len(key) <= QUOTE_CHARS else quoted(key)[1:-1]
-        raise ConfigError(f"{self.path}: '{shown}' must be {expected}; got {quoted(got)}", key, got)
+        raise ConfigError(f"{self.path}: '{shown}' must be {expected}; got {quoted(got) if cut else repr(got)}", key, got)
 
     def number(self, key, v, interval=NON_NEGATIVE, allow_none=False):
         """``v`` as a float (an int for an integer interval) when it lies in ``interval``."""

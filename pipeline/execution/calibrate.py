@@ -12,9 +12,9 @@ from ucr3core import PARAM_NAMES
 
 from ..config import ConfigError, load_campaign
 from ..io.calibrate import geometry_provenance
-from ..io.files import PathLike
+from ..io.files import PathLike, check_output
 from ..io.jsonio import read_json
-from ..io.measurements import write_geometry
+from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME
 from .runner import CampaignReport, run_campaign
@@ -48,17 +48,18 @@ def calibrate_measurements(
     seed: int = 0,
     geometry: PathLike | None = None,
     eta: float | None = None,
+    force: bool = False,
 ) -> CalibrationRun:
     """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
     under ``logs_root``) and write the calibrated geometry to ``out`` (default
     ``<path stem>.geometry.json`` beside the measurements). Raises ValueError (ConfigError)
-    for a bad file or argument before anything is computed."""
+    for a bad file or argument before anything is computed, among them an ``out`` that is one
+    of the inputs, or an existing file that is not a geometry file ucr3 wrote (unless ``force``:
+    :func:`~pipeline.io.files.check_output`)."""
     from ucr3core import identifiability
 
     path = pathlib.Path(path).resolve()
-    out = pathlib.Path(out) if out else path.with_name(path.stem + ".geometry.json")
-    if out.is_dir():
-        raise ValueError(f"The '--out' option names a folder ({out}); expected a geometry file to write (.json)")
+    out = check_output(out if out else path.with_name(path.stem + ".geometry.json"), [path, geometry], replaceable=is_written_geometry, force=force)
     name = "calibrate_" + re.sub(r"[^A-Za-z0-9_-]", "_", path.stem)[:80]
     geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
     config = {

@@ -8,7 +8,7 @@ import numpy as np
 
 from ucr3core import Method
 
-from .files import PathLike
+from .files import PathLike, check_output
 
 if TYPE_CHECKING:
     from ucr3core import CalibrationResult
@@ -101,6 +101,7 @@ def calibrate_file(
     seed: int = 0,
     geometry: PathLike | None = None,
     eta: float | None = None,
+    force: bool = False,
     **options: Any,
 ) -> tuple["CalibrationResult", pathlib.Path]:
     """Calibrate from a measurement file and write the calibrated geometry.
@@ -121,6 +122,9 @@ def calibrate_file(
         Start geometry file (default: the nominal design at ``eta``).
     eta : float, optional
         Structure scale of the nominal start (default 1.36).
+    force : bool
+        Replace ``out`` even when it exists and is not a geometry file ucr3 wrote (never when
+        it is one of the inputs: :func:`~pipeline.io.files.check_output`).
     **options
         Passed to :func:`ucr3core.calibrate`.
 
@@ -130,15 +134,15 @@ def calibrate_file(
     """
     from ucr3core import Geometry, calibrate
 
-    from .measurements import load_geometry, read_measurements, write_geometry
+    from .measurements import is_written_geometry, load_geometry, read_measurements, write_geometry
 
     path = pathlib.Path(path)
+    out = check_output(out if out else path.with_name(path.stem + ".geometry.json"), [path, geometry], replaceable=is_written_geometry, force=force)
     lengths, poses, _ = read_measurements(path)
     start = load_geometry(geometry) if geometry else Geometry.paper(eta)
     fit, held = split_holdout(len(lengths), holdout, seed)
     validation = (lengths[held], poses[held]) if len(held) else None
     result = calibrate(start, lengths[fit], poses[fit], method=method, validation=validation, **options)
-    out = pathlib.Path(out) if out else path.with_name(path.stem + ".geometry.json")
     provenance = geometry_provenance(path, method, result.summary(), result.standard_errors, result.message, len(held))
     write_geometry(out, result.geometry, provenance)
     return result, out

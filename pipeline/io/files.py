@@ -66,6 +66,29 @@ def quoted(value: object) -> str:
     return f"{text[: QUOTE_CHARS - 3]}... ({len(text)} characters)"
 
 
+def check_output(out: "PathLike", inputs, argument: str = "--out", replaceable=None, force: bool = False) -> pathlib.Path:
+    """``out`` if a command may write it: not one of its ``inputs`` (the same file however
+    spelled: through a symlink, as a hard link, relative or absolute: device and inode are
+    compared), not a folder, and, when it exists, a file ``replaceable(out)`` says this program
+    wrote (or ``force``). ``ValueError`` naming ``argument`` otherwise, before anything is
+    written."""
+    out = pathlib.Path(out)
+    for source in inputs:
+        if source is None:
+            continue
+        try:
+            same = os.path.samefile(out, source)
+        except OSError:  # one of them does not exist: not the same file
+            same = False
+        if same:
+            raise ValueError(f"The '{argument}' option names an input of this command ({out} is {source}): refused, nothing written")
+    if out.is_dir():
+        raise ValueError(f"The '{argument}' option names a folder ({out}); expected a file to write")
+    if out.exists() and not force and not (replaceable and replaceable(out)):
+        raise ValueError(f"The '{argument}' option names an existing file that ucr3 did not write ({out}): refused (--force replaces it)")
+    return out
+
+
 def valid_name(name: object) -> bool:
     """A campaign name: 1 to MAX_NAME ASCII letters, digits, '-' and '_' (so never a path)."""
     return isinstance(name, str) and 0 < len(name) <= MAX_NAME and name.isascii() and all(ch.isalnum() or ch in "-_" for ch in name)

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from ucr3core import UNIT_ATOL, Geometry, canonical_quaternion
 
-from .files import PathLike, atomic_path, write_text
+from .files import PathLike, atomic_path, quoted, write_text
 from .jsonio import to_builtin
 
 LENGTH_COLUMNS = ("r1", "r2", "r3")
@@ -69,7 +69,7 @@ def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.Dat
             row = int(np.flatnonzero(bad)[0])
             raw = frame[c].iloc[row]
             raw = raw.item() if isinstance(raw, np.generic) else raw
-            raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {raw!r}")
+            raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {quoted(raw)}")
         data[c] = values
     return data, frame
 
@@ -183,6 +183,19 @@ def write_geometry(path: PathLike, geometry: Geometry, provenance: dict | None =
         data["calibration"] = provenance
     write_text(path, json.dumps(data, indent=2, sort_keys=False, default=to_builtin) + "\n")
     return pathlib.Path(path)
+
+
+def is_written_geometry(path: PathLike) -> bool:
+    """Whether ``path`` is a geometry file that ``ucr3 calibrate`` wrote (a JSON object of at most
+    MAX_GEOMETRY_BYTES with its ``"calibration"`` provenance): one that it may replace."""
+    path = pathlib.Path(path)
+    try:
+        if not path.is_file() or path.stat().st_size > MAX_GEOMETRY_BYTES:
+            return False
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False
+    return isinstance(data, dict) and isinstance(data.get("calibration"), dict)
 
 
 def load_geometry(path: PathLike) -> Geometry:
