@@ -97,12 +97,14 @@ def _plan(args):
 
 def _jobs(text):
     """``--jobs``: an integer in [1, 1024], as the file's ``execution.n_jobs``."""
+    from .io.files import quoted
+
     try:
         n = int(text)
     except ValueError:
         n = 0
     if not 1 <= n <= 1024:
-        raise argparse.ArgumentTypeError(f"must be an integer in [1, 1024]; got {str(text)[:80]!r}")
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 1024]; got {quoted(text)}")
     return n
 
 

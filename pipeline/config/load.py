@@ -216,11 +216,11 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
             kind = registry.get(cfg.kind)
             failed = kind.check_run(cfg)
             if failed:
-                c.fail(*failed)
+                c.fail(*failed, cut=False)  # the kind's own message about the run, whole
             why = unreachable(cfg.geometry, cfg.workspace) if kind.uses_workspace(cfg) else None
             if why:
                 where = ", ".join(f"{k}={v}" for k, v in spec.params_dict.items())
-                c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why)
+                c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why, cut=False)
     else:
         validate_values(campaign)
     return campaign

@@ -97,7 +97,7 @@ def valid_name(name: object) -> bool:
 def check_name(name: object, argument: str = "campaign") -> str:
     """``name`` when it is a valid campaign name; ValueError naming the argument otherwise."""
     if not valid_name(name):
-        raise ValueError(f"The '{argument}' argument must be a campaign name (1 to {MAX_NAME} ASCII letters, digits, '-' and '_'); got {name!r}")
+        raise ValueError(f"The '{argument}' argument must be a campaign name (1 to {MAX_NAME} ASCII letters, digits, '-' and '_'); got {quoted(name)}")
     return str(name)
 
 

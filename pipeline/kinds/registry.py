@@ -12,6 +12,7 @@ import importlib
 import os
 
 from ..io import units
+from ..io.files import quoted
 from ..io.units import Unit
 from .base import RunKind
 
@@ -99,5 +100,5 @@ def get(name: str) -> RunKind:
     """The kind called ``name``; ``ValueError`` naming the known kinds when there is none."""
     kind = lookup(name)
     if kind is None:
-        raise ValueError(f"The run kind must be one of {list(names())}; got {name!r}")
+        raise ValueError(f"The run kind must be one of {list(names())}; got {quoted(name)}")
     return kind

@@ -15,6 +15,7 @@ import socket
 import subprocess
 import time
 
+from ..io.files import quoted
 from .rerun_sink import rerun_executable
 
 DEFAULT_PORT = 9876
@@ -31,7 +32,7 @@ def grpc_url(addr: str) -> str:
     m = re.fullmatch(r"(\d{1,5})", addr) or re.fullmatch(r"(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})", addr)
     m = m or re.fullmatch(r"rerun(?:\+https?)?://(?:[A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\])(?::(\d{1,5}))?/proxy", addr)
     if not m or (m.group(1) is not None and not 1 <= int(m.group(1)) <= 65535):
-        raise ValueError(f"The '--live' option must be {expected}; got {addr[:80]!r}")
+        raise ValueError(f"The '--live' option must be {expected}; got {quoted(addr)}")
     if re.fullmatch(r"\d{1,5}", addr):
         return f"rerun+http://{LOOPBACK}:{int(addr)}/proxy"
     return addr if addr.startswith("rerun") else f"rerun+http://{addr}/proxy"

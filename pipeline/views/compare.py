@@ -28,7 +28,7 @@ import pandas as pd
 
 from ucr3core import parameter_limb, parameter_part
 
-from ..io.files import PathLike, write_frame_csv
+from ..io.files import PathLike, quoted, write_frame_csv
 from ..io.jsonio import read_json
 from ..io.units import Unit, interval_of, unit_of
 from ..kinds import registry
@@ -192,12 +192,12 @@ def compare(
         key = by if by.startswith("param_") else f"param_{by}"
         if key not in table.columns:
             if by != "seed":
-                raise ValueError(f"The '--by' option must be one of the swept keys {[c[len('param_') :] for c in params]} (or 'seed'); got {by!r}")
+                raise ValueError(f"The '--by' option must be one of the swept keys {[c[len('param_') :] for c in params]} (or 'seed'); got {quoted(by)}")
             key = "seed"
     metric_cols = [c for c in table.columns if c not in (*params, "seed", *META)]
     numeric = [c for c in metric_cols if pd.to_numeric(table[c], errors="coerce").notna().any()]
     if metric is not None and metric not in numeric:
-        raise ValueError(f"The '--metric' option must be one of the metrics of these runs {sorted(numeric)}; got {metric!r}")
+        raise ValueError(f"The '--metric' option must be one of the metrics of these runs {sorted(numeric)}; got {quoted(metric)}")
     folder = (
         pathlib.Path(out)
         if out
@@ -230,7 +230,7 @@ def compare(
         if baseline is None:
             baseline = xs[0] if xs else None
         elif not any(paired.same_value(x, baseline) for x in xs):
-            raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {baseline!r}")
+            raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {quoted(baseline)}")
         else:
             baseline = next(x for x in xs if paired.same_value(x, baseline))
         for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
