@@ -129,3 +129,19 @@ def test_calibrate_never_writes_over_one_of_its_inputs(tmp_path, capsys, monkeyp
     assert main(["calibrate", "m.csv", "--out", "notes.json", "--logs", str(logs)]) == 0  # its own file: replaced
     capsys.readouterr()
     assert _sha(m) == digest
+
+
+def test_a_run_id_prefix_is_text_not_a_pattern(tmp_path):
+    """Class 9: '%' and '_' in a run-id prefix match themselves, not any characters."""
+    from pipeline.execution.runner import run_campaign
+    from pipeline.tracking.catalog import Catalog
+    from tests.test_reliability import TINY
+
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    assert run_campaign(small, logs_root=tmp_path / "logs", progress=False, n_jobs=1).ok
+    with Catalog(tmp_path / "logs" / "catalog.sqlite") as cat:
+        ids = sorted(r["run_id"] for r in cat.runs("small"))
+        assert cat.run("%") is None and cat.run("small_") is None and cat.run("_mall") is None and cat.run("small%") is None
+        assert sorted(cat.run("small-")) == ids  # a real prefix: ambiguous, the candidates
+        assert cat.run(ids[0][:14])["run_id"] == ids[0]  # a unique prefix: that run
+        assert cat.run(ids[0])["run_id"] == ids[0]

@@ -306,7 +306,8 @@ class Catalog:
     def run(self, run_id):
         """The row of one run (exact id, or a unique prefix), or None."""
         with self._lock:
-            rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ?", (run_id, run_id + "%")).fetchall()
+            pattern = run_id.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"  # the prefix as text: % and _ match themselves
+            rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ? ESCAPE '\\'", (run_id, pattern)).fetchall()
         ids = sorted({r["run_id"] for r in rows})
         if run_id in ids:
             ids = [run_id]
