@@ -4,6 +4,8 @@ messages (2, overrides), and no message echoes a received value or key without a
 Each is a class: every case of it exits 2 with one line, naming the argument, and writes
 nothing."""
 
+import contextlib
+
 import pytest
 
 from pipeline.cli import main
@@ -62,18 +64,10 @@ def test_an_override_below_a_value_is_a_message_not_a_traceback(small, capsys, t
 )
 def test_options_are_checked_before_anything_runs_or_is_written(small, tmp_path, capsys, args, message):
     before = tree(tmp_path)
-    with pytest.raises(SystemExit) if args[0] == "--jobs" else _nothing():
+    with pytest.raises(SystemExit) if args[0] == "--jobs" else contextlib.nullcontext():  # argparse exits for --jobs
         assert main(["run", str(small), "--logs", str(tmp_path / "logs"), *args]) == 2
     assert message in capsys.readouterr().err
     assert tree(tmp_path) == before
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_messages_quote_at_most_80_characters_of_a_value_or_key(small, tmp_path, capsys):
