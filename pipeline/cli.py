@@ -140,7 +140,8 @@ def _run(args):
     )
     for run_id, error in report.failures:
         last = (error or "").strip().splitlines()[-1:] or ["?"]
-        print(f"  failed: {run_id}: {last[0]}  (traceback in {report.logs_root / report.campaign / run_id / 'error.txt'})")
+        kept = "; its previous complete result is kept" if run_id in report.kept else ""
+        print(f"  failed: {run_id}: {last[0]}  (traceback in {report.logs_root / report.campaign / run_id / 'error.txt'}{kept})")
     print(f"results: {report.table_path} (and .csv); catalog: {report.logs_root / 'catalog.sqlite'}")
     return EXIT_OK if report.ok else EXIT_FAILED
 

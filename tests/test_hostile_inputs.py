@@ -139,3 +139,114 @@ def test_a_run_id_prefix_is_text_not_a_pattern(tmp_path):
         assert sorted(cat.run("small-")) == ids  # a real prefix: ambiguous, the candidates
         assert cat.run(ids[0][:14])["run_id"] == ids[0]  # a unique prefix: that run
         assert cat.run(ids[0])["run_id"] == ids[0]
+
+
+def _hashes(root):
+    """SHA-256 of every file under ``root`` (a result kept intact has the same)."""
+    import hashlib
+
+    return {p.relative_to(root): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _tiny_campaign(tmp_path):
+    from pipeline.execution.runner import run_campaign
+    from tests.test_reliability import TINY
+
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False, n_jobs=1).ok
+    return small, logs
+
+
+@pytest.mark.parametrize("redo", ["all", "stale"])
+def test_a_redo_whose_every_attempt_fails_keeps_every_complete_result(tmp_path, capsys, monkeypatch, redo):
+    """Class 7: `--rerun all`, and a stale redo, whose every attempt fails leave each previously
+    complete run as it was (hash for hash), report the failures and exit 1."""
+    from pipeline.execution import runner
+    from pipeline.kinds import registry
+
+    small, logs = _tiny_campaign(tmp_path)
+    runs = sorted((logs / "small").glob("small-*"))
+    before = {r.name: _hashes(r) for r in runs}
+    if redo == "stale":
+        monkeypatch.setattr(runner, "core_fingerprint", lambda: "another core")
+    kind = registry.get("tolerance")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("this attempt fails")
+
+    monkeypatch.setattr(type(kind), "run", broken)
+    args = ["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"] + (["--rerun", "all"] if redo == "all" else [])
+    assert main(args) == 1
+    out = capsys.readouterr().out
+    assert out.count("its previous complete result is kept") == len(runs) == 4 and "RuntimeError: this attempt fails" in out
+    for r in runs:
+        after = _hashes(r)
+        assert {k: v for k, v in after.items() if k.name != "error.txt"} == before[r.name]  # every file of the result as it was
+        assert "this attempt fails" in (r / "error.txt").read_text()
+    monkeypatch.undo()
+    table = __import__("pandas").read_parquet(logs / "small" / "results.parquet")
+    assert (table["status"] == "complete").all()
+    assert main(["status", "small", "--logs", str(logs)]) == 0 and capsys.readouterr().out.count("complete") == 4
+
+
+def test_a_kill_between_the_two_renames_of_a_commit_is_mended_on_resume(tmp_path):
+    """Class 7, the commit's window: the old folder moved aside and the new one not yet in.
+    The next run moves the whole new folder in (or the old one back) and redoes nothing."""
+    from pipeline.execution.runner import run_campaign
+
+    small, logs = _tiny_campaign(tmp_path)
+    camp = logs / "small"
+    first, second = sorted(camp.glob("small-*"))[:2]
+    hashes = {first.name: _hashes(first), second.name: _hashes(second)}
+    # the state a SIGKILL leaves: `first` moved aside with its replacement whole beside it; `second` moved aside, its replacement half-written
+    first.rename(camp / f".{first.name}.old")
+    __import__("shutil").copytree(camp / f".{first.name}.old", camp / f".{first.name}.abc123.incoming")
+    second.rename(camp / f".{second.name}.old")
+    (camp / f".{second.name}.def456.incoming").mkdir()
+    report = run_campaign(small, logs_root=logs, progress=False, n_jobs=1)
+    assert report.ok and report.n_skipped == 4 and report.n_completed == 0
+    assert _hashes(first) == hashes[first.name] and _hashes(second) == hashes[second.name]
+    assert not list(camp.glob(".*.old")) and not list(camp.glob(".*.incoming"))
+
+
+def test_records_never_steer_a_read_or_write_outside_the_logs_root(tmp_path, capsys):
+    """Class 8: a catalog row naming campaign '../victim', a config.json naming run '../victim2'
+    and a result.json listing '../../victim3/result.json': `verify --rebuild-catalog`, `verify`,
+    `status`, `show` and `run` read and write nothing outside the logs root (a sibling folder is watched)."""
+    import json
+    import sqlite3
+
+    small, logs = _tiny_campaign(tmp_path)
+    victims = tmp_path / "victims"
+    for name in ("victim", "victim2", "victim3"):
+        (victims / name).mkdir(parents=True)
+        (victims / name / "result.json").write_text('{"status": "complete", "files": {}}')
+    (logs / "victim").symlink_to(victims / "victim")  # a campaign folder that is a link out
+    camp = logs / "small"
+    runs = sorted(camp.glob("small-*"))
+    cfg = json.loads((runs[0] / "config.json").read_text())
+    (runs[0] / "config.json").write_text(json.dumps({**cfg, "run_id": "../../victims/victim2"}))
+    result = json.loads((runs[1] / "result.json").read_text())
+    (runs[1] / "result.json").write_text(json.dumps({**result, "files": {"../../../victims/victim3/result.json": {"size": 1, "sha256": "0"}}}))
+    (runs[2] / "arrays.npz").unlink()
+    (runs[2] / "arrays.npz").symlink_to(victims / "victim" / "result.json")
+    with sqlite3.connect(logs / "catalog.sqlite") as db:
+        db.execute("UPDATE runs SET campaign = '../victims/victim' WHERE run_id = ?", (runs[3].name,))
+    watched = _hashes(victims)
+    listing = sorted(victims.rglob("*"))
+    assert main(["status", "--logs", str(logs)]) == 0
+    assert main(["verify", "--logs", str(logs)]) == 1
+    out = capsys.readouterr()
+    assert "naming no run folder (campaign '../victims/victim'" in out.err
+    assert "lists '../../../victims/victim3/result.json', not one of a run's files" in out.out and "arrays.npz is a link" in out.out
+    (runs[1] / "result.damaged.json").rename(runs[1] / "result.json")  # damaged again, for the rebuild
+    assert main(["verify", "--rebuild-catalog", "--logs", str(logs)]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err and "rebuilt the catalog from the run folders: 4 runs" in out.out
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("damaged") >= 1 and "complete" in out
+    assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]) == 0  # the damaged runs redone
+    assert _hashes(victims) == watched and sorted(victims.rglob("*")) == listing
+    assert main(["verify", "--logs", str(logs)]) == 0

@@ -46,3 +46,25 @@ def test_export_round_trip_and_twice_adds_nothing(tmp_path, capsys, monkeypatch)
 def test_export_of_a_missing_campaign_exits_2(tmp_path, capsys):
     assert main(["export", "mlflow", "nothing", "--tracking-uri", f"sqlite:///{tmp_path / 'm.db'}", "--logs", str(tmp_path)]) == 2
     assert "no campaign 'nothing'" in capsys.readouterr().err
+
+
+def test_export_takes_only_the_listed_files_and_never_through_a_link(tmp_path, capsys, monkeypatch):
+    """Issue 22, class 8: a file a run folder gained (notes.txt, a link to a secret) is not
+    exported, and neither is a listed file that became a link."""
+    monkeypatch.chdir(tmp_path)
+    small = write(tmp_path, TOLERANCE.format(name="small", extra="").replace("[1.2, 1.36]", "[1.2]").replace("[0.5, 1.0]", "[1.0]"))
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False, n_jobs=1).ok
+    (run_dir,) = (logs / "small").glob("small-*")
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for export")
+    (run_dir / "notes.txt").symlink_to(secret)
+    (run_dir / "extra.txt").write_text("not a run file")
+    (run_dir / "history.json").rename(tmp_path / "history.json")
+    (run_dir / "history.json").symlink_to(tmp_path / "history.json")
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 0
+    mlflow.set_tracking_uri(uri)
+    (ml,) = mlflow.search_runs(experiment_names=["small"])["run_id"]
+    names = {a.path for a in mlflow.tracking.MlflowClient().list_artifacts(ml)}
+    assert names == {"config.json", "arrays.npz", "run.mcap", "run.rrd", "result.json"}

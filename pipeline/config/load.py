@@ -18,7 +18,7 @@ from typing import Any
 from ucr3core import Interval
 
 from ..execution.launchers import BACKENDS
-from ..io.files import MAX_NAME, PathLike, quoted, valid_name
+from ..io.files import MAX_DEPTH, MAX_NAME, PathLike, quoted, read_bounded, too_deep, valid_name
 from ..kinds import registry
 from ..kinds.build import unreachable
 from .overrides import apply_overrides
@@ -146,19 +146,25 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
         try:
             if not path.is_file() and path.exists():
                 raise ConfigError(f"{path}: not a regular file (an experiment file, TOML, is expected)")
-            text = path.read_bytes()[: MAX_CONFIG_BYTES + 1].decode("utf-8-sig")  # a BOM some editors write is not an error
+            data = read_bounded(path, MAX_CONFIG_BYTES)  # the size first: a 2 GB file is refused unread
+            if data is None:
+                raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES} bytes: not an experiment file")
+            text = data.decode("utf-8-sig")  # a BOM some editors write is not an error
         except FileNotFoundError:
             raise ConfigError(f"{path}: no such experiment file") from None
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path}: not UTF-8 text (TOML files are UTF-8): byte {exc.start} is {exc.object[exc.start : exc.start + 1]!r}") from None
         except OSError as exc:
             raise ConfigError(f"{path}: cannot be read: {exc}") from None
-        if len(text) > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES} bytes: not an experiment file")
         try:
             raw = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{path}: tables or arrays nested more than {MAX_DEPTH} deep: not an experiment file") from None
+    deep = too_deep(raw)
+    if deep:
+        raise ConfigError(f"{path}: {quoted(deep)} nests tables or arrays more than {MAX_DEPTH} deep: not an experiment file")
     if overrides:
         raw = apply_overrides(raw, overrides)
         try:

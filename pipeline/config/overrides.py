@@ -20,7 +20,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
-from ..io.files import quoted
+from ..io.files import MAX_DEPTH, quoted, too_deep
 from .schema import ConfigError, sweepable
 from .sweep import set_dotted
 
@@ -134,6 +134,10 @@ def _value(piece: str, text: str) -> Any:
                 f'override {quoted(text)}: {quoted(piece)} is not a TOML value (numbers, true/false, [arrays], "strings") or a bare word'
             ) from None
         return piece
+    except RecursionError:
+        parsed = None
+    if parsed is None or too_deep(parsed.get("v")):
+        raise ConfigError(f"override {quoted(text)}: {quoted(piece)} nests tables or arrays more than {MAX_DEPTH} deep")
     if set(parsed) != {"v"}:  # more than the value: another assignment or a table
         raise ConfigError(f"override {quoted(text)}: {quoted(piece)} is more than one TOML value (an override sets one key to one value)")
     return parsed["v"]

@@ -13,10 +13,9 @@ from ucr3core import PARAM_NAMES
 from ..config import ConfigError, load_campaign
 from ..io.calibrate import geometry_provenance
 from ..io.files import PathLike, check_output
-from ..io.jsonio import read_json
 from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
-from ..tracking.store import ARRAYS_NAME, RESULT_NAME
+from ..tracking.store import ARRAYS_NAME, RESULT_NAME, read_result, result_damage
 from .runner import CampaignReport, run_campaign
 
 #: Poses (an even subset of the fitted ones) from which the unidentifiable combinations are named.
@@ -78,7 +77,9 @@ def calibrate_measurements(
     run_dir = pathlib.Path(logs_root) / campaign.name / spec.run_id
     if not report.ok:
         raise RuntimeError(f"the calibration run failed: {report.failures[0][1].strip().splitlines()[-1]} (traceback in {run_dir / 'error.txt'})")
-    result = read_json(run_dir / RESULT_NAME)
+    result = read_result(run_dir)
+    if result is None:
+        raise RuntimeError(f"the calibration run's record {run_dir / RESULT_NAME} cannot be read back: {result_damage(run_dir)}")
     with np.load(run_dir / ARRAYS_NAME) as arrays:
         dE, se, lengths = arrays["dE"], arrays["standard_errors"], arrays["lengths"]
     start = build_geometry(spec.config.geometry)

@@ -27,10 +27,9 @@ from ucr3core import ensure_compiled
 
 from ..config import Campaign, RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path
-from ..io.jsonio import read_json
 from ..tracking.catalog import Catalog
 from ..tracking.fingerprint import core_fingerprint
-from ..tracking.store import CATALOG_NAME, ERROR_NAME, RESULT_NAME, campaign_table, commit_run, is_complete, write_table
+from ..tracking.store import CATALOG_NAME, ERROR_NAME, campaign_table, commit_run, is_complete, read_result, recover_commits, result_damage, write_table
 from .launchers import Backend, check_scheduler, make_launcher
 from .progress import CampaignProgress
 from .states import Rerun, check_rerun, redo
@@ -78,7 +77,9 @@ def run_state(run_dir: pathlib.Path, spec: RunSpec, core: str) -> str:
     """One of :data:`STATES` for the run ``spec`` in ``run_dir`` (O(1): the sizes and
     the record of ``result.json``), ``core`` the current :func:`core_fingerprint`."""
     if is_complete(run_dir, spec):
-        return "complete" if read_json(run_dir / RESULT_NAME).get("core") == core else "stale"
+        return "complete" if read_result(run_dir)["core"] == core else "stale"  # type: ignore[index]  # complete: a record
+    if result_damage(run_dir):
+        return "damaged"
     return "failed" if (run_dir / ERROR_NAME).exists() else "to do"
 
 
@@ -162,6 +163,7 @@ class CampaignReport:
     logs_root: pathlib.Path
     duration_s: float
     table: "pd.DataFrame | None" = None  # the results table (as table_path holds it)
+    kept: list = dataclasses.field(default_factory=list)  # run ids whose redo failed: their previous complete result stays
 
     @property
     def ok(self) -> bool:
@@ -242,18 +244,37 @@ def run_campaign(
         return _run_locked(campaign, specs, camp_dir, launch, t0)
 
 
+def _complete_row(spec: RunSpec, run_dir: pathlib.Path, code: str) -> tuple:
+    """The catalog row (``(spec, status, path, code version, fields)``) of a complete run's folder."""
+    result = read_result(run_dir) or {}
+    return (
+        spec,
+        "complete",
+        run_dir,
+        result.get("code_version", code),
+        {
+            "metrics": result.get("metrics"),
+            "started": result.get("started"),
+            "finished": result.get("finished"),
+            "duration_s": result.get("finished", 0) - result.get("started", 0),
+            "error": None,
+            "worker": result.get("worker"),
+            "core": result.get("core"),
+        },
+    )
+
+
 def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch: Launch, t0: float) -> "CampaignReport":
     """The body of :func:`run_campaign`, with the campaign's lock held."""
     root = camp_dir.parent
     for stale in camp_dir.glob(".*.tmp"):  # what a killed campaign left half-written
         stale.unlink(missing_ok=True)
-    for stale in (*camp_dir.glob(".*.incoming"), *camp_dir.glob(".*.old")):  # run folders it was committing
-        shutil.rmtree(stale, ignore_errors=True)
+    recover_commits(camp_dir)  # run folders it was committing
     write_campaign_file(campaign, camp_dir / "campaign.toml")
     code = code_version()
     core = core_fingerprint()
     threads = launch.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(launch.n_jobs, len(specs))))
-    failures = []
+    failures, kept_runs = [], []
     owner = worker_name()  # this campaign process: its rows read as interrupted once it is gone
     with Catalog(root / CATALOG_NAME) as cat:
         cat.mark_interrupted()  # what a killed campaign left queued or running
@@ -261,24 +282,7 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
         for spec in specs:
             run_dir = camp_dir / spec.run_id
             if not redo(run_state(run_dir, spec, core), launch.reuse_stale, launch.rerun):
-                result = read_json(run_dir / RESULT_NAME)
-                rows.append(
-                    (
-                        spec,
-                        "complete",
-                        run_dir,
-                        result.get("code_version", code),
-                        {
-                            "metrics": result.get("metrics"),
-                            "started": result.get("started"),
-                            "finished": result.get("finished"),
-                            "duration_s": result.get("finished", 0) - result.get("started", 0),
-                            "error": None,
-                            "worker": result.get("worker"),
-                            "core": result.get("core"),
-                        },
-                    )
-                )
+                rows.append(_complete_row(spec, run_dir, code))
             else:
                 pending.append(spec)
                 rows.append((spec, "queued", run_dir, code, {"owner": owner, "worker": None}))
@@ -305,26 +309,33 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
                             out.result["core"] = core  # the parent's: the core that dispatched the run is the one it was made by
                         if out.os_error:  # the worker's disk: stop here, one line (the run stays to do)
                             raise OSError(*out.os_error)
-                        commit_run(camp_dir / spec.run_id, out)
-                        cat.upsert(
-                            spec,
-                            out.status,
-                            camp_dir / spec.run_id,
-                            code,
-                            metrics=out.metrics,
-                            started=out.started,
-                            finished=out.finished,
-                            duration_s=out.duration_s,
-                            error=out.error,
-                            owner=owner,
-                            worker=out.worker,
-                            core=core,
-                        )
+                        kept = commit_run(camp_dir / spec.run_id, out)
+                        if not out.ok and kept:  # a failed redo: the complete result it was to replace stays, and so does its row
+                            spec_, status, path, version, fields = _complete_row(spec, camp_dir / spec.run_id, code)
+                            cat.upsert(spec_, status, path, version, **{**fields, "error": f"a redo failed (kept the previous result): {out.error}"})
+                        else:
+                            cat.upsert(
+                                spec,
+                                out.status,
+                                camp_dir / spec.run_id,
+                                code,
+                                metrics=out.metrics,
+                                started=out.started,
+                                finished=out.finished,
+                                duration_s=out.duration_s,
+                                error=out.error,
+                                owner=owner,
+                                worker=out.worker,
+                                core=core,
+                            )
                         if not out.ok:
                             failures.append((spec.run_id, out.error))
+                            if kept:
+                                kept_runs.append(spec.run_id)
                         bar.finished(spec.run_id)
             finally:
                 bar.close()
         table = campaign_table(campaign, camp_dir)
     table_path = write_table(table, camp_dir)
-    return CampaignReport(campaign.name, len(specs), skipped, len(pending) - len(failures), len(failures), failures, table_path, root, time.time() - t0, table)
+    n_done = len(pending) - len(failures)
+    return CampaignReport(campaign.name, len(specs), skipped, n_done, len(failures), failures, table_path, root, time.time() - t0, table, kept_runs)

@@ -2,20 +2,21 @@
 
 from typing import Literal
 
-#: complete; stale (complete, made by another numerical core); failed; to do (not, or not fully, there).
-STATES = ("complete", "stale", "failed", "to do")
+#: complete; stale (complete, made by another numerical core); failed; damaged (a result.json
+#: that is not a run record); to do (not, or not fully, there).
+STATES = ("complete", "stale", "failed", "damaged", "to do")
 Rerun = Literal["failed", "stale", "all"]
 #: The choices of ``--rerun``.
 RERUN: tuple[str, ...] = ("failed", "stale", "all")
 
 
 def redo(state: str, reuse_stale: bool = False, rerun: "Rerun | None" = None) -> bool:
-    """Whether ``ucr3 run`` computes a run in ``state`` again: failed and to-do runs
+    """Whether ``ucr3 run`` computes a run in ``state`` again: failed, damaged and to-do runs
     always, stale ones unless ``reuse_stale``, everything with ``rerun="all"``."""
     check_rerun(rerun)
     if state not in STATES:
         raise ValueError(f"The 'state' argument must be one of {STATES}; got {state!r}")
-    if rerun == "all" or state in ("failed", "to do"):
+    if rerun == "all" or state in ("failed", "damaged", "to do"):
         return True
     return state == "stale" and (not reuse_stale or rerun == "stale")
 

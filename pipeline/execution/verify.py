@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from ..io.files import PathLike
 from ..tracking.catalog import Catalog
-from ..tracking.store import CATALOG_NAME, mark_damaged, verify_run
+from ..tracking.store import CATALOG_NAME, RESULT_NAME, mark_damaged, verify_run
 
 
 @dataclass
@@ -27,6 +27,10 @@ class VerifyReport:
     @property
     def ok(self) -> bool:
         return not self.damaged
+
+
+def _has_result(run_dir) -> bool:
+    return (pathlib.Path(run_dir) / RESULT_NAME).is_file()
 
 
 def verify(logs_root: PathLike, campaign: str | None = None, rebuild_catalog: bool = False) -> VerifyReport:
@@ -43,14 +47,14 @@ def verify(logs_root: PathLike, campaign: str | None = None, rebuild_catalog: bo
     with Catalog(path) as cat:
         if rebuild_catalog:
             report.rebuilt = cat.rebuild()
-        rows = [r for r in cat.runs(campaign) if r["status"] in ("complete", "stale")]
+        rows = [r for r in cat.runs(campaign) if r["status"] in ("complete", "stale") or r["status"] == "damaged" and _has_result(r["path"])]
         if campaign and not cat.runs(campaign):
             raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
-        for row in rows:
+        for row in rows:  # each row's path is inside the logs root (Catalog.runs)
             report.checked += 1
             problems = verify_run(row["path"])
             if problems:
-                if (pathlib.Path(row["path"]) / "result.json").exists():
+                if (pathlib.Path(row["path"]) / RESULT_NAME).is_file():
                     mark_damaged(row["path"])
                 cat.set_status(row["run_id"], "damaged", error="; ".join(problems))
                 report.damaged.append((row["run_id"], problems))

@@ -89,6 +89,35 @@ def check_output(out: "PathLike", inputs, argument: str = "--out", replaceable=N
     return out
 
 
+#: How deeply the tables and arrays of a file the program reads may nest (an experiment file
+#: needs 4: a sweep's grid of lists; a geometry file 2).
+MAX_DEPTH = 16
+
+
+def too_deep(value: object, limit: int = MAX_DEPTH, where: str = "") -> str | None:
+    """The dotted key at which ``value`` (decoded TOML or JSON) nests deeper than ``limit``
+    tables and arrays, or None (iterative: no recursion limit of its own)."""
+    stack = [(value, where, 0)]
+    while stack:
+        item, key, depth = stack.pop()
+        if isinstance(item, (dict, list)):
+            if depth >= limit:
+                return key or "the top level"
+            if isinstance(item, dict):
+                stack.extend((v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in item.items())
+            else:
+                stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(item))
+    return None
+
+
+def read_bounded(path: "PathLike", limit: int) -> bytes | None:
+    """The bytes of ``path``, or None when it holds more than ``limit`` (never reads more than
+    ``limit + 1`` bytes: a 2 GB sparse file costs nothing). OSError when it cannot be read."""
+    with open(path, "rb") as f:
+        data = f.read(limit + 1)
+    return None if len(data) > limit else data
+
+
 def valid_name(name: object) -> bool:
     """A campaign name: 1 to MAX_NAME ASCII letters, digits, '-' and '_' (so never a path)."""
     return isinstance(name, str) and 0 < len(name) <= MAX_NAME and name.isascii() and all(ch.isalnum() or ch in "-_" for ch in name)

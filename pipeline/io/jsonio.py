@@ -55,9 +55,17 @@ def write_json(path, data: Any) -> None:
     write_text(path, json.dumps(data, indent=1, sort_keys=True, default=to_builtin) + "\n")
 
 
-def read_json(path) -> Any:
-    """The decoded JSON of a file, or None when it is missing or not JSON."""
+#: The largest JSON file :func:`read_json` reads (a run's files together are at most 256 MiB).
+MAX_JSON_BYTES = 256 * 1024**2
+
+
+def read_json(path, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """The decoded JSON of a file, or None when it is missing, larger than ``max_bytes``
+    (its size is read first), not UTF-8 JSON, or nested too deeply to decode."""
+    path = pathlib.Path(path)
     try:
-        return json.loads(pathlib.Path(path).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
+        if path.stat().st_size > max_bytes:
+            return None
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         return None

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from ucr3core import UNIT_ATOL, Geometry, canonical_quaternion
 
-from .files import PathLike, atomic_path, quoted, write_text
+from .files import MAX_DEPTH, PathLike, atomic_path, quoted, read_bounded, too_deep, write_text
 from .jsonio import to_builtin
 
 LENGTH_COLUMNS = ("r1", "r2", "r3")
@@ -202,13 +202,21 @@ def load_geometry(path: PathLike) -> Geometry:
     """Read a geometry file written by :func:`write_geometry` (or a calibration)."""
     path = pathlib.Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        raw = read_bounded(path, MAX_GEOMETRY_BYTES)
+        if raw is None:
+            raise MeasurementError(f"{path}: more than the {MAX_GEOMETRY_BYTES} bytes a geometry file may have")
+        data = json.loads(raw.decode("utf-8"))
     except FileNotFoundError:
         raise MeasurementError(f"{path}: no such geometry file") from None
     except json.JSONDecodeError as exc:
         raise MeasurementError(f"{path}: not a JSON geometry file: {exc}") from None
+    except RecursionError:
+        raise MeasurementError(f"{path}: not a geometry file: objects or arrays nested more than {MAX_DEPTH} deep") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise MeasurementError(f"{path}: cannot be read as a JSON geometry file: {exc}") from None
+    deep = too_deep(data)
+    if deep:
+        raise MeasurementError(f"{path}: not a geometry file: {quoted(deep)} nests objects or arrays more than {MAX_DEPTH} deep")
     if not isinstance(data, dict):
         raise MeasurementError(f'{path}: not a JSON geometry file: expected an object {{"eta": ..., "errors": ...}}, got {type(data).__name__}')
     data.pop("calibration", None)

@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 
+from ..io.files import quoted, valid_name
 from .fingerprint import core_fingerprint
 
 SCHEMA = """
@@ -290,9 +291,14 @@ class Catalog:
         out = []
         for r in rows:
             d = dict(r)
-            d["params"] = json.loads(d["params"]) if d["params"] else {}
-            d["metrics"] = json.loads(d["metrics"]) if d["metrics"] else {}
-            d["path"] = str(self.root / d["campaign"] / d["run_id"])  # where it is, wherever `ucr3 run` was started
+            path = run_folder(self.root, d["campaign"], d["run_id"])
+            if path is None:  # a row that names no folder of this logs root is not a run of it: never read or write through it
+                names = f"campaign {quoted(d['campaign'])}, run {quoted(d['run_id'])}"
+                _warn_once(f"ucr3: the catalog {self.path} has a row naming no run folder ({names}): ignored")
+                continue
+            d["params"] = _decoded(d["params"], dict)
+            d["metrics"] = _decoded(d["metrics"], dict)
+            d["path"] = str(path)  # where it is, wherever `ucr3 run` was started
             if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
                 d["status"] = "stale"
             if d["status"] in ("queued", "running"):
@@ -324,6 +330,37 @@ class Catalog:
         return out
 
 
+def run_folder(root, campaign, run_id) -> pathlib.Path | None:
+    """``<root>/<campaign>/<run_id>`` when both are names (never a path: no '/', no '..') and
+    the folder, links resolved, is inside the logs root; None otherwise."""
+    if not (valid_name(campaign) and valid_name(run_id)):
+        return None
+    path = pathlib.Path(root) / campaign / run_id
+    try:
+        inside = path.resolve().is_relative_to(pathlib.Path(root).resolve())
+    except (OSError, RuntimeError):  # a link loop
+        return None
+    return path if inside else None
+
+
+_warned: set = set()
+
+
+def _warn_once(text: str) -> None:
+    if text not in _warned:
+        _warned.add(text)
+        print(text, file=sys.stderr)
+
+
+def _decoded(text, kind):
+    """A JSON column (params, metrics) decoded, or an empty ``kind`` when it is not that."""
+    try:
+        value = json.loads(text) if text else kind()
+    except (ValueError, RecursionError):
+        return kind()
+    return value if isinstance(value, kind) else kind()
+
+
 def _check(db):
     """SQLite's ``quick_check``; DatabaseError when it finds damage."""
     result = db.execute("PRAGMA quick_check").fetchone()[0]
@@ -332,29 +369,49 @@ def _check(db):
     db.execute("SELECT count(*) FROM runs").fetchone()
 
 
+def config_problem(cfg, run_id: str) -> str | None:
+    """What keeps ``cfg`` (a decoded ``config.json``) from being the record of the run
+    ``run_id``, or None: an object naming that run, with an object ``params`` and
+    ``config``, an integer ``seed`` and ``point_index`` and a string ``config_hash``."""
+    if not isinstance(cfg, dict):
+        return "config.json is not a run's config (an object)"
+    if cfg.get("run_id") != run_id:
+        return f"config.json names the run {quoted(cfg.get('run_id'))}, not its folder's"
+    for key, kinds in (("params", dict), ("config", dict), ("config_hash", str), ("seed", int), ("point_index", int)):
+        if key in cfg and not (isinstance(cfg[key], kinds) and not isinstance(cfg[key], bool)):
+            return f"config.json's {key!r} is not {kinds.__name__}"
+    spawn_key = cfg.get("spawn_key") or []
+    if not (isinstance(spawn_key, list) and all(isinstance(k, int) for k in spawn_key)):
+        return "config.json's 'spawn_key' is not a list of integers"
+    return None
+
+
 def _rows_from_folders(root):
     """Catalog rows (dicts) of the run folders ``<root>/<campaign>/<run id>/``."""
     from ..io.jsonio import read_json
+    from .store import read_result, result_damage
 
-    for camp in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for camp in sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and valid_name(p.name)):
         found = []
-        for run in sorted(p for p in camp.iterdir() if p.is_dir() and (p / "config.json").exists()):
-            cfg = read_json(run / "config.json") or {}
-            res = read_json(run / "result.json") or {}
-            if not cfg.get("run_id"):
-                continue
-            complete = res.get("status") == "complete"
+        for run in sorted(p for p in camp.iterdir() if run_folder(root, camp.name, p.name) and p.is_dir() and (p / "config.json").is_file()):
+            cfg = read_json(run / "config.json")
+            damage = config_problem(cfg, run.name)
+            if damage:
+                cfg = {}
+            damage = damage or result_damage(run)
+            res = read_result(run, complete=False) or {}
+            complete = res.get("status") == "complete" and not damage
             error = run / "error.txt"
-            status = "complete" if complete else ("failed" if error.exists() else "interrupted")
+            status = "complete" if complete else "damaged" if damage else "failed" if error.exists() else "interrupted"
             started, finished = res.get("started"), res.get("finished")
             found.append(
                 (
                     cfg.get("point_index", (cfg.get("spawn_key") or [0])[-1]),  # the sweep's order (older runs: the spawn key was the point)
                     cfg.get("seed", 0),
                     {
-                        "run_id": cfg["run_id"],
-                        "campaign": cfg.get("campaign", camp.name),
-                        "kind": res.get("kind") or (cfg.get("config") or {}).get("kind", "?"),
+                        "run_id": run.name,
+                        "campaign": camp.name,
+                        "kind": str(res.get("kind") or (cfg.get("config") or {}).get("kind", "?")),
                         "config_hash": cfg.get("config_hash", ""),
                         "params": json.dumps(cfg.get("params") or {}, sort_keys=True),
                         "seed": cfg.get("seed"),
@@ -366,7 +423,7 @@ def _rows_from_folders(root):
                         "metrics": json.dumps(res.get("metrics") or {}, sort_keys=True),
                         "code_version": res.get("code_version"),
                         "path": str(run),
-                        "error": error.read_text(errors="replace")[-4000:] if status == "failed" else None,
+                        "error": error.read_text(errors="replace")[-4000:] if status == "failed" else damage,
                         "worker": res.get("worker"),
                         "core": res.get("core"),
                     },

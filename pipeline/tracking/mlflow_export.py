@@ -12,7 +12,9 @@ campaign:
   metric is the run's final one);
 * **tags**: ``ucr3.run_id``, ``ucr3.config_hash``, ``ucr3.code_version``,
   ``ucr3.core``, ``ucr3.campaign``, ``ucr3.kind``, ``ucr3.worker``;
-* **artifacts**: the files of the run folder (MCAP, rerun recording, JSON, arrays).
+* **artifacts**: the run's files that its ``result.json`` lists (MCAP, rerun recording,
+  JSON, arrays) and ``result.json`` itself, each a regular file of the run folder (never
+  read through a link: a run folder cannot steer the export to another file).
 
 Exporting again adds nothing: a ucr3 run already in the experiment (same
 ``ucr3.run_id`` tag) is skipped. The logs are only read.
@@ -22,9 +24,10 @@ import dataclasses
 import math
 import pathlib
 
-from ..io.files import PathLike, check_name
+from ..io.files import PathLike, check_name, quoted
 from ..io.jsonio import read_json
-from .store import CONFIG_NAME, HISTORY_NAME, RESULT_NAME
+from .catalog import run_folder
+from .store import CONFIG_NAME, HISTORY_NAME, RESULT_NAME, is_number, read_result
 
 #: MLflow's limits per ``log_batch`` call.
 _MAX_METRICS, _MAX_PARAMS = 1000, 100
@@ -47,22 +50,38 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
     store ``tracking_uri`` (default: MLflow's, ``$MLFLOW_TRACKING_URI`` or ``./mlruns``)."""
     try:
         import mlflow
-        from mlflow.entities import Metric, Param, RunStatus, RunTag
-        from mlflow.tracking import MlflowClient
+        import mlflow.exceptions
     except ImportError:
         raise ValueError("Exporting to MLflow needs the mlflow extra: pip install 'ucr3[mlflow]'") from None
     camp_dir = pathlib.Path(logs_root) / check_name(campaign)
     if not camp_dir.is_dir():
         raise ValueError(f"no campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
-    runs = [(d, read_json(d / RESULT_NAME)) for d in sorted(camp_dir.iterdir()) if d.is_dir() and (d / RESULT_NAME).exists()]
-    runs = [(d, r) for d, r in runs if r and r.get("status") == "complete"]
+    folders = [run_folder(camp_dir.parent, campaign, d.name) for d in sorted(camp_dir.iterdir())]
+    runs = [(d, read_result(d)) for d in folders if d is not None and d.is_dir()]
+    runs = [(d, r) for d, r in runs if r is not None and r["run_id"] == d.name]
+    created: dict = {}
+    try:
+        return _export(mlflow, campaign, runs, tracking_uri, created)
+    except mlflow.exceptions.MlflowException as exc:
+        first = str(exc).split(". ")[0][:200]
+        raise ValueError(
+            f"MLflow refused the tracking store {quoted(tracking_uri or mlflow.get_tracking_uri())} (the '--tracking-uri' option): {first}; "
+            f"{len(created)} runs were exported before (exporting again skips them)"
+        ) from None
+
+
+def _export(mlflow, campaign: str, runs: list, tracking_uri: str | None, created: dict) -> ExportReport:
+    """The body of :func:`export_mlflow`: ``created`` is filled as runs are exported."""
+    from mlflow.entities import Metric, Param, RunStatus, RunTag
+    from mlflow.tracking import MlflowClient
+
     if tracking_uri:
         mlflow.set_tracking_uri(tracking_uri)
     client = MlflowClient()
     experiment = client.get_experiment_by_name(campaign)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(campaign)
     existing = {r.data.tags.get("ucr3.run_id"): r.info.run_id for r in client.search_runs([experiment_id], max_results=50000) if "ucr3.run_id" in r.data.tags}
-    created, skipped = {}, {}
+    skipped: dict = {}
     for run_dir, result in runs:
         run_id = result["run_id"]
         if run_id in existing:
@@ -80,14 +99,19 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
         }
         run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
         mid = run.info.run_id
-        params = {**{str(k): v for k, v in (result.get("params") or {}).items()}, "seed": result.get("seed"), "kind": result.get("kind")}
-        params.update(_flatten((read_json(run_dir / CONFIG_NAME) or {}).get("config", {}), "config"))
+        swept = result.get("params") if isinstance(result.get("params"), dict) else {}
+        params = {**{str(k): v for k, v in swept.items()}, "seed": result.get("seed"), "kind": result.get("kind")}
+        config = read_json(run_dir / CONFIG_NAME)
+        resolved = config.get("config") if isinstance(config, dict) else None
+        params.update(_flatten(resolved if isinstance(resolved, dict) else {}, "config"))
         plist = [Param(k, str(v)[:_MAX_PARAM_CHARS]) for k, v in params.items()]
-        history = read_json(run_dir / HISTORY_NAME) or []
+        history = read_json(run_dir / HISTORY_NAME)
+        history = [r for r in history if isinstance(r, dict)] if isinstance(history, list) else []
         metrics: list = []
         last = 0
         for record in history:
-            step = int(record.get("iteration", len(metrics)))
+            step = record.get("iteration", len(metrics))
+            step = int(step) if is_number(step) else len(metrics)
             last = max(last, step)
             metrics += [Metric(k, v, started, step) for k, v in _scalars(record).items() if k != "iteration"]
         at_last = _scalars(history[-1]) if history else {}
@@ -97,7 +121,10 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
         for i in range(0, len(metrics), _MAX_METRICS):
             client.log_batch(mid, metrics=metrics[i : i + _MAX_METRICS])
         client.log_batch(mid, tags=[RunTag("mlflow.source.name", f"ucr3 {campaign}")])
-        client.log_artifacts(mid, str(run_dir))
+        for name in (*(result.get("files") or {}), RESULT_NAME):
+            path = run_dir / name
+            if path.is_file() and not path.is_symlink():
+                client.log_artifact(mid, str(path))
         client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)
         created[run_id] = mid
     return ExportReport(campaign, mlflow.get_tracking_uri(), created, skipped)

@@ -32,7 +32,7 @@ import tempfile
 
 import pandas as pd
 
-from ..io.files import atomic_path, check_name, write_text
+from ..io.files import atomic_path, check_name, quoted, write_text
 from ..io.jsonio import read_json, write_json
 from .logger import MCAP_NAME, RRD_NAME, logs_complete
 
@@ -62,6 +62,65 @@ def file_record(files):
     return {n: {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()} for n, data in files.items()}
 
 
+def is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def result_problem(result) -> str | None:
+    """What keeps ``result`` (a decoded ``result.json``) from being a run record, or None.
+
+    A record is an object with a string ``status``; a complete one also has a string
+    ``config_hash`` and ``run_id``, an object ``metrics``, numbers ``started`` and
+    ``finished``, and ``files`` (when there) mapping names of :data:`RUN_FILES` to
+    ``{"size": bytes, "sha256": hex}``: so no field steers a read outside its folder."""
+    if not isinstance(result, dict):
+        return f"{RESULT_NAME} holds a {type(result).__name__}, not a run record (an object)"
+    if not isinstance(result.get("status"), str):
+        return f"{RESULT_NAME} has no status"
+    if result["status"] != "complete":
+        return None
+    for key, ok, expected in (
+        ("config_hash", lambda v: isinstance(v, str), "a string"),
+        ("run_id", lambda v: isinstance(v, str), "a string"),
+        ("metrics", lambda v: isinstance(v, dict), "an object"),
+        ("started", is_number, "a number"),
+        ("finished", is_number, "a number"),
+        ("files", lambda v: v is None or isinstance(v, dict), "an object"),
+    ):
+        if (key in result or key != "files") and not ok(result.get(key)):
+            return f"{RESULT_NAME}'s {key!r} is not {expected}"
+    for name, rec in (result.get("files") or {}).items():
+        if name not in RUN_FILES:
+            return f"{RESULT_NAME} lists {quoted(name)}, not one of a run's files {list(RUN_FILES)}"
+        if not (isinstance(rec, dict) and isinstance(rec.get("size"), int) and rec["size"] >= 0 and isinstance(rec.get("sha256"), str)):
+            return f"{RESULT_NAME}'s record of {name} is not {{size, sha256}}"
+    for key in ("core", "code_version", "worker", "campaign", "kind"):
+        if result.get(key) is not None and not isinstance(result[key], str):
+            return f"{RESULT_NAME}'s {key!r} is not a string"
+    return None
+
+
+def read_result(run_dir, complete: bool = True) -> dict | None:
+    """The run's ``result.json`` when it is a run record (:func:`result_problem`), and a
+    complete one unless ``complete=False``; None when missing, damaged or (by default)
+    not complete. :func:`result_damage` says why a record is damaged."""
+    result = read_json(pathlib.Path(run_dir) / RESULT_NAME)
+    if result is None or result_problem(result) or (complete and result["status"] != "complete"):
+        return None
+    return result
+
+
+def result_damage(run_dir) -> str | None:
+    """Why the run's ``result.json`` is damaged (there, but not a readable run record), or None."""
+    path = pathlib.Path(run_dir) / RESULT_NAME
+    if not path.exists():
+        return None
+    result = read_json(path)
+    if result is None:
+        return f"{RESULT_NAME} is not readable JSON (or larger than its limit, or nested too deeply)"
+    return result_problem(result)
+
+
 def is_complete(run_dir, spec):
     """A run is complete when its ``result.json`` says so for this config hash and
     every file it records is there with its recorded size (O(1) per run).
@@ -70,17 +129,17 @@ def is_complete(run_dir, spec):
     the logs back (:func:`~pipeline.tracking.logger.logs_complete`).
     """
     run_dir = pathlib.Path(run_dir)
-    result = read_json(run_dir / RESULT_NAME)
-    if not result or result.get("status") != "complete" or result.get("config_hash") != spec.config_hash:
+    result = read_result(run_dir)
+    if result is None or result["config_hash"] != spec.config_hash:
         return False
     files = result.get("files")
     if files is None:
         return logs_complete(run_dir)
     for name, rec in files.items():
         try:
-            if os.stat(run_dir / name).st_size != rec["size"]:
+            if os.lstat(run_dir / name).st_size != rec["size"] or (run_dir / name).is_symlink():
                 return False
-        except (OSError, KeyError, TypeError):
+        except OSError:
             return False
     return True
 
@@ -89,13 +148,15 @@ def verify_run(run_dir):
     """The problems of a complete run's folder: ``[]`` when every recorded file has
     its size and SHA-256 and the logs read back (``rerun rrd verify``, the MCAP summary)."""
     run_dir = pathlib.Path(run_dir)
-    result = read_json(run_dir / RESULT_NAME)
-    if not result or result.get("status") != "complete":
-        return [f"{RESULT_NAME} missing or not complete"]
+    result = read_result(run_dir)
+    if result is None:
+        return [result_damage(run_dir) or f"{RESULT_NAME} missing or not complete"]
     problems = []
     for name, rec in (result.get("files") or {}).items():
         path = run_dir / name
-        if not path.exists():
+        if path.is_symlink():
+            problems.append(f"{name} is a link, not the run's file")
+        elif not path.exists():
             problems.append(f"{name} missing")
         elif path.stat().st_size != rec.get("size"):
             problems.append(f"{name} has {path.stat().st_size} bytes, {rec.get('size')} recorded")
@@ -117,9 +178,11 @@ def campaign_table(campaign, camp_dir):
     rows = []
     keys = sorted({k for s in campaign.sweep.grids for k, _ in s})
     for spec in campaign.runs():
-        result = read_json(pathlib.Path(camp_dir) / spec.run_id / RESULT_NAME) or {}
-        ok = result.get("status") == "complete" and result.get("config_hash") == spec.config_hash
-        row = {"run_id": spec.run_id, "status": "complete" if ok else ("failed" if (pathlib.Path(camp_dir) / spec.run_id / ERROR_NAME).exists() else "missing")}
+        run_dir = pathlib.Path(camp_dir) / spec.run_id
+        result = read_result(run_dir) or {}
+        ok = result.get("config_hash") == spec.config_hash
+        status = "complete" if ok else "damaged" if result_damage(run_dir) else "failed" if (run_dir / ERROR_NAME).exists() else "missing"
+        row = {"run_id": spec.run_id, "status": status}
         row["kind"] = spec.config.kind
         params = spec.params_dict
         for k in keys:
@@ -148,38 +211,63 @@ def load_table(logs_root, campaign):
     return pd.read_parquet(path)
 
 
-def commit_run(run_dir, out) -> None:
+def commit_run(run_dir, out) -> bool:
     """Write what a worker returned (a :class:`~pipeline.execution.worker.RunReturn`:
     its ``ok``, ``files``, ``result`` and ``error``) into the run folder, the
-    parent's job: the store is the only writer of the logs root.
+    parent's job: the store is the only writer of the logs root. Returns whether
+    the folder now holds a complete result (this one, or the one a failed redo kept).
 
     A complete run's files go to a new folder beside ``run_dir``, ``result.json``
-    last, which then replaces ``run_dir`` whole; a failed run's folder gets its
-    ``error.txt``.
+    last, which then replaces ``run_dir`` (a kill between the two renames is
+    mended by :func:`recover_commits`). A failed run's folder gets its
+    ``error.txt``; a failed *redo* of a complete run leaves the complete result as
+    it was, with the failure's ``error.txt`` beside it.
     """
     run_dir = pathlib.Path(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     if not out.ok:
-        if run_dir.exists():
+        kept = read_result(run_dir) is not None
+        if not kept and run_dir.exists():
             shutil.rmtree(run_dir)  # what an earlier attempt left
-        run_dir.mkdir()
+        run_dir.mkdir(exist_ok=True)
         write_text(run_dir / ERROR_NAME, out.error or "")
-        return
-    incoming = pathlib.Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=".incoming", dir=run_dir.parent))
+        return kept
+    incoming = pathlib.Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=INCOMING_SUFFIX, dir=run_dir.parent))
     try:
         for name, data in out.files.items():
             with atomic_path(incoming / name) as tmp:
                 tmp.write_bytes(data)
         write_json(incoming / RESULT_NAME, out.result)
         os.chmod(incoming, 0o755)
+        old = run_dir.with_name(f".{run_dir.name}{OLD_SUFFIX}")
         if run_dir.exists():
-            old = run_dir.with_name(f".{run_dir.name}.old")
             shutil.rmtree(old, ignore_errors=True)
             os.replace(run_dir, old)
-            shutil.rmtree(old, ignore_errors=True)
-        os.replace(incoming, run_dir)
+        os.replace(incoming, run_dir)  # a kill before this line: recover_commits moves the new folder in
+        shutil.rmtree(old, ignore_errors=True)
     except BaseException as exc:
         shutil.rmtree(incoming, ignore_errors=True)
         if isinstance(exc, OSError) and exc.filename and pathlib.Path(exc.filename).parent == incoming:  # name the run's file, not the scratch copy
             raise type(exc)(exc.errno, exc.strerror, str(run_dir / pathlib.Path(exc.filename).name)) from exc
         raise
+    return True
+
+
+#: The suffixes of a run folder being committed (the new one) and of the one it replaces.
+INCOMING_SUFFIX, OLD_SUFFIX = ".incoming", ".old"
+
+
+def recover_commits(camp_dir) -> None:
+    """Mend what a campaign killed while committing runs left (under its lock, before it
+    runs again): a run folder moved aside (``.<id>.old``) whose replacement never moved in
+    gets the replacement when it is whole (its ``result.json`` is written last), else
+    its old folder back; then every leftover scratch folder goes."""
+    camp_dir = pathlib.Path(camp_dir)
+    for old in camp_dir.glob(f".*{OLD_SUFFIX}"):
+        run_dir = camp_dir / old.name[1 : -len(OLD_SUFFIX)]
+        if run_dir.exists():
+            continue
+        whole = [p for p in camp_dir.glob(f".{run_dir.name}.*{INCOMING_SUFFIX}") if read_result(p) is not None]
+        os.replace(whole[0] if whole else old, run_dir)
+    for stale in (*camp_dir.glob(f".*{INCOMING_SUFFIX}"), *camp_dir.glob(f".*{OLD_SUFFIX}")):
+        shutil.rmtree(stale, ignore_errors=True)

@@ -29,11 +29,10 @@ import pandas as pd
 from ucr3core import parameter_limb, parameter_part
 
 from ..io.files import PathLike, quoted, write_frame_csv
-from ..io.jsonio import read_json
 from ..io.units import Unit, interval_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
-from ..tracking.store import RESULT_NAME, load_table
+from ..tracking.store import load_table, read_result
 from . import figures, paired
 from .queries import find_run
 
@@ -169,7 +168,7 @@ def compare(
         found = [find_run(logs_root, r) for r in runs]
         data = []
         for row in found:
-            result = read_json(pathlib.Path(row["path"]) / RESULT_NAME) or {}
+            result = read_result(row["path"]) or {}
             data.append(
                 {
                     "run_id": row["run_id"],

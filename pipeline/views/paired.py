@@ -49,6 +49,8 @@ class RunData:
         """The run's data, or None when it kept none (another kind, an older run)."""
         try:
             cfg = json.loads((folder / CONFIG_NAME).read_text())
+            if not isinstance(cfg, dict):
+                return None
             with np.load(folder / ARRAYS_NAME) as f:
                 if "pose_index" not in f.files or "replicates" not in f.files:
                     return None
