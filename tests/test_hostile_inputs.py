@@ -250,3 +250,38 @@ def test_records_never_steer_a_read_or_write_outside_the_logs_root(tmp_path, cap
     assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]) == 0  # the damaged runs redone
     assert _hashes(victims) == watched and sorted(victims.rglob("*")) == listing
     assert main(["verify", "--logs", str(logs)]) == 0
+
+
+def test_one_computation_is_one_run_however_its_numbers_are_written(tmp_path):
+    """Class 9: `eta = [2, 2.0]` is one point, and `tolerances.scale=0.5,1` on the command line
+    gives the runs of a file's `[0.5, 1.0]`, ids and all; `48.0` for an integer key is `48`."""
+    text = TOLERANCE.format(name="small", extra="")
+    floats = load_campaign(write(tmp_path, text, name="floats.toml"))
+    mixed = load_campaign(write(tmp_path, text.replace("[1.2, 1.36]", "[1.2, 1.36, 1.2]").replace("[0.5, 1.0]", "[0.5, 1, 1.0]"), name="mixed.toml"))
+    assert [s.run_id for s in mixed.runs()] == [s.run_id for s in floats.runs()]
+    by_override = load_campaign(write(tmp_path, text, name="floats.toml"), ["tolerances.scale=0.5,1"])
+    assert [s.run_id for s in by_override.runs()] == [s.run_id for s in floats.runs()]
+    assert all(type(v) is float for s in by_override.runs() for v in s.params_dict.values())
+    two = load_campaign(write(tmp_path, text.replace("[1.2, 1.36]", "[2, 2.0]"), name="two.toml"))
+    assert len(two.runs()) == 2 and {s.params_dict["geometry.eta"] for s in two.runs()} == {2.0}
+
+
+def test_a_table_override_over_a_swept_key_is_refused_not_ignored(small, tmp_path, capsys):
+    """Class 9: `geometry={eta=1.7}` with geometry.eta swept would have no effect: refused, naming the key to set."""
+    before = tree(tmp_path)
+    assert main(["run", str(small), "geometry={eta=1.7}", "--logs", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert "the sweep varies geometry.eta, inside geometry: set it by its own key (geometry.eta=VALUE" in err
+    assert tree(tmp_path) == before
+    assert {s.params_dict.get("geometry.eta") for s in load_campaign(small, ["geometry.eta=1.7"]).runs()} == {None}
+
+
+def test_a_dask_address_is_checked_as_dask_reads_it():
+    """Class 8: `tcp://10.255.255.1:8786@127.0.0.1:8786` is not a loopback address to Dask's parser
+    (urllib read it as 127.0.0.1): refused before anything connects."""
+    pytest.importorskip("distributed")
+    from pipeline.execution.launchers import check_scheduler, dask_address
+
+    assert dask_address("tcp://[::1]:8786") == ("tcp", "::1", 8786) and dask_address("127.0.0.1") == ("tcp", "127.0.0.1", 8786)
+    with pytest.raises(ValueError, match="is not one Dask reads"):
+        check_scheduler("tcp://10.255.255.1:8786@127.0.0.1:8786", explicit=False)

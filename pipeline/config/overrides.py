@@ -91,8 +91,14 @@ def _apply(raw, o):
             if isinstance(grid, dict):
                 grid[o.key] = list(o.values)
         return
-    set_dotted(raw, o.key, o.values[0])
     sweep = raw.get("sweep")
+    inside = sorted(k for k in _swept_keys(sweep) if k.startswith(f"{o.key}."))
+    if inside:  # the sweep's values would replace the table's: the override would have no effect there
+        raise ConfigError(
+            f"override {quoted(o.text)}: the sweep varies {', '.join(inside)}, inside {o.key}: set it by its own key "
+            f"({inside[0]}=VALUE, or {inside[0]}=a,b to sweep it)"
+        )
+    set_dotted(raw, o.key, o.values[0])
     if isinstance(sweep, dict):  # a key set on the command line is swept no more
         for grid in [sweep.get("grid")] + list(sweep.get("grids") or []):
             if isinstance(grid, dict):
@@ -101,6 +107,14 @@ def _apply(raw, o):
             del sweep["grid"]
         if isinstance(sweep.get("grids"), list):
             sweep["grids"] = [g for g in sweep["grids"] if g != {}] or [{}]
+
+
+def _swept_keys(sweep) -> set:
+    """The dotted keys the file's ``[sweep]`` varies (in ``grid`` or any of ``grids``)."""
+    if not isinstance(sweep, dict):
+        return set()
+    grids = [sweep.get("grid")] + (sweep.get("grids") if isinstance(sweep.get("grids"), list) else [])
+    return {k for g in grids if isinstance(g, dict) for k in g}
 
 
 def _split(value, text):

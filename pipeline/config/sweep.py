@@ -102,7 +102,7 @@ class Sweep:
                 as_dict = dict(point)
                 if any(all(k in as_dict and as_dict[k] == v for k, v in ex) for ex in excludes):
                     continue
-                key = canonical_json(point)
+                key = canonical_json([(k, float(v) if _plain_number(v) else v) for k, v in point])  # 2 and 2.0 are one point
                 if key not in seen:
                     seen.add(key)
                     out.append(point)
@@ -141,7 +141,8 @@ class Sweep:
         point, seed, point_index = self[i]
         stream, first = self._streams[point_index]
         run_config = self._config(campaign, point)
-        reference = self._points[first]
+        point = typed(point, run_config)
+        reference = typed(self._points[first], run_config if first == point_index else self._reference(campaign, first))
         spec = RunSpec(
             campaign.name,
             i,
@@ -176,6 +177,26 @@ class Sweep:
         for key, value in point:
             set_dotted(cfg, key, value)
         return schema.run_config(cfg, campaign.path)
+
+
+def _plain_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def typed(point: tuple, config: RunConfig) -> tuple:
+    """``point`` with each number as the run config holds it (``2`` for a float key is
+    ``2.0``, ``48.0`` for an integer key ``48``), so that the same computation has one
+    identity however its numbers were written (``[2, 2.0]``, ``scale=0.5,1``)."""
+    resolved = config.to_dict()
+    out = []
+    for key, value in point:
+        node = resolved
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        if _plain_number(value) and _plain_number(node) and node == value:
+            value = node
+        out.append((key, value))
+    return tuple(out)
 
 
 def set_dotted(cfg: dict, key: str, value) -> None:

@@ -16,6 +16,8 @@ from typing import Any, ClassVar, Literal
 
 from ucr3core import literal_options
 
+from ..io.files import quoted
+
 #: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
 Backend = Literal["loky", "dask", "sequential"]
 BACKENDS = literal_options(Backend)
@@ -138,6 +140,24 @@ LAUNCHERS: dict[str, type[Launcher]] = {cls.name: cls for cls in (LokyLauncher, 
 assert tuple(LAUNCHERS) == BACKENDS, "one launcher class per backend name"
 
 
+def dask_address(address: str) -> tuple[str, str, int]:
+    """``(scheme, host, port)`` of a Dask scheduler address, read by Dask's own parser
+    (``distributed.comm.addressing``), so that what is checked is where Dask connects;
+    ValueError naming the address when Dask cannot read it."""
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        raise ValueError("The 'dask' backend needs the dask extra: pip install -e '.[dask]'") from None
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in ("tcp", "tls"):
+            return scheme, location, 0
+        host, port = parse_host_port(location, 8786)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"The Dask scheduler address {quoted(address)} is not one Dask reads ({exc})") from None
+    return scheme, host, int(port)
+
+
 def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
     """Before a campaign writes anything: a scheduler outside loopback must be named on the
     command line (``--scheduler``), not only in an experiment file someone may have shared
@@ -145,10 +165,8 @@ def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
     within ``timeout`` s. ValueError otherwise."""
     import ipaddress
     import socket
-    import urllib.parse
 
-    parsed = urllib.parse.urlsplit(address if "://" in address else f"tcp://{address}")
-    host, port = parsed.hostname or "", parsed.port or 8786
+    scheme, host, port = dask_address(address)
     try:
         loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
     except ValueError:
@@ -158,7 +176,7 @@ def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
             f"The experiment file's execution.scheduler names {host!r}, a host beyond this machine: pass it on the command line "
             f"(--scheduler {address}) to confirm; Dask runs what its scheduler sends, so use only endpoints you trust"
         )
-    if parsed.scheme in ("tcp", "tls"):
+    if scheme in ("tcp", "tls"):
         try:
             socket.create_connection((host, port), timeout=timeout).close()
         except OSError as exc:
