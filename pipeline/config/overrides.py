@@ -113,7 +113,8 @@ def _swept_keys(sweep) -> set:
     """The dotted keys the file's ``[sweep]`` varies (in ``grid`` or any of ``grids``)."""
     if not isinstance(sweep, dict):
         return set()
-    grids = [sweep.get("grid")] + (sweep.get("grids") if isinstance(sweep.get("grids"), list) else [])
+    listed = sweep.get("grids")
+    grids = [sweep.get("grid"), *(listed if isinstance(listed, list) else [])]
     return {k for g in grids if isinstance(g, dict) for k in g}
 
 

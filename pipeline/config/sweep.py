@@ -190,7 +190,7 @@ def typed(point: tuple, config: RunConfig) -> tuple:
     resolved = config.to_dict()
     out = []
     for key, value in point:
-        node = resolved
+        node: object = resolved
         for part in key.split("."):
             node = node.get(part) if isinstance(node, dict) else None
         if _plain_number(value) and _plain_number(node) and node == value:
