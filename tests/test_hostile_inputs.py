@@ -5,6 +5,7 @@ Each is a class: every case of it exits 2 with one line, naming the argument, an
 nothing."""
 
 import contextlib
+import pathlib
 
 import pytest
 
@@ -285,3 +286,49 @@ def test_a_dask_address_is_checked_as_dask_reads_it():
     assert dask_address("tcp://[::1]:8786") == ("tcp", "::1", 8786) and dask_address("127.0.0.1") == ("tcp", "127.0.0.1", 8786)
     with pytest.raises(ValueError, match="is not one Dask reads"):
         check_scheduler("tcp://10.255.255.1:8786@127.0.0.1:8786", explicit=False)
+
+
+def test_files_are_checked_before_they_are_read_and_outputs_before_anything_runs(tmp_path, capsys, monkeypatch):
+    """Class 10: a 2 GB sparse experiment file is refused unread; a catalog of another schema is
+    rebuilt; a truncated MCAP (replay --mcap) and a truncated recording (compare) are one line
+    naming the file; an --out that cannot be written is refused before the calibration runs,
+    and compare's --out naming a file exits 2."""
+    import resource
+    import sqlite3
+
+    sparse = tmp_path / "huge.toml"
+    with open(sparse, "wb") as f:
+        f.truncate(2 * 1024**3)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(ConfigError, match="more than 16777216 bytes"):
+        load_campaign(sparse)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak < 64 * 1024  # KiB: never read whole
+    small, logs = _tiny_campaign(tmp_path)
+    with sqlite3.connect(logs / "catalog.sqlite") as db:
+        db.execute("DROP TABLE runs")
+        db.execute("CREATE TABLE runs (run_id TEXT, x INTEGER)")
+    assert main(["status", "--logs", str(logs)]) == 0
+    captured = capsys.readouterr()
+    assert "small: 4 complete" in captured.out and "another schema" in captured.err  # read-only: rebuilt in memory
+    assert main(["run", str(small), "--logs", str(logs), "--quiet"]) == 0  # rebuilt on disk, the other kept aside
+    assert "another schema" in capsys.readouterr().err and list(logs.glob("catalog.sqlite.damaged-*"))
+    run = sorted((logs / "small").glob("small-*"))[0]
+    for name, args in (("run.mcap", ["replay", run.name, "--mcap"]), ("run.rrd", ["compare", "--campaign", "small", "--by", "geometry.eta"])):
+        data = (run / name).read_bytes()
+        (run / name).write_bytes(data[: len(data) // 2])
+        assert main([*args, "--logs", str(logs)]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and ("damaged or truncated" in err or "not as their result.json records" in err)
+        (run / name).write_bytes(data)
+    folder_file = tmp_path / "a_file"
+    folder_file.write_text("x")
+    assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--out", str(folder_file), "--logs", str(logs)]) == 2
+    assert "names a file" in capsys.readouterr().err and folder_file.read_text() == "x"
+    measurements = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    before = tree(logs)
+    for out, message in ((folder_file / "x.json", "names a file"), (pathlib.Path("/sys/x.json"), "cannot be written")):
+        if out.parent == pathlib.Path("/sys") and not pathlib.Path("/sys").is_dir():
+            continue
+        assert main(["calibrate", str(measurements), "--out", str(out), "--logs", str(logs)]) == 2
+        assert message in capsys.readouterr().err
+    assert tree(logs) == before  # nothing ran, nothing logged

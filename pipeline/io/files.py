@@ -86,6 +86,7 @@ def check_output(out: "PathLike", inputs, argument: str = "--out", replaceable=N
         raise ValueError(f"The '{argument}' option names a folder ({out}); expected a file to write")
     if out.exists() and not force and not (replaceable and replaceable(out)):
         raise ValueError(f"The '{argument}' option names an existing file that ucr3 did not write ({out}): refused (--force replaces it)")
+    check_folder(out.parent, argument)
     return out
 
 
@@ -116,6 +117,23 @@ def read_bounded(path: "PathLike", limit: int) -> bytes | None:
     with open(path, "rb") as f:
         data = f.read(limit + 1)
     return None if len(data) > limit else data
+
+
+def check_folder(folder: "PathLike", argument: str) -> pathlib.Path:
+    """``folder`` when a command may write files into it (a folder, or none yet, under a folder
+    this process may write); ValueError naming ``argument`` otherwise, before anything is written."""
+    folder = pathlib.Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"The '{argument}' option names a file ({folder}); expected a folder to write into (made if missing)")
+    there = next(p for p in (folder.absolute(), *folder.absolute().parents) if p.exists())
+    try:  # the one sure test (permissions, read-only mounts, root's exemptions): a scratch file made and removed at once
+        fd, probe = tempfile.mkstemp(prefix=".ucr3-probe-", dir=there)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        where = f"{folder}: {exc.strerror}" if there == folder.absolute() else f"{folder}: {there}: {exc.strerror}"
+        raise ValueError(f"The '{argument}' option names a place that cannot be written ({where})") from None
+    return folder
 
 
 def valid_name(name: object) -> bool:

@@ -119,6 +119,8 @@ class Catalog:
         # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
         self._db = self._connect(self.path, uri=False)
         _retry_locked(lambda: self.db.execute("PRAGMA journal_mode=WAL"))
+        if self.db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'runs'").fetchone():
+            _check_columns(self.db)  # before SCHEMA's index on a column it may not have
         _retry_locked(lambda: self.db.executescript(SCHEMA))
         _check(self.db)
         have = {r["name"] for r in self.db.execute("PRAGMA table_info(runs)")}
@@ -361,12 +363,26 @@ def _decoded(text, kind):
     return value if isinstance(value, kind) else kind()
 
 
+#: The columns of the runs table (SCHEMA's), which a catalog must have but for ADDED_COLUMNS.
+COLUMNS = tuple(line.split()[0] for line in SCHEMA.split("(", 1)[1].split(");")[0].strip().splitlines())
+
+
 def _check(db):
-    """SQLite's ``quick_check``; DatabaseError when it finds damage."""
+    """SQLite's ``quick_check`` and the runs table's columns; DatabaseError when it finds
+    damage or a table of another schema (which is then rebuilt like a damaged one)."""
     result = db.execute("PRAGMA quick_check").fetchone()[0]
     if result != "ok":
         raise sqlite3.DatabaseError(f"quick_check: {result}")
     db.execute("SELECT count(*) FROM runs").fetchone()
+    _check_columns(db)
+
+
+def _check_columns(db):
+    """DatabaseError when the runs table is of another schema (a column missing, another key)."""
+    info = {r[1]: r[5] for r in db.execute("PRAGMA table_info(runs)")}  # column: its place in the primary key
+    missing = [c for c in COLUMNS if c not in info and c not in ADDED_COLUMNS]
+    if missing or info.get("run_id") != 1:
+        raise sqlite3.DatabaseError(f"its runs table is of another schema ({f'no column {missing[0]}' if missing else 'run_id is not its key'})")
 
 
 def config_problem(cfg, run_id: str) -> str | None:

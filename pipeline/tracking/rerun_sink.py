@@ -257,6 +257,22 @@ RUN_COLORS = (
 )
 
 
+def _chunks(path: pathlib.Path) -> list:
+    """The chunks of a run's recording; ValueError naming the file when rerun cannot read it whole."""
+    import warnings
+
+    import rerun.chunk as rc
+    from rerun.error_utils import RerunWarning
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RerunWarning)  # rerun only warns of a truncated file (no footer)
+            return list(rc.RrdReader(str(path)).store().stream())
+    except (RuntimeError, ValueError, OSError, RerunWarning) as exc:
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"the recording {path} cannot be read ({first}): it is damaged or truncated; ucr3 verify marks its run for redoing") from None
+
+
 def merge_recordings(runs, out_path, recording_id, name, compared=()):
     """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
     that compares: one time series view per :class:`Compared` series the runs have
@@ -267,7 +283,6 @@ def merge_recordings(runs, out_path, recording_id, name, compared=()):
     ``compared`` the series to overlay (the runs' kinds say which: ``kind.compared``).
     """
     import rerun as rr
-    import rerun.chunk as rc
 
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -288,7 +303,7 @@ def merge_recordings(runs, out_path, recording_id, name, compared=()):
             rec.send_recording_name(name)
             for slug, (_label, run_dir) in zip(slugs, runs):
                 chunks, have, last = [], set(), {}
-                for c in rc.RrdReader(str(pathlib.Path(run_dir) / RRD_NAME)).store().stream():
+                for c in _chunks(pathlib.Path(run_dir) / RRD_NAME):
                     if not c.is_static and any(s.matches(c.entity_path) for s in compared):
                         have.add(c.entity_path)
                         if any(s.matches(c.entity_path) for s in ranked):

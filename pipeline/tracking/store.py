@@ -128,9 +128,16 @@ def is_complete(run_dir, spec):
     A ``result.json`` written before file records existed falls back to reading
     the logs back (:func:`~pipeline.tracking.logger.logs_complete`).
     """
-    run_dir = pathlib.Path(run_dir)
     result = read_result(run_dir)
-    if result is None or result["config_hash"] != spec.config_hash:
+    return result is not None and result["config_hash"] == spec.config_hash and intact(run_dir, result)
+
+
+def intact(run_dir, result: dict | None = None) -> bool:
+    """Whether a complete run's folder has every file its ``result.json`` (or ``result``)
+    records, at its recorded size and not a link (O(1): a few ``stat`` calls)."""
+    run_dir = pathlib.Path(run_dir)
+    result = result or read_result(run_dir)
+    if result is None:
         return False
     files = result.get("files")
     if files is None:

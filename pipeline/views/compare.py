@@ -28,11 +28,11 @@ import pandas as pd
 
 from ucr3core import parameter_limb, parameter_part
 
-from ..io.files import PathLike, quoted, write_frame_csv
+from ..io.files import PathLike, check_folder, quoted, write_frame_csv
 from ..io.units import Unit, interval_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
-from ..tracking.store import load_table, read_result
+from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
 from .queries import find_run
 
@@ -156,6 +156,8 @@ def compare(
     for an unknown key, metric, baseline, run or campaign.
     """
     logs_root = pathlib.Path(logs_root)
+    if out is not None:
+        check_folder(out, "--out")
     if campaign:
         table = load_table(logs_root, campaign)
         table = table[table["status"] == "complete"].copy()
@@ -185,6 +187,12 @@ def compare(
         what = "+".join(r["run_id"][:8] for r in found) + "_"
     else:
         raise ValueError("give run ids or --campaign NAME")
+    damaged = [r for r, d in rows if not intact(d)]
+    if damaged:
+        raise ValueError(
+            f"{len(damaged)} of the runs to compare have files that are not as their result.json records ({', '.join(damaged[:3])}"
+            f"{', ...' if len(damaged) > 3 else ''}): run ucr3 verify, then ucr3 run the campaign to redo them"
+        )
     params = [c for c in table.columns if c.startswith("param_")]
     key = None
     if by:

@@ -4,12 +4,14 @@ from the MCAP file with mcap's own reader."""
 
 import os
 import pathlib
+import struct
 import subprocess
 import sys
 
 import pandas as pd
+from mcap.exceptions import McapError
 
-from ..io.files import PathLike
+from ..io.files import PathLike, quoted
 from ..kinds import registry
 from ..tracking.mcap_sink import MCAP_NAME, read_mcap
 from ..tracking.rerun_sink import RRD_NAME, rerun_executable
@@ -36,7 +38,15 @@ def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bo
     row = find_run(logs_root, run_id)
     run_dir = pathlib.Path(row["path"])
     if mcap:
-        table, meta = iteration_table(run_dir / MCAP_NAME)
+        try:
+            table, meta = iteration_table(run_dir / MCAP_NAME)
+        except FileNotFoundError:
+            raise ValueError(f"run {row['run_id']} has no MCAP file at {run_dir / MCAP_NAME} (status {row['status']})") from None
+        except (McapError, ValueError, EOFError, struct.error) as exc:
+            raise ValueError(
+                f"the MCAP file {run_dir / MCAP_NAME} cannot be read ({type(exc).__name__}: {quoted(str(exc))[1:-1]}): it is damaged or truncated; "
+                "ucr3 verify marks the run for redoing"
+            ) from None
         head = f"run {row['run_id']} ({meta.get('kind')}), {len(table)} iterations from {run_dir / MCAP_NAME}"
         with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.6g}".format):
             return head + "\n" + table.to_string(index=False)
