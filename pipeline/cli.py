@@ -50,9 +50,12 @@ def _calibrate(args):
         force=args.force,
     )
     m = run.metrics
+    deficit = m.get("rank_deficit", 0)
     print(
-        f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
-        f"{m['iterations']} iterations, rank {m['rank']} of 23, {m['n_poses']} poses fitted"
+        ("NOT TRUSTWORTHY: " if deficit > 0 else "") + f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
+        f"{m['iterations']} iterations, rank {m['rank']} of 23"
+        + (f" ({deficit} below the {m['rank'] + deficit} that poses can identify)" if deficit > 0 else "")
+        + f", {m['n_poses']} poses fitted"
     )
     for note in (m.get("notes") or "").splitlines():
         print(f"note: {note}")
@@ -77,7 +80,7 @@ def _calibrate(args):
             print("  " + " ".join(f"{c:+.3f} {n}" for n, c in combo.items()))
     print(f"run {run.run_dir.name}: logs in {run.run_dir} (ucr3 replay {run.run_dir.name})")
     print(f"wrote {run.geometry_file}")
-    return EXIT_OK if m["converged"] else EXIT_FAILED
+    return EXIT_OK if m["converged"] and deficit <= 0 else EXIT_FAILED
 
 
 def _plan(args):

@@ -332,3 +332,45 @@ def test_files_are_checked_before_they_are_read_and_outputs_before_anything_runs
         assert main(["calibrate", str(measurements), "--out", str(out), "--logs", str(logs)]) == 2
         assert message in capsys.readouterr().err
     assert tree(logs) == before  # nothing ran, nothing logged
+
+
+def test_a_measurement_file_that_cannot_be_trusted_is_refused_or_flagged(tmp_path, capsys):
+    """Class 5: a column named twice, a column with no name and one pose on every row are refused
+    (exit 2, nothing logged); poses that calibrate below the rank of 21 (all on the vertical axis:
+    rank 12 at the nominal geometry) say NOT TRUSTWORTHY in the summary's first line and exit 1."""
+    import numpy as np
+    import pandas as pd
+
+    from ucr3core import Geometry, simulate_measurements
+
+    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    frame = pd.read_csv(data)
+    twice = tmp_path / "twice.csv"
+    frame.assign(x_E_again=frame["x_E"] + 1).to_csv(twice, index=False)
+    twice.write_text(twice.read_text().replace("x_E_again", "x_E", 1))
+    frame.to_csv(tmp_path / "index.csv")  # pandas' index as a first column with no name
+    pd.concat([frame.iloc[[3]]] * 50).to_csv(tmp_path / "one_pose.csv", index=False)
+    logs = tmp_path / "logs"
+    for name, message in (
+        ("twice.csv", "the column 'x_E' appears twice (columns 4 and 11)"),
+        ("index.csv", "column 1 has no name"),
+        ("one_pose.csv", "50 measured rows of 1 distinct pose (r1, r2, r3); a calibration needs at least 4 distinct poses"),
+    ):
+        assert main(["calibrate", str(tmp_path / name), "--out", str(tmp_path / "g.json"), "--logs", str(logs)]) == 2, name
+        assert message in capsys.readouterr().err, name
+    assert not logs.exists() and not (tmp_path / "g.json").exists()
+    geometry = Geometry.paper(1.36)
+    level = float(frame[["r1", "r2", "r3"]].to_numpy().mean())
+    lengths = np.array([[level + k] * 3 for k in np.linspace(-25, 25, 12)])
+    measured, ok = simulate_measurements(geometry.perturbed(geometry.tolerances * 0.5), lengths, 0.01, 1e-5, rng=np.random.default_rng(0))
+    assert ok.all()
+    from pipeline.io.measurements import write_measurements
+
+    write_measurements(tmp_path / "vertical.csv", lengths, measured)
+    assert main(["calibrate", str(tmp_path / "vertical.csv"), "--holdout", "0", "--out", str(tmp_path / "g.json"), "--logs", str(logs)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    import re
+
+    found = re.search(r"rank (\d+) of 23 \((\d+) below the 21 that poses can identify\)", out[0])
+    assert out[0].startswith("NOT TRUSTWORTHY: method lm:") and found and int(found[1]) + int(found[2]) == 21 and int(found[1]) < 21
+    assert any(f"{found[2]} more parameter combinations are not told apart by these poses" in line for line in out)

@@ -97,8 +97,8 @@ def _calibrate(tmp_path, frame, capsys, name="m.csv"):
 def test_suspicious_measurements_calibrate_with_notes(tmp_path, frame, capsys):
     import pandas as pd
 
-    code, out, _ = _calibrate(tmp_path, pd.concat([frame.iloc[[0]]] * 40), capsys)
-    assert "39 duplicates" in out and "held-out rows" in out and "not independent" in out
+    code, out, _ = _calibrate(tmp_path, pd.concat([frame.iloc[:6]] * 8), capsys)  # 6 distinct poses, each measured 8 times
+    assert "42 duplicates" in out and "held-out rows" in out and "not independent" in out
     shifted = frame.copy()
     shifted["z_E"] += 50.0
     code, out, _ = _calibrate(tmp_path, shifted, capsys, name="offset.csv")

@@ -47,10 +47,12 @@ def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list
     from .measurements import MeasurementError
 
     n = len(lengths)
-    if n < MIN_CALIBRATION_POSES:
+    distinct = len(np.unique(lengths, axis=0))  # a pose is its commanded lengths: a pose measured again adds no equation of another kind
+    if distinct < MIN_CALIBRATION_POSES:
+        of = f" rows of {distinct} distinct pose{'s' if distinct != 1 else ''} (r1, r2, r3)" if distinct < n else f" pose{'s' if n != 1 else ''}"
+        counted = f"{n} measured{of}"
         raise MeasurementError(
-            f"{path}: {n} measured pose{'s' if n != 1 else ''}; a calibration needs at least {MIN_CALIBRATION_POSES} "
-            "(6 equations each for the 21 identifiable parameters)"
+            f"{path}: {counted}; a calibration needs at least {MIN_CALIBRATION_POSES} distinct poses (6 equations each for the 21 identifiable parameters)"
         )
     model, ok = forward_kinematics(start, lengths, poses, branch="any")
     if not ok.all():

@@ -56,6 +56,7 @@ def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.Dat
         raise
     except Exception as exc:  # pandas / pyarrow parse errors
         raise MeasurementError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from exc
+    _check_header(path, _header(path, suffix, frame))
     missing = [c for c in columns if c not in frame.columns]
     if missing:
         raise MeasurementError(f"{path}: missing column(s) {missing}; expected {list(columns)} (lengths in mm, unit quaternion q0..q3)")
@@ -72,6 +73,30 @@ def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.Dat
             raise MeasurementError(f"{path}: column {c!r} row {row + 1} must be a finite number; got {quoted(raw)}")
         data[c] = values
     return data, frame
+
+
+def _header(path: pathlib.Path, suffix: str, frame: pd.DataFrame) -> list[str]:
+    """The column names as the file has them (pandas renames a repeated CSV name ``x.1``)."""
+    if suffix != ".csv":
+        import pyarrow.parquet as pq
+
+        return list(pq.read_schema(path).names) if suffix in (".parquet", ".pq") else list(frame.columns)
+    import csv
+
+    with open(path, newline="", encoding="utf-8-sig", errors="replace") as f:
+        return next(csv.reader(f), [])
+
+
+def _check_header(path: pathlib.Path, names: list[str]) -> None:
+    """MeasurementError for a column named twice (which one would be used?) or a column with
+    no name (an index written by ``to_csv`` without ``index=False``: values of unknown meaning)."""
+    seen: set = set()
+    for i, name in enumerate(names):
+        if name in seen:
+            raise MeasurementError(f"{path}: the column {quoted(name)} appears twice (columns {names.index(name) + 1} and {i + 1}); give each column one name")
+        seen.add(name)
+        if not str(name).strip() or str(name).startswith("__index_level_"):
+            raise MeasurementError(f"{path}: column {i + 1} has no name (an index written with the data? write the file with index=False, or name the column)")
 
 
 def _poses(path: PathLike, data: dict) -> np.ndarray:

@@ -36,7 +36,7 @@ _RULES: tuple[tuple[str, Unit], ...] = (
     (r"volume", Unit("mm (z_E, q1, q2): q1, q2 unitless")),
     (r"(mean|max)_eq19_std", Unit("mm (eq. 19 total)")),
     (r"(ratio|kappa|cond).*|.*_ratio", RATIO),
-    (r"(.*_)?n_.*|iterations|rank|converged|stopped_early|stop_met", COUNT),
+    (r"(.*_)?n_.*|iterations|rank|rank_deficit|converged|trustworthy|stopped_early|stop_met", COUNT),
     (r".*orientation.*|.*_angle.*|.*_deg", DEG),
     (r".*position.*|error_rms_.*|fold_s|.*_mm|residual_norm|step_norm|d[EA]_.*", MM),
 )

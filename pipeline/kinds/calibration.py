@@ -262,6 +262,16 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
             ),
         ]
     metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
+    identifiable = len(PARAM_NAMES) - N.shape[1]  # what end-effector poses can identify at best (two exact symmetries)
+    metrics["rank_deficit"] = identifiable - result.rank
+    metrics["trustworthy"] = bool(result.converged and metrics["rank_deficit"] == 0)
+    if metrics["rank_deficit"] > 0:  # the poses do not tell apart what other poses would: the estimate is one of many
+        notes = [
+            f"rank {result.rank} of the {identifiable} that end-effector poses can identify: {metrics['rank_deficit']} more parameter "
+            "combinations are not told apart by these poses (too few distinct poses, or poses too alike), so this estimate is one "
+            "of many that fit as well; measure more, and more varied, poses (select_poses)",
+            *notes,
+        ]
     if notes or result.notes:
         metrics["notes"] = "\n".join([*notes, *result.notes])
     arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
