@@ -18,6 +18,7 @@ import os
 import pathlib
 import shutil
 import sys
+import tempfile
 import threading
 import time
 
@@ -193,6 +194,7 @@ class Job:
     live: str | None
     owner: str
     progress_dir: str | None
+    flight_dir: str | None = None  # local workers write <run id> there when they start a run (see _compute)
 
 
 def run_campaign(
@@ -264,6 +266,113 @@ def _complete_row(spec: RunSpec, run_dir: pathlib.Path, code: str) -> tuple:
     )
 
 
+class Committer:
+    """What the campaign does with each run a worker hands back: commit its files, record it in
+    the catalog, count it on the progress bar; ``failures`` ``(run id, error)`` and ``kept``
+    (failed redos whose previous complete result stays) as it goes."""
+
+    def __init__(self, cat: Catalog, camp_dir: pathlib.Path, code: str, core: str, owner: str, bar: CampaignProgress):
+        self.cat, self.camp_dir, self.code, self.core, self.owner, self.bar = cat, camp_dir, code, core, owner, bar
+        self.failures: list = []
+        self.kept: list = []
+
+    def dispatched(self, spec: RunSpec) -> None:
+        self.cat.set_status(spec.run_id, "running", owner=self.owner)
+        self.bar.dispatched(spec.run_id)
+
+    def __call__(self, spec: RunSpec, out: RunReturn) -> None:
+        run_dir = self.camp_dir / spec.run_id
+        if out.result is not None:
+            out.result["core"] = self.core  # the parent's: the core that dispatched the run is the one it was made by
+        if out.os_error:  # the worker's disk: stop here, one line (the run stays to do)
+            raise OSError(*out.os_error)
+        kept = commit_run(run_dir, out)
+        if not out.ok and kept:  # a failed redo: the complete result it was to replace stays, and so does its row
+            spec_, status, path, version, fields = _complete_row(spec, run_dir, self.code)
+            self.cat.upsert(spec_, status, path, version, **{**fields, "error": f"a redo failed (kept the previous result): {out.error}"})
+        else:
+            fields = {"metrics": out.metrics, "started": out.started, "finished": out.finished, "duration_s": out.duration_s, "error": out.error}
+            self.cat.upsert(spec, out.status, run_dir, self.code, **fields, owner=self.owner, worker=out.worker, core=self.core)
+        if not out.ok:
+            self.failures.append((spec.run_id, out.error))
+            if kept:
+                self.kept.append(spec.run_id)
+        self.bar.finished(spec.run_id)
+
+
+def _lost_worker_errors() -> tuple:
+    """The exceptions by which joblib says a local worker process died (killed, out of memory)."""
+    from joblib.externals.loky.process_executor import BrokenProcessPool
+
+    return (BrokenProcessPool,)
+
+
+def _compute(pending: list, launch: Launch, job: Job, commit: Committer) -> None:
+    """Compute the ``pending`` runs with the launcher of ``launch``, each handed to ``commit``
+    as it returns. A local worker that is lost (killed, out of memory) breaks joblib's pool:
+    the runs it had started are then each retried once, alone on a fresh worker (so that a
+    second loss is that run's own, and marks it failed with one line naming the cause), and
+    the others go on in parallel."""
+    queue = list(range(len(pending)))
+    flight = pathlib.Path(tempfile.mkdtemp(prefix="ucr3-flight-")) if launch.backend == "loky" and launch.n_jobs > 1 else None
+    job = dataclasses.replace(job, flight_dir=str(flight) if flight else None)
+    lost_errors = _lost_worker_errors() if flight else ()
+    try:
+        while queue:
+            returned: set = set()
+
+            def dispatched(indices):  # joblib takes each job when it hands it to a worker
+                for i in indices:
+                    commit.dispatched(pending[i])
+                    yield i, pending[i], job
+
+            try:
+                with make_launcher(launch.backend, launch.n_jobs, launch.scheduler) as launcher:
+                    launcher.subscribe_progress(commit.bar.report)
+                    for i, out in launcher.map(indexed_run, dispatched(queue)):
+                        returned.add(i)
+                        commit(pending[i], out)
+                queue = []
+            except lost_errors as exc:
+                assert flight is not None
+                cause = _loss_cause(exc)
+                left = [i for i in queue if i not in returned]
+                started = [i for i in left if (flight / pending[i].run_id).exists()] or left[:1]
+                queue = [i for i in left if i not in started]
+                names = ", ".join(pending[i].run_id for i in started)
+                print(f"ucr3: a worker was lost ({cause}) while computing {names}: retrying each once on a fresh worker", file=sys.stderr, flush=True)
+                for i in started:
+                    _retry_alone(pending[i], i, job, commit, cause, lost_errors)
+    finally:
+        if flight:
+            shutil.rmtree(flight, ignore_errors=True)
+
+
+def _retry_alone(spec: RunSpec, i: int, job: Job, commit: Committer, cause: str, lost_errors: tuple) -> None:
+    """The one retry of a run whose worker was lost: alone on a fresh worker process; a second
+    loss fails the run with one line."""
+    from joblib.externals.loky import ProcessPoolExecutor
+
+    t0 = time.time()
+    solo = ProcessPoolExecutor(max_workers=1)  # loky's own, not joblib's: joblib would run a single job in this process
+    try:
+        _, out = solo.submit(indexed_run, i, spec, job).result()
+    except lost_errors as exc:
+        error = f"RuntimeError: the worker computing this run was lost twice ({cause}; then {_loss_cause(exc)}): killed, or out of memory; not retried again"
+        out = RunReturn("failed", {}, t0, time.time(), error)
+    finally:
+        solo.shutdown(wait=True, kill_workers=True)
+    commit(spec, out)
+
+
+def _loss_cause(exc: BaseException) -> str:
+    """How joblib says the worker ended, e.g. ``exit code SIGKILL(-9)``."""
+    import re
+
+    found = re.search(r"exit codes? of the workers? (?:are|is) \{?([^}\n]*)\}?", str(exc))
+    return f"exit code {found[1].strip()}" if found else type(exc).__name__
+
+
 def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch: Launch, t0: float) -> "CampaignReport":
     """The body of :func:`run_campaign`, with the campaign's lock held."""
     root = camp_dir.parent
@@ -274,7 +383,6 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
     code = code_version()
     core = core_fingerprint()
     threads = launch.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, min(launch.n_jobs, len(specs))))
-    failures, kept_runs = [], []
     owner = worker_name()  # this campaign process: its rows read as interrupted once it is gone
     with Catalog(root / CATALOG_NAME) as cat:
         cat.mark_interrupted()  # what a killed campaign left queued or running
@@ -291,50 +399,13 @@ def _run_locked(campaign: Campaign, specs: list, camp_dir: pathlib.Path, launch:
         if pending and launch.backend != "dask":  # a cluster's workers compile on their own machines
             compile_in_parent(lambda text: print(f"ucr3: {text}", file=sys.stderr, flush=True))
         bar = CampaignProgress(len(pending), campaign.name, launch.progress)
+        commit = Committer(cat, camp_dir, code, core, owner, bar)
         if pending:
             try:
-                with make_launcher(launch.backend, launch.n_jobs, launch.scheduler) as launcher:
-                    launcher.subscribe_progress(bar.report)
-                    job = Job(code, threads, launch.live, owner, bar.dir)
-
-                    def dispatched():  # joblib takes each job when it hands it to a worker
-                        for i, spec in enumerate(pending):
-                            cat.set_status(spec.run_id, "running", owner=owner)
-                            bar.dispatched(spec.run_id)
-                            yield i, spec, job
-
-                    for i, out in launcher.map(indexed_run, dispatched()):
-                        spec = pending[i]
-                        if out.result is not None:
-                            out.result["core"] = core  # the parent's: the core that dispatched the run is the one it was made by
-                        if out.os_error:  # the worker's disk: stop here, one line (the run stays to do)
-                            raise OSError(*out.os_error)
-                        kept = commit_run(camp_dir / spec.run_id, out)
-                        if not out.ok and kept:  # a failed redo: the complete result it was to replace stays, and so does its row
-                            spec_, status, path, version, fields = _complete_row(spec, camp_dir / spec.run_id, code)
-                            cat.upsert(spec_, status, path, version, **{**fields, "error": f"a redo failed (kept the previous result): {out.error}"})
-                        else:
-                            cat.upsert(
-                                spec,
-                                out.status,
-                                camp_dir / spec.run_id,
-                                code,
-                                metrics=out.metrics,
-                                started=out.started,
-                                finished=out.finished,
-                                duration_s=out.duration_s,
-                                error=out.error,
-                                owner=owner,
-                                worker=out.worker,
-                                core=core,
-                            )
-                        if not out.ok:
-                            failures.append((spec.run_id, out.error))
-                            if kept:
-                                kept_runs.append(spec.run_id)
-                        bar.finished(spec.run_id)
+                _compute(pending, launch, Job(code, threads, launch.live, owner, bar.dir), commit)
             finally:
                 bar.close()
+        failures, kept_runs = commit.failures, commit.kept
         table = campaign_table(campaign, camp_dir)
     table_path = write_table(table, camp_dir)
     n_done = len(pending) - len(failures)

@@ -198,12 +198,39 @@ def worker_name() -> str:
 def indexed_run(i, spec, job):
     """``(i, compute_run(spec, ...))`` with the campaign's :class:`~.runner.Job` settings, under the
     watchdog of its process (``job.owner``): what a launcher maps over the pending runs."""
+    if current_dask_task() is None:
+        watch_parent_process(job.owner)  # a local worker: for as long as it lives (computing, handing back, idle)
+    if job.flight_dir:  # the parent knows which runs had started when a worker is lost
+        with contextlib.suppress(OSError):
+            pathlib.Path(job.flight_dir, spec.run_id).write_text(str(os.getpid()))
     with parent_watchdog(job.owner):
         return i, compute_run(spec, job.code, job.threads, job.live, progress_dir=job.progress_dir)
 
 
 #: How often a worker checks that its campaign process is still there, s.
-WATCHDOG_PERIOD_S = 1.0
+WATCHDOG_PERIOD_S = 0.25
+
+_watched: list = []  # the owner a local worker's process-wide watchdog watches (once per process)
+
+
+def watch_parent_process(owner: str) -> None:
+    """In a local worker process (loky's, a child of the campaign process ``owner``), start once
+    a daemon thread that ends the process (``os._exit``) within WATCHDOG_PERIOD_S of the campaign
+    process going away: while it computes, while it hands a result back into a pipe nobody reads
+    any more, and while it waits for the next run. The kernels release the GIL (``nogil``), so
+    the thread runs even inside a long one. Does nothing in the campaign's own process."""
+    if owner == worker_name() or _watched:
+        return
+    _watched.append(owner)
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(WATCHDOG_PERIOD_S)
+            if os.getppid() != parent or not owner_alive(owner):  # reparented: the campaign process is gone
+                os._exit(3)
+
+    threading.Thread(target=watch, name="ucr3-campaign-watchdog", daemon=True).start()
 
 
 @contextlib.contextmanager

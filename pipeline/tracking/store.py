@@ -71,7 +71,7 @@ def result_problem(result) -> str | None:
 
     A record is an object with a string ``status``; a complete one also has a string
     ``config_hash`` and ``run_id``, an object ``metrics``, numbers ``started`` and
-    ``finished``, and ``files`` (when there) mapping names of :data:`RUN_FILES` to
+    ``finished``, metrics that are numbers, flags or texts, and ``files`` (when there) mapping names of :data:`RUN_FILES` to
     ``{"size": bytes, "sha256": hex}``: so no field steers a read outside its folder."""
     if not isinstance(result, dict):
         return f"{RESULT_NAME} holds a {type(result).__name__}, not a run record (an object)"
@@ -89,6 +89,9 @@ def result_problem(result) -> str | None:
     ):
         if (key in result or key != "files") and not ok(result.get(key)):
             return f"{RESULT_NAME}'s {key!r} is not {expected}"
+    for key, value in result["metrics"].items():
+        if not (value is None or isinstance(value, (bool, int, float, str))):
+            return f"{RESULT_NAME}'s metric {quoted(key)} is not a number, a flag or a text"
     for name, rec in (result.get("files") or {}).items():
         if name not in RUN_FILES:
             return f"{RESULT_NAME} lists {quoted(name)}, not one of a run's files {list(RUN_FILES)}"
@@ -204,6 +207,11 @@ def campaign_table(campaign, camp_dir):
 def write_table(table, camp_dir):
     """Write ``results.parquet`` and ``results.csv`` atomically; returns the Parquet path."""
     camp_dir = pathlib.Path(camp_dir)
+    table = table.copy()
+    for column in table.select_dtypes(include="object").columns:  # a column Parquet cannot type (a record edited by hand): as text
+        kinds = {type(v) for v in table[column].dropna()}
+        if len(kinds) > 1 and not kinds <= {int, float}:
+            table[column] = table[column].map(lambda v: v if v is None or v != v else str(v))
     with atomic_path(camp_dir / "results.parquet") as tmp:
         table.to_parquet(tmp, index=False)
     with atomic_path(camp_dir / "results.csv") as tmp:
