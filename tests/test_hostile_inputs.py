@@ -374,3 +374,27 @@ def test_a_measurement_file_that_cannot_be_trusted_is_refused_or_flagged(tmp_pat
     found = re.search(r"rank (\d+) of 23 \((\d+) below the 21 that poses can identify\)", out[0])
     assert out[0].startswith("NOT TRUSTWORTHY: method lm:") and found and int(found[1]) + int(found[2]) == 21 and int(found[1]) < 21
     assert any(f"{found[2]} more parameter combinations are not told apart by these poses" in line for line in out)
+
+
+def test_no_command_writes_into_what_it_reads(tmp_path, capsys, monkeypatch):
+    """Class 1 beyond calibrate: `compare --out` inside the folder of a run it compares, and `run`
+    with overrides of the campaign's own record `logs/<campaign>/campaign.toml`, each spelled three
+    ways (relative, absolute through '..', a symlink): refused with exit 2, the inputs intact."""
+    import os
+
+    small, logs = _tiny_campaign(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    camp = logs / "small"
+    run = sorted(camp.glob("small-*"))[0]
+    (tmp_path / "link").symlink_to(run)
+    (tmp_path / "record.toml").symlink_to(camp / "campaign.toml")
+    before = _hashes(logs)
+    for out in (os.path.relpath(run, tmp_path), str(run / ".." / run.name / "figures"), "link"):
+        assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--out", out, "--logs", str(logs)]) == 2, out
+        assert "inside the folder of a run it compares" in capsys.readouterr().err
+    for record in ("logs/small/campaign.toml", str(camp / ".." / "small" / "campaign.toml"), "record.toml"):
+        assert main(["run", record, "tolerance.n_samples=8", "--logs", str(logs), "--quiet"]) == 2, record
+        assert "is the campaign's own record" in capsys.readouterr().err
+    assert _hashes(logs) == before
+    assert main(["run", "logs/small/campaign.toml", "--logs", str(logs), "--quiet"]) == 0  # without overrides it is read, not replaced
+    assert _hashes(logs)[pathlib.Path("small/campaign.toml")] == before[pathlib.Path("small/campaign.toml")]

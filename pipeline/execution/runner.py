@@ -240,6 +240,12 @@ def run_campaign(
     if root.exists() and not root.is_dir():
         raise ValueError(f"The '--logs' option names a file ({root}); expected a folder (the logs root, made if missing)")
     camp_dir = root / campaign.name
+    record = camp_dir / "campaign.toml"
+    if campaign.overrides and record.exists() and os.path.isfile(campaign.path) and os.path.samefile(record, campaign.path):
+        raise ValueError(
+            f"The experiment file {campaign.path} is the campaign's own record ({record}), which this run with overrides would replace: "
+            "copy it elsewhere and run the copy"
+        )
     camp_dir.mkdir(parents=True, exist_ok=True)
     launch = Launch(n_jobs, launcher_backend, scheduler, progress, live, reuse_stale, rerun, ex.threads_per_run)
     with campaign_lock(camp_dir, campaign.name):  # one writer per campaign

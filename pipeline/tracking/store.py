@@ -208,7 +208,7 @@ def write_table(table, camp_dir):
     """Write ``results.parquet`` and ``results.csv`` atomically; returns the Parquet path."""
     camp_dir = pathlib.Path(camp_dir)
     table = table.copy()
-    for column in table.select_dtypes(include="object").columns:  # a column Parquet cannot type (a record edited by hand): as text
+    for column in [c for c in table.columns if pd.api.types.is_object_dtype(table[c])]:  # a column Parquet cannot type (a record edited by hand): as text
         kinds = {type(v) for v in table[column].dropna()}
         if len(kinds) > 1 and not kinds <= {int, float}:
             table[column] = table[column].map(lambda v: v if v is None or v != v else str(v))

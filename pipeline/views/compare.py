@@ -187,6 +187,10 @@ def compare(
         what = "+".join(r["run_id"][:8] for r in found) + "_"
     else:
         raise ValueError("give run ids or --campaign NAME")
+    if out is not None:
+        inside = [r for r, d in rows if pathlib.Path(out).absolute().resolve().is_relative_to(pathlib.Path(d).resolve())]
+        if inside:
+            raise ValueError(f"The '--out' option names a place inside the folder of a run it compares ({inside[0]}): refused, nothing written")
     damaged = [r for r, d in rows if not intact(d)]
     if damaged:
         raise ValueError(
