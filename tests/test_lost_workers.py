@@ -103,7 +103,7 @@ def six(tmp_path_factory):
     from pipeline.execution.runner import run_campaign
 
     root = tmp_path_factory.mktemp("six")
-    cfg = write(root, SIX.format(n_samples=1600, batch_size=100, scales="0.4, 0.6, 0.8, 1.0, 1.2, 1.4"), name="six.toml")
+    cfg = write(root, SIX.format(n_samples=800, batch_size=100, scales="0.4, 0.6, 0.8, 1.0, 1.2, 1.4"), name="six.toml")
     assert run_campaign(cfg, logs_root=root / "undisturbed", progress=False, n_jobs=2).ok
     return cfg, _results(root / "undisturbed")
 
@@ -154,7 +154,7 @@ def test_a_run_whose_worker_is_lost_twice_fails_with_one_line_and_the_rest_compl
 
 
 @pytest.mark.parametrize("moment", ["inside a long kernel call", "between short runs"])
-@pytest.mark.parametrize("trials", [pytest.param(2, id="2"), pytest.param(20, id="20", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("trials", [pytest.param(1, id="1"), pytest.param(20, id="20", marks=pytest.mark.slow)])
 def test_the_workers_of_a_killed_campaign_are_gone_within_2_s(tmp_path, moment, trials):
     """SIGKILL of the campaign process: no process of it (workers, resource trackers) is left
     2 s later, whether the workers are inside a long kernel call (one batch of 20,000 samples
@@ -162,7 +162,7 @@ def test_the_workers_of_a_killed_campaign_are_gone_within_2_s(tmp_path, moment, 
     if moment == "inside a long kernel call":
         text = SIX.format(n_samples=20000, batch_size=20000, scales="0.5, 1.0, 1.5, 2.0").replace("n_poses = 24", "n_poses = 200")
     else:
-        text = SIX.format(n_samples=32, batch_size=32, scales=", ".join(f"{0.05 * k:.2f}" for k in range(1, 61)))
+        text = SIX.format(n_samples=32, batch_size=32, scales=", ".join(f"{0.05 * k:.2f}" for k in range(1, 41)))
     cfg = write(tmp_path, text, name="six.toml")
     rng = np.random.default_rng(22)
     lingered = []

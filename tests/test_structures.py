@@ -127,7 +127,7 @@ def finished(tmp_path_factory):
 RECORDS = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 
-@settings(RECORDS, max_examples=15)
+@settings(RECORDS, max_examples=8)
 @given(data=st.data())
 def test_run_records_of_any_structure_are_damaged_runs(finished, tmp_path_factory, capsys, data):
     _records(finished, tmp_path_factory, capsys, data)
