@@ -108,20 +108,30 @@ def six(tmp_path_factory):
     return cfg, _results(root / "undisturbed")
 
 
-def test_a_lost_worker_costs_its_run_one_retry_and_the_campaign_goes_on(six, tmp_path):
-    """SIGKILL of the worker computing one run: exit 0, every run complete once, and results
-    (metrics and MCAP files, byte for byte) identical to an undisturbed run."""
-    cfg, (table, mcaps) = six
-    logs, scratch = tmp_path / "logs", tmp_path / "scratch"
+def _kill_workers_of_one_run(cfg, logs, scratch, times: int):
+    """Run the campaign and SIGKILL the worker of the first run that starts, then (``times=2``)
+    the fresh worker of its retry; ``(run id, exit code, stdout, stderr)``."""
     scratch.mkdir()
     proc = _start(cfg, logs, scratch)
     try:
         run_id, pid = next(iter(_wait(lambda: _flights(scratch), "a worker to start a run").items()))
-        os.kill(pid, signal.SIGKILL)
+        for attempt in range(times):
+            os.kill(pid, signal.SIGKILL)
+            if attempt + 1 < times:
+                pid = _wait(lambda old=pid: _flights(scratch).get(run_id) not in (None, old) and _flights(scratch)[run_id], "the retry on a fresh worker")
         out, err = proc.communicate(timeout=300)
     finally:
         _end(proc)
-    assert proc.returncode == 0, err
+    return run_id, proc.returncode, out, err
+
+
+def test_a_lost_worker_costs_its_run_one_retry_and_the_campaign_goes_on(six, tmp_path):
+    """SIGKILL of the worker computing one run: exit 0, every run complete once, and results
+    (metrics and MCAP files, byte for byte) identical to an undisturbed run."""
+    cfg, (table, mcaps) = six
+    logs = tmp_path / "logs"
+    run_id, code, out, err = _kill_workers_of_one_run(cfg, logs, tmp_path / "scratch", times=1)
+    assert code == 0, err
     (lost,) = [line for line in err.splitlines() if "a worker was lost" in line]
     assert lost.startswith("ucr3: a worker was lost (exit code SIGKILL(-9)) while computing ") and run_id in lost
     assert "Traceback" not in err and "Detailed tracebacks" not in err
@@ -134,18 +144,9 @@ def test_a_lost_worker_costs_its_run_one_retry_and_the_campaign_goes_on(six, tmp
 
 def test_a_run_whose_worker_is_lost_twice_fails_with_one_line_and_the_rest_complete(six, tmp_path):
     cfg, (table, mcaps) = six
-    logs, scratch = tmp_path / "logs", tmp_path / "scratch"
-    scratch.mkdir()
-    proc = _start(cfg, logs, scratch)
-    try:
-        run_id, pid = next(iter(_wait(lambda: _flights(scratch), "a worker to start a run").items()))
-        os.kill(pid, signal.SIGKILL)
-        retry = _wait(lambda: _flights(scratch).get(run_id) not in (None, pid) and _flights(scratch)[run_id], "the run's retry on a fresh worker")
-        os.kill(retry, signal.SIGKILL)
-        out, err = proc.communicate(timeout=300)
-    finally:
-        _end(proc)
-    assert proc.returncode == 1, err
+    logs = tmp_path / "logs"
+    run_id, code, out, err = _kill_workers_of_one_run(cfg, logs, tmp_path / "scratch", times=2)
+    assert code == 1, err
     failed = [line for line in out.splitlines() if line.startswith("  failed:")]
     assert len(failed) == 1 and run_id in failed[0] and "was lost twice (exit code SIGKILL(-9); then exit code SIGKILL(-9))" in failed[0]
     after, after_mcaps = _results(logs)
