@@ -87,7 +87,7 @@ def test_the_toy_section_is_its_own_runs_only(tmp_path):
 def test_the_registry_refuses_what_is_not_a_kind(monkeypatch):
     with pytest.raises(TypeError, match="not a run kind"):
         register(object())
-    with pytest.raises(ValueError, match=r"must be one of \['tolerance', 'sensitivity', 'calibration'\]; got 'nope'"):
+    with pytest.raises(ValueError, match=r"must be one of \['tolerance', 'sensitivity', 'calibration', 'design'\]; got 'nope'"):
         get("nope")
     monkeypatch.setenv(registry.ENV, "tests.no_such_module:Kind")
     with pytest.raises(ValueError, match="tests.no_such_module:Kind' cannot be imported"):

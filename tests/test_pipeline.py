@@ -143,7 +143,7 @@ def test_a_run_that_raises_leaves_the_others_complete(tmp_path, capsys, monkeypa
         ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [1.0, 9.0] }\n', "'geometry.eta' must be a number in \\[0.5, 4.0\\]; got 9.0"),
         ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [] }\n', "'sweep.grid.\"geometry.eta\"' must be a non-empty list"),
         ('[experiment]\nkind = "tolerance"\n[sweep]\ngrid = { "geometry.eta" = [1.2] }\nexclude = [{ "geometry.eta" = 1.2 }]\n', "at least one combination"),
-        ('[experiment]\nkind = "sim"\n', "'experiment.kind' must be one of \\['tolerance', 'sensitivity', 'calibration'\\]; got 'sim'"),
+        ('[experiment]\nkind = "sim"\n', "'experiment.kind' must be one of \\['tolerance', 'sensitivity', 'calibration', 'design'\\]; got 'sim'"),
         ('[experiment]\nkind = "tolerance"\n[tolerances.overrides]\nA9_z = 0.1\n', "'tolerances.overrides.A9_z' must be a parameter name"),
         ('[experiment]\nkind = "tolerance"\n[execution]\nn_jobs = 0\n', "'execution.n_jobs' must be an integer in \\[1, 1024\\]; got 0"),
         ("[experiment\nkind=1", "not valid TOML"),

@@ -12,11 +12,12 @@ samples whatever the batch size.
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import special, stats
 from scipy.stats import qmc
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .geometry import check_errors, vector_from_names
+from .geometry import Geometry, check_errors, vector_from_names
 from .options import DISTRIBUTIONS, SCALE_RANGE
 
 #: Truncation of ``"truncnorm"``, in standard deviations.
@@ -24,9 +25,26 @@ TRUNCATION = 3.0
 _TRUNC_STD = float(stats.truncnorm(-TRUNCATION, TRUNCATION).std())
 
 
-def resolve_tolerances(geometry, tolerances=None, scale=1.0, overrides=None):
+def resolve_tolerances(geometry: Geometry, tolerances: ArrayLike | None = None, scale: float = 1.0, overrides: dict[str, float] | None = None) -> np.ndarray:
     """The 23 tolerances of a study (mm): base (default Table 1), times ``scale``,
-    then per-parameter ``overrides`` ``{name: tolerance}`` (not scaled)."""
+    then per-parameter ``overrides`` ``{name: tolerance}`` (not scaled).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Its ``tolerances`` are the base when ``tolerances`` is None.
+    tolerances : array-like, shape (23,), optional
+        The base tolerances, mm.
+    scale : float
+        Factor on the base (not on the overrides).
+    overrides : dict, optional
+        ``{parameter name: tolerance in mm}``.
+
+    Returns
+    -------
+    ndarray, shape (23,)
+        The tolerances, mm, in eq. (13) order.
+    """
     base = geometry.tolerances if tolerances is None else check_errors(tolerances, "tolerances")
     if scale not in SCALE_RANGE:
         raise ValueError(f"The 'scale' parameter must be a non-negative number; got {scale!r}")

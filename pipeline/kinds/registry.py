@@ -21,6 +21,7 @@ KINDS = {
     "tolerance": "pipeline.kinds.tolerance:ToleranceKind",
     "sensitivity": "pipeline.kinds.sensitivity:SensitivityKind",
     "calibration": "pipeline.kinds.calibration:CalibrationKind",
+    "design": "pipeline.kinds.design:DesignKind",
 }
 #: Extra kinds for every process: ``module:Class[,module:Class...]``.
 ENV = "UCR3_KINDS"

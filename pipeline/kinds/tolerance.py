@@ -56,7 +56,7 @@ SERIES = (
 BANDS = ("position_rms", "position_p95")
 
 
-def _distribution(tc):
+def study_distribution(tc):
     if not tc.distributions:
         return tc.distribution
     return {n: tc.distributions.get(n, tc.distribution) for n in PARAM_NAMES}
@@ -123,7 +123,7 @@ class ToleranceKind(Kind):
             geometry,
             sample.lengths,
             t.n_samples,
-            distribution=_distribution(cfg.tolerances),
+            distribution=study_distribution(cfg.tolerances),
             rng=study_rng,
             batch_size=t.batch_size,
             scale=cfg.tolerances.scale,

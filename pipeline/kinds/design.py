@@ -1,0 +1,173 @@
+"""The design kind: the least-cost tolerances that meet a workspace accuracy target with a stated
+confidence (:func:`ucr3core.design.design_tolerances`), one iteration record per Monte Carlo
+check; its section is ``[design]``. The Monte Carlo takes its sizes from ``[tolerance]``
+(``n_samples``, ``batch_size``, ``sampling``), its distributions and reference tolerances from
+``[tolerances]`` (Table 1 times ``scale``, with ``overrides``) and its poses from ``[workspace]``,
+as a tolerance run does."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ucr3core import COSTS, DESIGN_METRICS, PARAM_NAMES, Interval, design_tolerances, resolve_tolerances
+
+from ..io.units import MM, Unit
+from ..tracking.rerun_sink import Compared
+from ..tracking.view import Bars, RunView
+from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
+from .build import build_geometry, pose_set
+from .tolerance import study_distribution
+
+CONFIDENCE = Interval(0.5, 0.999)
+TOLERANCE_MM = Interval(0, 10, "neither")
+MAX_ITER = Interval(1, 50, integer=True)
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """The ``[design]`` table: what to meet, with what confidence, at what cost."""
+
+    metric: str = "position_p95"
+    target: float = 0.5
+    confidence: float = 0.95
+    cost: str = "reciprocal"
+    k: dict = field(default_factory=dict)  # {parameter: cost coefficient}, default 1
+    lower: dict = field(default_factory=dict)  # {parameter: smallest tolerance, mm}, default reference / 100
+    upper: dict = field(default_factory=dict)  # {parameter: largest tolerance, mm}, default reference * 100
+    pinned: dict = field(default_factory=dict)  # {parameter: tolerance, mm} the designer cannot change
+    max_iter: int = 10
+
+
+class DesignKind(Kind):
+    name = "design"
+    section = "design"
+    config = DesignConfig
+    topic = "/design/iteration"
+    scene_title = "workspace: end effector coloured by the p95 position error at the design (m)"
+    default_metric = "cost"
+    columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
+    named_tables = ("design.k", "design.lower", "design.upper", "design.pinned")
+    units = (
+        (r"(uniform_|linear_|reference_)?cost|uniform_scale|meets_target|confidence", Unit("")),
+        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|goal|linear|tol_.*", MM),
+    )
+    plots = (Plot("costs", "cost of the design and of the uniformly scaled reference", "cost", ("cost", "uniform_cost", "linear_cost")),)
+    compared = (Compared("/history/cost"), Compared("/history/upper_bound"))
+
+    def check(self, c, d):
+        d["metric"] = c.choice("design.metric", d["metric"], DESIGN_METRICS)
+        d["target"] = c.number("design.target", d["target"], POSITIVE)
+        d["confidence"] = c.number("design.confidence", d["confidence"], CONFIDENCE)
+        d["cost"] = c.choice("design.cost", d["cost"], COSTS)
+        d["k"] = c.names("design.k", d["k"], lambda key, x: c.number(key, x, POSITIVE))
+        for bound in ("lower", "upper", "pinned"):
+            d[bound] = c.names(f"design.{bound}", d[bound], lambda key, x: c.number(key, x, TOLERANCE_MM))
+        for name in d["lower"].keys() & d["upper"].keys():
+            if d["lower"][name] > d["upper"][name]:
+                c.fail(f"design.lower.{name}", f"at most design.upper.{name} ({d['upper'][name]} mm)", d["lower"][name])
+        d["max_iter"] = c.number("design.max_iter", d["max_iter"], MAX_ITER)
+        return DesignConfig(**d)
+
+    def log_record(self, rr, record, points):
+        """The statistic against the target with its 95 % interval, and the 23 tolerances of the
+        iterate as labelled bars (mm)."""
+        lo, hi = record.get("achieved_ci_low", np.nan), record.get("achieved_ci_high", np.nan)
+        if np.isfinite(lo) and np.isfinite(hi):
+            rr.scalar("derived/achieved/upper", hi, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
+            rr.scalar("derived/achieved/lower", lo, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
+        names = tuple(n for n in PARAM_NAMES if f"tol_{n}" in record)
+        if names:
+            rr.bars("bars/tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
+
+    def views(self):
+        import rerun.blueprint as rrb
+
+        return [
+            rrb.TimeSeriesView(name="cost of each iterate (design, then uniform)", contents=["history/cost"]),
+            rrb.TimeSeriesView(
+                name="statistic / mm: achieved (band: 95 % interval), upper confidence bound, target",
+                contents=["history/achieved", "history/upper_bound", "history/target", "derived/achieved/**"],
+            ),
+            rrb.BarChartView(origin="bars/tolerances", name="tolerances of the iterate / mm"),
+            rrb.BarChartView(origin="bars/allocation", name="allocated tolerance over the reference (final design)"),
+        ]
+
+    def uses_workspace(self, cfg):
+        return True
+
+    def expected_iterations(self, cfg):
+        return 2 * cfg.design.max_iter
+
+    def run(self, spec, rng, observer=None):
+        """A tolerance design over a workspace sample (one history record per Monte Carlo check)."""
+        observer = observer or NullObserver()
+        cfg = spec.config
+        geometry = build_geometry(cfg.geometry)
+        sample_rng, design_rng = rng.spawn(2)
+        poses = pose_set(spec, geometry, sample_rng)
+        sample = poses.sample
+        scene = show_scene(geometry, sample.poses, observer)
+        d, t = cfg.design, cfg.tolerance
+        reference = resolve_tolerances(geometry, None, cfg.tolerances.scale, cfg.tolerances.overrides or None)
+        vector = lambda table, default: np.array([table.get(n, v) for n, v in zip(PARAM_NAMES, default)], dtype=float)  # noqa: E731
+        lower, upper = vector(d.lower, reference / 100), vector(d.upper, reference * 100)
+        pinned = vector(d.pinned, np.full(len(PARAM_NAMES), np.nan))
+        lower, upper = np.where(np.isnan(pinned), lower, pinned), np.where(np.isnan(pinned), upper, pinned)
+        result = design_tolerances(
+            geometry,
+            sample.lengths,
+            d.target,
+            d.metric,
+            confidence=d.confidence,
+            cost=d.cost,
+            k=vector(d.k, np.ones(len(PARAM_NAMES))),
+            reference=reference,
+            lower=lower,
+            upper=upper,
+            distribution=study_distribution(cfg.tolerances),
+            n_samples=t.n_samples,
+            batch_size=t.batch_size,
+            nominal_poses=sample.poses if geometry.is_nominal else None,
+            pose_ids=sample.index,
+            sampling=t.sampling,
+            rng=design_rng,
+            max_iter=d.max_iter,
+            callback=observer.record,
+        )
+        metrics = {
+            **poses.metrics(),
+            "target": d.target,
+            "confidence": d.confidence,
+            "cost": result.cost,
+            "uniform_cost": result.uniform_cost,
+            "uniform_scale": result.uniform_scale,
+            "linear_cost": result.linear_cost,
+            "reference_cost": result.reference_cost,
+            "achieved": result.achieved,
+            "achieved_ci_low": result.achieved_ci[0],
+            "achieved_ci_high": result.achieved_ci[1],
+            "upper_bound": result.upper_bound,
+            "linear_upper_bound": result.linear_upper_bound,
+            "uniform_upper_bound": result.uniform_upper_bound,
+            "meets_target": result.meets_target,
+            **{f"tol_{n}": float(v) for n, v in zip(PARAM_NAMES, result.tolerances)},
+        }
+        notes = [*poses.notes(), *result.notes]
+        if notes:
+            metrics["notes"] = "\n".join(notes)
+        arrays = {"tolerances": result.tolerances, "reference": result.reference, "poses": sample.poses, "position_p95": result.per_pose}
+        ratio = np.where(result.reference > 0, result.tolerances / np.where(result.reference > 0, result.reference, 1.0), np.nan)
+        view = RunView(
+            geometry=geometry,
+            points=sample.poses[:, :3],
+            values=result.per_pose,
+            value_label="end-effector positions of the workspace sample; colour: p95 position error at the design / mm",
+            value_unit="mm",
+            bars={"allocation": Bars("allocated tolerance over the reference", "1", PARAM_NAMES, ratio)},
+        )
+        view.notes = (
+            f"**Design** for {d.metric} <= {d.target:g} mm with {d.confidence:.0%} confidence ({d.cost} cost): cost {result.cost:.4g} "
+            f"against {result.uniform_cost:.4g} for the reference scaled by {result.uniform_scale:.3g}; achieved {result.achieved:.4g} mm "
+            f"[{result.achieved_ci[0]:.4g}, {result.achieved_ci[1]:.4g}], upper bound {result.upper_bound:.4g} mm."
+        )
+        return RunOutput(metrics, result.history, arrays, scene, view)
