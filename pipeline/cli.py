@@ -172,9 +172,12 @@ def _status(args):
 
 
 def _show(args):
-    from .views.queries import show
+    from .views.queries import export_run, show
 
     print(show(args.logs, args.run))
+    if args.export:
+        for path in export_run(args.logs, args.run, args.export):
+            print(f"wrote {path}")
     return EXIT_OK
 
 
@@ -357,6 +360,7 @@ def build_parser():
 
     sh = sub.add_parser("show", help="one run: parameters, status, metrics, files")
     sh.add_argument("run", help="run id (or a unique prefix)")
+    sh.add_argument("--export", metavar="DIR", help="write what the run's kind exports (a design: allocation.csv and a [tolerances] fragment)")
     _logs_option(sh, LOGS)
     sh.set_defaults(func=_show)
 

@@ -129,3 +129,32 @@ def test_bad_design_input_names_the_key(tmp_path, extra, key):
     text = DESIGN.format(extra="").replace("target = 0.5", extra) if extra.startswith("target") else DESIGN.format(extra=extra)
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_campaign(write(tmp_path, text, name="design.toml"))
+
+
+def test_show_prints_the_allocation_and_exports_a_fragment_a_tolerance_study_takes(tmp_path, capsys):
+    """`ucr3 show RUN` tables the allocation; `--export DIR` writes allocation.csv and a
+    `[tolerances] overrides` fragment of all 23 parameters, which a tolerance campaign takes as it
+    is and then studies exactly the designed tolerances."""
+    import tomllib
+
+    import pandas as pd
+
+    cfg = write(tmp_path, DESIGN.format(extra="").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
+    logs = tmp_path / "logs"
+    assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 0
+    (run,) = (logs / "design").glob("design-*")
+    capsys.readouterr()
+    assert main(["show", run.name, "--export", str(tmp_path / "out"), "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert "  allocation" in out and out.count(" mm") > 23 and "wrote " in out
+    frame = pd.read_csv(tmp_path / "out" / "allocation.csv")
+    table = pd.read_parquet(logs / "design" / "results.parquet").iloc[0]
+    assert list(frame["parameter"]) == list(PARAM_NAMES)
+    np.testing.assert_allclose(frame["allocated_mm"], [table[f"tol_{n}"] for n in PARAM_NAMES], rtol=1e-9)
+    fragment = (tmp_path / "out" / "tolerances.toml").read_text()
+    assert len(tomllib.loads(fragment)["tolerances"]["overrides"]) == 23
+    tolerance = DESIGN.format(extra="").replace('kind = "design"', 'kind = "tolerance"').replace("[design]\ntarget = 0.5\n", "")
+    study = write(tmp_path, tolerance + fragment, name="next.toml")
+    spec = load_campaign(study).runs()[0]
+    np.testing.assert_allclose([spec.config.tolerances.overrides[n] for n in PARAM_NAMES], [table[f"tol_{n}"] for n in PARAM_NAMES], rtol=1e-15)
+    assert main(["show", run.name, "--export", str(run / "x"), "--logs", str(logs)]) == 2  # never into the run's own folder

@@ -158,6 +158,13 @@ class RunKind(Protocol):
     def views(self) -> list:
         """The right column of the recording's layout: rerun blueprint views."""
 
+    def report(self, run_dir: Any) -> list[str]:
+        """Lines that ``ucr3 show`` prints after a complete run's metrics (from its folder)."""
+
+    def export(self, run_dir: Any, folder: Any) -> list:
+        """Write what ``ucr3 show RUN --export DIR`` gives of a complete run into ``folder``;
+        the paths written (ValueError when the kind has nothing to export)."""
+
 
 class Kind:
     """Defaults of a :class:`RunKind`: no section, one iteration, no extra drawing.
@@ -200,6 +207,12 @@ class Kind:
 
     def views(self) -> list:
         return []
+
+    def report(self, run_dir) -> list[str]:
+        return []
+
+    def export(self, run_dir, folder) -> list:
+        raise ValueError(f"The '--export' option: a {self.name} run has nothing to export")
 
     def __repr__(self) -> str:
         return f"<run kind {self.name!r}>"

@@ -5,7 +5,9 @@ check; its section is ``[design]``. The Monte Carlo takes its sizes from ``[tole
 ``[tolerances]`` (Table 1 times ``scale``, with ``overrides``) and its poses from ``[workspace]``,
 as a tolerance run does."""
 
+import pathlib
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +19,9 @@ from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
 from .build import build_geometry, pose_set
 from .tolerance import study_distribution
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 CONFIDENCE = Interval(0.5, 0.999)
 TOLERANCE_MM = Interval(0, 10, "neither")
@@ -36,6 +41,16 @@ class DesignConfig:
     upper: dict = field(default_factory=dict)  # {parameter: largest tolerance, mm}, default reference * 100
     pinned: dict = field(default_factory=dict)  # {parameter: tolerance, mm} the designer cannot change
     max_iter: int = 10
+
+
+def allocation(run_dir) -> "pd.DataFrame":
+    """The allocation of a design run's folder: parameter, reference_mm, allocated_mm, ratio."""
+    import pandas as pd
+
+    with np.load(pathlib.Path(run_dir) / "arrays.npz") as f:
+        tol, ref = f["tolerances"], f["reference"]
+    ratio = np.divide(tol, ref, out=np.full(len(ref), np.nan), where=ref > 0)
+    return pd.DataFrame({"parameter": PARAM_NAMES, "reference_mm": ref, "allocated_mm": tol, "ratio": ratio})
 
 
 class DesignKind(Kind):
@@ -94,6 +109,29 @@ class DesignKind(Kind):
 
     def uses_workspace(self, cfg):
         return True
+
+    def report(self, run_dir):
+        """The allocation: per parameter the reference and allocated tolerance (mm) and their ratio."""
+        frame = allocation(run_dir)
+        lines = ["  allocation", f"    {'parameter':<10} {'reference/mm':>13} {'allocated/mm':>13} {'ratio':>8}"]
+        lines += [f"    {r.parameter:<10} {r.reference_mm:13.5g} {r.allocated_mm:13.5g} {r.ratio:8.3g}" for r in frame.itertuples()]
+        return lines
+
+    def export(self, run_dir, folder):
+        """``allocation.csv`` and ``tolerances.toml``: ``[tolerances] overrides = {...}`` with all 23
+        parameters, which another experiment file takes as it is (the next tolerance study runs on
+        the designed tolerances: overrides are not scaled by ``tolerances.scale``)."""
+        import tomli_w
+
+        from ..io.files import write_frame_csv, write_text
+
+        frame = allocation(run_dir)
+        folder = pathlib.Path(folder)
+        write_frame_csv(folder / "allocation.csv", frame, index=False)
+        overrides = {r.parameter: float(r.allocated_mm) for r in frame.itertuples()}
+        header = f"# the tolerances of the design {pathlib.Path(run_dir).name} (mm), for an experiment file's [tolerances]\n"
+        write_text(folder / "tolerances.toml", header + tomli_w.dumps({"tolerances": {"overrides": overrides}}))
+        return [folder / "allocation.csv", folder / "tolerances.toml"]
 
     def expected_iterations(self, cfg):
         return 2 * cfg.design.max_iter

@@ -80,10 +80,25 @@ def show(logs_root: PathLike, run_id: str) -> str:
         lines.append("  metrics")
         for k, v in row["metrics"].items():
             lines.append(f"    {k:<28} {shown(k, v)}")
+    if row["status"] in ("complete", "stale") and path.exists():
+        lines.extend(registry.get(row["kind"]).report(path))
     if row["error"]:
         lines.append("  error")
         lines.extend("    " + line for line in row["error"].strip().splitlines()[-6:])
     return "\n".join(lines)
+
+
+def export_run(logs_root: PathLike, run_id: str, folder: PathLike) -> list:
+    """``ucr3 show RUN --export DIR``: what the run's kind exports of a complete run, into ``folder``."""
+    from ..io.files import check_folder
+
+    row = find_run(logs_root, run_id)
+    folder = check_folder(folder, "--export")
+    if row["status"] not in ("complete", "stale"):
+        raise ValueError(f"run {row['run_id']} is {row['status']}, not complete: nothing to export")
+    if pathlib.Path(folder).absolute().resolve().is_relative_to(pathlib.Path(row["path"]).resolve()):
+        raise ValueError(f"The '--export' option names a place inside the run's own folder ({row['path']}): refused, nothing written")
+    return registry.get(row["kind"]).export(pathlib.Path(row["path"]), folder)
 
 
 def default_columns(table):
