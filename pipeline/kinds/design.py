@@ -67,7 +67,7 @@ class DesignKind(Kind):
         (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|goal|linear|tol_.*", MM),
     )
     plots = (Plot("costs", "cost of the design and of the uniformly scaled reference", "cost", ("cost", "uniform_cost", "linear_cost")),)
-    compared = (Compared("/history/cost"), Compared("/history/upper_bound"))
+    compared = (Compared("/derived/cost/design"), Compared("/derived/statistic/design_upper_bound"))
 
     def check(self, c, d):
         d["metric"] = c.choice("design.metric", d["metric"], DESIGN_METRICS)
@@ -84,12 +84,20 @@ class DesignKind(Kind):
         return DesignConfig(**d)
 
     def log_record(self, rr, record, points):
-        """The statistic against the target with its 95 % interval, and the 23 tolerances of the
-        iterate as labelled bars (mm)."""
+        """Per phase (the design's iterates, then the uniform design's) its own series: cost, and the
+        statistic's upper confidence bound against the target; for the design's iterates the
+        statistic with its 95 % interval and the 23 tolerances as labelled bars (mm)."""
+        phase = str(record.get("phase", "design"))
+        rr.scalar(f"derived/cost/{phase}", record["cost"], name=f"cost: {phase}")
+        rr.scalar(f"derived/statistic/{phase}_upper_bound", record["upper_bound"], name=f"upper confidence bound: {phase} / mm")
+        rr.scalar("derived/statistic/target", record["target"], name="target / mm", color=[220, 40, 40])
+        if phase != "design":
+            return
+        rr.scalar("derived/statistic/achieved", record["achieved"], name="achieved: design / mm")
         lo, hi = record.get("achieved_ci_low", np.nan), record.get("achieved_ci_high", np.nan)
         if np.isfinite(lo) and np.isfinite(hi):
-            rr.scalar("derived/achieved/upper", hi, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
-            rr.scalar("derived/achieved/lower", lo, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
+            rr.scalar("derived/statistic/band/upper", hi, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
+            rr.scalar("derived/statistic/band/lower", lo, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
         names = tuple(n for n in PARAM_NAMES if f"tol_{n}" in record)
         if names:
             rr.bars("bars/tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
@@ -98,12 +106,12 @@ class DesignKind(Kind):
         import rerun.blueprint as rrb
 
         return [
-            rrb.TimeSeriesView(name="cost of each iterate (design, then uniform)", contents=["history/cost"]),
+            rrb.TimeSeriesView(name="cost of each iterate: the design's, then the uniformly scaled reference's", contents=["derived/cost/**"]),
             rrb.TimeSeriesView(
-                name="statistic / mm: achieved (band: 95 % interval), upper confidence bound, target",
-                contents=["history/achieved", "history/upper_bound", "history/target", "derived/achieved/**"],
+                name="statistic / mm: achieved (band: 95 % interval), upper confidence bounds, target",
+                contents=["derived/statistic/**"],
             ),
-            rrb.BarChartView(origin="bars/tolerances", name="tolerances of the iterate / mm"),
+            rrb.BarChartView(origin="bars/tolerances", name="tolerances of the design's iterate / mm"),
             rrb.BarChartView(origin="bars/allocation", name="allocated tolerance over the reference (final design)"),
         ]
 
