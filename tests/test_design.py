@@ -54,7 +54,8 @@ def test_a_design_meets_its_target_with_confidence_and_costs_less_than_uniform_s
     geometry, sample = workspace
     design = design_tolerances(geometry, sample.lengths, 0.5, nominal_poses=sample.poses, n_samples=500, rng=3)
     assert design.meets_target and design.upper_bound <= 0.5 and design.upper_bound >= 0.5 * 0.95
-    assert design.achieved_ci[0] < design.achieved < design.achieved_ci[1] < design.upper_bound + 1e-12 or design.achieved_ci[1] >= design.upper_bound
+    # one-sided 95 %: above the estimate, below the two-sided 95 % interval's upper end
+    assert design.achieved_ci[0] < design.achieved < design.upper_bound < design.achieved_ci[1]
     assert design.cost < design.uniform_cost and design.uniform_upper_bound <= 0.5
     assert [h["iteration"] for h in design.history] == list(range(len(design.history)))
     assert {h["phase"] for h in design.history} == {"design", "uniform"}

@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .distributions import error_std, errors_from_uniform, resolve_distributions
-from .error_model import error_jacobian
+from .design import LinearModel
+from .distributions import resolve_distributions
 from .forward import forward_kinematics
 from .geometry import Geometry, check_errors
 from .kinematics import check_lengths
@@ -71,16 +71,6 @@ class ToleranceAllocation:
     reference_cost: float
     table: list
     verify_samples: int
-
-
-def _linear_metric(T_pos, U, kinds, tol, metric):
-    """The metric (mm) of the position error under the linear model."""
-    if metric == "rms":
-        sigma = error_std(kinds, tol)
-        return float(np.sqrt(np.mean(np.sum((T_pos * sigma) ** 2, axis=(-2, -1)))))
-    dE = errors_from_uniform(U, kinds, tol)  # (K, 23)
-    err = np.linalg.norm(np.einsum("mjk,nk->nmj", T_pos, dE), axis=-1)
-    return float(np.percentile(err, float(metric[1:])))
 
 
 def _proportions(A, f, k, scale, lo, hi):
@@ -167,14 +157,15 @@ def allocate_tolerances(
     lo, hi = (float(v) for v in bounds)
     if not (0 < lo < hi):
         raise ValueError(f"The 'bounds' parameter must be (min, max) with 0 < min < max; got {bounds!r}")
-    kinds = resolve_distributions(distribution)
+    resolve_distributions(distribution)  # checked here, before anything is computed
     # set up
     if nominal_poses is None:
         nominal_poses, ok = forward_kinematics(geometry, lengths)
         if not ok.all():
             raise ValueError("The 'lengths' argument holds poses the geometry cannot reach")
     lin_seed, mc_seed = np.random.SeedSequence(rng).spawn(2)
-    linear = _LinearAllocation.of(geometry, nominal_poses, kinds, k, lo, hi, metric, np.random.default_rng(lin_seed).random((n_linear, N_PARAMS)))
+    model = LinearModel.of(geometry, np.asarray(nominal_poses, dtype=float), distribution, n_linear, np.random.default_rng(lin_seed))
+    linear = _LinearAllocation(model, k, lo, hi, metric)
     # iterate: the linear allocation, checked by Monte Carlo and tightened where it misses
     goal = margin * target
     tol = linear.tolerances(linear.solve(goal))
@@ -213,30 +204,21 @@ def allocate_tolerances(
 
 @dataclass(frozen=True)
 class _LinearAllocation:
-    """The linear model of an allocation: tolerances of a given overall scale
-    (:func:`_proportions`) and their metric, and the scale that meets a goal."""
+    """The linear model of an allocation (:class:`~ucr3core.design.LinearModel`): tolerances of a
+    given overall scale (:func:`_proportions`) and their metric, and the scale that meets a goal."""
 
-    T_pos: np.ndarray  # (M, 3, 23) position rows of T_R
-    A: np.ndarray  # (23,) workspace mean of the squared column norms
-    f: np.ndarray  # (23,) standard deviation per unit tolerance
+    model: LinearModel
     k: np.ndarray  # (23,) cost coefficients
-    kinds: tuple
     lo: float
     hi: float
     metric: str
-    U: np.ndarray  # (n_linear, 23) common random uniforms
-
-    @classmethod
-    def of(cls, geometry, nominal_poses, kinds, k, lo, hi, metric, U):
-        T_pos = error_jacobian(geometry, nominal_poses)[:, :3]
-        A = np.mean(np.sum(T_pos**2, axis=1), axis=0)
-        return cls(T_pos, A, error_std(kinds, np.ones(N_PARAMS)), k, kinds, lo, hi, metric, U)
 
     def tolerances(self, scale):
-        return _proportions(self.A, self.f, self.k, scale, self.lo, self.hi)
+        m = self.model
+        return _proportions(m.w / (m.f * m.f), m.f, self.k, scale, self.lo, self.hi)
 
     def value_of(self, tol):
-        return _linear_metric(self.T_pos, self.U, self.kinds, tol, self.metric)
+        return self.model.value(tol, f"position_{self.metric}")
 
     def solve(self, goal):
         """The scale whose tolerances give the metric ``goal`` (geometric bisection)."""

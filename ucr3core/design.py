@@ -21,7 +21,8 @@ this is the closed form ``t_i ∝ (k_i r_i / w_i)^(1/3)``.
 **The nonlinear step.** The design's statistic is then measured by :func:`tolerance_study`
 with the same random numbers at every iteration (so that iterates compare on the same dice),
 and the goal of the linear step is moved until the one-sided upper confidence bound of the
-statistic, ``value + z_confidence * se`` (``se`` from the study's 95 % jackknife interval),
+statistic, ``value + t se`` (``se`` and the degrees of freedom of Student's ``t`` from the
+study's grouped jackknife, :func:`~ucr3core.intervals.jackknife_se`),
 meets the target as closely as it can from below: the least cost that is met with the stated
 confidence. The same is done for the reference tolerances scaled by one factor (the uniform
 design a designer would make without this), for comparison.
@@ -32,7 +33,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import scipy.stats
 from numpy.typing import ArrayLike
 
 from .constants import N_PARAMS, PARAM_NAMES
@@ -40,6 +40,7 @@ from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
 from .forward import forward_kinematics
 from .geometry import Geometry
+from .intervals import jackknife_se, t_half_width
 from .kinematics import check_lengths
 from .montecarlo import tolerance_study
 from .options import Distribution, Sampling
@@ -179,7 +180,7 @@ class ToleranceDesign:
     achieved, achieved_ci : float, (float, float)
         Its Monte Carlo statistic (mm) and 95 % interval.
     upper_bound : float
-        ``achieved + z_confidence * se``: what is met with the stated confidence, mm.
+        ``achieved + t se`` (one-sided at ``confidence``): what is met with that confidence, mm.
     meets_target : bool
         ``upper_bound <= target``.
     linear_tolerances, linear_cost, linear_upper_bound
@@ -214,21 +215,39 @@ class ToleranceDesign:
     notes: list = field(default_factory=list)
     per_pose: np.ndarray | None = None
 
-    @property
-    def table(self) -> list[dict]:
-        """One row per parameter: name, reference, allocated (mm) and their ratio."""
-        return [
-            {"parameter": n, "reference": float(r), "allocated": float(t), "ratio": float(t / r) if r > 0 else float("nan")}
-            for n, r, t in zip(PARAM_NAMES, self.reference, self.tolerances)
-        ]
+
+def _upper(study, metric: str, confidence: float, pose_variance: bool) -> tuple[float, tuple, float]:
+    """``(value, (ci_low, ci_high), one-sided upper bound)`` of ``metric`` in a study: the 95 %
+    interval it reports, and ``value + t se`` at ``confidence`` (one-sided: the two-sided level
+    ``2 confidence - 1``) with the standard error and degrees of freedom of the same jackknife."""
+    rows = study.replicates[metric]
+    se, df = jackknife_se(rows, study.position_workspace.layout, pose_variance)
+    summary = study.summary()
+    bound = rows[0] + t_half_width(se[0], df[0], 2 * confidence - 1)
+    return float(rows[0]), (float(summary[f"{metric}_ci_low"]), float(summary[f"{metric}_ci_high"])), float(bound)
 
 
-def _upper(summary: dict, metric: str, z: float) -> tuple[float, tuple, float]:
-    """``(value, (ci_low, ci_high), one-sided upper bound)`` of ``metric`` in a study's summary."""
-    value = float(summary[metric])
-    lo, hi = float(summary.get(f"{metric}_ci_low", np.nan)), float(summary.get(f"{metric}_ci_high", np.nan))
-    se = (hi - lo) / (2 * scipy.stats.norm.ppf(0.975)) if np.isfinite(lo) and np.isfinite(hi) else 0.0
-    return value, (lo, hi), value + z * se
+def _meet(target: float, max_iter: int, propose, measure) -> tuple:
+    """The largest step ``x`` (a goal, a scale) whose ``measure(propose(x))`` upper bound meets
+    ``target``, searched from ``x = 1`` by ``x *= target / bound`` (the bound moves about in
+    proportion) until it is within CLOSE below the target, ``max_iter`` checks, or the proposal
+    stops changing (at its bounds). ``(x, proposal, measurement)`` of the cheapest check that
+    meets it, else of the last check; ``measure`` returns the bound first."""
+    x, best, last = 1.0, None, None
+    assert max_iter >= 1
+    for _ in range(max_iter):
+        t = propose(x)
+        if last is not None and np.array_equal(t, last[1]):
+            break  # at the bounds: nothing more to move
+        m = measure(t, x)
+        last = (x, t, m)
+        if m[0] <= target and (best is None or x > best[0]):
+            best = last
+        if (1 - CLOSE) * target <= m[0] <= target:
+            break
+        x *= (target / m[0]) * (1 - CLOSE / 2)
+    assert last is not None
+    return best or last
 
 
 def design_tolerances(
@@ -248,6 +267,7 @@ def design_tolerances(
     batch_size: int | None = None,
     nominal_poses: ArrayLike | None = None,
     pose_ids: ArrayLike | None = None,
+    pose_variance: bool = True,
     sampling: Sampling = "sobol",
     n_linear: int = 1000,
     rng: np.random.Generator | int | None = None,
@@ -277,8 +297,9 @@ def design_tolerances(
     lower, upper : array-like, shape (23,), optional
         Bounds of each tolerance, mm (default ``reference / 100`` and ``reference * 100``); a
         parameter with ``lower == upper`` is pinned.
-    distribution, n_samples, batch_size, nominal_poses, pose_ids, sampling
-        Of the Monte Carlo, as :func:`tolerance_study`.
+    distribution, n_samples, batch_size, nominal_poses, pose_ids, pose_variance, sampling
+        Of the Monte Carlo, as :func:`tolerance_study` (``pose_variance=False`` when the poses
+        are the population: a task).
     n_linear : int
         Common random samples of the linear model's percentiles.
     rng : Generator or int
@@ -311,7 +332,6 @@ def design_tolerances(
     free = ref > 0  # a parameter with no tolerance stays exact
     lo, hi = np.where(free, np.maximum(lo, 1e-12), 0.0), np.where(free, hi, 0.0)
     model = CostModel(cost, coeff, np.where(free, ref, 1.0))
-    z = float(scipy.stats.norm.ppf(confidence))
     root = rng.bit_generator.seed_seq if isinstance(rng, np.random.Generator) else np.random.SeedSequence(rng)
     lin_seed, mc_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 0x64)).spawn(2)  # type: ignore[attr-defined]
     lin_rng = np.random.default_rng(lin_seed)
@@ -323,7 +343,7 @@ def design_tolerances(
     linear = LinearModel.of(geometry, nominal_poses, distribution, n_linear, lin_rng)
     history: list[dict] = []
 
-    def measure(t, phase, goal):
+    def measure(t, phase, step):
         study = tolerance_study(
             geometry,
             lengths,
@@ -334,15 +354,16 @@ def design_tolerances(
             batch_size=batch_size,
             nominal_poses=nominal_poses,
             pose_ids=pose_ids,
+            pose_variance=pose_variance,
             sampling=sampling,
             sobol_samples=0,
         )
-        value, ci, bound = _upper(study.summary(), metric, z)
+        value, ci, bound = _upper(study, metric, confidence, pose_variance)
         record = {
             "iteration": len(history),
             "phase": phase,
+            "step": step,
             "cost": model.total(t),
-            "goal": goal,
             "linear": linear.value(t, metric),
             "achieved": value,
             "achieved_ci_low": ci[0],
@@ -357,23 +378,12 @@ def design_tolerances(
             callback(record)
         return bound, value, ci, study
 
-    # the design: the linear optimum, then its goal moved until the upper bound meets the target
-    goal = target
-    t = linear.design(model, goal, metric, lo, hi)
-    bound, value, ci, study = measure(t, "design", goal)
-    linear_t, linear_bound = t, bound
-    best = (t, bound, value, ci, study) if bound <= target else None
-    for _ in range(max_iter - 1):
-        if bound <= target and bound >= (1 - CLOSE) * target or (bound > target and np.array_equal(t, lo)):
-            break  # close enough; or already at the lower bounds, which cannot be tightened
-        goal *= (target / bound) * (1 - CLOSE / 2)  # the bound moves about in proportion to the goal
-        t = linear.design(model, goal, metric, lo, hi)
-        bound, value, ci, study = measure(t, "design", goal)
-        if bound <= target and (best is None or model.total(t) < model.total(best[0])):
-            best = (t, bound, value, ci, study)
+    # the design: the linear optimum at the goal step x target, the step moved until the upper bound meets the target
+    design = lambda step: linear.design(model, step * target, metric, lo, hi)  # noqa: E731
+    _, t, (bound, value, ci, study) = _meet(target, max_iter, design, lambda t, step: measure(t, "design", step))
+    linear_t, linear_bound, n_design = design(1.0), history[0]["upper_bound"], len(history)  # the first check is the linear optimum's
     notes = []
-    if best is None:
-        best = (t, bound, value, ci, study)
+    if bound > target:
         at_lower = np.array_equal(t, lo)
         notes.append(
             f"the target {target:g} mm is not met with {confidence:.0%} confidence "
@@ -383,22 +393,11 @@ def design_tolerances(
                 else f"at the last iterate (upper bound {bound:.4g} mm): take more samples for a narrower interval, or more iterations"
             )
         )
-    t, bound, value, ci, study = best
     # the uniform design: the reference times one factor (within the bounds: a pinned parameter stays pinned)
     uniform = lambda s: np.clip(ref * s, lo, hi)  # noqa: E731
-    s = 1.0
-    u_bound = measure(uniform(s), "uniform", s)[0]
-    if u_bound <= target:
-        notes.append(f"the reference tolerances already meet the target (upper bound {u_bound:.4g} mm): the design loosens them")
-    u_best = (s, u_bound) if u_bound <= target else None
-    for _ in range(max_iter - 1):
-        if u_bound <= target and u_bound >= (1 - CLOSE) * target:
-            break
-        s *= (target / u_bound) * (1 - CLOSE / 2)
-        u_bound = measure(uniform(s), "uniform", s)[0]
-        if u_bound <= target and (u_best is None or s > u_best[0]):
-            u_best = (s, u_bound)
-    u_s, u_bound = u_best if u_best is not None else (s, u_bound)
+    u_s, _, (u_bound, *_) = _meet(target, max_iter, uniform, lambda t, s: measure(t, "uniform", s))
+    if history[n_design]["meets_target"]:  # the uniform design's first check: the reference itself
+        notes.append(f"the reference tolerances already meet the target (upper bound {history[n_design]['upper_bound']:.4g} mm): the design loosens them")
     return ToleranceDesign(
         tolerances=t,
         reference=ref,

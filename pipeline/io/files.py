@@ -119,6 +119,14 @@ def read_bounded(path: "PathLike", limit: int) -> bytes | None:
     return None if len(data) > limit else data
 
 
+def inside(path: "PathLike", folder: "PathLike") -> bool:
+    """Whether ``path``, links resolved, is ``folder`` or under it (False for a link loop)."""
+    try:
+        return pathlib.Path(path).absolute().resolve().is_relative_to(pathlib.Path(folder).resolve())
+    except (OSError, RuntimeError):
+        return False
+
+
 def check_folder(folder: "PathLike", argument: str) -> pathlib.Path:
     """``folder`` when a command may write files into it (a folder, or none yet, under a folder
     this process may write); ValueError naming ``argument`` otherwise, before anything is written."""

@@ -63,10 +63,10 @@ class DesignKind(Kind):
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
     named_tables = ("design.k", "design.lower", "design.upper", "design.pinned")
     units = (
-        (r"(uniform_|linear_|reference_)?cost|uniform_scale|meets_target|confidence", Unit("")),
-        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|goal|linear|tol_.*", MM),
+        (r"(uniform_|linear_|reference_)?cost|uniform_scale|step|meets_target|confidence", Unit("")),
+        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear|tol_.*", MM),
     )
-    plots = (Plot("costs", "cost of the design and of the uniformly scaled reference", "cost", ("cost", "uniform_cost", "linear_cost")),)
+    plots = (Plot("costs", "cost of the design and of the uniformly scaled reference (both meet the target)", "cost", ("cost", "uniform_cost")),)
     compared = (Compared("/derived/cost/design"), Compared("/derived/statistic/design_upper_bound"))
 
     def check(self, c, d):
@@ -175,6 +175,7 @@ class DesignKind(Kind):
             batch_size=t.batch_size,
             nominal_poses=sample.poses if geometry.is_nominal else None,
             pose_ids=sample.index,
+            pose_variance=poses.pose_variance,
             sampling=t.sampling,
             rng=design_rng,
             max_iter=d.max_iter,

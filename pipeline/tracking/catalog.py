@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 
-from ..io.files import quoted, valid_name
+from ..io.files import inside, quoted, valid_name
 from .fingerprint import core_fingerprint
 
 SCHEMA = """
@@ -338,11 +338,7 @@ def run_folder(root, campaign, run_id) -> pathlib.Path | None:
     if not (valid_name(campaign) and valid_name(run_id)):
         return None
     path = pathlib.Path(root) / campaign / run_id
-    try:
-        inside = path.resolve().is_relative_to(pathlib.Path(root).resolve())
-    except (OSError, RuntimeError):  # a link loop
-        return None
-    return path if inside else None
+    return path if inside(path, root) else None
 
 
 _warned: set = set()

@@ -28,7 +28,7 @@ import pandas as pd
 
 from ucr3core import parameter_limb, parameter_part
 
-from ..io.files import PathLike, check_folder, quoted, write_frame_csv
+from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
 from ..io.units import Unit, interval_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
@@ -188,9 +188,9 @@ def compare(
     else:
         raise ValueError("give run ids or --campaign NAME")
     if out is not None:
-        inside = [r for r, d in rows if pathlib.Path(out).absolute().resolve().is_relative_to(pathlib.Path(d).resolve())]
-        if inside:
-            raise ValueError(f"The '--out' option names a place inside the folder of a run it compares ({inside[0]}): refused, nothing written")
+        within = [r for r, d in rows if inside(out, d)]
+        if within:
+            raise ValueError(f"The '--out' option names a place inside the folder of a run it compares ({within[0]}): refused, nothing written")
     damaged = [r for r, d in rows if not intact(d)]
     if damaged:
         raise ValueError(

@@ -90,13 +90,13 @@ def show(logs_root: PathLike, run_id: str) -> str:
 
 def export_run(logs_root: PathLike, run_id: str, folder: PathLike) -> list:
     """``ucr3 show RUN --export DIR``: what the run's kind exports of a complete run, into ``folder``."""
-    from ..io.files import check_folder
+    from ..io.files import check_folder, inside
 
     row = find_run(logs_root, run_id)
     folder = check_folder(folder, "--export")
     if row["status"] not in ("complete", "stale"):
         raise ValueError(f"run {row['run_id']} is {row['status']}, not complete: nothing to export")
-    if pathlib.Path(folder).absolute().resolve().is_relative_to(pathlib.Path(row["path"]).resolve()):
+    if inside(folder, row["path"]):
         raise ValueError(f"The '--export' option names a place inside the run's own folder ({row['path']}): refused, nothing written")
     return registry.get(row["kind"]).export(pathlib.Path(row["path"]), folder)
 
