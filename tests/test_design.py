@@ -1,4 +1,4 @@
-"""Issue 23 (in progress): the design kind's core, ``ucr3core.design``, and the kind itself."""
+"""The design kind's core, ``ucr3core.design``, and the kind itself."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,16 @@ from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
 from tests.test_pipeline import write
 from ucr3core import PARAM_NAMES, Geometry, Workspace
-from ucr3core.design import CostModel, LinearModel, design_tolerances, lagrange_tolerances
+from ucr3core.design import PARAM_GROUPS, CostModel, LinearModel, ProcessTable, design_tolerances, lagrange_tolerances
+from ucr3core.intervals import max_percentile_rows
+
+#: A process table whose tightest processes meet a 0.5 mm p95 target (Table 1 gives about 5 mm).
+PROCESSES = {
+    "lengths": [("turned", 0.05, 1.0), ("ground", 0.01, 3.0), ("lapped", 0.002, 10.0)],
+    "stroke": [("rolled screw", 0.02, 1.0), ("ground screw", 0.005, 4.0), ("calibrated screw", 0.001, 12.0)],
+    "platform_joints": [("milled", 0.05, 1.0), ("jig bored", 0.01, 2.5), ("ground", 0.003, 6.0), ("lapped", 0.001, 15.0)],
+    "base_joints": [("milled", 0.05, 1.0), ("jig bored", 0.01, 2.5), ("ground", 0.003, 6.0), ("lapped", 0.001, 15.0)],
+}
 
 
 @pytest.fixture(scope="module")
@@ -79,6 +88,78 @@ def test_an_unreachable_target_is_said(workspace):
     assert len([h for h in design.history if h["phase"] == "design"]) == 1  # the lower bounds cannot be tightened: no more iterations
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_process_choice_is_the_least_cost_of_a_brute_force_enumeration(workspace, seed):
+    """A reduced case: 4 free parameters (the others pinned), 3 or 4 processes each, random
+    costs and a budget between the tightest and the loosest choice; the integer program's cost
+    equals the least cost over every combination within the budget (sum w t^2 <= B)."""
+    import itertools
+
+    geometry, sample = workspace
+    rng = np.random.default_rng(seed)
+    linear = LinearModel.of(geometry, sample.poses, "normal", 10, rng)
+    free = rng.choice(23, 4, replace=False)
+    table = {g: [(n, t, float(rng.uniform(0.5, 3.0)) * c) for n, t, c in rows] for g, rows in PROCESSES.items()}
+    pins = np.where(np.isin(np.arange(23), free), np.nan, geometry.tolerances / 10)
+    processes = ProcessTable.of(table, rng.uniform(0.5, 2.0, 23), np.zeros(23), np.full(23, np.inf), pins)
+    w = linear.w
+    fixed = float(np.nansum(w * np.where(np.isnan(pins), 0, pins) ** 2))
+    lo = fixed + float(sum(w[i] * processes.tolerances[i].min() ** 2 for i in free))
+    hi = fixed + float(sum(w[i] * processes.tolerances[i].max() ** 2 for i in free))
+    for budget in rng.uniform(lo, hi, 5):
+        best = np.inf
+        for combo in itertools.product(*(range(len(processes.tolerances[i])) for i in free)):
+            t = np.array([processes.tolerances[i][j] for i, j in zip(free, combo)])
+            if fixed + np.sum(w[free] * t**2) <= budget:
+                best = min(best, sum(processes.costs[i][j] for i, j in zip(free, combo)))
+        chosen = processes.solve(w, budget)
+        assert chosen is not None and np.sum(w * chosen**2) <= budget * (1 + 1e-9)
+        assert processes.total(chosen) == pytest.approx(best, rel=1e-12)
+        np.testing.assert_array_equal(chosen[~processes.chosen], pins[~processes.chosen])
+    assert processes.solve(w, 0.5 * lo) is None  # below the tightest choice: no solution
+
+
+def test_a_process_design_meets_its_target_and_names_each_parameters_process(workspace):
+    geometry, sample = workspace
+    design = design_tolerances(geometry, sample.lengths, 0.5, cost="process", processes=PROCESSES, nominal_poses=sample.poses, n_samples=300, rng=3)
+    assert design.meets_target and design.cost < design.uniform_cost
+    by_param = dict(zip(PARAM_NAMES, design.processes))
+    group_of = {p: g for g, params in PARAM_GROUPS.items() for p in params}
+    for name, t in zip(PARAM_NAMES, design.tolerances):  # each tolerance is the one its named process holds
+        assert (by_param[name], t) in {(n, tol) for n, tol, _ in PROCESSES[group_of[name]]}
+    with pytest.raises(ValueError, match="for every group"):
+        design_tolerances(geometry, sample.lengths, 0.5, cost="process", processes={"stroke": PROCESSES["stroke"]}, nominal_poses=sample.poses)
+
+
+@pytest.mark.parametrize("metric, target", [("orientation_p95", 0.05), ("position_max_p95", 0.8), ("orientation_max_p95", 0.08)])
+def test_orientation_and_worst_pose_designs_meet_their_target_in_their_unit(workspace, metric, target):
+    geometry, sample = workspace
+    design = design_tolerances(geometry, sample.lengths, target, metric, nominal_poses=sample.poses, n_samples=400, rng=5)
+    assert design.unit == ("deg" if metric.startswith("orientation") else "mm")
+    assert design.meets_target and (1 - 0.05) * target <= design.upper_bound <= target
+    assert design.achieved_ci[0] < design.achieved < design.upper_bound
+
+
+def test_the_linear_model_predicts_the_monte_carlo_orientation_and_worst_pose_statistics(workspace):
+    """At Table 1 / 20 the error is linear to a fraction of a per cent: the linear model's
+    orientation RMS and worst-pose p95 agree with a 4000-sample Monte Carlo (tolerance from
+    its interval); max_percentile_rows' row 0 is the worst pose's p95 of the kept errors."""
+    from ucr3core import tolerance_study
+
+    geometry, sample = workspace
+    t = geometry.tolerances / 20
+    linear = LinearModel.of(geometry, sample.poses, "normal", 4000, np.random.default_rng(7))
+    study = tolerance_study(geometry, sample.lengths, 4000, t, rng=8, nominal_poses=sample.poses, keep_errors=True, sobol_samples=0)
+    summary = study.summary()
+    lo, hi = summary["orientation_rms_ci_low"], summary["orientation_rms_ci_high"]
+    assert lo - 0.01 * (hi - lo) <= linear.value(t, "orientation_rms") <= hi + 0.01 * (hi - lo)
+    rows = max_percentile_rows(study.errors["position"], 95.0)
+    assert rows[0] == pytest.approx(np.max(np.percentile(study.errors["position"].astype(float), 95, axis=0)), rel=1e-12)
+    assert np.isnan(rows[-1]) and np.isfinite(rows[1:17]).all()
+    spread = np.std(rows[1:17]) * np.sqrt(15)  # the jackknife's standard error
+    assert abs(linear.value(t, "position_max_p95") - rows[0]) < 4 * spread + 0.02 * rows[0]
+
+
 DESIGN = """
 [experiment]
 name = "design"
@@ -130,6 +211,63 @@ def test_bad_design_input_names_the_key(tmp_path, extra, key):
     text = DESIGN.format(extra="").replace("target = 0.5", extra) if extra.startswith("target") else DESIGN.format(extra=extra)
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_campaign(write(tmp_path, text, name="design.toml"))
+
+
+def processes_toml(groups=tuple(PROCESSES)) -> str:
+    """``[design.processes]`` of :data:`PROCESSES` for the groups named."""
+    lines = ['cost = "process"', "[design.processes]"]
+    for g in groups:
+        rows = ", ".join(f'{{ name = "{n}", tolerance = {t}, cost = {c} }}' for n, t, c in PROCESSES[g])
+        lines.append(f"{g} = [{rows}]")
+    return "\n".join(lines)
+
+
+@pytest.mark.parametrize(
+    "extra, key, why",
+    [
+        (processes_toml(("lengths", "platform_joints", "base_joints")), "design.processes.stroke", "every group"),
+        ("lower = { r1 = 0.0005 }\n" + processes_toml(), "design.lower.r1", "tightest process of the group 'stroke'"),
+        ("upper = { A2_x = 0.0001 }\n" + processes_toml(), "design.upper.A2_x", "no process holds less"),
+        ('[design.processes]\nstroke = [{ name = "x", tolerance = 0.01, cost = 1 }]', "design.processes", "unless design.cost = 'process'"),
+        (processes_toml() + '\nwheels = [{ name = "x", tolerance = 0.01, cost = 1 }]', "design.processes.wheels", "one of the groups"),
+        (processes_toml().replace("cost = 4.0", "cost = -4.0"), "design.processes.stroke[1].cost", "a number > 0"),
+        ("target = 0.02", "design.target", "tightest tolerances can meet"),
+        ("target = 0.01\n" + processes_toml(), "design.target", "its tightest process"),
+    ],
+)
+def test_bad_process_tables_and_unreachable_targets_exit_2_naming_the_key(tmp_path, capsys, extra, key, why):
+    """Refused when the campaign loads, before anything runs: a group without processes, a
+    bound below what the group's tightest process holds, a target below what the tightest
+    tolerances give to first order over the workspace (lower bounds Table 1 / 100, or the
+    tightest processes)."""
+    text = DESIGN.format(extra=extra)
+    if extra.startswith("target"):
+        text = text.replace("target = 0.5\n", "")
+    cfg = write(tmp_path, text, name="design.toml")
+    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"'{key}' must be" in err and why in err and not (tmp_path / "logs" / "design").exists()
+
+
+def test_a_process_design_run_shows_and_exports_each_parameters_process(tmp_path, capsys):
+    import pandas as pd
+
+    cfg = write(tmp_path, DESIGN.format(extra=processes_toml() + "\n[design.pinned]\nA1_z = 0.004").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
+    logs = tmp_path / "logs"
+    assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 0
+    (run,) = (logs / "design").glob("design-*")
+    capsys.readouterr()
+    assert main(["show", run.name, "--export", str(tmp_path / "out"), "--logs", str(logs)]) == 0
+    out = capsys.readouterr().out
+    assert "  process" in out and "(pinned)" in out
+    frame = pd.read_csv(tmp_path / "out" / "allocation.csv", keep_default_na=False)
+    table = pd.read_parquet(logs / "design" / "results.parquet").iloc[0]
+    assert table["meets_target"] and table["cost"] < table["uniform_cost"]
+    holds = {(g, n): t for g, rows in PROCESSES.items() for n, t, _ in rows}
+    group_of = {p: g for g, params in PARAM_GROUPS.items() for p in params}
+    for r in frame.itertuples():
+        assert r.allocated_mm == (0.004 if r.parameter == "A1_z" else holds[group_of[r.parameter], r.process])
+    assert frame.set_index("parameter").loc["A1_z", "process"] == ""
 
 
 def test_show_prints_the_allocation_and_exports_a_fragment_a_tolerance_study_takes(tmp_path, capsys):

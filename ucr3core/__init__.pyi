@@ -6,14 +6,38 @@ from .calibration import CalibrationResult, calibrate
 from .calibration_options import LMOptions, MAPOptions, PaperOptions, method_options
 from .compensation import compensate
 from .constants import END_EFFECTOR_LENGTH, N_PARAMS, PAPER_ETA, PARAM_NAMES, PLATFORM_RADIUS, TOLERANCES, parameter_limb, parameter_part
-from .design import COSTS, DESIGN_METRICS, CostModel, LinearModel, ToleranceDesign, design_tolerances, lagrange_tolerances
+from .design import (
+    COSTS,
+    DESIGN_METRICS,
+    PARAM_GROUPS,
+    CostModel,
+    LinearModel,
+    ProcessTable,
+    ToleranceDesign,
+    design_tolerances,
+    lagrange_tolerances,
+    metric_unit,
+    upper_confidence_bound,
+)
 from .distributions import resolve_tolerances
 from .error_model import error_jacobian
 from .fk_constants import FK_STATUS
 from .forward import FKInfo, forward_kinematics, home_guess, home_pose
 from .geometry import Geometry, vector_from_names
 from .identifiability import INDICES, Identifiability, PoseSelection, identifiability, observability, select_poses
-from .intervals import LEVEL, POSE_GROUPS, SAMPLE_GROUPS, STATISTICS, Layout, jackknife_interval, jackknife_se, paired_interval, statistic_rows, t_half_width
+from .intervals import (
+    LEVEL,
+    POSE_GROUPS,
+    SAMPLE_GROUPS,
+    STATISTICS,
+    Layout,
+    jackknife_interval,
+    jackknife_se,
+    max_percentile_rows,
+    paired_interval,
+    statistic_rows,
+    t_half_width,
+)
 from .kinematics import LoopState, constraint_residuals, inverse_kinematics, loop_state, pose_from_tilt, tilt_from_pose
 from .measurement import (
     DEFAULT_NOISE,
@@ -143,6 +167,8 @@ __all__ = [
     "TOLERANCES",
     "ToleranceAllocation",
     "ToleranceDesign",
+    "ProcessTable",
+    "PARAM_GROUPS",
     "ToleranceStudy",
     "UNIT_ATOL",
     "Workspace",
@@ -155,6 +181,8 @@ __all__ = [
     "compensate",
     "constraint_residuals",
     "design_tolerances",
+    "metric_unit",
+    "upper_confidence_bound",
     "ensure_compiled",
     "error_jacobian",
     "forward_kinematics",
@@ -198,6 +226,7 @@ __all__ = [
     "solve_perturbed",
     "standard_errors",
     "statistic_rows",
+    "max_percentile_rows",
     "structural_null_space",
     "t_half_width",
     "table3_lengths",

@@ -7,16 +7,30 @@ reference tolerance; every model costs ``k`` at ``t = r`` with the default ``k =
 * ``"reciprocal"``: ``k r / t`` (Chase and Greenwood 1988; Speckhart 1972 lists it among the
   classical tolerance-cost curves);
 * ``"reciprocal_squared"``: ``k (r / t)^2`` (Spotts 1973);
-* ``"exponential"``: ``k exp(1 - t / r)`` (Speckhart 1972).
+* ``"exponential"``: ``k exp(1 - t / r)`` (Speckhart 1972);
+* ``"process"``: a table of manufacturing processes per parameter group
+  (:data:`PARAM_GROUPS`), each holding a tolerance at a cost (times ``k``); the design picks
+  one process per parameter (Ostwald and Huang 1977: the least-cost selection of processes as
+  an integer program), exactly, by :func:`scipy.optimize.milp` on the linear variance budget.
+
+**Metrics** (:data:`DESIGN_METRICS`) are statistics over the workspace (every pose and
+sample) of the position error norm (mm) or the orientation error angle (deg): ``rms``,
+``p95``, ``p99``, and ``max_p95``, the largest over the poses of each pose's 95th percentile
+(its interval covers the Monte Carlo dice only: the poses are taken as given,
+:func:`~ucr3core.intervals.max_percentile_rows`).
 
 **The linear step.** Under the linear model (eq. 15-19) the mean squared position error over
 the workspace is ``sum_i w_i t_i^2`` with ``w_i = A_i f_i^2`` (``A_i`` the workspace mean of
 the squared position rows of ``T_R`` in column ``i``, ``f_i`` the standard deviation per unit
-tolerance of its distribution). The least cost for a given budget satisfies the Lagrange
+tolerance of its distribution; for the orientation angle the rows of the small rotation vector,
+eq. 22, in deg). The least cost for a given budget satisfies the Lagrange
 conditions ``c_i'(t_i) + 2 lambda w_i t_i = 0`` within the bounds (every model above is convex,
 so each ``t_i(lambda)`` is unique and falls as ``lambda`` grows); ``lambda`` is found by bisection
 so that the linear model's statistic equals a goal. For an RMS target and the reciprocal cost
-this is the closed form ``t_i ∝ (k_i r_i / w_i)^(1/3)``.
+this is the closed form ``t_i ∝ (k_i r_i / w_i)^(1/3)``. With a process table the least-cost
+choice for a budget ``sum w_i t_i^2 <= B`` is an integer program (binary ``x_ip``, one process
+per parameter); for a percentile metric ``B`` is found by bisection so that the linear
+statistic of the choice is at most the goal.
 
 **The nonlinear step.** The design's statistic is then measured by :func:`tolerance_study`
 with the same random numbers at every iteration (so that iterates compare on the same dice),
@@ -40,16 +54,33 @@ from .distributions import error_std, errors_from_uniform, resolve_distributions
 from .error_model import error_jacobian
 from .forward import forward_kinematics
 from .geometry import Geometry
-from .intervals import jackknife_se, t_half_width
+from .intervals import Layout, jackknife_interval, jackknife_se, max_percentile_rows, t_half_width
 from .kinematics import check_lengths
-from .montecarlo import tolerance_study
+from .montecarlo import ToleranceStudy, tolerance_study
 from .options import Distribution, Sampling
+from .quaternions import angle_jacobian_from_quaternion_error
 from .validation import check_choice
 
-CostName = Literal["reciprocal", "reciprocal_squared", "exponential"]
-COSTS: tuple[str, ...] = ("reciprocal", "reciprocal_squared", "exponential")
-DesignMetric = Literal["position_rms", "position_p95", "position_p99"]
-DESIGN_METRICS: tuple[str, ...] = ("position_rms", "position_p95", "position_p99")
+CostName = Literal["reciprocal", "reciprocal_squared", "exponential", "process"]
+COSTS: tuple[str, ...] = ("reciprocal", "reciprocal_squared", "exponential", "process")
+DesignMetric = Literal[
+    "position_rms",
+    "position_p95",
+    "position_p99",
+    "position_max_p95",
+    "orientation_rms",
+    "orientation_p95",
+    "orientation_p99",
+    "orientation_max_p95",
+]
+DESIGN_METRICS: tuple[str, ...] = tuple(f"{m}_{s}" for m in ("position", "orientation") for s in ("rms", "p95", "p99", "max_p95"))
+#: The parameter groups of a process table (``[design.processes]``), in eq. (13) names.
+PARAM_GROUPS: dict[str, tuple[str, ...]] = {
+    "lengths": ("L_OE", "L_m"),
+    "stroke": ("r1", "r2", "r3"),
+    "platform_joints": tuple(f"a{i}_{c}" for i in (1, 2, 3) for c in "xyz"),
+    "base_joints": tuple(f"A{i}_{c}" for i in (1, 2, 3) for c in "xyz"),
+}
 #: Iterations of the nonlinear step, at most.
 MAX_ITER = 10
 #: The nonlinear step stops when the upper bound is within this fraction below the target.
@@ -123,48 +154,224 @@ def lagrange_tolerances(cost: CostModel, w: np.ndarray, lam: float, lower: np.nd
     return np.where(at_lo, lower, np.where(at_hi, upper, t))
 
 
+def metric_unit(metric: str) -> str:
+    """The unit of a design metric.
+
+    Parameters
+    ----------
+    metric : str, one of :data:`DESIGN_METRICS`
+
+    Returns
+    -------
+    str
+        ``"deg"`` for an orientation statistic, else ``"mm"``.
+    """
+    return "deg" if metric.startswith("orientation") else "mm"
+
+
 @dataclass(frozen=True)
 class LinearModel:
     """The linear model of a design over a workspace: the position rows of ``T_R`` (M, 3, 23),
-    ``w`` (23,), the standard deviation per unit tolerance ``f`` (23,), and common uniforms ``U``
-    (K, 23) for its percentiles."""
+    mm per mm, the rows of the small rotation vector ``A`` (M, 3, 23), deg per mm (eq. 22),
+    their budget weights ``w`` and ``w_orientation`` (23,), the standard deviation per unit
+    tolerance ``f`` (23,), and common uniforms ``U`` (K, 23) for its percentiles."""
 
     T: np.ndarray
     w: np.ndarray
     f: np.ndarray
     kinds: tuple
     U: np.ndarray
+    A: np.ndarray
+    w_orientation: np.ndarray
 
     @classmethod
     def of(
         cls, geometry: Geometry, nominal_poses: np.ndarray, distribution: "Distribution | dict[str, Distribution]", n_linear: int, rng: np.random.Generator
     ) -> "LinearModel":
-        T = error_jacobian(geometry, nominal_poses)[:, :3]
+        T_R = error_jacobian(geometry, nominal_poses)
+        T = T_R[:, :3]
+        A = np.degrees(angle_jacobian_from_quaternion_error(np.asarray(nominal_poses)[:, 3:]) @ T_R[:, 3:])
         kinds = tuple(resolve_distributions(distribution))
         f = error_std(kinds, np.ones(N_PARAMS))
-        return cls(T, np.mean(np.sum(T**2, axis=1), axis=0) * f**2, f, kinds, rng.random((n_linear, N_PARAMS)))
+        weights = lambda rows: np.mean(np.sum(rows**2, axis=1), axis=0) * f**2  # noqa: E731
+        return cls(T, weights(T), f, kinds, rng.random((n_linear, N_PARAMS)), A, weights(A))
+
+    def weights(self, metric: str) -> np.ndarray:
+        """The budget weights of the metric's error magnitude: its mean square is ``sum w t^2``."""
+        return self.w_orientation if metric.startswith("orientation") else self.w
 
     def value(self, t: np.ndarray, metric: str) -> float:
-        """The metric of the position error (mm) at tolerances ``t`` under the linear model."""
-        if metric == "position_rms":
-            return float(np.sqrt(np.sum(self.w * t**2)))
+        """The ``metric`` (:data:`DESIGN_METRICS`) at tolerances ``t`` under the linear model, mm or deg."""
+        magnitude, statistic = metric.split("_", 1)
+        if statistic == "rms":
+            return float(np.sqrt(np.sum(self.weights(metric) * t**2)))
+        rows = self.A if magnitude == "orientation" else self.T
         dE = errors_from_uniform(self.U, self.kinds, t)  # (K, 23)
-        err = np.linalg.norm(np.einsum("mjk,nk->nmj", self.T, dE), axis=-1)
-        return float(np.percentile(err, float(metric.rsplit("_p", 1)[1])))
+        err = np.linalg.norm(np.einsum("mjk,nk->nmj", rows, dE), axis=-1)  # (K, M)
+        if statistic == "max_p95":
+            return float(np.max(np.percentile(err, 95.0, axis=0)))
+        return float(np.percentile(err, float(statistic[1:])))
 
-    def design(self, cost: CostModel, goal: float, metric: str, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    def design(self, cost: "CostModel | ProcessTable", goal: float, metric: str, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         """The least-cost tolerances whose linear ``metric`` is ``goal`` (bisection on the multiplier,
-        geometric); the tightest (``lower``) when even they miss it."""
+        geometric); the tightest (``lower``) when even they miss it. A :class:`ProcessTable`
+        chooses its processes instead (:meth:`ProcessTable.design`; ``lower``, ``upper`` are its own)."""
+        if isinstance(cost, ProcessTable):
+            return cost.design(self, goal, metric)
+        w = self.weights(metric)
         a, b = 1e-12, 1e12
-        if self.value(lagrange_tolerances(cost, self.w, b, lower, upper), metric) > goal:
+        if self.value(lagrange_tolerances(cost, w, b, lower, upper), metric) > goal:
             return lower.copy()
         for _ in range(80):
             mid = np.sqrt(a * b)
-            if self.value(lagrange_tolerances(cost, self.w, mid, lower, upper), metric) > goal:
+            if self.value(lagrange_tolerances(cost, w, mid, lower, upper), metric) > goal:
                 a = mid
             else:
                 b = mid
-        return lagrange_tolerances(cost, self.w, b, lower, upper)
+        return lagrange_tolerances(cost, w, b, lower, upper)
+
+
+@dataclass(frozen=True)
+class ProcessTable:
+    """The manufacturing processes each parameter can be made with, and the choice among them.
+
+    Attributes
+    ----------
+    names, tolerances, costs : tuple of 23 tuples / arrays
+        Per parameter its processes: name, the tolerance it holds (mm), its cost (times the
+        parameter's ``k``); empty for a parameter that is not chosen (pinned, or with no tolerance).
+    fixed : ndarray, shape (23,)
+        The tolerance of a parameter that is not chosen, mm (NaN where chosen).
+    """
+
+    names: tuple
+    tolerances: tuple
+    costs: tuple
+    fixed: np.ndarray
+
+    @classmethod
+    def of(cls, processes: dict, k: np.ndarray, lower: np.ndarray, upper: np.ndarray, pinned: np.ndarray) -> "ProcessTable":
+        """From ``{group: [(name, tolerance mm, cost), ...]}`` (every group of :data:`PARAM_GROUPS`):
+        each parameter's processes within ``[lower, upper]``, costs times ``k``; ``pinned`` (23,)
+        holds the tolerance of a parameter that is not chosen (NaN where chosen)."""
+        missing = [g for g in PARAM_GROUPS if not processes.get(g)]
+        if missing:
+            raise ValueError(f"The 'processes' argument must give processes for every group {tuple(PARAM_GROUPS)}; got none for {missing}")
+        unknown = sorted(set(processes) - set(PARAM_GROUPS))
+        if unknown:
+            raise ValueError(f"The 'processes' argument must name groups among {tuple(PARAM_GROUPS)}; got {unknown}")
+        group_of = {p: g for g, params in PARAM_GROUPS.items() for p in params}
+        names: list[tuple] = []
+        tols: list[np.ndarray] = []
+        costs: list[np.ndarray] = []
+        for i, param in enumerate(PARAM_NAMES):
+            if np.isfinite(pinned[i]):
+                names.append(())
+                tols.append(np.zeros(0))
+                costs.append(np.zeros(0))
+                continue
+            rows = [(str(n), float(t), float(c)) for n, t, c in processes[group_of[param]] if lower[i] * (1 - 1e-12) <= t <= upper[i] * (1 + 1e-12)]
+            if not rows:
+                raise ValueError(f"No process of the group {group_of[param]!r} holds a tolerance of {param} within [{lower[i]:g}, {upper[i]:g}] mm")
+            names.append(tuple(r[0] for r in rows))
+            tols.append(np.array([r[1] for r in rows]))
+            costs.append(k[i] * np.array([r[2] for r in rows]))
+        return cls(tuple(names), tuple(tols), tuple(costs), np.asarray(pinned, dtype=float))
+
+    @property
+    def chosen(self) -> np.ndarray:
+        """Which parameters get a process, (23,) bool."""
+        return ~np.isfinite(self.fixed)
+
+    def tolerances_of(self, choice: list) -> np.ndarray:
+        """The tolerances (23,) of a choice: one process index per parameter (None where not chosen)."""
+        return np.array([self.fixed[i] if c is None else self.tolerances[i][c] for i, c in enumerate(choice)])
+
+    def choice_of(self, t: np.ndarray) -> list:
+        """The process index of each parameter of a design (None where not chosen)."""
+        out: list = []
+        for i, ti in enumerate(np.asarray(t, dtype=float)):
+            if not self.chosen[i]:
+                out.append(None)
+                continue
+            j = int(np.argmin(np.abs(self.tolerances[i] - ti)))
+            if not np.isclose(self.tolerances[i][j], ti, rtol=1e-12, atol=0):
+                raise ValueError(f"The tolerance {ti:g} mm of {PARAM_NAMES[i]} is none of its processes' {tuple(self.tolerances[i])}")
+            out.append(j)
+        return out
+
+    def process_names(self, t: np.ndarray) -> tuple:
+        """The process of each parameter of a design ("" where not chosen)."""
+        return tuple("" if c is None else self.names[i][c] for i, c in enumerate(self.choice_of(t)))
+
+    def total(self, t: ArrayLike) -> float:
+        """The cost of a design: the sum of its processes' costs (a parameter not chosen costs nothing)."""
+        return float(sum(self.costs[i][c] for i, c in enumerate(self.choice_of(np.asarray(t))) if c is not None))
+
+    def extreme(self, tightest: bool) -> np.ndarray:
+        """Every parameter at its tightest (or loosest) process, (23,) mm."""
+        pick = np.argmin if tightest else np.argmax
+        return self.tolerances_of([int(pick(self.tolerances[i])) if self.chosen[i] else None for i in range(N_PARAMS)])
+
+    def holding(self, t: np.ndarray) -> np.ndarray:
+        """Per parameter the cheapest process that holds ``t_i`` (tolerance at most it; the tightest if none does)."""
+        choice: list = []
+        for i, ti in enumerate(np.asarray(t, dtype=float)):
+            if not self.chosen[i]:
+                choice.append(None)
+                continue
+            ok = np.flatnonzero(self.tolerances[i] <= ti * (1 + 1e-12))
+            choice.append(int(ok[np.argmin(self.costs[i][ok])]) if len(ok) else int(np.argmin(self.tolerances[i])))
+        return self.tolerances_of(choice)
+
+    def solve(self, w: np.ndarray, budget: float) -> np.ndarray | None:
+        """The least-cost choice with ``sum w_i t_i^2 <= budget`` (mm^2, the fixed parameters'
+        part included): an integer program over binary ``x_ip`` (:func:`scipy.optimize.milp`);
+        None when even the tightest processes exceed the budget."""
+        from scipy.optimize import Bounds, LinearConstraint, milp
+
+        idx = np.flatnonzero(self.chosen)
+        free_budget = budget - float(np.sum(np.where(self.chosen, 0.0, w * np.nan_to_num(self.fixed) ** 2)))
+        sizes = [len(self.tolerances[i]) for i in idx]
+        c = np.concatenate([self.costs[i] for i in idx])
+        one = np.zeros((len(idx), len(c)))
+        starts = np.cumsum([0, *sizes])
+        for row, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+            one[row, a:b] = 1.0
+        variance = np.concatenate([w[i] * self.tolerances[i] ** 2 for i in idx])
+        constraints = [LinearConstraint(one, 1, 1), LinearConstraint(variance[None], -np.inf, free_budget)]
+        res = milp(c, constraints=constraints, integrality=np.ones(len(c)), bounds=Bounds(0, 1))
+        if res.status != 0 or res.x is None:
+            return None
+        x = np.round(res.x).astype(bool)
+        choice: list = [None] * N_PARAMS
+        for i, a, b in zip(idx, starts[:-1], starts[1:]):
+            choice[i] = int(np.flatnonzero(x[a:b])[0])
+        return self.tolerances_of(choice)
+
+    def design(self, linear: LinearModel, goal: float, metric: str) -> np.ndarray:
+        """The least-cost choice whose linear ``metric`` is at most ``goal``: for an RMS metric the
+        integer program on the budget ``goal^2``; for a percentile, the largest budget (bisection,
+        geometric) whose choice meets the goal; the tightest processes when even they miss it."""
+        w = linear.weights(metric)
+        tightest, loosest = self.extreme(True), self.extreme(False)
+        if metric.endswith("_rms"):
+            t = self.solve(w, goal**2)
+            return tightest if t is None else t
+        if linear.value(tightest, metric) > goal:
+            return tightest
+        if linear.value(loosest, metric) <= goal:
+            return loosest
+        a, b = float(np.sum(w * tightest**2)), float(np.sum(w * loosest**2))
+        best = tightest
+        for _ in range(40):
+            mid = np.sqrt(a * b)
+            t = self.solve(w, mid)
+            if t is not None and linear.value(t, metric) <= goal:
+                a, best = mid, t
+            else:
+                b = mid
+        return best
 
 
 @dataclass(frozen=True)
@@ -187,11 +394,17 @@ class ToleranceDesign:
         The linear step alone (goal = target), and its Monte Carlo upper bound.
     uniform_scale, uniform_cost, uniform_upper_bound
         The reference tolerances times one factor, meeting the same target the same way.
+    cost_ci, uniform_cost_ci : (float, float)
+        95 % intervals of the two costs that the Monte Carlo's interval carries (:func:`_cost_interval`).
     history : list of dict
         One record per Monte Carlo iteration: the design's and then the uniform design's.
     notes : list of str
     per_pose : ndarray, shape (M,)
-        The per-pose p95 position error at the design, mm.
+        The per-pose p95 of the metric's error magnitude at the design, mm or deg.
+    processes : tuple of 23 str, or None
+        With a process table, the process of each parameter ("" where pinned).
+    unit : str
+        Of ``target``, ``achieved`` and the bounds: "mm" or "deg" (:func:`metric_unit`).
     """
 
     tolerances: np.ndarray
@@ -211,43 +424,102 @@ class ToleranceDesign:
     uniform_cost: float
     uniform_upper_bound: float
     reference_cost: float
+    cost_ci: tuple = (np.nan, np.nan)
+    uniform_cost_ci: tuple = (np.nan, np.nan)
     history: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     per_pose: np.ndarray | None = None
+    processes: tuple | None = None
+    unit: str = "mm"
 
 
-def _upper(study, metric: str, confidence: float, pose_variance: bool) -> tuple[float, tuple, float]:
-    """``(value, (ci_low, ci_high), one-sided upper bound)`` of ``metric`` in a study: the 95 %
-    interval it reports, and ``value + t se`` at ``confidence`` (one-sided: the two-sided level
-    ``2 confidence - 1``) with the standard error and degrees of freedom of the same jackknife."""
-    rows = study.replicates[metric]
-    se, df = jackknife_se(rows, study.position_workspace.layout, pose_variance)
-    summary = study.summary()
+def upper_confidence_bound(study: "ToleranceStudy", metric: str, confidence: float = 0.95, pose_variance: bool = True) -> tuple[float, tuple, float]:
+    """A design metric of a tolerance study with its intervals.
+
+    Parameters
+    ----------
+    study : ToleranceStudy
+        From :func:`tolerance_study` (with ``keep_errors=True`` for a ``max_p95`` metric).
+    metric : str, one of :data:`DESIGN_METRICS`
+    confidence : float
+        Of the one-sided bound.
+    pose_variance : bool
+        Whether the pose groups' part counts (False when the poses are the population: a task).
+
+    Returns
+    -------
+    value, (ci_low, ci_high), upper : float, (float, float), float
+        The statistic (mm or deg), its 95 % interval, and ``value + t se`` at ``confidence``
+        (one-sided: the two-sided level ``2 confidence - 1``) with the standard error and
+        degrees of freedom of the same grouped jackknife (a ``max_p95`` from the kept errors,
+        over the sample groups only).
+    """
+    check_choice(metric, DESIGN_METRICS, "metric")
+    layout = study.position_workspace.layout if study.position_workspace is not None else Layout()
+    magnitude, statistic = metric.split("_", 1)
+    if statistic == "max_p95":
+        rows, pose_variance = max_percentile_rows(study.errors[magnitude], 95.0, layout), False
+    else:
+        rows = study.replicates[metric]
+    se, df = jackknife_se(rows, layout, pose_variance)
+    low, high, _ = jackknife_interval(rows, layout, pose_variance)
     bound = rows[0] + t_half_width(se[0], df[0], 2 * confidence - 1)
-    return float(rows[0]), (float(summary[f"{metric}_ci_low"]), float(summary[f"{metric}_ci_high"])), float(bound)
+    low, high = np.ravel(low)[0], np.ravel(high)[0]
+    return float(rows[0]), (float(max(low, 0.0)), float(high)), float(bound)
 
 
-def _meet(target: float, max_iter: int, propose, measure) -> tuple:
+def _meet(target: float, max_iter: int, propose, measure, discrete: bool = False) -> tuple:
     """The largest step ``x`` (a goal, a scale) whose ``measure(propose(x))`` upper bound meets
     ``target``, searched from ``x = 1`` by ``x *= target / bound`` (the bound moves about in
-    proportion) until it is within CLOSE below the target, ``max_iter`` checks, or the proposal
-    stops changing (at its bounds). ``(x, proposal, measurement)`` of the cheapest check that
-    meets it, else of the last check; ``measure`` returns the bound first."""
-    x, best, last = 1.0, None, None
+    proportion), by bisection once a step falls outside the bracket of the largest ``x`` that
+    meets and the smallest that misses, until the bound is within CLOSE below the target, the
+    bracket closes, ``max_iter`` checks, or (continuous proposals) the proposal stops moving: at
+    its bounds. A ``discrete`` proposal seen before is not measured again: its result is known.
+    ``(x, proposal, measurement)`` of the cheapest check that meets the target, else of the
+    last check; ``measure`` returns the bound first."""
     assert max_iter >= 1
-    for _ in range(max_iter):
+    x, best, last = 1.0, None, None
+    measured: list = []  # (proposal, measurement)
+    meets = misses = None  # the largest x that meets, the smallest that misses
+    checks = 0
+    for _ in range(4 * max_iter + 40):  # discrete proposals can repeat; each repeat is free
         t = propose(x)
-        if last is not None and np.array_equal(t, last[1]):
+        known = next((m for seen, m in measured if np.array_equal(seen, t)), None)
+        if known is not None and not discrete:
             break  # at the bounds: nothing more to move
-        m = measure(t, x)
-        last = (x, t, m)
-        if m[0] <= target and (best is None or x > best[0]):
-            best = last
-        if (1 - CLOSE) * target <= m[0] <= target:
+        m = known if known is not None else measure(t, x)
+        if known is None:
+            measured.append((t, m))
+            last, checks = (x, t, m), checks + 1
+        if m[0] <= target:
+            meets = x if meets is None else max(meets, x)
+            if best is None or x > best[0]:
+                best = (x, t, m)
+        else:
+            misses = x if misses is None else min(misses, x)
+        if checks >= max_iter or (known is None and (1 - CLOSE) * target <= m[0] <= target):
             break
-        x *= (target / m[0]) * (1 - CLOSE / 2)
+        if meets is not None and misses is not None and misses / meets < 1 + 1e-4:
+            break
+        step = x * (target / m[0]) * (1 - CLOSE / 2)
+        if meets is not None and misses is not None and not (meets < step < misses):
+            step = float(np.sqrt(meets * misses))
+        x = step
     assert last is not None
     return best or last
+
+
+def _cost_interval(model, propose, step: float, value: float, ci: tuple) -> tuple[float, float]:
+    """The 95 % interval of a design's cost that its statistic's interval ``ci`` carries: the
+    costs of the proposals the search would settle on were the statistic at either end of it
+    (the statistic is proportional to the step to first order: the linear design at step ``x``
+    has the linear statistic ``x target``, and the uniform design's scales with ``x``):
+    ``(cost(propose(x value / low)), cost(propose(x value / high)))``, the looser proposal the cheaper."""
+    low, high = ci
+    if not (np.isfinite(value) and value > 0 and np.isfinite(high) and high > 0):
+        return (np.nan, np.nan)
+    cheap = model.total(propose(step * value / low)) if low > 0 else np.nan
+    return (float(cheap), float(model.total(propose(step * value / high))))
 
 
 def design_tolerances(
@@ -258,6 +530,7 @@ def design_tolerances(
     *,
     confidence: float = 0.95,
     cost: CostName = "reciprocal",
+    processes: dict | None = None,
     k: ArrayLike | None = None,
     reference: ArrayLike | None = None,
     lower: ArrayLike | None = None,
@@ -283,20 +556,26 @@ def design_tolerances(
     lengths : array-like, shape (M, 3)
         The workspace poses' commanded lengths, mm.
     target : float
-        Largest allowed value of ``metric``, mm.
-    metric : {"position_rms", "position_p95", "position_p99"}
-        Of the position error norm over the workspace (every pose and sample).
+        Largest allowed value of ``metric``, mm (deg for an orientation metric).
+    metric : str, one of :data:`DESIGN_METRICS`
+        Of the position error norm or the orientation error angle over the workspace (module
+        docstring).
     confidence : float in [0.5, 0.999]
         The target is met when the one-sided upper confidence bound of the Monte Carlo
         statistic is at most it.
-    cost : {"reciprocal", "reciprocal_squared", "exponential"}
+    cost : {"reciprocal", "reciprocal_squared", "exponential", "process"}
+    processes : dict, optional
+        With ``cost="process"``: ``{group: [(name, tolerance mm, cost), ...]}`` for every group of
+        :data:`PARAM_GROUPS`; each parameter takes one of its group's processes within its bounds.
     k : array-like, shape (23,), optional
-        Cost coefficients (default 1: each parameter costs 1 at its reference tolerance).
+        Cost coefficients (default 1: each parameter costs 1 at its reference tolerance; with
+        processes, a factor on its processes' costs).
     reference : array-like, shape (23,), optional
         The reference tolerances, mm (default ``geometry.tolerances``, Table 1).
     lower, upper : array-like, shape (23,), optional
-        Bounds of each tolerance, mm (default ``reference / 100`` and ``reference * 100``); a
-        parameter with ``lower == upper`` is pinned.
+        Bounds of each tolerance, mm (default ``reference / 100`` and ``reference * 100``; with
+        processes, no bound: every process of the group); a parameter with ``lower == upper``
+        is pinned (with processes: not chosen, and its cost not counted).
     distribution, n_samples, batch_size, nominal_poses, pose_ids, pose_variance, sampling
         Of the Monte Carlo, as :func:`tolerance_study` (``pose_variance=False`` when the poses
         are the population: a task).
@@ -315,23 +594,30 @@ def design_tolerances(
     check_choice(metric, DESIGN_METRICS, "metric")
     target = float(target)
     if not (np.isfinite(target) and target > 0):
-        raise ValueError(f"The 'target' parameter must be a positive length in mm; got {target!r}")
+        raise ValueError(f"The 'target' parameter must be a positive value in mm (deg for an orientation metric); got {target!r}")
     if not (0.5 <= float(confidence) <= 0.999):
         raise ValueError(f"The 'confidence' parameter must be in [0.5, 0.999]; got {confidence!r}")
     lengths = check_lengths(lengths)
     ref = geometry.tolerances.astype(float) if reference is None else np.asarray(reference, dtype=float)
     coeff = np.ones(N_PARAMS) if k is None else np.asarray(k, dtype=float)
-    lo = ref / 100 if lower is None else np.asarray(lower, dtype=float)
-    hi = ref * 100 if upper is None else np.asarray(upper, dtype=float)
+    if (cost == "process") != (processes is not None):
+        raise ValueError(f"The 'processes' argument must be given with cost='process', and only then; got cost={cost!r}")
+    by_process = processes is not None
+    lo = (np.zeros(N_PARAMS) if by_process else ref / 100) if lower is None else np.asarray(lower, dtype=float)
+    hi = (np.full(N_PARAMS, np.inf) if by_process else ref * 100) if upper is None else np.asarray(upper, dtype=float)
     for name, v in (("reference", ref), ("k", coeff), ("lower", lo), ("upper", hi)):
-        if v.shape != (N_PARAMS,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+        if v.shape != (N_PARAMS,) or not np.all(np.isfinite(v) | (v == np.inf if name == "upper" else False)) or np.any(v < 0):
             raise ValueError(f"The '{name}' argument must be 23 finite non-negative values; got {v}")
     if np.any(lo > hi):
         i = int(np.flatnonzero(lo > hi)[0])
         raise ValueError(f"The bounds of {PARAM_NAMES[i]} are crossed: lower {lo[i]} > upper {hi[i]} mm")
     free = ref > 0  # a parameter with no tolerance stays exact
     lo, hi = np.where(free, np.maximum(lo, 1e-12), 0.0), np.where(free, hi, 0.0)
-    model = CostModel(cost, coeff, np.where(free, ref, 1.0))
+    table = ProcessTable.of(processes, coeff, lo, hi, np.where(~free | (lo == hi), lo, np.nan)) if processes is not None else None
+    model: CostModel | ProcessTable = table if table is not None else CostModel(cost, coeff, np.where(free, ref, 1.0))
+    tightest = table.extreme(True) if table is not None else lo
+    magnitude = metric.split("_", 1)[0]
+    unit = metric_unit(metric)
     root = rng.bit_generator.seed_seq if isinstance(rng, np.random.Generator) else np.random.SeedSequence(rng)
     lin_seed, mc_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 0x64)).spawn(2)  # type: ignore[attr-defined]
     lin_rng = np.random.default_rng(lin_seed)
@@ -357,8 +643,9 @@ def design_tolerances(
             pose_variance=pose_variance,
             sampling=sampling,
             sobol_samples=0,
+            keep_errors=metric.endswith("max_p95"),
         )
-        value, ci, bound = _upper(study, metric, confidence, pose_variance)
+        value, ci, bound = upper_confidence_bound(study, metric, confidence, pose_variance)
         record = {
             "iteration": len(history),
             "phase": phase,
@@ -380,24 +667,26 @@ def design_tolerances(
 
     # the design: the linear optimum at the goal step x target, the step moved until the upper bound meets the target
     design = lambda step: linear.design(model, step * target, metric, lo, hi)  # noqa: E731
-    _, t, (bound, value, ci, study) = _meet(target, max_iter, design, lambda t, step: measure(t, "design", step))
+    step, t, (bound, value, ci, study) = _meet(target, max_iter, design, lambda t, step: measure(t, "design", step), discrete=by_process)
+    cost_ci = _cost_interval(model, design, step, value, ci)
     linear_t, linear_bound, n_design = design(1.0), history[0]["upper_bound"], len(history)  # the first check is the linear optimum's
     notes = []
     if bound > target:
-        at_lower = np.array_equal(t, lo)
+        where = "its tightest process" if by_process else "its lower bound"
         notes.append(
-            f"the target {target:g} mm is not met with {confidence:.0%} confidence "
+            f"the target {target:g} {unit} is not met with {confidence:.0%} confidence "
             + (
-                f"even with every tolerance at its lower bound (upper bound {bound:.4g} mm): lower the bounds or pins"
-                if at_lower
-                else f"at the last iterate (upper bound {bound:.4g} mm): take more samples for a narrower interval, or more iterations"
+                f"even with every tolerance at {where} (upper bound {bound:.4g} {unit}): lower the bounds or pins"
+                if np.array_equal(t, tightest)
+                else f"at the last iterate (upper bound {bound:.4g} {unit}): take more samples for a narrower interval, or more iterations"
             )
         )
-    # the uniform design: the reference times one factor (within the bounds: a pinned parameter stays pinned)
-    uniform = lambda s: np.clip(ref * s, lo, hi)  # noqa: E731
-    u_s, _, (u_bound, *_) = _meet(target, max_iter, uniform, lambda t, s: measure(t, "uniform", s))
-    if history[n_design]["meets_target"]:  # the uniform design's first check: the reference itself
-        notes.append(f"the reference tolerances already meet the target (upper bound {history[n_design]['upper_bound']:.4g} mm): the design loosens them")
+    # the uniform design: the reference times one factor (within the bounds: a pinned parameter stays pinned;
+    # with processes, each parameter's cheapest process that holds its scaled reference tolerance)
+    uniform = lambda s: table.holding(ref * s) if table is not None else np.clip(ref * s, lo, hi)  # noqa: E731
+    u_s, u_t, (u_bound, u_value, u_ci, _) = _meet(target, max_iter, uniform, lambda t, s: measure(t, "uniform", s), discrete=by_process)
+    if history[n_design]["meets_target"] and history[n_design]["step"] == 1.0:  # the uniform design's first check: the reference itself
+        notes.append(f"the reference tolerances already meet the target (upper bound {history[n_design]['upper_bound']:.4g} {unit}): the design loosens them")
     return ToleranceDesign(
         tolerances=t,
         reference=ref,
@@ -413,10 +702,14 @@ def design_tolerances(
         linear_cost=model.total(linear_t),
         linear_upper_bound=linear_bound,
         uniform_scale=float(u_s),
-        uniform_cost=model.total(uniform(u_s)),
+        uniform_cost=model.total(u_t),
+        cost_ci=cost_ci,
+        uniform_cost_ci=_cost_interval(model, uniform, u_s, u_value, u_ci),
         uniform_upper_bound=float(u_bound),
-        reference_cost=model.total(ref),
+        reference_cost=model.total(ref if table is None else table.holding(ref)),
         history=history,
         notes=notes,
-        per_pose=np.asarray(study.position_error.per_pose["p95"], dtype=float),
+        per_pose=np.asarray((study.position_error if magnitude == "position" else study.orientation_error).per_pose["p95"], dtype=float),
+        processes=table.process_names(t) if table is not None else None,
+        unit=unit,
     )

@@ -37,6 +37,7 @@ that share their random streams gives their paired difference its interval
 (:func:`paired_interval`) with no resampling weights to share.
 """
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -405,3 +406,37 @@ def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, lay
         keep = pose_group != h
         rows.append(_statistic(errors[:, keep][finite[:, keep]], statistic) if (~keep).any() else np.nan)
     return np.array(rows)
+
+
+def max_percentile_rows(errors: np.ndarray, q: float = 95.0, layout: Layout = Layout()) -> np.ndarray:
+    """The largest over the poses of each pose's ``q``-th percentile of an error magnitude, and
+    its leave-one-sample-group-out values.
+
+    The poses are taken as given (a task, or the workspace sample as it is): the maximum over
+    a sample of poses has no jackknife, so the pose groups' rows are NaN and the interval
+    (:func:`jackknife_interval` with ``pose_variance=False``) covers the Monte Carlo dice only.
+
+    Parameters
+    ----------
+    errors : ndarray, shape (N, M)
+        The error of sample ``i`` at pose ``k`` (NaN where the pair does not assemble), in
+        sample order (sample ``i`` is in group ``i mod G``).
+    q : float
+        The per-pose percentile (NumPy's linear interpolation).
+
+    Returns
+    -------
+    ndarray, shape (layout.n_rows,)
+    """
+    errors = np.asarray(errors, dtype=float)
+    if errors.ndim != 2:
+        raise ValueError(f"The 'errors' argument must be (N, M); got shape {errors.shape}")
+    sample_group = np.arange(len(errors)) % layout.n_sample_groups
+
+    def worst(e):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a pose with no assembled sample: left out
+            return float(np.nanmax(np.nanpercentile(e, q, axis=0))) if len(e) else np.nan
+
+    rows = [worst(errors)] + [worst(errors[sample_group != g]) if (sample_group == g).any() else np.nan for g in range(layout.n_sample_groups)]
+    return np.array(rows + [np.nan] * layout.n_pose_groups)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ucr3core import COSTS, DESIGN_METRICS, PARAM_NAMES, Interval, design_tolerances, resolve_tolerances
+from ucr3core.design import PARAM_GROUPS, LinearModel, ProcessTable, metric_unit
 
 from ..io.units import MM, Unit
 from ..tracking.rerun_sink import Compared
@@ -41,16 +42,77 @@ class DesignConfig:
     upper: dict = field(default_factory=dict)  # {parameter: largest tolerance, mm}, default reference * 100
     pinned: dict = field(default_factory=dict)  # {parameter: tolerance, mm} the designer cannot change
     max_iter: int = 10
+    processes: dict = field(default_factory=dict)  # {group: [{name, tolerance (mm), cost}, ...]} with cost = "process"
+
+
+#: The keys of one process of ``[design.processes]``.
+PROCESS_KEYS = ("name", "tolerance", "cost")
+#: The unit of a design's statistic: the metric's (mm for a position metric, deg for an orientation one).
+STATISTIC = Unit("mm (deg for an orientation metric)")
+
+
+def bounds(cfg, geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(reference, lower, upper, k)`` (23,) of a design run: the reference tolerances of
+    ``[tolerances]`` (mm), the bounds of ``[design]`` with its pins (``lower == upper``; with a
+    process table, no default bound: every process of the group) and the cost coefficients."""
+    d = cfg.design
+    reference = resolve_tolerances(geometry, None, cfg.tolerances.scale, cfg.tolerances.overrides or None)
+    vector = lambda table, default: np.array([table.get(n, v) for n, v in zip(PARAM_NAMES, default)], dtype=float)  # noqa: E731
+    by_process = d.cost == "process"
+    lower = vector(d.lower, np.zeros(len(PARAM_NAMES)) if by_process else reference / 100)
+    upper = vector(d.upper, np.full(len(PARAM_NAMES), np.inf) if by_process else reference * 100)
+    pinned = vector(d.pinned, np.full(len(PARAM_NAMES), np.nan))
+    lower, upper = np.where(np.isnan(pinned), lower, pinned), np.where(np.isnan(pinned), upper, pinned)
+    return reference, lower, upper, vector(d.k, np.ones(len(PARAM_NAMES)))
+
+
+def process_table(processes: dict) -> dict:
+    """``[design.processes]`` as the core takes it: ``{group: [(name, tolerance, cost), ...]}``."""
+    return {g: [(p["name"], p["tolerance"], p["cost"]) for p in rows] for g, rows in processes.items()}
+
+
+_TIGHTEST: dict = {}
+
+
+def tightest_statistic(cfg) -> tuple[float, str, int]:
+    """The linear model's ``design.metric`` with every tolerance at its tightest (lower bound or
+    tightest process), over a fixed sample of the run's workspace: what no design can beat
+    (first order); ``(value, where, n_poses)``, kept per config."""
+    from ..io.measurements import read_task_poses
+    from .build import build_workspace
+
+    key = repr(cfg)
+    if key not in _TIGHTEST:
+        geometry = build_geometry(cfg.geometry)
+        nominal = geometry.nominal()
+        ws = build_workspace(cfg.workspace)
+        wc = cfg.workspace
+        sample = ws.task(nominal, read_task_poses(wc.poses))[0] if wc.poses else ws.sample(nominal, min(wc.n_poses, 256), rng=0)
+        reference, lower, upper, k = bounds(cfg, geometry)
+        free = reference > 0
+        if cfg.design.cost == "process":
+            pins = np.where(~free | (lower == upper), np.where(free, lower, 0.0), np.nan)
+            t, where = ProcessTable.of(process_table(cfg.design.processes), k, lower, upper, pins).extreme(True), "its tightest process"
+        else:
+            t, where = np.where(free, lower, 0.0), "its lower bound"
+        linear = LinearModel.of(nominal, sample.poses, study_distribution(cfg.tolerances), 1000, np.random.default_rng(0))
+        _TIGHTEST[key] = (linear.value(t, cfg.design.metric), where, len(sample.poses))
+    return _TIGHTEST[key]
 
 
 def allocation(run_dir) -> "pd.DataFrame":
-    """The allocation of a design run's folder: parameter, reference_mm, allocated_mm, ratio."""
+    """The allocation of a design run's folder: parameter, reference_mm, allocated_mm, ratio, and
+    with a process table the process of each parameter ("" where pinned)."""
     import pandas as pd
 
     with np.load(pathlib.Path(run_dir) / "arrays.npz") as f:
         tol, ref = f["tolerances"], f["reference"]
+        processes = f["processes"] if "processes" in f.files else None
     ratio = np.divide(tol, ref, out=np.full(len(ref), np.nan), where=ref > 0)
-    return pd.DataFrame({"parameter": PARAM_NAMES, "reference_mm": ref, "allocated_mm": tol, "ratio": ratio})
+    frame = pd.DataFrame({"parameter": PARAM_NAMES, "reference_mm": ref, "allocated_mm": tol, "ratio": ratio})
+    if processes is not None:
+        frame["process"] = [str(p) for p in processes]
+    return frame
 
 
 class DesignKind(Kind):
@@ -61,10 +123,11 @@ class DesignKind(Kind):
     scene_title = "workspace: end effector coloured by the p95 position error at the design (m)"
     default_metric = "cost"
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
-    named_tables = ("design.k", "design.lower", "design.upper", "design.pinned")
+    named_tables = ("design.k", "design.lower", "design.upper", "design.pinned", "design.processes")
     units = (
-        (r"(uniform_|linear_|reference_)?cost|uniform_scale|step|meets_target|confidence", Unit("")),
-        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear|tol_.*", MM),
+        (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?|uniform_scale|step|meets_target|confidence", Unit("")),
+        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear", STATISTIC),
+        (r"tol_.*", MM),
     )
     plots = (Plot("costs", "cost of the design and of the uniformly scaled reference (both meet the target)", "cost", ("cost", "uniform_cost")),)
     compared = (Compared("/derived/cost/design"), Compared("/derived/statistic/design_upper_bound"))
@@ -81,7 +144,69 @@ class DesignKind(Kind):
             if d["lower"][name] > d["upper"][name]:
                 c.fail(f"design.lower.{name}", f"at most design.upper.{name} ({d['upper'][name]} mm)", d["lower"][name])
         d["max_iter"] = c.number("design.max_iter", d["max_iter"], MAX_ITER)
+        d["processes"] = self._processes(c, d)
         return DesignConfig(**d)
+
+    def _processes(self, c, d) -> dict:
+        """``[design.processes]`` checked: with ``cost = "process"`` a list of processes for every
+        group of :data:`~ucr3core.design.PARAM_GROUPS`, each ``{name, tolerance (mm), cost}``;
+        bounds at or above the tightest process of their parameter's group."""
+        table = d["processes"]
+        if not isinstance(table, dict):
+            c.fail("design.processes", "a table {group = [{name, tolerance, cost}, ...]}", table)
+        if d["cost"] != "process":
+            if table:
+                c.fail("design.processes", "no table unless design.cost = 'process'", sorted(table))
+            return {}
+        for group in table:
+            if group not in PARAM_GROUPS:
+                c.fail(f"design.processes.{group}", f"one of the groups {list(PARAM_GROUPS)}", group)
+        out = {}
+        for group, params in PARAM_GROUPS.items():
+            key = f"design.processes.{group}"
+            rows = table.get(group)
+            if not isinstance(rows, list) or not rows:
+                what = f"every group of {list(PARAM_GROUPS)} with cost 'process'; this one holds {', '.join(params)}"
+                c.fail(key, f"a non-empty list of processes {{name, tolerance (mm), cost}} ({what})", rows)
+            checked = []
+            for j, row in enumerate(rows):
+                at = f"{key}[{j}]"
+                if not isinstance(row, dict) or set(row) != set(PROCESS_KEYS):
+                    c.fail(at, f"a table with the keys {list(PROCESS_KEYS)}", row)
+                if not isinstance(row["name"], str) or not row["name"]:
+                    c.fail(f"{at}.name", "a non-empty string", row["name"])
+                tolerance = c.number(f"{at}.tolerance", row["tolerance"], TOLERANCE_MM)
+                checked.append({"name": row["name"], "tolerance": tolerance, "cost": c.number(f"{at}.cost", row["cost"], POSITIVE)})
+            names = [p["name"] for p in checked]
+            if len(set(names)) != len(names):
+                c.fail(key, "processes with distinct names", names)
+            out[group] = sorted(checked, key=lambda p: p["tolerance"])
+            tightest = out[group][0]["tolerance"]
+            for bound in ("lower", "upper"):
+                for name in params:
+                    if name in d[bound] and d[bound][name] < tightest:
+                        c.fail(
+                            f"design.{bound}.{name}",
+                            f"at least the tightest process of the group '{group}' ({tightest:g} mm: '{out[group][0]['name']}'), as no process holds less",
+                            d[bound][name],
+                        )
+        return out
+
+    def check_run(self, cfg):
+        """A target below what the tightest tolerances give, to first order, over the workspace cannot be met."""
+        value, where, n = tightest_statistic(cfg)
+        d = cfg.design
+        if value > d.target:
+            unit = metric_unit(d.metric)
+            return (
+                "design.target",
+                (
+                    f"a target that the tightest tolerances can meet: with every tolerance at {where}, the linear model gives "
+                    f"{d.metric} = {value:.4g} {unit} over {n} poses of the workspace, above the target {d.target:g} {unit}"
+                ),
+                d.target,
+            )
+        return None
 
     def log_record(self, rr, record, points):
         """Per phase (the design's iterates, then the uniform design's) its own series: cost, and the
@@ -121,8 +246,12 @@ class DesignKind(Kind):
     def report(self, run_dir):
         """The allocation: per parameter the reference and allocated tolerance (mm) and their ratio."""
         frame = allocation(run_dir)
-        lines = ["  allocation", f"    {'parameter':<10} {'reference/mm':>13} {'allocated/mm':>13} {'ratio':>8}"]
-        lines += [f"    {r.parameter:<10} {r.reference_mm:13.5g} {r.allocated_mm:13.5g} {r.ratio:8.3g}" for r in frame.itertuples()]
+        by_process = "process" in frame
+        lines = ["  allocation", f"    {'parameter':<10} {'reference/mm':>13} {'allocated/mm':>13} {'ratio':>8}" + ("  process" if by_process else "")]
+        lines += [
+            f"    {r.parameter:<10} {r.reference_mm:13.5g} {r.allocated_mm:13.5g} {r.ratio:8.3g}" + (f"  {r.process or '(pinned)'}" if by_process else "")
+            for r in frame.itertuples()
+        ]
         return lines
 
     def export(self, run_dir, folder):
@@ -154,11 +283,7 @@ class DesignKind(Kind):
         sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
         d, t = cfg.design, cfg.tolerance
-        reference = resolve_tolerances(geometry, None, cfg.tolerances.scale, cfg.tolerances.overrides or None)
-        vector = lambda table, default: np.array([table.get(n, v) for n, v in zip(PARAM_NAMES, default)], dtype=float)  # noqa: E731
-        lower, upper = vector(d.lower, reference / 100), vector(d.upper, reference * 100)
-        pinned = vector(d.pinned, np.full(len(PARAM_NAMES), np.nan))
-        lower, upper = np.where(np.isnan(pinned), lower, pinned), np.where(np.isnan(pinned), upper, pinned)
+        reference, lower, upper, k = bounds(cfg, geometry)
         result = design_tolerances(
             geometry,
             sample.lengths,
@@ -166,7 +291,8 @@ class DesignKind(Kind):
             d.metric,
             confidence=d.confidence,
             cost=d.cost,
-            k=vector(d.k, np.ones(len(PARAM_NAMES))),
+            processes=process_table(d.processes) if d.cost == "process" else None,
+            k=k,
             reference=reference,
             lower=lower,
             upper=upper,
@@ -186,7 +312,11 @@ class DesignKind(Kind):
             "target": d.target,
             "confidence": d.confidence,
             "cost": result.cost,
+            "cost_ci_low": result.cost_ci[0],
+            "cost_ci_high": result.cost_ci[1],
             "uniform_cost": result.uniform_cost,
+            "uniform_cost_ci_low": result.uniform_cost_ci[0],
+            "uniform_cost_ci_high": result.uniform_cost_ci[1],
             "uniform_scale": result.uniform_scale,
             "linear_cost": result.linear_cost,
             "reference_cost": result.reference_cost,
@@ -202,19 +332,23 @@ class DesignKind(Kind):
         notes = [*poses.notes(), *result.notes]
         if notes:
             metrics["notes"] = "\n".join(notes)
-        arrays = {"tolerances": result.tolerances, "reference": result.reference, "poses": sample.poses, "position_p95": result.per_pose}
+        magnitude = d.metric.split("_", 1)[0]
+        arrays = {"tolerances": result.tolerances, "reference": result.reference, "poses": sample.poses, f"{magnitude}_p95": result.per_pose}
+        if result.processes is not None:
+            arrays["processes"] = np.array(result.processes)
         ratio = np.where(result.reference > 0, result.tolerances / np.where(result.reference > 0, result.reference, 1.0), np.nan)
         view = RunView(
             geometry=geometry,
             points=sample.poses[:, :3],
             values=result.per_pose,
-            value_label="end-effector positions of the workspace sample; colour: p95 position error at the design / mm",
-            value_unit="mm",
+            value_label=f"end-effector positions of the workspace sample; colour: p95 {magnitude} error at the design / {result.unit}",
+            value_unit=result.unit,
             bars={"allocation": Bars("allocated tolerance over the reference", "1", PARAM_NAMES, ratio)},
         )
+        u = result.unit
         view.notes = (
-            f"**Design** for {d.metric} <= {d.target:g} mm with {d.confidence:.0%} confidence ({d.cost} cost): cost {result.cost:.4g} "
-            f"against {result.uniform_cost:.4g} for the reference scaled by {result.uniform_scale:.3g}; achieved {result.achieved:.4g} mm "
-            f"[{result.achieved_ci[0]:.4g}, {result.achieved_ci[1]:.4g}], upper bound {result.upper_bound:.4g} mm."
+            f"**Design** for {d.metric} <= {d.target:g} {u} with {d.confidence:.0%} confidence ({d.cost} cost): cost {result.cost:.4g} "
+            f"against {result.uniform_cost:.4g} for the reference scaled by {result.uniform_scale:.3g}; achieved {result.achieved:.4g} {u} "
+            f"[{result.achieved_ci[0]:.4g}, {result.achieved_ci[1]:.4g}], upper bound {result.upper_bound:.4g} {u}."
         )
         return RunOutput(metrics, result.history, arrays, scene, view)
