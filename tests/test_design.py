@@ -66,6 +66,11 @@ def test_a_design_meets_its_target_with_confidence_and_costs_less_than_uniform_s
     # one-sided 95 %: above the estimate, below the two-sided 95 % interval's upper end
     assert design.achieved_ci[0] < design.achieved < design.upper_bound < design.achieved_ci[1]
     assert design.cost < design.uniform_cost and design.uniform_upper_bound <= 0.5
+    # the cost's interval: reciprocal cost and no bound active, so the linear design is homogeneous
+    # in the goal and the cost of the step x v / ci_end is the cost times ci_end / v
+    v, (lo, hi) = design.achieved, design.achieved_ci
+    np.testing.assert_allclose(design.cost_ci, (design.cost * lo / v, design.cost * hi / v), rtol=1e-6)
+    assert design.uniform_cost_ci[0] < design.uniform_cost < design.uniform_cost_ci[1]
     assert [h["iteration"] for h in design.history] == list(range(len(design.history)))
     assert {h["phase"] for h in design.history} == {"design", "uniform"}
     # the same dice at every iteration: measuring the final design again gives the same number
@@ -192,6 +197,7 @@ def test_the_design_kind_runs_and_tables_its_allocation(tmp_path, capsys):
     assert (table["status"] == "complete").all() and table["meets_target"].all()
     assert (table["tol_A1_z"] == 0.005).all() and all(f"tol_{n}" in table for n in PARAM_NAMES)
     assert (table["cost"] < table["uniform_cost"]).all() and (table["achieved_ci_low"] < table["achieved"]).all()
+    assert ((table["cost_ci_low"] < table["cost"]) & (table["cost"] < table["cost_ci_high"])).all()
     assert main(["compare", "--campaign", "design", "--by", "geometry.eta", "--metric", "cost", "--logs", str(logs)]) == 0
     assert "design_cost.png" in capsys.readouterr().out
 

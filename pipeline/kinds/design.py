@@ -115,6 +115,19 @@ def allocation(run_dir) -> "pd.DataFrame":
     return frame
 
 
+def allocation_markdown(result) -> str:
+    """The allocation of a :class:`~ucr3core.ToleranceDesign` as a markdown table (the recording's notes)."""
+    by_process = result.processes is not None
+    head = "| parameter | reference / mm | allocated / mm | ratio |" + (" process |" if by_process else "")
+    rule = "|---|---:|---:|---:|" + ("---|" if by_process else "")
+    rows = []
+    for i, name in enumerate(PARAM_NAMES):
+        ref, tol = result.reference[i], result.tolerances[i]
+        ratio = f"{tol / ref:.3g}" if ref > 0 else "-"
+        rows.append(f"| {name} | {ref:.4g} | {tol:.4g} | {ratio} |" + (f" {result.processes[i] or '(pinned)'} |" if by_process else ""))
+    return "\n".join(["**Allocation**", "", head, rule, *rows])
+
+
 class DesignKind(Kind):
     name = "design"
     section = "design"
@@ -349,6 +362,6 @@ class DesignKind(Kind):
         view.notes = (
             f"**Design** for {d.metric} <= {d.target:g} {u} with {d.confidence:.0%} confidence ({d.cost} cost): cost {result.cost:.4g} "
             f"against {result.uniform_cost:.4g} for the reference scaled by {result.uniform_scale:.3g}; achieved {result.achieved:.4g} {u} "
-            f"[{result.achieved_ci[0]:.4g}, {result.achieved_ci[1]:.4g}], upper bound {result.upper_bound:.4g} {u}."
+            f"[{result.achieved_ci[0]:.4g}, {result.achieved_ci[1]:.4g}], upper bound {result.upper_bound:.4g} {u}.\n\n" + allocation_markdown(result)
         )
         return RunOutput(metrics, result.history, arrays, scene, view)
