@@ -364,7 +364,7 @@ class ProcessTable:
             return loosest
         a, b = float(np.sum(w * tightest**2)), float(np.sum(w * loosest**2))
         best = tightest
-        for _ in range(40):
+        while b > a * (1 + 1e-6):  # geometric bisection on the budget, to a part in a million
             mid = np.sqrt(a * b)
             t = self.solve(w, mid)
             if t is not None and linear.value(t, metric) <= goal:

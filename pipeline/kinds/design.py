@@ -11,8 +11,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ucr3core import COSTS, DESIGN_METRICS, PARAM_NAMES, Interval, design_tolerances, resolve_tolerances
-from ucr3core.design import PARAM_GROUPS, LinearModel, ProcessTable, metric_unit
+from ucr3core import (
+    COSTS,
+    DESIGN_METRICS,
+    PARAM_GROUPS,
+    PARAM_NAMES,
+    Interval,
+    LinearModel,
+    ProcessTable,
+    design_tolerances,
+    metric_unit,
+    resolve_tolerances,
+)
 
 from ..io.units import MM, Unit
 from ..tracking.rerun_sink import Compared
