@@ -224,9 +224,13 @@ def test_the_docs_units_table_is_the_code_one():
 
     text = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "tracking.md").read_text()
     text = text.split("## Metrics and their units")[1].split("\n## ")[0]
-    rows = re.findall(r"^\| `([^`]+)` \| [^|]+ \| ([^|]+) \|", text, flags=re.M)
+    from pipeline.kinds import registry
+
+    rows = re.findall(r"^\| `([^`]+)` \| ([^|]+) \| ([^|]+) \|", text, flags=re.M)
     assert len(rows) >= 10
-    for names, unit in rows:
+    for names, kinds, unit in rows:
         first = names.split(",")[0].replace("<parameter>", "r1").strip()
         label = unit.split(" (x ")[0].strip()
-        assert (unit_of(first).label or "count") == label, (first, unit)
+        kind = registry.lookup(kinds.split(",")[0].strip())
+        expected = unit_of(first, kind.units if kind else ()).label
+        assert (expected or ("none" if label == "none" else "count")) == label, (first, unit)

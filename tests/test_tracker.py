@@ -1,0 +1,135 @@
+"""The laser-tracker measurement model (``ucr3core.tracker``): target points on the platform in
+the tracker's frame, identified with the structure, the registration and the target offsets."""
+
+import numpy as np
+import pytest
+
+from ucr3core import Geometry, Workspace
+from ucr3core.tracker import (
+    TrackerSetup,
+    calibrate_tracker,
+    known_null_directions,
+    model_points,
+    parameter_names,
+    register,
+    rotation_from_vector,
+    tracker_jacobian,
+)
+
+OFFSETS = np.array([[30.0, 0.0, 10.0], [-15.0, 26.0, 10.0], [-15.0, -26.0, 10.0]])
+
+
+def far_tracker(offsets=OFFSETS) -> TrackerSetup:
+    """A tracker about 2 m away, turned by 30 degrees about a skew axis."""
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    names = tuple(f"T{k + 1}" for k in range(len(offsets)))
+    return TrackerSetup(rotation_from_vector(np.radians(30) * axis), np.array([1800.0, -600.0, 400.0]), offsets, names)
+
+
+def every_target(n_poses: int, n_targets: int):
+    return np.repeat(np.arange(n_poses), n_targets), np.tile(np.arange(n_targets), n_poses)
+
+
+def points_of(geometry, setup, lengths):
+    """The extended parameters' function: target points (N, K, 3) of a geometry and a setup moved by (23 + 6 + 3K,)."""
+
+    def f(d):
+        return model_points(geometry.perturbed(d[:23]), lengths, setup.moved(d[23:29], d[29:]))[0]
+
+    return f
+
+
+@pytest.fixture(scope="module")
+def case():
+    rng = np.random.default_rng(0)
+    true = Geometry.paper(1.36).perturbed(rng.normal(0, 0.05, 23))
+    sample = Workspace().sample(true.nominal(), 8, rng=np.random.default_rng(1))
+    return true, sample.lengths, far_tracker()
+
+
+def finite_difference_jacobian(geometry, setup, lengths, h=1e-5):
+    f = points_of(geometry, setup, lengths)
+    P = 29 + 3 * setup.n_targets
+    return np.stack([(f(h * e) - f(-h * e)) / (2 * h) for e in np.eye(P)], axis=-1)
+
+
+def test_the_analytic_jacobian_is_the_finite_difference_one(case):
+    true, lengths, setup = case
+    _, poses, ok = model_points(true, lengths, setup)
+    assert ok.all()
+    J = tracker_jacobian(true, poses, setup)
+    fd = finite_difference_jacobian(true, setup, lengths)
+    assert J.shape == (len(lengths), 3, 3, 38) and len(parameter_names(setup.targets)) == 38
+    np.testing.assert_allclose(J, fd, atol=1e-6 * np.abs(fd).max())
+
+
+def test_the_rank_and_null_space_are_those_of_the_finite_difference_jacobian(case):
+    """Rank and null space of the column-normalised analytic Jacobian against the finite-difference
+    one's SVD: rank 38 - 11 with 3 targets, the same null space (principal angles), and each of the
+    11 named symmetries moves no target point (finite differences of the nonlinear model)."""
+    from scipy.linalg import subspace_angles
+
+    true, lengths, setup = case
+    _, poses, _ = model_points(true, lengths, setup)
+    J = tracker_jacobian(true, poses, setup).reshape(-1, 38)
+    fd = finite_difference_jacobian(true, setup, lengths).reshape(-1, 38)
+    c = np.linalg.norm(fd, axis=0)
+
+    def rank_null(A):
+        _, s, Vt = np.linalg.svd(A / c)
+        r = int(np.sum(s > 1e-7 * s[0]))
+        return r, Vt[r:].T
+
+    (r, N), (r_fd, N_fd) = rank_null(J), rank_null(fd)
+    assert r == r_fd == 38 - 11
+    assert np.max(subspace_angles(N, N_fd)) < 1e-4
+    known = known_null_directions(true, setup)
+    assert len(known) == 11
+    f = points_of(true, setup, lengths)
+    still = f(np.zeros(38))
+    for name, v in known:  # a step of 1e-3 along a symmetry moves the points by its second order at most
+        moved = np.abs(f(1e-3 * v / np.abs(v).max()) - still).max()
+        assert moved < 1e-6, (name, moved)
+    assert np.abs(f(1e-3 * np.eye(38)[2]) - still).max() > 1e-4  # while a length offset moves them at first order
+
+
+def test_a_noise_free_round_trip_recovers_the_registration_offsets_and_identifiable_structure(case):
+    """Simulate 60 poses x 3 targets from a true structure, registration (2 m, 30 degrees) and
+    offsets; start from the nominal structure, offsets off by up to 1 mm and a rigid registration;
+    what the symmetries leave alone is recovered to 1e-8 mm (1e-10 rad), and the calibration
+    predicts held-out poses' target points to 1e-8 mm."""
+    true, _, setup = case
+    rng = np.random.default_rng(3)
+    lengths = Workspace().sample(true.nominal(), 60, rng=np.random.default_rng(4)).lengths
+    points, _, ok = model_points(true, lengths, setup)
+    pi, ti = every_target(len(lengths), 3)
+    start = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets + rng.uniform(-1, 1, setup.offsets.shape), setup.targets)
+    start = register(true.nominal(), start, lengths, pi, ti, points[pi, ti])
+    cal = calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti])
+    assert cal.converged and cal.rank == 27 and cal.rms_before > 0.1 and cal.rms_after < 1e-9
+    assert len(cal.null_combinations) == 11 and not any(c.startswith("other") for c in cal.null_combinations)
+    assert any(c.startswith("base frame z: A1_z + A2_z + A3_z") for c in cal.null_combinations)
+    # what the symmetries leave alone is recovered exactly: the registration's rotation (the base
+    # frame's rigid motions are translations only), the limb length offsets, the base joints
+    # relative to each other, and every target point at held-out poses
+    np.testing.assert_allclose(cal.setup.rotation, setup.rotation, atol=1e-10)
+    est, tru = cal.geometry.errors_by_name(), true.errors_by_name()
+    for name in ("r1", "r2", "r3"):
+        assert est[name] == pytest.approx(tru[name], abs=1e-8)
+    for c in "xyz":
+        for i, j in ((1, 2), (2, 3)):
+            assert est[f"A{i}_{c}"] - est[f"A{j}_{c}"] == pytest.approx(tru[f"A{i}_{c}"] - tru[f"A{j}_{c}"], abs=1e-8)
+    held = Workspace().sample(true.nominal(), 20, rng=np.random.default_rng(5)).lengths
+    np.testing.assert_allclose(model_points(cal.geometry, held, cal.setup)[0], model_points(true, held, setup)[0], atol=1e-8)
+
+
+def test_bad_observations_name_the_argument(case):
+    true, lengths, setup = case
+    pi, ti = every_target(len(lengths), 3)
+    points = model_points(true, lengths, setup)[0][pi, ti]
+    with pytest.raises(ValueError, match="'points'"):
+        calibrate_tracker(true.nominal(), setup, lengths, pi, ti, points[:-1])
+    with pytest.raises(ValueError, match="index 8 poses and 3 targets"):
+        calibrate_tracker(true.nominal(), setup, lengths, pi, ti + 1, points)
+    with pytest.raises(ValueError, match="'sigma'"):
+        calibrate_tracker(true.nominal(), setup, lengths, pi, ti, points, sigma=0.0)

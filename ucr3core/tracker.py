@@ -1,0 +1,477 @@
+"""The measurement model of a laser tracker: target points on the platform, measured in the
+tracker's own frame, identified together with the structure.
+
+A tracker measures the position of retro-reflector targets (SMRs) fixed on the platform, in its
+own frame. Pose ``j`` (commanded lengths ``r_j``) puts the platform at ``(p_j, D_j)``: the
+end-effector point E (mm, base frame) and the platform orientation (forward kinematics of the
+true geometry). Target ``k`` sits at the offset ``o_k`` from E in the platform frame, so in the
+base frame at ``p_j + D_j o_k``, and the tracker reads
+
+.. math:: y_{jk} = R (p_j + D_j o_k) + t
+
+with ``(R, t)`` the base-to-tracker registration. A 6-DOF probe reads the orientation ``R D_j``
+too. The unknowns are the 23 structure errors ``dE_R`` (eq. 13), the 6 registration parameters
+(a translation ``dt`` and a small rotation ``w`` of the base frame about its origin,
+``R <- exp([w]x) R``, ``t <- t + dt``, both in the tracker frame) and 3 offset corrections per target
+(:func:`parameter_names`).
+
+The first-order model (eq. 22 in the tracker frame): with ``T_R``'s position rows ``T_p``
+(3, 23) and its small-rotation rows ``Theta = angle_jacobian(q) T_R[3:]`` (3, 23, base frame:
+``D <- (I + [theta]x) D``),
+
+.. math:: dy = R (T_p - [D o]_x \\Theta)\\, dE_R + dt - [y - t]_x w + R D\\, do
+
+Rigid motions of the base frame are exactly the registration's (three translations: a shift
+``d`` of every ``A_i`` is the shift ``-R d`` of ``t``), and a change of the end-effector length
+is the same change of every target's offset along ``Z'``: :func:`null_combinations` names what
+a measurement set cannot identify.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .constants import N_PARAMS, PARAM_NAMES
+from .error_model import error_jacobian
+from .forward import forward_kinematics
+from .geometry import Geometry
+from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion
+
+#: The registration parameters: translation (mm) and small rotation (rad), tracker frame.
+REGISTRATION_NAMES: tuple[str, ...] = ("reg_tx", "reg_ty", "reg_tz", "reg_rx", "reg_ry", "reg_rz")
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices ``[v]x``, (..., 3, 3)."""
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def rotation_from_vector(w: ArrayLike) -> np.ndarray:
+    """``exp([w]x)``: the rotation matrix of a rotation vector (rad), (..., 3, 3) (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    angle = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = _skew(w)
+    small = angle < 1e-8
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0 - angle**2 / 6, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - angle**2 / 24, (1 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+@dataclass(frozen=True)
+class TrackerSetup:
+    """Where the tracker and its targets are.
+
+    Attributes
+    ----------
+    rotation : ndarray, shape (3, 3)
+        ``R``: base-frame vectors to tracker-frame vectors.
+    translation : ndarray, shape (3,)
+        ``t``: the base origin in the tracker frame, mm.
+    offsets : ndarray, shape (K, 3)
+        Each target's offset from E in the platform frame, mm.
+    targets : tuple of str
+        The targets' names, (K,).
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    offsets: np.ndarray
+    targets: tuple
+
+    @classmethod
+    def identity(cls, offsets: ArrayLike, targets: tuple | None = None) -> "TrackerSetup":
+        """A tracker frame that is the base frame, with targets at ``offsets`` (K, 3) mm."""
+        offsets = np.atleast_2d(np.asarray(offsets, dtype=float))
+        names = tuple(targets) if targets is not None else tuple(f"T{k + 1}" for k in range(len(offsets)))
+        return cls(np.eye(3), np.zeros(3), offsets, names)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.offsets)
+
+    def moved(self, registration: ArrayLike, offsets: ArrayLike) -> "TrackerSetup":
+        """This setup moved by a registration step ``(dt, w)`` (6,) and offset corrections (K, 3)."""
+        d = np.asarray(registration, dtype=float)
+        return replace(
+            self,
+            rotation=rotation_from_vector(d[3:]) @ self.rotation,
+            translation=self.translation + d[:3],
+            offsets=self.offsets + np.asarray(offsets, dtype=float).reshape(self.offsets.shape),
+        )
+
+
+def parameter_names(targets: tuple) -> tuple[str, ...]:
+    """The names of the extended parameters: the 23 structure errors, the 6 registration
+    parameters (:data:`REGISTRATION_NAMES`) and ``<target>_x, _y, _z`` per target."""
+    return (*PARAM_NAMES, *REGISTRATION_NAMES, *(f"{t}_{c}" for t in targets for c in "xyz"))
+
+
+def target_points(poses: ArrayLike, setup: TrackerSetup) -> np.ndarray:
+    """Where the tracker sees each target at each pose, (N, K, 3) mm, tracker frame.
+
+    Parameters
+    ----------
+    poses : array-like, shape (N, 7)
+        Platform poses ``[x_E, y_E, z_E, q0..q3]``, mm, base frame.
+    setup : TrackerSetup
+    """
+    poses = np.asarray(poses, dtype=float)
+    D = matrix_from_quaternion(poses[:, 3:])  # (N, 3, 3)
+    base = poses[:, None, :3] + np.einsum("nij,kj->nki", D, setup.offsets)
+    return base @ setup.rotation.T + setup.translation
+
+
+def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) -> np.ndarray:
+    """The first-order change of every target point with the extended parameters (module
+    docstring), (N, K, 3, 23 + 6 + 3K): columns in :func:`parameter_names` order.
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The structure the poses are of.
+    poses : array-like, shape (N, 7)
+        Its poses at the measured lengths, mm, base frame.
+    setup : TrackerSetup
+    """
+    poses = np.asarray(poses, dtype=float)
+    N, K = len(poses), setup.n_targets
+    T = error_jacobian(geometry, poses)  # (N, 6, 23)
+    theta = angle_jacobian_from_quaternion_error(poses[:, 3:]) @ T[:, 3:]  # (N, 3, 23), rad per mm
+    D = matrix_from_quaternion(poses[:, 3:])
+    Do = np.einsum("nij,kj->nki", D, setup.offsets)  # (N, K, 3)
+    R = setup.rotation
+    J = np.zeros((N, K, 3, N_PARAMS + 6 + 3 * K))
+    J[..., :N_PARAMS] = np.einsum("ij,nkjp->nkip", R, T[:, None, :3] - _skew(Do) @ theta[:, None])
+    J[..., N_PARAMS : N_PARAMS + 3] = np.eye(3)
+    y = (poses[:, None, :3] + Do) @ R.T  # the point about the tracker origin, y - t
+    J[..., N_PARAMS + 3 : N_PARAMS + 6] = -_skew(y)
+    RD = R @ D  # (N, 3, 3)
+    for k in range(K):
+        J[:, k, :, N_PARAMS + 6 + 3 * k : N_PARAMS + 9 + 3 * k] = RD
+    return J
+
+
+def model_points(geometry: Geometry, lengths: ArrayLike, setup: TrackerSetup, guess: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(points (N, K, 3), poses (N, 7), converged (N,))``: the target points the model predicts
+    at commanded lengths (forward kinematics of ``geometry``, home branch)."""
+    poses, ok = forward_kinematics(geometry, lengths, guess)
+    return target_points(poses, setup), poses, ok
+
+
+def rigid_fit(model: ArrayLike, measured: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The rotation and translation that carry ``model`` points (P, 3) onto ``measured`` (P, 3)
+    in the least-squares sense (Kabsch / Umeyama, no scale): ``measured ≈ model @ R.T + t``."""
+    a, b = np.asarray(model, dtype=float), np.asarray(measured, dtype=float)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((b - cb).T @ (a - ca))
+    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ S @ Vt
+    return R, cb - R @ ca
+
+
+def _observations(pose_index, target_index, points, n_poses: int, n_targets: int, sigma) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The observations checked: pose and target indices (R,), points (R, 3) mm, sigma (R,) mm."""
+    pose_index = np.asarray(pose_index)
+    target_index = np.asarray(target_index)
+    points = np.asarray(points, dtype=float)
+    R = len(points)
+    if points.shape != (R, 3) or pose_index.shape != (R,) or target_index.shape != (R,):
+        raise ValueError(
+            f"The 'points' (R, 3), 'pose_index' (R,) and 'target_index' (R,) arguments must agree; got {points.shape}, {pose_index.shape}, {target_index.shape}"
+        )
+    if not np.issubdtype(pose_index.dtype, np.integer) or not np.issubdtype(target_index.dtype, np.integer):
+        raise ValueError("The 'pose_index' and 'target_index' arguments must be integer arrays")
+    if R and (pose_index.min() < 0 or pose_index.max() >= n_poses or target_index.min() < 0 or target_index.max() >= n_targets):
+        raise ValueError(f"The 'pose_index' and 'target_index' arguments must index {n_poses} poses and {n_targets} targets")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("The 'points' argument must be finite")
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), (R,)).copy()
+    if not np.all(np.isfinite(s) & (s > 0)):
+        raise ValueError(f"The 'sigma' argument must be positive and finite; got {sigma!r}")
+    return pose_index, target_index, points, s
+
+
+def tracker_system(geometry: Geometry, lengths: np.ndarray, setup: TrackerSetup, pose_index, target_index, points, sigma, guess=None, chunk: int = 4096):
+    """The weighted first-order system of the observations at ``(geometry, setup)``:
+    ``(ReducedSystem of (J / sigma, residual / sigma), model poses (N, 7), converged (N,), rms mm)``,
+    built over chunks of ``chunk`` poses (memory linear in one chunk)."""
+    from .reduced import reduce_rows
+
+    poses, ok = forward_kinematics(geometry, lengths, guess)
+    order = np.argsort(pose_index, kind="stable")
+    starts = np.searchsorted(pose_index[order], np.arange(0, len(lengths) + chunk, chunk))
+    sq = 0.0
+
+    def blocks():
+        nonlocal sq
+        for lo in range(0, len(lengths), chunk):
+            rows = order[starts[lo // chunk] : starts[lo // chunk + 1]]
+            if not len(rows):
+                continue
+            p, t = pose_index[rows] - lo, target_index[rows]
+            sub = poses[lo : lo + chunk]
+            J = tracker_jacobian(geometry, sub, setup)[p, t]  # (r, 3, P)
+            r = points[rows] - target_points(sub, setup)[p, t]  # (r, 3)
+            sq += float(np.sum(r * r))
+            w = 1.0 / sigma[rows][:, None]
+            yield (J * w[..., None]).reshape(-1, J.shape[-1]), (r * w).reshape(-1)
+
+    system = reduce_rows(blocks())
+    return system, poses, ok, float(np.sqrt(sq / max(len(points), 1)))
+
+
+def null_combinations(null: np.ndarray, names: tuple, tol: float = 1e-6) -> tuple[str, ...]:
+    """The combinations of parameters a measurement set cannot see, readable: the null space
+    (P, d) (parameter units) brought to reduced row echelon form (each combination led by a
+    parameter of its own, largest first), small coefficients dropped, e.g.
+    ``"reg_tz + 1 A1_z + 1 A2_z + 1 A3_z"`` (moving these together changes no measurement)."""
+    M = np.asarray(null, dtype=float).T.copy()  # (d, P)
+    used: list[int] = []
+    for i in range(len(M)):
+        free = [j for j in range(M.shape[1]) if j not in used]
+        j = free[int(np.argmax(np.abs(M[i, free])))]
+        M[i] /= M[i, j]
+        for k in range(len(M)):
+            if k != i:
+                M[k] -= M[k, j] * M[i]
+        used.append(j)
+    out = []
+    for i, j in enumerate(used):
+        terms = [(c, n) for c, n in zip(M[i], names) if abs(c) > tol and n != names[j]]
+        out.append(" ".join([names[j], *(f"{'+' if c > 0 else '-'} {abs(c):.3g} {n}" for c, n in terms)]))
+    return tuple(out)
+
+
+def known_null_directions(geometry: Geometry, setup: TrackerSetup) -> list[tuple[str, np.ndarray]]:
+    """The exact symmetries of the extended parameters (module docstring), each ``(name, (P,)
+    vector in parameter units)``: moving the parameters along one changes no target point.
+
+    * ``base frame x, y, z``: every base joint ``A_i`` by ``e`` and the registration's
+      translation by ``-R e`` (a rigid shift of the base frame);
+    * ``platform frame x, y, z``: every platform joint ``a_i`` and every target offset by ``-e``
+      (the platform frame's origin moved by ``e`` on the body);
+    * ``platform rotation x, y, z``: ``a_i`` by ``-e x a_i`` and each offset by
+      ``-e x (L_OE e_z + o_k)`` (the platform frame turned on the body);
+    * ``end-effector length``: ``L_OE`` by 1 and every offset's ``z`` by -1 (E is only a name
+      for a point of the body; the targets are what is measured);
+    * ``platform side``: ``L_m`` by 1 and each ``a_i`` by ``-radial_i / sqrt(3)`` (of
+      :func:`~ucr3core.measurement.structural_null_space`).
+    """
+    from .geometry import RADIAL, SQRT3
+
+    K, P = setup.n_targets, N_PARAMS + 6 + 3 * setup.n_targets
+    index = {n: i for i, n in enumerate(PARAM_NAMES)}
+    a = geometry.platform_joints  # (3, 3), platform frame
+    ends = setup.offsets + np.array([0.0, 0.0, geometry.L_OE])  # targets about O', platform frame
+    out = []
+    for axis, e in zip("xyz", np.eye(3)):
+        v = np.zeros(P)
+        for i in range(3):
+            v[[index[f"A{i + 1}_{c}"] for c in "xyz"]] = e
+        v[N_PARAMS : N_PARAMS + 3] = -setup.rotation @ e
+        out.append((f"base frame {axis}", v))
+    for axis, e in zip("xyz", np.eye(3)):
+        v = np.zeros(P)
+        for i in range(3):
+            v[[index[f"a{i + 1}_{c}"] for c in "xyz"]] = -e
+        v[N_PARAMS + 6 :] = np.tile(-e, K)
+        out.append((f"platform frame {axis}", v))
+    for axis, e in zip("xyz", np.eye(3)):
+        v = np.zeros(P)
+        for i in range(3):
+            v[[index[f"a{i + 1}_{c}"] for c in "xyz"]] = -np.cross(e, a[i])
+        v[N_PARAMS + 6 :] = (-np.cross(e, ends)).reshape(-1)
+        out.append((f"platform rotation {axis}", v))
+    v = np.zeros(P)
+    v[index["L_OE"]] = 1.0
+    v[N_PARAMS + 8 :: 3] = -1.0
+    out.append(("end-effector length", v))
+    v = np.zeros(P)
+    v[index["L_m"]] = 1.0
+    for i in range(3):
+        v[[index[f"a{i + 1}_x"], index[f"a{i + 1}_y"]]] = -RADIAL[i, :2] / SQRT3
+    out.append(("platform side", v))
+    return out
+
+
+def describe(vector: np.ndarray, names: tuple, tol: float = 1e-3) -> str:
+    """A combination of parameters as text, its largest coefficient 1: ``"A1_x + A2_x - 0.87 reg_tx"``."""
+    v = np.asarray(vector, dtype=float)
+    v = v / v[np.argmax(np.abs(v))]
+    terms = [(c, n) for c, n in zip(v, names) if abs(c) > tol]
+    coef = lambda c: "" if f"{abs(c):.3g}" == "1" else f"{abs(c):.3g} "  # noqa: E731
+    text = " ".join(f"{'-' if c < 0 else '+'} {coef(c)}{n}" for c, n in terms)
+    return text[2:] if text.startswith("+ ") else text
+
+
+def name_null_space(null: np.ndarray, column_scale: np.ndarray, known: list, names: tuple) -> tuple[str, ...]:
+    """Name what cannot be identified: each of the ``known`` directions (``(name, vector)``,
+    :func:`known_null_directions`) that lies in the ``null`` space (P, d; orthonormal in units
+    of the columns divided by ``column_scale``), as ``"<name>: <combination>"``; whatever of it
+    they do not span as ``"other: <combination>"`` (:func:`null_combinations`)."""
+    null = np.asarray(null, dtype=float)
+    out, inside = [], []
+    for name, v in known:
+        u = v * column_scale
+        u = u / np.linalg.norm(u)
+        if np.linalg.norm(u - null @ (null.T @ u)) < 1e-6:
+            out.append(f"{name}: {describe(v, names)}")
+            inside.append(u)
+    if inside:
+        Q, _ = np.linalg.qr(np.array(inside).T)
+        rest = null - Q @ (Q.T @ null)
+    else:
+        rest = null
+    U, sv, _ = np.linalg.svd(rest, full_matrices=False)
+    rest = U[:, sv > 1e-6]
+    out += [f"other: {c}" for c in null_combinations(rest / column_scale[:, None], names)] if rest.shape[1] else []
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class TrackerCalibration:
+    """What :func:`calibrate_tracker` found.
+
+    Attributes
+    ----------
+    geometry : Geometry
+        The identified structure (start + the 23 errors found).
+    setup : TrackerSetup
+        The identified registration and target offsets.
+    names : tuple of str
+        The extended parameters (:func:`parameter_names`), (P,).
+    standard_errors : ndarray, shape (P,)
+        Of the identified parameters (mm; rad for the registration's rotation), from the final
+        system; inf along what cannot be identified.
+    rank : int
+        Of the column-normalised first-order system, at most P.
+    null_space : ndarray, shape (P, P - rank)
+        What the measurements cannot identify, orthonormal in column-normalised units, given in
+        parameter units; :attr:`null_combinations` names it.
+    null_combinations : tuple of str
+    iterations : int
+    converged : bool
+    rms_before, rms_after : float
+        RMS distance between the measured and the predicted target points, mm, at the start and at the end.
+    history : list of dict
+        Per iteration: ``iteration, rms_mm, step_norm, rank``.
+    """
+
+    geometry: Geometry
+    setup: TrackerSetup
+    names: tuple
+    standard_errors: np.ndarray
+    rank: int
+    null_space: np.ndarray
+    null_combinations: tuple
+    iterations: int
+    converged: bool
+    rms_before: float
+    rms_after: float
+    history: list
+
+
+def calibrate_tracker(
+    start: Geometry,
+    setup: TrackerSetup,
+    lengths: ArrayLike,
+    pose_index: ArrayLike,
+    target_index: ArrayLike,
+    points: ArrayLike,
+    *,
+    sigma: float | ArrayLike = 0.015,
+    max_iter: int = 30,
+    step_tol: float = 1e-11,
+    rcond: float | None = None,
+) -> TrackerCalibration:
+    """Identify the structure, the registration and the target offsets together from target
+    points measured in the tracker frame (Gauss-Newton with the minimum-norm truncated-SVD step
+    of the column-normalised system, as the paper's method, on the extended parameters).
+
+    Parameters
+    ----------
+    start : Geometry
+        The structure to start from (the nominal one, or a previous calibration).
+    setup : TrackerSetup
+        The starting registration and offsets (:func:`register` gives the registration).
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths of each pose, mm.
+    pose_index, target_index : array-like of int, shape (R,)
+        Which pose and which target each observation is of.
+    points : array-like, shape (R, 3)
+        Measured target positions, mm, tracker frame.
+    sigma : float or array-like, shape (R,)
+        Each observation's position uncertainty, mm (the weights are 1 / sigma).
+    max_iter, step_tol : int, float
+        At most ``max_iter`` steps; converged when the largest step component is below
+        ``step_tol`` (mm, rad).
+    rcond : float, optional
+        Relative singular-value cut-off (default :data:`~ucr3core.reduced.RCOND`).
+
+    Returns
+    -------
+    TrackerCalibration
+    """
+    from .kinematics import check_lengths
+    from .reduced import RCOND, column_norms, reduced_standard_errors, truncated_lstsq
+
+    rcond = RCOND if rcond is None else float(rcond)
+    lengths = check_lengths(lengths)
+    pose_index, target_index, points, sig = _observations(pose_index, target_index, points, len(lengths), setup.n_targets, sigma)
+    names = parameter_names(setup.targets)
+    geometry, guess = start, None
+    history: list[dict] = []
+    converged, rms_before = False, np.nan
+    for it in range(max_iter + 1):
+        system, guess, ok, rms = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess)
+        if not ok.all():
+            raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
+        if it == 0:
+            rms_before = rms
+        if converged or it == max_iter:
+            history.append({"iteration": it, "rms_mm": rms, "step_norm": 0.0, "rank": history[-1]["rank"] if history else 0})
+            break
+        step, rank = truncated_lstsq(system.R, system.qtr, rcond)
+        history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": rank})
+        geometry = geometry.perturbed(step[:N_PARAMS])
+        setup = setup.moved(step[N_PARAMS : N_PARAMS + 6], step[N_PARAMS + 6 :])
+        converged = bool(np.max(np.abs(step)) < step_tol)
+    c = column_norms(system.R)
+    _, s, Vt = np.linalg.svd(system.R / c, full_matrices=False)
+    rank = int(np.count_nonzero(s > rcond * s[0]))
+    null_normalised = Vt[rank:].T if rank < len(names) else np.zeros((len(names), 0))
+    # the rows of R can be fewer than P: the null space is then all of it beyond the rows
+    if Vt.shape[0] < len(names):
+        import scipy.linalg
+
+        null_normalised = scipy.linalg.null_space(Vt[:rank])
+    null = null_normalised / c[:, None]
+    return TrackerCalibration(
+        geometry=geometry,
+        setup=setup,
+        names=names,
+        standard_errors=reduced_standard_errors(system, rcond),
+        rank=rank,
+        null_space=null,
+        null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),
+        iterations=len(history) - 1,
+        converged=converged,
+        rms_before=rms_before,
+        rms_after=history[-1]["rms_mm"],
+        history=history,
+    )
+
+
+def register(start: Geometry, setup: TrackerSetup, lengths: ArrayLike, pose_index: ArrayLike, target_index: ArrayLike, points: ArrayLike) -> TrackerSetup:
+    """``setup`` with the registration of the start model's target points onto the measured
+    ones, a rigid fit (:func:`rigid_fit`): the starting registration of :func:`calibrate_tracker`."""
+    base = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets, setup.targets)
+    model, _, ok = model_points(start, lengths, base)
+    pi, ti = np.asarray(pose_index), np.asarray(target_index)
+    keep = ok[pi]
+    R, t = rigid_fit(model[pi[keep], ti[keep]], np.asarray(points, dtype=float)[keep])
+    return replace(setup, rotation=R, translation=t)
