@@ -398,3 +398,13 @@ def test_no_command_writes_into_what_it_reads(tmp_path, capsys, monkeypatch):
     assert _hashes(logs) == before
     assert main(["run", "logs/small/campaign.toml", "--logs", str(logs), "--quiet"]) == 0  # without overrides it is read, not replaced
     assert _hashes(logs)[pathlib.Path("small/campaign.toml")] == before[pathlib.Path("small/campaign.toml")]
+
+
+@pytest.mark.parametrize("key", ["\r", "a\nb", "\u2028"])
+def test_a_key_with_a_line_break_is_refused_on_one_line(tmp_path, capsys, key):
+    """(Found by tests/test_structures.py.) A table named by a carriage return, a newline or a
+    line separator is quoted in the message, which stays one line."""
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(f'["{key.encode("unicode_escape").decode()}"]\nx = 1\n[experiment]\nkind = "tolerance"\n')
+    assert main(["run", str(cfg), "--dry-run", "--logs", str(tmp_path / "logs")]) == 2
+    assert len(capsys.readouterr().err.splitlines()) == 1

@@ -32,13 +32,14 @@ def test_a_second_run_of_a_running_campaign_exits_2_naming_the_holder(tmp_path, 
     assert main(["run", str(small), "--logs", str(tmp_path / "logs"), "--quiet"]) == 0  # the lock went with its holder
 
 
-def test_the_same_campaign_started_twice_at_once_20_times(tmp_path):
-    """Two `run`s of one campaign released at the same instant: one computes, the other is
-    refused (or finds everything complete); each point has one run folder, the catalog and the
-    table agree, and no complete run holds an error.txt."""
+@pytest.mark.parametrize("trials", [pytest.param(5, id="5"), pytest.param(20, id="20", marks=pytest.mark.slow)])
+def test_the_same_campaign_started_twice_at_once(tmp_path, trials):
+    """Two `run`s of one campaign released at the same instant, ``trials`` times (5 in CI, 20
+    under ``-m slow``): one computes, the other is refused (or finds everything complete); each
+    point has one run folder, the catalog and the table agree, and no complete run holds an error.txt."""
     small = write(tmp_path, TINY.format(name="small", extra=""))
     n_runs = len(load_campaign(small).runs())
-    for trial in range(20):
+    for trial in range(trials):
         logs = tmp_path / f"logs{trial}"
         barrier = threading.Barrier(2)
         outcomes = []

@@ -186,7 +186,7 @@ class Checker:
     def fail(self, key: str, expected: str, got: Any, cut: bool = True) -> NoReturn:
         """Refuse ``key``: the message quotes at most about 80 characters of the key and of the
         received value ``got`` (all of it with ``cut=False``: a file's own message)."""
-        shown = key if len(key) <= QUOTE_CHARS else quoted(key)[1:-1]
+        shown = key if len(key) <= QUOTE_CHARS and key.isprintable() else quoted(key)[1:-1]  # a line break in a key stays on the line
         raise ConfigError(f"{self.path}: '{shown}' must be {expected}; got {quoted(got) if cut else repr(got)}", key, got)
 
     def number(self, key, v, interval=NON_NEGATIVE, allow_none=False):
