@@ -9,11 +9,11 @@ from ucr3core.tracker import (
     TrackerSetup,
     calibrate_tracker,
     known_null_directions,
-    model_points,
-    parameter_names,
-    register,
+    predict_target_points,
+    register_tracker,
     rotation_from_vector,
     tracker_jacobian,
+    tracker_parameter_names,
 )
 
 OFFSETS = np.array([[30.0, 0.0, 10.0], [-15.0, 26.0, 10.0], [-15.0, -26.0, 10.0]])
@@ -34,7 +34,7 @@ def points_of(geometry, setup, lengths):
     """The extended parameters' function: target points (N, K, 3) of a geometry and a setup moved by (23 + 6 + 3K,)."""
 
     def f(d):
-        return model_points(geometry.perturbed(d[:23]), lengths, setup.moved(d[23:29], d[29:]))[0]
+        return predict_target_points(geometry.perturbed(d[:23]), lengths, setup.moved(d[23:29], d[29:]))[0]
 
     return f
 
@@ -55,11 +55,11 @@ def finite_difference_jacobian(geometry, setup, lengths, h=1e-5):
 
 def test_the_analytic_jacobian_is_the_finite_difference_one(case):
     true, lengths, setup = case
-    _, poses, ok = model_points(true, lengths, setup)
+    _, poses, ok = predict_target_points(true, lengths, setup)
     assert ok.all()
     J = tracker_jacobian(true, poses, setup)
     fd = finite_difference_jacobian(true, setup, lengths)
-    assert J.shape == (len(lengths), 3, 3, 38) and len(parameter_names(setup.targets)) == 38
+    assert J.shape == (len(lengths), 3, 3, 38) and len(tracker_parameter_names(setup.targets)) == 38
     np.testing.assert_allclose(J, fd, atol=1e-6 * np.abs(fd).max())
 
 
@@ -70,7 +70,7 @@ def test_the_rank_and_null_space_are_those_of_the_finite_difference_jacobian(cas
     from scipy.linalg import subspace_angles
 
     true, lengths, setup = case
-    _, poses, _ = model_points(true, lengths, setup)
+    _, poses, _ = predict_target_points(true, lengths, setup)
     J = tracker_jacobian(true, poses, setup).reshape(-1, 38)
     fd = finite_difference_jacobian(true, setup, lengths).reshape(-1, 38)
     c = np.linalg.norm(fd, axis=0)
@@ -101,10 +101,10 @@ def test_a_noise_free_round_trip_recovers_the_registration_offsets_and_identifia
     true, _, setup = case
     rng = np.random.default_rng(3)
     lengths = Workspace().sample(true.nominal(), 60, rng=np.random.default_rng(4)).lengths
-    points, _, ok = model_points(true, lengths, setup)
+    points, _, ok = predict_target_points(true, lengths, setup)
     pi, ti = every_target(len(lengths), 3)
     start = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets + rng.uniform(-1, 1, setup.offsets.shape), setup.targets)
-    start = register(true.nominal(), start, lengths, pi, ti, points[pi, ti])
+    start = register_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti])
     cal = calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti])
     assert cal.converged and cal.rank == 27 and cal.rms_before > 0.1 and cal.rms_after < 1e-9
     assert len(cal.null_combinations) == 11 and not any(c.startswith("other") for c in cal.null_combinations)
@@ -120,16 +120,119 @@ def test_a_noise_free_round_trip_recovers_the_registration_offsets_and_identifia
         for i, j in ((1, 2), (2, 3)):
             assert est[f"A{i}_{c}"] - est[f"A{j}_{c}"] == pytest.approx(tru[f"A{i}_{c}"] - tru[f"A{j}_{c}"], abs=1e-8)
     held = Workspace().sample(true.nominal(), 20, rng=np.random.default_rng(5)).lengths
-    np.testing.assert_allclose(model_points(cal.geometry, held, cal.setup)[0], model_points(true, held, setup)[0], atol=1e-8)
+    np.testing.assert_allclose(predict_target_points(cal.geometry, held, cal.setup)[0], predict_target_points(true, held, setup)[0], atol=1e-8)
 
 
 def test_bad_observations_name_the_argument(case):
     true, lengths, setup = case
     pi, ti = every_target(len(lengths), 3)
-    points = model_points(true, lengths, setup)[0][pi, ti]
+    points = predict_target_points(true, lengths, setup)[0][pi, ti]
     with pytest.raises(ValueError, match="'points'"):
         calibrate_tracker(true.nominal(), setup, lengths, pi, ti, points[:-1])
     with pytest.raises(ValueError, match="index 8 poses and 3 targets"):
         calibrate_tracker(true.nominal(), setup, lengths, pi, ti + 1, points)
     with pytest.raises(ValueError, match="'sigma'"):
         calibrate_tracker(true.nominal(), setup, lengths, pi, ti, points, sigma=0.0)
+
+
+# ------------------------------------------------------------------ the tracker file and the calibration kind
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "experiments" / "tracker_calibration.toml"
+
+
+def test_the_shipped_tracker_calibration_predicts_held_out_targets_at_the_noise_floor(tmp_path, capsys):
+    """experiments/tracker_calibration.toml (100 poses x 3 targets, position only, 0.015 mm noise,
+    registration and offsets unknown): the held-out target points' RMS distance after calibration
+    is within 1.5x the noise floor (0.015 sqrt 3 mm), against far more for the nominal structure with
+    the registration and the offsets fitted alone; the rank and what cannot be identified are said."""
+    import pandas as pd
+
+    from pipeline.cli import main
+
+    logs = tmp_path / "logs"
+    assert main(["run", str(SHIPPED), "--logs", str(logs), "--quiet"]) == 0
+    row = pd.read_parquet(logs / "tracker_calibration" / "results.parquet").iloc[0]
+    floor = 0.015 * np.sqrt(3)
+    assert row["status"] == "complete" and row["converged"] and row["rank"] == 27 and row["trustworthy"]
+    assert row["after_rms_position"] < 1.5 * floor and row["before_rms_position"] > 10 * row["after_rms_position"]
+    assert row["n_targets"] == 3 and row["n_poses"] == 80 and row["n_validation"] == 20 and row["n_observations"] == 240
+    assert 1900 < row["registration_distance_mm"] < 2100 and row["registration_angle_deg"] == pytest.approx(30, abs=0.05)
+    assert "base frame z: A1_z + A2_z + A3_z" in row["notes"]
+    capsys.readouterr()
+    (run,) = (logs / "tracker_calibration").glob("tracker_calibration-*")
+    assert main(["show", run.name, "--logs", str(logs)]) == 0
+    assert "after_rms_position" in capsys.readouterr().out
+
+
+def test_a_base_frame_calibration_keeps_its_run_identity():
+    """The tracker keys are part of a run's identity only when set: a calibration without them
+    hashes as before they existed (its runs stay complete)."""
+    from pipeline.config.schema import identity_dict
+    from pipeline.kinds.calibration import CalibrationConfig
+
+    plain = identity_dict(CalibrationConfig())
+    assert not {"frame", "targets", "position_sigma", "position_sigma_per_m"} & set(plain)
+    assert identity_dict(CalibrationConfig(frame="tracker"))["frame"] == "tracker"
+
+
+BAD_TRACKER = [
+    ('frame = "tracker"\n', "calibration.measurements", "a tracker file"),
+    ('frame = "tracker"\nmethod = "lm"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.method", "'paper'"),
+    ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for ['T2', 'T3']"),
+    ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
+    ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0]\n', "calibration.targets.T1", "[x, y, z]"),
+    (
+        'frame = "tracker"\nmethod = "paper"\nmeasurements = "WIDE"\n[calibration.targets]\nT1 = [40, 0, 10]\n',
+        "calibration.measurements",
+        "missing column(s) ['pose', 'target', 'x', 'y', 'z']",
+    ),
+]
+
+
+@pytest.mark.parametrize("extra, key, why", BAD_TRACKER)
+def test_bad_tracker_configs_exit_2_naming_the_key(tmp_path, capsys, extra, key, why):
+    from pipeline.cli import main
+
+    wide = ROOT / "experiments" / "data" / "robot_measurements.csv"
+    text = '[experiment]\nkind = "calibration"\n[calibration]\n' + extra.replace(
+        "FILE", str(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    ).replace("WIDE", str(wide))
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(text)
+    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"'{key}' must be" in err and why in err, err
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda f: f.assign(r1=f["r1"].where(f.index != 4, f["r1"] + 1)), "column 'r1' row 5 gives pose 'P0002' the length"),
+        (lambda f: f.assign(target=f["target"].where(f.index != 1, "T1")), "rows 1 and 2 both measure target 'T1' at pose 'P0001'"),
+        (lambda f: f.assign(pose=f["pose"].where(f.index != 2, "")), "column 'pose' row 3 is empty"),
+        (lambda f: f.assign(x=f["x"].astype(object).where(f.index != 7, "abc")), "column 'x' row 8 must be a finite number"),
+        (lambda f: f[f["pose"].isin(["P0001", "P0002", "P0003"])], "holds 3 distinct pose(s)"),
+    ],
+)
+def test_a_tracker_file_that_cannot_be_used_is_refused_naming_row_and_column(tmp_path, edit, message):
+    import pandas as pd
+
+    from pipeline.io.measurements import MeasurementError, read_tracker_measurements
+
+    frame = pd.read_csv(ROOT / "experiments" / "data" / "tracker_measurements.csv", keep_default_na=False)
+    bad = tmp_path / "bad.csv"
+    edit(frame).to_csv(bad, index=False)
+    with pytest.raises(MeasurementError, match=__import__("re").escape(message)):
+        read_tracker_measurements(bad)
+
+
+def test_a_tracker_file_round_trips_through_csv_and_parquet(tmp_path):
+    from pipeline.io.measurements import read_tracker_measurements, write_tracker_measurements
+
+    data = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    for name in ("t.csv", "t.parquet"):
+        again = read_tracker_measurements(write_tracker_measurements(tmp_path / name, data))
+        assert again.poses == data.poses and again.targets == data.targets
+        np.testing.assert_array_equal(again.points, data.points)
+        np.testing.assert_array_equal(again.lengths, data.lengths)
+        np.testing.assert_array_equal(again.pose_index, data.pose_index)

@@ -103,6 +103,20 @@ from .sensitivity import (
     sensitivity_percentages,
     sensitivity_vs_eta,
 )
+from .tracker import (
+    REGISTRATION_NAMES,
+    TrackerCalibration,
+    TrackerSetup,
+    calibrate_tracker,
+    known_null_directions,
+    predict_target_points,
+    register_tracker,
+    rigid_fit,
+    rotation_from_vector,
+    target_points,
+    tracker_jacobian,
+    tracker_parameter_names,
+)
 from .validation import Interval, literal_options
 from .warmup import ensure_compiled
 from .workspace import Workspace, WorkspaceSample
@@ -181,6 +195,18 @@ __all__ = [
     "compensate",
     "constraint_residuals",
     "design_tolerances",
+    "REGISTRATION_NAMES",
+    "TrackerCalibration",
+    "TrackerSetup",
+    "calibrate_tracker",
+    "known_null_directions",
+    "predict_target_points",
+    "register_tracker",
+    "rigid_fit",
+    "rotation_from_vector",
+    "target_points",
+    "tracker_jacobian",
+    "tracker_parameter_names",
     "metric_unit",
     "upper_confidence_bound",
     "ensure_compiled",

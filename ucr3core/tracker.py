@@ -13,7 +13,7 @@ with ``(R, t)`` the base-to-tracker registration. A 6-DOF probe reads the orient
 too. The unknowns are the 23 structure errors ``dE_R`` (eq. 13), the 6 registration parameters
 (a translation ``dt`` and a small rotation ``w`` of the base frame about its origin,
 ``R <- exp([w]x) R``, ``t <- t + dt``, both in the tracker frame) and 3 offset corrections per target
-(:func:`parameter_names`).
+(:func:`tracker_parameter_names`).
 
 The first-order model (eq. 22 in the tracker frame): with ``T_R``'s position rows ``T_p``
 (3, 23) and its small-rotation rows ``Theta = angle_jacobian(q) T_R[3:]`` (3, 23, base frame:
@@ -104,7 +104,7 @@ class TrackerSetup:
         )
 
 
-def parameter_names(targets: tuple) -> tuple[str, ...]:
+def tracker_parameter_names(targets: tuple) -> tuple[str, ...]:
     """The names of the extended parameters: the 23 structure errors, the 6 registration
     parameters (:data:`REGISTRATION_NAMES`) and ``<target>_x, _y, _z`` per target."""
     return (*PARAM_NAMES, *REGISTRATION_NAMES, *(f"{t}_{c}" for t in targets for c in "xyz"))
@@ -127,7 +127,7 @@ def target_points(poses: ArrayLike, setup: TrackerSetup) -> np.ndarray:
 
 def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) -> np.ndarray:
     """The first-order change of every target point with the extended parameters (module
-    docstring), (N, K, 3, 23 + 6 + 3K): columns in :func:`parameter_names` order.
+    docstring), (N, K, 3, 23 + 6 + 3K): columns in :func:`tracker_parameter_names` order.
 
     Parameters
     ----------
@@ -155,7 +155,9 @@ def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) 
     return J
 
 
-def model_points(geometry: Geometry, lengths: ArrayLike, setup: TrackerSetup, guess: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predict_target_points(
+    geometry: Geometry, lengths: ArrayLike, setup: TrackerSetup, guess: ArrayLike | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(points (N, K, 3), poses (N, 7), converged (N,))``: the target points the model predicts
     at commanded lengths (forward kinematics of ``geometry``, home branch)."""
     poses, ok = forward_kinematics(geometry, lengths, guess)
@@ -195,10 +197,13 @@ def _observations(pose_index, target_index, points, n_poses: int, n_targets: int
     return pose_index, target_index, points, s
 
 
-def tracker_system(geometry: Geometry, lengths: np.ndarray, setup: TrackerSetup, pose_index, target_index, points, sigma, guess=None, chunk: int = 4096):
+def tracker_system(
+    geometry: Geometry, lengths: np.ndarray, setup: TrackerSetup, pose_index, target_index, points, sigma, guess=None, chunk: int = 4096, free=None
+):
     """The weighted first-order system of the observations at ``(geometry, setup)``:
     ``(ReducedSystem of (J / sigma, residual / sigma), model poses (N, 7), converged (N,), rms mm)``,
-    built over chunks of ``chunk`` poses (memory linear in one chunk)."""
+    built over chunks of ``chunk`` poses (memory linear in one chunk); the columns of parameters
+    not ``free`` (P,) bool are zero."""
     from .reduced import reduce_rows
 
     poses, ok = forward_kinematics(geometry, lengths, guess)
@@ -218,6 +223,8 @@ def tracker_system(geometry: Geometry, lengths: np.ndarray, setup: TrackerSetup,
             r = points[rows] - target_points(sub, setup)[p, t]  # (r, 3)
             sq += float(np.sum(r * r))
             w = 1.0 / sigma[rows][:, None]
+            if free is not None:
+                J = J * free
             yield (J * w[..., None]).reshape(-1, J.shape[-1]), (r * w).reshape(-1)
 
     system = reduce_rows(blocks())
@@ -343,7 +350,7 @@ class TrackerCalibration:
     setup : TrackerSetup
         The identified registration and target offsets.
     names : tuple of str
-        The extended parameters (:func:`parameter_names`), (P,).
+        The extended parameters (:func:`tracker_parameter_names`), (P,).
     standard_errors : ndarray, shape (P,)
         Of the identified parameters (mm; rad for the registration's rotation), from the final
         system; inf along what cannot be identified.
@@ -387,6 +394,7 @@ def calibrate_tracker(
     max_iter: int = 30,
     step_tol: float = 1e-11,
     rcond: float | None = None,
+    free: ArrayLike | None = None,
 ) -> TrackerCalibration:
     """Identify the structure, the registration and the target offsets together from target
     points measured in the tracker frame (Gauss-Newton with the minimum-norm truncated-SVD step
@@ -397,7 +405,7 @@ def calibrate_tracker(
     start : Geometry
         The structure to start from (the nominal one, or a previous calibration).
     setup : TrackerSetup
-        The starting registration and offsets (:func:`register` gives the registration).
+        The starting registration and offsets (:func:`register_tracker` gives the registration).
     lengths : array-like, shape (N, 3)
         Commanded limb lengths of each pose, mm.
     pose_index, target_index : array-like of int, shape (R,)
@@ -411,6 +419,9 @@ def calibrate_tracker(
         ``step_tol`` (mm, rad).
     rcond : float, optional
         Relative singular-value cut-off (default :data:`~ucr3core.reduced.RCOND`).
+    free : array-like of bool, shape (P,), optional
+        Which parameters are identified (default all); the others keep their start values
+        (e.g. the registration and offsets alone, for the nominal structure's accuracy).
 
     Returns
     -------
@@ -422,12 +433,15 @@ def calibrate_tracker(
     rcond = RCOND if rcond is None else float(rcond)
     lengths = check_lengths(lengths)
     pose_index, target_index, points, sig = _observations(pose_index, target_index, points, len(lengths), setup.n_targets, sigma)
-    names = parameter_names(setup.targets)
+    names = tracker_parameter_names(setup.targets)
+    mask = None if free is None else np.asarray(free, dtype=bool)
+    if mask is not None and mask.shape != (len(names),):
+        raise ValueError(f"The 'free' argument must be {len(names)} booleans (one per parameter of tracker_parameter_names); got shape {mask.shape}")
     geometry, guess = start, None
     history: list[dict] = []
     converged, rms_before = False, np.nan
     for it in range(max_iter + 1):
-        system, guess, ok, rms = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess)
+        system, guess, ok, rms = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess, free=mask)
         if not ok.all():
             raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
         if it == 0:
@@ -466,11 +480,13 @@ def calibrate_tracker(
     )
 
 
-def register(start: Geometry, setup: TrackerSetup, lengths: ArrayLike, pose_index: ArrayLike, target_index: ArrayLike, points: ArrayLike) -> TrackerSetup:
+def register_tracker(
+    start: Geometry, setup: TrackerSetup, lengths: ArrayLike, pose_index: ArrayLike, target_index: ArrayLike, points: ArrayLike
+) -> TrackerSetup:
     """``setup`` with the registration of the start model's target points onto the measured
     ones, a rigid fit (:func:`rigid_fit`): the starting registration of :func:`calibrate_tracker`."""
     base = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets, setup.targets)
-    model, _, ok = model_points(start, lengths, base)
+    model, _, ok = predict_target_points(start, lengths, base)
     pi, ti = np.asarray(pose_index), np.asarray(target_index)
     keep = ok[pi]
     R, t = rigid_fit(model[pi[keep], ti[keep]], np.asarray(points, dtype=float)[keep])

@@ -100,7 +100,7 @@ class RunConfig:
 
     def to_dict(self) -> dict:
         shared = {"kind": self.kind, "geometry": self.geometry, "tolerances": self.tolerances, "workspace": self.workspace}
-        return {k: v if isinstance(v, str) else dataclasses.asdict(v) for k, v in {**shared, **self.sections}.items()}
+        return {k: v if isinstance(v, str) else identity_dict(v) for k, v in {**shared, **self.sections}.items()}
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,22 @@ N_POSES = Interval(1, 100000, integer=True)
 def sections() -> dict:
     """Every section an experiment file may hold: ``{table name: dataclass}``, the shared ones first."""
     return {**SHARED_SECTIONS, **{k.section: k.config for k in registry.all_kinds() if k.section}}
+
+
+#: The metadata of a field added to a section after runs of it were made: it is part of a run's
+#: identity (its config hash) only when set to other than its default, so that adding it
+#: leaves the runs already made complete.
+WHEN_SET = {"identity": "when set"}
+
+
+def identity_dict(section: Any) -> dict:
+    """A section's values as plain data, as a run's identity covers them: every field, but a
+    :data:`WHEN_SET` field at its default."""
+    out = dataclasses.asdict(section)
+    for f in dataclasses.fields(section):
+        if f.metadata.get("identity") == "when set" and out[f.name] == _default_value(f):
+            del out[f.name]
+    return out
 
 
 def _default_value(f: dataclasses.Field) -> Any:

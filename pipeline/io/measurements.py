@@ -12,6 +12,17 @@ Measurement file: CSV or Parquet, one row per measured pose, columns
 Other columns are kept but not used. Quaternions must be unit within 1e-6
 (they are renormalised to machine precision after the check).
 
+Tracker file (``[calibration] frame = "tracker"``): CSV or Parquet in long format, one row per
+target observation, as a laser tracker gives it (:func:`read_tracker_measurements`):
+
+=========================  ====================================================
+``pose``                   an id that groups the rows of one robot pose
+``r1, r2, r3``             commanded limb lengths, mm (the same on every row of a pose)
+``target``                 the target's name (a retro-reflector on the platform)
+``x, y, z``                measured target position, mm, tracker frame
+``time``                   optional: the measurement's time stamp, s
+=========================  ====================================================
+
 Geometry file: JSON, ``Geometry.to_dict()`` plus provenance under ``"calibration"``.
 """
 
@@ -19,6 +30,7 @@ import functools
 import hashlib
 import json
 import pathlib
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -38,9 +50,12 @@ class MeasurementError(ValueError):
     """A measurement or geometry file that cannot be used; the message names the file."""
 
 
-def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.DataFrame]:
+def _read_table(
+    path: PathLike, columns: tuple, what: str, required: tuple = (), note: str = "lengths in mm, unit quaternion q0..q3"
+) -> tuple[dict, pd.DataFrame]:
     """The finite numeric ``columns`` of a CSV or Parquet file: ``({column: (N,)}, frame)``;
-    MeasurementError naming the file, the column and the row otherwise."""
+    MeasurementError naming the file, the column and the row otherwise (a missing column of
+    ``columns`` or ``required`` named with the file's expected columns and ``note``)."""
     path = pathlib.Path(path)
     if not path.exists():
         raise MeasurementError(f"{path}: no such {what} file")
@@ -57,9 +72,10 @@ def _read_table(path: PathLike, columns: tuple, what: str) -> tuple[dict, pd.Dat
     except Exception as exc:  # pandas / pyarrow parse errors
         raise MeasurementError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from exc
     _check_header(path, _header(path, suffix, frame))
-    missing = [c for c in columns if c not in frame.columns]
+    expected = list(required or columns)
+    missing = [c for c in expected if c not in frame.columns]
     if missing:
-        raise MeasurementError(f"{path}: missing column(s) {missing}; expected {list(columns)} (lengths in mm, unit quaternion q0..q3)")
+        raise MeasurementError(f"{path}: missing column(s) {missing}; expected {expected} ({note})")
     if len(frame) == 0:
         raise MeasurementError(f"{path}: holds no {what} rows")
     data = {}
@@ -129,6 +145,96 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
     return lengths, _poses(path, data), frame
 
 
+TRACKER_COLUMNS = ("pose", *LENGTH_COLUMNS, "target", "x", "y", "z")
+
+
+@dataclass(frozen=True)
+class TrackerData:
+    """A tracker file's observations: ``lengths`` (N, 3) mm of the N poses (``poses``: their ids,
+    in the order first seen), and per row (R) ``pose_index``, ``target_index`` (into ``targets``,
+    sorted names) and ``points`` (R, 3) mm, tracker frame."""
+
+    lengths: np.ndarray
+    poses: tuple
+    targets: tuple
+    pose_index: np.ndarray
+    target_index: np.ndarray
+    points: np.ndarray
+
+
+def read_tracker_measurements(path: PathLike) -> TrackerData:
+    """Read a tracker file (module docstring, long format).
+
+    Raises
+    ------
+    MeasurementError
+        What :func:`read_measurements` refuses, and: a row without a pose id or a target name,
+        a pose whose rows disagree on its commanded lengths, the same target twice at one pose,
+        fewer than 4 distinct poses; the message names the file, the row and the column.
+    """
+    path = pathlib.Path(path)
+    note = "one row per target observation, lengths and x, y, z in mm, tracker frame; a file of x_E .. q3 is a base-frame file: calibration.frame = 'base'"
+    data, frame = _read_table(path, (*LENGTH_COLUMNS, "x", "y", "z"), "tracker measurement", TRACKER_COLUMNS, note)
+    for c in ("pose", "target"):
+        empty = frame[c].isna().to_numpy() | (frame[c].astype(str).str.strip() == "").to_numpy()
+        if empty.any():
+            raise MeasurementError(f"{path}: column {c!r} row {int(np.flatnonzero(empty)[0]) + 1} is empty; every row names its {c}")
+    lengths_rows = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
+    if np.any(lengths_rows <= 0):
+        row, col = np.argwhere(lengths_rows <= 0)[0]
+        raise MeasurementError(f"{path}: column {LENGTH_COLUMNS[col]!r} row {row + 1} must be a positive length in mm; got {lengths_rows[row, col]}")
+    pose_ids = frame["pose"].astype(str).to_numpy()
+    poses, first, pose_index = np.unique(pose_ids, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # the poses in the order the file first gives them
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    pose_index = rank[pose_index]
+    lengths = lengths_rows[first[order]]
+    off = np.any(lengths_rows != lengths[pose_index], axis=1)
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        col = LENGTH_COLUMNS[int(np.flatnonzero(lengths_rows[row] != lengths[pose_index[row]])[0])]
+        raise MeasurementError(
+            f"{path}: column {col!r} row {row + 1} gives pose {quoted(pose_ids[row])} the length {lengths_rows[row][LENGTH_COLUMNS.index(col)]}, "
+            f"another row of that pose {lengths[pose_index[row]][LENGTH_COLUMNS.index(col)]}; a pose has one set of commanded lengths"
+        )
+    target_names = frame["target"].astype(str).str.strip().to_numpy()
+    targets, target_index = np.unique(target_names, return_inverse=True)
+    pair = pose_index * len(targets) + target_index
+    _, first_pair, counts = np.unique(pair, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        twice = pair == pair[first_pair[np.flatnonzero(counts > 1)[0]]]
+        rows = np.flatnonzero(twice)[:2] + 1
+        raise MeasurementError(
+            f"{path}: rows {rows[0]} and {rows[1]} both measure target {quoted(target_names[rows[0] - 1])} at pose {quoted(pose_ids[rows[0] - 1])}"
+        )
+    if len(poses) < 4:
+        raise MeasurementError(f"{path}: holds {len(poses)} distinct pose(s) (column 'pose'); a calibration needs at least 4")
+    points = np.stack([data[c] for c in ("x", "y", "z")], axis=-1)
+    return TrackerData(lengths, tuple(poses[order]), tuple(targets), pose_index.astype(np.int64), target_index.astype(np.int64), points)
+
+
+def write_tracker_measurements(path: PathLike, data: TrackerData, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:
+    """Write a tracker file (CSV or Parquet by extension), atomically: one row per observation."""
+    frame = pd.DataFrame(
+        {
+            "pose": np.asarray(data.poses)[data.pose_index],
+            **{c: data.lengths[data.pose_index, i] for i, c in enumerate(LENGTH_COLUMNS)},
+            "target": np.asarray(data.targets)[data.target_index],
+            **{c: data.points[:, i] for i, c in enumerate("xyz")},
+        }
+    )
+    for k, v in (extra or {}).items():
+        frame[k] = v
+    path = pathlib.Path(path)
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            frame.to_parquet(tmp, index=False)
+        else:
+            frame.to_csv(tmp, index=False, float_format="%.17g")
+    return path
+
+
 def read_task_poses(path: PathLike) -> np.ndarray:
     """Read a task pose file (CSV or Parquet, columns ``x_E, y_E, z_E, q0, q1, q2, q3``: mm,
     base frame, and the unit quaternion of the platform, the convention of the measurement
@@ -151,7 +257,8 @@ MAX_GEOMETRY_BYTES = 16 * 1024**2
 @functools.lru_cache(maxsize=64)
 def _digest(path: str, size: int, mtime_ns: int, kind: str) -> str:
     # checked: a file that cannot be used is refused when the config is loaded
-    {"measurement": read_measurements, "geometry": load_geometry, "task pose": read_task_poses}[kind](path)
+    readers = {"measurement": read_measurements, "tracker measurement": read_tracker_measurements, "geometry": load_geometry, "task pose": read_task_poses}
+    readers[kind](path)
     return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
 
 
@@ -173,6 +280,12 @@ def measurement_digest(path: PathLike) -> str:
     file of at most MAX_MEASUREMENT_BYTES; checked once per file version: cached by size
     and modification time); MeasurementError otherwise."""
     return _checked_digest(path, "measurement", MAX_MEASUREMENT_BYTES)
+
+
+def tracker_digest(path: PathLike) -> str:
+    """The SHA-256 of a tracker file that :func:`read_tracker_measurements` accepts (a regular
+    file of at most MAX_MEASUREMENT_BYTES); MeasurementError otherwise."""
+    return _checked_digest(path, "tracker measurement", MAX_MEASUREMENT_BYTES)
 
 
 def pose_file_digest(path: PathLike) -> str:

@@ -5,6 +5,13 @@
 [--position-noise 0.01] [--orientation-noise 1e-5]`` writes the measurement file
 (:mod:`.measurements`) and, beside it, ``OUT.truth.json``: the true parameter
 errors (mm, by name) and how the file was made, to judge a calibration against.
+
+``python -m pipeline.io.simulate OUT.csv --tracker [--targets 3] [--position-noise 0.015]
+[--distance 2000] [--angle 30] [--offset-error 1]`` writes a tracker file instead (long format,
+one row per target observation, tracker frame): a tracker ``--distance`` mm from the base,
+turned ``--angle`` degrees about a random axis, ``--targets`` targets on the platform whose
+true offsets differ from the nominal ones (``OUT.truth.json``: ``nominal_offsets_mm``, what a
+config gives) by up to ``--offset-error`` mm per coordinate.
 """
 
 import argparse
@@ -47,16 +54,84 @@ def simulate_file(
     return out
 
 
+def nominal_offsets(n_targets: int) -> np.ndarray:
+    """Targets on a 40 mm circle about E, 10 mm above it, in the platform frame, (K, 3) mm."""
+    angles = 2 * np.pi * np.arange(n_targets) / n_targets
+    return np.c_[40 * np.cos(angles), 40 * np.sin(angles), np.full(n_targets, 10.0)]
+
+
+def simulate_tracker_file(
+    out: PathLike,
+    n_poses: int = 100,
+    n_targets: int = 3,
+    seed: int = 2011,
+    eta: float = 1.36,
+    position_noise: float = 0.015,
+    distance: float = 2000.0,
+    angle_deg: float = 30.0,
+    offset_error: float = 1.0,
+) -> pathlib.Path:
+    """A robot built to Table 1 tolerances measured by a laser tracker (module docstring): the
+    tracker file (long format) and ``OUT.truth.json`` (true errors, registration, offsets)."""
+    from ucr3core import Geometry, TrackerSetup, Workspace, predict_target_points, rotation_from_vector
+
+    from .measurements import TrackerData, write_tracker_measurements
+
+    rng = np.random.default_rng(seed)
+    err_rng, pose_rng, setup_rng, noise_rng = rng.spawn(4)
+    nominal = Geometry.paper(eta)
+    true = nominal.perturbed(nominal.tolerances * err_rng.uniform(-1.0, 1.0, 23))
+    sample = Workspace().sample(nominal, n_poses, rng=pose_rng)
+    axis = setup_rng.normal(size=3)
+    rotvec = np.radians(angle_deg) * axis / np.linalg.norm(axis)
+    direction = setup_rng.normal(size=3)
+    t = distance * direction / np.linalg.norm(direction)
+    names = tuple(f"T{k + 1}" for k in range(n_targets))
+    given = nominal_offsets(n_targets)
+    offsets = given + setup_rng.uniform(-offset_error, offset_error, given.shape)
+    setup = TrackerSetup(rotation_from_vector(rotvec), t, offsets, names)
+    points, _, ok = predict_target_points(true, sample.lengths, setup, guess=sample.poses)
+    if not ok.all():
+        raise RuntimeError(f"the simulated robot does not assemble at {int((~ok).sum())} of the {n_poses} poses: try another --seed")
+    pose_index, target_index = np.repeat(np.arange(n_poses), n_targets), np.tile(np.arange(n_targets), n_poses)
+    measured = points[pose_index, target_index] + position_noise * noise_rng.standard_normal((len(pose_index), 3))
+    data = TrackerData(sample.lengths, tuple(f"P{j + 1:04d}" for j in range(n_poses)), names, pose_index, target_index, measured)
+    out = pathlib.Path(out)
+    write_tracker_measurements(out, data)
+    truth = {
+        "true_errors_mm": {k: float(v) for k, v in true.errors_by_name().items()},
+        "registration": {"rotation_vector_rad": rotvec.tolist(), "rotation": setup.rotation.tolist(), "translation_mm": t.tolist()},
+        "true_offsets_mm": {n: o.tolist() for n, o in zip(names, offsets)},
+        "nominal_offsets_mm": {n: o.tolist() for n, o in zip(names, given)},
+        "made_by": f"python -m pipeline.io.simulate {out.name} --tracker --poses {n_poses} --targets {n_targets} --seed {seed} --eta {eta} "
+        f"--position-noise {position_noise} --distance {distance} --angle {angle_deg} --offset-error {offset_error}",
+        "nominal": {"eta": eta},
+        "position_noise_mm": position_noise,
+    }
+    write_text(out.with_name(out.stem + ".truth.json"), json.dumps(truth, indent=2) + "\n")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m pipeline.io.simulate", description=__doc__.splitlines()[0])
     ap.add_argument("out", help="measurement file to write (.csv or .parquet)")
-    ap.add_argument("--poses", type=int, default=60)
+    ap.add_argument("--poses", type=int, default=None, help="measured poses (default 60; with --tracker 100)")
     ap.add_argument("--seed", type=int, default=2011)
     ap.add_argument("--eta", type=float, default=1.36)
-    ap.add_argument("--position-noise", type=float, default=0.01, help="mm (default 0.01)")
+    ap.add_argument("--position-noise", type=float, default=None, help="mm (default 0.01; with --tracker 0.015)")
     ap.add_argument("--orientation-noise", type=float, default=1e-5, help="per quaternion component (default 1e-5)")
+    ap.add_argument("--tracker", action="store_true", help="a laser tracker's file: target points in the tracker frame, long format")
+    ap.add_argument("--targets", type=int, default=3, help="with --tracker: targets on the platform (default 3)")
+    ap.add_argument("--distance", type=float, default=2000.0, help="with --tracker: from the base to the tracker, mm (default 2000)")
+    ap.add_argument("--angle", type=float, default=30.0, help="with --tracker: the tracker frame's rotation from the base frame, degrees (default 30)")
+    ap.add_argument("--offset-error", type=float, default=1.0, help="with --tracker: the targets' offsets off the nominal ones, up to this, mm (default 1)")
     args = ap.parse_args(argv)
-    path = simulate_file(args.out, args.poses, args.seed, args.eta, args.position_noise, args.orientation_noise)
+    if args.tracker:
+        poses, noise = args.poses or 100, 0.015 if args.position_noise is None else args.position_noise
+        path = simulate_tracker_file(args.out, poses, args.targets, args.seed, args.eta, noise, args.distance, args.angle, args.offset_error)
+    else:
+        poses, noise = args.poses or 60, 0.01 if args.position_noise is None else args.position_noise
+        path = simulate_file(args.out, poses, args.seed, args.eta, noise, args.orientation_noise)
     print(f"wrote {path} and {path.with_name(path.stem + '.truth.json')}")
 
 

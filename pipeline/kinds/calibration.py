@@ -3,7 +3,7 @@ measurement file (``calibration.measurements``: real data, a part held out for
 validation) or from simulated measurements; one iteration record per solver
 iteration; its section is ``[calibration]``."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,8 +29,9 @@ from ucr3core import (
     vector_from_names,
 )
 
+from ..config.schema import WHEN_SET
 from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
-from ..io.measurements import MeasurementError, measurement_digest, read_measurements
+from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import Bars, RunView
@@ -47,6 +48,7 @@ CALIBRATION_POSES = Interval(4, 100000, integer=True)
 N_VALIDATION = Interval(0, 100000, integer=True)
 MAX_ITER = Interval(1, 10000, integer=True)
 HOLDOUT = Interval(0, 1, "left")  # [0, 1)
+ANY_MM = Interval(-1000, 1000)  # a target's offset from E, mm
 SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
 
 
@@ -71,6 +73,15 @@ class CalibrationConfig:
     holdout: float = 0.2  # fraction of the file's poses held out for validation (none below 10 poses)
     holdout_seed: int = 0  # seed of that split (as ucr3 calibrate --seed)
     measurements_sha256: str | None = None  # set by the loader: the file's contents are part of the run's identity
+    # a laser tracker's file (long format, tracker frame): the registration and the target offsets are identified too
+    frame: str = field(default="base", metadata=WHEN_SET)  # "base" (poses at E, base frame) or "tracker"
+    targets: dict = field(default_factory=dict, metadata=WHEN_SET)  # {target: [x, y, z]}: approximate offset from E, platform frame, mm
+    position_sigma: float = field(default=0.015, metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
+    position_sigma_per_m: float = field(default=0.0, metadata=WHEN_SET)  # tracker: b, mm per m of distance from the tracker
+
+
+#: The measurement frames of ``calibration.frame``.
+FRAMES = ("base", "tracker")
 
 
 #: The views of a calibration run's recording: ``(view name, contents)``.
@@ -135,13 +146,41 @@ class CalibrationKind(Kind):
         k["holdout_seed"] = c.number("calibration.holdout_seed", k["holdout_seed"], SEED_VALUE)
         if k["measurements_sha256"] is not None and c.given("calibration.measurements_sha256"):
             c.fail("calibration.measurements_sha256", "no value: ucr3 sets it from the measurement file", k["measurements_sha256"])
+        k["frame"] = c.choice("calibration.frame", k["frame"], FRAMES)
+        k["position_sigma"] = c.number("calibration.position_sigma", k["position_sigma"], POSITIVE)
+        k["position_sigma_per_m"] = c.number("calibration.position_sigma_per_m", k["position_sigma_per_m"], NON_NEGATIVE)
+        if not isinstance(k["targets"], dict):
+            c.fail("calibration.targets", "a table {target = [x, y, z]} (mm, platform frame, from E)", k["targets"])
+        for name, offset in k["targets"].items():
+            if not (isinstance(offset, list) and len(offset) == 3):
+                c.fail(f"calibration.targets.{name}", "an offset [x, y, z] from E in the platform frame, mm", offset)
+            k["targets"][name] = [c.number(f"calibration.targets.{name}[{i}]", v, ANY_MM) for i, v in enumerate(offset)]
+        k["targets"] = dict(sorted(k["targets"].items()))
+        tracker = k["frame"] == "tracker"
+        if tracker:
+            if k["measurements"] is None:
+                c.fail("calibration.measurements", "a tracker file with frame = 'tracker' (python -m pipeline.io.simulate OUT.csv --tracker makes one)", None)
+            if k["method"] != "paper":
+                c.fail("calibration.method", "'paper' with frame = 'tracker' (the extended model's lm and map are not built yet)", k["method"])
+            if not k["targets"]:
+                c.fail("calibration.targets", "each target's approximate offset from E with frame = 'tracker', e.g. { T1 = [40, 0, 10] }", k["targets"])
+        elif k["targets"]:
+            c.fail("calibration.targets", "no table unless calibration.frame = 'tracker'", sorted(k["targets"]))
         if k["measurements"] is not None:
-            k["measurements"], k["measurements_sha256"] = c.file(
-                "calibration.measurements", k["measurements"], measurement_digest, "a measurement file (.csv or .parquet)", "a readable measurement file"
-            )
+            if tracker:
+                digest, what, readable = tracker_digest, "a tracker file (long format, .csv or .parquet)", "a readable tracker file"
+            else:
+                digest, what, readable = measurement_digest, "a measurement file (.csv or .parquet)", "a readable measurement file"
+            k["measurements"], k["measurements_sha256"] = c.file("calibration.measurements", k["measurements"], digest, what, readable)
         return CalibrationConfig(**k)
 
     def check_run(self, cfg):
+        kc = cfg.calibration
+        if kc.frame == "tracker":
+            missing = sorted(set(read_tracker_measurements(kc.measurements).targets) - set(kc.targets))
+            if missing:
+                return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {missing})", sorted(kc.targets)
+            return None
         if cfg.calibration.measurements is not None:
             why = unusable_measurements(cfg.geometry, cfg.calibration)
             if why:
@@ -162,6 +201,8 @@ class CalibrationKind(Kind):
         cfg = spec.config
         c = cfg.calibration
         nominal = build_geometry(cfg.geometry)
+        if c.frame == "tracker":
+            return _tracker_run(c, nominal, observer)
         if c.measurements is not None:
             lengths, measured, _ = read_measurements(c.measurements)
             fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
@@ -303,6 +344,92 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
             "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
             "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
             "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). " + bars_note
+        ),
+    )
+    return RunOutput(metrics, history, arrays, scene, view)
+
+
+def _tracker_run(c, nominal, observer):
+    """A calibration from a tracker file: the structure, the registration and the target
+    offsets identified together (:func:`ucr3core.tracker.calibrate_tracker`) on the fitted
+    poses; the held-out poses' target points predicted in the tracker frame, before (the
+    nominal structure, with the registration and the offsets fitted alone) and after."""
+    from ucr3core import N_PARAMS as N_STRUCTURE
+    from ucr3core import TrackerSetup, calibrate_tracker, predict_target_points, register_tracker
+
+    data = read_tracker_measurements(c.measurements)
+    fit, held = split_holdout(len(data.lengths), c.holdout, c.holdout_seed)
+    remap = np.full(len(data.lengths), -1)
+    remap[fit] = np.arange(len(fit))
+    rows = remap[data.pose_index] >= 0
+    pi, ti, points = remap[data.pose_index[rows]], data.target_index[rows], data.points[rows]
+    sigma = c.position_sigma + c.position_sigma_per_m * np.linalg.norm(points, axis=1) / 1000.0
+    offsets = np.array([c.targets[t] for t in data.targets], dtype=float)
+    start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), data.lengths[fit], pi, ti, points)
+    P = N_STRUCTURE + 6 + 3 * len(data.targets)
+    alone = np.arange(P) >= N_STRUCTURE  # the registration and the offsets
+    before = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, sigma=sigma, max_iter=c.max_iter, free=alone)
+    after = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, sigma=sigma, max_iter=c.max_iter)
+    history = []
+    for h in after.history:
+        history.append({**h, "position_rms": h["rms_mm"]})
+        observer.record(history[-1])
+    hrows = ~rows
+
+    def held_rms(cal):
+        if not hrows.any():
+            return np.nan
+        model = predict_target_points(cal.geometry, data.lengths, cal.setup)[0][data.pose_index[hrows], data.target_index[hrows]]
+        return float(np.sqrt(np.mean(np.sum((model - data.points[hrows]) ** 2, axis=1))))
+
+    identifiable = P - 11  # the 11 exact symmetries of known_null_directions
+    R = after.setup.rotation
+    metrics = {
+        "fit_rms_position": after.rms_after,
+        "before_rms_position": held_rms(before),
+        "after_rms_position": held_rms(after),
+        "iterations": after.iterations,
+        "converged": after.converged,
+        "rank": after.rank,
+        "rank_deficit": identifiable - after.rank,
+        "trustworthy": bool(after.converged and after.rank >= identifiable),
+        "n_poses": len(fit),
+        "n_validation": len(held),
+        "n_targets": len(data.targets),
+        "n_observations": int(rows.sum()),
+        "registration_distance_mm": float(np.linalg.norm(after.setup.translation)),
+        "registration_angle_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
+    }
+    notes = [f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}"]
+    metrics["notes"] = "\n".join(notes)
+    arrays = {
+        "dE": after.geometry.errors,
+        "standard_errors": after.standard_errors,
+        "registration_rotation": R,
+        "registration_translation": after.setup.translation,
+        "offsets": after.setup.offsets,
+        "lengths": data.lengths[fit],
+        "measured": points,
+    }
+    model, poses, _ = predict_target_points(after.geometry, data.lengths[fit], after.setup)
+    residual = np.linalg.norm(model[pi, ti] - points, axis=1)
+    base_points = (points - after.setup.translation) @ R  # the measured points in the base frame
+    scene = show_scene(nominal, poses, observer)
+    shown = int(np.argmax(residual))
+    view = RunView(
+        geometry=nominal,
+        overlay=after.geometry,
+        pose=poses[pi[shown]],
+        pose_title=f"the nominal (blue) and the calibrated (green) robot at the pose of the worst fitted target point ({residual[shown]:.3g} mm)",
+        points=base_points,
+        values=residual,
+        value_label=f"the {len(points)} measured target points of {len(fit)} poses, in the registered base frame; colour: distance to the model's / mm",
+        value_unit="mm",
+        notes=(
+            f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
+            f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "
+            f"{metrics['after_rms_position']:.4g} mm after. Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
+            f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
         ),
     )
     return RunOutput(metrics, history, arrays, scene, view)
