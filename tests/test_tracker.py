@@ -177,7 +177,7 @@ def test_a_base_frame_calibration_keeps_its_run_identity():
 
 BAD_TRACKER = [
     ('frame = "tracker"\n', "calibration.measurements", "a tracker file"),
-    ('frame = "tracker"\nmethod = "lm"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.method", "'paper'"),
+    ('frame = "tracker"\ntarget_tolerance = 0\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.target_tolerance", "> 0"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for ['T2', 'T3']"),
     ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0]\n', "calibration.targets.T1", "[x, y, z]"),
@@ -236,3 +236,28 @@ def test_a_tracker_file_round_trips_through_csv_and_parquet(tmp_path):
         np.testing.assert_array_equal(again.points, data.points)
         np.testing.assert_array_equal(again.lengths, data.lengths)
         np.testing.assert_array_equal(again.pose_index, data.pose_index)
+
+
+@pytest.mark.parametrize("method", ["paper", "lm", "map"])
+def test_every_method_calibrates_the_extended_model(method):
+    """On the shipped tracker file (80 poses fitted, 20 held out): each method predicts the
+    held-out target points within 1.5x the noise floor; the paper's and lm's standard errors
+    are infinite along what cannot be identified, map's prior makes every one finite."""
+    import json
+
+    from pipeline.io.measurements import read_tracker_measurements
+
+    data = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    truth = json.loads((ROOT / "experiments" / "data" / "tracker_measurements.truth.json").read_text())
+    nominal = Geometry.paper(1.36)
+    fit = data.pose_index < 80
+    pi, ti, points = data.pose_index[fit], data.target_index[fit], data.points[fit]
+    offsets = np.array([truth["nominal_offsets_mm"][t] for t in data.targets])
+    start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), data.lengths[:80], pi, ti, points)
+    cal = calibrate_tracker(nominal, start, data.lengths[:80], pi, ti, points, method=method)
+    predicted = predict_target_points(cal.geometry, data.lengths, cal.setup)[0][data.pose_index[~fit], data.target_index[~fit]]
+    held = np.sqrt(np.mean(np.sum((predicted - data.points[~fit]) ** 2, axis=1)))
+    assert cal.converged and cal.rank == 27 and held < 1.5 * 0.015 * np.sqrt(3)
+    assert np.isfinite(cal.standard_errors).all() == (method == "map")
+    with pytest.raises(ValueError, match="'method'"):
+        calibrate_tracker(nominal, start, data.lengths[:80], pi, ti, points, method="nope")

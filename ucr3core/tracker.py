@@ -38,6 +38,8 @@ from .forward import forward_kinematics
 from .geometry import Geometry
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion
 
+#: The methods of :func:`calibrate_tracker`.
+TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
 #: The registration parameters: translation (mm) and small rotation (rad), tracker frame.
 REGISTRATION_NAMES: tuple[str, ...] = ("reg_tx", "reg_ty", "reg_tz", "reg_rx", "reg_ry", "reg_rz")
 
@@ -395,6 +397,8 @@ def calibrate_tracker(
     step_tol: float = 1e-11,
     rcond: float | None = None,
     free: ArrayLike | None = None,
+    method: str = "paper",
+    target_tolerance: float = 1.0,
 ) -> TrackerCalibration:
     """Identify the structure, the registration and the target offsets together from target
     points measured in the tracker frame (Gauss-Newton with the minimum-norm truncated-SVD step
@@ -422,14 +426,24 @@ def calibrate_tracker(
     free : array-like of bool, shape (P,), optional
         Which parameters are identified (default all); the others keep their start values
         (e.g. the registration and offsets alone, for the nominal structure's accuracy).
+    method : {"paper", "lm", "map"}
+        ``"paper"``: Gauss-Newton with the minimum-norm truncated-SVD step (eq. 23);
+        ``"lm"``: Levenberg-Marquardt (MINPACK's trust region, in the variables scaled by the
+        first system's column norms); ``"map"``: Gauss-Newton on the data and a prior, the
+        structure errors about the start's with its tolerances and the offsets about the
+        start's with ``target_tolerance`` (the registration has none), full rank.
+    target_tolerance : float
+        The offsets' prior standard deviation, mm (``"map"``).
 
     Returns
     -------
     TrackerCalibration
     """
     from .kinematics import check_lengths
-    from .reduced import RCOND, column_norms, reduced_standard_errors, truncated_lstsq
+    from .reduced import RCOND, column_norms, reduce_rows, reduced_standard_errors, truncated_lstsq, trust_region_step
 
+    if method not in TRACKER_METHODS:
+        raise ValueError(f"The 'method' argument must be one of {TRACKER_METHODS}; got {method!r}")
     rcond = RCOND if rcond is None else float(rcond)
     lengths = check_lengths(lengths)
     pose_index, target_index, points, sig = _observations(pose_index, target_index, points, len(lengths), setup.n_targets, sigma)
@@ -437,25 +451,65 @@ def calibrate_tracker(
     mask = None if free is None else np.asarray(free, dtype=bool)
     if mask is not None and mask.shape != (len(names),):
         raise ValueError(f"The 'free' argument must be {len(names)} booleans (one per parameter of tracker_parameter_names); got shape {mask.shape}")
-    geometry, guess = start, None
-    history: list[dict] = []
-    converged, rms_before = False, np.nan
-    for it in range(max_iter + 1):
-        system, guess, ok, rms = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess, free=mask)
+    first = setup
+    # the MAP prior: the structure errors about the start's with the tolerances, the offsets about the start's with
+    # target_tolerance, the registration free (a parameter with no tolerance held at the start by a tiny sigma)
+    prior = np.r_[np.where(start.tolerances > 0, start.tolerances, 1e-9), np.full(6, np.inf), np.full(3 * setup.n_targets, float(target_tolerance))]
+
+    def evaluate(g, st, guess):
+        system, guess, ok, rms = tracker_system(g, lengths, st, pose_index, target_index, points, sig, guess, free=mask)
         if not ok.all():
             raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
-        if it == 0:
-            rms_before = rms
-        if converged or it == max_iter:
-            history.append({"iteration": it, "rms_mm": rms, "step_norm": 0.0, "rank": history[-1]["rank"] if history else 0})
-            break
-        step, rank = truncated_lstsq(system.R, system.qtr, rcond)
-        history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": rank})
-        geometry = geometry.perturbed(step[:N_PARAMS])
-        setup = setup.moved(step[N_PARAMS : N_PARAMS + 6], step[N_PARAMS + 6 :])
-        converged = bool(np.max(np.abs(step)) < step_tol)
-    c = column_norms(system.R)
-    _, s, Vt = np.linalg.svd(system.R / c, full_matrices=False)
+        if method == "map":  # the prior's rows below the data's: (x - x_start) / sigma
+            x = np.r_[g.errors - start.errors, np.zeros(6), (st.offsets - first.offsets).ravel()]
+            rows = np.isfinite(prior)
+            A = np.eye(len(names))[rows] / prior[rows, None]
+            system = reduce_rows([(system.R, system.qtr), (A, -x[rows] / prior[rows])])
+        return system, guess, rms
+
+    def moved(g, st, step):
+        return g.perturbed(step[:N_PARAMS]), st.moved(step[N_PARAMS : N_PARAMS + 6], step[N_PARAMS + 6 :])
+
+    geometry, guess = start, None
+    system, guess, rms = evaluate(geometry, setup, guess)
+    rms_before = rms
+    history: list[dict] = []
+    converged = False
+    scale = column_norms(system.R)  # the variables of the trust region (lm): z = scale x
+    delta = 100.0
+    it = 0
+    while it < max_iter and not converged:
+        if method == "lm":
+            z = trust_region_step(system.R / scale, system.qtr, delta, rcond)
+            step = z / scale
+            predicted = system.rss - float(np.sum((system.qtr - system.R @ step) ** 2))
+            trial = moved(geometry, setup, step)
+            try:
+                t_system, t_guess, t_rms = evaluate(trial[0], trial[1], guess)
+                actual = system.rss - t_system.rss
+            except ValueError:  # the trial does not assemble: shrink
+                actual = -np.inf
+            rho = actual / predicted if predicted > 0 else -1.0
+            size = float(np.linalg.norm(z))
+            delta = 0.25 * size if rho < 0.25 else (2 * size if rho > 0.75 and size >= 0.95 * delta else delta)
+            converged = bool(np.max(np.abs(step)) < step_tol or predicted <= 1e-15 * max(system.rss, 1e-300))
+            if rho < 1e-4:
+                if size < 1e-14:
+                    converged = True
+                continue  # a rejected step: not an iteration
+            history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": 0})
+            (geometry, setup), system, guess, rms = trial, t_system, t_guess, t_rms
+        else:
+            step, rank = truncated_lstsq(system.R, system.qtr, rcond)
+            history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": rank})
+            geometry, setup = moved(geometry, setup, step)
+            system, guess, rms = evaluate(geometry, setup, guess)
+            converged = bool(np.max(np.abs(step)) < step_tol)
+        it += 1
+    history.append({"iteration": it, "rms_mm": rms, "step_norm": 0.0, "rank": history[-1]["rank"] if history else 0})
+    data_system = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess, free=mask)[0] if method == "map" else system
+    c = column_norms(data_system.R)
+    _, s, Vt = np.linalg.svd(data_system.R / c, full_matrices=False)
     rank = int(np.count_nonzero(s > rcond * s[0]))
     null_normalised = Vt[rank:].T if rank < len(names) else np.zeros((len(names), 0))
     # the rows of R can be fewer than P: the null space is then all of it beyond the rows
@@ -468,7 +522,7 @@ def calibrate_tracker(
         geometry=geometry,
         setup=setup,
         names=names,
-        standard_errors=reduced_standard_errors(system, rcond),
+        standard_errors=reduced_standard_errors(data_system, rcond, prior_sigma=prior if method == "map" else None),
         rank=rank,
         null_space=null,
         null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),

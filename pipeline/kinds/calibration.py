@@ -78,6 +78,7 @@ class CalibrationConfig:
     targets: dict = field(default_factory=dict, metadata=WHEN_SET)  # {target: [x, y, z]}: approximate offset from E, platform frame, mm
     position_sigma: float = field(default=0.015, metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
     position_sigma_per_m: float = field(default=0.0, metadata=WHEN_SET)  # tracker: b, mm per m of distance from the tracker
+    target_tolerance: float = field(default=1.0, metadata=WHEN_SET)  # tracker: how well the offsets are known, mm (the map prior)
 
 
 #: The measurement frames of ``calibration.frame``.
@@ -149,6 +150,7 @@ class CalibrationKind(Kind):
         k["frame"] = c.choice("calibration.frame", k["frame"], FRAMES)
         k["position_sigma"] = c.number("calibration.position_sigma", k["position_sigma"], POSITIVE)
         k["position_sigma_per_m"] = c.number("calibration.position_sigma_per_m", k["position_sigma_per_m"], NON_NEGATIVE)
+        k["target_tolerance"] = c.number("calibration.target_tolerance", k["target_tolerance"], POSITIVE)
         if not isinstance(k["targets"], dict):
             c.fail("calibration.targets", "a table {target = [x, y, z]} (mm, platform frame, from E)", k["targets"])
         for name, offset in k["targets"].items():
@@ -160,8 +162,6 @@ class CalibrationKind(Kind):
         if tracker:
             if k["measurements"] is None:
                 c.fail("calibration.measurements", "a tracker file with frame = 'tracker' (python -m pipeline.io.simulate OUT.csv --tracker makes one)", None)
-            if k["method"] != "paper":
-                c.fail("calibration.method", "'paper' with frame = 'tracker' (the extended model's lm and map are not built yet)", k["method"])
             if not k["targets"]:
                 c.fail("calibration.targets", "each target's approximate offset from E with frame = 'tracker', e.g. { T1 = [40, 0, 10] }", k["targets"])
         elif k["targets"]:
@@ -368,8 +368,9 @@ def _tracker_run(c, nominal, observer):
     start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), data.lengths[fit], pi, ti, points)
     P = N_STRUCTURE + 6 + 3 * len(data.targets)
     alone = np.arange(P) >= N_STRUCTURE  # the registration and the offsets
-    before = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, sigma=sigma, max_iter=c.max_iter, free=alone)
-    after = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, sigma=sigma, max_iter=c.max_iter)
+    options = {"sigma": sigma, "max_iter": c.max_iter, "method": c.method, "target_tolerance": c.target_tolerance}
+    before = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, free=alone, **options)
+    after = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, **options)
     history = []
     for h in after.history:
         history.append({**h, "position_rms": h["rms_mm"]})
