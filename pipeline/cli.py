@@ -326,6 +326,20 @@ def build_parser():
     _logs_option(ex, LOGS)
     ex.set_defaults(func=_export)
 
+    me = sub.add_parser("measurements", help="measurement files: join a laser tracker's log to the controller's (ucr3 measurements join)")
+    me_sub = me.add_subparsers(dest="action", required=True, metavar="ACTION")
+    jo = me_sub.add_parser(
+        "join",
+        help="match each tracker row (time, target, x, y, z) to the controller row (time, r1, r2, r3[, pose]) nearest in time within "
+        "--tolerance and write a tracker file (long format) that [calibration] frame = 'tracker' takes; unmatched rows are reported",
+    )
+    jo.add_argument("tracker", help="the tracker's log (.csv or .parquet): time (s), target, x, y, z (mm, tracker frame)")
+    jo.add_argument("controller", help="the controller's log (.csv or .parquet): time (s), r1, r2, r3 (mm), optionally pose")
+    jo.add_argument("--tolerance", default="0.05s", help="the largest time difference of a match, e.g. 0.05s or 50ms (default 0.05s)")
+    jo.add_argument("--out", required=True, help="the tracker file to write (.csv or .parquet); OUT.unmatched.csv beside it holds the rows left out")
+    jo.add_argument("--force", action="store_true", help="replace an existing file that is not a joined tracker file")
+    jo.set_defaults(func=_measurements_join)
+
     co = sub.add_parser("completion", help="print the shell completion script (shtab): ucr3 completion bash > ~/.local/share/bash-completion/completions/ucr3")
     co.add_argument("shell", choices=("bash", "zsh", "tcsh"))
     co.set_defaults(func=_completion)
@@ -402,6 +416,21 @@ def build_parser():
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
     return parser
+
+
+def _measurements_join(args):
+    from .io.join import join_logs, parse_seconds
+
+    report = join_logs(args.tracker, args.controller, args.out, parse_seconds(args.tolerance), force=args.force)
+    print(f"wrote {report.out}: {report.n_matched} of {report.n_rows} tracker rows matched, {report.n_poses} poses")
+    if report.n_unmatched:
+        shown = ", ".join(str(r) for r in report.first_unmatched) + (", ..." if report.n_unmatched > len(report.first_unmatched) else "")
+        print(
+            f"ucr3 measurements join: {report.n_unmatched} tracker rows have no controller row within {args.tolerance} (rows {shown}): "
+            f"left out, listed in {report.unmatched_file}",
+            file=sys.stderr,
+        )
+    return EXIT_OK
 
 
 def main(argv=None):

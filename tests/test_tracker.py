@@ -261,3 +261,50 @@ def test_every_method_calibrates_the_extended_model(method):
     assert np.isfinite(cal.standard_errors).all() == (method == "map")
     with pytest.raises(ValueError, match="'method'"):
         calibrate_tracker(nominal, start, data.lengths[:80], pi, ti, points, method="nope")
+
+
+def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time(tmp_path, capsys):
+    """`ucr3 measurements join`: tracker rows within the tolerance of a controller row take its
+    lengths; the file written is the tracker file it came from (the same poses, targets and
+    points); rows with no match are left out, counted on stderr and listed in OUT.unmatched.csv."""
+    import pandas as pd
+
+    from pipeline.cli import main
+    from pipeline.io.measurements import read_tracker_measurements
+
+    source = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    rng = np.random.default_rng(0)
+    pose_time = 2.0 * np.arange(len(source.lengths)) + rng.uniform(0, 0.1, len(source.lengths))
+    controller = pd.DataFrame({"time": pose_time, "r1": source.lengths[:, 0], "r2": source.lengths[:, 1], "r3": source.lengths[:, 2]})
+    controller["pose"] = list(source.poses)
+    tracker = pd.DataFrame(
+        {
+            "time": pose_time[source.pose_index] + rng.uniform(-0.02, 0.02, len(source.points)),
+            "target": np.asarray(source.targets)[source.target_index],
+            "x": source.points[:, 0],
+            "y": source.points[:, 1],
+            "z": source.points[:, 2],
+        }
+    )
+    stray = pd.DataFrame({"time": [1.0, 3.0], "target": ["T1", "T2"], "x": [0.0, 0.0], "y": [0.0, 0.0], "z": [0.0, 0.0]})  # between poses
+    tracker = pd.concat([tracker, stray], ignore_index=True)
+    tracker.to_csv(tmp_path / "tracker.csv", index=False)
+    controller.to_csv(tmp_path / "controller.csv", index=False)
+    out = tmp_path / "joined.csv"
+    args = ["measurements", "join", str(tmp_path / "tracker.csv"), str(tmp_path / "controller.csv"), "--tolerance", "50ms", "--out", str(out)]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "300 of 302 tracker rows matched, 100 poses" in captured.out
+    assert "2 tracker rows have no controller row within 50ms (rows 301, 302)" in captured.err
+    joined = read_tracker_measurements(out)
+    assert joined.targets == source.targets and sorted(joined.poses) == sorted(source.poses)
+    order = {p: i for i, p in enumerate(source.poses)}
+    key = lambda d: [(order[d.poses[p]], t) for p, t in zip(d.pose_index, d.target_index)]  # noqa: E731
+    np.testing.assert_array_equal(joined.points[np.lexsort(np.array(key(joined)).T[::-1])], source.points[np.lexsort(np.array(key(source)).T[::-1])])
+    assert len(pd.read_csv(tmp_path / "joined.unmatched.csv")) == 2
+    assert main(args) == 0  # its own output it may replace
+    capsys.readouterr()
+    assert main([*args[:-1], str(tmp_path / "tracker.csv")]) == 2  # never an input
+    assert "names an input" in capsys.readouterr().err
+    assert main([*args[:4], "--tolerance", "soon", "--out", str(out)]) == 2
+    assert "'--tolerance' option must be a duration" in capsys.readouterr().err
