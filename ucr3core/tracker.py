@@ -362,12 +362,18 @@ class TrackerCalibration:
         What the measurements cannot identify, orthonormal in column-normalised units, given in
         parameter units; :attr:`null_combinations` names it.
     null_combinations : tuple of str
+    covariance : ndarray, shape (P, P)
+        Of the estimate: the pseudo-inverse of the weighted normal matrix (of the identifiable
+        part, in column-normalised units) times the residual variance per degree of freedom;
+        with ``"map"``, the posterior's. Its diagonal's root is ``standard_errors`` where finite.
     iterations : int
     converged : bool
     rms_before, rms_after : float
         RMS distance between the measured and the predicted target points, mm, at the start and at the end.
     history : list of dict
-        Per iteration: ``iteration, rms_mm, step_norm, rank``.
+        Per iteration: ``iteration, rms_mm, step_norm, rank`` and the change from the start:
+        ``structure_change_mm`` (RMS of the 23 errors), ``registration_shift_mm``,
+        ``registration_turn_deg`` (from the starting registration), ``offsets_change_mm`` (RMS).
     """
 
     geometry: Geometry
@@ -377,6 +383,7 @@ class TrackerCalibration:
     rank: int
     null_space: np.ndarray
     null_combinations: tuple
+    covariance: np.ndarray
     iterations: int
     converged: bool
     rms_before: float
@@ -470,6 +477,20 @@ def calibrate_tracker(
     def moved(g, st, step):
         return g.perturbed(step[:N_PARAMS]), st.moved(step[N_PARAMS : N_PARAMS + 6], step[N_PARAMS + 6 :])
 
+    def record(it, g, st, rms, step, rank):
+        """An iteration's record: the fit and the change from the start, split by parameter kind."""
+        turn = np.degrees(np.arccos(np.clip((np.trace(st.rotation @ first.rotation.T) - 1) / 2, -1.0, 1.0)))
+        return {
+            "iteration": it,
+            "rms_mm": rms,
+            "step_norm": float(np.linalg.norm(step)),
+            "rank": rank,
+            "structure_change_mm": float(np.sqrt(np.mean((g.errors - start.errors) ** 2))),
+            "registration_shift_mm": float(np.linalg.norm(st.translation - first.translation)),
+            "registration_turn_deg": float(turn),
+            "offsets_change_mm": float(np.sqrt(np.mean((st.offsets - first.offsets) ** 2))),
+        }
+
     geometry, guess = start, None
     system, guess, rms = evaluate(geometry, setup, guess)
     rms_before = rms
@@ -497,16 +518,16 @@ def calibrate_tracker(
                 if size < 1e-14:
                     converged = True
                 continue  # a rejected step: not an iteration
-            history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": 0})
+            history.append(record(it, geometry, setup, rms, step, 0))
             (geometry, setup), system, guess, rms = trial, t_system, t_guess, t_rms
         else:
             step, rank = truncated_lstsq(system.R, system.qtr, rcond)
-            history.append({"iteration": it, "rms_mm": rms, "step_norm": float(np.linalg.norm(step)), "rank": rank})
+            history.append(record(it, geometry, setup, rms, step, rank))
             geometry, setup = moved(geometry, setup, step)
             system, guess, rms = evaluate(geometry, setup, guess)
             converged = bool(np.max(np.abs(step)) < step_tol)
         it += 1
-    history.append({"iteration": it, "rms_mm": rms, "step_norm": 0.0, "rank": history[-1]["rank"] if history else 0})
+    history.append(record(it, geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))
     data_system = tracker_system(geometry, lengths, setup, pose_index, target_index, points, sig, guess, free=mask)[0] if method == "map" else system
     c = column_norms(data_system.R)
     _, s, Vt = np.linalg.svd(data_system.R / c, full_matrices=False)
@@ -518,6 +539,13 @@ def calibrate_tracker(
 
         null_normalised = scipy.linalg.null_space(Vt[:rank])
     null = null_normalised / c[:, None]
+    if method == "map":
+        rows = np.isfinite(prior)
+        covariance = np.linalg.inv(data_system.R.T @ data_system.R + np.diag(np.where(rows, 1.0 / np.where(rows, prior, 1.0) ** 2, 0.0)))
+    else:
+        dof = data_system.rows - rank
+        V = Vt[:rank].T
+        covariance = ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c) * (data_system.rss / dof if dof > 0 else np.nan)
     return TrackerCalibration(
         geometry=geometry,
         setup=setup,
@@ -526,6 +554,7 @@ def calibrate_tracker(
         rank=rank,
         null_space=null,
         null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),
+        covariance=covariance,
         iterations=len(history) - 1,
         converged=converged,
         rms_before=rms_before,

@@ -158,6 +158,9 @@ class RunKind(Protocol):
     def views(self) -> list:
         """The right column of the recording's layout: rerun blueprint views."""
 
+    def views_for(self, cfg: Any) -> list:
+        """The views of a run of ``cfg`` (:meth:`views` unless a kind's runs differ)."""
+
     def report(self, run_dir: Any) -> list[str]:
         """Lines that ``ucr3 show`` prints after a complete run's metrics (from its folder)."""
 
@@ -207,6 +210,9 @@ class Kind:
 
     def views(self) -> list:
         return []
+
+    def views_for(self, cfg) -> list:
+        return self.views()
 
     def report(self, run_dir) -> list[str]:
         return []

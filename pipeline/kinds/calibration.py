@@ -250,6 +250,22 @@ class CalibrationKind(Kind):
             for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
                 rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
 
+    def views_for(self, cfg):
+        """A tracker calibration's own series: the fit, and each iterate's change from the start split
+        into the structure, the registration and the target offsets."""
+        if cfg.calibration.frame != "tracker":
+            return self.views()
+        import rerun.blueprint as rrb
+
+        return [
+            rrb.TimeSeriesView(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
+            rrb.TimeSeriesView(
+                name="change from the start / mm: structure errors (RMS of 23), target offsets (RMS), registration shift",
+                contents=["history/structure_change_mm", "history/offsets_change_mm", "history/registration_shift_mm"],
+            ),
+            rrb.TimeSeriesView(name="registration turn from the rigid fit / deg", contents=["history/registration_turn_deg"]),
+        ]
+
     def views(self):
         import rerun.blueprint as rrb
 

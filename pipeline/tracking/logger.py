@@ -41,7 +41,7 @@ class RunLogger:
     to ``history/<field>`` in the recording (with its unit in the legend) and the
     whole record to the kind's MCAP topic; the kind (a :class:`pipeline.kinds.RunKind`) draws the rest of
     each record (``kind.log_record``) and lays out the recording
-    (``kind.scene_title``, ``kind.views()``, :func:`.rerun_sink.run_blueprint`).
+    (``kind.scene_title``, ``kind.views_for(config)``, :func:`.rerun_sink.run_blueprint`).
     With ``live`` (a ``rerun+http://`` URL) the recording also streams to that
     viewer; the files are the same.
     """
@@ -58,7 +58,7 @@ class RunLogger:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)
             self.rerun = RerunSink(
-                run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, run_blueprint(kind.scene_title, kind.views()), live=live
+                run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, run_blueprint(kind.scene_title, kind.views_for(spec.config)), live=live
             )
             self.sinks.append(self.rerun)
         except BaseException:
