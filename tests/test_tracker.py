@@ -308,3 +308,26 @@ def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time
     assert "names an input" in capsys.readouterr().err
     assert main([*args[:4], "--tolerance", "soon", "--out", str(out)]) == 2
     assert "'--tolerance' option must be a duration" in capsys.readouterr().err
+
+
+def test_identifiability_and_pose_selection_work_for_the_extended_model(case):
+    """identifiability(..., setup=) gives the tracker model's rank (27 of 38 with 3 targets, 21 of
+    32 with one), base parameters and null space (the 11 named symmetries lie in it); select_poses
+    (..., setup=) picks 12 poses that identify all of it, with a better O1 than random sets."""
+    from ucr3core import identifiability, observability, select_poses
+
+    true, _, setup = case
+    nominal = true.nominal()
+    pool = Workspace().sample(nominal, 120, rng=np.random.default_rng(6)).lengths
+    ide = identifiability(nominal, pool[:30], setup=setup)
+    assert ide.rank == 27 and len(ide.base_parameters) == 27 and ide.null_space.shape == (38, 11)
+    N, _ = np.linalg.qr(ide.null_space)
+    for name, v in known_null_directions(nominal, setup):
+        u = v / np.linalg.norm(v)
+        assert np.linalg.norm(u - N @ (N.T @ u)) < 1e-6, name
+    one = TrackerSetup(setup.rotation, setup.translation, setup.offsets[:1], setup.targets[:1])
+    assert identifiability(nominal, pool[:30], setup=one).rank == 21
+    sel = select_poses(nominal, pool, 12, setup=setup, rng=0, n_random=10)
+    assert len(set(sel.indices.tolist())) == 12 and sel.value > np.median(sel.random_values) > 0
+    assert identifiability(nominal, pool[sel.indices], setup=setup).rank == 27
+    assert observability(nominal, pool[sel.indices], setup=setup)["O1"] > 0

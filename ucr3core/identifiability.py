@@ -41,13 +41,14 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .constants import N_PARAMS, PARAM_NAMES
+from .constants import PARAM_NAMES
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .kinematics import check_lengths
 from .measurement import DEFAULT_NOISE, identification_jacobian
 from .options import INDICES, Index
 from .reduced import thin_svd
+from .tracker import TrackerSetup, tracker_jacobian, tracker_parameter_names
 from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the
@@ -85,31 +86,49 @@ class Identifiability:
     null_space: np.ndarray
 
 
-def _jacobian(geometry, lengths, name="lengths"):
+def _jacobian(geometry, lengths, name="lengths", setup=None):
+    """``J_R`` (6 N, 23); with a tracker ``setup``, the target points' Jacobian over the extended
+    parameters (3 K N, 23 + 6 + 3 K) of :func:`~ucr3core.tracker.tracker_jacobian`."""
     lengths = check_lengths(lengths, name)
     if lengths.ndim != 2:
         raise ValueError(f"The '{name}' argument must have shape (N, 3); got {lengths.shape}")
     poses, ok = forward_kinematics(geometry, lengths, branch="any")
     if not ok.all():
         raise ValueError(f"The '{name}' argument holds poses that do not assemble: rows {np.flatnonzero(~ok).tolist()}")
+    if setup is not None:
+        J = tracker_jacobian(geometry, poses, setup)
+        return J.reshape(-1, J.shape[-1])
     return identification_jacobian(geometry, poses)
 
 
-def _normalised_jacobian(geometry, lengths):
-    J = _jacobian(geometry, lengths)
+def _names(setup) -> tuple:
+    return PARAM_NAMES if setup is None else tracker_parameter_names(setup.targets)
+
+
+def _normalised_jacobian(geometry, lengths, setup=None):
+    J = _jacobian(geometry, lengths, setup=setup)
     c = np.linalg.norm(J, axis=0)
     c = np.where(c > 0, c, 1.0)
     return J / c, c
 
 
-def _observability_jacobian(geometry, lengths, name="lengths"):
-    """``J_R`` with rows divided by the noise and columns times the tolerances."""
-    J = _jacobian(geometry, lengths, name)
+#: With a tracker: the scales of the registration's columns in the observability indices (1 mm, 1 mrad).
+REGISTRATION_SCALE = (1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3)
+
+
+def _observability_jacobian(geometry, lengths, name="lengths", setup=None, position_sigma=DEFAULT_NOISE[0], target_tolerance=1.0):
+    """``J_R`` with rows divided by the noise and columns times the tolerances; with a tracker
+    ``setup``, its target rows divided by ``position_sigma`` and the columns times the
+    tolerances, :data:`REGISTRATION_SCALE` and ``target_tolerance``."""
+    J = _jacobian(geometry, lengths, name, setup)
+    if setup is not None:
+        scale = np.r_[geometry.tolerances, REGISTRATION_SCALE, np.full(3 * setup.n_targets, target_tolerance)]
+        return J / position_sigma * scale
     rows = np.tile(np.repeat(1.0 / np.asarray(DEFAULT_NOISE), 3), len(J) // 6)
     return J * rows[:, None] * geometry.tolerances
 
 
-def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL) -> "Identifiability":
+def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL, setup: TrackerSetup | None = None) -> "Identifiability":
     """Rank, singular values, unidentifiable combinations and base parameters of a pose set.
 
     Parameters
@@ -120,15 +139,21 @@ def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL) 
         Commanded limb lengths of the poses to be measured, mm.
     rtol : float
         Relative tolerance of the rank and of the QR pivots.
+    setup : TrackerSetup, optional
+        With a laser tracker: the pose set's target points (:mod:`ucr3core.tracker`), over the
+        extended parameters (:func:`~ucr3core.tracker_parameter_names`: structure, registration,
+        offsets); the attributes are then of those P parameters.
 
     Returns
     -------
     Identifiability
     """
-    Jn, c = _normalised_jacobian(geometry, lengths)
+    Jn, c = _normalised_jacobian(geometry, lengths, setup)
+    names = _names(setup)
+    P = len(names)
     s, Vt = thin_svd(Jn)
     rank = int(np.count_nonzero(s > rtol * s[0]))
-    null_n = scipy.linalg.null_space(Vt[:rank]) if rank < N_PARAMS else np.zeros((N_PARAMS, 0))  # normalised coordinates
+    null_n = scipy.linalg.null_space(Vt[:rank]) if rank < P else np.zeros((P, 0))  # normalised coordinates
     null = null_n / c[:, None]  # dE = diag(1/c) v
     null = null / np.linalg.norm(null, axis=0, keepdims=True) if null.size else null
     # A readable basis: each combination has its own leading parameter (chosen
@@ -142,16 +167,16 @@ def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL) 
     combos = []
     for v in null.T:
         v = v * np.sign(v[np.argmax(np.abs(v))])
-        combos.append({PARAM_NAMES[i]: float(v[i]) for i in range(N_PARAMS) if abs(v[i]) > 1e-6})
+        combos.append({names[i]: float(v[i]) for i in range(P) if abs(v[i]) > 1e-6})
     # the first `rank` pivots of QR with column pivoting
     _, _, piv = scipy.linalg.qr(Jn, pivoting=True, mode="economic")
-    base = tuple(PARAM_NAMES[i] for i in sorted(piv[:rank]))
+    base = tuple(names[i] for i in sorted(piv[:rank]))
     cond = float(s[0] / s[rank - 1]) if rank else np.inf
     return Identifiability(rank, s, cond, combos, base, null)
 
 
-def _base_columns(base):
-    index = {n: i for i, n in enumerate(PARAM_NAMES)}
+def _base_columns(base, names=PARAM_NAMES):
+    index = {n: i for i, n in enumerate(names)}
     return np.array([index[n] for n in base])
 
 
@@ -169,7 +194,7 @@ def observability_from_jacobian(Jn: np.ndarray, n_poses: int) -> dict[str, float
     }
 
 
-def observability(geometry: Geometry, lengths: ArrayLike, base_parameters: Sequence[str] | None = None) -> dict[str, float]:
+def observability(geometry: Geometry, lengths: ArrayLike, base_parameters: Sequence[str] | None = None, setup: TrackerSetup | None = None) -> dict[str, float]:
     """Observability indices O1-O4 of a pose set (module docstring).
 
     Parameters
@@ -179,17 +204,21 @@ def observability(geometry: Geometry, lengths: ArrayLike, base_parameters: Seque
     base_parameters : sequence of str, optional
         Columns to keep (default: those of :func:`identifiability` for these
         poses).
+    setup : TrackerSetup, optional
+        With a laser tracker: of the target points over the extended parameters (rows per
+        ``DEFAULT_NOISE``'s position noise, the registration's columns per 1 mm and 1 mrad, the
+        offsets' per 1 mm).
 
     Returns
     -------
     dict
         ``{"O1": ..., "O2": ..., "O3": ..., "O4": ...}``.
     """
-    J = _observability_jacobian(geometry, lengths)
+    J = _observability_jacobian(geometry, lengths, setup=setup)
     if base_parameters is None:
-        base_parameters = identifiability(geometry, lengths).base_parameters
-    cols = _base_columns(base_parameters)
-    return observability_from_jacobian(J[:, cols], len(J) // 6)
+        base_parameters = identifiability(geometry, lengths, setup=setup).base_parameters
+    cols = _base_columns(base_parameters, _names(setup))
+    return observability_from_jacobian(J[:, cols], len(check_lengths(lengths)))
 
 
 @dataclass(frozen=True)
@@ -224,6 +253,7 @@ def select_poses(
     rng: np.random.Generator | int | None = None,
     n_random: int = 20,
     exchange_sweeps: int = 2,
+    setup: TrackerSetup | None = None,
 ) -> "PoseSelection":
     """Choose ``n`` poses from a candidate pool that maximise an observability index.
 
@@ -245,6 +275,10 @@ def select_poses(
     n_random : int
         Random sets of ``n`` candidates to evaluate for comparison.
     exchange_sweeps : int
+    setup : TrackerSetup, optional
+        With a laser tracker: choose the poses for the target points of its targets, over the
+        extended parameters (structure, registration, offsets), so that a given number of
+        targets identifies everything it can.
 
     Returns
     -------
@@ -257,9 +291,9 @@ def select_poses(
         raise ValueError(f"The 'n' parameter must be an integer in [4, {m}] (the candidate count); got {n!r}")
     n = int(n)
     rng = np.random.default_rng(rng)
-    J = _observability_jacobian(geometry, candidate_lengths, "candidate_lengths")
-    base = identifiability(geometry, candidate_lengths).base_parameters
-    blocks = J.reshape(m, 6, N_PARAMS)[:, :, _base_columns(base)]
+    J = _observability_jacobian(geometry, candidate_lengths, "candidate_lengths", setup)
+    base = identifiability(geometry, candidate_lengths, setup=setup).base_parameters
+    blocks = J.reshape(m, len(J) // m, J.shape[1])[:, :, _base_columns(base, _names(setup))]
     L = blocks.shape[-1]
 
     def score(rows):
