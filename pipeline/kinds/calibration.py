@@ -442,6 +442,9 @@ def _tracker_run(c, nominal, observer):
         values=residual,
         value_label=f"the {len(points)} measured target points of {len(fit)} poses, in the registered base frame; colour: distance to the model's / mm",
         value_unit="mm",
+        predicted=(model[pi, ti] - after.setup.translation) @ R,
+        predicted_label="where the calibrated model puts each measured target (registered base frame)",
+        frame=(R.T, -R.T @ after.setup.translation, "tracker"),
         notes=(
             f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
             f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "

@@ -100,7 +100,9 @@ class RunLogger:
         rr.time(i)
         for k, v in message.items():
             if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and not k.endswith(CI_SUFFIXES):
-                rr.scalar(f"history/{k}", v, name=unit_of(k, self.kind.units).axis(k.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
+                unit = unit_of(k, self.kind.units)
+                label = k.removesuffix(f"_{unit.label}") if unit.label else k  # "rms_mm" is "rms / mm", not "rms mm / mm"
+                rr.scalar(f"history/{k}", v, name=unit.axis(label.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
         self.kind.log_record(rr, record, self._points)
         for s in self.sinks:
             s.end_iteration()
@@ -133,6 +135,21 @@ class RunLogger:
             rr.points("world/points", view.points, colors)
             rr.colorbar("legend", lo, hi, view.value_unit)
             notes.append(f"**Points**: {view.value_label}, coloured ({COLORMAP}): dark purple = {lo:.3g}, yellow = {hi:.3g}.")
+        if view.predicted is not None:
+            rr.points("world/predicted", view.predicted, np.tile([255, 255, 255], (len(view.predicted), 1)), radius_mm=1.2)
+            notes.append(f"**White points**: {view.predicted_label}.")
+        if view.frame is not None:
+            axes, origin, name = view.frame
+            away = np.linalg.norm(origin)
+            triad = 60.0 * np.asarray(axes).T  # each axis as a row, 60 mm long
+            rr.arrows(
+                "world/frame",
+                np.zeros((4, 3)),
+                np.vstack([triad, 150.0 * np.asarray(origin) / away]),
+                [[230, 60, 60], [60, 200, 60], [60, 100, 240], [240, 200, 40]],
+                [f"{name} x", f"{name} y", f"{name} z", f"toward the {name}: {away / 1000:.2f} m"],
+            )
+            notes.append(f"**Arrows** at the base origin: the {name} frame's axes (red x, green y, blue z) and the way to its origin, {away:.0f} mm off.")
         if view.ellipsoids is not None:
             rr.ellipsoids("world/ellipsoids", *view.ellipsoid_axes())
         for name, bars in view.bars.items():

@@ -154,6 +154,11 @@ class RerunSink(FileSink):
             ),
         )
 
+    def arrows(self, path, origins_mm, vectors_mm, colors, labels=None):
+        """Arrows from ``origins_mm`` (K, 3) along ``vectors_mm`` (K, 3), mm, labelled."""
+        rr = self.rr
+        self.rec.log(path, rr.Arrows3D(origins=np.asarray(origins_mm) * M_PER_MM, vectors=np.asarray(vectors_mm) * M_PER_MM, colors=colors, labels=labels))
+
     def ellipsoids(self, path, centers_mm, half_mm, quats_xyzw):
         rr = self.rr
         self.rec.log(

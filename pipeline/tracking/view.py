@@ -65,6 +65,12 @@ class RunView:
         Linear-model position error covariances, drawn as 95 % ellipsoids.
     bars : dict of str to Bars
         Bar charts by entity name.
+    predicted : (M, 3) array or None
+        Points a model predicts for ``points``, mm, drawn small and white; ``predicted_label``
+        says what they are.
+    frame : ((3, 3) array, (3,) array, str) or None
+        Another frame's axes (columns, unit) and origin (mm), both in the base frame, and its
+        name: drawn as a triad at the base origin pointing its axes, and an arrow toward its origin.
     notes : str
         Markdown shown beside the views (what is drawn, projections made).
     """
@@ -79,6 +85,9 @@ class RunView:
     value_unit: str = ""
     ellipsoids: tuple | None = None
     bars: dict = field(default_factory=dict)
+    predicted: np.ndarray | None = None
+    predicted_label: str = ""
+    frame: tuple | None = None
     notes: str = ""
 
     def colors(self):
