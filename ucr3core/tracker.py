@@ -52,7 +52,17 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 def rotation_from_vector(w: ArrayLike) -> np.ndarray:
-    """``exp([w]x)``: the rotation matrix of a rotation vector (rad), (..., 3, 3) (Rodrigues)."""
+    """``exp([w]x)``: the rotation matrix of a rotation vector (Rodrigues).
+
+    Parameters
+    ----------
+    w : array-like, shape (..., 3)
+        Rotation vectors, rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
     w = np.asarray(w, dtype=float)
     angle = np.linalg.norm(w, axis=-1)[..., None, None]
     K = _skew(w)
@@ -107,19 +117,35 @@ class TrackerSetup:
 
 
 def tracker_parameter_names(targets: tuple) -> tuple[str, ...]:
-    """The names of the extended parameters: the 23 structure errors, the 6 registration
-    parameters (:data:`REGISTRATION_NAMES`) and ``<target>_x, _y, _z`` per target."""
+    """The names of the extended parameters.
+
+    Parameters
+    ----------
+    targets : tuple of str
+        The targets' names, (K,).
+
+    Returns
+    -------
+    tuple of str, (23 + 6 + 3K,)
+        The 23 structure errors, the 6 registration parameters (:data:`REGISTRATION_NAMES`)
+        and ``<target>_x, _y, _z`` per target.
+    """
     return (*PARAM_NAMES, *REGISTRATION_NAMES, *(f"{t}_{c}" for t in targets for c in "xyz"))
 
 
 def target_points(poses: ArrayLike, setup: TrackerSetup) -> np.ndarray:
-    """Where the tracker sees each target at each pose, (N, K, 3) mm, tracker frame.
+    """Where the tracker sees each target at each pose.
 
     Parameters
     ----------
     poses : array-like, shape (N, 7)
         Platform poses ``[x_E, y_E, z_E, q0..q3]``, mm, base frame.
     setup : TrackerSetup
+
+    Returns
+    -------
+    ndarray, shape (N, K, 3)
+        The target points, mm, tracker frame.
     """
     poses = np.asarray(poses, dtype=float)
     D = matrix_from_quaternion(poses[:, 3:])  # (N, 3, 3)
@@ -138,6 +164,10 @@ def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) 
     poses : array-like, shape (N, 7)
         Its poses at the measured lengths, mm, base frame.
     setup : TrackerSetup
+
+    Returns
+    -------
+    ndarray, shape (N, K, 3, 23 + 6 + 3K)
     """
     poses = np.asarray(poses, dtype=float)
     N, K = len(poses), setup.n_targets
@@ -160,15 +190,44 @@ def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) 
 def predict_target_points(
     geometry: Geometry, lengths: ArrayLike, setup: TrackerSetup, guess: ArrayLike | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(points (N, K, 3), poses (N, 7), converged (N,))``: the target points the model predicts
-    at commanded lengths (forward kinematics of ``geometry``, home branch)."""
+    """The target points a model predicts at commanded lengths (forward kinematics, home branch).
+
+    Parameters
+    ----------
+    geometry : Geometry
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths, mm.
+    setup : TrackerSetup
+    guess : array-like, shape (N, 7), optional
+        Starting poses of forward kinematics.
+
+    Returns
+    -------
+    points : ndarray, shape (N, K, 3)
+        mm, tracker frame.
+    poses : ndarray, shape (N, 7)
+        mm, base frame.
+    converged : ndarray of bool, shape (N,)
+    """
     poses, ok = forward_kinematics(geometry, lengths, guess)
     return target_points(poses, setup), poses, ok
 
 
 def rigid_fit(model: ArrayLike, measured: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """The rotation and translation that carry ``model`` points (P, 3) onto ``measured`` (P, 3)
-    in the least-squares sense (Kabsch / Umeyama, no scale): ``measured ≈ model @ R.T + t``."""
+    """The rigid motion that carries points onto others in the least-squares sense (Kabsch /
+    Umeyama, no scale): ``measured ≈ model @ R.T + t``.
+
+    Parameters
+    ----------
+    model, measured : array-like, shape (P, 3)
+        Corresponding points, mm.
+
+    Returns
+    -------
+    R : ndarray, shape (3, 3)
+    t : ndarray, shape (3,)
+        mm.
+    """
     a, b = np.asarray(model, dtype=float), np.asarray(measured, dtype=float)
     ca, cb = a.mean(axis=0), b.mean(axis=0)
     U, _, Vt = np.linalg.svd((b - cb).T @ (a - ca))
@@ -269,6 +328,16 @@ def known_null_directions(geometry: Geometry, setup: TrackerSetup) -> list[tuple
       for a point of the body; the targets are what is measured);
     * ``platform side``: ``L_m`` by 1 and each ``a_i`` by ``-radial_i / sqrt(3)`` (of
       :func:`~ucr3core.measurement.structural_null_space`).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        Where the platform joints and ``L_OE`` are taken.
+    setup : TrackerSetup
+
+    Returns
+    -------
+    list of (str, ndarray of shape (23 + 6 + 3K,))
     """
     from .geometry import RADIAL, SQRT3
 
@@ -566,8 +635,24 @@ def calibrate_tracker(
 def register_tracker(
     start: Geometry, setup: TrackerSetup, lengths: ArrayLike, pose_index: ArrayLike, target_index: ArrayLike, points: ArrayLike
 ) -> TrackerSetup:
-    """``setup`` with the registration of the start model's target points onto the measured
-    ones, a rigid fit (:func:`rigid_fit`): the starting registration of :func:`calibrate_tracker`."""
+    """The starting registration of :func:`calibrate_tracker`: the rigid fit (:func:`rigid_fit`)
+    of the start model's target points onto the measured ones.
+
+    Parameters
+    ----------
+    start : Geometry
+    setup : TrackerSetup
+        Its offsets and targets are kept; its registration is replaced.
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths, mm.
+    pose_index, target_index : array-like of int, shape (R,)
+    points : array-like, shape (R, 3)
+        Measured target points, mm, tracker frame.
+
+    Returns
+    -------
+    TrackerSetup
+    """
     base = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets, setup.targets)
     model, _, ok = predict_target_points(start, lengths, base)
     pi, ti = np.asarray(pose_index), np.asarray(target_index)

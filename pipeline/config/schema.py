@@ -130,15 +130,9 @@ def sections() -> dict:
     return {**SHARED_SECTIONS, **{k.section: k.config for k in registry.all_kinds() if k.section}}
 
 
-#: The metadata of a field added to a section after runs of it were made: it is part of a run's
-#: identity (its config hash) only when set to other than its default, so that adding it
-#: leaves the runs already made complete.
-WHEN_SET = {"identity": "when set"}
-
-
 def identity_dict(section: Any) -> dict:
     """A section's values as plain data, as a run's identity covers them: every field, but a
-    :data:`WHEN_SET` field at its default."""
+    :data:`~pipeline.kinds.base.WHEN_SET` field at its default."""
     out = dataclasses.asdict(section)
     for f in dataclasses.fields(section):
         if f.metadata.get("identity") == "when set" and out[f.name] == _default_value(f):

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from .files import PathLike, atomic_path, check_output, quoted
-from .measurements import LENGTH_COLUMNS, MeasurementError, TrackerData, _read_table, read_tracker_measurements, write_tracker_measurements
+from .measurements import LENGTH_COLUMNS, MeasurementError, TrackerData, read_table, read_tracker_measurements, write_tracker_measurements
 
 TRACKER_LOG = ("time", "target", "x", "y", "z")
 CONTROLLER_LOG = ("time", *LENGTH_COLUMNS)
@@ -63,8 +63,8 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     replaced only when it is a joined tracker file (or ``force``)."""
     tracker, controller, out = pathlib.Path(tracker), pathlib.Path(controller), pathlib.Path(out)
     out = check_output(out, [tracker, controller], "OUT", replaceable=_joined, force=force)
-    t_data, t_frame = _read_table(tracker, ("time", "x", "y", "z"), "tracker log", TRACKER_LOG, "time in s, x, y, z in mm, tracker frame")
-    c_data, c_frame = _read_table(controller, CONTROLLER_LOG, "controller log", note="time in s, commanded lengths in mm")
+    t_data, t_frame = read_table(tracker, ("time", "x", "y", "z"), "tracker log", TRACKER_LOG, "time in s, x, y, z in mm, tracker frame")
+    c_data, c_frame = read_table(controller, CONTROLLER_LOG, "controller log", note="time in s, commanded lengths in mm")
     empty = t_frame["target"].isna().to_numpy() | (t_frame["target"].astype(str).str.strip() == "").to_numpy()
     if empty.any():
         raise MeasurementError(f"{tracker}: column 'target' row {int(np.flatnonzero(empty)[0]) + 1} is empty; every row names its target")

@@ -50,7 +50,7 @@ class MeasurementError(ValueError):
     """A measurement or geometry file that cannot be used; the message names the file."""
 
 
-def _read_table(
+def read_table(
     path: PathLike, columns: tuple, what: str, required: tuple = (), note: str = "lengths in mm, unit quaternion q0..q3"
 ) -> tuple[dict, pd.DataFrame]:
     """The finite numeric ``columns`` of a CSV or Parquet file: ``({column: (N,)}, frame)``;
@@ -137,7 +137,7 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
         non-finite values, non-positive lengths, non-unit quaternions; the
         message names the file, the column and the row.
     """
-    data, frame = _read_table(path, COLUMNS, "measurement")
+    data, frame = read_table(path, COLUMNS, "measurement")
     lengths = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
     if np.any(lengths <= 0):
         row, col = np.argwhere(lengths <= 0)[0]
@@ -174,7 +174,7 @@ def read_tracker_measurements(path: PathLike) -> TrackerData:
     """
     path = pathlib.Path(path)
     note = "one row per target observation, lengths and x, y, z in mm, tracker frame; a file of x_E .. q3 is a base-frame file: calibration.frame = 'base'"
-    data, frame = _read_table(path, (*LENGTH_COLUMNS, "x", "y", "z"), "tracker measurement", TRACKER_COLUMNS, note)
+    data, frame = read_table(path, (*LENGTH_COLUMNS, "x", "y", "z"), "tracker measurement", TRACKER_COLUMNS, note)
     for c in ("pose", "target"):
         empty = frame[c].isna().to_numpy() | (frame[c].astype(str).str.strip() == "").to_numpy()
         if empty.any():
@@ -245,7 +245,7 @@ def read_task_poses(path: PathLike) -> np.ndarray:
     MeasurementError
         As :func:`read_measurements`, naming the file, the column and the row.
     """
-    data, _ = _read_table(path, POSE_COLUMNS, "task pose")
+    data, _ = read_table(path, POSE_COLUMNS, "task pose")
     return _poses(path, data)
 
 

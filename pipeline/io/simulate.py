@@ -63,6 +63,7 @@ def nominal_offsets(n_targets: int) -> np.ndarray:
 def simulate_tracker_file(
     out: PathLike,
     n_poses: int = 100,
+    *,
     n_targets: int = 3,
     seed: int = 2011,
     eta: float = 1.36,
@@ -128,7 +129,17 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.tracker:
         poses, noise = args.poses or 100, 0.015 if args.position_noise is None else args.position_noise
-        path = simulate_tracker_file(args.out, poses, args.targets, args.seed, args.eta, noise, args.distance, args.angle, args.offset_error)
+        path = simulate_tracker_file(
+            args.out,
+            poses,
+            n_targets=args.targets,
+            seed=args.seed,
+            eta=args.eta,
+            position_noise=noise,
+            distance=args.distance,
+            angle_deg=args.angle,
+            offset_error=args.offset_error,
+        )
     else:
         poses, noise = args.poses or 60, 0.01 if args.position_noise is None else args.position_noise
         path = simulate_file(args.out, poses, args.seed, args.eta, noise, args.orientation_noise)

@@ -29,6 +29,12 @@ ERROR_MM = Interval(-10, 10)  # a fixed or true parameter error, mm
 SCENE_POSES = 64
 
 
+#: The metadata of a field added to a section after runs of it were made: it is part of a run's
+#: identity (its config hash) only when set to other than its default, so that adding it
+#: leaves the runs already made complete (:func:`pipeline.config.schema.identity_dict`).
+WHEN_SET = {"identity": "when set"}
+
+
 def default_of(owner: Any, name: str) -> Any:
     """The default of ``name``: a dataclass field of ``owner``, or a parameter of the function ``owner``."""
     if dataclasses.is_dataclass(owner):

@@ -29,13 +29,12 @@ from ucr3core import (
     vector_from_names,
 )
 
-from ..config.schema import WHEN_SET
 from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import Bars, RunView
-from .base import ERROR_MM, NON_NEGATIVE, POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import ERROR_MM, NON_NEGATIVE, POSITIVE, WHEN_SET, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, build_workspace
 
 #: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
