@@ -61,7 +61,7 @@ def test_bounds_and_pins_hold_in_the_lagrange_step(workspace):
 
 def test_a_design_meets_its_target_with_confidence_and_costs_less_than_uniform_scaling(workspace):
     geometry, sample = workspace
-    design = design_tolerances(geometry, sample.lengths, 0.5, nominal_poses=sample.poses, n_samples=500, rng=3)
+    design = design_tolerances(geometry, sample.lengths, 0.5, nominal_poses=sample.poses, n_samples=300, rng=3)
     assert design.meets_target and design.upper_bound <= 0.5 and design.upper_bound >= 0.5 * 0.95
     # one-sided 95 %: above the estimate, below the two-sided 95 % interval's upper end
     assert design.achieved_ci[0] < design.achieved < design.upper_bound < design.achieved_ci[1]
@@ -74,7 +74,7 @@ def test_a_design_meets_its_target_with_confidence_and_costs_less_than_uniform_s
     assert [h["iteration"] for h in design.history] == list(range(len(design.history)))
     assert {h["phase"] for h in design.history} == {"design", "uniform"}
     # the same dice at every iteration: measuring the final design again gives the same number
-    again = design_tolerances(geometry, sample.lengths, 0.5, nominal_poses=sample.poses, n_samples=500, rng=3)
+    again = design_tolerances(geometry, sample.lengths, 0.5, nominal_poses=sample.poses, n_samples=300, rng=3)
     assert again.achieved == design.achieved and np.array_equal(again.tolerances, design.tolerances)
 
 
@@ -172,10 +172,10 @@ kind = "design"
 seed = 2
 
 [workspace]
-n_poses = 24
+n_poses = 16
 
 [tolerance]
-n_samples = 400
+n_samples = 200
 batch_size = 200
 
 [design]

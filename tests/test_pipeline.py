@@ -610,9 +610,10 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
     compile_kernels()
     before = signatures()
     root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
+    smaller = {"tolerance_design.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "design.max_iter=2"]}  # the same kernels, less work
     for path in sorted(root.glob("*.toml")):
         kinds_seen = set()
-        for spec in load_campaign(path).runs():
+        for spec in load_campaign(path, smaller.get(path.name)).runs():
             if spec.config.kind in kinds_seen:
                 continue
             kinds_seen.add(spec.config.kind)

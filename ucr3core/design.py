@@ -42,6 +42,7 @@ confidence. The same is done for the reference tolerances scaled by one factor (
 design a designer would make without this), for comparison.
 """
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -196,6 +197,11 @@ class LinearModel:
         weights = lambda rows: np.mean(np.sum(rows**2, axis=1), axis=0) * f**2  # noqa: E731
         return cls(T, weights(T), f, kinds, rng.random((n_linear, N_PARAMS)), A, weights(A))
 
+    @functools.cached_property
+    def Z(self) -> np.ndarray:
+        """The common draws ``U`` as errors per unit tolerance, (K, 23)."""
+        return errors_from_uniform(self.U, self.kinds, np.ones(N_PARAMS))
+
     def weights(self, metric: str) -> np.ndarray:
         """The budget weights of the metric's error magnitude: its mean square is ``sum w t^2``."""
         return self.w_orientation if metric.startswith("orientation") else self.w
@@ -206,8 +212,9 @@ class LinearModel:
         if statistic == "rms":
             return float(np.sqrt(np.sum(self.weights(metric) * t**2)))
         rows = self.A if magnitude == "orientation" else self.T
-        dE = errors_from_uniform(self.U, self.kinds, t)  # (K, 23)
-        err = np.linalg.norm(np.einsum("mjk,nk->nmj", rows, dE), axis=-1)  # (K, M)
+        dE = self.Z * t  # (K, 23): the errors scale with the tolerance
+        M = len(rows)
+        err = np.linalg.norm((dE @ rows.reshape(M * 3, N_PARAMS).T).reshape(len(dE), M, 3), axis=-1)  # (K, M): one BLAS product
         if statistic == "max_p95":
             return float(np.max(np.percentile(err, 95.0, axis=0)))
         return float(np.percentile(err, float(statistic[1:])))
