@@ -142,16 +142,16 @@ def test_levenberg_marquardt_on_the_reduced_system_reaches_the_minimum_of_scipys
 
 
 def test_damped_least_squares_never_holds_the_whole_jacobian(monkeypatch):
-    """20,000 poses: the (120,000 x 23) Jacobian is 22 MB; "lm" allocates at most half of it
-    at any moment (numpy's allocations, as tracemalloc sees them), in blocks of 256 poses."""
+    """6,000 poses: the (36,000 x 23) Jacobian is 6.6 MB; "lm" allocates at most half of it
+    at any moment (numpy's allocations, as tracemalloc sees them), in blocks of 64 poses."""
     import tracemalloc
 
     from ucr3core import measurement as C
 
-    monkeypatch.setattr(C, "JACOBIAN_CHUNK", 256)
+    monkeypatch.setattr(C, "JACOBIAN_CHUNK", 64)
     rng = np.random.default_rng(5)
     true = NOMINAL.perturbed(NOMINAL.tolerances * rng.uniform(-1, 1, 23))
-    lengths = WS.sample(NOMINAL, 20000, rng=6).lengths
+    lengths = WS.sample(NOMINAL, 6000, rng=6).lengths
     measured, _ = simulate_measurements(true, lengths, 0.01, 1e-5, rng=7)
     jacobian_bytes = 6 * len(lengths) * 23 * 8
     tracemalloc.start()
