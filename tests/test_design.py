@@ -255,16 +255,22 @@ def test_bad_process_tables_and_unreachable_targets_exit_2_naming_the_key(tmp_pa
     assert f"'{key}' must be" in err and why in err and not (tmp_path / "logs" / "design").exists()
 
 
-def test_a_process_design_run_shows_and_exports_each_parameters_process(tmp_path, capsys):
-    import pandas as pd
-
-    cfg = write(tmp_path, DESIGN.format(extra=processes_toml() + "\n[design.pinned]\nA1_z = 0.004").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
+def run_and_export(tmp_path, capsys, cfg):
+    """Run the one-run design campaign ``cfg``, then `ucr3 show RUN --export tmp_path/out`:
+    ``(logs, run folder, what show printed)``."""
     logs = tmp_path / "logs"
     assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 0
     (run,) = (logs / "design").glob("design-*")
     capsys.readouterr()
     assert main(["show", run.name, "--export", str(tmp_path / "out"), "--logs", str(logs)]) == 0
-    out = capsys.readouterr().out
+    return logs, run, capsys.readouterr().out
+
+
+def test_a_process_design_run_shows_and_exports_each_parameters_process(tmp_path, capsys):
+    import pandas as pd
+
+    cfg = write(tmp_path, DESIGN.format(extra=processes_toml() + "\n[design.pinned]\nA1_z = 0.004").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
+    logs, run, out = run_and_export(tmp_path, capsys, cfg)
     assert "  process" in out and "(pinned)" in out
     frame = pd.read_csv(tmp_path / "out" / "allocation.csv", keep_default_na=False)
     table = pd.read_parquet(logs / "design" / "results.parquet").iloc[0]
@@ -285,12 +291,7 @@ def test_show_prints_the_allocation_and_exports_a_fragment_a_tolerance_study_tak
     import pandas as pd
 
     cfg = write(tmp_path, DESIGN.format(extra="").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
-    logs = tmp_path / "logs"
-    assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) == 0
-    (run,) = (logs / "design").glob("design-*")
-    capsys.readouterr()
-    assert main(["show", run.name, "--export", str(tmp_path / "out"), "--logs", str(logs)]) == 0
-    out = capsys.readouterr().out
+    logs, run, out = run_and_export(tmp_path, capsys, cfg)
     assert "  allocation" in out and out.count(" mm") > 23 and "wrote " in out
     frame = pd.read_csv(tmp_path / "out" / "allocation.csv")
     table = pd.read_parquet(logs / "design" / "results.parquet").iloc[0]

@@ -41,7 +41,7 @@ from .geometry import RADIAL, SQRT3, Geometry
 from .kinematics import check_poses, loop_state
 
 
-def _skew(v):
+def skew(v):
     """Cross-product matrices ``[v]x``, shape (..., 3, 3)."""
     z = np.zeros(v.shape[:-1])
     x, y, w = v[..., 0], v[..., 1], v[..., 2]
@@ -82,9 +82,9 @@ def output_jacobian(poses: np.ndarray, D: np.ndarray, L_OE: float) -> np.ndarray
     batch = D.shape[:-2]
     M = np.zeros(batch + (6, 6))
     M[..., :3, :3] = np.eye(3)
-    M[..., :3, 3:] = -_skew(D[..., :, 2] * L_OE)
+    M[..., :3, 3:] = -skew(D[..., :, 2] * L_OE)
     q = poses[..., 3:]
-    M[..., 3:, 3:] = 0.5 * (q[..., 0, None, None] * np.eye(3) - _skew(q[..., 1:]))
+    M[..., 3:, 3:] = 0.5 * (q[..., 0, None, None] * np.eye(3) - skew(q[..., 1:]))
     return M
 
 

@@ -31,9 +31,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .error_model import error_jacobian
+from .error_model import skew, error_jacobian
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion
@@ -44,15 +45,8 @@ TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
 REGISTRATION_NAMES: tuple[str, ...] = ("reg_tx", "reg_ty", "reg_tz", "reg_rx", "reg_ry", "reg_rz")
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrices ``[v]x``, (..., 3, 3)."""
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
-
-
 def rotation_from_vector(w: ArrayLike) -> np.ndarray:
-    """``exp([w]x)``: the rotation matrix of a rotation vector (Rodrigues).
+    """``exp([w]x)``: the rotation matrix of a rotation vector (scipy's ``Rotation.from_rotvec``).
 
     Parameters
     ----------
@@ -64,13 +58,23 @@ def rotation_from_vector(w: ArrayLike) -> np.ndarray:
     ndarray, shape (..., 3, 3)
     """
     w = np.asarray(w, dtype=float)
-    angle = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = _skew(w)
-    small = angle < 1e-8
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle**2 / 6, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - angle**2 / 24, (1 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
+
+
+def rotation_angle_deg(R: ArrayLike) -> float:
+    """The angle of a rotation.
+
+    Parameters
+    ----------
+    R : array-like, shape (3, 3)
+        A rotation matrix.
+
+    Returns
+    -------
+    float
+        Its angle, deg.
+    """
+    return float(np.degrees(Rotation.from_matrix(np.asarray(R, dtype=float)).magnitude()))
 
 
 @dataclass(frozen=True)
@@ -177,10 +181,10 @@ def tracker_jacobian(geometry: Geometry, poses: ArrayLike, setup: TrackerSetup) 
     Do = np.einsum("nij,kj->nki", D, setup.offsets)  # (N, K, 3)
     R = setup.rotation
     J = np.zeros((N, K, 3, N_PARAMS + 6 + 3 * K))
-    J[..., :N_PARAMS] = np.einsum("ij,nkjp->nkip", R, T[:, None, :3] - _skew(Do) @ theta[:, None])
+    J[..., :N_PARAMS] = np.einsum("ij,nkjp->nkip", R, T[:, None, :3] - skew(Do) @ theta[:, None])
     J[..., N_PARAMS : N_PARAMS + 3] = np.eye(3)
     y = (poses[:, None, :3] + Do) @ R.T  # the point about the tracker origin, y - t
-    J[..., N_PARAMS + 3 : N_PARAMS + 6] = -_skew(y)
+    J[..., N_PARAMS + 3 : N_PARAMS + 6] = -skew(y)
     RD = R @ D  # (N, 3, 3)
     for k in range(K):
         J[:, k, :, N_PARAMS + 6 + 3 * k : N_PARAMS + 9 + 3 * k] = RD
@@ -230,9 +234,7 @@ def rigid_fit(model: ArrayLike, measured: ArrayLike) -> tuple[np.ndarray, np.nda
     """
     a, b = np.asarray(model, dtype=float), np.asarray(measured, dtype=float)
     ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((b - cb).T @ (a - ca))
-    S = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ S @ Vt
+    R = Rotation.align_vectors(b - cb, a - ca)[0].as_matrix()  # Kabsch on the centred points
     return R, cb - R @ ca
 
 
@@ -548,7 +550,7 @@ def calibrate_tracker(
 
     def record(it, g, st, rms, step, rank):
         """An iteration's record: the fit and the change from the start, split by parameter kind."""
-        turn = np.degrees(np.arccos(np.clip((np.trace(st.rotation @ first.rotation.T) - 1) / 2, -1.0, 1.0)))
+        turn = rotation_angle_deg(st.rotation @ first.rotation.T)
         return {
             "iteration": it,
             "rms_mm": rms,

@@ -145,6 +145,19 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
     return lengths, _poses(path, data), frame
 
 
+def _write_table(path: PathLike, frame: pd.DataFrame, extra: dict[str, ArrayLike] | None) -> pathlib.Path:
+    """``frame`` with the ``extra`` columns, as CSV (every digit) or Parquet by extension, atomically."""
+    for k, v in (extra or {}).items():
+        frame[k] = v
+    path = pathlib.Path(path)
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            frame.to_parquet(tmp, index=False)
+        else:
+            frame.to_csv(tmp, index=False, float_format="%.17g")
+    return path
+
+
 TRACKER_COLUMNS = ("pose", *LENGTH_COLUMNS, "target", "x", "y", "z")
 
 
@@ -224,15 +237,7 @@ def write_tracker_measurements(path: PathLike, data: TrackerData, extra: dict[st
             **{c: data.points[:, i] for i, c in enumerate("xyz")},
         }
     )
-    for k, v in (extra or {}).items():
-        frame[k] = v
-    path = pathlib.Path(path)
-    with atomic_path(path) as tmp:
-        if path.suffix.lower() in (".parquet", ".pq"):
-            frame.to_parquet(tmp, index=False)
-        else:
-            frame.to_csv(tmp, index=False, float_format="%.17g")
-    return path
+    return _write_table(path, frame, extra)
 
 
 def read_task_poses(path: PathLike) -> np.ndarray:
@@ -303,15 +308,7 @@ def geometry_digest(path: PathLike) -> str:
 def write_measurements(path: PathLike, lengths: ArrayLike, poses: ArrayLike, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:
     """Write a measurement file (CSV or Parquet by extension), atomically."""
     frame = pd.DataFrame(np.c_[lengths, poses], columns=list(COLUMNS))
-    for k, v in (extra or {}).items():
-        frame[k] = v
-    path = pathlib.Path(path)
-    with atomic_path(path) as tmp:
-        if path.suffix.lower() in (".parquet", ".pq"):
-            frame.to_parquet(tmp, index=False)
-        else:
-            frame.to_csv(tmp, index=False, float_format="%.17g")
-    return path
+    return _write_table(path, frame, extra)
 
 
 def write_geometry(path: PathLike, geometry: Geometry, provenance: dict | None = None) -> pathlib.Path:

@@ -370,7 +370,7 @@ def _tracker_run(c, nominal, observer):
     poses; the held-out poses' target points predicted in the tracker frame, before (the
     nominal structure, with the registration and the offsets fitted alone) and after."""
     from ucr3core import N_PARAMS as N_STRUCTURE
-    from ucr3core import TrackerSetup, calibrate_tracker, predict_target_points, register_tracker
+    from ucr3core import TrackerSetup, calibrate_tracker, predict_target_points, register_tracker, rotation_angle_deg
 
     data = read_tracker_measurements(c.measurements)
     fit, held = split_holdout(len(data.lengths), c.holdout, c.holdout_seed)
@@ -414,7 +414,7 @@ def _tracker_run(c, nominal, observer):
         "n_targets": len(data.targets),
         "n_observations": int(rows.sum()),
         "registration_distance_mm": float(np.linalg.norm(after.setup.translation)),
-        "registration_angle_deg": float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
+        "registration_angle_deg": rotation_angle_deg(R),
     }
     notes = [f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}"]
     metrics["notes"] = "\n".join(notes)
