@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from .constants import N_PARAMS, PARAM_NAMES
-from .error_model import skew, error_jacobian
+from .error_model import error_jacobian, skew
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .quaternions import angle_jacobian_from_quaternion_error, matrix_from_quaternion
