@@ -3,6 +3,7 @@ the tracker's frame, identified with the structure, the registration and the tar
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from ucr3core import Geometry, Workspace
 from ucr3core.tracker import (
@@ -34,7 +35,7 @@ def points_of(geometry, setup, lengths):
     """The extended parameters' function: target points (N, K, 3) of a geometry and a setup moved by (23 + 6 + 3K,)."""
 
     def f(d):
-        return predict_target_points(geometry.perturbed(d[:23]), lengths, setup.moved(d[23:29], d[29:]))[0]
+        return predict_target_points(geometry.perturbed(d[:23]), lengths, setup.stepped(d[23:]))[0]
 
     return f
 
@@ -312,8 +313,9 @@ def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time
 
 def test_identifiability_and_pose_selection_work_for_the_extended_model(case):
     """identifiability(..., setup=) gives the tracker model's rank (27 of 38 with 3 targets, 21 of
-    32 with one), base parameters and null space (the 11 named symmetries lie in it); select_poses
-    (..., setup=) picks 12 poses that identify all of it, with a better O1 than random sets."""
+    32 with one, 30 of 41 when one of 3 is a probe), base parameters and null space (the 11 named
+    symmetries lie in it); select_poses (..., setup=) picks 12 poses that identify all of it, with
+    a better O1 than random sets."""
     from ucr3core import identifiability, observability, select_poses
 
     true, _, setup = case
@@ -331,3 +333,163 @@ def test_identifiability_and_pose_selection_work_for_the_extended_model(case):
     assert len(set(sel.indices.tolist())) == 12 and sel.value > np.median(sel.random_values) > 0
     assert identifiability(nominal, pool[sel.indices], setup=setup).rank == 27
     assert observability(nominal, pool[sel.indices], setup=setup)["O1"] > 0
+    probe = probe_setup(setup)  # a probe's orientation rows: 3 more parameters, the same 11 symmetries
+    ide = identifiability(nominal, pool[:30], setup=probe)
+    assert ide.rank == 30 and ide.null_space.shape == (41, 11) and "T2_rz" in ide.base_parameters
+    assert identifiability(nominal, pool[sel.indices], setup=probe).rank == 30
+    sel_probe = select_poses(nominal, pool, 12, setup=probe, rng=0, n_random=10)
+    assert sel_probe.value > np.median(sel_probe.random_values) > 0
+
+
+# ------------------------------------------------------------------ 6-DOF probes
+def probe_setup(setup=None):
+    """The far tracker with its second target a 6-DOF probe, mounted turned 20 degrees."""
+    setup = setup or far_tracker()
+    mount = rotation_from_vector(np.radians(20) * np.array([0.6, 0.0, 0.8]))[None]
+    return TrackerSetup(setup.rotation, setup.translation, setup.offsets, setup.targets, probes=("T2",), mounts=mount)
+
+
+def orientations_of(geometry, setup, lengths):
+    """The extended parameters' function: the probes' orientations (N, Kp, 3, 3)."""
+    from ucr3core.tracker import probe_orientations
+
+    def f(d):
+        poses = predict_target_points(geometry.perturbed(d[:23]), lengths, setup.stepped(d[23:]))[1]
+        return probe_orientations(poses, setup.stepped(d[23:]))
+
+    return f
+
+
+def test_a_probes_analytic_jacobian_is_the_finite_difference_one(case):
+    """Position and orientation rows of a setup with a probe (P = 23 + 6 + 9 + 3 = 41) against
+    central differences of the nonlinear model (orientation: the rotation vector of Q(d) Q(0)^T)."""
+    from ucr3core.tracker import orientation_residual, probe_jacobian
+
+    true, lengths, _ = case
+    setup = probe_setup()
+    _, poses, _ = predict_target_points(true, lengths, setup)
+    assert setup.n_parameters == 41 and tracker_parameter_names(setup.targets, setup.probes)[-3:] == ("T2_rx", "T2_ry", "T2_rz")
+    f, g = points_of(true, setup, lengths), orientations_of(true, setup, lengths)
+    h, Q0 = 1e-5, g(np.zeros(41))
+    fd = np.stack([(f(h * e) - f(-h * e)) / (2 * h) for e in np.eye(41)], axis=-1)
+    fo = np.stack([(orientation_residual(g(h * e), Q0) - orientation_residual(g(-h * e), Q0)) / (2 * h) for e in np.eye(41)], axis=-1)
+    np.testing.assert_allclose(tracker_jacobian(true, poses, setup), fd, atol=1e-6 * np.abs(fd).max())
+    Jo = probe_jacobian(true, poses, setup)
+    assert Jo.shape == (len(lengths), 1, 3, 41)
+    np.testing.assert_allclose(Jo, fo, atol=1e-6 * np.abs(fo).max())
+
+
+def test_a_probes_rank_and_symmetries_are_those_of_the_finite_difference_model(case):
+    """With the probe's orientation rows: rank 41 - 11, the finite-difference rank too, and each
+    of the 11 named symmetries (the platform's rotations now turn the mount back) moves neither
+    a target point nor the probe's orientation."""
+    from ucr3core.tracker import orientation_residual, probe_jacobian
+
+    true, lengths, _ = case
+    setup = probe_setup()
+    _, poses, _ = predict_target_points(true, lengths, setup)
+    J = np.concatenate([tracker_jacobian(true, poses, setup).reshape(-1, 41), 100 * probe_jacobian(true, poses, setup).reshape(-1, 41)])
+    c = np.linalg.norm(J, axis=0)
+    s = np.linalg.svd(J / c, compute_uv=False)
+    assert int(np.sum(s > 1e-7 * s[0])) == 41 - 11
+    f, g = points_of(true, setup, lengths), orientations_of(true, setup, lengths)
+    p0, Q0 = f(np.zeros(41)), g(np.zeros(41))
+    known = known_null_directions(true, setup)
+    assert len(known) == 11
+    for name, v in known:
+        d = 1e-3 * v / np.abs(v).max()
+        assert np.abs(f(d) - p0).max() < 1e-6 and np.abs(orientation_residual(g(d), Q0)).max() < 1e-8, name
+
+
+def test_a_noise_free_round_trip_with_a_probe_recovers_its_mount(case):
+    """60 poses, 3 targets of which one a probe; the mount starts at the mean of its readings, the
+    offsets 1 mm off: the calibration fits positions and orientations exactly (1e-9 mm, 1e-9 deg),
+    finds the registration's rotation and the mount that no symmetry moves to 1e-9 rad, and names
+    the 11 symmetries with the mount in the platform's rotations."""
+    from ucr3core import quaternion_from_matrix
+    from ucr3core.tracker import probe_orientations
+
+    true, _, far = case
+    setup = probe_setup(far)
+    lengths = Workspace().sample(true.nominal(), 60, rng=np.random.default_rng(4)).lengths
+    points, poses, _ = predict_target_points(true, lengths, setup)
+    pi, ti = every_target(len(lengths), 3)
+    q = np.full((len(pi), 4), np.nan)
+    probe = ti == 1
+    q[probe] = quaternion_from_matrix(probe_orientations(poses, setup)[pi[probe], 0])
+    rng = np.random.default_rng(3)
+    guess = TrackerSetup(np.eye(3), np.zeros(3), setup.offsets + rng.uniform(-1, 1, (3, 3)), setup.targets, probes=("T2",), mounts=np.eye(3)[None])
+    start = register_tracker(true.nominal(), guess, lengths, pi, ti, points[pi, ti], q)
+    assert 0 < np.degrees(Rotation.from_matrix(start.mounts[0] @ setup.mounts[0].T).magnitude()) < 1  # the start is close, not exact
+    cal = calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti], orientations=q)
+    assert cal.converged and cal.rank == 41 - 11 and cal.rms_after < 1e-9 and cal.orientation_rms_after < 1e-9 < cal.orientation_rms_before
+    assert len(cal.names) == 41 and len(cal.null_combinations) == 11 and not any(c.startswith("other") for c in cal.null_combinations)
+    assert any(c.startswith("platform rotation z:") and "T2_rz" in c for c in cal.null_combinations)
+    np.testing.assert_allclose(cal.setup.rotation, setup.rotation, atol=1e-10)
+    # the platform frame's turn on the body is not identifiable; what is: the probe's orientation relative to the platform joints
+    est_turn = Rotation.from_matrix(cal.setup.mounts[0] @ setup.mounts[0].T)
+    assert np.degrees(est_turn.magnitude()) < 0.5
+    held = Workspace().sample(true.nominal(), 20, rng=np.random.default_rng(5)).lengths
+    _, p_cal, _ = predict_target_points(cal.geometry, held, cal.setup)
+    _, p_true, _ = predict_target_points(true, held, setup)
+    from ucr3core.tracker import orientation_residual
+
+    assert np.abs(orientation_residual(probe_orientations(p_cal, cal.setup), probe_orientations(p_true, setup))).max() < 1e-9
+    with pytest.raises(ValueError, match="'orientations' argument is needed"):
+        calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti])
+    bad = q.copy()
+    bad[1] *= 1.1
+    with pytest.raises(ValueError, match="row 1 has"):
+        calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti], orientations=bad)
+
+
+@pytest.fixture(scope="module")
+def probe_file(tmp_path_factory):
+    """100 poses x 3 targets, the last one a 6-DOF probe (0.01 deg of noise per axis)."""
+    from pipeline.io.simulate import simulate_tracker_file
+
+    return simulate_tracker_file(tmp_path_factory.mktemp("probe") / "probe.csv", n_probes=1)
+
+
+def test_a_probe_file_calibrates_through_the_kind_at_both_noise_floors(tmp_path, probe_file):
+    """The shipped config on a file with a 6-DOF probe: rank 30 of 41; the held-out target
+    points within 1.5x the position floor, the probe's held-out orientations within 1.5x the
+    angle floor (0.01 sqrt 3 deg), against far more before (nominal structure, the registration,
+    offsets and mount fitted alone)."""
+    import pandas as pd
+
+    from pipeline.cli import main
+
+    cfg = tmp_path / "probe.toml"
+    cfg.write_text(SHIPPED.read_text().replace('measurements = "data/tracker_measurements.csv"', f'measurements = "{probe_file}"'))
+    assert main(["run", str(cfg), "--logs", str(tmp_path / "logs"), "--quiet"]) == 0
+    row = pd.read_parquet(tmp_path / "logs" / "probe" / "results.parquet").iloc[0]
+    assert row["status"] == "complete" and row["converged"] and row["rank"] == 30 and row["trustworthy"] and row["n_probes"] == 1
+    assert row["after_rms_position"] < 1.5 * 0.015 * np.sqrt(3) and row["before_rms_position"] > 10 * row["after_rms_position"]
+    assert row["after_rms_orientation"] < 1.5 * 0.01 * np.sqrt(3) and row["before_rms_orientation"] > 5 * row["after_rms_orientation"]
+    assert "T3_rz" in row["notes"]  # the platform's rotations turn the probe's mount back
+
+
+def test_a_probe_file_round_trips_and_bad_orientations_are_refused_naming_the_row(tmp_path, probe_file):
+    import pandas as pd
+
+    from pipeline.io.measurements import MeasurementError, read_tracker_measurements, write_tracker_measurements
+
+    data = read_tracker_measurements(probe_file)
+    assert data.probes == ("T3",) and np.isnan(data.orientations[data.target_index != 2]).all()
+    for name in ("t.csv", "t.parquet"):
+        again = read_tracker_measurements(write_tracker_measurements(tmp_path / name, data))
+        assert again.probes == data.probes
+        np.testing.assert_allclose(again.orientations, data.orientations, rtol=0, atol=1e-15)  # renormalised on reading
+    frame = pd.read_csv(probe_file, keep_default_na=False)
+    edits = [  # row 3 is T3's at the first pose, row 1 T1's
+        (lambda f: f.assign(q1=f["q1"].astype(object).where(f.index != 2, "")), "row 3 gives ['q0', 'q2', 'q3'] but not ['q1']"),
+        (lambda f: f.assign(**{c: f[c].astype(object).where(f.index != 5, "") for c in ("q0", "q1", "q2", "q3")}), "row 6 gives target 'T3' no orientation"),
+        (lambda f: f.assign(q0=f["q0"].astype(object).where(f.index != 2, 2.0)), "row 3 has a non-unit quaternion"),
+        (lambda f: f.assign(q2=f["q2"].astype(object).where(f.index != 2, "abc")), "column 'q2' row 3 must be a finite number or empty"),
+        (lambda f: f.drop(columns="q3"), "not ['q3']; give all of q0..q3"),
+    ]
+    for edit, message in edits:
+        edit(frame).to_csv(tmp_path / "bad.csv", index=False)
+        with pytest.raises(MeasurementError, match=__import__("re").escape(message)):
+            read_tracker_measurements(tmp_path / "bad.csv")

@@ -20,6 +20,10 @@ target observation, as a laser tracker gives it (:func:`read_tracker_measurement
 ``r1, r2, r3``             commanded limb lengths, mm (the same on every row of a pose)
 ``target``                 the target's name (a retro-reflector on the platform)
 ``x, y, z``                measured target position, mm, tracker frame
+``q0, q1, q2, q3``         optional: a 6-DOF probe's measured orientation, unit
+                           quaternion (scalar first), probe frame to tracker
+                           frame; on every row of a probe, empty on the rows
+                           of a target that reads positions only
 ``time``                   optional: the measurement's time stamp, s
 =========================  ====================================================
 
@@ -165,7 +169,9 @@ TRACKER_COLUMNS = ("pose", *LENGTH_COLUMNS, "target", "x", "y", "z")
 class TrackerData:
     """A tracker file's observations: ``lengths`` (N, 3) mm of the N poses (``poses``: their ids,
     in the order first seen), and per row (R) ``pose_index``, ``target_index`` (into ``targets``,
-    sorted names) and ``points`` (R, 3) mm, tracker frame."""
+    sorted names) and ``points`` (R, 3) mm, tracker frame; ``probes``: the targets that read
+    their orientation too, and ``orientations`` (R, 4): unit quaternions on their rows, nan on
+    the others (None without probes)."""
 
     lengths: np.ndarray
     poses: tuple
@@ -173,6 +179,8 @@ class TrackerData:
     pose_index: np.ndarray
     target_index: np.ndarray
     points: np.ndarray
+    probes: tuple = ()
+    orientations: np.ndarray | None = None
 
 
 def read_tracker_measurements(path: PathLike) -> TrackerData:
@@ -224,7 +232,52 @@ def read_tracker_measurements(path: PathLike) -> TrackerData:
     if len(poses) < 4:
         raise MeasurementError(f"{path}: holds {len(poses)} distinct pose(s) (column 'pose'); a calibration needs at least 4")
     points = np.stack([data[c] for c in ("x", "y", "z")], axis=-1)
-    return TrackerData(lengths, tuple(poses[order]), tuple(targets), pose_index.astype(np.int64), target_index.astype(np.int64), points)
+    probes, orientations = _probe_orientations(path, frame, tuple(targets), target_index)
+    return TrackerData(lengths, tuple(poses[order]), tuple(targets), pose_index.astype(np.int64), target_index.astype(np.int64), points, probes, orientations)
+
+
+def _probe_orientations(path: pathlib.Path, frame: pd.DataFrame, targets: tuple, target_index: np.ndarray) -> tuple[tuple, np.ndarray | None]:
+    """The 6-DOF probes of a tracker file (the targets whose rows give q0..q3) and their
+    orientations (R, 4), checked: all four or none on a row, every row of a probe, unit."""
+    given = [c for c in POSE_COLUMNS[3:] if c in frame.columns]
+    if not given:
+        return (), None
+    if len(given) < 4:
+        absent = [c for c in POSE_COLUMNS[3:] if c not in given]
+        raise MeasurementError(f"{path}: has column(s) {given} of a 6-DOF probe's orientation but not {absent}; give all of q0..q3")
+    q = np.stack([pd.to_numeric(frame[c], errors="coerce").to_numpy(dtype=float) for c in POSE_COLUMNS[3:]], axis=-1)
+    blank = np.stack([frame[c].isna().to_numpy() | (frame[c].astype(str).str.strip() == "").to_numpy() for c in POSE_COLUMNS[3:]], axis=-1)
+    bad = ~np.isfinite(q) & ~blank
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        name = POSE_COLUMNS[3 + col]
+        raise MeasurementError(f"{path}: column {name!r} row {row + 1} must be a finite number or empty; got {quoted(frame[name].iloc[row])}")
+    some = blank.any(axis=1) & ~blank.all(axis=1)
+    if some.any():
+        row = int(np.flatnonzero(some)[0])
+        gives, lacks = [c for c, b in zip(POSE_COLUMNS[3:], blank[row]) if not b], [c for c, b in zip(POSE_COLUMNS[3:], blank[row]) if b]
+        raise MeasurementError(f"{path}: row {row + 1} gives {gives} but not {lacks}; a 6-DOF probe's row gives all of q0..q3, a position-only row none")
+    has = ~blank[:, 0]
+    probe = np.zeros(len(targets), bool)
+    probe[np.unique(target_index[has])] = True
+    missing = probe[target_index] & ~has
+    if missing.any():
+        row = int(np.flatnonzero(missing)[0])
+        first = int(np.flatnonzero(has & (target_index == target_index[row]))[0])
+        raise MeasurementError(
+            f"{path}: row {row + 1} gives target {quoted(targets[target_index[row]])} no orientation (columns q0..q3 empty), row {first + 1} does; "
+            "a 6-DOF probe gives its orientation on every row"
+        )
+    if not has.any():
+        return (), None
+    norm = np.linalg.norm(q[has], axis=1)
+    off = np.flatnonzero(np.abs(norm - 1) > UNIT_ATOL)
+    if len(off):
+        row = int(np.flatnonzero(has)[off[0]])
+        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[off[0]]:.9g}); columns q0..q3 must be a unit quaternion")
+    q[has] = canonical_quaternion(q[has] / norm[:, None])
+    q[~has] = np.nan
+    return tuple(t for t, p in zip(targets, probe) if p), q
 
 
 def write_tracker_measurements(path: PathLike, data: TrackerData, extra: dict[str, ArrayLike] | None = None) -> pathlib.Path:
@@ -235,6 +288,7 @@ def write_tracker_measurements(path: PathLike, data: TrackerData, extra: dict[st
             **{c: data.lengths[data.pose_index, i] for i, c in enumerate(LENGTH_COLUMNS)},
             "target": np.asarray(data.targets)[data.target_index],
             **{c: data.points[:, i] for i, c in enumerate("xyz")},
+            **({c: data.orientations[:, i] for i, c in enumerate(POSE_COLUMNS[3:])} if data.orientations is not None else {}),
         }
     )
     return _write_table(path, frame, extra)

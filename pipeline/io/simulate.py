@@ -11,7 +11,9 @@ errors (mm, by name) and how the file was made, to judge a calibration against.
 one row per target observation, tracker frame): a tracker ``--distance`` mm from the base,
 turned ``--angle`` degrees about a random axis, ``--targets`` targets on the platform whose
 true offsets differ from the nominal ones (``OUT.truth.json``: ``nominal_offsets_mm``, what a
-config gives) by up to ``--offset-error`` mm per coordinate.
+config gives) by up to ``--offset-error`` mm per coordinate. ``--probes P`` makes the last P
+targets 6-DOF probes (their rows give q0..q3 too, with ``--angle-noise`` degrees of noise,
+each probe mounted at a random orientation: ``true_mounts`` in the truth file).
 """
 
 import argparse
@@ -71,10 +73,15 @@ def simulate_tracker_file(
     distance: float = 2000.0,
     angle_deg: float = 30.0,
     offset_error: float = 1.0,
+    n_probes: int = 0,
+    angle_noise_deg: float = 0.01,
 ) -> pathlib.Path:
     """A robot built to Table 1 tolerances measured by a laser tracker (module docstring): the
-    tracker file (long format) and ``OUT.truth.json`` (true errors, registration, offsets)."""
-    from ucr3core import Geometry, TrackerSetup, Workspace, predict_target_points, rotation_from_vector
+    tracker file (long format) and ``OUT.truth.json`` (true errors, registration, offsets,
+    mounts)."""
+    from scipy.spatial.transform import Rotation
+
+    from ucr3core import Geometry, TrackerSetup, Workspace, predict_target_points, probe_orientations, quaternion_from_matrix, rotation_from_vector
 
     from .measurements import TrackerData, write_tracker_measurements
 
@@ -90,13 +97,24 @@ def simulate_tracker_file(
     names = tuple(f"T{k + 1}" for k in range(n_targets))
     given = nominal_offsets(n_targets)
     offsets = given + setup_rng.uniform(-offset_error, offset_error, given.shape)
-    setup = TrackerSetup(rotation_from_vector(rotvec), t, offsets, names)
-    points, _, ok = predict_target_points(true, sample.lengths, setup, guess=sample.poses)
+    if not 0 <= n_probes <= n_targets:
+        raise ValueError(f"The 'n_probes' argument must be in [0, {n_targets}] (the targets); got {n_probes}")
+    probes = names[n_targets - n_probes :]
+    mounts = Rotation.random(n_probes, random_state=setup_rng).as_matrix().reshape(n_probes, 3, 3)
+    setup = TrackerSetup(rotation_from_vector(rotvec), t, offsets, names, probes, mounts)
+    points, model_poses, ok = predict_target_points(true, sample.lengths, setup, guess=sample.poses)
     if not ok.all():
         raise RuntimeError(f"the simulated robot does not assemble at {int((~ok).sum())} of the {n_poses} poses: try another --seed")
     pose_index, target_index = np.repeat(np.arange(n_poses), n_targets), np.tile(np.arange(n_targets), n_poses)
     measured = points[pose_index, target_index] + position_noise * noise_rng.standard_normal((len(pose_index), 3))
-    data = TrackerData(sample.lengths, tuple(f"P{j + 1:04d}" for j in range(n_poses)), names, pose_index, target_index, measured)
+    orientations = None
+    if n_probes:
+        slot = setup.probe_index[target_index]
+        rows = slot >= 0
+        turn = rotation_from_vector(np.radians(angle_noise_deg) * noise_rng.standard_normal((int(rows.sum()), 3)))
+        orientations = np.full((len(pose_index), 4), np.nan)
+        orientations[rows] = quaternion_from_matrix(turn @ probe_orientations(model_poses, setup)[pose_index[rows], slot[rows]])
+    data = TrackerData(sample.lengths, tuple(f"P{j + 1:04d}" for j in range(n_poses)), names, pose_index, target_index, measured, probes, orientations)
     out = pathlib.Path(out)
     write_tracker_measurements(out, data)
     truth = {
@@ -104,10 +122,13 @@ def simulate_tracker_file(
         "registration": {"rotation_vector_rad": rotvec.tolist(), "rotation": setup.rotation.tolist(), "translation_mm": t.tolist()},
         "true_offsets_mm": {n: o.tolist() for n, o in zip(names, offsets)},
         "nominal_offsets_mm": {n: o.tolist() for n, o in zip(names, given)},
+        "true_mounts": {n: m.tolist() for n, m in zip(probes, mounts)},
         "made_by": f"python -m pipeline.io.simulate {out.name} --tracker --poses {n_poses} --targets {n_targets} --seed {seed} --eta {eta} "
-        f"--position-noise {position_noise} --distance {distance} --angle {angle_deg} --offset-error {offset_error}",
+        f"--position-noise {position_noise} --distance {distance} --angle {angle_deg} --offset-error {offset_error}"
+        + (f" --probes {n_probes} --angle-noise {angle_noise_deg}" if n_probes else ""),
         "nominal": {"eta": eta},
         "position_noise_mm": position_noise,
+        **({"angle_noise_deg": angle_noise_deg} if n_probes else {}),
     }
     write_text(out.with_name(out.stem + ".truth.json"), json.dumps(truth, indent=2) + "\n")
     return out
@@ -126,6 +147,8 @@ def main(argv=None):
     ap.add_argument("--distance", type=float, default=2000.0, help="with --tracker: from the base to the tracker, mm (default 2000)")
     ap.add_argument("--angle", type=float, default=30.0, help="with --tracker: the tracker frame's rotation from the base frame, degrees (default 30)")
     ap.add_argument("--offset-error", type=float, default=1.0, help="with --tracker: the targets' offsets off the nominal ones, up to this, mm (default 1)")
+    ap.add_argument("--probes", type=int, default=0, help="with --tracker: how many of the targets (the last ones) are 6-DOF probes (default 0)")
+    ap.add_argument("--angle-noise", type=float, default=0.01, help="with --tracker --probes: a probe's orientation noise, degrees per axis (default 0.01)")
     args = ap.parse_args(argv)
     if args.tracker:
         poses, noise = args.poses or 100, 0.015 if args.position_noise is None else args.position_noise
@@ -139,6 +162,8 @@ def main(argv=None):
             distance=args.distance,
             angle_deg=args.angle,
             offset_error=args.offset_error,
+            n_probes=args.probes,
+            angle_noise_deg=args.angle_noise,
         )
     else:
         poses, noise = args.poses or 60, 0.01 if args.position_noise is None else args.position_noise

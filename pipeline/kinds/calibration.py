@@ -78,6 +78,7 @@ class CalibrationConfig:
     position_sigma: float = field(default=0.015, metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
     position_sigma_per_m: float = field(default=0.0, metadata=WHEN_SET)  # tracker: b, mm per m of distance from the tracker
     target_tolerance: float = field(default=1.0, metadata=WHEN_SET)  # tracker: how well the offsets are known, mm (the map prior)
+    orientation_sigma: float = field(default=0.01, metadata=WHEN_SET)  # tracker: a 6-DOF probe's orientation uncertainty, deg
 
 
 #: The measurement frames of ``calibration.frame``.
@@ -150,6 +151,7 @@ class CalibrationKind(Kind):
         k["position_sigma"] = c.number("calibration.position_sigma", k["position_sigma"], POSITIVE)
         k["position_sigma_per_m"] = c.number("calibration.position_sigma_per_m", k["position_sigma_per_m"], NON_NEGATIVE)
         k["target_tolerance"] = c.number("calibration.target_tolerance", k["target_tolerance"], POSITIVE)
+        k["orientation_sigma"] = c.number("calibration.orientation_sigma", k["orientation_sigma"], POSITIVE)
         if not isinstance(k["targets"], dict):
             c.fail("calibration.targets", "a table {target = [x, y, z]} (mm, platform frame, from E)", k["targets"])
         for name, offset in k["targets"].items():
@@ -256,13 +258,22 @@ class CalibrationKind(Kind):
             return self.views()
         import rerun.blueprint as rrb
 
-        return [
+        probes = bool(read_tracker_measurements(cfg.calibration.measurements).probes)
+        views = [
             rrb.TimeSeriesView(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
             rrb.TimeSeriesView(
                 name="change from the start / mm: structure errors (RMS of 23), target offsets (RMS), registration shift",
                 contents=["history/structure_change_mm", "history/offsets_change_mm", "history/registration_shift_mm"],
             ),
-            rrb.TimeSeriesView(name="registration turn from the rigid fit / deg", contents=["history/registration_turn_deg"]),
+        ]
+        if not probes:
+            return [*views, rrb.TimeSeriesView(name="registration turn from the rigid fit / deg", contents=["history/registration_turn_deg"])]
+        return [
+            *views,
+            rrb.TimeSeriesView(name="RMS angle of the probes' fitted orientations / deg", contents=["history/orientation_rms_deg"]),
+            rrb.TimeSeriesView(
+                name="turn from the start / deg: registration, probe mounts (largest)", contents=["history/registration_turn_deg", "history/mounts_turn_deg"]
+            ),
         ]
 
     def views(self):
@@ -365,12 +376,23 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
 
 
 def _tracker_run(c, nominal, observer):
-    """A calibration from a tracker file: the structure, the registration and the target
-    offsets identified together (:func:`ucr3core.tracker.calibrate_tracker`) on the fitted
-    poses; the held-out poses' target points predicted in the tracker frame, before (the
-    nominal structure, with the registration and the offsets fitted alone) and after."""
+    """A calibration from a tracker file: the structure, the registration, the target offsets
+    (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.tracker.calibrate_tracker`)
+    on the fitted poses; the held-out poses' target points (and probe orientations) predicted in
+    the tracker frame, before (the nominal structure, with the registration, the offsets and the
+    mounts fitted alone) and after."""
     from ucr3core import N_PARAMS as N_STRUCTURE
-    from ucr3core import TrackerSetup, calibrate_tracker, predict_target_points, register_tracker, rotation_angle_deg
+    from ucr3core import (
+        TrackerSetup,
+        calibrate_tracker,
+        known_null_directions,
+        matrix_from_quaternion,
+        orientation_residual,
+        predict_target_points,
+        probe_orientations,
+        register_tracker,
+        rotation_angle_deg,
+    )
 
     data = read_tracker_measurements(c.measurements)
     fit, held = split_holdout(len(data.lengths), c.holdout, c.holdout_seed)
@@ -378,12 +400,21 @@ def _tracker_run(c, nominal, observer):
     remap[fit] = np.arange(len(fit))
     rows = remap[data.pose_index] >= 0
     pi, ti, points = remap[data.pose_index[rows]], data.target_index[rows], data.points[rows]
+    q = None if data.orientations is None else data.orientations[rows]
     sigma = c.position_sigma + c.position_sigma_per_m * np.linalg.norm(points, axis=1) / 1000.0
     offsets = np.array([c.targets[t] for t in data.targets], dtype=float)
-    start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), data.lengths[fit], pi, ti, points)
-    P = N_STRUCTURE + 6 + 3 * len(data.targets)
-    alone = np.arange(P) >= N_STRUCTURE  # the registration and the offsets
-    options = {"sigma": sigma, "max_iter": c.max_iter, "method": c.method, "target_tolerance": c.target_tolerance}
+    guess = TrackerSetup(np.eye(3), np.zeros(3), offsets, data.targets, data.probes, np.broadcast_to(np.eye(3), (len(data.probes), 3, 3)).copy())
+    start = register_tracker(nominal, guess, data.lengths[fit], pi, ti, points, q)
+    P = start.n_parameters
+    alone = np.arange(P) >= N_STRUCTURE  # the registration, the offsets and the mounts
+    options = {
+        "sigma": sigma,
+        "max_iter": c.max_iter,
+        "method": c.method,
+        "target_tolerance": c.target_tolerance,
+        "orientations": q,
+        "orientation_sigma": np.radians(c.orientation_sigma),
+    }
     before = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, free=alone, **options)
     after = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, **options)
     history = []
@@ -393,17 +424,26 @@ def _tracker_run(c, nominal, observer):
     hrows = ~rows
 
     def held_rms(cal):
+        """RMS distance (mm) and, with probes, RMS angle (deg) of the held-out observations."""
         if not hrows.any():
-            return np.nan
-        model = predict_target_points(cal.geometry, data.lengths, cal.setup)[0][data.pose_index[hrows], data.target_index[hrows]]
-        return float(np.sqrt(np.mean(np.sum((model - data.points[hrows]) ** 2, axis=1))))
+            return np.nan, np.nan
+        model, poses, _ = predict_target_points(cal.geometry, data.lengths, cal.setup)
+        pj, tk = data.pose_index[hrows], data.target_index[hrows]
+        distance = float(np.sqrt(np.mean(np.sum((model[pj, tk] - data.points[hrows]) ** 2, axis=1))))
+        slot = cal.setup.probe_index[tk]
+        if data.orientations is None or not (slot >= 0).any():
+            return distance, np.nan
+        measured = matrix_from_quaternion(data.orientations[hrows][slot >= 0])
+        turn = orientation_residual(measured, probe_orientations(poses, cal.setup)[pj[slot >= 0], slot[slot >= 0]])
+        return distance, float(np.degrees(np.sqrt(np.mean(np.sum(turn**2, axis=1)))))
 
-    identifiable = P - 11  # the 11 exact symmetries of known_null_directions
+    identifiable = P - len(known_null_directions(after.geometry, after.setup))
     R = after.setup.rotation
+    (before_position, before_orientation), (after_position, after_orientation) = held_rms(before), held_rms(after)
     metrics = {
         "fit_rms_position": after.rms_after,
-        "before_rms_position": held_rms(before),
-        "after_rms_position": held_rms(after),
+        "before_rms_position": before_position,
+        "after_rms_position": after_position,
         "iterations": after.iterations,
         "converged": after.converged,
         "rank": after.rank,
@@ -412,10 +452,13 @@ def _tracker_run(c, nominal, observer):
         "n_poses": len(fit),
         "n_validation": len(held),
         "n_targets": len(data.targets),
+        "n_probes": len(data.probes),
         "n_observations": int(rows.sum()),
         "registration_distance_mm": float(np.linalg.norm(after.setup.translation)),
         "registration_angle_deg": rotation_angle_deg(R),
     }
+    if data.probes:
+        metrics.update(fit_rms_orientation=after.orientation_rms_after, before_rms_orientation=before_orientation, after_rms_orientation=after_orientation)
     notes = [f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}"]
     metrics["notes"] = "\n".join(notes)
     arrays = {
@@ -427,11 +470,19 @@ def _tracker_run(c, nominal, observer):
         "lengths": data.lengths[fit],
         "measured": points,
     }
+    if data.probes:
+        arrays["mounts"] = after.setup.mounts
     model, poses, _ = predict_target_points(after.geometry, data.lengths[fit], after.setup)
     residual = np.linalg.norm(model[pi, ti] - points, axis=1)
     base_points = (points - after.setup.translation) @ R  # the measured points in the base frame
     scene = show_scene(nominal, poses, observer)
     shown = int(np.argmax(residual))
+    probes_note = (
+        f" {len(data.probes)} of them 6-DOF probes ({', '.join(data.probes)}): held-out RMS angle {before_orientation:.4g} deg before, "
+        f"{after_orientation:.4g} deg after."
+        if data.probes
+        else ""
+    )
     view = RunView(
         geometry=nominal,
         overlay=after.geometry,
@@ -447,7 +498,7 @@ def _tracker_run(c, nominal, observer):
         notes=(
             f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
             f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "
-            f"{metrics['after_rms_position']:.4g} mm after. Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
+            f"{metrics['after_rms_position']:.4g} mm after.{probes_note} Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
             f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
         ),
     )
