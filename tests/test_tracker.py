@@ -493,3 +493,26 @@ def test_a_probe_file_round_trips_and_bad_orientations_are_refused_naming_the_ro
         edit(frame).to_csv(tmp_path / "bad.csv", index=False)
         with pytest.raises(MeasurementError, match=__import__("re").escape(message)):
             read_tracker_measurements(tmp_path / "bad.csv")
+
+
+def test_measurements_join_keeps_a_probes_orientations(tmp_path, probe_file):
+    """A tracker log with a 6-DOF probe's q0..q3 (empty on the other targets' rows): the joined
+    file has the same probe and the same orientations."""
+    import pandas as pd
+
+    from pipeline.io.join import join_logs
+    from pipeline.io.measurements import read_tracker_measurements
+
+    source = read_tracker_measurements(probe_file)
+    pose_time = 2.0 * np.arange(len(source.lengths))
+    pd.DataFrame({"time": pose_time, **{c: source.lengths[:, i] for i, c in enumerate(("r1", "r2", "r3"))}}).to_csv(tmp_path / "c.csv", index=False)
+    log = pd.DataFrame({"time": pose_time[source.pose_index] + 0.01, "target": np.asarray(source.targets)[source.target_index]})
+    for i, c in enumerate("xyz"):
+        log[c] = source.points[:, i]
+    for i, c in enumerate(("q0", "q1", "q2", "q3")):
+        log[c] = source.orientations[:, i]
+    log.to_csv(tmp_path / "t.csv", index=False)
+    report = join_logs(tmp_path / "t.csv", tmp_path / "c.csv", tmp_path / "joined.csv", 0.05)
+    joined = read_tracker_measurements(report.out)
+    assert joined.probes == ("T3",) and report.n_matched == len(source.points)
+    np.testing.assert_allclose(joined.orientations, source.orientations, rtol=0, atol=1e-15)

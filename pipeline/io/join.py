@@ -1,7 +1,7 @@
 """Joining a laser tracker's log to the controller's: ``ucr3 measurements join``.
 
 A tracker logs target points with time stamps (``time`` s, ``target``, ``x, y, z`` mm, tracker
-frame); the robot's controller logs the commanded limb lengths with its own (``time`` s, ``r1,
+frame; ``q0..q3`` for a 6-DOF probe's orientation, kept); the robot's controller logs the commanded limb lengths with its own (``time`` s, ``r1,
 r2, r3`` mm, optionally a ``pose`` id). Each tracker row takes the controller row nearest in time
 within a tolerance (:func:`pandas.merge_asof`), and the result is the tracker file of
 :func:`~pipeline.io.measurements.read_tracker_measurements` (long format, with ``time``). A
@@ -20,6 +20,8 @@ from .files import PathLike, atomic_path, check_output, quoted
 from .measurements import LENGTH_COLUMNS, MeasurementError, TrackerData, read_table, read_tracker_measurements, write_tracker_measurements
 
 TRACKER_LOG = ("time", "target", "x", "y", "z")
+#: A 6-DOF probe's orientation columns in a tracker log (optional; empty on position-only rows).
+QUATERNION = ("q0", "q1", "q2", "q3")
 CONTROLLER_LOG = ("time", *LENGTH_COLUMNS)
 
 
@@ -74,6 +76,9 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     left = pd.DataFrame({"time": t_data["time"], "row": np.arange(1, len(t_frame) + 1), "target": t_frame["target"].astype(str).str.strip().to_numpy()})
     for c in "xyz":
         left[c] = t_data[c]
+    probe = all(q in t_frame.columns for q in QUATERNION)  # a 6-DOF probe's orientation, carried as it is (checked on reading the result)
+    for q in QUATERNION if probe else ():
+        left[q] = pd.to_numeric(t_frame[q], errors="coerce").to_numpy(dtype=float)
     right = pd.DataFrame({"time": c_data["time"], "controller_row": np.arange(1, len(c_frame) + 1), **{c: c_data[c] for c in LENGTH_COLUMNS}})
     if "pose" in c_frame.columns:
         right["pose"] = c_frame["pose"].astype(str).to_numpy()
@@ -94,7 +99,9 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     targets, target_index = np.unique(rows["target"].to_numpy(), return_inverse=True)
     lengths = np.zeros((len(poses), 3))
     lengths[pose_index] = rows[list(LENGTH_COLUMNS)].to_numpy()
-    data = TrackerData(lengths, tuple(poses), tuple(targets), pose_index, target_index, rows[["x", "y", "z"]].to_numpy())
+    orientations = rows[list(QUATERNION)].to_numpy() if probe else None
+    probes = tuple(targets[np.unique(target_index[np.isfinite(orientations[:, 0])])]) if orientations is not None else ()
+    data = TrackerData(lengths, tuple(poses), tuple(targets), pose_index, target_index, rows[["x", "y", "z"]].to_numpy(), probes, orientations)
     write_tracker_measurements(out, data, extra={"time": rows["time"].to_numpy()})
     read_tracker_measurements(out)  # what was written is a tracker file a calibration takes
     unmatched_file, unmatched_rows = None, np.flatnonzero(~matched) + 1  # joined is in the tracker file's row order
