@@ -213,24 +213,3 @@ def test_the_python_api_takes_a_path_a_dict_or_a_campaign(tmp_path, small):
         ucr3.run_campaign(campaign, logs_root=logs, overrides=["geometry.eta=1.5"])
     with pytest.raises(ValueError, match="no results table"):
         ucr3.load_results("nothing", logs=logs)
-
-
-def test_the_docs_units_table_is_the_code_one():
-    """docs/tracking.md lists the metrics with their units: each row's first metric has that unit in pipeline.io.units."""
-    import pathlib
-    import re
-
-    from pipeline.io.units import unit_of
-
-    text = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "tracking.md").read_text()
-    text = text.split("## Metrics and their units")[1].split("\n## ")[0]
-    from pipeline.kinds import registry
-
-    rows = re.findall(r"^\| `([^`]+)` \| ([^|]+) \| ([^|]+) \|", text, flags=re.M)
-    assert len(rows) >= 10
-    for names, kinds, unit in rows:
-        first = names.split(",")[0].replace("<parameter>", "r1").strip()
-        label = unit.split(" (x ")[0].strip()
-        kind = registry.lookup(kinds.split(",")[0].strip())
-        expected = unit_of(first, kind.units if kind else ()).label
-        assert (expected or ("none" if label == "none" else "count")) == label, (first, unit)

@@ -386,25 +386,36 @@ def test_dask_workers_without_the_parents_filesystem_give_the_local_results(tmp_
 
 
 def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, small, monkeypatch):
-    """A slow first compilation (simulated: 2 s) is announced once in the parent and recorded
-    apart from the runs' durations (workers compile nothing more: numba's cache is shared)."""
+    """A compilation is announced once in the parent when numba's cache is cold, whatever it
+    takes, and not when it is warm, however long loading takes on a busy machine (simulated:
+    2 s each); it is recorded apart from the runs' durations (workers compile nothing more:
+    numba's cache is shared)."""
     import pipeline.execution.runner as runner
+    import ucr3core
 
     said = []
-    calls = []
 
-    def slow_compile():
-        calls.append(1)
-        if len(calls) == 1:
-            time.sleep(2.0)
-            return 2.0
-        return 0.0
+    def compile_taking(seconds):
+        def compiled():
+            time.sleep(seconds)
+            return seconds
 
-    monkeypatch.setattr(runner, "ensure_compiled", slow_compile)
+        return compiled
+
+    monkeypatch.setattr(runner, "ensure_compiled", compile_taking(2.0))
+    monkeypatch.setattr(ucr3core, "kernels_cached", lambda: False)
     assert runner.compile_in_parent(said.append) == 2.0
-    assert said[0].startswith("compiling the numba kernels, once per installation") and said[1] == "compiled in 2 s (cached for the next runs)"
+    low, high = runner.COMPILE_RANGE_S
+    notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores (more on a busy machine) ..."
+    assert said == [notice, "compiled in 2 s (cached for the next runs)"]
     said.clear()
-    assert runner.compile_in_parent(said.append) == 0.0 and said == []  # cached: nothing to say
+    monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)
+    assert runner.compile_in_parent(said.append) == 2.0 and said == []  # a warm cache, a slow load: nothing to say
+    monkeypatch.setattr(ucr3core, "kernels_cached", lambda: None)  # cannot tell: by the time it takes
+    assert runner.compile_in_parent(said.append) == 2.0 and len(said) == 2 and said[1].startswith("compiled in 2 s")
+    said.clear()
+    monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.0))
+    assert runner.compile_in_parent(said.append) == 0.0 and said == []
     # a worker that compiles before its first run (a cluster's, say): 3 s, recorded apart
     counter = iter([0.0, 3.0])
 
@@ -620,3 +631,17 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
             get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
     new = {k: v - before.get(k, set()) for k, v in signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"
+
+
+def test_numbas_cache_says_whether_the_kernels_must_compile(tmp_path):
+    """kernels_cached(): True once compile_kernels() has run with this cache; False in a process
+    whose cache folder (NUMBA_CACHE_DIR) is empty. (That it is True there after compiling is
+    what benchmarks/bench_compile.py checks: a cold compilation takes a minute or more.)"""
+    from ucr3core.warmup import compile_kernels, kernels_cached
+
+    compile_kernels()
+    assert kernels_cached() is True
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cold")}
+    code = "from ucr3core.warmup import kernels_cached; print(kernels_cached())"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600, check=True)
+    assert out.stdout.strip() == "False"

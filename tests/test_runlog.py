@@ -155,7 +155,7 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     assert "param_geometry.eta" in out
     folder = tmp_path / "logs" / "logsens" / "compare" / "by_geometry.eta"
     table = (folder / "runs.csv").read_text().splitlines()
-    assert len(table) == 4 and "share_L_m" in table[0]
+    assert len(table) == 4 and "percentage_L_m" in table[0] and "share_L_m" not in table[0]  # eq. (21) percentages, not variance shares
     merged = folder / "runs.rrd"
     assert rrd_verify(merged)
     paths = set(read_rrd_scalars(merged))
@@ -163,11 +163,11 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
         assert f"/runs/{label}/history/n_poses" in paths
     # the comparison overlays the three largest sensitivity percentages of these runs
     runs_table = pd.read_csv(folder / "runs.csv")
-    shares = runs_table[[c for c in runs_table.columns if c.startswith("share_")]].mean().sort_values(ascending=False)
-    top = {c[len("share_") :] for c in shares.index[:3]}
+    shares = runs_table[[c for c in runs_table.columns if c.startswith("percentage_")]].mean().sort_values(ascending=False)
+    top = {c[len("percentage_") :] for c in shares.index[:3]}
     views = blueprint_views(merged)
     assert {n[len("sensitivity percentage of ") : -len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top
-    for png in ("shares", "volume", "mean_eq19_std"):
+    for png in ("percentages", "volume", "mean_eq19_std"):
         data = (folder / f"sensitivity_{png}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and (folder / f"sensitivity_{png}.csv").exists()
     assert main(["compare", runs[0][0].run_id, runs[1][0].run_id, "--logs", logs, "--by", "geometry.eta"]) == 0

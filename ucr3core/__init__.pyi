@@ -123,7 +123,7 @@ from .tracker import (
     tracker_parameter_names,
 )
 from .validation import Interval, literal_options
-from .warmup import ensure_compiled
+from .warmup import ensure_compiled, kernels_cached
 from .workspace import Workspace, WorkspaceSample
 
 __all__ = [
@@ -220,6 +220,7 @@ __all__ = [
     "metric_unit",
     "upper_confidence_bound",
     "ensure_compiled",
+    "kernels_cached",
     "error_jacobian",
     "forward_kinematics",
     "home_guess",

@@ -8,7 +8,53 @@ process before its workers start, instead of every worker compiling the same
 kernels at once inside its first run.
 """
 
+import hashlib
+import importlib
 import time
+from typing import Any
+
+#: The modules whose kernels numba compiles and caches (``@njit(cache=True)``).
+KERNEL_MODULES = ("_fk_continuation", "_fk_lanes", "_fk_newton", "_stats_numba")
+
+
+def kernels_cached() -> bool | None:
+    """Whether numba's on-disk cache holds every kernel for this machine and this code, so that
+    :func:`compile_kernels` only loads them (about a second) instead of compiling them.
+
+    Each kernel's cache index (numba's ``IndexDataCacheFile``) must be fresh for its source
+    file and hold an entry for this CPU (the codegen's magic tuple) and this bytecode, as
+    numba's own lookup requires; kernels that only other kernels call are compiled into those
+    and have no entry of their own (a stale source file makes every kernel of it stale, so
+    they are never alone in it).
+
+    Returns
+    -------
+    bool or None
+        None when it cannot tell: numba is not installed, or its cache layout is not the one
+        this reads (numba's cache internals are not a public API).
+    """
+    try:
+        from numba.core.registry import CPUDispatcher
+    except ImportError:
+        return None
+    try:
+        for name in KERNEL_MODULES:
+            module = importlib.import_module(f"{__package__}.{name}")
+            kernels = {k: v for k, v in vars(module).items() if isinstance(v, CPUDispatcher) and v.__module__ == module.__name__}
+            # a kernel that other kernels call is compiled into them and has no cache entry of its own
+            called = {n for v in kernels.values() for n in v.py_func.__code__.co_names}
+            for kernel in (v for k, v in kernels.items() if k not in called):
+                cache: Any = getattr(kernel, "_cache", None)  # numba's internals: read, never changed
+                if not hasattr(cache, "_cache_file"):  # a kernel without cache=True: compiled every time
+                    return False
+                code = hashlib.sha256(kernel.py_func.__code__.co_code).hexdigest()
+                target: Any = kernel.targetctx
+                magic = target.codegen().magic_tuple()
+                if not any(key[1] == magic and key[2][0] == code for key in cache._cache_file._load_index()):
+                    return False
+    except (AttributeError, IndexError, TypeError):
+        return None
+    return True
 
 
 def compile_kernels() -> float:

@@ -151,7 +151,7 @@ def main(argv=None):
     for name, rrd in recordings:
         with web_viewer(rrd) as url:
             screenshot(args.chromium, url, OUT / f"rerun_{name}.png", settle_s=settle_time(rrd))
-    shutil.copyfile(comparison.folder / "sensitivity_shares.png", OUT / "compare_eta_scales_shares.png")
+    shutil.copyfile(comparison.folder / "sensitivity_percentages.png", OUT / "compare_eta_scales_percentages.png")
     shutil.copyfile(comparison.folder / "tolerance_position_p95.png", OUT / "compare_eta_scales_position_p95.png")
     return 0
 

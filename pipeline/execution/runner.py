@@ -39,30 +39,42 @@ from .worker import RunReturn, code_version, compute_run, indexed_run, worker_na
 __all__ = ["CampaignReport", "RunReturn", "campaign_lock", "code_version", "compute_run", "execute_run", "plan_campaign", "run_campaign"]
 
 
-#: Compiling longer than this (s) in the parent means numba's cache was cold: say so.
+#: When numba cannot say whether its cache is warm (:func:`ucr3core.warmup.kernels_cached` is
+#: None): compiling longer than this (s) in the parent is announced.
 COMPILE_NOTICE_AFTER_S = 1.5
 
 
-#: What the first compilation took on the reference machine (docs/benchmarks.md), s.
-COMPILE_TYPICAL_S = 50
+#: What compiling every kernel with a cold cache took on the reference machine (2 cores), idle
+#: and beside two busy processes, s (``python -m benchmarks.bench_compile``, docs/benchmarks.md).
+COMPILE_RANGE_S = (50, 150)
 
 
 def compile_in_parent(notify) -> float:
-    """Compile the kernels here before any worker starts (numba caches them on disk
-    for the workers); ``notify(text)`` is told when that takes more than a moment."""
+    """Compile the kernels here before any worker starts (numba caches them on disk for the
+    workers). ``notify(text)`` is told once, before, when numba's cache holds no kernels for
+    this machine and code (:func:`ucr3core.warmup.kernels_cached`), and told what it took after;
+    with a warm cache it is told nothing. When the cache cannot be read, a compilation that
+    takes over :data:`COMPILE_NOTICE_AFTER_S` is announced."""
+    from ucr3core import kernels_cached
+
+    cached = kernels_cached()
+    low, high = COMPILE_RANGE_S
+    text = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores (more on a busy machine) ..."
     done = threading.Event()
-    timer = threading.Timer(
-        COMPILE_NOTICE_AFTER_S,
-        lambda: done.is_set() or notify(f"compiling the numba kernels, once per installation: about {COMPILE_TYPICAL_S} s on 2 cores ..."),
-    )
-    timer.daemon = True
-    timer.start()
+    timer = None
+    if cached is None:
+        timer = threading.Timer(COMPILE_NOTICE_AFTER_S, lambda: done.is_set() or notify(text))
+        timer.daemon = True
+        timer.start()
+    elif cached is False:
+        notify(text)
     try:
         seconds = ensure_compiled()
     finally:
         done.set()
-        timer.cancel()
-    if seconds > COMPILE_NOTICE_AFTER_S:
+        if timer is not None:
+            timer.cancel()
+    if cached is False or (cached is None and seconds > COMPILE_NOTICE_AFTER_S):
         notify(f"compiled in {seconds:.0f} s (cached for the next runs)")
     return seconds
 

@@ -24,7 +24,7 @@ from ucr3core import (
     resolve_tolerances,
 )
 
-from ..io.units import MM, Unit
+from ..io.units import COUNT, MM, STATISTIC
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
@@ -58,7 +58,6 @@ class DesignConfig:
 #: The keys of one process of ``[design.processes]``.
 PROCESS_KEYS = ("name", "tolerance", "cost")
 #: The unit of a design's statistic: the metric's (mm for a position metric, deg for an orientation one).
-STATISTIC = Unit("mm (deg for an orientation metric)")
 
 
 def bounds(cfg, geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -147,8 +146,9 @@ class DesignKind(Kind):
     default_metric = "cost"
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
     named_tables = ("design.k", "design.lower", "design.upper", "design.pinned", "design.processes")
+    #: The units of its history fields (its metrics are in :data:`pipeline.io.units.METRICS`).
     units = (
-        (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?|uniform_scale|step|meets_target|confidence", Unit("")),
+        (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?|uniform_scale|step|meets_target|confidence", COUNT),
         (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear", STATISTIC),
         (r"tol_.*", MM),
     )

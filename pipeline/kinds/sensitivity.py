@@ -36,7 +36,7 @@ class SensitivityKind(Kind):
     default_metric = "mean_eq19_std"
     columns = ("volume", "mean_eq19_std", "top_parameter")
     plots = (
-        Plot("shares", "sensitivity percentages (Fig. 4)", "share", tuple(f"share_{n}" for n in PARAM_NAMES)),
+        Plot("percentages", "sensitivity percentages (eq. 21, Fig. 4)", "sensitivity percentage", tuple(f"percentage_{n}" for n in PARAM_NAMES)),
         Plot("volume", "workspace volume", "volume", ("volume",)),
     )
     #: A comparison overlays the 3 percentages that are largest on average over its runs.
@@ -78,7 +78,7 @@ class SensitivityKind(Kind):
             "mean_eq19_std": float(np.mean(std)),
             "max_eq19_std": float(np.max(std)),
             "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
-            **{f"share_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
+            **{f"percentage_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
         }
         if poses.notes():
             metrics["notes"] = "\n".join(poses.notes())

@@ -151,7 +151,7 @@ class ToleranceKind(Kind):
         for i, n in enumerate(PARAM_NAMES):
             metrics[f"share_{n}"] = float(imp.variance_share[i])
             metrics[f"share_{n}_ci_low"], metrics[f"share_{n}_ci_high"] = (float(v) for v in imp.variance_share_ci[i])
-            metrics[f"paper_{n}"] = float(imp.paper[i])
+            metrics[f"percentage_{n}"] = float(imp.paper[i])
             if t.sobol_samples:
                 metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])
         arrays = {

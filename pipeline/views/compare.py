@@ -29,7 +29,7 @@ import pandas as pd
 from ucr3core import parameter_limb, parameter_part
 
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
-from ..io.units import Unit, interval_of, unit_of
+from ..io.units import Unit, interval_of, parameter_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import merge_recordings
 from ..tracking.store import intact, load_table, read_result
@@ -343,7 +343,7 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
             n_lo, n_hi = int(lframe["n_seeds"].min()), int(lframe["n_seeds"].max())
             seeds = f"{n_lo} seed{'s' if n_hi > 1 else ''}" if n_lo == n_hi else f"{n_lo}-{n_hi} seeds"
             parts = ([s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
-            param = s[len("share_") :] if s.startswith("share_") else None
+            param = parameter_of(s)
             band = ("ci_low", "ci_high") if intervals and lframe["ci_low"].notna().all() else ("min", "max")
             line = figures.Line(
                 label=f"{', '.join(parts) or s} ({seeds})",

@@ -1,0 +1,75 @@
+"""One name, one meaning: every metric a run of each kind reports is defined by exactly one row
+of ``pipeline.io.units.METRICS``, a row of its kind, and ``docs/tracking.md`` shows that table."""
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from pipeline.config import load_campaign
+from pipeline.io.units import METRICS, markdown_table, metric_of, parameter_of, unit_of
+from pipeline.kinds import get
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+EXPERIMENTS = ROOT / "experiments"
+#: Smaller runs of the shipped campaigns (the same metrics), and variants that add metrics:
+#: Sobol indices, a 6-DOF probe.
+SMALLER = {
+    "tolerance_sweep.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "tolerance.sobol_samples=64", "tolerance.sobol_poses=4"],
+    "tolerance_design.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "design.max_iter=2"],
+    "eta_scales.toml": ["workspace.n_poses=64"],
+    "paper_sensitivity.toml": ["workspace.n_poses=64"],
+}
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+    """``{(kind, metric name)}`` of one run of each kind of each shipped campaign, and of a
+    tracker calibration with a 6-DOF probe."""
+    from pipeline.io.simulate import simulate_tracker_file
+
+    probe = simulate_tracker_file(tmp_path_factory.mktemp("probe") / "probe.csv", n_probes=1)
+    config = tmp_path_factory.mktemp("cfg") / "probe.toml"
+    config.write_text((EXPERIMENTS / "tracker_calibration.toml").read_text().replace('"data/tracker_measurements.csv"', f'"{probe}"'))
+    names = set()
+    for path in [*sorted(EXPERIMENTS.glob("*.toml")), config]:
+        seen = set()
+        for spec in load_campaign(path, SMALLER.get(path.name)).runs():
+            if spec.config.kind in seen:
+                continue
+            seen.add(spec.config.kind)
+            out = get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
+            names |= {(spec.config.kind, name) for name in out.metrics}
+    return names
+
+
+def test_every_metric_of_every_kind_has_one_definition_of_its_kind(reported):
+    assert {kind for kind, _ in reported} == {"tolerance", "sensitivity", "calibration", "design"}
+    problems = []
+    for kind, name in sorted(reported):
+        rows = [m for m in METRICS if m.matches(name)]
+        if len(rows) != 1:
+            problems.append(f"{kind} {name}: {len(rows)} definitions ({[m.names for m in rows]})")
+        elif kind not in rows[0].kinds:
+            problems.append(f"{kind} {name}: defined for {rows[0].kinds} only")
+    assert not problems, "\n".join(problems)
+    # and no row names a kind that does not report it (a definition of nothing); notes are written only when there is
+    # something to say
+    unused = [(m.names, k) for m in METRICS for k in m.kinds if m.names != "notes" and not any(kk == k and m.matches(n) for kk, n in reported)]
+    assert not unused, unused
+
+
+def test_the_eq21_percentages_and_the_variance_shares_have_distinct_names(reported):
+    """The collision of the first pass: share_<p> held eq. (21) percentages in sensitivity runs
+    and variance shares in tolerance runs."""
+    assert ("sensitivity", "percentage_L_m") in reported and ("tolerance", "percentage_L_m") in reported
+    assert ("tolerance", "share_L_m") in reported and ("sensitivity", "share_L_m") not in reported
+    assert metric_of("share_L_m") is not metric_of("percentage_L_m")
+    assert parameter_of("percentage_A2_y") == "A2_y" and parameter_of("share_r1_ci_low") is None
+    assert unit_of("share_r1").scale == 100 and unit_of("tol_r1").label == "mm"
+
+
+def test_the_docs_metrics_table_is_generated_from_the_code():
+    """docs/tracking.md holds markdown_table() (``python -m pipeline.io.units``) verbatim."""
+    text = (ROOT / "docs" / "tracking.md").read_text()
+    assert markdown_table() in text, "docs/tracking.md: regenerate the metrics table with python -m pipeline.io.units"
