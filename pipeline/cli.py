@@ -184,7 +184,7 @@ def _show(args):
 def _table(args):
     from .views.queries import table_text
 
-    print(table_text(args.logs, args.campaign, args.format, args.columns))
+    print(table_text(args.logs, args.campaign, args.format, args.columns, last=args.last))
     return EXIT_OK
 
 
@@ -200,7 +200,7 @@ def _compare(args):
 
     if bool(args.runs) == bool(args.campaign):
         raise ValueError("give either run ids or --campaign NAME")
-    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out, baseline=args.baseline)
+    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out, baseline=args.baseline, last=args.last)
     table = result.table
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
     from .views.queries import main_metrics
@@ -216,7 +216,7 @@ def _compare(args):
         print(with_units(table[shown], intervals=table).to_string(index=False))
     for line in result.differences():
         print(line)
-    print("wrote:")
+    print(f"replaced the earlier comparison in {result.folder}:" if result.replaced else "wrote:")
     for path in result.files:
         print(f"  {path}")
     return EXIT_OK
@@ -284,7 +284,7 @@ def build_parser():
         "fraction of the poses for validation; write the calibrated geometry as JSON.",
     )
     c.add_argument("measurements", help="measurement file (.csv or .parquet)")
-    c.add_argument("--out", help="geometry file to write (default: <measurements>.geometry.json); never one of the inputs")
+    c.add_argument("--out", help="geometry file to write (default: <logs>/calibrate_<stem>/<stem>.geometry.json); never one of the inputs")
     c.add_argument("--force", action="store_true", help="replace --out even when it is an existing file that ucr3 did not write")
     c.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"solver (default: {DEFAULT_METHOD})")
     c.add_argument("--holdout", type=float, default=0.2, help="fraction of poses held out for validation (default: 0.2)")
@@ -319,7 +319,7 @@ def build_parser():
     )
     r.set_defaults(func=_run)
 
-    ex = sub.add_parser("export", help="export a campaign's runs to another tracker: mlflow (pip install 'ucr3[mlflow]')")
+    ex = sub.add_parser("export", help="export a campaign's runs to another tracker: mlflow (pip install -e '.[mlflow]' in a clone)")
     ex.add_argument("target", choices=("mlflow",))
     ex.add_argument("campaign")
     ex.add_argument("--tracking-uri", default=None, help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI or ./mlruns), e.g. sqlite:///mlflow.db")
@@ -383,6 +383,7 @@ def build_parser():
     _logs_option(tb, LOGS)
     tb.add_argument("--format", choices=TABLE_FORMATS, default=TABLE_FORMATS[0])
     tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
+    tb.add_argument("--last", action="store_true", help="only the runs of the campaign's latest ucr3 run (default: every complete run, all invocations)")
     tb.set_defaults(func=_table)
 
     rp = sub.add_parser("replay", help="open a run's recording in the rerun viewer (or print its iterations)")
@@ -402,7 +403,8 @@ def build_parser():
         "that overlays the runs per metric.",
     )
     cp.add_argument("runs", nargs="*", help="run ids (or unique prefixes)")
-    cp.add_argument("--campaign", help="compare the runs of this campaign")
+    cp.add_argument("--campaign", help="compare the runs of this campaign (every complete run; --last for its latest invocation's)")
+    cp.add_argument("--last", action="store_true", help="with --campaign: only the runs of its latest ucr3 run")
     cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
     cp.add_argument(
         "--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); an unknown one lists those available"

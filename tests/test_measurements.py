@@ -74,10 +74,11 @@ def test_geometry_file_round_trip(tmp_path, measured):
 def test_ucr3_calibrate_end_to_end(tmp_path, measured, capsys):
     true, lengths, poses = measured
     path = write_measurements(tmp_path / "robot.csv", lengths, poses)
-    assert main(["calibrate", str(path), "--method", "lm"]) == 0
+    assert main(["calibrate", str(path), "--method", "lm", "--logs", str(tmp_path / "logs")]) == 0
     out = capsys.readouterr().out
-    assert "held-out (10 poses)" in out and "wrote" in out
-    calibrated = load_geometry(tmp_path / "robot.geometry.json")
+    written = tmp_path / "logs" / "calibrate_robot" / "robot.geometry.json"  # beside the campaign's runs, not the measurements
+    assert "held-out (10 poses)" in out and f"wrote {written}" in out and not (tmp_path / "robot.geometry.json").exists()
+    calibrated = load_geometry(written)
     # the calibrated geometry predicts the true robot far better than the nominal one
     check = Workspace(min_conditioning=0.15).sample(NOMINAL, 30, rng=9).lengths
     truth, _ = forward_kinematics(true, check)

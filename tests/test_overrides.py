@@ -208,8 +208,49 @@ def test_the_python_api_takes_a_path_a_dict_or_a_campaign(tmp_path, small):
     campaign = ucr3.load_campaign(small)
     by_campaign = ucr3.run_campaign(campaign, logs_root=logs, progress=False)
     assert by_campaign.n_runs == 4 and by_campaign.n_skipped == 0
-    assert len(ucr3.load_results(campaign, logs=logs)) == 4 and len(by_campaign.table) == 4
+    # the table: these 4 runs, then the 2 of the override run (eta set once, not swept: the same configs under other run ids)
+    everything = ucr3.load_results(campaign, logs=logs)
+    assert len(everything) == 6 and len(by_campaign.table) == 6 and everything["latest"].sum() == 4
+    assert everything["param_geometry.eta"].tolist() == [1.2, 1.2, 1.36, 1.36, 1.2, 1.2]
+    assert len(ucr3.load_results(campaign, logs=logs, last=True)) == 4
     with pytest.raises(ValueError, match="overrides"):
         ucr3.run_campaign(campaign, logs_root=logs, overrides=["geometry.eta=1.5"])
     with pytest.raises(ValueError, match="no results table"):
         ucr3.load_results("nothing", logs=logs)
+
+
+def test_the_table_lists_every_complete_run_with_the_overridden_key_as_a_column(tmp_path, small, capsys):
+    """A campaign run as the file says, then with an override: `table` (and load_results)
+    hold both sets of runs, told apart by a param_ column of the overridden key; --last the
+    latest set alone; plan and status show the override; compare groups by it (never pools
+    the two) and says when it replaces a comparison."""
+    import pandas as pd
+
+    import ucr3
+
+    logs = tmp_path / "logs"
+    assert run_campaign(load_campaign(small), logs_root=logs, progress=False).ok
+    assert run_campaign(load_campaign(small, ["tolerance.n_samples=32"]), logs_root=logs, progress=False).ok
+    table = ucr3.load_results("small", logs=logs)
+    assert len(table) == 8 and sorted(table["param_tolerance.n_samples"]) == [32] * 4 + [48] * 4
+    assert table["latest"].tolist() == [True] * 4 + [False] * 4  # this invocation's first, in expansion order
+    assert len(table.drop_duplicates(["param_geometry.eta", "param_tolerances.scale", "param_tolerance.n_samples", "seed"])) == 8  # none alike
+    assert len(ucr3.load_results("small", logs=logs, last=True)) == 4
+    assert main(["table", "small", "--logs", str(logs), "--format", "csv"]) == 0
+    assert len(pd.read_csv(__import__("io").StringIO(capsys.readouterr().out))) == 8
+    assert main(["table", "small", "--logs", str(logs), "--last", "--format", "csv"]) == 0
+    assert set(pd.read_csv(__import__("io").StringIO(capsys.readouterr().out))["param_tolerance.n_samples"]) == {32}
+    rows = plan_campaign(small, logs, overrides=["tolerance.n_samples=32"])
+    assert all(r["params"]["tolerance.n_samples"] == 32 for r in rows)
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    status = capsys.readouterr().out
+    assert status.count('"tolerance.n_samples": 32') == 4 and status.count("n_samples") == 4
+    args = ["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs)]
+    assert main(args) == 0
+    assert "wrote:" in capsys.readouterr().out
+    runs = pd.read_csv(logs / "small" / "compare" / "by_geometry.eta" / "runs.csv")
+    assert len(runs) == 8 and "param_tolerance.n_samples" in runs.columns
+    csv = pd.read_csv(logs / "small" / "compare" / "by_geometry.eta" / "tolerance_position_p95.csv")
+    assert set(csv["param_tolerance.n_samples"]) == {32, 48} and len(csv) == 8  # a line per value, never pooled
+    assert main(args) == 0
+    assert "replaced the earlier comparison in" in capsys.readouterr().out

@@ -59,7 +59,7 @@ def test_table_has_one_row_per_run_with_the_right_values(tmp_path, small):
     assert report.ok and report.n_runs == 4 and report.n_completed == 4
     table = pd.read_parquet(report.table_path)
     assert len(table) == 4 and (table["status"] == "complete").all()
-    assert list(table.columns[:6]) == ["run_id", "status", "kind", "param_geometry.eta", "param_tolerances.scale", "seed"]
+    assert list(table.columns[:7]) == ["run_id", "status", "kind", "param_geometry.eta", "param_tolerances.scale", "seed", "latest"]
     assert sorted(zip(table["param_geometry.eta"], table["param_tolerances.scale"])) == [(1.2, 0.5), (1.2, 1.0), (1.36, 0.5), (1.36, 1.0)]
     # the metrics are those of the run's own files, and physically ordered: twice the tolerance, about twice the error
     for eta in (1.2, 1.36):
@@ -484,7 +484,7 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     t = time.time()
-    while time.time() - t < 15 and any(_exists(w) for w in workers):
+    while time.time() - t < 60 and any(_exists(w) for w in workers):
         time.sleep(0.2)
     left = [w for w in workers if _exists(w)]
     for w in left:

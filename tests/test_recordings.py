@@ -254,15 +254,26 @@ def _saving_server(path):
         start_new_session=True,
     )
     try:
-        for _ in range(100):
+        deadline = time.monotonic() + 300  # readiness, not a fixed wait: a loaded machine starts it slowly
+        while True:
             with socket.socket() as s:
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
-            time.sleep(0.1)
+            if proc.poll() is not None:
+                raise RuntimeError(f"rerun --serve-grpc exited with {proc.returncode} before it listened on port {port}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"rerun --serve-grpc did not listen on port {port} within 300 s")
+            time.sleep(0.05)
         yield f"127.0.0.1:{port}"
     finally:  # SIGINT to the group (the ``rerun`` wrapper and the binary it runs): the server closes the file and exits
-        os.killpg(proc.pid, signal.SIGINT)
-        proc.wait(timeout=20)
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=120)
+        except subprocess.TimeoutExpired:  # it would not close: end the whole group, never leave it running
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        except ProcessLookupError:
+            proc.wait()
 
 
 def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):

@@ -20,10 +20,13 @@ from pipeline.tracking.store import load_table
 __all__ = ["Campaign", "CampaignReport", "ConfigError", "load_campaign", "load_results", "plan_campaign", "run_campaign"]
 
 
-def load_results(campaign: "str | Campaign", logs: "PathLike | None" = None) -> pd.DataFrame:
+def load_results(campaign: "str | Campaign", logs: "PathLike | None" = None, last: bool = False) -> pd.DataFrame:
     """The results table of a campaign (one row per run: ``param_<key>`` columns, seed,
-    status, metrics), from ``logs`` (default ``$UCR3_LOGS``, else ``logs``).
+    status, metrics, ``latest``), from ``logs`` (default ``$UCR3_LOGS``, else ``logs``): every
+    complete run of the campaign, whichever ``ucr3 run`` made it, with a ``param_`` column for
+    every config key that differs between them (an override included); ``last``: only the
+    runs of the latest invocation.
 
     Raises ValueError when the campaign has no table there (it has not run)."""
     name = campaign.name if isinstance(campaign, Campaign) else str(campaign)
-    return load_table(logs if logs is not None else default_logs(), name)
+    return load_table(logs if logs is not None else default_logs(), name, last=last)

@@ -144,7 +144,8 @@ class CalibrationResult:
 
     @property
     def n_iterations(self) -> int:
-        return len(self.history)
+        """The steps taken (the history holds one record more: the start or the final state), as the message counts them."""
+        return max(len(self.history) - 1, 0)
 
     def summary(self) -> dict:
         """Flat ``{metric: value}`` of the result (for tables)."""

@@ -171,7 +171,13 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
             return _campaign(path, raw, tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items()))
         except ConfigError as exc:
             keys = [str(o).partition("=")[0] for o in overrides]
-            named = [quoted(str(o))[1:-1] for o, k in zip(overrides, keys) if k in str(exc) or k.split(".")[0] == "sweep" and "sweep" in str(exc)]
+            parts = [k.split(".") for k in keys]  # the key or a table it names ('nosuch' of nosuch.key=1)
+            prefixes = [{".".join(p[: i + 1]) for i in range(len(p))} for p in parts]
+            named = [
+                quoted(str(o))[1:-1]
+                for o, k, pre in zip(overrides, keys, prefixes)
+                if k in str(exc) or any(f"'{q}'" in str(exc) for q in pre) or k.split(".")[0] == "sweep" and "sweep" in str(exc)
+            ]
             raise ConfigError(f"{exc} (set on the command line: {', '.join(named)})" if named else str(exc)) from None
     return _campaign(path, raw, ())
 

@@ -24,6 +24,7 @@ import functools
 import hashlib
 import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -49,6 +50,7 @@ class RunSpec:
     common_random_numbers: bool = True
     reference: RunConfig | None = None  # with common random numbers, the config of the group's first point
     reference_params: tuple = ()
+    overridden: tuple = ()  # ((dotted key, value), ...) the command line set (one value each, not swept); not in the hash
 
     @property
     def run_id(self):
@@ -57,6 +59,12 @@ class RunSpec:
     @property
     def params_dict(self):
         return dict(self.params)
+
+    @property
+    def shown_params(self) -> dict:
+        """The swept values and the command line's overrides, sorted by key: what tells this run
+        apart from the campaign's other runs (``plan``, ``status``, the catalog, the recording)."""
+        return dict(sorted((*self.params, *self.overridden)))
 
     def seed_sequence(self):
         """The run's random stream: ``SeedSequence([campaign seed, seed], spawn_key=(stream index,))``."""
@@ -158,7 +166,7 @@ class Sweep:
             reference_params=tuple(reference) if self.common_random_numbers else (),
         )
         digest = hashlib.sha256(canonical_json(spec.resolved()).encode()).hexdigest()
-        return dataclasses.replace(spec, config_hash=digest)
+        return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, run_config, dict(point)))
 
     def _reference(self, campaign, first):
         """The run config of the reference point ``first`` (built once per campaign)."""
@@ -209,3 +217,21 @@ def set_dotted(cfg: dict, key: str, value) -> None:
         if not isinstance(node, dict):
             raise schema.ConfigError(f"'{key}': '{'.'.join(parts[: i + 1])}' is a value ({quoted(node)}), not a table: nothing can be set below it", key, value)
     node[parts[-1]] = value
+
+
+def overridden_values(campaign, config: RunConfig, swept: dict) -> tuple:
+    """The keys a campaign's command-line overrides set to one value (not the sweep's, not a
+    swept key) with the value the run's config holds, ``((dotted key, value), ...)``."""
+    from .overrides import parse_override
+
+    out = []
+    data = config.to_dict()
+    for text in getattr(campaign, "overrides", ()) or ():
+        o = parse_override(text)
+        if o.sweeps or o.key.split(".")[0] == "sweep" or o.key in swept:
+            continue
+        value: Any = data
+        for part in o.key.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+        out.append((o.key, o.values[0] if value is None else value))
+    return tuple(sorted(out))

@@ -51,15 +51,17 @@ def calibrate_measurements(
 ) -> CalibrationRun:
     """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
     under ``logs_root``) and write the calibrated geometry to ``out`` (default
-    ``<path stem>.geometry.json`` beside the measurements). Raises ValueError (ConfigError)
+    ``<logs_root>/calibrate_<file stem>/<file stem>.geometry.json``, beside the campaign's runs:
+    never into the folder of the measurements, a source tree perhaps). Raises ValueError (ConfigError)
     for a bad file or argument before anything is computed, among them an ``out`` that is one
     of the inputs, or an existing file that is not a geometry file ucr3 wrote (unless ``force``:
     :func:`~pipeline.io.files.check_output`)."""
     from ucr3core import identifiability
 
     path = pathlib.Path(path).resolve()
-    out = check_output(out if out else path.with_name(path.stem + ".geometry.json"), [path, geometry], replaceable=is_written_geometry, force=force)
     name = "calibrate_" + re.sub(r"[^A-Za-z0-9_-]", "_", path.stem)[:80]
+    default = pathlib.Path(logs_root) / name / (path.stem + ".geometry.json")
+    out = check_output(out if out else default, [path, geometry], replaceable=is_written_geometry, force=force)
     geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
     config = {
         "experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"},

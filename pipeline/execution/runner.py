@@ -107,7 +107,7 @@ def plan_campaign(
     out = []
     for spec in campaign.runs():
         state = run_state(camp_dir / spec.run_id, spec, core)
-        out.append({"run_id": spec.run_id, "params": spec.params_dict, "seed": spec.seed, "state": state, "redo": redo(state, reuse_stale, rerun)})
+        out.append({"run_id": spec.run_id, "params": spec.shown_params, "seed": spec.seed, "state": state, "redo": redo(state, reuse_stale, rerun)})
     return out
 
 

@@ -243,7 +243,7 @@ class Catalog:
             "kind": spec.config.kind,
             "config_hash": spec.config_hash,
             "run_index": spec.index,
-            "params": json.dumps(spec.params_dict, sort_keys=True),
+            "params": json.dumps(spec.shown_params, sort_keys=True),
             "seed": spec.seed,
             "status": status,
             "path": str(pathlib.Path(path).resolve()),

@@ -183,8 +183,8 @@ def part_colors():
 
 
 def recording_name(spec):
-    """``<campaign>: key=value, ...`` (the swept parameters) and the seed."""
-    params = ", ".join(f"{k}={v}" for k, v in spec.params)
+    """``<campaign>: key=value, ...`` (the swept parameters and the command line's overrides) and the seed."""
+    params = ", ".join(f"{k}={v}" for k, v in spec.shown_params.items())
     return f"{spec.campaign}: {params + ', ' if params else ''}seed={spec.seed}"
 
 

@@ -1,5 +1,5 @@
 """Export a campaign's runs to MLflow (``ucr3 export mlflow CAMPAIGN``; the optional
-extra ``pip install 'ucr3[mlflow]'``).
+extra ``pip install -e '.[mlflow]' in a clone``).
 
 One MLflow run per complete ucr3 run, in the MLflow experiment named after the
 campaign:
@@ -52,7 +52,7 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
         import mlflow
         import mlflow.exceptions
     except ImportError:
-        raise ValueError("Exporting to MLflow needs the mlflow extra: pip install 'ucr3[mlflow]'") from None
+        raise ValueError("Exporting to MLflow needs the mlflow extra: pip install -e '.[mlflow]' in a clone") from None
     camp_dir = pathlib.Path(logs_root) / check_name(campaign)
     if not camp_dir.is_dir():
         raise ValueError(f"no campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")

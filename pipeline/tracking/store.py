@@ -25,6 +25,7 @@ is O(1) per run (one small read and a few ``stat`` calls); the full one
 """
 
 import hashlib
+import json
 import os
 import pathlib
 import shutil
@@ -183,25 +184,70 @@ def mark_damaged(run_dir):
     os.replace(run_dir / RESULT_NAME, run_dir / DAMAGED_NAME)
 
 
+def flat_config(config: dict, prefix: str = "") -> dict:
+    """A resolved config as ``{dotted key: value}``: tables walked, a list as its JSON text."""
+    out: dict = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flat_config(value, f"{name}."))
+        else:
+            out[name] = json.dumps(list(value)) if isinstance(value, (list, tuple)) else value
+    return out
+
+
 def campaign_table(campaign, camp_dir):
-    """The results table: one row per run (in expansion order), built from the run folders."""
-    rows = []
+    """The results table: one row per run of this campaign's runs (in expansion order,
+    ``latest`` True), then one per other complete run in its folder (``latest`` False: runs
+    of earlier invocations, with other overrides or another version of the file, oldest
+    first). ``param_<key>`` for each swept key and for every config key whose value differs
+    between the rows (an override, an edit), so that no two rows with different configs look
+    alike."""
+    camp_dir = pathlib.Path(camp_dir)
+    rows, configs = [], []
     keys = sorted({k for s in campaign.sweep.grids for k, _ in s})
+    mine = set()
     for spec in campaign.runs():
-        run_dir = pathlib.Path(camp_dir) / spec.run_id
+        run_dir = camp_dir / spec.run_id
+        mine.add(spec.run_id)
         result = read_result(run_dir) or {}
         ok = result.get("config_hash") == spec.config_hash
         status = "complete" if ok else "damaged" if result_damage(run_dir) else "failed" if (run_dir / ERROR_NAME).exists() else "missing"
-        row = {"run_id": spec.run_id, "status": status}
-        row["kind"] = spec.config.kind
+        row = {"run_id": spec.run_id, "status": status, "kind": spec.config.kind}
         params = spec.params_dict
         for k in keys:
             row[f"param_{k}"] = params.get(k)
-        row["seed"] = spec.seed
+        row["seed"], row["latest"] = spec.seed, True
         if ok:
             row.update({k: v for k, v in result["metrics"].items()})
         rows.append(row)
-    return pd.DataFrame(rows)
+        configs.append(flat_config(spec.config.to_dict()))
+    earlier = []
+    for run_dir in camp_dir.iterdir() if camp_dir.is_dir() else ():
+        if run_dir.name in mine or not run_dir.name.startswith(f"{campaign.name}-") or not run_dir.is_dir():
+            continue
+        found, config = read_result(run_dir), read_json(run_dir / CONFIG_NAME)
+        if found is None or not isinstance(config, dict) or found.get("config_hash") != config.get("config_hash") or not intact(run_dir, found):
+            continue
+        earlier.append((found.get("started") or 0.0, run_dir.name, found, config))
+    for _, name, found, config in sorted(earlier, key=lambda e: (e[0], e[1])):
+        params, flat = config.get("params") or {}, flat_config(config.get("config") or {})
+        row = {"run_id": name, "status": "complete", "kind": flat.get("kind")}
+        for k in keys:  # a key this campaign sweeps that the earlier run did not: its value in that run's config
+            row[f"param_{k}"] = params.get(k, flat.get(k))
+        row["seed"], row["latest"] = config.get("seed"), False
+        row.update(found["metrics"])
+        rows.append(row)
+        configs.append(flat)
+    table = pd.DataFrame(rows)
+    differing = (
+        sorted(k for k in set().union(*configs) if k not in keys and len({json.dumps(c.get(k), sort_keys=True, default=str) for c in configs}) > 1)
+        if configs
+        else []
+    )
+    for k in differing:
+        table.insert(table.columns.get_loc("seed"), f"param_{k}", [c.get(k) for c in configs])
+    return table
 
 
 def write_table(table, camp_dir):
@@ -219,11 +265,16 @@ def write_table(table, camp_dir):
     return camp_dir / "results.parquet"
 
 
-def load_table(logs_root, campaign):
+def load_table(logs_root, campaign, last: bool = False):
+    """The campaign's results table (:func:`campaign_table`): every run; with ``last`` those of
+    its latest invocation (``latest``; a table written before that column: all of it)."""
     path = pathlib.Path(logs_root) / check_name(campaign) / "results.parquet"
     if not path.exists():
         raise ValueError(f"no results table for campaign {campaign!r} under {logs_root} (run it first: ucr3 run experiments/{campaign}.toml)")
-    return pd.read_parquet(path)
+    table = pd.read_parquet(path)
+    if last and "latest" in table.columns:
+        table = table[table["latest"].fillna(True).astype(bool)].reset_index(drop=True)
+    return table
 
 
 def commit_run(run_dir, out) -> bool:

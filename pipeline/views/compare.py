@@ -36,7 +36,7 @@ from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
 from .queries import find_run
 
-META = ("run_id", "status", "campaign", "kind")
+META = ("run_id", "status", "campaign", "kind", "latest")
 #: The normal quantile of a 95 % interval (the runs' intervals are turned into standard errors with it).
 Z95 = 1.959963984540054
 
@@ -102,6 +102,7 @@ class Comparison:
     folder: pathlib.Path
     plotted: dict
     baseline: object = None
+    replaced: bool = False  # the folder held an earlier comparison, now replaced
 
     def _diff_text(self, d) -> str:
         return "; ".join(
@@ -143,6 +144,7 @@ def compare(
     out: PathLike | None = None,
     *,
     baseline: object = None,
+    last: bool = False,
 ) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
 
@@ -150,7 +152,8 @@ def compare(
     complete runs); ``by`` is the dotted key (or ``param_`` column) on the x
     axis; ``metric`` the metric of the main plot (default: each kind's
     ``default_metric``); ``baseline`` the value of ``by`` whose design the
-    others are compared with (default the first). The files go to ``out``, or to
+    others are compared with (default the first); ``last``: of a campaign, only the runs of
+    its latest invocation (default: every complete run, as ``ucr3 table``). The files go to ``out``, or to
     a folder named from the arguments under ``<logs>/<campaign>/compare/``
     (``<logs>/compare/`` for run ids). Raises ``ValueError`` naming the argument
     for an unknown key, metric, baseline, run or campaign.
@@ -160,7 +163,10 @@ def compare(
         check_folder(out, "--out")
     if campaign:
         table = load_table(logs_root, campaign)
-        table = table[table["status"] == "complete"].copy()
+        table = table[table["status"] == "complete"]
+        if last and "latest" in table.columns:
+            table = table[table["latest"].fillna(True).astype(bool)]
+        table = table.copy()
         if table.empty:
             raise ValueError(f"campaign {campaign!r} has no complete run to compare")
         rows = [(r, logs_root / campaign / r) for r in table["run_id"]]
@@ -214,6 +220,7 @@ def compare(
         if out
         else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else "") + (f"_baseline_{baseline}" if baseline is not None else ""))
     )
+    replaced = folder.is_dir() and any(folder.iterdir())
     side = table[["run_id", *params, "seed", *metric_cols]]
     if key:
         side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
@@ -247,7 +254,7 @@ def compare(
         for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])
-    return Comparison(side, files, key, folder, plotted, baseline)
+    return Comparison(side, files, key, folder, plotted, baseline, replaced)
 
 
 def plotted_values(table, key, columns, units=()):

@@ -107,8 +107,9 @@ def default_columns(table):
     return ["run_id", *params, "seed", "status", *metrics]
 
 
-def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], columns: str | None = None) -> str:
-    table = load_table(logs_root, campaign)
+def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], columns: str | None = None, last: bool = False) -> str:
+    """``ucr3 table``: every run of the campaign's table (``last``: those of its latest invocation)."""
+    table = load_table(logs_root, campaign, last=last)
     cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
     missing = [c for c in cols if c not in table.columns]
     if missing:
