@@ -121,8 +121,14 @@ def _run(args):
         from .tracking.live import grpc_url, spawn_viewer
 
         if args.live == "spawn":
-            live, message = spawn_viewer()
-            print(message)
+            from .execution.runner import plan_campaign
+
+            rows = plan_campaign(args.config, args.logs, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
+            if not any(r["redo"] for r in rows):  # nothing will stream: start no viewer that would outlive the command
+                print(f"live: nothing to run (all {len(rows)} runs complete), so no viewer was started; ucr3 replay RUN opens a run's recording")
+            else:
+                live, message = spawn_viewer()
+                print(message + " (the viewer keeps running after the campaign; close its window, or end the 'rerun' process, when done)")
         else:
             live = grpc_url(args.live)
     report = run_campaign(
@@ -315,7 +321,8 @@ def build_parser():
         default=None,
         metavar="ADDR",
         help="also stream every run's recording to a rerun viewer while it computes: a new one on 127.0.0.1 "
-        "(no ADDR), or a running one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same",
+        "(no ADDR; it keeps running after the campaign, and none is started when every run is complete), or a running "
+        "one at ADDR (port, host:port or rerun+http://host:port/proxy); the files are the same",
     )
     r.set_defaults(func=_run)
 

@@ -406,7 +406,7 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: False)
     assert runner.compile_in_parent(said.append) == 2.0
     low, high = runner.COMPILE_RANGE_S
-    notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores (more on a busy machine) ..."
+    notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
     assert said == [notice, "compiled in 2 s (cached for the next runs)"]
     said.clear()
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)

@@ -315,3 +315,19 @@ def test_the_foxglove_scene_draws_at_most_scene_points_spheres_with_the_worst_am
     assert {(kv.key, kv.value) for kv in entity.metadata} == {("shown", f"{foxglove.SCENE_POINTS} of 12000 points")}
     small = foxglove.scene_update(RunView(points=points[:300], values=values[:300]), 0)
     assert len(next(e for e in small.entities if e.id == "points").spheres) == 300  # all of them
+
+
+def test_live_on_a_complete_campaign_starts_no_viewer(tmp_path, capsys, monkeypatch):
+    """`ucr3 run CONFIG --live` when every run is complete: nothing would stream, so it says so
+    and spawns no viewer (one would outlive the command)."""
+    from pipeline.tracking import live
+
+    cfg = tmp_path / "live.toml"
+    cfg.write_text(textwrap.dedent(CONFIGS["tolerance"]))
+    logs = str(tmp_path / "logs")
+    assert main(["run", str(cfg), "--quiet", "--logs", logs]) == 0
+    spawned = []
+    monkeypatch.setattr(live, "spawn_viewer", lambda *a, **k: spawned.append(1) or ("rerun+http://127.0.0.1:1/proxy", "spawned"))
+    capsys.readouterr()
+    assert main(["run", str(cfg), "--live", "--quiet", "--logs", logs]) == 0
+    assert "live: nothing to run (all" in capsys.readouterr().out and spawned == []

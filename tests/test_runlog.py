@@ -167,9 +167,16 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     top = {c[len("percentage_") :] for c in shares.index[:3]}
     views = blueprint_views(merged)
     assert {n[len("sensitivity percentage of ") : -len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top
-    for png in ("percentages", "volume", "mean_eq19_std"):
+    for png in ("percentages", "volume", "mean_eq19_std", "tradeoff"):
         data = (folder / f"sensitivity_{png}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and (folder / f"sensitivity_{png}.csv").exists()
+    # the trade-off: one point per eta, the main metric against the volume of that design's workspace
+    tradeoff = pd.read_csv(folder / "sensitivity_tradeoff.csv")
+    by_eta = runs_table.set_index("param_geometry.eta")
+    assert sorted(tradeoff["param_geometry.eta"]) == [1.1, 1.36, 1.8]
+    for _, row in tradeoff.iterrows():
+        assert row["volume"] == pytest.approx(by_eta.loc[row["param_geometry.eta"], "volume"])
+        assert row["mean"] == pytest.approx(by_eta.loc[row["param_geometry.eta"], "mean_eq19_std"])
     assert main(["compare", runs[0][0].run_id, runs[1][0].run_id, "--logs", logs, "--by", "geometry.eta"]) == 0
     assert main(["compare", "--campaign", "logsens", "--by", "geometry.size", "--logs", logs]) == 2
     assert "'--by' option must be one of the swept keys ['geometry.eta']" in capsys.readouterr().err

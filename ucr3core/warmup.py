@@ -10,6 +10,7 @@ kernels at once inside its first run.
 
 import hashlib
 import importlib
+import os
 import time
 from typing import Any
 
@@ -21,11 +22,11 @@ def kernels_cached() -> bool | None:
     """Whether numba's on-disk cache holds every kernel for this machine and this code, so that
     :func:`compile_kernels` only loads them (about a second) instead of compiling them.
 
-    Each kernel's cache index (numba's ``IndexDataCacheFile``) must be fresh for its source
-    file and hold an entry for this CPU (the codegen's magic tuple) and this bytecode, as
-    numba's own lookup requires; kernels that only other kernels call are compiled into those
-    and have no entry of their own (a stale source file makes every kernel of it stale, so
-    they are never alone in it).
+    Every kernel's cache index (numba's ``IndexDataCacheFile``) that exists must be fresh for its
+    source file and hold an entry for this CPU (the codegen's magic tuple) and this bytecode, as
+    numba's own lookup requires, and each module must have at least one. A kernel with no index
+    was never compiled with this cache (one the work does not use, or one that only other
+    kernels call: it is compiled into them); a stale source file makes every kernel of it stale.
 
     Returns
     -------
@@ -43,15 +44,21 @@ def kernels_cached() -> bool | None:
             kernels = {k: v for k, v in vars(module).items() if isinstance(v, CPUDispatcher) and v.__module__ == module.__name__}
             # a kernel that other kernels call is compiled into them and has no cache entry of its own
             called = {n for v in kernels.values() for n in v.py_func.__code__.co_names}
+            fresh = 0
             for kernel in (v for k, v in kernels.items() if k not in called):
                 cache: Any = getattr(kernel, "_cache", None)  # numba's internals: read, never changed
                 if not hasattr(cache, "_cache_file"):  # a kernel without cache=True: compiled every time
                     return False
+                if not os.path.exists(cache._cache_file._index_path):  # never compiled here: one the work does not use
+                    continue
                 code = hashlib.sha256(kernel.py_func.__code__.co_code).hexdigest()
                 target: Any = kernel.targetctx
                 magic = target.codegen().magic_tuple()
                 if not any(key[1] == magic and key[2][0] == code for key in cache._cache_file._load_index()):
-                    return False
+                    return False  # stale (the source changed), or compiled for another machine
+                fresh += 1
+            if not fresh:  # nothing of this module compiled yet: a cold cache
+                return False
     except (AttributeError, IndexError, TypeError):
         return None
     return True

@@ -7,7 +7,7 @@ software WebGL, driven by Playwright so that the script waits until the
 viewer has drawn) shows into ``docs/screenshots/``::
 
     apt-get install -y chromium && .venv/bin/pip install playwright    # once
-    .venv/bin/python docs/screenshots/render.py [--logs logs] [--chromium /usr/bin/chromium]
+    .venv/bin/python docs/screenshots/render.py [--logs logs] [--out docs/screenshots] [--chromium /usr/bin/chromium]
 
 One screenshot per run kind (tolerance, calibration, sensitivity) and one of
 the comparison recording of ``ucr3 compare --campaign eta_scales --by geometry.eta``.
@@ -139,7 +139,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", default=str(ROOT / "logs"), help="logs root (default: the repository's logs/)")
     parser.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium", help="Chromium executable")
+    parser.add_argument("--out", default=str(OUT), help="folder of the screenshots (default: docs/screenshots/, replaced)")
     args = parser.parse_args(argv)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     if not pathlib.Path(args.chromium).exists():
         raise SystemExit(f"no Chromium at {args.chromium}: apt-get install -y chromium, or give --chromium PATH")
     logs = pathlib.Path(args.logs)
@@ -150,9 +153,9 @@ def main(argv=None):
     recordings.append(("comparison", comparison.folder / "runs.rrd"))
     for name, rrd in recordings:
         with web_viewer(rrd) as url:
-            screenshot(args.chromium, url, OUT / f"rerun_{name}.png", settle_s=settle_time(rrd))
-    shutil.copyfile(comparison.folder / "sensitivity_percentages.png", OUT / "compare_eta_scales_percentages.png")
-    shutil.copyfile(comparison.folder / "tolerance_position_p95.png", OUT / "compare_eta_scales_position_p95.png")
+            screenshot(args.chromium, url, out / f"rerun_{name}.png", settle_s=settle_time(rrd))
+    for figure in ("sensitivity_percentages", "tolerance_position_p95", "tolerance_tradeoff"):
+        shutil.copyfile(comparison.folder / f"{figure}.png", out / f"compare_eta_scales_{figure.split('_', 1)[1]}.png")
     return 0
 
 

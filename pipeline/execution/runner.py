@@ -45,8 +45,9 @@ COMPILE_NOTICE_AFTER_S = 1.5
 
 
 #: What compiling every kernel with a cold cache took on the reference machine (2 cores), idle
-#: and beside two busy processes, s (``python -m benchmarks.bench_compile``, docs/benchmarks.md).
-COMPILE_RANGE_S = (50, 150)
+#: and beside two busy processes, s (``python -m benchmarks.bench_cold_start --busy 0 2``,
+#: docs/benchmarks.md).
+COMPILE_RANGE_S = (160, 580)
 
 
 def compile_in_parent(notify) -> float:
@@ -59,7 +60,7 @@ def compile_in_parent(notify) -> float:
 
     cached = kernels_cached()
     low, high = COMPILE_RANGE_S
-    text = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores (more on a busy machine) ..."
+    text = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
     done = threading.Event()
     timer = None
     if cached is None:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ucr3core import parameter_limb, parameter_part
+from ucr3core import parameter_limb
 
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
 from ..io.units import Unit, interval_of, parameter_of, unit_of
@@ -324,42 +324,112 @@ def _plots(table, key, metric, folder, baseline, folders):
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
             _draw(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline)
             out.append((path, values))
+        if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
+            path = folder / f"{kind}_tradeoff.png"
+            values = _tradeoff(path, sub, key, chosen, known.units if known else (), kind)
+            if values is not None:
+                out.append((path, values))
     return out
 
 
-def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=None):
-    """Panels and lines of :func:`plotted_values`. With more than three series (the
-    23 shares) each combination of the other keys is a panel; otherwise the first
-    of two or more other keys makes the panels and the rest the lines (colour),
-    the series the line style. The band is each point's 95 % interval where the
-    series has one (else the min to max over seeds); with paired differences a
-    second row of panels shows each design minus the baseline with its interval,
-    filled markers where the interval excludes zero."""
-    series = list(dict.fromkeys(values["series"]))
+def _tradeoff(path, table, key, metric, units, kind):
+    """The trade-off a design choice decides (eta: accuracy against reach): ``metric`` (mean over
+    seeds, with its 95 % interval) against the workspace volume, one point per value of ``key``
+    labelled by it, one colour per combination of the other keys that vary; the CSV beside it."""
+    error, others = plotted_values(table, key, [metric], units)
+    volume, _ = plotted_values(table, key, ["volume"], units)
+    if error is None or volume is None:
+        return None
+    volume = volume[[key, *others, "mean", "min", "max"]].rename(columns={"mean": "volume", "min": "volume_min", "max": "volume_max"})
+    merged = error.merge(volume, on=[key, *others])
+    band = ("ci_low", "ci_high") if "ci_low" in merged.columns and merged["ci_low"].notna().all() else ("min", "max")
     short = short_names(others)
-    facet = others if len(series) > 3 else others[:1] if len(others) > 1 else []
+    groups = []
+    for gkey, g in merged.groupby(others, dropna=False, sort=True) if others else [((), merged)]:
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        g = g.sort_values(key, key=lambda c: c.map(paired.order_key))
+        groups.append(
+            figures.TradeoffSeries(
+                label=", ".join(f"{short[o]}={_fmt(v)}" for o, v in zip(others, gkey)) or metric,
+                x=g["volume"].to_numpy(float),
+                y=g["mean"].to_numpy(float),
+                lo=g[band[0]].to_numpy(float),
+                hi=g[band[1]].to_numpy(float),
+                names=[f"{key[len('param_') :].split('.')[-1]}={_fmt(v)}" for v in g[key]],
+            )
+        )
+    unit = Unit(merged["unit"].iloc[0])
+    x_unit = unit_of("volume", units)
+    several = int(merged["n_seeds"].max()) > 1
+    bars = "bars: 95 % interval" if band[0] == "ci_low" else "bars: min to max over seeds" if several else "one seed, no bars"
+    over = "mean over seeds, " if several else ""
+    paired_note = f"; {kind}_{_slug(metric)}.png compares them paired, over the poses all of them reach" if band[0] == "ci_low" else ""
+    write_frame_csv(path.with_suffix(".csv"), merged, index=False)
+    figures.tradeoff_chart(
+        path,
+        groups,
+        x_unit.axis("workspace volume"),
+        unit.axis(metric),
+        f"{metric} against the workspace volume, one point per {key[len('param_') :]} ({kind}; {over}{bars})",
+        caption=f"each design over its own workspace poses{paired_note}",
+    )
+    return merged
+
+
+#: The panels of a comparison of the 23 parameters' series (small multiples), in order.
+PARAMETER_GROUPS = ("base joints A", "platform joints a", "limb lengths r", "L_m, L_OE")
+
+
+def parameter_group(name: str) -> str:
+    """Which panel of :data:`PARAMETER_GROUPS` a parameter is drawn in."""
+    return {"A": PARAMETER_GROUPS[0], "a": PARAMETER_GROUPS[1], "r": PARAMETER_GROUPS[2]}.get(name[0], PARAMETER_GROUPS[3])
+
+
+def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=None):
+    """Panels and lines of :func:`plotted_values`. The 23 parameters' series (shares,
+    percentages) are small multiples: a panel per parameter group (:data:`PARAMETER_GROUPS`)
+    and combination of the other keys, a colour per limb (the same in every panel) and a line
+    style per coordinate. Otherwise the first of two or more other keys makes the panels and
+    the rest the lines (colour), the series the line style. The band is each point's 95 %
+    interval where the series has one, else the min to max over seeds where there are several
+    (else none, and the title says none); the y axis starts at 0. With paired differences a
+    second row of panels shows each design minus the baseline with its interval, filled
+    markers where the interval excludes zero."""
+    series = list(dict.fromkeys(values["series"]))
+    per_parameter = len(series) > 3 and all(parameter_of(s) for s in series)
+    short = short_names(others)
+    if per_parameter:
+        values = values.assign(_group=values["series"].map(lambda s: parameter_group(parameter_of(s) or "")))
+        values["_group"] = pd.Categorical(values["_group"], PARAMETER_GROUPS, ordered=True)
+    facet = [*others, "_group"] if per_parameter else others if len(series) > 3 else others[:1] if len(others) > 1 else []
     hue = [o for o in others if o not in facet]
     intervals = "ci_low" in values.columns and values["ci_low"].notna().any()
+    several = int(values["n_seeds"].max()) > 1
     has_diff = "diff" in values.columns and values["diff"].notna().any()
     panels, diff_panels = [], []
-    for pkey, pframe in values.groupby(facet, dropna=False, sort=True) if facet else [((), values)]:
+    for pkey, pframe in values.groupby(facet, dropna=False, sort=True, observed=True) if facet else [((), values)]:
         pkey = pkey if isinstance(pkey, tuple) else (pkey,)
         lines, diffs = [], []
         for (s, *hkey), lframe in pframe.groupby(["series", *hue], dropna=False, sort=False):
             lframe = lframe.sort_values(key)
             n_lo, n_hi = int(lframe["n_seeds"].min()), int(lframe["n_seeds"].max())
-            seeds = f"{n_lo} seed{'s' if n_hi > 1 else ''}" if n_lo == n_hi else f"{n_lo}-{n_hi} seeds"
-            parts = ([s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
-            param = parameter_of(s)
+            seeds = "" if not several else f" ({n_lo} seed{'s' if n_hi > 1 else ''})" if n_lo == n_hi else f" ({n_lo}-{n_hi} seeds)"
+            param = parameter_of(s) or ""
+            parts = ([param if per_parameter else s] if len(series) > 1 else []) + [f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey)]
             band = ("ci_low", "ci_high") if intervals and lframe["ci_low"].notna().all() else ("min", "max")
+            if per_parameter:
+                group = param if param in ("L_m", "L_OE") else f"limb {parameter_limb(param) + 1}"
+                style = "xyz".index(param[-1]) if param[-2:] in ("_x", "_y", "_z") else 0
+            else:
+                group, style = (str(tuple(hkey)), series.index(s)) if hue else (s, 0)
             line = figures.Line(
-                label=f"{', '.join(parts) or s} ({seeds})",
+                label=f"{', '.join(parts) or s}{seeds}",
                 x=lframe[key].to_numpy(float),
                 y=lframe["mean"].to_numpy(float),
                 lo=lframe[band[0]].to_numpy(float),
                 hi=lframe[band[1]].to_numpy(float),
-                group=parameter_part(param) if param else str(tuple(hkey)) if hue else s,
-                style=parameter_limb(param) if param else series.index(s) if hue else 0,
+                group=group,
+                style=style,
             )
             lines.append(line)
             if has_diff:
@@ -376,10 +446,10 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
                         marked=d["distinguishable"].to_numpy(bool),
                     )
                 )
-        name = ", ".join(f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey))
+        name = ", ".join(str(v) if f == "_group" else f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey))
         panels.append((name, lines))
         diff_panels.append((name, diffs))
-    band_text = "band: 95 % interval" if intervals else "band: min to max over seeds"
+    band_text = "band: 95 % interval" if intervals else "band: min to max over seeds" if several else "one seed, no band"
     unit = Unit(values["unit"].iloc[0])
     below = None
     if has_diff:
@@ -396,4 +466,5 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
             unit.axis(f"difference from {x_name}={_fmt(baseline)}"),
             f"each design minus {x_name}={_fmt(baseline)} over {over}; {pairing}; bars: 95 % interval, filled: excludes 0",
         )
-    figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; mean over seeds, {band_text})", differences=below)
+    over = "mean over seeds, " if several else ""
+    figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; {over}{band_text})", differences=below)

@@ -82,7 +82,8 @@ class Line:
 
 
 def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
-    """Side-by-side panels sharing the y axis; ``panels`` is ``[(panel title, [Line, ...])]``.
+    """Side-by-side panels sharing the y axis (from 0 when every value is >= 0); ``panels`` is
+    ``[(panel title, [Line, ...])]``.
 
     A band is drawn where ``lo < hi`` (an interval, or several seeds); the legend of each
     panel names its lines. ``differences``, ``([(panel title, [Line, ...])], y label,
@@ -114,6 +115,9 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         else:
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3 if many else 2, fontsize=6)
     _share_y(top, n)
+    if all(np.all(line.lo >= 0) and np.all(line.y >= 0) for _, lines in panels for line in lines):  # a quantity >= 0: from 0, as a reader expects
+        for ax in list(top.flat)[:n]:
+            ax.set_ylim(bottom=0)
     for ax in top[:, 0]:
         ax.set_ylabel(ylabel)
     for ax in list(top.flat)[n:]:
@@ -151,3 +155,40 @@ def _share_y(axes, n):
     hi = max(ax.get_ylim()[1] for ax in shown)
     for ax in shown:
         ax.set_ylim(lo, hi)
+
+
+@dataclass(frozen=True)
+class TradeoffSeries:
+    """One series of :func:`tradeoff_chart`: points ``(x, y)`` with ``y``'s interval ``lo``..``hi``,
+    each labelled by ``names`` (the design value), drawn in order."""
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    names: list
+
+
+def tradeoff_chart(path, series, xlabel, ylabel, title, caption=None):
+    """A trade-off: each series a line through its points, each point with a vertical bar (its
+    interval) and its name beside it, one colour per series; the y axis starts at 0; ``caption``
+    below."""
+    fig, ax = plt.subplots(figsize=(9, 6))
+    cmap = plt.get_cmap("tab10")
+    for k, s in enumerate(series):
+        colour = cmap(k % 10)
+        ax.errorbar(s.x, s.y, yerr=[s.y - s.lo, s.hi - s.y], fmt="-o", ms=5, capsize=3, color=colour, label=s.label)
+        for x, y, name in zip(s.x, s.y, s.names):
+            ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=8, color=colour)
+    top = max(float(np.max(np.r_[s.hi, s.y])) for s in series)
+    ax.set_ylim(0, 1.1 * top)  # room for the names above the highest point
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    if len(series) > 1:
+        ax.legend(fontsize=8)
+    if caption:
+        fig.text(0.5, -0.02, caption, ha="center", va="top", fontsize=8, wrap=True)
+    save(fig, path)
