@@ -439,7 +439,7 @@ def test_a_noise_free_round_trip_with_a_probe_recovers_its_mount(case):
         calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti])
     bad = q.copy()
     bad[1] *= 1.1
-    with pytest.raises(ValueError, match="row 1 has"):
+    with pytest.raises(ValueError, match="'orientations' argument must hold unit quaternions .* at index 1$"):
         calibrate_tracker(true.nominal(), start, lengths, pi, ti, points[pi, ti], orientations=bad)
 
 

@@ -105,6 +105,7 @@ from .sensitivity import (
 )
 from .tracker import (
     DEFAULT_ORIENTATION_SIGMA,
+    DEFAULT_POSITION_SIGMA,
     REGISTRATION_NAMES,
     TrackerCalibration,
     TrackerSetup,
@@ -201,6 +202,7 @@ __all__ = [
     "constraint_residuals",
     "design_tolerances",
     "DEFAULT_ORIENTATION_SIGMA",
+    "DEFAULT_POSITION_SIGMA",
     "REGISTRATION_NAMES",
     "TrackerCalibration",
     "TrackerSetup",

@@ -48,7 +48,7 @@ from .kinematics import check_lengths
 from .measurement import DEFAULT_NOISE, identification_jacobian
 from .options import INDICES, Index
 from .reduced import thin_svd
-from .tracker import DEFAULT_ORIENTATION_SIGMA, TrackerSetup, tracker_jacobians, tracker_parameter_names
+from .tracker import DEFAULT_ORIENTATION_SIGMA, DEFAULT_POSITION_SIGMA, TrackerSetup, tracker_jacobians, tracker_parameter_names
 from .validation import check_choice
 
 #: Relative tolerance of the numerical rank (singular values of the
@@ -102,7 +102,7 @@ def _jacobian(geometry, lengths, name="lengths", setup=None):
         J, Jo = tracker_jacobians(geometry, poses, setup, orientation=bool(setup.probes))
         rows = [J.reshape(-1, J.shape[-1])]
         if setup.probes:
-            rows.append(Jo.reshape(-1, J.shape[-1]) * (TRACKER_POSITION_SIGMA / DEFAULT_ORIENTATION_SIGMA))
+            rows.append(Jo.reshape(-1, J.shape[-1]) * (DEFAULT_POSITION_SIGMA / DEFAULT_ORIENTATION_SIGMA))
         return np.concatenate(rows)
     return identification_jacobian(geometry, poses)
 
@@ -121,19 +121,17 @@ def _normalised_jacobian(geometry, lengths, setup=None):
 #: With a tracker: the scales of the registration's columns in the observability indices (1 mm,
 #: 1 mrad); a probe's mount columns take the rotation's (1 mrad).
 REGISTRATION_SCALE = (1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3)
-#: With a tracker: the position uncertainty the rows are divided by, mm.
-TRACKER_POSITION_SIGMA = 0.015
 
 
 def _observability_jacobian(geometry, lengths, name="lengths", setup=None, target_tolerance=1.0):
     """``J_R`` with rows divided by the noise and columns times the tolerances; with a tracker
-    ``setup``, its target rows divided by :data:`TRACKER_POSITION_SIGMA` (a probe's orientation
+    ``setup``, its target rows divided by :data:`~ucr3core.tracker.DEFAULT_POSITION_SIGMA` (a probe's orientation
     rows by :data:`~ucr3core.tracker.DEFAULT_ORIENTATION_SIGMA`) and the columns times the
     tolerances, :data:`REGISTRATION_SCALE`, ``target_tolerance`` and 1 mrad per mount angle."""
     J = _jacobian(geometry, lengths, name, setup)
     if setup is not None:
         scale = np.r_[geometry.tolerances, REGISTRATION_SCALE, np.full(3 * setup.n_targets, target_tolerance), np.full(3 * len(setup.probes), 1e-3)]
-        return J / TRACKER_POSITION_SIGMA * scale
+        return J / DEFAULT_POSITION_SIGMA * scale
     rows = np.tile(np.repeat(1.0 / np.asarray(DEFAULT_NOISE), 3), len(J) // 6)
     return J * rows[:, None] * geometry.tolerances
 

@@ -50,7 +50,10 @@ def check_quaternion(q: ArrayLike, name: str = "q", unit: bool = True, atol: flo
         norm = np.linalg.norm(q, axis=-1)
         bad = np.abs(norm - 1.0) > atol
         if np.any(bad):
-            raise ValueError(f"The '{name}' argument must hold unit quaternions (| |q| - 1 | <= {atol:g}); got norm {float(norm[bad].flat[0])!r}")
+            at = tuple(int(i) for i in np.argwhere(bad)[0])
+            where = at[0] if len(at) == 1 else at
+            first = float(norm[bad].flat[0])
+            raise ValueError(f"The '{name}' argument must hold unit quaternions (| |q| - 1 | <= {atol:g}); got norm {first!r} at index {where}")
     return q
 
 

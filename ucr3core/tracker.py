@@ -43,12 +43,14 @@ from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian, skew
 from .forward import forward_kinematics
 from .geometry import Geometry
-from .quaternions import UNIT_ATOL, angle_jacobian_from_quaternion_error, matrix_from_quaternion
+from .quaternions import angle_jacobian_from_quaternion_error, check_quaternion, matrix_from_quaternion
 
 #: The methods of :func:`calibrate_tracker`.
 TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
 #: The registration parameters: translation (mm) and small rotation (rad), tracker frame.
 REGISTRATION_NAMES: tuple[str, ...] = ("reg_tx", "reg_ty", "reg_tz", "reg_rx", "reg_ry", "reg_rz")
+#: A tracker's position uncertainty, mm (the default weight of a target point).
+DEFAULT_POSITION_SIGMA: float = 0.015
 #: A 6-DOF probe's orientation uncertainty, rad (0.01 deg: a tracker probe's typical specification).
 DEFAULT_ORIENTATION_SIGMA: float = float(np.radians(0.01))
 
@@ -389,12 +391,8 @@ def _observations(
         q = np.asarray(orientations, dtype=float)
         if q.shape != (R, 4):
             raise ValueError(f"The 'orientations' argument must have shape ({R}, 4) (a unit quaternion q0..q3 per observation); got {q.shape}")
-        norm = np.linalg.norm(q[probe], axis=1)
-        bad = ~(np.abs(norm - 1) <= UNIT_ATOL)
-        if bad.any():
-            row = int(np.flatnonzero(probe)[np.flatnonzero(bad)[0]])
-            raise ValueError(f"The 'orientations' argument must hold a unit quaternion on every probe's row; row {row} has |q| = {np.linalg.norm(q[row]):.9g}")
-        rotations[probe] = matrix_from_quaternion(q[probe] / norm[:, None])
+        q = check_quaternion(np.where(probe[:, None], q, [1.0, 0.0, 0.0, 0.0]), "orientations")  # the rows of the probes only
+        rotations[probe] = matrix_from_quaternion(q[probe] / np.linalg.norm(q[probe], axis=1, keepdims=True))
         if not np.all(np.isfinite(s_o[probe]) & (s_o[probe] > 0)):
             raise ValueError(f"The 'orientation_sigma' argument must be positive and finite; got {orientation_sigma!r}")
     return pose_index, target_index, points, s, rotations, s_o
@@ -643,7 +641,7 @@ def calibrate_tracker(
     target_index: ArrayLike,
     points: ArrayLike,
     *,
-    sigma: float | ArrayLike = 0.015,
+    sigma: float | ArrayLike = DEFAULT_POSITION_SIGMA,
     max_iter: int = 30,
     step_tol: float = 1e-11,
     rcond: float | None = None,

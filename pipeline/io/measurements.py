@@ -119,15 +119,21 @@ def _check_header(path: pathlib.Path, names: list[str]) -> None:
             raise MeasurementError(f"{path}: column {i + 1} has no name (an index written with the data? write the file with index=False, or name the column)")
 
 
+def _unit_quaternions(path: PathLike, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """Quaternions (M, 4) of a file checked unit within :data:`UNIT_ATOL`, renormalised and made
+    canonical; ``rows`` (M,) are their rows in the file (0-based; default 0..M-1), for the message."""
+    norm = np.linalg.norm(q, axis=-1)
+    bad = np.flatnonzero(np.abs(norm - 1) > UNIT_ATOL)
+    if len(bad):
+        row = int(bad[0] if rows is None else rows[bad[0]])
+        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[bad[0]]:.9g}); columns q0..q3 must be a unit quaternion")
+    return canonical_quaternion(q / norm[:, None])
+
+
 def _poses(path: PathLike, data: dict) -> np.ndarray:
     """The poses (N, 7) of the pose columns, quaternions checked unit and made canonical."""
     poses = np.stack([data[c] for c in POSE_COLUMNS], axis=-1)
-    norm = np.linalg.norm(poses[:, 3:], axis=-1)
-    bad = np.abs(norm - 1) > UNIT_ATOL
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[row]:.9g}); columns q0..q3 must be a unit quaternion")
-    poses[:, 3:] = canonical_quaternion(poses[:, 3:] / norm[:, None])
+    poses[:, 3:] = _unit_quaternions(path, poses[:, 3:])
     return poses
 
 
@@ -270,12 +276,7 @@ def _probe_orientations(path: pathlib.Path, frame: pd.DataFrame, targets: tuple,
         )
     if not has.any():
         return (), None
-    norm = np.linalg.norm(q[has], axis=1)
-    off = np.flatnonzero(np.abs(norm - 1) > UNIT_ATOL)
-    if len(off):
-        row = int(np.flatnonzero(has)[off[0]])
-        raise MeasurementError(f"{path}: row {row + 1} has a non-unit quaternion (|q| = {norm[off[0]]:.9g}); columns q0..q3 must be a unit quaternion")
-    q[has] = canonical_quaternion(q[has] / norm[:, None])
+    q[has] = _unit_quaternions(path, q[has], np.flatnonzero(has))
     q[~has] = np.nan
     return tuple(t for t, p in zip(targets, probe) if p), q
 

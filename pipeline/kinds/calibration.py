@@ -3,6 +3,7 @@ measurement file (``calibration.measurements``: real data, a part held out for
 validation) or from simulated measurements; one iteration record per solver
 iteration; its section is ``[calibration]``."""
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,7 @@ from ucr3core import (
     PaperOptions,
     accuracy,
     calibrate,
+    calibrate_tracker,
     forward_kinematics,
     select_poses,
     simulate_measurements,
@@ -75,7 +77,7 @@ class CalibrationConfig:
     # a laser tracker's file (long format, tracker frame): the registration and the target offsets are identified too
     frame: str = field(default="base", metadata=WHEN_SET)  # "base" (poses at E, base frame) or "tracker"
     targets: dict = field(default_factory=dict, metadata=WHEN_SET)  # {target: [x, y, z]}: approximate offset from E, platform frame, mm
-    position_sigma: float = field(default=0.015, metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
+    position_sigma: float = field(default=default_of(calibrate_tracker, "sigma"), metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
     position_sigma_per_m: float = field(default=0.0, metadata=WHEN_SET)  # tracker: b, mm per m of distance from the tracker
     target_tolerance: float = field(default=1.0, metadata=WHEN_SET)  # tracker: how well the offsets are known, mm (the map prior)
     orientation_sigma: float = field(default=0.01, metadata=WHEN_SET)  # tracker: a 6-DOF probe's orientation uncertainty, deg
@@ -95,6 +97,17 @@ SERIES = (
 
 
 _USABLE: dict = {}
+
+
+@functools.lru_cache(maxsize=1)
+def _tracker_file(path: str, sha256: str | None):
+    return read_tracker_measurements(path)
+
+
+def tracker_data(kc):
+    """The tracker file of the calibration config ``kc``, read once per process for its
+    checks, its recording's layout and its run (keyed by the file's SHA-256 as the loader saw it)."""
+    return _tracker_file(str(kc.measurements), kc.measurements_sha256)
 
 
 def unusable_measurements(gc, kc) -> str | None:
@@ -178,7 +191,7 @@ class CalibrationKind(Kind):
     def check_run(self, cfg):
         kc = cfg.calibration
         if kc.frame == "tracker":
-            missing = sorted(set(read_tracker_measurements(kc.measurements).targets) - set(kc.targets))
+            missing = sorted(set(tracker_data(kc).targets) - set(kc.targets))
             if missing:
                 return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {missing})", sorted(kc.targets)
             return None
@@ -258,7 +271,7 @@ class CalibrationKind(Kind):
             return self.views()
         import rerun.blueprint as rrb
 
-        probes = bool(read_tracker_measurements(cfg.calibration.measurements).probes)
+        probes = bool(tracker_data(cfg.calibration).probes)
         views = [
             rrb.TimeSeriesView(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
             rrb.TimeSeriesView(
@@ -384,7 +397,6 @@ def _tracker_run(c, nominal, observer):
     from ucr3core import N_PARAMS as N_STRUCTURE
     from ucr3core import (
         TrackerSetup,
-        calibrate_tracker,
         known_null_directions,
         matrix_from_quaternion,
         orientation_residual,
@@ -394,7 +406,7 @@ def _tracker_run(c, nominal, observer):
         rotation_angle_deg,
     )
 
-    data = read_tracker_measurements(c.measurements)
+    data = tracker_data(c)
     fit, held = split_holdout(len(data.lengths), c.holdout, c.holdout_seed)
     remap = np.full(len(data.lengths), -1)
     remap[fit] = np.arange(len(fit))

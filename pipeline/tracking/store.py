@@ -201,50 +201,39 @@ def campaign_table(campaign, camp_dir):
     ``latest`` True), then one per other complete run in its folder (``latest`` False: runs
     of earlier invocations, with other overrides or another version of the file, oldest
     first). ``param_<key>`` for each swept key and for every config key whose value differs
-    between the rows (an override, an edit), so that no two rows with different configs look
-    alike."""
+    between the rows (an override, an edit; the kind is its own column), so that no two rows
+    with different configs look alike."""
     camp_dir = pathlib.Path(camp_dir)
-    rows, configs = [], []
     keys = sorted({k for s in campaign.sweep.grids for k, _ in s})
-    mine = set()
+    rows, configs = [], []
+
+    def add(run_id, status, params, flat, seed, *, latest, metrics):
+        row = {"run_id": run_id, "status": status, "kind": flat.get("kind")}
+        # a key this campaign sweeps that an earlier run did not: its value in that run's config
+        row.update({f"param_{k}": params.get(k, flat.get(k)) for k in keys})
+        row.update(seed=seed, latest=latest, **metrics)
+        rows.append(row)
+        configs.append(flat)
+
     for spec in campaign.runs():
         run_dir = camp_dir / spec.run_id
-        mine.add(spec.run_id)
         result = read_result(run_dir) or {}
         ok = result.get("config_hash") == spec.config_hash
         status = "complete" if ok else "damaged" if result_damage(run_dir) else "failed" if (run_dir / ERROR_NAME).exists() else "missing"
-        row = {"run_id": spec.run_id, "status": status, "kind": spec.config.kind}
-        params = spec.params_dict
-        for k in keys:
-            row[f"param_{k}"] = params.get(k)
-        row["seed"], row["latest"] = spec.seed, True
-        if ok:
-            row.update({k: v for k, v in result["metrics"].items()})
-        rows.append(row)
-        configs.append(flat_config(spec.config.to_dict()))
+        add(spec.run_id, status, spec.params_dict, flat_config(spec.config.to_dict()), spec.seed, latest=True, metrics=result["metrics"] if ok else {})
+    mine = {r["run_id"] for r in rows}
     earlier = []
     for run_dir in camp_dir.iterdir() if camp_dir.is_dir() else ():
         if run_dir.name in mine or not run_dir.name.startswith(f"{campaign.name}-") or not run_dir.is_dir():
             continue
         found, config = read_result(run_dir), read_json(run_dir / CONFIG_NAME)
-        if found is None or not isinstance(config, dict) or found.get("config_hash") != config.get("config_hash") or not intact(run_dir, found):
-            continue
-        earlier.append((found.get("started") or 0.0, run_dir.name, found, config))
+        if found is not None and isinstance(config, dict) and found.get("config_hash") == config.get("config_hash") and intact(run_dir, found):
+            earlier.append((found.get("started") or 0.0, run_dir.name, found, config))
     for _, name, found, config in sorted(earlier, key=lambda e: (e[0], e[1])):
-        params, flat = config.get("params") or {}, flat_config(config.get("config") or {})
-        row = {"run_id": name, "status": "complete", "kind": flat.get("kind")}
-        for k in keys:  # a key this campaign sweeps that the earlier run did not: its value in that run's config
-            row[f"param_{k}"] = params.get(k, flat.get(k))
-        row["seed"], row["latest"] = config.get("seed"), False
-        row.update(found["metrics"])
-        rows.append(row)
-        configs.append(flat)
+        add(name, "complete", config.get("params") or {}, flat_config(config.get("config") or {}), config.get("seed"), latest=False, metrics=found["metrics"])
     table = pd.DataFrame(rows)
-    differing = (
-        sorted(k for k in set().union(*configs) if k not in keys and len({json.dumps(c.get(k), sort_keys=True, default=str) for c in configs}) > 1)
-        if configs
-        else []
-    )
+    shown = {*keys, "kind"}
+    differing = sorted(k for k in set().union(*configs) if k not in shown and len({json.dumps(c.get(k), sort_keys=True, default=str) for c in configs}) > 1)
     for k in differing:
         table.insert(table.columns.get_loc("seed"), f"param_{k}", [c.get(k) for c in configs])
     return table
