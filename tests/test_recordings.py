@@ -23,8 +23,8 @@ from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
-from pipeline.views.compare import compare
+from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
+from pipeline.views.compare import compare, recording_order
 from ucr3core import PARAM_NAMES
 from ucr3core.measurement import structural_null_space
 
@@ -106,6 +106,23 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     assert sum(p.endswith("/history/position_p95") for p in series) == 8
 
 
+def test_the_comparison_recording_sorts_swept_values_as_numbers_one_colour_each():
+    """eta 1.0, 1.2, 1.36, 1.6, 2.0 in that order (as text 1.36 would come before 1.6 and 2.0 after
+    1.0 only by luck), within each kind; one eta one colour in the tolerance and the sensitivity views."""
+    etas = [1.6, 1.0, 2.0, 1.36, 1.2]
+    table = pd.DataFrame(
+        [{"run_id": f"{kind[0]}{k}", "kind": kind, "param_geometry.eta": eta, "seed": 0} for kind in ("tolerance", "sensitivity") for k, eta in enumerate(etas)]
+    )
+    values = {row["run_id"]: f"eta={row['param_geometry.eta']}" for _, row in table.iterrows()}
+    order, colors = recording_order(table, values)
+    eta = dict(zip(table["run_id"], table["param_geometry.eta"]))
+    assert [eta[r] for r in order] == sorted(etas) * 2 and [r[0] for r in order] == ["s"] * 5 + ["t"] * 5
+    for k in range(5):
+        assert colors[f"s{k}"] == colors[f"t{k}"]
+    assert len({colors[f"t{k}"] for k in range(5)}) == 5
+    assert [colors[r] for r in order[:5]] == [RUN_COLORS[k] for k in range(5)]  # the colours in the order of the values
+
+
 @pytest.fixture(scope="module")
 def kinds(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("kinds")
@@ -119,13 +136,19 @@ EXPECTED_VIEWS = {
         "orientation error percentiles / deg": "TimeSeries",
         "does not assemble / % of (robot, pose) pairs": "TimeSeries",
         "importance of the 23 parameters: share of the position error variance / %": "BarChart",
+        "importance: the bars by number": "TextDocument",
     },
     "calibration": {
-        "residual norm (eq. 28 scaling)": "TimeSeries",
-        "held-out RMS position error / mm": "TimeSeries",
+        "log10 of the residual norm / mm (eq. 28 scaling)": "TimeSeries",
+        "log10 of the held-out RMS position error / mm": "TimeSeries",
         "final parameter errors (true - estimate, identifiable part) / mm": "BarChart",
+        "final_errors: the bars by number": "TextDocument",
     },
-    "sensitivity": {"sensitivity percentages (eq. 21) / %, running per chunk": "BarChart", "sensitivity percentages per chunk / %": "TimeSeries"},
+    "sensitivity": {
+        "sensitivity percentages (eq. 21) / %, running per chunk": "BarChart",
+        "percentages: the bars by number": "TextDocument",
+        "sensitivity percentages per chunk / %": "TimeSeries",
+    },
 }
 BARS = {"tolerance": "importance", "calibration": "final_errors", "sensitivity": "percentages"}
 
@@ -137,15 +160,31 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
     views = blueprint_views(rrd)
     assert EXPECTED_VIEWS[kind].items() <= views.items()
     assert sum(c == "3D" for c in views.values()) == 1 and views["notes and colour legend"] == "TextDocument" and views["colour scale of the points"] == "2D"
-    # the bar chart carries the 23 parameter names, one bar each
+    # the bar chart carries the 23 parameter names, one bar each, and its table names bar k as the k-th parameter
     for name in PARAM_NAMES:
         assert read_rrd_column(rrd, f"/bars/{BARS[kind]}/{name}", "BarChart:values"), name
+    table = read_rrd_column(rrd, f"/tables/{BARS[kind]}", "TextDocument:text")[-1][1][0]
+    rows = [line.split("|")[1:4] for line in table.splitlines() if line.startswith("| ") and line.split("|")[1].strip().isdigit()]
+    assert [int(k) for k, _, _ in rows] == list(range(23)) and [n.strip().removesuffix(" †") for _, n, _ in rows] == list(PARAM_NAMES)
+    final = {n: read_rrd_column(rrd, f"/bars/{BARS[kind]}/{n}", "BarChart:values")[-1][1] for n in PARAM_NAMES}
+    for _, n, v in rows:  # the table's value is the bar's (4 significant digits)
+        assert float(v) == pytest.approx(final[n.strip().removesuffix(" †")][0]["buffer"][0], rel=1e-3, abs=1e-12)
+    marked = {n.strip().removesuffix(" †") for _, n, _ in rows if n.strip().endswith("†")}
+    if kind == "calibration":  # the parameters of the two unidentifiable combinations, each named
+        N = structural_null_space()
+        in_null = {n for n, row in zip(PARAM_NAMES, N) if np.abs(row).max() > 1e-12}
+        assert marked == in_null == {"L_OE", "L_m", *(f"a{i}_{c}" for i in (1, 2, 3) for c in "xyz")} - {"a1_x"}  # a1 sits on the y axis
+        assert "† in one of the 2 combinations that no pose set identifies" in table
+    else:
+        assert not marked
     # 3D in metres: the points are the poses' end-effector positions / 1000
     arrays = np.load(run_dir / "arrays.npz")
     positions = (arrays["measured"] if kind == "calibration" else arrays["poses"])[:, :3]
     points = np.array(read_rrd_column(rrd, "/world/points", "Points3D:positions")[-1][1])
     np.testing.assert_allclose(points, positions / 1000, rtol=1e-6)
     assert 0.1 < np.median(points[:, 2]) < 1.0  # hundreds of mm above the base, in m
+    scene = next(n for n, c in views.items() if c == "3D")
+    assert "(scene in m)" in scene and (" / %" if kind == "sensitivity" else " / mm") in scene  # the scene's unit and the colour's, each named
     # a colour scale: the gradient, and its ends labelled with the values and the unit
     assert read_rrd_column(rrd, "/legend/gradient", "Image:buffer")
     ticks = read_rrd_column(rrd, "/legend/ticks", "Points2D:labels")[-1][1]
@@ -158,6 +197,21 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
     # the robot drawn once, at one meaningful pose (static), not per iteration
     limbs = read_rrd_column(rrd, "/world/robot/limbs", "LineStrips3D:strips")
     assert len(limbs) == 1 and limbs[0][0] is None
+
+
+def test_the_calibration_converges_on_a_log10_axis(kinds):
+    """The errors fall by decades: the recording's convergence series are their log10, point for
+    point the history's (a linear axis would show zero after the first iteration)."""
+    _spec, run_dir = kinds["calibration"]
+    series = read_rrd_scalars(run_dir / "run.rrd")
+    history = json.loads((run_dir / "history.json").read_text())
+    for field in ("residual_norm", "position_rms", "validation_rms_position"):
+        values = [h[field] for h in history]
+        its, logged = series[f"/convergence/{field}"]
+        assert list(its) == [h["iteration"] for h in history if h[field] > 0]
+        np.testing.assert_allclose(logged, np.log10([v for v in values if v > 0]), rtol=1e-6)
+    residual = [h["residual_norm"] for h in history]
+    assert residual[0] / residual[-1] > 100  # decades: the reason for the log axis
 
 
 def test_the_calibration_estimate_is_logged_off_the_null_combinations(kinds):

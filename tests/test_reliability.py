@@ -334,7 +334,8 @@ def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monk
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A real 2 MiB file system (tmpfs) with about 50 KiB free: a disk that fills during a run."""
+    """A real 4 MiB file system (tmpfs) with about 50 KiB free: a disk that fills during a run, and
+    holds the whole campaign (4 runs of about 400 KiB) once the filler is gone."""
     import shutil
     import subprocess
 
@@ -342,11 +343,11 @@ def small_disk(tmp_path):
     disk.mkdir()
     if (
         shutil.which("mount") is None
-        or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(disk)], capture_output=True, check=False).returncode
+        or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(disk)], capture_output=True, check=False).returncode
     ):
         pytest.skip("mounting a small tmpfs needs root (CAP_SYS_ADMIN)")
     try:
-        (disk / "filler").write_bytes(b"\0" * 2_045_000)
+        (disk / "filler").write_bytes(b"\0" * 4_142_000)
         yield disk
     finally:
         subprocess.run(["umount", "-l", str(disk)], check=False)

@@ -24,6 +24,16 @@ The public names (``__init__.pyi``) are imported on first use, so that
 reading :mod:`ucr3core.options` (a command line's choices) loads no numerics.
 """
 
+import os
+
 import lazy_loader
+
+# numba's parallel kernels run on OpenMP threads; GNU OpenMP's idle threads spin for a while
+# before they sleep, which on a machine whose cores other processes use (a shared workstation,
+# CI) takes those cores from them and from this process's own work: the suite's numeric tests
+# ran 2.7 x faster beside 2 busy processes with sleeping threads, and at most 17 % slower alone
+# (docs/benchmarks.md). A policy the user set is kept.
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 
 __getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

@@ -167,6 +167,11 @@ class RunKind(Protocol):
     def views_for(self, cfg: Any) -> list:
         """The views of a run of ``cfg`` (:meth:`views` unless a kind's runs differ)."""
 
+    def bars_for(self, cfg: Any) -> tuple:
+        """The bar charts of a run of ``cfg``, ``(name, title)`` each, drawn with their tables under
+        the 3D view (:func:`~pipeline.tracking.rerun_sink.bar_views`); the run draws each one with
+        ``rerun.bars(name, ...)`` or :attr:`~pipeline.tracking.view.RunView.bars`."""
+
     def report(self, run_dir: Any) -> list[str]:
         """Lines that ``ucr3 show`` prints after a complete run's metrics (from its folder)."""
 
@@ -187,13 +192,14 @@ class Kind:
     config: ClassVar[type | None] = None
     in_every_run: ClassVar[bool] = False
     topic: ClassVar[str] = ""
-    scene_title: ClassVar[str] = "workspace (m)"
+    scene_title: ClassVar[str] = "workspace (scene in m)"
     default_metric: ClassVar[str | None] = None
     plots: ClassVar[tuple[Plot, ...]] = ()
     compared: ClassVar[tuple[Compared, ...]] = ()
     columns: ClassVar[tuple[str, ...]] = ()
     units: ClassVar[tuple[tuple[str, Unit], ...]] = ()
     named_tables: ClassVar[tuple[str, ...]] = ()
+    bars: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     def check(self, check, values: dict):
         """The section's dataclass from ``values``, unchecked (override to check each key)."""
@@ -219,6 +225,9 @@ class Kind:
 
     def views_for(self, cfg) -> list:
         return self.views()
+
+    def bars_for(self, cfg) -> tuple:
+        return self.bars
 
     def report(self, run_dir) -> list[str]:
         return []

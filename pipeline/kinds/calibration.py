@@ -87,11 +87,13 @@ class CalibrationConfig:
 FRAMES = ("base", "tracker")
 
 
+#: The records' errors whose convergence the recording shows as log10 series (``convergence/<field>``).
+CONVERGENCE = ("residual_norm", "position_rms", "validation_rms_position")
 #: The views of a calibration run's recording: ``(view name, contents)``.
 SERIES = (
-    ("residual norm (eq. 28 scaling)", ["history/residual_norm"]),
-    ("RMS position error at the measured poses / mm", ["history/position_rms"]),
-    ("held-out RMS position error / mm", ["history/validation_rms_position"]),
+    ("log10 of the residual norm / mm (eq. 28 scaling)", ["convergence/residual_norm"]),
+    ("log10 of the RMS position error at the measured poses / mm", ["convergence/position_rms"]),
+    ("log10 of the held-out RMS position error / mm", ["convergence/validation_rms_position"]),
     ("estimate, identifiable part / mm (projected off the 2 null combinations)", ["estimate/**"]),
 )
 
@@ -130,7 +132,7 @@ class CalibrationKind(Kind):
     config = CalibrationConfig
     in_every_run = True
     topic = "/calibration/iteration"
-    scene_title = "nominal (blue) and calibrated (green) robot; measured poses coloured by position error after calibration (m)"
+    scene_title = "nominal (blue) and calibrated (green) robot (scene in m); measured poses coloured by the position error after calibration / mm"
     default_metric = "after_rms_position"
     columns = ("after_rms_position", "before_rms_position", "iterations", "converged", "rank")
     plots = (
@@ -138,7 +140,7 @@ class CalibrationKind(Kind):
         Plot("parameters", "identifiable parameter error RMS", "parameter error RMS", ("error_rms_before", "error_rms_after")),
     )
     named_tables = ("calibration.true_errors",)
-    compared = (Compared("/history/residual_norm"), Compared("/history/position_rms"), Compared("/history/validation_rms_position"))
+    compared = tuple(Compared(f"/convergence/{error}", f"log10 of the {error.replace('_', ' ')}", "mm") for error in CONVERGENCE)
 
     def check(self, c, k):
         k["method"] = c.choice("calibration.method", k["method"], METHODS)
@@ -259,7 +261,13 @@ class CalibrationKind(Kind):
         )
 
     def log_record(self, rr, record, points):
-        """The estimate in identifiable coordinates, one series per parameter."""
+        """The convergence as log10 of the errors (they fall by decades: on a linear axis every
+        iteration after the first sits on zero), and the estimate in identifiable coordinates, one
+        series per parameter. A zero error (a noise-free fit) has no logarithm and no point."""
+        for error in CONVERGENCE:
+            v = record.get(error)
+            if v is not None and np.isfinite(v) and v > 0:
+                rr.scalar(f"convergence/{error}", np.log10(v), name=f"log10 {error.replace('_', ' ')} / mm")
         if "dE_identifiable" in record:
             for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
                 rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
@@ -292,9 +300,17 @@ class CalibrationKind(Kind):
     def views(self):
         import rerun.blueprint as rrb
 
-        right: list = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
-        right.append(rrb.BarChartView(origin="bars/final_errors", name="final parameter errors (true - estimate, identifiable part) / mm"))
-        return right
+        return [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+
+    def bars_for(self, cfg):
+        """The final errors (true - estimate) of a simulated calibration; of real data, the
+        identified errors (no true ones); a tracker calibration's own views have no bars."""
+        c = cfg.calibration
+        if c.frame == "tracker":
+            return ()
+        if c.measurements is not None:
+            return (("estimate", "identified parameter errors, identifiable part / mm"),)
+        return (("final_errors", "final parameter errors (true - estimate, identifiable part) / mm"),)
 
 
 def _true_errors(cfg, geometry, rng):
@@ -328,6 +344,11 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
+    unidentifiable = (
+        tuple(n for n, row in zip(PARAM_NAMES, N) if np.abs(row).max() > 1e-12),
+        f"in one of the {N.shape[1]} combinations that no pose set identifies (structural_null_space(): the platform joints along Z' "
+        "with L_OE; L_m with the joints' radii): alone it cannot be identified, the value is its identifiable part",
+    )
     far = [
         f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)"
         for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
@@ -360,10 +381,10 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
         metrics["error_rms_before"] = float(np.sqrt(np.mean(ident(true.errors - nominal.errors) ** 2)))
         metrics["error_rms_after"] = float(np.sqrt(np.mean(ident(after) ** 2)))
         arrays["true_errors"] = true.errors
-        bars = {"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after))}
+        bars = {"final_errors": Bars("final parameter errors, identifiable part", "mm", PARAM_NAMES, ident(after), *unidentifiable)}
         bars_note = "The bars are true - estimate, projected the same way."
     else:
-        bars = {"estimate": Bars("identified parameter errors, identifiable part", "mm", PARAM_NAMES, ident(result.dE))}
+        bars = {"estimate": Bars("identified parameter errors, identifiable part", "mm", PARAM_NAMES, ident(result.dE), *unidentifiable)}
         bars_note = "Real data: no true errors to compare with; the bars are the identified errors, projected the same way."
     model, ok = forward_kinematics(result.geometry, lengths, measured)
     error = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.nan)

@@ -142,7 +142,11 @@ class DesignKind(Kind):
     section = "design"
     config = DesignConfig
     topic = "/design/iteration"
-    scene_title = "workspace: end effector coloured by the p95 position error at the design (m)"
+    scene_title = "workspace (scene in m): end effector coloured by the p95 position error at the design / mm"
+    bars = (
+        ("tolerances", "tolerances of the design's iterate / mm"),
+        ("allocation", "allocated tolerance over the reference (final design), ratio"),
+    )
     default_metric = "cost"
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
     named_tables = ("design.k", "design.lower", "design.upper", "design.pinned", "design.processes")
@@ -248,7 +252,7 @@ class DesignKind(Kind):
             rr.scalar("derived/statistic/band/lower", lo, name="achieved: 95 % interval", color=[160, 160, 160], width=1.0)
         names = tuple(n for n in PARAM_NAMES if f"tol_{n}" in record)
         if names:
-            rr.bars("bars/tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
+            rr.bars("tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
 
     def views(self):
         import rerun.blueprint as rrb
@@ -259,8 +263,6 @@ class DesignKind(Kind):
                 name="statistic / mm: achieved (band: 95 % interval), upper confidence bounds, target",
                 contents=["derived/statistic/**"],
             ),
-            rrb.BarChartView(origin="bars/tolerances", name="tolerances of the design's iterate / mm"),
-            rrb.BarChartView(origin="bars/allocation", name="allocated tolerance over the reference (final design)"),
         ]
 
     def uses_workspace(self, cfg):

@@ -32,7 +32,8 @@ class SensitivityKind(Kind):
     config = SensitivityConfig
     in_every_run = True
     topic = "/sensitivity/chunk"
-    scene_title = "workspace: end effector coloured by the local share of the top parameter (m)"
+    scene_title = "workspace (scene in m): end effector coloured by the local percentage of the top parameter / %"
+    bars = (("percentages", "sensitivity percentages (eq. 21) / %, running per chunk"),)
     default_metric = "mean_eq19_std"
     columns = ("volume", "mean_eq19_std", "top_parameter")
     plots = (
@@ -84,16 +85,16 @@ class SensitivityKind(Kind):
             metrics["notes"] = "\n".join(poses.notes())
         top = int(np.argmax(shares))
         local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
-        local_share = 100 * local[:, top] / local.sum(axis=1)
-        shown = int(np.argmax(local_share))
+        local_percentage = 100 * local[:, top] / local.sum(axis=1)
+        shown = int(np.argmax(local_percentage))
         view = RunView(
             geometry=geometry,
             pose=sample.poses[shown],
-            pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local share {local_share[shown]:.3g} %)",
+            pose_title=f"the nominal robot at the pose where {PARAM_NAMES[top]} weighs most (pose {shown}, local percentage {local_percentage[shown]:.3g} %)",
             points=sample.poses[:, :3],
-            values=local_share,
+            values=local_percentage,
             value_label=(
-                f"end-effector positions of the workspace sample; colour: local share of {PARAM_NAMES[top]} (the top parameter) in eq. (20) at that pose / %"
+                f"end-effector positions of the workspace sample; colour: local eq. (20) percentage of {PARAM_NAMES[top]} (the top parameter) at that pose / %"
             ),
             value_unit="%",
             bars={"percentages": Bars("sensitivity percentages (eq. 21)", "%", PARAM_NAMES, 100 * shares)},
@@ -105,7 +106,7 @@ class SensitivityKind(Kind):
         """The running eq. (21) percentages: the bars and one series per parameter."""
         if "percentages" in record:
             pct = 100 * np.asarray(record["percentages"], dtype=float)
-            rr.bars("bars/percentages", Bars("sensitivity percentages", "%", PARAM_NAMES, pct), colors=part_colors())
+            rr.bars("percentages", Bars("sensitivity percentages (eq. 21), running", "%", PARAM_NAMES, pct), colors=part_colors())
             for name, v in zip(PARAM_NAMES, pct):
                 rr.scalar(f"running/{name}", v, name=f"{name} / %")
 
@@ -113,6 +114,5 @@ class SensitivityKind(Kind):
         import rerun.blueprint as rrb
 
         return [
-            rrb.BarChartView(origin="bars/percentages", name="sensitivity percentages (eq. 21) / %, running per chunk"),
             rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %"),
         ]

@@ -68,7 +68,8 @@ class ToleranceKind(Kind):
     config = ToleranceConfig
     in_every_run = True
     topic = "/tolerance/batch"
-    scene_title = "workspace: end effector coloured by p95 position error; 95 % linear error ellipsoids (m)"
+    scene_title = "workspace (scene in m): end effector coloured by the p95 position error / mm; 95 % linear error ellipsoids, to scale"
+    bars = (("importance", "importance of the 23 parameters: share of the position error variance / %"),)
     default_metric = "position_p95"
     columns = ("position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed")
     plots = (
@@ -194,9 +195,7 @@ class ToleranceKind(Kind):
     def views(self):
         import rerun.blueprint as rrb
 
-        right: list = [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
-        right.append(rrb.BarChartView(origin="bars/importance", name="importance of the 23 parameters: share of the position error variance / %"))
-        return right
+        return [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
 
 
 def _view(geometry, poses, study):

@@ -58,7 +58,12 @@ class RunLogger:
             self.mcap = McapSink(run_dir / MCAP_NAME, metadata, config_json)
             self.sinks.append(self.mcap)
             self.rerun = RerunSink(
-                run_dir / RRD_NAME, spec.run_id, recording_name(spec), spec.params_dict, run_blueprint(kind.scene_title, kind.views_for(spec.config)), live=live
+                run_dir / RRD_NAME,
+                spec.run_id,
+                recording_name(spec),
+                spec.params_dict,
+                run_blueprint(kind.scene_title, kind.views_for(spec.config), kind.bars_for(spec.config)),
+                live=live,
             )
             self.sinks.append(self.rerun)
         except BaseException:
@@ -153,7 +158,7 @@ class RunLogger:
         if view.ellipsoids is not None:
             rr.ellipsoids("world/ellipsoids", *view.ellipsoid_axes())
         for name, bars in view.bars.items():
-            rr.bars(f"bars/{name}", bars, colors=part_colors() if tuple(bars.names) == tuple(PARAM_NAMES) else None)
+            rr.bars(name, bars, colors=part_colors() if tuple(bars.names) == tuple(PARAM_NAMES) else None)
         notes += [view.notes, "Lengths in the 3D view are in metres (Z up); the core computes in mm."]
         rr.document("notes", "\n\n".join(n for n in notes if n))
         self.mcap.write_protobuf(SCENE_TOPIC, foxglove.scene_update(view, t0), t0, 0)

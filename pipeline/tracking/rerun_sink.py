@@ -17,6 +17,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,8 @@ RRD_NAME = "run.rrd"
 #: Seconds a flush of a recording may take (a local file: milliseconds) before its writer is
 #: taken for dead.
 FLUSH_TIMEOUT_S = 10.0
+#: Seconds between two looks at the file's disk while a flush waits.
+FLUSH_STEP_S = 0.5
 #: Free bytes below which a failed write is put down to a full disk.
 FULL_DISK_BYTES = 1024**2
 #: Recording streams whose file writer died (see :func:`leave_rerun_behind`).
@@ -48,28 +51,45 @@ def leave_rerun_behind(rec):
     ABANDONED.append(rec)
 
 
+def abandoned(rec):
+    """Whether ``rec``'s file writer died (:func:`leave_rerun_behind`)."""
+    return any(r is rec for r in ABANDONED)
+
+
 def flush_or_raise(rec, path):
     """Flush ``rec`` to its file ``path`` within FLUSH_TIMEOUT_S, or raise an ``OSError`` naming
     the file. rerun's file writer stops at the first failed write (a full disk) and logs why,
     but its flush and its disconnect then wait for it forever (rerun 0.41), and so does the
-    interpreter at exit: the stream is left behind (:func:`leave_rerun_behind`)."""
-    try:
-        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-    except RuntimeError as exc:
-        leave_rerun_behind(rec)
-        raise _write_error(path, exc) from exc
+    interpreter at exit: the stream is left behind (:func:`leave_rerun_behind`), and a later
+    flush of it raises at once instead of waiting out the timeout again. The flush waits in
+    steps of FLUSH_STEP_S and gives up early when the file's disk is full (a dead writer)."""
+    if abandoned(rec):
+        raise OSError(errno.EIO, "rerun could not write the recording (its writer stopped at an earlier failed write)", str(path))
+    deadline = time.monotonic() + FLUSH_TIMEOUT_S
+    while True:
+        try:
+            rec.flush(timeout_sec=max(0.0, min(FLUSH_STEP_S, deadline - time.monotonic())))
+            return
+        except RuntimeError as exc:
+            if time.monotonic() >= deadline or _disk_full(path):
+                leave_rerun_behind(rec)
+                raise _write_error(path, exc) from exc
 
 
 def disconnect(rec):
     """``rec.disconnect()``, unless its writer died (that would wait forever)."""
-    if not any(r is rec for r in ABANDONED):
+    if not abandoned(rec):
         rec.disconnect()
+
+
+def _disk_full(path):
+    return shutil.disk_usage(pathlib.Path(path).parent).free < FULL_DISK_BYTES
 
 
 def _write_error(path, exc):
     """The ``OSError`` naming ``path`` for rerun's ``RuntimeError`` ``exc`` of a failed write:
     ENOSPC when the disk is full (rerun's message does not say so), else EIO with rerun's words."""
-    full = shutil.disk_usage(pathlib.Path(path).parent).free < FULL_DISK_BYTES
+    full = _disk_full(path)
     return OSError(errno.ENOSPC if full else errno.EIO, "No space left on device" if full else f"rerun could not write the recording ({exc})", str(path))
 
 
@@ -121,12 +141,14 @@ class RerunSink(FileSink):
             self._flush_or_raise()
         self.rec.log(path, self.rr.Scalars([float(value)]))
 
-    def bars(self, path, bars, colors=None):
-        """A bar chart labelled by name: one entity ``path/<name>`` per bar (the legend
-        names them), at abscissa 0, 1, ...; ``bars`` is a :class:`~.view.Bars`."""
-        for k, (name, value) in enumerate(zip(bars.names, bars.values)):
+    def bars(self, name, bars, colors=None):
+        """The bar chart ``bars`` (a :class:`~.view.Bars`): one entity ``bars/<name>/<bar name>``
+        per bar (a tooltip names it), at abscissa 0, 1, ..., and its table of numbered names and
+        values at ``tables/<name>`` (the two views of :func:`bar_views`)."""
+        for k, (bar, value) in enumerate(zip(bars.names, bars.values)):
             color = None if colors is None else colors[k]
-            self.rec.log(f"{path}/{name}", self.rr.BarChart([float(value)], abscissa=[k], color=color))
+            self.rec.log(f"bars/{name}/{bar}", self.rr.BarChart([float(value)], abscissa=[k], color=color))
+        self.document(f"tables/{name}", bars.table())
 
     def text(self, message):
         self.rec.log("log", self.rr.TextLog(message))
@@ -198,6 +220,8 @@ class RerunSink(FileSink):
         self._flush_or_raise()
 
     def _close(self):
+        if abandoned(self.rec):  # its writer died at a flush that raised: nothing more reaches the file
+            return
         self._flush_or_raise()
         self.rec.disconnect()
 
@@ -205,20 +229,35 @@ class RerunSink(FileSink):
         flush_or_raise(self.rec, self._tmp)
 
 
-def run_blueprint(scene_title, views):
-    """The layout a run's recording opens on: the 3D scene (``scene_title``) with its
-    colour scale and notes on the left, the kind's named ``views`` (rerun blueprint
+def run_blueprint(scene_title, views, bars=()):
+    """The layout a run's recording opens on: the 3D scene (``scene_title``), the kind's
+    ``bars`` (``(name, title)`` each, a chart beside its table: :func:`bar_views`), the
+    colour scale and the notes on the left; the kind's named ``views`` (rerun blueprint
     views) and the log on the right."""
     import rerun.blueprint as rrb
 
+    charts = [bar_views(name, title) for name, title in bars]
     left = rrb.Vertical(
         rrb.Spatial3DView(origin="world", name=scene_title),
+        *charts,
         rrb.Spatial2DView(origin="legend", name="colour scale of the points"),
         rrb.TextDocumentView(origin="notes", name="notes and colour legend"),
-        row_shares=[8, 1.6, 2],
+        row_shares=[8 - 2 * len(charts), *[4] * len(charts), 1.6, 2],
     )
     right = [*views, rrb.TextLogView(origin="log", name="log")]
     return rrb.Blueprint(rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=True)
+
+
+def bar_views(name, title):
+    """A bar chart of :meth:`RerunSink.bars` ``name`` (titled ``title``, no legend: 23 entity
+    paths do not fit) beside its table, which names the numbered bars."""
+    import rerun.blueprint as rrb
+
+    return rrb.Horizontal(
+        rrb.BarChartView(origin=f"bars/{name}", name=title, plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.TextDocumentView(origin=f"tables/{name}", name=f"{name}: the bars by number"),
+        column_shares=[3, 2],
+    )
 
 
 @dataclass(frozen=True)
@@ -278,15 +317,18 @@ def _chunks(path: pathlib.Path) -> list:
         raise ValueError(f"the recording {path} cannot be read ({first}): it is damaged or truncated; ucr3 verify marks its run for redoing") from None
 
 
-def merge_recordings(runs, out_path, recording_id, name, compared=()):
+def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=None):
     """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
     that compares: one time series view per :class:`Compared` series the runs have
     (each series named by its run's label, one colour per run), the runs' 3D
     views in one tab.
 
-    ``runs`` is ``[(label, run folder)]``; labels are the runs' swept values;
-    ``compared`` the series to overlay (the runs' kinds say which: ``kind.compared``).
+    ``runs`` is ``[(label, run folder)]`` in the order the legends list them; labels are
+    the runs' swept values; ``compared`` the series to overlay (the runs' kinds say which:
+    ``kind.compared``); ``colors`` an RGB per run (default :data:`RUN_COLORS` in turn: the
+    caller gives runs of one swept value one colour in every view).
     """
+    colors = [RUN_COLORS[k % len(RUN_COLORS)] for k in range(len(runs))] if colors is None else colors
     import rerun as rr
 
     out_path = pathlib.Path(out_path)
@@ -327,7 +369,7 @@ def merge_recordings(runs, out_path, recording_id, name, compared=()):
             for k, (slug, (label, _)) in enumerate(zip(slugs, runs)):
                 for _, path in shown:  # the legend names the run, not the series; one colour per run
                     if path in present[slug]:
-                        rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=RUN_COLORS[k % len(RUN_COLORS)], widths=2.0), static=True)
+                        rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=colors[k], widths=2.0), static=True)
             rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], shown), make_active=True, make_default=True)
             flush_or_raise(rec, tmp)
         finally:

@@ -36,12 +36,26 @@ def colormap(values, lo=None, hi=None):
 
 @dataclass
 class Bars:
-    """A bar chart of named values: ``values`` (K,) shown in ``unit`` (already scaled)."""
+    """A bar chart of named values: ``values`` (K,) shown in ``unit`` (already scaled).
+
+    The recording draws the bars at abscissa 0, 1, ... and, beside them, a table of
+    the numbered names and values (:meth:`table`); the names in ``marked`` carry a
+    dagger there, explained by ``mark`` (the calibration marks the parameters of the
+    combinations it cannot identify)."""
 
     title: str
     unit: str
     names: tuple
     values: np.ndarray
+    marked: tuple = ()
+    mark: str = ""
+
+    def table(self):
+        """The bars as a markdown table: bar number, name (daggered when marked), value."""
+        unit = "" if self.unit in ("", "1") else f" / {self.unit}"
+        rows = [f"| {k} | {name}{' †' if name in self.marked else ''} | {value:.4g} |" for k, (name, value) in enumerate(zip(self.names, self.values))]
+        foot = f"\n\n† {self.mark}" if self.marked and self.mark else ""
+        return f"**{self.title}**\n\n| bar | name | value{unit} |\n|---:|---|---:|\n" + "\n".join(rows) + foot
 
 
 @dataclass

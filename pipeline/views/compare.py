@@ -31,7 +31,7 @@ from ucr3core import parameter_limb
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
 from ..io.units import Unit, interval_of, parameter_of, unit_of
 from ..kinds import registry
-from ..tracking.rerun_sink import merge_recordings
+from ..tracking.rerun_sink import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
 from .queries import find_run
@@ -66,6 +66,22 @@ def run_labels(table):
             parts.append(f"seed={row['seed']}")
         labels[row["run_id"]] = ", ".join(parts) or str(row["run_id"])
     return labels
+
+
+def recording_order(table, values):
+    """The order and the colours of the runs in the comparison recording: ``(run ids, {run id:
+    RGB})``. The runs go by kind, then by their swept values as numbers (1.0, 1.2, 1.36, 1.6,
+    not as text), then by seed; ``values`` (``{run id: "eta=1.36"}``, the label without the
+    kind) picks the colour, so one swept value has one colour in every view, whatever the kind."""
+    params = sorted(c for c in table.columns if c.startswith("param_"))
+    key = lambda v: (2, 0.0, "") if pd.isna(v) else paired.order_key(v)  # a key another kind's runs do not have: last
+    swept = {row["run_id"]: (*(key(row[p]) for p in params), key(row.get("seed", 0))) for _, row in table.iterrows()}
+    kind = {row["run_id"]: str(row.get("kind", "")) for _, row in table.iterrows()}
+    order = sorted(swept, key=lambda r: (kind[r], swept[r]))
+    palette: dict = {}
+    for r in sorted(swept, key=lambda r: swept[r]):
+        palette.setdefault(values[r], RUN_COLORS[len(palette) % len(RUN_COLORS)])
+    return order, {r: palette[values[r]] for r in order}
 
 
 def _fmt(v):
@@ -226,19 +242,24 @@ def compare(
         side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
     files = [folder / "runs.csv"]
     write_frame_csv(files[0], side, index=False)
-    labels = {}
+    labels, values = {}, {}
     kinds = table.groupby("kind", sort=False) if "kind" in table.columns else [(None, table)]
     for kind, sub in kinds:  # the values that vary among the runs of one kind; the kind when there are several
         prefix = f"{kind}: " if "kind" in table.columns and table["kind"].nunique() > 1 else ""
-        labels.update({r: prefix + label for r, label in run_labels(sub.dropna(axis=1, how="all")).items()})
+        for r, label in run_labels(sub.dropna(axis=1, how="all")).items():
+            labels[r], values[r] = prefix + label, label
     present = set(table["kind"]) if "kind" in table.columns else set()
     compared = [s for k in registry.all_kinds() if k.name in present for s in k.compared]
+    order, colors = recording_order(table, values)
+    position = {r: k for k, r in enumerate(order)}
+    rows = sorted(rows, key=lambda row: position[row[0]])
     files.append(
         merge_recordings(
             [(labels[r], d) for r, d in rows],
             folder / "runs.rrd",
             recording_id=f"compare-{folder.name}",
             name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""),
+            colors=[colors[r] for r, _ in rows],
             compared=compared,
         )
     )

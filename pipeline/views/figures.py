@@ -9,6 +9,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Patch
 
 from ..io.files import atomic_path
 
@@ -22,19 +23,31 @@ def save(fig, path):
     plt.close(fig)
 
 
-def bar_chart(path, names, series, ylabel, title):
-    """Grouped bars: ``series`` is ``{label: (len(names),) values}``."""
-    fig, ax = plt.subplots(figsize=(11, 4))
+def bar_chart(path, names, series, ylabel, title, *, marked=(), mark=""):
+    """Grouped bars: ``series`` is ``{label: (len(names),) values}``. The bars of the
+    ``marked`` names are hatched and their names carry a dagger that ``mark`` explains
+    (a note under the axes)."""
+    fig, ax = plt.subplots(figsize=(11, 4.6 if marked else 4))
     x = np.arange(len(names))
     width = 0.8 / len(series)
+    hatched = np.isin(np.asarray(names), list(marked))
+    handles = []
     for k, (label, values) in enumerate(series.items()):
-        ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=label)
-    ax.set_xticks(x, names, rotation=60, ha="right")
+        bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, color=f"C{k}")
+        handles.append(Patch(color=f"C{k}", label=label))  # unhatched, whichever bar comes first
+        for bar, h in zip(bars, hatched):
+            if h:
+                bar.set_hatch("///")
+                bar.set_edgecolor("white")
+    ax.set_xticks(x, [f"{n} †" if h else n for n, h in zip(names, hatched)], rotation=60, ha="right")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
     if len(series) > 1:
-        ax.legend()
+        ax.legend(handles=handles)
+    if marked and mark:
+        fig.subplots_adjust(bottom=0.25)
+        fig.text(0.01, 0.01, f"† hatched: {mark}", fontsize=8, wrap=True)
     save(fig, path)
 
 
