@@ -1,11 +1,11 @@
-"""Calibration benchmark (issues 3, 14): 100 poses, analytic Jacobian against finite differences.
+"""Calibration benchmark: 100 poses, analytic Jacobian against finite differences.
 
 A true robot with errors uniform within the Table 1 tolerances (seed 0), 100
 Sobol poses of the default workspace, measurements with 0.01 mm / 1e-5 noise;
 Levenberg-Marquardt (``calibrate(method="lm")``: on the reduced system, in
 blocks of poses) with the analytic ``J_R``; the same with ``solver="minpack"``
 (``scipy.optimize.least_squares(method="lm")`` on the whole Jacobian, the
-solver before issue 14), and how far apart the two estimates are; ``scipy``'s
+solver before the reduced system), and how far apart the two estimates are; ``scipy``'s
 2-point finite differences; and the paper's successive approximation, each a
 whole ``calibrate`` call (standard errors and accuracy reports included), timed
 side by side (best of ``--repeat``).

@@ -1,4 +1,4 @@
-"""Memory of a large real-data calibration (issue 14): ``ucr3 calibrate`` on a simulated
+"""Memory of a large real-data calibration: ``ucr3 calibrate`` on a simulated
 measurement file of N poses (default 520,000, about 100 MB), in a subprocess; prints its
 wall time and peak resident memory: the OS's figure for that child and its own workers
 (``wait4``). The file is made in another child first: a child forked from a large process

@@ -1,4 +1,4 @@
-"""Cold-start benchmark (issue 12): the README's main job with an empty numba cache
+"""Cold-start benchmark: the README's main job with an empty numba cache
 (as on a fresh clone) and then with the cache warm, and what the runs record.
 
 Run from the repository root: ``python -m benchmarks.bench_cold_start [--busy 0 2]``. For each

@@ -1,4 +1,4 @@
-"""Comparisons that show the design's effect (issue 21): what shared streams, randomized QMC
+"""Comparisons that show the design's effect: what shared streams, randomized QMC
 and the control variate buy, measured.
 
 1. **Paired differences.** Two designs, eta 1.30 and 1.42, scored on one task pose set

@@ -1,4 +1,4 @@
-"""Forward-kinematics benchmark (issue 2).
+"""Forward-kinematics benchmark.
 
 20,000 commanded poses over the default workspace on a perturbed geometry
 (3 x Table 1 tolerances, seed 1): the batched Newton solver of

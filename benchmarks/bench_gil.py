@@ -1,4 +1,4 @@
-"""How long a tolerance study keeps Python's lock (issue 22, class 11): a thread that ticks every
+"""How long a tolerance study keeps Python's lock: a thread that ticks every
 20 ms runs beside one study of 20,000 samples x 400 poses in one batch; the longest gap between
 its ticks is the longest a worker's watchdog thread could be kept waiting inside the kernels.
 

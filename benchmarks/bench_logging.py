@@ -1,5 +1,5 @@
-"""Logging benchmark (issue 6): the time and bytes that the MCAP and rerun logs add,
-per iteration and in total, for the tolerance-study benchmark of issue 4
+"""Logging benchmark: the time and bytes that the MCAP and rerun logs add,
+per iteration and in total, for the tolerance-study benchmark
 (10,000 samples over 1,000 poses, batches of 250: 40 iterations).
 
 Run from the repository root: ``python -m benchmarks.bench_logging [--samples 10000]``

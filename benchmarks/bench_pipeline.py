@@ -1,4 +1,4 @@
-"""Pipeline benchmark (issue 5): parallel efficiency of 2 workers against 1, and the
+"""Pipeline benchmark: parallel efficiency of 2 workers against 1, and the
 overhead of the pipeline per run (expansion, catalog, files, logs) against the
 run's own compute.
 

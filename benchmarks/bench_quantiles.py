@@ -1,4 +1,4 @@
-"""Resolution of the per-pose percentiles (issue 21, part 3): the width of a histogram bin
+"""Resolution of the per-pose percentiles: the width of a histogram bin
 relative to the p95 position error it resolves, at every pose of a study, with one range
 for all poses (12 x the largest linear standard deviation over the workspace, as before)
 and with each pose's own range (12 x its own linear standard deviation, now).

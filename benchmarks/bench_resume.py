@@ -1,4 +1,4 @@
-"""Resume benchmark (issue 12): how long ``ucr3 run`` takes to find nothing to do
+"""Resume benchmark: how long ``ucr3 run`` takes to find nothing to do
 in a complete campaign of many tiny runs, per run.
 
 Run from the repository root: ``python -m benchmarks.bench_resume [--runs 500]

@@ -1,4 +1,4 @@
-"""Accuracy of the study kernel's poses (issue 12, part 5): how far the fast path's certified
+"""Accuracy of the study kernel's poses: how far the fast path's certified
 poses are from the constraints' roots, on the tolerance benchmark's problem.
 
 Four batches of 250 samples (Table 1 tolerances, normal, seed 1) at 1,000 Sobol poses are solved

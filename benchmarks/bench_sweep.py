@@ -1,4 +1,4 @@
-"""Sweep benchmark (issue 12): loading (expanding and validating) a 100,000-point
+"""Sweep benchmark: loading (expanding and validating) a 100,000-point
 sweep, and building the runs of a 10,000-run campaign.
 
 Run from the repository root: ``python -m benchmarks.bench_sweep``

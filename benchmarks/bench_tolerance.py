@@ -1,4 +1,4 @@
-"""Tolerance-study benchmark (issue 4): 10,000 error samples over 1,000 workspace poses.
+"""Tolerance-study benchmark: 10,000 error samples over 1,000 workspace poses.
 
 10 million forward solves of perturbed geometries (Table 1 tolerances, normal),
 timed as one ``tolerance_study`` call (Sobol indices off), against the

@@ -1,4 +1,4 @@
-"""The test suite on a busy machine (issue 25): the README's test command, ``python -m pytest``,
+"""The test suite on a busy machine: the README's test command, ``python -m pytest``,
 with ``--busy N`` processes keeping a core busy each beside it, with numba's cache warm (the
 project's) or cold (``--cold``: an empty ``NUMBA_CACHE_DIR``, as on a fresh clone).
 

@@ -1,4 +1,6 @@
+import os
 import pathlib
+import signal
 
 import numpy as np
 import pandas as pd
@@ -14,6 +16,32 @@ def reference_name(name):
     if name[0] in "aA" and "_" in name:
         return f"dE_{name[0]}_{name[-1]}{name[1]}"
     return f"dE_{name}"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """On a cold numba cache (a fresh clone) compile the kernels before the first test, the two
+    parts of ``compile_kernels`` at once: the study's in a second process (its whole group ended
+    in ``finally``), the forward kinematics' here, about 80 s instead of 110 s one after the other
+    on 2 cores; then once more here, which loads what the other process cached. A warm cache costs
+    one look at it."""
+    import subprocess
+    import sys
+
+    from ucr3core.warmup import compile_kernels, kernels_cached
+
+    if kernels_cached() is False:
+        code = "from ucr3core.warmup import compile_kernels; compile_kernels(parts=('study',))"
+        proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+        try:
+            compile_kernels(parts=("forward",))
+            proc.wait(timeout=3600)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        compile_kernels()
+    yield
 
 
 @pytest.fixture(scope="session")

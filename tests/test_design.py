@@ -5,6 +5,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
+from pipeline.tracking.rerun_sink import blueprint_views, views_without_data
 from tests.test_pipeline import write
 from ucr3core import PARAM_NAMES, Geometry, Workspace
 from ucr3core.design import PARAM_GROUPS, CostModel, LinearModel, ProcessTable, design_tolerances, lagrange_tolerances
@@ -198,6 +199,9 @@ def test_the_design_kind_runs_and_tables_its_allocation(tmp_path, capsys):
     assert (table["tol_A1_z"] == 0.005).all() and all(f"tol_{n}" in table for n in PARAM_NAMES)
     assert (table["cost"] < table["uniform_cost"]).all() and (table["achieved_ci_low"] < table["achieved"]).all()
     assert ((table["cost_ci_low"] < table["cost"]) & (table["cost"] < table["cost_ci_high"])).all()
+    for run_id in table["run_id"]:  # its recording: both bar charts with their tables, no view without data
+        rrd = logs / "design" / run_id / "run.rrd"
+        assert views_without_data(rrd) == [] and {"tolerances: the bars by number", "allocation: the bars by number"} <= set(blueprint_views(rrd))
     assert main(["compare", "--campaign", "design", "--by", "geometry.eta", "--metric", "cost", "--logs", str(logs)]) == 0
     assert "design_cost.png" in capsys.readouterr().out
 

@@ -13,6 +13,7 @@ from pipeline.execution.runner import run_campaign
 from pipeline.io.calibrate import calibrate_file
 from pipeline.io.measurements import load_geometry, read_measurements
 from pipeline.io.simulate import simulate_file
+from pipeline.tracking.rerun_sink import views_without_data
 from ucr3core import PARAM_NAMES
 from ucr3core.measurement import structural_null_space
 
@@ -42,6 +43,7 @@ def test_the_example_calibrates_the_same_through_ucr3_calibrate_and_a_campaign(t
     with np.load(run_dir / "arrays.npz") as arrays:
         dE = arrays["dE"]
     np.testing.assert_allclose(by_cli.errors, dE, rtol=0, atol=1e-12)
+    assert views_without_data(run_dir / "run.rrd") == []  # real data: the identified errors' bars, no true errors to show
     direct, _ = calibrate_file(EXAMPLE, out=tmp_path / "direct.json")  # the Python function, no run
     np.testing.assert_allclose(direct.dE, dE, rtol=0, atol=1e-9)
     # against the truth the file was made from: held-out poses to the noise level (0.01 mm per axis: sqrt(3) x 0.01 as a norm),

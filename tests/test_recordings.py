@@ -23,7 +23,7 @@ from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable
+from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable, views_without_data
 from pipeline.views.compare import compare, recording_order
 from ucr3core import PARAM_NAMES
 from ucr3core.measurement import structural_null_space
@@ -97,6 +97,7 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     result = compare(grid, campaign="grid", by="geometry.eta")
     rrd = result.folder / "runs.rrd"
     views = blueprint_views(rrd)
+    assert views_without_data(rrd) == []
     assert views["position p95 / mm"] == "TimeSeries" and views["position rms / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
     labels = {n for n, c in views.items() if c == "3D"}
     assert len(labels) == 8 and "eta=1.2, scale=0.5, seed=0" in labels
@@ -197,6 +198,25 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
     # the robot drawn once, at one meaningful pose (static), not per iteration
     limbs = read_rrd_column(rrd, "/world/robot/limbs", "LineStrips3D:strips")
     assert len(limbs) == 1 and limbs[0][0] is None
+
+
+@pytest.mark.parametrize("kind", sorted(CONFIGS))
+def test_every_view_of_each_kinds_recording_has_data(kinds, kind, tmp_path):
+    """No view of a recording is "No data available" in the viewer; and the check sees one that is."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    _spec, run_dir = kinds[kind]
+    assert views_without_data(run_dir / "run.rrd") == []
+    planted = tmp_path / "planted.rrd"
+    rec = rr.RecordingStream("ucr3", recording_id="planted")
+    rec.save(
+        str(planted), default_blueprint=rrb.Blueprint(rrb.Vertical(rrb.TimeSeriesView(name="full", origin="a"), rrb.BarChartView(name="empty", origin="b")))
+    )
+    rec.log("a/x", rr.Scalars([1.0]))
+    rec.flush()
+    rec.disconnect()
+    assert views_without_data(planted) == ["empty"]
 
 
 def test_the_calibration_converges_on_a_log10_axis(kinds):

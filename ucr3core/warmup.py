@@ -64,9 +64,26 @@ def kernels_cached() -> bool | None:
     return True
 
 
-def compile_kernels() -> float:
+#: The parts of :func:`compile_kernels`: the forward kinematics' kernels, and the tolerance
+#: study's (its lanes, statistics and continuation), which take about as long to compile.
+KERNEL_PARTS = ("forward", "study")
+
+
+def compile_kernels(parts: tuple = KERNEL_PARTS) -> float:
     """Call every compiled kernel once on a tiny problem; returns the seconds it took
-    (about a second when numba's cache is warm; tens of seconds the first time)."""
+    (about a second when numba's cache is warm; tens of seconds the first time).
+
+    Parameters
+    ----------
+    parts : tuple of str
+        Which of :data:`KERNEL_PARTS` to compile (default both); two processes can compile one
+        part each at once, sharing numba's on-disk cache.
+
+    Returns
+    -------
+    float
+        Seconds it took.
+    """
     import numpy as np
 
     from .forward import compiled_kernels, forward_kinematics
@@ -77,14 +94,19 @@ def compile_kernels() -> float:
     t = time.perf_counter()
     if compiled_kernels("auto") is None:  # no numba: nothing to compile
         return time.perf_counter() - t
+    unknown = set(parts) - set(KERNEL_PARTS)
+    if unknown:
+        raise ValueError(f"The 'parts' argument must hold names of {KERNEL_PARTS}; got {sorted(unknown)}")
     g = Geometry()
     sample = Workspace().sample(g, 4, rng=0)
-    forward_kinematics(g, sample.lengths, sample.poses)
-    forward_kinematics(g.perturbed(g.tolerances * 0.5), sample.lengths)
-    tolerance_study(g, sample.lengths, 8, rng=np.random.default_rng(0), batch_size=8, nominal_poses=sample.poses, sobol_samples=0)
-    # errors large enough that some pairs need the continuation (and some do not assemble): 16 x the tolerances, since
-    # the Newton fast path certifies nearly every pair at 8 x (tests/test_pipeline.py checks that nothing is left to compile)
-    tolerance_study(g, sample.lengths, 64, rng=np.random.default_rng(0), batch_size=64, scale=16.0, nominal_poses=sample.poses, sobol_samples=0)
+    if "forward" in parts:
+        forward_kinematics(g, sample.lengths, sample.poses)
+        forward_kinematics(g.perturbed(g.tolerances * 0.5), sample.lengths)
+    if "study" in parts:
+        tolerance_study(g, sample.lengths, 8, rng=np.random.default_rng(0), batch_size=8, nominal_poses=sample.poses, sobol_samples=0)
+        # errors large enough that some pairs need the continuation (and some do not assemble): 16 x the tolerances, since
+        # the Newton fast path certifies nearly every pair at 8 x (tests/test_pipeline.py checks that nothing is left to compile)
+        tolerance_study(g, sample.lengths, 64, rng=np.random.default_rng(0), batch_size=64, scale=16.0, nominal_poses=sample.poses, sobol_samples=0)
     return time.perf_counter() - t
 
 

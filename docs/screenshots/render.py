@@ -11,6 +11,13 @@ viewer has drawn) shows into ``docs/screenshots/``::
 
 One screenshot per run kind (tolerance, calibration, sensitivity) and one of
 the comparison recording of ``ucr3 compare --campaign eta_scales --by geometry.eta``.
+
+Before a recording is shown, every view of its blueprint must have data in it
+(:func:`pipeline.tracking.rerun_sink.views_without_data`: otherwise the viewer
+would say "No data available" there, and the script stops naming the views);
+then the screenshot waits until the viewer has drawn and two screenshots
+``STABLE_S`` apart are the same (the recording has streamed in: a half-loaded
+view changes as it fills).
 """
 
 import argparse
@@ -29,7 +36,7 @@ import urllib.request
 import pandas as pd
 
 from pipeline.execution.runner import run_campaign
-from pipeline.tracking.rerun_sink import rerun_executable
+from pipeline.tracking.rerun_sink import rerun_executable, views_without_data
 from pipeline.views.compare import compare
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -152,6 +159,9 @@ def main(argv=None):
     comparison = compare(logs, campaign="eta_scales", by="geometry.eta")
     recordings.append(("comparison", comparison.folder / "runs.rrd"))
     for name, rrd in recordings:
+        empty = views_without_data(rrd)  # the viewer would show "No data available" in these, however long it is given
+        if empty:
+            raise SystemExit(f"{rrd}: {len(empty)} view(s) of its blueprint have no data: {', '.join(empty)}")
         with web_viewer(rrd) as url:
             screenshot(args.chromium, url, out / f"rerun_{name}.png", settle_s=settle_time(rrd))
     for figure in ("sensitivity_percentages", "tolerance_position_p95", "tolerance_tradeoff"):

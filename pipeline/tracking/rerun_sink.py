@@ -456,6 +456,34 @@ def blueprint_views(path):
     return views
 
 
+def views_without_data(path):
+    """The names of the views of an ``.rrd``'s default blueprint that no entity of the recording
+    falls in (the viewer shows them as "No data available"): a view holds the entities that its
+    contents' expressions (``$origin`` substituted; ``path/**`` a subtree, ``path`` one entity)
+    match. A recording that passes shows something in every view once it has streamed in."""
+    import rerun.chunk as rc
+
+    reader = rc.RrdReader(str(path))
+    entities = {c.entity_path for c in reader.store().stream() if not c.entity_path.startswith("/__")}
+    views: dict = {}  # view entity -> {"name", "origin", "query"}
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch().to_pydict()
+            view = chunk.entity_path.removesuffix("/ViewContents")
+            for key, field in (("ViewBlueprint:display_name", "name"), ("ViewBlueprint:space_origin", "origin"), ("ViewContents:query", "query")):
+                if batch.get(key):
+                    views.setdefault(view, {})[field] = batch[key][-1]
+
+    def matches(expression, origin):
+        expression = "/" + expression.replace("$origin", origin.strip("/")).strip("/")
+        if expression.endswith("/**"):
+            root = expression[: -len("/**")] or "/"
+            return any(e == root or e.startswith(root.rstrip("/") + "/") for e in entities)
+        return expression in entities
+
+    return [v["name"][0] for v in views.values() if "name" in v and not any(matches(q, (v.get("origin") or ["/"])[0]) for q in v.get("query", ["$origin/**"]))]
+
+
 def read_rrd_column(path, entity, component):
     """The rows of one component of one entity: ``[(iteration or None, value)]``, in file order."""
     import rerun.chunk as rc
