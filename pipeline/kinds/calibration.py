@@ -34,7 +34,7 @@ from ucr3core import (
 from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
 from ..tracking.foxglove import manipulator_points
-from ..tracking.rerun_sink import Compared
+from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
 from .base import ERROR_MM, NON_NEGATIVE, POSITIVE, WHEN_SET, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, build_workspace
@@ -277,30 +277,28 @@ class CalibrationKind(Kind):
         into the structure, the registration and the target offsets."""
         if cfg.calibration.frame != "tracker":
             return self.views()
-        import rerun.blueprint as rrb
 
         probes = bool(tracker_data(cfg.calibration).probes)
         views = [
-            rrb.TimeSeriesView(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
-            rrb.TimeSeriesView(
+            series_view(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
+            series_view(
                 name="change from the start / mm: structure errors (RMS of 23), target offsets (RMS), registration shift",
                 contents=["history/structure_change_mm", "history/offsets_change_mm", "history/registration_shift_mm"],
             ),
         ]
         if not probes:
-            return [*views, rrb.TimeSeriesView(name="registration turn from the rigid fit / deg", contents=["history/registration_turn_deg"])]
+            return [*views, series_view(name="registration turn from the rigid fit / deg", contents=["history/registration_turn_deg"])]
         return [
             *views,
-            rrb.TimeSeriesView(name="RMS angle of the probes' fitted orientations / deg", contents=["history/orientation_rms_deg"]),
-            rrb.TimeSeriesView(
+            series_view(name="RMS angle of the probes' fitted orientations / deg", contents=["history/orientation_rms_deg"]),
+            series_view(
                 name="turn from the start / deg: registration, probe mounts (largest)", contents=["history/registration_turn_deg", "history/mounts_turn_deg"]
             ),
         ]
 
     def views(self):
-        import rerun.blueprint as rrb
 
-        return [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        return [series_view(name=n, contents=c) for n, c in SERIES]
 
     def bars_for(self, cfg):
         """The final errors (true - estimate) of a simulated calibration; of real data, the

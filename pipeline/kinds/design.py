@@ -25,7 +25,7 @@ from ucr3core import (
 )
 
 from ..io.units import COUNT, MM, STATISTIC
-from ..tracking.rerun_sink import Compared
+from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
 from .build import build_geometry, pose_set
@@ -255,11 +255,10 @@ class DesignKind(Kind):
             rr.bars("tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
 
     def views(self):
-        import rerun.blueprint as rrb
 
         return [
-            rrb.TimeSeriesView(name="cost of each iterate: the design's, then the uniformly scaled reference's", contents=["derived/cost/**"]),
-            rrb.TimeSeriesView(
+            series_view(name="cost of each iterate: the design's, then the uniformly scaled reference's", contents=["derived/cost/**"]),
+            series_view(
                 name="statistic / mm: achieved (band: 95 % interval), upper confidence bounds, target",
                 contents=["derived/statistic/**"],
             ),

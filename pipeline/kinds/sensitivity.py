@@ -9,7 +9,7 @@ import numpy as np
 from ucr3core import DEFINITIONS, PARAM_NAMES, Definition, Interval, local_sensitivity, pose_error_std, sensitivity_coefficients
 
 from ..tracking.logger import part_colors
-from ..tracking.rerun_sink import Compared
+from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
@@ -111,8 +111,7 @@ class SensitivityKind(Kind):
                 rr.scalar(f"running/{name}", v, name=f"{name} / %")
 
     def views(self):
-        import rerun.blueprint as rrb
 
         return [
-            rrb.TimeSeriesView(origin="running", name="sensitivity percentages per chunk / %"),
+            series_view(origin="running", name="sensitivity percentages per chunk / %"),
         ]

@@ -8,7 +8,7 @@ import numpy as np
 
 from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study
 
-from ..tracking.rerun_sink import Compared
+from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
 from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
@@ -193,9 +193,8 @@ class ToleranceKind(Kind):
             )
 
     def views(self):
-        import rerun.blueprint as rrb
 
-        return [rrb.TimeSeriesView(name=n, contents=c) for n, c in SERIES]
+        return [series_view(name=n, contents=c) for n, c in SERIES]
 
 
 def _view(geometry, poses, study):

@@ -248,6 +248,14 @@ def run_blueprint(scene_title, views, bars=()):
     return rrb.Blueprint(rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=True)
 
 
+def series_view(**options):
+    """A rerun ``TimeSeriesView`` (``options`` as its own) with the legend at the top right: at the
+    left, where rerun puts it, a legend of several series covers the axis's numbers."""
+    import rerun.blueprint as rrb
+
+    return rrb.TimeSeriesView(plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop), **options)
+
+
 def bar_views(name, title):
     """A bar chart of :meth:`RerunSink.bars` ``name`` (titled ``title``, no legend: 23 entity
     paths do not fit) beside its table, which names the numbered bars."""
@@ -384,7 +392,7 @@ def comparison_blueprint(slugs, labels, shown):
     overlaying the runs; tab "3D": each run's 3D view, titled by its label."""
     import rerun.blueprint as rrb
 
-    views = [rrb.TimeSeriesView(name=s.view_name(path), contents=[f"/runs/{slug}{path}" for slug in slugs]) for s, path in shown]
+    views = [series_view(name=s.view_name(path), contents=[f"/runs/{slug}{path}" for slug in slugs]) for s, path in shown]
     scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
     return rrb.Blueprint(
         rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0), collapse_panels=True
