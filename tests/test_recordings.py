@@ -101,8 +101,12 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     assert views["position p95 / mm"] == "TimeSeries" and views["position rms / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
     labels = {n for n, c in views.items() if c == "3D"}
     assert len(labels) == 8 and "eta=1.2, scale=0.5, seed=0" in labels
-    names = read_rrd_column(rrd, "/runs/eta_1.2__scale_0.5__seed_0/history/position_p95", "SeriesLines:names")
+    names = read_rrd_column(rrd, "/runs/0_eta_1.2__scale_0.5__seed_0/history/position_p95", "SeriesLines:names")
     assert names[-1][1] == ["eta=1.2, scale=0.5, seed=0"]
+    # the runs in the order of their values (eta, then scale, then seed), numbered so that the viewer keeps it
+    assert sorted(p.split("/")[2] for p in read_rrd_scalars(rrd) if p.endswith("/history/position_p95")) == [
+        f"{k}_eta_{eta}__scale_{scale}__seed_{seed}" for k, (eta, scale, seed) in enumerate((e, c, s) for e in (1.2, 1.6) for c in (0.5, 2.0) for s in (0, 1))
+    ]
     series = read_rrd_scalars(rrd)
     assert sum(p.endswith("/history/position_p95") for p in series) == 8
 

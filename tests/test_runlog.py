@@ -159,7 +159,7 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     merged = folder / "runs.rrd"
     assert rrd_verify(merged)
     paths = set(read_rrd_scalars(merged))
-    for label in ("eta_1.1", "eta_1.36", "eta_1.8"):
+    for label in ("0_eta_1.1", "1_eta_1.36", "2_eta_1.8"):
         assert f"/runs/{label}/history/n_poses" in paths
     # the comparison overlays the three largest sensitivity percentages of these runs
     runs_table = pd.read_csv(folder / "runs.csv")

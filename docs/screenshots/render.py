@@ -10,7 +10,9 @@ viewer has drawn) shows into ``docs/screenshots/``::
     .venv/bin/python docs/screenshots/render.py [--logs logs] [--out docs/screenshots] [--chromium /usr/bin/chromium]
 
 One screenshot per run kind (tolerance, calibration, sensitivity) and one of
-the comparison recording of ``ucr3 compare --campaign eta_scales --by geometry.eta``.
+the comparison recording of ``ucr3 compare --campaign eta_scales --by geometry.eta``;
+the comparison's figures that the README shows, and the design costs of
+``ucr3 compare --campaign tolerance_design --by geometry.eta --metric cost``.
 
 Before a recording is shown, every view of its blueprint must have data in it
 (:func:`pipeline.tracking.rerun_sink.views_without_data`: otherwise the viewer
@@ -82,8 +84,9 @@ STABLE_S = 8.0
 
 
 def settle_time(rrd):
-    """Seconds to let a recording stream into the software-rendered viewer: 10 s and 6 s per MB."""
-    return 10.0 + 6.0 * pathlib.Path(rrd).stat().st_size / 1e6
+    """Seconds to let a recording stream into the software-rendered viewer: 10 s and 60 s per MB
+    (the comparison recording of eta_scales, 5.3 MB, had shown only its first runs after 200 s)."""
+    return 10.0 + 60.0 * pathlib.Path(rrd).stat().st_size / 1e6
 
 
 @contextlib.contextmanager
@@ -109,7 +112,7 @@ def web_viewer(rrd):
         proc.wait(timeout=10)
 
 
-def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=600.0):
+def screenshot(chromium, url, path, size=(1600, 1000), settle_s=12.0, timeout_s=1800.0):
     """Open ``url`` in headless Chromium (driven by Playwright, with the system's
     browser: nothing is downloaded), wait until the viewer has drawn its canvas,
     for ``settle_s`` more, then until two screenshots ``STABLE_S`` apart are the same
@@ -166,6 +169,9 @@ def main(argv=None):
             screenshot(args.chromium, url, out / f"rerun_{name}.png", settle_s=settle_time(rrd))
     for figure in ("sensitivity_percentages", "tolerance_position_p95", "tolerance_tradeoff"):
         shutil.copyfile(comparison.folder / f"{figure}.png", out / f"compare_eta_scales_{figure.split('_', 1)[1]}.png")
+    run_campaign(ROOT / "experiments" / "tolerance_design.toml", logs_root=logs, progress=False)  # the README's design figure
+    designs = compare(logs, campaign="tolerance_design", by="geometry.eta", metric="cost")
+    shutil.copyfile(designs.folder / "design_costs.png", out / "compare_tolerance_design_costs.png")
     return 0
 
 

@@ -326,7 +326,8 @@ def _chunks(path: pathlib.Path) -> list:
 
 
 def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=None):
-    """One ``.rrd`` with each run's chunks under ``/runs/<label>/...``, and a blueprint
+    """One ``.rrd`` with each run's chunks under ``/runs/<k>_<label>/...`` (``k`` its place in
+    ``runs``, zero-padded), and a blueprint
     that compares: one time series view per :class:`Compared` series the runs have
     (each series named by its run's label, one colour per run), the runs' 3D
     views in one tab.
@@ -341,7 +342,9 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
 
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    slugs = [_entity_part(label) for label, _ in runs]
+    # the viewer lists entities in natural order ("eta_1.6" before "eta_1.36"): a run's number first keeps the runs' order
+    width = len(str(max(len(runs) - 1, 0)))
+    slugs = [f"{k:0{width}d}_{_entity_part(label)}" for k, (label, _) in enumerate(runs)]
     exact = [c for c in compared if not c.top]
     ranked = [c for c in compared if c.top]
     present = {}  # per run, the compared series it has
