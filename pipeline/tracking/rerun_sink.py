@@ -109,6 +109,8 @@ class RerunSink(FileSink):
 
         self.rr = rr
         os.close(self._open_tmp(path))
+        if _disk_full(self._tmp):  # rerun's save on a full disk can wait without end (rerun 0.47): refuse first
+            raise OSError(errno.ENOSPC, "No space left on device", str(self._tmp))
         self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False, batcher_config=rr.ChunkBatcherConfig.NEVER())
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
@@ -353,6 +355,8 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
         rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
         rec.set_log_time_enabled(False)
         rec.set_log_tick_enabled(False)
+        if _disk_full(tmp):  # rerun's save on a full disk can wait without end: refuse first
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
         try:
             rec.save(str(tmp))
         except RuntimeError as exc:  # rerun's words for a failed write
