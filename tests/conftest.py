@@ -22,7 +22,7 @@ def reference_name(name):
 def compiled_kernels():
     """On a cold numba cache (a fresh clone) compile the kernels before the first test, the two
     parts of ``compile_kernels`` at once: the study's in a second process (its whole group ended
-    in ``finally``), the forward kinematics' here, about 80 s instead of 110 s one after the other
+    in ``finally``), the forward kinematics' here: 72 s instead of about 110 s one after the other
     on 2 cores; then once more here, which loads what the other process cached. A warm cache costs
     one look at it."""
     import subprocess

@@ -601,6 +601,27 @@ def test_a_catalog_from_before_the_owner_and_worker_columns_is_migrated(tmp_path
         assert [r["status"] for r in cat.runs("small")] == ["complete"] * 4
 
 
+def test_the_warm_up_names_an_unknown_part():
+    from ucr3core.warmup import KERNEL_PARTS, compile_kernels
+
+    with pytest.raises(ValueError, match=r"'parts' argument must hold names of \('forward', 'study'\); got \['nope'\]"):
+        compile_kernels(parts=("forward", "nope"))
+    assert KERNEL_PARTS == ("forward", "study")
+
+
+@pytest.mark.parametrize(
+    "given, expected",
+    [({}, "PASSIVE"), ({"OMP_WAIT_POLICY": "ACTIVE"}, "ACTIVE"), ({"GOMP_SPINCOUNT": "1000"}, None)],
+)
+def test_numbas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, expected):
+    """ucr3core sets OMP_WAIT_POLICY=PASSIVE on import (spinning threads take a busy machine's cores:
+    docs/benchmarks.md) and keeps a policy the user set."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    code = "import os, ucr3core; print(os.environ.get('OMP_WAIT_POLICY'))"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, **given}, capture_output=True, text=True, check=True).stdout.strip()
+    assert out == str(expected)
+
+
 def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use():
     """compile_kernels() (what a campaign runs in the parent before its workers start) leaves
     nothing to compile for a run of each shipped campaign: no run's duration holds compilation."""

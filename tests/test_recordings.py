@@ -98,7 +98,8 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     rrd = result.folder / "runs.rrd"
     views = blueprint_views(rrd)
     assert views_without_data(rrd) == []
-    assert views["position p95 / mm"] == "TimeSeries" and views["position rms / mm"] == "TimeSeries" and views["does not assemble / %"] == "TimeSeries"
+    assert views["position p95 / mm, band: 95 % interval"] == views["position rms / mm, band: 95 % interval"] == "TimeSeries"
+    assert views["does not assemble / %"] == views["position p99 / mm"] == "TimeSeries"  # no interval recorded: no band named
     labels = {n for n, c in views.items() if c == "3D"}
     assert len(labels) == 8 and "eta=1.2, scale=0.5, seed=0" in labels
     names = read_rrd_column(rrd, "/runs/0_eta_1.2__scale_0.5__seed_0/history/position_p95", "SeriesLines:names")
@@ -109,6 +110,14 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     ]
     series = read_rrd_scalars(rrd)
     assert sum(p.endswith("/history/position_p95") for p in series) == 8
+    # each run's 95 % interval of p95 beside its line, in its colour, below and above its estimate
+    run = "/runs/0_eta_1.2__scale_0.5__seed_0"
+    colour = read_rrd_column(rrd, f"{run}/history/position_p95", "SeriesLines:colors")[-1][1]
+    for bound in ("upper", "lower"):
+        assert read_rrd_column(rrd, f"{run}/derived/position_p95/{bound}", "SeriesLines:colors")[-1][1] == colour
+        assert read_rrd_column(rrd, f"{run}/derived/position_p95/{bound}", "SeriesLines:names")[-1][1] == ["eta=1.2, scale=0.5, seed=0: 95 % interval"]
+    lo, est, hi = (series[f"{run}/{p}"][1] for p in ("derived/position_p95/lower", "history/position_p95", "derived/position_p95/upper"))
+    assert len(lo) == len(est) == len(hi) and np.all(lo < est) and np.all(est < hi)
 
 
 def test_the_comparison_recording_sorts_swept_values_as_numbers_one_colour_each():
@@ -179,7 +188,7 @@ def test_each_kind_opens_on_its_named_views_with_labelled_bars_in_metres(kinds, 
         N = structural_null_space()
         in_null = {n for n, row in zip(PARAM_NAMES, N) if np.abs(row).max() > 1e-12}
         assert marked == in_null == {"L_OE", "L_m", *(f"a{i}_{c}" for i in (1, 2, 3) for c in "xyz")} - {"a1_x"}  # a1 sits on the y axis
-        assert "† in one of the 2 combinations that no pose set identifies" in table
+        assert "† no finite standard error: it lies in a combination these poses cannot identify" in table
     else:
         assert not marked
     # 3D in metres: the points are the poses' end-effector positions / 1000

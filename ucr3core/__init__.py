@@ -31,8 +31,8 @@ import lazy_loader
 # numba's parallel kernels run on OpenMP threads; GNU OpenMP's idle threads spin for a while
 # before they sleep, which on a machine whose cores other processes use (a shared workstation,
 # CI) takes those cores from them and from this process's own work: the suite's numeric tests
-# ran 2.7 x faster beside 2 busy processes with sleeping threads, and at most 17 % slower alone
-# (docs/benchmarks.md). A policy the user set is kept.
+# ran about 3 x faster beside 2 busy processes with sleeping threads, and 5-8 % slower alone
+# (python -m benchmarks.bench_omp_wait, docs/benchmarks.md). A policy the user set is kept.
 if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 

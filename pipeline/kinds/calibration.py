@@ -277,7 +277,6 @@ class CalibrationKind(Kind):
         into the structure, the registration and the target offsets."""
         if cfg.calibration.frame != "tracker":
             return self.views()
-
         probes = bool(tracker_data(cfg.calibration).probes)
         views = [
             series_view(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
@@ -297,7 +296,6 @@ class CalibrationKind(Kind):
         ]
 
     def views(self):
-
         return [series_view(name=n, contents=c) for n, c in SERIES]
 
     def bars_for(self, cfg):
@@ -342,10 +340,10 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
         options["loss"] = c.loss
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
-    unidentifiable = (
-        tuple(n for n, row in zip(PARAM_NAMES, N) if np.abs(row).max() > 1e-12),
-        f"in one of the {N.shape[1]} combinations that no pose set identifies (structural_null_space(): the platform joints along Z' "
-        "with L_OE; L_m with the joints' radii): alone it cannot be identified, the value is its identifiable part",
+    unidentifiable = (  # the parameters this calibration could not identify: no finite standard error
+        tuple(n for n, se in zip(PARAM_NAMES, result.standard_errors) if not np.isfinite(se)),
+        "no finite standard error: it lies in a combination these poses cannot identify (always the 2 of structural_null_space(): "
+        "the platform joints along Z' with L_OE; L_m with the joints' radii); the value is its identifiable part",
     )
     far = [
         f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)"

@@ -255,7 +255,6 @@ class DesignKind(Kind):
             rr.bars("tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
 
     def views(self):
-
         return [
             series_view(name="cost of each iterate: the design's, then the uniformly scaled reference's", contents=["derived/cost/**"]),
             series_view(

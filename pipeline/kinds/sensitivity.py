@@ -111,7 +111,6 @@ class SensitivityKind(Kind):
                 rr.scalar(f"running/{name}", v, name=f"{name} / %")
 
     def views(self):
-
         return [
             series_view(origin="running", name="sensitivity percentages per chunk / %"),
         ]

@@ -78,11 +78,10 @@ class ToleranceKind(Kind):
         Plot("p_no_assembly", "(robot, pose) pairs that do not assemble", "does not assemble", ("p_no_assembly",)),
     )
     compared = (
-        Compared("/history/position_rms"),
-        Compared("/history/position_p50"),
-        Compared("/history/position_p95"),
-        Compared("/history/position_p99"),
-        Compared("/history/orientation_p95"),
+        *(
+            Compared(f"/history/{m}", band=f"/derived/{m}/" if m in BANDS else "")
+            for m in ("position_rms", "position_p50", "position_p95", "position_p99", "orientation_p95")
+        ),
         Compared("/derived/no_assembly_percent", "does not assemble", "%"),
     )
 
@@ -193,7 +192,6 @@ class ToleranceKind(Kind):
             )
 
     def views(self):
-
         return [series_view(name=n, contents=c) for n, c in SERIES]
 
 

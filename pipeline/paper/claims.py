@@ -214,11 +214,18 @@ def rounding_explains_q0(printed_q0, q1, q2, decimals_q=2, decimals_q0=3) -> np.
     return (printed_q0 >= lo - tol) & (printed_q0 <= hi + tol)
 
 
+def in_null_combinations(null_combinations) -> list:
+    """The parameters that take part in any of ``null_combinations`` (``[{name: coefficient}]``,
+    :attr:`ucr3core.Identifiability.null_combinations`), in eq. (13) order."""
+    involved = {n for combo in null_combinations for n, v in combo.items() if abs(v) > 1e-12}
+    return [n for n in PARAM_NAMES if n in involved]
+
+
 def grown_are_unidentifiable(before: pd.Series, after: pd.Series, null_combinations) -> tuple[list, bool]:
     """The parameters whose error grew in a calibration, and whether every one of
     them takes part in a combination that no pose set identifies."""
     grown = [n for n in before.index if abs(after[n]) > abs(before[n])]
-    involved = {n for combo in null_combinations for n, v in combo.items() if abs(v) > 1e-12}
+    involved = set(in_null_combinations(null_combinations))
     return grown, all(n in involved for n in grown)
 
 

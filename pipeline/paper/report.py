@@ -27,7 +27,6 @@ from ucr3core import (
     Workspace,
     parameter_limb,
     parameter_part,
-    structural_null_space,
 )
 
 from ..io.files import PathLike, write_frame_csv, write_text
@@ -91,9 +90,9 @@ def write(result, out_dir, n_poses, seed):
         {"uncalibrated": np.abs(calib["fig5"]["uncalibrated"]), "calibrated": np.abs(calib["fig5"]["calibrated"])},
         "|parameter error| / mm",
         "Fig. 5: parameter errors before and after calibration (paper method, Table 3 poses)",
-        marked=[n for n, row in zip(PARAM_NAMES, structural_null_space()) if np.abs(row).max() > 1e-12],
-        mark="in one of the 2 combinations no pose set identifies (structural_null_space(): a_i_z with L_OE; L_m with the a_i radii); "
-        "its error after calibration is what the poses cannot see, not a failure of the fit",
+        marked=C.in_null_combinations(list(calib["identifiability"].values())[0].null_combinations),
+        mark="in a combination the Table 3 poses cannot identify (the 2 of structural_null_space(): a_i_z with L_OE; L_m with the a_i "
+        "radii); its error after calibration is what the poses cannot see, not a failure of the fit",
     )
     files.append(fig_dir / "fig5_calibration.png")
     tol = result.tolerance

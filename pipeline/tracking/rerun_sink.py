@@ -86,6 +86,13 @@ def _disk_full(path):
     return shutil.disk_usage(pathlib.Path(path).parent).free < FULL_DISK_BYTES
 
 
+def _refuse_full_disk(path):
+    """ENOSPC naming ``path`` when its disk is full: rerun's ``save`` of a new recording there can
+    wait without end (rerun 0.47), so a recording is not opened on it."""
+    if _disk_full(path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+
 def _write_error(path, exc):
     """The ``OSError`` naming ``path`` for rerun's ``RuntimeError`` ``exc`` of a failed write:
     ENOSPC when the disk is full (rerun's message does not say so), else EIO with rerun's words."""
@@ -109,8 +116,7 @@ class RerunSink(FileSink):
 
         self.rr = rr
         os.close(self._open_tmp(path))
-        if _disk_full(self._tmp):  # rerun's save on a full disk can wait without end (rerun 0.47): refuse first
-            raise OSError(errno.ENOSPC, "No space left on device", str(self._tmp))
+        _refuse_full_disk(self._tmp)
         self.rec = rr.RecordingStream("ucr3", recording_id=run_id, send_properties=False, batcher_config=rr.ChunkBatcherConfig.NEVER())
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
@@ -278,22 +284,30 @@ class Compared:
     ``/`` (``/running/``) of which the ``top`` series with the largest last value,
     on average over the runs, are overlaid. ``title`` (may hold ``{field}``, the
     path's last part) and ``unit`` name the view; by default the field's name and
-    its unit (:func:`pipeline.io.units.unit_of`).
+    its unit (:func:`pipeline.io.units.unit_of`). ``band`` is the folder of the series'
+    95 % interval (``/derived/position_p95/``: its ``upper`` and ``lower`` series), drawn
+    thin in each run's colour.
     """
 
     path: str
     title: str | None = None
     unit: str | None = None
     top: int = 0
+    band: str = ""
+
+    def bounds(self):
+        """The entity paths of the interval's series (none without a band)."""
+        return (f"{self.band}upper", f"{self.band}lower") if self.band else ()
 
     def matches(self, entity_path):
-        return entity_path.startswith(self.path) if self.top else entity_path == self.path
+        return entity_path.startswith(self.path) if self.top else entity_path == self.path or entity_path in self.bounds()
 
     def view_name(self, path):
         field = path.rsplit("/", 1)[-1]
         unit = unit_of(field).label if self.unit is None else self.unit
         title = field.replace("_", " ") if self.title is None else self.title.format(field=field)
-        return f"{title} / {unit}" if unit else title
+        title = f"{title} / {unit}" if unit else title
+        return f"{title}, band: 95 % interval" if self.band else title
 
 
 #: One colour per run in a comparison (matplotlib's tab10).
@@ -355,8 +369,7 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
         rec = rr.RecordingStream("ucr3", recording_id=recording_id, send_properties=False)
         rec.set_log_time_enabled(False)
         rec.set_log_tick_enabled(False)
-        if _disk_full(tmp):  # rerun's save on a full disk can wait without end: refuse first
-            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+        _refuse_full_disk(tmp)
         try:
             rec.save(str(tmp))
         except RuntimeError as exc:  # rerun's words for a failed write
@@ -382,9 +395,11 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
                 mine = [p for p in finals if s.matches(p)]
                 shown += [(s, p) for p in sorted(mine, key=lambda p: -sum(finals[p]) / len(finals[p]))[: s.top]]
             for k, (slug, (label, _)) in enumerate(zip(slugs, runs)):
-                for _, path in shown:  # the legend names the run, not the series; one colour per run
+                for s, path in shown:  # the legend names the run, not the series; one colour per run, its interval thin
                     if path in present[slug]:
                         rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=colors[k], widths=2.0), static=True)
+                    for bound in (b for b in s.bounds() if b in present[slug]):
+                        rec.log(f"/runs/{slug}{bound}", rr.SeriesLines(names=f"{label}: 95 % interval", colors=colors[k], widths=0.75), static=True)
             rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], shown), make_active=True, make_default=True)
             flush_or_raise(rec, tmp)
         finally:
@@ -396,10 +411,10 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
 
 def comparison_blueprint(slugs, labels, shown):
     """Tab "metrics": one time series per ``(Compared, entity path)`` of ``shown``,
-    overlaying the runs; tab "3D": each run's 3D view, titled by its label."""
+    overlaying the runs (with their intervals where the series has a band); tab "3D": each run's 3D view, titled by its label."""
     import rerun.blueprint as rrb
 
-    views = [series_view(name=s.view_name(path), contents=[f"/runs/{slug}{path}" for slug in slugs]) for s, path in shown]
+    views = [series_view(name=s.view_name(path), contents=[f"/runs/{slug}{p}" for slug in slugs for p in (path, *s.bounds())]) for s, path in shown]
     scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
     return rrb.Blueprint(
         rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0), collapse_panels=True

@@ -381,9 +381,7 @@ def _tradeoff(path, table, key, metric, units, kind):
         )
     unit = Unit(merged["unit"].iloc[0])
     x_unit = unit_of("volume", units)
-    several = int(merged["n_seeds"].max()) > 1
-    bars = "bars: 95 % interval" if band[0] == "ci_low" else "bars: min to max over seeds" if several else "one seed, no bars"
-    over = "mean over seeds, " if several else ""
+    over, bars = _spread_words(band[0] == "ci_low", int(merged["n_seeds"].max()) > 1, "bars")
     paired_note = f"; {kind}_{_slug(metric)}.png compares them paired, over the poses all of them reach" if band[0] == "ci_low" else ""
     write_frame_csv(path.with_suffix(".csv"), merged, index=False)
     figures.tradeoff_chart(
@@ -395,6 +393,16 @@ def _tradeoff(path, table, key, metric, units, kind):
         caption=f"each design over its own workspace poses{paired_note}",
     )
     return merged
+
+
+def _spread_words(intervals, several, shape):
+    """How a comparison figure's title says what its ``shape`` ("band", "bars") shows:
+    ``("mean over seeds, " or "", "band: 95 % interval" | "band: min to max over seeds" |
+    "one seed, no band")``."""
+    over = "mean over seeds, " if several else ""
+    if intervals:
+        return over, f"{shape}: 95 % interval"
+    return over, f"{shape}: min to max over seeds" if several else f"one seed, no {shape}"
 
 
 #: The panels of a comparison of the 23 parameters' series (small multiples), in order.
@@ -470,7 +478,7 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
         name = ", ".join(str(v) if f == "_group" else f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey))
         panels.append((name, lines))
         diff_panels.append((name, diffs))
-    band_text = "band: 95 % interval" if intervals else "band: min to max over seeds" if several else "one seed, no band"
+    over, band_text = _spread_words(intervals, several, "band")
     unit = Unit(values["unit"].iloc[0])
     below = None
     if has_diff:
@@ -487,5 +495,4 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
             unit.axis(f"difference from {x_name}={_fmt(baseline)}"),
             f"each design minus {x_name}={_fmt(baseline)} over {over}; {pairing}; bars: 95 % interval, filled: excludes 0",
         )
-    over = "mean over seeds, " if several else ""
     figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; {over}{band_text})", differences=below)
