@@ -145,17 +145,17 @@ def kinds(tmp_path_factory):
 
 EXPECTED_VIEWS = {
     "tolerance": {
-        "running RMS position error / mm, band: 95 % interval": "TimeSeries",
-        "position error percentiles / mm, band: 95 % interval of p95": "TimeSeries",
+        "running RMS position error / mm": "TimeSeries",
+        "position error percentiles / mm": "TimeSeries",
         "orientation error percentiles / deg": "TimeSeries",
         "does not assemble / % of (robot, pose) pairs": "TimeSeries",
-        "importance of the 23 parameters: share of the position error variance / %": "BarChart",
+        "importance: share of the position error variance / %": "BarChart",
         "importance: the bars by number": "TextDocument",
     },
     "calibration": {
         "log10 of the residual norm / mm (eq. 28 scaling)": "TimeSeries",
         "log10 of the held-out RMS position error / mm": "TimeSeries",
-        "final parameter errors (true - estimate, identifiable part) / mm": "BarChart",
+        "final errors (true - estimate), identifiable part / mm": "BarChart",
         "final_errors: the bars by number": "TextDocument",
     },
     "sensitivity": {

@@ -92,9 +92,9 @@ CONVERGENCE = ("residual_norm", "position_rms", "validation_rms_position")
 #: The views of a calibration run's recording: ``(view name, contents)``.
 SERIES = (
     ("log10 of the residual norm / mm (eq. 28 scaling)", ["convergence/residual_norm"]),
-    ("log10 of the RMS position error at the measured poses / mm", ["convergence/position_rms"]),
+    ("log10 of the fitted RMS position error / mm", ["convergence/position_rms"]),
     ("log10 of the held-out RMS position error / mm", ["convergence/validation_rms_position"]),
-    ("estimate, identifiable part / mm (projected off the 2 null combinations)", ["estimate/**"]),
+    ("estimate, identifiable part / mm", ["estimate/**"]),
 )
 
 
@@ -132,7 +132,7 @@ class CalibrationKind(Kind):
     config = CalibrationConfig
     in_every_run = True
     topic = "/calibration/iteration"
-    scene_title = "nominal (blue) and calibrated (green) robot (scene in m); measured poses coloured by the position error after calibration / mm"
+    scene_title = "robot nominal (blue), calibrated (green) (scene in m); poses: error after calibration / mm"
     default_metric = "after_rms_position"
     columns = ("after_rms_position", "before_rms_position", "iterations", "converged", "rank")
     plots = (
@@ -305,8 +305,8 @@ class CalibrationKind(Kind):
         if c.frame == "tracker":
             return ()
         if c.measurements is not None:
-            return (("estimate", "identified parameter errors, identifiable part / mm"),)
-        return (("final_errors", "final parameter errors (true - estimate, identifiable part) / mm"),)
+            return (("estimate", "identified errors, identifiable part / mm"),)
+        return (("final_errors", "final errors (true - estimate), identifiable part / mm"),)
 
 
 def _true_errors(cfg, geometry, rng):

@@ -42,9 +42,9 @@ class ToleranceConfig:
 #: The views of a tolerance run's recording: ``(view name, contents)``; time series
 #: take their legend names from the ``SeriesLines`` the logger writes.
 SERIES = (
-    ("running RMS position error / mm, band: 95 % interval", ["history/position_rms", "derived/position_rms/**"]),
+    ("running RMS position error / mm", ["history/position_rms", "derived/position_rms/**"]),
     (
-        "position error percentiles / mm, band: 95 % interval of p95",
+        "position error percentiles / mm",
         ["history/position_p50", "history/position_p95", "history/position_p99", "derived/position_p95/**"],
     ),
     ("orientation error percentiles / deg", ["history/orientation_p50", "history/orientation_p95", "history/orientation_p99"]),
@@ -69,7 +69,7 @@ class ToleranceKind(Kind):
     in_every_run = True
     topic = "/tolerance/batch"
     scene_title = "workspace (scene in m): end effector coloured by the p95 position error / mm; 95 % linear error ellipsoids, to scale"
-    bars = (("importance", "importance of the 23 parameters: share of the position error variance / %"),)
+    bars = (("importance", "importance: share of the position error variance / %"),)
     default_metric = "position_p95"
     columns = ("position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed")
     plots = (
@@ -177,8 +177,9 @@ class ToleranceKind(Kind):
         for metric in BANDS:
             lo, hi = record.get(f"{metric}_ci_low", np.nan), record.get(f"{metric}_ci_high", np.nan)
             if np.isfinite(lo) and np.isfinite(hi):
-                rr.scalar(f"derived/{metric}/upper", hi, name=f"{metric}: 95 % interval", color=[160, 160, 160], width=1.0)
-                rr.scalar(f"derived/{metric}/lower", lo, name=f"{metric}: 95 % interval", color=[160, 160, 160], width=1.0)
+                name = f"{metric.removeprefix('position_')}: 95 % interval"  # the band of the view's title quantity
+                rr.scalar(f"derived/{metric}/upper", hi, name=name, color=[160, 160, 160], width=1.0)
+                rr.scalar(f"derived/{metric}/lower", lo, name=name, color=[160, 160, 160], width=1.0)
         if "p_no_assembly" in record:
             rr.scalar("derived/no_assembly_percent", 100 * record["p_no_assembly"], name="does not assemble / %")
         if "position_p95_per_pose" in record and points is not None:
