@@ -115,3 +115,19 @@ def test_a_baseline_that_is_not_a_value_is_refused(logs, capsys):
     assert main(["compare", "--campaign", "pair", "--by", "geometry.eta", "--baseline", "3", "--logs", str(logs)]) == 2
     err = capsys.readouterr().err
     assert "'--baseline' option must be one of the values of geometry.eta ['1.3', '1.42', '2.2']; got '3'" in err
+
+
+def test_the_figure_titles_say_what_each_panel_shows(logs, monkeypatch):
+    """The top panels show each design over its own poses: the figure's title says what the band
+    is; the caption under the differences says over which poses they are taken and how paired."""
+    from pipeline.views import figures
+
+    drawn = {}
+    real = figures.panel_chart
+    monkeypatch.setattr(figures, "panel_chart", lambda path, *a, **k: drawn.setdefault(path.name, (a, k)) and real(path, *a, **k))
+    compare(logs, campaign="pair", by="geometry.eta")
+    (_, _, _, title), options = drawn["tolerance_position_p95.png"]
+    assert title == "position_p95 against geometry.eta (tolerance; band: 95 % interval)", title
+    caption = options["differences"][2]
+    assert caption.startswith("each design minus geometry.eta=1.3 over the ") and "poses every design reaches" in caption, caption
+    assert "paired: shared random streams" in caption

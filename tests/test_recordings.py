@@ -115,7 +115,7 @@ def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
     colour = read_rrd_column(rrd, f"{run}/history/position_p95", "SeriesLines:colors")[-1][1]
     for bound in ("upper", "lower"):
         assert read_rrd_column(rrd, f"{run}/derived/position_p95/{bound}", "SeriesLines:colors")[-1][1] == colour
-        assert read_rrd_column(rrd, f"{run}/derived/position_p95/{bound}", "SeriesLines:names")[-1][1] == ["eta=1.2, scale=0.5, seed=0: 95 % interval"]
+        assert read_rrd_column(rrd, f"{run}/derived/position_p95/{bound}", "SeriesLines:names")[-1][1] == ["eta=1.2, scale=0.5, seed=0"]
     lo, est, hi = (series[f"{run}/{p}"][1] for p in ("derived/position_p95/lower", "history/position_p95", "derived/position_p95/upper"))
     assert len(lo) == len(est) == len(hi) and np.all(lo < est) and np.all(est < hi)
 

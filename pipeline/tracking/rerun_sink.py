@@ -408,10 +408,12 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
                 shown += [(s, p) for p in sorted(mine, key=lambda p: -sum(finals[p]) / len(finals[p]))[: s.top]]
             for k, (slug, (label, _)) in enumerate(zip(slugs, runs)):
                 for s, path in shown:  # the legend names the run, not the series; one colour per run, its interval thin
+                    # and of the same name: the viewer gives the series of one name one legend entry (the view's title
+                    # names the band), so the legend lists the runs once each and hides or shows a run with its band
                     if path in present[slug]:
                         rec.log(f"/runs/{slug}{path}", rr.SeriesLines(names=label, colors=colors[k], widths=2.0), static=True)
                     for bound in (b for b in s.bounds() if b in present[slug]):
-                        rec.log(f"/runs/{slug}{bound}", rr.SeriesLines(names=f"{label}: 95 % interval", colors=colors[k], widths=0.75), static=True)
+                        rec.log(f"/runs/{slug}{bound}", rr.SeriesLines(names=label, colors=colors[k], widths=0.75), static=True)
             rec.send_blueprint(comparison_blueprint(slugs, [label for label, _ in runs], shown), make_active=True, make_default=True)
             flush_or_raise(rec, tmp)
         finally:

@@ -486,13 +486,13 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
         if (d["over"] == "common poses").all():
             lost = d.groupby(key)["n_poses_lost"].max()
             lost_text = ", ".join(f"{_fmt(x)}: {int(n)}" for x, n in lost.items() if n) or "none"
-            over = f"the {int(d['n_common_poses'].min())} poses every design reaches (poses lost: {lost_text})"
+            poses = f"the {int(d['n_common_poses'].min())} poses every design reaches (poses lost: {lost_text})"
         else:
-            over = "each design's own poses"
+            poses = "each design's own poses"
         pairing = "paired: shared random streams" if d["paired"].all() else "independent streams"
         below = (
             diff_panels,
             unit.axis(f"difference from {x_name}={_fmt(baseline)}"),
-            f"each design minus {x_name}={_fmt(baseline)} over {over}; {pairing}; bars: 95 % interval, filled: excludes 0",
+            f"each design minus {x_name}={_fmt(baseline)} over {poses}; {pairing}; bars: 95 % interval, filled: excludes 0",
         )
     figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; {over}{band_text})", differences=below)
