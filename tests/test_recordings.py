@@ -331,7 +331,10 @@ def _free_port():
 
 @contextlib.contextmanager
 def _saving_server(path):
-    """``rerun --serve-grpc --save PATH`` on loopback: a headless viewer that keeps what it receives."""
+    """``rerun --serve-grpc --save PATH`` on loopback: a headless viewer that writes what it
+    receives to PATH as it comes. Its whole group is ended with SIGKILL when the test leaves,
+    having read back from PATH what it needs: asked to exit with SIGINT, the server could take
+    longer than two minutes on a loaded machine (seen twice in the suite beside 2 busy processes)."""
     port = _free_port()
     proc = subprocess.Popen(
         [rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
@@ -352,15 +355,25 @@ def _saving_server(path):
                 raise RuntimeError(f"rerun --serve-grpc did not listen on port {port} within 300 s")
             time.sleep(0.05)
         yield f"127.0.0.1:{port}"
-    finally:  # SIGINT to the group (the ``rerun`` wrapper and the binary it runs): the server closes the file and exits
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=120)
-        except subprocess.TimeoutExpired:  # it would not close: end the whole group, never leave it running
+    finally:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        except ProcessLookupError:
-            proc.wait()
+        proc.wait()
+
+
+def _rows_received(path):
+    """``{recording id: rows}`` in the ``.rrd`` a server is still writing (``{}`` while it cannot be read whole)."""
+    import warnings
+
+    import rerun.chunk as rc
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # no footer yet: rerun reads the file by a whole scan, and says so
+            reader = rc.RrdReader(str(path))
+            return {e.recording_id: sum(c.num_rows for c in reader.stream(store=e)) for e in reader.recordings()}
+    except Exception:  # noqa: BLE001 - a chunk being written: not whole yet
+        return {}
 
 
 def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
@@ -369,17 +382,18 @@ def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
     cfg = tmp_path / "live.toml"
     cfg.write_text(textwrap.dedent(CONFIGS["tolerance"]))
     received = tmp_path / "received.rrd"
+    specs = load_campaign(cfg).runs()
     with _saving_server(received) as addr:
         assert main(["run", str(cfg), "--live", addr, "--quiet", "--logs", str(tmp_path / "live")]) == 0
+        in_files = {s.run_id: sum(c.num_rows for c in rc.RrdReader(str(tmp_path / "live" / s.campaign / s.run_id / "run.rrd")).store().stream()) for s in specs}
+        assert min(in_files.values()) > 50
+        deadline = time.monotonic() + 300  # readiness: every row of every run has reached the server's file
+        while (got := _rows_received(received)) != in_files:
+            assert time.monotonic() < deadline, f"the server received {got} rows, the runs' files hold {in_files}"
+            time.sleep(0.1)
     assert run_campaign(cfg, logs_root=tmp_path / "files", progress=False).ok
-    reader = rc.RrdReader(str(received))
-    streams = {e.recording_id: e for e in reader.recordings()}
-    specs = load_campaign(cfg).runs()
-    assert set(streams) == {s.run_id for s in specs}
     for spec in specs:
         live_dir, plain_dir = tmp_path / "live" / spec.campaign / spec.run_id, tmp_path / "files" / spec.campaign / spec.run_id
-        n_file = sum(c.num_rows for c in rc.RrdReader(str(live_dir / "run.rrd")).store().stream())
-        assert sum(c.num_rows for c in reader.stream(store=streams[spec.run_id])) == n_file > 50
         assert (live_dir / "run.mcap").read_bytes() == (plain_dir / "run.mcap").read_bytes()
     assert main(["run", str(cfg), "--live", "not an address", "--logs", str(tmp_path / "bad")]) == 2
 
