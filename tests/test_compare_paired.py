@@ -124,7 +124,12 @@ def test_the_figure_titles_say_what_each_panel_shows(logs, monkeypatch):
 
     drawn = {}
     real = figures.panel_chart
-    monkeypatch.setattr(figures, "panel_chart", lambda path, *a, **k: drawn.setdefault(path.name, (a, k)) and real(path, *a, **k))
+
+    def recording(path, *args, **options):  # draws as before, and keeps what each figure was given
+        drawn[path.name] = (args, options)
+        return real(path, *args, **options)
+
+    monkeypatch.setattr(figures, "panel_chart", recording)
     compare(logs, campaign="pair", by="geometry.eta")
     (_, _, _, title), options = drawn["tolerance_position_p95.png"]
     assert title == "position_p95 against geometry.eta (tolerance; band: 95 % interval)", title

@@ -362,7 +362,8 @@ def _saving_server(path):
 
 
 def _rows_received(path):
-    """``{recording id: rows}`` in the ``.rrd`` a server is still writing (``{}`` while it cannot be read whole)."""
+    """``({recording id: rows}, None)`` of the ``.rrd`` a server is still writing, or ``({}, why)``
+    while it cannot be read (not there yet, a chunk half-written)."""
     import warnings
 
     import rerun.chunk as rc
@@ -371,9 +372,9 @@ def _rows_received(path):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # no footer yet: rerun reads the file by a whole scan, and says so
             reader = rc.RrdReader(str(path))
-            return {e.recording_id: sum(c.num_rows for c in reader.stream(store=e)) for e in reader.recordings()}
-    except Exception:  # noqa: BLE001 - a chunk being written: not whole yet
-        return {}
+            return {e.recording_id: sum(c.num_rows for c in reader.stream(store=e)) for e in reader.recordings()}, None
+    except Exception as exc:  # noqa: BLE001 - whatever rerun raises on a partial file; named if the wait times out
+        return {}, f"{type(exc).__name__}: {exc}"
 
 
 def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
@@ -388,8 +389,8 @@ def test_live_streams_every_row_and_leaves_the_files_unchanged(tmp_path):
         in_files = {s.run_id: sum(c.num_rows for c in rc.RrdReader(str(tmp_path / "live" / s.campaign / s.run_id / "run.rrd")).store().stream()) for s in specs}
         assert min(in_files.values()) > 50
         deadline = time.monotonic() + 300  # readiness: every row of every run has reached the server's file
-        while (got := _rows_received(received)) != in_files:
-            assert time.monotonic() < deadline, f"the server received {got} rows, the runs' files hold {in_files}"
+        while (got := _rows_received(received))[0] != in_files:
+            assert time.monotonic() < deadline, f"the server's file holds {got[0]} rows ({got[1] or 'read whole'}), the runs' files {in_files}"
             time.sleep(0.1)
     assert run_campaign(cfg, logs_root=tmp_path / "files", progress=False).ok
     for spec in specs:

@@ -52,8 +52,9 @@ SERIES = (
 )
 
 
-#: The statistics whose 95 % interval the recording draws as a band.
-BANDS = ("position_rms", "position_p95")
+#: The statistics whose 95 % interval the recording draws as a band: ``{metric: legend name}``
+#: (the view's title names the quantity and its unit).
+BANDS = {"position_rms": "RMS: 95 % interval", "position_p95": "p95: 95 % interval"}
 
 
 def study_distribution(tc):
@@ -174,10 +175,9 @@ class ToleranceKind(Kind):
     def log_record(self, rr, record, points):
         """The 95 % interval bands of the running RMS and p95, the share that does not assemble,
         the workspace points coloured by the running per-pose p95."""
-        for metric in BANDS:
+        for metric, name in BANDS.items():
             lo, hi = record.get(f"{metric}_ci_low", np.nan), record.get(f"{metric}_ci_high", np.nan)
             if np.isfinite(lo) and np.isfinite(hi):
-                name = f"{metric.removeprefix('position_')}: 95 % interval"  # the band of the view's title quantity
                 rr.scalar(f"derived/{metric}/upper", hi, name=name, color=[160, 160, 160], width=1.0)
                 rr.scalar(f"derived/{metric}/lower", lo, name=name, color=[160, 160, 160], width=1.0)
         if "p_no_assembly" in record:
