@@ -21,6 +21,7 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.execution.runner import run_campaign
 from pipeline.tracking.catalog import Catalog
 from pipeline.tracking.store import is_complete
+from ucr3core import Geometry, Workspace, forward_kinematics, inverse_kinematics
 
 TOLERANCE = """
 [experiment]
@@ -622,23 +623,27 @@ def test_numbas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, ex
     assert out == str(expected)
 
 
+def _kernel_signatures():
+    """``{(module, kernel): signatures compiled in this process}`` of every numba kernel."""
+    from numba.core.registry import CPUDispatcher
+
+    from ucr3core import _fk_continuation, _fk_lanes, _fk_newton, _stats_numba
+
+    return {
+        (mod.__name__, name): set(f.signatures)
+        for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
+        for name, f in vars(mod).items()
+        if isinstance(f, CPUDispatcher)
+    }
+
+
 def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use():
     """compile_kernels() (what a campaign runs in the parent before its workers start) leaves
     nothing to compile for a run of each shipped campaign: no run's duration holds compilation."""
-    from numba.core.registry import CPUDispatcher
-
     from pipeline.kinds import get
-    from ucr3core import _fk_continuation, _fk_lanes, _fk_newton, _stats_numba
     from ucr3core.warmup import compile_kernels
 
-    def signatures():
-        return {
-            (mod.__name__, name): set(f.signatures)
-            for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
-            for name, f in vars(mod).items()
-            if isinstance(f, CPUDispatcher)
-        }
-
+    signatures = _kernel_signatures
     compile_kernels()
     before = signatures()
     root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
@@ -652,6 +657,26 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
             get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
     new = {k: v - before.get(k, set()) for k, v in signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_one_pose_from_writeable_arrays_compiles_nothing_after_the_warm_up(backend):
+    """forward_kinematics of one pose (lengths (3,), a guess (7,), writeable, as a user types them)
+    from home and from a guess uses the kernels compile_kernels() compiled: a write flag is part of
+    numba's argument type, and a second signature of the continuation costs 20 to 40 s cold."""
+    from ucr3core.warmup import compile_kernels
+
+    compile_kernels()
+    before = _kernel_signatures()
+    g = Geometry.paper(1.36)
+    pose = Workspace().sample(g, 2, rng=1).poses[1].copy()
+    lengths = inverse_kinematics(g, pose).copy()
+    perturbed = g.perturbed(g.tolerances * 0.7)
+    for guess in (None, pose):
+        got, ok = forward_kinematics(perturbed, lengths, guess, backend=backend)
+        assert ok and np.linalg.norm(got[:3] - pose[:3]) < 5.0
+    new = {k: v - before.get(k, set()) for k, v in _kernel_signatures().items() if v - before.get(k, set())}
+    assert not new, f"compiled by a one-pose call, not by compile_kernels: {sorted(n for _, n in new)}"
 
 
 def test_numbas_cache_says_whether_the_kernels_must_compile(tmp_path):

@@ -281,9 +281,7 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     continuation = (RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION, NOMINAL_GUESS_TOL)
     A, a, dr, L = geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE
     if compiled_kernels(backend) is not None:
-        return _fk_continuation.home_branch(
-            A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths), np.ascontiguousarray(guess), bool(given), *args, CONTRACTION, *continuation
-        )
+        return _fk_continuation.home_branch(A, a, geometry.axes, dr, L, _read_only(lengths), _read_only(guess), bool(given), *args, CONTRACTION, *continuation)
     # the NumPy path: the certified Newton here, the rest by the compiled continuation
     p0, q0 = origin_from_pose(guess, L)
     state = loop_state(nominal, guess)
@@ -298,7 +296,7 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
     rest = np.flatnonzero(~certified)
     if rest.size:
         p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_continuation.home_branch(
-            A, a, geometry.axes, dr, L, lengths[rest], guess[rest], bool(given), *args, 0.0, *continuation
+            A, a, geometry.axes, dr, L, _read_only(lengths[rest]), _read_only(guess[rest]), bool(given), *args, 0.0, *continuation
         )
     ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
     near = np.flatnonzero((status == FK_CONVERGED) & (np.abs(ratio) < POLISH_RATIO))
@@ -307,6 +305,16 @@ def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
         p[near], q[near] = pp, qq
     f, _w, _d = _residual(p, q, An, an, geometry.axes, lengths + dr)
     return p, canonical_quaternion(q), status, np.max(np.abs(f), axis=-1), s, how
+
+
+def _read_only(x: np.ndarray) -> np.ndarray:
+    """A C-contiguous, read-only view of ``x`` (a copy only when ``x`` is not contiguous).
+    numba compiles a kernel once per argument type, and an array's write flag is part of its
+    type: the warm-up's arrays are read-only, so a caller's writeable ones would compile the
+    continuation again (tens of seconds on a cold cache)."""
+    view = np.ascontiguousarray(x).view()
+    view.setflags(write=False)
+    return view
 
 
 @functools.lru_cache(maxsize=64)
