@@ -10,6 +10,7 @@ the config can take :data:`BACKENDS` from it cheaply.
 """
 
 import contextlib
+import sys
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, ClassVar, Literal
@@ -28,7 +29,11 @@ DEFAULT_BACKEND: Backend = "loky"
 
 
 def current_dask_task():
-    """``(worker, key)`` when this thread runs a Dask task, else None (read in the task's own thread)."""
+    """``(worker, key)`` when this thread runs a Dask task, else None (read in the task's own thread).
+    A process that has not imported ``distributed`` is no Dask worker: it is not imported here
+    (about 0.7 s of every loky worker's start)."""
+    if "distributed" not in sys.modules:
+        return None
     try:
         from distributed import get_worker
         from distributed.worker import thread_state
