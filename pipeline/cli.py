@@ -4,6 +4,7 @@ Exit status: 0 on success, 1 when runs failed, 2 on bad input.
 """
 
 import argparse
+import functools
 import os
 import pathlib
 import sqlite3
@@ -268,7 +269,13 @@ def _overrides_and_staleness(p):
 
 
 def build_parser():
-    LOGS = default_logs()
+    """The ``ucr3`` parser, with the logs root's default from ``$UCR3_LOGS`` now (one parser per
+    default, built once: argparse's translated strings cost about 0.1 s a build)."""
+    return _parser(default_logs())
+
+
+@functools.lru_cache(maxsize=4)
+def _parser(LOGS):
     parser = argparse.ArgumentParser(prog="ucr3", description="Tolerance analysis and calibration of a 3-UCR parallel manipulator.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
