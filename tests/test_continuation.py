@@ -24,13 +24,13 @@ def residual(x, A, a, u, t):
     return np.concatenate([np.linalg.norm(d, axis=-1) - t, np.einsum("nik,ik->ni", d, u)], axis=-1)
 
 
-def fd_jacobian(x, *args, h=1e-6):
-    cols = []
-    for k in range(6):
-        e = np.zeros(6)
-        e[k] = h
-        cols.append((residual(x + e, *args) - residual(x - e, *args)) / (2 * h))
-    return np.stack(cols, axis=-1)
+def fd_jacobian(x, A, a, u, t, h=1e-6):
+    """Central differences of :func:`residual`, (n, 6, 6): the 12 shifted copies of the batch in one call."""
+    n = len(x)
+    shifts = h * np.eye(6)[:, None, :]  # (6 steps, 1, 6)
+    X = np.concatenate([x + shifts, x - shifts]).reshape(12 * n, 6)
+    r = residual(X, np.tile(A, (12, 1, 1)), np.tile(a, (12, 1, 1)), u, np.tile(t, (12, 1))).reshape(2, 6, n, 6)
+    return np.moveaxis((r[0] - r[1]) / (2 * h), 0, -1)
 
 
 def newton(x, args, iters=6):
@@ -113,7 +113,7 @@ def near_singular_poses(geometry, n, rng, fraction=(0.95, 1.0)):
             return np.linalg.det(loop_state(geometry, pose_from_tilt(geometry, z, r * c, r * s)).jacobian)
 
         rs = np.linspace(0.0, 0.95, 96)
-        signs = np.sign([det(r) for r in rs])
+        signs = np.sign(det(rs))
         if signs[0] <= 0 or np.all(signs > 0):
             continue
         k = int(np.argmax(signs <= 0))
