@@ -17,8 +17,15 @@ def test_table2_columns_that_reproduce():
     np.testing.assert_array_equal(t["home-branch FK recovers pose"], [False, True, True, True, True, True])
 
 
-def test_ucr3_paper_writes_the_reproduction(tmp_path, capsys):
-    assert main(["paper", "--out", str(tmp_path), "--n-poses", "256"]) == 0
+@pytest.fixture(scope="module")
+def reproduction(tmp_path_factory):
+    """``(folder, result)`` of one reproduction (128 poses, seed 3), shared by the tests below."""
+    folder = tmp_path_factory.mktemp("paper") / "a"
+    return folder, run_paper(folder, n_poses=128, seed=3)
+
+
+def test_ucr3_paper_writes_the_reproduction_and_the_same_seed_gives_the_same_files(reproduction, tmp_path, capsys):
+    assert main(["paper", "--out", str(tmp_path), "--n-poses", "128", "--seed", "3"]) == 0
     out = capsys.readouterr().out
     assert "[holds] The drive limbs" in out
     doc = (tmp_path / "paper-reproduction.md").read_text()
@@ -30,13 +37,9 @@ def test_ucr3_paper_writes_the_reproduction(tmp_path, capsys):
     fig4 = pd.read_csv(tmp_path / "figures" / "fig4_sensitivity_vs_eta.csv", index_col=0)
     assert len(fig4) >= 5 and (fig4["workspace volume"] > 0).all()
     assert not list(tmp_path.rglob("*.tmp"))  # atomic writes leave no temporaries
-
-
-def test_same_seed_same_files(tmp_path):
-    run_paper(tmp_path / "a", n_poses=128, seed=3)
-    run_paper(tmp_path / "b", n_poses=128, seed=3)
+    earlier, _ = reproduction  # the same seed, computed again through the command: the same bytes
     for f in ("paper-reproduction.md", "figures/fig3_sensitivity.csv", "figures/fig3_sensitivity.png"):
-        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+        assert (earlier / f).read_bytes() == (tmp_path / f).read_bytes(), f
 
 
 def test_bad_option_exit_status_2(tmp_path, capsys):
@@ -47,13 +50,13 @@ def test_bad_option_exit_status_2(tmp_path, capsys):
     assert exc.value.code == 2
 
 
-def test_report_states_the_computed_verdicts_and_findings(tmp_path):
+def test_report_states_the_computed_verdicts_and_findings(reproduction):
     """The Markdown is a template filled with computed values: its claim rows carry
     the verdicts of the predicates, and a finding that turns out otherwise reads otherwise."""
     from pipeline.paper.report import context, render
 
-    result = run_paper(tmp_path, n_poses=128, seed=1)
-    ctx = context(result, 128, 1)
+    _, result = reproduction
+    ctx = context(result, 128, 3)
     doc = render(ctx)
     for claim in result.claims:
         assert f"| {claim.text} | **{claim.verdict}** | {claim.criterion} |" in doc
