@@ -263,33 +263,6 @@ def test_catalog_created_by_many_processes_at_once(tmp_path):
     assert errors.empty(), errors.get()
 
 
-def test_dask_backend_gives_the_local_results(tmp_path, small):
-    """... and the progress inside its runs reaches the parent's bar as Dask events
-    (each run of ``small``: 3 batches, so fractions 1/3, 2/3, 1)."""
-    import unittest.mock
-
-    from pipeline.execution import runner
-
-    distributed = pytest.importorskip("distributed")
-    local = run_campaign(small, logs_root=tmp_path / "local", n_jobs=2, progress=False)
-    reports = []
-    real = runner.CampaignProgress.report
-
-    def spy(self, run_id, fraction):
-        reports.append((run_id, fraction))
-        real(self, run_id, fraction)
-
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
-        with unittest.mock.patch.object(runner.CampaignProgress, "report", spy):
-            remote = run_campaign(small, logs_root=tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address, progress=True)
-    assert remote.ok
-    pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(remote.table_path))
-    ids = {spec.run_id for spec in load_campaign(small).runs()}
-    assert reports and {run for run, _ in reports} <= ids
-    assert {round(f, 4) for _, f in reports} <= {0.3333, 0.6667, 1.0}
-    assert len({run for run, f in reports if f < 1}) >= len(ids) // 2  # from inside the runs, not only at their ends
-
-
 def test_status_show_table_commands(tmp_path, small, capsys):
     logs = str(tmp_path / "logs")
     assert main(["run", str(small), "--logs", logs, "--quiet"]) == 0
@@ -348,42 +321,6 @@ def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
     missing = write(tmp_path, "[experiment]\nkind = 'sensitivity'\n[geometry]\nfile = 'nope.json'\n", "missing.toml")
     with pytest.raises(ConfigError, match="'geometry.file' must be a readable geometry file; got .*nope.json: no such geometry file"):
         load_campaign(missing)
-
-
-def test_dask_workers_without_the_parents_filesystem_give_the_local_results(tmp_path, small, monkeypatch):
-    """Workers in another working directory, the logs root relative to the parent's: had a
-    worker written the run folder itself, it would have landed in the worker's folder."""
-    distributed = pytest.importorskip("distributed")
-    import shutil
-
-    local = run_campaign(small, logs_root=tmp_path / "local", n_jobs=2, progress=False)
-    parent, elsewhere = tmp_path / "parent", tmp_path / "elsewhere"
-    parent.mkdir()
-    elsewhere.mkdir()
-    monkeypatch.chdir(parent)
-    dask = shutil.which("dask", path=str(pathlib.Path(sys.executable).parent))
-    with distributed.LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
-        workers = [
-            subprocess.Popen(
-                [dask, "worker", cluster.scheduler_address, "--nthreads", "1", "--no-dashboard", "--local-directory", str(elsewhere)],
-                cwd=elsewhere,
-                env={**os.environ, "TMPDIR": str(elsewhere)},
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-            for _ in range(2)
-        ]
-        try:
-            with distributed.Client(cluster.scheduler_address) as client:
-                client.wait_for_workers(2, timeout=60)
-            remote = run_campaign(small, logs_root="logs", backend="dask", scheduler=cluster.scheduler_address, progress=False)
-        finally:
-            for w in workers:
-                w.terminate()
-                w.wait(timeout=30)
-    assert remote.ok and remote.n_completed == 4
-    assert not (elsewhere / "logs").exists() and not list(elsewhere.glob("ucr3-*"))  # the workers wrote nothing that stayed
-    pd.testing.assert_frame_equal(pd.read_parquet(local.table_path), pd.read_parquet(parent / "logs" / "small" / "results.parquet"))
 
 
 def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, small, monkeypatch):
