@@ -391,7 +391,7 @@ def test_a_disk_that_fills_during_a_run_is_one_line_exit_1_and_nothing_half_writ
     assert not list(small_disk.glob("ucr3-small-*"))  # the scratch folders went with the failure
     (small_disk / "filler").unlink()
     if full == "logs":
-        again = _ucr3(["run", str(small), "--logs", str(logs), "--quiet"])
+        again = _ucr3(["run", str(small), "--logs", str(logs), "--quiet", "execution.n_jobs=1"])  # the same command
         assert again.returncode == 0, again.stderr
         assert len(list(camp.glob("small-*/result.json"))) == len(load_campaign(small).runs())
 
@@ -413,7 +413,7 @@ def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_i
     try:
         small = write(tmp_path, TINY.format(name="small", extra=""))
         logs = disk / "logs"
-        assert _ucr3(["run", str(small), "--logs", str(logs), "--quiet"]).returncode == 0
+        assert _ucr3(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]).returncode == 0  # in its process: no workers to start
         run_id = load_campaign(small).runs()[0].run_id
         assert subprocess.run(["mount", "-o", "remount,ro", str(disk)], capture_output=True, check=False).returncode == 0
         with pytest.raises(OSError):
