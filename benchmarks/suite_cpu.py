@@ -1,4 +1,5 @@
-"""Where the test suite's CPU time goes: the README's test command, ``python -m pytest``, with a
+"""Where the test suite's CPU time goes: the suite in one pytest process (``python -m pytest``,
+without the README's xdist workers, so that pytest's own process is one group), with a
 ``sitecustomize`` on ``PYTHONPATH`` that writes each Python process's CPU time (user + system,
 ``getrusage`` at exit) to a file; the processes are then grouped by what they are.
 

@@ -11,6 +11,7 @@ pytest's code.
 import argparse
 import os
 import pathlib
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -19,8 +20,17 @@ import time
 from benchmarks.machine import busy, machine_line
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-#: The README's test command's pytest-xdist workers (``--serial`` leaves them out).
-README_WORKERS = ["-n", "3", "--dist", "worksteal"]
+
+
+def readme_workers():
+    """The pytest-xdist options of the README's test command, read from ``.ci/run`` (which runs
+    exactly that command): ``["-n", "3", "--dist", "worksteal"]``."""
+    words = shlex.split((ROOT / ".ci" / "run").read_text().strip().splitlines()[-1])
+    args = words[words.index("pytest") + 1 :]
+    return [w for i, w in enumerate(args) if w in ("-n", "--dist") or (i and args[i - 1] in ("-n", "--dist"))]
+
+
+README_WORKERS = readme_workers()
 
 
 def main(argv=None):

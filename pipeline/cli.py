@@ -270,7 +270,7 @@ def _overrides_and_staleness(p):
 
 def build_parser():
     """The ``ucr3`` parser, with the logs root's default from ``$UCR3_LOGS`` now (one parser per
-    default, built once: argparse's translated strings cost about 0.1 s a build)."""
+    default, built once: argparse's translated strings cost about 25 ms a build, and tests call ``main`` hundreds of times)."""
     return _parser(default_logs())
 
 

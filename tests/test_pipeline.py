@@ -580,9 +580,8 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
     from pipeline.kinds import get
     from ucr3core.warmup import compile_kernels
 
-    signatures = _kernel_signatures
     compile_kernels()
-    before = signatures()
+    before = _kernel_signatures()
     root = pathlib.Path(__file__).resolve().parents[1] / "experiments"
     smaller = {"tolerance_design.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "design.max_iter=2"]}  # the same kernels, less work
     for path in sorted(root.glob("*.toml")):
@@ -592,12 +591,12 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
                 continue
             kinds_seen.add(spec.config.kind)
             get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
-    new = {k: v - before.get(k, set()) for k, v in signatures().items() if v - before.get(k, set())}
+    new = {k: v - before.get(k, set()) for k, v in _kernel_signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_one_pose_from_writeable_arrays_compiles_nothing_after_the_warm_up(backend):
+def test_writeable_arrays_of_one_pose_or_a_batch_compile_nothing_after_the_warm_up(backend):
     """forward_kinematics of one pose (lengths (3,), a guess (7,), writeable, as a user types them)
     from home and from a guess uses the kernels compile_kernels() compiled: a write flag is part of
     numba's argument type, and a second signature of the continuation costs 20 to 40 s cold."""
@@ -606,12 +605,11 @@ def test_one_pose_from_writeable_arrays_compiles_nothing_after_the_warm_up(backe
     compile_kernels()
     before = _kernel_signatures()
     g = Geometry.paper(1.36)
-    pose = Workspace().sample(g, 2, rng=1).poses[1].copy()
-    lengths = inverse_kinematics(g, pose).copy()
+    poses = Workspace().sample(g, 3, rng=1).poses.copy()  # writeable, as a user's own arrays are
     perturbed = g.perturbed(g.tolerances * 0.7)
-    for guess in (None, pose):
-        got, ok = forward_kinematics(perturbed, lengths, guess, backend=backend)
-        assert ok and np.linalg.norm(got[:3] - pose[:3]) < 5.0
+    for pose, guess in [(poses[1], None), (poses[1], poses[1]), (poses, None), (poses, poses)]:  # one pose, and a batch
+        got, ok = forward_kinematics(perturbed, inverse_kinematics(g, pose).copy(), guess, backend=backend)
+        assert np.all(ok) and np.all(np.linalg.norm(got[..., :3] - pose[..., :3], axis=-1) < 5.0)
     new = {k: v - before.get(k, set()) for k, v in _kernel_signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled by a one-pose call, not by compile_kernels: {sorted(n for _, n in new)}"
 
