@@ -19,18 +19,36 @@ def machine_line():
 BUSY_LOOP = "import time\nwhile True:\n    sum(i * i for i in range(10_000))\n"
 
 
-class busy:
-    """``with busy(n):`` ``n`` processes that each keep one core busy (pure-Python loops), ended
-    (their process group) on leaving, so a figure can be measured on a loaded machine."""
+#: How ``busy`` places its processes for the kernel's scheduler. Linux with autogroup
+#: (``/proc/sys/kernel/sched_autogroup_enabled``) shares the cores between sessions first, then
+#: between the processes of a session: "each" (every busy process a session of its own, like
+#: two users' jobs: with the suite's session, three equal shares of the 2 cores), "one" (both in
+#: one session of their own, like another terminal's ``make -j2``: the suite's session gets
+#: half), "same" (in the caller's session, peers of the suite's processes).
+BUSY_SESSIONS = ("each", "one", "same")
 
-    def __init__(self, n: int):
-        self.n, self.procs = int(n), []
+
+class busy:
+    """``with busy(n, sessions="each"):`` ``n`` processes that each keep one core busy
+    (pure-Python loops), placed in sessions as :data:`BUSY_SESSIONS` says, ended (their process
+    groups) on leaving, so a figure can be measured on a loaded machine."""
+
+    def __init__(self, n: int, sessions: str = "each"):
+        if sessions not in BUSY_SESSIONS:
+            raise ValueError(f"sessions must be one of {BUSY_SESSIONS}, got {sessions!r}")
+        self.n, self.sessions, self.procs = int(n), sessions, []
 
     def __enter__(self):
         import subprocess
         import sys
 
-        self.procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP], start_new_session=True) for _ in range(self.n)]
+        if self.sessions == "one" and self.n:  # a session leader that starts the loops and waits
+            loops = f"[subprocess.Popen([sys.executable, '-c', {BUSY_LOOP!r}]) for _ in range({self.n})]"
+            starter = f"import subprocess, sys\nfor p in {loops}:\n    p.wait()\n"
+            self.procs = [subprocess.Popen([sys.executable, "-c", starter], start_new_session=True)]
+        else:
+            where = {"start_new_session": True} if self.sessions == "each" else {"process_group": 0}  # a group each: ended by killpg
+            self.procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP], **where) for _ in range(self.n)]
         return self
 
     def __exit__(self, *exc):
