@@ -375,7 +375,9 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
 
 def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_again(tmp_path, capsys, monkeypatch):
     """SIGKILL to the campaign process only: its loky workers notice within seconds and exit;
-    ``ucr3 status`` shows the runs it had in flight as interrupted; running it again completes."""
+    ``ucr3 status`` shows the runs it had in flight as interrupted; running it again completes.
+    Each run takes about 3 s in its worker on an idle machine (16,000 samples over 100 poses, one
+    thread), and the kill comes as soon as both are logging iterations, well inside them."""
     cfg = write(
         tmp_path,
         """
@@ -385,7 +387,7 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
         [workspace]
         n_poses = 100
         [tolerance]
-        n_samples = 60000
+        n_samples = 16000
         batch_size = 500
         sobol_samples = 0
         [sweep]
@@ -417,7 +419,6 @@ def test_a_killed_campaign_shows_interrupted_its_workers_exit_and_it_completes_a
                     break
             time.sleep(0.2)
         assert len(running) == 2 and len(workers) >= 2 and len(logged) == 2, "the campaign never had its two runs in flight"
-        time.sleep(1.0)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()

@@ -396,10 +396,11 @@ def test_a_disk_that_fills_during_a_run_is_one_line_exit_1_and_nothing_half_writ
         assert len(list(camp.glob("small-*/result.json"))) == len(load_campaign(small).runs())
 
 
-def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_in_one_line(tmp_path):
+def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_in_one_line(tmp_path, capfd):
     """A logs root on a file system mounted read-only (root ignores permission bits; a
-    read-only mount it cannot): status, show, table and replay --mcap work; run exits 1 with
-    one line naming the file it could not write."""
+    read-only mount it cannot): status, show, table and replay --mcap work (here, in this
+    process: they start nothing); run exits 1 with one line naming the file it could not write
+    (in a process of its own, to see all it prints)."""
     import shutil
     import subprocess
 
@@ -413,15 +414,18 @@ def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_i
     try:
         small = write(tmp_path, TINY.format(name="small", extra=""))
         logs = disk / "logs"
-        assert _ucr3(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]).returncode == 0  # in its process: no workers to start
+        assert run_campaign(small, logs_root=logs, n_jobs=1, progress=False).ok
         run_id = load_campaign(small).runs()[0].run_id
         assert subprocess.run(["mount", "-o", "remount,ro", str(disk)], capture_output=True, check=False).returncode == 0
         with pytest.raises(OSError):
             (logs / "probe").write_text("x")  # read-only for root too
+        capfd.readouterr()
         for args in (["status"], ["show", run_id], ["table", "small"], ["replay", run_id, "--mcap"]):
-            proc = _ucr3([*args, "--logs", str(logs)])
-            assert proc.returncode == 0 and "Traceback" not in proc.stderr, (args, proc.stderr)
-        assert _ucr3(["status", "--logs", str(logs)]).stdout.strip() == "small: 4 complete"
+            code = main([*args, "--logs", str(logs)])
+            out, err = capfd.readouterr()
+            assert code == 0 and "Traceback" not in err, (args, err)
+            if args == ["status"]:
+                assert out.strip() == "small: 4 complete"
         other = write(tmp_path, TINY.format(name="other", extra=""), name="other.toml")
         proc = _ucr3(["run", str(other), "--logs", str(logs), "--quiet"])
         lines = _own_lines(proc.stderr)
