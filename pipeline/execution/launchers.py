@@ -189,7 +189,8 @@ def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
 
 
 def make_launcher(backend: Backend, n_jobs: int, scheduler: str | None = None) -> Launcher:
-    """The launcher of ``backend``; one local job runs sequentially."""
+    """The launcher of ``backend``; one local job (``n_jobs=1``: one worker asked for, or one run
+    to compute) runs sequentially, in this process."""
     if backend == "loky" and n_jobs == 1:
         backend = "sequential"
     return LAUNCHERS[backend](n_jobs, scheduler)

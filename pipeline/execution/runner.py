@@ -331,9 +331,10 @@ def _compute(pending: list, launch: Launch, job: Job, commit: Committer) -> None
     as it returns. A local worker that is lost (killed, out of memory) breaks joblib's pool:
     the runs it had started are then each retried once, alone on a fresh worker (so that a
     second loss is that run's own, and marks it failed with one line naming the cause), and
-    the others go on in parallel."""
+    the others go on in parallel. One run left to compute goes in this process: a pool of local
+    workers would only add its start (seconds of imports and kernel loading per worker)."""
     queue = list(range(len(pending)))
-    flight = pathlib.Path(tempfile.mkdtemp(prefix="ucr3-flight-")) if launch.backend == "loky" and launch.n_jobs > 1 else None
+    flight = pathlib.Path(tempfile.mkdtemp(prefix="ucr3-flight-")) if launch.backend == "loky" and min(launch.n_jobs, len(pending)) > 1 else None
     job = dataclasses.replace(job, flight_dir=str(flight) if flight else None)
     lost_errors = _lost_worker_errors() if flight else ()
     try:
@@ -346,7 +347,7 @@ def _compute(pending: list, launch: Launch, job: Job, commit: Committer) -> None
                     yield i, pending[i], job
 
             try:
-                with make_launcher(launch.backend, launch.n_jobs, launch.scheduler) as launcher:
+                with make_launcher(launch.backend, min(launch.n_jobs, len(queue)), launch.scheduler) as launcher:
                     launcher.subscribe_progress(commit.bar.report)
                     for i, out in launcher.map(indexed_run, dispatched(queue)):
                         returned.add(i)
