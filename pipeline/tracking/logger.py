@@ -73,6 +73,7 @@ class RunLogger:
         self._done = False
         self._points = None
         self._last = 0
+        self._legends: dict = {}  # field: (legend, colour) of its history series, worked out once
 
     def __enter__(self):
         return self
@@ -105,12 +106,17 @@ class RunLogger:
         rr.time(i)
         for k, v in message.items():
             if k != "iteration" and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and not k.endswith(CI_SUFFIXES):
-                unit = unit_of(k, self.kind.units)
-                label = k.removesuffix(f"_{unit.label}") if unit.label else k  # "rms_mm" is "rms / mm", not "rms mm / mm"
-                rr.scalar(f"history/{k}", v, name=unit.axis(label.replace("_", " ")), color=SERIES_COLORS.get(k.rsplit("_", 1)[-1]))
+                name, color = self._legends.get(k) or self._legends.setdefault(k, self._legend(k))
+                rr.scalar(f"history/{k}", v, name=name, color=color)
         self.kind.log_record(rr, record, self._points)
         for s in self.sinks:
             s.end_iteration()
+
+    def _legend(self, field):
+        """The legend (with its unit) and colour of the history series of ``field``."""
+        unit = unit_of(field, self.kind.units)
+        label = field.removesuffix(f"_{unit.label}") if unit.label else field  # "rms_mm" is "rms / mm", not "rms mm / mm"
+        return unit.axis(label.replace("_", " ")), SERIES_COLORS.get(field.rsplit("_", 1)[-1])
 
     def summary(self, i, metrics, view=None):
         """The final metrics, at the time of the last iteration, and what the

@@ -133,21 +133,26 @@ class RerunSink(FileSink):
         if params:
             self.rec.send_property("parameters", rr.AnyValues(**{re.sub(r"\W", "_", k): v for k, v in params.items()}))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._named = set()
+        self._iteration = 0
+        self._series: dict = {}  # path: ([iteration, ...], [value, ...]) since the last flush
 
     def time(self, i):
-        self.rec.set_time("iteration", sequence=int(i))
+        self._iteration = int(i)
+        self.rec.set_time("iteration", sequence=self._iteration)
 
     def scalar(self, path, value, name=None, color=None, width=None):
-        """One value of the series at ``path``; its legend ``name`` (with unit) is
-        logged once, static, and flushed before the first value (a static and a
-        temporal chunk of one entity in one flush come out in either order, and
-        the recordings of two runs would differ)."""
-        if path not in self._named:
-            self._named.add(path)
+        """One value of the series at ``path``, at the current iteration. Its legend ``name``
+        (with unit) is logged once, static; the values wait for the sink's next flush and go
+        out as one column per series (``send_columns``: a ``log`` call per value cost some
+        0.1 ms, most of a long calibration's logging), after the legends, so that a static
+        and a temporal chunk of one entity never share a flush (they would come out in either
+        order, and the recordings of two runs would differ)."""
+        if path not in self._series:
+            self._series[path] = ([], [])
             self.rec.log(path, self.rr.SeriesLines(names=name or path.rsplit("/", 1)[-1], colors=color, widths=width), static=True)
-            self._flush_or_raise()
-        self.rec.log(path, self.rr.Scalars([float(value)]))
+        iterations, values = self._series[path]
+        iterations.append(self._iteration)
+        values.append(float(value))
 
     def bars(self, name, bars, colors=None):
         """The bar chart ``bars`` (a :class:`~.view.Bars`): one entity ``bars/<name>/<bar name>``
@@ -225,12 +230,23 @@ class RerunSink(FileSink):
         )
 
     def _flush(self):
+        """Everything logged so far, then the series' values since the last flush, one column
+        each, in the order the series were first logged."""
         self._flush_or_raise()
+        rr, sent = self.rr, False
+        for path, (iterations, values) in self._series.items():
+            if iterations:
+                rr.send_columns(path, indexes=[rr.TimeColumn("iteration", sequence=iterations)], columns=rr.Scalars.columns(scalars=values), recording=self.rec)
+                iterations.clear()
+                values.clear()
+                sent = True
+        if sent:
+            self._flush_or_raise()
 
     def _close(self):
         if abandoned(self.rec):  # its writer died at a flush that raised: nothing more reaches the file
             return
-        self._flush_or_raise()
+        self._flush()
         self.rec.disconnect()
 
     def _flush_or_raise(self):
