@@ -149,8 +149,10 @@ class Sweep:
         point, seed, point_index = self[i]
         stream, first = self._streams[point_index]
         run_config = self._config(campaign, point)
-        point = typed(point, run_config)
-        reference = typed(self._points[first], run_config if first == point_index else self._reference(campaign, first))
+        data = run_config.to_dict()  # once per run: dataclasses.asdict is most of a large sweep's expansion
+        reference_config, reference_data = (run_config, data) if first == point_index else self._reference(campaign, first)
+        point = typed(point, data)
+        reference = typed(self._points[first], reference_data)
         spec = RunSpec(
             campaign.name,
             i,
@@ -162,17 +164,19 @@ class Sweep:
             "",
             stream_index=stream,
             common_random_numbers=self.common_random_numbers,
-            reference=(run_config if first == point_index else self._reference(campaign, first)) if self.common_random_numbers else None,
+            reference=reference_config if self.common_random_numbers else None,
             reference_params=tuple(reference) if self.common_random_numbers else (),
         )
         digest = hashlib.sha256(canonical_json(spec.resolved()).encode()).hexdigest()
-        return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, run_config, dict(point)))
+        return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, data, dict(point)))
 
     def _reference(self, campaign, first):
-        """The run config of the reference point ``first`` (built once per campaign)."""
+        """The run config of the reference point ``first`` and its plain data (``to_dict()``),
+        built once per campaign."""
         cache = self._references
         if (id(campaign), first) not in cache:
-            cache[(id(campaign), first)] = self._config(campaign, self._points[first])
+            config = self._config(campaign, self._points[first])
+            cache[(id(campaign), first)] = (config, config.to_dict())
         return cache[(id(campaign), first)]
 
     @functools.cached_property
@@ -191,11 +195,11 @@ def _plain_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def typed(point: tuple, config: RunConfig) -> tuple:
-    """``point`` with each number as the run config holds it (``2`` for a float key is
-    ``2.0``, ``48.0`` for an integer key ``48``), so that the same computation has one
-    identity however its numbers were written (``[2, 2.0]``, ``scale=0.5,1``)."""
-    resolved = config.to_dict()
+def typed(point: tuple, resolved: dict) -> tuple:
+    """``point`` with each number as the run config holds it (``resolved``: its
+    :meth:`~pipeline.config.schema.RunConfig.to_dict`; ``2`` for a float key is ``2.0``, ``48.0``
+    for an integer key ``48``), so that the same computation has one identity however its
+    numbers were written (``[2, 2.0]``, ``scale=0.5,1``)."""
     out = []
     for key, value in point:
         node: object = resolved
@@ -219,13 +223,13 @@ def set_dotted(cfg: dict, key: str, value) -> None:
     node[parts[-1]] = value
 
 
-def overridden_values(campaign, config: RunConfig, swept: dict) -> tuple:
+def overridden_values(campaign, data: dict, swept: dict) -> tuple:
     """The keys a campaign's command-line overrides set to one value (not the sweep's, not a
-    swept key) with the value the run's config holds, ``((dotted key, value), ...)``."""
+    swept key) with the value the run's config holds (``data``: its
+    :meth:`~pipeline.config.schema.RunConfig.to_dict`), ``((dotted key, value), ...)``."""
     from .overrides import parse_override
 
     out = []
-    data = config.to_dict()
     for text in getattr(campaign, "overrides", ()) or ():
         o = parse_override(text)
         if o.sweeps or o.key.split(".")[0] == "sweep" or o.key in swept:
