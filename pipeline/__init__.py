@@ -23,3 +23,5 @@ that prints it. Each subpackage owns one role and may import only those below it
                           ``ucr3 calibrate``
 ========================  ===========================================================
 """
+
+import ucr3core  # noqa: F401  first, before numpy: its defaults for how idle OpenMP and OpenBLAS threads wait

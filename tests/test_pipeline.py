@@ -561,6 +561,17 @@ def test_numbas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, ex
     assert out == str(expected)
 
 
+@pytest.mark.parametrize("given, expected", [({}, "4"), ({"OPENBLAS_THREAD_TIMEOUT": "28"}, "28")])
+def test_openblas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, expected):
+    """ucr3core sets OPENBLAS_THREAD_TIMEOUT=4 on import, and importing pipeline (the CLI, a
+    worker) imports it before numpy, whose OpenBLAS reads the variable as it loads
+    (docs/benchmarks.md); a value the user set is kept."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
+    code = "import os, sys, pipeline; print(os.environ.get('OPENBLAS_THREAD_TIMEOUT'), 'numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, **given}, capture_output=True, text=True, check=True).stdout.strip()
+    assert out == f"{expected} False"
+
+
 def _kernel_signatures():
     """``{(module, kernel): signatures compiled in this process}`` of every numba kernel."""
     from numba.core.registry import CPUDispatcher

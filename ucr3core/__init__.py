@@ -35,5 +35,13 @@ import lazy_loader
 # (python -m benchmarks.bench_omp_wait, docs/benchmarks.md). A policy the user set is kept.
 if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+# numpy's OpenBLAS threads spin the same way (2**28 cycles by default) between the small matrix
+# products of the core (a design's linear model, the calibration's blocks of 64 poses): beside 2
+# busy processes a 1000 x 23 by 23 x 96 product took 11 ms instead of 0.35 ms, and two of the
+# design tests 34.5 s (22 CPU-s) instead of 19.5 s (12 CPU-s); alone 11.0 s (18 CPU-s) against
+# 11.5 s (12 CPU-s) (python -m benchmarks.bench_blas_wait, docs/benchmarks.md). OpenBLAS reads this when numpy
+# is first imported: import ucr3core (or pipeline) first, or set it yourself. A value set is kept.
+if "OPENBLAS_THREAD_TIMEOUT" not in os.environ:
+    os.environ["OPENBLAS_THREAD_TIMEOUT"] = "4"
 
 __getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

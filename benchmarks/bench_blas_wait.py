@@ -1,0 +1,55 @@
+"""How numpy's OpenBLAS threads wait, alone and on a busy machine: two of the design tests
+(``tests/test_design.py``, whose linear model is a small matrix product per bisection step, in
+this process on 2 BLAS threads) under each waiting policy, first alone, then beside ``--busy``
+processes that keep a core busy each (a session of their own each).
+
+Run from the repository root: ``python -m benchmarks.bench_blas_wait [--busy 2]``. Prints the
+machine and, per policy, the wall and CPU time of the tests. ``ucr3core`` sets
+``OPENBLAS_THREAD_TIMEOUT=4`` unless it is set; OpenBLAS's own default is 28 (idle threads spin
+for 2**28 cycles before they sleep).
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+from benchmarks.machine import busy, machine_line
+
+TESTS = ["tests/test_design.py", "-k", "confidence_and_costs or process_design_meets"]
+#: (name, environment): the policies compared.
+POLICIES = [
+    ("OPENBLAS_THREAD_TIMEOUT=28 (OpenBLAS's default)", {"OPENBLAS_THREAD_TIMEOUT": "28"}),
+    ("OPENBLAS_THREAD_TIMEOUT=4 (ucr3core's default)", {"OPENBLAS_THREAD_TIMEOUT": "4"}),
+    ("OPENBLAS_NUM_THREADS=1", {"OPENBLAS_NUM_THREADS": "1"}),
+]
+
+
+def timed(env):
+    """(wall s, CPU s) of the tests in a fresh process with ``env`` (without the variables set here)."""
+    base = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_THREAD_TIMEOUT", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    before, t = os.times(), time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *TESTS], env={**base, **env}, capture_output=True, text=True)
+    wall, after = time.perf_counter() - t, os.times()
+    if out.returncode:
+        raise SystemExit(out.stdout[-2000:])
+    return wall, (after.children_user - before.children_user) + (after.children_system - before.children_system)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--busy", type=int, default=2, help="busy processes beside the tests in the second pass (default 2)")
+    args = ap.parse_args(argv)
+    print(machine_line())
+    alone = {name: timed(env) for name, env in POLICIES}
+    with busy(args.busy):
+        loaded = {name: timed(env) for name, env in POLICIES}
+    for name, _ in POLICIES:
+        (aw, ac), (lw, lc) = alone[name], loaded[name]
+        print(f"{name:50s} alone {aw:5.1f} s ({ac:5.1f} CPU-s)   beside {args.busy} busy {lw:5.1f} s ({lc:5.1f} CPU-s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
