@@ -561,15 +561,30 @@ def test_numbas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, ex
     assert out == str(expected)
 
 
-@pytest.mark.parametrize("given, expected", [({}, "4"), ({"OPENBLAS_THREAD_TIMEOUT": "28"}, "28")])
-def test_openblas_threads_sleep_when_idle_unless_the_user_says_otherwise(given, expected):
-    """ucr3core sets OPENBLAS_THREAD_TIMEOUT=4 on import, and importing pipeline (the CLI, a
-    worker) imports it before numpy, whose OpenBLAS reads the variable as it loads
-    (docs/benchmarks.md); a value the user set is kept."""
+#: Prints OPENBLAS_THREAD_TIMEOUT as numpy starts to load (OpenBLAS reads it then), then imports the module named by argv[1].
+AT_NUMPY = """import os, sys
+class AtNumpy:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            print(os.environ.get("OPENBLAS_THREAD_TIMEOUT"))
+            sys.meta_path.remove(self)
+sys.meta_path.insert(0, AtNumpy())
+__import__(sys.argv[1])
+"""
+
+
+@pytest.mark.parametrize(
+    "module, given, expected",
+    [*((m, {}, "4") for m in ("ucr3core", "pipeline.execution.worker", "pipeline.cli", "ucr3")), ("ucr3core", {"OPENBLAS_THREAD_TIMEOUT": "28"}, "28")],
+)
+def test_openblas_threads_sleep_when_idle_unless_the_user_says_otherwise(module, given, expected):
+    """ucr3core sets OPENBLAS_THREAD_TIMEOUT=4 on import, and every entry point (the core, a
+    worker, the CLI, ``import ucr3``) imports it before numpy, whose OpenBLAS reads the variable
+    as it loads (docs/benchmarks.md); a value the user set is kept."""
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
-    code = "import os, sys, pipeline; print(os.environ.get('OPENBLAS_THREAD_TIMEOUT'), 'numpy' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], env={**env, **given}, capture_output=True, text=True, check=True).stdout.strip()
-    assert out == f"{expected} False"
+    code = AT_NUMPY if module != "ucr3core" else AT_NUMPY + "import numpy\n"
+    out = subprocess.run([sys.executable, "-c", code, module], env={**env, **given}, capture_output=True, text=True, check=True).stdout.strip()
+    assert out == expected
 
 
 def _kernel_signatures():

@@ -10,6 +10,9 @@
 :mod:`ucr3core`.
 """
 
+import ucr3core  # noqa: F401  first, before numpy (pandas): its defaults for how idle OpenMP and OpenBLAS threads wait
+
+# isort: split
 import pandas as pd
 
 from pipeline.config import Campaign, ConfigError, load_campaign
