@@ -13,17 +13,23 @@ SEEDS = 100
 METRICS = ("position_p95", "position_rms", "orientation_p95", "position_mean")
 
 
+@pytest.fixture(scope="module")
+def reference():
+    """The population's statistics: a run with 32 x the samples and 32 x the poses of SMALL."""
+    n, m = SMALL
+    ref_poses = Workspace().sample(NOMINAL, 32 * m, rng=12345, method="random")
+    return tolerance_study(NOMINAL, ref_poses.lengths, 32 * n, rng=999, nominal_poses=ref_poses.poses, sobol_samples=0).summary()
+
+
 @pytest.fixture(scope="module", params=[("sobol", True), ("random", False)], ids=["sobol+control", "random"])
-def coverage(request):
+def coverage(request, reference):
     """The small case over SEEDS seeds (poses drawn uniformly at random: the jackknife's
-    independent units) against a reference run with 32 x the samples and 32 x the poses, with
-    the default sampling (randomized QMC, the linear model as control variate of the mean
-    square) and with plain random sampling."""
+    independent units) against the reference run, with the default sampling (randomized QMC,
+    the linear model as control variate of the mean square) and with plain random sampling."""
     sampling, control = request.param
     ws = Workspace()
     n, m = SMALL
-    ref_poses = ws.sample(NOMINAL, 32 * m, rng=12345, method="random")
-    ref = tolerance_study(NOMINAL, ref_poses.lengths, 32 * n, rng=999, nominal_poses=ref_poses.poses, sobol_samples=0).summary()
+    ref = reference
     runs = []
     for seed in range(SEEDS):
         s = ws.sample(NOMINAL, m, rng=seed, method="random")

@@ -326,8 +326,9 @@ def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
 def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, small, monkeypatch):
     """A compilation is announced once in the parent when numba's cache is cold, whatever it
     takes, and not when it is warm, however long loading takes on a busy machine (simulated:
-    2 s each); it is recorded apart from the runs' durations (workers compile nothing more:
-    numba's cache is shared)."""
+    0.4 s each, twice the time after which a compilation that cannot be told from the cache is
+    announced, made 0.2 s here); it is recorded apart from the runs' durations (workers compile
+    nothing more: numba's cache is shared)."""
     import pipeline.execution.runner as runner
     import ucr3core
 
@@ -340,17 +341,18 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
 
         return compiled
 
-    monkeypatch.setattr(runner, "ensure_compiled", compile_taking(2.0))
+    monkeypatch.setattr(runner, "COMPILE_NOTICE_AFTER_S", 0.2)
+    monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.4))
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: False)
-    assert runner.compile_in_parent(said.append) == 2.0
+    assert runner.compile_in_parent(said.append) == 0.4
     low, high = runner.COMPILE_RANGE_S
     notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
-    assert said == [notice, "compiled in 2 s (cached for the next runs)"]
+    assert said == [notice, "compiled in 0 s (cached for the next runs)"]
     said.clear()
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)
-    assert runner.compile_in_parent(said.append) == 2.0 and said == []  # a warm cache, a slow load: nothing to say
+    assert runner.compile_in_parent(said.append) == 0.4 and said == []  # a warm cache, a slow load: nothing to say
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: None)  # cannot tell: by the time it takes
-    assert runner.compile_in_parent(said.append) == 2.0 and len(said) == 2 and said[1].startswith("compiled in 2 s")
+    assert runner.compile_in_parent(said.append) == 0.4 and len(said) == 2 and said[1].startswith("compiled in 0 s")
     said.clear()
     monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.0))
     assert runner.compile_in_parent(said.append) == 0.0 and said == []
