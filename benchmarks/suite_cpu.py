@@ -95,6 +95,9 @@ def main(argv=None):
     summary = [line for line in out.splitlines() if " passed" in line or " failed" in line][-1:]
     total = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     print(f"{args.busy} busy processes: {summary[0] if summary else out[-500:]}; wall {wall:.0f} s")
+    for line in out.splitlines():  # pytest's short summary: which tests failed
+        if line.startswith(("FAILED ", "ERROR ")):
+            print(line)
     print(f"CPU of pytest and every process it waited for: {total:.0f} s")
     if proc.pid in rows:
         for group, (n, cpu) in sorted(groups(rows, proc.pid).items(), key=lambda g: -g[1][1]):
