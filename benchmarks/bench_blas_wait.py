@@ -9,13 +9,12 @@ machine and, per policy, the wall and CPU time of the tests. ``ucr3core`` sets
 for 2**28 cycles before they sleep).
 """
 
-import argparse
 import os
 import subprocess
 import sys
 import time
 
-from benchmarks.machine import busy, machine_line
+from benchmarks.machine import alone_and_beside, policy_arguments
 
 TESTS = ["tests/test_design.py", "-k", "confidence_and_costs or process_design_meets"]
 #: (name, environment): the policies compared.
@@ -38,13 +37,8 @@ def timed(env):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--busy", type=int, default=2, help="busy processes beside the tests in the second pass (default 2)")
-    args = ap.parse_args(argv)
-    print(machine_line())
-    alone = {name: timed(env) for name, env in POLICIES}
-    with busy(args.busy):
-        loaded = {name: timed(env) for name, env in POLICIES}
+    args = policy_arguments(__doc__, argv)
+    alone, loaded = alone_and_beside(POLICIES, timed, args.busy)
     for name, _ in POLICIES:
         (aw, ac), (lw, lc) = alone[name], loaded[name]
         print(f"{name:50s} alone {aw:5.1f} s ({ac:5.1f} CPU-s)   beside {args.busy} busy {lw:5.1f} s ({lc:5.1f} CPU-s)")

@@ -8,13 +8,12 @@ machine and, per policy, the wall time of the tests. ``ucr3core`` sets ``OMP_WAI
 unless one of these variables is set; "spinning" is GNU OpenMP's own default, unset.
 """
 
-import argparse
 import os
 import subprocess
 import sys
 import time
 
-from benchmarks.machine import busy, machine_line
+from benchmarks.machine import alone_and_beside, policy_arguments
 
 TESTS = ["tests/test_montecarlo.py", "tests/test_intervals.py", "tests/test_sensitivity.py"]
 #: (name, environment): the policies compared.
@@ -37,13 +36,8 @@ def wall(env):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--busy", type=int, default=2, help="busy processes beside the tests in the second pass (default 2)")
-    args = ap.parse_args(argv)
-    print(machine_line())
-    alone = {name: wall(env) for name, env in POLICIES}
-    with busy(args.busy):
-        loaded = {name: wall(env) for name, env in POLICIES}
+    args = policy_arguments(__doc__, argv)
+    alone, loaded = alone_and_beside(POLICIES, wall, args.busy)
     for name, _ in POLICIES:
         print(f"{name:46s} alone {alone[name]:6.1f} s   beside {args.busy} busy {loaded[name]:6.1f} s")
     return 0

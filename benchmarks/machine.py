@@ -61,3 +61,25 @@ class busy:
                 pass
             p.wait()
         return False
+
+
+def alone_and_beside(policies, timed, n_busy):
+    """``(alone, loaded)``: ``{name: timed(env)}`` for each ``(name, env)`` of ``policies``, first
+    on its own, then beside ``n_busy`` busy processes (:class:`busy`), as the benchmarks of a
+    waiting policy compare them."""
+    alone = {name: timed(env) for name, env in policies}
+    with busy(n_busy):
+        loaded = {name: timed(env) for name, env in policies}
+    return alone, loaded
+
+
+def policy_arguments(doc, argv=None):
+    """The arguments of a waiting-policy benchmark (its ``--busy N``, default 2), parsed, with
+    ``doc``'s first line as the description; prints the machine."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--busy", type=int, default=2, help="busy processes beside the tests in the second pass (default 2)")
+    args = ap.parse_args(argv)
+    print(machine_line())
+    return args
