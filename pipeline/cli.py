@@ -49,6 +49,7 @@ def _calibrate(args):
         geometry=args.geometry,
         eta=args.eta,
         force=args.force,
+        max_iter=args.max_iter,
     )
     m = run.metrics
     deficit = m.get("rank_deficit", 0)
@@ -99,17 +100,25 @@ def _plan(args):
     return EXIT_OK
 
 
-def _jobs(text):
-    """``--jobs``: an integer in [1, 1024], as the file's ``execution.n_jobs``."""
-    from .io.files import quoted
+def _integer_in(low, high):
+    """An option's type: an integer in [low, high] (the range of the key it stands for)."""
 
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 1024:
-        raise argparse.ArgumentTypeError(f"must be an integer in [1, 1024]; got {quoted(text)}")
-    return n
+    def parse(text):
+        from .io.files import quoted
+
+        try:
+            n = int(text)
+        except ValueError:
+            n = low - 1
+        if not low <= n <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}]; got {quoted(text)}")
+        return n
+
+    return parse
+
+
+_jobs = _integer_in(1, 1024)  # as the file's execution.n_jobs
+_max_iter = _integer_in(1, 10000)  # as the file's calibration.max_iter
 
 
 def _run(args):
@@ -304,6 +313,7 @@ def _parser(LOGS):
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
     c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
+    c.add_argument("--max-iter", type=_max_iter, default=None, metavar="N", help="solver iterations, 1 to 10000, as calibration.max_iter (default: 50)")
     _logs_option(c, LOGS)  # where the calibration run is logged
     c.set_defaults(func=_calibrate)
 

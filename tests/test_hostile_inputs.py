@@ -5,6 +5,7 @@ Each is a class: every case of it exits 2 with one line, naming the argument, an
 nothing."""
 
 import contextlib
+import json
 import pathlib
 
 import pytest
@@ -68,6 +69,17 @@ def test_options_are_checked_before_anything_runs_or_is_written(small, tmp_path,
     with pytest.raises(SystemExit) if args[0] == "--jobs" else contextlib.nullcontext():  # argparse exits for --jobs
         assert main(["run", str(small), "--logs", str(tmp_path / "logs"), *args]) == 2
     assert message in capsys.readouterr().err
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("value", ["0", "10001", "many"])
+def test_calibrate_max_iter_is_checked_before_anything_runs_or_is_written(tmp_path, capsys, value):
+    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    before = tree(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        main(["calibrate", str(data), "--max-iter", value, "--out", str(tmp_path / "g.json"), "--logs", str(tmp_path / "logs")])
+    assert exit_.value.code == 2
+    assert f"argument --max-iter: must be an integer in [1, 10000]; got '{value}'" in capsys.readouterr().err
     assert tree(tmp_path) == before
 
 
@@ -367,12 +379,17 @@ def test_a_measurement_file_that_cannot_be_trusted_is_refused_or_flagged(tmp_pat
     from pipeline.io.measurements import write_measurements
 
     write_measurements(tmp_path / "vertical.csv", lengths, measured)
-    assert main(["calibrate", str(tmp_path / "vertical.csv"), "--holdout", "0", "--out", str(tmp_path / "g.json"), "--logs", str(logs)]) == 1
+    # --max-iter 3: the rank is the verdict, whether or not the solver converges (it does not, in 50)
+    args = ["calibrate", str(tmp_path / "vertical.csv"), "--holdout", "0", "--max-iter", "3", "--out", str(tmp_path / "g.json"), "--logs", str(logs)]
+    assert main(args) == 1
     out = capsys.readouterr().out.splitlines()
     import re
 
     found = re.search(r"rank (\d+) of 23 \((\d+) below the 21 that poses can identify\)", out[0])
     assert out[0].startswith("NOT TRUSTWORTHY: method lm:") and found and int(found[1]) + int(found[2]) == 21 and int(found[1]) < 21
+    assert "NOT converged (no convergence in 288 evaluations" in out[0]  # 3 x (23 + 1) x 4
+    (record,) = (logs / "calibrate_vertical").glob("*/config.json")
+    assert json.loads(record.read_text())["config"]["calibration"]["max_iter"] == 3
     assert any(f"{found[2]} more parameter combinations are not told apart by these poses" in line for line in out)
 
 

@@ -48,6 +48,7 @@ def calibrate_measurements(
     geometry: PathLike | None = None,
     eta: float | None = None,
     force: bool = False,
+    max_iter: int | None = None,
 ) -> CalibrationRun:
     """Calibrate from a measurement file as a tracked run (campaign ``calibrate_<file stem>``
     under ``logs_root``) and write the calibrated geometry to ``out`` (default
@@ -55,7 +56,8 @@ def calibrate_measurements(
     never into the folder of the measurements, a source tree perhaps). Raises ValueError (ConfigError)
     for a bad file or argument before anything is computed, among them an ``out`` that is one
     of the inputs, or an existing file that is not a geometry file ucr3 wrote (unless ``force``:
-    :func:`~pipeline.io.files.check_output`)."""
+    :func:`~pipeline.io.files.check_output`). ``max_iter`` is the campaign's
+    ``calibration.max_iter`` (None: its default, and the run id of a campaign without it)."""
     from ucr3core import identifiability
 
     path = pathlib.Path(path).resolve()
@@ -68,6 +70,8 @@ def calibrate_measurements(
         "geometry": geo,
         "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed},
     }
+    if max_iter is not None:
+        config["calibration"]["max_iter"] = max_iter
     try:
         campaign = load_campaign(config)  # every check, before anything is written
     except ConfigError as exc:  # the campaign is built here, not a file of the user's: the measurement file's own message
