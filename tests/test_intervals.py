@@ -21,40 +21,42 @@ def reference():
     return tolerance_study(NOMINAL, ref_poses.lengths, 32 * n, rng=999, nominal_poses=ref_poses.poses, sobol_samples=0).summary()
 
 
-@pytest.fixture(scope="module", params=[("sobol", True), ("random", False)], ids=["sobol+control", "random"])
-def coverage(request, reference):
-    """The small case over SEEDS seeds (poses drawn uniformly at random: the jackknife's
-    independent units) against the reference run, with the default sampling (randomized QMC,
-    the linear model as control variate of the mean square) and with plain random sampling."""
-    sampling, control = request.param
+def small_runs(sampling, control):
+    """The small case's summaries over SEEDS seeds (poses drawn uniformly at random: the
+    jackknife's independent units)."""
     ws = Workspace()
     n, m = SMALL
-    ref = reference
     runs = []
     for seed in range(SEEDS):
         s = ws.sample(NOMINAL, m, rng=seed, method="random")
         kw = dict(nominal_poses=s.poses, sobol_samples=0, sampling=sampling, control_variates=control)
         runs.append(tolerance_study(NOMINAL, s.lengths, n, rng=10_000 + seed, **kw).summary())
-    return ref, runs
+    return runs
 
 
-@pytest.mark.parametrize("metric", METRICS)
-def test_intervals_cover_the_reference_close_to_95_percent(coverage, metric):
-    ref, runs = coverage
-    truth = ref[metric]
-    low = np.array([r[f"{metric}_ci_low"] for r in runs])
-    high = np.array([r[f"{metric}_ci_high"] for r in runs])
-    est = np.array([r[metric] for r in runs])
-    covered = np.mean((low <= truth) & (truth <= high))
-    # 100 seeds: a binomial standard deviation of 2.2 points at 95 %; the reference's own
-    # sampling (its interval is a sixth as wide) costs a point or two more
-    assert 0.88 <= covered <= 0.995, (metric, covered)
-    # not wider than needed: the mean width against that of an exact interval from the
-    # spread of the estimates over the seeds (1.96 sd each side)
-    ratio = np.mean(high - low) / (2 * 1.96 * est.std(ddof=1))
-    assert 0.85 <= ratio <= 1.35, (metric, ratio)
-    # the reference's interval is narrow beside the small case's
-    assert ref[f"{metric}_ci_high"] - ref[f"{metric}_ci_low"] < 0.3 * np.mean(high - low)
+@pytest.mark.parametrize(("sampling", "control"), [("sobol", True), ("random", False)], ids=["sobol+control", "random"])
+def test_intervals_cover_the_reference_close_to_95_percent(reference, sampling, control):
+    """With the default sampling (randomized QMC, the linear model as control variate of the mean
+    square) and with plain random sampling, each metric's interval over SEEDS seeds against the
+    reference run (every metric of one set of runs in one test, so that the runs are made once)."""
+    ref, runs = reference, small_runs(sampling, control)
+    found, wrong = {}, []
+    for metric in METRICS:
+        truth = ref[metric]
+        low = np.array([r[f"{metric}_ci_low"] for r in runs])
+        high = np.array([r[f"{metric}_ci_high"] for r in runs])
+        est = np.array([r[metric] for r in runs])
+        covered = np.mean((low <= truth) & (truth <= high))
+        # not wider than needed: the mean width against that of an exact interval from the
+        # spread of the estimates over the seeds (1.96 sd each side)
+        ratio = np.mean(high - low) / (2 * 1.96 * est.std(ddof=1))
+        narrow = (ref[f"{metric}_ci_high"] - ref[f"{metric}_ci_low"]) / np.mean(high - low)
+        found[metric] = f"covered {covered:.2f}, width ratio {ratio:.2f}, reference's width {narrow:.2f} of theirs"
+        # 100 seeds: a binomial standard deviation of 2.2 points at 95 %; the reference's own
+        # sampling (its interval is a sixth as wide) costs a point or two more
+        if not (0.88 <= covered <= 0.995 and 0.85 <= ratio <= 1.35 and narrow < 0.3):
+            wrong.append(metric)
+    assert not wrong, (wrong, found)
 
 
 def test_with_task_poses_only_the_samples_count():

@@ -55,8 +55,14 @@ def grid(tmp_path_factory):
     return tmp / "logs"
 
 
-def test_a_comparison_never_pools_a_swept_key(grid):
-    result = compare(grid, campaign="grid", by="geometry.eta")
+@pytest.fixture(scope="module")
+def by_eta(grid):
+    """The comparison of the grid by eta (its tables, figures and recording), made once."""
+    return compare(grid, campaign="grid", by="geometry.eta")
+
+
+def test_a_comparison_never_pools_a_swept_key(grid, by_eta):
+    result = by_eta
     runs = pd.read_csv(result.folder / "runs.csv")
     assert result.folder == grid / "grid" / "compare" / "by_geometry.eta" and len(runs) == 8
     for png, values in result.plotted.items():
@@ -93,8 +99,8 @@ def test_an_unknown_metric_lists_the_available_ones(grid, capsys):
     assert "'--metric' option must be one of the metrics" in err and "'position_p95'" in err and "got 'p95'" in err
 
 
-def test_the_comparison_recording_overlays_runs_labelled_by_their_values(grid):
-    result = compare(grid, campaign="grid", by="geometry.eta")
+def test_the_comparison_recording_overlays_runs_labelled_by_their_values(by_eta):
+    result = by_eta
     rrd = result.folder / "runs.rrd"
     views = blueprint_views(rrd)
     assert views_without_data(rrd) == []
