@@ -325,10 +325,10 @@ def test_a_calibrated_geometry_file_drives_a_campaign(tmp_path):
 
 def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, small, monkeypatch):
     """A compilation is announced once in the parent when numba's cache is cold, whatever it
-    takes, and not when it is warm, however long loading takes on a busy machine (simulated:
-    0.4 s each, twice the time after which a compilation that cannot be told from the cache is
-    announced, made 0.2 s here); it is recorded apart from the runs' durations (workers compile
-    nothing more: numba's cache is shared)."""
+    takes (simulated: 0.4 s, twice the time after which a compilation that cannot be told from
+    the cache is announced, made 0.2 s here); with a warm cache the parent loads nothing and says
+    nothing; it is recorded apart from the runs' durations (workers compile nothing more: numba's
+    cache is shared)."""
     import pipeline.execution.runner as runner
     import ucr3core
 
@@ -349,8 +349,10 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
     notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
     assert said == [notice, "compiled in 0 s (cached for the next runs)"]
     said.clear()
-    monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)
-    assert runner.compile_in_parent(said.append) == 0.4 and said == []  # a warm cache, a slow load: nothing to say
+    monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)  # a warm cache: nothing to load here, nothing to say
+    monkeypatch.setattr(runner, "ensure_compiled", lambda: pytest.fail("the kernels were loaded with a warm cache"))
+    assert runner.compile_in_parent(said.append) == 0.0 and said == []
+    monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.4))
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: None)  # cannot tell: by the time it takes
     assert runner.compile_in_parent(said.append) == 0.4 and len(said) == 2 and said[1].startswith("compiled in 0 s")
     said.clear()

@@ -52,13 +52,17 @@ COMPILE_RANGE_S = (160, 580)
 
 def compile_in_parent(notify) -> float:
     """Compile the kernels here before any worker starts (numba caches them on disk for the
-    workers). ``notify(text)`` is told once, before, when numba's cache holds no kernels for
-    this machine and code (:func:`ucr3core.warmup.kernels_cached`), and told what it took after;
-    with a warm cache it is told nothing. When the cache cannot be read, a compilation that
-    takes over :data:`COMPILE_NOTICE_AFTER_S` is announced."""
+    workers); the seconds it took. ``notify(text)`` is told once, before, when numba's cache
+    holds no kernels for this machine and code (:func:`ucr3core.warmup.kernels_cached`), and
+    told what it took after. With a warm cache nothing is done or said: each process that
+    computes a run loads the kernels from the cache itself (:func:`compute_run`, this one
+    included), so loading them here would only cost a second or two. When the cache cannot be
+    read, a compilation that takes over :data:`COMPILE_NOTICE_AFTER_S` is announced."""
     from ucr3core import kernels_cached
 
     cached = kernels_cached()
+    if cached:
+        return 0.0
     low, high = COMPILE_RANGE_S
     text = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
     done = threading.Event()
