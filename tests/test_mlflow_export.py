@@ -9,10 +9,15 @@ from pipeline.cli import main
 from pipeline.execution.runner import run_campaign
 from tests.test_pipeline import TOLERANCE, write
 
-mlflow = pytest.importorskip("mlflow")
+
+@pytest.fixture
+def mlflow():
+    """MLflow, imported by the tests that read its store (1 s: not at collection, in every
+    pytest-xdist worker)."""
+    return pytest.importorskip("mlflow")
 
 
-def test_export_round_trip_and_twice_adds_nothing(tmp_path, capsys, monkeypatch):
+def test_export_round_trip_and_twice_adds_nothing(tmp_path, capsys, monkeypatch, mlflow):
     monkeypatch.chdir(tmp_path)  # MLflow puts a SQLite store's artifacts under ./mlruns
     small = write(tmp_path, TOLERANCE.format(name="small", extra=""))
     logs = tmp_path / "logs"
@@ -48,7 +53,7 @@ def test_export_of_a_missing_campaign_exits_2(tmp_path, capsys):
     assert "no campaign 'nothing'" in capsys.readouterr().err
 
 
-def test_export_takes_only_the_listed_files_and_never_through_a_link(tmp_path, capsys, monkeypatch):
+def test_export_takes_only_the_listed_files_and_never_through_a_link(tmp_path, capsys, monkeypatch, mlflow):
     """Issue 22, class 8: a file a run folder gained (notes.txt, a link to a secret) is not
     exported, and neither is a listed file that became a link."""
     monkeypatch.chdir(tmp_path)
