@@ -12,9 +12,10 @@ the cores beside one busy session (``one``) and a third beside two (``each``), w
 does; those placements are measured too (docs/benchmarks.md) but are not what the targets mean.
 
 Run from the repository root: ``python -m benchmarks.suite_under_load [--busy 2] [--cold]
-[--serial] [--sessions same|one|each] [-- PYTEST ARGS]``. Prints the machine, the pytest summary
-line, the wall time and, beside 2 busy processes in the suite's session, whether pytest's time
-meets its target; exits with pytest's code.
+[--serial] [--sessions same|one|each] [--timeline] [-- PYTEST ARGS]``. Prints the machine, the
+pytest summary line, the wall time and, beside 2 busy processes in the suite's session, whether
+pytest's time meets its target; with ``--timeline``, when each worker ran its first test and ended
+its last (:mod:`benchmarks.timeline`); exits with pytest's code.
 """
 
 import argparse
@@ -28,6 +29,7 @@ import tempfile
 import time
 
 from benchmarks.machine import BUSY_SESSIONS, busy, machine_line
+from benchmarks.timeline import report
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -60,17 +62,21 @@ def main(argv=None):
     ap.add_argument("--cold", action="store_true", help="an empty numba cache (every kernel compiles, as on a fresh clone)")
     ap.add_argument("--serial", action="store_true", help="one pytest process (without the README's -n 3 --dist worksteal)")
     ap.add_argument("--sessions", choices=BUSY_SESSIONS, default="same", help="the busy processes' sessions: this one (default), one of theirs, each its own")
+    ap.add_argument("--timeline", action="store_true", help="print when each worker started and ended its tests")
     ap.add_argument("pytest_args", nargs="*", help="more pytest arguments (after --)")
     args = ap.parse_args(argv)
     workers = [] if args.serial else README_WORKERS
     print(machine_line() + f", scheduler autogroup {autogroup()}")
     with tempfile.TemporaryDirectory() as cache, busy(args.busy, args.sessions):
         env = {**os.environ, **({"NUMBA_CACHE_DIR": cache} if args.cold else {})}
-        t = time.perf_counter()
-        out = subprocess.run(
-            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *workers, *args.pytest_args], cwd=ROOT, env=env, capture_output=True, text=True
-        )
+        plugin = ["-p", "benchmarks.timeline"] if args.timeline else []
+        if args.timeline:
+            env["UCR3_TIMELINE"] = os.path.join(cache, "timeline.tsv")
+        t, t0 = time.perf_counter(), time.time()
+        command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *plugin, *workers, *args.pytest_args]
+        out = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t
+        timeline = report(env["UCR3_TIMELINE"], t0) if args.timeline and os.path.exists(env["UCR3_TIMELINE"]) else []
     summary = [line for line in out.stdout.splitlines() if " passed" in line or " failed" in line or "error" in line.lower()][-1:]
     how = "serial" if args.serial else " ".join(README_WORKERS)
     load = f"{args.busy} busy processes ({args.sessions}: {SESSION_WORDS[args.sessions]})"
@@ -80,9 +86,13 @@ def main(argv=None):
     if seconds and args.busy == 2 and args.sessions == "same" and not args.serial and not args.pytest_args:
         cache = "cold" if args.cold else "warm"
         took, target = float(seconds[1]), TARGET_S[cache]
-        verdict = f"met, {target - took:.0f} s to spare" if took < target else f"missed by {took - target:.0f} s"
-        verdict = "missed (a test failed)" if out.returncode else verdict
+        if out.returncode:
+            verdict = "missed (a test failed)"
+        else:
+            verdict = f"met, {target - took:.0f} s to spare" if took < target else f"missed by {took - target:.0f} s"
         print(f"target, pytest under {target:.0f} s with a {cache} cache: {verdict} ({took:.0f} s)")
+    for line in timeline:
+        print(line)
     if out.returncode:
         print(out.stdout[-3000:])
     return out.returncode

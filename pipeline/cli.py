@@ -100,25 +100,29 @@ def _plan(args):
     return EXIT_OK
 
 
-def _integer_in(low, high):
-    """An option's type: an integer in [low, high] (the range of the key it stands for)."""
+def _within(module, name):
+    """An option's type: an integer in the interval ``name`` of ``module`` (relative to this
+    package), the range of the file's key the option stands for, imported when it is parsed."""
 
     def parse(text):
+        import importlib
+
         from .io.files import quoted
 
+        interval = getattr(importlib.import_module(module, __package__), name)
         try:
             n = int(text)
         except ValueError:
-            n = low - 1
-        if not low <= n <= high:
-            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}]; got {quoted(text)}")
+            n = None
+        if n is None or n not in interval:
+            raise argparse.ArgumentTypeError(f"must be {interval.describe()}; got {quoted(text)}")
         return n
 
     return parse
 
 
-_jobs = _integer_in(1, 1024)  # as the file's execution.n_jobs
-_max_iter = _integer_in(1, 10000)  # as the file's calibration.max_iter
+_jobs = _within(".config.load", "N_JOBS")  # execution.n_jobs
+_max_iter = _within(".kinds.calibration", "MAX_ITER")  # calibration.max_iter
 
 
 def _run(args):
@@ -313,7 +317,13 @@ def _parser(LOGS):
     c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
     c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
     c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
-    c.add_argument("--max-iter", type=_max_iter, default=None, metavar="N", help="solver iterations, 1 to 10000, as calibration.max_iter (default: 50)")
+    c.add_argument(
+        "--max-iter",
+        type=_max_iter,
+        default=None,
+        metavar="N",
+        help="the solver's budget, 1 to 10000, as calibration.max_iter (default: 50): iterations of paper, 4 (23 + 1) residuals each for lm and map",
+    )
     _logs_option(c, LOGS)  # where the calibration run is logged
     c.set_defaults(func=_calibrate)
 

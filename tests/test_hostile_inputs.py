@@ -15,6 +15,10 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.config.overrides import parse_override
 from tests.test_overrides import tree
 from tests.test_pipeline import TOLERANCE, write
+from ucr3core import PARAM_NAMES
+
+#: The shipped example measurement file.
+EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
 
 
 @pytest.fixture
@@ -74,10 +78,9 @@ def test_options_are_checked_before_anything_runs_or_is_written(small, tmp_path,
 
 @pytest.mark.parametrize("value", ["0", "10001", "many"])
 def test_calibrate_max_iter_is_checked_before_anything_runs_or_is_written(tmp_path, capsys, value):
-    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
     before = tree(tmp_path)
     with pytest.raises(SystemExit) as exit_:
-        main(["calibrate", str(data), "--max-iter", value, "--out", str(tmp_path / "g.json"), "--logs", str(tmp_path / "logs")])
+        main(["calibrate", str(EXAMPLE), "--max-iter", value, "--out", str(tmp_path / "g.json"), "--logs", str(tmp_path / "logs")])
     assert exit_.value.code == 2
     assert f"argument --max-iter: must be an integer in [1, 10000]; got '{value}'" in capsys.readouterr().err
     assert tree(tmp_path) == before
@@ -108,10 +111,9 @@ def test_calibrate_never_writes_over_one_of_its_inputs(tmp_path, capsys, monkeyp
     symlink, a hard link) is refused with exit 2 and nothing written; an existing file ucr3 did
     not write is refused unless --force; its own geometry file it replaces."""
     import os
-    import pathlib
     import shutil
 
-    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    data = EXAMPLE
     m = tmp_path / "m.csv"
     shutil.copy(data, m)
     (tmp_path / "link.csv").symlink_to(m)
@@ -336,7 +338,7 @@ def test_files_are_checked_before_they_are_read_and_outputs_before_anything_runs
     folder_file.write_text("x")
     assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--out", str(folder_file), "--logs", str(logs)]) == 2
     assert "names a file" in capsys.readouterr().err and folder_file.read_text() == "x"
-    measurements = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    measurements = EXAMPLE
     before = tree(logs)
     for out, message in ((folder_file / "x.json", "names a file"), (pathlib.Path("/sys/x.json"), "cannot be written")):
         if out.parent == pathlib.Path("/sys") and not pathlib.Path("/sys").is_dir():
@@ -355,7 +357,7 @@ def test_a_measurement_file_that_cannot_be_trusted_is_refused_or_flagged(tmp_pat
 
     from ucr3core import Geometry, simulate_measurements
 
-    data = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
+    data = EXAMPLE
     frame = pd.read_csv(data)
     twice = tmp_path / "twice.csv"
     frame.assign(x_E_again=frame["x_E"] + 1).to_csv(twice, index=False)
@@ -387,7 +389,7 @@ def test_a_measurement_file_that_cannot_be_trusted_is_refused_or_flagged(tmp_pat
 
     found = re.search(r"rank (\d+) of 23 \((\d+) below the 21 that poses can identify\)", out[0])
     assert out[0].startswith("NOT TRUSTWORTHY: method lm:") and found and int(found[1]) + int(found[2]) == 21 and int(found[1]) < 21
-    assert "NOT converged (no convergence in 288 evaluations" in out[0]  # 3 x (23 + 1) x 4
+    assert f"NOT converged (no convergence in {3 * (len(PARAM_NAMES) + 1) * 4} evaluations" in out[0]  # lm: 4 (23 + 1) a step
     (record,) = (logs / "calibrate_vertical").glob("*/config.json")
     assert json.loads(record.read_text())["config"]["calibration"]["max_iter"] == 3
     assert any(f"{found[2]} more parameter combinations are not told apart by these poses" in line for line in out)
