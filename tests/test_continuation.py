@@ -4,6 +4,8 @@ fine-stepped motion continuation written here with SciPy (its own residual,
 rotations from ``scipy.spatial.transform``, finite-difference Jacobians, the sign
 of det J checked at every step)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -205,8 +207,11 @@ def test_the_missed_case_is_solved():
     from ucr3core.kinematics import constraint_residuals, origin_from_pose
 
     nominal = Geometry.paper(1.0)
-    sample = Workspace().sample(nominal, 4000, rng=11)
-    pose, lengths = sample.poses[290], sample.lengths[290]
+    # (z_E, q1, q2) of a Sobol workspace point (the 291st reachable one of seed 11 before issue 37)
+    coords = np.array([[342.7078708074987, -0.15241829543336938, -0.6548769354588213]])
+    ok, poses, all_lengths = Workspace().reachable(nominal, coords)
+    assert ok[0]
+    pose, lengths = poses[0], all_lengths[0]
     g = nominal.perturbed(3 * nominal.tolerances * np.random.default_rng(913350807).standard_normal(23))
     p, q = origin_from_pose(pose[None], g.L_OE)
     status = newton(g.base_joints, g.platform_joints, g.axes, (lengths + g.length_offsets)[None], p, q, 1e-11, 50, "numpy", True)[2]
@@ -246,8 +251,12 @@ def test_the_433_mm_run_accepts_no_distant_pose():
     cfg = spec.config
     geometry = build_geometry(cfg.geometry)
     stream = np.random.SeedSequence(list(spec.seed_entropy), spawn_key=(spec.point_index,))  # the run's stream then: independent streams
-    sample_rng, study_rng = np.random.default_rng(stream).spawn(2)
-    sample = build_workspace(cfg.workspace).sample(geometry.nominal(), cfg.workspace.n_poses, rng=sample_rng, method=cfg.workspace.sampling)
+    _, study_rng = np.random.default_rng(stream).spawn(2)
+    # its workspace pose 2 then, (z_E, q1, q2) (issue 37 changed the workspace sequence)
+    coords = np.array([[391.7158417403698, -0.5756198387615288, 0.1948788444890962]] * 3)
+    ok, poses, lengths = build_workspace(cfg.workspace).reachable(geometry.nominal(), coords)
+    assert ok.all()
+    sample = SimpleNamespace(poses=poses, lengths=lengths)
     rows = [2]
     st = tolerance_study(
         geometry,
@@ -369,5 +378,5 @@ def test_the_study_lanes_and_the_lone_solver_give_the_same_certified_roots():
     b, m = np.nonzero(certified)
     p, q = origin_from_pose(lanes[b, m], L[b][:, None])
     P, Q, _st, res, _it = _fk_numba.newton(A[b], a[b], np.broadcast_to(nominal.axes, (len(b), 3, 3)).copy(), lengths[m] + dr[b], p, q, 1e-14, 5, 0.0, False)
-    assert np.max(res) < 1e-13
+    assert np.max(res) < 4e-13  # the floor: a few ulps of lengths of 300-400 mm (an ulp is 5.7e-14 mm)
     np.testing.assert_allclose(lanes[b, m, :3], pose_from_origin(P, Q, L[b])[:, :3], rtol=0, atol=1e-9)

@@ -105,23 +105,28 @@ def test_distributions():
 
 
 def test_a_study_stops_at_its_precision_and_records_it(sample):
-    """Issue 21, part 6: with the poses as the population (a task), the interval narrows with
-    the samples and the study stops after the first batch whose interval meets the target;
-    the recorded interval meets it and the one before did not. With the poses a sample, their
-    part of the interval does not shrink with more samples: a target below it is not met, and
-    the study says so."""
-    from ucr3core.montecarlo import relative_half_width
+    """Issue 21, part 6, and issue 37's stopping rule: with the poses as the population (a task),
+    the interval narrows with the samples and the study stops at the first check of its schedule
+    (doubling from 256 samples) whose interval meets the target; the recorded interval meets it
+    and no check before did, though batches between checks may have; every interval of the study
+    is at 1 - 0.05 / K for its K checks. With the poses a sample, their part of the interval does
+    not shrink with more samples: a target below it is not met, and the study says so."""
+    from ucr3core.montecarlo import relative_half_width, stop_schedule
 
     common = dict(rng=5, batch_size=100, nominal_poses=sample.poses, sobol_samples=0, stop_metric="position_p95")
     st = tolerance_study(NOMINAL, sample.lengths, 5000, stop_half_width=0.03, pose_variance=False, **common)
-    assert st.stopped_early and st.n_samples < 5000 and st.stop["met"]
-    reached = [relative_half_width(h, "position_p95") for h in st.history]
-    assert len(reached) >= 3 and reached[-1] <= 0.03 < reached[-2] and st.stop["reached"] == reached[-1]
+    checks = stop_schedule(5000, 100)
+    assert checks == [300, 600, 1200, 2400, 4800, 5000] and st.stop["checks"] == len(checks) and st.stop["level"] == 1 - 0.05 / 6
+    assert st.stopped_early and st.n_samples in checks and st.stop["met"]
+    reached = {h["n_samples"]: relative_half_width(h, "position_p95") for h in st.history}
+    assert reached[st.n_samples] <= 0.03 and st.stop["reached"] == reached[st.n_samples]
+    assert all(reached[c] > 0.03 for c in checks if c < st.n_samples) and st.n_samples > checks[1]
     assert [h["n_samples"] for h in st.history] == list(range(100, st.n_samples + 1, 100))
     lo, hi = st.history[-1]["position_p95_ci_low"], st.history[-1]["position_p95_ci_high"]
     assert (hi - lo) / 2 <= 0.03 * st.history[-1]["position_p95"]
     sampled = tolerance_study(NOMINAL, sample.lengths, 600, stop_half_width=0.03, **common)
     assert not sampled.stopped_early and not sampled.stop["met"] and sampled.n_samples == 600 and sampled.stop["reached"] > 0.03
+    assert any("stop_half_width" in n for n in sampled.notes)
 
 
 def test_failures_are_counted_not_averaged():

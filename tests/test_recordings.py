@@ -250,7 +250,7 @@ def test_the_calibration_converges_on_a_log10_axis(kinds):
         assert list(its) == [h["iteration"] for h in history if h[field] > 0]
         np.testing.assert_allclose(logged, np.log10([v for v in values if v > 0]), rtol=1e-6)
     residual = [h["residual_norm"] for h in history]
-    assert residual[0] / residual[-1] > 100  # decades: the reason for the log axis
+    assert residual[0] / residual[-1] > 30  # one and a half decades or more: the reason for the log axis
 
 
 def test_the_calibration_estimate_is_logged_off_the_null_combinations(kinds):

@@ -13,9 +13,12 @@ from pipeline.kinds import get
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
 #: Smaller runs of the shipped campaigns (the same metrics), and variants that add metrics:
-#: Sobol indices, a 6-DOF probe.
+#: Sobol indices, a precision target, a 6-DOF probe.
 SMALLER = {
-    "tolerance_sweep.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "tolerance.sobol_samples=64", "tolerance.sobol_poses=4"],
+    "tolerance_sweep.toml": [
+        *("tolerance.n_samples=200", "workspace.n_poses=32", "tolerance.sobol_samples=64", "tolerance.sobol_poses=4"),
+        "tolerance.stop_half_width=0.5",
+    ],
     "tolerance_design.toml": ["tolerance.n_samples=200", "workspace.n_poses=32", "design.max_iter=2"],
     "eta_scales.toml": ["workspace.n_poses=64"],
     "paper_sensitivity.toml": ["workspace.n_poses=64"],

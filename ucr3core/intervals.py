@@ -43,12 +43,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats as scipy_stats
 
+from .options import POSE_REPLICATES
 from .stats import N_BINS, PERCENTILES, batch_kernels, histogram_percentiles
 
 #: Groups of error samples of the jackknife (with randomized QMC: its independent scrambles).
 SAMPLE_GROUPS = 16
-#: Groups of poses of the jackknife.
-POSE_GROUPS = 32
+#: Groups of poses of the jackknife: pose ``k`` of candidate index ``id_k`` is in group ``id_k mod
+#: POSE_GROUPS``, with Sobol candidates its randomized QMC replicate (:data:`~ucr3core.options.POSE_REPLICATES`).
+POSE_GROUPS = POSE_REPLICATES
 #: Confidence level of every interval.
 LEVEL = 0.95
 #: The workspace statistics of an error magnitude that get an interval (the max has none).
@@ -110,15 +112,98 @@ def jackknife_se(theta: np.ndarray, layout: Layout, pose_variance: bool = True) 
     welch = np.zeros(theta.shape[1])
     valid = np.isfinite(est)
     for rows in parts:
-        ok = np.isfinite(rows)
-        g = ok.sum(axis=0)
+        v, g = _group_variance(rows)
         valid &= g >= 2
-        mean = np.divide(np.where(ok, rows, 0.0).sum(axis=0), g, out=np.zeros_like(est), where=g > 0)
-        v = (g - 1) / np.maximum(g, 1) * np.where(ok, (rows - mean) ** 2, 0.0).sum(axis=0)
         var += v
         welch += np.divide(v * v, g - 1, out=np.zeros_like(est), where=g > 1)
     df = np.divide(var * var, welch, out=np.full_like(est, np.inf), where=welch > 0)
     return np.where(valid, np.sqrt(var), np.nan), np.where(valid, df, np.nan)
+
+
+def _group_variance(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The jackknife variance ``(g - 1) / g sum_j (theta_(-j) - mean)^2`` of one source's
+    leave-one-group-out rows ``(groups, S)`` (NaN rows left out) and the groups counted ``g``."""
+    ok = np.isfinite(rows)
+    g = ok.sum(axis=0)
+    mean = np.divide(np.where(ok, rows, 0.0).sum(axis=0), g, out=np.zeros(rows.shape[1]), where=g > 0)
+    return (g - 1) / np.maximum(g, 1) * np.where(ok, (rows - mean) ** 2, 0.0).sum(axis=0), g
+
+
+def jackknife_variances(theta: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Each source's part of a statistic's jackknife variance (module docstring): the error
+    samples' and the poses', which :func:`jackknife_se` adds; what says which source a study's
+    precision is waiting for.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (layout.n_rows,) or (layout.n_rows, S)
+        As for :func:`jackknife_se`.
+    layout : Layout
+
+    Returns
+    -------
+    samples, poses : ndarray, shape (S,)
+        The two variances, in the statistic's unit squared.
+    """
+    theta = np.asarray(theta, dtype=float)
+    theta = theta.reshape(len(theta), -1)
+    return _group_variance(theta[layout.sample_rows])[0], _group_variance(theta[layout.pose_rows])[0]
+
+
+def proportion_interval(
+    rows: np.ndarray, events: int, pairs: int, units: int, layout: Layout, pose_variance: bool = True, level: float = LEVEL
+) -> tuple[float, float]:
+    """The interval of a share of (sample, pose) pairs (``p_no_assembly``) that holds at small counts.
+
+    A jackknife interval ``p +- t se`` is too narrow when the events are few: a low count gives
+    both a low estimate and a small ``se`` (measured: 85 % coverage at about 45 events, its misses
+    all on the low side). Here the interval is the exact binomial (Clopper-Pearson) interval on
+    the effective number of pairs of a clustered sample (Korn and Graubard 1998): the jackknife
+    gives the design effect of the two sources, ``deff = se^2 / (p (1 - p) / pairs)`` (at least
+    1: the pairs of a sample, or of a pose, fail together more often than apart), ``n_eff =
+    pairs / deff * (z / t)^2`` (``t`` Student's quantile at the jackknife's degrees of freedom:
+    the design effect is itself estimated), and the Clopper-Pearson interval of ``p n_eff``
+    events in ``n_eff``, whose width follows the share's binomial law rather than the estimate.
+
+    With no event the design effect cannot be estimated: the interval is ``[0, U]``, ``U`` the
+    exact (Clopper-Pearson) upper bound ``1 - ((1 - level) / 2) ** (1 / units)`` over ``units``
+    independent units, ``min(N, M)`` (a failure could be a property of a pose or of a sample: the
+    most clustered case of either source), ``N`` with the poses as the population.
+
+    Parameters
+    ----------
+    rows : ndarray, shape (layout.n_rows,)
+        The share over all pairs and with each group left out (:class:`Layout`).
+    events, pairs : int
+        The pairs that failed, and all pairs.
+    units : int
+        The independent units of the bound at no event (above).
+    layout : Layout
+    pose_variance : bool
+        Whether the pose groups' part counts.
+    level : float
+        The confidence level, in (0, 1).
+
+    Returns
+    -------
+    low, high : float
+        In [0, 1]; NaN when there is no pair.
+    """
+    if pairs <= 0:
+        return float("nan"), float("nan")
+    if events <= 0:
+        return 0.0, float(1.0 - ((1.0 - level) / 2.0) ** (1.0 / max(int(units), 1)))
+    p = events / pairs
+    se, df = (float(v[0]) for v in jackknife_se(rows, layout, pose_variance))
+    binomial = p * (1.0 - p) / pairs
+    deff = max(1.0, se * se / binomial) if np.isfinite(se) and binomial > 0 else 1.0
+    z, t = (float(t_half_width(1.0, d, level)) for d in (np.inf, df if np.isfinite(df) else np.inf))
+    n_eff = pairs / deff * (z / t) ** 2  # Korn and Graubard (1998): the design effect's own sampling
+    x = p * n_eff
+    tail = (1.0 - level) / 2.0
+    low = scipy_stats.beta.ppf(tail, x, n_eff - x + 1.0)
+    high = scipy_stats.beta.ppf(1.0 - tail, x + 1.0, n_eff - x) if x < n_eff else 1.0
+    return float(low), float(high)
 
 
 def t_half_width(se: "np.ndarray | float", df: "np.ndarray | float", level: float = LEVEL) -> np.ndarray:
@@ -283,13 +368,13 @@ class WorkspaceErrors:
             out["rms"] = np.sqrt(np.maximum(self.control.rows(), 0.0))
         return out
 
-    def summary(self, pose_variance: bool = True) -> tuple[dict, dict]:
+    def summary(self, pose_variance: bool = True, level: float = LEVEL) -> tuple[dict, dict]:
         """``({statistic: value}, {statistic: (low, high)})`` over the workspace: the
-        :data:`STATISTICS` and the max, and the intervals of all but the max (an error
+        :data:`STATISTICS` and the max, and the ``level`` intervals of all but the max (an error
         magnitude's statistics are not negative: a lower bound below 0 is 0)."""
         rep = self.replicates()
         theta = np.stack([rep[s] for s in STATISTICS], axis=1)
-        low, high, _ = jackknife_interval(theta, self.layout, pose_variance)
+        low, high, _ = jackknife_interval(theta, self.layout, pose_variance, level)
         values = {s: float(rep[s][0]) for s in STATISTICS}
         values["max"] = float(self.max) if self.max > -np.inf else np.nan
         return values, {s: (float(max(lo, 0.0)), float(hi)) for s, lo, hi in zip(STATISTICS, low, high)}  # magnitudes: never below 0
@@ -357,17 +442,115 @@ class ControlledMean:
         return np.where(n_ok > 0, est, np.nan)
 
 
-def _statistic(v: np.ndarray, name: str) -> float:
-    """A statistic of :data:`STATISTICS` of the values ``v`` (1-D, finite)."""
-    if not len(v):
-        return float("nan")
-    if name == "mean":
-        return float(np.mean(v))
-    if name == "std":
-        return float(np.std(v, ddof=1)) if len(v) > 1 else float("nan")
-    if name == "rms":
-        return float(np.sqrt(np.mean(v * v)))
-    return float(np.percentile(v, float(name[1:])))
+def _lerp(a, b, t):
+    """NumPy's linear interpolation of its ``"linear"`` percentiles (the same floating-point steps)."""
+    diff = b - a
+    return np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)
+
+
+class ErrorRows:
+    """Per-(sample, pose) errors of a study, sorted once, so that each of :data:`STATISTICS` over
+    all pairs and with each group left out costs a few vectorized passes (``ucr3 compare``
+    recomputes every statistic of every run over the poses a line of designs shares).
+
+    A leave-one-group-out percentile is an order statistic of the kept values: the value at
+    position ``p`` of the sorted array with ``p - c_j(p) = r`` (``c_j(p)`` the values of group
+    ``j`` at positions up to ``p``, an integer search), the least such ``p``, found for every
+    group at once by the monotone iteration ``p <- r + c_j(p)`` from ``p = r``; the statistic is
+    then NumPy's ``"linear"`` percentile of the kept values to the last bit. The mean, std and RMS
+    come from per-group sums.
+
+    Parameters
+    ----------
+    errors : ndarray, shape (N, M)
+        An error magnitude of sample ``i`` at pose ``k`` (NaN where the pair is left out: it
+        does not assemble), in sample order (sample ``i`` is in group ``i mod G``).
+    pose_ids : ndarray of int, shape (M,)
+        The poses' candidate indices (their groups are ``pose_ids mod POSE_GROUPS``).
+    layout : Layout
+    """
+
+    def __init__(self, errors: np.ndarray, pose_ids: np.ndarray, layout: Layout = Layout()):
+        errors = np.asarray(errors)
+        errors = errors if errors.dtype in (np.float32, np.float64) else errors.astype(float)  # float32 kept errors: sorted as they are
+        pose_ids = np.asarray(pose_ids)
+        if errors.ndim != 2 or pose_ids.shape != errors.shape[1:]:
+            raise ValueError(f"The 'errors' (N, M) and 'pose_ids' (M,) arguments must agree; got {errors.shape} and {pose_ids.shape}")
+        if max(layout.n_sample_groups, layout.n_pose_groups) > 255:
+            raise ValueError(f"The 'layout' argument must have at most 255 groups of each source; got {layout}")
+        self.layout = layout
+        G, H = layout.n_sample_groups, layout.n_pose_groups
+        sample_group = np.arange(len(errors)) % G
+        pose_group = pose_ids % H
+        finite = np.isfinite(errors)
+        v = errors[finite].astype(float)
+        labels = [np.broadcast_to(g.astype(np.uint8), errors.shape)[finite] for g in (sample_group[:, None], pose_group[None, :])]
+        self.present = np.r_[np.bincount(sample_group, minlength=G) > 0, np.bincount(pose_group, minlength=H) > 0]  # (G + H,)
+        self.group_of = np.r_[np.arange(G), np.arange(H)]
+        n = len(v)
+        self.n = n
+        order = np.argsort(errors[finite])  # ties: any order gives the same order statistics
+        self.sorted = v[order]
+        counts, encoded, sums = [], [], []
+        for offset, (lab, n_groups) in zip((0, G), zip(labels, (G, H))):
+            lab_sorted = lab[order]
+            o = np.argsort(lab_sorted, kind="stable")  # each group's positions in the sorted values, ascending (a radix sort)
+            encoded.append((lab_sorted[o].astype(np.int64) + offset) * (n + 1) + o)
+            c = np.bincount(lab, minlength=n_groups)
+            counts.append(c)
+            sums.append(np.stack([c, np.bincount(lab, v, minlength=n_groups), np.bincount(lab, v * v, minlength=n_groups)], axis=1))
+        self.counts = np.concatenate(counts)  # values in each group (G + H,)
+        self.encoded = np.concatenate(encoded)  # group-major (source, group, position) keys, sorted
+        self.key_base = np.r_[np.arange(G), G + np.arange(H)].astype(np.int64) * (n + 1)
+        self.starts = np.r_[0, np.cumsum(self.counts)[:-1]]
+        self.sums = np.concatenate(sums)  # (G + H, 3): count, sum, sum of squares
+        self.total = np.array([n, v.sum(), (v * v).sum()], dtype=float)
+
+    def _left_out(self, rows: np.ndarray) -> np.ndarray:
+        """Row 0 the statistic over all pairs, then each group's (NaN for an empty group)."""
+        return np.where(np.r_[True, self.present], rows, np.nan)
+
+    def _kth(self, r: np.ndarray) -> np.ndarray:
+        """The value of rank ``r`` (G + H,) among the values kept with each group left out."""
+        p = r.copy()
+        for _ in range(64):  # each step adds the group's values below p: converges in a few steps
+            c = np.searchsorted(self.encoded, self.key_base + p, side="right") - self.starts
+            step = r + c
+            if np.array_equal(step, p):
+                break
+            p = step
+        return self.sorted[np.minimum(p, self.n - 1)]
+
+    def rows(self, statistic: str) -> np.ndarray:
+        """A statistic of :data:`STATISTICS` (percentiles as NumPy's ``"linear"`` ones) over all
+        pairs and with each group left out: ``(layout.n_rows,)``, as :func:`jackknife_interval`
+        takes."""
+        if statistic not in STATISTICS:
+            raise ValueError(f"The 'statistic' argument must be one of {STATISTICS}; got {statistic!r}")
+        sums = np.concatenate([self.total[None], self.total - self.sums])  # (1 + G + H, 3)
+        n, s1, s2 = sums.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if statistic == "mean":
+                out = s1 / n
+            elif statistic == "rms":
+                out = np.sqrt(s2 / n)
+            elif statistic == "std":
+                mean = s1 / n
+                out = np.where(n > 1, np.sqrt(np.maximum(s2 - n * mean * mean, 0.0) / (n - 1)), np.nan)
+            else:
+                q = float(statistic[1:]) / 100.0
+                kept = n.astype(np.int64)
+                h = (kept - 1) * q
+                lo = np.floor(h).astype(np.int64)
+                hi = np.minimum(lo + 1, kept - 1)
+                ranks_lo, ranks_hi = np.maximum(lo, 0), np.maximum(hi, 0)
+                if self.n:
+                    a = np.r_[self.sorted[ranks_lo[0]], self._kth(ranks_lo[1:])]
+                    b = np.r_[self.sorted[ranks_hi[0]], self._kth(ranks_hi[1:])]
+                    out = _lerp(a, b, h - lo)
+                else:
+                    out = np.full(len(n), np.nan)
+        return self._left_out(np.where(n > 0, out, np.nan))
 
 
 def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, layout: Layout = Layout()) -> np.ndarray:
@@ -387,25 +570,12 @@ def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, lay
     -------
     ndarray, shape (layout.n_rows,)
         Row 0 the statistic over all pairs, then with each sample group left out, then with
-        each pose group left out (NaN for an empty group), as :func:`jackknife_interval` takes.
+        each pose group left out (NaN for an empty group), as :func:`jackknife_interval` takes;
+        several statistics of one set of errors: :class:`ErrorRows` (sorted once).
     """
     if statistic not in STATISTICS:
         raise ValueError(f"The 'statistic' argument must be one of {STATISTICS}; got {statistic!r}")
-    errors = np.asarray(errors, dtype=float)
-    pose_ids = np.asarray(pose_ids)
-    if errors.ndim != 2 or pose_ids.shape != errors.shape[1:]:
-        raise ValueError(f"The 'errors' (N, M) and 'pose_ids' (M,) arguments must agree; got {errors.shape} and {pose_ids.shape}")
-    sample_group = np.arange(len(errors)) % layout.n_sample_groups
-    pose_group = pose_ids % layout.n_pose_groups
-    finite = np.isfinite(errors)
-    rows = [_statistic(errors[finite], statistic)]
-    for g in range(layout.n_sample_groups):
-        keep = sample_group != g
-        rows.append(_statistic(errors[keep][finite[keep]], statistic) if (~keep).any() else np.nan)
-    for h in range(layout.n_pose_groups):
-        keep = pose_group != h
-        rows.append(_statistic(errors[:, keep][finite[:, keep]], statistic) if (~keep).any() else np.nan)
-    return np.array(rows)
+    return ErrorRows(errors, pose_ids, layout).rows(statistic)
 
 
 def max_percentile_rows(errors: np.ndarray, q: float = 95.0, layout: Layout = Layout()) -> np.ndarray:

@@ -52,7 +52,7 @@ from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
-from .intervals import POSE_GROUPS, SAMPLE_GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval
+from .intervals import LEVEL, POSE_GROUPS, SAMPLE_GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval, jackknife_variances, proportion_interval
 from .kinematics import check_lengths, check_poses
 from .options import N_SAMPLES_RANGE, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution, Sampling
 from .perturbed import StudyGrid, solve_perturbed
@@ -109,6 +109,14 @@ class Importance:
     sobol_total_ci: np.ndarray
     variance_share_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
     variance_share_orientation_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
+
+    def share_metrics(self) -> dict:
+        """``{"share_<parameter>": share, "share_<parameter>_ci_low": .., "share_<parameter>_ci_high": ..}``
+        of the position error's variance shares, as a results table holds them."""
+        out = {}
+        for name, share, (lo, hi) in zip(PARAM_NAMES, self.variance_share, self.variance_share_ci):
+            out[f"share_{name}"], out[f"share_{name}_ci_low"], out[f"share_{name}_ci_high"] = float(share), float(lo), float(hi)
+        return out
 
     def to_frame(self):
         """A ``pandas.DataFrame`` indexed by parameter name, one column per
@@ -368,15 +376,16 @@ class _Magnitude:
                 n_ok = np.stack([np.bincount(self.pose_group, o.astype(float), minlength=H) for o in ok])
             control.add(y, n_ok, dE, first_sample)
 
-    def summary(self, per_pose=True, pose_variance=True):
-        return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance)
+    def summary(self, per_pose=True, pose_variance=True, level=LEVEL):
+        return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance, level)
 
 
 class _Accumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, controls=None):
+    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, controls=None, level=LEVEL):
         self.components = Moments((m, 6))
+        self.level = level  # of every interval: below 95 % for a study run to a precision (stop_schedule)
         position_rows, angle_rows, sigma = controls if controls else (None, None, None)
         self.position = _Magnitude(linear.position, pose_group, position_rows, sigma)
         self.angle = _Magnitude(linear.angle, pose_group, angle_rows, sigma)
@@ -428,16 +437,17 @@ class _Accumulator:
     def workspace(self, per_pose=False):
         """The workspace statistics ``{name: value}`` and their intervals ``{name: (low, high)}``
         (position, orientation, p_no_assembly), and the summaries of both magnitudes."""
-        pos = self.position.summary(per_pose, self.pose_variance)
-        ang = self.angle.summary(per_pose, self.pose_variance)
+        pos = self.position.summary(per_pose, self.pose_variance, self.level)
+        ang = self.angle.summary(per_pose, self.pose_variance, self.level)
         values, ci = {}, {}
         for prefix, summary in (("position", pos), ("orientation", ang)):
             values.update({f"{prefix}_{k}": v for k, v in summary.workspace.items()})
             ci.update({f"{prefix}_{k}": v for k, v in summary.workspace_ci.items()})
         rows = self.no_assembly_rows()
-        lo, hi, _ = jackknife_interval(rows, self.layout, self.pose_variance)
+        m = len(self.no_assembly)
+        units = min(self.done, m) if self.pose_variance else self.done
         values["p_no_assembly"] = float(rows[0])
-        ci["p_no_assembly"] = (float(max(lo, 0.0)), float(min(hi, 1.0)))
+        ci["p_no_assembly"] = proportion_interval(rows, int(self.no_assembly.sum()), self.done * m, units, self.layout, self.pose_variance, self.level)
         return values, ci, pos, ang
 
     def replicate_rows(self):
@@ -593,7 +603,9 @@ def tolerance_study(
     # iterate
     outside = np.zeros(m, dtype=bool) if stroke is None else np.any((lengths < stroke[0]) | (lengths > stroke[1]), axis=-1)
     controls = (grid.T_R[:, :3], np.degrees(linear.angle_rows), sigma) if control_variates else None
-    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors), controls)
+    checks = stop_schedule(n_samples, batch_size) if stop_half_width is not None else []
+    level = 1.0 - (1.0 - LEVEL) / len(checks) if checks else LEVEL
+    acc = _Accumulator(m, linear, pose_group, bool(pose_variance), bool(keep_errors), controls, level)
     history = History(callback)
     stopped = met = False
     while acc.done < n_samples:
@@ -604,15 +616,72 @@ def tolerance_study(
         acc.add(poses, status, s, how, nominal, dE)
         record = acc.record(len(history))
         history.append(record)
-        if stop_half_width is not None and relative_half_width(record, stop_metric) <= stop_half_width:
+        if stop_half_width is not None and acc.done in checks and relative_half_width(record, stop_metric) <= stop_half_width:
             met = True
             stopped = acc.done < n_samples
             break
     # summarise
     importance = _importance(grid, linear.angle_rows, sigma, tol, kinds, sobol_samples, sobol_poses, sobol_rng, backend, acc)
     study = _summarise(acc, linear, importance, list(history), tol, sigma, kinds, stopped, m)
-    study.stop = {"metric": stop_metric, "half_width": stop_half_width, "met": met, "reached": relative_half_width(history[-1], stop_metric)}
+    reached = relative_half_width(history[-1], stop_metric)
+    study.stop = {"metric": stop_metric, "half_width": stop_half_width, "met": met, "reached": reached, "level": level, "checks": len(checks)}
+    if stop_half_width is not None and not met:
+        study.notes.append(_precision_note(acc, stop_metric, stop_half_width, reached))
     return study
+
+
+#: The first check of a study run to a precision: 16 samples in each sample group, so that the
+#: jackknife's standard error is not read from a handful of samples.
+STOP_MIN_SAMPLES = 16 * SAMPLE_GROUPS
+
+
+def stop_schedule(n_samples: int, batch_size: int) -> list[int]:
+    """The sample counts at which a study run to a precision checks its target.
+
+    The rule (``docs/statistics.md``, section 5): the first check after the first batch that
+    brings at least :data:`STOP_MIN_SAMPLES` samples, each later one after the first batch that
+    doubles the samples of the check before, and one at ``n_samples``. With ``K`` checks every
+    interval of the study is made at level ``1 - 0.05 / K`` (Bonferroni over the checks), so the
+    interval of the check the study stops at covers at 95 % or more whichever check it is, the
+    earliest included (stopping where an interval happens to be narrow is what breaks a
+    fixed-level interval); doubling keeps ``K`` at about ``log2(n_samples / 256) + 1`` (5
+    checks, a 99 % level, for 4,000 samples).
+
+    Parameters
+    ----------
+    n_samples : int
+        The study's largest sample count.
+    batch_size : int
+        Samples per batch (a check is at the end of a batch).
+
+    Returns
+    -------
+    list of int
+        The sample counts of the checks, increasing, the last ``n_samples``.
+    """
+    out, done, due = [], 0, STOP_MIN_SAMPLES
+    while done < n_samples:
+        done = min(done + batch_size, n_samples)
+        if done >= due or done == n_samples:
+            out.append(done)
+            due = 2 * done
+    return out
+
+
+def _precision_note(acc, metric, target, reached):
+    """Why a study ended at ``n_samples`` above its precision target: which source of sampling
+    holds most of the variance of ``metric`` (the poses' part does not shrink with samples)."""
+    rows = acc.replicate_rows().get(metric)
+    text = f"the {metric} interval is +-{reached:.2%} at {acc.done} samples, not the +-{target:.2%} of stop_half_width"
+    if rows is None:
+        return text
+    samples, poses = (float(v[0]) for v in jackknife_variances(rows, acc.layout))
+    total = samples + (poses if acc.pose_variance else 0.0)
+    if not total > 0:
+        return text
+    if acc.pose_variance and poses >= samples:
+        return f"{text}: the pose sampling holds {poses / total:.0%} of its variance, which more samples do not reduce (raise workspace.n_poses)"
+    return f"{text}: the error samples hold {samples / total:.0%} of its variance (raise tolerance.n_samples)"
 
 
 def _pose_groups(pose_ids, m):
@@ -719,7 +788,7 @@ def _shares(per_pose, acc):
     rows = np.divide(rows, total, out=np.zeros_like(rows), where=total > 0)
     if not acc.pose_variance:
         return rows[0], np.stack([rows[0], rows[0]], axis=-1)
-    lo, hi, _ = jackknife_interval(rows, lay, pose_variance=True)
+    lo, hi, _ = jackknife_interval(rows, lay, pose_variance=True, level=acc.level)
     zero = rows[0] == 0  # a zero tolerance: no share, no interval width
     return rows[0], np.stack([np.where(zero, 0.0, np.maximum(lo, 0.0)), np.where(zero, 0.0, np.minimum(hi, 1.0))], axis=-1)
 

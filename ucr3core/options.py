@@ -32,6 +32,12 @@ ETA_RANGE = Interval(0.5, 4.0)
 #: How :meth:`~ucr3core.Workspace.sample` draws candidate points.
 Sampling = Literal["sobol", "random"]
 SAMPLINGS = literal_options(Sampling)
+#: Independently scrambled Sobol sequences (randomized QMC replicates) that the workspace
+#: candidates of ``"sobol"`` sampling interleave: candidate ``k`` is point ``k // R`` of replicate
+#: ``k mod R`` (:meth:`~ucr3core.Workspace.sample`); they are the pose groups of the intervals
+#: (:data:`~ucr3core.intervals.POSE_GROUPS`). Chosen from ``python -m benchmarks.bench_pose_groups``
+#: (``docs/statistics.md``).
+POSE_REPLICATES = 32
 #: Range of ``Workspace.max_tilt``, degrees.
 MAX_TILT_RANGE = Interval(0, 180, "neither")
 #: Range of ``Workspace.min_conditioning``.

@@ -199,11 +199,11 @@ class ErrorSummary:
     workspace_ci: dict
 
 
-def error_summary(moments, quantiles, workspace, per_pose=True, pose_variance=True):
+def error_summary(moments, quantiles, workspace, per_pose=True, pose_variance=True, level=0.95):
     """An :class:`ErrorSummary` of an error magnitude from its per-pose moments and
     quantiles and its workspace accumulator (:class:`~ucr3core.intervals.WorkspaceErrors`:
     the statistics over all values, with their intervals; ``pose_variance``: whether the
-    poses are a sample whose sampling counts in them)."""
-    ws, ci = workspace.summary(pose_variance=pose_variance)
+    poses are a sample whose sampling counts in them; ``level``: the intervals' confidence level)."""
+    ws, ci = workspace.summary(pose_variance=pose_variance, level=level)
     pp = {"mean": moments.mean, "std": moments.std, **{f"p{q}": v for q, v in quantiles.percentiles().items()}, "max": quantiles.max} if per_pose else {}
     return ErrorSummary(pp, ws, ci)

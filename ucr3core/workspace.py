@@ -27,6 +27,7 @@ mode, and are not reachable from the home pose (see
 ``docs/paper-reproduction.md``).
 """
 
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -35,7 +36,7 @@ from numpy.typing import ArrayLike
 from scipy.stats import qmc
 
 from .kinematics import loop_state, pose_from_tilt
-from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, SAMPLINGS, Sampling
+from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, POSE_REPLICATES, SAMPLINGS, Sampling
 from .validation import check_choice, check_interval
 
 if TYPE_CHECKING:
@@ -312,18 +313,30 @@ class Workspace:
             raise ValueError(f"The workspace {self} holds none of the {n_candidates} candidates for this geometry (eta={geometry.eta:g})")
         return sample
 
-    def _sequence(self, rng, method, n):
-        """Batches ``(candidate indices, points of the unit cube)`` of the candidate sequence:
-        scrambled Sobol points (``scipy.stats.qmc.Sobol``) or uniform random ones, in
-        order, so that the same ``rng`` gives the same candidates whatever the batch sizes:
-        batches of a power of two >= ``n`` (at least 1024)."""
+    def _sequence(self, rng, method, n, replicates=POSE_REPLICATES):
+        """Batches ``(candidate indices, points of the unit cube)`` of the candidate sequence, in
+        order, so that the same ``rng`` gives the same candidates whatever the batch sizes
+        (batches of a power of two >= ``n``, at least 1024).
+
+        ``"sobol"``: :data:`POSE_REPLICATES` independently scrambled Sobol sequences
+        (``scipy.stats.qmc.Sobol``, Owen's scrambling; randomized QMC replicates), interleaved:
+        candidate ``k`` is point ``k // R`` of replicate ``k mod R``, so the first ``n``
+        candidates hold a prefix of every replicate, and the pose groups of the intervals
+        (``k mod R``, :data:`~ucr3core.intervals.POSE_GROUPS`) are the replicates.
+        ``"random"``: uniform random points. (``replicates``: another count, a power of 2, for
+        ``benchmarks/bench_pose_groups.py``, which measures what each count gives.)"""
         check_choice(method, SAMPLINGS, "method")
         rng = np.random.default_rng(rng)
-        sobol = qmc.Sobol(d=3, scramble=True, seed=rng) if method == "sobol" else None
+        engines = [qmc.Sobol(d=3, scramble=True, seed=child) for child in rng.spawn(replicates)] if method == "sobol" else []
         batch = max(1024, 1 << int(np.ceil(np.log2(n))))
         drawn = 0
         while True:
-            u = sobol.random(batch) if sobol is not None else rng.random((batch, 3))
+            if engines:
+                with warnings.catch_warnings():  # a prefix of a replicate that is not a power of 2 long: still an RQMC estimate
+                    warnings.filterwarnings("ignore", message="The balance properties of Sobol", category=UserWarning)
+                    u = np.stack([e.random(batch // replicates) for e in engines], axis=1).reshape(batch, 3)
+            else:
+                u = rng.random((batch, 3))
             yield drawn + np.arange(batch), u
             drawn += batch
 

@@ -113,6 +113,13 @@ METRICS: tuple[Metric, ...] = (
         "stopped_early, stop_met", r"stopped_early|stop_met", COUNT, ("tolerance",), "whether the study stopped at its target half-width; whether it met it"
     ),
     Metric(
+        "stop_level",
+        r"stop_level",
+        PERCENT,
+        ("tolerance",),
+        "the confidence level of every interval of a study run to a precision: 1 - 0.05 / K over its K checks (`docs/statistics.md`, section 5)",
+    ),
+    Metric(
         "n_poses",
         r"n_poses",
         COUNT,

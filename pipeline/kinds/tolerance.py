@@ -144,14 +144,15 @@ class ToleranceKind(Kind):
         metrics = {**poses.metrics(), **study.summary(), "stopped_early": bool(study.stopped_early)}
         if t.stop_half_width is not None:
             metrics["stop_met"] = bool(study.stop["met"])
+            metrics["stop_level"] = float(study.stop["level"])
         metrics["stop_half_width_reached"] = float(study.stop["reached"])
         notes = [*poses.notes(), *study.notes]
         if notes:
             metrics["notes"] = "\n".join(notes)
         imp = study.importance
+        shares = imp.share_metrics()
         for i, n in enumerate(PARAM_NAMES):
-            metrics[f"share_{n}"] = float(imp.variance_share[i])
-            metrics[f"share_{n}_ci_low"], metrics[f"share_{n}_ci_high"] = (float(v) for v in imp.variance_share_ci[i])
+            metrics.update({k: shares[k] for k in (f"share_{n}", f"share_{n}_ci_low", f"share_{n}_ci_high")})
             metrics[f"percentage_{n}"] = float(imp.paper[i])
             if t.sobol_samples:
                 metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])

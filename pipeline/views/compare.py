@@ -322,6 +322,7 @@ def _plots(table, key, metric, folder, baseline, folders):
     kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
     x_name = key[len("param_") :]
     out = []
+    data = paired.load_runs(table, folders) if table[key].nunique() > 1 else {}  # once for every plot
     for kind in kinds.unique():
         sub = table[kinds == kind].dropna(axis=1, how="all")
         if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
@@ -335,7 +336,7 @@ def _plots(table, key, metric, folder, baseline, folders):
             if values is None:
                 continue
             if sub[key].nunique() > 1:
-                diffs = paired.paired_differences(sub, key, cols, baseline, folders)
+                diffs = paired.paired_differences(sub, key, cols, baseline, folders, data)
                 if not diffs.empty:
                     scale = diffs["series"].map(lambda s: unit_of(s, known.units if known else ()).scale)  # noqa: B023 - called here
                     for c in ("diff", "diff_ci_low", "diff_ci_high"):

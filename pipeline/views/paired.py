@@ -4,7 +4,7 @@ with the 95 % interval of the difference.
 A comparison line holds the runs of one combination of the other swept keys and one seed,
 one run per value of the x key. Each run's statistic is recomputed over the poses **every
 design of the line reaches** (its kept (sample, pose) errors restricted to the common
-candidate indices, :func:`ucr3core.statistic_rows`), with its leave-one-group-out values;
+candidate indices, :class:`ucr3core.ErrorRows`), with its leave-one-group-out values;
 the difference from the baseline's gets
 
 * when the two runs share their random streams (common random numbers, the same seed:
@@ -21,12 +21,12 @@ independent (the seeds are independent replicates).
 
 import json
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from ucr3core import STATISTICS, Layout, jackknife_se, statistic_rows, t_half_width
+from ucr3core import STATISTICS, ErrorRows, Layout, jackknife_se, t_half_width
 
 from ..tracking.store import ARRAYS_NAME, CONFIG_NAME
 
@@ -43,6 +43,7 @@ class RunData:
     task: str | None  # the SHA-256 of the task pose file it was scored on (the poses are the population), or None
     errors: dict  # {"position": (N, M), "orientation": (N, M)} float32, NaN left out; may be empty
     replicates: dict  # {statistic name: (1 + G + H,)} over its own poses
+    sorted_errors: dict = field(default_factory=dict, compare=False, repr=False)  # {(magnitude, common poses): ErrorRows}, made once
 
     @classmethod
     def load(cls, folder: pathlib.Path) -> "RunData | None":
@@ -70,31 +71,49 @@ def _split(metric):
     return (magnitude, statistic) if magnitude in ("position", "orientation") and statistic in STATISTICS else None
 
 
-def _rows(run: RunData, metric: str, common: np.ndarray | None):
-    """The statistic's rows of one run over the common candidates (or its own poses)."""
-    split = _split(metric)
-    if common is not None and split and split[0] in run.errors:
-        keep = np.isin(run.pose_index, common)
-        return statistic_rows(run.errors[split[0]][:, keep], run.pose_index[keep], split[1]), "common poses"
-    rows = run.replicates.get(metric)
-    return (None, "") if rows is None else (np.asarray(rows, dtype=float), "own poses")
+class _Line:
+    """The runs of one comparison line (one seed) with their baseline and common candidates, and
+    each run's statistics over those candidates, computed once (each run's kept errors sorted
+    once per magnitude: :class:`ucr3core.ErrorRows`) however many differences read them."""
 
+    def __init__(self, runs: dict, base: RunData, common: np.ndarray | None):
+        self.runs, self.base, self.common = runs, base, common
+        self._rows: dict = {}
 
-def _difference(a: RunData, b: RunData, metric: str, common):
-    """``(difference, se, df, paired, over)`` of ``a - b`` for one seed."""
-    (ra, over_a), (rb, over_b) = _rows(a, metric, common), _rows(b, metric, common)
-    if ra is None or rb is None:
-        return None
-    layout = Layout()
-    pose_variance = not (a.task and b.task)
-    paired = a.stream == b.stream and a.stream[0]
-    if paired:
-        se, df = jackknife_se(ra - rb, layout, pose_variance)
-    else:  # independent estimates
-        (se_a, df_a), (se_b, df_b) = jackknife_se(ra, layout, pose_variance), jackknife_se(rb, layout, pose_variance)
-        se, df = _combined(np.array([se_a[0], se_b[0]]), np.array([df_a[0], df_b[0]]))
-        se, df = np.array([se]), np.array([df])
-    return float(ra[0] - rb[0]), float(se[0]), float(df[0]), bool(paired), over_a if over_a == over_b else "own poses"
+    def rows(self, run: RunData, metric: str):
+        """The statistic's rows of one run over the common candidates (or its own poses), and which."""
+        key = (id(run), metric)
+        if key not in self._rows:
+            self._rows[key] = self._compute(run, metric)
+        return self._rows[key]
+
+    def _compute(self, run, metric):
+        split = _split(metric)
+        if self.common is not None and split and split[0] in run.errors:
+            key = (split[0], self.common.tobytes())
+            if key not in run.sorted_errors:  # kept on the run: every plot of a comparison reads the same
+                keep = np.isin(run.pose_index, self.common)
+                run.sorted_errors[key] = ErrorRows(run.errors[split[0]][:, keep], run.pose_index[keep])
+            return run.sorted_errors[key].rows(split[1]), "common poses"
+        rows = run.replicates.get(metric)
+        return (None, "") if rows is None else (np.asarray(rows, dtype=float), "own poses")
+
+    def difference(self, a: RunData, metric: str):
+        """``(difference, se, df, paired, over)`` of ``a`` minus the baseline."""
+        b = self.base
+        (ra, over_a), (rb, over_b) = self.rows(a, metric), self.rows(b, metric)
+        if ra is None or rb is None:
+            return None
+        layout = Layout()
+        pose_variance = not (a.task and b.task)
+        paired = a.stream == b.stream and a.stream[0]
+        if paired:
+            se, df = jackknife_se(ra - rb, layout, pose_variance)
+        else:  # independent estimates
+            (se_a, df_a), (se_b, df_b) = jackknife_se(ra, layout, pose_variance), jackknife_se(rb, layout, pose_variance)
+            se, df = _combined(np.array([se_a[0], se_b[0]]), np.array([df_a[0], df_b[0]]))
+            se, df = np.array([se]), np.array([df])
+        return float(ra[0] - rb[0]), float(se[0]), float(df[0]), bool(paired), over_a if over_a == over_b else "own poses"
 
 
 def _combined(se, df):
@@ -105,15 +124,23 @@ def _combined(se, df):
     return float(np.sqrt(var)), float(var * var / welch) if welch > 0 else float("inf")
 
 
-def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders: dict) -> pd.DataFrame:
+def load_runs(table: pd.DataFrame, folders: dict) -> dict:
+    """``{run id: RunData or None}`` of the table's runs (``folders``: run id to run folder), to
+    load once for every :func:`paired_differences` of a comparison."""
+    return {r: RunData.load(pathlib.Path(folders[r])) for r in table["run_id"] if r in folders}
+
+
+def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders: dict, data: dict | None = None) -> pd.DataFrame:
     """The difference of each design from the ``baseline`` value of ``key``, per series
     (``columns``) and combination of the other swept keys, averaged over seeds, with its
     95 % interval: one row per (x, other keys, series) with :data:`COLUMNS` (module docstring).
 
-    ``folders`` maps run ids to run folders; runs without data are left out.
+    ``folders`` maps run ids to run folders; runs without data are left out. ``data``: the runs
+    as :func:`load_runs` gives them (loaded here when None), which keep their sorted errors for
+    the next call.
     """
     others = [c for c in table.columns if c.startswith("param_") and c != key and table[c].nunique(dropna=False) > 1]
-    data = {r: RunData.load(pathlib.Path(folders[r])) for r in table["run_id"] if r in folders}
+    data = load_runs(table, folders) if data is None else data
     out = []
     for combo, sub in table.groupby(others, dropna=False, sort=True) if others else [((), table)]:
         combo = combo if isinstance(combo, tuple) else (combo,)
@@ -124,10 +151,10 @@ def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders
             base = next((v for x, v in runs.items() if same_value(x, baseline)), None)
             if base is None or len(runs) < len(found):
                 continue
-            per_seed.append((runs, base, _common(list(runs.values()))))
+            per_seed.append(_Line(runs, base, _common(list(runs.values()))))
         for col in columns:
-            for x in sorted({x for runs, _, _ in per_seed for x in runs}, key=order_key):
-                diffs = [_difference(runs[x], base, col, common) for runs, base, common in per_seed if x in runs]
+            for x in sorted({x for line in per_seed for x in line.runs}, key=order_key):
+                diffs = [line.difference(line.runs[x], col) for line in per_seed if x in line.runs]
                 diffs = [d for d in diffs if d is not None]
                 if not diffs:
                     continue
@@ -135,8 +162,8 @@ def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders
                 se, df = _combined(np.array([v[1] for v in diffs]), np.array([v[2] for v in diffs]))
                 se /= len(diffs)  # the mean over the seeds
                 half = float(t_half_width(se, df)) if se > 0 else 0.0
-                n_common = min((len(common) for _, _, common in per_seed if common is not None), default=0)
-                lost = max((len(runs[x].pose_index) - len(common) for runs, _, common in per_seed if x in runs and common is not None), default=0)
+                n_common = min((len(line.common) for line in per_seed if line.common is not None), default=0)
+                lost = max((len(line.runs[x].pose_index) - len(line.common) for line in per_seed if x in line.runs and line.common is not None), default=0)
                 out.append(
                     {
                         key: x,
