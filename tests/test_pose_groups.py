@@ -156,3 +156,31 @@ def test_a_study_that_cannot_reach_its_precision_says_which_source_holds_it():
     assert not r.stop["met"] and r.n_samples == 512
     note = [x for x in r.notes if "stop_half_width" in x]
     assert note and "pose sampling" in note[0] and "workspace.n_poses" in note[0], r.notes
+
+
+def test_the_volume_interval_covers_and_pairs_on_common_candidates():
+    """The volume (the box times the reached fraction of the candidates) over 64 seeds of 256
+    poses: its interval (the jackknife over the candidate replicates) covers the volume of 2^17
+    candidates and is as wide as the seeds' spread says; two designs on the same candidates
+    differ with an interval narrower than either's (the shared candidates cancel)."""
+    from ucr3core import Layout, jackknife_interval, paired_interval
+
+    ws = Workspace()
+    truth = ws.candidates(NOMINAL, 2**17, rng=99).volume
+    est, lo, hi = [], [], []
+    for seed in range(64):
+        rows = ws.sample(NOMINAL, 256, rng=seed).volume_rows()
+        a, b, _ = jackknife_interval(rows, Layout())
+        est.append(rows[0])
+        lo.append(a)
+        hi.append(b)
+    est, lo, hi = np.array(est), np.array(lo), np.array(hi)
+    covered = np.mean((lo <= truth) & (truth <= hi))
+    ratio = np.mean(hi - lo) / (2 * 1.96 * est.std(ddof=1))
+    assert covered >= 0.87 and 0.75 <= ratio <= 1.35, (covered, ratio)
+    a = ws.sample(NOMINAL, 256, rng=5)
+    b = ws.candidates(Geometry(eta=1.6), a.n_candidates, rng=5)
+    low, high, se = paired_interval(b.volume_rows(), a.volume_rows(), Layout())
+    assert low <= b.volume - a.volume <= high
+    assert high - low < 0.7 * min(np.ptp(jackknife_interval(s.volume_rows(), Layout())[:2]) for s in (a, b))
+    assert np.isnan(ws.grid(NOMINAL, 5, 5).volume_rows()).all()

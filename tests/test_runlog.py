@@ -163,7 +163,8 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
         assert f"/runs/{label}/history/n_poses" in paths
     # the comparison overlays the three largest sensitivity percentages of these runs
     runs_table = pd.read_csv(folder / "runs.csv")
-    shares = runs_table[[c for c in runs_table.columns if c.startswith("percentage_")]].mean().sort_values(ascending=False)
+    names = [c for c in runs_table.columns if c.startswith("percentage_") and not c.endswith(("_ci_low", "_ci_high"))]
+    shares = runs_table[names].mean().sort_values(ascending=False)
     top = {c[len("percentage_") :] for c in shares.index[:3]}
     views = blueprint_views(merged)
     assert {n[len("sensitivity percentage of ") : -len(" / %")] for n in views if n.startswith("sensitivity percentage of ")} == top

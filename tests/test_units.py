@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_campaign
-from pipeline.io.units import METRICS, markdown_table, metric_of, parameter_of, unit_of
+from pipeline.io.units import METRICS, has_interval, markdown_table, metric_of, parameter_of, unit_of
 from pipeline.kinds import get
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -76,3 +76,28 @@ def test_the_docs_metrics_table_is_generated_from_the_code():
     """docs/tracking.md holds markdown_table() (``python -m pipeline.io.units``) verbatim."""
     text = (ROOT / "docs" / "tracking.md").read_text()
     assert markdown_table() in text, "docs/tracking.md: regenerate the metrics table with python -m pipeline.io.units"
+
+
+def test_every_number_a_comparison_shows_has_an_interval_or_says_why_not():
+    """Issue 37: each column ``ucr3 compare`` plots (a kind's plots and default metric) or lists
+    (a kind's default columns) is reported with ``_ci_low``/``_ci_high``, or its row of the units
+    table says why it has none; the sample maxima are in neither."""
+    from pipeline.kinds import registry
+
+    problems = []
+    for kind in (registry.get(name) for name in ("tolerance", "sensitivity", "calibration", "design")):
+        shown = {*kind.columns, *([kind.default_metric] if kind.default_metric else []), *(c for p in kind.plots for c in p.columns)}
+        for name in sorted(shown):
+            row = metric_of(name)
+            if row is None:
+                problems.append(f"{kind.name} {name}: no row")
+            elif not has_interval(name) and not row.no_interval:
+                problems.append(f"{kind.name} {name}: no interval and no reason")
+            elif has_interval(name) and row.no_interval:
+                problems.append(f"{kind.name} {name}: an interval and a reason for none")
+    assert not problems, problems
+    tolerance = registry.get("tolerance")
+    maxima = {"position_max", "orientation_max"}
+    assert not maxima & {*tolerance.columns, *(c for p in tolerance.plots for c in p.columns)}
+    assert all(metric_of(m).no_interval for m in maxima) and not any(has_interval(m) for m in maxima)
+    assert has_interval("volume") and has_interval("percentage_L_m") and has_interval("mean_eq19_std") and has_interval("ratio_z")

@@ -129,6 +129,81 @@ def _group_variance(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (g - 1) / np.maximum(g, 1) * np.where(ok, (rows - mean) ** 2, 0.0).sum(axis=0), g
 
 
+def pose_sum_rows(per_pose: np.ndarray, pose_ids: np.ndarray, layout: Layout = Layout()) -> np.ndarray:
+    """Sums over the poses of a quantity that depends on the poses alone, as replicate rows.
+
+    Parameters
+    ----------
+    per_pose : array-like, shape (M, ...)
+        Each pose's contribution (a variance share's, eq. 20's integrand times its weight).
+    pose_ids : array-like of int, shape (M,)
+        The poses' candidate indices (their groups are ``pose_ids mod POSE_GROUPS``).
+    layout : Layout
+
+    Returns
+    -------
+    ndarray, shape (layout.n_rows, ...)
+        The sum over every pose in row 0 and in each sample group's row (the error samples do not
+        enter it), then with each pose group left out (NaN for a group with no pose: left out).
+    """
+    per_pose = np.asarray(per_pose, dtype=float)
+    groups = np.asarray(pose_ids) % layout.n_pose_groups
+    by_group = np.zeros((layout.n_pose_groups, *per_pose.shape[1:]))
+    np.add.at(by_group, groups, per_pose)
+    total = by_group.sum(axis=0)
+    absent = (np.bincount(groups, minlength=layout.n_pose_groups) == 0).reshape(-1, *([1] * (per_pose.ndim - 1)))
+    left_out = np.where(absent, np.nan, total - by_group)
+    return np.concatenate([np.broadcast_to(total, (1 + layout.n_sample_groups, *total.shape)), left_out])
+
+
+def pose_mean_rows(values: np.ndarray, pose_ids: np.ndarray, layout: Layout = Layout()) -> np.ndarray:
+    """The mean over the poses of per-pose values, as replicate rows (:func:`pose_sum_rows`).
+
+    Parameters
+    ----------
+    values : array-like, shape (M, ...)
+        A value at each pose (NaN entries are left out of their mean).
+    pose_ids : array-like of int, shape (M,)
+        The poses' candidate indices.
+    layout : Layout
+
+    Returns
+    -------
+    ndarray, shape (layout.n_rows, ...)
+        The mean over every pose, then with each pose group left out (NaN for an empty group).
+    """
+    values = np.asarray(values, dtype=float)
+    finite = np.isfinite(values)
+    sums = pose_sum_rows(np.where(finite, values, 0.0), pose_ids, layout)
+    counts = pose_sum_rows(finite.astype(float), pose_ids, layout)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(counts > 0, sums / counts, np.nan)
+
+
+def pose_share_rows(per_pose: np.ndarray, pose_ids: np.ndarray, layout: Layout = Layout()) -> np.ndarray:
+    """Each column's share of the sum over the poses, as replicate rows (:func:`pose_sum_rows`):
+    the variance shares, eq. (21)'s percentages.
+
+    Parameters
+    ----------
+    per_pose : array-like, shape (M, P)
+        Each pose's contribution to each column.
+    pose_ids : array-like of int, shape (M,)
+        The poses' candidate indices.
+    layout : Layout
+
+    Returns
+    -------
+    ndarray, shape (layout.n_rows, P)
+        The shares (summing to 1 over the columns) over every pose, then with each pose group left
+        out (NaN for an empty group).
+    """
+    sums = pose_sum_rows(per_pose, pose_ids, layout)
+    total = sums.sum(axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total > 0, sums / total, np.where(np.isnan(total), np.nan, 0.0))
+
+
 def jackknife_variances(theta: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     """Each source's part of a statistic's jackknife variance (module docstring): the error
     samples' and the poses', which :func:`jackknife_se` adds; what says which source a study's

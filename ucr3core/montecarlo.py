@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy import stats as scipy_stats
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .distributions import UniformStream, error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
@@ -52,7 +53,18 @@ from .fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
 from .forward import forward_kinematics
 from .geometry import Geometry
 from .history import History
-from .intervals import LEVEL, POSE_GROUPS, SAMPLE_GROUPS, ControlledMean, WorkspaceErrors, jackknife_interval, jackknife_variances, proportion_interval
+from .intervals import (
+    LEVEL,
+    POSE_GROUPS,
+    SAMPLE_GROUPS,
+    ControlledMean,
+    WorkspaceErrors,
+    jackknife_interval,
+    jackknife_variances,
+    pose_mean_rows,
+    pose_share_rows,
+    proportion_interval,
+)
 from .kinematics import check_lengths, check_poses
 from .options import N_SAMPLES_RANGE, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Backend, Distribution, Sampling
 from .perturbed import StudyGrid, solve_perturbed
@@ -62,7 +74,7 @@ from .quaternions import (
     quaternion_product,
     rotation_angle,
 )
-from .sensitivity import sensitivity_percentages
+from .sensitivity import local_sensitivity
 from .sobol import sobol_indices
 from .stats import ErrorSummary, Moments, Quantiles, batch_kernels, error_summary
 from .validation import check_choice, check_interval
@@ -85,7 +97,8 @@ class Importance:
     ----------
     paper : ndarray, shape (23,)
         The paper's sensitivity percentages (eq. 21) over the study's poses, as
-        fractions (independent of the tolerances).
+        fractions (independent of the tolerances); ``paper_ci`` (23, 2) their intervals over the
+        sampling of the poses.
     variance_share, variance_share_orientation : ndarray, shape (23,)
         Share of each parameter in the workspace-integrated variance of the
         position error (and of the orientation angle) of the linear model:
@@ -109,6 +122,7 @@ class Importance:
     sobol_total_ci: np.ndarray
     variance_share_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
     variance_share_orientation_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
+    paper_ci: np.ndarray = field(default_factory=lambda: np.full((N_PARAMS, 2), np.nan))
 
     def share_metrics(self) -> dict:
         """``{"share_<parameter>": share, "share_<parameter>_ci_low": .., "share_<parameter>_ci_high": ..}``
@@ -148,8 +162,11 @@ class ToleranceStudy:
     ratio : ndarray, shape (M, 6)
         ``std / linear_std``; ``ratio_ci`` (M, 6, 2) its 95 % interval.
     mean_ratio, mean_ratio_se : ndarray, shape (6,)
-        Workspace average of ``ratio`` and its standard error (an upper
-        bound: all poses share the same error samples).
+        Workspace average of ``ratio`` and the error samples' part of its standard error (an
+        upper bound: all poses share the same error samples).
+    mean_ratio_ci : ndarray, shape (6, 2)
+        The interval of ``mean_ratio``: that part and the pose sampling's (the jackknife over
+        the pose groups of the average; none with a task's poses), normal, at the study's level.
     position_error, orientation_error : ErrorSummary
         Position error norm (mm) and orientation error angle (deg), over the
         robots that assemble at each pose (conditional on assembly; see
@@ -200,6 +217,7 @@ class ToleranceStudy:
     ratio_ci: np.ndarray
     mean_ratio: np.ndarray
     mean_ratio_se: np.ndarray
+    mean_ratio_ci: np.ndarray
     position_error: ErrorSummary
     orientation_error: ErrorSummary
     importance: Importance
@@ -265,6 +283,7 @@ class ToleranceStudy:
                     out[f"{prefix}_{k}_ci_low"], out[f"{prefix}_{k}_ci_high"] = s.workspace_ci[k]
         for j, c in enumerate(("x", "y", "z", "q1", "q2", "q3")):
             out[f"ratio_{c}"] = float(self.mean_ratio[j])
+            out[f"ratio_{c}_ci_low"], out[f"ratio_{c}_ci_high"] = (float(v) for v in self.mean_ratio_ci[j])
         return out
 
 
@@ -727,6 +746,10 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
     # the poses share the samples, so their errors are correlated: the mean of
     # the per-pose standard errors bounds that of the average from above
     mean_ratio_se = np.array([np.mean(ratio_se[finite[:, j], j]) if finite[:, j].any() else np.nan for j in range(6)])
+    # and the poses are a sample of the workspace: their part, the jackknife over the pose groups
+    pose_var = jackknife_variances(pose_mean_rows(ratio, acc.pose_group, acc.layout), acc.layout)[1] if acc.pose_variance else np.zeros(6)
+    half = scipy_stats.norm.ppf(0.5 + acc.level / 2) * np.sqrt(mean_ratio_se**2 + pose_var)
+    mean_ratio_ci = np.stack([mean_ratio - half, mean_ratio + half], axis=-1)
     n_failed = int(acc.failed.sum())
     n_no = int(acc.no_assembly.sum())
     n_stroke = acc.beyond_stroke
@@ -750,6 +773,7 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
         ratio_ci=ratio_ci,
         mean_ratio=mean_ratio,
         mean_ratio_se=mean_ratio_se,
+        mean_ratio_ci=mean_ratio_ci,
         position_error=position,
         orientation_error=orientation,
         importance=importance,
@@ -777,15 +801,10 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
 
 
 def _shares(per_pose, acc):
-    """The variance shares (23,) of per-pose contributions (M, 23) and their intervals
-    (23, 2) over the sampling of the poses (the error samples do not enter them)."""
+    """The shares (23,) of per-pose contributions (M, 23) and their intervals (23, 2) over the
+    sampling of the poses (the error samples do not enter them)."""
     lay = acc.layout
-    by_pose_group = np.zeros((lay.n_pose_groups, N_PARAMS))
-    np.add.at(by_pose_group, acc.pose_group, per_pose)
-    total = by_pose_group.sum(axis=0)
-    rows = np.concatenate([np.broadcast_to(total, (1 + lay.n_sample_groups, N_PARAMS)), total - by_pose_group])
-    total = rows.sum(axis=1, keepdims=True)
-    rows = np.divide(rows, total, out=np.zeros_like(rows), where=total > 0)
+    rows = pose_share_rows(per_pose, acc.pose_group, lay)
     if not acc.pose_variance:
         return rows[0], np.stack([rows[0], rows[0]], axis=-1)
     lo, hi, _ = jackknife_interval(rows, lay, pose_variance=True, level=acc.level)
@@ -795,7 +814,7 @@ def _shares(per_pose, acc):
 
 def _importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, rng, backend, acc):
     T_R = grid.T_R
-    paper = sensitivity_percentages(grid.geometry, grid.nominal)
+    paper, paper_ci = _shares(local_sensitivity(grid.geometry, grid.nominal), acc)  # eq. (21) over the poses, equal weights
     share, share_ci = _shares(np.sum((T_R[:, :3] * sigma) ** 2, axis=1), acc)
     share_ang, share_ang_ci = _shares(np.sum((ang_rows * sigma) ** 2, axis=1), acc)
     first = np.full(N_PARAMS, np.nan)
@@ -808,7 +827,7 @@ def _importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, r
         for out in (first, total, first_ci, total_ci):
             out[...] = 0.0
         first[active], total[active], first_ci[active], total_ci[active] = s.first, s.total, s.first_ci, s.total_ci
-    return Importance(paper.astype(float), share, share_ang, first, first_ci, total, total_ci, share_ci, share_ang_ci)
+    return Importance(paper.astype(float), share, share_ang, first, first_ci, total, total_ci, share_ci, share_ang_ci, paper_ci)
 
 
 def _position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):

@@ -41,6 +41,7 @@ from .validation import check_choice, check_interval
 
 if TYPE_CHECKING:
     from .geometry import Geometry
+    from .intervals import Layout
 
 
 #: Why a design cannot drive to a pose (:meth:`Workspace.task`), by index.
@@ -91,6 +92,8 @@ class WorkspaceSample:
     index : ndarray of int, shape (M,)
         Each point's index in the sequence of candidates (of a grid: in the grid), so
         that samples of two designs drawn from one sequence name their common points alike.
+    box_volume : float
+        Volume of the candidate box, mm (NaN for a task or a grid: no volume interval).
     """
 
     coords: np.ndarray
@@ -100,9 +103,33 @@ class WorkspaceSample:
     weights: np.ndarray
     n_candidates: int
     index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    box_volume: float = float("nan")
 
     def __len__(self):
         return len(self.coords)
+
+    def volume_rows(self, layout: "Layout | None" = None) -> np.ndarray:
+        """The volume estimate as replicate rows of the intervals (:class:`~ucr3core.intervals.Layout`):
+        the box volume times the reached fraction of the candidates, over all of them and with
+        each candidate group (``index mod POSE_GROUPS``: a randomized-QMC replicate with Sobol
+        candidates) left out; NaN rows for a task or a grid (a task is not a sample of a
+        volume, a grid's points are not replicates), shape ``(layout.n_rows,)``.
+
+        Two designs scored on the same candidates (:meth:`Workspace.candidates`) have rows
+        whose differences are paired exactly (:func:`~ucr3core.intervals.paired_interval`).
+        """
+        from .intervals import Layout
+
+        layout = layout or Layout()
+        if not np.isfinite(self.box_volume) or self.n_candidates < 1:
+            return np.full(layout.n_rows, np.nan)
+        H = layout.n_pose_groups
+        tried = np.bincount(np.arange(self.n_candidates) % H, minlength=H)
+        reached = np.bincount(self.index % H, minlength=H)[:H]
+        fraction = len(self) / self.n_candidates
+        with np.errstate(divide="ignore", invalid="ignore"):
+            left_out = np.where(tried > 0, (len(self) - reached) / (self.n_candidates - tried), np.nan)
+        return self.box_volume * np.r_[np.full(1 + layout.n_sample_groups, fraction), left_out]
 
 
 @dataclass(frozen=True)
@@ -233,7 +260,7 @@ class Workspace:
             np.linspace(-self.q_bound, self.q_bound, int(n_q)),
         )
         coords = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        return self._keep(geometry, coords, np.arange(len(coords)), len(coords))
+        return self._keep(geometry, coords, np.arange(len(coords)), len(coords), replicates=False)
 
     def sample(self, geometry: "Geometry", n: int, rng: np.random.Generator | int | None = None, method: Sampling = "sobol") -> WorkspaceSample:
         """``n`` reachable points drawn uniformly over the workspace.
@@ -340,14 +367,15 @@ class Workspace:
             yield drawn + np.arange(batch), u
             drawn += batch
 
-    def _keep(self, geometry, coords, index, n_candidates, all_reachable=False):
+    def _keep(self, geometry, coords, index, n_candidates, all_reachable=False, replicates=True):
         ok, poses, lengths = self.reachable(geometry, coords)
         if not all_reachable:
             coords, poses, lengths, index = coords[ok], poses[ok], lengths[ok], index[ok]
         m = len(coords)
         volume = self.box_volume * (m / n_candidates)
         weights = np.full(m, volume / m) if m else np.zeros(0)
-        return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates), np.asarray(index, dtype=np.int64))
+        box = self.box_volume if replicates else float("nan")  # a grid's volume has no interval
+        return WorkspaceSample(coords, poses, lengths, volume, weights, int(n_candidates), np.asarray(index, dtype=np.int64), box)
 
     def volume(self, geometry: "Geometry", n: int = 4096, rng: np.random.Generator | int | None = 0) -> float:
         """Workspace volume in ``(z_E, q1, q2)`` coordinates, mm (Sobol estimate from ``n`` reachable points)."""

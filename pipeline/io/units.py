@@ -54,6 +54,11 @@ class Metric:
         The run kinds that report it.
     what : str
         What it is (one meaning, whatever kind reports it).
+    no_interval : str
+        For a number a table or a comparison shows without a 95 % interval (``<name>_ci_low``,
+        ``<name>_ci_high``): why it has none, and so why it is not read as a comparison of
+        designs (``tests/test_units.py``: every column ``ucr3 compare`` plots or lists has an
+        interval or this).
     """
 
     names: str
@@ -61,6 +66,7 @@ class Metric:
     unit: Unit
     kinds: tuple
     what: str
+    no_interval: str = ""
 
     def matches(self, name: str) -> bool:
         return re.fullmatch(self.pattern, name) is not None
@@ -71,19 +77,31 @@ class Metric:
 #: table of ``docs/tracking.md`` is :func:`markdown_table` of it.
 METRICS: tuple[Metric, ...] = (
     Metric(
-        "position_mean, position_std, position_rms, position_p50, position_p95, position_p99, position_max",
-        rf"position_(?:mean|std|rms|p50|p95|p99|max){_CI}",
+        "position_mean, position_std, position_rms, position_p50, position_p95, position_p99",
+        rf"position_(?:mean|std|rms|p50|p95|p99){_CI}",
         MM,
         ("tolerance",),
-        "end-effector position error over the workspace (all (sample, pose) pairs that assemble), each but the max with its 95 % "
+        "end-effector position error over the workspace (all (sample, pose) pairs that assemble), each with its 95 % "
         "interval `<statistic>_ci_low`, `<statistic>_ci_high` (`docs/statistics.md`)",
     ),
     Metric(
-        "orientation_mean, orientation_std, orientation_rms, orientation_p50, orientation_p95, orientation_p99, orientation_max",
-        rf"orientation_(?:mean|std|rms|p50|p95|p99|max){_CI}",
+        "orientation_mean, orientation_std, orientation_rms, orientation_p50, orientation_p95, orientation_p99",
+        rf"orientation_(?:mean|std|rms|p50|p95|p99){_CI}",
         DEG,
         ("tolerance",),
         "orientation error angle over the workspace, with intervals likewise",
+    ),
+    *(
+        Metric(
+            f"{magnitude}_max",
+            f"{magnitude}_max",
+            unit,
+            ("tolerance",),
+            f"the largest sampled {what} (not in the default columns nor the comparisons)",
+            no_interval="the largest value of the sample, not a statistic of the population: it grows with n_poses and n_samples "
+            "(22.5 mm at 256 poses, 25.6 mm at 4096)",
+        )
+        for magnitude, unit, what in (("position", MM, "position error"), ("orientation", DEG, "orientation error angle"))
     ),
     Metric("p_no_assembly", rf"p_no_assembly{_CI}", PERCENT, ("tolerance",), "pairs (sample, pose) whose robot does not assemble, with its interval"),
     Metric("continuation_fraction", r"continuation_fraction", PERCENT, ("tolerance",), "pairs solved by the continuation (not Newton's fast path)"),
@@ -96,12 +114,19 @@ METRICS: tuple[Metric, ...] = (
     ),
     Metric(
         "percentage_<parameter>",
-        rf"percentage_{PARAMETER}",
+        rf"percentage_{PARAMETER}{_CI}",
         PERCENT,
         ("tolerance", "sensitivity"),
-        "the paper's sensitivity percentage, eq. (21), over the run's poses (`sensitivity.definition` in a sensitivity run)",
+        "the paper's sensitivity percentage, eq. (21), over the run's poses (`sensitivity.definition` in a sensitivity run), with its "
+        "interval over the sampling of the poses",
     ),
-    Metric("sobol_total_<parameter>", rf"sobol_total_{PARAMETER}", PERCENT, ("tolerance",), "total Sobol index of the position error (with `sobol_samples`)"),
+    Metric(
+        "sobol_total_<parameter>, sobol_first_<parameter>",
+        rf"sobol_(?:total|first)_{PARAMETER}{_CI}",
+        PERCENT,
+        ("tolerance",),
+        "total and first-order Sobol index of the position error (with `sobol_samples`), with their bootstrap intervals",
+    ),
     Metric(
         "stop_half_width_reached",
         r"stop_half_width_reached",
@@ -139,19 +164,47 @@ METRICS: tuple[Metric, ...] = (
         COUNT,
         ("tolerance",),
         "Monte Carlo samples; pairs that failed, that do not assemble, whose solver failed",
+        no_interval="counts of this run's pairs, which grow with its size; p_no_assembly is the rate, with its interval",
     ),
     Metric(
         "ratio_x, ratio_y, ratio_z, ratio_q1, ratio_q2, ratio_q3",
-        r"ratio_(?:x|y|z|q1|q2|q3)",
+        rf"ratio_(?:x|y|z|q1|q2|q3){_CI}",
         RATIO,
         ("tolerance",),
-        "Monte Carlo over linear-model standard deviation, per component",
+        "Monte Carlo over linear-model standard deviation, per component, averaged over the poses, with its interval (the error "
+        "samples' part, an upper bound, and the pose sampling's)",
     ),
-    Metric("volume", r"volume", Unit("mm (z_E, q1, q2): q1, q2 unitless"), ("tolerance", "sensitivity", "design"), "workspace volume in (z_E, q1, q2)"),
     Metric(
-        "mean_eq19_std, max_eq19_std", r"(?:mean|max)_eq19_std", Unit("mm (eq. 19 total)"), ("sensitivity",), "eq. (19) total standard deviation over the poses"
+        "volume",
+        rf"volume{_CI}",
+        Unit("mm (z_E, q1, q2): q1, q2 unitless"),
+        ("tolerance", "sensitivity", "design"),
+        "workspace volume in (z_E, q1, q2): the box times the reached fraction of the candidates, with its interval (the jackknife "
+        "over the candidate groups; none for a task)",
     ),
-    Metric("top_parameter", r"top_parameter", TEXT, ("sensitivity",), "the parameter with the largest eq. (21) percentage"),
+    Metric(
+        "mean_eq19_std",
+        rf"mean_eq19_std{_CI}",
+        Unit("mm (eq. 19 total)"),
+        ("sensitivity",),
+        "eq. (19) total standard deviation, mean over the poses, with its interval over their sampling",
+    ),
+    Metric(
+        "max_eq19_std",
+        r"max_eq19_std",
+        Unit("mm (eq. 19 total)"),
+        ("sensitivity",),
+        "eq. (19) total standard deviation, largest over the poses",
+        no_interval="the largest value of the sample of poses, not a statistic of the population",
+    ),
+    Metric(
+        "top_parameter",
+        r"top_parameter",
+        TEXT,
+        ("sensitivity",),
+        "the parameter with the largest eq. (21) percentage",
+        no_interval="a name; its percentage has the interval",
+    ),
     Metric(
         "fit_rms_position, fit_max_position",
         r"fit_(?:rms|max)_position",
@@ -165,6 +218,7 @@ METRICS: tuple[Metric, ...] = (
         MM,
         ("calibration",),
         "position error at the held-out poses of the nominal model and of the calibrated one (tracker: distance of the held-out target points)",
+        no_interval="one robot's error at its own held-out poses, with their measurement noise: not yet a prediction over the workspace with an interval",
     ),
     Metric(
         "fit_rms_orientation, before_rms_orientation, after_rms_orientation, ..._max_orientation",
@@ -186,9 +240,24 @@ METRICS: tuple[Metric, ...] = (
         MM,
         ("calibration",),
         "RMS of the identifiable part of the true parameter errors, before and after (simulated measurements)",
+        no_interval="known exactly for a simulated robot (its true errors), one robot",
     ),
-    Metric("iterations, converged", r"iterations|converged", COUNT, ("calibration",), "iterations taken; whether the method converged"),
-    Metric("rank", r"rank", COUNT, ("calibration",), "rank of the identification Jacobian (column-normalised)"),
+    Metric(
+        "iterations, converged",
+        r"iterations|converged",
+        COUNT,
+        ("calibration",),
+        "iterations taken; whether the method converged",
+        no_interval="what the solver did, not an estimate",
+    ),
+    Metric(
+        "rank",
+        r"rank",
+        COUNT,
+        ("calibration",),
+        "rank of the identification Jacobian (column-normalised)",
+        no_interval="a property of the poses, not an estimate",
+    ),
     Metric(
         "rank_deficit, trustworthy",
         r"rank_deficit|trustworthy",
@@ -216,13 +285,15 @@ METRICS: tuple[Metric, ...] = (
         "cost of the design, of Table 1 scaled uniformly to meet the same target, of the linear step alone, of the reference; 1 is one "
         "parameter at its reference tolerance (`docs/design.md`), with the intervals the Monte Carlo's carries",
     ),
+    Metric("achieved", rf"achieved{_CI}", STATISTIC, ("design",), "the design's statistic (`design.metric`) with its 95 % interval"),
     Metric(
-        "achieved, upper_bound, linear_upper_bound, uniform_upper_bound, target",
-        rf"achieved{_CI}|upper_bound|linear_upper_bound|uniform_upper_bound|target",
+        "upper_bound, linear_upper_bound, uniform_upper_bound, target",
+        r"upper_bound|linear_upper_bound|uniform_upper_bound|target",
         STATISTIC,
         ("design",),
-        "the design's statistic (`design.metric`) with its 95 % interval, its one-sided upper confidence bound at `design.confidence`, "
-        "the same bound of the linear step and of the uniform design, the target",
+        "the design statistic's one-sided upper confidence bound at `design.confidence`, the same bound of the linear step and of the "
+        "uniform design, the target",
+        no_interval="a confidence bound is itself the end of an interval (of `achieved`); the target is set",
     ),
     Metric("tol_<parameter>", rf"tol_{PARAMETER}", MM, ("design",), "the designed tolerance of each of the 23 parameters"),
     Metric(
@@ -231,9 +302,15 @@ METRICS: tuple[Metric, ...] = (
         COUNT,
         ("design",),
         "whether the upper bound is at most the target; the factor on the reference of the uniform design; the one-sided confidence",
+        no_interval="a verdict from the upper bound; a factor and a level the design sets",
     ),
     Metric("notes", r"notes", TEXT, ("tolerance", "sensitivity", "calibration", "design"), "what a reader of the results must know, one line each"),
 )
+
+
+def has_interval(name: str) -> bool:
+    """Whether the metric ``name`` is reported with a 95 % interval (``<name>_ci_low``, ``<name>_ci_high``)."""
+    return metric_of(f"{name}{CI_SUFFIXES[0]}") is not None
 
 
 def metric_of(name: str) -> Metric | None:
@@ -243,7 +320,7 @@ def metric_of(name: str) -> Metric | None:
 
 def parameter_of(name: str) -> str | None:
     """The parameter a per-parameter metric is of (``share_L_m`` -> ``L_m``), or None."""
-    match = re.fullmatch(rf"(?:share|percentage|sobol_total|tol)_({PARAMETER})", name)
+    match = re.fullmatch(rf"(?:share|percentage|sobol_total|sobol_first|tol)_({PARAMETER})", name)
     return match.group(1) if match else None
 
 
@@ -256,7 +333,8 @@ def markdown_table() -> str:
         return f"{text} (x {u.scale:g} of the stored value)" if u.scale != 1 else text
 
     lines = ["| metrics | kind | unit | what |", "|---|---|---|---|"]
-    lines += [f"| `{m.names}` | {', '.join(m.kinds)} | {unit(m.unit)} | {m.what} |" for m in METRICS]
+    why = lambda m: f" (no interval: {m.no_interval})" if m.no_interval else ""  # noqa: E731
+    lines += [f"| `{m.names}` | {', '.join(m.kinds)} | {unit(m.unit)} | {m.what}{why(m)} |" for m in METRICS]
     return "\n".join(lines)
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, Geometry, Workspace, WorkspaceSample, vector_from_names
+from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, WorkspaceSample, jackknife_interval, vector_from_names
 
 from ..io.measurements import load_geometry, read_task_poses
 
@@ -69,8 +69,13 @@ class PoseSet:
         return self.source != "task"
 
     def metrics(self) -> dict:
-        """The table's columns of the pose set."""
+        """The table's columns of the pose set: the volume with its 95 % interval (the jackknife over
+        the candidate groups, :meth:`ucr3core.WorkspaceSample.volume_rows`; none for a task)."""
         out = {"volume": float(self.sample.volume), "n_poses": len(self.sample), "n_candidates": int(self.sample.n_candidates)}
+        rows = self.sample.volume_rows()
+        if np.isfinite(rows[0]):
+            lo, hi, _ = jackknife_interval(rows, Layout())
+            out["volume_ci_low"], out["volume_ci_high"] = float(max(lo, 0.0)), float(hi)
         if self.source == "task":
             out["n_poses_unreachable"] = len(self.unreachable)
         return out

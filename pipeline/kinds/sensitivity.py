@@ -6,7 +6,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import DEFINITIONS, PARAM_NAMES, Definition, Interval, local_sensitivity, pose_error_std, sensitivity_coefficients
+from ucr3core import (
+    DEFINITIONS,
+    PARAM_NAMES,
+    Definition,
+    Interval,
+    Layout,
+    jackknife_interval,
+    local_sensitivity,
+    pose_error_std,
+    pose_mean_rows,
+    pose_share_rows,
+    sensitivity_coefficients,
+)
 
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared, series_view
@@ -74,17 +86,25 @@ class SensitivityKind(Kind):
             observer.record(history[-1])
         shares = tau / tau.sum()
         std = pose_error_std(geometry, sample.poses, total=True)
+        local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
+        # the intervals over the sampling of the poses: the jackknife over the pose groups (none for a task)
+        layout = Layout()
+        share_lo, share_hi, _ = jackknife_interval(pose_share_rows(sample.weights[:, None] * local, sample.index, layout), layout, poses.pose_variance)
+        std_lo, std_hi, _ = jackknife_interval(pose_mean_rows(std, sample.index, layout), layout, poses.pose_variance)
         metrics = {
             **poses.metrics(),
             "mean_eq19_std": float(np.mean(std)),
+            "mean_eq19_std_ci_low": float(std_lo),
+            "mean_eq19_std_ci_high": float(std_hi),
             "max_eq19_std": float(np.max(std)),
             "top_parameter": PARAM_NAMES[int(np.argmax(shares))],
-            **{f"percentage_{n}": float(v) for n, v in zip(PARAM_NAMES, shares)},
         }
+        for n, v, lo, hi in zip(PARAM_NAMES, shares, share_lo, share_hi):
+            metrics[f"percentage_{n}"] = float(v)
+            metrics[f"percentage_{n}_ci_low"], metrics[f"percentage_{n}_ci_high"] = max(float(lo), 0.0), float(hi)  # a task: zero width
         if poses.notes():
             metrics["notes"] = "\n".join(poses.notes())
         top = int(np.argmax(shares))
-        local = local_sensitivity(geometry, sample.poses, definition=s.definition, orientation_length=s.orientation_length)
         local_percentage = 100 * local[:, top] / local.sum(axis=1)
         shown = int(np.argmax(local_percentage))
         view = RunView(

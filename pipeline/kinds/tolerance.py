@@ -72,7 +72,7 @@ class ToleranceKind(Kind):
     scene_title = "workspace (scene in m): end effector coloured by the p95 position error / mm; 95 % linear error ellipsoids, to scale"
     bars = (("importance", "importance: share of the position error variance / %"),)
     default_metric = "position_p95"
-    columns = ("position_p95", "position_max", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed")
+    columns = ("position_p95", "orientation_p95", "p_no_assembly", "ratio_z", "n_failed")
     plots = (
         Plot("percentiles", "Monte Carlo position error percentiles", "position error", ("position_p50", "position_p95", "position_p99")),
         Plot("orientation", "Monte Carlo orientation error percentiles", "orientation error", ("orientation_p50", "orientation_p95", "orientation_p99")),
@@ -154,8 +154,12 @@ class ToleranceKind(Kind):
         for i, n in enumerate(PARAM_NAMES):
             metrics.update({k: shares[k] for k in (f"share_{n}", f"share_{n}_ci_low", f"share_{n}_ci_high")})
             metrics[f"percentage_{n}"] = float(imp.paper[i])
+            metrics[f"percentage_{n}_ci_low"], metrics[f"percentage_{n}_ci_high"] = (float(v) for v in imp.paper_ci[i])
             if t.sobol_samples:
-                metrics[f"sobol_total_{n}"] = float(imp.sobol_total[i])
+                for index, value, ci in (("total", imp.sobol_total, imp.sobol_total_ci), ("first", imp.sobol_first, imp.sobol_first_ci)):
+                    metrics[f"sobol_{index}_{n}"] = float(value[i])
+                    metrics[f"sobol_{index}_{n}_ci_low"], metrics[f"sobol_{index}_{n}_ci_high"] = (float(v) for v in ci[i])
+        replicates = {**study.replicates, "volume": sample.volume_rows()}  # the volume: paired across designs on common candidates
         arrays = {
             "std": study.std,
             "linear_std": study.linear_std,
@@ -167,8 +171,8 @@ class ToleranceKind(Kind):
             "tolerances": study.tolerances,
             "poses": sample.poses,
             "pose_index": sample.index,
-            "replicate_names": np.array(list(study.replicates)),
-            "replicates": np.stack(list(study.replicates.values()), axis=1),
+            "replicate_names": np.array(list(replicates)),
+            "replicates": np.stack(list(replicates.values()), axis=1),
             **{f"{k}_errors": v for k, v in study.errors.items()},
         }
         return RunOutput(metrics, study.history, arrays, scene, _view(geometry, sample.poses, study))

@@ -139,7 +139,7 @@ class Comparison:
                 continue
             x_name = self.key[len("param_") :] if self.key else ""
             unit = d["unit"].iloc[0]
-            over = f"over the {int(d['n_common_poses'].min())} poses all reach" if (d["over"] == "common poses").all() else "over their own poses"
+            over = f"over the poses all reach: {paired.common_poses_text(d)}" if (d["over"] == "common poses").all() else "over their own poses"
             others = [c for c in d.columns if c.startswith("param_") and c != self.key]
             short = short_names(others)
             pairing = "paired" if d["paired"].all() else "independent"
@@ -362,7 +362,8 @@ def _tradeoff(path, table, key, metric, units, kind):
     volume, _ = plotted_values(table, key, ["volume"], units)
     if error is None or volume is None:
         return None
-    volume = volume[[key, *others, "mean", "min", "max"]].rename(columns={"mean": "volume", "min": "volume_min", "max": "volume_max"})
+    names = {"mean": "volume", "min": "volume_min", "max": "volume_max", "ci_low": "volume_ci_low", "ci_high": "volume_ci_high"}
+    volume = volume[[key, *others, *(c for c in names if c in volume.columns)]].rename(columns=names)
     merged = error.merge(volume, on=[key, *others])
     band = ("ci_low", "ci_high") if "ci_low" in merged.columns and merged["ci_low"].notna().all() else ("min", "max")
     short = short_names(others)
@@ -374,6 +375,8 @@ def _tradeoff(path, table, key, metric, units, kind):
             figures.TradeoffSeries(
                 label=", ".join(f"{short[o]}={_fmt(v)}" for o, v in zip(others, gkey)) or metric,
                 x=g["volume"].to_numpy(float),
+                x_lo=g["volume_ci_low"].to_numpy(float) if "volume_ci_low" in g.columns else None,
+                x_hi=g["volume_ci_high"].to_numpy(float) if "volume_ci_high" in g.columns else None,
                 y=g["mean"].to_numpy(float),
                 lo=g[band[0]].to_numpy(float),
                 hi=g[band[1]].to_numpy(float),
@@ -390,7 +393,9 @@ def _tradeoff(path, table, key, metric, units, kind):
         groups,
         x_unit.axis("workspace volume"),
         unit.axis(metric),
-        f"{metric} against the workspace volume, one point per {key[len('param_') :]} ({kind}; {over}{bars})",
+        f"{metric} against the workspace volume, one point per {key[len('param_') :]} ({kind}; {over}{bars}"
+        + ("; the volume's 95 % interval horizontal" if "volume_ci_low" in merged.columns else "")
+        + ")",
         caption=f"each design over its own workspace poses{paired_note}",
     )
     return merged
@@ -487,7 +492,7 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
         if (d["over"] == "common poses").all():
             lost = d.groupby(key)["n_poses_lost"].max()
             lost_text = ", ".join(f"{_fmt(x)}: {int(n)}" for x, n in lost.items() if n) or "none"
-            poses = f"the {int(d['n_common_poses'].min())} poses every design reaches (poses lost: {lost_text})"
+            poses = f"the poses every design reaches ({paired.common_poses_text(d)}; poses lost: {lost_text})"
         else:
             poses = "each design's own poses"
         pairing = "paired: shared random streams" if d["paired"].all() else "independent streams"

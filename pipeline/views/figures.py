@@ -113,6 +113,9 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     styles = ["-", "--", ":", "-."]
     colours: dict[str, int] = {}
     many = max(len(lines) for _, lines in panels) > 8
+    # every panel draws the same lines: one legend for the figure, beside the panels (once, not
+    # once a panel: repeated legends crowd each other and cost most of the drawing)
+    shared = n > 1 and len({tuple(line.label for line in lines) for _, lines in panels}) == 1
     top = axes[:rows]
     for ax, (name, lines) in zip(top.flat, panels):
         for line in lines:
@@ -125,7 +128,7 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         ax.grid(alpha=0.3)
         if n == 1:  # beside the plot, never over the lines
             ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=2 if many else 1, fontsize=6 if many else 8)
-        else:
+        elif not shared:
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3 if many else 2, fontsize=6)
     _share_y(top, n)
     if all(np.all(line.lo >= 0) and np.all(line.y >= 0) for _, lines in panels for line in lines):  # a quantity >= 0: from 0, as a reader expects
@@ -158,6 +161,9 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         fig.text(0.5, 0.0, caption, ha="center", va="top", fontsize=8, wrap=True)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
+    if shared:
+        handles, labels = top.flat[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 1.0 - 0.6 / fig.get_figheight()), fontsize=7, ncol=2 if len(labels) > 20 else 1)
     save(fig, path)
 
 
@@ -172,8 +178,9 @@ def _share_y(axes, n):
 
 @dataclass(frozen=True)
 class TradeoffSeries:
-    """One series of :func:`tradeoff_chart`: points ``(x, y)`` with ``y``'s interval ``lo``..``hi``,
-    each labelled by ``names`` (the design value), drawn in order."""
+    """One series of :func:`tradeoff_chart`: points ``(x, y)`` with ``y``'s interval ``lo``..``hi``
+    (and ``x``'s, ``x_lo``..``x_hi``, when it has one), each labelled by ``names`` (the design
+    value), drawn in order."""
 
     label: str
     x: np.ndarray
@@ -181,6 +188,8 @@ class TradeoffSeries:
     lo: np.ndarray
     hi: np.ndarray
     names: list
+    x_lo: np.ndarray | None = None  # x's interval, drawn as horizontal bars when given
+    x_hi: np.ndarray | None = None
 
 
 def tradeoff_chart(path, series, xlabel, ylabel, title, caption=None):
@@ -191,7 +200,8 @@ def tradeoff_chart(path, series, xlabel, ylabel, title, caption=None):
     cmap = plt.get_cmap("tab10")
     for k, s in enumerate(series):
         colour = cmap(k % 10)
-        ax.errorbar(s.x, s.y, yerr=[s.y - s.lo, s.hi - s.y], fmt="-o", ms=5, capsize=3, color=colour, label=s.label)
+        xerr = None if s.x_lo is None or s.x_hi is None else [s.x - s.x_lo, s.x_hi - s.x]
+        ax.errorbar(s.x, s.y, yerr=[s.y - s.lo, s.hi - s.y], xerr=xerr, fmt="-o", ms=5, capsize=3, color=colour, label=s.label)
         for x, y, name in zip(s.x, s.y, s.names):
             ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=8, color=colour)
     top = max(float(np.max(np.r_[s.hi, s.y])) for s in series)

@@ -31,7 +31,7 @@ from ucr3core import STATISTICS, ErrorRows, Layout, jackknife_se, t_half_width
 from ..tracking.store import ARRAYS_NAME, CONFIG_NAME
 
 #: The columns :func:`paired_differences` adds to a comparison's plotted values.
-COLUMNS = ("diff", "diff_ci_low", "diff_ci_high", "distinguishable", "paired", "over", "n_common_poses", "n_poses_lost")
+COLUMNS = ("diff", "diff_ci_low", "diff_ci_high", "distinguishable", "paired", "over", "n_common_poses", "n_common_poses_max", "n_seeds_paired", "n_poses_lost")
 
 
 @dataclass(frozen=True)
@@ -162,7 +162,8 @@ def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders
                 se, df = _combined(np.array([v[1] for v in diffs]), np.array([v[2] for v in diffs]))
                 se /= len(diffs)  # the mean over the seeds
                 half = float(t_half_width(se, df)) if se > 0 else 0.0
-                n_common = min((len(line.common) for line in per_seed if line.common is not None), default=0)
+                counts = [len(line.common) for line in per_seed if line.common is not None and x in line.runs]
+                n_common, n_common_max = min(counts, default=0), max(counts, default=0)
                 lost = max((len(line.runs[x].pose_index) - len(line.common) for line in per_seed if x in line.runs and line.common is not None), default=0)
                 out.append(
                     {
@@ -176,6 +177,8 @@ def paired_differences(table: pd.DataFrame, key: str, columns, baseline, folders
                         "paired": all(v[3] for v in diffs),
                         "over": diffs[0][4],
                         "n_common_poses": n_common,
+                        "n_common_poses_max": n_common_max,
+                        "n_seeds_paired": len(diffs),
                         "n_poses_lost": lost,
                     }
                 )
@@ -192,6 +195,16 @@ def _common(runs: list) -> np.ndarray | None:
             common = np.intersect1d(common, r.pose_index)
         return common
     return None
+
+
+def common_poses_text(d: pd.DataFrame) -> str:
+    """How many common poses rows of :func:`paired_differences` were scored on: ``136 poses`` (one
+    seed), ``136 poses in each of 2 seeds``, or ``125-140 poses over 12 seeds`` (each seed its own
+    candidates)."""
+    lo, hi, seeds = int(d["n_common_poses"].min()), int(d["n_common_poses_max"].max()), int(d["n_seeds_paired"].max())
+    if lo == hi:
+        return f"{lo} poses" + (f" in each of {seeds} seeds" if seeds > 1 else "")
+    return f"{lo}-{hi} poses over {seeds} seeds"
 
 
 def same_value(x, baseline) -> bool:

@@ -3,6 +3,7 @@
 import json
 import pathlib
 
+import numpy as np
 import pandas as pd
 
 from ..io.files import PathLike
@@ -140,12 +141,25 @@ def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd
         low, high = interval_of(col)
         if intervals is not None and low in intervals.columns and high in intervals.columns and low not in table.columns:
             lo, hi = (intervals.loc[table.index, c] * unit.scale for c in (low, high))
-            out[f"{name} (95 % interval)"] = [
-                f"{v:.5g} [{a:.4g}, {b:.4g}]" if pd.notna(a) and pd.notna(b) else (f"{v:.5g}" if pd.notna(v) else "NaN") for v, a, b in zip(values, lo, hi)
-            ]
+            out[f"{name} (95 % interval)"] = [with_interval(v, a, b) for v, a, b in zip(values, lo, hi)]
             continue
         out[name] = values
     return pd.DataFrame(out, index=table.index)
+
+
+def with_interval(value: float, low: float, high: float) -> str:
+    """``value [low, high]`` to the digits the interval supports: the decimal place of the second
+    significant digit of its larger half-width (``19.5 [17.9, 21.2]``, not ``19.537 [17.94,
+    21.17]``); the value alone where there is no interval, ``NaN`` where there is no value."""
+    if pd.isna(value):
+        return "NaN"
+    if pd.isna(low) or pd.isna(high):
+        return f"{value:.5g}"
+    half = max(value - low, high - value)
+    if not (np.isfinite(half) and half > 0):
+        return f"{value:.5g} [{low:.5g}, {high:.5g}]"
+    decimals = max(0, 1 - int(np.floor(np.log10(half))))
+    return f"{value:.{decimals}f} [{low:.{decimals}f}, {high:.{decimals}f}]"
 
 
 def shown(name: str, value) -> str:
