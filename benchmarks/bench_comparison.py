@@ -68,20 +68,33 @@ def paired(poses, n, seeds):
 
 
 def to_precision(poses, seeds, target=0.01, cap=2**16):
-    print(f"2. samples to a {100 * target:g} % relative half-width on position_p95 ({len(poses)} task poses, eta 1.36, batches of 256):")
+    """The samples a study needs to a ``target`` relative half-width on position_p95 (RQMC against
+    plain random sampling) and on position_rms (RQMC and the control variate against neither),
+    under the stopping rule of ``tolerance_study`` (checks doubling from 256 samples, intervals
+    at 1 - 0.05 / K)."""
+    cases = (
+        ("position_p95", "default (RQMC + control variate)", {}),
+        ("position_p95", "plain random", {"sampling": "random", "control_variates": False}),
+        ("position_rms", "default (RQMC + control variate)", {}),
+        ("position_rms", "plain random", {"sampling": "random", "control_variates": False}),
+    )
     used = {}
-    for name, kw in (("default (RQMC + control variate)", {}), ("plain random", {"sampling": "random", "control_variates": False})):
+    for metric, name, kw in cases:
+        if name.startswith("default"):
+            print(f"2. samples to a {100 * target:g} % relative half-width on {metric} ({len(poses)} task poses, eta 1.36, batches of 256):")
         counts, times = [], []
         study(1.36, poses, 64, 99, **kw)  # compiled and warm before the clock
         for seed in range(seeds):
             t = time.perf_counter()
-            st = study(1.36, poses, cap, seed, batch_size=256, stop_half_width=target, **kw)
+            st = study(1.36, poses, cap, seed, batch_size=256, stop_half_width=target, stop_metric=metric, **kw)
             times.append(time.perf_counter() - t)
             counts.append(st.n_samples if st.stop["met"] else np.inf)
-        used[name] = np.mean(counts)
+        used[metric, name] = np.mean(counts)
         print(f"   {name:34s}: {', '.join(str(int(c)) if np.isfinite(c) else f'>{cap}' for c in counts)} samples; {np.mean(times):.1f} s each")
-    a, b = used.values()
-    print(f"   fewer samples with the default: {b / a:.2f} x (goal >= 3)")
+        if not name.startswith("default"):
+            a, b = used[metric, cases[0][1]], used[metric, name]
+            goal = 3 if metric == "position_p95" else 8
+            print(f"   fewer samples with the default: {b / a:.2f} x (goal >= {goal})")
 
 
 def reduction(poses, n, seeds, label=None):

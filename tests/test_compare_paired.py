@@ -115,6 +115,7 @@ def test_a_baseline_that_is_not_a_value_is_refused(logs, capsys):
     assert main(["compare", "--campaign", "pair", "--by", "geometry.eta", "--baseline", "3", "--logs", str(logs)]) == 2
     err = capsys.readouterr().err
     assert "'--baseline' option must be one of the values of geometry.eta ['1.3', '1.42', '2.2']; got '3'" in err
+    assert not (logs / "pair" / "compare" / "by_geometry.eta_baseline_3").exists()  # checked before anything is written
 
 
 def test_the_figure_titles_say_what_each_panel_shows(logs, monkeypatch):

@@ -21,6 +21,7 @@ named from its arguments:
 import pathlib
 import re
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -237,6 +238,7 @@ def compare(
         else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else "") + (f"_baseline_{baseline}" if baseline is not None else ""))
     )
     replaced = folder.is_dir() and any(folder.iterdir())
+    baseline = _baseline_of(table, key, baseline)  # checked before anything is written
     side = table[["run_id", *params, "seed", *metric_cols]]
     if key:
         side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
@@ -253,29 +255,48 @@ def compare(
     order, colors = recording_order(table, values)
     position = {r: k for k, r in enumerate(order)}
     rows = sorted(rows, key=lambda row: position[row[0]])
-    files.append(
-        merge_recordings(
-            [(labels[r], d) for r, d in rows],
-            folder / "runs.rrd",
-            recording_id=f"compare-{folder.name}",
-            name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""),
-            colors=[colors[r] for r, _ in rows],
-            compared=compared,
-        )
+    # the recording is merged on a thread of its own while the figures are drawn (rerun's chunk
+    # writing releases the GIL): the two took 1.8 s and 4.7 s one after the other for 54 runs
+    pool = ThreadPoolExecutor(max_workers=1)
+    merging = pool.submit(
+        merge_recordings,
+        [(labels[r], d) for r, d in rows],
+        folder / "runs.rrd",
+        recording_id=f"compare-{folder.name}",
+        name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""),
+        colors=[colors[r] for r, _ in rows],
+        compared=compared,
     )
+    try:
+        plotted = _compare_plots(table, key, metric, folder, baseline, rows, files)
+        files.insert(1, merging.result())
+    finally:
+        pool.shutdown(wait=True)
+    return Comparison(side, files, key, folder, plotted, baseline, replaced)
+
+
+def _baseline_of(table, key, baseline):
+    """The value of ``key`` the others are compared with: ``baseline`` as it is among the swept
+    values, or the first of them; ValueError naming ``--baseline`` when it is none of them."""
+    if not key:
+        return baseline
+    xs = sorted(table[key].dropna().unique().tolist(), key=paired.order_key)
+    if baseline is None:
+        return xs[0] if xs else None
+    if not any(paired.same_value(x, baseline) for x in xs):
+        raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {quoted(baseline)}")
+    return next(x for x in xs if paired.same_value(x, baseline))
+
+
+def _compare_plots(table, key, metric, folder, baseline, rows, files):
+    """The comparison's figures with their CSVs (their paths appended to ``files``):
+    ``{PNG name: plotted values}``."""
     plotted = {}
     if key:
-        xs = sorted(table[key].dropna().unique().tolist(), key=paired.order_key)
-        if baseline is None:
-            baseline = xs[0] if xs else None
-        elif not any(paired.same_value(x, baseline) for x in xs):
-            raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {quoted(baseline)}")
-        else:
-            baseline = next(x for x in xs if paired.same_value(x, baseline))
         for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])
-    return Comparison(side, files, key, folder, plotted, baseline, replaced)
+    return plotted
 
 
 def plotted_values(table, key, columns, units=()):
