@@ -11,7 +11,10 @@ samples at one pose share that pose. The interval here is a **grouped
 * error sample ``i`` is in sample group ``i mod G``, pose ``k`` in pose group
   ``id_k mod H``, its candidate index (so two designs scored on common candidates
   group the same poses alike, and their paired difference has an interval from
-  the same groups); ``G = SAMPLE_GROUPS = 16`` (with randomized QMC the groups are
+  the same groups); with Sobol candidates a pose group is one of the independently
+  scrambled sequences the candidates interleave (:data:`~ucr3core.options.POSE_REPLICATES`,
+  :meth:`~ucr3core.Workspace.sample`), a randomized-QMC replicate, not a slab of the
+  workspace; ``G = SAMPLE_GROUPS = 16`` (with randomized QMC the groups are
   its independent scrambles, and fewer, longer scrambles converge faster: 16 of
   them divide the variance of the p95 by 11 at 4,096 samples, 32 by 4),
   ``H = POSE_GROUPS = 32``; the empty groups are left out;
@@ -29,7 +32,10 @@ samples at one pose share that pose. The interval here is a **grouped
   Welch-Satterthwaite degrees of freedom of the two parts (15 for the samples alone).
 
 When the poses are the population (a task pose file) only the samples' part
-counts (``pose_variance=False``). Why this method rather than a bootstrap: a
+counts (``pose_variance=False``). A share of pairs with few events (``p_no_assembly``)
+gets the exact binomial interval on the effective number of pairs instead
+(:func:`proportion_interval`); statistics of the poses alone (variance shares, eq. 21
+percentages, means over the poses) have rows from :func:`pose_sum_rows`. Why this method rather than a bootstrap: a
 group is one histogram row, so the statistic of each left-out group comes from
 one subtraction of rows (``1 + G + H`` rows, microseconds), the accumulation
 costs one increment more per solve, and the same group structure in two runs

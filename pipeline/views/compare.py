@@ -268,7 +268,7 @@ def compare(
         compared=compared,
     )
     try:
-        plotted = _compare_plots(table, key, metric, folder, baseline, rows, files)
+        plotted = _compare_plots(table, key, metric, folder, baseline, dict(rows), files=files)
         files.insert(1, merging.result())
     finally:
         pool.shutdown(wait=True)
@@ -288,12 +288,12 @@ def _baseline_of(table, key, baseline):
     return next(x for x in xs if paired.same_value(x, baseline))
 
 
-def _compare_plots(table, key, metric, folder, baseline, rows, files):
+def _compare_plots(table, key, metric, folder, baseline, folders, *, files):
     """The comparison's figures with their CSVs (their paths appended to ``files``):
     ``{PNG name: plotted values}``."""
     plotted = {}
     if key:
-        for path, values in _plots(table, key, metric, folder, baseline, dict(rows)):
+        for path, values in _plots(table, key, metric, folder, baseline, folders):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])
     return plotted
