@@ -104,7 +104,14 @@ METRICS: tuple[Metric, ...] = (
         for magnitude, unit, what in (("position", MM, "position error"), ("orientation", DEG, "orientation error angle"))
     ),
     Metric("p_no_assembly", rf"p_no_assembly{_CI}", PERCENT, ("tolerance",), "pairs (sample, pose) whose robot does not assemble, with its interval"),
-    Metric("continuation_fraction", r"continuation_fraction", PERCENT, ("tolerance",), "pairs solved by the continuation (not Newton's fast path)"),
+    Metric(
+        "continuation_fraction",
+        r"continuation_fraction",
+        PERCENT,
+        ("tolerance",),
+        "pairs solved by the continuation (not Newton's fast path)",
+        no_interval="what the solver did, not a property of the design",
+    ),
     Metric(
         "share_<parameter>",
         rf"share_{PARAMETER}{_CI}",
