@@ -28,7 +28,13 @@ most, 4096 Sobol poses, at least 40 seeds): where the studies stop, and the cove
 interval they stop with, over all seeds and in the earliest-stopping quarter (issue 37: >= 92 %
 and >= 85 %).
 
-Run from the repository root: ``python -m benchmarks.bench_pose_groups [--seeds 16] [--parts 1234]``
+Part 5, the error samples' side alone (96 task poses, the poses the population): the samples'
+interval at 256, 1024 and 4096 samples over at least 32 seeds, randomized QMC (16 scrambles, the
+sample groups) with the control variate and plain random sampling, against 65536 samples.
+``--all-metrics`` adds to part 2 every other kind of interval (the mean, p50, p99, the
+orientation RMS, p_no_assembly, ratio_z, the eq. 21 percentage of L_m, the volume).
+
+Run from the repository root: ``python -m benchmarks.bench_pose_groups [--seeds 16] [--parts 12345] [--all-metrics]``
 """
 
 import argparse
@@ -37,12 +43,14 @@ import time
 import numpy as np
 
 from benchmarks.machine import machine_line
-from ucr3core import Geometry, Layout, Workspace, jackknife_interval, tolerance_study
+from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, jackknife_interval, tolerance_study
 from ucr3core.distributions import error_std, resolve_distributions, resolve_tolerances
 from ucr3core.error_model import error_jacobian
 
 SIZES = (256, 1024, 4096)
 METRICS = ("position_p95", "position_rms", "orientation_p95", "share_L_m")
+#: What ``--all-metrics`` adds to part 2: every other kind of interval a tolerance run reports.
+MORE_METRICS = ("position_mean", "position_p50", "position_p99", "orientation_rms", "p_no_assembly", "ratio_z", "percentage_L_m", "volume")
 
 
 def first_reachable(ws, g, n, seed, method, replicates):
@@ -84,9 +92,18 @@ def part1(seeds, out):
             print(f"{n:>5} {label:>7} {gain[0]:>8.2f} {gain[1]:>8.2f} {gain[2]:>8.2f}", file=out)
 
 
-def metrics(study):
-    """The study's summary with the variance shares (share_L_m: a statistic of the poses alone)."""
-    return {**study.summary(), **study.importance.share_metrics()}
+def metrics(study, sample=None):
+    """The study's summary with the variance shares (share_L_m: a statistic of the poses alone), the
+    eq. (21) percentage of L_m and, given the workspace ``sample``, the volume, with intervals."""
+    out = {**study.summary(), **study.importance.share_metrics()}
+    j = PARAM_NAMES.index("L_m")
+    out["percentage_L_m"] = float(study.importance.paper[j])
+    out["percentage_L_m_ci_low"], out["percentage_L_m_ci_high"] = (float(v) for v in study.importance.paper_ci[j])
+    if sample is not None:
+        rows = sample.volume_rows()
+        out["volume"] = float(rows[0])
+        out["volume_ci_low"], out["volume_ci_high"] = (float(v) for v in jackknife_interval(rows, Layout())[:2])
+    return out
 
 
 def reference_run(ref_poses, ref_samples, out):
@@ -94,12 +111,12 @@ def reference_run(ref_poses, ref_samples, out):
     g, ws = Geometry(), Workspace()
     t = time.perf_counter()
     s = ws.sample(g, ref_poses, rng=987654)
-    ref = metrics(tolerance_study(g, s.lengths, ref_samples, rng=4242, nominal_poses=s.poses, pose_ids=s.index, sobol_samples=0))
+    ref = metrics(tolerance_study(g, s.lengths, ref_samples, rng=4242, nominal_poses=s.poses, pose_ids=s.index, sobol_samples=0), s)
     print(f"\nreference: {ref_poses} poses x {ref_samples} samples ({time.perf_counter() - t:.0f} s)", file=out)
     return ref
 
 
-def part2(seeds, ref, n_samples, out):
+def part2(seeds, ref, n_samples, out, names=METRICS):
     g, ws = Geometry(), Workspace()
     print(f"\npart 2: intervals over {seeds} seeds x {n_samples} samples", file=out)
     print(f"{'n':>5} {'sampling':>8} {'metric':>16} {'ratio':>6} {'covered':>8} {'ref_hw':>7}", file=out)
@@ -109,8 +126,8 @@ def part2(seeds, ref, n_samples, out):
             runs = []
             for seed in range(seeds):
                 s = ws.sample(g, n, rng=seed, method=sampling)
-                runs.append(metrics(tolerance_study(g, s.lengths, n_samples, rng=50_000 + seed, nominal_poses=s.poses, pose_ids=s.index, sobol_samples=0)))
-            for metric in METRICS:
+                runs.append(metrics(tolerance_study(g, s.lengths, n_samples, rng=50_000 + seed, nominal_poses=s.poses, pose_ids=s.index, sobol_samples=0), s))
+            for metric in names:
                 est = np.array([r[metric] for r in runs])
                 lo = np.array([r[f"{metric}_ci_low"] for r in runs])
                 hi = np.array([r[f"{metric}_ci_high"] for r in runs])
@@ -168,16 +185,41 @@ def part4(seeds, ref, target, n_samples, out):
     return hit.mean() >= 0.92 and hit[early].mean() >= 0.85 and np.isfinite(n).all()
 
 
+def part5(seeds, out):
+    """The error samples' part alone: 96 task poses (the poses the population), the samples'
+    interval (16 scrambles of randomized QMC, or random draws) at 256, 1024 and 4096 samples against
+    a 65536-sample reference of the same poses."""
+    g = Geometry()
+    task = Workspace().sample(g, 96, rng=2024)
+    kw = dict(nominal_poses=task.poses, sobol_samples=0, pose_variance=False)
+    ref = tolerance_study(g, task.lengths, 65536, rng=31, **kw).summary()
+    names = ("position_p95", "position_rms", "orientation_p95", "position_mean")
+    print(f"\npart 5: the error samples alone (96 task poses), {seeds} seeds; reference 65536 samples", file=out)
+    print(f"{'N':>5} {'sampling':>8} {'metric':>16} {'ratio':>6} {'covered':>8}", file=out)
+    for n in SIZES:
+        for sampling, control in (("sobol", True), ("random", False)):
+            options = dict(sampling=sampling, control_variates=control, **kw)
+            runs = [tolerance_study(g, task.lengths, n, rng=60_000 + seed, **options).summary() for seed in range(seeds)]
+            for metric in names:
+                est = np.array([r[metric] for r in runs])
+                lo = np.array([r[f"{metric}_ci_low"] for r in runs])
+                hi = np.array([r[f"{metric}_ci_high"] for r in runs])
+                ratio = np.mean((hi - lo) / 2) / (1.96 * est.std(ddof=1))
+                covered = np.mean((lo <= ref[metric]) & (ref[metric] <= hi))
+                print(f"{n:>5} {sampling:>8} {metric:>16} {ratio:>6.2f} {covered:>8.0%}", file=out, flush=True)
+
+
 def main(argv=None):
     import sys
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=16)
-    ap.add_argument("--parts", default="1234")
+    ap.add_argument("--parts", default="12345")
     ap.add_argument("--samples", type=int, default=500, help="error samples per run of part 2")
     ap.add_argument("--ref-poses", type=int, default=32768)
     ap.add_argument("--ref-samples", type=int, default=2000)
     ap.add_argument("--stop", type=float, default=0.05, help="stop_half_width of part 4")
+    ap.add_argument("--all-metrics", action="store_true", help="part 2 for every kind of interval, not the four of issue 37's targets")
     a = ap.parse_args(argv)
     print(machine_line())
     t = time.perf_counter()
@@ -185,8 +227,8 @@ def main(argv=None):
         part1(a.seeds, sys.stdout)
     ref = reference_run(a.ref_poses, a.ref_samples, sys.stdout) if ("2" in a.parts or "4" in a.parts) else None
     if "2" in a.parts:
-        rows = part2(a.seeds, ref, a.samples, sys.stdout)
-        sobol = [r for r in rows if r[1] == "sobol"]
+        rows = part2(a.seeds, ref, a.samples, sys.stdout, METRICS + (MORE_METRICS if a.all_metrics else ()))
+        sobol = [r for r in rows if r[1] == "sobol" and r[2] in METRICS]
         met = all(0.8 <= r[3] <= 1.3 and r[4] >= 0.9 for r in sobol)
         print(f"default sampling: ratio in 0.8-1.3 and covered >= 90 % for every metric and size: {'met' if met else 'NOT met'}")
     if "3" in a.parts:
@@ -194,6 +236,8 @@ def main(argv=None):
     if "4" in a.parts:
         met = part4(max(a.seeds, 40), ref, a.stop, 4000, sys.stdout)
         print(f"stopping: {'met' if met else 'NOT met'}")
+    if "5" in a.parts:
+        part5(max(a.seeds, 32), sys.stdout)
     print(f"({time.perf_counter() - t:.0f} s)")
 
 
