@@ -404,7 +404,7 @@ class _Accumulator:
 
     def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, controls=None, level=LEVEL):
         self.components = Moments((m, 6))
-        self.level = level  # of every interval: below 95 % for a study run to a precision (stop_schedule)
+        self.level = level  # of every interval: above 95 % for a study run to a precision (stop_schedule)
         position_rows, angle_rows, sigma = controls if controls else (None, None, None)
         self.position = _Magnitude(linear.position, pose_group, position_rows, sigma)
         self.angle = _Magnitude(linear.angle, pose_group, angle_rows, sigma)

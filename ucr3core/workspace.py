@@ -128,7 +128,7 @@ class WorkspaceSample:
         reached = np.bincount(self.index % H, minlength=H)[:H]
         fraction = len(self) / self.n_candidates
         with np.errstate(divide="ignore", invalid="ignore"):
-            left_out = np.where(tried > 0, (len(self) - reached) / (self.n_candidates - tried), np.nan)
+            left_out = np.where((tried > 0) & (tried < self.n_candidates), (len(self) - reached) / (self.n_candidates - tried), np.nan)
         return self.box_volume * np.r_[np.full(1 + layout.n_sample_groups, fraction), left_out]
 
 
