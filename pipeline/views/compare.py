@@ -146,9 +146,11 @@ class Comparison:
             pairing = "paired" if d["paired"].all() else "independent"
             head = f"{name[:-4]}: minus {x_name}={_fmt(self.baseline)} ({unit}, 95 % interval, {over}, {pairing}; * differs from 0)"
             out.append(head + (":" if others else ": ") + ("" if others else self._diff_text(d)))
+            common = (d["over"] == "common poses").all()
             for combo, line in d.groupby(others, sort=True) if others else []:
                 combo = combo if isinstance(combo, tuple) else (combo,)
-                out.append("  " + ", ".join(f"{short[o]}={_fmt(v)}" for o, v in zip(others, combo)) + ": " + self._diff_text(line))
+                poses = f" ({paired.common_poses_text(line)})" if common and paired.common_poses_text(line) != paired.common_poses_text(d) else ""
+                out.append("  " + ", ".join(f"{short[o]}={_fmt(v)}" for o, v in zip(others, combo)) + poses + ": " + self._diff_text(line))
         return out
 
 
