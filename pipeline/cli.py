@@ -13,7 +13,7 @@ import sys
 from ucr3core import METHODS
 
 from .execution.launchers import BACKENDS, DEFAULT_BACKEND
-from .execution.states import RERUN, STATES
+from .execution.states import RERUN, STATES, RunFailed
 from .io.calibrate import DEFAULT_METHOD
 from .io.files import default_logs
 from .tracking.store import CATALOG_NAME
@@ -488,6 +488,9 @@ def main(argv=None):
     except ValueError as exc:
         print(f"ucr3 {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunFailed as exc:  # a run that failed: its traceback is in its folder
+        print(f"ucr3 {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except OSError as exc:  # disk full, no permission, ...: one line (files are written atomically: nothing half-written)
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         print(f"ucr3 {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)

@@ -152,3 +152,23 @@ def test_hostile_measurement_files_get_an_answer_not_a_traceback(tmp_path, capsy
     assert "Traceback" not in err, err
     if code == 2:
         assert not out.exists()
+
+
+def test_a_calibration_that_leaves_the_mechanism_fails_in_one_line(tmp_path, capsys):
+    """Found by the test above: 4 poses (24 residuals for 23 parameters) let the fit move the
+    structure until it does not assemble at a fitted pose; the run fails, and ucr3 calibrate says
+    why in one line and exits 1 (it raised a traceback: no Jacobian at a pose that is not one)."""
+    rows = [
+        "385.5954095723492,303.948387674008,308.5904048367484,10.737765278002698,0.0,382.44181163283037,0.7870648564087219,0.6157075570134036,0.037855994529007106,-0.0001993015911056567",
+        "353.4368769858829,274.84910051026435,318.926905892609,113.22217912880032,-173.25063886145273,362.49657068207756,0.783998649554723,0.488852345497907,0.3825826307643191,-0.0001800972468139719",
+        "299.1721080259325,320.94549411555994,387.1217448895091,170.87076606502748,157.5543887466812,360.9212904468327,0.7519383099591967,-0.48051979034808545,0.45131959014038503,0.000369668843708571",
+        "353.9722969446064,277.6544431633429,277.02153561061954,-1.4278520316901833,-224.13019680684513,373.42924522304645,0.8162512773693665,0.5776779310133949,-0.004693920969835768,-0.0001652842693432671",
+    ]
+    path = tmp_path / "m.csv"
+    path.write_text("r1,r2,r3,x_E,y_E,z_E,q0,q1,q2,q3\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "g.json"
+    code = main(["calibrate", str(path), "--logs", str(tmp_path / "logs"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "does not assemble at the commanded lengths of 1 of the 4 fitted poses" in err and "measure more poses" in err
+    assert not out.exists()

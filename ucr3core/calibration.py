@@ -326,7 +326,14 @@ def _model_or_raise(start, lengths, measured):
 
 def _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, history, validation):
     """The :class:`CalibrationResult`: rank, standard errors and accuracy at the estimate."""
-    model, _ = _model(est, lengths, measured)
+    model, ok = _model(est, lengths, measured)
+    if not ok.all():  # the estimate left this mechanism: no Jacobian, no standard errors to give
+        bad = np.flatnonzero(~ok)
+        raise ValueError(
+            f"The calibrated geometry ({method}) does not assemble at the commanded lengths of {len(bad)} of the {len(lengths)} "
+            f"fitted poses ({bad[:10].tolist()}): the fit left the mechanism; {len(lengths)} poses "
+            f"({6 * len(lengths)} residuals for 23 parameters) cannot hold it there: measure more poses, spread over the workspace"
+        )
     system = _system(est, model, measured, w)  # the data rows only
     rank = numerical_rank(system.R, rcond)
     result = CalibrationResult(

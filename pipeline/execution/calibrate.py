@@ -17,6 +17,7 @@ from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME, read_result, result_damage
 from .runner import CampaignReport, run_campaign
+from .states import RunFailed
 
 #: Poses (an even subset of the fitted ones) from which the unidentifiable combinations are named.
 NULL_POSES = 2000
@@ -82,10 +83,10 @@ def calibrate_measurements(
     spec = campaign.runs()[0]
     run_dir = pathlib.Path(logs_root) / campaign.name / spec.run_id
     if not report.ok:
-        raise RuntimeError(f"the calibration run failed: {report.failures[0][1].strip().splitlines()[-1]} (traceback in {run_dir / 'error.txt'})")
+        raise RunFailed(f"the calibration run failed: {report.failures[0][1].strip().splitlines()[-1]} (traceback in {run_dir / 'error.txt'})")
     result = read_result(run_dir)
     if result is None:
-        raise RuntimeError(f"the calibration run's record {run_dir / RESULT_NAME} cannot be read back: {result_damage(run_dir)}")
+        raise RunFailed(f"the calibration run's record {run_dir / RESULT_NAME} cannot be read back: {result_damage(run_dir)}")
     with np.load(run_dir / ARRAYS_NAME) as arrays:
         dE, se, lengths = arrays["dE"], arrays["standard_errors"], arrays["lengths"]
     start = build_geometry(spec.config.geometry)

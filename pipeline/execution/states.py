@@ -25,3 +25,9 @@ def check_rerun(rerun: "Rerun | None") -> None:
     """ValueError unless ``rerun`` is None or one of :data:`RERUN`."""
     if rerun is not None and rerun not in RERUN:
         raise ValueError(f"The 'rerun' argument must be one of {RERUN}; got {rerun!r}")
+
+
+class RunFailed(RuntimeError):
+    """A run that a command made for the user did not complete (its error is in the run folder's
+    ``error.txt``): the command exits 1 with this one line, as ``ucr3 run`` does for a failed run
+    (``ucr3 calibrate``)."""
