@@ -13,8 +13,7 @@ import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import special, stats
-from scipy.stats import qmc
+from scipy import special
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .geometry import Geometry, check_errors, vector_from_names
@@ -22,7 +21,9 @@ from .options import DISTRIBUTIONS, SCALE_RANGE
 
 #: Truncation of ``"truncnorm"``, in standard deviations.
 TRUNCATION = 3.0
-_TRUNC_STD = float(stats.truncnorm(-TRUNCATION, TRUNCATION).std())
+#: Standard deviation of the standard normal truncated at +-TRUNCATION: sqrt(1 - 2 a phi(a) / (Phi(a) - Phi(-a))),
+#: as ``scipy.stats.truncnorm(-a, a).std()`` to the last bit.
+_TRUNC_STD = float(np.sqrt(1.0 - 2.0 * TRUNCATION * np.exp(-(TRUNCATION**2) / 2) / np.sqrt(2 * np.pi) / (special.ndtr(TRUNCATION) - special.ndtr(-TRUNCATION))))
 
 
 def resolve_tolerances(geometry: Geometry, tolerances: ArrayLike | None = None, scale: float = 1.0, overrides: dict[str, float] | None = None) -> np.ndarray:
@@ -104,6 +105,8 @@ def errors_from_uniform(u, distributions, tolerances):
 
 def scipy_distribution(kind, tolerance):
     """The frozen ``scipy.stats`` distribution of one parameter error."""
+    from scipy import stats  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
+
     if kind == "normal":
         return stats.norm(0.0, tolerance)
     if kind == "uniform":
@@ -124,6 +127,8 @@ class UniformStream:
     """
 
     def __init__(self, rng: np.random.Generator, method: str = "random", groups: int = 16, dim: int = 23):
+        from scipy.stats import qmc  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
+
         self.rng, self.method, self.groups, self.dim = rng, method, groups, dim
         self.engines = [qmc.Sobol(d=dim, scramble=True, seed=child) for child in rng.spawn(groups)] if method == "sobol" else []
         self.buffers = [np.zeros((0, dim)) for _ in self.engines]  # each scramble's points drawn ahead, in order

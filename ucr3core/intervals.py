@@ -47,7 +47,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as scipy_stats
+from scipy import special  # the quantile functions alone: scipy.stats costs a second to import
 
 from .options import POSE_REPLICATES
 from .stats import N_BINS, PERCENTILES, batch_kernels, histogram_percentiles
@@ -282,8 +282,8 @@ def proportion_interval(
     n_eff = pairs / deff * (z / t) ** 2  # Korn and Graubard (1998): the design effect's own sampling
     x = p * n_eff
     tail = (1.0 - level) / 2.0
-    low = scipy_stats.beta.ppf(tail, x, n_eff - x + 1.0)
-    high = scipy_stats.beta.ppf(1.0 - tail, x + 1.0, n_eff - x) if x < n_eff else 1.0
+    low = special.betaincinv(x, n_eff - x + 1.0, tail)  # Beta(a, b).ppf(q)
+    high = special.betaincinv(x + 1.0, n_eff - x, 1.0 - tail) if x < n_eff else 1.0
     return float(low), float(high)
 
 
@@ -305,7 +305,7 @@ def t_half_width(se: "np.ndarray | float", df: "np.ndarray | float", level: floa
         The half-widths, in the statistic's unit (NaN where ``se`` or ``df`` is).
     """
     df = np.asarray(df, dtype=float)
-    return scipy_stats.t.ppf(0.5 + level / 2, np.where(np.isfinite(df) | np.isnan(df), df, 1e12)) * np.asarray(se, dtype=float)
+    return special.stdtrit(np.where(np.isfinite(df) | np.isnan(df), df, 1e12), 0.5 + level / 2) * np.asarray(se, dtype=float)
 
 
 def jackknife_interval(theta: np.ndarray, layout: Layout, pose_variance: bool = True, level: float = LEVEL) -> tuple:

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats as scipy_stats
+from scipy import special
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .distributions import UniformStream, error_std, errors_from_uniform, resolve_distributions, resolve_tolerances, scipy_distribution
@@ -748,7 +748,7 @@ def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
     mean_ratio_se = np.array([np.mean(ratio_se[finite[:, j], j]) if finite[:, j].any() else np.nan for j in range(6)])
     # and the poses are a sample of the workspace: their part, the jackknife over the pose groups
     pose_var = jackknife_variances(pose_mean_rows(ratio, acc.pose_group, acc.layout), acc.layout)[1] if acc.pose_variance else np.zeros(6)
-    half = scipy_stats.norm.ppf(0.5 + acc.level / 2) * np.sqrt(mean_ratio_se**2 + pose_var)
+    half = special.ndtri(0.5 + acc.level / 2) * np.sqrt(mean_ratio_se**2 + pose_var)
     mean_ratio_ci = np.stack([mean_ratio - half, mean_ratio + half], axis=-1)
     n_failed = int(acc.failed.sum())
     n_no = int(acc.no_assembly.sum())

@@ -14,8 +14,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
-from scipy.stats import qmc
 
 #: Bootstrap resamples of the confidence intervals.
 N_RESAMPLES = 199
@@ -57,6 +55,8 @@ class SobolIndices:
 def saltelli_design(distributions: Sequence, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Saltelli's ``A``, ``B`` (each (d, n)) and ``AB`` ((d, d, n)) for frozen
     ``scipy.stats`` distributions, from a scrambled Sobol sequence seeded by ``rng``."""
+    from scipy.stats import qmc  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
+
     d = len(distributions)
     u = qmc.Sobol(d=2 * d, scramble=True, seed=rng).random(n)
     A = np.stack([dist.ppf(u[:, k]) for k, dist in enumerate(distributions)])
@@ -86,6 +86,8 @@ def sobol_indices(
     -------
     SobolIndices
     """
+    from scipy import stats  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
+
     d = len(distributions)
     A, B, AB = saltelli_design(distributions, n, rng)
     f_A, f_B = func(A), func(B)

@@ -33,7 +33,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import qmc
 
 from .kinematics import loop_state, pose_from_tilt
 from .options import MAX_TILT_RANGE, MIN_CONDITIONING_RANGE, POSE_REPLICATES, SAMPLINGS, Sampling
@@ -352,6 +351,8 @@ class Workspace:
         (``k mod R``, :data:`~ucr3core.intervals.POSE_GROUPS`) are the replicates.
         ``"random"``: uniform random points. (``replicates``: another count, a power of 2, for
         ``benchmarks/bench_pose_groups.py``, which measures what each count gives.)"""
+        from scipy.stats import qmc  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
+
         check_choice(method, SAMPLINGS, "method")
         rng = np.random.default_rng(rng)
         engines = [qmc.Sobol(d=3, scramble=True, seed=child) for child in rng.spawn(replicates)] if method == "sobol" else []
