@@ -1,6 +1,7 @@
 """Figures (matplotlib, Agg backend), written reproducibly: no timestamps or
 version strings in the PNG metadata, so the same data give the same bytes."""
 
+import textwrap
 from dataclasses import dataclass
 
 import matplotlib
@@ -34,6 +35,16 @@ def save(fig, path):
     plt.close(fig)
 
 
+def add_note(fig, x, y, text, **kw):
+    """A note of 8 pt text at figure coordinates ``(x, y)``, its lines broken to the figure's width.
+
+    Broken by characters (an 8 pt character of DejaVu Sans is at most about 0.6 em wide), not
+    by matplotlib's ``wrap=True``, which measures the text word by word at every draw: a
+    third of the text layout of a comparison's figures."""
+    width = int(fig.get_figwidth() * 72 / (0.6 * 8)) - 4
+    return fig.text(x, y, "\n".join(textwrap.fill(line, width) for line in text.splitlines()), fontsize=8, **kw)
+
+
 def bar_chart(path, names, series, ylabel, title, *, marked=(), mark=""):
     """Grouped bars: ``series`` is ``{label: (len(names),) values}``. The bars of the
     ``marked`` names are hatched and their names carry a dagger that ``mark`` explains
@@ -58,7 +69,7 @@ def bar_chart(path, names, series, ylabel, title, *, marked=(), mark=""):
         ax.legend(handles=handles)
     if marked and mark:
         fig.subplots_adjust(bottom=0.25)
-        fig.text(0.01, 0.01, f"† hatched: {mark}", fontsize=8, wrap=True)
+        add_note(fig, 0.01, 0.01, f"† hatched: {mark}")
     save(fig, path)
 
 
@@ -169,9 +180,10 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
             ax.set_ylabel(diff_label)
         for ax in list(bottom.flat)[n:]:
             ax.set_visible(False)
-        fig.text(0.5, 0.0, caption, ha="center", va="top", fontsize=8, wrap=True)
+        add_note(fig, 0.5, 0.0, caption, ha="center", va="top")
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
+    fig.set_layout_engine(None)  # laid out once: else savefig draws the figure again for the engine, for nothing
     if shared:
         handles, labels = top.flat[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 1.0 - 0.6 / fig.get_figheight()), fontsize=7, ncol=2 if len(labels) > 20 else 1)
@@ -224,5 +236,5 @@ def tradeoff_chart(path, series, xlabel, ylabel, title, caption=None):
     if len(series) > 1:
         ax.legend(fontsize=8)
     if caption:
-        fig.text(0.5, -0.02, caption, ha="center", va="top", fontsize=8, wrap=True)
+        add_note(fig, 0.5, -0.02, caption, ha="center", va="top")
     save(fig, path)
