@@ -3,6 +3,8 @@ baseline with the interval of the paired difference, computed over the poses eve
 reaches; its CSV carries both, and the paired interval is the one computed by hand from the
 two runs' per-sample errors."""
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -10,6 +12,7 @@ from scipy import stats as sps
 
 from pipeline.cli import main
 from pipeline.execution.runner import run_campaign
+from pipeline.views import compare as compare_module
 from pipeline.views.compare import compare
 
 CAMPAIGN = """
@@ -131,6 +134,7 @@ def test_the_figure_titles_say_what_each_panel_shows(logs, monkeypatch):
         return real(path, *args, **options)
 
     monkeypatch.setattr(figures, "panel_chart", recording)
+    monkeypatch.setattr(compare_module, "helper", lambda: ThreadPoolExecutor(max_workers=1))  # every figure drawn here, where it is recorded
     compare(logs, campaign="pair", by="geometry.eta")
     (_, _, _, title), options = drawn["tolerance_position_p95.png"]
     assert title == "position_p95 against geometry.eta (tolerance; band: 95 % interval)", title

@@ -18,10 +18,15 @@ named from its arguments:
   (:func:`pipeline.tracking.rerun_sink.merge_recordings`).
 """
 
+import collections
+import functools
+import multiprocessing
 import pathlib
 import re
-from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -257,9 +262,7 @@ def compare(
     order, colors = recording_order(table, values)
     position = {r: k for k, r in enumerate(order)}
     rows = sorted(rows, key=lambda row: position[row[0]])
-    # the recording is merged on a thread of its own while the figures are drawn (rerun's chunk
-    # writing releases the GIL): the two took 1.8 s and 4.7 s one after the other for 54 runs
-    pool = ThreadPoolExecutor(max_workers=1)
+    pool = helper()
     merging = pool.submit(
         merge_recordings,
         [(labels[r], d) for r, d in rows],
@@ -270,10 +273,11 @@ def compare(
         compared=compared,
     )
     try:
-        plotted = _compare_plots(table, key, metric, folder, baseline, dict(rows), files=files)
+        drawer = Drawer(pool, after=merging) if isinstance(pool, ProcessPoolExecutor) else Drawer()
+        plotted = _compare_plots(table, key, metric, folder, baseline, dict(rows), files=files, drawer=drawer)
         files.insert(1, merging.result())
     finally:
-        pool.shutdown(wait=True)
+        pool.shutdown(wait=True, cancel_futures=True)
     return Comparison(side, files, key, folder, plotted, baseline, replaced)
 
 
@@ -290,14 +294,73 @@ def _baseline_of(table, key, baseline):
     return next(x for x in xs if paired.same_value(x, baseline))
 
 
-def _compare_plots(table, key, metric, folder, baseline, folders, *, files):
+def helper() -> Executor:
+    """Where a comparison's merged recording is made while this process computes and draws:
+    one worker process forked from this one where processes fork (Linux: it starts with
+    everything imported and loaded, in milliseconds), which then draws figures too; else a
+    thread, for the recording only (matplotlib draws on one thread).
+
+    For 54 runs the recording, the paired statistics and the figures take about 3, 2 and 5
+    CPU-s; a thread beside the figures shares the interpreter's lock with them."""
+    if sys.platform.startswith("linux"):  # forking is safe here before any thread of ours is started
+        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+    return ThreadPoolExecutor(max_workers=1)
+
+
+class Drawer:
+    """Makes a comparison's figures, each a call to make (:func:`_figure`), as they are ready.
+
+    With a helper process (``pool``, :func:`helper`), the helper takes the first figure not yet
+    begun whenever it is idle (after ``after``, the recording it merges first), and at
+    :meth:`finish` this process makes the rest from the last, so that both stay busy until the
+    last figure. A helper is given one figure at a time: an executor's queue would hold a
+    figure back from this process while the helper is still busy. Without a helper every
+    figure is made here, at :meth:`finish`."""
+
+    def __init__(self, pool: ProcessPoolExecutor | None = None, after: "Future | None" = None):
+        self.pool, self.busy = pool, after
+        self.waiting: collections.deque[Callable[[], object]] = collections.deque()
+        self.sent: list[Future] = []
+        self.lock = threading.Lock()
+        if after is not None:
+            after.add_done_callback(self._feed)
+
+    def __call__(self, drawing: Callable[[], object]) -> None:
+        with self.lock:
+            self.waiting.append(drawing)
+        self._feed()
+
+    def _feed(self, _done: "Future | None" = None) -> None:
+        """Hands the helper the next figure when it is idle (also run as the callback of its last job)."""
+        with self.lock:
+            if self.pool is None or not self.waiting or (self.busy is not None and not self.busy.done()):
+                return
+            self.busy = self.pool.submit(self.waiting.popleft())
+            self.sent.append(self.busy)
+        self.busy.add_done_callback(self._feed)
+
+    def finish(self) -> None:
+        """Makes here the figures the helper has not begun, then waits for the helper's (raising its error)."""
+        while True:
+            with self.lock:
+                if not self.waiting:
+                    break
+                drawing = self.waiting.pop()
+            drawing()
+        for future in self.sent:
+            future.result()
+
+
+def _compare_plots(table, key, metric, folder, baseline, folders, *, files, drawer=None):
     """The comparison's figures with their CSVs (their paths appended to ``files``):
-    ``{PNG name: plotted values}``."""
+    ``{PNG name: plotted values}``. ``drawer`` makes them (default: here, one after another)."""
     plotted = {}
+    drawer = drawer or Drawer()
     if key:
-        for path, values in _plots(table, key, metric, folder, baseline, folders):
+        for path, values in _plots(table, key, metric, folder, baseline, folders, drawer=drawer):
             plotted[path.name] = values
             files.extend([path, path.with_suffix(".csv")])
+    drawer.finish()
     return plotted
 
 
@@ -338,10 +401,11 @@ def plotted_values(table, key, columns, units=()):
     return pd.concat(parts, ignore_index=True), others
 
 
-def _plots(table, key, metric, folder, baseline, folders):
+def _plots(table, key, metric, folder, baseline, folders, *, drawer):
     """``(PNG path, plotted values)`` per plot against ``key``: the chosen metric, and the
     kind's series plots (``kind.plots``); with more than one x value, each with the paired
-    differences from the ``baseline`` design (:mod:`.paired`)."""
+    differences from the ``baseline`` design (:mod:`.paired`). Each figure is handed to
+    ``drawer`` (a :class:`Drawer`) to be made; its CSV is written here."""
     kinds = table["kind"] if "kind" in table.columns else pd.Series(["runs"] * len(table), index=table.index)
     x_name = key[len("param_") :]
     out = []
@@ -367,12 +431,14 @@ def _plots(table, key, metric, folder, baseline, folders):
                     values = values.merge(diffs, on=[key, *others, "series"], how="left")
             path = folder / f"{kind}_{tag}.png"
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
-            _draw(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline)
+            drawer(_figure(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline))
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"
-            values = _tradeoff(path, sub, key, chosen, known.units if known else (), kind)
-            if values is not None:
+            made = _tradeoff(path, sub, key, chosen, known.units if known else (), kind)
+            if made is not None:
+                values, drawing = made
+                drawer(drawing)
                 out.append((path, values))
     return out
 
@@ -380,7 +446,8 @@ def _plots(table, key, metric, folder, baseline, folders):
 def _tradeoff(path, table, key, metric, units, kind):
     """The trade-off a design choice decides (eta: accuracy against reach): ``metric`` (mean over
     seeds, with its 95 % interval) against the workspace volume, one point per value of ``key``
-    labelled by it, one colour per combination of the other keys that vary; the CSV beside it."""
+    labelled by it, one colour per combination of the other keys that vary; the CSV beside it.
+    ``(plotted values, the figure as a call to make)``, or None when there is nothing to plot."""
     error, others = plotted_values(table, key, [metric], units)
     volume, _ = plotted_values(table, key, ["volume"], units)
     if error is None or volume is None:
@@ -411,7 +478,8 @@ def _tradeoff(path, table, key, metric, units, kind):
     over, bars = _spread_words(band[0] == "ci_low", int(merged["n_seeds"].max()) > 1, "bars")
     paired_note = f"; {kind}_{_slug(metric)}.png compares them paired, over the poses all of them reach" if band[0] == "ci_low" else ""
     write_frame_csv(path.with_suffix(".csv"), merged, index=False)
-    figures.tradeoff_chart(
+    return merged, functools.partial(
+        figures.tradeoff_chart,
         path,
         groups,
         x_unit.axis("workspace volume"),
@@ -421,7 +489,6 @@ def _tradeoff(path, table, key, metric, units, kind):
         + ")",
         caption=f"each design over its own workspace poses{paired_note}",
     )
-    return merged
 
 
 def _spread_words(intervals, several, shape):
@@ -443,8 +510,9 @@ def parameter_group(name: str) -> str:
     return {"A": PARAMETER_GROUPS[0], "a": PARAMETER_GROUPS[1], "r": PARAMETER_GROUPS[2]}.get(name[0], PARAMETER_GROUPS[3])
 
 
-def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=None):
-    """Panels and lines of :func:`plotted_values`. The 23 parameters' series (shares,
+def _figure(path, values, key, others, *, x_name, y_name, title, kind, baseline=None):
+    """Panels and lines of :func:`plotted_values`, as a call to make (``functools.partial`` of
+    :func:`~.figures.panel_chart`, which a helper process can be sent). The 23 parameters' series (shares,
     percentages) are small multiples: a panel per parameter group (:data:`PARAMETER_GROUPS`)
     and combination of the other keys, a colour per limb (the same in every panel) and a line
     style per coordinate. Otherwise the first of two or more other keys makes the panels and
@@ -524,4 +592,4 @@ def _draw(path, values, key, others, *, x_name, y_name, title, kind, baseline=No
             unit.axis(f"difference from {x_name}={_fmt(baseline)}"),
             f"each design minus {x_name}={_fmt(baseline)} over {poses}; {pairing}; bars: 95 % interval, filled: excludes 0",
         )
-    figures.panel_chart(path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; {over}{band_text})", differences=below)
+    return functools.partial(figures.panel_chart, path, panels, x_name, unit.axis(y_name), f"{title} ({kind}; {over}{band_text})", differences=below)
