@@ -258,7 +258,9 @@ def compare(
         for r, label in run_labels(sub.dropna(axis=1, how="all")).items():
             labels[r], values[r] = prefix + label, label
     present = set(table["kind"]) if "kind" in table.columns else set()
-    compared = [s for k in registry.all_kinds() if k.name in present for s in k.compared]
+    # the present kinds only, in the registry's order: loading every kind imports the numerics of all (half a second)
+    in_order = [n for n in registry.KINDS if n in present] + sorted(n for n in present if n not in registry.KINDS)
+    compared = [s for n in in_order if (k := registry.lookup(n)) for s in k.compared]
     order, colors = recording_order(table, values)
     position = {r: k for k, r in enumerate(order)}
     rows = sorted(rows, key=lambda row: position[row[0]])
