@@ -21,15 +21,17 @@ PNG_METADATA = {"Software": None}
 DPI = 120
 
 
-def save(fig, path):
-    """Write ``fig`` to ``path`` atomically and close it, cropped to what it draws.
+def save(fig, path, *, crop=True):
+    """Write ``fig`` to ``path`` atomically and close it, cropped to what it draws (``crop``;
+    False for a figure laid out to hold everything it draws, which then is drawn once).
 
     The crop is computed here, at the resolution of the file, and handed to ``savefig`` as a
-    box: ``bbox_inches="tight"`` draws the whole figure once more to find it, which was a third
-    of the drawing of a comparison's figures (1.3 of 4.7 s for 54 runs)."""
-    with plt.rc_context({"figure.dpi": DPI}):
-        fig.set_dpi(DPI)
-        box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(plt.rcParams["savefig.pad_inches"])
+    box: ``bbox_inches="tight"`` draws the whole figure once more to find it."""
+    box = None
+    if crop:
+        with plt.rc_context({"figure.dpi": DPI}):
+            fig.set_dpi(DPI)
+            box = fig.get_tightbbox(fig.canvas.get_renderer()).padded(plt.rcParams["savefig.pad_inches"])
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI, metadata=PNG_METADATA, bbox_inches=box)
     plt.close(fig)
@@ -180,14 +182,25 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
             ax.set_ylabel(diff_label)
         for ax in list(bottom.flat)[n:]:
             ax.set_visible(False)
-        add_note(fig, 0.5, 0.0, caption, ha="center", va="top")
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.set_layout_engine(None)  # laid out once: else savefig draws the figure again for the engine, for nothing
+    # laid out once, with room for what lies outside the panels (the legend at the right, the
+    # note at the foot), and drawn once: cropping would lay every text out again
+    renderer = fig.canvas.get_renderer()
+    pad = 0.1  # inches
+    right = bottom = 0.0  # inches kept free
+    if differences:
+        note = add_note(fig, 0.5, pad / fig.get_figheight(), caption, ha="center", va="bottom")
+        bottom = note.get_window_extent(renderer).height / fig.dpi + pad
     if shared:
         handles, labels = top.flat[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 1.0 - 0.6 / fig.get_figheight()), fontsize=7, ncol=2 if len(labels) > 20 else 1)
-    save(fig, path)
+        below_title = 1.0 - 0.6 / fig.get_figheight()
+        legend = fig.legend(handles, labels, loc="upper right", bbox_to_anchor=(1.0, below_title), fontsize=7, ncol=2 if len(labels) > 20 else 1)
+        right = legend.get_window_extent(renderer).width / fig.dpi + pad
+        fig.set_figwidth(fig.get_figwidth() + right)  # the panels keep their width
+    width, height = fig.get_size_inches()
+    fig.tight_layout(rect=(0.0, bottom / height, 1.0 - right / width, 1.0))
+    fig.set_layout_engine(None)  # laid out: else savefig lays the figure out again, for nothing
+    save(fig, path, crop=False)
 
 
 def _share_y(axes, n):
