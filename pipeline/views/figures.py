@@ -183,24 +183,38 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         for ax in list(bottom.flat)[n:]:
             ax.set_visible(False)
     fig.suptitle(title, fontsize=11)
-    # laid out once, with room for what lies outside the panels (the legend at the right, the
-    # note at the foot), and drawn once: cropping would lay every text out again
+    fig.tight_layout()  # one pass over the panels' texts (with a rect it would take two)
+    fig.set_layout_engine(None)  # laid out: else savefig lays the figure out again, for nothing
+    # the legend at the right and the note at the foot get room of their own, the panels
+    # staying as laid out, so that the figure holds everything and is drawn once (cropping
+    # would lay every text out again)
     renderer = fig.canvas.get_renderer()
     pad = 0.1  # inches
-    right = bottom = 0.0  # inches kept free
+    note = legend = None
+    right = bottom = 0.0  # inches added
     if differences:
-        note = add_note(fig, 0.5, pad / fig.get_figheight(), caption, ha="center", va="bottom")
-        bottom = note.get_window_extent(renderer).height / fig.dpi + pad
+        note = add_note(fig, 0.5, 0.0, caption, ha="center", va="bottom")
+        bottom = note.get_window_extent(renderer).height / fig.dpi + 2 * pad
     if shared:
         handles, labels = top.flat[0].get_legend_handles_labels()
-        below_title = 1.0 - 0.6 / fig.get_figheight()
-        legend = fig.legend(handles, labels, loc="upper right", bbox_to_anchor=(1.0, below_title), fontsize=7, ncol=2 if len(labels) > 20 else 1)
+        legend = fig.legend(handles, labels, loc="upper right", fontsize=7, ncol=2 if len(labels) > 20 else 1)
         right = legend.get_window_extent(renderer).width / fig.dpi + pad
-        fig.set_figwidth(fig.get_figwidth() + right)  # the panels keep their width
-    width, height = fig.get_size_inches()
-    fig.tight_layout(rect=(0.0, bottom / height, 1.0 - right / width, 1.0))
-    fig.set_layout_engine(None)  # laid out: else savefig lays the figure out again, for nothing
+    _add_margins(fig, right, bottom)
+    if note is not None:
+        note.set_position((0.5, pad / fig.get_figheight()))
+    if legend is not None:
+        legend.set_bbox_to_anchor((1.0, 1.0 - 0.6 / fig.get_figheight()))
     save(fig, path, crop=False)
+
+
+def _add_margins(fig, right, bottom):
+    """Widens ``fig`` by ``right`` and heightens it by ``bottom`` inches (room at the right and
+    at the foot), every subplot keeping its size and its place from the top left."""
+    width, height = fig.get_size_inches()
+    p = fig.subplotpars
+    fig.set_size_inches(width + right, height + bottom)
+    w, h = width + right, height + bottom
+    fig.subplots_adjust(left=p.left * width / w, right=p.right * width / w, bottom=(p.bottom * height + bottom) / h, top=(p.top * height + bottom) / h)
 
 
 def _share_y(axes, n):
