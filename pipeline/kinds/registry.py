@@ -77,6 +77,14 @@ def all_kinds() -> list[RunKind]:
     return list(out.values())
 
 
+def kinds_of(names) -> list[RunKind]:
+    """The kinds called ``names`` (those this installation has), in the registry's order; only
+    these are imported (every kind imports the numerics of all: half a second)."""
+    names = set(names)
+    shipped = [n for n in KINDS if n in names]
+    return [k for n in shipped + sorted(n for n in names if n not in KINDS) if (k := lookup(n)) is not None]
+
+
 def names() -> tuple[str, ...]:
     """The names ``experiment.kind`` accepts."""
     return tuple(k.name for k in all_kinds())

@@ -116,6 +116,10 @@ class Comparison:
         Per PNG file name, the values it shows (as in its CSV).
     baseline : object
         The x value the differences are taken from (None without ``by``).
+    replaced : bool
+        Whether the folder held an earlier comparison, now replaced.
+    kinds : tuple of str
+        The kinds of the runs compared.
     """
 
     table: pd.DataFrame
@@ -125,6 +129,7 @@ class Comparison:
     plotted: dict
     baseline: object = None
     replaced: bool = False  # the folder held an earlier comparison, now replaced
+    kinds: tuple[str, ...] = ()  # the kinds of the runs compared
 
     def _diff_text(self, d) -> str:
         return "; ".join(
@@ -258,9 +263,7 @@ def compare(
         for r, label in run_labels(sub.dropna(axis=1, how="all")).items():
             labels[r], values[r] = prefix + label, label
     present = set(table["kind"]) if "kind" in table.columns else set()
-    # the present kinds only, in the registry's order: loading every kind imports the numerics of all (half a second)
-    in_order = [n for n in registry.KINDS if n in present] + sorted(n for n in present if n not in registry.KINDS)
-    compared = [s for n in in_order if (k := registry.lookup(n)) for s in k.compared]
+    compared = [s for k in registry.kinds_of(present) for s in k.compared]
     order, colors = recording_order(table, values)
     position = {r: k for k, r in enumerate(order)}
     rows = sorted(rows, key=lambda row: position[row[0]])
@@ -280,7 +283,7 @@ def compare(
         files.insert(1, merging.result())
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    return Comparison(side, files, key, folder, plotted, baseline, replaced)
+    return Comparison(side, files, key, folder, plotted, baseline, replaced, tuple(sorted(present)))
 
 
 def _baseline_of(table, key, baseline):

@@ -188,18 +188,17 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     # the legend at the right and the note at the foot get room of their own, the panels
     # staying as laid out, so that the figure holds everything and is drawn once (cropping
     # would lay every text out again)
-    renderer = fig.canvas.get_renderer()
     pad = 0.1  # inches
     note = legend = None
-    right = bottom = 0.0  # inches added
+    side = foot = 0.0  # inches added at the right and at the foot
     if differences:
         note = add_note(fig, 0.5, 0.0, caption, ha="center", va="bottom")
-        bottom = note.get_window_extent(renderer).height / fig.dpi + 2 * pad
+        foot = float(note.get_window_extent().height) / fig.dpi + 2 * pad
     if shared:
         handles, labels = top.flat[0].get_legend_handles_labels()
         legend = fig.legend(handles, labels, loc="upper right", fontsize=7, ncol=2 if len(labels) > 20 else 1)
-        right = legend.get_window_extent(renderer).width / fig.dpi + pad
-    _add_margins(fig, right, bottom)
+        side = float(legend.get_window_extent().width) / fig.dpi + pad
+    _add_margins(fig, side, foot)
     if note is not None:
         note.set_position((0.5, pad / fig.get_figheight()))
     if legend is not None:
