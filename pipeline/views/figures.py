@@ -132,7 +132,9 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     cols = min(n, 3)
     rows = -(-n // cols)
     extra = rows if differences else 0
-    fig, axes = plt.subplots(rows + extra, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 3.4 * extra + 0.6), squeeze=False)
+    # a row's panels share their y axis, labelled at the left only (small multiples; and the
+    # tick labels not drawn are not laid out, a fifth of the drawing)
+    fig, axes = plt.subplots(rows + extra, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 3.4 * extra + 0.6), squeeze=False, sharey="row")
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     colours: dict[str, int] = {}
