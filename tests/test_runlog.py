@@ -14,7 +14,7 @@ from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, logs_complete
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_verify
+from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_complete, rrd_verify
 from pipeline.tracking.sink import T0_NS
 from pipeline.tracking.store import is_complete
 
@@ -158,6 +158,11 @@ def test_compare_an_eta_campaign(tmp_path, capsys):
     assert len(table) == 4 and "percentage_L_m" in table[0] and "share_L_m" not in table[0]  # eq. (21) percentages, not variance shares
     merged = folder / "runs.rrd"
     assert rrd_verify(merged)
+    # what compare checks of its own recording: written to its end (rerun reads its manifest)
+    assert rrd_complete(merged, "compare-by_geometry.eta") and not rrd_complete(merged, "another")
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(merged.read_bytes()[: merged.stat().st_size // 2])
+    assert not rrd_complete(cut, "compare-by_geometry.eta")
     paths = set(read_rrd_scalars(merged))
     for label in ("0_eta_1.1", "1_eta_1.36", "2_eta_1.8"):
         assert f"/runs/{label}/history/n_poses" in paths

@@ -434,8 +434,8 @@ def merge_recordings(runs, out_path, recording_id, name, compared=(), colors=Non
             flush_or_raise(rec, tmp)
         finally:
             disconnect(rec)
-    if not rrd_verify(out_path):
-        raise RuntimeError(f"the merged recording {out_path} does not pass 'rerun rrd verify'")
+    if not rrd_complete(out_path, recording_id):
+        raise RuntimeError(f"the merged recording {out_path} was not written to its end (rerun cannot read its manifest)")
     return out_path
 
 
@@ -469,6 +469,29 @@ def rerun_cli(*args, timeout=120):
         raise RuntimeError("the 'rerun' command of rerun-sdk was not found (pip install rerun-sdk)")
     env = {**os.environ, "CI": "1"}  # the rerun CLI sends no analytics on CI
     return subprocess.run([exe, *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def rrd_complete(path, recording_id: str) -> bool:
+    """Whether an ``.rrd`` was written to its end: rerun reads its footer and manifest (a file
+    cut short has none, and rerun only warns of it), which list the recording ``recording_id``
+    and a blueprint.
+
+    For a recording whose every chunk was already verified where it was first written (a
+    comparison's, merged from the runs' own): it reads the manifest only, about a quarter of a
+    CPU-second for 54 runs where ``rerun rrd verify`` decodes every chunk in a process of its own (1.1).
+    """
+    import warnings
+
+    import rerun.chunk as rc
+    from rerun.error_utils import RerunWarning
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RerunWarning)
+            reader = rc.RrdReader(str(path))
+            return [e.recording_id for e in reader.recordings()] == [recording_id] and len(reader.blueprints()) == 1
+    except (RuntimeError, ValueError, OSError, RerunWarning):
+        return False
 
 
 def rrd_verify(path):
