@@ -469,6 +469,28 @@ def _measurements_join(args):
     return EXIT_OK
 
 
+#: Verbs that leave nothing running when they return, after which :func:`entry` ends the process at once.
+QUICK_EXIT = ("compare", "show", "status", "table")
+
+
+def entry():
+    """The ``ucr3`` command (its console script, and ``python -m pipeline``): :func:`main`; after
+    a verb of :data:`QUICK_EXIT` the process then ends at once, its output flushed, instead of
+    tearing down the modules of the numerics and the plots one by one (0.4 s after ``ucr3
+    compare``, time a user waits for nothing). Such a verb has closed every file it wrote and
+    ended its helper processes and threads before it returns; tests call :func:`main`."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    if next((a for a in argv if not a.startswith("-")), None) in QUICK_EXIT:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except OSError:  # a reader that stopped (head, less): nothing more to say
+            pass
+        os._exit(code or 0)
+    return code
+
+
 def main(argv=None):
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)  # KEY=VALUE overrides may also come after the options

@@ -12,6 +12,7 @@ from scipy import stats as sps
 
 from pipeline.cli import main
 from pipeline.execution.runner import run_campaign
+from pipeline.tracking.rerun_sink import rrd_complete
 from pipeline.views import compare as compare_module
 from pipeline.views.compare import compare
 
@@ -141,3 +142,24 @@ def test_the_figure_titles_say_what_each_panel_shows(logs, monkeypatch):
     caption = options["differences"][2]
     assert caption.startswith("each design minus geometry.eta=1.3 over the ") and "poses every design reaches" in caption, caption
     assert "paired: shared random streams" in caption
+
+
+def test_the_command_makes_what_the_function_makes_and_ends_with_its_output(logs, tmp_path):
+    """``python -m pipeline compare`` as a user runs it: the recording and some figures are made
+    in a forked helper process and the process ends at once after its output (cli.entry); its
+    figures and tables are byte for byte those of compare() made in this process alone, and an
+    error still exits 2 with its message."""
+    import subprocess
+    import sys
+
+    here = compare(logs, campaign="pair", by="geometry.eta", out=tmp_path / "here")
+    cmd = [sys.executable, "-m", "pipeline", "compare", "--campaign", "pair", "--by", "geometry.eta", "--logs", str(logs)]
+    done = subprocess.run([*cmd, "--out", str(tmp_path / "there")], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.rstrip().endswith(str(tmp_path / "there" / here.files[-1].name))  # the whole output, flushed
+    for f in here.files:
+        if f.suffix in (".png", ".csv"):
+            assert (tmp_path / "there" / f.name).read_bytes() == f.read_bytes(), f.name
+    assert rrd_complete(tmp_path / "there" / "runs.rrd", "compare-there")
+    bad = subprocess.run([*cmd, "--baseline", "9.9", "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "'--baseline' option must be one of the values" in bad.stderr
