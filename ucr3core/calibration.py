@@ -69,7 +69,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import least_squares
 
 from . import measurement
 from .calibration_options import METHOD_OPTIONS, MAPOptions, MethodOptions, PaperOptions, method_options
@@ -479,6 +478,10 @@ def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior,
 def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, loss, prior, history):
     """Levenberg-Marquardt (or trust-region reflective with a robust loss), with
     the MAP prior rows when ``prior`` is given. Returns ``(estimate, converged, message)``."""
+    from scipy.optimize import (
+        least_squares,
+    )  # imported where used: scipy.optimize costs a quarter of a second to import, paid by every command that loads the run kinds
+
     W = np.tile(w, len(measured))
     x0 = np.zeros(N_PARAMS)
     cache: dict = {}

@@ -38,7 +38,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike
 
 from .constants import PARAM_NAMES
@@ -156,6 +155,8 @@ def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL, 
     -------
     Identifiability
     """
+    import scipy.linalg  # imported where used: scipy.linalg costs a tenth of a second to import, paid by every command that loads the run kinds
+
     Jn, c = _normalised_jacobian(geometry, lengths, setup)
     names = _names(setup)
     P = len(names)

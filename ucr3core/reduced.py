@@ -12,8 +12,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 from numpy.typing import ArrayLike
 
 #: Relative singular-value cut-off of the truncated-SVD steps and of the
@@ -174,6 +172,8 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
 
 def reduced_standard_errors(system, rcond=RCOND, prior_sigma=None):
     """:func:`standard_errors` from the :class:`ReducedSystem` of ``(J, residual)``."""
+    import scipy.linalg  # imported where used: scipy.linalg costs a tenth of a second or more to import, paid by every command that loads the run kinds
+
     R = system.R
     if prior_sigma is not None:
         A = R.T @ R + np.diag(1.0 / np.asarray(prior_sigma) ** 2)
@@ -196,6 +196,8 @@ def trust_region_step(B, b, delta, rcond=RCOND):
     """The minimiser of ``|B z - b|`` with ``|z| <= delta``: the minimum-norm Gauss-Newton step
     (singular values below ``rcond`` of the largest dropped) when it fits, else
     ``z(lam) = V diag(s / (s^2 + lam)) U^T b`` with ``|z(lam)| = delta``."""
+    import scipy.optimize  # imported where used: scipy.optimize costs a tenth of a second or more to import, paid by every command that loads the run kinds
+
     U, s, Vt = np.linalg.svd(B, full_matrices=False)
     beta = U.T @ b
     keep = s > rcond * s[0] if s.size and s[0] > 0 else np.zeros(s.shape, dtype=bool)

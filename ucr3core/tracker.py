@@ -37,7 +37,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from .constants import N_PARAMS, PARAM_NAMES
 from .error_model import error_jacobian, skew
@@ -55,6 +54,14 @@ DEFAULT_POSITION_SIGMA: float = 0.015
 DEFAULT_ORIENTATION_SIGMA: float = float(np.radians(0.01))
 
 
+def _rotation():
+    """scipy's ``Rotation``, imported when first used: scipy.spatial costs a fifth of a second to
+    import, paid by every command that loads the run kinds."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 def rotation_from_vector(w: ArrayLike) -> np.ndarray:
     """``exp([w]x)``: the rotation matrix of a rotation vector (scipy's ``Rotation.from_rotvec``).
 
@@ -68,7 +75,7 @@ def rotation_from_vector(w: ArrayLike) -> np.ndarray:
     ndarray, shape (..., 3, 3)
     """
     w = np.asarray(w, dtype=float)
-    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
+    return _rotation().from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
 
 
 def rotation_angle_deg(R: ArrayLike) -> float:
@@ -84,7 +91,7 @@ def rotation_angle_deg(R: ArrayLike) -> float:
     float
         Its angle, deg.
     """
-    return float(np.degrees(Rotation.from_matrix(np.asarray(R, dtype=float)).magnitude()))
+    return float(np.degrees(_rotation().from_matrix(np.asarray(R, dtype=float)).magnitude()))
 
 
 @dataclass(frozen=True)
@@ -309,7 +316,7 @@ def orientation_residual(measured: ArrayLike, model: ArrayLike) -> np.ndarray:
     """
     a, b = np.asarray(measured, dtype=float), np.asarray(model, dtype=float)
     d = a @ np.swapaxes(b, -1, -2)
-    return Rotation.from_matrix(d.reshape(-1, 3, 3)).as_rotvec().reshape(d.shape[:-1])
+    return _rotation().from_matrix(d.reshape(-1, 3, 3)).as_rotvec().reshape(d.shape[:-1])
 
 
 def predict_target_points(
@@ -355,7 +362,7 @@ def rigid_fit(model: ArrayLike, measured: ArrayLike) -> tuple[np.ndarray, np.nda
     """
     a, b = np.asarray(model, dtype=float), np.asarray(measured, dtype=float)
     ca, cb = a.mean(axis=0), b.mean(axis=0)
-    R = Rotation.align_vectors(b - cb, a - ca)[0].as_matrix()  # Kabsch on the centred points
+    R = _rotation().align_vectors(b - cb, a - ca)[0].as_matrix()  # Kabsch on the centred points
     return R, cb - R @ ca
 
 
@@ -738,7 +745,7 @@ def calibrate_tracker(
         turn = rotation_angle_deg(st.rotation @ first.rotation.T)
         probes = {}
         if n_mounts:
-            turned = np.degrees(Rotation.from_matrix(st.mounts @ np.swapaxes(first.mounts, -1, -2)).magnitude())
+            turned = np.degrees(_rotation().from_matrix(st.mounts @ np.swapaxes(first.mounts, -1, -2)).magnitude())
             probes = {"orientation_rms_deg": rms[1], "mounts_turn_deg": float(turned.max())}
         return {
             "iteration": it,
@@ -870,5 +877,5 @@ def register_tracker(
         rows = np.flatnonzero(keep & (ti == setup.targets.index(name)))
         if not len(rows):
             raise ValueError(f"The probe {name!r} has no observation at a pose that assembles: its mount cannot be estimated")
-        mounts.append(Rotation.from_matrix(np.swapaxes(R @ D[pi[rows]], -1, -2) @ rotations[rows]).mean().as_matrix())
+        mounts.append(_rotation().from_matrix(np.swapaxes(R @ D[pi[rows]], -1, -2) @ rotations[rows]).mean().as_matrix())
     return replace(setup, rotation=R, translation=t, mounts=np.array(mounts))
