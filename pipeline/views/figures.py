@@ -37,14 +37,19 @@ def save(fig, path, *, crop=True):
     plt.close(fig)
 
 
-def add_note(fig, x, y, text, **kw):
-    """A note of 8 pt text at figure coordinates ``(x, y)``, its lines broken to the figure's width.
+def fill(fig, text, fontsize):
+    """``text`` with its lines broken to the width of ``fig`` at ``fontsize`` (points).
 
-    Broken by characters (an 8 pt character of DejaVu Sans is at most about 0.6 em wide), not
-    by matplotlib's ``wrap=True``, which measures the text word by word at every draw: a
-    third of the text layout of a comparison's figures."""
-    width = int(fig.get_figwidth() * 72 / (0.6 * 8)) - 4
-    return fig.text(x, y, "\n".join(textwrap.fill(line, width) for line in text.splitlines()), fontsize=8, **kw)
+    Broken by characters (a character of DejaVu Sans is at most about 0.6 em wide), not by
+    matplotlib's ``wrap=True``, which measures the text word by word at every draw: a third of
+    the text layout of a comparison's figures."""
+    width = int(fig.get_figwidth() * 72 / (0.6 * fontsize)) - 4
+    return "\n".join(textwrap.fill(line, width) for line in text.splitlines())
+
+
+def add_note(fig, x, y, text, **kw):
+    """A note of 8 pt text at figure coordinates ``(x, y)``, its lines broken to the figure's width (:func:`fill`)."""
+    return fig.text(x, y, fill(fig, text, 8), fontsize=8, **kw)
 
 
 def bar_chart(path, names, series, ylabel, title, *, marked=(), mark=""):
@@ -184,7 +189,7 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
             ax.set_ylabel(diff_label)
         for ax in list(bottom.flat)[n:]:
             ax.set_visible(False)
-    fig.suptitle(title, fontsize=11)
+    fig.suptitle(fill(fig, title, 11), fontsize=11)  # broken to the figure's width: the figure is not cropped to what overflows it
     fig.tight_layout()  # one pass over the panels' texts (with a rect it would take two)
     fig.set_layout_engine(None)  # laid out: else savefig lays the figure out again, for nothing
     # the legend at the right and the note at the foot get room of their own, the panels
