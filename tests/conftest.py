@@ -69,15 +69,9 @@ def paper_sample():
     return Workspace().sample(Geometry.paper(), 512, rng=0)
 
 
-def random_errors(rng, scale=1.0, geometry=None):
-    geometry = geometry or Geometry.paper()
-    return scale * geometry.tolerances * rng.standard_normal(len(PARAM_NAMES))
-
-
 def assert_close(actual, desired, rtol=0.0, atol=0.0, what=""):
     np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol, err_msg=what)
 
 
 #: A well-conditioned workspace with a wide stroke (moderate and large tilts),
 #: where perturbed geometries of a few tolerances still assemble.
-WELL_CONDITIONED = Workspace(stroke=(100.0, 500.0), min_conditioning=0.15)

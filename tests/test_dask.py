@@ -14,7 +14,7 @@ import pytest
 
 from pipeline.config import load_campaign
 from pipeline.execution.runner import run_campaign
-from tests.test_pipeline import TOLERANCE, write
+from tests.factory import TOLERANCE, write
 
 
 @pytest.fixture(scope="module")

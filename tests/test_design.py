@@ -6,7 +6,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
 from pipeline.tracking.rerun_sink import blueprint_views, views_without_data
-from tests.test_pipeline import write
+from tests.factory import write
 from ucr3core import PARAM_NAMES, Geometry, Workspace
 from ucr3core.design import PARAM_GROUPS, CostModel, LinearModel, ProcessTable, design_tolerances, lagrange_tolerances
 from ucr3core.intervals import max_percentile_rows

@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 
+from tests.factory import WELL_CONDITIONED, random_errors
 from ucr3core import Geometry, Workspace, error_jacobian, forward_kinematics
-
-from .conftest import WELL_CONDITIONED, random_errors
 
 
 def finite_difference_jacobian(geometry, lengths, poses, h=1e-5):

@@ -13,8 +13,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
 from pipeline.config.overrides import parse_override
-from tests.test_overrides import tree
-from tests.test_pipeline import TOLERANCE, write
+from tests.factory import TOLERANCE, tree, write
 from ucr3core import PARAM_NAMES
 
 #: The shipped example measurement file.
@@ -144,7 +143,7 @@ def test_a_run_id_prefix_is_text_not_a_pattern(tmp_path):
     """Class 9: '%' and '_' in a run-id prefix match themselves, not any characters."""
     from pipeline.execution.runner import run_campaign
     from pipeline.tracking.catalog import Catalog
-    from tests.test_reliability import TINY
+    from tests.factory import TINY
 
     small = write(tmp_path, TINY.format(name="small", extra=""))
     assert run_campaign(small, logs_root=tmp_path / "logs", progress=False, n_jobs=1).ok
@@ -165,7 +164,7 @@ def _hashes(root):
 
 def _tiny_campaign(tmp_path):
     from pipeline.execution.runner import run_campaign
-    from tests.test_reliability import TINY
+    from tests.factory import TINY
 
     small = write(tmp_path, TINY.format(name="small", extra=""))
     logs = tmp_path / "logs"

@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.factory import WELL_CONDITIONED, random_errors
 from ucr3core import (
     FK_STATUS,
     Geometry,
@@ -14,8 +15,6 @@ from ucr3core import (
     tilt_from_pose,
 )
 from ucr3core.paper_tables import PAPER_TABLE2
-
-from .conftest import WELL_CONDITIONED, random_errors
 
 BACKENDS = ["numba", "numpy"]
 

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.test_pipeline import write
+from tests.factory import write
 
 SIX = """
 [experiment]

@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.execution.runner import run_campaign
-from tests.test_pipeline import TOLERANCE, write
+from tests.factory import TOLERANCE, write
 
 
 @pytest.fixture

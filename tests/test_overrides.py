@@ -12,17 +12,12 @@ from pipeline.config.overrides import parse_override
 from pipeline.execution.runner import plan_campaign, run_campaign
 from pipeline.tracking.catalog import Catalog
 from pipeline.tracking.fingerprint import ENV
-from tests.test_pipeline import TOLERANCE, write
+from tests.factory import TOLERANCE, tree, write
 
 
 @pytest.fixture
 def small(tmp_path):
     return write(tmp_path, TOLERANCE.format(name="small", extra=""))
-
-
-def tree(root):
-    """Every file under ``root`` with its size and modification time (to see that nothing was written)."""
-    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*")} if root.exists() else {}
 
 
 def test_an_override_is_the_same_as_editing_the_file(tmp_path, small):

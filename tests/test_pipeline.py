@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 
 import numpy as np
@@ -21,33 +20,8 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.execution.runner import run_campaign
 from pipeline.tracking.catalog import Catalog
 from pipeline.tracking.store import is_complete
+from tests.factory import TOLERANCE, write
 from ucr3core import Geometry, Workspace, forward_kinematics, inverse_kinematics
-
-TOLERANCE = """
-[experiment]
-name = "{name}"
-kind = "tolerance"
-seed = 5
-
-[workspace]
-n_poses = 16
-min_conditioning = 0.15
-
-[tolerance]
-n_samples = 48
-batch_size = 16
-sobol_samples = 0
-
-[sweep]
-grid = {{ "geometry.eta" = [1.2, 1.36], "tolerances.scale" = [0.5, 1.0] }}
-{extra}
-"""
-
-
-def write(tmp_path, text, name="camp.toml"):
-    path = tmp_path / name
-    path.write_text(textwrap.dedent(text))
-    return path
 
 
 @pytest.fixture

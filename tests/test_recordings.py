@@ -25,10 +25,9 @@ from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC
 from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable, views_without_data
 from pipeline.views.compare import compare, recording_order
+from tests.factory import CONFIGS, campaign
 from ucr3core import PARAM_NAMES
 from ucr3core.measurement import structural_null_space
-
-from .test_runlog import CONFIGS, campaign
 
 SWEEP = """
     [experiment]

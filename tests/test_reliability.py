@@ -12,10 +12,8 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.execution.runner import campaign_lock, run_campaign
 from pipeline.io.measurements import write_geometry
 from pipeline.tracking.catalog import Catalog
-from tests.test_pipeline import TOLERANCE, write
+from tests.factory import TINY, write
 from ucr3core import Geometry
-
-TINY = TOLERANCE.replace("n_poses = 16", "n_poses = 6").replace("n_samples = 48", "n_samples = 16").replace("batch_size = 16", "batch_size = 8")
 
 
 def test_a_second_run_of_a_running_campaign_exits_2_naming_the_holder(tmp_path, capsys):

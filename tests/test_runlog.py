@@ -9,7 +9,6 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
-from pipeline.config import load_campaign
 from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, logs_complete
@@ -17,54 +16,7 @@ from pipeline.tracking.mcap_sink import read_mcap
 from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_complete, rrd_verify
 from pipeline.tracking.sink import T0_NS
 from pipeline.tracking.store import is_complete
-
-CONFIGS = {
-    "calibration": """
-        [experiment]
-        name = "logcal"
-        kind = "calibration"
-        [calibration]
-        n_poses = 12
-        n_validation = 20
-        method = "paper"
-        tol = 1e-9
-        [sweep]
-        grid = { "calibration.position_noise" = [0.0, 0.01] }
-        """,
-    "tolerance": """
-        [experiment]
-        name = "logtol"
-        kind = "tolerance"
-        [workspace]
-        n_poses = 16
-        [tolerance]
-        n_samples = 60
-        batch_size = 12
-        sobol_samples = 0
-        [sweep]
-        grid = { "tolerances.scale" = [0.5, 1.0] }
-        """,
-    "sensitivity": """
-        [experiment]
-        name = "logsens"
-        kind = "sensitivity"
-        [workspace]
-        n_poses = 64
-        [sensitivity]
-        chunks = 4
-        [sweep]
-        grid = { "geometry.eta" = [1.1, 1.36, 1.8] }
-        """,
-}
-
-
-def campaign(tmp_path, kind, root="logs"):
-    cfg = tmp_path / f"{kind}.toml"
-    cfg.write_text(textwrap.dedent(CONFIGS[kind]))
-    report = run_campaign(cfg, logs_root=tmp_path / root, progress=False)
-    assert report.ok
-    camp = load_campaign(cfg)
-    return cfg, [(s, tmp_path / root / camp.name / s.run_id) for s in camp.runs()]
+from tests.factory import campaign
 
 
 @pytest.mark.parametrize("kind", ["calibration", "tolerance", "sensitivity"])

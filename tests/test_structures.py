@@ -14,9 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.cli import main
-from tests.test_overrides import tree
-from tests.test_pipeline import write
-from tests.test_reliability import TINY
+from tests.factory import TINY, tree, write
 
 BASE = {
     "experiment": {"name": "shape", "kind": "tolerance", "seed": 5},
