@@ -93,3 +93,37 @@ def test_randomized_qmc_is_batch_independent_and_the_control_narrows_the_rms():
     assert plain["position_rms_ci_low"] < controlled["position_rms"] < plain["position_rms_ci_high"]
     with pytest.raises(ValueError, match="'sampling' parameter must be one of"):
         tolerance_study(NOMINAL, s.lengths, 8, sampling="halton", **kw)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_error_rows_are_numpys_statistics_with_each_group_left_out(dtype):
+    """ErrorRows (what ucr3 compare recomputes every run's statistics with) against NumPy on the
+    kept values directly: over all pairs and with each sample group and each pose group left out,
+    to the last bit, for float32 errors (sorted as their bits) and float64 ones (argsorted), with
+    ties, exact zeros and pairs left out (NaN)."""
+    from ucr3core import STATISTICS, ErrorRows, Layout
+
+    rng = np.random.default_rng(7)
+    errors = np.round(rng.gamma(2.0, 1.0, (200, 70)), 1).astype(dtype)  # rounded: many ties
+    errors[rng.random(errors.shape) < 0.05] = 0.0
+    errors[rng.random(errors.shape) < 0.02] = np.nan
+    pose_ids = rng.choice(10_000, 70, replace=False)
+    layout = Layout()
+    rows = ErrorRows(errors, pose_ids, layout)
+    sample_group = np.arange(len(errors)) % layout.n_sample_groups
+    pose_group = pose_ids % layout.n_pose_groups
+    masks = [np.ones(errors.shape, bool)]
+    masks += [np.broadcast_to((sample_group != g)[:, None], errors.shape) for g in range(layout.n_sample_groups)]
+    masks += [np.broadcast_to((pose_group != h)[None, :], errors.shape) for h in range(layout.n_pose_groups)]
+    present = np.r_[True, np.isin(np.arange(layout.n_sample_groups), sample_group), np.isin(np.arange(layout.n_pose_groups), pose_group)]
+    for statistic in STATISTICS:
+        got = rows.rows(statistic)
+        for k, (mask, there) in enumerate(zip(masks, present)):
+            v = errors[mask & np.isfinite(errors)].astype(float)
+            if not there:
+                assert np.isnan(got[k])
+            elif statistic.startswith("p"):
+                assert got[k] == np.percentile(v, float(statistic[1:])), (statistic, k)
+            else:
+                want = {"mean": v.mean(), "rms": np.sqrt(np.mean(v * v)), "std": v.std(ddof=1)}[statistic]
+                assert got[k] == pytest.approx(want, rel=1e-12), (statistic, k)

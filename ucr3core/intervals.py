@@ -564,17 +564,16 @@ class ErrorRows:
         sample_group = np.arange(len(errors)) % G
         pose_group = pose_ids % H
         finite = np.isfinite(errors)
-        v = errors[finite].astype(float)
+        kept = errors[finite]
+        v = kept.astype(float)
         labels = [np.broadcast_to(g.astype(np.uint8), errors.shape)[finite] for g in (sample_group[:, None], pose_group[None, :])]
         self.present = np.r_[np.bincount(sample_group, minlength=G) > 0, np.bincount(pose_group, minlength=H) > 0]  # (G + H,)
         self.group_of = np.r_[np.arange(G), np.arange(H)]
         n = len(v)
         self.n = n
-        order = np.argsort(errors[finite])  # ties: any order gives the same order statistics
-        self.sorted = v[order]
+        self.sorted, sorted_labels = _sorted_with_labels(kept, labels)
         counts, encoded, sums = [], [], []
-        for offset, (lab, n_groups) in zip((0, G), zip(labels, (G, H))):
-            lab_sorted = lab[order]
+        for offset, (lab, lab_sorted, n_groups) in zip((0, G), zip(labels, sorted_labels, (G, H))):
             o = np.argsort(lab_sorted, kind="stable")  # each group's positions in the sorted values, ascending (a radix sort)
             encoded.append((lab_sorted[o].astype(np.int64) + offset) * (n + 1) + o)
             c = np.bincount(lab, minlength=n_groups)
@@ -632,6 +631,22 @@ class ErrorRows:
                 else:
                     out = np.full(len(n), np.nan)
         return self._left_out(np.where(n > 0, out, np.nan))
+
+
+def _sorted_with_labels(values: np.ndarray, labels: list) -> tuple[np.ndarray, list]:
+    """``values`` (1-D, finite) sorted, as float64, and each of ``labels`` (uint8 arrays beside
+    them) in the same order (ties in any order: it changes no order statistic).
+
+    Non-negative float32 values (the kept errors) sort as their bits: each value and its two
+    labels are packed into one uint64 key and the keys sorted, half the time of an argsort and
+    its gathers; anything else is argsorted."""
+    if values.dtype == np.float32 and len(labels) == 2 and not np.signbit(values).any():
+        key = (values.view(np.uint32).astype(np.uint64) << np.uint64(16)) | (labels[0].astype(np.uint64) << np.uint64(8)) | labels[1]
+        key.sort()
+        out = (key >> np.uint64(16)).astype(np.uint32).view(np.float32).astype(float)
+        return out, [((key >> np.uint64(8)) & np.uint64(255)).astype(np.uint8), (key & np.uint64(255)).astype(np.uint8)]
+    order = np.argsort(values)
+    return values[order].astype(float), [lab[order] for lab in labels]
 
 
 def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, layout: Layout = Layout()) -> np.ndarray:
