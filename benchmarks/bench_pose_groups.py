@@ -53,6 +53,18 @@ METRICS = ("position_p95", "position_rms", "orientation_p95", "share_L_m")
 MORE_METRICS = ("position_mean", "position_p50", "position_p99", "orientation_rms", "p_no_assembly", "ratio_z", "percentage_L_m", "volume")
 
 
+def seed_spread(runs, metric, reference):
+    """Over the seeds' summaries ``runs``: each seed's interval of ``metric`` (``lo``, ``hi``), the
+    mean half-width over 1.96 x the seeds' standard deviation, and the share of intervals that
+    hold ``reference``."""
+    est = np.array([r[metric] for r in runs])
+    lo = np.array([r[f"{metric}_ci_low"] for r in runs])
+    hi = np.array([r[f"{metric}_ci_high"] for r in runs])
+    ratio = np.mean((hi - lo) / 2) / (1.96 * est.std(ddof=1))
+    covered = np.mean((lo <= reference) & (reference <= hi))
+    return lo, hi, ratio, covered
+
+
 def first_reachable(ws, g, n, seed, method, replicates):
     """The first ``n`` reachable candidates of the sequence with ``replicates`` replicates, and
     the candidates drawn to find them (as :meth:`Workspace.sample` does)."""
@@ -128,11 +140,7 @@ def part2(seeds, ref, n_samples, out, names=METRICS):
                 s = ws.sample(g, n, rng=seed, method=sampling)
                 runs.append(metrics(tolerance_study(g, s.lengths, n_samples, rng=50_000 + seed, nominal_poses=s.poses, pose_ids=s.index, sobol_samples=0), s))
             for metric in names:
-                est = np.array([r[metric] for r in runs])
-                lo = np.array([r[f"{metric}_ci_low"] for r in runs])
-                hi = np.array([r[f"{metric}_ci_high"] for r in runs])
-                ratio = np.mean((hi - lo) / 2) / (1.96 * est.std(ddof=1))
-                covered = np.mean((lo <= ref[metric]) & (ref[metric] <= hi))
+                lo, hi, ratio, covered = seed_spread(runs, metric, ref[metric])
                 ref_hw = (ref[f"{metric}_ci_high"] - ref[f"{metric}_ci_low"]) / np.mean(hi - lo)
                 rows.append((n, sampling, metric, ratio, covered))
                 print(f"{n:>5} {sampling:>8} {metric:>16} {ratio:>6.2f} {covered:>8.0%} {ref_hw:>7.2f}", file=out, flush=True)
@@ -201,11 +209,7 @@ def part5(seeds, out):
             options = dict(sampling=sampling, control_variates=control, **kw)
             runs = [tolerance_study(g, task.lengths, n, rng=60_000 + seed, **options).summary() for seed in range(seeds)]
             for metric in names:
-                est = np.array([r[metric] for r in runs])
-                lo = np.array([r[f"{metric}_ci_low"] for r in runs])
-                hi = np.array([r[f"{metric}_ci_high"] for r in runs])
-                ratio = np.mean((hi - lo) / 2) / (1.96 * est.std(ddof=1))
-                covered = np.mean((lo <= ref[metric]) & (ref[metric] <= hi))
+                _, _, ratio, covered = seed_spread(runs, metric, ref[metric])
                 print(f"{n:>5} {sampling:>8} {metric:>16} {ratio:>6.2f} {covered:>8.0%}", file=out, flush=True)
 
 
