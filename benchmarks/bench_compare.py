@@ -33,6 +33,12 @@ def make_runs(logs: pathlib.Path) -> None:
         subprocess.run([sys.executable, "-m", "pipeline", "run", str(config), *extra, "--logs", str(logs)], cwd=HERE, check=True, stdout=subprocess.DEVNULL)
 
 
+def commit_of(checkout: pathlib.Path) -> str:
+    """How the output names another checkout: its commit (``git rev-parse --short HEAD``), else its path."""
+    r = subprocess.run(["git", "-C", str(checkout), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return f"commit {r.stdout.strip()}" if r.returncode == 0 and r.stdout.strip() else str(checkout)
+
+
 def time_compare(where: pathlib.Path, logs: pathlib.Path) -> tuple[float, float]:
     """Wall and CPU seconds of one ``ucr3 compare`` (its process and children)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -59,7 +65,7 @@ def main(argv=None):
             t = time.perf_counter()
             make_runs(logs)
             print(f"made the 54 runs in {time.perf_counter() - t:.0f} s")
-        where = [("this checkout", HERE)] + ([(a.against, pathlib.Path(a.against).resolve())] if a.against else [])
+        where = [("this checkout", HERE)] + ([(commit_of(pathlib.Path(a.against).resolve()), pathlib.Path(a.against).resolve())] if a.against else [])
         times: dict = {name: [] for name, _ in where}
         for _ in range(a.repeat):
             for name, path in where:
@@ -71,7 +77,8 @@ def main(argv=None):
         best_here = min(times["this checkout"])[0]
         print(f"target <= 5 s: {'met' if best_here <= 5.0 else 'NOT met'}")
         if a.against:
-            print(f"ratio, this checkout / {a.against}: {best_here / min(times[a.against])[0]:.3f}")
+            other = where[1][0]
+            print(f"ratio, this checkout / {other}: {best_here / min(times[other])[0]:.3f}")
     finally:
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
