@@ -118,8 +118,6 @@ class Comparison:
         The x value the differences are taken from (None without ``by``).
     replaced : bool
         Whether the folder held an earlier comparison, now replaced.
-    kinds : tuple of str
-        The kinds of the runs compared.
     """
 
     table: pd.DataFrame
@@ -129,7 +127,6 @@ class Comparison:
     plotted: dict
     baseline: object = None
     replaced: bool = False  # the folder held an earlier comparison, now replaced
-    kinds: tuple[str, ...] = ()  # the kinds of the runs compared
 
     def _diff_text(self, d) -> str:
         return "; ".join(
@@ -283,7 +280,7 @@ def compare(
         files.insert(1, merging.result())
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    return Comparison(side, files, key, folder, plotted, baseline, replaced, tuple(sorted(present)))
+    return Comparison(side, files, key, folder, plotted, baseline, replaced)
 
 
 def _baseline_of(table, key, baseline):
@@ -305,7 +302,7 @@ def helper() -> Executor:
     everything imported and loaded, in milliseconds), which then draws figures too; else a
     thread, for the recording only (matplotlib draws on one thread).
 
-    For 54 runs the recording, the paired statistics and the figures take about 3, 2 and 5
+    For 54 runs the recording, the paired statistics and the figures take about 2, 2 and 5
     CPU-s; a thread beside the figures shares the interpreter's lock with them."""
     if sys.platform.startswith("linux"):  # forking is safe here before any thread of ours is started
         return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
