@@ -478,10 +478,13 @@ def entry():
     a verb of :data:`QUICK_EXIT` the process then ends at once, its output flushed, instead of
     tearing down the modules of the numerics and the plots one by one (0.4 s after ``ucr3
     compare``, time a user waits for nothing). Such a verb has closed every file it wrote and
-    ended its helper processes and threads before it returns; tests call :func:`main`."""
+    ended its helper processes and threads before it returns; tests call :func:`main`. Under a
+    tracer or profiler (coverage, ``python -m cProfile -m pipeline``) the process exits as usual,
+    so that they can write their reports."""
     argv = sys.argv[1:]
     code = main(argv)
-    if next((a for a in argv if not a.startswith("-")), None) in QUICK_EXIT:
+    watched = sys.gettrace() is not None or sys.getprofile() is not None  # coverage, cProfile: they report at the normal exit
+    if next((a for a in argv if not a.startswith("-")), None) in QUICK_EXIT and not watched:
         try:
             sys.stdout.flush()
             sys.stderr.flush()
