@@ -4,8 +4,8 @@ and prints, then check that a later checkout writes and prints the same bytes.
     python -m tests.golden capture DIR    # before the first move
     python -m tests.golden check DIR      # after each step: exit 1 on any difference
 
-The campaigns are small copies of the shipped ones (one of each kind, a
-calibration from the shipped measurement file, a sweep to compare). The code
+The campaigns are small copies of the shipped ones (one of each kind, the
+shipped calibrations from measurement files, a sweep to compare). The code
 version and the core fingerprint are pinned, so that a moved line of code
 changes no byte. Compared byte for byte: each run's ``run.mcap``,
 ``history.json``, ``config.json`` and the arrays (each array's bytes: the
@@ -84,7 +84,21 @@ grids = [
 ]
 """,
 }
-COMPARES = [("g_tolerance", "geometry.eta"), ("g_sensitivity", "geometry.eta"), ("g_calibration", "calibration.method"), ("g_mixed", "geometry.eta")]
+CAMPAIGNS["g_design"] = """
+[experiment]
+kind = "design"
+seed = 2
+[workspace]
+n_poses = 24
+[tolerance]
+n_samples = 200
+batch_size = 100
+[design]
+target = 0.5
+[sweep]
+grid = { "geometry.eta" = [1.2, 1.6] }
+"""
+COMPARES = [("g_tolerance", "geometry.eta"), ("g_sensitivity", "geometry.eta"), ("g_calibration", "calibration.method"), ("g_mixed", "geometry.eta"), ("g_design", "geometry.eta")]
 MASK = re.compile(r'("(started|finished|duration_s|compile_s|worker|owner|path|created|updated)": )("[^"]*"|[0-9.e+-]+)')
 TIMES = re.compile(r"\b\d+(\.\d+)? ?s\b|\d{4}-\d\d-\d\d[ T][0-9:.]+|\b[a-z0-9-]+:\d{3,7}\b")
 
@@ -138,9 +152,10 @@ def produce(out: pathlib.Path) -> dict:
         path.write_text(text)
         found[f"cli/plan_{name}"] = _masked(_cli("plan", str(path), "--logs", str(logs)), logs)
         _cli("run", str(path), "--logs", str(logs), "--jobs", "2")
-    calib = ROOT / "experiments" / "robot_calibration.toml"
-    _cli("run", str(calib), "--logs", str(logs), "--jobs", "1")
-    for name in [*CAMPAIGNS, "robot_calibration"]:
+    shipped = ("robot_calibration", "tracker_calibration")
+    for name in shipped:
+        _cli("run", str(ROOT / "experiments" / f"{name}.toml"), "--logs", str(logs), "--jobs", "1")
+    for name in [*CAMPAIGNS, *shipped]:
         found[f"cli/status_{name}"] = _masked(_cli("status", name, "--logs", str(logs)), logs)
         found[f"cli/table_{name}"] = _masked(_cli("table", name, "--logs", str(logs)), logs)
         found[f"cli/table_md_{name}"] = _masked(_cli("table", name, "--format", "markdown", "--logs", str(logs)), logs)
