@@ -22,8 +22,8 @@ from scipy.optimize import fsolve
 
 from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, constraint_residuals, error_jacobian, forward_kinematics
-from ucr3core.kinematics import origin_from_pose, pose_from_origin
-from ucr3core.quaternions import matrix_from_quaternion, quaternion_from_rotation_vector, quaternion_product
+from ucr3core.mechanism.kinematics import origin_from_pose, pose_from_origin
+from ucr3core.mechanism.quaternions import matrix_from_quaternion, quaternion_from_rotation_vector, quaternion_product
 
 
 def fsolve_one(geometry, lengths, guess):

@@ -43,9 +43,9 @@ import time
 import numpy as np
 
 from benchmarks.machine import machine_line
-from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, jackknife_interval, tolerance_study
-from ucr3core.distributions import error_std, resolve_distributions, resolve_tolerances
-from ucr3core.error_model import error_jacobian
+from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, jackknife_interval, tolerance_study, volume_rows
+from ucr3core.mechanism.error_model import error_jacobian
+from ucr3core.uncertainty.distributions import error_std, resolve_distributions, resolve_tolerances
 
 SIZES = (256, 1024, 4096)
 METRICS = ("position_p95", "position_rms", "orientation_p95", "share_L_m")
@@ -112,7 +112,7 @@ def metrics(study, sample=None):
     out["percentage_L_m"] = float(study.importance.paper[j])
     out["percentage_L_m_ci_low"], out["percentage_L_m_ci_high"] = (float(v) for v in study.importance.paper_ci[j])
     if sample is not None:
-        rows = sample.volume_rows()
+        rows = volume_rows(sample)
         out["volume"] = float(rows[0])
         out["volume_ci_low"], out["volume_ci_high"] = (float(v) for v in jackknife_interval(rows, Layout())[:2])
     return out

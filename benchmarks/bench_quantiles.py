@@ -12,7 +12,7 @@ import numpy as np
 
 from benchmarks.machine import machine_line
 from ucr3core import Geometry, Workspace, tolerance_study
-from ucr3core.stats import N_BINS
+from ucr3core.uncertainty.stats import N_BINS
 
 
 def main(argv=None):

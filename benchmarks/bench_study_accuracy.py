@@ -19,15 +19,16 @@ from benchmarks.machine import machine_line
 SCRIPT = r"""
 import inspect, json
 import numpy as np
-from ucr3core import Geometry, Workspace, _fk_numba
-from ucr3core.distributions import errors_from_uniform, resolve_distributions, resolve_tolerances
-from ucr3core.error_model import error_jacobian
-from ucr3core.kinematics import loop_state, origin_from_pose, pose_from_origin
+from ucr3core import Geometry, Workspace
+from ucr3core.mechanism import _fk_numba
+from ucr3core.uncertainty.distributions import errors_from_uniform, resolve_distributions, resolve_tolerances
+from ucr3core.mechanism.error_model import error_jacobian
+from ucr3core.mechanism.kinematics import loop_state, origin_from_pose, pose_from_origin
 try:
-    from ucr3core.fk_constants import CONTRACTION, FK_TOL, RATIO_CHANGE
-    from ucr3core.forward import signed_ratio
+    from ucr3core.mechanism.fk_constants import CONTRACTION, FK_TOL, RATIO_CHANGE
+    from ucr3core.mechanism.forward import signed_ratio
 except ImportError:  # a checkout from before the forward-kinematics split (--against)
-    from ucr3core.kinematics import CONTRACTION, FK_TOL, RATIO_CHANGE, signed_ratio
+    from ucr3core.mechanism.kinematics import CONTRACTION, FK_TOL, RATIO_CHANGE, signed_ratio
 
 g = Geometry.paper()
 ws = Workspace().sample(g, 1000, rng=0)

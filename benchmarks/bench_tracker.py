@@ -68,7 +68,7 @@ def calibrations(path: pathlib.Path) -> dict:
     from scipy import stats
     from scipy.spatial.transform import Rotation
 
-    from ucr3core.tracker import tracker_system
+    from ucr3core.calibration.tracker import tracker_system
 
     R_true = np.array(truth["registration"]["rotation"])
     true_offsets = np.array([truth["true_offsets_mm"][t] for t in data.targets])

@@ -98,7 +98,13 @@ target = 0.5
 [sweep]
 grid = { "geometry.eta" = [1.2, 1.6] }
 """
-COMPARES = [("g_tolerance", "geometry.eta"), ("g_sensitivity", "geometry.eta"), ("g_calibration", "calibration.method"), ("g_mixed", "geometry.eta"), ("g_design", "geometry.eta")]
+COMPARES = [
+    ("g_tolerance", "geometry.eta"),
+    ("g_sensitivity", "geometry.eta"),
+    ("g_calibration", "calibration.method"),
+    ("g_mixed", "geometry.eta"),
+    ("g_design", "geometry.eta"),
+]
 MASK = re.compile(r'("(started|finished|duration_s|compile_s|worker|owner|path|created|updated)": )("[^"]*"|[0-9.e+-]+)')
 TIMES = re.compile(r"\b\d+(\.\d+)? ?s\b|\d{4}-\d\d-\d\d[ T][0-9:.]+|\b[a-z0-9-]+:\d{3,7}\b")
 

@@ -18,8 +18,8 @@ from ucr3core import (
     select_poses,
     simulate_measurements,
 )
-from ucr3core.measurement import pose_error_magnitudes, structural_null_space
-from ucr3core.quaternions import quaternion_from_rotation_vector, quaternion_product
+from ucr3core.calibration.measurement import pose_error_magnitudes, structural_null_space
+from ucr3core.mechanism.quaternions import quaternion_from_rotation_vector, quaternion_product
 
 NOMINAL = Geometry.paper()
 WS = Workspace(min_conditioning=0.15)
@@ -103,7 +103,7 @@ def test_noisy_calibration_meets_the_targets(robot):
 
 def test_the_reduced_system_is_the_least_squares_problem_of_all_its_rows():
     """R, qtr of blocks of rows: the same |A x - r| for every x, hence the same normal equations."""
-    from ucr3core.reduced import reduce_rows
+    from ucr3core.calibration.reduced import reduce_rows
 
     rng = np.random.default_rng(0)
     A, r = rng.standard_normal((1000, 23)), rng.standard_normal(1000)
@@ -121,7 +121,7 @@ def test_levenberg_marquardt_on_the_reduced_system_reaches_the_minimum_of_scipys
     """The default solver of "lm" and "map" (blocks of poses, never the whole Jacobian) against
     solver="minpack" (scipy.optimize.least_squares(method="lm") on the whole Jacobian) on the
     same weighted problem: the same estimate to 1e-6 of each tolerance, the same cost to 1e-10."""
-    from ucr3core import measurement as C
+    from ucr3core.calibration import measurement as C
 
     monkeypatch.setattr(C, "JACOBIAN_CHUNK", 7)  # 40 poses: 5 blocks and a short one
     true, fit, _ = robot
@@ -146,7 +146,7 @@ def test_damped_least_squares_never_holds_the_whole_jacobian(monkeypatch):
     at any moment (numpy's allocations, as tracemalloc sees them), in blocks of 64 poses."""
     import tracemalloc
 
-    from ucr3core import measurement as C
+    from ucr3core.calibration import measurement as C
 
     monkeypatch.setattr(C, "JACOBIAN_CHUNK", 64)
     rng = np.random.default_rng(5)

@@ -11,8 +11,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ucr3core import FK_STATUS, Geometry, Workspace, forward_kinematics, inverse_kinematics, pose_from_tilt, tolerance_study
-from ucr3core.fk_constants import FK_NO_ASSEMBLY, HOME_LENGTH
-from ucr3core.kinematics import loop_state
+from ucr3core.mechanism.fk_constants import FK_NO_ASSEMBLY, HOME_LENGTH
+from ucr3core.mechanism.kinematics import loop_state
 
 ETAS = (1.0, 1.36, 2.0)
 N_STEPS = 400
@@ -176,7 +176,7 @@ def test_home_aspect_equals_the_reference_motion_20000(eta, scale):
 def test_the_study_gives_the_forward_kinematics_of_the_nominal_guess():
     """tolerance_study solves each (sample, pose) as forward_kinematics does from the
     nominal pose: the same pairs do not assemble, the same largest errors."""
-    from ucr3core.distributions import errors_from_uniform, resolve_distributions
+    from ucr3core.uncertainty.distributions import errors_from_uniform, resolve_distributions
 
     rng = np.random.default_rng(3)
     nominal = Geometry.paper(1.36)
@@ -202,9 +202,9 @@ def test_the_missed_case_is_solved():
     """eta = 1.0, errors of 3 tolerances, a tilt of 84.5 deg: the nominal pose lies past this
     robot's singularity; Newton from it lands on the other mode (what forward kinematics used
     to report as not assembling), while the motion from home reaches a pose 37 mm away."""
-    from ucr3core.fk_constants import FK_WRONG_BRANCH
-    from ucr3core.forward import newton
-    from ucr3core.kinematics import constraint_residuals, origin_from_pose
+    from ucr3core.mechanism.fk_constants import FK_WRONG_BRANCH
+    from ucr3core.mechanism.forward import newton
+    from ucr3core.mechanism.kinematics import constraint_residuals, origin_from_pose
 
     nominal = Geometry.paper(1.0)
     # (z_E, q1, q2) of a Sobol workspace point (the 291st reachable one of seed 11 before issue 37)
@@ -244,7 +244,7 @@ def test_the_433_mm_run_accepts_no_distant_pose():
     from pipeline.config import load_campaign
     from pipeline.kinds.build import build_geometry, build_workspace
     from ucr3core import error_jacobian
-    from ucr3core.distributions import errors_from_uniform, resolve_distributions
+    from ucr3core.uncertainty.distributions import errors_from_uniform, resolve_distributions
 
     config = pathlib.Path(__file__).parent.parent / "experiments" / "tolerance_sweep.toml"
     spec = next(s for s in load_campaign(config).runs() if s.params_dict == {"geometry.eta": 1.36, "tolerances.scale": 2.0} and s.seed == 0)
@@ -310,7 +310,7 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
     from pipeline.execution.runner import run_campaign
     from pipeline.kinds.build import build_geometry, pose_set
     from ucr3core import error_jacobian
-    from ucr3core.distributions import errors_from_uniform, resolve_distributions
+    from ucr3core.uncertainty.distributions import errors_from_uniform, resolve_distributions
 
     config = pathlib.Path(__file__).parent.parent / "experiments" / "tolerance_sweep.toml"
     assert run_campaign(config, logs_root=tmp_path, progress=False).ok
@@ -334,8 +334,8 @@ def test_every_run_of_the_sweep_stays_within_the_bound(tmp_path):
 def test_the_home_pose():
     """docs/kinematics.md: level, every commanded length at HOME_LENGTH (the middle of the
     default stroke), z_E = 544.50 mm at eta = 1.36, well conditioned (0.69)."""
-    from ucr3core.forward import home_pose
-    from ucr3core.workspace import inverse_condition
+    from ucr3core.mechanism.forward import home_pose
+    from ucr3core.mechanism.workspace import inverse_condition
 
     g = Geometry.paper()
     home = home_pose(g)
@@ -352,12 +352,12 @@ def test_the_study_lanes_and_the_lone_solver_give_the_same_certified_roots():
     rotation updates); the lone solver (partial pivoting, ``study_grid_alone``) is the same
     iteration one pair at a time: the same status for every pair, the same roots to
     1e-9 mm, and those roots are the constraints' roots (Newton to the floor)."""
-    from ucr3core import _fk_numba
-    from ucr3core.distributions import errors_from_uniform, resolve_distributions
-    from ucr3core.error_model import error_jacobian
-    from ucr3core.fk_constants import CONTRACTION, FK_TOL, RATIO_CHANGE
-    from ucr3core.forward import signed_ratio
-    from ucr3core.kinematics import origin_from_pose, pose_from_origin
+    from ucr3core.mechanism import _fk_numba
+    from ucr3core.mechanism.error_model import error_jacobian
+    from ucr3core.mechanism.fk_constants import CONTRACTION, FK_TOL, RATIO_CHANGE
+    from ucr3core.mechanism.forward import signed_ratio
+    from ucr3core.mechanism.kinematics import origin_from_pose, pose_from_origin
+    from ucr3core.uncertainty.distributions import errors_from_uniform, resolve_distributions
 
     rng = np.random.default_rng(11)
     nominal = Geometry.paper(1.36)

@@ -1,4 +1,4 @@
-"""The design kind's core, ``ucr3core.design``, and the kind itself."""
+"""The design kind's core, ``ucr3core.design.search``, and the kind itself."""
 
 import numpy as np
 import pytest
@@ -8,8 +8,10 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.tracking.rerun_sink import blueprint_views, views_without_data
 from tests.factory import write
 from ucr3core import PARAM_NAMES, Geometry, Workspace
-from ucr3core.design import PARAM_GROUPS, CostModel, LinearModel, ProcessTable, design_tolerances, lagrange_tolerances
-from ucr3core.intervals import max_percentile_rows
+from ucr3core.design.costs import PARAM_GROUPS, CostModel, ProcessTable, lagrange_tolerances
+from ucr3core.design.linear import LinearModel
+from ucr3core.design.search import design_tolerances
+from ucr3core.uncertainty.error_rows import max_percentile_rows
 
 #: A process table whose tightest processes meet a 0.5 mm p95 target (Table 1 gives about 5 mm).
 PROCESSES = {

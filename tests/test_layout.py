@@ -199,7 +199,7 @@ def core_graph():
 
 def core_imports_past_its_face(files):
     """Imports of the core by the pipeline that pass by ``ucr3core``'s public names: a
-    submodule (``from ucr3core.kinematics import ...``) or a name ``__init__.pyi`` does not list."""
+    submodule (``from ucr3core.mechanism.kinematics import ...``) or a name ``__init__.pyi`` does not list."""
     import ucr3core
 
     public = set(ucr3core.__all__)
@@ -219,17 +219,79 @@ def test_the_pipeline_imports_the_core_only_by_its_public_names(tmp_path):
     found = core_imports_past_its_face(pipeline_modules())
     assert not found, "\n".join(found)
     planted = tmp_path / "planted.py"
-    planted.write_text("from ucr3core.kinematics import loop_state\nfrom ucr3core import _fk_numba, loop_state\n")
+    planted.write_text("from ucr3core.mechanism.kinematics import loop_state\nfrom ucr3core.mechanism import _fk_numba\nfrom ucr3core import loop_state\n")
     assert len(core_imports_past_its_face([(planted, "pipeline.planted")])) == 2
 
 
 def test_the_core_has_no_import_cycle():
     """The modules of ucr3core import one another in layers (lazy imports in functions count)."""
     graph = core_graph()
-    assert graph["ucr3core.forward"] >= {"ucr3core.kinematics", "ucr3core.fk_constants"}  # the graph sees the imports
+    assert graph["ucr3core.mechanism.forward"] >= {"ucr3core.mechanism.kinematics", "ucr3core.mechanism.fk_constants"}  # the graph sees the imports
     assert not import_cycles(graph), import_cycles(graph)
-    planted = {**graph, "ucr3core.fk_constants": {"ucr3core.forward"}}  # the kernels' constants importing the solver back
-    assert any("ucr3core.fk_constants" in c for c in import_cycles(planted))
+    planted = {**graph, "ucr3core.mechanism.fk_constants": {"ucr3core.mechanism.forward"}}  # the kernels' constants importing the solver back
+    assert any("ucr3core.mechanism.fk_constants" in c for c in import_cycles(planted))
+
+
+#: What each wing of ucr3core/ may import of the others (its docstring says the same); every wing
+#: may import the base modules, no wing imports the modules above the wings.
+CORE_WINGS = {
+    "mechanism": set(),
+    "uncertainty": {"mechanism"},
+    "calibration": {"mechanism", "uncertainty"},
+    "design": {"mechanism", "uncertainty"},
+}
+CORE_BASE = {"options", "validation", "history"}
+CORE_TOP = {"warmup", "paper_tables"}
+
+
+def core_part(module):
+    """``"mechanism"`` for ``ucr3core.mechanism.forward``, ``"options"`` for ``ucr3core.options``;
+    None for the face itself or outside the core."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[0] == "ucr3core" else None
+
+
+def wing_violations(files):
+    """Imports (at any depth, type-only ones too) that break the wings' rules."""
+    found = []
+    for path, module in files:
+        here = core_part(module)
+        if here is None or here in CORE_TOP:
+            continue
+        for target, name, line in imports(path, module):
+            if target == "ucr3core" and name:  # ``from ucr3core import mechanism``: the wing it names
+                target = f"ucr3core.{name}"
+            there = core_part(target)
+            if there is None or there == here:
+                continue
+            if target == "ucr3core":
+                found.append(f"{rel(path)}:{line} imports the core's face from inside the core")
+            elif here in CORE_BASE and there not in CORE_BASE:
+                found.append(f"{rel(path)}:{line} imports {target} (a base module imports no wing)")
+            elif here in CORE_WINGS and there not in CORE_BASE and there not in CORE_WINGS[here]:
+                allowed = sorted(CORE_WINGS[here]) or "no other wing"
+                found.append(f"{rel(path)}:{line} imports {target} (ucr3core.{here} may import {allowed} and the base)")
+    return found
+
+
+def test_each_wing_of_the_core_imports_only_the_wings_it_may(tmp_path):
+    files = [(path, module) for path, module in modules() if module.startswith("ucr3core.")]
+    assert {core_part(m) for _, m in files} >= set(CORE_WINGS) | CORE_BASE | CORE_TOP  # the check sees every part
+    found = wing_violations(files)
+    assert not found, "\n".join(found)
+    for wing, allowed in CORE_WINGS.items():  # each wing's face states its rule
+        doc = ast.get_docstring(ast.parse((ROOT / "ucr3core" / wing / "__init__.py").read_text(encoding="utf-8"))) or ""
+        assert "Import rule" in doc and all(f"ucr3core.{w}" in doc for w in allowed), wing
+    planted = tmp_path / "planted.py"  # a copy of a real module of the mechanism, importing up
+    planted.write_text(
+        (ROOT / "ucr3core" / "mechanism" / "workspace.py").read_text(encoding="utf-8")
+        + "\nfrom ..uncertainty.intervals import Layout\nfrom ucr3core.calibration import calibrate\nfrom .. import warmup\n",
+        encoding="utf-8",
+    )
+    assert len(wing_violations([(planted, "ucr3core.mechanism.planted")])) == 3
+    base = tmp_path / "base.py"
+    base.write_text("from .mechanism.geometry import Geometry\nfrom .validation import check_choice\n", encoding="utf-8")
+    assert len(wing_violations([(base, "ucr3core.options")])) == 1
 
 
 #: The most positional parameters a function of pipeline/ takes (self aside): past it, keywords.
@@ -322,7 +384,10 @@ def test_the_checks_see_a_violation(tmp_path):
     planted = tmp_path / "planted.py"
     planted.write_text(
         path.read_text(encoding="utf-8")
-        + ("\nfrom ucr3core.kinematics import _limb_vectors\nfrom ..execution import runner\nfrom ucr3core import kinematics\nkinematics._newton_numpy\n"),
+        + (
+            "\nfrom ucr3core.mechanism.kinematics import _limb_vectors\nfrom ..execution import runner\n"
+            "from ucr3core.mechanism import kinematics\nkinematics._newton_numpy\n"
+        ),
         encoding="utf-8",
     )
     files = [(planted, "pipeline.views.planted")]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ucr3core import PARAM_NAMES, Geometry, Workspace, allocate_tolerances, tolerance_study
-from ucr3core.distributions import TRUNCATION, errors_from_uniform, resolve_tolerances
+from ucr3core.uncertainty.distributions import TRUNCATION, errors_from_uniform, resolve_tolerances
 
 NOMINAL = Geometry.paper()
 IDX = {n: i for i, n in enumerate(PARAM_NAMES)}
@@ -111,7 +111,7 @@ def test_a_study_stops_at_its_precision_and_records_it(sample):
     and no check before did, though batches between checks may have; every interval of the study
     is at 1 - 0.05 / K for its K checks. With the poses a sample, their part of the interval does
     not shrink with more samples: a target below it is not met, and the study says so."""
-    from ucr3core.montecarlo import relative_half_width, stop_schedule
+    from ucr3core.uncertainty.montecarlo import relative_half_width, stop_schedule
 
     common = dict(rng=5, batch_size=100, nominal_poses=sample.poses, sobol_samples=0, stop_metric="position_p95")
     st = tolerance_study(NOMINAL, sample.lengths, 5000, stop_half_width=0.03, pose_variance=False, **common)

@@ -14,7 +14,7 @@ from pipeline.execution import launchers
 from pipeline.io.calibrate import DEFAULT_METHOD
 from pipeline.kinds.calibration import CalibrationConfig
 from ucr3core import Geometry, Workspace, calibrate, options, tolerance_study
-from ucr3core.calibration_options import LMOptions, PaperOptions
+from ucr3core.calibration.method_options import LMOptions, PaperOptions
 
 
 def choices(parser, command, flag):

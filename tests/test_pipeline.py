@@ -569,7 +569,8 @@ def _kernel_signatures():
     """``{(module, kernel): signatures compiled in this process}`` of every numba kernel."""
     from numba.core.registry import CPUDispatcher
 
-    from ucr3core import _fk_continuation, _fk_lanes, _fk_newton, _stats_numba
+    from ucr3core.mechanism import _fk_continuation, _fk_lanes, _fk_newton
+    from ucr3core.uncertainty import _stats_numba
 
     return {
         (mod.__name__, name): set(f.signatures)

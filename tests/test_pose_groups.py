@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
-from ucr3core import Geometry, Workspace, tolerance_study
-from ucr3core.intervals import POSE_GROUPS
-from ucr3core.montecarlo import STOP_MIN_SAMPLES, stop_schedule
+from ucr3core import Geometry, Workspace, tolerance_study, volume_rows
 from ucr3core.options import POSE_REPLICATES
+from ucr3core.uncertainty.intervals import POSE_GROUPS
+from ucr3core.uncertainty.montecarlo import STOP_MIN_SAMPLES, stop_schedule
 
 NOMINAL = Geometry()
 METRICS = ("position_p95", "position_rms", "orientation_p95", "share_L_m")
@@ -172,7 +172,7 @@ def test_the_volume_interval_covers_and_pairs_on_common_candidates():
     truth = ws.candidates(NOMINAL, 2**17, rng=99).volume
     est, lo, hi = [], [], []
     for seed in range(64):
-        rows = ws.sample(NOMINAL, 256, rng=seed).volume_rows()
+        rows = volume_rows(ws.sample(NOMINAL, 256, rng=seed))
         a, b, _ = jackknife_interval(rows, Layout())
         est.append(rows[0])
         lo.append(a)
@@ -183,7 +183,7 @@ def test_the_volume_interval_covers_and_pairs_on_common_candidates():
     assert covered >= 0.87 and 0.75 <= ratio <= 1.35, (covered, ratio)
     a = ws.sample(NOMINAL, 256, rng=5)
     b = ws.candidates(Geometry(eta=1.6), a.n_candidates, rng=5)
-    low, high, se = paired_interval(b.volume_rows(), a.volume_rows(), Layout())
+    low, high, se = paired_interval(volume_rows(b), volume_rows(a), Layout())
     assert low <= b.volume - a.volume <= high
-    assert high - low < 0.7 * min(np.ptp(jackknife_interval(s.volume_rows(), Layout())[:2]) for s in (a, b))
-    assert np.isnan(ws.grid(NOMINAL, 5, 5).volume_rows()).all()
+    assert high - low < 0.7 * min(np.ptp(jackknife_interval(volume_rows(s), Layout())[:2]) for s in (a, b))
+    assert np.isnan(volume_rows(ws.grid(NOMINAL, 5, 5))).all()

@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from ucr3core import quaternions as Q
+from ucr3core.mechanism import quaternions as Q
 
 
 def random_quaternions(rng, n):

@@ -15,7 +15,7 @@ from pipeline.io.measurements import load_geometry, read_measurements
 from pipeline.io.simulate import simulate_file
 from pipeline.tracking.rerun_sink import views_without_data
 from ucr3core import PARAM_NAMES
-from ucr3core.measurement import structural_null_space
+from ucr3core.calibration.measurement import structural_null_space
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "experiments" / "data" / "robot_measurements.csv"

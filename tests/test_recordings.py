@@ -27,7 +27,7 @@ from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_c
 from pipeline.views.compare import compare, recording_order
 from tests.factory import CONFIGS, campaign
 from ucr3core import PARAM_NAMES
-from ucr3core.measurement import structural_null_space
+from ucr3core.calibration.measurement import structural_null_space
 
 SWEEP = """
     [experiment]

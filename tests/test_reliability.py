@@ -307,7 +307,7 @@ def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monk
     gives the same standard errors as the covariance formula, with the null space found."""
     import numpy as np
 
-    from ucr3core.reduced import standard_errors, thin_svd
+    from ucr3core.calibration.reduced import standard_errors, thin_svd
 
     rng = np.random.default_rng(0)
     J = rng.standard_normal((60000, 23))
@@ -319,7 +319,7 @@ def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monk
     s2 = float(np.sum(r[:200] ** 2)) / (200 - 20)  # r: the residual at the solution, as the calibration passes it
     expect = np.sqrt(s2 * np.diag(np.linalg.inv(small.T @ small)))
     np.testing.assert_allclose(standard_errors(small, r[:200]), expect, rtol=1e-8)
-    from ucr3core import reduced
+    from ucr3core.calibration import reduced
 
     monkeypatch.setattr(reduced, "QR_BLOCK", 7000)  # several blocks of rows
     s, Vt = thin_svd(J, np.arange(1, 24))

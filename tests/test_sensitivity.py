@@ -12,7 +12,7 @@ from ucr3core import (
     sensitivity_percentages,
     sensitivity_vs_eta,
 )
-from ucr3core.quaternions import angle_from_quaternion_error, quaternion_conjugate, quaternion_product
+from ucr3core.mechanism.quaternions import angle_from_quaternion_error, quaternion_conjugate, quaternion_product
 
 IDX = {n: i for i, n in enumerate(PARAM_NAMES)}
 

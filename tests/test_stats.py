@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ucr3core import intervals, stats
+from ucr3core.uncertainty import accumulate, error_rows, intervals, stats
 
 
 def _batches(rng, shape, n=4):
@@ -61,7 +61,7 @@ def test_compiled_histograms_equal_the_numpy_ones_overflow_included(monkeypatch)
 
 def test_compiled_pose_errors_equal_the_numpy_ones():
     from ucr3core import Geometry, Workspace
-    from ucr3core.quaternions import quaternion_conjugate, quaternion_product, rotation_angle
+    from ucr3core.mechanism.quaternions import quaternion_conjugate, quaternion_product, rotation_angle
 
     nominal = Workspace().sample(Geometry(), 12, rng=0).poses
     rng = np.random.default_rng(2)
@@ -123,9 +123,9 @@ def test_quantiles_refuse_a_range_that_cannot_hold_values():
     with pytest.raises(ValueError, match="'upper' argument must be positive"):
         stats.Quantiles(3, [1.0, 0.0, 2.0])
     with pytest.raises(ValueError, match="'upper' argument must be positive"):
-        intervals.WorkspaceErrors(0.0, [0, 1, 2])
+        error_rows.WorkspaceErrors(0.0, [0, 1, 2])
     with pytest.raises(ValueError, match="'pose_group' argument must hold groups in"):
-        intervals.WorkspaceErrors(1.0, [0, 1, intervals.POSE_GROUPS])
+        error_rows.WorkspaceErrors(1.0, [0, 1, intervals.POSE_GROUPS])
 
 
 def test_workspace_errors_leave_each_group_out_exactly(monkeypatch):
@@ -137,7 +137,7 @@ def test_workspace_errors_leave_each_group_out_exactly(monkeypatch):
     rng = np.random.default_rng(4)
     n, m, lay = 300, 40, intervals.Layout()
     pose_group = rng.permutation(np.arange(m) * 7) % lay.n_pose_groups  # candidate ids: not 0..M-1
-    compiled, plain = intervals.WorkspaceErrors(6.0, pose_group, n_bins=512), intervals.WorkspaceErrors(6.0, pose_group, n_bins=512)
+    compiled, plain = error_rows.WorkspaceErrors(6.0, pose_group, n_bins=512), error_rows.WorkspaceErrors(6.0, pose_group, n_bins=512)
     x = _tailed(rng, 0.4, (n, m))
     mask = rng.random((n, m)) > 0.1
     for lo in range(0, n, 70):  # batches of uneven size: the groups follow the sample index
@@ -198,11 +198,8 @@ def test_a_study_without_the_compiled_statistics_gives_the_same_numbers(monkeypa
     kw = dict(nominal_poses=s.poses, sobol_samples=0, rng=4, batch_size=40)
     compiled = tolerance_study(g, s.lengths, 120, **kw)
     with monkeypatch.context() as m:
-        m.setattr(stats, "batch_kernels", lambda: None)
-        m.setattr(intervals, "batch_kernels", lambda: None)
-        import ucr3core.montecarlo as mc
-
-        m.setattr(mc, "batch_kernels", lambda: None)
+        for module in (stats, error_rows, accumulate):  # every module that calls the compiled updates
+            m.setattr(module, "batch_kernels", lambda: None)
         plain = tolerance_study(g, s.lengths, 120, **kw)
     assert compiled.summary() == pytest.approx(plain.summary(), rel=1e-9, abs=1e-12)
     for name, rows in compiled.replicates.items():

@@ -1,4 +1,4 @@
-"""The laser-tracker measurement model (``ucr3core.tracker``): target points on the platform in
+"""The laser-tracker measurement model (``ucr3core.calibration.tracker``): target points on the platform in
 the tracker's frame, identified with the structure, the registration and the target offsets."""
 
 import numpy as np
@@ -6,16 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ucr3core import Geometry, Workspace
-from ucr3core.tracker import (
-    TrackerSetup,
-    calibrate_tracker,
-    known_null_directions,
-    predict_target_points,
-    register_tracker,
-    rotation_from_vector,
-    tracker_jacobian,
-    tracker_parameter_names,
-)
+from ucr3core.calibration.null_space import known_null_directions
+from ucr3core.calibration.tracker import calibrate_tracker, register_tracker
+from ucr3core.calibration.tracker_model import TrackerSetup, predict_target_points, rotation_from_vector, tracker_jacobian, tracker_parameter_names
 
 OFFSETS = np.array([[30.0, 0.0, 10.0], [-15.0, 26.0, 10.0], [-15.0, -26.0, 10.0]])
 
@@ -351,7 +344,7 @@ def probe_setup(setup=None):
 
 def orientations_of(geometry, setup, lengths):
     """The extended parameters' function: the probes' orientations (N, Kp, 3, 3)."""
-    from ucr3core.tracker import probe_orientations
+    from ucr3core.calibration.tracker_model import probe_orientations
 
     def f(d):
         poses = predict_target_points(geometry.perturbed(d[:23]), lengths, setup.stepped(d[23:]))[1]
@@ -363,7 +356,7 @@ def orientations_of(geometry, setup, lengths):
 def test_a_probes_analytic_jacobian_is_the_finite_difference_one(case):
     """Position and orientation rows of a setup with a probe (P = 23 + 6 + 9 + 3 = 41) against
     central differences of the nonlinear model (orientation: the rotation vector of Q(d) Q(0)^T)."""
-    from ucr3core.tracker import orientation_residual, probe_jacobian
+    from ucr3core.calibration.tracker_model import orientation_residual, probe_jacobian
 
     true, lengths, _ = case
     setup = probe_setup()
@@ -383,7 +376,7 @@ def test_a_probes_rank_and_symmetries_are_those_of_the_finite_difference_model(c
     """With the probe's orientation rows: rank 41 - 11, the finite-difference rank too, and each
     of the 11 named symmetries (the platform's rotations now turn the mount back) moves neither
     a target point nor the probe's orientation."""
-    from ucr3core.tracker import orientation_residual, probe_jacobian
+    from ucr3core.calibration.tracker_model import orientation_residual, probe_jacobian
 
     true, lengths, _ = case
     setup = probe_setup()
@@ -407,7 +400,7 @@ def test_a_noise_free_round_trip_with_a_probe_recovers_its_mount(case):
     finds the registration's rotation and the mount that no symmetry moves to 1e-9 rad, and names
     the 11 symmetries with the mount in the platform's rotations."""
     from ucr3core import quaternion_from_matrix
-    from ucr3core.tracker import probe_orientations
+    from ucr3core.calibration.tracker_model import probe_orientations
 
     true, _, far = case
     setup = probe_setup(far)
@@ -432,7 +425,7 @@ def test_a_noise_free_round_trip_with_a_probe_recovers_its_mount(case):
     held = Workspace().sample(true.nominal(), 20, rng=np.random.default_rng(5)).lengths
     _, p_cal, _ = predict_target_points(cal.geometry, held, cal.setup)
     _, p_true, _ = predict_target_points(true, held, setup)
-    from ucr3core.tracker import orientation_residual
+    from ucr3core.calibration.tracker_model import orientation_residual
 
     assert np.abs(orientation_residual(probe_orientations(p_cal, cal.setup), probe_orientations(p_true, setup))).max() < 1e-9
     with pytest.raises(ValueError, match="'orientations' argument is needed"):

@@ -1,23 +1,23 @@
 """ucr3core: pure numerics of the 3-UCR parallel manipulator (quaternion error model).
 
-Modules follow the paper: :mod:`~ucr3core.quaternions` (eq. 1-3),
-:mod:`~ucr3core.geometry` (Table 1, eq. 13), :mod:`~ucr3core.kinematics`
-(eq. 4, 8-10: poses, constraints) and :mod:`~ucr3core.forward` (forward
-kinematics, with its constants in :mod:`~ucr3core.fk_constants` and its
-compiled kernels ``_fk_newton``, ``_fk_lanes``, ``_fk_continuation``),
-:mod:`~ucr3core.error_model` (eq. 5-14),
-:mod:`~ucr3core.workspace` (the V of eq. 20) and :mod:`~ucr3core.sensitivity`
-(eq. 15-21), :mod:`~ucr3core.calibration` (eq. 22-29),
-:mod:`~ucr3core.identifiability` and :mod:`~ucr3core.compensation`; the Monte
-Carlo of :mod:`~ucr3core.montecarlo` is built on the batched perturbed
-solver :mod:`~ucr3core.perturbed`, :mod:`~ucr3core.distributions`,
-:mod:`~ucr3core.stats` (compiled: ``_stats_numba``) and
-:mod:`~ucr3core.sobol`; :mod:`~ucr3core.allocation` allocates tolerances,
-:mod:`~ucr3core.history` holds the per-iteration records, :mod:`~ucr3core.warmup`
-compiles the kernels; :mod:`~ucr3core.constants` holds the 23 parameter
-names and the Table 1 tolerances, :mod:`~ucr3core.paper_tables` the paper's
-printed numbers, :mod:`~ucr3core.options` every option list and range and
-:mod:`~ucr3core.validation` the checks built on them.
+The core is four wings over a base, each a package with its own face and import rule
+(``tests/test_layout.py`` checks them):
+
+* :mod:`~ucr3core.mechanism`: the manipulator and how it moves (geometry, Table 1, eq. 13;
+  quaternions, eq. 1-3; kinematics, eq. 4, 8-10; forward kinematics and its compiled kernels;
+  the error model ``T_R``, eq. 5-14; the workspace V of eq. 20);
+* :mod:`~ucr3core.uncertainty`: tolerances as distributions and what they do over the
+  workspace (the Monte Carlo study and its streaming statistics, intervals, Sobol indices, the
+  paper's sensitivity model, eq. 15-21);
+* :mod:`~ucr3core.calibration`: identification from measured poses or tracker points (eq.
+  22-29, identifiability, the tracker model, compensation);
+* :mod:`~ucr3core.design`: the cheapest tolerances that meet an accuracy target, and the
+  paper's allocation.
+
+The base modules, which no wing's import rule forbids: :mod:`~ucr3core.options` (every option
+list and range), :mod:`~ucr3core.validation` (the checks built on them) and
+:mod:`~ucr3core.history` (per-iteration records). Above the wings: :mod:`~ucr3core.warmup`
+(compiles the kernels) and :mod:`~ucr3core.paper_tables` (the paper's printed numbers).
 Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
 
 The public names (``__init__.pyi``) are imported on first use, so that

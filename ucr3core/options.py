@@ -35,7 +35,7 @@ SAMPLINGS = literal_options(Sampling)
 #: Independently scrambled Sobol sequences (randomized QMC replicates) that the workspace
 #: candidates of ``"sobol"`` sampling interleave: candidate ``k`` is point ``k // R`` of replicate
 #: ``k mod R`` (:meth:`~ucr3core.Workspace.sample`); they are the pose groups of the intervals
-#: (:data:`~ucr3core.intervals.POSE_GROUPS`). Chosen from ``python -m benchmarks.bench_pose_groups``
+#: (:data:`~ucr3core.uncertainty.intervals.POSE_GROUPS`). Chosen from ``python -m benchmarks.bench_pose_groups``
 #: (``docs/statistics.md``).
 POSE_REPLICATES = 32
 #: Range of ``Workspace.max_tilt``, degrees.

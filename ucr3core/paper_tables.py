@@ -9,8 +9,8 @@ Table 3 that the model can use.
 
 import numpy as np
 
-from .geometry import Geometry
-from .kinematics import inverse_kinematics, pose_from_tilt
+from .mechanism.geometry import Geometry
+from .mechanism.kinematics import inverse_kinematics, pose_from_tilt
 
 #: The error vector of the paper's calibration simulation (Section 3.2), mm.
 PAPER_ERRORS = np.array(

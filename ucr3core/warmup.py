@@ -1,6 +1,6 @@
 """Compiling the numba kernels ahead of the work.
 
-The kernels of :mod:`ucr3core._fk_numba` are compiled on first use and cached
+The kernels of :mod:`ucr3core.mechanism._fk_numba` are compiled on first use and cached
 on disk by numba (``cache=True``: once per installation, next to the
 sources, or under ``NUMBA_CACHE_DIR``). :func:`compile_kernels` calls each of
 them once on a tiny problem, so that a campaign can compile them in one
@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 #: The modules whose kernels numba compiles and caches (``@njit(cache=True)``).
-KERNEL_MODULES = ("_fk_continuation", "_fk_lanes", "_fk_newton", "_stats_numba")
+KERNEL_MODULES = ("mechanism._fk_continuation", "mechanism._fk_lanes", "mechanism._fk_newton", "uncertainty._stats_numba")
 
 
 def kernels_cached() -> bool | None:
@@ -86,10 +86,10 @@ def compile_kernels(parts: tuple = KERNEL_PARTS) -> float:
     """
     import numpy as np
 
-    from .forward import compiled_kernels, forward_kinematics
-    from .geometry import Geometry
-    from .montecarlo import tolerance_study
-    from .workspace import Workspace
+    from .mechanism.forward import compiled_kernels, forward_kinematics
+    from .mechanism.geometry import Geometry
+    from .mechanism.workspace import Workspace
+    from .uncertainty.montecarlo import tolerance_study
 
     t = time.perf_counter()
     if compiled_kernels("auto") is None:  # no numba: nothing to compile

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, WorkspaceSample, jackknife_interval, vector_from_names
+from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, WorkspaceSample, jackknife_interval, vector_from_names, volume_rows
 
 from ..io.measurements import load_geometry, read_task_poses
 
@@ -70,9 +70,9 @@ class PoseSet:
 
     def metrics(self) -> dict:
         """The table's columns of the pose set: the volume with its 95 % interval (the jackknife over
-        the candidate groups, :meth:`ucr3core.WorkspaceSample.volume_rows`; none for a task)."""
+        the candidate groups, :func:`ucr3core.volume_rows`; none for a task)."""
         out = {"volume": float(self.sample.volume), "n_poses": len(self.sample), "n_candidates": int(self.sample.n_candidates)}
-        rows = self.sample.volume_rows()
+        rows = volume_rows(self.sample)
         if np.isfinite(rows[0]):
             lo, hi, _ = jackknife_interval(rows, Layout())
             out["volume_ci_low"], out["volume_ci_high"] = float(max(lo, 0.0)), float(hi)

@@ -407,7 +407,7 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
 
 def _tracker_run(c, nominal, observer):
     """A calibration from a tracker file: the structure, the registration, the target offsets
-    (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.tracker.calibrate_tracker`)
+    (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.calibration.tracker.calibrate_tracker`)
     on the fitted poses; the held-out poses' target points (and probe orientations) predicted in
     the tracker frame, before (the nominal structure, with the registration, the offsets and the
     mounts fitted alone) and after."""

@@ -1,5 +1,5 @@
 """The design kind: the least-cost tolerances that meet a workspace accuracy target with a stated
-confidence (:func:`ucr3core.design.design_tolerances`), one iteration record per Monte Carlo
+confidence (:func:`ucr3core.design.search.design_tolerances`), one iteration record per Monte Carlo
 check; its section is ``[design]``. The Monte Carlo takes its sizes from ``[tolerance]``
 (``n_samples``, ``batch_size``, ``sampling``), its distributions and reference tolerances from
 ``[tolerances]`` (Table 1 times ``scale``, with ``overrides``) and its poses from ``[workspace]``,
@@ -176,7 +176,7 @@ class DesignKind(Kind):
 
     def _processes(self, c, d) -> dict:
         """``[design.processes]`` checked: with ``cost = "process"`` a list of processes for every
-        group of :data:`~ucr3core.design.PARAM_GROUPS`, each ``{name, tolerance (mm), cost}``;
+        group of :data:`~ucr3core.design.costs.PARAM_GROUPS`, each ``{name, tolerance (mm), cost}``;
         bounds at or above the tightest process of their parameter's group."""
         table = d["processes"]
         if not isinstance(table, dict):

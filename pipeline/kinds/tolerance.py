@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study
+from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study, volume_rows
 
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
@@ -159,7 +159,7 @@ class ToleranceKind(Kind):
                 for index, value, ci in (("total", imp.sobol_total, imp.sobol_total_ci), ("first", imp.sobol_first, imp.sobol_first_ci)):
                     metrics[f"sobol_{index}_{n}"] = float(value[i])
                     metrics[f"sobol_{index}_{n}_ci_low"], metrics[f"sobol_{index}_{n}_ci_high"] = (float(v) for v in ci[i])
-        replicates = {**study.replicates, "volume": sample.volume_rows()}  # the volume: paired across designs on common candidates
+        replicates = {**study.replicates, "volume": volume_rows(sample)}  # the volume: paired across designs on common candidates
         arrays = {
             "std": study.std,
             "linear_std": study.linear_std,

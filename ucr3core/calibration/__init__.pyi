@@ -1,0 +1,83 @@
+"""Public names of :mod:`ucr3core.calibration`, loaded on first use (``lazy_loader``)."""
+
+from .compensation import compensate
+from .conditioning import Identifiability, PoseSelection, identifiability, observability, select_poses
+from .least_squares import CalibrationResult, calibrate
+from .measurement import (
+    DEFAULT_NOISE,
+    AccuracyReport,
+    accuracy,
+    identification_jacobian,
+    pose_error,
+    pose_error_magnitudes,
+    pose_error_matrix,
+    simulate_measurements,
+    structural_null_space,
+)
+from .method_options import LMOptions, MAPOptions, PaperOptions, method_options
+from .null_space import known_null_directions
+from .reduced import ReducedSystem, reduce_rows, standard_errors, thin_svd, truncated_lstsq
+from .tracker import TrackerCalibration, calibrate_tracker, register_tracker
+from .tracker_model import (
+    DEFAULT_ORIENTATION_SIGMA,
+    DEFAULT_POSITION_SIGMA,
+    REGISTRATION_NAMES,
+    TrackerSetup,
+    orientation_residual,
+    predict_target_points,
+    probe_jacobian,
+    probe_orientations,
+    rigid_fit,
+    rotation_angle_deg,
+    rotation_from_vector,
+    target_points,
+    tracker_jacobian,
+    tracker_parameter_names,
+)
+
+__all__ = [
+    "DEFAULT_NOISE",
+    "DEFAULT_ORIENTATION_SIGMA",
+    "DEFAULT_POSITION_SIGMA",
+    "REGISTRATION_NAMES",
+    "AccuracyReport",
+    "CalibrationResult",
+    "Identifiability",
+    "LMOptions",
+    "MAPOptions",
+    "PaperOptions",
+    "PoseSelection",
+    "ReducedSystem",
+    "TrackerCalibration",
+    "TrackerSetup",
+    "accuracy",
+    "calibrate",
+    "calibrate_tracker",
+    "compensate",
+    "identifiability",
+    "identification_jacobian",
+    "known_null_directions",
+    "method_options",
+    "observability",
+    "orientation_residual",
+    "pose_error",
+    "pose_error_magnitudes",
+    "pose_error_matrix",
+    "predict_target_points",
+    "probe_jacobian",
+    "probe_orientations",
+    "reduce_rows",
+    "register_tracker",
+    "rigid_fit",
+    "rotation_angle_deg",
+    "rotation_from_vector",
+    "select_poses",
+    "simulate_measurements",
+    "standard_errors",
+    "structural_null_space",
+    "target_points",
+    "thin_svd",
+    "tracker_jacobian",
+    "tracker_parameter_names",
+    "truncated_lstsq",
+]

@@ -1,0 +1,427 @@
+"""Calibration from laser tracker measurements (:func:`calibrate_tracker`): the structure errors,
+the tracker's registration and the targets' offsets (and 6-DOF probes' mounts) identified together
+from target points measured in the tracker's frame, by the paper's iteration, Levenberg-Marquardt
+or MAP on the reduced system of :mod:`.reduced`; the measurement model is :mod:`.tracker_model`'s,
+the naming of what the data cannot identify :mod:`.null_space`'s."""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..mechanism.constants import N_PARAMS
+from ..mechanism.forward import forward_kinematics
+from ..mechanism.geometry import Geometry
+from ..mechanism.quaternions import check_quaternion, matrix_from_quaternion
+from .null_space import known_null_directions, name_null_space
+from .tracker_model import (
+    DEFAULT_ORIENTATION_SIGMA,
+    DEFAULT_POSITION_SIGMA,
+    TrackerSetup,
+    orientation_residual,
+    predict_target_points,
+    probe_orientations,
+    rigid_fit,
+    rotation_angle_deg,
+    scipy_rotation,
+    target_points,
+    tracker_jacobians,
+    tracker_parameter_names,
+)
+
+#: The methods of :func:`calibrate_tracker`.
+TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
+
+
+def _observations(
+    pose_index, target_index, points, setup: TrackerSetup, n_poses: int, sigma, orientations=None, orientation_sigma=DEFAULT_ORIENTATION_SIGMA
+) -> tuple:
+    """The observations checked: pose and target indices (R,), points (R, 3) mm, sigma (R,) mm,
+    the probes' measured orientations (R, 3, 3; identity on rows of targets that are no probe)
+    and their sigma (R,) rad."""
+    pose_index = np.asarray(pose_index)
+    target_index = np.asarray(target_index)
+    points = np.asarray(points, dtype=float)
+    R, n_targets = len(points), setup.n_targets
+    if points.shape != (R, 3) or pose_index.shape != (R,) or target_index.shape != (R,):
+        raise ValueError(
+            f"The 'points' (R, 3), 'pose_index' (R,) and 'target_index' (R,) arguments must agree; got {points.shape}, {pose_index.shape}, {target_index.shape}"
+        )
+    if not np.issubdtype(pose_index.dtype, np.integer) or not np.issubdtype(target_index.dtype, np.integer):
+        raise ValueError("The 'pose_index' and 'target_index' arguments must be integer arrays")
+    if R and (pose_index.min() < 0 or pose_index.max() >= n_poses or target_index.min() < 0 or target_index.max() >= n_targets):
+        raise ValueError(f"The 'pose_index' and 'target_index' arguments must index {n_poses} poses and {n_targets} targets")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("The 'points' argument must be finite")
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), (R,)).copy()
+    if not np.all(np.isfinite(s) & (s > 0)):
+        raise ValueError(f"The 'sigma' argument must be positive and finite; got {sigma!r}")
+    rotations = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
+    s_o = np.broadcast_to(np.asarray(orientation_sigma, dtype=float), (R,)).copy()
+    probe = setup.probe_index[target_index] >= 0 if R else np.zeros(0, bool)
+    if probe.any():
+        if orientations is None:
+            raise ValueError(f"The 'orientations' argument is needed: the setup's probes {setup.probes} read orientations")
+        q = np.asarray(orientations, dtype=float)
+        if q.shape != (R, 4):
+            raise ValueError(f"The 'orientations' argument must have shape ({R}, 4) (a unit quaternion q0..q3 per observation); got {q.shape}")
+        q = check_quaternion(np.where(probe[:, None], q, [1.0, 0.0, 0.0, 0.0]), "orientations")  # the rows of the probes only
+        rotations[probe] = matrix_from_quaternion(q[probe] / np.linalg.norm(q[probe], axis=1, keepdims=True))
+        if not np.all(np.isfinite(s_o[probe]) & (s_o[probe] > 0)):
+            raise ValueError(f"The 'orientation_sigma' argument must be positive and finite; got {orientation_sigma!r}")
+    return pose_index, target_index, points, s, rotations, s_o
+
+
+def tracker_system(
+    geometry: Geometry,
+    lengths: np.ndarray,
+    setup: TrackerSetup,
+    pose_index,
+    target_index,
+    points,
+    sigma,
+    guess=None,
+    chunk: int = 4096,
+    free=None,
+    orientations=None,
+    orientation_sigma=None,
+):
+    """The weighted first-order system of the observations at ``(geometry, setup)``:
+    ``(ReducedSystem of (J / sigma, residual / sigma), model poses (N, 7), converged (N,), rms mm,
+    orientation rms deg)``, built over chunks of ``chunk`` poses (memory linear in one chunk);
+    3 rows per observation and 3 more per observation of a probe (``orientations`` (R, 3, 3),
+    ``orientation_sigma`` (R,) rad); the columns of parameters not ``free`` (P,) bool are zero."""
+    from .reduced import reduce_rows
+
+    poses, ok = forward_kinematics(geometry, lengths, guess)
+    order = np.argsort(pose_index, kind="stable")
+    starts = np.searchsorted(pose_index[order], np.arange(0, len(lengths) + chunk, chunk))
+    slot = setup.probe_index
+    probes = len(setup.probes) > 0
+    sq, sq_o, n_o = 0.0, 0.0, 0
+
+    def blocks():
+        nonlocal sq, sq_o, n_o
+        for lo in range(0, len(lengths), chunk):
+            rows = order[starts[lo // chunk] : starts[lo // chunk + 1]]
+            if not len(rows):
+                continue
+            p, t = pose_index[rows] - lo, target_index[rows]
+            sub = poses[lo : lo + chunk]
+            Jp, Jo = tracker_jacobians(geometry, sub, setup, orientation=probes)
+            J = Jp[p, t]  # (r, 3, P)
+            r = points[rows] - target_points(sub, setup)[p, t]  # (r, 3)
+            sq += float(np.sum(r * r))
+            J, r = J / sigma[rows][:, None, None], r / sigma[rows][:, None]
+            k = slot[t]
+            if probes and (k >= 0).any():
+                o = rows[k >= 0]
+                po, ko = p[k >= 0], k[k >= 0]
+                ro = orientation_residual(orientations[o], probe_orientations(sub, setup)[po, ko])  # (ro, 3) rad
+                sq_o += float(np.sum(ro * ro))
+                n_o += len(o)
+                J = np.concatenate([J, Jo[po, ko] / orientation_sigma[o][:, None, None]])
+                r = np.concatenate([r, ro / orientation_sigma[o][:, None]])
+            if free is not None:
+                J = J * free
+            yield J.reshape(-1, J.shape[-1]), r.reshape(-1)
+
+    system = reduce_rows(blocks())
+    rms_o = float(np.degrees(np.sqrt(sq_o / n_o))) if n_o else float("nan")
+    return system, poses, ok, float(np.sqrt(sq / max(len(points), 1))), rms_o
+
+
+@dataclass(frozen=True)
+class TrackerCalibration:
+    """What :func:`calibrate_tracker` found.
+
+    Attributes
+    ----------
+    geometry : Geometry
+        The identified structure (start + the 23 errors found).
+    setup : TrackerSetup
+        The identified registration and target offsets.
+    names : tuple of str
+        The extended parameters (:func:`tracker_parameter_names`), (P,).
+    standard_errors : ndarray, shape (P,)
+        Of the identified parameters (mm; rad for the registration's rotation), from the final
+        system; inf along what cannot be identified.
+    rank : int
+        Of the column-normalised first-order system, at most P.
+    null_space : ndarray, shape (P, P - rank)
+        What the measurements cannot identify, orthonormal in column-normalised units, given in
+        parameter units; :attr:`null_combinations` names it.
+    null_combinations : tuple of str
+    covariance : ndarray, shape (P, P)
+        Of the estimate: the pseudo-inverse of the weighted normal matrix (of the identifiable
+        part, in column-normalised units) times the residual variance per degree of freedom;
+        with ``"map"``, the posterior's. Its diagonal's root is ``standard_errors`` where finite.
+    iterations : int
+    converged : bool
+    rms_before, rms_after : float
+        RMS distance between the measured and the predicted target points, mm, at the start and at the end.
+    history : list of dict
+        Per iteration: ``iteration, rms_mm, step_norm, rank`` and the change from the start:
+        ``structure_change_mm`` (RMS of the 23 errors), ``registration_shift_mm``,
+        ``registration_turn_deg`` (from the starting registration), ``offsets_change_mm`` (RMS);
+        with probes also ``orientation_rms_deg`` and ``mounts_turn_deg`` (the largest).
+    orientation_rms_before, orientation_rms_after : float
+        RMS angle between the probes' measured and predicted orientations, deg (nan without probes).
+    """
+
+    geometry: Geometry
+    setup: TrackerSetup
+    names: tuple
+    standard_errors: np.ndarray
+    rank: int
+    null_space: np.ndarray
+    null_combinations: tuple
+    covariance: np.ndarray
+    iterations: int
+    converged: bool
+    rms_before: float
+    rms_after: float
+    history: list
+    orientation_rms_before: float = float("nan")
+    orientation_rms_after: float = float("nan")
+
+
+def calibrate_tracker(
+    start: Geometry,
+    setup: TrackerSetup,
+    lengths: ArrayLike,
+    pose_index: ArrayLike,
+    target_index: ArrayLike,
+    points: ArrayLike,
+    *,
+    sigma: float | ArrayLike = DEFAULT_POSITION_SIGMA,
+    max_iter: int = 30,
+    step_tol: float = 1e-11,
+    rcond: float | None = None,
+    free: ArrayLike | None = None,
+    method: str = "paper",
+    target_tolerance: float = 1.0,
+    orientations: ArrayLike | None = None,
+    orientation_sigma: float | ArrayLike = DEFAULT_ORIENTATION_SIGMA,
+) -> TrackerCalibration:
+    """Identify the structure, the registration and the target offsets together from target
+    points measured in the tracker frame (Gauss-Newton with the minimum-norm truncated-SVD step
+    of the column-normalised system, as the paper's method, on the extended parameters).
+
+    Parameters
+    ----------
+    start : Geometry
+        The structure to start from (the nominal one, or a previous calibration).
+    setup : TrackerSetup
+        The starting registration and offsets (:func:`register_tracker` gives the registration).
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths of each pose, mm.
+    pose_index, target_index : array-like of int, shape (R,)
+        Which pose and which target each observation is of.
+    points : array-like, shape (R, 3)
+        Measured target positions, mm, tracker frame.
+    sigma : float or array-like, shape (R,)
+        Each observation's position uncertainty, mm (the weights are 1 / sigma).
+    max_iter, step_tol : int, float
+        At most ``max_iter`` steps; converged when the largest step component is below
+        ``step_tol`` (mm, rad).
+    rcond : float, optional
+        Relative singular-value cut-off (default :data:`~ucr3core.calibration.reduced.RCOND`).
+    free : array-like of bool, shape (P,), optional
+        Which parameters are identified (default all); the others keep their start values
+        (e.g. the registration and offsets alone, for the nominal structure's accuracy).
+    method : {"paper", "lm", "map"}
+        ``"paper"``: Gauss-Newton with the minimum-norm truncated-SVD step (eq. 23);
+        ``"lm"``: Levenberg-Marquardt (MINPACK's trust region, in the variables scaled by the
+        first system's column norms); ``"map"``: Gauss-Newton on the data and a prior, the
+        structure errors about the start's with its tolerances and the offsets about the
+        start's with ``target_tolerance`` (the registration has none), full rank.
+    target_tolerance : float
+        The offsets' prior standard deviation, mm (``"map"``; the mounts have none).
+    orientations : array-like, shape (R, 4), optional
+        Measured orientations (unit quaternions q0..q3, probe frame to tracker frame) of the
+        observations of the setup's probes (other rows are not read); needed when it has probes.
+    orientation_sigma : float or array-like, shape (R,)
+        Their uncertainty, rad (default :data:`DEFAULT_ORIENTATION_SIGMA`).
+
+    Returns
+    -------
+    TrackerCalibration
+    """
+    from ..mechanism.kinematics import check_lengths
+    from .reduced import RCOND, column_norms, reduce_rows, reduced_standard_errors, truncated_lstsq, trust_region_step
+
+    if method not in TRACKER_METHODS:
+        raise ValueError(f"The 'method' argument must be one of {TRACKER_METHODS}; got {method!r}")
+    rcond = RCOND if rcond is None else float(rcond)
+    lengths = check_lengths(lengths)
+    pose_index, target_index, points, sig, rotations, sig_o = _observations(
+        pose_index, target_index, points, setup, len(lengths), sigma, orientations, orientation_sigma
+    )
+    names = tracker_parameter_names(setup.targets, setup.probes)
+    mask = None if free is None else np.asarray(free, dtype=bool)
+    if mask is not None and mask.shape != (len(names),):
+        raise ValueError(f"The 'free' argument must be {len(names)} booleans (one per parameter of tracker_parameter_names); got shape {mask.shape}")
+    first = setup
+    # the MAP prior: the structure errors about the start's with the tolerances, the offsets about the start's with
+    # target_tolerance, the registration free (a parameter with no tolerance held at the start by a tiny sigma)
+    n_mounts = 3 * len(setup.probes)
+    structure_prior = np.where(start.tolerances > 0, start.tolerances, 1e-9)
+    prior = np.r_[structure_prior, np.full(6, np.inf), np.full(3 * setup.n_targets, float(target_tolerance)), np.full(n_mounts, np.inf)]
+
+    def system_at(g, st, guess):
+        return tracker_system(g, lengths, st, pose_index, target_index, points, sig, guess, free=mask, orientations=rotations, orientation_sigma=sig_o)
+
+    def evaluate(g, st, guess):
+        system, guess, ok, *rms = system_at(g, st, guess)
+        if not ok.all():
+            raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
+        if method == "map":  # the prior's rows below the data's: (x - x_start) / sigma
+            x = np.r_[g.errors - start.errors, np.zeros(6), (st.offsets - first.offsets).ravel(), np.zeros(n_mounts)]
+            rows = np.isfinite(prior)
+            A = np.eye(len(names))[rows] / prior[rows, None]
+            system = reduce_rows([(system.R, system.qtr), (A, -x[rows] / prior[rows])])
+        return system, guess, rms
+
+    def moved(g, st, step):
+        return g.perturbed(step[:N_PARAMS]), st.stepped(step[N_PARAMS:])
+
+    def record(it, g, st, rms, step, rank):
+        """An iteration's record: the fit and the change from the start, split by parameter kind."""
+        turn = rotation_angle_deg(st.rotation @ first.rotation.T)
+        probes = {}
+        if n_mounts:
+            turned = np.degrees(scipy_rotation().from_matrix(st.mounts @ np.swapaxes(first.mounts, -1, -2)).magnitude())
+            probes = {"orientation_rms_deg": rms[1], "mounts_turn_deg": float(turned.max())}
+        return {
+            "iteration": it,
+            "rms_mm": rms[0],
+            "step_norm": float(np.linalg.norm(step)),
+            "rank": rank,
+            "structure_change_mm": float(np.sqrt(np.mean((g.errors - start.errors) ** 2))),
+            "registration_shift_mm": float(np.linalg.norm(st.translation - first.translation)),
+            "registration_turn_deg": float(turn),
+            "offsets_change_mm": float(np.sqrt(np.mean((st.offsets - first.offsets) ** 2))),
+            **probes,
+        }
+
+    geometry, guess = start, None
+    system, guess, rms = evaluate(geometry, setup, guess)
+    rms_before = rms
+    history: list[dict] = []
+    converged = False
+    scale = column_norms(system.R)  # the variables of the trust region (lm): z = scale x
+    delta = 100.0
+    it = 0
+    while it < max_iter and not converged:
+        if method == "lm":
+            z = trust_region_step(system.R / scale, system.qtr, delta, rcond)
+            step = z / scale
+            predicted = system.rss - float(np.sum((system.qtr - system.R @ step) ** 2))
+            trial = moved(geometry, setup, step)
+            try:
+                t_system, t_guess, t_rms = evaluate(trial[0], trial[1], guess)
+                actual = system.rss - t_system.rss
+            except ValueError:  # the trial does not assemble: shrink
+                actual = -np.inf
+            rho = actual / predicted if predicted > 0 else -1.0
+            size = float(np.linalg.norm(z))
+            delta = 0.25 * size if rho < 0.25 else (2 * size if rho > 0.75 and size >= 0.95 * delta else delta)
+            converged = bool(np.max(np.abs(step)) < step_tol or predicted <= 1e-15 * max(system.rss, 1e-300))
+            if rho < 1e-4:
+                if size < 1e-14:
+                    converged = True
+                continue  # a rejected step: not an iteration
+            history.append(record(it, geometry, setup, rms, step, 0))
+            (geometry, setup), system, guess, rms = trial, t_system, t_guess, t_rms
+        else:
+            step, rank = truncated_lstsq(system.R, system.qtr, rcond)
+            history.append(record(it, geometry, setup, rms, step, rank))
+            geometry, setup = moved(geometry, setup, step)
+            system, guess, rms = evaluate(geometry, setup, guess)
+            converged = bool(np.max(np.abs(step)) < step_tol)
+        it += 1
+    history.append(record(it, geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))
+    data_system = system_at(geometry, setup, guess)[0] if method == "map" else system
+    c = column_norms(data_system.R)
+    _, s, Vt = np.linalg.svd(data_system.R / c, full_matrices=False)
+    rank = int(np.count_nonzero(s > rcond * s[0]))
+    null_normalised = Vt[rank:].T if rank < len(names) else np.zeros((len(names), 0))
+    # the rows of R can be fewer than P: the null space is then all of it beyond the rows
+    if Vt.shape[0] < len(names):
+        import scipy.linalg
+
+        null_normalised = scipy.linalg.null_space(Vt[:rank])
+    null = null_normalised / c[:, None]
+    if method == "map":
+        rows = np.isfinite(prior)
+        covariance = np.linalg.inv(data_system.R.T @ data_system.R + np.diag(np.where(rows, 1.0 / np.where(rows, prior, 1.0) ** 2, 0.0)))
+    else:
+        dof = data_system.rows - rank
+        V = Vt[:rank].T
+        covariance = ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c) * (data_system.rss / dof if dof > 0 else np.nan)
+    return TrackerCalibration(
+        geometry=geometry,
+        setup=setup,
+        names=names,
+        standard_errors=reduced_standard_errors(data_system, rcond, prior_sigma=prior if method == "map" else None),
+        rank=rank,
+        null_space=null,
+        null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),
+        covariance=covariance,
+        iterations=len(history) - 1,
+        converged=converged,
+        rms_before=rms_before[0],
+        rms_after=rms[0],
+        history=history,
+        orientation_rms_before=rms_before[1],
+        orientation_rms_after=rms[1],
+    )
+
+
+def register_tracker(
+    start: Geometry,
+    setup: TrackerSetup,
+    lengths: ArrayLike,
+    pose_index: ArrayLike,
+    target_index: ArrayLike,
+    points: ArrayLike,
+    orientations: ArrayLike | None = None,
+) -> TrackerSetup:
+    """The starting registration of :func:`calibrate_tracker`: the rigid fit (:func:`rigid_fit`)
+    of the start model's target points onto the measured ones; with probes, each probe's mount
+    is the mean (scipy's ``Rotation.mean``) of ``(R D_j)^T Q_j`` over its observations.
+
+    Parameters
+    ----------
+    start : Geometry
+    setup : TrackerSetup
+        Its offsets, targets and probes are kept; its registration (and mounts) replaced.
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths, mm.
+    pose_index, target_index : array-like of int, shape (R,)
+    points : array-like, shape (R, 3)
+        Measured target points, mm, tracker frame.
+    orientations : array-like, shape (R, 4), optional
+        Measured orientations of the probes' observations (unit quaternions q0..q3, probe frame
+        to tracker frame); needed when the setup has probes.
+
+    Returns
+    -------
+    TrackerSetup
+    """
+    pi, ti, measured, _, rotations, _ = _observations(pose_index, target_index, points, setup, len(np.asarray(lengths)), 1.0, orientations)
+    base = replace(setup, rotation=np.eye(3), translation=np.zeros(3))
+    model, poses, ok = predict_target_points(start, lengths, base)
+    keep = ok[pi]
+    R, t = rigid_fit(model[pi[keep], ti[keep]], measured[keep])
+    if not setup.probes:
+        return replace(setup, rotation=R, translation=t)
+    D = matrix_from_quaternion(poses[:, 3:])
+    mounts = []
+    for name in setup.probes:
+        rows = np.flatnonzero(keep & (ti == setup.targets.index(name)))
+        if not len(rows):
+            raise ValueError(f"The probe {name!r} has no observation at a pose that assembles: its mount cannot be estimated")
+        mounts.append(scipy_rotation().from_matrix(np.swapaxes(R @ D[pi[rows]], -1, -2) @ rotations[rows]).mean().as_matrix())
+    return replace(setup, rotation=R, translation=t, mounts=np.array(mounts))
