@@ -38,6 +38,9 @@ def test_a_toy_kind_runs_through_every_command(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert "toy" in names()
+    from pipeline.kinds.metrics import markdown_table, metric_of
+
+    assert metric_of("square").unit.label == "mm^2" and "| `square` | toy | mm^2 | x squared" in markdown_table()  # its own row, nowhere else
 
     assert main(["status", "toys", "--logs", str(logs)]) == 0
     assert capsys.readouterr().out.count("complete") >= 3

@@ -1,5 +1,6 @@
 """One name, one meaning: every metric a run of each kind reports is defined by exactly one row
-of ``pipeline.io.units.METRICS``, a row of its kind, and ``docs/tracking.md`` shows that table."""
+among the rows the registered kinds declare (``kind.metrics``), a row of its kind, and
+``docs/tracking.md`` shows that table."""
 
 import pathlib
 
@@ -7,8 +8,9 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_campaign
-from pipeline.io.units import METRICS, has_interval, markdown_table, metric_of, parameter_of, unit_of
-from pipeline.kinds import get
+from pipeline.io.units import parameter_of
+from pipeline.kinds import get, registry
+from pipeline.kinds.metrics import has_interval, markdown_table, metric_of, metric_rows
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
@@ -47,18 +49,19 @@ def reported(tmp_path_factory):
 
 
 def test_every_metric_of_every_kind_has_one_definition_of_its_kind(reported):
-    assert {kind for kind, _ in reported} == {"tolerance", "sensitivity", "calibration", "design"}
+    assert {kind for kind, _ in reported} == set(registry.KINDS)  # every shipped kind ran
     problems = []
+    rows_of = {id(row): kinds for row, kinds in metric_rows()}
     for kind, name in sorted(reported):
-        rows = [m for m in METRICS if m.matches(name)]
+        rows = [m for m, _ in metric_rows() if m.matches(name)]
         if len(rows) != 1:
             problems.append(f"{kind} {name}: {len(rows)} definitions ({[m.names for m in rows]})")
-        elif kind not in rows[0].kinds:
-            problems.append(f"{kind} {name}: defined for {rows[0].kinds} only")
+        elif rows[0] not in get(kind).metrics:
+            problems.append(f"{kind} {name}: defined for {rows_of[id(rows[0])]} only")
     assert not problems, "\n".join(problems)
     # and no row names a kind that does not report it (a definition of nothing); notes are written only when there is
     # something to say
-    unused = [(m.names, k) for m in METRICS for k in m.kinds if m.names != "notes" and not any(kk == k and m.matches(n) for kk, n in reported)]
+    unused = [(m.names, k) for m, kinds in metric_rows() for k in kinds if m.names != "notes" and not any(kk == k and m.matches(n) for kk, n in reported)]
     assert not unused, unused
 
 
@@ -69,23 +72,21 @@ def test_the_eq21_percentages_and_the_variance_shares_have_distinct_names(report
     assert ("tolerance", "share_L_m") in reported and ("sensitivity", "share_L_m") not in reported
     assert metric_of("share_L_m") is not metric_of("percentage_L_m")
     assert parameter_of("percentage_A2_y") == "A2_y" and parameter_of("share_r1_ci_low") is None
-    assert unit_of("share_r1").scale == 100 and unit_of("tol_r1").label == "mm"
+    assert registry.unit_of("share_r1").scale == 100 and registry.unit_of("tol_r1").label == "mm"
 
 
 def test_the_docs_metrics_table_is_generated_from_the_code():
-    """docs/tracking.md holds markdown_table() (``python -m pipeline.io.units``) verbatim."""
+    """docs/tracking.md holds markdown_table() (``python -m pipeline.kinds.metrics``) verbatim."""
     text = (ROOT / "docs" / "tracking.md").read_text()
-    assert markdown_table() in text, "docs/tracking.md: regenerate the metrics table with python -m pipeline.io.units"
+    assert markdown_table() in text, "docs/tracking.md: regenerate the metrics table with python -m pipeline.kinds.metrics"
 
 
 def test_every_number_a_comparison_shows_has_an_interval_or_says_why_not():
     """Issue 37: each column ``ucr3 compare`` plots (a kind's plots and default metric) or lists
     (a kind's default columns) is reported with ``_ci_low``/``_ci_high``, or its row of the units
     table says why it has none; the sample maxima are in neither."""
-    from pipeline.kinds import registry
-
     problems = []
-    for kind in (registry.get(name) for name in ("tolerance", "sensitivity", "calibration", "design")):
+    for kind in registry.all_kinds():
         shown = {*kind.columns, *([kind.default_metric] if kind.default_metric else []), *(c for p in kind.plots for c in p.columns)}
         for name in sorted(shown):
             row = metric_of(name)

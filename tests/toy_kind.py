@@ -1,4 +1,5 @@
-"""A toy run kind, the smallest a kind can be: one section, one iteration, one metric.
+"""A toy run kind, the smallest a kind can be: one section, one iteration, one metric (its row:
+name, unit, what it is, and why it has no interval).
 
 ``tests/test_kinds.py`` registers it (``UCR3_KINDS=tests.toy_kind:ToyKind``) and runs
 it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same lines.
@@ -6,7 +7,7 @@ it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same 
 
 from dataclasses import dataclass
 
-from pipeline.io.units import Unit
+from pipeline.io.units import Metric, Unit
 from pipeline.kinds import Kind, RunOutput
 from pipeline.tracking.rerun_sink import Compared
 
@@ -23,7 +24,7 @@ class ToyKind(Kind):
     topic = "/toy/iteration"
     default_metric = "square"
     columns = ("square",)
-    units = (("square", Unit("mm^2")),)
+    metrics = (Metric("square", "square", Unit("mm^2"), "x squared", no_interval="exact: no sampling"),)
     compared = (Compared("/history/square"),)
 
     def run(self, spec, rng, observer=None):

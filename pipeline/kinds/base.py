@@ -15,7 +15,7 @@ import numpy as np
 
 from ucr3core import Interval
 
-from ..io.units import Unit
+from ..io.units import Metric, Unit
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import RunView
 
@@ -117,9 +117,14 @@ class RunKind(Protocol):
         The recorded series a comparison recording overlays.
     columns : tuple of str
         The metrics the results table shows by default.
+    metrics : tuple of Metric
+        The metrics its runs report, one :class:`~pipeline.io.units.Metric` row each (name,
+        pattern, unit, what it is, why it has no interval when it has none); rows that other
+        kinds report too are shared objects (:mod:`pipeline.kinds.metrics`). The units table of
+        the docs, the comparisons' units and ``tests/test_units.py`` read every registered kind's.
     units : tuple of (str, Unit)
-        The units of its own metrics and history fields, ``(pattern, Unit)`` matched on
-        whole names before the shared table of :mod:`pipeline.io.units`.
+        The units of its history fields that no metric row names, ``(pattern, Unit)`` matched on
+        whole names after its metric rows and before the shared rules of :mod:`pipeline.io.units`.
     named_tables : tuple of str
         The dotted keys of its section's tables whose keys are parameter names
         (``calibration.true_errors``): each ``<table>.<parameter>`` can be swept.
@@ -135,6 +140,7 @@ class RunKind(Protocol):
     plots: tuple[Plot, ...]
     compared: tuple[Compared, ...]
     columns: tuple[str, ...]
+    metrics: tuple[Metric, ...]
     units: tuple[tuple[str, Unit], ...]
     named_tables: tuple[str, ...]
 
@@ -197,6 +203,7 @@ class Kind:
     plots: ClassVar[tuple[Plot, ...]] = ()
     compared: ClassVar[tuple[Compared, ...]] = ()
     columns: ClassVar[tuple[str, ...]] = ()
+    metrics: ClassVar[tuple[Metric, ...]] = ()
     units: ClassVar[tuple[tuple[str, Unit], ...]] = ()
     named_tables: ClassVar[tuple[str, ...]] = ()
     bars: ClassVar[tuple[tuple[str, str], ...]] = ()

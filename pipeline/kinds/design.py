@@ -24,11 +24,12 @@ from ucr3core import (
     resolve_tolerances,
 )
 
-from ..io.units import COUNT, MM, STATISTIC
+from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, Metric
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
 from .build import build_geometry, pose_set
+from .metrics import N_POSES, NOTES, REACH, VOLUME
 from .tolerance import study_distribution
 
 if TYPE_CHECKING:
@@ -148,9 +149,40 @@ class DesignKind(Kind):
         ("allocation", "allocated tolerance over the reference (final design), ratio"),
     )
     default_metric = "cost"
+    #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
+    metrics = (
+        Metric(
+            "cost, uniform_cost, linear_cost, reference_cost",
+            rf"(?:uniform_|linear_|reference_)?cost{CI}",
+            NONE,
+            "cost of the design, of Table 1 scaled uniformly to meet the same target, of the linear step alone, of the reference; 1 is one "
+            "parameter at its reference tolerance (`docs/design.md`), with the intervals the Monte Carlo's carries",
+        ),
+        Metric("achieved", rf"achieved{CI}", STATISTIC, "the design's statistic (`design.metric`) with its 95 % interval"),
+        Metric(
+            "upper_bound, linear_upper_bound, uniform_upper_bound, target",
+            r"upper_bound|linear_upper_bound|uniform_upper_bound|target",
+            STATISTIC,
+            "the design statistic's one-sided upper confidence bound at `design.confidence`, the same bound of the linear step and of the "
+            "uniform design, the target",
+            no_interval="a confidence bound is itself the end of an interval (of `achieved`); the target is set",
+        ),
+        Metric("tol_<parameter>", rf"tol_{PARAMETER}", MM, "the designed tolerance of each of the 23 parameters"),
+        Metric(
+            "meets_target, uniform_scale, confidence",
+            r"meets_target|uniform_scale|confidence",
+            COUNT,
+            "whether the upper bound is at most the target; the factor on the reference of the uniform design; the one-sided confidence",
+            no_interval="a verdict from the upper bound; a factor and a level the design sets",
+        ),
+        N_POSES,
+        REACH,
+        VOLUME,
+        NOTES,
+    )
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
     named_tables = ("design.k", "design.lower", "design.upper", "design.pinned", "design.processes")
-    #: The units of its history fields (its metrics are in :data:`pipeline.io.units.METRICS`).
+    #: The units of its history fields (its metrics' are their rows', :attr:`metrics`).
     units = (
         (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?|uniform_scale|step|meets_target|confidence", COUNT),
         (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear", STATISTIC),

@@ -100,9 +100,12 @@ def lookup(name: str | None) -> RunKind | None:
 
 
 def unit_of(name: str) -> Unit:
-    """The unit of a metric or history field, whatever kind of run made it: the kinds' own
-    units first (in the registry's order), then the shared table (:func:`pipeline.io.units.unit_of`)."""
-    return units.unit_of(name, tuple(rule for kind in all_kinds() for rule in kind.units))
+    """The unit of a metric or history field, whatever kind of run made it: the kinds' metric
+    rows first, then their own fields' units (each in the registry's order), then the shared
+    rules (:func:`pipeline.io.units.unit_of`)."""
+    kinds = all_kinds()
+    rules = (*(m.rule for kind in kinds for m in getattr(kind, "metrics", ())), *(rule for kind in kinds for rule in kind.units))
+    return units.unit_of(name, rules)
 
 
 def get(name: str) -> RunKind:

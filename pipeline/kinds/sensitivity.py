@@ -20,11 +20,13 @@ from ucr3core import (
     sensitivity_coefficients,
 )
 
+from ..io.units import CI, TEXT, Metric, Unit
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
 from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
+from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
 
 CHUNKS = Interval(1, 1000, integer=True)
 
@@ -47,6 +49,34 @@ class SensitivityKind(Kind):
     scene_title = "workspace (scene in m): end effector coloured by the local percentage of the top parameter / %"
     bars = (("percentages", "sensitivity percentages (eq. 21) / %, running per chunk"),)
     default_metric = "mean_eq19_std"
+    #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
+    metrics = (
+        Metric(
+            "mean_eq19_std",
+            rf"mean_eq19_std{CI}",
+            Unit("mm (eq. 19 total)"),
+            "eq. (19) total standard deviation, mean over the poses, with its interval over their sampling",
+        ),
+        Metric(
+            "max_eq19_std",
+            r"max_eq19_std",
+            Unit("mm (eq. 19 total)"),
+            "eq. (19) total standard deviation, largest over the poses",
+            no_interval="the largest value of the sample of poses, not a statistic of the population",
+        ),
+        Metric(
+            "top_parameter",
+            r"top_parameter",
+            TEXT,
+            "the parameter with the largest eq. (21) percentage",
+            no_interval="a name; its percentage has the interval",
+        ),
+        PERCENTAGES,
+        N_POSES,
+        REACH,
+        VOLUME,
+        NOTES,
+    )
     columns = ("volume", "mean_eq19_std", "top_parameter")
     plots = (
         Plot("percentages", "sensitivity percentages (eq. 21, Fig. 4)", "sensitivity percentage", tuple(f"percentage_{n}" for n in PARAM_NAMES)),

@@ -17,7 +17,7 @@ import numpy as np
 from ucr3core import PARAM_NAMES
 
 from ..io.jsonio import plain
-from ..io.units import CI_SUFFIXES, unit_of
+from ..io.units import CI_SUFFIXES, rules_of, unit_of
 from . import foxglove
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
 from .rerun_sink import RRD_NAME, RerunSink, rrd_verify, run_blueprint
@@ -114,7 +114,7 @@ class RunLogger:
 
     def _legend(self, field):
         """The legend (with its unit) and colour of the history series of ``field``."""
-        unit = unit_of(field, self.kind.units)
+        unit = unit_of(field, rules_of(self.kind))
         label = field.removesuffix(f"_{unit.label}") if unit.label else field  # "rms_mm" is "rms / mm", not "rms mm / mm"
         return unit.axis(label.replace("_", " ")), SERIES_COLORS.get(field.rsplit("_", 1)[-1])
 

@@ -312,7 +312,8 @@ class Compared:
     ``/`` (``/running/``) of which the ``top`` series with the largest last value,
     on average over the runs, are overlaid. ``title`` (may hold ``{field}``, the
     path's last part) and ``unit`` name the view; by default the field's name and
-    its unit (:func:`pipeline.io.units.unit_of`). ``band`` is the folder of the series'
+    its unit (:func:`pipeline.io.units.unit_of` by ``rules``, the kind's unit rules:
+    :func:`pipeline.io.units.rules_of`). ``band`` is the folder of the series'
     95 % interval (``/derived/position_p95/``: its ``upper`` and ``lower`` series), drawn
     thin in each run's colour.
     """
@@ -322,6 +323,7 @@ class Compared:
     unit: str | None = None
     top: int = 0
     band: str = ""
+    rules: tuple = ()
 
     def bounds(self):
         """The entity paths of the interval's series (none without a band)."""
@@ -332,7 +334,7 @@ class Compared:
 
     def view_name(self, path):
         field = path.rsplit("/", 1)[-1]
-        unit = unit_of(field).label if self.unit is None else self.unit
+        unit = unit_of(field, self.rules).label if self.unit is None else self.unit
         title = field.replace("_", " ") if self.title is None else self.title.format(field=field)
         title = f"{title} / {unit}" if unit else title
         return f"{title}, band: 95 % interval" if self.band else title

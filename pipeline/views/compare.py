@@ -27,7 +27,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -35,7 +35,7 @@ import pandas as pd
 from ucr3core import parameter_limb
 
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
-from ..io.units import Unit, interval_of, parameter_of, unit_of
+from ..io.units import Unit, interval_of, parameter_of, rules_of, unit_of
 from ..kinds import registry
 from ..tracking.rerun_sink import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
@@ -260,7 +260,7 @@ def compare(
         for r, label in run_labels(sub.dropna(axis=1, how="all")).items():
             labels[r], values[r] = prefix + label, label
     present = set(table["kind"]) if "kind" in table.columns else set()
-    compared = [s for k in registry.kinds_of(present) for s in k.compared]
+    compared = [replace(s, rules=rules_of(k)) for k in registry.kinds_of(present) for s in k.compared]  # each titled in its kind's units
     order, colors = recording_order(table, values)
     position = {r: k for k, r in enumerate(order)}
     rows = sorted(rows, key=lambda row: position[row[0]])
@@ -371,8 +371,8 @@ def plotted_values(table, key, columns, units=()):
     mean over seeds, its spread and the number of seeds, in the series' unit.
 
     ``table`` holds one kind of run; ``key`` is the x column; ``columns`` the
-    metric columns drawn (one series each); ``units`` the kind's own unit rules
-    (``kind.units``). Rows with no value are left out.
+    metric columns drawn (one series each); ``units`` the kind's unit rules
+    (:func:`~pipeline.io.units.rules_of`). Rows with no value are left out.
     """
     others = [c for c in table.columns if c.startswith("param_") and c != key and table[c].nunique(dropna=False) > 1]
     parts = []
@@ -421,13 +421,13 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
         plots += [(p.tag, p.title, p.y, [c for c in p.columns if c in sub.columns]) for p in (known.plots if known else ()) if p.tag != chosen]
         for tag, title, y, cols in plots:
-            values, others = plotted_values(sub, key, cols, known.units if known else ()) if cols else (None, [])
+            values, others = plotted_values(sub, key, cols, rules_of(known) if known else ()) if cols else (None, [])
             if values is None:
                 continue
             if sub[key].nunique() > 1:
                 diffs = paired.paired_differences(sub, key, cols, baseline, folders, data)
                 if not diffs.empty:
-                    scale = diffs["series"].map(lambda s: unit_of(s, known.units if known else ()).scale)  # noqa: B023 - called here
+                    scale = diffs["series"].map(lambda s: unit_of(s, rules_of(known) if known else ()).scale)  # noqa: B023 - called here
                     for c in ("diff", "diff_ci_low", "diff_ci_high"):
                         diffs[c] = diffs[c] * scale
                     values = values.merge(diffs, on=[key, *others, "series"], how="left")
@@ -437,7 +437,7 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"
-            made = _tradeoff(path, sub, key, chosen, known.units if known else (), kind)
+            made = _tradeoff(path, sub, key, chosen, rules_of(known) if known else (), kind)
             if made is not None:
                 values, drawing = made
                 drawer(drawing)
