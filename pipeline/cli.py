@@ -35,8 +35,6 @@ def _paper(args):
 
 
 def _calibrate(args):
-    from ucr3core import PARAM_NAMES
-
     from .execution.calibrate import calibrate_measurements
 
     run = calibrate_measurements(
@@ -51,38 +49,11 @@ def _calibrate(args):
         force=args.force,
         max_iter=args.max_iter,
     )
-    m = run.metrics
-    deficit = m.get("rank_deficit", 0)
-    print(
-        ("NOT TRUSTWORTHY: " if deficit > 0 else "") + f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
-        f"{m['iterations']} iterations, rank {m['rank']} of 23"
-        + (f" ({deficit} below the {m['rank'] + deficit} that poses can identify)" if deficit > 0 else "")
-        + f", {m['n_poses']} poses fitted"
-    )
-    for note in (m.get("notes") or "").splitlines():
-        print(f"note: {note}")
-    print(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
-    if "after_rms_position" in m:
-        print(
-            f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
-            f"max {m['before_max_position']:.4g} -> {m['after_max_position']:.4g} mm; RMS orientation {m['before_rms_orientation']:.4g} -> "
-            f"{m['after_rms_orientation']:.4g} deg"
-        )
-    else:
-        print("held-out: none (fewer than 10 poses, or --holdout 0)")
-    print(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>17}")
-    for name, v, se in zip(PARAM_NAMES, run.dE, run.standard_errors):
-        print(f"{name:>9} {v:+14.5f} {se:17.5f}" if se < float("inf") else f"{name:>9} {v:+14.5f} {'not identifiable':>17}")
-    if run.unidentifiable:
-        print(
-            f"not identifiable from end-effector poses ({', '.join(run.unidentifiable)}): these combinations change no pose, "
-            "so the fit cannot tell their parameters apart (docs/calibration.md):"
-        )
-        for combo in run.null_combinations:
-            print("  " + " ".join(f"{c:+.3f} {n}" for n, c in combo.items()))
+    for line in run.lines:
+        print(line)
     print(f"run {run.run_dir.name}: logs in {run.run_dir} (ucr3 replay {run.run_dir.name})")
     print(f"wrote {run.geometry_file}")
-    return EXIT_OK if m["converged"] and deficit <= 0 else EXIT_FAILED
+    return EXIT_OK if run.usable else EXIT_FAILED
 
 
 def _plan(args):

@@ -10,7 +10,6 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
 from pipeline.execution.runner import run_campaign
-from pipeline.io.calibrate import calibrate_file
 from pipeline.io.measurements import load_geometry, read_measurements
 from pipeline.io.simulate import simulate_file
 from pipeline.tracking.rerun_sink import views_without_data
@@ -44,8 +43,6 @@ def test_the_example_calibrates_the_same_through_ucr3_calibrate_and_a_campaign(t
         dE = arrays["dE"]
     np.testing.assert_allclose(by_cli.errors, dE, rtol=0, atol=1e-12)
     assert views_without_data(run_dir / "run.rrd") == []  # real data: the identified errors' bars, no true errors to show
-    direct, _ = calibrate_file(EXAMPLE, out=tmp_path / "direct.json")  # the Python function, no run
-    np.testing.assert_allclose(direct.dE, dE, rtol=0, atol=1e-9)
     # against the truth the file was made from: held-out poses to the noise level (0.01 mm per axis: sqrt(3) x 0.01 as a norm),
     # the identifiable part of the errors more than halved (48 noisy poses pin some of them only to their standard errors)
     truth = json.loads(EXAMPLE.with_name("robot_measurements.truth.json").read_text())
@@ -120,3 +117,30 @@ def test_measurements_that_cannot_calibrate_exit_2_naming_the_row(tmp_path, fram
     code, _, err = _calibrate(tmp_path, change(frame), capsys)
     assert code == 2 and expected in err and "Traceback" not in err
     assert not (tmp_path / "logs").exists() and not (tmp_path / "g.json").exists()
+
+
+def test_the_core_check_finds_what_the_kinds_messages_name():
+    """``ucr3core.check_measured_poses`` (numerics, no file) finds the repeated rows, the held-out
+    row equal to a fitted one, a 5 mm offset in x_E, poses in metres, and too few poses; the
+    calibration kind words them with the file's rows (the test above)."""
+    from ucr3core import Geometry, check_measured_poses, split_holdout
+
+    lengths, poses, _ = read_measurements(EXAMPLE)
+    shifted = poses.copy()
+    shifted[:, 0] += 5.0
+    L, P = np.vstack([lengths, lengths[:1]]), np.vstack([shifted, shifted[:1]])
+    n = len(L)
+    found = check_measured_poses(Geometry(), L, P, fit=np.arange(n - 1), held=np.array([n - 1]))
+    assert not found.too_few and not len(found.not_assembled)
+    assert list(found.repeated) == [0, n - 1] and found.n_duplicates == 1 and list(found.held_equal_fitted) == [n - 1]
+    assert [axis for axis, _, _ in found.offsets] == ["x_E"] and found.offsets[0][1] == pytest.approx(5.0, abs=0.5)
+    assert not check_measured_poses(Geometry(), lengths, poses).offsets  # the file as made: no offset
+    metres = check_measured_poses(Geometry(), lengths, np.column_stack([poses[:, :3] / 1000, poses[:, 3:]]))
+    assert metres.looks_like_metres and not metres.looks_scalar_last
+    few = check_measured_poses(Geometry(), lengths[:3], poses[:3])
+    assert few.too_few and few.n_distinct == 3
+    fit, held = split_holdout(60, 0.2, 0)
+    assert len(held) == 12 and sorted([*fit, *held]) == list(range(60))
+    assert len(split_holdout(9, 0.5, 0)[1]) == 0  # below 10 poses nothing is held out
+    with pytest.raises(ValueError, match=r"'fraction' argument must be in \[0, 1\); got 1.0"):
+        split_holdout(60, 1.0, 0)

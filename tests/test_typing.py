@@ -9,8 +9,8 @@ import typing
 import pytest
 
 import pipeline.config
+import pipeline.execution.calibrate
 import pipeline.execution.runner
-import pipeline.io.calibrate
 import pipeline.io.measurements
 import pipeline.paper
 import pipeline.views.compare
@@ -23,7 +23,7 @@ PIPELINE_API = [
     pipeline.config.load_campaign,
     pipeline.execution.runner.run_campaign,
     pipeline.execution.runner.execute_run,
-    pipeline.io.calibrate.calibrate_file,
+    pipeline.execution.calibrate.calibrate_measurements,
     pipeline.io.measurements.read_measurements,
     pipeline.io.measurements.write_measurements,
     pipeline.io.measurements.load_geometry,

@@ -15,6 +15,7 @@ from ..io.calibrate import geometry_provenance
 from ..io.files import PathLike, check_output
 from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
+from ..kinds.calibration import file_report, usable
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME, read_result, result_damage
 from .runner import CampaignReport, run_campaign
 from .states import RunFailed
@@ -36,6 +37,16 @@ class CalibrationRun:
     geometry_file: pathlib.Path
     unidentifiable: tuple
     null_combinations: list
+
+    @property
+    def lines(self) -> list[str]:
+        """What ``ucr3 calibrate`` prints of it (the calibration kind's :func:`~pipeline.kinds.calibration.file_report`)."""
+        return file_report(self.metrics, self.dE, self.standard_errors, self.unidentifiable, self.null_combinations)
+
+    @property
+    def usable(self) -> bool:
+        """Converged with the rank its poses can identify (:func:`~pipeline.kinds.calibration.usable`)."""
+        return usable(self.metrics)
 
 
 def calibrate_measurements(

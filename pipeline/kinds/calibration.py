@@ -12,6 +12,7 @@ from ucr3core import (
     INDICES,
     LOSSES,
     METHODS,
+    MIN_CALIBRATION_POSES,
     PAPER_ERRORS,
     PARAM_NAMES,
     Branch,
@@ -23,15 +24,17 @@ from ucr3core import (
     accuracy,
     calibrate,
     calibrate_tracker,
+    check_measured_poses,
     forward_kinematics,
     select_poses,
     simulate_measurements,
+    split_holdout,
     structural_null_space,
     table3_lengths,
     vector_from_names,
 )
 
-from ..io.calibrate import DEFAULT_METHOD, check_measurements, split_holdout
+from ..io.calibrate import DEFAULT_METHOD
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
 from ..io.units import COUNT, DEG, MM, TEXT, Metric
 from ..tracking.foxglove import manipulator_points
@@ -103,6 +106,52 @@ SERIES = (
 _USABLE: dict = {}
 
 
+def _rows(indices, limit=8):
+    """``rows 3, 17 and 40`` (data rows of the file, counted from 1 as read_measurements does)."""
+    rows = [str(int(i) + 1) for i in indices]
+    shown = ", ".join(rows[:limit]) + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
+    return f"row{'s' if len(rows) > 1 else ''} {shown}"
+
+
+def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list[str]:
+    """Refuse (MeasurementError) what cannot calibrate and return notes on what looks wrong,
+    every row named by its row in the file ``path`` (the findings of
+    :func:`ucr3core.check_measured_poses`):
+
+    * fewer than MIN_CALIBRATION_POSES distinct poses;
+    * rows where the start geometry does not assemble at the commanded lengths (from the
+      measured pose as the guess), with a hint when the positions look like metres or the
+      quaternions scalar-last;
+    * notes: identical rows; held-out rows equal to fitted rows (``fit``, ``held``: the
+      split); a systematic offset (the mean position error of the start model in one axis
+      above 1 mm and 3 standard deviations).
+    """
+    found = check_measured_poses(start, lengths, poses, fit, held)
+    n, distinct = found.n_poses, found.n_distinct
+    if found.too_few:
+        of = f" rows of {distinct} distinct pose{'s' if distinct != 1 else ''} (r1, r2, r3)" if distinct < n else f" pose{'s' if n != 1 else ''}"
+        raise MeasurementError(
+            f"{path}: {n} measured{of}; a calibration needs at least {MIN_CALIBRATION_POSES} distinct poses "
+            "(6 equations each for the 21 identifiable parameters)"
+        )
+    if len(found.not_assembled):
+        hints = ["the positions look like metres: x_E, y_E, z_E are mm"] if found.looks_like_metres else []
+        hints += ["the quaternions look scalar-last: q0 is the scalar part"] if found.looks_scalar_last else []
+        hint = "; ".join(hints) or "check r1..r3 (mm, commanded lengths) and the poses (mm; unit quaternion, scalar first; base frame)"
+        raise MeasurementError(f"{path}: the start geometry does not assemble at {_rows(found.not_assembled)} ({hint})")
+    notes = []
+    if len(found.repeated):
+        notes.append(f"{path}: {_rows(found.repeated)} repeat other rows exactly ({found.n_duplicates} duplicates): they add no information")
+    if len(found.held_equal_fitted):
+        notes.append(f"{path}: held-out {_rows(found.held_equal_fitted)} equal fitted rows: the held-out error is not independent of the fit")
+    for axis, m, sd in found.offsets:
+        notes.append(
+            f"{path}: the measured {axis} is {m:+.3g} mm from the start model on average (spread {sd:.3g} mm): a systematic "
+            "offset (a tracker frame or target offset?) that the calibration would absorb into the joint positions"
+        )
+    return notes
+
+
 @functools.lru_cache(maxsize=1)
 def _tracker_file(path: str, sha256: str | None):
     return read_tracker_measurements(path)
@@ -116,7 +165,7 @@ def tracker_data(kc):
 
 def unusable_measurements(gc, kc) -> str | None:
     """Why the measurement file of the calibration config ``kc`` cannot calibrate the
-    geometry ``gc`` (:func:`~pipeline.io.calibrate.check_measurements`), or None."""
+    geometry ``gc`` (:func:`check_measurements`), or None."""
     key = (kc.measurements_sha256, repr(gc))
     if key not in _USABLE:
         lengths, poses, _ = read_measurements(kc.measurements)
@@ -484,11 +533,9 @@ def _tracker_run(c, nominal, observer):
     from ucr3core import N_PARAMS as N_STRUCTURE
     from ucr3core import (
         TrackerSetup,
+        held_out_errors,
         known_null_directions,
-        matrix_from_quaternion,
-        orientation_residual,
         predict_target_points,
-        probe_orientations,
         register_tracker,
         rotation_angle_deg,
     )
@@ -524,17 +571,8 @@ def _tracker_run(c, nominal, observer):
 
     def held_rms(cal):
         """RMS distance (mm) and, with probes, RMS angle (deg) of the held-out observations."""
-        if not hrows.any():
-            return np.nan, np.nan
-        model, poses, _ = predict_target_points(cal.geometry, data.lengths, cal.setup)
-        pj, tk = data.pose_index[hrows], data.target_index[hrows]
-        distance = float(np.sqrt(np.mean(np.sum((model[pj, tk] - data.points[hrows]) ** 2, axis=1))))
-        slot = cal.setup.probe_index[tk]
-        if data.orientations is None or not (slot >= 0).any():
-            return distance, np.nan
-        measured = matrix_from_quaternion(data.orientations[hrows][slot >= 0])
-        turn = orientation_residual(measured, probe_orientations(poses, cal.setup)[pj[slot >= 0], slot[slot >= 0]])
-        return distance, float(np.degrees(np.sqrt(np.mean(np.sum(turn**2, axis=1)))))
+        q_held = None if data.orientations is None else data.orientations[hrows]
+        return held_out_errors(cal, data.lengths, data.pose_index[hrows], data.target_index[hrows], data.points[hrows], q_held)
 
     identifiable = P - len(known_null_directions(after.geometry, after.setup))
     R = after.setup.rotation
@@ -609,3 +647,43 @@ def _joint_shift(a, b, pose):
     A1, a1, _, _ = manipulator_points(a, pose)
     A2, a2, _, _ = manipulator_points(b, pose)
     return float(np.max(np.linalg.norm(np.vstack([A1 - A2, a1 - a2]), axis=1)))
+
+
+def file_report(metrics: dict, dE, standard_errors, unidentifiable: tuple, null_combinations: list) -> list[str]:
+    """What ``ucr3 calibrate`` prints of a calibration from a measurement file: the verdict
+    (``NOT TRUSTWORTHY`` first when the rank falls short of what the poses can identify), the
+    notes, the fit and held-out errors, each parameter's identified error and standard error
+    (mm), and the combinations of the parameters that cannot be identified."""
+    m = metrics
+    deficit = m.get("rank_deficit", 0)
+    lines = [
+        ("NOT TRUSTWORTHY: " if deficit > 0 else "") + f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
+        f"{m['iterations']} iterations, rank {m['rank']} of 23"
+        + (f" ({deficit} below the {m['rank'] + deficit} that poses can identify)" if deficit > 0 else "")
+        + f", {m['n_poses']} poses fitted"
+    ]
+    lines += [f"note: {note}" for note in (m.get("notes") or "").splitlines()]
+    lines.append(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
+    if "after_rms_position" in m:
+        lines.append(
+            f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
+            f"max {m['before_max_position']:.4g} -> {m['after_max_position']:.4g} mm; RMS orientation {m['before_rms_orientation']:.4g} -> "
+            f"{m['after_rms_orientation']:.4g} deg"
+        )
+    else:
+        lines.append("held-out: none (fewer than 10 poses, or --holdout 0)")
+    lines.append(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>17}")
+    for name, v, se in zip(PARAM_NAMES, dE, standard_errors):
+        lines.append(f"{name:>9} {v:+14.5f} {se:17.5f}" if se < float("inf") else f"{name:>9} {v:+14.5f} {'not identifiable':>17}")
+    if unidentifiable:
+        lines.append(
+            f"not identifiable from end-effector poses ({', '.join(unidentifiable)}): these combinations change no pose, "
+            "so the fit cannot tell their parameters apart (docs/calibration.md):"
+        )
+        lines += ["  " + " ".join(f"{c:+.3f} {n}" for n, c in combo.items()) for combo in null_combinations]
+    return lines
+
+
+def usable(metrics: dict) -> bool:
+    """Whether a calibration from a file can be used: it converged with the rank its poses can identify."""
+    return bool(metrics["converged"]) and metrics.get("rank_deficit", 0) <= 0

@@ -1,5 +1,6 @@
 """Public names of :mod:`ucr3core.calibration`, loaded on first use (``lazy_loader``)."""
 
+from .checks import MIN_CALIBRATION_POSES, MIN_POSES_FOR_HOLDOUT, MeasurementCheck, check_measured_poses, split_holdout
 from .compensation import compensate
 from .conditioning import Identifiability, PoseSelection, identifiability, observability, select_poses
 from .least_squares import CalibrationResult, calibrate
@@ -17,7 +18,7 @@ from .measurement import (
 from .method_options import LMOptions, MAPOptions, PaperOptions, method_options
 from .null_space import known_null_directions
 from .reduced import ReducedSystem, reduce_rows, standard_errors, thin_svd, truncated_lstsq
-from .tracker import TrackerCalibration, calibrate_tracker, register_tracker
+from .tracker import TrackerCalibration, calibrate_tracker, held_out_errors, register_tracker
 from .tracker_model import (
     DEFAULT_ORIENTATION_SIGMA,
     DEFAULT_POSITION_SIGMA,
@@ -36,6 +37,11 @@ from .tracker_model import (
 )
 
 __all__ = [
+    "MIN_CALIBRATION_POSES",
+    "MIN_POSES_FOR_HOLDOUT",
+    "MeasurementCheck",
+    "check_measured_poses",
+    "split_holdout",
     "DEFAULT_NOISE",
     "DEFAULT_ORIENTATION_SIGMA",
     "DEFAULT_POSITION_SIGMA",
@@ -53,6 +59,7 @@ __all__ = [
     "accuracy",
     "calibrate",
     "calibrate_tracker",
+    "held_out_errors",
     "compensate",
     "identifiability",
     "identification_jacobian",

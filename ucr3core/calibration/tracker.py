@@ -425,3 +425,47 @@ def register_tracker(
             raise ValueError(f"The probe {name!r} has no observation at a pose that assembles: its mount cannot be estimated")
         mounts.append(scipy_rotation().from_matrix(np.swapaxes(R @ D[pi[rows]], -1, -2) @ rotations[rows]).mean().as_matrix())
     return replace(setup, rotation=R, translation=t, mounts=np.array(mounts))
+
+
+def held_out_errors(
+    calibration: TrackerCalibration,
+    lengths: ArrayLike,
+    pose_index: ArrayLike,
+    target_index: ArrayLike,
+    points: ArrayLike,
+    orientations: ArrayLike | None = None,
+) -> tuple[float, float]:
+    """How far a calibrated model (structure, registration, offsets, mounts) puts observations it
+    was not fitted to: the held-out target points and, with 6-DOF probes, their orientations.
+
+    Parameters
+    ----------
+    calibration : TrackerCalibration
+        The geometry and setup to predict with (:func:`calibrate_tracker`).
+    lengths : array-like, shape (N, 3)
+        Commanded limb lengths of every pose the observations index, mm.
+    pose_index, target_index : array-like of int, shape (K,)
+        Each observation's pose (into ``lengths``) and target (into the setup's targets).
+    points : array-like, shape (K, 3)
+        The measured target points, mm, tracker frame.
+    orientations : array-like, shape (K, 4), optional
+        The measured orientations (unit quaternions, scalar first) of the observations; only
+        those of probes are read.
+
+    Returns
+    -------
+    distance, angle : float
+        RMS distance of the points to the model's, mm; RMS angle of the probes' orientations
+        to the model's, deg (NaN without probe observations); both NaN without observations.
+    """
+    pj, tk, points = np.asarray(pose_index), np.asarray(target_index), np.asarray(points, dtype=float)
+    if not len(pj):
+        return np.nan, np.nan
+    model, poses, _ = predict_target_points(calibration.geometry, lengths, calibration.setup)
+    distance = float(np.sqrt(np.mean(np.sum((model[pj, tk] - points) ** 2, axis=1))))
+    slot = calibration.setup.probe_index[tk]
+    if orientations is None or not (slot >= 0).any():
+        return distance, np.nan
+    measured = matrix_from_quaternion(np.asarray(orientations, dtype=float)[slot >= 0])
+    turn = orientation_residual(measured, probe_orientations(poses, calibration.setup)[pj[slot >= 0], slot[slot >= 0]])
+    return distance, float(np.degrees(np.sqrt(np.mean(np.sum(turn**2, axis=1)))))
