@@ -3,7 +3,9 @@
 core's functions); the experiment-file schema and the CLI use those objects
 themselves, so a change in the core reaches them without an edit."""
 
+import dataclasses
 import inspect
+import json
 
 import pytest
 
@@ -12,8 +14,12 @@ from pipeline.config import schema
 from pipeline.config.load import load_campaign
 from pipeline.execution import launchers
 from pipeline.io.calibrate import DEFAULT_METHOD
+from pipeline.kinds import registry
 from pipeline.kinds.calibration import CalibrationConfig
-from ucr3core import Geometry, Workspace, calibrate, options, tolerance_study
+from pipeline.kinds.constraints import constraint_of
+from pipeline.kinds.design import DesignConfig
+from pipeline.kinds.tolerance import ToleranceConfig
+from ucr3core import Geometry, Workspace, calibrate, design_tolerances, options, tolerance_study
 from ucr3core.calibration.method_options import LMOptions, PaperOptions
 
 
@@ -29,6 +35,56 @@ def test_cli_choices_are_the_declared_lists():
     assert choices(parser, "run", "--backend").choices is launchers.BACKENDS
 
 
+def _toml(value):
+    """A value as TOML writes it (the values the constraints' invalid() give)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
+    return repr(value)
+
+
+CHECKED = [(section, f.name, constraint_of(f)) for section, cls in schema.sections().items() for f in dataclasses.fields(cls) if constraint_of(f)]
+
+
+def test_the_checked_fields_cover_the_sections():
+    """Every section's fields carry their check as data, but the few its section checks by hand
+    (a file and its digest, a table of targets, true errors that are a name or a table, a key
+    that was replaced)."""
+    by_hand = {(s, f.name) for s, cls in schema.sections().items() for f in dataclasses.fields(cls) if not constraint_of(f)}
+    assert by_hand == {
+        ("geometry", "file"),
+        ("geometry", "file_sha256"),
+        ("workspace", "poses"),
+        ("workspace", "poses_sha256"),
+        ("tolerance", "stop_rse"),
+        ("calibration", "true_errors"),
+        ("calibration", "measurements"),
+        ("calibration", "measurements_sha256"),
+        ("calibration", "targets"),
+        ("design", "processes"),
+    }
+    assert len(CHECKED) > 50
+
+
+@pytest.mark.parametrize("section, name, check", CHECKED, ids=[f"{s}.{n}" for s, n, _ in CHECKED])
+def test_every_checked_field_refuses_an_invalid_value_naming_the_key_the_expected_and_the_received(tmp_path, section, name, check):
+    """One invalid value per field, derived from its constraint: the message names the file,
+    the key, what is expected and what was received, and nothing runs."""
+    kind = section if section in registry.names() else "tolerance"
+    path = tmp_path / "bad.toml"
+    path.write_text(f'[experiment]\nkind = "{kind}"\n[{section}]\n{name} = {_toml(check.invalid())}\n')
+    key, expected, got = check.refusal(f"{section}.{name}")
+    with pytest.raises(schema.ConfigError) as exc:
+        load_campaign(path)
+    assert str(exc.value) == f"{path}: '{key}' must be {expected}; got {got!r}"
+    assert exc.value.key == key
+
+
 def test_config_defaults_are_the_cores():
     for f in ("z_range", "max_tilt", "stroke", "min_conditioning"):
         assert getattr(schema.WorkspaceConfig(), f) == getattr(Workspace(), f), f
@@ -37,6 +93,12 @@ def test_config_defaults_are_the_cores():
         assert getattr(schema.GeometryConfig(), f) == getattr(Geometry(), f), f
     assert schema.TolerancesConfig.scale == inspect.signature(tolerance_study).parameters["scale"].default
     assert CalibrationConfig.max_iter == inspect.signature(calibrate).parameters["max_iter"].default
+    study = inspect.signature(tolerance_study).parameters
+    for f in ("stop_metric", "stop_half_width", "sampling", "control_variates", "sobol_samples", "sobol_poses"):
+        assert getattr(ToleranceConfig, f) == study[f].default, f
+    design = inspect.signature(design_tolerances).parameters
+    for f in ("metric", "confidence", "cost", "max_iter"):
+        assert getattr(DesignConfig, f) == design[f].default, f
     assert CalibrationConfig.tol == PaperOptions.tol and CalibrationConfig.loss == LMOptions.loss
     assert schema.ExecutionConfig.backend == launchers.DEFAULT_BACKEND
     assert set(launchers.LAUNCHERS) == set(launchers.BACKENDS)

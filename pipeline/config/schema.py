@@ -36,7 +36,8 @@ from ucr3core import (
 from ..execution.launchers import DEFAULT_BACKEND, Backend
 from ..io.files import QUOTE_CHARS, quoted
 from ..kinds import registry
-from ..kinds.base import ANY, ERROR_MM, NON_NEGATIVE, POSITIVE, default_of
+from ..kinds.base import ERROR_MM, default_of
+from ..kinds.constraints import ANY, NON_NEGATIVE, POSITIVE, Choice, Names, Number, Pair, check_section, checked
 
 
 class ConfigError(ValueError):
@@ -49,32 +50,39 @@ class ConfigError(ValueError):
 
 
 # --------------------------------------------------------------------------- typed sections
+
+
+#: The shared sections' own limits (the core's ranges are imported above; each kind declares its own).
+TOLERANCE_MM = Interval(0, 10)
+N_POSES = Interval(1, 100000, integer=True)
+
+
 @dataclass(frozen=True)
 class GeometryConfig:
-    eta: float = default_of(Geometry, "eta")
-    platform_radius: float = default_of(Geometry, "platform_radius")
-    end_effector_length: float = default_of(Geometry, "end_effector_length")
+    eta: float = checked(default_of(Geometry, "eta"), Number(ETA_RANGE))
+    platform_radius: float = checked(default_of(Geometry, "platform_radius"), Number(POSITIVE))
+    end_effector_length: float = checked(default_of(Geometry, "end_effector_length"), Number(POSITIVE))
     file: str | None = None  # a geometry JSON (for instance a calibrated robot)
-    errors: dict[str, float] = field(default_factory=dict)  # fixed errors {name: mm} on top
+    errors: dict[str, float] = checked(default_factory=dict, check=Names(Number(ERROR_MM)))  # fixed errors {name: mm} on top
     file_sha256: str | None = None  # set by the loader: the geometry file's contents are part of the run's identity
 
 
 @dataclass(frozen=True)
 class TolerancesConfig:
-    scale: float = default_of(tolerance_study, "scale")
-    overrides: dict[str, float] = field(default_factory=dict)
-    distribution: Distribution = default_of(tolerance_study, "distribution")
-    distributions: dict[str, Distribution] = field(default_factory=dict)
+    scale: float = checked(default_of(tolerance_study, "scale"), Number(SCALE_RANGE))
+    overrides: dict[str, float] = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))
+    distribution: Distribution = checked(default_of(tolerance_study, "distribution"), Choice(DISTRIBUTIONS))
+    distributions: dict[str, Distribution] = checked(default_factory=dict, check=Names(Choice(DISTRIBUTIONS)))
 
 
 @dataclass(frozen=True)
 class WorkspaceConfig:
-    z_range: tuple = default_of(Workspace, "z_range")
-    max_tilt: float = default_of(Workspace, "max_tilt")
-    stroke: tuple = default_of(Workspace, "stroke")
-    min_conditioning: float = default_of(Workspace, "min_conditioning")
-    n_poses: int = 256
-    sampling: Sampling = default_of(Workspace.sample, "method")
+    z_range: tuple = checked(default_of(Workspace, "z_range"), Pair(ANY))
+    max_tilt: float = checked(default_of(Workspace, "max_tilt"), Number(MAX_TILT_RANGE))
+    stroke: tuple = checked(default_of(Workspace, "stroke"), Pair(NON_NEGATIVE))
+    min_conditioning: float = checked(default_of(Workspace, "min_conditioning"), Number(MIN_CONDITIONING_RANGE))
+    n_poses: int = checked(256, Number(N_POSES))
+    sampling: Sampling = checked(default_of(Workspace.sample, "method"), Choice(SAMPLINGS))
     poses: str | None = None  # a task pose file (CSV or Parquet): every design is scored on exactly these poses
     poses_sha256: str | None = None  # set by the loader: the pose file's contents are part of the run's identity
 
@@ -119,10 +127,6 @@ SHARED_SECTIONS = {
     "tolerances": TolerancesConfig,
     "workspace": WorkspaceConfig,
 }
-
-#: The shared sections' own limits (the core's ranges are imported above; each kind declares its own).
-TOLERANCE_MM = Interval(0, 10)
-N_POSES = Interval(1, 100000, integer=True)
 
 
 def sections() -> dict:
@@ -235,29 +239,15 @@ def run_config(raw: dict, path) -> RunConfig:
     c = Checker(path, raw)
     exp = raw.get("experiment", {})
     kind = c.choice("experiment.kind", exp.get("kind"), registry.names())
-    g = c.section("geometry", GeometryConfig)
-    g["eta"] = c.number("geometry.eta", g["eta"], ETA_RANGE)
-    g["platform_radius"] = c.number("geometry.platform_radius", g["platform_radius"], POSITIVE)
-    g["end_effector_length"] = c.number("geometry.end_effector_length", g["end_effector_length"], POSITIVE)
+    g = check_section(c, "geometry", GeometryConfig, c.section("geometry", GeometryConfig))
     if g["file_sha256"] is not None and c.given("geometry.file_sha256"):
         c.fail("geometry.file_sha256", "no value: ucr3 sets it from the geometry file", g["file_sha256"])
     if g["file"] is not None:
         from ..io.measurements import geometry_digest  # a regular file of at most MAX_GEOMETRY_BYTES that load_geometry accepts
 
         g["file"], g["file_sha256"] = c.file("geometry.file", g["file"], geometry_digest, "a geometry JSON file", "a readable geometry file")
-    g["errors"] = c.names("geometry.errors", g["errors"], lambda k, x: c.number(k, x, ERROR_MM))
-    t = c.section("tolerances", TolerancesConfig)
-    t["scale"] = c.number("tolerances.scale", t["scale"], SCALE_RANGE)
-    t["overrides"] = c.names("tolerances.overrides", t["overrides"], lambda k, x: c.number(k, x, TOLERANCE_MM))
-    t["distribution"] = c.choice("tolerances.distribution", t["distribution"], DISTRIBUTIONS)
-    t["distributions"] = c.names("tolerances.distributions", t["distributions"], lambda k, x: c.choice(k, x, DISTRIBUTIONS))
-    w = c.section("workspace", WorkspaceConfig)
-    w["z_range"] = c.pair("workspace.z_range", w["z_range"])
-    w["stroke"] = c.pair("workspace.stroke", w["stroke"], NON_NEGATIVE)
-    w["max_tilt"] = c.number("workspace.max_tilt", w["max_tilt"], MAX_TILT_RANGE)
-    w["min_conditioning"] = c.number("workspace.min_conditioning", w["min_conditioning"], MIN_CONDITIONING_RANGE)
-    w["n_poses"] = c.number("workspace.n_poses", w["n_poses"], N_POSES)
-    w["sampling"] = c.choice("workspace.sampling", w["sampling"], SAMPLINGS)
+    t = check_section(c, "tolerances", TolerancesConfig, c.section("tolerances", TolerancesConfig))
+    w = check_section(c, "workspace", WorkspaceConfig, c.section("workspace", WorkspaceConfig))
     if w["poses_sha256"] is not None and c.given("workspace.poses_sha256"):
         c.fail("workspace.poses_sha256", "no value: ucr3 sets it from the pose file", w["poses_sha256"])
     if w["poses"] is not None:

@@ -19,10 +19,7 @@ from ..io.units import Metric, Unit
 from ..tracking.rerun_sink import Compared
 from ..tracking.view import RunView
 
-#: Limits the sections share (each kind declares its own beside its section).
-ANY = Interval()
-POSITIVE = Interval(0, None, "neither")
-NON_NEGATIVE = Interval(0, None)
+#: Limits the sections share beside those of :mod:`.constraints` (each kind declares its own beside its section).
 ERROR_MM = Interval(-10, 10)  # a fixed or true parameter error, mm
 
 #: How many workspace poses a run's scene shows while it computes.

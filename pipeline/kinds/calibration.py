@@ -40,8 +40,9 @@ from ..io.units import COUNT, DEG, MM, TEXT, Metric
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import ERROR_MM, NON_NEGATIVE, POSITIVE, WHEN_SET, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, build_workspace
+from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES
 
 #: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
@@ -58,38 +59,38 @@ ANY_MM = Interval(-1000, 1000)  # a target's offset from E, mm
 SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
 
 
+#: The measurement frames of ``calibration.frame``.
+FRAMES = ("base", "tracker")
+
+
 @dataclass(frozen=True)
 class CalibrationConfig:
     """The ``[calibration]`` table: the method and its options, and either simulated
     measurements (true errors, poses, noise) or a measurement file with a held-out part."""
 
-    method: Method = DEFAULT_METHOD  # the pipeline's choice; calibrate() itself defaults to the paper's method
-    n_poses: int = 30
-    n_validation: int = 100
-    position_noise: float = 0.01
-    orientation_noise: float = 1e-5
-    true_errors: str | dict[str, float] = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}
-    poses: str = "random"  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
-    pool: int = 300
-    max_iter: int = default_of(calibrate, "max_iter")
-    tol: float = default_of(PaperOptions, "tol")
-    loss: Loss = default_of(LMOptions, "loss")
+    method: Method = checked(DEFAULT_METHOD, Choice(METHODS))  # the pipeline's choice; calibrate() itself defaults to the paper's method
+    n_poses: int = checked(30, Number(CALIBRATION_POSES))
+    n_validation: int = checked(100, Number(N_VALIDATION))
+    position_noise: float = checked(0.01, Number(NON_NEGATIVE))
+    orientation_noise: float = checked(1e-5, Number(NON_NEGATIVE))
+    true_errors: str | dict[str, float] = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}: check()
+    poses: str = checked("random", Choice(POSE_SOURCES))  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
+    pool: int = checked(300, Number(CALIBRATION_POSES))
+    max_iter: int = checked(default_of(calibrate, "max_iter"), Number(MAX_ITER))
+    tol: float = checked(default_of(PaperOptions, "tol"), Number(POSITIVE))
+    loss: Loss = checked(default_of(LMOptions, "loss"), Choice(LOSSES))
     # real data: a measurement file (relative to the config) instead of simulated poses
     measurements: str | None = None
-    holdout: float = 0.2  # fraction of the file's poses held out for validation (none below 10 poses)
-    holdout_seed: int = 0  # seed of that split (as ucr3 calibrate --seed)
+    holdout: float = checked(0.2, Number(HOLDOUT))  # fraction of the file's poses held out for validation (none below 10 poses)
+    holdout_seed: int = checked(0, Number(SEED_VALUE))  # seed of that split (as ucr3 calibrate --seed)
     measurements_sha256: str | None = None  # set by the loader: the file's contents are part of the run's identity
     # a laser tracker's file (long format, tracker frame): the registration and the target offsets are identified too
-    frame: str = field(default="base", metadata=WHEN_SET)  # "base" (poses at E, base frame) or "tracker"
+    frame: str = checked("base", Choice(FRAMES), **WHEN_SET)  # "base" (poses at E, base frame) or "tracker"
     targets: dict = field(default_factory=dict, metadata=WHEN_SET)  # {target: [x, y, z]}: approximate offset from E, platform frame, mm
-    position_sigma: float = field(default=default_of(calibrate_tracker, "sigma"), metadata=WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
-    position_sigma_per_m: float = field(default=0.0, metadata=WHEN_SET)  # tracker: b, mm per m of distance from the tracker
-    target_tolerance: float = field(default=1.0, metadata=WHEN_SET)  # tracker: how well the offsets are known, mm (the map prior)
-    orientation_sigma: float = field(default=0.01, metadata=WHEN_SET)  # tracker: a 6-DOF probe's orientation uncertainty, deg
-
-
-#: The measurement frames of ``calibration.frame``.
-FRAMES = ("base", "tracker")
+    position_sigma: float = checked(default_of(calibrate_tracker, "sigma"), Number(POSITIVE), **WHEN_SET)  # tracker: a of the uncertainty a + b x distance, mm
+    position_sigma_per_m: float = checked(0.0, Number(NON_NEGATIVE), **WHEN_SET)  # tracker: b, mm per m of distance from the tracker
+    target_tolerance: float = checked(1.0, Number(POSITIVE), **WHEN_SET)  # tracker: how well the offsets are known, mm (the map prior)
+    orientation_sigma: float = checked(0.01, Number(POSITIVE), **WHEN_SET)  # tracker: a 6-DOF probe's orientation uncertainty, deg
 
 
 #: The records' errors whose convergence the recording shows as log10 series (``convergence/<field>``).
@@ -262,30 +263,14 @@ class CalibrationKind(Kind):
     compared = tuple(Compared(f"/convergence/{error}", f"log10 of the {error.replace('_', ' ')}", "mm") for error in CONVERGENCE)
 
     def check(self, c, k):
-        k["method"] = c.choice("calibration.method", k["method"], METHODS)
-        k["n_poses"] = c.number("calibration.n_poses", k["n_poses"], CALIBRATION_POSES)
-        k["n_validation"] = c.number("calibration.n_validation", k["n_validation"], N_VALIDATION)
-        k["position_noise"] = c.number("calibration.position_noise", k["position_noise"], NON_NEGATIVE)
-        k["orientation_noise"] = c.number("calibration.orientation_noise", k["orientation_noise"], NON_NEGATIVE)
+        k = check_section(c, "calibration", CalibrationConfig, k)
         te = k["true_errors"]
         if isinstance(te, dict):
             k["true_errors"] = c.names("calibration.true_errors", te, lambda kk, x: c.number(kk, x, ERROR_MM))
         else:
             c.choice("calibration.true_errors", te, TRUE_ERRORS)
-        k["poses"] = c.choice("calibration.poses", k["poses"], POSE_SOURCES)
-        k["pool"] = c.number("calibration.pool", k["pool"], CALIBRATION_POSES)
-        k["max_iter"] = c.number("calibration.max_iter", k["max_iter"], MAX_ITER)
-        k["tol"] = c.number("calibration.tol", k["tol"], POSITIVE)
-        k["loss"] = c.choice("calibration.loss", k["loss"], LOSSES)
-        k["holdout"] = c.number("calibration.holdout", k["holdout"], HOLDOUT)
-        k["holdout_seed"] = c.number("calibration.holdout_seed", k["holdout_seed"], SEED_VALUE)
         if k["measurements_sha256"] is not None and c.given("calibration.measurements_sha256"):
             c.fail("calibration.measurements_sha256", "no value: ucr3 sets it from the measurement file", k["measurements_sha256"])
-        k["frame"] = c.choice("calibration.frame", k["frame"], FRAMES)
-        k["position_sigma"] = c.number("calibration.position_sigma", k["position_sigma"], POSITIVE)
-        k["position_sigma_per_m"] = c.number("calibration.position_sigma_per_m", k["position_sigma_per_m"], NON_NEGATIVE)
-        k["target_tolerance"] = c.number("calibration.target_tolerance", k["target_tolerance"], POSITIVE)
-        k["orientation_sigma"] = c.number("calibration.orientation_sigma", k["orientation_sigma"], POSITIVE)
         if not isinstance(k["targets"], dict):
             c.fail("calibration.targets", "a table {target = [x, y, z]} (mm, platform frame, from E)", k["targets"])
         for name, offset in k["targets"].items():

@@ -27,8 +27,9 @@ from ucr3core import (
 from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, Metric
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, show_scene
+from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
+from .constraints import POSITIVE, Choice, Names, Number, check_section, checked
 from .metrics import N_POSES, NOTES, REACH, VOLUME
 from .tolerance import study_distribution
 
@@ -44,15 +45,15 @@ MAX_ITER = Interval(1, 50, integer=True)
 class DesignConfig:
     """The ``[design]`` table: what to meet, with what confidence, at what cost."""
 
-    metric: str = "position_p95"
-    target: float = 0.5
-    confidence: float = 0.95
-    cost: str = "reciprocal"
-    k: dict = field(default_factory=dict)  # {parameter: cost coefficient}, default 1
-    lower: dict = field(default_factory=dict)  # {parameter: smallest tolerance, mm}, default reference / 100
-    upper: dict = field(default_factory=dict)  # {parameter: largest tolerance, mm}, default reference * 100
-    pinned: dict = field(default_factory=dict)  # {parameter: tolerance, mm} the designer cannot change
-    max_iter: int = 10
+    metric: str = checked(default_of(design_tolerances, "metric"), Choice(DESIGN_METRICS))
+    target: float = checked(0.5, Number(POSITIVE))
+    confidence: float = checked(default_of(design_tolerances, "confidence"), Number(CONFIDENCE))
+    cost: str = checked(default_of(design_tolerances, "cost"), Choice(COSTS))
+    k: dict = checked(default_factory=dict, check=Names(Number(POSITIVE)))  # {parameter: cost coefficient}, default 1
+    lower: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: smallest tolerance, mm}, default reference / 100
+    upper: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: largest tolerance, mm}, default reference * 100
+    pinned: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: tolerance, mm} the designer cannot change
+    max_iter: int = checked(default_of(design_tolerances, "max_iter"), Number(MAX_ITER))
     processes: dict = field(default_factory=dict)  # {group: [{name, tolerance (mm), cost}, ...]} with cost = "process"
 
 
@@ -192,17 +193,10 @@ class DesignKind(Kind):
     compared = (Compared("/derived/cost/design"), Compared("/derived/statistic/design_upper_bound"))
 
     def check(self, c, d):
-        d["metric"] = c.choice("design.metric", d["metric"], DESIGN_METRICS)
-        d["target"] = c.number("design.target", d["target"], POSITIVE)
-        d["confidence"] = c.number("design.confidence", d["confidence"], CONFIDENCE)
-        d["cost"] = c.choice("design.cost", d["cost"], COSTS)
-        d["k"] = c.names("design.k", d["k"], lambda key, x: c.number(key, x, POSITIVE))
-        for bound in ("lower", "upper", "pinned"):
-            d[bound] = c.names(f"design.{bound}", d[bound], lambda key, x: c.number(key, x, TOLERANCE_MM))
+        d = check_section(c, "design", DesignConfig, d)
         for name in d["lower"].keys() & d["upper"].keys():
             if d["lower"][name] > d["upper"][name]:
                 c.fail(f"design.lower.{name}", f"at most design.upper.{name} ({d['upper'][name]} mm)", d["lower"][name])
-        d["max_iter"] = c.number("design.max_iter", d["max_iter"], MAX_ITER)
         d["processes"] = self._processes(c, d)
         return DesignConfig(**d)
 

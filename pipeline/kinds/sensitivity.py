@@ -24,8 +24,9 @@ from ..io.units import CI, TEXT, Metric, Unit
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import POSITIVE, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
+from .constraints import POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
 
 CHUNKS = Interval(1, 1000, integer=True)
@@ -35,9 +36,9 @@ CHUNKS = Interval(1, 1000, integer=True)
 class SensitivityConfig:
     """The ``[sensitivity]`` table: the definition of eq. (20), the orientation length, the chunks."""
 
-    definition: Definition = default_of(sensitivity_coefficients, "definition")
-    orientation_length: float | None = None
-    chunks: int = 8
+    definition: Definition = checked(default_of(sensitivity_coefficients, "definition"), Choice(DEFINITIONS))
+    orientation_length: float | None = checked(None, Number(POSITIVE, allow_none=True))
+    chunks: int = checked(8, Number(CHUNKS))
 
 
 class SensitivityKind(Kind):
@@ -86,10 +87,7 @@ class SensitivityKind(Kind):
     compared = (Compared("/running/", "sensitivity percentage of {field}", "%", top=3),)
 
     def check(self, c, s):
-        s["definition"] = c.choice("sensitivity.definition", s["definition"], DEFINITIONS)
-        s["orientation_length"] = c.number("sensitivity.orientation_length", s["orientation_length"], POSITIVE, allow_none=True)
-        s["chunks"] = c.number("sensitivity.chunks", s["chunks"], CHUNKS)
-        return SensitivityConfig(**s)
+        return SensitivityConfig(**check_section(c, "sensitivity", SensitivityConfig, s))
 
     def expected_iterations(self, cfg):
         return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))

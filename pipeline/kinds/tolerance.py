@@ -13,6 +13,7 @@ from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
 from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
 from .build import build_geometry, pose_set
+from .constraints import Choice, Flag, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
 
 #: Poses at which a tolerance run's recording draws the linear error ellipsoids.
@@ -30,14 +31,14 @@ KEEP_ERRORS_UP_TO = 2**21
 class ToleranceConfig:
     """The ``[tolerance]`` table: sample count and batches, the precision to stop at, Sobol indices."""
 
-    n_samples: int = 2000
-    batch_size: int = 250
-    stop_metric: str = "position_p95"
-    stop_half_width: float | None = None
-    sampling: Sampling = default_of(tolerance_study, "sampling")
-    control_variates: bool = default_of(tolerance_study, "control_variates")
-    sobol_samples: int = 128
-    sobol_poses: int = 32
+    n_samples: int = checked(2000, Number(N_SAMPLES))
+    batch_size: int = checked(250, Number(BATCH_SIZE))
+    stop_metric: str = checked(default_of(tolerance_study, "stop_metric"), Choice(STOP_METRICS))
+    stop_half_width: float | None = checked(default_of(tolerance_study, "stop_half_width"), Number(STOP_HALF_WIDTH_RANGE, allow_none=True))
+    sampling: Sampling = checked(default_of(tolerance_study, "sampling"), Choice(SAMPLINGS))
+    control_variates: bool = checked(default_of(tolerance_study, "control_variates"), Flag())
+    sobol_samples: int = checked(default_of(tolerance_study, "sobol_samples"), Number(SOBOL_SAMPLES))  # 0 or a power of 2: check()
+    sobol_poses: int = checked(default_of(tolerance_study, "sobol_poses"), Number(SOBOL_POSES))
     stop_rse: None = None  # replaced by stop_metric and stop_half_width: refused with a message saying so
 
 
@@ -168,8 +169,7 @@ class ToleranceKind(Kind):
     )
 
     def check(self, c, t):
-        t["n_samples"] = c.number("tolerance.n_samples", t["n_samples"], N_SAMPLES)
-        t["batch_size"] = c.number("tolerance.batch_size", t["batch_size"], BATCH_SIZE)
+        t = check_section(c, "tolerance", ToleranceConfig, t)
         if t["stop_rse"] is not None:
             c.fail(
                 "tolerance.stop_rse",
@@ -177,15 +177,8 @@ class ToleranceKind(Kind):
                 '95 % interval; stop_rse = r on the RMS is about stop_metric = "position_rms", stop_half_width = 1.96 r)',
                 t["stop_rse"],
             )
-        t["stop_metric"] = c.choice("tolerance.stop_metric", t["stop_metric"], STOP_METRICS)
-        t["stop_half_width"] = c.number("tolerance.stop_half_width", t["stop_half_width"], STOP_HALF_WIDTH_RANGE, allow_none=True)
-        t["sampling"] = c.choice("tolerance.sampling", t["sampling"], SAMPLINGS)
-        if not isinstance(t["control_variates"], bool):
-            c.fail("tolerance.control_variates", "true or false", t["control_variates"])
-        t["sobol_samples"] = c.number("tolerance.sobol_samples", t["sobol_samples"], SOBOL_SAMPLES)
         if t["sobol_samples"] and t["sobol_samples"] & (t["sobol_samples"] - 1):
             c.fail("tolerance.sobol_samples", "0 or a power of 2", t["sobol_samples"])
-        t["sobol_poses"] = c.number("tolerance.sobol_poses", t["sobol_poses"], SOBOL_POSES)
         return ToleranceConfig(**t)
 
     def expected_iterations(self, cfg):
