@@ -12,10 +12,10 @@ import sys
 
 from ucr3core import METHODS
 
-from .execution.launchers import BACKENDS, DEFAULT_BACKEND
 from .execution.states import RERUN, STATES, RunFailed
 from .io.calibrate import DEFAULT_METHOD
 from .io.files import default_logs
+from .options import BACKENDS, DEFAULT_BACKEND
 from .tracking.store import CATALOG_NAME
 from .views import TABLE_FORMATS
 

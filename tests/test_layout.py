@@ -15,7 +15,7 @@ ALLOWED = {
     "io": set(),
     "tracking": {"io"},
     "kinds": {"tracking", "io"},
-    "config": {"io", "kinds", "execution.launchers"},
+    "config": {"io", "kinds"},
     "execution": {"config", "tracking", "io", "kinds"},
     "views": {"tracking", "io", "kinds"},
     "paper": {"io", "views"},
@@ -193,8 +193,19 @@ def import_cycles(graph):
     return cycles
 
 
+def import_graph(prefixes=("ucr3core", "pipeline", "ucr3")):
+    """``{module: modules it imports at run time}`` of the packages named, a package by its own
+    name (``pipeline.config``, not ``pipeline.config.__init__``)."""
+    graph = {}
+    for path, module in modules():
+        if module.split(".")[0] in prefixes:
+            name = module.removesuffix(".__init__")
+            graph[name] = {m.removesuffix(".__init__") for m in runtime_imports(path, name) if m.split(".")[0] in prefixes} - {name}
+    return graph
+
+
 def core_graph():
-    return {module: {m for m in runtime_imports(path, module) if m.startswith("ucr3core.")} for path, module in modules() if module.startswith("ucr3core.")}
+    return {m: {t for t in targets if t.startswith("ucr3core.")} for m, targets in import_graph(("ucr3core",)).items() if m.startswith("ucr3core.")}
 
 
 def core_imports_past_its_face(files):
@@ -230,6 +241,16 @@ def test_the_core_has_no_import_cycle():
     assert not import_cycles(graph), import_cycles(graph)
     planted = {**graph, "ucr3core.mechanism.fk_constants": {"ucr3core.mechanism.forward"}}  # the kernels' constants importing the solver back
     assert any("ucr3core.mechanism.fk_constants" in c for c in import_cycles(planted))
+
+
+def test_no_module_of_the_project_is_in_an_import_cycle():
+    """Across the core, the pipeline and the ucr3 face, lazy imports in functions included (the
+    overrides and the sweep imported each other until issue 38)."""
+    graph = import_graph()
+    assert graph["pipeline.config.overrides"] >= {"pipeline.config.schema"} and "pipeline.config" in graph  # packages by name
+    assert not import_cycles(graph), import_cycles(graph)
+    planted = {**graph, "pipeline.config.schema": graph["pipeline.config.schema"] | {"pipeline.config.sweep"}}
+    assert any("pipeline.config.schema" in c and "pipeline.config.sweep" in c for c in import_cycles(planted))
 
 
 #: What each wing of ucr3core/ may import of the others (its docstring says the same); every wing
@@ -396,3 +417,16 @@ def test_the_checks_see_a_violation(tmp_path):
     assert any("pipeline.execution" in f for f in layer_violations(files, "views"))
     clean = [(path, "pipeline.views.queries")]
     assert not private_imports(clean) and not private_attributes(clean) and not layer_violations(clean, "views")
+
+
+def test_the_pipeline_floor_table_says_what_the_layers_may_import():
+    """``pipeline/__init__.py``'s table lists, per subpackage, the layers :data:`ALLOWED` gives it."""
+    import re
+
+    doc = ast.get_docstring(ast.parse((ROOT / "pipeline" / "__init__.py").read_text(encoding="utf-8"))) or ""
+    entries = re.split(r":mod:`pipeline\.(\w+)`", doc)[1:]
+    said = {}
+    for name, text in zip(entries[::2], entries[1::2]):
+        groups = re.findall(r"\(([a-z, ]+)\)", text.split("=====")[0])
+        said[name] = set(groups[-1].split(", ")) if groups else set()
+    assert {name: said.get(name) for name in ALLOWED} == ALLOWED

@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from pipeline import options as pipeline_options
 from pipeline.cli import build_parser
 from pipeline.config import schema
 from pipeline.config.load import load_campaign
@@ -32,7 +33,7 @@ def test_cli_choices_are_the_declared_lists():
     parser = build_parser()
     assert choices(parser, "calibrate", "--method").choices is options.METHODS
     assert choices(parser, "calibrate", "--method").default == DEFAULT_METHOD == CalibrationConfig.method
-    assert choices(parser, "run", "--backend").choices is launchers.BACKENDS
+    assert choices(parser, "run", "--backend").choices is pipeline_options.BACKENDS
 
 
 def _toml(value):
@@ -100,8 +101,8 @@ def test_config_defaults_are_the_cores():
     for f in ("metric", "confidence", "cost", "max_iter"):
         assert getattr(DesignConfig, f) == design[f].default, f
     assert CalibrationConfig.tol == PaperOptions.tol and CalibrationConfig.loss == LMOptions.loss
-    assert schema.ExecutionConfig.backend == launchers.DEFAULT_BACKEND
-    assert set(launchers.LAUNCHERS) == set(launchers.BACKENDS)
+    assert schema.ExecutionConfig.backend == pipeline_options.DEFAULT_BACKEND
+    assert set(launchers.LAUNCHERS) == set(pipeline_options.BACKENDS)
 
 
 @pytest.mark.parametrize(

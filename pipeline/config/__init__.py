@@ -7,7 +7,7 @@ sweep expansion, run identity and seeds (:mod:`.sweep`) and the loading of a
 file into a :class:`~.load.Campaign` (:mod:`.load`). It may import
 :mod:`ucr3core` (whose option lists and defaults it derives its checks from),
 :mod:`pipeline.kinds` (each kind's section and checks, asked by name),
-:mod:`pipeline.io` and the launcher names of :mod:`pipeline.execution.launchers`;
+:mod:`pipeline.io` and :mod:`pipeline.options` (the launcher backends);
 nothing past the loader sees a string-keyed config dict.
 """
 

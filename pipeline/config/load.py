@@ -17,13 +17,13 @@ from typing import Any
 
 from ucr3core import Interval
 
-from ..execution.launchers import BACKENDS
 from ..io.files import MAX_DEPTH, MAX_NAME, PathLike, quoted, read_bounded, too_deep, valid_name
 from ..kinds import registry
 from ..kinds.build import unreachable
+from ..options import BACKENDS
 from .overrides import apply_overrides
-from .schema import Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sections, sweepable
-from .sweep import RunSpec, Sweep, set_dotted
+from .schema import Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sections, set_dotted, sweepable
+from .sweep import RunSpec, Sweep
 
 OWN_TABLES = ("experiment", "sweep", "execution")
 

@@ -21,8 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..io.files import MAX_DEPTH, quoted, too_deep
-from .schema import ConfigError, sweepable
-from .sweep import set_dotted
+from .schema import ConfigError, set_dotted, sweepable
 
 _OPEN, _CLOSE = "[{", "]}"
 

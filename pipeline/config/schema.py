@@ -33,11 +33,11 @@ from ucr3core import (
     tolerance_study,
 )
 
-from ..execution.launchers import DEFAULT_BACKEND, Backend
 from ..io.files import QUOTE_CHARS, quoted
 from ..kinds import registry
 from ..kinds.base import ERROR_MM, default_of
 from ..kinds.constraints import ANY, NON_NEGATIVE, POSITIVE, Choice, Names, Number, Pair, check_section, checked
+from ..options import DEFAULT_BACKEND, Backend
 
 
 class ConfigError(ValueError):
@@ -232,6 +232,18 @@ class Checker:
                 self.fail(f"{key}.{name}", f"a parameter name of {list(PARAM_NAMES)}", name)
             value_check(f"{key}.{name}", x)
         return dict(sorted(v.items()))
+
+
+def set_dotted(cfg: dict, key: str, value) -> None:
+    """Set ``cfg["a"]["b"] = value`` for ``key = "a.b"`` (tables created as needed); a
+    :class:`~pipeline.config.ConfigError` when a part of the key is a value, not a table."""
+    parts = key.split(".")
+    node = cfg
+    for i, p in enumerate(parts[:-1]):
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"'{key}': '{'.'.join(parts[: i + 1])}' is a value ({quoted(node)}), not a table: nothing can be set below it", key, value)
+    node[parts[-1]] = value
 
 
 def run_config(raw: dict, path) -> RunConfig:

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from ..io.files import quoted
 from ..io.jsonio import canonical_json
 from . import schema
-from .schema import RunConfig
+from .overrides import parse_override
+from .schema import RunConfig, set_dotted
 
 
 @dataclass(frozen=True)
@@ -211,24 +211,10 @@ def typed(point: tuple, resolved: dict) -> tuple:
     return tuple(out)
 
 
-def set_dotted(cfg: dict, key: str, value) -> None:
-    """Set ``cfg["a"]["b"] = value`` for ``key = "a.b"`` (tables created as needed); a
-    :class:`~pipeline.config.schema.ConfigError` when a part of the key is a value, not a table."""
-    parts = key.split(".")
-    node = cfg
-    for i, p in enumerate(parts[:-1]):
-        node = node.setdefault(p, {})
-        if not isinstance(node, dict):
-            raise schema.ConfigError(f"'{key}': '{'.'.join(parts[: i + 1])}' is a value ({quoted(node)}), not a table: nothing can be set below it", key, value)
-    node[parts[-1]] = value
-
-
 def overridden_values(campaign, data: dict, swept: dict) -> tuple:
     """The keys a campaign's command-line overrides set to one value (not the sweep's, not a
     swept key) with the value the run's config holds (``data``: its
     :meth:`~pipeline.config.schema.RunConfig.to_dict`), ``((dotted key, value), ...)``."""
-    from .overrides import parse_override
-
     out = []
     for text in getattr(campaign, "overrides", ()) or ():
         o = parse_override(text)

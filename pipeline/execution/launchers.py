@@ -13,19 +13,13 @@ import contextlib
 import sys
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any, ClassVar, Literal
-
-from ucr3core import literal_options
+from typing import Any, ClassVar
 
 from ..io.files import quoted
+from ..options import BACKENDS, Backend
 
-#: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
-Backend = Literal["loky", "dask", "sequential"]
-BACKENDS = literal_options(Backend)
 #: The Dask event topic of the progress inside runs.
 PROGRESS_TOPIC = "ucr3-progress"
-#: The backend of a campaign that names none.
-DEFAULT_BACKEND: Backend = "loky"
 
 
 def current_dask_task():

@@ -28,10 +28,11 @@ from ucr3core import ensure_compiled
 
 from ..config import Campaign, RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path
+from ..options import Backend
 from ..tracking.catalog import Catalog
 from ..tracking.fingerprint import core_fingerprint
 from ..tracking.store import CATALOG_NAME, ERROR_NAME, campaign_table, commit_run, is_complete, read_result, recover_commits, result_damage, write_table
-from .launchers import Backend, check_scheduler, make_launcher
+from .launchers import check_scheduler, make_launcher
 from .progress import CampaignProgress
 from .states import Rerun, check_rerun, redo
 from .worker import RunReturn, code_version, compute_run, indexed_run, worker_name

@@ -37,6 +37,14 @@ class Constraint(Protocol):
 
 
 class _Refused:
+    """The refusal of a constraint whose message names the key itself."""
+
+    def invalid(self) -> Any:
+        raise NotImplementedError
+
+    def expected(self) -> str:
+        raise NotImplementedError
+
     def refusal(self, key):
         """``(key named, expected, received)`` of the message that refuses :meth:`invalid` at ``key``."""
         return key, self.expected(), self.invalid()

@@ -1,0 +1,14 @@
+"""The pipeline's own option lists, declared once for the command line, the experiment
+files' ``[execution]`` table and the launchers (as :mod:`ucr3core.options` declares the
+core's): the joblib backends a campaign runs on. Imports nothing of the pipeline, so that
+every layer may read it and the command line parses without loading the launchers."""
+
+from typing import Literal
+
+from ucr3core import literal_options
+
+#: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
+Backend = Literal["loky", "dask", "sequential"]
+BACKENDS = literal_options(Backend)
+#: The backend of a campaign that names none.
+DEFAULT_BACKEND: Backend = "loky"
