@@ -71,16 +71,15 @@ def _plan(args):
     return EXIT_OK
 
 
-def _within(module, name):
-    """An option's type: an integer in the interval ``name`` of ``module`` (relative to this
-    package), the range of the file's key the option stands for, imported when it is parsed."""
+def _integer_in(interval_of):
+    """An option's type: an integer in the interval ``interval_of()`` gives, the range of the
+    file's key the option stands for, looked up when the option is parsed (so that parsing
+    loads nothing the option does not need)."""
 
     def parse(text):
-        import importlib
-
         from .io.files import quoted
 
-        interval = getattr(importlib.import_module(module, __package__), name)
+        interval = interval_of()
         try:
             n = int(text)
         except ValueError:
@@ -92,8 +91,26 @@ def _within(module, name):
     return parse
 
 
-_jobs = _within(".config.load", "N_JOBS")  # execution.n_jobs
-_max_iter = _within(".kinds.calibration", "MAX_ITER")  # calibration.max_iter
+def _field_range(section, name):
+    """The interval of the field ``name`` of the run kind's section ``section`` (its constraint,
+    :mod:`pipeline.kinds.constraints`): asked of the kind, not retyped."""
+    import dataclasses
+
+    from .kinds import registry
+    from .kinds.constraints import constraint_of
+
+    config = next(k.config for k in registry.all_kinds() if k.section == section and k.config is not None)
+    return constraint_of(next(f for f in dataclasses.fields(config) if f.name == name)).interval
+
+
+def _n_jobs_range():
+    from .config.load import N_JOBS
+
+    return N_JOBS
+
+
+_jobs = _integer_in(_n_jobs_range)  # execution.n_jobs
+_max_iter = _integer_in(lambda: _field_range("calibration", "max_iter"))  # calibration.max_iter
 
 
 def _run(args):

@@ -7,8 +7,8 @@ from typing import Literal
 
 from ucr3core import literal_options
 
-#: The launcher backends (``execution.backend``, ``ucr3 run --backend``).
-Backend = Literal["loky", "dask", "sequential"]
-BACKENDS = literal_options(Backend)
+#: The launcher backends (``execution.backend``, ``ucr3 run --backend``; the core's ``Backend`` is forward kinematics' numba or NumPy).
+LauncherBackend = Literal["loky", "dask", "sequential"]
+BACKENDS = literal_options(LauncherBackend)
 #: The backend of a campaign that names none.
-DEFAULT_BACKEND: Backend = "loky"
+DEFAULT_BACKEND: LauncherBackend = "loky"

@@ -37,7 +37,7 @@ from ..io.files import QUOTE_CHARS, quoted
 from ..kinds import registry
 from ..kinds.base import ERROR_MM, default_of
 from ..kinds.constraints import ANY, NON_NEGATIVE, POSITIVE, Choice, Names, Number, Pair, check_section, checked
-from ..options import DEFAULT_BACKEND, Backend
+from ..options import DEFAULT_BACKEND, LauncherBackend
 
 
 class ConfigError(ValueError):
@@ -116,7 +116,7 @@ class ExecutionConfig:
     """The ``[execution]`` table: how a campaign runs (not part of any run's identity)."""
 
     n_jobs: int = 2
-    backend: Backend = DEFAULT_BACKEND
+    backend: LauncherBackend = DEFAULT_BACKEND
     scheduler: str | None = None
     threads_per_run: int | None = None  # numba threads in each run (default: cores // n_jobs)
 

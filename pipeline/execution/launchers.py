@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any, ClassVar
 
 from ..io.files import quoted
-from ..options import BACKENDS, Backend
+from ..options import BACKENDS, LauncherBackend
 
 #: The Dask event topic of the progress inside runs.
 PROGRESS_TOPIC = "ucr3-progress"
@@ -182,7 +182,7 @@ def check_scheduler(address: str, explicit: bool, timeout: float = 5.0) -> None:
             raise ValueError(f"The Dask scheduler {address} does not answer ({exc}); start it (dask scheduler) or check the address") from None
 
 
-def make_launcher(backend: Backend, n_jobs: int, scheduler: str | None = None) -> Launcher:
+def make_launcher(backend: LauncherBackend, n_jobs: int, scheduler: str | None = None) -> Launcher:
     """The launcher of ``backend``; one local job (``n_jobs=1``: one worker asked for, or one run
     to compute) runs sequentially, in this process."""
     if backend == "loky" and n_jobs == 1:

@@ -28,7 +28,7 @@ from ucr3core import ensure_compiled
 
 from ..config import Campaign, RunSpec, load_campaign
 from ..io.files import PathLike, atomic_path
-from ..options import Backend
+from ..options import LauncherBackend
 from ..tracking.catalog import Catalog
 from ..tracking.fingerprint import core_fingerprint
 from ..tracking.store import CATALOG_NAME, ERROR_NAME, campaign_table, commit_run, is_complete, read_result, recover_commits, result_damage, write_table
@@ -194,7 +194,7 @@ class Launch:
     """How :func:`run_campaign` runs a campaign's pending runs (its options, checked)."""
 
     n_jobs: int
-    backend: Backend
+    backend: LauncherBackend
     scheduler: str | None
     progress: bool
     live: str | None
@@ -220,7 +220,7 @@ def run_campaign(
     logs_root: PathLike = "logs",
     *,
     n_jobs: int | None = None,
-    backend: Backend | None = None,
+    backend: LauncherBackend | None = None,
     scheduler: str | None = None,
     progress: bool = True,
     live: str | None = None,
@@ -244,7 +244,7 @@ def run_campaign(
     campaign = as_campaign(config_path, overrides)
     ex = campaign.execution
     n_jobs = ex.n_jobs if n_jobs is None else int(n_jobs)
-    launcher_backend: Backend = backend or ex.backend
+    launcher_backend: LauncherBackend = backend or ex.backend
     explicit_scheduler = scheduler is not None
     scheduler = scheduler or ex.scheduler
     if n_jobs < 1:

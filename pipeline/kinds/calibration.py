@@ -53,7 +53,7 @@ POSE_SOURCES = ("random", "paper", *INDICES)
 TRUE_ERRORS = ("random", "paper")
 CALIBRATION_POSES = Interval(4, 100000, integer=True)
 N_VALIDATION = Interval(0, 100000, integer=True)
-MAX_ITER = Interval(1, 10000, integer=True)
+MAX_ITER_RANGE = Interval(1, 10000, integer=True)
 HOLDOUT = Interval(0, 1, "left")  # [0, 1)
 ANY_MM = Interval(-1000, 1000)  # a target's offset from E, mm
 SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
@@ -76,7 +76,7 @@ class CalibrationConfig:
     true_errors: str | dict[str, float] = "random"  # "random" (uniform within the tolerances), "paper", or {name: mm}: check()
     poses: str = checked("random", Choice(POSE_SOURCES))  # "random", "paper" (Table 3), or an index "O1".."O4" (selected from a pool)
     pool: int = checked(300, Number(CALIBRATION_POSES))
-    max_iter: int = checked(default_of(calibrate, "max_iter"), Number(MAX_ITER))
+    max_iter: int = checked(default_of(calibrate, "max_iter"), Number(MAX_ITER_RANGE))
     tol: float = checked(default_of(PaperOptions, "tol"), Number(POSITIVE))
     loss: Loss = checked(default_of(LMOptions, "loss"), Choice(LOSSES))
     # real data: a measurement file (relative to the config) instead of simulated poses

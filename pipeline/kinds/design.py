@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 CONFIDENCE = Interval(0.5, 0.999)
 TOLERANCE_MM = Interval(0, 10, "neither")
-MAX_ITER = Interval(1, 50, integer=True)
+MAX_ITER_RANGE = Interval(1, 50, integer=True)
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class DesignConfig:
     lower: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: smallest tolerance, mm}, default reference / 100
     upper: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: largest tolerance, mm}, default reference * 100
     pinned: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: tolerance, mm} the designer cannot change
-    max_iter: int = checked(default_of(design_tolerances, "max_iter"), Number(MAX_ITER))
+    max_iter: int = checked(default_of(design_tolerances, "max_iter"), Number(MAX_ITER_RANGE))
     processes: dict = field(default_factory=dict)  # {group: [{name, tolerance (mm), cost}, ...]} with cost = "process"
 
 

@@ -21,7 +21,7 @@ from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from ucr3core import matrix_from_quaternion
+from ucr3core import matrix_from_quaternion, quaternion_xyzw_from_wxyz
 
 #: The most points drawn as spheres in the scene (a real-data calibration can have 100,000s of
 #: poses: one protobuf sphere each would take gigabytes and no viewer draws them usefully);
@@ -42,8 +42,8 @@ COLORS = {
 
 
 def xyzw(q):
-    """Foxglove / rerun quaternion order from the project's scalar-first ``q``."""
-    return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+    """Foxglove / rerun quaternion order from the project's scalar-first ``q`` (4,), as floats."""
+    return [float(v) for v in quaternion_xyzw_from_wxyz(q)]
 
 
 def manipulator_points(geometry, pose):

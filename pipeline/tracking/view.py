@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ucr3core import quaternion_from_matrix
+from ucr3core import quaternion_from_matrix, quaternion_xyzw_from_wxyz
 
 #: The colour map of coloured points (perceptually uniform, readable in grey).
 COLORMAP = "viridis"
@@ -115,4 +115,4 @@ class RunView:
         w, V = np.linalg.eigh(np.asarray(cov, dtype=float))
         V = V * np.where(np.linalg.det(V) < 0, -1.0, 1.0)[:, None, None]  # proper rotations
         q = quaternion_from_matrix(V)
-        return np.asarray(centers, dtype=float), level * np.sqrt(np.maximum(w, 0.0)), q[:, [1, 2, 3, 0]]
+        return np.asarray(centers, dtype=float), level * np.sqrt(np.maximum(w, 0.0)), quaternion_xyzw_from_wxyz(q)

@@ -17,6 +17,7 @@ from .quaternions import (
     quaternion_from_rotation_vector,
     quaternion_inverse,
     quaternion_product,
+    quaternion_xyzw_from_wxyz,
     rotation_angle,
     rotation_vector_from_quaternion,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "quaternion_from_rotation_vector",
     "quaternion_inverse",
     "quaternion_product",
+    "quaternion_xyzw_from_wxyz",
     "rotation_angle",
     "rotation_vector_from_quaternion",
     "solve_perturbed",

@@ -207,6 +207,23 @@ def quaternion_inverse(q: ArrayLike) -> np.ndarray:
     return quaternion_conjugate(q) / np.sum(q * q, axis=-1, keepdims=True)
 
 
+def quaternion_xyzw_from_wxyz(q: ArrayLike) -> np.ndarray:
+    """The scalar-last order of rerun, Foxglove and scipy from this project's scalar-first one
+    (pytransform3d's ``quaternion_xyzw_from_wxyz``).
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 4)
+        ``[q0, q1, q2, q3]``, scalar first.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``[q1, q2, q3, q0]``.
+    """
+    return np.asarray(q, dtype=float)[..., [1, 2, 3, 0]]
+
+
 def quaternion_from_rotation_vector(theta: ArrayLike) -> np.ndarray:
     """Exponential map: the unit quaternion of the rotation vector ``theta``.
 
