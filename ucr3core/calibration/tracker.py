@@ -186,6 +186,53 @@ class TrackerCalibration:
     orientation_rms_after: float = float("nan")
 
 
+def _iteration_record(it, now, before, rms, step, rank) -> dict:
+    """An iteration's record of :func:`calibrate_tracker`: the fit and the change from the start,
+    split by parameter kind (``now``, ``before``: ``(geometry, setup)``, the iterate and the start)."""
+    (g, st), (start, first) = now, before
+    turn = rotation_angle_deg(st.rotation @ first.rotation.T)
+    probes = {}
+    if len(st.probes):
+        turned = np.degrees(scipy_rotation().from_matrix(st.mounts @ np.swapaxes(first.mounts, -1, -2)).magnitude())
+        probes = {"orientation_rms_deg": rms[1], "mounts_turn_deg": float(turned.max())}
+    return {
+        "iteration": it,
+        "rms_mm": rms[0],
+        "step_norm": float(np.linalg.norm(step)),
+        "rank": rank,
+        "structure_change_mm": float(np.sqrt(np.mean((g.errors - start.errors) ** 2))),
+        "registration_shift_mm": float(np.linalg.norm(st.translation - first.translation)),
+        "registration_turn_deg": float(turn),
+        "offsets_change_mm": float(np.sqrt(np.mean((st.offsets - first.offsets) ** 2))),
+        **probes,
+    }
+
+
+def _rank_null_space_covariance(system, rcond, prior=None):
+    """``(rank, null space of the column-normalised R (P, P - rank), column norms (P,), covariance
+    (P, P))`` of a reduced system; with a MAP ``prior`` (P,) (inf: no prior) the posterior's
+    covariance, else the least-squares one scaled by the residual variance."""
+    from .reduced import column_norms
+
+    P = system.R.shape[1]
+    c = column_norms(system.R)
+    _, s, Vt = np.linalg.svd(system.R / c, full_matrices=False)
+    rank = int(np.count_nonzero(s > rcond * s[0]))
+    null_normalised = Vt[rank:].T if rank < P else np.zeros((P, 0))
+    if Vt.shape[0] < P:  # the rows of R can be fewer than P: the null space is then all of it beyond the rows
+        import scipy.linalg
+
+        null_normalised = scipy.linalg.null_space(Vt[:rank])
+    if prior is not None:
+        rows = np.isfinite(prior)
+        covariance = np.linalg.inv(system.R.T @ system.R + np.diag(np.where(rows, 1.0 / np.where(rows, prior, 1.0) ** 2, 0.0)))
+    else:
+        dof = system.rows - rank
+        V = Vt[:rank].T
+        covariance = ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c) * (system.rss / dof if dof > 0 else np.nan)
+    return rank, null_normalised, c, covariance
+
+
 def calibrate_tracker(
     start: Geometry,
     setup: TrackerSetup,
@@ -287,23 +334,7 @@ def calibrate_tracker(
         return g.perturbed(step[:N_PARAMS]), st.stepped(step[N_PARAMS:])
 
     def record(it, g, st, rms, step, rank):
-        """An iteration's record: the fit and the change from the start, split by parameter kind."""
-        turn = rotation_angle_deg(st.rotation @ first.rotation.T)
-        probes = {}
-        if n_mounts:
-            turned = np.degrees(scipy_rotation().from_matrix(st.mounts @ np.swapaxes(first.mounts, -1, -2)).magnitude())
-            probes = {"orientation_rms_deg": rms[1], "mounts_turn_deg": float(turned.max())}
-        return {
-            "iteration": it,
-            "rms_mm": rms[0],
-            "step_norm": float(np.linalg.norm(step)),
-            "rank": rank,
-            "structure_change_mm": float(np.sqrt(np.mean((g.errors - start.errors) ** 2))),
-            "registration_shift_mm": float(np.linalg.norm(st.translation - first.translation)),
-            "registration_turn_deg": float(turn),
-            "offsets_change_mm": float(np.sqrt(np.mean((st.offsets - first.offsets) ** 2))),
-            **probes,
-        }
+        return _iteration_record(it, (g, st), (start, first), rms, step, rank)
 
     geometry, guess = start, None
     system, guess, rms = evaluate(geometry, setup, guess)
@@ -343,23 +374,8 @@ def calibrate_tracker(
         it += 1
     history.append(record(it, geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))
     data_system = system_at(geometry, setup, guess)[0] if method == "map" else system
-    c = column_norms(data_system.R)
-    _, s, Vt = np.linalg.svd(data_system.R / c, full_matrices=False)
-    rank = int(np.count_nonzero(s > rcond * s[0]))
-    null_normalised = Vt[rank:].T if rank < len(names) else np.zeros((len(names), 0))
-    # the rows of R can be fewer than P: the null space is then all of it beyond the rows
-    if Vt.shape[0] < len(names):
-        import scipy.linalg
-
-        null_normalised = scipy.linalg.null_space(Vt[:rank])
+    rank, null_normalised, c, covariance = _rank_null_space_covariance(data_system, rcond, prior if method == "map" else None)
     null = null_normalised / c[:, None]
-    if method == "map":
-        rows = np.isfinite(prior)
-        covariance = np.linalg.inv(data_system.R.T @ data_system.R + np.diag(np.where(rows, 1.0 / np.where(rows, prior, 1.0) ** 2, 0.0)))
-    else:
-        dof = data_system.rows - rank
-        V = Vt[:rank].T
-        covariance = ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c) * (data_system.rss / dof if dof > 0 else np.nan)
     return TrackerCalibration(
         geometry=geometry,
         setup=setup,

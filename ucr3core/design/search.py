@@ -203,6 +203,55 @@ def _cost_interval(model, propose, step: float, value: float, ci: tuple) -> tupl
     return (float(cheap), float(model.total(propose(step * value / high))))
 
 
+def _design_bounds(geometry, cost, processes, k, reference, lower, upper):
+    """``(reference, k, lower, upper)`` (23,) of a design, checked: the reference tolerances (default
+    Table 1's), the cost coefficients (default 1) and the bounds (default reference / 100 and x 100;
+    with processes, none), a parameter without tolerance held at 0."""
+    ref = geometry.tolerances.astype(float) if reference is None else np.asarray(reference, dtype=float)
+    coeff = np.ones(N_PARAMS) if k is None else np.asarray(k, dtype=float)
+    if (cost == "process") != (processes is not None):
+        raise ValueError(f"The 'processes' argument must be given with cost='process', and only then; got cost={cost!r}")
+    by_process = processes is not None
+    lo = (np.zeros(N_PARAMS) if by_process else ref / 100) if lower is None else np.asarray(lower, dtype=float)
+    hi = (np.full(N_PARAMS, np.inf) if by_process else ref * 100) if upper is None else np.asarray(upper, dtype=float)
+    for name, v in (("reference", ref), ("k", coeff), ("lower", lo), ("upper", hi)):
+        if v.shape != (N_PARAMS,) or not np.all(np.isfinite(v) | (v == np.inf if name == "upper" else False)) or np.any(v < 0):
+            raise ValueError(f"The '{name}' argument must be 23 finite non-negative values; got {v}")
+    if np.any(lo > hi):
+        i = int(np.flatnonzero(lo > hi)[0])
+        raise ValueError(f"The bounds of {PARAM_NAMES[i]} are crossed: lower {lo[i]} > upper {hi[i]} mm")
+    free = ref > 0
+    return ref, coeff, np.where(free, np.maximum(lo, 1e-12), 0.0), np.where(free, hi, 0.0)
+
+
+def _record(iteration, phase, step, cost, linear, value, ci, bound, target, t) -> dict:
+    """The history record of one Monte Carlo check of a design's tolerances ``t`` (23,)."""
+    return {
+        "iteration": iteration,
+        "phase": phase,
+        "step": step,
+        "cost": cost,
+        "linear": linear,
+        "achieved": value,
+        "achieved_ci_low": ci[0],
+        "achieved_ci_high": ci[1],
+        "upper_bound": bound,
+        "target": target,
+        "meets_target": bool(bound <= target),
+        **{f"tol_{n}": float(v) for n, v in zip(PARAM_NAMES, t)},
+    }
+
+
+def _not_met(target, unit, confidence, bound, at_tightest, by_process) -> str:
+    """The note of a design whose upper bound stays above the target."""
+    where = "its tightest process" if by_process else "its lower bound"
+    return f"the target {target:g} {unit} is not met with {confidence:.0%} confidence " + (
+        f"even with every tolerance at {where} (upper bound {bound:.4g} {unit}): lower the bounds or pins"
+        if at_tightest
+        else f"at the last iterate (upper bound {bound:.4g} {unit}): take more samples for a narrower interval, or more iterations"
+    )
+
+
 def design_tolerances(
     geometry: Geometry,
     lengths: ArrayLike,
@@ -279,21 +328,9 @@ def design_tolerances(
     if not (0.5 <= float(confidence) <= 0.999):
         raise ValueError(f"The 'confidence' parameter must be in [0.5, 0.999]; got {confidence!r}")
     lengths = check_lengths(lengths)
-    ref = geometry.tolerances.astype(float) if reference is None else np.asarray(reference, dtype=float)
-    coeff = np.ones(N_PARAMS) if k is None else np.asarray(k, dtype=float)
-    if (cost == "process") != (processes is not None):
-        raise ValueError(f"The 'processes' argument must be given with cost='process', and only then; got cost={cost!r}")
+    ref, coeff, lo, hi = _design_bounds(geometry, cost, processes, k, reference, lower, upper)
     by_process = processes is not None
-    lo = (np.zeros(N_PARAMS) if by_process else ref / 100) if lower is None else np.asarray(lower, dtype=float)
-    hi = (np.full(N_PARAMS, np.inf) if by_process else ref * 100) if upper is None else np.asarray(upper, dtype=float)
-    for name, v in (("reference", ref), ("k", coeff), ("lower", lo), ("upper", hi)):
-        if v.shape != (N_PARAMS,) or not np.all(np.isfinite(v) | (v == np.inf if name == "upper" else False)) or np.any(v < 0):
-            raise ValueError(f"The '{name}' argument must be 23 finite non-negative values; got {v}")
-    if np.any(lo > hi):
-        i = int(np.flatnonzero(lo > hi)[0])
-        raise ValueError(f"The bounds of {PARAM_NAMES[i]} are crossed: lower {lo[i]} > upper {hi[i]} mm")
     free = ref > 0  # a parameter with no tolerance stays exact
-    lo, hi = np.where(free, np.maximum(lo, 1e-12), 0.0), np.where(free, hi, 0.0)
     table = ProcessTable.of(processes, coeff, lo, hi, np.where(~free | (lo == hi), lo, np.nan)) if processes is not None else None
     model: CostModel | ProcessTable = table if table is not None else CostModel(cost, coeff, np.where(free, ref, 1.0))
     tightest = table.extreme(True) if table is not None else lo
@@ -310,14 +347,15 @@ def design_tolerances(
     linear = LinearModel.of(geometry, nominal_poses, distribution, n_linear, lin_rng)
     history: list[dict] = []
 
-    def measure(t, phase, step):
-        study = tolerance_study(
+    def study_of(t):  # the Monte Carlo of tolerances t, on the same dice every time
+        dice = np.random.default_rng(np.random.SeedSequence(mc_seed.entropy, spawn_key=mc_seed.spawn_key))
+        return tolerance_study(
             geometry,
             lengths,
             n_samples,
             t,
             distribution,
-            rng=np.random.default_rng(np.random.SeedSequence(mc_seed.entropy, spawn_key=mc_seed.spawn_key)),  # the same dice every time
+            rng=dice,
             batch_size=batch_size,
             nominal_poses=nominal_poses,
             pose_ids=pose_ids,
@@ -326,21 +364,11 @@ def design_tolerances(
             sobol_samples=0,
             keep_errors=metric.endswith("max_p95"),
         )
+
+    def measure(t, phase, step):
+        study = study_of(t)
         value, ci, bound = upper_confidence_bound(study, metric, confidence, pose_variance)
-        record = {
-            "iteration": len(history),
-            "phase": phase,
-            "step": step,
-            "cost": model.total(t),
-            "linear": linear.value(t, metric),
-            "achieved": value,
-            "achieved_ci_low": ci[0],
-            "achieved_ci_high": ci[1],
-            "upper_bound": bound,
-            "target": target,
-            "meets_target": bool(bound <= target),
-            **{f"tol_{n}": float(v) for n, v in zip(PARAM_NAMES, t)},
-        }
+        record = _record(len(history), phase, step, model.total(t), linear.value(t, metric), value, ci, bound, target, t)
         history.append(record)
         if callback is not None:
             callback(record)
@@ -351,17 +379,7 @@ def design_tolerances(
     step, t, (bound, value, ci, study) = _meet(target, max_iter, design, lambda t, step: measure(t, "design", step), discrete=by_process)
     cost_ci = _cost_interval(model, design, step, value, ci)
     linear_t, linear_bound, n_design = design(1.0), history[0]["upper_bound"], len(history)  # the first check is the linear optimum's
-    notes = []
-    if bound > target:
-        where = "its tightest process" if by_process else "its lower bound"
-        notes.append(
-            f"the target {target:g} {unit} is not met with {confidence:.0%} confidence "
-            + (
-                f"even with every tolerance at {where} (upper bound {bound:.4g} {unit}): lower the bounds or pins"
-                if np.array_equal(t, tightest)
-                else f"at the last iterate (upper bound {bound:.4g} {unit}): take more samples for a narrower interval, or more iterations"
-            )
-        )
+    notes = [_not_met(target, unit, confidence, bound, np.array_equal(t, tightest), by_process)] if bound > target else []
     # the uniform design: the reference times one factor (within the bounds: a pinned parameter stays pinned;
     # with processes, each parameter's cheapest process that holds its scaled reference tolerance)
     uniform = lambda s: table.holding(ref * s) if table is not None else np.clip(ref * s, lo, hi)  # noqa: E731
