@@ -11,6 +11,15 @@ from ucr3core import PARAM_NAMES, Geometry, Workspace
 DATA = pathlib.Path(__file__).parent / "data"
 
 
+@pytest.fixture
+def small(tmp_path):
+    """The experiment file of the small tolerance campaign (4 runs: two eta, two scales) in the
+    test's folder (:data:`tests.factory.TOLERANCE`)."""
+    from tests.factory import TOLERANCE, write
+
+    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
+
+
 def reference_name(name):
     """Column of the reference CSV for a parameter name (``a1_x`` -> ``dE_a_x1``)."""
     if name[0] in "aA" and "_" in name:

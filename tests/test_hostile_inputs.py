@@ -20,11 +20,6 @@ from ucr3core import PARAM_NAMES
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "data" / "robot_measurements.csv"
 
 
-@pytest.fixture
-def small(tmp_path):
-    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
-
-
 @pytest.mark.parametrize(
     "text, message",
     [

@@ -15,11 +15,6 @@ from pipeline.tracking.fingerprint import ENV
 from tests.factory import TOLERANCE, tree, write
 
 
-@pytest.fixture
-def small(tmp_path):
-    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
-
-
 def test_an_override_is_the_same_as_editing_the_file(tmp_path, small):
     edited = write(tmp_path, TOLERANCE.format(name="small", extra="").replace("n_samples = 48", "n_samples = 32"), name="edited.toml")
     by_override = load_campaign(small, ["tolerance.n_samples=32"])

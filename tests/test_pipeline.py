@@ -24,11 +24,6 @@ from tests.factory import TOLERANCE, write
 from ucr3core import Geometry, Workspace, forward_kinematics, inverse_kinematics
 
 
-@pytest.fixture
-def small(tmp_path):
-    return write(tmp_path, TOLERANCE.format(name="small", extra=""))
-
-
 def test_table_has_one_row_per_run_with_the_right_values(tmp_path, small):
     report = run_campaign(small, logs_root=tmp_path / "logs", n_jobs=2, progress=False)
     assert report.ok and report.n_runs == 4 and report.n_completed == 4
