@@ -428,9 +428,7 @@ def _parser(LOGS):
     cp.add_argument("--campaign", help="compare the runs of this campaign (every complete run; --last for its latest invocation's)")
     cp.add_argument("--last", action="store_true", help="with --campaign: only the runs of its latest ucr3 run")
     cp.add_argument("--by", help="dotted key to compare against, e.g. geometry.eta")
-    cp.add_argument(
-        "--metric", help="metric of the main plot (default by kind: position_p95, mean_eq19_std, after_rms_position); an unknown one lists those available"
-    )
+    cp.add_argument("--metric", help="metric of the main plot (default: each run kind's own, its default_metric); an unknown one lists those available")
     cp.add_argument(
         "--baseline",
         help="the value of --by that every other design is compared with: a second panel shows each design minus it, with the 95 %% interval "

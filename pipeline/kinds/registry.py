@@ -1,8 +1,10 @@
 """The registry of run kinds: ``experiment.kind`` name -> kind object.
 
 The shipped kinds are listed in :data:`KINDS` as ``"module:Class"`` and
-imported when first asked for, so that the config loader can name the kinds
-without loading their numerics. More kinds come from :func:`register` (in
+imported when first asked for: :func:`lookup` and :func:`kinds_of` import only
+the kinds they are asked for; :func:`names`, :func:`all_kinds` and
+:func:`unit_of` import every kind (and so the numerics each imports, about half
+a second). More kinds come from :func:`register` (in
 this process) or from the ``UCR3_KINDS`` environment variable, a comma-
 separated list of ``module:Class`` read in every process (the workers of a
 campaign too), the way Hydra finds its plugins by module path.
