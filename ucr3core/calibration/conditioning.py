@@ -85,7 +85,7 @@ class Identifiability:
     null_space: np.ndarray
 
 
-def _jacobian(geometry, lengths, name="lengths", setup=None):
+def _jacobian(geometry: Geometry, lengths: ArrayLike, name: str = "lengths", setup: TrackerSetup | None = None) -> np.ndarray:
     """``J_R`` (6 N, 23); with a tracker ``setup``, the target points' Jacobian over the extended
     parameters (3 K N, 23 + 6 + 3 K + 3 Kp) of :func:`~ucr3core.calibration.tracker_model.tracker_jacobian`, and
     its probes' orientation rows (3 Kp N, :func:`~ucr3core.calibration.tracker_model.probe_jacobian`) below them
@@ -106,11 +106,11 @@ def _jacobian(geometry, lengths, name="lengths", setup=None):
     return identification_jacobian(geometry, poses)
 
 
-def _names(setup) -> tuple:
+def _names(setup: TrackerSetup | None) -> tuple:
     return PARAM_NAMES if setup is None else tracker_parameter_names(setup.targets, setup.probes)
 
 
-def _normalised_jacobian(geometry, lengths, setup=None):
+def _normalised_jacobian(geometry: Geometry, lengths: ArrayLike, setup: TrackerSetup | None = None) -> tuple[np.ndarray, np.ndarray]:
     J = _jacobian(geometry, lengths, setup=setup)
     c = np.linalg.norm(J, axis=0)
     c = np.where(c > 0, c, 1.0)
@@ -122,7 +122,9 @@ def _normalised_jacobian(geometry, lengths, setup=None):
 REGISTRATION_SCALE = (1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3)
 
 
-def _observability_jacobian(geometry, lengths, name="lengths", setup=None, target_tolerance=1.0):
+def _observability_jacobian(
+    geometry: Geometry, lengths: ArrayLike, name: str = "lengths", setup: TrackerSetup | None = None, target_tolerance: float = 1.0
+) -> np.ndarray:
     """``J_R`` with rows divided by the noise and columns times the tolerances; with a tracker
     ``setup``, its target rows divided by :data:`~ucr3core.calibration.tracker.DEFAULT_POSITION_SIGMA` (a probe's orientation
     rows by :data:`~ucr3core.calibration.tracker.DEFAULT_ORIENTATION_SIGMA`) and the columns times the
@@ -184,7 +186,7 @@ def identifiability(geometry: Geometry, lengths: ArrayLike, rtol: float = RTOL, 
     return Identifiability(rank, s, cond, combos, base, null)
 
 
-def _base_columns(base, names=PARAM_NAMES):
+def _base_columns(base: Sequence[str], names: Sequence[str] = PARAM_NAMES) -> np.ndarray:
     index = {n: i for i, n in enumerate(names)}
     return np.array([index[n] for n in base])
 
@@ -305,7 +307,7 @@ def select_poses(
     blocks = J.reshape(m, len(J) // m, J.shape[1])[:, :, _base_columns(base, _names(setup))]
     L = blocks.shape[-1]
 
-    def score(rows):
+    def score(rows: list) -> tuple[float, float]:
         J = blocks[rows].reshape(-1, L)
         s = np.linalg.svd(J, compute_uv=False)
         if len(s) >= L and s[-1] > RTOL * s[0]:
@@ -338,7 +340,7 @@ def select_poses(
         if not improved:
             break
 
-    def value(rows):  # the index, or 0 for a set that leaves a base parameter unidentified
+    def value(rows: list) -> float:  # the index, or 0 for a set that leaves a base parameter unidentified
         full, v = score(rows)
         return v if full else 0.0
 

@@ -64,7 +64,7 @@ Weighting: the residual rows are divided by ``position_sigma`` (mm) and
 ``DEFAULT_NOISE`` (0.01 mm, 1e-5), which whitens the residuals.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,6 +89,7 @@ from .measurement import (
 from .method_options import METHOD_OPTIONS, MAPOptions, MethodOptions, PaperOptions, method_options
 from .reduced import (
     RCOND,
+    ReducedSystem,
     numerical_rank,
     reduce_rows,
     reduced_standard_errors,
@@ -162,7 +163,7 @@ class CalibrationResult:
         return out
 
 
-def _weights(method, position_sigma, orientation_sigma):
+def _weights(method: Method, position_sigma: float | None, orientation_sigma: float | None) -> np.ndarray:
     default = (1.0, 1.0) if method == "paper" else DEFAULT_NOISE
     sp = default[0] if position_sigma is None else float(position_sigma)
     so = default[1] if orientation_sigma is None else float(orientation_sigma)
@@ -172,7 +173,15 @@ def _weights(method, position_sigma, orientation_sigma):
     return np.array([1 / sp] * 3 + [1 / so] * 3)
 
 
-def _system(geometry, model, measured, w, scale=None, prior=None, dS=None):
+def _system(
+    geometry: Geometry,
+    model: np.ndarray,
+    measured: np.ndarray,
+    w: np.ndarray,
+    scale: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
+    dS: np.ndarray | None = None,
+) -> ReducedSystem:
     """The :class:`ReducedSystem` of the Gauss-Newton step at ``geometry``: ``A = J_R`` weighted
     (columns times ``scale``), ``r`` the weighted ``dE_S`` (eq. 22; ``dS``, (N, 6), when already
     computed), built over blocks of JACOBIAN_CHUNK poses, so the (6 N, 23) ``J_R`` is never
@@ -180,7 +189,7 @@ def _system(geometry, model, measured, w, scale=None, prior=None, dS=None):
     ``(start errors + x) / prior`` after them."""
     dS = pose_error(model, measured) if dS is None else dS
 
-    def blocks():
+    def blocks() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         chunk = measurement.JACOBIAN_CHUNK  # one setting for the pose errors, the Jacobian and these blocks
         W = np.tile(w, chunk)
         for lo in range(0, len(model), chunk):
@@ -193,12 +202,12 @@ def _system(geometry, model, measured, w, scale=None, prior=None, dS=None):
     return reduce_rows(blocks())
 
 
-def _residual_ss(geometry, dS, w, prior=None):
+def _residual_ss(geometry: Geometry, dS: np.ndarray, w: np.ndarray, prior: np.ndarray | None = None) -> float:
     """``|r|^2`` of the weighted ``dE_S`` (N, 6) and the MAP rows."""
     return float(np.sum((dS * w) ** 2)) + (float(np.sum((geometry.errors / prior) ** 2)) if prior is not None else 0.0)
 
 
-def _model(geometry, lengths, measured):
+def _model(geometry: Geometry, lengths: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     model, ok = forward_kinematics(geometry, lengths, measured, branch="any")
     return model, ok
 
@@ -304,7 +313,7 @@ def calibrate(
     return _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, list(history), validation)
 
 
-def _prior(start, options):
+def _prior(start: Geometry, options: MethodOptions) -> np.ndarray | None:
     """The MAP prior standard deviations (23,), or None for the other methods."""
     if not isinstance(options, MAPOptions):
         return None
@@ -314,7 +323,7 @@ def _prior(start, options):
     return prior
 
 
-def _model_or_raise(start, lengths, measured):
+def _model_or_raise(start: Geometry, lengths: np.ndarray, measured: np.ndarray) -> None:
     _model_poses, ok = _model(start, lengths, measured)
     if not ok.all():
         bad = np.flatnonzero(~ok)
@@ -323,7 +332,20 @@ def _model_or_raise(start, lengths, measured):
         )
 
 
-def _result(start, est, lengths, measured, w, rcond, prior, method, converged, message, history, validation):
+def _result(
+    start: Geometry,
+    est: Geometry,
+    lengths: np.ndarray,
+    measured: np.ndarray,
+    w: np.ndarray,
+    rcond: float,
+    prior: np.ndarray | None,
+    method: Method,
+    converged: bool,
+    message: str,
+    history: list,
+    validation: tuple | None,
+) -> "CalibrationResult":
     """The :class:`CalibrationResult`: rank, standard errors and accuracy at the estimate."""
     model, ok = _model(est, lengths, measured)
     if not ok.all():  # the estimate left this mechanism: no Jacobian, no standard errors to give
@@ -363,7 +385,7 @@ def _result(start, est, lengths, measured, w, rcond, prior, method, converged, m
     return result
 
 
-def _record(iteration, geometry, dS, w, step, rank):
+def _record(iteration: int, geometry: Geometry, dS: np.ndarray, w: np.ndarray, step: np.ndarray, rank: int) -> dict:
     weighted = dS * w
     return {
         "iteration": iteration,
@@ -386,7 +408,17 @@ def default_sensitivity(geometry: Geometry, n_poses: int = 1024, rng: np.random.
     return sensitivity_percentages(geometry.nominal(), sample.poses, sample.weights)
 
 
-def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, rcond, options, history):
+def _successive_approximation(
+    start: Geometry,
+    lengths: np.ndarray,
+    measured: np.ndarray,
+    w: np.ndarray,
+    max_iter: int,
+    step_tol: float,
+    rcond: float,
+    options: PaperOptions,
+    history: History,
+) -> tuple[Geometry, bool, str]:
     """The paper's method: truncated-SVD steps of eq. (23) in the eq. (28) scaling.
     Returns ``(estimate, converged, message)``."""
     tol, sensitivity = options.tol, options.sensitivity
@@ -424,7 +456,9 @@ def _successive_approximation(start, lengths, measured, w, max_iter, step_tol, r
     raise AssertionError("unreachable")
 
 
-def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior, history):
+def _levenberg_marquardt(
+    start: Geometry, lengths: np.ndarray, measured: np.ndarray, w: np.ndarray, max_iter: int, step_tol: float, prior: np.ndarray | None, history: History
+) -> tuple[Geometry, bool, str]:
     """Levenberg-Marquardt on the :class:`ReducedSystem` (at most 24 x 23) of each iterate, with
     the MAP prior rows when ``prior`` is given: the (6 N, 23) Jacobian is never held, so memory is
     that of the poses and of one block of JACOBIAN_CHUNK poses.
@@ -475,7 +509,18 @@ def _levenberg_marquardt(start, lengths, measured, w, max_iter, step_tol, prior,
     return g, False, f"no convergence in {max_nfev} evaluations (|dE_S| = {np.sqrt(system.rss):.6g})"
 
 
-def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, loss, prior, history):
+def _least_squares(
+    start: Geometry,
+    lengths: np.ndarray,
+    measured: np.ndarray,
+    w: np.ndarray,
+    max_iter: int,
+    step_tol: float,
+    jacobian: JacobianMode,
+    loss: Loss,
+    prior: np.ndarray | None,
+    history: History,
+) -> tuple[Geometry, bool, str]:
     """Levenberg-Marquardt (or trust-region reflective with a robust loss), with
     the MAP prior rows when ``prior`` is given. Returns ``(estimate, converged, message)``."""
     from scipy.optimize import (
@@ -486,7 +531,7 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
     x0 = np.zeros(N_PARAMS)
     cache: dict = {}
 
-    def model_at(x):
+    def model_at(x: np.ndarray) -> tuple[Geometry, np.ndarray, np.ndarray]:
         key = x.tobytes()
         if key not in cache:
             cache.clear()
@@ -494,7 +539,7 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
             cache[key] = (g,) + _model(g, lengths, measured)
         return cache[key]
 
-    def residual(x):
+    def residual(x: np.ndarray) -> np.ndarray:
         _g, model, ok = model_at(x)
         r = np.where(np.isfinite(model).all(axis=-1, keepdims=True), pose_error(model, measured), 1e3)
         r = (r * w).ravel()
@@ -502,7 +547,7 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
             r = np.concatenate([r, (start.errors + x) / prior])
         return r
 
-    def jac(x):
+    def jac(x: np.ndarray) -> np.ndarray:
         g, model, ok = model_at(x)
         J = identification_jacobian(g, np.where(ok[:, None], model, measured))
         J *= -W[:, None]  # in place: no second (6 N, 23) array
@@ -537,7 +582,7 @@ def _least_squares(start, lengths, measured, w, max_iter, step_tol, jacobian, lo
     return (est if prior is not None else _off_symmetries(start, est)), bool(res.success), str(res.message)
 
 
-def _off_symmetries(start, est):
+def _off_symmetries(start: Geometry, est: Geometry) -> Geometry:
     """``est`` with its change from ``start`` along the exact symmetries removed: damped least
     squares has no preference there and can drift by millimetres (the poses do not change)."""
     N = structural_null_space()

@@ -112,7 +112,7 @@ def pose_error(model_poses: ArrayLike, measured_poses: ArrayLike) -> np.ndarray:
     return out.reshape(model_poses.shape[:-1] + (6,))
 
 
-def _pose_error(model_poses, measured_poses):
+def _pose_error(model_poses: np.ndarray, measured_poses: np.ndarray) -> np.ndarray:
     dEW = pose_error_matrix(model_poses, measured_poses)
     D = matrix_from_quaternion(model_poses[..., 3:])
     dp = np.einsum("...ij,...j->...i", D, dEW[..., :3, 3])

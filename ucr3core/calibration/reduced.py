@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 RCOND = 1e-10
 
 
-def column_norms(J):
+def column_norms(J: np.ndarray) -> np.ndarray:
     c = np.sqrt(np.einsum("ij,ij->j", J, J))  # no squared copy of J
     return np.where(c > 0, c, 1.0)
 
@@ -137,7 +137,7 @@ def thin_svd(J: np.ndarray, column_scale: ArrayLike | None = None) -> tuple[np.n
 QR_BLOCK = 65536
 
 
-def numerical_rank(J, rcond=RCOND):
+def numerical_rank(J: np.ndarray, rcond: float = RCOND) -> int:
     s = thin_svd(J, column_norms(J))[0]
     return int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
 
@@ -170,7 +170,7 @@ def standard_errors(J: np.ndarray, residual: np.ndarray, rcond: float = RCOND, p
     return reduced_standard_errors(system, rcond, prior_sigma)
 
 
-def reduced_standard_errors(system, rcond=RCOND, prior_sigma=None):
+def reduced_standard_errors(system: ReducedSystem, rcond: float = RCOND, prior_sigma: ArrayLike | None = None) -> np.ndarray:
     """:func:`standard_errors` from the :class:`ReducedSystem` of ``(J, residual)``."""
     import scipy.linalg  # imported where used: scipy.linalg costs a tenth of a second or more to import, paid by every command that loads the run kinds
 
@@ -192,7 +192,7 @@ def reduced_standard_errors(system, rcond=RCOND, prior_sigma=None):
     return np.where(in_null, np.inf, se)
 
 
-def trust_region_step(B, b, delta, rcond=RCOND):
+def trust_region_step(B: np.ndarray, b: np.ndarray, delta: float, rcond: float = RCOND) -> np.ndarray:
     """The minimiser of ``|B z - b|`` with ``|z| <= delta``: the minimum-norm Gauss-Newton step
     (singular values below ``rcond`` of the largest dropped) when it fits, else
     ``z(lam) = V diag(s / (s^2 + lam)) U^T b`` with ``|z(lam)| = delta``."""

@@ -4,7 +4,9 @@ from target points measured in the tracker's frame, by the paper's iteration, Le
 or MAP on the reduced system of :mod:`.reduced`; the measurement model is :mod:`.tracker_model`'s,
 the naming of what the data cannot identify :mod:`.null_space`'s."""
 
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -34,8 +36,15 @@ TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
 
 
 def _observations(
-    pose_index, target_index, points, setup: TrackerSetup, n_poses: int, sigma, orientations=None, orientation_sigma=DEFAULT_ORIENTATION_SIGMA
-) -> tuple:
+    pose_index: ArrayLike,
+    target_index: ArrayLike,
+    points: ArrayLike,
+    setup: TrackerSetup,
+    n_poses: int,
+    sigma: ArrayLike,
+    orientations: ArrayLike | None = None,
+    orientation_sigma: ArrayLike = DEFAULT_ORIENTATION_SIGMA,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The observations checked: pose and target indices (R,), points (R, 3) mm, sigma (R,) mm,
     the probes' measured orientations (R, 3, 3; identity on rows of targets that are no probe)
     and their sigma (R,) rad."""
@@ -76,16 +85,16 @@ def tracker_system(
     geometry: Geometry,
     lengths: np.ndarray,
     setup: TrackerSetup,
-    pose_index,
-    target_index,
-    points,
-    sigma,
-    guess=None,
+    pose_index: np.ndarray,
+    target_index: np.ndarray,
+    points: np.ndarray,
+    sigma: np.ndarray,
+    guess: np.ndarray | None = None,
     chunk: int = 4096,
-    free=None,
-    orientations=None,
-    orientation_sigma=None,
-):
+    free: np.ndarray | None = None,
+    orientations: np.ndarray | None = None,
+    orientation_sigma: np.ndarray | None = None,
+) -> tuple:
     """The weighted first-order system of the observations at ``(geometry, setup)``:
     ``(ReducedSystem of (J / sigma, residual / sigma), model poses (N, 7), converged (N,), rms mm,
     orientation rms deg)``, built over chunks of ``chunk`` poses (memory linear in one chunk);
@@ -100,7 +109,7 @@ def tracker_system(
     probes = len(setup.probes) > 0
     sq, sq_o, n_o = 0.0, 0.0, 0
 
-    def blocks():
+    def blocks() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         nonlocal sq, sq_o, n_o
         for lo in range(0, len(lengths), chunk):
             rows = order[starts[lo // chunk] : starts[lo // chunk + 1]]
@@ -115,6 +124,7 @@ def tracker_system(
             J, r = J / sigma[rows][:, None, None], r / sigma[rows][:, None]
             k = slot[t]
             if probes and (k >= 0).any():
+                assert orientations is not None and orientation_sigma is not None  # probes: both given
                 o = rows[k >= 0]
                 po, ko = p[k >= 0], k[k >= 0]
                 ro = orientation_residual(orientations[o], probe_orientations(sub, setup)[po, ko])  # (ro, 3) rad
@@ -186,7 +196,7 @@ class TrackerCalibration:
     orientation_rms_after: float = float("nan")
 
 
-def _iteration_record(it, now, before, rms, step, rank) -> dict:
+def _iteration_record(it: int, now: tuple, before: tuple, rms: tuple, step: np.ndarray, rank: int) -> dict:
     """An iteration's record of :func:`calibrate_tracker`: the fit and the change from the start,
     split by parameter kind (``now``, ``before``: ``(geometry, setup)``, the iterate and the start)."""
     (g, st), (start, first) = now, before
@@ -208,7 +218,7 @@ def _iteration_record(it, now, before, rms, step, rank) -> dict:
     }
 
 
-def _rank_null_space_covariance(system, rcond, prior=None):
+def _rank_null_space_covariance(system: Any, rcond: float, prior: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """``(rank, null space of the column-normalised R (P, P - rank), column norms (P,), covariance
     (P, P))`` of a reduced system; with a MAP ``prior`` (P,) (inf: no prior) the posterior's
     covariance, else the least-squares one scaled by the residual variance."""
@@ -316,10 +326,10 @@ def calibrate_tracker(
     structure_prior = np.where(start.tolerances > 0, start.tolerances, 1e-9)
     prior = np.r_[structure_prior, np.full(6, np.inf), np.full(3 * setup.n_targets, float(target_tolerance)), np.full(n_mounts, np.inf)]
 
-    def system_at(g, st, guess):
+    def system_at(g: Geometry, st: TrackerSetup, guess: np.ndarray | None) -> tuple:
         return tracker_system(g, lengths, st, pose_index, target_index, points, sig, guess, free=mask, orientations=rotations, orientation_sigma=sig_o)
 
-    def evaluate(g, st, guess):
+    def evaluate(g: Geometry, st: TrackerSetup, guess: np.ndarray | None) -> tuple:
         system, guess, ok, *rms = system_at(g, st, guess)
         if not ok.all():
             raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
@@ -330,10 +340,10 @@ def calibrate_tracker(
             system = reduce_rows([(system.R, system.qtr), (A, -x[rows] / prior[rows])])
         return system, guess, rms
 
-    def moved(g, st, step):
+    def moved(g: Geometry, st: TrackerSetup, step: np.ndarray) -> tuple[Geometry, TrackerSetup]:
         return g.perturbed(step[:N_PARAMS]), st.stepped(step[N_PARAMS:])
 
-    def record(it, g, st, rms, step, rank):
+    def record(it: int, g: Geometry, st: TrackerSetup, rms: tuple, step: np.ndarray, rank: int) -> dict:
         return _iteration_record(it, (g, st), (start, first), rms, step, rank)
 
     geometry, guess = start, None

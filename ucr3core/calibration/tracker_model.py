@@ -34,6 +34,7 @@ a measurement set cannot identify.
 """
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -52,7 +53,7 @@ DEFAULT_POSITION_SIGMA: float = 0.015
 DEFAULT_ORIENTATION_SIGMA: float = float(np.radians(0.01))
 
 
-def scipy_rotation():
+def scipy_rotation() -> Any:
     """scipy's ``Rotation``, imported when first used: scipy.spatial costs a fifth of a second to
     import, paid by every command that loads the run kinds."""
     from scipy.spatial.transform import Rotation
@@ -119,7 +120,7 @@ class TrackerSetup:
     probes: tuple = ()
     mounts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         unknown = [p for p in self.probes if p not in self.targets]
         if unknown:
             raise ValueError(f"The 'probes' argument must name targets of {self.targets}; got {unknown}")

@@ -73,7 +73,7 @@ class ToleranceAllocation:
     verify_samples: int
 
 
-def _proportions(A, f, k, scale, lo, hi):
+def _proportions(A: np.ndarray, f: np.ndarray, k: np.ndarray, scale: float, lo: float, hi: float) -> np.ndarray:
     """Tolerances ``scale * (k / (A f^2))^(1/3)`` clipped to bounds, re-solving the free ones
     so that the mean-square budget ``sum A f^2 t^2`` equals that of the unclipped solution."""
     shape = (k / np.maximum(A * f * f, 1e-300)) ** (1.0 / 3.0)
@@ -213,17 +213,17 @@ class _LinearAllocation:
     hi: float
     metric: str
 
-    def tolerances(self, scale):
+    def tolerances(self, scale: float) -> np.ndarray:
         m = self.model
         return _proportions(m.w / (m.f * m.f), m.f, self.k, scale, self.lo, self.hi)
 
-    def value_of(self, tol):
+    def value_of(self, tol: np.ndarray) -> float:
         return self.model.value(tol, f"position_{self.metric}")
 
-    def solve(self, goal):
+    def solve(self, goal: float) -> float:
         """The scale whose tolerances give the metric ``goal`` (geometric bisection)."""
 
-        def value(scale):
+        def value(scale: float) -> float:
             return self.value_of(self.tolerances(scale))
 
         a, b = 1e-6, 1.0

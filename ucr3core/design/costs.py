@@ -45,7 +45,7 @@ class CostModel:
     k: np.ndarray
     reference: np.ndarray
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_choice(self.name, COSTS, "cost")
 
     def of(self, t: ArrayLike) -> np.ndarray:

@@ -149,7 +149,7 @@ def upper_confidence_bound(study: "ToleranceStudy", metric: str, confidence: flo
     return float(rows[0]), (float(max(low, 0.0)), float(high)), float(bound)
 
 
-def _meet(target: float, max_iter: int, propose, measure, discrete: bool = False) -> tuple:
+def _meet(target: float, max_iter: int, propose: Callable, measure: Callable, discrete: bool = False) -> tuple:
     """The largest step ``x`` (a goal, a scale) whose ``measure(propose(x))`` upper bound meets
     ``target``, searched from ``x = 1`` by ``x *= target / bound`` (the bound moves about in
     proportion), by bisection once a step falls outside the bracket of the largest ``x`` that
@@ -190,7 +190,7 @@ def _meet(target: float, max_iter: int, propose, measure, discrete: bool = False
     return best or last
 
 
-def _cost_interval(model, propose, step: float, value: float, ci: tuple) -> tuple[float, float]:
+def _cost_interval(model: "CostModel | ProcessTable", propose: Callable, step: float, value: float, ci: tuple) -> tuple[float, float]:
     """The 95 % interval of a design's cost that its statistic's interval ``ci`` carries: the
     costs of the proposals the search would settle on were the statistic at either end of it
     (the statistic is proportional to the step to first order: the linear design at step ``x``
@@ -203,7 +203,15 @@ def _cost_interval(model, propose, step: float, value: float, ci: tuple) -> tupl
     return (float(cheap), float(model.total(propose(step * value / high))))
 
 
-def _design_bounds(geometry, cost, processes, k, reference, lower, upper):
+def _design_bounds(
+    geometry: Geometry,
+    cost: str,
+    processes: dict | None,
+    k: ArrayLike | None,
+    reference: ArrayLike | None,
+    lower: ArrayLike | None,
+    upper: ArrayLike | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(reference, k, lower, upper)`` (23,) of a design, checked: the reference tolerances (default
     Table 1's), the cost coefficients (default 1) and the bounds (default reference / 100 and x 100;
     with processes, none), a parameter without tolerance held at 0."""
@@ -224,7 +232,7 @@ def _design_bounds(geometry, cost, processes, k, reference, lower, upper):
     return ref, coeff, np.where(free, np.maximum(lo, 1e-12), 0.0), np.where(free, hi, 0.0)
 
 
-def _record(iteration, phase, step, cost, linear, value, ci, bound, target, t) -> dict:
+def _record(iteration: int, phase: str, step: float, cost: float, linear: float, value: float, ci: tuple, bound: float, target: float, t: np.ndarray) -> dict:
     """The history record of one Monte Carlo check of a design's tolerances ``t`` (23,)."""
     return {
         "iteration": iteration,
@@ -242,7 +250,7 @@ def _record(iteration, phase, step, cost, linear, value, ci, bound, target, t) -
     }
 
 
-def _not_met(target, unit, confidence, bound, at_tightest, by_process) -> str:
+def _not_met(target: float, unit: str, confidence: float, bound: float, at_tightest: bool, by_process: bool) -> str:
     """The note of a design whose upper bound stays above the target."""
     where = "its tightest process" if by_process else "its lower bound"
     return f"the target {target:g} {unit} is not met with {confidence:.0%} confidence " + (
@@ -347,7 +355,7 @@ def design_tolerances(
     linear = LinearModel.of(geometry, nominal_poses, distribution, n_linear, lin_rng)
     history: list[dict] = []
 
-    def study_of(t):  # the Monte Carlo of tolerances t, on the same dice every time
+    def study_of(t: np.ndarray) -> ToleranceStudy:  # the Monte Carlo of tolerances t, on the same dice every time
         dice = np.random.default_rng(np.random.SeedSequence(mc_seed.entropy, spawn_key=mc_seed.spawn_key))
         return tolerance_study(
             geometry,
@@ -365,7 +373,7 @@ def design_tolerances(
             keep_errors=metric.endswith("max_p95"),
         )
 
-    def measure(t, phase, step):
+    def measure(t: np.ndarray, phase: str, step: float) -> tuple:
         study = study_of(t)
         value, ci, bound = upper_confidence_bound(study, metric, confidence, pose_variance)
         record = _record(len(history), phase, step, model.total(t), linear.value(t, metric), value, ci, bound, target, t)

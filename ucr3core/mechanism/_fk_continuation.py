@@ -19,14 +19,31 @@ from .fk_constants import BY_DEFORMATION, BY_MOTION, FK_CONVERGED, FK_MAX_ITER, 
 
 
 @njit(cache=True, error_model="numpy")
-def _track_work():
+def _track_work() -> tuple:
     """Scratch of :func:`_track`: A, a (3, 3), t (3), g (6), v (6), pc (3), qc (4), Jc (6, 6), bc (6)."""
     return (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(6), np.empty(6), np.empty(3), np.empty(4),
             np.empty((6, 6)), np.empty(6))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
-def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio_change, work, twork):
+def _track(
+    A0: np.ndarray,
+    a0: np.ndarray,
+    t0: np.ndarray,
+    dA: np.ndarray,
+    da: np.ndarray,
+    dt: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    work: tuple,
+    twork: tuple,
+) -> tuple[bool, float, float, float, float]:
     """Follow the solution of the six constraints along ``s`` in [0, 1] for the
     linear homotopy ``A0 + s dA``, ``a0 + s da``, target ``t0 + s dt`` (true
     lengths), from the solution ``(p, q)`` at ``s = 0`` (updated in place).
@@ -149,32 +166,32 @@ def _track(A0, a0, t0, dA, da, dt, u, p, q, tol, h0, h_min, max_corrector, ratio
 
 @njit(cache=True, error_model="numpy")
 def _continue_pair(
-    A0,
-    a0,
-    dr0,
-    Ab,
-    ab,
-    drb,
-    u,
-    commanded,
-    p_nom,
-    q_nom,
-    home,
-    p_home,
-    q_home,
-    tol,
-    h0,
-    h_min,
-    max_corrector,
-    ratio_change,
-    fold_fraction,
-    p,
-    q,
-    work,
-    twork,
-    zeros,
-    deform=True,
-):
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    Ab: np.ndarray,
+    ab: np.ndarray,
+    drb: np.ndarray,
+    u: np.ndarray,
+    commanded: np.ndarray,
+    p_nom: np.ndarray,
+    q_nom: np.ndarray,
+    home: np.ndarray,
+    p_home: np.ndarray,
+    q_home: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    fold_fraction: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    work: tuple,
+    twork: tuple,
+    zeros: np.ndarray,
+    deform: bool = True,
+) -> tuple[int, float, int]:
     """The pose of the perturbed robot ``(Ab, ab, drb)`` at ``commanded`` lengths,
     by continuation (see :func:`study_grid`): the deformation path first when
     ``deform`` (worth it where a fast iteration converged but was not
@@ -191,7 +208,27 @@ def _continue_pair(
 
 
 @njit(cache=True, error_model="numpy")
-def _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_start, q_start, tol, h0, h_min, max_corrector, ratio_change, p, q, work, twork):
+def _deform(
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    Ab: np.ndarray,
+    ab: np.ndarray,
+    drb: np.ndarray,
+    u: np.ndarray,
+    commanded: np.ndarray,
+    p_start: np.ndarray,
+    q_start: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    work: tuple,
+    twork: tuple,
+) -> bool:
     """The geometry deformed from nominal ``(A0, a0, dr0)`` to perturbed ``(Ab, ab, drb)``
     at fixed ``commanded`` lengths, from the nominal pose ``(p_start, q_start)``
     there; fills ``p, q``. True when it reached the perturbed geometry on the home side."""
@@ -206,7 +243,30 @@ def _deform(A0, a0, dr0, Ab, ab, drb, u, commanded, p_start, q_start, tol, h0, h
 
 
 @njit(cache=True, error_model="numpy")
-def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros):
+def _motion(
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    Ab: np.ndarray,
+    ab: np.ndarray,
+    drb: np.ndarray,
+    u: np.ndarray,
+    commanded: np.ndarray,
+    home: np.ndarray,
+    p_home: np.ndarray,
+    q_home: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    fold_fraction: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    work: tuple,
+    twork: tuple,
+    zeros: np.ndarray,
+) -> tuple[int, float, int]:
     """The motion of the perturbed robot from its home pose to ``commanded``: the
     geometry deformed at the home lengths, from the nominal home pose
     ``(p_home, q_home)``, then the lengths from home to ``commanded`` at fixed
@@ -225,8 +285,29 @@ def _motion(A0, a0, dr0, Ab, ab, drb, u, commanded, home, p_home, q_home, tol, h
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def continue_grid(
-    pairs, deform, A, a, u, L, dr, lengths, nominal, A0, a0, dr0, L0, home, p_home, q_home, tol, h0, h_min, max_corrector, ratio_change, fold_fraction
-):
+    pairs: np.ndarray,
+    deform: np.ndarray,
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    L0: float,
+    home: np.ndarray,
+    p_home: np.ndarray,
+    q_home: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    fold_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Steps 2-3 of :func:`study_grid` for the ``pairs`` (K, 2) (sample, pose) it did
     not certify (``deform`` (K,): try the deformation path first): poses (K, 7),
     status (K,), s (K,) and how (K,)."""
@@ -294,31 +375,31 @@ def continue_grid(
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def home_branch(
-    A,
-    a,
-    u,
-    dr,
-    L,
-    commanded,
-    guess,
-    given,
-    A0,
-    a0,
-    dr0,
-    L0,
-    home,
-    p_home,
-    q_home,
-    tol,
-    max_iter,
-    contraction,
-    ratio_change,
-    h0,
-    h_min,
-    max_corrector,
-    fold_fraction,
-    nominal_tol,
-):
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    dr: np.ndarray,
+    L: float,
+    commanded: np.ndarray,
+    guess: np.ndarray,
+    given: bool,
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    L0: float,
+    home: np.ndarray,
+    p_home: np.ndarray,
+    q_home: np.ndarray,
+    tol: float,
+    max_iter: int,
+    contraction: float,
+    ratio_change: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    fold_fraction: float,
+    nominal_tol: float,
+) -> tuple:
     """Forward kinematics on the home aspect, pose by pose (``forward_kinematics(branch="home")``).
 
     One geometry (joints ``A, a`` (3, 3), length offsets ``dr``, end-effector

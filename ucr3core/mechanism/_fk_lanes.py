@@ -26,7 +26,22 @@ _LANE_ACTIVE, _LANE_CONVERGED, _LANE_FAILED, _LANE_ALONE = 100, 101, 102, 103
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, piv, tol, contraction, ratio_change):
+def study_grid(
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    dE: np.ndarray,
+    piv: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """The pose of B perturbed geometries at M commanded poses, for a tolerance study.
 
     The pose of a perturbed robot is the solution on the home aspect: the one
@@ -113,7 +128,26 @@ def study_grid(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, piv, to
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_solve(S, state, n, b0, AT, aT, drT, dET, L, u, lengths, nominal, nominal_ratio, T_R, piv, tol, contraction, ratio_change):
+def _lanes_solve(
+    S: np.ndarray,
+    state: np.ndarray,
+    n: int,
+    b0: int,
+    AT: np.ndarray,
+    aT: np.ndarray,
+    drT: np.ndarray,
+    dET: np.ndarray,
+    L: np.ndarray,
+    u: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    piv: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+) -> None:
     """Steps of :func:`_study_pair` for samples ``b0 .. b0 + n`` of one pose, in lanes: on return
     ``state[:n]`` holds each sample's status (0, -1, -2) or ``_LANE_ALONE``, and ``S`` its p, q."""
     # the linear prediction (eq. 19): b = T_R dE, q from its vector part, p = E - R e3 L
@@ -220,7 +254,7 @@ def _lanes_solve(S, state, n, b0, AT, aT, drT, dET, L, u, lengths, nominal, nomi
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_residual(S, n, b0, AT, aT, u):
+def _lanes_residual(S: np.ndarray, n: int, b0: int, AT: np.ndarray, aT: np.ndarray, u: np.ndarray) -> None:
     """:func:`constraint_residual` in lanes: R, w, d, f and max |f| of each lane from its p, q, target."""
     for l in range(n):
         q0, q1, q2, q3 = S[_Q, l], S[_Q + 1, l], S[_Q + 2, l], S[_Q + 3, l]
@@ -256,7 +290,7 @@ def _lanes_residual(S, n, b0, AT, aT, u):
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_jacobian(S, n, u):
+def _lanes_jacobian(S: np.ndarray, n: int, u: np.ndarray) -> None:
     """:func:`jacobian` in lanes, into the J rows."""
     for l in range(n):
         for i in range(3):
@@ -278,7 +312,7 @@ def _lanes_jacobian(S, n, u):
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_lu(S, n, piv):
+def _lanes_lu(S: np.ndarray, n: int, piv: np.ndarray) -> None:
     """LU factors of the J rows in place with the given row pivots (those of partial
     pivoting on the nominal Jacobian); the _BAD row is 1 where a multiplier exceeds PIVOT_GROWTH."""
     for l in range(n):
@@ -303,7 +337,7 @@ def _lanes_lu(S, n, piv):
 
 
 @njit(cache=True, error_model="numpy")
-def _lanes_lu_solve(S, n, piv):
+def _lanes_lu_solve(S: np.ndarray, n: int, piv: np.ndarray) -> None:
     """:func:`lu_solve6` in lanes: the B rows become J^-1 B."""
     for c in range(6):
         p = piv[c]
@@ -325,7 +359,7 @@ def _lanes_lu_solve(S, n, piv):
 
 
 @njit(cache=True, error_model="numpy")
-def _lane_step(S, l):
+def _lane_step(S: np.ndarray, l: int) -> None:
     """p += B[:3], q <- q + (0, B[3:] / 2) o q normalised (the rotation to first order) in lane ``l``."""
     for j in range(3):
         S[_P + j, l] += S[_B + j, l]
@@ -340,7 +374,7 @@ def _lane_step(S, l):
 
 
 @njit(cache=True, error_model="numpy")
-def _lane_pose(S, l, Lb, out):
+def _lane_pose(S: np.ndarray, l: int, Lb: np.ndarray, out: np.ndarray) -> None:
     """The pose (E, q) (7,) of lane ``l``, q with q0 >= 0."""
     sign = -1.0 if S[_Q, l] < 0 else 1.0
     q0, q1, q2, q3 = sign * S[_Q, l], sign * S[_Q + 1, l], sign * S[_Q + 2, l], sign * S[_Q + 3, l]
@@ -351,7 +385,21 @@ def _lane_pose(S, l, Lb, out):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def study_grid_alone(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, tol, contraction, ratio_change):
+def study_grid_alone(
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    dE: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """:func:`study_grid` with every pair solved alone (:func:`_study_pair`, partial
     pivoting): the reference of its lanes. Same arguments but the pivots; same returns."""
     nb, m = dE.shape[0], lengths.shape[0]
@@ -385,7 +433,25 @@ def study_grid_alone(A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, t
 
 
 @njit(cache=True, error_model="numpy")
-def _study_pair(Ab, ab, u, Lb, drb, lengths, nominal, nominal_ratio, T_R, dE, tol, contraction, ratio_change, work, scratch, ipiv, out):
+def _study_pair(
+    Ab: np.ndarray,
+    ab: np.ndarray,
+    u: np.ndarray,
+    Lb: np.ndarray,
+    drb: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    dE: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+    work: tuple,
+    scratch: np.ndarray,
+    ipiv: np.ndarray,
+    out: np.ndarray,
+) -> int:
     """One (sample, pose) of :func:`study_grid`, alone (partial pivoting): writes its pose (7,)
     into ``out``, returns its status."""
     R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]

@@ -16,7 +16,7 @@ from .fk_constants import FK_CONVERGED, FK_MAX_ITER, FK_SINGULAR, FK_WRONG_BRANC
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def matrix(q, R):
+def matrix(q: np.ndarray, R: np.ndarray) -> None:
     q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
     R[0, 0] = 2 * (q0 * q0 + q1 * q1) - 1
     R[0, 1] = 2 * (q1 * q2 - q0 * q3)
@@ -30,7 +30,9 @@ def matrix(q, R):
 
 
 @njit(cache=True, error_model="numpy")
-def constraint_residual(p, q, A, a, u, target, R, w, d, f):
+def constraint_residual(
+    p: np.ndarray, q: np.ndarray, A: np.ndarray, a: np.ndarray, u: np.ndarray, target: np.ndarray, R: np.ndarray, w: np.ndarray, d: np.ndarray, f: np.ndarray
+) -> float:
     """Fill R, w_i = R a_i, d_i, and the six residuals f; return sum f^2."""
     matrix(q, R)
     s = 0.0
@@ -51,7 +53,7 @@ def constraint_residual(p, q, A, a, u, target, R, w, d, f):
 
 
 @njit(cache=True, error_model="numpy")
-def jacobian(w, d, u, J):
+def jacobian(w: np.ndarray, d: np.ndarray, u: np.ndarray, J: np.ndarray) -> None:
     for i in range(3):
         n = np.sqrt(d[i, 0] ** 2 + d[i, 1] ** 2 + d[i, 2] ** 2)
         e0, e1, e2 = d[i, 0] / n, d[i, 1] / n, d[i, 2] / n
@@ -68,7 +70,7 @@ def jacobian(w, d, u, J):
 
 
 @njit(cache=True, error_model="numpy")
-def lu6(J, piv):
+def lu6(J: np.ndarray, piv: np.ndarray) -> bool:
     """In-place LU factorisation with partial pivoting of a 6 x 6 matrix; False if singular."""
     for c in range(6):
         p = c
@@ -94,7 +96,7 @@ def lu6(J, piv):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def lu_solve6(LU, piv, b):
+def lu_solve6(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
     """Solve in place with the factors of :func:`lu6` (b becomes x)."""
     for c in range(6):
         p = piv[c]
@@ -113,7 +115,7 @@ def lu_solve6(LU, piv, b):
 
 
 @njit(cache=True, error_model="numpy")
-def solve6(J, b, x):
+def solve6(J: np.ndarray, b: np.ndarray, x: np.ndarray) -> float:
     """Solve J x = b with the LU factors of :func:`lu6` (J, b are overwritten);
     return the signed Hadamard ratio det J / prod |rows| (0 when singular)."""
     hadamard = 1.0
@@ -136,7 +138,7 @@ def solve6(J, b, x):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def rotate(q, phi, t, out):
+def rotate(q: np.ndarray, phi: np.ndarray, t: float, out: np.ndarray) -> None:
     """out = exp(t phi) o q, normalised."""
     x, y, z = t * phi[0], t * phi[1], t * phi[2]
     ang = np.sqrt(x * x + y * y + z * z)
@@ -153,7 +155,7 @@ def rotate(q, phi, t, out):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def max_abs6(f):
+def max_abs6(f: np.ndarray) -> float:
     m = 0.0
     for j in range(6):
         m = max(m, abs(f[j]))
@@ -161,7 +163,7 @@ def max_abs6(f):
 
 
 @njit(cache=True, error_model="numpy")
-def newton_work():
+def newton_work() -> tuple:
     """Scratch arrays of one solve: R, w, d, f, J, b, step, pt, qt, ft, wt, dt."""
     return (
         np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(6), np.empty((6, 6)), np.empty(6),
@@ -170,7 +172,19 @@ def newton_work():
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, work):
+def _solve_one(
+    Ak: np.ndarray,
+    ak: np.ndarray,
+    uk: np.ndarray,
+    tk: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    tol: float,
+    max_iter: int,
+    singular_ratio: float,
+    home_only: bool,
+    work: tuple,
+) -> tuple[int, int, float]:
     """Damped Newton for one pose; p, q are updated in place.
     Returns (status, iterations, max |residual|)."""
     R, w, d, f, J, b, step, pt, qt, ft, wt, dt = work
@@ -228,7 +242,18 @@ def _solve_one(Ak, ak, uk, tk, p, q, tol, max_iter, singular_ratio, home_only, w
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only):
+def newton(
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    target: np.ndarray,
+    p_in: np.ndarray,
+    q_in: np.ndarray,
+    tol: float,
+    max_iter: int,
+    singular_ratio: float,
+    home_only: bool,
+) -> tuple:
     """Per-pose damped Newton; arrays as in ``_newton_numpy`` (A, a, u: (n, 3, 3))."""
     n = target.shape[0]
     p_out = np.empty((n, 3))
@@ -249,7 +274,7 @@ def newton(A, a, u, target, p_in, q_in, tol, max_iter, singular_ratio, home_only
 
 
 @njit(cache=True, error_model="numpy")
-def factor_jacobians(J):
+def factor_jacobians(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """LU factors (M, 6, 6) and pivots (M, 6) of constraint Jacobians (M, 6, 6)."""
     m = J.shape[0]
     LU = J.copy()
@@ -261,7 +286,9 @@ def factor_jacobians(J):
 
 
 @njit(cache=True, error_model="numpy")
-def steady_newton(Ak, ak, uk, tk, p, q, tol, max_iter, contraction, work):
+def steady_newton(
+    Ak: np.ndarray, ak: np.ndarray, uk: np.ndarray, tk: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float, max_iter: int, contraction: float, work: tuple
+) -> tuple[bool, float]:
     """Full Newton steps from ``(p, q)`` (updated in place); ``(converged steadily,
     Hadamard ratio at the start)``: True when it converged with every step at most
     ``contraction`` times the one before (the ratio is 0 when it started converged)."""
@@ -299,7 +326,7 @@ def steady_newton(Ak, ak, uk, tk, p, q, tol, max_iter, contraction, work):
 
 
 @njit(cache=True, error_model="numpy")
-def polish(Ak, ak, uk, tk, p, q, ratio, work):
+def polish(Ak: np.ndarray, ak: np.ndarray, uk: np.ndarray, tk: np.ndarray, p: np.ndarray, q: np.ndarray, ratio: float, work: tuple) -> None:
     """Near a singularity (``|ratio| < POLISH_RATIO``) a residual at the tolerance
     still leaves the pose uncertain by ``residual / ratio``: up to three more Newton
     steps, each kept only when the residual falls (p, q updated in place)."""
@@ -330,7 +357,7 @@ def polish(Ak, ak, uk, tk, p, q, ratio, work):
 
 
 @njit(cache=True, error_model="numpy")
-def ratio_at(Ak, ak, uk, tk, p, q, work):
+def ratio_at(Ak: np.ndarray, ak: np.ndarray, uk: np.ndarray, tk: np.ndarray, p: np.ndarray, q: np.ndarray, work: tuple) -> float:
     """The signed Hadamard ratio of J at (p, q)."""
     R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
     constraint_residual(p, q, Ak, ak, uk, tk, R, w, d, f)

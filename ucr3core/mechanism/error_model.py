@@ -41,7 +41,7 @@ from .geometry import RADIAL, SQRT3, Geometry
 from .kinematics import check_poses, loop_state
 
 
-def skew(v):
+def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices ``[v]x``, shape (..., 3, 3)."""
     z = np.zeros(v.shape[:-1])
     x, y, w = v[..., 0], v[..., 1], v[..., 2]

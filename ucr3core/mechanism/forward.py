@@ -267,7 +267,7 @@ def forward_kinematics(
     return poses, converged
 
 
-def _home_aspect(geometry, lengths, guess, given, tol, max_iter, backend):
+def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, given: bool, tol: float, max_iter: int, backend: Backend) -> tuple:
     """``(p, q, status, residual, s, path)`` of flat batches on the home aspect: a Newton root
     from the guess where certified (:data:`CONTRACTION`, :data:`RATIO_CHANGE`),
     else the continuation from the home pose (:func:`forward_kinematics`)."""
@@ -348,7 +348,9 @@ def certified_root(ratio: np.ndarray, reference: np.ndarray, p: np.ndarray, q: n
     return (ratio > 0) & (change > 1 / RATIO_CHANGE) & (change < RATIO_CHANGE) & (p[:, 2] > 0) & (matrix_from_quaternion(q)[:, 2, 2] > 0)
 
 
-def steady_newton(A, a, u, target, p, q, tol, max_iter):
+def steady_newton(
+    A: np.ndarray, a: np.ndarray, u: np.ndarray, target: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float, max_iter: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Full Newton steps on flat batches; ``(p, q, certified)`` with ``certified``
     where every step is at most :data:`CONTRACTION` times the one before."""
     p, q = np.array(p, dtype=float), np.array(q, dtype=float)
@@ -380,7 +382,7 @@ def steady_newton(A, a, u, target, p, q, tol, max_iter):
     return p, q, done & steady
 
 
-def _residual(p, q, A, a, u, target):
+def _residual(p: np.ndarray, q: np.ndarray, A: np.ndarray, a: np.ndarray, u: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     D = matrix_from_quaternion(q)
     w, d = limb_vectors(p, D, A, a)
     f = np.concatenate([np.linalg.norm(d, axis=-1) - target, np.einsum("...ik,...ik->...i", d, u)], axis=-1)
@@ -402,7 +404,18 @@ def compiled_kernels(backend: Backend) -> Any:
     return _fk_numba
 
 
-def newton(A, a, u, target, p, q, tol, max_iter, backend="auto", home_only=True):
+def newton(
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    target: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    tol: float,
+    max_iter: int,
+    backend: Backend = "auto",
+    home_only: bool = True,
+) -> tuple:
     """The damped Newton iteration of :func:`forward_kinematics` on a flat batch.
 
     Unchecked, for callers that prepared their arrays (the Monte Carlo).
@@ -440,14 +453,16 @@ def newton(A, a, u, target, p, q, tol, max_iter, backend="auto", home_only=True)
     return _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only)
 
 
-def _hadamard_ratio(J):
+def _hadamard_ratio(J: np.ndarray) -> np.ndarray:
     """``|det J| / prod(row norms)`` in [0, 1]: 0 at a singularity, scale-free."""
     with np.errstate(all="ignore"):
         ratio = np.abs(np.linalg.det(J)) / np.prod(np.linalg.norm(J, axis=-1), axis=-1)
     return np.where(np.isfinite(ratio), ratio, 0.0)
 
 
-def _newton_numpy(A, a, u, target, p, q, tol, max_iter, home_only=True):
+def _newton_numpy(
+    A: np.ndarray, a: np.ndarray, u: np.ndarray, target: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float, max_iter: int, home_only: bool = True
+) -> tuple:
     """Damped Newton iteration on flat batches; see :func:`forward_kinematics`.
 
     ``A, a, u`` broadcast against the batch (``(3, 3)`` or ``(n, 3, 3)``),

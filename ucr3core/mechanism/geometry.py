@@ -18,12 +18,12 @@ from . import constants as C
 SQRT3 = np.sqrt(3.0)
 
 
-def _radial(angles):
+def _radial(angles: np.ndarray) -> np.ndarray:
     """Unit radial vectors ``(cos t, sin t, 0)``, shape (3, 3)."""
     return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
 
 
-def _tangent(angles):
+def _tangent(angles: np.ndarray) -> np.ndarray:
     """R-joint axes ``u_i = (-sin t, cos t, 0)``, shape (3, 3)."""
     return np.stack([-np.sin(angles), np.cos(angles), np.zeros_like(angles)], axis=-1)
 
@@ -47,7 +47,7 @@ def check_errors(dE: ArrayLike, name: str = "dE") -> np.ndarray:
     return dE
 
 
-def _frozen(a):
+def _frozen(a: ArrayLike) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
@@ -97,7 +97,7 @@ class Geometry:
     length_offsets: np.ndarray = field(init=False, repr=False)
     L_OE: float = field(init=False, repr=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "eta", check_eta(self.eta))
         errors = np.zeros(C.N_PARAMS) if self.errors is None else check_errors(self.errors, "errors")
@@ -195,7 +195,7 @@ class Geometry:
                 data[key] = vector_from_names(data[key], key)
         return cls(**data)
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, Geometry):
             return NotImplemented
         return self.to_dict() == other.to_dict()  # (defining __eq__ makes instances unhashable)

@@ -73,7 +73,7 @@ def check_stroke(lengths: np.ndarray, stroke: tuple[float, float], name: str = "
     return lengths
 
 
-def limb_vectors(p, D, A, a):
+def limb_vectors(p: np.ndarray, D: np.ndarray, A: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``w_i = D a_i`` and ``d_i = p + w_i - A_i``, each (..., 3 limbs, 3)."""
     w = np.einsum("...jk,...ik->...ij", D, a)
     return w, p[..., None, :] + w - A

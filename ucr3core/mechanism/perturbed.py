@@ -143,7 +143,7 @@ def solve_perturbed(grid: StudyGrid, dE: np.ndarray, *, backend: Backend = "auto
     return PerturbedPoses(*_continue_uncertified(grid, poses, status, A, a, dr, L))
 
 
-def _fast_path_numpy(grid, dE, A, a, dr, L):
+def _fast_path_numpy(grid: StudyGrid, dE: np.ndarray, A: np.ndarray, a: np.ndarray, dr: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The NumPy fast path of :func:`solve_perturbed`: Newton from the linear prediction,
     certified as in the kernel; poses (B, M, 7) and status (B, M), UNCERTIFIED where not."""
     geometry, lengths, nominal, T_R = grid.geometry, grid.lengths, grid.nominal, grid.T_R
@@ -167,7 +167,9 @@ def _fast_path_numpy(grid, dE, A, a, dr, L):
     return poses, status
 
 
-def _continue_uncertified(grid, poses, status, A, a, dr, L):
+def _continue_uncertified(
+    grid: StudyGrid, poses: np.ndarray, status: np.ndarray, A: np.ndarray, a: np.ndarray, dr: np.ndarray, L: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Steps 2-3 of the study kernel (``continue_grid``) for the pairs the fast path
     did not certify; returns poses, status, s and how, all (B, M)."""
     from . import _fk_continuation

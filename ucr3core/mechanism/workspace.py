@@ -28,8 +28,9 @@ mode, and are not reachable from the home pose (see
 """
 
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -49,7 +50,7 @@ POSITION_ATOL = 1e-3
 POSE_ATOL = 1e-6
 
 
-def _check_range(value, name, positive=False):
+def _check_range(value: Any, name: str, positive: bool = False) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -103,7 +104,7 @@ class WorkspaceSample:
     index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     box_volume: float = float("nan")
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.coords)
 
 
@@ -129,7 +130,7 @@ class Workspace:
     stroke: tuple[float, float] = (250.0, 400.0)
     min_conditioning: float = 0.05
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "z_range", _check_range(self.z_range, "z_range"))
         object.__setattr__(self, "stroke", _check_range(self.stroke, "stroke", positive=True))
         object.__setattr__(self, "max_tilt", check_interval(self.max_tilt, MAX_TILT_RANGE, "max_tilt", "degrees"))
@@ -168,7 +169,7 @@ class Workspace:
         lengths, why = self._drive(geometry, poses)
         return in_box & in_tilt & (why == 0), poses, lengths
 
-    def _drive(self, geometry, poses):
+    def _drive(self, geometry: "Geometry", poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The commanded lengths of ``poses`` (..., 7) and why each cannot be driven: an index
         of :data:`UNREACHABLE` (0: it can)."""
         state = loop_state(geometry, poses)
@@ -315,7 +316,9 @@ class Workspace:
             raise ValueError(f"The workspace {self} holds none of the {n_candidates} candidates for this geometry (eta={geometry.eta:g})")
         return sample
 
-    def _sequence(self, rng, method, n, replicates=POSE_REPLICATES):
+    def _sequence(
+        self, rng: np.random.Generator | int | None, method: Sampling, n: int, replicates: int = POSE_REPLICATES
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """Batches ``(candidate indices, points of the unit cube)`` of the candidate sequence, in
         order, so that the same ``rng`` gives the same candidates whatever the batch sizes
         (batches of a power of two >= ``n``, at least 1024).
@@ -344,7 +347,9 @@ class Workspace:
             yield drawn + np.arange(batch), u
             drawn += batch
 
-    def _keep(self, geometry, coords, index, n_candidates, all_reachable=False, replicates=True):
+    def _keep(
+        self, geometry: "Geometry", coords: np.ndarray, index: np.ndarray, n_candidates: int, all_reachable: bool = False, replicates: bool = True
+    ) -> "WorkspaceSample":
         ok, poses, lengths = self.reachable(geometry, coords)
         if not all_reachable:
             coords, poses, lengths, index = coords[ok], poses[ok], lengths[ok], index[ok]

@@ -14,7 +14,7 @@ _CHUNK = 64  # columns of a batch per task
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def histogram_add(x, mask, hi, n_bins, counts, maxes, inside):
+def histogram_add(x: np.ndarray, mask: np.ndarray, hi: np.ndarray, n_bins: int, counts: np.ndarray, maxes: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """Add the masked values of ``x`` (B, M) to the per-pose histograms ``counts``
     (M, n_bins) (pose m's bins of width ``hi[m] / n_bins``), to the row sums ``inside``
     (M,) and to the running ``maxes`` (M,), in place; returns the (B, M) mask of the
@@ -39,7 +39,18 @@ def histogram_add(x, mask, hi, n_bins, counts, maxes, inside):
 
 
 @njit(cache=True, error_model="numpy")
-def grouped_add(x, mask, sample_group, pose_group, hi, n_bins, counts_s, counts_p, sums_s, sums_p):
+def grouped_add(
+    x: np.ndarray,
+    mask: np.ndarray,
+    sample_group: np.ndarray,
+    pose_group: np.ndarray,
+    hi: float,
+    n_bins: int,
+    counts_s: np.ndarray,
+    counts_p: np.ndarray,
+    sums_s: np.ndarray,
+    sums_p: np.ndarray,
+) -> tuple[np.ndarray, float]:
     """Add the masked values of ``x`` (B, M) to the histograms of range ``[0, hi)`` of their
     sample's group (``counts_s`` (G, n_bins), row ``sample_group[b]``) and of their pose's
     group (``counts_p`` (H, n_bins), row ``pose_group[m]``), and their count, sum and sum of
@@ -75,7 +86,7 @@ def grouped_add(x, mask, sample_group, pose_group, hi, n_bins, counts_s, counts_
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def quadratic_forms(dE, Q):
+def quadratic_forms(dE: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """``c[b, h] = dE[b] . Q[h] . dE[b]`` for errors ``dE`` (B, K) and forms ``Q`` (H, K, K):
     (B, H), parallel over samples (no BLAS threads to compete with the solver's)."""
     B, K = dE.shape
@@ -94,7 +105,7 @@ def quadratic_forms(dE, Q):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def group_squares(x, mask, pose_group, n_groups):
+def group_squares(x: np.ndarray, mask: np.ndarray, pose_group: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
     """Per sample and pose group, the sum of the squares of the masked values of ``x`` (B, M)
     and their count: two (B, n_groups) arrays."""
     B, M = x.shape
@@ -110,7 +121,7 @@ def group_squares(x, mask, pose_group, n_groups):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def histogram_ranks(counts, ranks):
+def histogram_ranks(counts: np.ndarray, ranks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row of ``counts`` (K, n_bins) and each rank of ``ranks`` (K, Q): the
     first bin whose cumulative count reaches the rank (0 if none, as NumPy's
     ``argmax`` of no True), the cumulative count before it and its own count:
@@ -140,7 +151,7 @@ def histogram_ranks(counts, ranks):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def batch_moments(x, mask):
+def batch_moments(x: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Count, mean and central sums of powers 2-4 of the masked values of each column
     of ``x`` (B, K): five (K,) arrays (mean 0 where the count is 0)."""
     B, K = x.shape
@@ -171,7 +182,7 @@ def batch_moments(x, mask):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pose_errors(poses, ok, nominal):
+def pose_errors(poses: np.ndarray, ok: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The errors of the poses (B, M, 7) from the nominal ones (M, 7) where ``ok``
     (B, M) (zero elsewhere): components (B, M, 6) (dE_p, mm, and the vector part
     of dq), position norm (B, M), mm, and rotation angle of ``conj(q_nom) o q``

@@ -7,9 +7,11 @@ model of eq. (19) they are set up from (:func:`linear_model`). :mod:`.montecarlo
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..mechanism.constants import N_PARAMS
 from ..mechanism.fk_constants import FK_CONVERGED, FK_NO_ASSEMBLY, FK_STROKE
+from ..mechanism.perturbed import StudyGrid
 from ..mechanism.quaternions import (
     angle_jacobian_from_quaternion_error,
     quaternion_conjugate,
@@ -18,7 +20,7 @@ from ..mechanism.quaternions import (
 )
 from .error_rows import ControlledMean, WorkspaceErrors
 from .intervals import LEVEL, proportion_interval
-from .stats import Moments, Quantiles, batch_kernels, error_summary
+from .stats import ErrorSummary, Moments, Quantiles, batch_kernels, error_summary
 
 #: Histogram range of the percentiles, in linear-model standard deviations.
 RANGE_SIGMAS = 12.0
@@ -27,7 +29,7 @@ RANGE_SIGMAS = 12.0
 MIN_RANGE_FRACTION = 1e-3
 
 
-def pose_errors(poses, ok, nominal):
+def pose_errors(poses: np.ndarray, ok: np.ndarray, nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The errors of ``poses`` (B, M, 7) from ``nominal`` (M, 7) where ``ok`` (B, M), zero
     elsewhere: components (B, M, 6), position norm (B, M) mm, orientation angle (B, M) deg."""
     kernels = batch_kernels()
@@ -51,7 +53,7 @@ class LinearStd:
     angle: np.ndarray  # (M,)
 
 
-def linear_model(grid, sigma):
+def linear_model(grid: StudyGrid, sigma: np.ndarray) -> "LinearStd":
     T_R = grid.T_R
     angle_rows = angle_jacobian_from_quaternion_error(grid.nominal[:, 3:]) @ T_R[:, 3:]
     return LinearStd(
@@ -62,7 +64,7 @@ def linear_model(grid, sigma):
     )
 
 
-def histogram_ranges(linear_std):
+def histogram_ranges(linear_std: ArrayLike) -> tuple[np.ndarray, float]:
     """The histogram ranges of an error magnitude from its linear standard deviation at
     each pose: pose ``k``'s ``RANGE_SIGMAS`` times its own (at least MIN_RANGE_FRACTION of
     the largest), so its percentiles are resolved to 12 / 4096 = 0.3 % of that deviation;
@@ -80,7 +82,7 @@ class MagnitudeStats:
     variate (:class:`~ucr3core.uncertainty.error_rows.ControlledMean`), whose mean at each pose is the
     linear variance (eq. 19: ``linear_std ** 2``)."""
 
-    def __init__(self, linear_std, pose_group, rows=None, sigma=None):
+    def __init__(self, linear_std: np.ndarray, pose_group: np.ndarray, rows: np.ndarray | None = None, sigma: np.ndarray | None = None) -> None:
         upper, workspace_upper = histogram_ranges(linear_std)
         self.moments = Moments(len(upper))
         self.quantiles = Quantiles(len(upper), upper)
@@ -94,12 +96,13 @@ class MagnitudeStats:
             mu = np.bincount(pose_group, np.einsum("mkk,k->m", gram, np.asarray(sigma) ** 2), minlength=H)
             self.workspace.control = ControlledMean(quadratic, mu, np.bincount(pose_group, minlength=H))
 
-    def add(self, x, ok, first_sample, dE=None):
+    def add(self, x: np.ndarray, ok: np.ndarray, first_sample: int, dE: np.ndarray | None = None) -> None:
         self.moments.add(x, ok)
         self.quantiles.add(x, ok)
         self.workspace.add(x, ok, first_sample)
         control = self.workspace.control
         if control is not None:
+            assert dE is not None, "a magnitude with a control variate takes each batch's errors"
             kernels = batch_kernels()
             H = control.layout.n_pose_groups
             if kernels is not None:
@@ -109,14 +112,23 @@ class MagnitudeStats:
                 n_ok = np.stack([np.bincount(self.pose_group, o.astype(float), minlength=H) for o in ok])
             control.add(y, n_ok, dE, first_sample)
 
-    def summary(self, per_pose=True, pose_variance=True, level=LEVEL):
+    def summary(self, per_pose: bool = True, pose_variance: bool = True, level: float = LEVEL) -> ErrorSummary:
         return error_summary(self.moments, self.quantiles, self.workspace, per_pose, pose_variance, level)
 
 
 class StudyAccumulator:
     """The streaming statistics of a study, batch by batch."""
 
-    def __init__(self, m, linear, pose_group, pose_variance, keep_errors=False, controls=None, level=LEVEL):
+    def __init__(
+        self,
+        m: int,
+        linear: "LinearStd",
+        pose_group: np.ndarray,
+        pose_variance: bool,
+        keep_errors: bool = False,
+        controls: tuple | None = None,
+        level: float = LEVEL,
+    ) -> None:
         self.components = Moments((m, 6))
         self.level = level  # of every interval: above 95 % for a study run to a precision (stop_schedule)
         position_rows, angle_rows, sigma = controls if controls else (None, None, None)
@@ -131,11 +143,11 @@ class StudyAccumulator:
         self.no_assembly_by_group = np.zeros(self.layout.n_sample_groups, dtype=np.int64)
         self.continued = 0
         self.beyond_stroke = 0
-        self.fold_s = []  # where the motion met the folds
+        self.fold_s: list[np.ndarray] = []  # where the motion met the folds
         self.done = 0
         self.kept: tuple[list, list] | None = ([], []) if keep_errors else None  # float32 (B, M) per batch: position, angle
 
-    def add(self, poses, status, s, how, nominal, dE=None):
+    def add(self, poses: np.ndarray, status: np.ndarray, s: np.ndarray, how: np.ndarray, nominal: np.ndarray, dE: np.ndarray | None = None) -> None:
         """One batch: poses (B, M, 7), status (B, M), fold s (B, M), how (B, M); the batch's
         errors ``dE`` (B, 23) (for the controls)."""
         ok = status == FK_CONVERGED
@@ -158,7 +170,7 @@ class StudyAccumulator:
             for kept, x in zip(self.kept, (pos, ang)):
                 kept.append(np.where(ok, x, np.nan).astype(np.float32))
 
-    def no_assembly_rows(self):
+    def no_assembly_rows(self) -> np.ndarray:
         """The share of (sample, pose) pairs that do not assemble, over all pairs (row 0) and
         with each group left out (:class:`~ucr3core.uncertainty.intervals.Layout`)."""
         m = len(self.no_assembly)
@@ -167,7 +179,7 @@ class StudyAccumulator:
         no = self.layout.leave_one_out(self.no_assembly_by_group, np.bincount(self.pose_group, self.no_assembly, minlength=H))
         return np.divide(no, pairs, out=np.full(len(pairs), np.nan), where=pairs > 0)
 
-    def workspace(self, per_pose=False):
+    def workspace(self, per_pose: bool = False) -> tuple[dict, dict, ErrorSummary, ErrorSummary]:
         """The workspace statistics ``{name: value}`` and their intervals ``{name: (low, high)}``
         (position, orientation, p_no_assembly), and the summaries of both magnitudes."""
         pos = self.position.summary(per_pose, self.pose_variance, self.level)
@@ -183,7 +195,7 @@ class StudyAccumulator:
         ci["p_no_assembly"] = proportion_interval(rows, int(self.no_assembly.sum()), self.done * m, units, self.layout, self.pose_variance, self.level)
         return values, ci, pos, ang
 
-    def replicate_rows(self):
+    def replicate_rows(self) -> dict:
         """``{statistic name: (1 + G + H,)}``: each workspace statistic with an interval, over
         all pairs and with each group left out (:class:`~ucr3core.uncertainty.intervals.Layout`)."""
         out = {}
@@ -193,7 +205,7 @@ class StudyAccumulator:
         out["p_no_assembly"] = self.no_assembly_rows()
         return out
 
-    def record(self, i):
+    def record(self, i: int) -> dict:
         """The history record after batch ``i``: the workspace statistics with their 95 %
         intervals (``<name>_ci_low``, ``<name>_ci_high``) and the p95 position error of each
         pose (M,), mm."""

@@ -10,6 +10,7 @@ samples whatever the batch size.
 """
 
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -58,7 +59,7 @@ def resolve_tolerances(geometry: Geometry, tolerances: ArrayLike | None = None, 
     return tol
 
 
-def resolve_distributions(distribution):
+def resolve_distributions(distribution: Any) -> tuple[str, ...]:
     """Per-parameter distribution names (23,) from a name or ``{name: distribution}``
     (unnamed parameters ``"normal"``)."""
     if isinstance(distribution, str):
@@ -76,13 +77,13 @@ def resolve_distributions(distribution):
     return tuple(names)
 
 
-def error_std(distributions, tolerances):
+def error_std(distributions: tuple[str, ...], tolerances: np.ndarray) -> np.ndarray:
     """Standard deviation of each parameter error (23,), mm."""
     factor = {"normal": 1.0, "uniform": 1.0 / np.sqrt(3.0), "truncnorm": _TRUNC_STD}
     return np.array([factor[d] for d in distributions]) * tolerances
 
 
-def errors_from_uniform(u, distributions, tolerances):
+def errors_from_uniform(u: np.ndarray, distributions: tuple[str, ...], tolerances: np.ndarray) -> np.ndarray:
     """Parameter errors ``(..., 23)`` from uniforms in (0, 1) by inverse CDF."""
     u = np.asarray(u, dtype=float)
     out = np.empty_like(u)
@@ -103,7 +104,7 @@ def errors_from_uniform(u, distributions, tolerances):
     return out
 
 
-def scipy_distribution(kind, tolerance):
+def scipy_distribution(kind: str, tolerance: float) -> Any:
     """The frozen ``scipy.stats`` distribution of one parameter error."""
     from scipy import stats  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
 

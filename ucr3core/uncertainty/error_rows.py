@@ -7,6 +7,7 @@ intervals built on these rows are :mod:`.intervals`'s (its docstring gives the m
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .intervals import LEVEL, STATISTICS, Layout, jackknife_interval
 from .stats import N_BINS, PERCENTILES, batch_kernels, histogram_percentiles
@@ -26,7 +27,7 @@ class WorkspaceErrors:
         Each pose's group, in ``[0, POSE_GROUPS)``.
     """
 
-    def __init__(self, upper: float, pose_group, n_bins: int = N_BINS, layout: Layout = Layout()):
+    def __init__(self, upper: float, pose_group: ArrayLike, n_bins: int = N_BINS, layout: Layout = Layout()) -> None:
         self.upper = float(upper)
         if not self.upper > 0:
             raise ValueError(f"The 'upper' argument must be positive; got {upper!r}")
@@ -44,7 +45,7 @@ class WorkspaceErrors:
         self.max = -np.inf
         self.control: ControlledMean | None = None  # the mean square with a control variate (the RMS's), if any
 
-    def add(self, x, mask, first_sample: int) -> None:
+    def add(self, x: np.ndarray, mask: np.ndarray, first_sample: int) -> None:
         """``x``, ``mask``: (B, M), the errors of samples ``first_sample ..`` at the poses."""
         x = np.ascontiguousarray(x, dtype=float)
         mask = np.ascontiguousarray(mask, dtype=np.bool_)
@@ -72,7 +73,7 @@ class WorkspaceErrors:
             b, m = np.nonzero(over)
             self.over.append(np.stack([g[b], self.pose_group[m], x[over]], axis=1))
 
-    def replicates(self, qs=PERCENTILES) -> dict:
+    def replicates(self, qs: tuple = PERCENTILES) -> dict:
         """``{statistic: (1 + G + H,)}``: each of :data:`STATISTICS` (and ``"n"``, the count)
         over all values (row 0) and with each group left out (:class:`Layout`)."""
         lay = self.layout
@@ -128,7 +129,7 @@ class ControlledMean:
     since ``mu`` follows the poses as ``c`` does.
     """
 
-    def __init__(self, quadratic, mu, pose_counts, layout: Layout = Layout()):
+    def __init__(self, quadratic: np.ndarray, mu: np.ndarray, pose_counts: np.ndarray, layout: Layout = Layout()) -> None:
         self.layout = layout
         self.quadratic = np.ascontiguousarray(quadratic, dtype=float)  # (H, 23, 23)
         self.mu = np.asarray(mu, dtype=float)  # (H,)
@@ -137,7 +138,7 @@ class ControlledMean:
         self.cells = np.zeros((G, H, 5))  # pairs that assemble, sum y, sum c, sum y c, sum c c
         self.samples = np.zeros(G)
 
-    def add(self, y, n_ok, dE, first_sample: int) -> None:
+    def add(self, y: np.ndarray, n_ok: np.ndarray, dE: np.ndarray, first_sample: int) -> None:
         """One batch: ``y`` (B, H) the sums of the squared errors of each sample's assembled
         poses of each pose group, ``n_ok`` (B, H) their counts, ``dE`` (B, 23) the errors."""
         kernels = batch_kernels()
@@ -172,7 +173,7 @@ class ControlledMean:
         return np.where(n_ok > 0, est, np.nan)
 
 
-def _lerp(a, b, t):
+def _lerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     """NumPy's linear interpolation of its ``"linear"`` percentiles (the same floating-point steps)."""
     diff = b - a
     return np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)
@@ -348,7 +349,7 @@ def max_percentile_rows(errors: np.ndarray, q: float = 95.0, layout: Layout = La
         raise ValueError(f"The 'errors' argument must be (N, M); got shape {errors.shape}")
     sample_group = np.arange(len(errors)) % layout.n_sample_groups
 
-    def worst(e):
+    def worst(e: np.ndarray) -> float:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a pose with no assembled sample: left out
             return float(np.nanmax(np.nanpercentile(e, q, axis=0))) if len(e) else np.nan

@@ -5,12 +5,14 @@ indices of the position error under the nonlinear model (:func:`position_sobol`,
 """
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..mechanism.constants import N_PARAMS, PARAM_NAMES
 from ..mechanism.fk_constants import FK_CONVERGED
-from ..mechanism.perturbed import solve_perturbed
+from ..mechanism.perturbed import StudyGrid, solve_perturbed
+from ..options import Backend
 from .distributions import error_std, scipy_distribution
 from .intervals import jackknife_interval, pose_share_rows
 from .sensitivity import local_sensitivity
@@ -61,7 +63,7 @@ class Importance:
             out[f"share_{name}"], out[f"share_{name}_ci_low"], out[f"share_{name}_ci_high"] = float(share), float(lo), float(hi)
         return out
 
-    def to_frame(self):
+    def to_frame(self) -> Any:
         """A ``pandas.DataFrame`` indexed by parameter name, one column per
         index (the intervals as ``*_low`` and ``*_high`` columns)."""
         import pandas as pd
@@ -75,7 +77,7 @@ class Importance:
         return pd.DataFrame(columns, index=pd.Index(PARAM_NAMES, name="parameter"))
 
 
-def variance_shares(per_pose, acc):
+def variance_shares(per_pose: np.ndarray, acc: Any) -> tuple[np.ndarray, np.ndarray]:
     """The shares (23,) of per-pose contributions (M, 23) and their intervals (23, 2) over the
     sampling of the poses (the error samples do not enter them)."""
     lay = acc.layout
@@ -87,7 +89,18 @@ def variance_shares(per_pose, acc):
     return rows[0], np.stack([np.where(zero, 0.0, np.maximum(lo, 0.0)), np.where(zero, 0.0, np.minimum(hi, 1.0))], axis=-1)
 
 
-def parameter_importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol_poses, rng, backend, acc):
+def parameter_importance(
+    grid: StudyGrid,
+    ang_rows: np.ndarray,
+    sigma: np.ndarray,
+    tol: np.ndarray,
+    kinds: tuple,
+    sobol_samples: int,
+    sobol_poses: int,
+    rng: np.random.Generator,
+    backend: Backend,
+    acc: Any,
+) -> Importance:
     T_R = grid.T_R
     paper, paper_ci = variance_shares(local_sensitivity(grid.geometry, grid.nominal), acc)  # eq. (21) over the poses, equal weights
     share, share_ci = variance_shares(np.sum((T_R[:, :3] * sigma) ** 2, axis=1), acc)
@@ -105,7 +118,7 @@ def parameter_importance(grid, ang_rows, sigma, tol, kinds, sobol_samples, sobol
     return Importance(paper.astype(float), share, share_ang, first, first_ci, total, total_ci, share_ci, share_ang_ci, paper_ci)
 
 
-def position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
+def position_sobol(grid: StudyGrid, tol: np.ndarray, kinds: tuple, active: np.ndarray, n: int, n_poses: int, rng: np.random.Generator, backend: Backend) -> Any:
     """Sobol indices of the position error (nonlinear model) of the ``active`` parameters.
 
     Outputs are the three position-error components at ``n_poses`` evenly
@@ -119,7 +132,7 @@ def position_sobol(grid, tol, kinds, active, n, n_poses, rng, backend):
     sub = grid.subset(rows)
     P, T = sub.nominal, sub.T_R
 
-    def func(x):
+    def func(x: np.ndarray) -> np.ndarray:
         dE = np.zeros((x.shape[1], N_PARAMS))
         dE[:, active] = x.T
         poses, status, _s, _how = solve_perturbed(sub, dE, backend=backend)

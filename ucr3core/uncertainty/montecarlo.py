@@ -41,6 +41,7 @@ whatever the batch size); the streaming statistics are those of
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -426,7 +427,7 @@ def stop_schedule(n_samples: int, batch_size: int) -> list[int]:
     return out
 
 
-def _precision_note(acc, metric, target, reached):
+def _precision_note(acc: StudyAccumulator, metric: str, target: float, reached: float) -> str:
     """Why a study ended at ``n_samples`` above its precision target: which source of sampling
     holds most of the variance of ``metric`` (the poses' part does not shrink with samples)."""
     rows = acc.replicate_rows().get(metric)
@@ -442,7 +443,7 @@ def _precision_note(acc, metric, target, reached):
     return f"{text}: the error samples hold {samples / total:.0%} of its variance (raise tolerance.n_samples)"
 
 
-def _pose_groups(pose_ids, m):
+def _pose_groups(pose_ids: ArrayLike | None, m: int) -> np.ndarray:
     """Each pose's group of the intervals, ``pose_ids mod POSE_GROUPS`` (M,)."""
     if pose_ids is None:
         return np.arange(m) % POSE_GROUPS
@@ -452,7 +453,7 @@ def _pose_groups(pose_ids, m):
     return ids % POSE_GROUPS
 
 
-def _check_batch_size(batch_size, n_samples, m):
+def _check_batch_size(batch_size: int | None, n_samples: int, m: int) -> int:
     if batch_size is None:
         return max(1, min(n_samples, BATCH_SOLVES // m))
     if int(batch_size) != batch_size or batch_size < 1:
@@ -460,7 +461,7 @@ def _check_batch_size(batch_size, n_samples, m):
     return int(batch_size)
 
 
-def _nominal_poses(geometry, lengths, nominal_poses):
+def _nominal_poses(geometry: Geometry, lengths: np.ndarray, nominal_poses: ArrayLike | None) -> np.ndarray:
     """The nominal poses ``(M, 7)`` of the study: given (checked), or solved."""
     if nominal_poses is None:
         nominal, ok = forward_kinematics(geometry, lengths)
@@ -473,7 +474,9 @@ def _nominal_poses(geometry, lengths, nominal_poses):
     return nominal
 
 
-def _summarise(acc, linear, importance, history, tol, sigma, kinds, stopped, m):
+def _summarise(
+    acc: StudyAccumulator, linear: Any, importance: Importance, history: list, tol: np.ndarray, sigma: np.ndarray, kinds: tuple, stopped: bool, m: int
+) -> "ToleranceStudy":
     std = acc.components.std
     std_se = acc.components.std_se
     with np.errstate(divide="ignore", invalid="ignore"):

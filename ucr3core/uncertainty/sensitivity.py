@@ -40,7 +40,7 @@ from ..options import DEFINITIONS, Definition
 from ..validation import check_choice
 
 
-def _check_definition(definition):
+def _check_definition(definition: Any) -> Any:
     check_choice(definition, DEFINITIONS, "definition")
 
 
@@ -56,7 +56,7 @@ def consistent_error_jacobian(TR: np.ndarray, poses: ArrayLike, orientation_leng
     return out
 
 
-def _jacobian(geometry, poses, definition, orientation_length):
+def _jacobian(geometry: Geometry, poses: ArrayLike, definition: Definition, orientation_length: float | None) -> np.ndarray:
     _check_definition(definition)
     TR = error_jacobian(geometry, poses)
     if definition == "unit":
@@ -67,7 +67,7 @@ def _jacobian(geometry, poses, definition, orientation_length):
     return TR
 
 
-def _tolerances(geometry, tolerances):
+def _tolerances(geometry: Geometry, tolerances: ArrayLike | None) -> np.ndarray:
     return geometry.tolerances if tolerances is None else check_errors(tolerances, "tolerances")
 
 

@@ -46,7 +46,7 @@ class SobolIndices:
         w = np.asarray(weights, dtype=float)
         w = w / w.sum()
 
-        def interval(ci):
+        def interval(ci: np.ndarray) -> np.ndarray:
             return np.stack([w @ ci[..., 0], w @ ci[..., 1]], axis=-1)
 
         return SobolIndices(w @ self.first, w @ self.total, interval(self.first_ci), interval(self.total_ci), self.n)
@@ -94,12 +94,12 @@ def sobol_indices(
     f_AB = func(np.concatenate(AB, axis=1)).reshape(f_A.shape[0], d, n).transpose(1, 0, 2)
     res = stats.sobol_indices(func={"f_A": f_A, "f_B": f_B, "f_AB": f_AB}, n=n)
 
-    def statistic(idx, which):
+    def statistic(idx: np.ndarray, which: str) -> np.ndarray:
         idx = idx.astype(int)
         r = stats.sobol_indices(func={"f_A": f_A[:, idx], "f_B": f_B[:, idx], "f_AB": f_AB[..., idx]}, n=n)
         return getattr(r, which).ravel()
 
-    def interval(which):
+    def interval(which: str) -> np.ndarray:
         b = stats.bootstrap(
             (np.arange(n, dtype=float),),
             lambda idx: statistic(idx, which),

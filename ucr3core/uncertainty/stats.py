@@ -12,14 +12,16 @@ number of samples and the result does not depend on the batch size.
 """
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 PERCENTILES = (50, 95, 99)
 N_BINS = 4096
 
 
-def batch_kernels():
+def batch_kernels() -> Any:
     """The compiled batch updates, or None without numba."""
     try:
         from . import _stats_numba
@@ -28,7 +30,7 @@ def batch_kernels():
     return _stats_numba
 
 
-def _batch_moments(x, mask):
+def _batch_moments(x: np.ndarray, mask: np.ndarray) -> tuple:
     """Count, mean and central sums of powers 2-4 over the batch axis of ``x`` (B, ...)
     where ``mask``: five arrays of the trailing shape."""
     x = np.asarray(x, dtype=float)
@@ -54,14 +56,14 @@ class Moments:
     merged with the pairwise formulas of Chan et al. and Pebay (2008).
     """
 
-    def __init__(self, shape):
+    def __init__(self, shape: int | tuple) -> None:
         self.n = np.zeros(shape)
         self.mean = np.zeros(shape)
         self.m2 = np.zeros(shape)
         self.m3 = np.zeros(shape)
         self.m4 = np.zeros(shape)
 
-    def add(self, x, mask):
+    def add(self, x: np.ndarray, mask: np.ndarray) -> None:
         nb, mb, m2b, m3b, m4b = _batch_moments(x, mask)
         na, n = self.n, self.n + nb
         safe = np.where(n > 0, n, 1.0)
@@ -79,15 +81,15 @@ class Moments:
         self.n = n
 
     @property
-    def var(self):
+    def var(self) -> np.ndarray:
         return np.divide(self.m2, self.n - 1, out=np.full_like(self.m2, np.nan), where=self.n > 1)
 
     @property
-    def std(self):
+    def std(self) -> np.ndarray:
         return np.sqrt(self.var)
 
     @property
-    def std_se(self):
+    def std_se(self) -> np.ndarray:
         """Standard error of the standard deviation (delta method with the sample kurtosis)."""
         n = np.where(self.n > 3, self.n, np.nan)
         var = self.m2 / n
@@ -96,7 +98,7 @@ class Moments:
         return np.sqrt(var_of_var) / (2.0 * np.sqrt(np.where(var > 0, var, np.nan)))
 
 
-def histogram_percentiles(counts, total, rows, values, qs, upper):
+def histogram_percentiles(counts: np.ndarray, total: np.ndarray, rows: np.ndarray, values: np.ndarray, qs: tuple, upper: np.ndarray) -> dict:
     """Percentiles ``qs`` of each row of ``counts`` (K, n_bins) of range ``upper`` (K,) (bins
     ``upper / n_bins`` wide, linear interpolation inside a bin), ``total`` (K,) its row sums,
     plus exact values above the range: ``values`` with the row ``rows`` each belongs to.
@@ -140,18 +142,18 @@ class Quantiles:
     :class:`~ucr3core.uncertainty.error_rows.WorkspaceErrors`.)
     """
 
-    def __init__(self, n_poses, upper, n_bins=N_BINS):
+    def __init__(self, n_poses: int, upper: ArrayLike, n_bins: int = N_BINS) -> None:
         self.edges_hi = np.array(np.broadcast_to(np.asarray(upper, dtype=float), (n_poses,)))
         if not np.all(self.edges_hi > 0):
             raise ValueError(f"The 'upper' argument must be positive; got {upper!r}")
         self.n_bins = n_bins
         self.counts = np.zeros((n_poses, n_bins), dtype=np.int64)
         self.inside = np.zeros(n_poses, dtype=np.int64)  # the sum of each row of counts
-        self.over_pose = []
-        self.over_value = []
+        self.over_pose: list[np.ndarray] = []
+        self.over_value: list[np.ndarray] = []
         self.max = np.full(n_poses, -np.inf)
 
-    def add(self, x, mask):
+    def add(self, x: np.ndarray, mask: np.ndarray) -> None:
         """``x``, ``mask``: (B, M)."""
         kernels = batch_kernels()
         if kernels is not None:
@@ -173,12 +175,12 @@ class Quantiles:
             self.over_pose.append(pose)
             self.over_value.append(value)
 
-    def _overflow(self):
+    def _overflow(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.over_value:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         return np.concatenate(self.over_pose), np.concatenate(self.over_value)
 
-    def percentiles(self, qs=PERCENTILES):
+    def percentiles(self, qs: tuple = PERCENTILES) -> dict:
         """``{q: (M,)}``: each pose's percentiles."""
         pose, value = self._overflow()
         return histogram_percentiles(self.counts, self.inside, pose, value, qs, self.edges_hi)
@@ -199,7 +201,9 @@ class ErrorSummary:
     workspace_ci: dict
 
 
-def error_summary(moments, quantiles, workspace, per_pose=True, pose_variance=True, level=0.95):
+def error_summary(
+    moments: Moments, quantiles: Quantiles, workspace: Any, per_pose: bool = True, pose_variance: bool = True, level: float = 0.95
+) -> "ErrorSummary":
     """An :class:`ErrorSummary` of an error magnitude from its per-pose moments and
     quantiles and its workspace accumulator (:class:`~ucr3core.uncertainty.error_rows.WorkspaceErrors`:
     the statistics over all values, with their intervals; ``pose_variance``: whether the
