@@ -8,10 +8,12 @@ by name in :mod:`.registry`) and never branches on the name.
 
 import dataclasses
 import inspect
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, NoReturn, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ucr3core import Interval
 
@@ -57,17 +59,45 @@ class RunOutput:
     view: RunView | None = None
 
 
-class NullObserver:
+class SectionChecker(Protocol):
+    """What a kind's ``check`` asks of the file's checker (:class:`pipeline.config.schema.Checker`,
+    which satisfies it): every refusal names the file, the dotted key, the expected and the
+    received value."""
+
+    def given(self, key: str) -> bool: ...
+
+    def fail(self, key: str, expected: str, got: Any, cut: bool = True) -> NoReturn: ...
+
+    def number(self, key: str, v: Any, interval: Interval = ..., allow_none: bool = False) -> Any: ...
+
+    def choice(self, key: str, v: Any, choices: Sequence) -> Any: ...
+
+    def pair(self, key: str, v: Any, interval: Interval = ...) -> tuple[float, float]: ...
+
+    def names(self, key: str, v: Any, value_check: Callable[[str, Any], Any]) -> dict: ...
+
+    def file(self, key: str, value: Any, digest: Callable, what: str, readable: str) -> tuple[str, str]: ...
+
+
+class Observer(Protocol):
     """What a run reports to while it computes (the pipeline passes a RunLogger)."""
 
-    def scene(self, geometry, poses):
+    def scene(self, geometry: Any, poses: np.ndarray) -> None: ...
+
+    def record(self, record: dict) -> None: ...
+
+
+class NullObserver:
+    """An :class:`Observer` that keeps nothing (a run computed outside the pipeline)."""
+
+    def scene(self, geometry: Any, poses: np.ndarray) -> None:
         """The geometry and the poses to show with the iterations."""
 
-    def record(self, record):
+    def record(self, record: dict) -> None:
         """One iteration record, as soon as it is made."""
 
 
-def show_scene(geometry, poses, observer=None) -> dict:
+def show_scene(geometry: Any, poses: ArrayLike, observer: Observer | None = None) -> dict:
     """The run's scene (the geometry and its first :data:`SCENE_POSES` poses), shown to ``observer``."""
     scene = {"geometry": geometry, "poses": np.asarray(poses)[:SCENE_POSES]}
     if observer is not None:
@@ -141,18 +171,18 @@ class RunKind(Protocol):
     units: tuple[tuple[str, Unit], ...]
     named_tables: tuple[str, ...]
 
-    def check(self, check: Any, values: dict) -> Any:
+    def check(self, check: SectionChecker, values: dict) -> Any:
         """The section's typed object from its values (file values over the defaults);
         ``check`` is the file's :class:`~pipeline.config.schema.Checker`."""
 
-    def check_run(self, cfg: Any) -> tuple[str, str, str] | None:
+    def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
         """A costlier check of one run's config when the campaign loads:
         ``(key, expected, why)`` when it cannot run, else None."""
 
     def uses_workspace(self, cfg: Any) -> bool:
         """Whether a run of this config samples the ``[workspace]``."""
 
-    def run(self, spec: Any, rng: np.random.Generator, observer: Any = None) -> RunOutput:
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """Compute one run (a :class:`~pipeline.config.RunSpec`) with its random stream;
         report each iteration record to ``observer`` as it is made; write nothing."""
 
@@ -205,38 +235,38 @@ class Kind:
     named_tables: ClassVar[tuple[str, ...]] = ()
     bars: ClassVar[tuple[tuple[str, str], ...]] = ()
 
-    def check(self, check, values: dict):
+    def check(self, check: SectionChecker, values: dict) -> Any:
         """The section's dataclass from ``values``, unchecked (override to check each key)."""
         return self.config(**values) if self.config is not None else None
 
-    def check_run(self, cfg) -> tuple[str, str, str] | None:
+    def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
         return None
 
-    def uses_workspace(self, cfg) -> bool:
+    def uses_workspace(self, cfg: Any) -> bool:
         return True
 
-    def run(self, spec, rng, observer=None) -> RunOutput:
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         raise NotImplementedError(f"the kind {self.name!r} does not say how to run")
 
-    def expected_iterations(self, cfg) -> int:
+    def expected_iterations(self, cfg: Any) -> int:
         return 1
 
-    def log_record(self, rerun, record, points) -> None:
+    def log_record(self, rerun: Any, record: dict, points: np.ndarray | None) -> None:
         return None
 
     def views(self) -> list:
         return []
 
-    def views_for(self, cfg) -> list:
+    def views_for(self, cfg: Any) -> list:
         return self.views()
 
-    def bars_for(self, cfg) -> tuple:
+    def bars_for(self, cfg: Any) -> tuple:
         return self.bars
 
-    def report(self, run_dir) -> list[str]:
+    def report(self, run_dir: Any) -> list[str]:
         return []
 
-    def export(self, run_dir, folder) -> list:
+    def export(self, run_dir: Any, folder: Any) -> list:
         raise ValueError(f"The '--export' option: a {self.name} run has nothing to export")
 
     def __repr__(self) -> str:

@@ -3,6 +3,7 @@ the poses a run is scored on."""
 
 import copy
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -11,7 +12,7 @@ from ucr3core import PARAM_NAMES, Geometry, Layout, Workspace, WorkspaceSample, 
 from ..io.measurements import load_geometry, read_task_poses
 
 
-def build_geometry(gc):
+def build_geometry(gc: Any) -> Geometry:
     """The geometry of a :class:`~pipeline.config.GeometryConfig` (file, then fixed errors)."""
     if gc.file:
         base = load_geometry(gc.file)
@@ -22,14 +23,14 @@ def build_geometry(gc):
     return base
 
 
-def build_workspace(wc):
+def build_workspace(wc: Any) -> Workspace:
     return Workspace(z_range=wc.z_range, max_tilt=wc.max_tilt, stroke=wc.stroke, min_conditioning=wc.min_conditioning)
 
 
 _REACHABLE: dict = {}  # (repr of the geometry config, of the workspace config): the core's message or None
 
 
-def unreachable(gc, wc) -> str | None:
+def unreachable(gc: Any, wc: Any) -> str | None:
     """Why the workspace ``wc`` holds no reachable pose for the geometry ``gc`` (the core's
     message; for a task pose file also why a row is not a pose of the mechanism), or None
     when it holds some (one Sobol sample: milliseconds; kept per pair)."""
@@ -89,7 +90,7 @@ class PoseSet:
         return [f"this design cannot reach {len(self.unreachable)} of the {self.sample.n_candidates} task poses, left out of every statistic: {rows}{more}"]
 
 
-def pose_set(spec, geometry, rng, n_poses=None) -> PoseSet:
+def pose_set(spec: Any, geometry: Geometry, rng: np.random.Generator, n_poses: int | None = None) -> PoseSet:
     """The poses of a run of ``geometry`` (its nominal), drawn with ``rng``.
 
     With a task pose file (``[workspace] poses``), its poses; else with common random

@@ -4,7 +4,9 @@ validation) or from simulated measurements; one iteration record per solver
 iteration; its section is ``[calibration]``."""
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +42,7 @@ from ..io.units import COUNT, DEG, MM, TEXT, Metric
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, build_workspace
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES
@@ -107,14 +109,16 @@ SERIES = (
 _USABLE: dict = {}
 
 
-def _rows(indices, limit=8):
+def _rows(indices: np.ndarray, limit: int = 8) -> str:
     """``rows 3, 17 and 40`` (data rows of the file, counted from 1 as read_measurements does)."""
     rows = [str(int(i) + 1) for i in indices]
     shown = ", ".join(rows[:limit]) + (f" and {len(rows) - limit} more" if len(rows) > limit else "")
     return f"row{'s' if len(rows) > 1 else ''} {shown}"
 
 
-def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list[str]:
+def check_measurements(
+    path: Any, start: Any, lengths: np.ndarray, poses: np.ndarray, fit: np.ndarray | None = None, held: np.ndarray | None = None
+) -> list[str]:
     """Refuse (MeasurementError) what cannot calibrate and return notes on what looks wrong,
     every row named by its row in the file ``path`` (the findings of
     :func:`ucr3core.check_measured_poses`):
@@ -154,22 +158,22 @@ def check_measurements(path, start, lengths, poses, fit=None, held=None) -> list
 
 
 @functools.lru_cache(maxsize=1)
-def _tracker_file(path: str, sha256: str | None):
+def _tracker_file(path: str, sha256: str | None) -> Any:
     return read_tracker_measurements(path)
 
 
-def tracker_data(kc):
+def tracker_data(kc: CalibrationConfig) -> Any:
     """The tracker file of the calibration config ``kc``, read once per process for its
     checks, its recording's layout and its run (keyed by the file's SHA-256 as the loader saw it)."""
     return _tracker_file(str(kc.measurements), kc.measurements_sha256)
 
 
-def unusable_measurements(gc, kc) -> str | None:
+def unusable_measurements(gc: Any, kc: CalibrationConfig) -> str | None:
     """Why the measurement file of the calibration config ``kc`` cannot calibrate the
     geometry ``gc`` (:func:`check_measurements`), or None."""
     key = (kc.measurements_sha256, repr(gc))
     if key not in _USABLE:
-        lengths, poses, _ = read_measurements(kc.measurements)
+        lengths, poses, _ = read_measurements(str(kc.measurements))
         try:
             check_measurements(kc.measurements, build_geometry(gc), lengths, poses)
             _USABLE[key] = None
@@ -262,7 +266,7 @@ class CalibrationKind(Kind):
     named_tables = ("calibration.true_errors",)
     compared = tuple(Compared(f"/convergence/{error}", f"log10 of the {error.replace('_', ' ')}", "mm") for error in CONVERGENCE)
 
-    def check(self, c, k):
+    def check(self, c: SectionChecker, k: dict) -> CalibrationConfig:
         k = check_section(c, "calibration", CalibrationConfig, k)
         te = k["true_errors"]
         if isinstance(te, dict):
@@ -294,7 +298,7 @@ class CalibrationKind(Kind):
             k["measurements"], k["measurements_sha256"] = c.file("calibration.measurements", k["measurements"], digest, what, readable)
         return CalibrationConfig(**k)
 
-    def check_run(self, cfg):
+    def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
         kc = cfg.calibration
         if kc.frame == "tracker":
             missing = sorted(set(tracker_data(kc).targets) - set(kc.targets))
@@ -307,13 +311,13 @@ class CalibrationKind(Kind):
                 return "calibration.measurements", "measurements that the start geometry can calibrate", why
         return None
 
-    def uses_workspace(self, cfg):
+    def uses_workspace(self, cfg: Any) -> bool:
         return cfg.calibration.measurements is None and cfg.calibration.poses != "paper"
 
-    def expected_iterations(self, cfg):
+    def expected_iterations(self, cfg: Any) -> int:
         return max(1, cfg.calibration.max_iter + 1)
 
-    def run(self, spec, rng, observer=None):
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A calibration: from a measurement file (``calibration.measurements``: real data,
         a part held out for validation), or simulated (true robot, measured poses with
         noise, held-out validation on fresh poses)."""
@@ -364,7 +368,7 @@ class CalibrationKind(Kind):
             c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions"
         )
 
-    def log_record(self, rr, record, points):
+    def log_record(self, rr: Any, record: dict, points: np.ndarray | None) -> None:
         """The convergence as log10 of the errors (they fall by decades: on a linear axis every
         iteration after the first sits on zero), and the estimate in identifiable coordinates, one
         series per parameter. A zero error (a noise-free fit) has no logarithm and no point."""
@@ -376,7 +380,7 @@ class CalibrationKind(Kind):
             for name, v in zip(PARAM_NAMES, record["dE_identifiable"]):
                 rr.scalar(f"estimate/{name}", v, name=f"{name} / mm")
 
-    def views_for(self, cfg):
+    def views_for(self, cfg: Any) -> list:
         """A tracker calibration's own series: the fit, and each iterate's change from the start split
         into the structure, the registration and the target offsets."""
         if cfg.calibration.frame != "tracker":
@@ -399,10 +403,10 @@ class CalibrationKind(Kind):
             ),
         ]
 
-    def views(self):
+    def views(self) -> list:
         return [series_view(name=n, contents=c) for n, c in SERIES]
 
-    def bars_for(self, cfg):
+    def bars_for(self, cfg: Any) -> tuple:
         """The final errors (true - estimate) of a simulated calibration; of real data, the
         identified errors (no true ones); a tracker calibration's own views have no bars."""
         c = cfg.calibration
@@ -413,7 +417,7 @@ class CalibrationKind(Kind):
         return (("final_errors", "final errors (true - estimate), identifiable part / mm"),)
 
 
-def _true_errors(cfg, geometry, rng):
+def _true_errors(cfg: Any, geometry: Any, rng: np.random.Generator) -> np.ndarray:
     te = cfg.calibration.true_errors
     if te == "paper":
         return PAPER_ERRORS.copy()
@@ -422,14 +426,25 @@ def _true_errors(cfg, geometry, rng):
     return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
 
 
-def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer, source, notes=()):
+def _calibrate_run(
+    c: CalibrationConfig,
+    nominal: Any,
+    lengths: np.ndarray,
+    measured: np.ndarray,
+    *,
+    validation: tuple | None,
+    true: Any,
+    observer: Observer,
+    source: str,
+    notes: Sequence[str] = (),
+) -> RunOutput:
     """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
     simulated robot (None for real data: no true errors to compare with)."""
     scene = show_scene(nominal, measured, observer)
     N = structural_null_space()
     history = []
 
-    def record(h):  # the core's record, plus the identifiable estimate and the held-out error
+    def record(h: dict) -> None:  # the core's record, plus the identifiable estimate and the held-out error
         dE = np.asarray(h["dE"], dtype=float)
         extra = {"dE_identifiable": dE - N @ (N.T @ dE)}
         if validation is not None:
@@ -437,7 +452,7 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
         history.append({**h, **extra})
         observer.record(history[-1])
 
-    options = {"max_iter": c.max_iter, "callback": record}
+    options: dict[str, Any] = {"max_iter": c.max_iter, "callback": record}
     if c.method == "paper":
         options["tol"] = c.tol
     if c.method == "lm":
@@ -509,7 +524,7 @@ def _calibrate_run(c, nominal, lengths, measured, *, validation, true, observer,
     return RunOutput(metrics, history, arrays, scene, view)
 
 
-def _tracker_run(c, nominal, observer):
+def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunOutput:
     """A calibration from a tracker file: the structure, the registration, the target offsets
     (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.calibration.tracker.calibrate_tracker`)
     on the fitted poses; the held-out poses' target points (and probe orientations) predicted in
@@ -554,7 +569,7 @@ def _tracker_run(c, nominal, observer):
         observer.record(history[-1])
     hrows = ~rows
 
-    def held_rms(cal):
+    def held_rms(cal: Any) -> tuple[float, float]:
         """RMS distance (mm) and, with probes, RMS angle (deg) of the held-out observations."""
         q_held = None if data.orientations is None else data.orientations[hrows]
         return held_out_errors(cal, data.lengths, data.pose_index[hrows], data.target_index[hrows], data.points[hrows], q_held)
@@ -562,7 +577,7 @@ def _tracker_run(c, nominal, observer):
     identifiable = P - len(known_null_directions(after.geometry, after.setup))
     R = after.setup.rotation
     (before_position, before_orientation), (after_position, after_orientation) = held_rms(before), held_rms(after)
-    metrics = {
+    metrics: dict[str, Any] = {
         "fit_rms_position": after.rms_after,
         "before_rms_position": before_position,
         "after_rms_position": after_position,
@@ -627,14 +642,14 @@ def _tracker_run(c, nominal, observer):
     return RunOutput(metrics, history, arrays, scene, view)
 
 
-def _joint_shift(a, b, pose):
+def _joint_shift(a: Any, b: Any, pose: np.ndarray) -> float:
     """The largest distance between corresponding joints of two geometries at one pose, mm."""
     A1, a1, _, _ = manipulator_points(a, pose)
     A2, a2, _, _ = manipulator_points(b, pose)
     return float(np.max(np.linalg.norm(np.vstack([A1 - A2, a1 - a2]), axis=1)))
 
 
-def file_report(metrics: dict, dE, standard_errors, unidentifiable: tuple, null_combinations: list) -> list[str]:
+def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unidentifiable: tuple, null_combinations: list) -> list[str]:
     """What ``ucr3 calibrate`` prints of a calibration from a measurement file: the verdict
     (``NOT TRUSTWORTHY`` first when the rank falls short of what the poses can identify), the
     notes, the fit and held-out errors, each parameter's identified error and standard error

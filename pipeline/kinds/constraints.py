@@ -45,7 +45,7 @@ class _Refused:
     def expected(self) -> str:
         raise NotImplementedError
 
-    def refusal(self, key):
+    def refusal(self, key: str) -> tuple[str, str, Any]:
         """``(key named, expected, received)`` of the message that refuses :meth:`invalid` at ``key``."""
         return key, self.expected(), self.invalid()
 
@@ -57,10 +57,10 @@ class Number(_Refused):
     interval: Interval = NON_NEGATIVE
     allow_none: bool = False
 
-    def check(self, c, key, value):
+    def check(self, c: Any, key: str, value: Any) -> Any:
         return c.number(key, value, self.interval, self.allow_none)
 
-    def invalid(self):
+    def invalid(self) -> Any:
         i = self.interval
         if i.hi is not None:
             return i.hi + 1 if i.closed in ("both", "right") else i.hi
@@ -68,7 +68,7 @@ class Number(_Refused):
             return i.lo - 1 if i.closed in ("both", "left") else i.lo
         return "not a number"
 
-    def expected(self):
+    def expected(self) -> str:
         return self.interval.describe()
 
 
@@ -78,13 +78,13 @@ class Choice(_Refused):
 
     options: tuple
 
-    def check(self, c, key, value):
+    def check(self, c: Any, key: str, value: Any) -> Any:
         return c.choice(key, value, self.options)
 
-    def invalid(self):
+    def invalid(self) -> str:
         return "no-such-option"
 
-    def expected(self):
+    def expected(self) -> str:
         return f"one of {list(self.options)}"
 
 
@@ -92,15 +92,15 @@ class Choice(_Refused):
 class Flag(_Refused):
     """``true`` or ``false``."""
 
-    def check(self, c, key, value):
+    def check(self, c: Any, key: str, value: Any) -> bool:
         if not isinstance(value, bool):
             c.fail(key, self.expected(), value)
         return value
 
-    def invalid(self):
+    def invalid(self) -> str:
         return "yes"
 
-    def expected(self):
+    def expected(self) -> str:
         return "true or false"
 
 
@@ -110,13 +110,13 @@ class Pair(_Refused):
 
     interval: Interval = ANY
 
-    def check(self, c, key, value):
+    def check(self, c: Any, key: str, value: Any) -> tuple[float, float]:
         return c.pair(key, value, self.interval)
 
-    def invalid(self):
+    def invalid(self) -> list:
         return [1.0, 1.0]
 
-    def expected(self):
+    def expected(self) -> str:
         return "a pair [min, max] with min < max"
 
 
@@ -127,16 +127,16 @@ class Names:
 
     value: Any
 
-    def check(self, c, key, table):
+    def check(self, c: Any, key: str, table: Any) -> dict:
         return c.names(key, table, lambda k, x: self.value.check(c, k, x))
 
-    def invalid(self):
+    def invalid(self) -> dict:
         return {"not_a_parameter": 1.0}
 
-    def expected(self):
+    def expected(self) -> str:
         return f"a parameter name of {list(PARAM_NAMES)}"
 
-    def refusal(self, key):
+    def refusal(self, key: str) -> tuple[str, str, Any]:
         """The table's bad name is refused at its own key."""
         return f"{key}.not_a_parameter", self.expected(), "not_a_parameter"
 

@@ -7,7 +7,7 @@ as a tolerance run does."""
 
 import pathlib
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from ucr3core import (
 from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, Metric
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import POSITIVE, Choice, Names, Number, check_section, checked
 from .metrics import N_POSES, NOTES, REACH, VOLUME
@@ -62,7 +62,7 @@ PROCESS_KEYS = ("name", "tolerance", "cost")
 #: The unit of a design's statistic: the metric's (mm for a position metric, deg for an orientation one).
 
 
-def bounds(cfg, geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def bounds(cfg: Any, geometry: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(reference, lower, upper, k)`` (23,) of a design run: the reference tolerances of
     ``[tolerances]`` (mm), the bounds of ``[design]`` with its pins (``lower == upper``; with a
     process table, no default bound: every process of the group) and the cost coefficients."""
@@ -85,7 +85,7 @@ def process_table(processes: dict) -> dict:
 _TIGHTEST: dict = {}
 
 
-def tightest_statistic(cfg) -> tuple[float, str, int]:
+def tightest_statistic(cfg: Any) -> tuple[float, str, int]:
     """The linear model's ``design.metric`` with every tolerance at its tightest (lower bound or
     tightest process), over a fixed sample of the run's workspace: what no design can beat
     (first order); ``(value, where, n_poses)``, kept per config."""
@@ -111,7 +111,7 @@ def tightest_statistic(cfg) -> tuple[float, str, int]:
     return _TIGHTEST[key]
 
 
-def allocation(run_dir) -> "pd.DataFrame":
+def allocation(run_dir: Any) -> "pd.DataFrame":
     """The allocation of a design run's folder: parameter, reference_mm, allocated_mm, ratio, and
     with a process table the process of each parameter ("" where pinned)."""
     import pandas as pd
@@ -126,7 +126,7 @@ def allocation(run_dir) -> "pd.DataFrame":
     return frame
 
 
-def allocation_markdown(result) -> str:
+def allocation_markdown(result: Any) -> str:
     """The allocation of a :class:`~ucr3core.ToleranceDesign` as a markdown table (the recording's notes)."""
     by_process = result.processes is not None
     head = "| parameter | reference / mm | allocated / mm | ratio |" + (" process |" if by_process else "")
@@ -192,7 +192,7 @@ class DesignKind(Kind):
     plots = (Plot("costs", "cost of the design and of the uniformly scaled reference (both meet the target)", "cost", ("cost", "uniform_cost")),)
     compared = (Compared("/derived/cost/design"), Compared("/derived/statistic/design_upper_bound"))
 
-    def check(self, c, d):
+    def check(self, c: SectionChecker, d: dict) -> DesignConfig:
         d = check_section(c, "design", DesignConfig, d)
         for name in d["lower"].keys() & d["upper"].keys():
             if d["lower"][name] > d["upper"][name]:
@@ -200,7 +200,7 @@ class DesignKind(Kind):
         d["processes"] = self._processes(c, d)
         return DesignConfig(**d)
 
-    def _processes(self, c, d) -> dict:
+    def _processes(self, c: SectionChecker, d: dict) -> dict:
         """``[design.processes]`` checked: with ``cost = "process"`` a list of processes for every
         group of :data:`~ucr3core.design.costs.PARAM_GROUPS`, each ``{name, tolerance (mm), cost}``;
         bounds at or above the tightest process of their parameter's group."""
@@ -245,7 +245,7 @@ class DesignKind(Kind):
                         )
         return out
 
-    def check_run(self, cfg):
+    def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
         """A target below what the tightest tolerances give, to first order, over the workspace cannot be met."""
         value, where, n = tightest_statistic(cfg)
         d = cfg.design
@@ -261,7 +261,7 @@ class DesignKind(Kind):
             )
         return None
 
-    def log_record(self, rr, record, points):
+    def log_record(self, rr: Any, record: dict, points: np.ndarray | None) -> None:
         """Per phase (the design's iterates, then the uniform design's) its own series: cost, and the
         statistic's upper confidence bound against the target; for the design's iterates the
         statistic with its 95 % interval and the 23 tolerances as labelled bars (mm)."""
@@ -280,7 +280,7 @@ class DesignKind(Kind):
         if names:
             rr.bars("tolerances", Bars("tolerances of the iterate", "mm", names, np.array([record[f"tol_{n}"] for n in names])))
 
-    def views(self):
+    def views(self) -> list:
         return [
             series_view(name="cost of each iterate: the design's, then the uniformly scaled reference's", contents=["derived/cost/**"]),
             series_view(
@@ -289,10 +289,10 @@ class DesignKind(Kind):
             ),
         ]
 
-    def uses_workspace(self, cfg):
+    def uses_workspace(self, cfg: Any) -> bool:
         return True
 
-    def report(self, run_dir):
+    def report(self, run_dir: Any) -> list[str]:
         """The allocation: per parameter the reference and allocated tolerance (mm) and their ratio."""
         frame = allocation(run_dir)
         by_process = "process" in frame
@@ -303,7 +303,7 @@ class DesignKind(Kind):
         ]
         return lines
 
-    def export(self, run_dir, folder):
+    def export(self, run_dir: Any, folder: Any) -> list:
         """``allocation.csv`` and ``tolerances.toml``: ``[tolerances] overrides = {...}`` with all 23
         parameters, which another experiment file takes as it is (the next tolerance study runs on
         the designed tolerances: overrides are not scaled by ``tolerances.scale``)."""
@@ -319,10 +319,10 @@ class DesignKind(Kind):
         write_text(folder / "tolerances.toml", header + tomli_w.dumps({"tolerances": {"overrides": overrides}}))
         return [folder / "allocation.csv", folder / "tolerances.toml"]
 
-    def expected_iterations(self, cfg):
+    def expected_iterations(self, cfg: Any) -> int:
         return 2 * cfg.design.max_iter
 
-    def run(self, spec, rng, observer=None):
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A tolerance design over a workspace sample (one history record per Monte Carlo check)."""
         observer = observer or NullObserver()
         cfg = spec.config

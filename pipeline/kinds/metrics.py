@@ -5,6 +5,8 @@ every registered kind's rows, so that a kind added outside this package needs no
 ``python -m pipeline.kinds.metrics`` prints the table of ``docs/tracking.md``.
 """
 
+from collections.abc import Sequence
+
 from ..io.units import CI, COUNT, PARAMETER, PERCENT, TEXT, Metric, Unit, interval_of
 
 #: Reported by tolerance, sensitivity (the shipped kinds).
@@ -41,7 +43,7 @@ VOLUME = Metric(
 NOTES = Metric("notes", r"notes", TEXT, "what a reader of the results must know, one line each")
 
 
-def metric_rows(kinds=None) -> list:
+def metric_rows(kinds: Sequence | None = None) -> list:
     """``(row, kinds that report it)`` of every row of ``kinds`` (default: every registered kind),
     each once, in the registry's order."""
     from . import registry
@@ -54,22 +56,22 @@ def metric_rows(kinds=None) -> list:
     return list(rows.values())
 
 
-def metric_of(name: str, kinds=None) -> Metric | None:
+def metric_of(name: str, kinds: Sequence | None = None) -> Metric | None:
     """The row that defines the metric ``name`` among the rows of ``kinds`` (default: every
     registered kind), or None (``tests/test_units.py`` keeps it the only one)."""
     return next((row for row, _ in metric_rows(kinds) if row.matches(name)), None)
 
 
-def has_interval(name: str, kinds=None) -> bool:
+def has_interval(name: str, kinds: Sequence | None = None) -> bool:
     """Whether the metric ``name`` is reported with a 95 % interval (``<name>_ci_low``, ``<name>_ci_high``)."""
     return metric_of(interval_of(name)[0], kinds) is not None
 
 
-def markdown_table(kinds=None) -> str:
+def markdown_table(kinds: Sequence | None = None) -> str:
     """The rows of every registered kind as the markdown table of ``docs/tracking.md``
     (``python -m pipeline.kinds.metrics`` prints it)."""
 
-    def unit(u) -> str:
+    def unit(u: Unit) -> str:
         text = u.label or u.docs
         return f"{text} (x {u.scale:g} of the stored value)" if u.scale != 1 else text
 

@@ -12,6 +12,8 @@ campaign too), the way Hydra finds its plugins by module path.
 
 import importlib
 import os
+from collections.abc import Iterable
+from typing import Any
 
 from ..io import units
 from ..io.files import quoted
@@ -32,7 +34,7 @@ _registered: dict[str, RunKind] = {}
 _loaded: dict[str, RunKind] = {}
 
 
-def _as_kind(obj, what) -> RunKind:
+def _as_kind(obj: Any, what: str) -> RunKind:
     """``obj``, or an instance of it when it is a class, checked to be a :class:`RunKind`."""
     kind = obj() if isinstance(obj, type) else obj
     if not isinstance(kind, RunKind):
@@ -79,7 +81,7 @@ def all_kinds() -> list[RunKind]:
     return list(out.values())
 
 
-def kinds_of(names) -> list[RunKind]:
+def kinds_of(names: Iterable[str]) -> list[RunKind]:
     """The kinds called ``names`` (those this installation has), in the registry's order; only
     these are imported (every kind imports the numerics of all: half a second)."""
     names = set(names)

@@ -3,6 +3,7 @@ workspace sample, integrated in chunks (one iteration record each); its
 section is ``[sensitivity]``."""
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from ..io.units import CI, TEXT, Metric, Unit
 from ..tracking.logger import part_colors
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import Bars, RunView
-from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
@@ -86,13 +87,13 @@ class SensitivityKind(Kind):
     #: A comparison overlays the 3 percentages that are largest on average over its runs.
     compared = (Compared("/running/", "sensitivity percentage of {field}", "%", top=3),)
 
-    def check(self, c, s):
+    def check(self, c: SectionChecker, s: dict) -> SensitivityConfig:
         return SensitivityConfig(**check_section(c, "sensitivity", SensitivityConfig, s))
 
-    def expected_iterations(self, cfg):
+    def expected_iterations(self, cfg: Any) -> int:
         return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))
 
-    def run(self, spec, rng, observer=None):
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """Eq. (20)-(21) over a workspace sample, integrated in chunks (one history record each)."""
         observer = observer or NullObserver()
         cfg = spec.config
@@ -150,7 +151,7 @@ class SensitivityKind(Kind):
         )
         return RunOutput(metrics, history, {"percentages": shares, "poses": sample.poses, "eq19_std": std}, scene, view)
 
-    def log_record(self, rr, record, points):
+    def log_record(self, rr: Any, record: dict, points: np.ndarray | None) -> None:
         """The running eq. (21) percentages: the bars and one series per parameter."""
         if "percentages" in record:
             pct = 100 * np.asarray(record["percentages"], dtype=float)
@@ -158,7 +159,7 @@ class SensitivityKind(Kind):
             for name, v in zip(PARAM_NAMES, pct):
                 rr.scalar(f"running/{name}", v, name=f"{name} / %")
 
-    def views(self):
+    def views(self) -> list:
         return [
             series_view(origin="running", name="sensitivity percentages per chunk / %"),
         ]

@@ -3,6 +3,7 @@ workspace sample (:func:`ucr3core.tolerance_study`), one iteration record per
 batch of error samples; its section is ``[tolerance]``."""
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -11,7 +12,7 @@ from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS
 from ..io.units import CI, COUNT, DEG, MM, PARAMETER, PERCENT, RATIO, Metric
 from ..tracking.rerun_sink import Compared, series_view
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
-from .base import Kind, NullObserver, Plot, RunOutput, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import Choice, Flag, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
@@ -60,7 +61,7 @@ SERIES = (
 BANDS = {"position_rms": "RMS: 95 % interval", "position_p95": "p95: 95 % interval"}
 
 
-def study_distribution(tc):
+def study_distribution(tc: Any) -> Any:
     if not tc.distributions:
         return tc.distribution
     return {n: tc.distributions.get(n, tc.distribution) for n in PARAM_NAMES}
@@ -168,7 +169,7 @@ class ToleranceKind(Kind):
         Compared("/derived/no_assembly_percent", "does not assemble", "%"),
     )
 
-    def check(self, c, t):
+    def check(self, c: SectionChecker, t: dict) -> ToleranceConfig:
         t = check_section(c, "tolerance", ToleranceConfig, t)
         if t["stop_rse"] is not None:
             c.fail(
@@ -181,10 +182,10 @@ class ToleranceKind(Kind):
             c.fail("tolerance.sobol_samples", "0 or a power of 2", t["sobol_samples"])
         return ToleranceConfig(**t)
 
-    def expected_iterations(self, cfg):
+    def expected_iterations(self, cfg: Any) -> int:
         return max(1, -(-cfg.tolerance.n_samples // cfg.tolerance.batch_size))
 
-    def run(self, spec, rng, observer=None):
+    def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A Monte-Carlo tolerance study over a workspace sample (one history record per batch)."""
         observer = observer or NullObserver()
         cfg = spec.config
@@ -251,7 +252,7 @@ class ToleranceKind(Kind):
         }
         return RunOutput(metrics, study.history, arrays, scene, _view(geometry, sample.poses, study))
 
-    def log_record(self, rr, record, points):
+    def log_record(self, rr: Any, record: dict, points: np.ndarray | None) -> None:
         """The 95 % interval bands of the running RMS and p95, the share that does not assemble,
         the workspace points coloured by the running per-pose p95."""
         for metric, name in BANDS.items():
@@ -271,11 +272,11 @@ class ToleranceKind(Kind):
                 f"of the robots at that pose after {record.get('n_samples', '?')} samples: dark purple = {lo:.3g} mm, yellow = {hi:.3g} mm.",
             )
 
-    def views(self):
+    def views(self) -> list:
         return [series_view(name=n, contents=c) for n, c in SERIES]
 
 
-def _view(geometry, poses, study):
+def _view(geometry: Any, poses: np.ndarray, study: Any) -> RunView:
     """The robot at the worst pose (largest p95 position error), the workspace coloured by
     p95, 95 % linear error ellipsoids at poses spread over the p95 range, the importance bars."""
     p95 = np.asarray(study.position_error.per_pose["p95"], dtype=float)
