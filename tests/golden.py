@@ -119,7 +119,7 @@ def rrd_digest(path: pathlib.Path) -> str:
     and values, sorted, and the views of its default blueprint; as a SHA-256."""
     import rerun.chunk as rc
 
-    from pipeline.tracking.rerun_sink import blueprint_views
+    from pipeline.tracking.rrd import blueprint_views
 
     rows = []
     for chunk in rc.RrdReader(str(path)).store().stream():

@@ -12,7 +12,7 @@ from scipy import stats as sps
 
 from pipeline.cli import main
 from pipeline.execution.runner import run_campaign
-from pipeline.tracking.rerun_sink import rrd_complete
+from pipeline.tracking.rrd import rrd_complete
 from pipeline.views import compare as compare_module
 from pipeline.views.compare import compare
 

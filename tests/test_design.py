@@ -5,7 +5,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_campaign
-from pipeline.tracking.rerun_sink import blueprint_views, views_without_data
+from pipeline.tracking.rrd import blueprint_views, views_without_data
 from tests.factory import write
 from ucr3core import PARAM_NAMES, Geometry, Workspace
 from ucr3core.design.costs import PARAM_GROUPS, CostModel, ProcessTable, lagrange_tolerances

@@ -12,7 +12,7 @@ from pipeline.config import ConfigError, load_campaign
 from pipeline.execution.runner import run_campaign
 from pipeline.io.measurements import load_geometry, read_measurements
 from pipeline.io.simulate import simulate_file
-from pipeline.tracking.rerun_sink import views_without_data
+from pipeline.tracking.rrd import views_without_data
 from ucr3core import PARAM_NAMES
 from ucr3core.calibration.measurement import structural_null_space
 

@@ -23,7 +23,8 @@ from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import RUN_COLORS, blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable, views_without_data
+from pipeline.tracking.rerun_merge import RUN_COLORS
+from pipeline.tracking.rrd import blueprint_views, read_rrd_column, read_rrd_scalars, rerun_cli, rerun_executable, views_without_data
 from pipeline.views.compare import compare, recording_order
 from tests.factory import CONFIGS, campaign
 from ucr3core import PARAM_NAMES

@@ -13,7 +13,7 @@ from pipeline.execution.runner import run_campaign
 from pipeline.kinds import get as kind_of
 from pipeline.tracking.logger import SCENE_TOPIC, TF_TOPIC, logs_complete
 from pipeline.tracking.mcap_sink import read_mcap
-from pipeline.tracking.rerun_sink import blueprint_views, read_rrd_scalars, rrd_compare, rrd_complete, rrd_verify
+from pipeline.tracking.rrd import blueprint_views, read_rrd_scalars, rrd_compare, rrd_complete, rrd_verify
 from pipeline.tracking.sink import T0_NS
 from pipeline.tracking.store import is_complete
 from tests.factory import campaign

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 from pipeline.io.units import Metric, Unit
 from pipeline.kinds import Kind, RunOutput
-from pipeline.tracking.rerun_sink import Compared
+from pipeline.tracking.rerun_merge import Compared
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ the comparison's figures that the README shows, and the design costs of
 ``ucr3 compare --campaign tolerance_design --by geometry.eta --metric cost``.
 
 Before a recording is shown, every view of its blueprint must have data in it
-(:func:`pipeline.tracking.rerun_sink.views_without_data`: otherwise the viewer
+(:func:`pipeline.tracking.rrd.views_without_data`: otherwise the viewer
 would say "No data available" there, and the script stops naming the views);
 then the screenshot waits until the viewer has drawn and two screenshots
 ``STABLE_S`` apart are the same (the recording has streamed in: a half-loaded
@@ -38,7 +38,7 @@ import urllib.request
 import pandas as pd
 
 from pipeline.execution.runner import run_campaign
-from pipeline.tracking.rerun_sink import rerun_executable, views_without_data
+from pipeline.tracking.rrd import rerun_executable, views_without_data
 from pipeline.views.compare import compare
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

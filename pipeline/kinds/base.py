@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from ucr3core import Interval
 
 from ..io.units import Metric, Unit
-from ..tracking.rerun_sink import Compared
+from ..tracking.rerun_merge import Compared
 from ..tracking.view import RunView
 
 #: Limits the sections share beside those of :mod:`.constraints` (each kind declares its own beside its section).
@@ -202,7 +202,7 @@ class RunKind(Protocol):
 
     def bars_for(self, cfg: Any) -> tuple:
         """The bar charts of a run of ``cfg``, ``(name, title)`` each, drawn with their tables under
-        the 3D view (:func:`~pipeline.tracking.rerun_sink.bar_views`); the run draws each one with
+        the 3D view (:func:`~pipeline.tracking.blueprints.bar_views`); the run draws each one with
         ``rerun.bars(name, ...)`` or :attr:`~pipeline.tracking.view.RunView.bars`."""
 
     def report(self, run_dir: Any) -> list[str]:

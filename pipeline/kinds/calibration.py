@@ -39,8 +39,9 @@ from ucr3core import (
 from ..io.calibrate import DEFAULT_METHOD
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
 from ..io.units import COUNT, DEG, MM, TEXT, Metric
+from ..tracking.blueprints import series_view
 from ..tracking.foxglove import manipulator_points
-from ..tracking.rerun_sink import Compared, series_view
+from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
 from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, build_workspace

@@ -25,7 +25,8 @@ from ucr3core import (
 )
 
 from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, Metric
-from ..tracking.rerun_sink import Compared, series_view
+from ..tracking.blueprints import series_view
+from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
 from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set

@@ -22,8 +22,9 @@ from ucr3core import (
 )
 
 from ..io.units import CI, TEXT, Metric, Unit
+from ..tracking.blueprints import series_view
 from ..tracking.logger import part_colors
-from ..tracking.rerun_sink import Compared, series_view
+from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
 from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set

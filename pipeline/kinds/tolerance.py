@@ -10,7 +10,8 @@ import numpy as np
 from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study, volume_rows
 
 from ..io.units import CI, COUNT, DEG, MM, PARAMETER, PERCENT, RATIO, Metric
-from ..tracking.rerun_sink import Compared, series_view
+from ..tracking.blueprints import series_view
+from ..tracking.rerun_merge import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
 from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
 from .build import build_geometry, pose_set

@@ -1,8 +1,8 @@
 """What a run leaves behind, and reading it back: the layout of the logs root
 and the results tables (:mod:`.store`), the SQLite catalog (:mod:`.catalog`),
 the per-iteration logger (:mod:`.logger`) and its sinks (:mod:`.sink`,
-:mod:`.mcap_sink`, :mod:`.rerun_sink` with a run's layout and the comparison
-recording), what a recording shows at the end of a run (:mod:`.view`), the
+:mod:`.mcap_sink`, :mod:`.rerun_sink`), a recording's layout (:mod:`.blueprints`), the
+comparison recording (:mod:`.rerun_merge`), reading recordings back (:mod:`.rrd`), what a recording shows at the end of a run (:mod:`.view`), the
 Foxglove protobuf messages of the manipulator in metres (:mod:`.foxglove`),
 live streaming to a viewer (:mod:`.live`), the core's fingerprint
 (:mod:`.fingerprint`) and the MLflow export (:mod:`.mlflow_export`).

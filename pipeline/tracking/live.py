@@ -16,7 +16,7 @@ import subprocess
 import time
 
 from ..io.files import quoted
-from .rerun_sink import rerun_executable
+from .rrd import rerun_executable
 
 DEFAULT_PORT = 9876
 LOOPBACK = "127.0.0.1"

@@ -19,8 +19,10 @@ from ucr3core import PARAM_NAMES
 from ..io.jsonio import plain
 from ..io.units import CI_SUFFIXES, rules_of, unit_of
 from . import foxglove
+from .blueprints import run_blueprint
 from .mcap_sink import MCAP_NAME, McapSink, mcap_ok, schema_of
-from .rerun_sink import RRD_NAME, RerunSink, rrd_verify, run_blueprint
+from .rerun_sink import RRD_NAME, RerunSink
+from .rrd import rrd_verify
 from .sink import Sink, iteration_time
 from .view import COLORMAP, colormap
 
@@ -41,7 +43,7 @@ class RunLogger:
     to ``history/<field>`` in the recording (with its unit in the legend) and the
     whole record to the kind's MCAP topic; the kind (a :class:`pipeline.kinds.RunKind`) draws the rest of
     each record (``kind.log_record``) and lays out the recording
-    (``kind.scene_title``, ``kind.views_for(config)``, :func:`.rerun_sink.run_blueprint`).
+    (``kind.scene_title``, ``kind.views_for(config)``, :func:`.blueprints.run_blueprint`).
     With ``live`` (a ``rerun+http://`` URL) the recording also streams to that
     viewer; the files are the same.
     """

@@ -15,7 +15,7 @@ named from its arguments:
   its interval, :mod:`.paired`);
 - ``runs.rrd``: one recording with every run under ``/runs/<label>/...``
   (its swept values) and a blueprint that overlays each metric of all runs
-  (:func:`pipeline.tracking.rerun_sink.merge_recordings`).
+  (:func:`pipeline.tracking.rerun_merge.merge_recordings`).
 """
 
 import collections
@@ -37,7 +37,7 @@ from ucr3core import parameter_limb
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
 from ..io.units import Unit, interval_of, parameter_of, rules_of, unit_of
 from ..kinds import registry
-from ..tracking.rerun_sink import RUN_COLORS, merge_recordings
+from ..tracking.rerun_merge import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
 from .queries import find_run

@@ -14,7 +14,8 @@ from mcap.exceptions import McapError
 from ..io.files import PathLike, quoted
 from ..kinds import registry
 from ..tracking.mcap_sink import MCAP_NAME, read_mcap
-from ..tracking.rerun_sink import RRD_NAME, rerun_executable
+from ..tracking.rerun_sink import RRD_NAME
+from ..tracking.rrd import rerun_executable
 from .queries import find_run
 
 
