@@ -7,7 +7,7 @@ it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same 
 
 from dataclasses import dataclass
 
-from pipeline.io.units import Metric, Unit
+from pipeline.io.units import MetricRow, Unit
 from pipeline.kinds import Kind, RunOutput
 from pipeline.tracking.rerun_merge import Compared
 
@@ -24,7 +24,7 @@ class ToyKind(Kind):
     topic = "/toy/iteration"
     default_metric = "square"
     columns = ("square",)
-    metrics = (Metric("square", "square", Unit("mm^2"), "x squared", no_interval="exact: no sampling"),)
+    metrics = (MetricRow("square", "square", Unit("mm^2"), "x squared", no_interval="exact: no sampling"),)
     compared = (Compared("/history/square"),)
 
     def run(self, spec, rng, observer=None):

@@ -1,5 +1,5 @@
 """Units of the metrics and history fields a run reports, and the shape of a metric's row
-(:class:`Metric`); the rows themselves are the run kinds' (``kind.metrics``,
+(:class:`MetricRow`); the rows themselves are the run kinds' (``kind.metrics``,
 :mod:`pipeline.kinds.metrics`).
 
 Values are stored as the core computes them (mm, degrees, fractions); a
@@ -42,7 +42,7 @@ CI = r"(?:_ci_low|_ci_high)?"
 
 
 @dataclass(frozen=True)
-class Metric:
+class MetricRow:
     """One metric name (or family of names) a run's table reports, with its one meaning.
 
     Attributes

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from ucr3core import Interval
 
-from ..io.units import Metric, Unit
+from ..io.units import MetricRow, Unit
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import RunView
 
@@ -144,8 +144,8 @@ class RunKind(Protocol):
         The recorded series a comparison recording overlays.
     columns : tuple of str
         The metrics the results table shows by default.
-    metrics : tuple of Metric
-        The metrics its runs report, one :class:`~pipeline.io.units.Metric` row each (name,
+    metrics : tuple of MetricRow
+        The metrics its runs report, one :class:`~pipeline.io.units.MetricRow` row each (name,
         pattern, unit, what it is, why it has no interval when it has none); rows that other
         kinds report too are shared objects (:mod:`pipeline.kinds.metrics`). The units table of
         the docs, the comparisons' units and ``tests/test_units.py`` read every registered kind's.
@@ -167,7 +167,7 @@ class RunKind(Protocol):
     plots: tuple[Plot, ...]
     compared: tuple[Compared, ...]
     columns: tuple[str, ...]
-    metrics: tuple[Metric, ...]
+    metrics: tuple[MetricRow, ...]
     units: tuple[tuple[str, Unit], ...]
     named_tables: tuple[str, ...]
 
@@ -230,7 +230,7 @@ class Kind:
     plots: ClassVar[tuple[Plot, ...]] = ()
     compared: ClassVar[tuple[Compared, ...]] = ()
     columns: ClassVar[tuple[str, ...]] = ()
-    metrics: ClassVar[tuple[Metric, ...]] = ()
+    metrics: ClassVar[tuple[MetricRow, ...]] = ()
     units: ClassVar[tuple[tuple[str, Unit], ...]] = ()
     named_tables: ClassVar[tuple[str, ...]] = ()
     bars: ClassVar[tuple[tuple[str, str], ...]] = ()

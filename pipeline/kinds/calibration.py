@@ -38,7 +38,7 @@ from ucr3core import (
 
 from ..io.calibrate import DEFAULT_METHOD
 from ..io.measurements import MeasurementError, measurement_digest, read_measurements, read_tracker_measurements, tracker_digest
-from ..io.units import COUNT, DEG, MM, TEXT, Metric
+from ..io.units import COUNT, DEG, MM, TEXT, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_merge import Compared
@@ -193,64 +193,64 @@ class CalibrationKind(Kind):
     default_metric = "after_rms_position"
     #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
     metrics = (
-        Metric(
+        MetricRow(
             "fit_rms_position, fit_max_position",
             r"fit_(?:rms|max)_position",
             MM,
             "position error of the calibrated model at the fitted poses (tracker: RMS distance of the fitted target points)",
         ),
-        Metric(
+        MetricRow(
             "before_rms_position, after_rms_position, before_max_position, after_max_position",
             r"(?:before|after)_(?:rms|max)_position",
             MM,
             "position error at the held-out poses of the nominal model and of the calibrated one (tracker: distance of the held-out target points)",
             no_interval="one robot's error at its own held-out poses, with their measurement noise: not yet a prediction over the workspace with an interval",
         ),
-        Metric(
+        MetricRow(
             "fit_rms_orientation, before_rms_orientation, after_rms_orientation, ..._max_orientation",
             r"(?:fit|before|after)_(?:rms|max)_orientation",
             DEG,
             "orientation error at the fitted and held-out poses (tracker: of the 6-DOF probes' readings, RMS)",
         ),
-        Metric(
+        MetricRow(
             "fit_n_failed, before_n_failed, after_n_failed",
             r"(?:fit|before|after)_n_failed",
             COUNT,
             "fitted and held-out poses at which the model does not assemble (left out of the errors)",
         ),
-        Metric(
+        MetricRow(
             "error_rms_before, error_rms_after",
             r"error_rms_(?:before|after)",
             MM,
             "RMS of the identifiable part of the true parameter errors, before and after (simulated measurements)",
             no_interval="known exactly for a simulated robot (its true errors), one robot",
         ),
-        Metric(
+        MetricRow(
             "iterations, converged",
             r"iterations|converged",
             COUNT,
             "iterations taken; whether the method converged",
             no_interval="what the solver did, not an estimate",
         ),
-        Metric(
+        MetricRow(
             "rank",
             r"rank",
             COUNT,
             "rank of the identification Jacobian (column-normalised)",
             no_interval="a property of the poses, not an estimate",
         ),
-        Metric(
+        MetricRow(
             "rank_deficit, trustworthy",
             r"rank_deficit|trustworthy",
             COUNT,
             "how far the rank falls short of what the measurements can identify at best (21 from end-effector poses); "
             "converged with no deficit (else `ucr3 calibrate` exits 1)",
         ),
-        Metric("method, message", r"method|message", TEXT, "the method that ran; what it said when it stopped"),
-        Metric("n_validation", r"n_validation", COUNT, "held-out poses"),
-        Metric("registration_distance_mm", r"registration_distance_mm", MM, "distance from the tracker to the identified base origin"),
-        Metric("registration_angle_deg", r"registration_angle_deg", DEG, "rotation angle of the identified tracker-to-base registration"),
-        Metric(
+        MetricRow("method, message", r"method|message", TEXT, "the method that ran; what it said when it stopped"),
+        MetricRow("n_validation", r"n_validation", COUNT, "held-out poses"),
+        MetricRow("registration_distance_mm", r"registration_distance_mm", MM, "distance from the tracker to the identified base origin"),
+        MetricRow("registration_angle_deg", r"registration_angle_deg", DEG, "rotation angle of the identified tracker-to-base registration"),
+        MetricRow(
             "n_targets, n_probes, n_observations",
             r"n_targets|n_probes|n_observations",
             COUNT,

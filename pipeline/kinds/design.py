@@ -24,7 +24,7 @@ from ucr3core import (
     resolve_tolerances,
 )
 
-from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, Metric
+from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
@@ -153,15 +153,15 @@ class DesignKind(Kind):
     default_metric = "cost"
     #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
     metrics = (
-        Metric(
+        MetricRow(
             "cost, uniform_cost, linear_cost, reference_cost",
             rf"(?:uniform_|linear_|reference_)?cost{CI}",
             NONE,
             "cost of the design, of Table 1 scaled uniformly to meet the same target, of the linear step alone, of the reference; 1 is one "
             "parameter at its reference tolerance (`docs/design.md`), with the intervals the Monte Carlo's carries",
         ),
-        Metric("achieved", rf"achieved{CI}", STATISTIC, "the design's statistic (`design.metric`) with its 95 % interval"),
-        Metric(
+        MetricRow("achieved", rf"achieved{CI}", STATISTIC, "the design's statistic (`design.metric`) with its 95 % interval"),
+        MetricRow(
             "upper_bound, linear_upper_bound, uniform_upper_bound, target",
             r"upper_bound|linear_upper_bound|uniform_upper_bound|target",
             STATISTIC,
@@ -169,8 +169,8 @@ class DesignKind(Kind):
             "uniform design, the target",
             no_interval="a confidence bound is itself the end of an interval (of `achieved`); the target is set",
         ),
-        Metric("tol_<parameter>", rf"tol_{PARAMETER}", MM, "the designed tolerance of each of the 23 parameters"),
-        Metric(
+        MetricRow("tol_<parameter>", rf"tol_{PARAMETER}", MM, "the designed tolerance of each of the 23 parameters"),
+        MetricRow(
             "meets_target, uniform_scale, confidence",
             r"meets_target|uniform_scale|confidence",
             COUNT,

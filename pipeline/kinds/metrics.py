@@ -1,5 +1,5 @@
 """The metric rows that several run kinds report, one meaning each: each kind lists them in its
-``metrics`` beside its own (:class:`~pipeline.io.units.Metric`), and the lookups here read
+``metrics`` beside its own (:class:`~pipeline.io.units.MetricRow`), and the lookups here read
 every registered kind's rows, so that a kind added outside this package needs no other file.
 
 ``python -m pipeline.kinds.metrics`` prints the table of ``docs/tracking.md``.
@@ -7,10 +7,10 @@ every registered kind's rows, so that a kind added outside this package needs no
 
 from collections.abc import Sequence
 
-from ..io.units import CI, COUNT, PARAMETER, PERCENT, TEXT, Metric, Unit, interval_of
+from ..io.units import CI, COUNT, PARAMETER, PERCENT, TEXT, MetricRow, Unit, interval_of
 
 #: Reported by tolerance, sensitivity (the shipped kinds).
-PERCENTAGES = Metric(
+PERCENTAGES = MetricRow(
     "percentage_<parameter>",
     rf"percentage_{PARAMETER}{CI}",
     PERCENT,
@@ -18,21 +18,21 @@ PERCENTAGES = Metric(
     "interval over the sampling of the poses",
 )
 #: Reported by tolerance, sensitivity, calibration, design (the shipped kinds).
-N_POSES = Metric(
+N_POSES = MetricRow(
     "n_poses",
     r"n_poses",
     COUNT,
     "poses the run used: scored (tolerance, design), integrated (sensitivity), fitted (calibration)",
 )
 #: Reported by tolerance, sensitivity, design (the shipped kinds).
-REACH = Metric(
+REACH = MetricRow(
     "n_candidates, n_poses_unreachable",
     r"n_candidates|n_poses_unreachable",
     COUNT,
     "candidate poses tried (or task poses); task poses the design cannot reach",
 )
 #: Reported by tolerance, sensitivity, design (the shipped kinds).
-VOLUME = Metric(
+VOLUME = MetricRow(
     "volume",
     rf"volume{CI}",
     Unit("mm (z_E, q1, q2): q1, q2 unitless"),
@@ -40,7 +40,7 @@ VOLUME = Metric(
     "over the candidate groups; none for a task)",
 )
 #: Reported by tolerance, sensitivity, calibration, design (the shipped kinds).
-NOTES = Metric("notes", r"notes", TEXT, "what a reader of the results must know, one line each")
+NOTES = MetricRow("notes", r"notes", TEXT, "what a reader of the results must know, one line each")
 
 
 def metric_rows(kinds: Sequence | None = None) -> list:
@@ -56,7 +56,7 @@ def metric_rows(kinds: Sequence | None = None) -> list:
     return list(rows.values())
 
 
-def metric_of(name: str, kinds: Sequence | None = None) -> Metric | None:
+def metric_of(name: str, kinds: Sequence | None = None) -> MetricRow | None:
     """The row that defines the metric ``name`` among the rows of ``kinds`` (default: every
     registered kind), or None (``tests/test_units.py`` keeps it the only one)."""
     return next((row for row, _ in metric_rows(kinds) if row.matches(name)), None)

@@ -21,7 +21,7 @@ from ucr3core import (
     sensitivity_coefficients,
 )
 
-from ..io.units import CI, TEXT, Metric, Unit
+from ..io.units import CI, TEXT, MetricRow, Unit
 from ..tracking.blueprints import series_view
 from ..tracking.logger import part_colors
 from ..tracking.rerun_merge import Compared
@@ -54,20 +54,20 @@ class SensitivityKind(Kind):
     default_metric = "mean_eq19_std"
     #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
     metrics = (
-        Metric(
+        MetricRow(
             "mean_eq19_std",
             rf"mean_eq19_std{CI}",
             Unit("mm (eq. 19 total)"),
             "eq. (19) total standard deviation, mean over the poses, with its interval over their sampling",
         ),
-        Metric(
+        MetricRow(
             "max_eq19_std",
             r"max_eq19_std",
             Unit("mm (eq. 19 total)"),
             "eq. (19) total standard deviation, largest over the poses",
             no_interval="the largest value of the sample of poses, not a statistic of the population",
         ),
-        Metric(
+        MetricRow(
             "top_parameter",
             r"top_parameter",
             TEXT,

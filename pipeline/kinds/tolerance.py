@@ -9,7 +9,7 @@ import numpy as np
 
 from ucr3core import PARAM_NAMES, SAMPLINGS, STOP_HALF_WIDTH_RANGE, STOP_METRICS, Interval, Sampling, position_covariance, tolerance_study, volume_rows
 
-from ..io.units import CI, COUNT, DEG, MM, PARAMETER, PERCENT, RATIO, Metric
+from ..io.units import CI, COUNT, DEG, MM, PARAMETER, PERCENT, RATIO, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
@@ -79,21 +79,21 @@ class ToleranceKind(Kind):
     default_metric = "position_p95"
     #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
     metrics = (
-        Metric(
+        MetricRow(
             "position_mean, position_std, position_rms, position_p50, position_p95, position_p99",
             rf"position_(?:mean|std|rms|p50|p95|p99){CI}",
             MM,
             "end-effector position error over the workspace (all (sample, pose) pairs that assemble), each with its 95 % "
             "interval `<statistic>_ci_low`, `<statistic>_ci_high` (`docs/statistics.md`)",
         ),
-        Metric(
+        MetricRow(
             "orientation_mean, orientation_std, orientation_rms, orientation_p50, orientation_p95, orientation_p99",
             rf"orientation_(?:mean|std|rms|p50|p95|p99){CI}",
             DEG,
             "orientation error angle over the workspace, with intervals likewise",
         ),
         *(
-            Metric(
+            MetricRow(
                 f"{magnitude}_max",
                 f"{magnitude}_max",
                 unit,
@@ -103,47 +103,47 @@ class ToleranceKind(Kind):
             )
             for magnitude, unit, what in (("position", MM, "position error"), ("orientation", DEG, "orientation error angle"))
         ),
-        Metric("p_no_assembly", rf"p_no_assembly{CI}", PERCENT, "pairs (sample, pose) whose robot does not assemble, with its interval"),
-        Metric(
+        MetricRow("p_no_assembly", rf"p_no_assembly{CI}", PERCENT, "pairs (sample, pose) whose robot does not assemble, with its interval"),
+        MetricRow(
             "continuation_fraction",
             r"continuation_fraction",
             PERCENT,
             "pairs solved by the continuation (not Newton's fast path)",
             no_interval="what the solver did, not a property of the design",
         ),
-        Metric(
+        MetricRow(
             "share_<parameter>",
             rf"share_{PARAMETER}{CI}",
             PERCENT,
             "the parameter's share of the position error variance (linear model, Monte Carlo poses), with its interval over the sampling of the poses",
         ),
-        Metric(
+        MetricRow(
             "sobol_total_<parameter>, sobol_first_<parameter>",
             rf"sobol_(?:total|first)_{PARAMETER}{CI}",
             PERCENT,
             "total and first-order Sobol index of the position error (with `sobol_samples`), with their bootstrap intervals",
         ),
-        Metric(
+        MetricRow(
             "stop_half_width_reached",
             r"stop_half_width_reached",
             PERCENT,
             "the relative half-width of `stop_metric`'s interval at the end",
         ),
-        Metric("stopped_early, stop_met", r"stopped_early|stop_met", COUNT, "whether the study stopped at its target half-width; whether it met it"),
-        Metric(
+        MetricRow("stopped_early, stop_met", r"stopped_early|stop_met", COUNT, "whether the study stopped at its target half-width; whether it met it"),
+        MetricRow(
             "stop_level",
             r"stop_level",
             PERCENT,
             "the confidence level of every interval of a study run to a precision: 1 - 0.05 / K over its K checks (`docs/statistics.md`, section 5)",
         ),
-        Metric(
+        MetricRow(
             "n_samples, n_failed, n_no_assembly, n_solver_failures",
             r"n_samples|n_failed|n_no_assembly|n_solver_failures",
             COUNT,
             "Monte Carlo samples; pairs that failed, that do not assemble, whose solver failed",
             no_interval="counts of this run's pairs, which grow with its size; p_no_assembly is the rate, with its interval",
         ),
-        Metric(
+        MetricRow(
             "ratio_x, ratio_y, ratio_z, ratio_q1, ratio_q2, ratio_q3",
             rf"ratio_(?:x|y|z|q1|q2|q3){CI}",
             RATIO,
