@@ -60,14 +60,14 @@ def _plan(args):
     from .execution.runner import plan_campaign
 
     rows = plan_campaign(args.config, args.logs, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
-    width = max(len("parameters"), *(len(", ".join(f"{k}={v}" for k, v in r["params"].items())) for r in rows))
-    id_width = max(len(r["run_id"]) for r in rows)
+    width = max(len("parameters"), *(len(", ".join(f"{k}={v}" for k, v in r.params.items())) for r in rows))
+    id_width = max(len(r.run_id) for r in rows)
     print(f"{'run':{id_width}}  {'parameters':{width}}  {'seed':>4}  state     action")
     for r in rows:
-        params = ", ".join(f"{k}={v}" for k, v in r["params"].items())
-        print(f"{r['run_id']:{id_width}}  {params:{width}}  {r['seed']:>4}  {r['state']:8}  {'run' if r['redo'] else 'keep'}")
-    counts = {s: sum(r["state"] == s for r in rows) for s in STATES}
-    print(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + f"; {sum(r['redo'] for r in rows)} to run (nothing written)")
+        params = ", ".join(f"{k}={v}" for k, v in r.params.items())
+        print(f"{r.run_id:{id_width}}  {params:{width}}  {r.seed:>4}  {r.state:8}  {'run' if r.redo else 'keep'}")
+    counts = {s: sum(r.state == s for r in rows) for s in STATES}
+    print(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + f"; {sum(r.redo for r in rows)} to run (nothing written)")
     return EXIT_OK
 
 
@@ -126,7 +126,7 @@ def _run(args):
             from .execution.runner import plan_campaign
 
             rows = plan_campaign(args.config, args.logs, overrides=args.overrides, reuse_stale=args.reuse_stale, rerun=args.rerun)
-            if not any(r["redo"] for r in rows):  # nothing will stream: start no viewer that would outlive the command
+            if not any(r.redo for r in rows):  # nothing will stream: start no viewer that would outlive the command
                 print(f"live: nothing to run (all {len(rows)} runs complete), so no viewer was started; ucr3 replay RUN opens a run's recording")
             else:
                 live, message = spawn_viewer()

@@ -90,7 +90,7 @@ def test_dry_run_lists_each_state_and_writes_nothing(tmp_path, small, capsys):
     assert "4 runs: 2 complete, 1 failed, 1 to do; 2 to run (nothing written)" in out
     assert main(["plan", str(small), "--logs", str(logs)]) == 0
     assert capsys.readouterr().out == out
-    states = {r["run_id"]: r["state"] for r in plan_campaign(small, logs)}
+    states = {r.run_id: r.state for r in plan_campaign(small, logs)}
     assert states[specs[0].run_id] == "to do" and states[specs[1].run_id] == "failed"
 
 
@@ -106,7 +106,7 @@ def test_results_of_another_core_are_stale(tmp_path, small, monkeypatch, capsys)
     capsys.readouterr()
     assert main(["status", "small", "--logs", str(logs)]) == 0
     assert "stale" in capsys.readouterr().out
-    assert {r["state"] for r in plan_campaign(small, logs)} == {"stale"}
+    assert {r.state for r in plan_campaign(small, logs)} == {"stale"}
     kept = run_campaign(small, logs_root=logs, progress=False, reuse_stale=True)
     assert kept.n_skipped == 4 and kept.n_completed == 0
     redone = run_campaign(small, logs_root=logs, progress=False)
@@ -117,7 +117,7 @@ def test_results_of_another_core_are_stale(tmp_path, small, monkeypatch, capsys)
     assert run_campaign(small, logs_root=logs, progress=False, rerun="all").n_completed == 4
     assert all(p.stat().st_mtime_ns > first[p.parent.name] for p in (logs / "small").glob("*/result.json"))  # rewritten
     monkeypatch.delenv(ENV)
-    assert {r["state"] for r in plan_campaign(small, logs)} == {"stale"}  # back on this core, the runs of "another" are stale
+    assert {r.state for r in plan_campaign(small, logs)} == {"stale"}  # back on this core, the runs of "another" are stale
 
 
 def test_ucr3_logs_sets_the_default_logs_root(tmp_path, small, monkeypatch, capsys):
@@ -231,7 +231,7 @@ def test_the_table_lists_every_complete_run_with_the_overridden_key_as_a_column(
     assert main(["table", "small", "--logs", str(logs), "--last", "--format", "csv"]) == 0
     assert set(pd.read_csv(__import__("io").StringIO(capsys.readouterr().out))["param_tolerance.n_samples"]) == {32}
     rows = plan_campaign(small, logs, overrides=["tolerance.n_samples=32"])
-    assert all(r["params"]["tolerance.n_samples"] == 32 for r in rows)
+    assert all(r.params["tolerance.n_samples"] == 32 for r in rows)
     assert main(["status", "small", "--logs", str(logs)]) == 0
     status = capsys.readouterr().out
     assert status.count('"tolerance.n_samples": 32') == 4 and status.count("n_samples") == 4

@@ -16,11 +16,11 @@ import ucr3core  # noqa: F401  first, before numpy (pandas): its defaults for ho
 import pandas as pd
 
 from pipeline.config import Campaign, ConfigError, load_campaign
-from pipeline.execution.runner import CampaignReport, plan_campaign, run_campaign
+from pipeline.execution.runner import CampaignReport, PlannedRun, plan_campaign, run_campaign
 from pipeline.io.files import PathLike, default_logs
 from pipeline.tracking.store import load_table
 
-__all__ = ["Campaign", "CampaignReport", "ConfigError", "load_campaign", "load_results", "plan_campaign", "run_campaign"]
+__all__ = ["Campaign", "CampaignReport", "ConfigError", "PlannedRun", "load_campaign", "load_results", "plan_campaign", "run_campaign"]
 
 
 def load_results(campaign: "str | Campaign", logs: "PathLike | None" = None, last: bool = False) -> pd.DataFrame:

@@ -102,18 +102,41 @@ def run_state(run_dir: pathlib.Path, spec: RunSpec, core: str) -> str:
     return "failed" if (run_dir / ERROR_NAME).exists() else "to do"
 
 
+@dataclasses.dataclass(frozen=True)
+class PlannedRun:
+    """What ``ucr3 run`` would do with one run of a campaign (:func:`plan_campaign`).
+
+    Attributes
+    ----------
+    run_id : str
+    params : dict
+        The swept values and overrides that tell the run apart, ``{dotted key: value}``.
+    seed : int
+    state : str
+        One of :data:`~pipeline.execution.states.STATES` (complete, stale, damaged, failed, to do).
+    redo : bool
+        Whether ``ucr3 run`` (with the same ``reuse_stale`` and ``rerun``) computes it.
+    """
+
+    run_id: str
+    params: dict
+    seed: int
+    state: str
+    redo: bool
+
+
 def plan_campaign(
     config: "PathLike | dict | Campaign", logs_root: PathLike = "logs", overrides=None, reuse_stale: bool = False, rerun: "Rerun | None" = None
-) -> list[dict]:
-    """What ``ucr3 run`` would do, writing nothing: one dict per run with ``run_id``,
-    ``params``, ``seed``, ``state`` (:data:`STATES`) and ``redo`` (bool)."""
+) -> list[PlannedRun]:
+    """What ``ucr3 run`` would do, writing nothing: one :class:`PlannedRun` per run, in the
+    campaign's order."""
     campaign = as_campaign(config, overrides)
     camp_dir = pathlib.Path(logs_root) / campaign.name
     core = core_fingerprint()
     out = []
     for spec in campaign.runs():
         state = run_state(camp_dir / spec.run_id, spec, core)
-        out.append({"run_id": spec.run_id, "params": spec.shown_params, "seed": spec.seed, "state": state, "redo": redo(state, reuse_stale, rerun)})
+        out.append(PlannedRun(spec.run_id, spec.shown_params, spec.seed, state, redo(state, reuse_stale, rerun)))
     return out
 
 
