@@ -101,3 +101,20 @@ def test_every_shipped_kind_satisfies_the_protocol():
     for kind in registry.all_kinds():
         assert isinstance(kind, Kind) and kind.topic.startswith("/") and kind.section == kind.name
         assert kind.default_metric and kind.plots and kind.compared and kind.views()
+
+
+def test_a_kind_reads_its_section_typed(tmp_path):
+    """``section_of(cfg, ToleranceConfig)`` is the run's [tolerance] as a ToleranceConfig (mypy
+    checks its fields, where ``cfg.tolerance`` is an untyped lookup by name); a section the run
+    does not hold is a TypeError naming those it holds."""
+    from pipeline.config import load_campaign
+    from pipeline.kinds.base import section_of
+    from pipeline.kinds.design import DesignConfig
+    from pipeline.kinds.tolerance import ToleranceConfig
+
+    cfg = tmp_path / "t.toml"
+    cfg.write_text('[experiment]\nkind = "tolerance"\n[tolerance]\nn_samples = 64\n')
+    run = load_campaign(cfg).runs()[0].config
+    assert section_of(run, ToleranceConfig) is run.tolerance and section_of(run, ToleranceConfig).n_samples == 64
+    with pytest.raises(TypeError, match=r"holds no DesignConfig section; it holds \['calibration', 'sensitivity', 'tolerance'\]"):
+        section_of(run, DesignConfig)

@@ -58,6 +58,8 @@ from .design import (
     DESIGN_METRICS,
     PARAM_GROUPS,
     CostModel,
+    CostName,
+    DesignMetric,
     LinearModel,
     ProcessTable,
     ToleranceAllocation,
@@ -125,6 +127,7 @@ from .options import (
     Branch,
     Definition,
     Distribution,
+    Index,
     Loss,
     Method,
     Sampling,
@@ -173,6 +176,9 @@ from .validation import Interval, literal_options
 from .warmup import ensure_compiled, kernels_cached
 
 __all__ = [
+    "CostName",
+    "DesignMetric",
+    "Index",
     "MIN_CALIBRATION_POSES",
     "MIN_POSES_FOR_HOLDOUT",
     "MeasurementCheck",

@@ -10,7 +10,7 @@ import dataclasses
 import inspect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, NoReturn, Protocol, runtime_checkable
+from typing import Any, ClassVar, NoReturn, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -95,6 +95,19 @@ class NullObserver:
 
     def record(self, record: dict) -> None:
         """One iteration record, as soon as it is made."""
+
+
+S = TypeVar("S")
+
+
+def section_of(cfg: Any, config: type[S]) -> S:
+    """The section of a run's config ``cfg`` (a :class:`~pipeline.config.schema.RunConfig`) whose
+    dataclass is ``config``, typed: ``cfg.<section>`` is looked up by name and untyped, so a typo in
+    a field would pass mypy unseen. TypeError when the run holds no such section."""
+    found = next((v for v in cfg.sections.values() if isinstance(v, config)), None)
+    if found is None:
+        raise TypeError(f"the run's config holds no {config.__name__} section; it holds {sorted(cfg.sections)}")
+    return found
 
 
 def show_scene(geometry: Any, poses: ArrayLike, observer: Observer | None = None) -> dict:

@@ -6,7 +6,7 @@ iteration; its section is ``[calibration]``."""
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from ucr3core import (
     PAPER_ERRORS,
     PARAM_NAMES,
     Branch,
+    Index,
     Interval,
     LMOptions,
     Loss,
@@ -43,7 +44,7 @@ from ..tracking.blueprints import series_view
 from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
-from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
+from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, build_workspace
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES
@@ -300,23 +301,23 @@ class CalibrationKind(Kind):
         return CalibrationConfig(**k)
 
     def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
-        kc = cfg.calibration
+        kc = section_of(cfg, CalibrationConfig)
         if kc.frame == "tracker":
             missing = sorted(set(tracker_data(kc).targets) - set(kc.targets))
             if missing:
                 return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {missing})", sorted(kc.targets)
             return None
-        if cfg.calibration.measurements is not None:
-            why = unusable_measurements(cfg.geometry, cfg.calibration)
+        if section_of(cfg, CalibrationConfig).measurements is not None:
+            why = unusable_measurements(cfg.geometry, section_of(cfg, CalibrationConfig))
             if why:
                 return "calibration.measurements", "measurements that the start geometry can calibrate", why
         return None
 
     def uses_workspace(self, cfg: Any) -> bool:
-        return cfg.calibration.measurements is None and cfg.calibration.poses != "paper"
+        return section_of(cfg, CalibrationConfig).measurements is None and section_of(cfg, CalibrationConfig).poses != "paper"
 
     def expected_iterations(self, cfg: Any) -> int:
-        return max(1, cfg.calibration.max_iter + 1)
+        return max(1, section_of(cfg, CalibrationConfig).max_iter + 1)
 
     def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A calibration: from a measurement file (``calibration.measurements``: real data,
@@ -324,7 +325,7 @@ class CalibrationKind(Kind):
         noise, held-out validation on fresh poses)."""
         observer = observer or NullObserver()
         cfg = spec.config
-        c = cfg.calibration
+        c = section_of(cfg, CalibrationConfig)
         nominal = build_geometry(cfg.geometry)
         if c.frame == "tracker":
             return _tracker_run(c, nominal, observer)
@@ -355,7 +356,8 @@ class CalibrationKind(Kind):
             lengths, guess, branch = s.lengths, s.poses, "home"
         else:
             pool = ws.sample(nominal, max(c.pool, c.n_poses), rng=pose_rng)
-            sel = select_poses(nominal, pool.lengths, c.n_poses, index=c.poses, rng=pose_rng, n_random=0)
+            index = cast(Index, c.poses)  # neither random nor paper: one of INDICES (the check's Choice)
+            sel = select_poses(nominal, pool.lengths, c.n_poses, index=index, rng=pose_rng, n_random=0)
             lengths, guess, branch = pool.lengths[sel.indices], pool.poses[sel.indices], "home"
         measured, ok = simulate_measurements(true, lengths, c.position_noise, c.orientation_noise, rng=noise_rng, guess=guess, branch=branch)
         if not ok.all():
@@ -384,9 +386,9 @@ class CalibrationKind(Kind):
     def views_for(self, cfg: Any) -> list:
         """A tracker calibration's own series: the fit, and each iterate's change from the start split
         into the structure, the registration and the target offsets."""
-        if cfg.calibration.frame != "tracker":
+        if section_of(cfg, CalibrationConfig).frame != "tracker":
             return self.views()
-        probes = bool(tracker_data(cfg.calibration).probes)
+        probes = bool(tracker_data(section_of(cfg, CalibrationConfig)).probes)
         views = [
             series_view(name="RMS distance of the fitted target points / mm", contents=["history/rms_mm"]),
             series_view(
@@ -410,7 +412,7 @@ class CalibrationKind(Kind):
     def bars_for(self, cfg: Any) -> tuple:
         """The final errors (true - estimate) of a simulated calibration; of real data, the
         identified errors (no true ones); a tracker calibration's own views have no bars."""
-        c = cfg.calibration
+        c = section_of(cfg, CalibrationConfig)
         if c.frame == "tracker":
             return ()
         if c.measurements is not None:
@@ -419,11 +421,12 @@ class CalibrationKind(Kind):
 
 
 def _true_errors(cfg: Any, geometry: Any, rng: np.random.Generator) -> np.ndarray:
-    te = cfg.calibration.true_errors
+    te = section_of(cfg, CalibrationConfig).true_errors
     if te == "paper":
         return PAPER_ERRORS.copy()
     if te == "random":
         return geometry.tolerances * rng.uniform(-1.0, 1.0, len(PARAM_NAMES))
+    assert isinstance(te, dict)  # the check made it "paper", "random" or a table of errors
     return vector_from_names(te, "calibration.true_errors", default=np.zeros(len(PARAM_NAMES)))
 
 

@@ -16,6 +16,8 @@ from ucr3core import (
     DESIGN_METRICS,
     PARAM_GROUPS,
     PARAM_NAMES,
+    CostName,
+    DesignMetric,
     Interval,
     LinearModel,
     ProcessTable,
@@ -28,11 +30,11 @@ from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
-from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import POSITIVE, Choice, Names, Number, check_section, checked
 from .metrics import N_POSES, NOTES, REACH, VOLUME
-from .tolerance import study_distribution
+from .tolerance import ToleranceConfig, study_distribution
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -46,10 +48,10 @@ MAX_ITER_RANGE = Interval(1, 50, integer=True)
 class DesignConfig:
     """The ``[design]`` table: what to meet, with what confidence, at what cost."""
 
-    metric: str = checked(default_of(design_tolerances, "metric"), Choice(DESIGN_METRICS))
+    metric: DesignMetric = checked(default_of(design_tolerances, "metric"), Choice(DESIGN_METRICS))
     target: float = checked(0.5, Number(POSITIVE))
     confidence: float = checked(default_of(design_tolerances, "confidence"), Number(CONFIDENCE))
-    cost: str = checked(default_of(design_tolerances, "cost"), Choice(COSTS))
+    cost: CostName = checked(default_of(design_tolerances, "cost"), Choice(COSTS))
     k: dict = checked(default_factory=dict, check=Names(Number(POSITIVE)))  # {parameter: cost coefficient}, default 1
     lower: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: smallest tolerance, mm}, default reference / 100
     upper: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: largest tolerance, mm}, default reference * 100
@@ -67,7 +69,7 @@ def bounds(cfg: Any, geometry: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     """``(reference, lower, upper, k)`` (23,) of a design run: the reference tolerances of
     ``[tolerances]`` (mm), the bounds of ``[design]`` with its pins (``lower == upper``; with a
     process table, no default bound: every process of the group) and the cost coefficients."""
-    d = cfg.design
+    d = section_of(cfg, DesignConfig)
     reference = resolve_tolerances(geometry, None, cfg.tolerances.scale, cfg.tolerances.overrides or None)
     vector = lambda table, default: np.array([table.get(n, v) for n, v in zip(PARAM_NAMES, default)], dtype=float)  # noqa: E731
     by_process = d.cost == "process"
@@ -102,13 +104,13 @@ def tightest_statistic(cfg: Any) -> tuple[float, str, int]:
         sample = ws.task(nominal, read_task_poses(wc.poses))[0] if wc.poses else ws.sample(nominal, min(wc.n_poses, 256), rng=0)
         reference, lower, upper, k = bounds(cfg, geometry)
         free = reference > 0
-        if cfg.design.cost == "process":
+        if section_of(cfg, DesignConfig).cost == "process":
             pins = np.where(~free | (lower == upper), np.where(free, lower, 0.0), np.nan)
-            t, where = ProcessTable.of(process_table(cfg.design.processes), k, lower, upper, pins).extreme(True), "its tightest process"
+            t, where = ProcessTable.of(process_table(section_of(cfg, DesignConfig).processes), k, lower, upper, pins).extreme(True), "its tightest process"
         else:
             t, where = np.where(free, lower, 0.0), "its lower bound"
         linear = LinearModel.of(nominal, sample.poses, study_distribution(cfg.tolerances), 1000, np.random.default_rng(0))
-        _TIGHTEST[key] = (linear.value(t, cfg.design.metric), where, len(sample.poses))
+        _TIGHTEST[key] = (linear.value(t, section_of(cfg, DesignConfig).metric), where, len(sample.poses))
     return _TIGHTEST[key]
 
 
@@ -249,7 +251,7 @@ class DesignKind(Kind):
     def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
         """A target below what the tightest tolerances give, to first order, over the workspace cannot be met."""
         value, where, n = tightest_statistic(cfg)
-        d = cfg.design
+        d = section_of(cfg, DesignConfig)
         if value > d.target:
             unit = metric_unit(d.metric)
             return (
@@ -321,7 +323,7 @@ class DesignKind(Kind):
         return [folder / "allocation.csv", folder / "tolerances.toml"]
 
     def expected_iterations(self, cfg: Any) -> int:
-        return 2 * cfg.design.max_iter
+        return 2 * section_of(cfg, DesignConfig).max_iter
 
     def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A tolerance design over a workspace sample (one history record per Monte Carlo check)."""
@@ -332,7 +334,7 @@ class DesignKind(Kind):
         poses = pose_set(spec, geometry, sample_rng)
         sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
-        d, t = cfg.design, cfg.tolerance
+        d, t = section_of(cfg, DesignConfig), section_of(cfg, ToleranceConfig)
         reference, lower, upper, k = bounds(cfg, geometry)
         result = design_tolerances(
             geometry,

@@ -26,7 +26,7 @@ from ..tracking.blueprints import series_view
 from ..tracking.logger import part_colors
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
-from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
@@ -92,7 +92,7 @@ class SensitivityKind(Kind):
         return SensitivityConfig(**check_section(c, "sensitivity", SensitivityConfig, s))
 
     def expected_iterations(self, cfg: Any) -> int:
-        return max(1, min(cfg.sensitivity.chunks, cfg.workspace.n_poses))
+        return max(1, min(section_of(cfg, SensitivityConfig).chunks, cfg.workspace.n_poses))
 
     def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """Eq. (20)-(21) over a workspace sample, integrated in chunks (one history record each)."""
@@ -102,7 +102,7 @@ class SensitivityKind(Kind):
         poses = pose_set(spec, geometry, rng)
         sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
-        s = cfg.sensitivity
+        s = section_of(cfg, SensitivityConfig)
         chunks = np.array_split(np.arange(len(sample)), min(s.chunks, len(sample)))
         tau = np.zeros(len(PARAM_NAMES))
         history = []

@@ -13,7 +13,7 @@ from ..io.units import CI, COUNT, DEG, MM, PARAMETER, PERCENT, RATIO, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import COLORMAP, Bars, RunView, colormap
-from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, show_scene
+from .base import Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, pose_set
 from .constraints import Choice, Flag, Number, check_section, checked
 from .metrics import N_POSES, NOTES, PERCENTAGES, REACH, VOLUME
@@ -184,7 +184,7 @@ class ToleranceKind(Kind):
         return ToleranceConfig(**t)
 
     def expected_iterations(self, cfg: Any) -> int:
-        return max(1, -(-cfg.tolerance.n_samples // cfg.tolerance.batch_size))
+        return max(1, -(-section_of(cfg, ToleranceConfig).n_samples // section_of(cfg, ToleranceConfig).batch_size))
 
     def run(self, spec: Any, rng: np.random.Generator, observer: Observer | None = None) -> RunOutput:
         """A Monte-Carlo tolerance study over a workspace sample (one history record per batch)."""
@@ -195,7 +195,7 @@ class ToleranceKind(Kind):
         poses = pose_set(spec, geometry, sample_rng)
         sample = poses.sample
         scene = show_scene(geometry, sample.poses, observer)
-        t = cfg.tolerance
+        t = section_of(cfg, ToleranceConfig)
         study = tolerance_study(
             geometry,
             sample.lengths,
