@@ -15,7 +15,7 @@ from ..io.calibrate import geometry_provenance
 from ..io.files import PathLike, check_output
 from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
-from ..kinds.calibration import file_report, usable
+from ..kinds.calibration import file_campaign, file_report, usable
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME, read_result, result_damage
 from .runner import CampaignReport, run_campaign
 from .states import RunFailed
@@ -77,13 +77,7 @@ def calibrate_measurements(
     default = pathlib.Path(logs_root) / name / (path.stem + ".geometry.json")
     out = check_output(out if out else default, [path, geometry], replaceable=is_written_geometry, force=force)
     geo: dict = {"file": str(pathlib.Path(geometry).resolve())} if geometry else ({"eta": eta} if eta is not None else {})
-    config = {
-        "experiment": {"name": name, "kind": "calibration", "description": f"ucr3 calibrate {path}"},
-        "geometry": geo,
-        "calibration": {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed},
-    }
-    if max_iter is not None:
-        config["calibration"]["max_iter"] = max_iter
+    config = file_campaign(name, path, geo, method=method, holdout=holdout, seed=seed, max_iter=max_iter)
     try:
         campaign = load_campaign(config)  # every check, before anything is written
     except ConfigError as exc:  # the campaign is built here, not a file of the user's: the measurement file's own message

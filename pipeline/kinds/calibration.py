@@ -691,3 +691,15 @@ def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unid
 def usable(metrics: dict) -> bool:
     """Whether a calibration from a file can be used: it converged with the rank its poses can identify."""
     return bool(metrics["converged"]) and metrics.get("rank_deficit", 0) <= 0
+
+
+def file_campaign(name: str, path: Any, geometry: dict, *, method: str, holdout: float, seed: int, max_iter: int | None = None) -> dict:
+    """The campaign of ``ucr3 calibrate FILE``, as an experiment file's contents: one calibration
+    run named ``name`` from the measurement file ``path`` with the ``[geometry]`` table
+    ``geometry``, the method, the held-out fraction and its seed (``max_iter`` left out when None,
+    so that the run id is that of a campaign without it)."""
+    section = {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}
+    if max_iter is not None:
+        section["max_iter"] = max_iter
+    kind = CalibrationKind
+    return {"experiment": {"name": name, "kind": kind.name, "description": f"ucr3 calibrate {path}"}, "geometry": geometry, str(kind.section): section}
