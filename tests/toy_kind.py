@@ -8,7 +8,7 @@ it through the whole ``ucr3`` command; ``docs/kinds.md`` walks through the same 
 from dataclasses import dataclass
 
 from pipeline.io.units import MetricRow, Unit
-from pipeline.kinds import Kind, RunOutput
+from pipeline.kinds import Kind, RunOutput, section_of
 from pipeline.tracking.rerun_merge import Compared
 
 
@@ -28,7 +28,7 @@ class ToyKind(Kind):
     compared = (Compared("/history/square"),)
 
     def run(self, spec, rng, observer=None):
-        x = spec.config.toy.x
+        x = section_of(spec.config, ToyConfig).x  # its section, typed (spec.config.toy is an untyped lookup)
         record = {"iteration": 0, "square": x * x, "noise": float(rng.standard_normal())}
         if observer is not None:
             observer.record(record)

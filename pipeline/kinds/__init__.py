@@ -22,7 +22,7 @@ May import :mod:`ucr3core`, :mod:`pipeline.tracking` and :mod:`pipeline.io`;
 the config, the runner and the views ask it, through :mod:`.registry`.
 """
 
-from .base import Kind, NullObserver, Plot, RunKind, RunOutput
+from .base import Kind, NullObserver, Plot, RunKind, RunOutput, section_of
 from .registry import all_kinds, get, lookup, names, register, unregister
 
-__all__ = ["Kind", "NullObserver", "Plot", "RunKind", "RunOutput", "all_kinds", "get", "lookup", "names", "register", "unregister"]
+__all__ = ["Kind", "NullObserver", "Plot", "RunKind", "RunOutput", "all_kinds", "get", "lookup", "names", "register", "section_of", "unregister"]
