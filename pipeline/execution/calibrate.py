@@ -15,7 +15,8 @@ from ..io.calibrate import geometry_provenance
 from ..io.files import PathLike, check_output
 from ..io.measurements import is_written_geometry, write_geometry
 from ..kinds.build import build_geometry
-from ..kinds.calibration import file_campaign, file_report, usable
+from ..kinds.calibration import file_campaign
+from ..kinds.calibration_files import file_report, usable
 from ..tracking.store import ARRAYS_NAME, RESULT_NAME, read_result, result_damage
 from .runner import CampaignReport, run_campaign
 from .states import RunFailed
