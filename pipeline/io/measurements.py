@@ -122,7 +122,8 @@ def _check_header(path: pathlib.Path, names: list[str]) -> None:
 def _unit_quaternions(path: PathLike, q: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
     """Quaternions (M, 4) of a file checked unit within :data:`UNIT_ATOL`, renormalised and made
     canonical; ``rows`` (M,) are their rows in the file (0-based; default 0..M-1), for the message."""
-    norm = np.linalg.norm(q, axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge components: |q| is inf, refused below
+        norm = np.linalg.norm(q, axis=-1)
     bad = np.flatnonzero(np.abs(norm - 1) > UNIT_ATOL)
     if len(bad):
         row = int(bad[0] if rows is None else rows[bad[0]])

@@ -117,11 +117,13 @@ def check_measured_poses(
         return MeasurementCheck(n, distinct)
     model, ok = forward_kinematics(start, lengths, poses, branch="any")
     if not ok.all():
+        with np.errstate(over="ignore", invalid="ignore"):  # a file of huge values: their norm is inf, not metres
+            metres = bool(np.median(np.linalg.norm(poses[:, :3], axis=1)) < 10)
         return MeasurementCheck(
             n,
             distinct,
             not_assembled=np.flatnonzero(~ok),
-            looks_like_metres=bool(np.median(np.linalg.norm(poses[:, :3], axis=1)) < 10),
+            looks_like_metres=metres,
             looks_scalar_last=bool(np.median(np.abs(poses[:, 3])) < np.median(np.abs(poses[:, 6]))),
         )
     table = np.column_stack([lengths, poses])
