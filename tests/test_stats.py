@@ -1,5 +1,7 @@
 """The compiled batch updates of the streaming statistics against the NumPy expressions."""
 
+import inspect
+
 import numpy as np
 import pytest
 
@@ -198,7 +200,11 @@ def test_a_study_without_the_compiled_statistics_gives_the_same_numbers(monkeypa
     kw = dict(nominal_poses=s.poses, sobol_samples=0, rng=4, batch_size=40)
     compiled = tolerance_study(g, s.lengths, 120, **kw)
     with monkeypatch.context() as m:
-        for module in (stats, error_rows, accumulate):  # every module that calls the compiled updates
+        import ucr3core.uncertainty as wing
+
+        calling = [mod for mod in vars(wing).values() if inspect.ismodule(mod) and "batch_kernels" in vars(mod)]
+        assert {stats, error_rows, accumulate} <= set(calling)  # every module that calls the compiled updates
+        for module in calling:
             m.setattr(module, "batch_kernels", lambda: None)
         plain = tolerance_study(g, s.lengths, 120, **kw)
     assert compiled.summary() == pytest.approx(plain.summary(), rel=1e-9, abs=1e-12)

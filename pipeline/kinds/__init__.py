@@ -8,10 +8,14 @@ protocol that owns everything that varies by kind.
 :mod:`.build`             the core's objects of the shared sections (geometry, workspace)
 :mod:`.tolerance`         ``kind = "tolerance"``: Monte-Carlo tolerance study
 :mod:`.sensitivity`       ``kind = "sensitivity"``: eq. (20)-(21) over the workspace
-:mod:`.calibration`       ``kind = "calibration"``: structure calibration, eq. (22)-(29)
+:mod:`.calibration`       ``kind = "calibration"``: structure calibration, eq. (22)-(29);
+                          :mod:`.calibration_files` reads its files and words its checks
+:mod:`.design`            ``kind = "design"``: least-cost tolerances for a target
+:mod:`.metrics`           the metric rows several kinds report, the lookups over all rows
+:mod:`.constraints`       the section fields' checks as data (``checked``, ``check_section``)
 ========================  ==========================================================
 
-A kind owns its config section (dataclass, defaults, checks), its computation
+A kind owns its config section (dataclass, defaults, checks), its metric rows, its computation
 (``run(spec, rng, observer)``), its iteration count, its MCAP topic, what its
 recording draws of each record and its layout, its comparison metric, plots
 and overlaid series. Outside this folder no code branches on a kind's name

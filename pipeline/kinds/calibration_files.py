@@ -12,6 +12,7 @@ import numpy as np
 
 from ucr3core import (
     MIN_CALIBRATION_POSES,
+    MIN_POSES_FOR_HOLDOUT,
     PARAM_NAMES,
     check_measured_poses,
 )
@@ -93,7 +94,7 @@ def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unid
             f"{m['after_rms_orientation']:.4g} deg"
         )
     else:
-        lines.append("held-out: none (fewer than 10 poses, or --holdout 0)")
+        lines.append(f"held-out: none (fewer than {MIN_POSES_FOR_HOLDOUT} poses, or --holdout 0)")
     lines.append(f"{'parameter':>9} {'identified/mm':>14} {'std err/mm':>17}")
     for name, v, se in zip(PARAM_NAMES, dE, standard_errors):
         lines.append(f"{name:>9} {v:+14.5f} {se:17.5f}" if se < float("inf") else f"{name:>9} {v:+14.5f} {'not identifiable':>17}")

@@ -141,7 +141,7 @@ class Names:
         return f"{key}.not_a_parameter", self.expected(), "not_a_parameter"
 
 
-def checked(default: Any = dataclasses.MISSING, check: Any = None, *, default_factory: Any = dataclasses.MISSING, **metadata: Any) -> Any:
+def checked(default: Any = dataclasses.MISSING, check: Constraint | None = None, *, default_factory: Any = dataclasses.MISSING, **metadata: Any) -> Any:
     """A section's field with its default (or ``default_factory``) and its ``check`` (a
     :class:`Constraint`), as ``dataclasses.field`` takes them; ``metadata`` is added (for instance
     :data:`~pipeline.kinds.base.WHEN_SET`)."""
@@ -151,7 +151,7 @@ def checked(default: Any = dataclasses.MISSING, check: Any = None, *, default_fa
     return dataclasses.field(default=default, metadata=meta)
 
 
-def constraint_of(f: dataclasses.Field) -> Any:
+def constraint_of(f: dataclasses.Field) -> Any:  # a Constraint, or None
     """The check of a section's field, or None (a field its section checks by hand)."""
     return f.metadata.get("check")
 

@@ -417,17 +417,18 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
         if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
             continue
         known = registry.lookup(kind)
+        rules = rules_of(known) if known else ()  # the kind's unit rules, once for all its plots
         chosen = metric or (known.default_metric if known else None)
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
         plots += [(p.tag, p.title, p.y, [c for c in p.columns if c in sub.columns]) for p in (known.plots if known else ()) if p.tag != chosen]
         for tag, title, y, cols in plots:
-            values, others = plotted_values(sub, key, cols, rules_of(known) if known else ()) if cols else (None, [])
+            values, others = plotted_values(sub, key, cols, rules) if cols else (None, [])
             if values is None:
                 continue
             if sub[key].nunique() > 1:
                 diffs = paired.paired_differences(sub, key, cols, baseline, folders, data)
                 if not diffs.empty:
-                    scale = diffs["series"].map(lambda s: unit_of(s, rules_of(known) if known else ()).scale)  # noqa: B023 - called here
+                    scale = diffs["series"].map(lambda s: unit_of(s, rules).scale)  # noqa: B023 - called here
                     for c in ("diff", "diff_ci_low", "diff_ci_high"):
                         diffs[c] = diffs[c] * scale
                     values = values.merge(diffs, on=[key, *others, "series"], how="left")
@@ -437,7 +438,7 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"
-            made = _tradeoff(path, sub, key, chosen, rules_of(known) if known else (), kind)
+            made = _tradeoff(path, sub, key, chosen, rules, kind)
             if made is not None:
                 values, drawing = made
                 drawer(drawing)
