@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
+from pipeline.config import ConfigError, schema
 from pipeline.kinds import Kind, get, names, register, registry, unregister
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -87,6 +88,55 @@ def test_the_toy_section_is_its_own_runs_only(tmp_path):
     assert "toy" not in names()
 
 
+def _legacy_id(spec):
+    """The run id as it was made when every run held the tolerance, sensitivity and
+    calibration sections: the run's config with each of those it does not hold, checked
+    from nothing (its defaults), then hashed."""
+    import hashlib
+
+    from pipeline.config.schema import Checker
+    from pipeline.io.jsonio import canonical_json
+
+    data, empty = spec.resolved(), Checker("legacy.toml", {})
+    for k in registry.all_kinds():
+        if k.name in ("tolerance", "sensitivity", "calibration") and k.section not in data["config"]:
+            data["config"][k.section] = schema.identity_dict(k.check(empty, empty.section(k.section, k.config)))
+    return f"{spec.campaign}-{hashlib.sha256(canonical_json(data).encode()).hexdigest()[:12]}"
+
+
+@pytest.mark.parametrize(
+    "kind, extra",
+    [("tolerance", ""), ("sensitivity", ""), ("calibration", "[calibration]\nn_poses = 12\n"), ("design", "[tolerance]\nn_samples = 64\n")],
+)
+def test_run_ids_are_those_made_when_every_run_held_three_sections(tmp_path, kind, extra):
+    """Runs of the shipped kinds keep the ids they had when the tolerance, sensitivity and
+    calibration sections were in every run's config, whose file gives no section of a kind its
+    runs do not read; the run's own config (``config.json``) holds only the sections it reads."""
+    from pipeline.config import load_campaign
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[experiment]\nname = "ids"\nkind = "{kind}"\n{extra}')
+    spec = load_campaign(cfg).runs()[0]
+    assert spec.run_id == _legacy_id(spec)
+    held = set(spec.config.to_dict()) - {"kind", "geometry", "tolerances", "workspace"}
+    assert held == {kind, *get(kind).reads}
+
+
+def test_another_kinds_section_is_not_part_of_a_run(tmp_path):
+    """A section of a kind the run does not read is checked, but enters neither the run's
+    config nor its id (a file that sweeps ``experiment.kind`` gives each kind's section)."""
+    from pipeline.config import load_campaign
+
+    plain, mixed, bad = tmp_path / "p.toml", tmp_path / "m.toml", tmp_path / "b.toml"
+    plain.write_text('[experiment]\nname = "ids"\nkind = "sensitivity"\n')
+    mixed.write_text('[experiment]\nname = "ids"\nkind = "sensitivity"\n[tolerance]\nn_samples = 64\n[calibration]\nn_poses = 12\n')
+    a, b = load_campaign(plain).runs()[0], load_campaign(mixed).runs()[0]
+    assert a.run_id == b.run_id and a.resolved() == b.resolved() and "tolerance" not in b.config.to_dict()
+    bad.write_text('[experiment]\nname = "ids"\nkind = "sensitivity"\n[tolerance]\nn_samples = -1\n')
+    with pytest.raises(ConfigError, match="'tolerance.n_samples'"):
+        load_campaign(bad)
+
+
 def test_the_registry_refuses_what_is_not_a_kind(monkeypatch):
     with pytest.raises(TypeError, match="not a run kind"):
         register(object())
@@ -116,5 +166,5 @@ def test_a_kind_reads_its_section_typed(tmp_path):
     cfg.write_text('[experiment]\nkind = "tolerance"\n[tolerance]\nn_samples = 64\n')
     run = load_campaign(cfg).runs()[0].config
     assert section_of(run, ToleranceConfig) is run.tolerance and section_of(run, ToleranceConfig).n_samples == 64
-    with pytest.raises(TypeError, match=r"holds no DesignConfig section; it holds \['calibration', 'sensitivity', 'tolerance'\]"):
+    with pytest.raises(TypeError, match=r"holds no DesignConfig section; it holds \['tolerance'\]"):
         section_of(run, DesignConfig)

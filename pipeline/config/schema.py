@@ -13,6 +13,7 @@ the geometry defaults ``Geometry``'s, the option lists those of
 """
 
 import dataclasses
+import functools
 import pathlib
 from dataclasses import dataclass, field
 from typing import Any, NoReturn
@@ -107,8 +108,19 @@ class RunConfig:
         raise AttributeError(f"{type(self).__name__!r} object has no attribute or section {name!r}")
 
     def to_dict(self) -> dict:
+        """The run's config as plain data (``config.json``): the shared sections and the ones it holds."""
         shared = {"kind": self.kind, "geometry": self.geometry, "tolerances": self.tolerances, "workspace": self.workspace}
         return {k: v if isinstance(v, str) else identity_dict(v) for k, v in {**shared, **self.sections}.items()}
+
+    def identity(self, data: dict | None = None) -> dict:
+        """What the run's id covers: :meth:`to_dict` (or ``data``, its value) and the defaults of
+        each :attr:`~pipeline.kinds.base.Kind.legacy_identity` kind's section the run does not hold.
+
+        Those three sections were once part of every run; hashing their defaults where they
+        are not held keeps the id of every run whose file gave no section of another kind."""
+        out = dict(self.to_dict() if data is None else data)
+        out.update({section: values for section, values in legacy_defaults().items() if section not in out})
+        return out
 
 
 @dataclass(frozen=True)
@@ -132,6 +144,13 @@ SHARED_SECTIONS = {
 def sections() -> dict:
     """Every section an experiment file may hold: ``{table name: dataclass}``, the shared ones first."""
     return {**SHARED_SECTIONS, **{k.section: k.config for k in registry.all_kinds() if k.section}}
+
+
+@functools.cache
+def legacy_defaults() -> dict:
+    """``{section: its defaults as plain data}`` of the kinds whose defaults every run's
+    identity covers (:meth:`RunConfig.identity`)."""
+    return {k.section: identity_dict(k.config()) for k in registry.all_kinds() if k.legacy_identity and k.section and k.config}
 
 
 def identity_dict(section: Any) -> dict:
@@ -268,11 +287,13 @@ def run_config(raw: dict, path) -> RunConfig:
         w["poses"], w["poses_sha256"] = c.file(
             "workspace.poses", w["poses"], pose_file_digest, "a task pose file (CSV or Parquet)", "a readable task pose file"
         )
+    mine = registry.lookup(kind)
+    held = {mine.section, *mine.reads} if mine is not None else set()
     own = {}
-    for k in registry.all_kinds():  # a kind's section is checked when the file has it, kept in the runs it belongs to
-        if k.section and k.config is not None and (k.in_every_run or k.name == kind or k.section in raw):
+    for k in registry.all_kinds():  # a kind's section is checked when the file has it, kept in the runs that read it
+        if k.section and k.config is not None and (k.section in held or k.section in raw):
             typed = k.check(c, c.section(k.section, k.config))
-            if k.in_every_run or k.name == kind:
+            if k.section in held:
                 own[k.section] = typed
     return RunConfig(
         kind=kind,

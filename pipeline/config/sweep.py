@@ -70,9 +70,15 @@ class RunSpec:
         """The run's random stream: ``SeedSequence([campaign seed, seed], spawn_key=(stream index,))``."""
         return np.random.SeedSequence(list(self.seed_entropy), spawn_key=(self.stream_index,))
 
+    def identity(self):
+        """What the hash covers: :meth:`resolved`, its config as :meth:`RunConfig.identity` has it."""
+        out = self.resolved()
+        out["config"] = self.config.identity(out["config"])
+        return out
+
     def resolved(self):
-        """The resolved config as plain data (what the hash covers): with common random
-        numbers, the reference's swept values too (they set the workspace candidates)."""
+        """The resolved config as plain data (``config.json``): with common random numbers, the
+        reference's swept values too (they set the workspace candidates)."""
         out = {
             "campaign": self.campaign,
             "params": dict(self.params),
@@ -167,7 +173,7 @@ class Sweep:
             reference=reference_config if self.common_random_numbers else None,
             reference_params=tuple(reference) if self.common_random_numbers else (),
         )
-        digest = hashlib.sha256(canonical_json(spec.resolved()).encode()).hexdigest()
+        digest = hashlib.sha256(canonical_json(spec.identity()).encode()).hexdigest()
         return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, data, dict(point)))
 
     def _reference(self, campaign, first):

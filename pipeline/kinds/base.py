@@ -141,10 +141,14 @@ class RunKind(Protocol):
         The experiment-file table the kind owns (``[tolerance]``), or None.
     config : type or None
         The frozen dataclass of that table; its field defaults are the defaults.
-    in_every_run : bool
-        Whether the section is part of every run's config (and identity) whatever its
-        kind: True for the first three kinds, so that their run ids did not change when
-        kinds became objects; a new kind's section is part of its own runs only.
+    reads : tuple of str
+        The other kinds' sections its runs read (the design kind: ``("tolerance",)``, its
+        Monte Carlo checks' sizes); a run holds its own kind's section and these, and no other.
+    legacy_identity : bool
+        Whether the section's *defaults* are part of every run's identity hash (not of its
+        config): True for the first three kinds. Their sections were once in every run, so
+        that hashing their defaults keeps the ids of runs made then (:meth:`RunConfig.identity`);
+        a new kind's section is part of its own runs only, so adding a kind changes no run id.
     topic : str
         The MCAP topic of its iteration records.
     scene_title : str
@@ -173,7 +177,8 @@ class RunKind(Protocol):
     name: str
     section: str | None
     config: type | None
-    in_every_run: bool
+    reads: tuple[str, ...]
+    legacy_identity: bool
     topic: str
     scene_title: str
     default_metric: str | None
@@ -236,7 +241,8 @@ class Kind:
     name: ClassVar[str] = ""
     section: ClassVar[str | None] = None
     config: ClassVar[type | None] = None
-    in_every_run: ClassVar[bool] = False
+    reads: ClassVar[tuple[str, ...]] = ()
+    legacy_identity: ClassVar[bool] = False
     topic: ClassVar[str] = ""
     scene_title: ClassVar[str] = "workspace (scene in m)"
     default_metric: ClassVar[str | None] = None

@@ -110,7 +110,7 @@ class CalibrationKind(Kind):
     name = "calibration"
     section = "calibration"
     config = CalibrationConfig
-    in_every_run = True
+    legacy_identity = True
     topic = "/calibration/iteration"
     scene_title = "robot nominal (blue), calibrated (green) (scene in m); poses: error after calibration / mm"
     default_metric = "after_rms_position"

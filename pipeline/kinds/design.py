@@ -146,6 +146,7 @@ class DesignKind(Kind):
     name = "design"
     section = "design"
     config = DesignConfig
+    reads = ("tolerance",)  # the Monte Carlo checks' sizes and sampling
     topic = "/design/iteration"
     scene_title = "workspace (scene in m): end effector coloured by the p95 position error at the design / mm"
     bars = (

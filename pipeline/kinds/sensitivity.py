@@ -47,7 +47,7 @@ class SensitivityKind(Kind):
     name = "sensitivity"
     section = "sensitivity"
     config = SensitivityConfig
-    in_every_run = True
+    legacy_identity = True
     topic = "/sensitivity/chunk"
     scene_title = "workspace (scene in m): end effector coloured by the local percentage of the top parameter / %"
     bars = (("percentages", "sensitivity percentages (eq. 21) / %, running per chunk"),)

@@ -72,7 +72,7 @@ class ToleranceKind(Kind):
     name = "tolerance"
     section = "tolerance"
     config = ToleranceConfig
-    in_every_run = True
+    legacy_identity = True
     topic = "/tolerance/batch"
     scene_title = "workspace (scene in m): end effector coloured by the p95 position error / mm; 95 % linear error ellipsoids, to scale"
     bars = (("importance", "importance: share of the position error variance / %"),)
