@@ -280,6 +280,13 @@ def _parser(LOGS):
     parser = argparse.ArgumentParser(prog="ucr3", description="Tolerance analysis and calibration of a 3-UCR parallel manipulator.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _verbs_that_compute(sub, LOGS)
+    _verbs_that_read(sub, LOGS)
+    return parser
+
+
+def _verbs_that_compute(sub, LOGS):
+    """The subcommands that compute or write: paper, calibrate, run, export, measurements."""
     p = sub.add_parser(
         "paper",
         help="reproduce the paper's tables and figures into OUT/paper-reproduction.md",
@@ -362,6 +369,9 @@ def _parser(LOGS):
     jo.add_argument("--force", action="store_true", help="replace an existing file that is not a joined tracker file")
     jo.set_defaults(func=_measurements_join)
 
+
+def _verbs_that_read(sub, LOGS):
+    """The subcommands that read the logs (compare writes a comparison of them): completion, plan, verify, status, show, table, replay, compare."""
     co = sub.add_parser("completion", help="print the shell completion script (shtab): ucr3 completion bash > ~/.local/share/bash-completion/completions/ucr3")
     co.add_argument("shell", choices=("bash", "zsh", "tcsh"))
     co.set_defaults(func=_completion)
@@ -437,7 +447,6 @@ def _parser(LOGS):
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>][_baseline_<VALUE>] or <logs>/compare/<ids>_by_<KEY>)")
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
-    return parser
 
 
 def _measurements_join(args):

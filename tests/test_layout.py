@@ -430,3 +430,40 @@ def test_the_pipeline_floor_table_says_what_the_layers_may_import():
         groups = re.findall(r"\(([a-z, ]+)\)", text.split("=====")[0])
         said[name] = set(groups[-1].split(", ")) if groups else set()
     assert {name: said.get(name) for name in ALLOWED} == ALLOWED
+
+
+#: The longest a module of the core or the pipeline may be, in lines, and a function's body
+#: (its docstring not counted: the numpydoc of a public function is its documentation).
+MAX_MODULE_LINES = 600
+MAX_BODY_LINES = 100
+
+
+def long_code(files):
+    """The modules over :data:`MAX_MODULE_LINES` lines and the functions whose body, docstring
+    left out, is over :data:`MAX_BODY_LINES`."""
+    found = []
+    for path, _ in files:
+        text = path.read_text(encoding="utf-8")
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            found.append(f"{rel(path)} has {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                first = node.body[1] if ast.get_docstring(node) is not None and len(node.body) > 1 else node.body[0]
+                lines = node.end_lineno - first.lineno + 1
+                if lines > MAX_BODY_LINES:
+                    found.append(f"{rel(path)}:{node.lineno} {node.name} has a body of {lines} lines")
+    return found
+
+
+def test_no_module_or_function_of_the_core_or_the_pipeline_is_too_long(tmp_path):
+    files = [(p, m) for p, m in modules() if m.split(".")[0] in ("ucr3core", "pipeline")]
+    found = long_code(files)
+    assert not found, "\n".join(found)
+    planted = tmp_path / "planted.py"
+    planted.write_text(
+        'def f():\n    """A docstring\n\n    of four lines.\n    """\n'
+        + "    x = 1\n" * MAX_BODY_LINES
+        + "\n\ndef g():\n"
+        + "    x = 1\n" * (MAX_BODY_LINES + 1)
+    )
+    assert long_code([(planted, "pipeline.planted")]) == [f"{planted}:{MAX_BODY_LINES + 8} g has a body of {MAX_BODY_LINES + 1} lines"]

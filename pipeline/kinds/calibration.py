@@ -461,7 +461,6 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
         TrackerSetup,
         held_out_errors,
         known_null_directions,
-        predict_target_points,
         register_tracker,
         rotation_angle_deg,
     )
@@ -535,17 +534,36 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
     }
     if data.probes:
         arrays["mounts"] = after.setup.mounts
-    model, poses, _ = predict_target_points(after.geometry, data.lengths[fit], after.setup)
-    residual = np.linalg.norm(model[pi, ti] - points, axis=1)
-    base_points = (points - after.setup.translation) @ R  # the measured points in the base frame
-    scene = show_scene(nominal, poses, observer)
-    shown = int(np.argmax(residual))
     probes_note = (
         f" {len(data.probes)} of them 6-DOF probes ({', '.join(data.probes)}): held-out RMS angle {before_orientation:.4g} deg before, "
         f"{after_orientation:.4g} deg after."
         if data.probes
         else ""
     )
+    summary = (
+        f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
+        f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "
+        f"{metrics['after_rms_position']:.4g} mm after.{probes_note} Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
+        f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
+    )
+    scene, view = _tracker_view(nominal, after, data.lengths[fit], (pi, ti, points), summary=summary, observer=observer)
+    return RunOutput(metrics, history, arrays, scene, view)
+
+
+def _tracker_view(nominal: Any, after: Any, lengths: np.ndarray, observed: tuple, *, summary: str, observer: Observer) -> tuple:
+    """``(scene, final view)`` of a tracker calibration ``after`` of the fitted poses' ``lengths``
+    and ``observed``, ``(pi, ti, points)``: the measured points (of pose ``pi``, target ``ti``) in the registered base frame coloured
+    by their distance to the model's, where the model puts them, and the nominal and calibrated
+    robot at the pose of the worst; ``summary`` the view's notes."""
+    from ucr3core import predict_target_points
+
+    pi, ti, points = observed
+    R = after.setup.rotation
+    model, poses, _ = predict_target_points(after.geometry, lengths, after.setup)
+    residual = np.linalg.norm(model[pi, ti] - points, axis=1)
+    base_points = (points - after.setup.translation) @ R  # the measured points in the base frame
+    scene = show_scene(nominal, poses, observer)
+    shown = int(np.argmax(residual))
     view = RunView(
         geometry=nominal,
         overlay=after.geometry,
@@ -553,19 +571,14 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
         pose_title=f"the nominal (blue) and the calibrated (green) robot at the pose of the worst fitted target point ({residual[shown]:.3g} mm)",
         points=base_points,
         values=residual,
-        value_label=f"the {len(points)} measured target points of {len(fit)} poses, in the registered base frame; colour: distance to the model's / mm",
+        value_label=f"the {len(points)} measured target points of {len(lengths)} poses, in the registered base frame; colour: distance to the model's / mm",
         value_unit="mm",
         predicted=(model[pi, ti] - after.setup.translation) @ R,
         predicted_label="where the calibrated model puts each measured target (registered base frame)",
         frame=(R.T, -R.T @ after.setup.translation, "tracker"),
-        notes=(
-            f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
-            f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "
-            f"{metrics['after_rms_position']:.4g} mm after.{probes_note} Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
-            f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
-        ),
+        notes=summary,
     )
-    return RunOutput(metrics, history, arrays, scene, view)
+    return scene, view
 
 
 def _joint_shift(a: Any, b: Any, pose: np.ndarray) -> float:

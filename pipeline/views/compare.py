@@ -18,15 +18,11 @@ named from its arguments:
   (:func:`pipeline.tracking.rerun_merge.merge_recordings`).
 """
 
-import collections
 import functools
-import multiprocessing
 import pathlib
 import re
-import sys
-import threading
-from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -40,6 +36,7 @@ from ..kinds import registry
 from ..tracking.rerun_merge import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
+from .drawer import Drawer, helper
 from .queries import find_run
 
 META = ("run_id", "status", "campaign", "kind", "latest")
@@ -187,38 +184,7 @@ def compare(
     logs_root = pathlib.Path(logs_root)
     if out is not None:
         check_folder(out, "--out")
-    if campaign:
-        table = load_table(logs_root, campaign)
-        table = table[table["status"] == "complete"]
-        if last and "latest" in table.columns:
-            table = table[table["latest"].fillna(True).astype(bool)]
-        table = table.copy()
-        if table.empty:
-            raise ValueError(f"campaign {campaign!r} has no complete run to compare")
-        rows = [(r, logs_root / campaign / r) for r in table["run_id"]]
-        base = logs_root / campaign / "compare"
-        what = ""
-    elif runs:
-        found = [find_run(logs_root, r) for r in runs]
-        data = []
-        for row in found:
-            result = read_result(row["path"]) or {}
-            data.append(
-                {
-                    "run_id": row["run_id"],
-                    "campaign": row["campaign"],
-                    "kind": row["kind"],
-                    **{f"param_{k}": v for k, v in row["params"].items()},
-                    "seed": row["seed"],
-                    **result.get("metrics", {}),
-                }
-            )
-        table = pd.DataFrame(data)
-        rows = [(row["run_id"], pathlib.Path(row["path"])) for row in found]
-        base = logs_root / "compare"
-        what = "+".join(r["run_id"][:8] for r in found) + "_"
-    else:
-        raise ValueError("give run ids or --campaign NAME")
+    table, rows, base, what = _runs_to_compare(logs_root, runs, campaign, last)
     if out is not None:
         within = [r for r, d in rows if inside(out, d)]
         if within:
@@ -283,6 +249,45 @@ def compare(
     return Comparison(side, files, key, folder, plotted, baseline, replaced)
 
 
+def _runs_to_compare(logs_root: pathlib.Path, runs: Sequence[str] | None, campaign: str | None, last: bool) -> tuple:
+    """``(table, [(run id, folder)], default output root, name prefix)`` of the runs
+    :func:`compare` is given: a campaign's complete runs (its latest invocation's with
+    ``last``) or the runs named by id; ValueError when there are none."""
+    if campaign:
+        table = load_table(logs_root, campaign)
+        table = table[table["status"] == "complete"]
+        if last and "latest" in table.columns:
+            table = table[table["latest"].fillna(True).astype(bool)]
+        table = table.copy()
+        if table.empty:
+            raise ValueError(f"campaign {campaign!r} has no complete run to compare")
+        rows = [(r, logs_root / campaign / r) for r in table["run_id"]]
+        base = logs_root / campaign / "compare"
+        what = ""
+    elif runs:
+        found = [find_run(logs_root, r) for r in runs]
+        data = []
+        for row in found:
+            result = read_result(row["path"]) or {}
+            data.append(
+                {
+                    "run_id": row["run_id"],
+                    "campaign": row["campaign"],
+                    "kind": row["kind"],
+                    **{f"param_{k}": v for k, v in row["params"].items()},
+                    "seed": row["seed"],
+                    **result.get("metrics", {}),
+                }
+            )
+        table = pd.DataFrame(data)
+        rows = [(row["run_id"], pathlib.Path(row["path"])) for row in found]
+        base = logs_root / "compare"
+        what = "+".join(r["run_id"][:8] for r in found) + "_"
+    else:
+        raise ValueError("give run ids or --campaign NAME")
+    return table, rows, base, what
+
+
 def _baseline_of(table, key, baseline):
     """The value of ``key`` the others are compared with: ``baseline`` as it is among the swept
     values, or the first of them; ValueError naming ``--baseline`` when it is none of them."""
@@ -294,63 +299,6 @@ def _baseline_of(table, key, baseline):
     if not any(paired.same_value(x, baseline) for x in xs):
         raise ValueError(f"The '--baseline' option must be one of the values of {key[len('param_') :]} {[_fmt(x) for x in xs]}; got {quoted(baseline)}")
     return next(x for x in xs if paired.same_value(x, baseline))
-
-
-def helper() -> Executor:
-    """Where a comparison's merged recording is made while this process computes and draws:
-    one worker process forked from this one where processes fork (Linux: it starts with
-    everything imported and loaded, in milliseconds), which then draws figures too; else a
-    thread, for the recording only (matplotlib draws on one thread).
-
-    For 54 runs the recording, the paired statistics and the figures take about 2, 2 and 5
-    CPU-s; a thread beside the figures shares the interpreter's lock with them."""
-    if sys.platform.startswith("linux"):  # forking is safe here before any thread of ours is started
-        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
-    return ThreadPoolExecutor(max_workers=1)
-
-
-class Drawer:
-    """Makes a comparison's figures, each a call to make (:func:`_figure`), as they are ready.
-
-    With a helper process (``pool``, :func:`helper`), the helper takes the first figure not yet
-    begun whenever it is idle (after ``after``, the recording it merges first), and at
-    :meth:`finish` this process makes the rest from the last, so that both stay busy until the
-    last figure. A helper is given one figure at a time: an executor's queue would hold a
-    figure back from this process while the helper is still busy. Without a helper every
-    figure is made here, at :meth:`finish`."""
-
-    def __init__(self, pool: ProcessPoolExecutor | None = None, after: "Future | None" = None):
-        self.pool, self.busy = pool, after
-        self.waiting: collections.deque[Callable[[], object]] = collections.deque()
-        self.sent: list[Future] = []
-        self.lock = threading.Lock()
-        if after is not None:
-            after.add_done_callback(self._feed)
-
-    def __call__(self, drawing: Callable[[], object]) -> None:
-        with self.lock:
-            self.waiting.append(drawing)
-        self._feed()
-
-    def _feed(self, _done: "Future | None" = None) -> None:
-        """Hands the helper the next figure when it is idle (also run as the callback of its last job)."""
-        with self.lock:
-            if self.pool is None or not self.waiting or (self.busy is not None and not self.busy.done()):
-                return
-            self.busy = self.pool.submit(self.waiting.popleft())
-            self.sent.append(self.busy)
-        self.busy.add_done_callback(self._feed)
-
-    def finish(self) -> None:
-        """Makes here the figures the helper has not begun, then waits for the helper's (raising its error)."""
-        while True:
-            with self.lock:
-                if not self.waiting:
-                    break
-                drawing = self.waiting.pop()
-            drawing()
-        for future in self.sent:
-            future.result()
 
 
 def _compare_plots(table, key, metric, folder, baseline, folders, *, files, drawer=None):

@@ -306,7 +306,7 @@ def calibrate_tracker(
     TrackerCalibration
     """
     from ..mechanism.kinematics import check_lengths
-    from .reduced import RCOND, column_norms, reduce_rows, reduced_standard_errors, truncated_lstsq, trust_region_step
+    from .reduced import RCOND, reduce_rows, reduced_standard_errors
 
     if method not in TRACKER_METHODS:
         raise ValueError(f"The 'method' argument must be one of {TRACKER_METHODS}; got {method!r}")
@@ -346,9 +346,46 @@ def calibrate_tracker(
     def record(it: int, g: Geometry, st: TrackerSetup, rms: tuple, step: np.ndarray, rank: int) -> dict:
         return _iteration_record(it, (g, st), (start, first), rms, step, rank)
 
-    geometry, guess = start, None
-    system, guess, rms = evaluate(geometry, setup, guess)
+    system, guess, rms = evaluate(start, setup, None)
     rms_before = rms
+    (geometry, setup, system, guess, rms), history, converged = _iterate(
+        evaluate, moved, record, (start, setup, system, guess, rms), method=method, max_iter=max_iter, step_tol=step_tol, rcond=rcond
+    )
+    history.append(record(len(history), geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))  # the final point
+    data_system = system_at(geometry, setup, guess)[0] if method == "map" else system
+    rank, null_normalised, c, covariance = _rank_null_space_covariance(data_system, rcond, prior if method == "map" else None)
+    null = null_normalised / c[:, None]
+    return TrackerCalibration(
+        geometry=geometry,
+        setup=setup,
+        names=names,
+        standard_errors=reduced_standard_errors(data_system, rcond, prior_sigma=prior if method == "map" else None),
+        rank=rank,
+        null_space=null,
+        null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),
+        covariance=covariance,
+        iterations=len(history) - 1,
+        converged=converged,
+        rms_before=rms_before[0],
+        rms_after=rms[0],
+        history=history,
+        orientation_rms_before=rms_before[1],
+        orientation_rms_after=rms[1],
+    )
+
+
+def _iterate(evaluate: Any, moved: Any, record: Any, state: tuple, *, method: str, max_iter: int, step_tol: float, rcond: float) -> tuple:
+    """The iteration of :func:`calibrate_tracker` from ``state``, ``(geometry, setup, system,
+    guess, rms)`` at the start: ``(state at the end, history, converged)``.
+
+    ``evaluate(g, st, guess)`` is the weighted system at a point, ``moved(g, st, step)`` the
+    point after a step, ``record(it, g, st, rms, step, rank)`` an iteration's record (one per
+    iteration: ``it`` is its place in the history). ``"lm"`` takes trust-region
+    steps in the variables scaled by the first system's column norms (a rejected step is no
+    iteration); the others, the minimum-norm truncated-SVD step."""
+    from .reduced import column_norms, truncated_lstsq, trust_region_step
+
+    geometry, setup, system, guess, rms = state
     history: list[dict] = []
     converged = False
     scale = column_norms(system.R)  # the variables of the trust region (lm): z = scale x
@@ -382,27 +419,7 @@ def calibrate_tracker(
             system, guess, rms = evaluate(geometry, setup, guess)
             converged = bool(np.max(np.abs(step)) < step_tol)
         it += 1
-    history.append(record(it, geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))
-    data_system = system_at(geometry, setup, guess)[0] if method == "map" else system
-    rank, null_normalised, c, covariance = _rank_null_space_covariance(data_system, rcond, prior if method == "map" else None)
-    null = null_normalised / c[:, None]
-    return TrackerCalibration(
-        geometry=geometry,
-        setup=setup,
-        names=names,
-        standard_errors=reduced_standard_errors(data_system, rcond, prior_sigma=prior if method == "map" else None),
-        rank=rank,
-        null_space=null,
-        null_combinations=name_null_space(null_normalised, c, known_null_directions(geometry, setup), names),
-        covariance=covariance,
-        iterations=len(history) - 1,
-        converged=converged,
-        rms_before=rms_before[0],
-        rms_after=rms[0],
-        history=history,
-        orientation_rms_before=rms_before[1],
-        orientation_rms_after=rms[1],
-    )
+    return (geometry, setup, system, guess, rms), history, converged
 
 
 def register_tracker(

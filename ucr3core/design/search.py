@@ -260,6 +260,34 @@ def _not_met(target: float, unit: str, confidence: float, bound: float, at_tight
     )
 
 
+def _checked_target(metric: str, target: float, confidence: float) -> float:
+    """The target as a float, after checking ``metric``, ``target`` and ``confidence`` (ValueError naming the argument)."""
+    check_choice(metric, DESIGN_METRICS, "metric")
+    target = float(target)
+    if not (np.isfinite(target) and target > 0):
+        raise ValueError(f"The 'target' parameter must be a positive value in mm (deg for an orientation metric); got {target!r}")
+    if not (0.5 <= float(confidence) <= 0.999):
+        raise ValueError(f"The 'confidence' parameter must be in [0.5, 0.999]; got {confidence!r}")
+    return target
+
+
+def _design_streams(rng: np.random.Generator | int | None) -> tuple[np.random.Generator, np.random.SeedSequence]:
+    """The linear model's generator and the Monte Carlo's seed (its dice, the same at every
+    check), spawned from ``rng``'s seed sequence under a key of their own."""
+    root = rng.bit_generator.seed_seq if isinstance(rng, np.random.Generator) else np.random.SeedSequence(rng)
+    lin_seed, mc_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 0x64)).spawn(2)  # type: ignore[attr-defined]
+    return np.random.default_rng(lin_seed), mc_seed
+
+
+def _nominal_poses(geometry: Geometry, lengths: np.ndarray, nominal_poses: ArrayLike | None) -> np.ndarray:
+    """``nominal_poses`` as floats, or the forward kinematics of ``lengths`` (ValueError when one is not reached)."""
+    if nominal_poses is None:
+        nominal_poses, ok = forward_kinematics(geometry, lengths)
+        if not ok.all():
+            raise ValueError("The 'lengths' argument holds poses the geometry cannot reach")
+    return np.asarray(nominal_poses, dtype=float)
+
+
 def design_tolerances(
     geometry: Geometry,
     lengths: ArrayLike,
@@ -329,12 +357,7 @@ def design_tolerances(
     -------
     ToleranceDesign
     """
-    check_choice(metric, DESIGN_METRICS, "metric")
-    target = float(target)
-    if not (np.isfinite(target) and target > 0):
-        raise ValueError(f"The 'target' parameter must be a positive value in mm (deg for an orientation metric); got {target!r}")
-    if not (0.5 <= float(confidence) <= 0.999):
-        raise ValueError(f"The 'confidence' parameter must be in [0.5, 0.999]; got {confidence!r}")
+    target = _checked_target(metric, target, confidence)
     lengths = check_lengths(lengths)
     ref, coeff, lo, hi = _design_bounds(geometry, cost, processes, k, reference, lower, upper)
     by_process = processes is not None
@@ -344,37 +367,25 @@ def design_tolerances(
     tightest = table.extreme(True) if table is not None else lo
     magnitude = metric.split("_", 1)[0]
     unit = metric_unit(metric)
-    root = rng.bit_generator.seed_seq if isinstance(rng, np.random.Generator) else np.random.SeedSequence(rng)
-    lin_seed, mc_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 0x64)).spawn(2)  # type: ignore[attr-defined]
-    lin_rng = np.random.default_rng(lin_seed)
-    if nominal_poses is None:
-        nominal_poses, ok = forward_kinematics(geometry, lengths)
-        if not ok.all():
-            raise ValueError("The 'lengths' argument holds poses the geometry cannot reach")
-    nominal_poses = np.asarray(nominal_poses, dtype=float)
+    lin_rng, mc_seed = _design_streams(rng)
+    nominal_poses = _nominal_poses(geometry, lengths, nominal_poses)
     linear = LinearModel.of(geometry, nominal_poses, distribution, n_linear, lin_rng)
     history: list[dict] = []
 
-    def study_of(t: np.ndarray) -> ToleranceStudy:  # the Monte Carlo of tolerances t, on the same dice every time
-        dice = np.random.default_rng(np.random.SeedSequence(mc_seed.entropy, spawn_key=mc_seed.spawn_key))
-        return tolerance_study(
-            geometry,
-            lengths,
-            n_samples,
-            t,
-            distribution,
-            rng=dice,
-            batch_size=batch_size,
-            nominal_poses=nominal_poses,
-            pose_ids=pose_ids,
-            pose_variance=pose_variance,
-            sampling=sampling,
-            sobol_samples=0,
-            keep_errors=metric.endswith("max_p95"),
-        )
+    on_dice = dict(  # the Monte Carlo of every check, on the same dice every time
+        distribution=distribution,
+        batch_size=batch_size,
+        nominal_poses=nominal_poses,
+        pose_ids=pose_ids,
+        pose_variance=pose_variance,
+        sampling=sampling,
+        sobol_samples=0,
+        keep_errors=metric.endswith("max_p95"),
+    )
 
     def measure(t: np.ndarray, phase: str, step: float) -> tuple:
-        study = study_of(t)
+        dice = np.random.default_rng(np.random.SeedSequence(mc_seed.entropy, spawn_key=mc_seed.spawn_key))
+        study = tolerance_study(geometry, lengths, n_samples, t, rng=dice, **on_dice)  # type: ignore[arg-type]
         value, ci, bound = upper_confidence_bound(study, metric, confidence, pose_variance)
         record = _record(len(history), phase, step, model.total(t), linear.value(t, metric), value, ci, bound, target, t)
         history.append(record)

@@ -26,6 +26,62 @@ def _track_work() -> tuple:
 
 
 @njit(cache=True, error_model="numpy")
+def _homotopy_at(
+    s: float, A0: np.ndarray, a0: np.ndarray, t0: np.ndarray, dA: np.ndarray, da: np.ndarray, dt: np.ndarray, A: np.ndarray, a: np.ndarray, t: np.ndarray
+) -> None:
+    """The homotopy's joint centres and target at ``s`` (``A0 + s dA``, ...) into ``A``, ``a``, ``t``."""
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = A0[i, j] + s * dA[i, j]
+            a[i, j] = a0[i, j] + s * da[i, j]
+        t[i] = t0[i] + s * dt[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _correct(
+    pc: np.ndarray,
+    qc: np.ndarray,
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    t: np.ndarray,
+    tol: float,
+    target_tol: float,
+    max_corrector: int,
+    work: tuple,
+    Jc: np.ndarray,
+    bc: np.ndarray,
+) -> bool:
+    """:func:`_track`'s corrector: Newton from the prediction ``(pc, qc)`` (updated in place) at
+    most ``max_corrector`` times, the residual falling each time until rounding dominates it
+    (``1e3 tol``); True when its largest component is below ``target_tol``. The last residual's
+    ``R, w, d, f`` are left in ``work``."""
+    R, w, d, f, b, step = work[0], work[1], work[2], work[3], work[5], work[6]
+    prev = np.inf
+    for _ in range(max_corrector):
+        constraint_residual(pc, qc, A, a, u, t, R, w, d, f)
+        fm = max_abs6(f)
+        # the residual must fall, until rounding dominates it (near a singularity, at the last step)
+        if not np.isfinite(fm) or (fm >= prev and fm > 1e3 * tol):
+            return False
+        if fm < target_tol:
+            return True
+        prev = fm
+        jacobian(w, d, u, Jc)
+        for j in range(6):
+            bc[j] = -f[j]
+        r = solve6(Jc, bc, step)
+        if r == 0.0:
+            return False
+        for j in range(3):
+            pc[j] += step[j]
+        rotate(qc, step[3:], 1.0, b[:4])
+        for j in range(4):
+            qc[j] = b[j]
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _track(
     A0: np.ndarray,
     a0: np.ndarray,
@@ -80,11 +136,7 @@ def _track(
         if h > 1.0 - s:
             h = 1.0 - s
         # tangent at s: J v = -df/ds
-        for i in range(3):
-            for j in range(3):
-                A[i, j] = A0[i, j] + s * dA[i, j]
-                a[i, j] = a0[i, j] + s * da[i, j]
-            t[i] = t0[i] + s * dt[i]
+        _homotopy_at(s, A0, a0, t0, dA, da, dt, A, a, t)
         constraint_residual(p, q, A, a, u, t, R, w, d, f)
         jacobian(w, d, u, J)
         for i in range(3):
@@ -100,39 +152,12 @@ def _track(
         last = sn >= 1.0
         if last:
             sn = 1.0
-        for i in range(3):
-            for j in range(3):
-                A[i, j] = A0[i, j] + sn * dA[i, j]
-                a[i, j] = a0[i, j] + sn * da[i, j]
-            t[i] = t0[i] + sn * dt[i]
+        _homotopy_at(sn, A0, a0, t0, dA, da, dt, A, a, t)
         for j in range(3):
             pc[j] = p[j] + h * v[j]
         rotate(q, v[3:], h, qc)
         predicted0, predicted1, predicted2 = pc[0], pc[1], pc[2]
-        ok = False
-        prev = np.inf
-        target_tol = tol if last else 1e3 * tol
-        for _ in range(max_corrector):
-            constraint_residual(pc, qc, A, a, u, t, R, w, d, f)
-            fm = max_abs6(f)
-            # the residual must fall, until rounding dominates it (near a singularity, at the last step)
-            if not np.isfinite(fm) or (fm >= prev and fm > 1e3 * tol):
-                break
-            if fm < target_tol:
-                ok = True
-                break
-            prev = fm
-            jacobian(w, d, u, Jc)
-            for j in range(6):
-                bc[j] = -f[j]
-            r = solve6(Jc, bc, step)
-            if r == 0.0:
-                break
-            for j in range(3):
-                pc[j] += step[j]
-            rotate(qc, step[3:], 1.0, b[:4])
-            for j in range(4):
-                qc[j] = b[j]
+        ok = _correct(pc, qc, A, a, u, t, tol, tol if last else 1e3 * tol, max_corrector, work, Jc, bc)
         ratio_new = 0.0
         if ok:
             jacobian(w, d, u, Jc)
@@ -373,6 +398,57 @@ def continue_grid(
     return out, status, s_out, how
 
 
+@njit(cache=True, error_model="numpy")
+def _start_from_guess(g: np.ndarray, L: float, L0: float, R: np.ndarray, p: np.ndarray, p_nom: np.ndarray, q: np.ndarray, q_nom: np.ndarray) -> None:
+    """A guess ``g`` (7,) as :func:`home_branch`'s start: its quaternion made unit with q0 >= 0
+    into ``q`` and ``q_nom``, its matrix into ``R``, and the platform centre for the
+    end-effector length ``L`` into ``p``, for the nominal ``L0`` into ``p_nom``."""
+    for j in range(4):
+        q[j] = g[3 + j]
+    nq = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[0] < 0 else 1.0
+    for j in range(4):
+        q[j] = sign * q[j] / nq
+    matrix(q, R)
+    for j in range(3):
+        p[j] = g[j] - R[j, 2] * L
+        p_nom[j] = g[j] - R[j, 2] * L0
+    for j in range(4):
+        q_nom[j] = q[j]
+
+
+@njit(cache=True, error_model="numpy")
+def _steady_root(
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    target: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    tol: float,
+    max_iter: int,
+    contraction: float,
+    ratio_change: float,
+    work: tuple,
+) -> tuple[bool, float]:
+    """Full Newton from the nominal pose ``(p, q)`` (updated in place), as :func:`home_branch`
+    accepts it: ``(certified, ratio at the root)``, certified when it converged steadily and
+    the root's Hadamard ratio is positive, within a factor ``ratio_change`` of the first
+    step's, with the platform above the base and upright."""
+    R, w, d, J, b, step = work[0], work[1], work[2], work[4], work[5], work[6]
+    steady, first = steady_newton(A, a, u, target, p, q, tol, max_iter, contraction, work)
+    if not steady:
+        return False, 0.0
+    jacobian(w, d, u, J)  # (w, d and R are those of the root)
+    for j in range(6):
+        b[j] = 0.0
+    ratio = solve6(J, b, step)
+    if first == 0.0:  # the guess was already a root: its own ratio
+        first = ratio
+    change = ratio / first
+    return bool(ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0), ratio
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def home_branch(
     A: np.ndarray,
@@ -427,24 +503,12 @@ def home_branch(
     zeros = np.zeros((3, 3))
     for k in prange(n):
         work = newton_work()
-        R, w, d, f, J, b, step = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+        R, w, d, f = work[0], work[1], work[2], work[3]
         scratch = np.empty(17)  # one allocation: target, p, p_nom, q, q_nom
         target, p, p_nom, q, q_nom = scratch[0:3], scratch[3:6], scratch[6:9], scratch[9:13], scratch[13:17]
         for j in range(3):
             target[j] = commanded[k, j] + dr[j]
-        # the guess: its quaternion (unit, q0 >= 0) and platform centre for this and for the nominal geometry
-        for j in range(4):
-            q[j] = guess[k, 3 + j]
-        nq = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        sign = -1.0 if q[0] < 0 else 1.0
-        for j in range(4):
-            q[j] = sign * q[j] / nq
-        matrix(q, R)
-        for j in range(3):
-            p[j] = guess[k, j] - R[j, 2] * L
-            p_nom[j] = guess[k, j] - R[j, 2] * L0
-        for j in range(4):
-            q_nom[j] = q[j]
+        _start_from_guess(guess[k], L, L0, R, p, p_nom, q, q_nom)
         nominal = False
         if given:
             for j in range(3):
@@ -453,18 +517,9 @@ def home_branch(
             nominal = max_abs6(f) < nominal_tol
             for j in range(3):
                 target[j] = commanded[k, j] + dr[j]
-        certified = False
+        certified, ratio = False, 0.0
         if nominal:
-            steady, first = steady_newton(A, a, u, target, p, q, tol, max_iter, contraction, work)
-            if steady:  # (w, d and R are those of the root)
-                jacobian(w, d, u, J)
-                for j in range(6):
-                    b[j] = 0.0
-                ratio = solve6(J, b, step)
-                if first == 0.0:  # the guess was already a root: its own ratio
-                    first = ratio
-                change = ratio / first
-                certified = ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0
+            certified, ratio = _steady_root(A, a, u, target, p, q, tol, max_iter, contraction, ratio_change, work)
         st = FK_CONVERGED
         if certified:
             if abs(ratio) < POLISH_RATIO:
@@ -474,32 +529,9 @@ def home_branch(
         else:
             twork = _track_work()
             st, s, hw = _continue_pair(
-                A0,
-                a0,
-                dr0,
-                A,
-                a,
-                dr,
-                u,
-                commanded[k],
-                p_nom,
-                q_nom,
-                home,
-                p_home,
-                q_home,
-                tol,
-                h0,
-                h_min,
-                max_corrector,
-                ratio_change,
-                fold_fraction,
-                p,
-                q,
-                work,
-                twork,
-                zeros,
-                nominal,
-            )
+                A0, a0, dr0, A, a, dr, u, commanded[k], p_nom, q_nom, home, p_home, q_home, tol, h0, h_min,
+                max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, nominal,
+            )  # fmt: skip
             s_out[k] = s
             how[k] = hw
             if st == FK_CONVERGED:

@@ -141,7 +141,7 @@ def _lanes_solve(
     u: np.ndarray,
     lengths: np.ndarray,
     nominal: np.ndarray,
-    nominal_ratio: np.ndarray,
+    nominal_ratio: float,
     T_R: np.ndarray,
     piv: np.ndarray,
     tol: float,
@@ -150,28 +150,7 @@ def _lanes_solve(
 ) -> None:
     """Steps of :func:`_study_pair` for samples ``b0 .. b0 + n`` of one pose, in lanes: on return
     ``state[:n]`` holds each sample's status (0, -1, -2) or ``_LANE_ALONE``, and ``S`` its p, q."""
-    # the linear prediction (eq. 19): b = T_R dE, q from its vector part, p = E - R e3 L
-    for j in range(6):
-        for l in range(n):
-            S[_B + j, l] = 0.0
-        for k in range(T_R.shape[1]):
-            t = T_R[j, k]
-            for l in range(n):
-                S[_B + j, l] += t * dET[k, b0 + l]
-    for l in range(n):
-        q1 = nominal[4] + S[_B + 3, l]
-        q2 = nominal[5] + S[_B + 4, l]
-        q3 = nominal[6] + S[_B + 5, l]
-        q0 = np.sqrt(max(1.0 - q1 * q1 - q2 * q2 - q3 * q3, 0.0))
-        S[_Q, l], S[_Q + 1, l], S[_Q + 2, l], S[_Q + 3, l] = q0, q1, q2, q3
-        Lb = L[b0 + l]
-        S[_P, l] = nominal[0] + S[_B, l] - 2 * (q1 * q3 + q0 * q2) * Lb
-        S[_P + 1, l] = nominal[1] + S[_B + 1, l] - 2 * (q2 * q3 - q0 * q1) * Lb
-        S[_P + 2, l] = nominal[2] + S[_B + 2, l] - (2 * (q0 * q0 + q3 * q3) - 1) * Lb
-        for j in range(3):
-            S[_T + j, l] = lengths[j] + drT[j, b0 + l]
-        S[_PREV, l] = np.inf
-        state[l] = _LANE_ACTIVE
+    _lanes_predict(S, state, n, b0, drT, dET, L, lengths, nominal, T_R)
     # Newton steps, held to the contraction (as steady_newton; the quaternion is updated to first
     # order, q + (0, phi / 2) o q normalised, which converges to the same root without a sine)
     for it in range(LANE_ITERATIONS + 1):
@@ -209,6 +188,54 @@ def _lanes_solve(
     for l in range(n):
         if state[l] == _LANE_ACTIVE:  # not done in LANE_ITERATIONS steps
             state[l] = _LANE_ALONE
+    _lanes_certify(S, state, n, u, piv, nominal_ratio, ratio_change)
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_predict(
+    S: np.ndarray,
+    state: np.ndarray,
+    n: int,
+    b0: int,
+    drT: np.ndarray,
+    dET: np.ndarray,
+    L: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    T_R: np.ndarray,
+) -> None:
+    """:func:`_lanes_solve`'s start: each lane's p, q from the linear prediction of its
+    sample's errors (eq. 19), its target lengths, and its state active."""
+    # the linear prediction (eq. 19): b = T_R dE, q from its vector part, p = E - R e3 L
+    for j in range(6):
+        for l in range(n):
+            S[_B + j, l] = 0.0
+        for k in range(T_R.shape[1]):
+            t = T_R[j, k]
+            for l in range(n):
+                S[_B + j, l] += t * dET[k, b0 + l]
+    for l in range(n):
+        q1 = nominal[4] + S[_B + 3, l]
+        q2 = nominal[5] + S[_B + 4, l]
+        q3 = nominal[6] + S[_B + 5, l]
+        q0 = np.sqrt(max(1.0 - q1 * q1 - q2 * q2 - q3 * q3, 0.0))
+        S[_Q, l], S[_Q + 1, l], S[_Q + 2, l], S[_Q + 3, l] = q0, q1, q2, q3
+        Lb = L[b0 + l]
+        S[_P, l] = nominal[0] + S[_B, l] - 2 * (q1 * q3 + q0 * q2) * Lb
+        S[_P + 1, l] = nominal[1] + S[_B + 1, l] - 2 * (q2 * q3 - q0 * q1) * Lb
+        S[_P + 2, l] = nominal[2] + S[_B + 2, l] - (2 * (q0 * q0 + q3 * q3) - 1) * Lb
+        for j in range(3):
+            S[_T + j, l] = lengths[j] + drT[j, b0 + l]
+        S[_PREV, l] = np.inf
+        state[l] = _LANE_ACTIVE
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_certify(S: np.ndarray, state: np.ndarray, n: int, u: np.ndarray, piv: np.ndarray, nominal_ratio: float, ratio_change: float) -> None:
+    """:func:`_lanes_solve`'s end: each converged lane's root certified by the signed Hadamard
+    ratio of J (positive, within a factor ``ratio_change`` of the nominal pose's, the platform
+    above the base and upright) and given one more Newton step, or left to be solved alone
+    (near a singularity, or a bad factor); a failed lane diverged."""
     # the certificate: the signed Hadamard ratio of J at the root (W, D, R are those of the last residual)
     _lanes_jacobian(S, n, u)
     for l in range(n):

@@ -5,6 +5,17 @@ the predictor-corrector continuation (:mod:`._fk_continuation`), stacked in
 that order (lanes and continuation build on Newton; none imports another
 upwards). :func:`ucr3core.mechanism.forward.compiled_kernels` returns this module;
 importing it needs numba.
+
+**The kernel boundary.** The kernels take flat arguments, arrays (float64, C order; joints
+``(3, 3)`` mm, poses ``(..., 7)``, lengths ``(..., 3)`` mm) and scalars (tolerances in mm,
+counts), one parameter per quantity, named as in :func:`~ucr3core.mechanism.forward.forward_kinematics`
+and documented in each kernel's docstring; only their scratch travels bundled, as tuples of
+arrays (``newton_work()``, ``_track_work()``). The long lists stay on purpose: a numba
+structured array would pack arrays of different shapes into records (copies on every call, and
+a layout to keep in step with the callers), a tuple argument adds a compiled signature per
+combination of element types, and either hides from the caller which argument is which. Their
+only callers, in :mod:`.forward` (``newton``, ``home_branch``) and :mod:`.perturbed`
+(``study_grid``, ``continue_grid``), build the arguments from a :class:`~ucr3core.Geometry`.
 """
 
 from ._fk_continuation import continue_grid, home_branch
