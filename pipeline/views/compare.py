@@ -268,21 +268,21 @@ def _runs_to_compare(logs_root: pathlib.Path, runs: Sequence[str] | None, campai
         found = [find_run(logs_root, r) for r in runs]
         data = []
         for row in found:
-            result = read_result(row["path"]) or {}
+            result = read_result(row.path) or {}
             data.append(
                 {
-                    "run_id": row["run_id"],
-                    "campaign": row["campaign"],
-                    "kind": row["kind"],
-                    **{f"param_{k}": v for k, v in row["params"].items()},
-                    "seed": row["seed"],
+                    "run_id": row.run_id,
+                    "campaign": row.campaign,
+                    "kind": row.kind,
+                    **{f"param_{k}": v for k, v in row.params.items()},
+                    "seed": row.seed,
                     **result.get("metrics", {}),
                 }
             )
         table = pd.DataFrame(data)
-        rows = [(row["run_id"], pathlib.Path(row["path"])) for row in found]
+        rows = [(row.run_id, row.path) for row in found]
         base = logs_root / "compare"
-        what = "+".join(r["run_id"][:8] for r in found) + "_"
+        what = "+".join(r.run_id[:8] for r in found) + "_"
     else:
         raise ValueError("give run ids or --campaign NAME")
     return table, rows, base, what

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
@@ -48,44 +49,79 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
         return lines
 
 
-def find_run(logs_root, run_id):
-    """The catalog row of a run by id or unique prefix; ``ValueError`` otherwise."""
+@dataclass(frozen=True)
+class RunRow:
+    """One run as the catalog holds it (:func:`find_run`): its id, campaign and kind, its
+    status (a complete run of another numerical core reads ``stale``, a queued or running one
+    whose campaign process is gone ``interrupted``), its swept values ``params`` and ``seed``,
+    its ``metrics`` (name to value), its folder ``path`` under the logs root, and what the
+    catalog recorded of its making (seconds since the epoch; ``worker`` and ``owner`` as host:pid)."""
+
+    run_id: str
+    campaign: str
+    kind: str
+    status: str
+    config_hash: str
+    params: dict
+    seed: int | None
+    metrics: dict
+    path: pathlib.Path
+    code_version: str | None = None
+    duration_s: float | None = None
+    error: str | None = None
+    worker: str | None = None
+    owner: str | None = None
+    run_index: int | None = None
+    created: float | None = None
+    started: float | None = None
+    finished: float | None = None
+    core: str | None = None
+
+    @classmethod
+    def of(cls, row: dict) -> "RunRow":
+        """From a catalog row (:meth:`pipeline.tracking.catalog.Catalog.runs`)."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{**{k: v for k, v in row.items() if k in known}, "path": pathlib.Path(row["path"])})
+
+
+def find_run(logs_root, run_id) -> RunRow:
+    """The run of the catalog by id or unique prefix; ``ValueError`` otherwise."""
     with _catalog(logs_root) as cat:
         row = cat.run(run_id)
     if row is None:
         raise ValueError(f"no run {run_id!r} in the catalog under {logs_root!s}")
     if isinstance(row, list):
         raise ValueError(f"the run id prefix {run_id!r} is ambiguous: {', '.join(row[:5])}")
-    return row
+    return RunRow.of(row)
 
 
 def show(logs_root: PathLike, run_id: str) -> str:
     """A text report of one run."""
     row = find_run(logs_root, run_id)
     lines = [
-        f"run {row['run_id']}",
-        f"  campaign {row['campaign']}, kind {row['kind']}, status {row['status']}",
-        f"  config hash {row['config_hash']}",
-        f"  code {row['code_version']}",
-        f"  parameters {json.dumps(row['params'], sort_keys=True)}, seed {row['seed']}",
+        f"run {row.run_id}",
+        f"  campaign {row.campaign}, kind {row.kind}, status {row.status}",
+        f"  config hash {row.config_hash}",
+        f"  code {row.code_version}",
+        f"  parameters {json.dumps(row.params, sort_keys=True)}, seed {row.seed}",
     ]
-    if row["duration_s"]:
-        lines.append(f"  duration {row['duration_s']:.3f} s")
-    if row.get("worker"):
-        lines.append(f"  computed by {row['worker']} (host:pid) for the campaign process {row.get('owner') or '?'}")
-    path = pathlib.Path(row["path"])
+    if row.duration_s:
+        lines.append(f"  duration {row.duration_s:.3f} s")
+    if row.worker:
+        lines.append(f"  computed by {row.worker} (host:pid) for the campaign process {row.owner or '?'}")
+    path = row.path
     lines.append(f"  folder {path}")
     if path.exists():
         lines.append("  files " + ", ".join(sorted(p.name for p in path.iterdir() if not p.name.startswith("."))))
-    if row["metrics"]:
+    if row.metrics:
         lines.append("  metrics")
-        for k, v in row["metrics"].items():
+        for k, v in row.metrics.items():
             lines.append(f"    {k:<28} {shown(k, v)}")
-    if row["status"] in ("complete", "stale") and path.exists():
-        lines.extend(registry.get(row["kind"]).report(path))
-    if row["error"]:
+    if row.status in ("complete", "stale") and path.exists():
+        lines.extend(registry.get(row.kind).report(path))
+    if row.error:
         lines.append("  error")
-        lines.extend("    " + line for line in row["error"].strip().splitlines()[-6:])
+        lines.extend("    " + line for line in row.error.strip().splitlines()[-6:])
     return "\n".join(lines)
 
 
@@ -95,11 +131,11 @@ def export_run(logs_root: PathLike, run_id: str, folder: PathLike) -> list:
 
     row = find_run(logs_root, run_id)
     folder = check_folder(folder, "--export")
-    if row["status"] not in ("complete", "stale"):
-        raise ValueError(f"run {row['run_id']} is {row['status']}, not complete: nothing to export")
-    if inside(folder, row["path"]):
-        raise ValueError(f"The '--export' option names a place inside the run's own folder ({row['path']}): refused, nothing written")
-    return registry.get(row["kind"]).export(pathlib.Path(row["path"]), folder)
+    if row.status not in ("complete", "stale"):
+        raise ValueError(f"run {row.run_id} is {row.status}, not complete: nothing to export")
+    if inside(folder, row.path):
+        raise ValueError(f"The '--export' option names a place inside the run's own folder ({row.path}): refused, nothing written")
+    return registry.get(row.kind).export(row.path, folder)
 
 
 def default_columns(table):

@@ -3,7 +3,6 @@
 from the MCAP file with mcap's own reader."""
 
 import os
-import pathlib
 import struct
 import subprocess
 import sys
@@ -37,23 +36,23 @@ def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bo
     """``ucr3 replay``: open the recording in the rerun viewer, or explain how to view
     it without a display; with ``mcap`` return the iteration table from the MCAP file."""
     row = find_run(logs_root, run_id)
-    run_dir = pathlib.Path(row["path"])
+    run_dir = row.path
     if mcap:
         try:
             table, meta = iteration_table(run_dir / MCAP_NAME)
         except FileNotFoundError:
-            raise ValueError(f"run {row['run_id']} has no MCAP file at {run_dir / MCAP_NAME} (status {row['status']})") from None
+            raise ValueError(f"run {row.run_id} has no MCAP file at {run_dir / MCAP_NAME} (status {row.status})") from None
         except (McapError, ValueError, EOFError, struct.error) as exc:
             raise ValueError(
                 f"the MCAP file {run_dir / MCAP_NAME} cannot be read ({type(exc).__name__}: {quoted(str(exc))[1:-1]}): it is damaged or truncated; "
                 "ucr3 verify marks the run for redoing"
             ) from None
-        head = f"run {row['run_id']} ({meta.get('kind')}), {len(table)} iterations from {run_dir / MCAP_NAME}"
+        head = f"run {row.run_id} ({meta.get('kind')}), {len(table)} iterations from {run_dir / MCAP_NAME}"
         with pd.option_context("display.width", 200, "display.max_columns", 40, "display.float_format", "{:.6g}".format):
             return head + "\n" + table.to_string(index=False)
     rrd = run_dir / RRD_NAME
     if not rrd.exists():
-        raise ValueError(f"run {row['run_id']} has no recording at {rrd} (status {row['status']})")
+        raise ValueError(f"run {row.run_id} has no recording at {rrd} (status {row.status})")
     exe = rerun_executable()
     if open_viewer and has_display() and exe:
         # the viewer's own servers listen on loopback only (rerun's default is every interface)
@@ -65,5 +64,5 @@ def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bo
         "    then open the printed http://127.0.0.1:9090 URL (from another machine through an SSH tunnel:\n"
         "    ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST)\n"
         f"  - or copy the file to a machine with a display and run: rerun {rrd.name}\n"
-        f"  - the same iterations as a table: ucr3 replay {row['run_id']} --mcap"
+        f"  - the same iterations as a table: ucr3 replay {row.run_id} --mcap"
     )
