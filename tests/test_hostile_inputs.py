@@ -421,3 +421,29 @@ def test_a_key_with_a_line_break_is_refused_on_one_line(tmp_path, capsys, key):
     cfg.write_text(f'["{key.encode("unicode_escape").decode()}"]\nx = 1\n[experiment]\nkind = "tolerance"\n')
     assert main(["run", str(cfg), "--dry-run", "--logs", str(tmp_path / "logs")]) == 2
     assert len(capsys.readouterr().err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("mark", ["#", "?", "%23"])
+@pytest.mark.parametrize("decoy", [True, False])
+def test_the_read_only_catalog_is_opened_by_an_escaped_uri(tmp_path, capsys, monkeypatch, mark, decoy):
+    """A logs root whose name holds '#', '?' or '%' is read as named: its own catalog, not a
+    file cut at the mark (before the fix, ``file:<root>/catalog.sqlite`` showed the rows of a
+    catalog ``L`` beside the root, or made an empty file ``L``)."""
+    import shutil
+    import sqlite3
+
+    _, logs = _tiny_campaign(tmp_path)
+    marked = tmp_path / f"L{mark}x"
+    logs.rename(marked)
+    cut = tmp_path / "L"
+    if decoy:  # another catalog where the unescaped URI is cut
+        shutil.copy(marked / "catalog.sqlite", cut)
+        with contextlib.closing(sqlite3.connect(cut)) as db, db:
+            db.execute("UPDATE runs SET campaign = 'decoy'")
+    before = cut.read_bytes() if decoy else None
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert main(["status", "--logs", str(marked)]) == 0
+    out = capsys.readouterr().out
+    assert "small: 4 complete" in out and "decoy" not in out
+    assert (cut.read_bytes() == before) if decoy else not cut.exists()

@@ -109,11 +109,11 @@ class Catalog:
             if not os.path.exists(self.path):
                 raise sqlite3.DatabaseError("no catalog file")
             try:
-                self._db = self._connect(f"file:{self.path}?mode=ro")
+                self._db = self._connect(f"{_uri(self.path)}?mode=ro")
                 self.db.execute("SELECT count(*) FROM runs").fetchone()
             except sqlite3.OperationalError:  # a read-only folder where the WAL's shared memory cannot be made
                 self.close()
-                self._db = self._connect(f"file:{self.path}?immutable=1")
+                self._db = self._connect(f"{_uri(self.path)}?immutable=1")
             _check(self.db)
             return
         # one connection used from the campaign's thread and joblib's dispatch thread, one at a time
@@ -330,6 +330,12 @@ class Catalog:
             counts = out.setdefault(r["campaign"], {})
             counts[r["status"]] = counts.get(r["status"], 0) + 1
         return out
+
+
+def _uri(path) -> str:
+    """``path`` as an SQLite ``file:`` URI, escaped: a '#', '?' or '%' in a folder's name is
+    part of the name, never the URI's fragment or query (which would open another file)."""
+    return pathlib.Path(os.path.abspath(path)).as_uri()
 
 
 def run_folder(root, campaign, run_id) -> pathlib.Path | None:
