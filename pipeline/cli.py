@@ -184,7 +184,7 @@ def _show(args):
 
     print(show(args.logs, args.run))
     if args.export:
-        for path in export_run(args.logs, args.run, args.export):
+        for path in export_run(args.logs, args.run, args.export, force=args.force):
             print(f"wrote {path}")
     return EXIT_OK
 
@@ -407,6 +407,7 @@ def _verbs_that_read(sub, LOGS):
     sh = sub.add_parser("show", help="one run: parameters, status, metrics, files")
     sh.add_argument("run", help="run id (or a unique prefix)")
     sh.add_argument("--export", metavar="DIR", help="write what the run's kind exports (a design: allocation.csv and a [tolerances] fragment)")
+    sh.add_argument("--force", action="store_true", help="with --export: replace existing files that ucr3 did not write")
     _logs_option(sh, LOGS)
     sh.set_defaults(func=_show)
 

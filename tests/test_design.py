@@ -310,3 +310,25 @@ def test_show_prints_the_allocation_and_exports_a_fragment_a_tolerance_study_tak
     spec = load_campaign(study).runs()[0]
     np.testing.assert_allclose([spec.config.tolerances.overrides[n] for n in PARAM_NAMES], [table[f"tol_{n}"] for n in PARAM_NAMES], rtol=1e-15)
     assert main(["show", run.name, "--export", str(run / "x"), "--logs", str(logs)]) == 2  # never into the run's own folder
+
+
+def test_an_export_replaces_only_what_ucr3_exported(tmp_path, capsys):
+    """``show --export DIR`` replaces its own earlier export, but refuses, before writing
+    either file, a ``tolerances.toml`` or ``allocation.csv`` that ucr3 did not write (an
+    experiment file, say) unless ``--force`` (issue 39: it replaced them)."""
+    cfg = write(tmp_path, DESIGN.format(extra="").replace("[1.2, 1.36]", "[1.36]"), name="design.toml")
+    logs, run, _ = run_and_export(tmp_path, capsys, cfg)
+    out = tmp_path / "out"
+    args = ["show", run.name, "--export", str(out), "--logs", str(logs)]
+    assert main(args) == 0  # its own export again
+    for name in ("tolerances.toml", "allocation.csv"):
+        mine = out / name
+        mine.write_text('[experiment]\nkind = "tolerance"\n')
+        other = out / ("allocation.csv" if name == "tolerances.toml" else "tolerances.toml")
+        before = other.read_bytes()
+        capsys.readouterr()
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert "'--export'" in err and name in err and "did not write" in err
+        assert mine.read_text() == '[experiment]\nkind = "tolerance"\n' and other.read_bytes() == before
+        assert main([*args, "--force"]) == 0 and mine.read_text() != '[experiment]\nkind = "tolerance"\n'

@@ -226,9 +226,11 @@ class RunKind(Protocol):
     def report(self, run_dir: Any) -> list[str]:
         """Lines that ``ucr3 show`` prints after a complete run's metrics (from its folder)."""
 
-    def export(self, run_dir: Any, folder: Any) -> list:
+    def export(self, run_dir: Any, folder: Any, *, force: bool = False) -> list:
         """Write what ``ucr3 show RUN --export DIR`` gives of a complete run into ``folder``;
-        the paths written (ValueError when the kind has nothing to export)."""
+        the paths written. ValueError, before anything is written, when the kind has nothing
+        to export or an output is an existing file that ucr3 did not write (``force``:
+        replace it)."""
 
 
 class Kind:
@@ -285,7 +287,7 @@ class Kind:
     def report(self, run_dir: Any) -> list[str]:
         return []
 
-    def export(self, run_dir: Any, folder: Any) -> list:
+    def export(self, run_dir: Any, folder: Any, *, force: bool = False) -> list:
         raise ValueError(f"The '--export' option: a {self.name} run has nothing to export")
 
     def __repr__(self) -> str:

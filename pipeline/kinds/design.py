@@ -142,6 +142,19 @@ def allocation_markdown(result: Any) -> str:
     return "\n".join(["**Allocation**", "", head, rule, *rows])
 
 
+#: The first words of an exported ``tolerances.toml``: a file that starts so is ucr3's to replace.
+EXPORT_HEADER = "# the tolerances of the design "
+
+
+def _first_line(path: pathlib.Path) -> str:
+    """The first line of a text file (at most 4 kB read), '' when it cannot be read as text."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.readline(4096).rstrip("\n")
+    except (OSError, UnicodeDecodeError):
+        return ""
+
+
 class DesignKind(Kind):
     name = "design"
     section = "design"
@@ -307,21 +320,25 @@ class DesignKind(Kind):
         ]
         return lines
 
-    def export(self, run_dir: Any, folder: Any) -> list:
+    def export(self, run_dir: Any, folder: Any, *, force: bool = False) -> list:
         """``allocation.csv`` and ``tolerances.toml``: ``[tolerances] overrides = {...}`` with all 23
         parameters, which another experiment file takes as it is (the next tolerance study runs on
         the designed tolerances: overrides are not scaled by ``tolerances.scale``)."""
         import tomli_w
 
-        from ..io.files import write_frame_csv, write_text
+        from ..io.files import check_output, write_frame_csv, write_text
 
         frame = allocation(run_dir)
         folder = pathlib.Path(folder)
-        write_frame_csv(folder / "allocation.csv", frame, index=False)
+        csv, toml = folder / "allocation.csv", folder / "tolerances.toml"
+        head = ",".join(frame.columns)
+        for out, ours in ((csv, lambda p: _first_line(p) == head), (toml, lambda p: _first_line(p).startswith(EXPORT_HEADER))):
+            check_output(out, [pathlib.Path(run_dir) / f for f in ("result.json", "arrays.npz")], "--export", replaceable=ours, force=force)
+        write_frame_csv(csv, frame, index=False)
         overrides = {r.parameter: float(r.allocated_mm) for r in frame.itertuples()}
-        header = f"# the tolerances of the design {pathlib.Path(run_dir).name} (mm), for an experiment file's [tolerances]\n"
-        write_text(folder / "tolerances.toml", header + tomli_w.dumps({"tolerances": {"overrides": overrides}}))
-        return [folder / "allocation.csv", folder / "tolerances.toml"]
+        header = f"{EXPORT_HEADER}{pathlib.Path(run_dir).name} (mm), for an experiment file's [tolerances]\n"
+        write_text(toml, header + tomli_w.dumps({"tolerances": {"overrides": overrides}}))
+        return [csv, toml]
 
     def expected_iterations(self, cfg: Any) -> int:
         return 2 * section_of(cfg, DesignConfig).max_iter

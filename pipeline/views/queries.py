@@ -125,8 +125,9 @@ def show(logs_root: PathLike, run_id: str) -> str:
     return "\n".join(lines)
 
 
-def export_run(logs_root: PathLike, run_id: str, folder: PathLike) -> list:
-    """``ucr3 show RUN --export DIR``: what the run's kind exports of a complete run, into ``folder``."""
+def export_run(logs_root: PathLike, run_id: str, folder: PathLike, *, force: bool = False) -> list:
+    """``ucr3 show RUN --export DIR``: what the run's kind exports of a complete run, into
+    ``folder`` (an existing file that ucr3 did not write is replaced only with ``force``)."""
     from ..io.files import check_folder, inside
 
     row = find_run(logs_root, run_id)
@@ -135,7 +136,7 @@ def export_run(logs_root: PathLike, run_id: str, folder: PathLike) -> list:
         raise ValueError(f"run {row.run_id} is {row.status}, not complete: nothing to export")
     if inside(folder, row.path):
         raise ValueError(f"The '--export' option names a place inside the run's own folder ({row.path}): refused, nothing written")
-    return registry.get(row.kind).export(row.path, folder)
+    return registry.get(row.kind).export(row.path, folder, force=force)
 
 
 def default_columns(table):
