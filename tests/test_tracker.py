@@ -257,13 +257,12 @@ def test_every_method_calibrates_the_extended_model(method):
         calibrate_tracker(nominal, start, data.lengths[:80], pi, ti, points, method="nope")
 
 
-def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time(tmp_path, capsys):
-    """`ucr3 measurements join`: tracker rows within the tolerance of a controller row take its
-    lengths; the file written is the tracker file it came from (the same poses, targets and
-    points); rows with no match are left out, counted on stderr and listed in OUT.unmatched.csv."""
+def _join_logs(tmp_path):
+    """A tracker log and a controller log made from the shipped tracker file (100 poses 2 s
+    apart, the tracker rows within 20 ms of their pose, two stray rows between poses), written
+    to ``tmp_path``: ``(the source tracker data, the join's arguments but --out)``."""
     import pandas as pd
 
-    from pipeline.cli import main
     from pipeline.io.measurements import read_tracker_measurements
 
     source = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
@@ -284,8 +283,21 @@ def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time
     tracker = pd.concat([tracker, stray], ignore_index=True)
     tracker.to_csv(tmp_path / "tracker.csv", index=False)
     controller.to_csv(tmp_path / "controller.csv", index=False)
+    return source, ["measurements", "join", str(tmp_path / "tracker.csv"), str(tmp_path / "controller.csv"), "--tolerance", "50ms"]
+
+
+def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time(tmp_path, capsys):
+    """`ucr3 measurements join`: tracker rows within the tolerance of a controller row take its
+    lengths; the file written is the tracker file it came from (the same poses, targets and
+    points); rows with no match are left out, counted on stderr and listed in OUT.unmatched.csv."""
+    import pandas as pd
+
+    from pipeline.cli import main
+    from pipeline.io.measurements import read_tracker_measurements
+
+    source, join = _join_logs(tmp_path)
     out = tmp_path / "joined.csv"
-    args = ["measurements", "join", str(tmp_path / "tracker.csv"), str(tmp_path / "controller.csv"), "--tolerance", "50ms", "--out", str(out)]
+    args = [*join, "--out", str(out)]
     assert main(args) == 0
     captured = capsys.readouterr()
     assert "300 of 302 tracker rows matched, 100 poses" in captured.out
@@ -302,6 +314,78 @@ def test_measurements_join_matches_the_tracker_log_to_the_controller_log_by_time
     assert "names an input" in capsys.readouterr().err
     assert main([*args[:4], "--tolerance", "soon", "--out", str(out)]) == 2
     assert "'--tolerance' option must be a duration" in capsys.readouterr().err
+
+
+def _bytes(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize("spelling", ["j.unmatched.csv", "./j.unmatched.csv", "sub/../j.unmatched.csv", "link.csv"])
+def test_a_join_never_writes_its_list_of_unmatched_rows_over_an_input(tmp_path, capsys, monkeypatch, spelling):
+    """The tracker log named as OUT.unmatched.csv (however spelled, or through a link) is refused
+    before anything is written (issue 39: the join replaced the tracker log by its 2 unmatched
+    rows); so is a user's own file of that name, unless --force."""
+    from pipeline.cli import main
+
+    _, join = _join_logs(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "tracker.csv").rename(tmp_path / "j.unmatched.csv")
+    (tmp_path / "link.csv").symlink_to(tmp_path / "j.unmatched.csv")
+    join[2] = spelling
+    before = _bytes(tmp_path)
+    capsys.readouterr()
+    assert main([*join, "--out", "j.csv"]) == 2
+    assert "names an input" in capsys.readouterr().err and _bytes(tmp_path) == before
+    mine = tmp_path / "k.unmatched.csv"
+    mine.write_text("my notes\n")
+    (tmp_path / "tracker.csv").symlink_to(tmp_path / "j.unmatched.csv")
+    join[2] = "tracker.csv"
+    assert main([*join, "--out", "k.csv"]) == 2
+    assert "did not write" in capsys.readouterr().err and mine.read_text() == "my notes\n" and not (tmp_path / "k.csv").exists()
+    assert main([*join, "--out", "k.csv", "--force"]) == 0 and mine.read_text() != "my notes\n"
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("three poses", "3 distinct pose"),
+        ("no match", "has a controller row within 0.05 s"),
+        ("probe norm", "q0"),
+        ("xlsx", "'--out' option must name a .csv or .parquet file"),
+        ("huge tolerance", "'--tolerance' option must be a positive duration of at most"),
+        ("long tolerance", "'--tolerance' option must be a duration"),
+    ],
+)
+def test_a_join_that_fails_its_checks_leaves_an_earlier_output_as_it_was(tmp_path, capsys, case, message):
+    """Every check of a join, those of the joined rows included, comes before ``--out`` is
+    replaced (issue 39: a controller log of 3 poses replaced a good earlier join by 10 lines)."""
+    import pandas as pd
+
+    from pipeline.cli import main
+
+    _, join = _join_logs(tmp_path)
+    out = tmp_path / "good.csv"
+    assert main([*join, "--out", str(out)]) == 0
+    before = _bytes(tmp_path)
+    tracker, controller = pd.read_csv(tmp_path / "tracker.csv"), pd.read_csv(tmp_path / "controller.csv")
+    if case == "three poses":
+        controller.iloc[:3].to_csv(tmp_path / "controller.csv", index=False)
+    elif case == "no match":
+        controller.assign(time=controller["time"] + 1e6).to_csv(tmp_path / "controller.csv", index=False)
+    elif case == "probe norm":
+        tracker.assign(q0=2.0, q1=0.0, q2=0.0, q3=0.0).to_csv(tmp_path / "tracker.csv", index=False)
+    before = _bytes(tmp_path)
+    args = [*join, "--out", str(tmp_path / "good.xlsx" if case == "xlsx" else out)]
+    if case == "huge tolerance":
+        args[args.index("--tolerance") + 1] = "1e999"
+    elif case == "long tolerance":
+        args[args.index("--tolerance") + 1] = "1" * 60000
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err) < 2000
+    assert _bytes(tmp_path) == before
 
 
 def test_identifiability_and_pose_selection_work_for_the_extended_model(case):

@@ -12,15 +12,17 @@ PathLike = str | os.PathLike[str]
 
 
 @contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; rename it to ``path`` on success.
+def atomic_path(path, suffix=".tmp"):
+    """Yield a temporary path beside ``path`` (ending in ``suffix``); rename it to ``path`` on
+    success, so that what is written can be checked in the ``with`` block before it replaces
+    anything.
 
     On an exception the temporary file is removed and ``path`` is untouched; an
     ``OSError`` that names no file (a write on a full disk) is raised naming ``path``.
     """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
         yield pathlib.Path(tmp)

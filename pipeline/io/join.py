@@ -25,14 +25,24 @@ QUATERNION = ("q0", "q1", "q2", "q3")
 CONTROLLER_LOG = ("time", *LENGTH_COLUMNS)
 
 
+#: The longest duration text :func:`parse_seconds` reads (a duration needs a few digits).
+MAX_DURATION_CHARS = 40
+#: The largest match tolerance, s (a tracker and a controller log of one session share a clock).
+MAX_TOLERANCE_S = 3600.0
+#: The file types of a joined tracker file.
+JOINED_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
 def parse_seconds(text: str, argument: str = "--tolerance") -> float:
-    """A duration such as ``0.05s``, ``50ms`` or ``0.05`` (s), in s; ValueError naming ``argument``."""
-    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(s|ms|us)?\s*", str(text))
+    """A duration such as ``0.05s``, ``50ms`` or ``0.05`` (s), in s, positive and at most
+    :data:`MAX_TOLERANCE_S`; ValueError naming ``argument``."""
+    text = str(text)
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(s|ms|us)?\s*", text) if len(text) <= MAX_DURATION_CHARS else None
     if not match:
         raise ValueError(f"The '{argument}' option must be a duration such as 0.05s or 50ms; got {quoted(text)}")
     value = float(match.group(1)) * {"s": 1.0, "ms": 1e-3, "us": 1e-6, None: 1.0}[match.group(2)]
-    if not value > 0:
-        raise ValueError(f"The '{argument}' option must be a positive duration; got {quoted(text)}")
+    if not 0 < value <= MAX_TOLERANCE_S:
+        raise ValueError(f"The '{argument}' option must be a positive duration of at most {MAX_TOLERANCE_S:g} s; got {quoted(text)}")
     return value
 
 
@@ -47,6 +57,16 @@ class JoinReport:
     n_unmatched: int
     n_poses: int
     first_unmatched: tuple  # tracker file rows (1-based), at most 10
+
+
+def _unmatched_list(path: pathlib.Path) -> bool:
+    """Whether ``path`` is an ``OUT.unmatched.csv`` as :func:`join_logs` writes it (a tracker
+    log's columns with the 1-based ``row`` last): what it may replace or remove."""
+    try:
+        columns = list(pd.read_csv(path, nrows=0).columns)
+    except (ValueError, OSError, UnicodeDecodeError):
+        return False
+    return bool(columns) and columns[-1] == "row" and set(TRACKER_LOG) <= set(columns)
 
 
 def _joined(path: pathlib.Path) -> bool:
@@ -64,7 +84,12 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     column for a log that cannot be used, before anything is written. An existing ``out`` is
     replaced only when it is a joined tracker file (or ``force``)."""
     tracker, controller, out = pathlib.Path(tracker), pathlib.Path(controller), pathlib.Path(out)
-    out = check_output(out, [tracker, controller], "OUT", replaceable=_joined, force=force)
+    if out.suffix.lower() not in JOINED_SUFFIXES:
+        raise ValueError(f"The '--out' option must name a .csv or .parquet file; got {quoted(str(out))}")
+    out = check_output(out, [tracker, controller], "--out", replaceable=_joined, force=force)
+    sidecar = check_output(
+        out.with_name(out.stem + ".unmatched.csv"), [tracker, controller, out], "--out (its OUT.unmatched.csv)", replaceable=_unmatched_list, force=force
+    )
     t_data, t_frame = read_table(tracker, ("time", "x", "y", "z"), "tracker log", TRACKER_LOG, "time in s, x, y, z in mm, tracker frame")
     c_data, c_frame = read_table(controller, CONTROLLER_LOG, "controller log", note="time in s, commanded lengths in mm")
     empty = t_frame["target"].isna().to_numpy() | (t_frame["target"].astype(str).str.strip() == "").to_numpy()
@@ -87,6 +112,12 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     joined = pd.merge_asof(left.sort_values("time"), right.sort_values("time"), on="time", direction="nearest", tolerance=tolerance_s)
     joined = joined.sort_values("row")
     matched = joined["controller_row"].notna().to_numpy()
+    if not matched.any():
+        span = lambda t: f"{np.min(t):.6g} to {np.max(t):.6g} s"  # noqa: E731
+        raise MeasurementError(
+            f"{tracker}: none of its {len(left)} rows has a controller row within {tolerance_s:g} s (tracker times {span(left['time'])}, "
+            f"controller times {span(right['time'])}): check that both logs count seconds on one clock, or take a larger --tolerance"
+        )
     rows = joined[matched]
     twice = rows.duplicated(["pose", "target"], keep=False).to_numpy()
     if twice.any():
@@ -102,11 +133,17 @@ def join_logs(tracker: PathLike, controller: PathLike, out: PathLike, tolerance_
     orientations = rows[list(QUATERNION)].to_numpy() if probe else None
     probes = tuple(targets[np.unique(target_index[np.isfinite(orientations[:, 0])])]) if orientations is not None else ()
     data = TrackerData(lengths, tuple(poses), tuple(targets), pose_index, target_index, rows[["x", "y", "z"]].to_numpy(), probes, orientations)
-    write_tracker_measurements(out, data, extra={"time": rows["time"].to_numpy()})
-    read_tracker_measurements(out)  # what was written is a tracker file a calibration takes
     unmatched_file, unmatched_rows = None, np.flatnonzero(~matched) + 1  # joined is in the tracker file's row order
+    with atomic_path(out, suffix=f".tmp{out.suffix}") as tmp:  # out replaced only by a file a calibration takes
+        write_tracker_measurements(tmp, data, extra={"time": rows["time"].to_numpy()})
+        try:
+            read_tracker_measurements(tmp)
+        except MeasurementError as exc:  # named as the file it would have been
+            raise MeasurementError(f"{str(exc).replace(str(tmp), str(out))} (the joined rows; nothing written)") from None
     if len(unmatched_rows):
-        unmatched_file = out.with_name(out.stem + ".unmatched.csv")
-        with atomic_path(unmatched_file) as tmp:
+        unmatched_file = sidecar
+        with atomic_path(sidecar) as tmp:
             t_frame[~matched].assign(row=unmatched_rows).to_csv(tmp, index=False)
+    elif sidecar.exists():  # an earlier join's list: this one left nothing out
+        sidecar.unlink()
     return JoinReport(out, unmatched_file, len(left), int(matched.sum()), len(unmatched_rows), len(poses), tuple(int(r) for r in unmatched_rows[:10]))
