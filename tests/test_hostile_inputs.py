@@ -447,3 +447,49 @@ def test_the_read_only_catalog_is_opened_by_an_escaped_uri(tmp_path, capsys, mon
     out = capsys.readouterr().out
     assert "small: 4 complete" in out and "decoy" not in out
     assert (cut.read_bytes() == before) if decoy else not cut.exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--poses", "0"], "argument --poses: must be a number in [1, 100000]; got 0"),
+        (["--poses", "-3"], "argument --poses"),
+        (["--eta", "100"], "argument --eta: must be a number in [0.5, 4]"),
+        (["--position-noise", "nan"], "argument --position-noise"),
+        (["--tracker", "--targets", "0"], "argument --targets"),
+        (["--tracker", "--probes", "4"], "argument --probes: must be at most --targets (3)"),
+    ],
+)
+def test_the_simulator_checks_its_arguments_before_writing(tmp_path, capsys, args, message):
+    """``python -m pipeline.io.simulate``: each number outside its range is refused naming the
+    option, exit 2 and nothing written (issue 39: --poses 0 became 60, --position-noise nan wrote
+    empty positions, --targets 0 an empty file, --poses -3 and --eta 100 tracebacks)."""
+    from pipeline.io.simulate import main as simulate
+
+    with pytest.raises(SystemExit) as exit_:
+        simulate([str(tmp_path / "m.csv"), *args])
+    assert exit_.value.code == 2 and message in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_the_simulator_replaces_only_what_it_wrote(tmp_path, capsys):
+    """The simulator replaces its own file and truth file, but not an experiment file, a file
+    whose truth file it did not write, or a folder (unless --force, never a folder)."""
+    from pipeline.io.simulate import main as simulate
+
+    out = tmp_path / "m.csv"
+    simulate([str(out), "--poses", "12"])
+    simulate([str(out), "--poses", "13"])  # its own pair
+    assert len(out.read_text().splitlines()) == 14
+    toml = tmp_path / "e.toml"
+    toml.write_text('[experiment]\nkind = "tolerance"\n')
+    mine = tmp_path / "mine.csv"
+    mine.write_text("r1,r2,r3\n")
+    (tmp_path / "folder.csv").mkdir()
+    for target, message in ((toml, "must name a .csv or .parquet file"), (mine, "did not write"), (tmp_path / "folder.csv", "names a folder")):
+        before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+        with pytest.raises(SystemExit) as exit_:
+            simulate([str(target), "--poses", "12"])
+        assert exit_.value.code == 2 and message in capsys.readouterr().err
+        assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+    simulate([str(mine), "--poses", "12", "--force"])
+    assert len(mine.read_text().splitlines()) == 13

@@ -22,7 +22,9 @@ import pathlib
 
 import numpy as np
 
-from .files import PathLike, write_text
+from ucr3core import ETA_RANGE
+
+from .files import PathLike, check_output, write_text
 from .measurements import write_measurements
 
 
@@ -134,6 +136,56 @@ def simulate_tracker_file(
     return out
 
 
+#: The ranges of the command line's numbers (``python -m pipeline.io.simulate``): each is
+#: refused outside its range, naming the option, before anything is written.
+RANGES = {
+    "poses": (1, 100_000),
+    "eta": (ETA_RANGE.lo, ETA_RANGE.hi),
+    "position_noise": (0.0, 10.0),
+    "orientation_noise": (0.0, 0.1),
+    "targets": (1, 26),
+    "distance": (1.0, 100_000.0),
+    "angle": (-360.0, 360.0),
+    "offset_error": (0.0, 100.0),
+    "probes": (0, 26),
+    "angle_noise": (0.0, 10.0),
+}
+#: The file types of a simulated file.
+SUFFIXES = (".csv", ".parquet", ".pq")
+
+
+def simulated(truth: pathlib.Path) -> bool:
+    """Whether ``truth`` is an ``OUT.truth.json`` this module wrote (its ``made_by`` names it): the
+    pair it describes is this module's to replace."""
+    try:
+        if truth.stat().st_size > 1024**2:
+            return False
+        made_by = json.loads(truth.read_text(encoding="utf-8")).get("made_by", "")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(made_by, str) and made_by.startswith("python -m pipeline.io.simulate ")
+
+
+def _checked(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
+    """The file and its truth file to write, after every check of the arguments (``ap.error``, exit 2, naming the option)."""
+    for name, (low, high) in RANGES.items():
+        value = getattr(args, name)
+        if value is not None and not (np.isfinite(value) and low <= value <= high):
+            ap.error(f"argument --{name.replace('_', '-')}: must be a number in [{low:g}, {high:g}]; got {value!r}")
+    if args.probes > args.targets:
+        ap.error(f"argument --probes: must be at most --targets ({args.targets}); got {args.probes}")
+    out = pathlib.Path(args.out)
+    if out.suffix.lower() not in SUFFIXES:
+        ap.error(f"argument out: must name a .csv or .parquet file; got {str(out)!r}")
+    truth = out.with_name(out.stem + ".truth.json")
+    try:  # a pair this module wrote is replaced; any other file only with --force
+        check_output(out, [], "out", replaceable=lambda _: simulated(truth), force=args.force)
+        check_output(truth, [out], "out (its OUT.truth.json)", replaceable=simulated, force=args.force)
+    except ValueError as exc:
+        ap.error(str(exc))
+    return out, truth
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m pipeline.io.simulate", description=__doc__.splitlines()[0])
     ap.add_argument("out", help="measurement file to write (.csv or .parquet)")
@@ -149,11 +201,22 @@ def main(argv=None):
     ap.add_argument("--offset-error", type=float, default=1.0, help="with --tracker: the targets' offsets off the nominal ones, up to this, mm (default 1)")
     ap.add_argument("--probes", type=int, default=0, help="with --tracker: how many of the targets (the last ones) are 6-DOF probes (default 0)")
     ap.add_argument("--angle-noise", type=float, default=0.01, help="with --tracker --probes: a probe's orientation noise, degrees per axis (default 0.01)")
+    ap.add_argument("--force", action="store_true", help="replace OUT or OUT.truth.json even when this module did not write them")
     args = ap.parse_args(argv)
+    out, truth = _checked(ap, args)
+    try:
+        path = _simulate(args, out)
+    except (RuntimeError, ValueError) as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
+    print(f"wrote {path} and {truth}")
+
+
+def _simulate(args: argparse.Namespace, out: pathlib.Path) -> pathlib.Path:
+    """The file the checked ``args`` ask for, written to ``out``."""
     if args.tracker:
-        poses, noise = args.poses or 100, 0.015 if args.position_noise is None else args.position_noise
-        path = simulate_tracker_file(
-            args.out,
+        poses, noise = 100 if args.poses is None else args.poses, 0.015 if args.position_noise is None else args.position_noise
+        return simulate_tracker_file(
+            out,
             poses,
             n_targets=args.targets,
             seed=args.seed,
@@ -165,10 +228,8 @@ def main(argv=None):
             n_probes=args.probes,
             angle_noise_deg=args.angle_noise,
         )
-    else:
-        poses, noise = args.poses or 60, 0.01 if args.position_noise is None else args.position_noise
-        path = simulate_file(args.out, poses, args.seed, args.eta, noise, args.orientation_noise)
-    print(f"wrote {path} and {path.with_name(path.stem + '.truth.json')}")
+    poses, noise = 60 if args.poses is None else args.poses, 0.01 if args.position_noise is None else args.position_noise
+    return simulate_file(out, poses, args.seed, args.eta, noise, args.orientation_noise)
 
 
 if __name__ == "__main__":
