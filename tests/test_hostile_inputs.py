@@ -493,3 +493,32 @@ def test_the_simulator_replaces_only_what_it_wrote(tmp_path, capsys):
         assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
     simulate([str(mine), "--poses", "12", "--force"])
     assert len(mine.read_text().splitlines()) == 13
+
+
+def test_a_failed_redo_of_a_damaged_run_keeps_its_files(tmp_path, capsys, monkeypatch):
+    """A run that ``ucr3 verify`` marked damaged keeps its files through a redo that fails, as a
+    complete run's are kept: only ``error.txt`` is added (issue 39: the folder then held
+    ``error.txt`` alone; docs/tracking.md)."""
+    from pipeline.kinds import registry
+
+    small, logs = _tiny_campaign(tmp_path)
+    run = sorted((logs / "small").glob("small-*"))[0]
+    rrd = run / "run.rrd"
+    data = bytearray(rrd.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    rrd.write_bytes(bytes(data))
+    assert main(["verify", "small", "--logs", str(logs)]) == 1
+    assert (run / "result.damaged.json").exists()
+    before = _hashes(run)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("this attempt fails")
+
+    monkeypatch.setattr(type(registry.get("tolerance")), "run", broken)
+    capsys.readouterr()
+    assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]) == 1
+    after = _hashes(run)
+    assert {k: v for k, v in after.items() if k.name != "error.txt"} == before and "this attempt fails" in (run / "error.txt").read_text()
+    monkeypatch.undo()
+    assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]) == 0  # the next redo mends it
+    assert not (run / "result.damaged.json").exists() and (run / "result.json").exists() and not (run / "error.txt").exists()

@@ -275,15 +275,16 @@ def commit_run(run_dir, out) -> bool:
     A complete run's files go to a new folder beside ``run_dir``, ``result.json``
     last, which then replaces ``run_dir`` (a kill between the two renames is
     mended by :func:`recover_commits`). A failed run's folder gets its
-    ``error.txt``; a failed *redo* of a complete run leaves the complete result as
-    it was, with the failure's ``error.txt`` beside it.
+    ``error.txt``; a failed *redo* of a complete run, or of one ``ucr3 verify`` marked
+    damaged (its record moved to :data:`DAMAGED_NAME`), leaves its files as they were, with
+    the failure's ``error.txt`` beside them.
     """
     run_dir = pathlib.Path(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     if not out.ok:
         kept = read_result(run_dir) is not None
-        if not kept and run_dir.exists():
-            shutil.rmtree(run_dir)  # what an earlier attempt left
+        if not kept and not (run_dir / DAMAGED_NAME).exists() and run_dir.exists():
+            shutil.rmtree(run_dir)  # what an earlier failed or killed attempt left
         run_dir.mkdir(exist_ok=True)
         write_text(run_dir / ERROR_NAME, out.error or "")
         return kept
