@@ -208,7 +208,17 @@ def _compare(args):
 
     if bool(args.runs) == bool(args.campaign):
         raise ValueError("give either run ids or --campaign NAME")
-    result = compare(args.logs, runs=args.runs, campaign=args.campaign, by=args.by, metric=args.metric, out=args.out, baseline=args.baseline, last=args.last)
+    result = compare(
+        args.logs,
+        runs=args.runs,
+        campaign=args.campaign,
+        by=args.by,
+        metric=args.metric,
+        out=args.out,
+        baseline=args.baseline,
+        last=args.last,
+        force=args.force,
+    )
     table = result.table
     shown = [c for c in table.columns if c.startswith("param_") or c in ("run_id", "seed")]
     from .views.queries import main_metrics
@@ -446,6 +456,7 @@ def _verbs_that_read(sub, LOGS):
         "of the paired difference (default: the first value)",
     )
     cp.add_argument("--out", help="output folder (default: <logs>/<campaign>/compare/by_<KEY>[_<METRIC>][_baseline_<VALUE>] or <logs>/compare/<ids>_by_<KEY>)")
+    cp.add_argument("--force", action="store_true", help="with --out: write into a folder that holds files no comparison wrote, replacing those of its names")
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
 

@@ -522,3 +522,74 @@ def test_a_failed_redo_of_a_damaged_run_keeps_its_files(tmp_path, capsys, monkey
     monkeypatch.undo()
     assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1"]) == 0  # the next redo mends it
     assert not (run / "result.damaged.json").exists() and (run / "result.json").exists() and not (run / "error.txt").exists()
+
+
+def test_compare_writes_into_a_folder_only_what_it_may_and_all_at_once(tmp_path, capsys):
+    """``compare --out DIR``: a folder holding a user's files is refused before anything is
+    computed, unless --force (issue 39: mine/runs.csv was replaced); a comparison folder is
+    replaced whole, the earlier comparison's files it no longer makes removed; a refused
+    --baseline leaves an earlier comparison as it was."""
+    _, logs = _tiny_campaign(tmp_path)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "runs.csv").write_text("my,table\n")
+    args = ["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs), "--out", str(mine)]
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "holding files that ucr3 compare did not write ('runs.csv')" in capsys.readouterr().err
+    assert sorted(p.name for p in mine.iterdir()) == ["runs.csv"] and (mine / "runs.csv").read_text() == "my,table\n"
+    assert main([*args, "--force"]) == 0 and (mine / "runs.csv").read_text().startswith("run_id,")
+    prev = tmp_path / "prev"
+    by_eta = ["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs), "--out", str(prev)]
+    assert main(by_eta) == 0
+    before = _hashes(prev)
+    assert main([*by_eta, "--baseline", "9.9"]) == 2 and _hashes(prev) == before
+    manifest = prev / ".ucr3-compare.json"
+    listed = json.loads(manifest.read_text())["files"]
+    assert sorted(listed) == sorted(p.name for p in prev.iterdir() if p != manifest)
+    (prev / "old_figure.png").write_bytes(b"an earlier comparison's figure")
+    manifest.write_text(json.dumps({"files": [*listed, "old_figure.png"]}))
+    assert main([*by_eta[:4], "tolerances.scale", *by_eta[5:]]) == 0  # the same folder, by another key
+    assert not (prev / "old_figure.png").exists() and sorted(json.loads(manifest.read_text())["files"]) == sorted(listed)
+    assert not list(tmp_path.glob(".prev.*"))  # no staging folder left
+
+
+def test_no_verb_reads_or_writes_through_a_linked_run_folder_or_a_run_id_that_is_a_path(tmp_path, capsys):
+    """Run ids in results.parquet are names checked against the logs root (issue 39: a run id
+    '../../../../outside/fake' or an absolute path was read and plotted); a run folder that is a
+    symbolic link is no run for any verb: compare and show leave it out naming it, run refuses
+    to write through it."""
+    import shutil
+
+    import pandas as pd
+
+    small, logs = _tiny_campaign(tmp_path)
+    camp = logs / "small"
+    table_path = camp / "results.parquet"
+    table = pd.read_parquet(table_path)
+    outside = tmp_path / "outside" / "fake"
+    shutil.copytree(camp / table["run_id"].iloc[0], outside)
+    for bad in ("../../../../outside/fake", str(outside)):
+        table.assign(run_id=[bad, *table["run_id"].iloc[1:]]).to_parquet(table_path)
+        capsys.readouterr()
+        assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs)]) == 2
+        assert "is no run folder of" in capsys.readouterr().err
+    table.drop(columns="status").to_parquet(table_path)
+    assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert "has no column 'status'" in err and "Traceback" not in err
+    table.to_parquet(table_path)
+    run = camp / table["run_id"].iloc[0]
+    shutil.rmtree(outside)
+    run.rename(outside)
+    run.symlink_to(outside)
+    assert main(["compare", "--campaign", "small", "--by", "geometry.eta", "--logs", str(logs)]) == 2
+    assert "is no run folder of" in capsys.readouterr().err
+    assert main(["show", run.name, "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert f"no run '{run.name}'" in err and "Traceback" not in err
+    before = _hashes(outside)
+    assert main(["run", str(small), "--logs", str(logs), "--quiet", "--jobs", "1", "--rerun", "all"]) == 2
+    assert "is a symbolic link, not a folder ucr3 made" in capsys.readouterr().err and _hashes(outside) == before
+    ids = table["run_id"].iloc[1]
+    assert main(["compare", ids, ids, "--logs", str(logs)]) == 2 and "twice" in capsys.readouterr().err

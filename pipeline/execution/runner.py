@@ -287,10 +287,28 @@ def run_campaign(
             f"The experiment file {campaign.path} is the campaign's own record ({record}), which this run with overrides would replace: "
             "copy it elsewhere and run the copy"
         )
+    _refuse_linked_folders(camp_dir, specs)
     camp_dir.mkdir(parents=True, exist_ok=True)
     launch = Launch(n_jobs, launcher_backend, scheduler, progress, live, reuse_stale, rerun, ex.threads_per_run)
     with campaign_lock(camp_dir, campaign.name):  # one writer per campaign
         return _run_locked(campaign, specs, camp_dir, launch, t0)
+
+
+def _refuse_linked_folders(camp_dir: pathlib.Path, specs: list) -> None:
+    """ValueError, before anything is written, when the campaign's folder or one of its runs'
+    is a symbolic link: ucr3 makes none, and never writes through one (a failed run's
+    error.txt would land in the link's target); every verb leaves such a folder out."""
+    if camp_dir.is_symlink():
+        raise ValueError(
+            f"the campaign folder {camp_dir} is a symbolic link, not a folder ucr3 made: refused, nothing written (move the folder it names in its place)"
+        )
+    if camp_dir.is_dir():
+        linked = {p.name for p in camp_dir.iterdir() if p.is_symlink()} & {spec.run_id for spec in specs}
+        if linked:
+            raise ValueError(
+                f"the run folder {camp_dir / sorted(linked)[0]} is a symbolic link, not a folder ucr3 made: refused, nothing written "
+                "(remove the link, or move the folder it names in its place)"
+            )
 
 
 def _complete_row(spec: RunSpec, run_dir: pathlib.Path, code: str) -> tuple:

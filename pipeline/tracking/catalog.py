@@ -321,7 +321,7 @@ class Catalog:
             ids = [run_id]
         if len(ids) != 1:
             return None if not ids else ids
-        return next(r for r in self.runs() if r["run_id"] == ids[0])
+        return next((r for r in self.runs() if r["run_id"] == ids[0]), None)  # None: its row names no run folder (runs() says so)
 
     def campaigns(self):
         """``{campaign: {status: count}}`` (rows of a campaign process that is gone count as interrupted)."""
@@ -339,11 +339,15 @@ def _uri(path) -> str:
 
 
 def run_folder(root, campaign, run_id) -> pathlib.Path | None:
-    """``<root>/<campaign>/<run_id>`` when both are names (never a path: no '/', no '..') and
-    the folder, links resolved, is inside the logs root; None otherwise."""
+    """``<root>/<campaign>/<run_id>`` when both are names (never a path: no '/', no '..'), neither
+    folder is a symbolic link (ucr3 makes none: a linked run or campaign folder is not a run of
+    this logs root, for every verb) and it is inside the logs root; None otherwise. The logs
+    root itself may be a link: the user names it."""
     if not (valid_name(campaign) and valid_name(run_id)):
         return None
     path = pathlib.Path(root) / campaign / run_id
+    if path.is_symlink() or path.parent.is_symlink():
+        return None
     return path if inside(path, root) else None
 
 

@@ -37,6 +37,7 @@ from ..tracking.rerun_merge import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
 from . import figures, paired
 from .drawer import Drawer, helper
+from .outfolder import check_destination, publish, staged
 from .queries import find_run
 
 META = ("run_id", "status", "campaign", "kind", "latest")
@@ -168,6 +169,7 @@ def compare(
     *,
     baseline: object = None,
     last: bool = False,
+    force: bool = False,
 ) -> Comparison:
     """``ucr3 compare``: a table of runs side by side, a merged recording and PNG plots.
 
@@ -178,8 +180,10 @@ def compare(
     others are compared with (default the first); ``last``: of a campaign, only the runs of
     its latest invocation (default: every complete run, as ``ucr3 table``). The files go to ``out``, or to
     a folder named from the arguments under ``<logs>/<campaign>/compare/``
-    (``<logs>/compare/`` for run ids). Raises ``ValueError`` naming the argument
-    for an unknown key, metric, baseline, run or campaign.
+    (``<logs>/compare/`` for run ids): made beside it and moved in (:mod:`.outfolder`; an ``out``
+    holding files that no comparison wrote is refused unless ``force``). Raises ``ValueError``
+    naming the argument for an unknown key, metric, baseline, run or campaign, before anything
+    is written.
     """
     logs_root = pathlib.Path(logs_root)
     if out is not None:
@@ -212,8 +216,20 @@ def compare(
         if out
         else base / _slug(what + (f"by_{by}" if by else "all") + (f"_{metric}" if metric else "") + (f"_baseline_{baseline}" if baseline is not None else ""))
     )
+    check_destination(folder, out is not None, force)
     replaced = folder.is_dir() and any(folder.iterdir())
     baseline = _baseline_of(table, key, baseline)  # checked before anything is written
+    with staged(folder) as stage:
+        made, side, plotted = _made(table, rows, key, by=by, metric=metric, baseline=baseline, name=folder.name, folder=stage)
+        files = publish(stage, folder, made, out is not None, force)
+    return Comparison(side, files, key, folder, plotted, baseline, replaced)
+
+
+def _made(table, rows, key, *, by, metric, baseline, name, folder):
+    """The comparison's files made in ``folder`` (its recording named after the comparison's own
+    folder ``name``): ``(their paths, the runs side by side, {PNG name: plotted values})``."""
+    params = [c for c in table.columns if c.startswith("param_")]
+    metric_cols = [c for c in table.columns if c not in (*params, "seed", *META)]
     side = table[["run_id", *params, "seed", *metric_cols]]
     if key:
         side = side.sort_values([key, *[p for p in params if p != key], "seed"], kind="stable")
@@ -235,7 +251,7 @@ def compare(
         merge_recordings,
         [(labels[r], d) for r, d in rows],
         folder / "runs.rrd",
-        recording_id=f"compare-{folder.name}",
+        recording_id=f"compare-{name}",
         name=f"comparison of {len(rows)} runs" + (f" by {by}" if by else ""),
         colors=[colors[r] for r, _ in rows],
         compared=compared,
@@ -246,7 +262,21 @@ def compare(
         files.insert(1, merging.result())
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    return Comparison(side, files, key, folder, plotted, baseline, replaced)
+    return files, side, plotted
+
+
+def _folder_of(logs_root: pathlib.Path, campaign: str, run_id: object) -> pathlib.Path:
+    """The folder of a run the results table lists (:func:`~pipeline.tracking.catalog.run_folder`:
+    a name, a real folder inside the logs root); ValueError naming it otherwise."""
+    from ..tracking.catalog import run_folder
+
+    path = run_folder(logs_root, campaign, run_id)
+    if path is None or not path.is_dir():
+        raise ValueError(
+            f"the results table of campaign {campaign!r} lists a run {quoted(run_id)} that is no run folder of {logs_root} "
+            "(not a run id, a symbolic link, or gone): refused, nothing read; ucr3 verify --rebuild-catalog, then ucr3 run the campaign"
+        )
+    return path
 
 
 def _runs_to_compare(logs_root: pathlib.Path, runs: Sequence[str] | None, campaign: str | None, last: bool) -> tuple:
@@ -255,17 +285,27 @@ def _runs_to_compare(logs_root: pathlib.Path, runs: Sequence[str] | None, campai
     ``last``) or the runs named by id; ValueError when there are none."""
     if campaign:
         table = load_table(logs_root, campaign)
+        missing = [c for c in ("run_id", "status") if c not in table.columns]
+        if missing:
+            raise ValueError(
+                f"the results table of campaign {campaign!r} has no column {missing[0]!r}: run ucr3 run experiments/{campaign}.toml to write it again"
+            )
         table = table[table["status"] == "complete"]
         if last and "latest" in table.columns:
             table = table[table["latest"].fillna(True).astype(bool)]
         table = table.copy()
         if table.empty:
             raise ValueError(f"campaign {campaign!r} has no complete run to compare")
-        rows = [(r, logs_root / campaign / r) for r in table["run_id"]]
+        rows = [(r, _folder_of(logs_root, campaign, r)) for r in table["run_id"]]
+        if len({r for r, _ in rows}) < len(rows):
+            raise ValueError(f"the results table of campaign {campaign!r} lists a run twice: run ucr3 run experiments/{campaign}.toml to write it again")
         base = logs_root / campaign / "compare"
         what = ""
     elif runs:
         found = [find_run(logs_root, r) for r in runs]
+        twice = sorted({r.run_id for r in found if sum(f.run_id == r.run_id for f in found) > 1})
+        if twice:
+            raise ValueError(f"The run ids name the run {twice[0]} twice: a comparison compares different runs")
         data = []
         for row in found:
             result = read_result(row.path) or {}
