@@ -593,3 +593,59 @@ def test_no_verb_reads_or_writes_through_a_linked_run_folder_or_a_run_id_that_is
     assert "is a symbolic link, not a folder ucr3 made" in capsys.readouterr().err and _hashes(outside) == before
     ids = table["run_id"].iloc[1]
     assert main(["compare", ids, ids, "--logs", str(logs)]) == 2 and "twice" in capsys.readouterr().err
+
+
+def _cli_within(args, timeout=120):
+    """``ucr3 ARGS`` in a process of its own: ``(exit code, stderr)``; a process still running
+    after ``timeout`` s (a hang: it would wait forever) is ended, with its group, and fails the test."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+        return proc.returncode, err
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"ucr3 {' '.join(args)} still waits after {timeout} s")
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def test_what_is_not_a_regular_file_is_never_opened_to_be_read(tmp_path):
+    """A FIFO where a run's result.json, error.txt or the catalog is expected, a FIFO or a link to
+    /dev/zero as a join's input, and a 3 GB sparse tracker log: each command answers, without
+    waiting for a writer or reading without end (issue 39: plan, verify, status and join hung,
+    /dev/zero was read until the machine ran out of memory)."""
+    import os
+    import shutil
+
+    small, logs = _tiny_campaign(tmp_path)
+    runs = sorted((logs / "small").glob("small-*"))
+    (runs[0] / "result.json").unlink()
+    os.mkfifo(runs[0] / "result.json")
+    for args in (["plan", str(small)], ["verify", "small"]):
+        code, err = _cli_within([*args, "--logs", str(logs)])
+        assert code in (0, 1) and "Traceback" not in err, err
+    shutil.rmtree(runs[0])
+    (runs[1] / "result.json").unlink()
+    os.mkfifo(runs[1] / "error.txt")
+    code, err = _cli_within(["verify", "--rebuild-catalog", "--logs", str(logs)])
+    assert "Traceback" not in err, err
+    (logs / "catalog.sqlite").unlink()
+    os.mkfifo(logs / "catalog.sqlite")
+    code, err = _cli_within(["status", "--logs", str(logs)])
+    assert code == 0 and "not a regular file" in err, err
+    controller = tmp_path / "controller.csv"
+    controller.write_text("time,r1,r2,r3\n0,300,300,300\n")
+    os.mkfifo(tmp_path / "tracker.csv")
+    (tmp_path / "zero.csv").symlink_to("/dev/zero")
+    with open(tmp_path / "sparse.csv", "wb") as f:
+        f.truncate(3 * 1024**3)
+    for tracker in ("tracker.csv", "zero.csv", "sparse.csv"):
+        code, err = _cli_within(["measurements", "join", str(tmp_path / tracker), str(controller), "--out", str(tmp_path / "j.csv")])
+        assert code == 2 and ("not a regular file" in err or "more than the 2 GiB" in err) and "Traceback" not in err, err
+    assert not (tmp_path / "j.csv").exists()

@@ -3,8 +3,10 @@ and renamed into place when whole, so a reader (or a resumed campaign) never
 sees a half-written file."""
 
 import contextlib
+import errno
 import os
 import pathlib
+import stat
 import tempfile
 
 #: A file or folder argument: a string or a path.
@@ -113,9 +115,22 @@ def too_deep(value: object, limit: int = MAX_DEPTH, where: str = "") -> str | No
     return None
 
 
+def is_regular(path: "PathLike") -> bool:
+    """Whether ``path`` (a link followed) is a regular file: the only thing ucr3 opens to read.
+    A FIFO blocks the open until some writer comes, a device (``/dev/zero``) never ends, a
+    folder is no file; each is told by ``stat``, before opening."""
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
 def read_bounded(path: "PathLike", limit: int) -> bytes | None:
     """The bytes of ``path``, or None when it holds more than ``limit`` (never reads more than
-    ``limit + 1`` bytes: a 2 GB sparse file costs nothing). OSError when it cannot be read."""
+    ``limit + 1`` bytes: a 2 GB sparse file costs nothing). OSError when it cannot be read or is
+    not a regular file (:func:`is_regular`: checked before it is opened)."""
+    if not is_regular(path):
+        raise OSError(errno.EINVAL, "not a regular file (a FIFO, a device or a folder)", str(path))
     with open(path, "rb") as f:
         data = f.read(limit + 1)
     return None if len(data) > limit else data

@@ -13,7 +13,9 @@
 
 import json
 import math
+import os
 import pathlib
+import stat
 from typing import Any
 
 import numpy as np
@@ -60,12 +62,15 @@ MAX_JSON_BYTES = 256 * 1024**2
 
 
 def read_json(path, max_bytes: int = MAX_JSON_BYTES) -> Any:
-    """The decoded JSON of a file, or None when it is missing, larger than ``max_bytes``
-    (its size is read first), not UTF-8 JSON, or nested too deeply to decode."""
+    """The decoded JSON of a file, or None when it is missing, not a regular file (a FIFO, a
+    device: told by ``stat`` before opening), larger than ``max_bytes`` (its size is read
+    first), not UTF-8 JSON, or nested too deeply to decode."""
     path = pathlib.Path(path)
     try:
-        if path.stat().st_size > max_bytes:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode) or info.st_size > max_bytes:
             return None
-        return json.loads(path.read_bytes().decode("utf-8"))
+        with open(path, "rb") as f:
+            return json.loads(f.read(max_bytes + 1).decode("utf-8"))
     except (OSError, ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         return None

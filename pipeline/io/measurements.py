@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike
 
 from ucr3core import UNIT_ATOL, Geometry, canonical_quaternion
 
-from .files import MAX_DEPTH, PathLike, atomic_path, quoted, read_bounded, too_deep, write_text
+from .files import MAX_DEPTH, PathLike, atomic_path, is_regular, quoted, read_bounded, too_deep, write_text
 from .jsonio import to_builtin
 
 LENGTH_COLUMNS = ("r1", "r2", "r3")
@@ -63,6 +63,14 @@ def read_table(
     path = pathlib.Path(path)
     if not path.exists():
         raise MeasurementError(f"{path}: no such {what} file")
+    if not is_regular(path):  # told before opening: a FIFO would block, /dev/zero never end
+        raise MeasurementError(f"{path}: not a regular file (a FIFO, a device or a folder); expected a {what} file (.csv or .parquet)")
+    size = path.stat().st_size
+    if size > MAX_MEASUREMENT_BYTES:
+        limit = MAX_MEASUREMENT_BYTES / 1024**3
+        raise MeasurementError(
+            f"{path}: {size / 1024**3:.1f} GiB, more than the {limit:.0f} GiB a {what} file may hold (MAX_MEASUREMENT_BYTES): refused unread"
+        )
     suffix = path.suffix.lower()
     try:
         if suffix == ".csv":

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 
-from ..io.files import inside, quoted, valid_name
+from ..io.files import inside, is_regular, quoted, valid_name
 from .fingerprint import core_fingerprint
 
 SCHEMA = """
@@ -105,6 +105,8 @@ class Catalog:
             self._recover(exc)
 
     def _open(self):
+        if os.path.exists(self.path) and not is_regular(self.path):  # a FIFO would block the open
+            raise sqlite3.DatabaseError("not a regular file (a FIFO, a device or a folder)")
         if self.readonly:
             if not os.path.exists(self.path):
                 raise sqlite3.DatabaseError("no catalog file")
@@ -338,6 +340,16 @@ def _uri(path) -> str:
     return pathlib.Path(os.path.abspath(path)).as_uri()
 
 
+def _tail(path: pathlib.Path, chars: int = 4000) -> str:
+    """The last ``chars`` characters (about) of a text file such as a run's ``error.txt``: at
+    most 4 ``chars`` bytes read, nothing from what is not a regular file."""
+    if not is_regular(path):
+        return f"({path.name} is not a regular file)"
+    with open(path, "rb") as f:
+        f.seek(max(0, os.stat(path).st_size - 4 * chars))
+        return f.read().decode("utf-8", errors="replace")[-chars:]
+
+
 def run_folder(root, campaign, run_id) -> pathlib.Path | None:
     """``<root>/<campaign>/<run_id>`` when both are names (never a path: no '/', no '..'), neither
     folder is a symbolic link (ucr3 makes none: a linked run or campaign folder is not a run of
@@ -445,7 +457,7 @@ def _rows_from_folders(root):
                         "metrics": json.dumps(res.get("metrics") or {}, sort_keys=True),
                         "code_version": res.get("code_version"),
                         "path": str(run),
-                        "error": error.read_text(errors="replace")[-4000:] if status == "failed" else damage,
+                        "error": _tail(error) if status == "failed" else damage,
                         "worker": res.get("worker"),
                         "core": res.get("core"),
                     },

@@ -19,7 +19,6 @@ Over several seeds the differences are averaged and their standard errors combin
 independent (the seeds are independent replicates).
 """
 
-import json
 import pathlib
 from dataclasses import dataclass, field
 
@@ -28,6 +27,7 @@ import pandas as pd
 
 from ucr3core import STATISTICS, ErrorRows, Layout, jackknife_se, t_half_width
 
+from ..io.jsonio import read_json
 from ..tracking.store import ARRAYS_NAME, CONFIG_NAME
 
 #: The columns :func:`paired_differences` adds to a comparison's plotted values.
@@ -49,7 +49,7 @@ class RunData:
     def load(cls, folder: pathlib.Path) -> "RunData | None":
         """The run's data, or None when it kept none (another kind, an older run)."""
         try:
-            cfg = json.loads((folder / CONFIG_NAME).read_text())
+            cfg = read_json(folder / CONFIG_NAME)
             if not isinstance(cfg, dict):
                 return None
             with np.load(folder / ARRAYS_NAME) as f:
