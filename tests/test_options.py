@@ -141,3 +141,53 @@ def test_every_option_literal_has_its_tuple():
     for n in literals:
         tuples = [v for v in names.values() if isinstance(v, tuple) and v == options.literal_options(names[n])]
         assert tuples, f"{n} has no derived tuple"
+
+
+def _one_value_two_ways(check, default):
+    """Two TOML spellings of one valid value of a field whose constraint is ``check`` (an int and
+    a float; a table of one entry spelled both ways), or None for a field without numbers."""
+    from pipeline.kinds.constraints import Names, Number
+
+    number = check.value if isinstance(check, Names) else check
+    if not isinstance(number, Number):
+        return None
+    inside = [
+        v
+        for v in ((default if isinstance(default, (int, float)) and not isinstance(default, bool) else 1), 1, 2, 10, 0)
+        if float(v).is_integer() and v in number.interval
+    ]
+    if not inside:
+        return None
+    v = int(inside[0])
+    if isinstance(check, Names):
+        return f"{{ r1 = {v} }}", f"{{ r1 = {float(v)!r} }}"
+    return str(v), repr(float(v))
+
+
+def _first_id(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return load_campaign(path).runs()[0].run_id
+
+
+@pytest.mark.parametrize("section, name, check", CHECKED, ids=[f"{s}.{n}" for s, n, _ in CHECKED])
+def test_one_config_has_one_identity_however_a_value_is_spelled(tmp_path, section, name, check):
+    """For every checked key: a number written as an int or as a float, in a scalar or in a table
+    of parameter names, and a value given at its default or not given, are one config, one run id
+    (issue 39: tolerances.overrides.r1 = 1 and = 1.0 gave two ids, design.k = {r1 = 1.0}, the
+    default, another than no k)."""
+    kind = section if section in registry.names() else "tolerance"
+    base = f'[experiment]\nname = "ids"\nkind = "{kind}"\n'
+    own = "target = 30.0\n" if section == "design" and name != "target" else ""  # a target that loose bounds still meet
+    base, section_head = (base + f"[{section}]\n{own}", "") if own else (base, f"[{section}]\n")
+    field = next(f for f in dataclasses.fields(schema.sections()[section]) if f.name == name)
+    default = field.default if field.default is not dataclasses.MISSING else field.default_factory()
+    absent = _first_id(tmp_path, base)
+    if default is not None and not (isinstance(default, dict) and not default):
+        assert _first_id(tmp_path, f"{base}{section_head}{name} = {_toml(list(default) if isinstance(default, tuple) else default)}\n") == absent
+    if getattr(check, "absent", None) is not None:
+        assert _first_id(tmp_path, f"{base}{section_head}{name} = {{ r1 = {check.absent!r} }}\n") == absent
+    spelled = _one_value_two_ways(check, default)
+    if spelled is not None:
+        a, b = (_first_id(tmp_path, f"{base}{section_head}{name} = {s}\n") for s in spelled)
+        assert a == b, spelled

@@ -64,7 +64,7 @@ class GeometryConfig:
     platform_radius: float = checked(default_of(Geometry, "platform_radius"), Number(POSITIVE))
     end_effector_length: float = checked(default_of(Geometry, "end_effector_length"), Number(POSITIVE))
     file: str | None = None  # a geometry JSON (for instance a calibrated robot)
-    errors: dict[str, float] = checked(default_factory=dict, check=Names(Number(ERROR_MM)))  # fixed errors {name: mm} on top
+    errors: dict[str, float] = checked(default_factory=dict, check=Names(Number(ERROR_MM), absent=0.0))  # fixed errors {name: mm} on top
     file_sha256: str | None = None  # set by the loader: the geometry file's contents are part of the run's identity
 
 
@@ -243,14 +243,19 @@ class Checker:
             self.fail(key, "a pair [min, max] with min < max", v)
         return (a, b)
 
-    def names(self, key, v, value_check):
+    def names(self, key, v, value_check, absent=None):
+        """A table ``{parameter name = value}``, each value as ``value_check`` returns it (a number
+        as a float: ``1`` and ``1.0`` are one value), sorted by name; an entry equal to
+        ``absent`` (when not None), the value a name takes when the table does not give it, left
+        out (so that giving it is the same config as not)."""
         if not isinstance(v, dict):
             self.fail(key, "a table {parameter name = value}", v)
+        out = {}
         for name, x in v.items():
             if name not in PARAM_NAMES:
                 self.fail(f"{key}.{name}", f"a parameter name of {list(PARAM_NAMES)}", name)
-            value_check(f"{key}.{name}", x)
-        return dict(sorted(v.items()))
+            out[name] = value_check(f"{key}.{name}", x)
+        return {name: x for name, x in sorted(out.items()) if absent is None or x != absent}
 
 
 def set_dotted(cfg: dict, key: str, value) -> None:

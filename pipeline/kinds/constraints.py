@@ -123,12 +123,14 @@ class Pair(_Refused):
 @dataclass(frozen=True)
 class Names:
     """A table ``{parameter name = value}`` (eq. 13 names), each value checked by ``value``;
-    kept sorted by name."""
+    kept sorted by name, its numbers as floats; ``absent``: the value of a name the table does
+    not give (an entry equal to it is left out: the same config as without it)."""
 
     value: Any
+    absent: Any = None  # None: every entry kept
 
     def check(self, c: Any, key: str, table: Any) -> dict:
-        return c.names(key, table, lambda k, x: self.value.check(c, k, x))
+        return c.names(key, table, lambda k, x: self.value.check(c, k, x), self.absent)
 
     def invalid(self) -> dict:
         return {"not_a_parameter": 1.0}

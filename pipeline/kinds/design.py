@@ -52,7 +52,7 @@ class DesignConfig:
     target: float = checked(0.5, Number(POSITIVE))
     confidence: float = checked(default_of(design_tolerances, "confidence"), Number(CONFIDENCE))
     cost: CostName = checked(default_of(design_tolerances, "cost"), Choice(COSTS))
-    k: dict = checked(default_factory=dict, check=Names(Number(POSITIVE)))  # {parameter: cost coefficient}, default 1
+    k: dict = checked(default_factory=dict, check=Names(Number(POSITIVE), absent=1.0))  # {parameter: cost coefficient}, default 1
     lower: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: smallest tolerance, mm}, default reference / 100
     upper: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: largest tolerance, mm}, default reference * 100
     pinned: dict = checked(default_factory=dict, check=Names(Number(TOLERANCE_MM)))  # {parameter: tolerance, mm} the designer cannot change
