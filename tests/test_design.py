@@ -245,6 +245,10 @@ def processes_toml(groups=tuple(PROCESSES)) -> str:
         (processes_toml().replace("cost = 4.0", "cost = -4.0"), "design.processes.stroke[1].cost", "a number > 0"),
         ("target = 0.02", "design.target", "tightest tolerances can meet"),
         ("target = 0.01\n" + processes_toml(), "design.target", "its tightest process"),
+        # bounds that cross, named at the bound (issue 39: accepted, then "bounds crossed" mid-run, or blamed on design.target)
+        ("upper = { r1 = 0.00001 }", "design.upper.r1", "at least its default lower bound, the reference / 100"),
+        ("lower = { r1 = 9.0 }", "design.lower.r1", "at most its default upper bound, the reference x 100"),
+        ("lower = { r1 = 0.01 }\nupper = { r1 = 0.02 }\n[design.pinned]\nr1 = 0.05", "design.pinned.r1", "within design.lower.r1 and design.upper.r1"),
     ],
 )
 def test_bad_process_tables_and_unreachable_targets_exit_2_naming_the_key(tmp_path, capsys, extra, key, why):

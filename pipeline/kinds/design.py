@@ -80,6 +80,30 @@ def bounds(cfg: Any, geometry: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return reference, lower, upper, vector(d.k, np.ones(len(PARAM_NAMES)))
 
 
+def crossed_bounds(cfg: Any) -> tuple[str, str, Any] | None:
+    """``(key, expected, got)`` of the first parameter whose bounds cannot hold a tolerance: a
+    given ``design.upper`` below its lower bound (given, or the default reference / 100), a given
+    ``design.lower`` above its upper bound (given, or reference x 100), a ``design.pinned`` value
+    outside a bound given for it; None when every parameter has room."""
+    d = section_of(cfg, DesignConfig)
+    if d.cost == "process":  # no default bounds: every process of the group (checked with the table)
+        return None
+    reference = resolve_tolerances(build_geometry(cfg.geometry), None, cfg.tolerances.scale, cfg.tolerances.overrides or None)
+    for i, name in enumerate(PARAM_NAMES):
+        lo, hi = d.lower.get(name), d.upper.get(name)
+        low = lo if lo is not None else reference[i] / 100
+        high = hi if hi is not None else reference[i] * 100
+        if hi is not None and hi < low:
+            said = f"design.lower.{name}" if lo is not None else f"its default lower bound, the reference / 100 = {low:.4g} mm"
+            return f"design.upper.{name}", f"at least {said} ({low:.4g} mm)", hi
+        if lo is not None and lo > high:
+            return f"design.lower.{name}", f"at most its default upper bound, the reference x 100 = {high:.4g} mm (or give design.upper.{name})", lo
+        pin = d.pinned.get(name)
+        if pin is not None and ((lo is not None and pin < lo) or (hi is not None and pin > hi)):
+            return f"design.pinned.{name}", f"within design.lower.{name} and design.upper.{name} given for it ({low:.4g} to {high:.4g} mm)", pin
+    return None
+
+
 def process_table(processes: dict) -> dict:
     """``[design.processes]`` as the core takes it: ``{group: [(name, tolerance, cost), ...]}``."""
     return {g: [(p["name"], p["tolerance"], p["cost"]) for p in rows] for g, rows in processes.items()}
@@ -263,7 +287,12 @@ class DesignKind(Kind):
         return out
 
     def check_run(self, cfg: Any) -> tuple[str, str, Any] | None:
-        """A target below what the tightest tolerances give, to first order, over the workspace cannot be met."""
+        """Bounds that cross (a given bound against the other, given or default, and a pin outside
+        the bounds given), then a target below what the tightest tolerances give, to first
+        order, over the workspace: what cannot be designed, named at its key."""
+        crossed = crossed_bounds(cfg)
+        if crossed is not None:
+            return crossed
         value, where, n = tightest_statistic(cfg)
         d = section_of(cfg, DesignConfig)
         if value > d.target:
