@@ -120,7 +120,7 @@ def _run(args):
         return _plan(args)
     live = None
     if args.live is not None:
-        from .tracking.live import grpc_url, spawn_viewer
+        from .tracking.live import check_viewer, grpc_url, spawn_viewer
 
         if args.live == "spawn":
             from .execution.runner import plan_campaign
@@ -132,7 +132,7 @@ def _run(args):
                 live, message = spawn_viewer()
                 print(message + " (the viewer keeps running after the campaign; close its window, or end the 'rerun' process, when done)")
         else:
-            live = grpc_url(args.live)
+            live = check_viewer(grpc_url(args.live))
     report = run_campaign(
         args.config,
         logs_root=args.logs,

@@ -58,6 +58,7 @@ def test_an_override_below_a_value_is_a_message_not_a_traceback(small, capsys, t
         (["--live", "70000"], "'--live' option must be a port (1 to 65535)"),
         (["--live", "localhost:0"], "'--live' option must be a port (1 to 65535)"),
         (["--live", "rerun+http://h:99999/proxy"], "'--live' option must be"),
+        (["--live", "127.0.0.1:1"], "'--live' option names 127.0.0.1:1, where no viewer answers"),  # issue 39: computed, then failed
         (["--jobs", "5000"], "argument --jobs: must be an integer in [1, 1024]; got '5000'"),
         (["--jobs", "0"], "argument --jobs: must be an integer in [1, 1024]"),
     ],

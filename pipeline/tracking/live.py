@@ -38,6 +38,25 @@ def grpc_url(addr: str) -> str:
     return addr if addr.startswith("rerun") else f"rerun+http://{addr}/proxy"
 
 
+def check_viewer(url: str, timeout_s: float = 3.0) -> str:
+    """``url`` (a :func:`grpc_url`) when something accepts a connection at its host and port
+    (a rerun viewer, one hopes: rerun checks the rest); ValueError naming ``--live`` otherwise,
+    before anything runs (a campaign streamed to nothing would fail only after computing)."""
+    m = re.fullmatch(r"rerun(?:\+https?)?://([A-Za-z0-9_.-]+|\[[0-9A-Fa-f:]+\])(?::(\d{1,5}))?/proxy", url)
+    if m is None:
+        raise ValueError(f"The '--live' option must be a rerun+http://host:port/proxy URL; got {quoted(url)}")
+    host, port = m.group(1).strip("[]"), int(m.group(2) or DEFAULT_PORT)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return url
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(
+            f"The '--live' option names {host}:{port}, where no viewer answers ({reason}): start one there "
+            "(rerun --port PORT), or give --live without ADDR for ucr3 to start one; nothing was run"
+        ) from None
+
+
 def _listening(port, host=LOOPBACK):
     with socket.socket() as s:
         s.settimeout(0.2)
