@@ -650,3 +650,28 @@ def test_what_is_not_a_regular_file_is_never_opened_to_be_read(tmp_path):
         code, err = _cli_within(["measurements", "join", str(tmp_path / tracker), str(controller), "--out", str(tmp_path / "j.csv")])
         assert code == 2 and ("not a regular file" in err or "more than the 2 GiB" in err) and "Traceback" not in err, err
     assert not (tmp_path / "j.csv").exists()
+
+
+def test_status_show_and_table_say_what_the_run_folder_says(tmp_path, capsys):
+    """A complete run whose result.json became ``[]`` reads as damaged in status, show and table
+    (issue 39: only plan and verify saw it); a config.json naming another run fails verify; a
+    run-id prefix matches as typed (case and all)."""
+    import json
+
+    small, logs = _tiny_campaign(tmp_path)
+    runs = sorted((logs / "small").glob("small-*"))
+    (runs[0] / "result.json").write_text("[]")
+    capsys.readouterr()
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    line = next(row for row in capsys.readouterr().out.splitlines() if runs[0].name in row)
+    assert "damaged" in line
+    assert main(["show", runs[0].name, "--logs", str(logs)]) == 0 and "status damaged" in capsys.readouterr().out
+    assert main(["table", "small", "--logs", str(logs), "--columns", "run_id,status", "--format", "csv"]) == 0
+    assert f"{runs[0].name},damaged" in capsys.readouterr().out
+    cfg = json.loads((runs[1] / "config.json").read_text())
+    (runs[1] / "config.json").write_text(json.dumps({**cfg, "run_id": runs[2].name}))
+    assert main(["verify", "small", "--logs", str(logs)]) == 1
+    out = capsys.readouterr().out
+    assert f"config.json names the run '{runs[2].name}', not this folder's {runs[1].name}" in out
+    assert main(["show", runs[3].name.upper(), "--logs", str(logs)]) == 2
+    assert main(["show", runs[3].name[:-4], "--logs", str(logs)]) == 0

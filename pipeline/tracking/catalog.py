@@ -284,12 +284,18 @@ class Catalog:
             _retry_locked(transaction)
         return len(gone)
 
-    def runs(self, campaign=None):
-        """Rows as dicts (params and metrics decoded), by campaign and index; a complete run
-        made by another numerical core (:mod:`.fingerprint`) reads as ``stale``."""
-        sql = "SELECT * FROM runs" + (" WHERE campaign = ?" if campaign else "") + " ORDER BY campaign, run_index"
+    def runs(self, campaign=None, run_id=None):
+        """Rows as dicts (params and metrics decoded), by campaign and index (of ``campaign``, or
+        the one ``run_id``). What the run folder says wins over the row: a complete run whose
+        ``result.json`` no longer reads as its complete record reads as ``damaged`` (``ucr3
+        verify`` then checks it), one made by another numerical core (:mod:`.fingerprint`) as
+        ``stale``."""
+        from .store import read_result
+
+        where = [(c, v) for c, v in (("campaign", campaign), ("run_id", run_id)) if v]
+        sql = "SELECT * FROM runs" + (" WHERE " + " AND ".join(f"{c} = ?" for c, _ in where) if where else "") + " ORDER BY campaign, run_index"
         with self._lock:
-            rows = self.db.execute(sql, (campaign,) if campaign else ()).fetchall()
+            rows = self.db.execute(sql, tuple(v for _, v in where)).fetchall()
         alive = {}  # a row left queued or running by a campaign process that is gone reads as interrupted
         core = core_fingerprint()
         out = []
@@ -303,6 +309,8 @@ class Catalog:
             d["params"] = _decoded(d["params"], dict)
             d["metrics"] = _decoded(d["metrics"], dict)
             d["path"] = str(path)  # where it is, wherever `ucr3 run` was started
+            if d["status"] == "complete" and (read_result(path) or {}).get("run_id") != d["run_id"]:  # its folder says otherwise
+                d["status"] = "damaged"
             if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
                 d["status"] = "stale"
             if d["status"] in ("queued", "running"):
@@ -316,14 +324,14 @@ class Catalog:
     def run(self, run_id):
         """The row of one run (exact id, or a unique prefix), or None."""
         with self._lock:
-            pattern = run_id.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"  # the prefix as text: % and _ match themselves
-            rows = self.db.execute("SELECT run_id FROM runs WHERE run_id = ? OR run_id LIKE ? ESCAPE '\\'", (run_id, pattern)).fetchall()
+            # the prefix as text, case and all (LIKE would match 'A' to 'a', and '%' or '_' to anything)
+            rows = self.db.execute("SELECT run_id FROM runs WHERE substr(run_id, 1, ?) = ?", (len(run_id), run_id)).fetchall()
         ids = sorted({r["run_id"] for r in rows})
         if run_id in ids:
             ids = [run_id]
         if len(ids) != 1:
             return None if not ids else ids
-        return next((r for r in self.runs() if r["run_id"] == ids[0]), None)  # None: its row names no run folder (runs() says so)
+        return next(iter(self.runs(run_id=ids[0])), None)  # None: its row names no run folder (runs() says so)
 
     def campaigns(self):
         """``{campaign: {status: count}}`` (rows of a campaign process that is gone count as interrupted)."""

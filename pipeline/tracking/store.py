@@ -163,6 +163,11 @@ def verify_run(run_dir):
     if result is None:
         return [result_damage(run_dir) or f"{RESULT_NAME} missing or not complete"]
     problems = []
+    config = read_json(run_dir / CONFIG_NAME)
+    for name, record in ((RESULT_NAME, result), (CONFIG_NAME, config)):
+        said = record.get("run_id") if isinstance(record, dict) else None
+        if said != run_dir.name:  # another run's record, copied or edited into this folder
+            problems.append(f"{name} names the run {quoted(said)}, not this folder's {run_dir.name}")
     for name, rec in (result.get("files") or {}).items():
         path = run_dir / name
         if path.is_symlink():

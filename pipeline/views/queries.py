@@ -148,6 +148,8 @@ def default_columns(table):
 def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], columns: str | None = None, last: bool = False) -> str:
     """``ucr3 table``: every run of the campaign's table (``last``: those of its latest invocation)."""
     table = load_table(logs_root, campaign, last=last)
+    if {"run_id", "status"} <= set(table.columns):  # what each run's folder says wins over the table's record
+        table = table.assign(status=[_folder_status(logs_root, campaign, r, st) for r, st in zip(table["run_id"], table["status"])])
     cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
     missing = [c for c in cols if c not in table.columns]
     if missing:
@@ -160,6 +162,18 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
         return t.to_markdown(index=False, floatfmt=".5g")
     with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
         return t.to_string(index=False)
+
+
+def _folder_status(logs_root: PathLike, campaign: str, run_id: object, status: object) -> object:
+    """``status`` of the results table, but ``damaged`` for a complete run whose folder's
+    ``result.json`` no longer reads as its complete record (as ``ucr3 status`` says)."""
+    from ..tracking.catalog import run_folder
+    from ..tracking.store import read_result
+
+    if status != "complete":
+        return status
+    path = run_folder(logs_root, campaign, run_id)
+    return status if path is not None and (read_result(path) or {}).get("run_id") == run_id else "damaged"
 
 
 def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd.DataFrame:
