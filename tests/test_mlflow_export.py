@@ -73,3 +73,43 @@ def test_export_takes_only_the_listed_files_and_never_through_a_link(tmp_path, c
     (ml,) = mlflow.search_runs(experiment_names=["small"])["run_id"]
     names = {a.path for a in mlflow.tracking.MlflowClient().list_artifacts(ml)}
     assert names == {"config.json", "arrays.npz", "run.mcap", "run.rrd", "result.json"}
+
+
+def test_an_export_that_fails_names_the_run_and_leaves_nothing_running(tmp_path, capsys, monkeypatch, mlflow):
+    """A run whose export fails part-way is named, and its MLflow run deleted, so that nothing is
+    left RUNNING and the next export makes it whole (issue 39: a NaN iteration failed without
+    naming the run, left it RUNNING, and the next export counted it as done); a NaN iteration is
+    exported at its place."""
+    from mlflow.tracking import MlflowClient
+
+    from tests.factory import TINY
+
+    monkeypatch.chdir(tmp_path)
+    small = write(tmp_path, TINY.format(name="small", extra=""))
+    logs = tmp_path / "logs"
+    assert run_campaign(small, logs_root=logs, progress=False, n_jobs=1).ok
+    run = sorted((logs / "small").glob("small-*"))[0]
+    history = json.loads((run / "history.json").read_text())
+    history[0]["iteration"] = float("nan")
+    (run / "history.json").write_text(json.dumps(history))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    calls = []
+
+    def failing(self, *args, **kwargs):
+        calls.append(args)
+        raise OSError("the artifact store is full")
+
+    monkeypatch.setattr(MlflowClient, "log_artifact", failing)
+    capsys.readouterr()
+    assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert "could not be exported (OSError: the artifact store is full)" in err and "small-" in err and "Traceback" not in err
+    mlflow.set_tracking_uri(uri)
+    left = mlflow.search_runs(experiment_names=["small"])
+    assert len(left) == 0 or set(left["status"]) <= {"FINISHED"}
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", "mlflow", "small", "--tracking-uri", uri, "--logs", str(logs)]) == 0
+    assert "4 runs exported, 0 already there" in capsys.readouterr().out
+    found = mlflow.search_runs(experiment_names=["small"])
+    assert len(found) == 4 and set(found["status"]) == {"FINISHED"}

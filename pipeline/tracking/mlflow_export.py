@@ -72,7 +72,7 @@ def export_mlflow(logs_root: PathLike, campaign: str, tracking_uri: str | None =
 
 def _export(mlflow, campaign: str, runs: list, tracking_uri: str | None, created: dict) -> ExportReport:
     """The body of :func:`export_mlflow`: ``created`` is filled as runs are exported."""
-    from mlflow.entities import Metric, Param, RunStatus, RunTag
+    from mlflow.entities import RunStatus
     from mlflow.tracking import MlflowClient
 
     if tracking_uri:
@@ -80,54 +80,81 @@ def _export(mlflow, campaign: str, runs: list, tracking_uri: str | None, created
     client = MlflowClient()
     experiment = client.get_experiment_by_name(campaign)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(campaign)
-    existing = {r.data.tags.get("ucr3.run_id"): r.info.run_id for r in client.search_runs([experiment_id], max_results=50000) if "ucr3.run_id" in r.data.tags}
+    existing = {}
+    for r in client.search_runs([experiment_id], max_results=50000):
+        if "ucr3.run_id" not in r.data.tags:
+            continue
+        if r.info.status == RunStatus.to_string(RunStatus.FINISHED):
+            existing[r.data.tags["ucr3.run_id"]] = r.info.run_id
+        else:  # what an export that failed or was killed left: made again below
+            client.delete_run(r.info.run_id)
     skipped: dict = {}
     for run_dir, result in runs:
         run_id = result["run_id"]
         if run_id in existing:
             skipped[run_id] = existing[run_id]
             continue
-        started, finished = int(1000 * result.get("started", 0)), int(1000 * result.get("finished", 0))
-        tags = {
-            "ucr3.run_id": run_id,
-            "ucr3.config_hash": result.get("config_hash"),
-            "ucr3.code_version": result.get("code_version"),
-            "ucr3.core": result.get("core"),
-            "ucr3.campaign": result.get("campaign"),
-            "ucr3.kind": result.get("kind"),
-            "ucr3.worker": result.get("worker"),
-        }
-        run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
-        mid = run.info.run_id
-        swept = result.get("params") if isinstance(result.get("params"), dict) else {}
-        params = {**{str(k): v for k, v in swept.items()}, "seed": result.get("seed"), "kind": result.get("kind")}
-        config = read_json(run_dir / CONFIG_NAME)
-        resolved = config.get("config") if isinstance(config, dict) else None
-        params.update(_flatten(resolved if isinstance(resolved, dict) else {}, "config"))
-        plist = [Param(k, str(v)[:_MAX_PARAM_CHARS]) for k, v in params.items()]
-        history = read_json(run_dir / HISTORY_NAME)
-        history = [r for r in history if isinstance(r, dict)] if isinstance(history, list) else []
-        metrics: list = []
-        last = 0
-        for record in history:
-            step = record.get("iteration", len(metrics))
-            step = int(step) if is_number(step) else len(metrics)
-            last = max(last, step)
-            metrics += [Metric(k, v, started, step) for k, v in _scalars(record).items() if k != "iteration"]
-        at_last = _scalars(history[-1]) if history else {}
-        metrics += [Metric(k, v, finished, last) for k, v in _scalars(result.get("metrics") or {}).items() if at_last.get(k) != v]
-        for i in range(0, len(plist), _MAX_PARAMS):
-            client.log_batch(mid, params=plist[i : i + _MAX_PARAMS])
-        for i in range(0, len(metrics), _MAX_METRICS):
-            client.log_batch(mid, metrics=metrics[i : i + _MAX_METRICS])
-        client.log_batch(mid, tags=[RunTag("mlflow.source.name", f"ucr3 {campaign}")])
-        for name in (*(result.get("files") or {}), RESULT_NAME):
-            path = run_dir / name
-            if path.is_file() and not path.is_symlink():
-                client.log_artifact(mid, str(path))
-        client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)
-        created[run_id] = mid
+        made: list = []
+        try:
+            created[run_id] = _export_run(client, experiment_id, campaign, run_dir, result, made)
+        except Exception as exc:
+            for mid in made:  # nothing left RUNNING, nothing a next export would count as done
+                client.delete_run(mid)
+            if isinstance(exc, mlflow.exceptions.MlflowException):
+                raise
+            raise ValueError(
+                f"the run {run_id} could not be exported ({type(exc).__name__}: {str(exc)[:200]}); {len(created)} exported before it, none left unfinished"
+            ) from exc
     return ExportReport(campaign, mlflow.get_tracking_uri(), created, skipped)
+
+
+def _export_run(client, experiment_id: str, campaign: str, run_dir: pathlib.Path, result: dict, made: list) -> str:
+    """One ucr3 run as an MLflow run (its id appended to ``made`` as soon as it exists); its MLflow id."""
+    from mlflow.entities import Metric, Param, RunStatus, RunTag
+
+    run_id = result["run_id"]
+    started, finished = int(1000 * result.get("started", 0)), int(1000 * result.get("finished", 0))
+    tags = {
+        "ucr3.run_id": run_id,
+        "ucr3.config_hash": result.get("config_hash"),
+        "ucr3.code_version": result.get("code_version"),
+        "ucr3.core": result.get("core"),
+        "ucr3.campaign": result.get("campaign"),
+        "ucr3.kind": result.get("kind"),
+        "ucr3.worker": result.get("worker"),
+    }
+    run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
+    mid = run.info.run_id
+    made.append(mid)
+    given = result.get("params")
+    swept: dict = given if isinstance(given, dict) else {}
+    params = {**{str(k): v for k, v in swept.items()}, "seed": result.get("seed"), "kind": result.get("kind")}
+    config = read_json(run_dir / CONFIG_NAME)
+    resolved = config.get("config") if isinstance(config, dict) else None
+    params.update(_flatten(resolved if isinstance(resolved, dict) else {}, "config"))
+    plist = [Param(k, str(v)[:_MAX_PARAM_CHARS]) for k, v in params.items()]
+    history = read_json(run_dir / HISTORY_NAME)
+    history = [r for r in history if isinstance(r, dict)] if isinstance(history, list) else []
+    metrics: list = []
+    last = 0
+    for record in history:
+        step = record.get("iteration", len(metrics))
+        step = int(step) if is_number(step) and math.isfinite(step) else len(metrics)
+        last = max(last, step)
+        metrics += [Metric(k, v, started, step) for k, v in _scalars(record).items() if k != "iteration"]
+    at_last = _scalars(history[-1]) if history else {}
+    metrics += [Metric(k, v, finished, last) for k, v in _scalars(result.get("metrics") or {}).items() if at_last.get(k) != v]
+    for i in range(0, len(plist), _MAX_PARAMS):
+        client.log_batch(mid, params=plist[i : i + _MAX_PARAMS])
+    for i in range(0, len(metrics), _MAX_METRICS):
+        client.log_batch(mid, metrics=metrics[i : i + _MAX_METRICS])
+    client.log_batch(mid, tags=[RunTag("mlflow.source.name", f"ucr3 {campaign}")])
+    for name in (*(result.get("files") or {}), RESULT_NAME):
+        path = run_dir / name
+        if path.is_file() and not path.is_symlink():
+            client.log_artifact(mid, str(path))
+    client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)
+    return mid
 
 
 def _scalars(record: dict) -> dict:
