@@ -675,3 +675,21 @@ def test_status_show_and_table_say_what_the_run_folder_says(tmp_path, capsys):
     assert f"config.json names the run '{runs[2].name}', not this folder's {runs[1].name}" in out
     assert main(["show", runs[3].name.upper(), "--logs", str(logs)]) == 2
     assert main(["show", runs[3].name[:-4], "--logs", str(logs)]) == 0
+
+
+@pytest.mark.parametrize("factor", [1000.0, 10.0])
+def test_measurements_in_other_units_are_refused_naming_the_units(tmp_path, capsys, factor):
+    """Positions in micrometres (x 1000) or cm-as-mm (x 10) are refused before anything is
+    fitted, the units named (issue 39: x 1000 ended in 'RuntimeError: the calibration run
+    failed')."""
+    import pandas as pd
+
+    frame = pd.read_csv(pathlib.Path(__file__).parent.parent / "experiments" / "data" / "robot_measurements.csv")
+    frame[["x_E", "y_E", "z_E"]] *= factor
+    path = tmp_path / "scaled.csv"
+    frame.to_csv(path, index=False)
+    capsys.readouterr()
+    assert main(["calibrate", str(path), "--logs", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert "times as far from the base origin as the start model's" in err
+    assert "wrong units?" in err and "Traceback" not in err and not (tmp_path / "logs").exists()

@@ -59,6 +59,11 @@ def check_measurements(
         hints += ["the quaternions look scalar-last: q0 is the scalar part"] if found.looks_scalar_last else []
         hint = "; ".join(hints) or "check r1..r3 (mm, commanded lengths) and the poses (mm; unit quaternion, scalar first; base frame)"
         raise MeasurementError(f"{path}: the start geometry does not assemble at {_rows(found.not_assembled)} ({hint})")
+    if found.wrong_scale:
+        raise MeasurementError(
+            f"{path}: the measured positions are {found.scale:.3g} times as far from the base origin as the start model's (median): "
+            "wrong units? x_E, y_E, z_E are mm, in the base frame"
+        )
     notes = []
     if len(found.repeated):
         notes.append(f"{path}: {_rows(found.repeated)} repeat other rows exactly ({found.n_duplicates} duplicates): they add no information")

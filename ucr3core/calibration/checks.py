@@ -22,6 +22,9 @@ MIN_POSES_FOR_HOLDOUT = 10
 #: and :data:`OFFSET_SIGMAS` standard deviations of the offsets.
 OFFSET_MM = 1.0
 OFFSET_SIGMAS = 3.0
+#: The range of :attr:`MeasurementCheck.scale` of positions in the start model's units: a robot
+#: of another size is within it, a file in metres (0.001) or micrometres (1000) is not.
+SCALE_RANGE = (0.2, 5.0)
 
 
 def split_holdout(n: int, fraction: float, rng: "int | np.random.Generator | None") -> tuple[np.ndarray, np.ndarray]:
@@ -70,6 +73,10 @@ class MeasurementCheck:
     offsets : tuple of (str, float, float)
         ``(axis, mean, sd)`` of each axis whose mean position offset from the start model is
         systematic (above :data:`OFFSET_MM` mm and :data:`OFFSET_SIGMAS` sd).
+    scale : float
+        The median distance of the measured positions from the base origin over the start
+        model's (1 for measurements in mm of a robot like the start; 1000 for micrometres,
+        0.001 for metres). :attr:`wrong_scale` is true outside :data:`SCALE_RANGE`.
     """
 
     n_poses: int
@@ -81,6 +88,12 @@ class MeasurementCheck:
     n_duplicates: int = 0
     held_equal_fitted: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     offsets: tuple = ()
+    scale: float = 1.0
+
+    @property
+    def wrong_scale(self) -> bool:
+        """The positions are not in the start model's units (:attr:`scale` outside :data:`SCALE_RANGE`)."""
+        return not (SCALE_RANGE[0] <= self.scale <= SCALE_RANGE[1])
 
     @property
     def too_few(self) -> bool:
@@ -135,7 +148,9 @@ def check_measured_poses(
         shared = np.intersect1d(inverse[np.asarray(fit)], inverse[held_rows])
         if len(shared):
             held_equal = np.flatnonzero(np.isin(inverse, shared) & np.isin(np.arange(n), held_rows))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        scale = float(np.median(np.linalg.norm(poses[:, :3], axis=1)) / np.median(np.linalg.norm(model[:, :3], axis=1)))
     offset = poses[:, :3] - model[:, :3]
     mean, sd = offset.mean(axis=0), offset.std(axis=0)
     flagged = tuple((axis, float(m), float(s)) for axis, m, s in zip(("x_E", "y_E", "z_E"), mean, sd) if abs(m) > OFFSET_MM and abs(m) > OFFSET_SIGMAS * s)
-    return MeasurementCheck(n, distinct, repeated=repeated, n_duplicates=int((counts - 1).sum()), held_equal_fitted=held_equal, offsets=flagged)
+    return MeasurementCheck(n, distinct, repeated=repeated, n_duplicates=int((counts - 1).sum()), held_equal_fitted=held_equal, offsets=flagged, scale=scale)
