@@ -693,3 +693,42 @@ def test_measurements_in_other_units_are_refused_naming_the_units(tmp_path, caps
     err = capsys.readouterr().err
     assert "times as far from the base origin as the start model's" in err
     assert "wrong units?" in err and "Traceback" not in err and not (tmp_path / "logs").exists()
+
+
+def test_long_inputs_are_quoted_short_and_damaged_records_are_said_not_raised(tmp_path, capsys):
+    """A 60,000-digit override, a --columns of 60,000 characters and a tracker file with a 1 MB
+    target name each give a message of a few hundred characters naming the key (issue 39: 63 KB
+    and 600 KB echoes, an override that named no key); a truncated arrays.npz in show and a text
+    duration in a catalog row are said, not tracebacks."""
+    import sqlite3
+
+    import pandas as pd
+
+    small, logs = _tiny_campaign(tmp_path)
+    capsys.readouterr()
+    assert main(["plan", str(small), "--logs", str(logs), "tolerance.n_samples=" + "1" * 60000]) == 2
+    err = capsys.readouterr().err
+    assert "'tolerance.n_samples'" in err and len(err) < 600
+    assert main(["plan", str(small), "--logs", str(logs), "tolerance.n_samples=" + "1" * 6000]) == 2
+    err = capsys.readouterr().err
+    assert "the value of 'tolerance.n_samples' is not a number Python can hold" in err and len(err) < 600
+    assert main(["table", "small", "--logs", str(logs), "--columns", "x" * 60000]) == 2
+    err = capsys.readouterr().err
+    assert "'--columns' option names unknown columns" in err and len(err) < 2000
+    tracker = pd.read_csv(pathlib.Path(__file__).parent.parent / "experiments" / "data" / "tracker_measurements.csv")
+    tracker.loc[0, "target"] = "A" * 1_000_000
+    tracker.to_csv(tmp_path / "big.csv", index=False)
+    shipped = (pathlib.Path(__file__).parent.parent / "experiments" / "tracker_calibration.toml").read_text()
+    cal = write(tmp_path, shipped.replace('"data/tracker_measurements.csv"', f'"{tmp_path / "big.csv"}"'), "cal.toml")
+    assert main(["plan", str(cal), "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert "column 'target' row 1 is a name of 1000000 characters" in err and len(err) < 1000
+    run = sorted((logs / "small").glob("small-*"))[0]
+    data = (run / "arrays.npz").read_bytes()
+    (run / "arrays.npz").write_bytes(data[: len(data) // 2])
+    assert main(["show", run.name, "--logs", str(logs)]) == 0
+    assert "its files are not as its result.json records" in capsys.readouterr().out
+    with contextlib.closing(sqlite3.connect(logs / "catalog.sqlite")) as db, db:
+        db.execute("UPDATE runs SET duration_s = 'soon'")
+    assert main(["status", "small", "--logs", str(logs)]) == 0
+    assert "Traceback" not in capsys.readouterr().err

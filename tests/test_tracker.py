@@ -172,7 +172,7 @@ def test_a_base_frame_calibration_keeps_its_run_identity():
 BAD_TRACKER = [
     ('frame = "tracker"\n', "calibration.measurements", "a tracker file"),
     ('frame = "tracker"\ntarget_tolerance = 0\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.target_tolerance", "> 0"),
-    ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for ['T2', 'T3']"),
+    ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for 'T2', 'T3'"),
     ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0]\n', "calibration.targets.T1", "[x, y, z]"),
     (

@@ -53,8 +53,14 @@ def parse_override(text: str) -> Override:
     bad = next((ch for ch in str(text) if ord(ch) < 32 or ord(ch) == 127), None)
     if bad is not None:
         raise ConfigError(f"override {quoted(text)}: a control character ({bad!r}) in an override is refused: an override sets one key to one value")
+    if len(value) > MAX_VALUE_CHARS:
+        raise ConfigError(f"override {quoted(text)}: the value of '{key[:80]}' has {len(value)} characters, more than an override may give ({MAX_VALUE_CHARS})")
     pieces = _split(value, text)
-    return Override(str(text), key, tuple(_value(piece, text) for piece in pieces))
+    return Override(str(text), key, tuple(_value(piece, text, key) for piece in pieces))
+
+
+#: The longest value an override may give, characters (a sweep of a few hundred values fits).
+MAX_VALUE_CHARS = 10_000
 
 
 def apply_overrides(raw: dict, overrides) -> dict:
@@ -139,7 +145,7 @@ def _split(value, text):
     return pieces
 
 
-def _value(piece: str, text: str) -> Any:
+def _value(piece: str, text: str, key: str = "") -> Any:
     try:
         parsed = tomllib.loads(f"v = {piece}")
     except tomllib.TOMLDecodeError:
@@ -148,6 +154,8 @@ def _value(piece: str, text: str) -> Any:
                 f'override {quoted(text)}: {quoted(piece)} is not a TOML value (numbers, true/false, [arrays], "strings") or a bare word'
             ) from None
         return piece
+    except ValueError:  # not a TOMLDecodeError (caught above): an integer of more digits than Python converts
+        raise ConfigError(f"override {quoted(text)}: the value of '{key[:80]}' is not a number Python can hold ({len(piece)} characters)") from None
     except RecursionError:
         parsed = None
     if parsed is None or too_deep(parsed.get("v")):

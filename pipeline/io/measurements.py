@@ -178,6 +178,8 @@ def _write_table(path: PathLike, frame: pd.DataFrame, extra: dict[str, ArrayLike
 
 
 TRACKER_COLUMNS = ("pose", *LENGTH_COLUMNS, "target", "x", "y", "z")
+#: The longest pose id or target name of a tracker file, characters.
+MAX_ID_CHARS = 100
 
 
 @dataclass(frozen=True)
@@ -212,14 +214,19 @@ def read_tracker_measurements(path: PathLike) -> TrackerData:
     note = "one row per target observation, lengths and x, y, z in mm, tracker frame; a file of x_E .. q3 is a base-frame file: calibration.frame = 'base'"
     data, frame = read_table(path, (*LENGTH_COLUMNS, "x", "y", "z"), "tracker measurement", TRACKER_COLUMNS, note)
     for c in ("pose", "target"):
-        empty = frame[c].isna().to_numpy() | (frame[c].astype(str).str.strip() == "").to_numpy()
+        names = frame[c].astype(str).str.strip()
+        empty = frame[c].isna().to_numpy() | (names == "").to_numpy()
         if empty.any():
             raise MeasurementError(f"{path}: column {c!r} row {int(np.flatnonzero(empty)[0]) + 1} is empty; every row names its {c}")
+        long = (names.str.len() > MAX_ID_CHARS).to_numpy()
+        if long.any():
+            row = int(np.flatnonzero(long)[0])
+            raise MeasurementError(f"{path}: column {c!r} row {row + 1} is a name of {len(names.iloc[row])} characters; a {c} name has at most {MAX_ID_CHARS}")
     lengths_rows = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
     if np.any(lengths_rows <= 0):
         row, col = np.argwhere(lengths_rows <= 0)[0]
         raise MeasurementError(f"{path}: column {LENGTH_COLUMNS[col]!r} row {row + 1} must be a positive length in mm; got {lengths_rows[row, col]}")
-    pose_ids = frame["pose"].astype(str).to_numpy()
+    pose_ids = frame["pose"].astype(str).str.strip().to_numpy()  # as the target names: ' P1' is P1
     poses, first, pose_index = np.unique(pose_ids, return_index=True, return_inverse=True)
     order = np.argsort(first)  # the poses in the order the file first gives them
     rank = np.empty_like(order)

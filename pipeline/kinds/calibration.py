@@ -35,15 +35,16 @@ from ucr3core import (
 )
 
 from ..io.calibrate import DEFAULT_METHOD
+from ..io.files import quoted
 from ..io.measurements import measurement_digest, read_measurements, tracker_digest
 from ..io.units import COUNT, DEG, MM, TEXT, MetricRow
 from ..tracking.blueprints import series_view
-from ..tracking.foxglove import manipulator_points
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
 from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
+from .calibration_views import joint_shift, tracker_view
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 from .metrics import N_POSES, NOTES
 
@@ -227,7 +228,8 @@ class CalibrationKind(Kind):
         if kc.frame == "tracker":
             missing = sorted(set(tracker_data(kc).targets) - set(kc.targets))
             if missing:
-                return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {missing})", sorted(kc.targets)
+                shown = ", ".join(quoted(t) for t in missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+                return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {shown})", sorted(kc.targets)
             return None
         if section_of(cfg, CalibrationConfig).measurements is not None:
             why = unusable_measurements(cfg.geometry, section_of(cfg, CalibrationConfig))
@@ -441,7 +443,7 @@ def _calibrate_run(
         value_unit="mm",
         bars=bars,
         notes=(
-            f"The two robots' joints differ by at most {_joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
+            f"The two robots' joints differ by at most {joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
             "(too little to see at this scale: the notes and the bars give the numbers).\n\n"
             "**Estimate**: logged at every iteration in identifiable coordinates, dE - N N^T dE, with N the two exact "
             "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). " + bars_note
@@ -546,46 +548,8 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
         f"{metrics['after_rms_position']:.4g} mm after.{probes_note} Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
         f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
     )
-    scene, view = _tracker_view(nominal, after, data.lengths[fit], (pi, ti, points), summary=summary, observer=observer)
+    scene, view = tracker_view(nominal, after, data.lengths[fit], (pi, ti, points), summary=summary, observer=observer)
     return RunOutput(metrics, history, arrays, scene, view)
-
-
-def _tracker_view(nominal: Any, after: Any, lengths: np.ndarray, observed: tuple, *, summary: str, observer: Observer) -> tuple:
-    """``(scene, final view)`` of a tracker calibration ``after`` of the fitted poses' ``lengths``
-    and ``observed``, ``(pi, ti, points)``: the measured points (of pose ``pi``, target ``ti``) in the registered base frame coloured
-    by their distance to the model's, where the model puts them, and the nominal and calibrated
-    robot at the pose of the worst; ``summary`` the view's notes."""
-    from ucr3core import predict_target_points
-
-    pi, ti, points = observed
-    R = after.setup.rotation
-    model, poses, _ = predict_target_points(after.geometry, lengths, after.setup)
-    residual = np.linalg.norm(model[pi, ti] - points, axis=1)
-    base_points = (points - after.setup.translation) @ R  # the measured points in the base frame
-    scene = show_scene(nominal, poses, observer)
-    shown = int(np.argmax(residual))
-    view = RunView(
-        geometry=nominal,
-        overlay=after.geometry,
-        pose=poses[pi[shown]],
-        pose_title=f"the nominal (blue) and the calibrated (green) robot at the pose of the worst fitted target point ({residual[shown]:.3g} mm)",
-        points=base_points,
-        values=residual,
-        value_label=f"the {len(points)} measured target points of {len(lengths)} poses, in the registered base frame; colour: distance to the model's / mm",
-        value_unit="mm",
-        predicted=(model[pi, ti] - after.setup.translation) @ R,
-        predicted_label="where the calibrated model puts each measured target (registered base frame)",
-        frame=(R.T, -R.T @ after.setup.translation, "tracker"),
-        notes=summary,
-    )
-    return scene, view
-
-
-def _joint_shift(a: Any, b: Any, pose: np.ndarray) -> float:
-    """The largest distance between corresponding joints of two geometries at one pose, mm."""
-    A1, a1, _, _ = manipulator_points(a, pose)
-    A2, a2, _, _ = manipulator_points(b, pose)
-    return float(np.max(np.linalg.norm(np.vstack([A1 - A2, a1 - a2]), axis=1)))
 
 
 def file_campaign(name: str, path: Any, geometry: dict, *, method: str, holdout: float, seed: int, max_iter: int | None = None) -> dict:

@@ -7,11 +7,11 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from ..io.files import PathLike
+from ..io.files import PathLike, quoted
 from ..io.units import interval_of
 from ..kinds import registry
 from ..tracking.catalog import Catalog
-from ..tracking.store import CATALOG_NAME, load_table
+from ..tracking.store import CATALOG_NAME, intact, load_table
 from . import TABLE_FORMATS
 
 
@@ -44,7 +44,7 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
             raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
         lines = [f"{campaign}: {len(rows)} runs"]
         for r in rows:
-            dur = f"{r['duration_s']:.2f} s" if r["duration_s"] else "-"
+            dur = f"{r['duration_s']:.2f} s" if isinstance(r["duration_s"], (int, float)) and r["duration_s"] else "-"  # a row's text is no duration
             lines.append(f"  {r['run_id']}  {r['status']:<8} {dur:>9}  {json.dumps(r['params'], sort_keys=True)} seed={r['seed']}")
         return lines
 
@@ -118,7 +118,10 @@ def show(logs_root: PathLike, run_id: str) -> str:
         for k, v in row.metrics.items():
             lines.append(f"    {k:<28} {shown(k, v)}")
     if row.status in ("complete", "stale") and path.exists():
-        lines.extend(registry.get(row.kind).report(path))
+        if intact(path):
+            lines.extend(registry.get(row.kind).report(path))
+        else:  # a file cut short or replaced since: reading it could only fail
+            lines.append("  its files are not as its result.json records (sizes): damaged; ucr3 verify marks it, ucr3 run then redoes it")
     if row.error:
         lines.append("  error")
         lines.extend("    " + line for line in row.error.strip().splitlines()[-6:])
@@ -153,7 +156,10 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
     cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
     missing = [c for c in cols if c not in table.columns]
     if missing:
-        raise ValueError(f"The '--columns' option names unknown columns {missing}; the table has {list(table.columns)}")
+        shown = ", ".join(quoted(c) for c in missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        have = list(table.columns)
+        listed = ", ".join(have[:30]) + (f", ... ({len(have)} in all: ucr3 table {campaign} --format csv | head -1)" if len(have) > 30 else "")
+        raise ValueError(f"The '--columns' option names unknown columns ({shown}); the table has {listed}")
     t = table[cols]
     if fmt == "csv":  # machine-readable: the stored values under their names (units in docs/tracking.md)
         return t.to_csv(index=False).rstrip()
