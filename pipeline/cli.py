@@ -14,7 +14,7 @@ from ucr3core import METHODS
 
 from .execution.states import RERUN, STATES, RunFailed
 from .io.calibrate import DEFAULT_METHOD
-from .io.files import default_logs
+from .io.files import default_logs, terminal_safe
 from .options import BACKENDS, DEFAULT_BACKEND
 from .tracking.store import CATALOG_NAME
 from .views import TABLE_FORMATS
@@ -175,14 +175,14 @@ def _status(args):
     from .views.queries import status
 
     for line in status(args.logs, args.campaign):
-        print(line)
+        print(terminal_safe(line))
     return EXIT_OK
 
 
 def _show(args):
     from .views.queries import export_run, show
 
-    print(show(args.logs, args.run))
+    print(terminal_safe(show(args.logs, args.run)))
     if args.export:
         for path in export_run(args.logs, args.run, args.export, force=args.force):
             print(f"wrote {path}")
@@ -192,7 +192,7 @@ def _show(args):
 def _table(args):
     from .views.queries import table_text
 
-    print(table_text(args.logs, args.campaign, args.format, args.columns, last=args.last))
+    print(terminal_safe(table_text(args.logs, args.campaign, args.format, args.columns, last=args.last)))
     return EXIT_OK
 
 
@@ -518,14 +518,14 @@ def main(argv=None):
         print(f"ucr3 {args.command}: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
     except ValueError as exc:
-        print(f"ucr3 {args.command}: error: {exc}", file=sys.stderr)
+        print(terminal_safe(f"ucr3 {args.command}: error: {exc}"), file=sys.stderr)
         return EXIT_BAD_INPUT
     except RunFailed as exc:  # a run that failed: its traceback is in its folder
-        print(f"ucr3 {args.command}: {exc}", file=sys.stderr)
+        print(terminal_safe(f"ucr3 {args.command}: {exc}"), file=sys.stderr)
         return EXIT_FAILED
     except OSError as exc:  # disk full, no permission, ...: one line (files are written atomically: nothing half-written)
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
-        print(f"ucr3 {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        print(terminal_safe(f"ucr3 {args.command}: error: {exc.strerror or exc}{where}"), file=sys.stderr)
         return EXIT_FAILED
     except MemoryError as exc:
         print(f"ucr3 {args.command}: error: out of memory ({exc}): make the problem smaller (fewer poses, samples or runs)", file=sys.stderr)

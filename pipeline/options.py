@@ -1,6 +1,6 @@
 """The pipeline's own option lists, declared once for the command line, the experiment
 files' ``[execution]`` table and the launchers (as :mod:`ucr3core.options` declares the
-core's): the joblib backends a campaign runs on. Imports nothing of the pipeline, so that
+core's): the joblib backends a campaign runs on, and the most poses a workspace holds. Imports nothing of the pipeline, so that
 every layer may read it and the command line parses without loading the launchers."""
 
 from typing import Literal
@@ -12,3 +12,7 @@ LauncherBackend = Literal["loky", "dask", "sequential"]
 BACKENDS = literal_options(LauncherBackend)
 #: The backend of a campaign that names none.
 DEFAULT_BACKEND: LauncherBackend = "loky"
+
+#: The most poses of a run's workspace: ``workspace.n_poses`` at most, and the rows of a task
+#: pose file (``workspace.poses``).
+MAX_POSES = 100_000

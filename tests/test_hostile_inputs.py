@@ -732,3 +732,31 @@ def test_long_inputs_are_quoted_short_and_damaged_records_are_said_not_raised(tm
         db.execute("UPDATE runs SET duration_s = 'soon'")
     assert main(["status", "small", "--logs", str(logs)]) == 0
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_the_last_edges_of_the_inputs(tmp_path, capsys):
+    """The documented largest seed (2**63 - 1) is taken (it was refused by a message saying its
+    range holds it); a task pose file of more rows than workspace.n_poses may ask for is refused;
+    a FIFO is never replaced, --force or not; a control character from a file reaches the
+    terminal escaped (issue 39)."""
+    import os
+
+    import pandas as pd
+
+    seed = write(tmp_path, '[experiment]\nkind = "sensitivity"\nseed = 9223372036854775807\n', "seed.toml")
+    assert load_campaign(seed).seed == 2**63 - 1
+    poses = pd.DataFrame({"x_E": [0.0] * 100_001, "y_E": 0.0, "z_E": 400.0, "q0": 1.0, "q1": 0.0, "q2": 0.0, "q3": 0.0})
+    poses.to_csv(tmp_path / "task.csv", index=False)
+    task = write(tmp_path, f'[experiment]\nkind = "sensitivity"\n[workspace]\nposes = "{tmp_path / "task.csv"}"\n', "task.toml")
+    with pytest.raises(ConfigError, match="100001 task poses, more than the 100000"):
+        load_campaign(task)
+    os.mkfifo(tmp_path / "out.geometry.json")
+    data = pathlib.Path(__file__).parent.parent / "experiments" / "data" / "robot_measurements.csv"
+    capsys.readouterr()
+    assert main(["calibrate", str(data), "--out", str(tmp_path / "out.geometry.json"), "--force", "--logs", str(tmp_path / "logs")]) == 2
+    assert "not a regular file" in capsys.readouterr().err and not (tmp_path / "logs").exists()
+    named = tmp_path / "ctl\x1b[2J\x9b.csv"  # a file name with control characters, echoed in the message
+    pd.read_csv(data).iloc[:3].to_csv(named, index=False)
+    assert main(["calibrate", str(named), "--logs", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert "\x1b" not in err and "\x9b" not in err and "\\x1b[2J" in err

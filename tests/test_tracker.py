@@ -174,6 +174,12 @@ BAD_TRACKER = [
     ('frame = "tracker"\ntarget_tolerance = 0\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.target_tolerance", "> 0"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for 'T2', 'T3'"),
     ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
+    (  # a target declared but never measured (issue 39: accepted, its offset a parameter nothing tells)
+        'frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\nT2 = [-20, 34.6, 10]\n'
+        "T3 = [-20, -34.6, 10]\nT9 = [0, 0, 10]\n",
+        "calibration.targets.T9",
+        "a target that",
+    ),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0]\n', "calibration.targets.T1", "[x, y, z]"),
     (
         'frame = "tracker"\nmethod = "paper"\nmeasurements = "WIDE"\n[calibration.targets]\nT1 = [40, 0, 10]\n',

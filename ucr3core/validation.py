@@ -70,12 +70,16 @@ class Interval:
     def __contains__(self, value: object) -> bool:
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             return False
-        try:
-            v = float(value)
-        except OverflowError:
-            return False
-        if not math.isfinite(v) or (self.integer and not v.is_integer()):
-            return False
+        v: int | float
+        if isinstance(value, numbers.Integral):  # compared exactly: float(2**63 - 1) is 2**63
+            v = int(value)
+        else:
+            try:
+                v = float(value)
+            except OverflowError:
+                return False
+            if not math.isfinite(v) or (self.integer and not v.is_integer()):
+                return False
         left = self.closed in ("both", "left")
         right = self.closed in ("both", "right")
         if self.lo is not None and (v < self.lo if left else v <= self.lo):

@@ -38,7 +38,7 @@ from ..io.files import QUOTE_CHARS, quoted
 from ..kinds import registry
 from ..kinds.base import ERROR_MM, default_of
 from ..kinds.constraints import ANY, NON_NEGATIVE, POSITIVE, Choice, Names, Number, Pair, check_section, checked
-from ..options import DEFAULT_BACKEND, LauncherBackend
+from ..options import DEFAULT_BACKEND, MAX_POSES, LauncherBackend
 
 
 class ConfigError(ValueError):
@@ -55,7 +55,7 @@ class ConfigError(ValueError):
 
 #: The shared sections' own limits (the core's ranges are imported above; each kind declares its own).
 TOLERANCE_MM = Interval(0, 10)
-N_POSES = Interval(1, 100000, integer=True)
+N_POSES = Interval(1, MAX_POSES, integer=True)
 
 
 @dataclass(frozen=True)

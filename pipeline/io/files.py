@@ -8,6 +8,7 @@ import os
 import pathlib
 import stat
 import tempfile
+import unicodedata
 
 #: A file or folder argument: a string or a path.
 PathLike = str | os.PathLike[str]
@@ -61,6 +62,15 @@ MAX_NAME = 100
 QUOTE_CHARS = 80
 
 
+def terminal_safe(text: str) -> str:
+    """``text`` with every control character but newline and tab written as its escape
+    (``\\x1b``, ``\\x9b``): a value read from a file (a target name, a column) never moves the
+    terminal's cursor or changes its colours when a message or a table shows it."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch in "\n\t" or unicodedata.category(ch) != "Cc" else ch.encode("unicode_escape").decode("ascii") for ch in text)
+
+
 def quoted(value: object) -> str:
     """``repr(value)`` for a message, cut to about QUOTE_CHARS characters with its length
     said (a 10 MB cell or a 3,000-character key is not echoed whole)."""
@@ -73,8 +83,8 @@ def quoted(value: object) -> str:
 def check_output(out: "PathLike", inputs, argument: str = "--out", replaceable=None, force: bool = False) -> pathlib.Path:
     """``out`` if a command may write it: not one of its ``inputs`` (the same file however
     spelled: through a symlink, as a hard link, relative or absolute: device and inode are
-    compared), not a folder, and, when it exists, a file ``replaceable(out)`` says this program
-    wrote (or ``force``). ``ValueError`` naming ``argument`` otherwise, before anything is
+    compared), not a folder, never a device node or FIFO, and, when it exists, a file
+    ``replaceable(out)`` says this program wrote (or ``force``). ``ValueError`` naming ``argument`` otherwise, before anything is
     written."""
     out = pathlib.Path(out)
     for source in inputs:
@@ -88,6 +98,8 @@ def check_output(out: "PathLike", inputs, argument: str = "--out", replaceable=N
             raise ValueError(f"The '{argument}' option names an input of this command ({out} is {source}): refused, nothing written")
     if out.is_dir():
         raise ValueError(f"The '{argument}' option names a folder ({out}); expected a file to write")
+    if out.exists() and not is_regular(out):  # a device node, a FIFO, a socket: never replaced, --force or not
+        raise ValueError(f"The '{argument}' option names {out}, which is not a regular file (a device, a FIFO or a socket): refused, nothing written")
     if out.exists() and not force and not (replaceable and replaceable(out)):
         raise ValueError(f"The '{argument}' option names an existing file that ucr3 did not write ({out}): refused (--force replaces it)")
     check_folder(out.parent, argument)

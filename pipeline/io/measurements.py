@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike
 
 from ucr3core import UNIT_ATOL, Geometry, canonical_quaternion
 
+from ..options import MAX_POSES
 from .files import MAX_DEPTH, PathLike, atomic_path, is_regular, quoted, read_bounded, too_deep, write_text
 from .jsonio import to_builtin
 
@@ -222,6 +223,11 @@ def read_tracker_measurements(path: PathLike) -> TrackerData:
         if long.any():
             row = int(np.flatnonzero(long)[0])
             raise MeasurementError(f"{path}: column {c!r} row {row + 1} is a name of {len(names.iloc[row])} characters; a {c} name has at most {MAX_ID_CHARS}")
+    if "time" in frame.columns:  # a joined file's time stamps (s): numbers, or the join went wrong
+        times = pd.to_numeric(frame["time"], errors="coerce").to_numpy(dtype=float)
+        if not np.isfinite(times).all():
+            row = int(np.flatnonzero(~np.isfinite(times))[0])
+            raise MeasurementError(f"{path}: column 'time' row {row + 1} must be a finite number of seconds; got {quoted(frame['time'].iloc[row])}")
     lengths_rows = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
     if np.any(lengths_rows <= 0):
         row, col = np.argwhere(lengths_rows <= 0)[0]
@@ -322,6 +328,8 @@ def read_task_poses(path: PathLike) -> np.ndarray:
         As :func:`read_measurements`, naming the file, the column and the row.
     """
     data, _ = read_table(path, POSE_COLUMNS, "task pose")
+    if len(data["x_E"]) > MAX_POSES:
+        raise MeasurementError(f"{path}: {len(data['x_E'])} task poses, more than the {MAX_POSES} a workspace may hold (as workspace.n_poses)")
     return _poses(path, data)
 
 

@@ -230,6 +230,13 @@ class CalibrationKind(Kind):
             if missing:
                 shown = ", ".join(quoted(t) for t in missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
                 return "calibration.targets", f"an offset for every target of {kc.measurements} (none for {shown})", sorted(kc.targets)
+            unmeasured = sorted(set(kc.targets) - set(tracker_data(kc).targets))
+            if unmeasured:  # its offset would be a parameter no observation tells
+                return (
+                    f"calibration.targets.{unmeasured[0]}",
+                    f"a target that {kc.measurements} measures (its targets: {', '.join(tracker_data(kc).targets)})",
+                    unmeasured[0],
+                )
             return None
         if section_of(cfg, CalibrationConfig).measurements is not None:
             why = unusable_measurements(cfg.geometry, section_of(cfg, CalibrationConfig))
