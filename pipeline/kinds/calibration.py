@@ -37,16 +37,16 @@ from ucr3core import (
 from ..io.calibrate import DEFAULT_METHOD
 from ..io.files import quoted
 from ..io.measurements import measurement_digest, read_measurements, tracker_digest
-from ..io.units import COUNT, DEG, MM, TEXT, MetricRow
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
 from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
+from .calibration_metrics import METRICS
+from .calibration_verdict import predicted_verdict, tracker_verdict
 from .calibration_views import joint_shift, tracker_view
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
-from .metrics import N_POSES, NOTES
 
 #: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
 FAR_BEYOND_TOLERANCE = 20
@@ -115,74 +115,8 @@ class CalibrationKind(Kind):
     topic = "/calibration/iteration"
     scene_title = "robot nominal (blue), calibrated (green) (scene in m); poses: error after calibration / mm"
     default_metric = "after_rms_position"
-    #: The metrics its runs report, one row each (:mod:`.metrics`: the rows other kinds report too).
-    metrics = (
-        MetricRow(
-            "fit_rms_position, fit_max_position",
-            r"fit_(?:rms|max)_position",
-            MM,
-            "position error of the calibrated model at the fitted poses (tracker: RMS distance of the fitted target points)",
-        ),
-        MetricRow(
-            "before_rms_position, after_rms_position, before_max_position, after_max_position",
-            r"(?:before|after)_(?:rms|max)_position",
-            MM,
-            "position error at the held-out poses of the nominal model and of the calibrated one (tracker: distance of the held-out target points)",
-            no_interval="one robot's error at its own held-out poses, with their measurement noise: not yet a prediction over the workspace with an interval",
-        ),
-        MetricRow(
-            "fit_rms_orientation, before_rms_orientation, after_rms_orientation, ..._max_orientation",
-            r"(?:fit|before|after)_(?:rms|max)_orientation",
-            DEG,
-            "orientation error at the fitted and held-out poses (tracker: of the 6-DOF probes' readings, RMS)",
-        ),
-        MetricRow(
-            "fit_n_failed, before_n_failed, after_n_failed",
-            r"(?:fit|before|after)_n_failed",
-            COUNT,
-            "fitted and held-out poses at which the model does not assemble (left out of the errors)",
-        ),
-        MetricRow(
-            "error_rms_before, error_rms_after",
-            r"error_rms_(?:before|after)",
-            MM,
-            "RMS of the identifiable part of the true parameter errors, before and after (simulated measurements)",
-            no_interval="known exactly for a simulated robot (its true errors), one robot",
-        ),
-        MetricRow(
-            "iterations, converged",
-            r"iterations|converged",
-            COUNT,
-            "iterations taken; whether the method converged",
-            no_interval="what the solver did, not an estimate",
-        ),
-        MetricRow(
-            "rank",
-            r"rank",
-            COUNT,
-            "rank of the identification Jacobian (column-normalised)",
-            no_interval="a property of the poses, not an estimate",
-        ),
-        MetricRow(
-            "rank_deficit, trustworthy",
-            r"rank_deficit|trustworthy",
-            COUNT,
-            "how far the rank falls short of what the measurements can identify at best (21 from end-effector poses); "
-            "converged with no deficit (else `ucr3 calibrate` exits 1)",
-        ),
-        MetricRow("method, message", r"method|message", TEXT, "the method that ran; what it said when it stopped"),
-        MetricRow("n_validation", r"n_validation", COUNT, "held-out poses"),
-        MetricRow("registration_distance_mm", r"registration_distance_mm", MM, "distance from the tracker to the identified base origin"),
-        MetricRow("registration_angle_deg", r"registration_angle_deg", DEG, "rotation angle of the identified tracker-to-base registration"),
-        MetricRow(
-            "n_targets, n_probes, n_observations",
-            r"n_targets|n_probes|n_observations",
-            COUNT,
-            "targets on the platform; those of them that are 6-DOF probes; target observations fitted",
-        ),
-        N_POSES,
-        NOTES,
-    )
+    #: The metrics its runs report, one row each (:mod:`.calibration_metrics`).
+    metrics = METRICS
     columns = ("after_rms_position", "before_rms_position", "iterations", "converged", "rank")
     plots = (
         Plot("accuracy", "held-out RMS position error before and after calibration", "RMS position error", ("before_rms_position", "after_rms_position")),
@@ -258,8 +192,9 @@ class CalibrationKind(Kind):
         cfg = spec.config
         c = section_of(cfg, CalibrationConfig)
         nominal = build_geometry(cfg.geometry)
+        ws = build_workspace(cfg.workspace)
         if c.frame == "tracker":
-            return _tracker_run(c, nominal, observer)
+            return _tracker_run(c, nominal, observer, ws)
         if c.measurements is not None:
             lengths, measured, _ = read_measurements(c.measurements)
             fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
@@ -275,8 +210,8 @@ class CalibrationKind(Kind):
                 observer=observer,
                 source=f"the {len(fit)} fitted poses of {c.measurements}",
                 notes=notes,
+                workspace=ws,
             )
-        ws = build_workspace(cfg.workspace)
         err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
         true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
         if c.poses == "paper":
@@ -299,7 +234,15 @@ class CalibrationKind(Kind):
             v_meas, v_ok = simulate_measurements(true, v.lengths, guess=v.poses)
             validation = (v.lengths[v_ok], v_meas[v_ok])
         return _calibrate_run(
-            c, nominal, lengths, measured, validation=validation, true=true, observer=observer, source=f"the {len(measured)} measured end-effector positions"
+            c,
+            nominal,
+            lengths,
+            measured,
+            validation=validation,
+            true=true,
+            observer=observer,
+            source=f"the {len(measured)} measured end-effector positions",
+            workspace=ws,
         )
 
     def log_record(self, rr: Any, record: dict, points: np.ndarray | None) -> None:
@@ -372,6 +315,7 @@ def _calibrate_run(
     observer: Observer,
     source: str,
     notes: Sequence[str] = (),
+    workspace: Any = None,
 ) -> RunOutput:
     """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
     simulated robot (None for real data: no true errors to compare with)."""
@@ -415,7 +359,12 @@ def _calibrate_run(
     metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
     identifiable = len(PARAM_NAMES) - N.shape[1]  # what end-effector poses can identify at best (two exact symmetries)
     metrics["rank_deficit"] = identifiable - result.rank
-    metrics["trustworthy"] = bool(result.converged and metrics["rank_deficit"] == 0)
+    verdict = predicted_verdict(result, nominal, workspace, measured)
+    metrics.update(verdict.metrics)
+    metrics["trustworthy"] = bool(result.converged and metrics["rank_deficit"] == 0 and not verdict.reasons)
+    if not result.converged:
+        notes = [f"NOT TRUSTWORTHY: the fit did not converge in {result.n_iterations} iterations ({result.message})", *notes]
+    notes = [*verdict.reasons, *notes]
     if metrics["rank_deficit"] > 0:  # the poses do not tell apart what other poses would: the estimate is one of many
         notes = [
             f"rank {result.rank} of the {identifiable} that end-effector poses can identify: {metrics['rank_deficit']} more parameter "
@@ -459,7 +408,7 @@ def _calibrate_run(
     return RunOutput(metrics, history, arrays, scene, view)
 
 
-def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunOutput:
+def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer, workspace: Any = None) -> RunOutput:
     """A calibration from a tracker file: the structure, the registration, the target offsets
     (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.calibration.tracker.calibrate_tracker`)
     on the fitted poses; the held-out poses' target points (and probe orientations) predicted in
@@ -470,6 +419,7 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
         TrackerSetup,
         held_out_errors,
         known_null_directions,
+        predict_target_points,
         register_tracker,
         rotation_angle_deg,
     )
@@ -510,6 +460,8 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
 
     identifiable = P - len(known_null_directions(after.geometry, after.setup))
     R = after.setup.rotation
+    fitted_poses = predict_target_points(after.geometry, data.lengths[fit], after.setup)[1]
+    verdict = tracker_verdict(after, nominal, workspace, fitted_poses)
     (before_position, before_orientation), (after_position, after_orientation) = held_rms(before), held_rms(after)
     metrics: dict[str, Any] = {
         "fit_rms_position": after.rms_after,
@@ -519,7 +471,7 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
         "converged": after.converged,
         "rank": after.rank,
         "rank_deficit": identifiable - after.rank,
-        "trustworthy": bool(after.converged and after.rank >= identifiable),
+        "trustworthy": bool(after.converged and after.rank >= identifiable and not verdict.reasons),
         "n_poses": len(fit),
         "n_validation": len(held),
         "n_targets": len(data.targets),
@@ -530,7 +482,12 @@ def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer) -> RunO
     }
     if data.probes:
         metrics.update(fit_rms_orientation=after.orientation_rms_after, before_rms_orientation=before_orientation, after_rms_orientation=after_orientation)
-    notes = [f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}"]
+    metrics.update(verdict.metrics)
+    notes = [
+        *verdict.reasons,
+        *([f"NOT TRUSTWORTHY: the fit did not converge in {after.iterations} iterations"] if not after.converged else []),
+        f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}",
+    ]
     metrics["notes"] = "\n".join(notes)
     arrays = {
         "dE": after.geometry.errors,

@@ -85,13 +85,21 @@ def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unid
     m = metrics
     deficit = m.get("rank_deficit", 0)
     lines = [
-        ("NOT TRUSTWORTHY: " if deficit > 0 else "") + f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
+        ("NOT TRUSTWORTHY: " if deficit > 0 or not m.get("trustworthy", True) else "")
+        + f"method {m['method']}: {'converged' if m['converged'] else 'NOT converged'} ({m['message']}), "
         f"{m['iterations']} iterations, rank {m['rank']} of 23"
         + (f" ({deficit} below the {m['rank'] + deficit} that poses can identify)" if deficit > 0 else "")
         + f", {m['n_poses']} poses fitted"
     ]
     lines += [f"note: {note}" for note in (m.get("notes") or "").splitlines()]
     lines.append(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
+    if "predicted_rms_position" in m:
+        lines.append(
+            f"predicted over the workspace ({m['n_prediction_poses']} poses): RMS position {m['predicted_rms_position']:.3g} mm "
+            f"[{m['predicted_rms_position_ci_low']:.3g}, {m['predicted_rms_position_ci_high']:.3g}], worst 5 % {m['predicted_p95_position']:.3g} mm "
+            f"(trusted up to {m['prediction_limit']:.3g} mm); the calibration corrects {m['correction_rms_position']:.3g} mm RMS there; "
+            f"the measured poses cover {m['workspace_coverage']:.0%} of it"
+        )
     if "after_rms_position" in m:
         lines.append(
             f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
@@ -113,8 +121,9 @@ def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unid
 
 
 def usable(metrics: dict) -> bool:
-    """Whether a calibration from a file can be used: it converged with the rank its poses can identify."""
-    return bool(metrics["converged"]) and metrics.get("rank_deficit", 0) <= 0
+    """Whether a calibration from a file can be used: its verdict (converged, with the rank its
+    poses can identify and a predicted workspace accuracy within the limit)."""
+    return bool(metrics.get("trustworthy", metrics["converged"])) and metrics.get("rank_deficit", 0) <= 0
 
 
 #: Why a measurement file cannot calibrate a geometry, per (file digest, geometry): checked once per process.

@@ -92,6 +92,7 @@ from .reduced import (
     ReducedSystem,
     numerical_rank,
     reduce_rows,
+    reduced_covariance,
     reduced_standard_errors,
     truncated_lstsq,
     trust_region_step,
@@ -127,6 +128,10 @@ class CalibrationResult:
         ``{"before": AccuracyReport, "after": AccuracyReport}`` on held-out
         poses, when given.
     message : str
+    covariance : ndarray, shape (23, 23)
+        Covariance of the identified errors, mm^2 (none along what these poses cannot
+        determine; MAP: the posterior): what :func:`~ucr3core.predict_accuracy` carries to the
+        workspace.
     """
 
     geometry: Geometry
@@ -141,6 +146,7 @@ class CalibrationResult:
     message: str = ""
     n_poses: int = 0
     notes: list = field(default_factory=list)
+    covariance: np.ndarray | None = None  # (23, 23) mm^2 of the identified errors (reduced_covariance), for predictions
 
     @property
     def n_iterations(self) -> int:
@@ -368,6 +374,7 @@ def _result(
         fit=accuracy(est, lengths, measured),
         message=message,
         n_poses=len(measured),
+        covariance=reduced_covariance(system, rcond, prior_sigma=prior),
     )
     if rank < N_PARAMS:
         how = {

@@ -192,6 +192,24 @@ def reduced_standard_errors(system: ReducedSystem, rcond: float = RCOND, prior_s
     return np.where(in_null, np.inf, se)
 
 
+def reduced_covariance(system: ReducedSystem, rcond: float = RCOND, prior_sigma: ArrayLike | None = None) -> np.ndarray:
+    """The covariance (P, P) of the estimates, in their units, from the :class:`ReducedSystem` of
+    ``(J, residual)``: ``s^2 pinv(J^T J)`` (``s^2 = |r|^2 / (m - rank)``) on the directions the
+    data determine, none along those they do not; with a prior (MAP, whitened residuals), the
+    posterior ``(J^T J + diag(1 / prior_sigma^2))^-1``. The diagonal's roots are
+    :func:`reduced_standard_errors` where finite."""
+    R = system.R
+    if prior_sigma is not None:
+        return np.linalg.inv(R.T @ R + np.diag(1.0 / np.asarray(prior_sigma) ** 2))
+    c = column_norms(R)
+    s, Vt = thin_svd(R, c)
+    rank = int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+    dof = system.rows - rank
+    s2 = system.rss / dof if dof > 0 else np.nan
+    V = Vt[:rank].T
+    return s2 * ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c)
+
+
 def trust_region_step(B: np.ndarray, b: np.ndarray, delta: float, rcond: float = RCOND) -> np.ndarray:
     """The minimiser of ``|B z - b|`` with ``|z| <= delta``: the minimum-norm Gauss-Newton step
     (singular values below ``rcond`` of the largest dropped) when it fits, else

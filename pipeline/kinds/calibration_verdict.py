@@ -1,0 +1,105 @@
+"""Whether a calibration can be trusted where the robot will work: its predicted accuracy over a
+sample of the configured ``[workspace]`` (:func:`ucr3core.predict_accuracy`), judged against what
+the measurements resolve at the fitted poses, and how much of the workspace the measured poses
+cover (docs/calibration.md, "The verdict")."""
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ucr3core import PREDICTION_NOISE_MULTIPLE, forward_kinematics, predict_accuracy, predict_target_accuracy
+
+#: The workspace poses a calibration's accuracy is predicted over, drawn with a fixed seed: every
+#: calibration of one workspace is judged on the same poses.
+N_PREDICTION_POSES = 512
+PREDICTION_SEED = 20110
+#: A workspace pose is covered when a measured pose lies within this many standard deviations
+#: of the workspace sample (per coordinate: x, y, z and the quaternion's vector part) of it.
+COVERAGE_RADIUS_SD = 0.5
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The metrics of the prediction and the reasons, each a note starting NOT TRUSTWORTHY, that
+    keep the calibration from being trusted (none: trusted, as far as the prediction goes)."""
+
+    metrics: dict
+    reasons: list = field(default_factory=list)
+
+
+def predicted_verdict(result: Any, start: Any, workspace: Any, measured: np.ndarray) -> Verdict:
+    """The verdict on a base-frame calibration ``result`` (a :class:`~ucr3core.CalibrationResult`)
+    from ``start`` over ``workspace`` (a :class:`~ucr3core.Workspace`; None: no prediction),
+    ``measured`` the fitted poses."""
+    if workspace is None or result.covariance is None:
+        return Verdict({})
+    geometry, covariance = result.geometry, result.covariance
+
+    def predict(poses: np.ndarray) -> Any:
+        return predict_accuracy(geometry, covariance, poses, geometry.errors - start.errors)
+
+    return verdict_of(geometry, start, workspace, measured, fit_rms=result.fit.rms_position, predict=predict)
+
+
+def tracker_verdict(calibration: Any, start: Any, workspace: Any, measured: np.ndarray) -> Verdict:
+    """The verdict on a tracker calibration (a :class:`~ucr3core.TrackerCalibration`): its target
+    points' accuracy predicted over ``workspace`` in the tracker frame, against the fit's RMS
+    distance; ``measured`` the fitted poses (the model's, base frame)."""
+    g, setup, C = calibration.geometry, calibration.setup, calibration.covariance
+
+    def predict(poses: np.ndarray) -> Any:
+        return predict_target_accuracy(g, setup, C, poses, g.errors - start.errors)
+
+    return verdict_of(g, start, workspace, measured, fit_rms=calibration.rms_after, predict=predict)
+
+
+def verdict_of(geometry: Any, start: Any, workspace: Any, measured: np.ndarray, *, fit_rms: float, predict: Callable[[np.ndarray], Any]) -> Verdict:
+    """The verdict on the calibrated ``geometry``, from ``start``: its accuracy predicted over
+    ``workspace`` (``predict(poses)``: a :class:`~ucr3core.WorkspacePrediction` over poses of
+    ``geometry``), trusted up to :data:`~ucr3core.PREDICTION_NOISE_MULTIPLE` times ``fit_rms`` (the
+    fit's RMS position residual, mm) and below the correction it makes; ``measured`` the fitted
+    poses (coverage)."""
+    if workspace is None:
+        return Verdict({})
+    try:
+        sample = workspace.sample(start.nominal(), N_PREDICTION_POSES, rng=PREDICTION_SEED)
+    except ValueError as exc:  # a workspace this geometry does not reach
+        return Verdict({}, [f"NOT TRUSTWORTHY: no prediction over the workspace ({str(exc)[:200]}): set [workspace] to where this robot works"])
+    poses, ok = forward_kinematics(geometry, sample.lengths, sample.poses)
+    if ok.sum() < 2:
+        return Verdict({}, ["NOT TRUSTWORTHY: the calibrated robot does not assemble over the workspace: it left the mechanism"])
+    prediction = predict(poses[ok])
+    limit = PREDICTION_NOISE_MULTIPLE * fit_rms
+    metrics = {**prediction.summary(), "prediction_limit": limit, "workspace_coverage": coverage(measured, sample.poses)}
+    reasons = []
+    if not ok.all():
+        reasons.append(f"NOT TRUSTWORTHY: the calibrated robot does not assemble at {int((~ok).sum())} of {len(ok)} workspace poses")
+    low, high = prediction.rms_position_ci
+    if prediction.rms_position > limit:
+        reasons.append(
+            f"NOT TRUSTWORTHY: over the workspace the calibrated robot is predicted to be off by {prediction.rms_position:.3g} mm RMS "
+            f"(95 % interval {low:.3g} to {high:.3g}; the worst 5 % of poses {prediction.p95_position:.3g} mm), more than the "
+            f"{limit:.3g} mm the measurements resolve at the fitted poses: these poses leave combinations of the parameters undetermined "
+            f"where the robot works (they cover {metrics['workspace_coverage']:.0%} of the workspace); measure poses spread over it (select_poses)"
+        )
+    if prediction.rms_position > prediction.correction_rms_position:
+        reasons.append(
+            f"NOT TRUSTWORTHY: the predicted uncertainty over the workspace ({prediction.rms_position:.3g} mm RMS) exceeds the correction "
+            f"the calibration makes there ({prediction.correction_rms_position:.3g} mm): it is no surer to be better than the start geometry"
+        )
+    return Verdict(metrics, reasons)
+
+
+def coverage(measured: np.ndarray, workspace: np.ndarray) -> float:
+    """The share of the ``workspace`` poses (M, 7) with a ``measured`` pose (N, 7) within
+    :data:`COVERAGE_RADIUS_SD` standard deviations of the workspace sample, per coordinate."""
+    from scipy.spatial import cKDTree
+
+    columns = [0, 1, 2, 4, 5, 6]
+    scale = np.std(workspace[:, columns], axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    tree = cKDTree(np.asarray(measured)[:, columns] / scale)
+    distance, _ = tree.query(workspace[:, columns] / scale)
+    return float(np.mean(distance <= COVERAGE_RADIUS_SD))

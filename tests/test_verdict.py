@@ -1,0 +1,78 @@
+"""A calibration's verdict comes from its predicted accuracy where the robot will work (issue 40,
+item 1): poses from a small region fit to the noise floor and still leave the robot millimetres
+off over the workspace, and the verdict says so; good data stay trustworthy."""
+
+import pathlib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.cli import main
+from ucr3core import Geometry, Workspace, calibrate, forward_kinematics, predict_accuracy, simulate_measurements
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _small_region(n=120, seed=3):
+    """A robot built to Table 1 tolerances measured (0.01 mm, 1e-5) at the ``n`` poses of a large
+    workspace sample nearest to one of them in (z_E, q1, q2): ``(true, lengths, measured)``."""
+    nominal = Geometry.paper(1.36)
+    true = nominal.perturbed(nominal.tolerances * np.random.default_rng(seed).uniform(-1, 1, 23))
+    big = Workspace().sample(nominal, 20000, rng=seed + 1)
+    x = big.poses[:, [2, 4, 5]]
+    x = (x - x.mean(0)) / x.std(0)
+    near = np.argsort(np.linalg.norm(x - x[0], axis=1))[:n]
+    measured, ok = simulate_measurements(true, big.lengths[near], 0.01, 1e-5, rng=np.random.default_rng(seed + 2), guess=big.poses[near])
+    assert ok.all()
+    return true, big.lengths[near], measured
+
+
+def test_the_prediction_covers_the_error_on_fresh_workspace_poses():
+    """On the small region the prediction is large, and the error on fresh workspace poses (the
+    truth known) lies below about twice it; on poses spread over the workspace both are small."""
+    true, lengths, measured = _small_region()
+    nominal = Geometry.paper(1.36)
+    fresh = Workspace().sample(nominal, 512, rng=9)
+    truth, _ = forward_kinematics(true, fresh.lengths, fresh.poses)
+    for method in ("paper", "lm", "map"):
+        result = calibrate(nominal, lengths, measured, method=method)
+        poses, ok = forward_kinematics(result.geometry, fresh.lengths, fresh.poses)
+        predicted = predict_accuracy(result.geometry, result.covariance, poses[ok], result.dE - nominal.errors)
+        actual = np.sqrt(np.mean(np.sum((poses[ok, :3] - truth[ok, :3]) ** 2, axis=1)))
+        assert result.fit.rms_position < 0.03 and predicted.rms_position > 0.1 and actual < 3 * predicted.rms_position, method
+    spread = Workspace().sample(nominal, 120, rng=5)
+    measured, _ = simulate_measurements(true, spread.lengths, 0.01, 1e-5, rng=np.random.default_rng(6), guess=spread.poses)
+    result = calibrate(nominal, spread.lengths, measured, method="lm")
+    poses, ok = forward_kinematics(result.geometry, fresh.lengths, fresh.poses)
+    predicted = predict_accuracy(result.geometry, result.covariance, poses[ok], result.dE - nominal.errors)
+    actual = np.sqrt(np.mean(np.sum((poses[ok, :3] - truth[ok, :3]) ** 2, axis=1)))
+    assert predicted.rms_position < 0.01 and actual < 0.01 and predicted.correction_rms_position > 100 * predicted.rms_position
+
+
+@pytest.mark.parametrize("method", ["paper", "lm", "map"])
+def test_a_calibration_from_a_small_region_is_not_trustworthy_with_the_reason(tmp_path, capsys, method):
+    """Every method ends NOT TRUSTWORTHY on the small region, first line and notes, with the
+    predicted workspace error and the poses' coverage; ucr3 calibrate exits 1 (issue 40: map ended
+    trustworthy = true, worse than not calibrating)."""
+    _, lengths, measured = _small_region()
+    frame = pd.DataFrame(np.column_stack([lengths, measured]), columns=["r1", "r2", "r3", "x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"])
+    path = tmp_path / "region.csv"
+    frame.to_csv(path, index=False, float_format="%.17g")
+    capsys.readouterr()
+    assert main(["calibrate", str(path), "--method", method, "--logs", str(tmp_path / "logs")]) == 1
+    out = capsys.readouterr().out
+    first = out.splitlines()[0]
+    assert first.startswith("NOT TRUSTWORTHY") and "over the workspace the calibrated robot is predicted to be off by" in out
+    assert "predicted over the workspace (" in out and "cover" in out
+
+
+def test_good_data_stay_trustworthy(tmp_path, capsys):
+    """The shipped measurement file: the prediction is a fraction of the noise floor and the
+    verdict trustworthy (exit 0), for each method."""
+    data = ROOT / "experiments" / "data" / "robot_measurements.csv"
+    for method in ("paper", "lm", "map"):
+        capsys.readouterr()
+        assert main(["calibrate", str(data), "--method", method, "--logs", str(tmp_path / method)]) == 0, capsys.readouterr().out
+        out = capsys.readouterr().out
+        assert not out.startswith("NOT TRUSTWORTHY") and "predicted over the workspace" in out
