@@ -101,7 +101,7 @@ def test_suspicious_measurements_calibrate_with_notes(tmp_path, frame, capsys):
     shifted = frame.copy()
     shifted["z_E"] += 50.0
     code, out, _ = _calibrate(tmp_path, shifted, capsys, name="offset.csv")
-    assert code == 0 and "measured z_E is +49" in out and "systematic" in out and "far beyond the tolerances (A1_z +50" in out
+    assert code == 0 and "measured z_E is +49" in out and "systematic" in out and "far beyond the tolerances and well determined (A1_z +50" in out
 
 
 @pytest.mark.parametrize(

@@ -65,6 +65,9 @@ def test_a_calibration_from_a_small_region_is_not_trustworthy_with_the_reason(tm
     first = out.splitlines()[0]
     assert first.startswith("NOT TRUSTWORTHY") and "over the workspace the calibrated robot is predicted to be off by" in out
     assert "predicted over the workspace (" in out and "cover" in out
+    if method == "paper":  # its errors wander far beyond the tolerances: the pose set named as the cause, not the data (issue 40, item 2)
+        assert "far beyond the tolerances but not determined by these poses" in out and "cannot be told apart by these poses (correlation" in out
+        assert "wrong units" not in out
 
 
 def test_good_data_stay_trustworthy(tmp_path, capsys):

@@ -44,12 +44,10 @@ from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOut
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
 from .calibration_metrics import METRICS
-from .calibration_verdict import predicted_verdict, tracker_verdict
+from .calibration_verdict import diagnosis, predicted_verdict, tracker_verdict
 from .calibration_views import joint_shift, tracker_view
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 
-#: A calibration whose identified error of a parameter exceeds this many tolerances gets a note.
-FAR_BEYOND_TOLERANCE = 20
 #: Where a simulated calibration's poses come from, besides the core's observability indices.
 POSE_SOURCES = ("random", "paper", *INDICES)
 #: The true errors of a simulated calibration, when not a table of values.
@@ -343,19 +341,7 @@ def _calibrate_run(
         "no finite standard error: it lies in a combination these poses cannot identify (always the 2 of structural_null_space(): "
         "the platform joints along Z' with L_OE; L_m with the joints' radii); the value is its identifiable part",
     )
-    far = [
-        f"{n} {v:+.3g} mm ({abs(v) / t:.0f} x its tolerance)"
-        for n, v, t in zip(PARAM_NAMES, ident(result.dE - nominal.errors), nominal.tolerances)
-        if t > 0 and abs(v) > FAR_BEYOND_TOLERANCE * t
-    ]
-    if far:
-        notes = [
-            *notes,
-            (
-                f"identified errors far beyond the tolerances ({', '.join(far[:4])}{', ...' if len(far) > 4 else ''}): check the "
-                "measurements for an offset, wrong units or the wrong frame before using this geometry"
-            ),
-        ]
+    notes = [*notes, *diagnosis(result, nominal, ident(result.dE - nominal.errors))]
     metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
     identifiable = len(PARAM_NAMES) - N.shape[1]  # what end-effector poses can identify at best (two exact symmetries)
     metrics["rank_deficit"] = identifiable - result.rank

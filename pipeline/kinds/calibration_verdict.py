@@ -103,3 +103,53 @@ def coverage(measured: np.ndarray, workspace: np.ndarray) -> float:
     tree = cKDTree(np.asarray(measured)[:, columns] / scale)
     distance, _ = tree.query(workspace[:, columns] / scale)
     return float(np.mean(distance <= COVERAGE_RADIUS_SD))
+
+
+#: An identified error is far beyond its tolerance above this many tolerances (it gets a note: :func:`diagnosis`).
+FAR_BEYOND_TOLERANCE = 20.0
+#: Two parameters the poses cannot tell apart: the correlation of their estimates above this.
+CORRELATED = 0.99
+#: An identified error is well determined when it is this many standard errors from zero.
+DETERMINED_SE = 3.0
+
+
+def correlated_pairs(covariance: np.ndarray, names: tuple, limit: float = CORRELATED) -> list:
+    """``[(name, name, correlation)]`` of the parameters whose estimates correlate beyond
+    ``limit`` (in magnitude), the strongest first."""
+    sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = covariance / np.outer(sd, sd)
+    i, j = np.triu_indices(len(sd), 1)
+    keep = np.isfinite(corr[i, j]) & (np.abs(corr[i, j]) > limit)
+    order = np.argsort(-np.abs(corr[i, j][keep]))
+    return [(names[a], names[b], float(corr[a, b])) for a, b in zip(i[keep][order], j[keep][order])]
+
+
+def diagnosis(result: Any, start: Any, identified: np.ndarray) -> list:
+    """Notes naming the cause of identified errors far beyond the tolerances (``identified``: the
+    identifiable part of the errors from the start's, mm): poorly determined by these poses (their
+    standard errors as large; the pairs the poses cannot tell apart named), or well determined, so
+    likely a start geometry that is not this robot's, before an offset, units or a frame."""
+    from ucr3core import PARAM_NAMES
+
+    se = np.asarray(result.standard_errors, dtype=float)
+    far = [k for k, t in enumerate(start.tolerances) if t > 0 and abs(identified[k]) > FAR_BEYOND_TOLERANCE * t]
+    if not far:
+        return []
+    shown = lambda ks: ", ".join(f"{PARAM_NAMES[k]} {identified[k]:+.3g} mm ({abs(identified[k]) / start.tolerances[k]:.0f} x its tolerance)" for k in ks[:4])  # noqa: E731
+    loose = [k for k in far if not (np.isfinite(se[k]) and abs(identified[k]) > DETERMINED_SE * se[k])]
+    firm = [k for k in far if k not in loose]
+    notes = []
+    if loose:
+        pairs = correlated_pairs(result.covariance, PARAM_NAMES) if result.covariance is not None else []
+        told = "; ".join(f"{a} and {b} cannot be told apart by these poses (correlation {c:+.3f})" for a, b, c in pairs[:3])
+        notes.append(
+            f"identified errors far beyond the tolerances but not determined by these poses ({shown(loose)}; their standard errors are "
+            f"as large{': ' + told if told else ''}): the pose set, not the data, is the cause; measure poses spread over the workspace (select_poses)"
+        )
+    if firm:
+        notes.append(
+            f"identified errors far beyond the tolerances and well determined ({shown(firm)}): this robot is likely not the start "
+            "geometry (give its own with --geometry or [geometry] file); else check the measurements for an offset, wrong units or the wrong frame"
+        )
+    return notes
