@@ -79,3 +79,40 @@ def test_good_data_stay_trustworthy(tmp_path, capsys):
         assert main(["calibrate", str(data), "--method", method, "--logs", str(tmp_path / method)]) == 0, capsys.readouterr().out
         out = capsys.readouterr().out
         assert not out.startswith("NOT TRUSTWORTHY") and "predicted over the workspace" in out
+
+
+@pytest.mark.parametrize("experiment", ["robot_calibration", "tracker_calibration"])
+def test_a_calibration_exports_the_calibrated_robot_and_it_round_trips(tmp_path, capsys, experiment):
+    """``ucr3 show RUN --export DIR`` of a calibration run (issue 40, item 5; it exited 2): the
+    calibrated geometry file loads back to the run's identified errors exactly and gives its
+    poses; parameters.csv holds them with their standard errors; a tracker run adds its
+    registration and target offsets; ``ucr3 show`` prints the parameters; a second export
+    replaces the first, a user's file of those names is refused."""
+    import json
+
+    from pipeline.io.measurements import load_geometry
+
+    logs, out = tmp_path / "logs", tmp_path / "out"
+    assert main(["run", str(ROOT / "experiments" / f"{experiment}.toml"), "--logs", str(logs), "--quiet"]) == 0
+    (run,) = (logs / experiment).glob(f"{experiment}-*")
+    capsys.readouterr()
+    assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert "identified parameters" in shown and "wrote" in shown
+    with np.load(run / "arrays.npz") as f:
+        dE, lengths = f["dE"], f["lengths"]
+    geometry = load_geometry(out / "calibrated.geometry.json")
+    np.testing.assert_array_equal(geometry.errors, dE)
+    table = pd.read_csv(out / "parameters.csv")
+    np.testing.assert_array_equal(table["identified_mm"].to_numpy(), dE)
+    poses, ok = forward_kinematics(geometry, lengths)
+    assert ok.all()
+    if experiment == "tracker_calibration":
+        reg = json.loads((out / "registration.json").read_text())
+        with np.load(run / "arrays.npz") as f:
+            np.testing.assert_allclose(np.array(reg["registration"]["matrix"])[:3, 3], f["registration_translation"], rtol=0, atol=1e-12)
+        assert sorted(reg["target_offsets_mm"]) == ["T1", "T2", "T3"]
+    assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 0  # its own export again
+    (out / "parameters.csv").write_text("my own table\n")
+    assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 2
+    assert "did not write" in capsys.readouterr().err and (out / "parameters.csv").read_text() == "my own table\n"

@@ -40,6 +40,7 @@ from ..io.measurements import measurement_digest, read_measurements, tracker_dig
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
+from . import calibration_export
 from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOutput, SectionChecker, default_of, section_of, show_scene
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
@@ -175,6 +176,14 @@ class CalibrationKind(Kind):
             if why:
                 return "calibration.measurements", "measurements that the start geometry can calibrate", why
         return None
+
+    def report(self, run_dir: Any) -> list[str]:
+        """The identified parameters with their standard errors (and a tracker's registration)."""
+        return calibration_export.report(run_dir)
+
+    def export(self, run_dir: Any, folder: Any, *, force: bool = False) -> list:
+        """The calibrated geometry file, the parameters (CSV) and a tracker's registration (:mod:`.calibration_export`)."""
+        return calibration_export.export(run_dir, folder, force=force)
 
     def uses_workspace(self, cfg: Any) -> bool:
         return section_of(cfg, CalibrationConfig).measurements is None and section_of(cfg, CalibrationConfig).poses != "paper"
