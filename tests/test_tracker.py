@@ -174,6 +174,12 @@ BAD_TRACKER = [
     ('frame = "tracker"\ntarget_tolerance = 0\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.target_tolerance", "> 0"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for 'T2', 'T3'"),
     ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
+    (  # a robust loss the tracker fit cannot honour (issue 40: accepted and ignored)
+        'frame = "tracker"\nmethod = "lm"\nloss = "huber"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n',
+        "calibration.loss",
+        "unless calibration.method = 'lm' with frame = 'base'",
+    ),
+    ('method = "paper"\nloss = "huber"\n', "calibration.loss", "unless calibration.method = 'lm'"),
     (  # a target declared but never measured (issue 39: accepted, its offset a parameter nothing tells)
         'frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\nT2 = [-20, 34.6, 10]\n'
         "T3 = [-20, -34.6, 10]\nT9 = [0, 0, 10]\n",

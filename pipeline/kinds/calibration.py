@@ -141,6 +141,8 @@ class CalibrationKind(Kind):
             k["targets"][name] = [c.number(f"calibration.targets.{name}[{i}]", v, ANY_MM) for i, v in enumerate(offset)]
         k["targets"] = dict(sorted(k["targets"].items()))
         tracker = k["frame"] == "tracker"
+        if k["loss"] != "linear" and (tracker or k["method"] != "lm"):  # an option no fit of this run would honour is refused
+            c.fail("calibration.loss", "'linear' unless calibration.method = 'lm' with frame = 'base' (the one fit with a robust loss)", k["loss"])
         if tracker:
             if k["measurements"] is None:
                 c.fail("calibration.measurements", "a tracker file with frame = 'tracker' (python -m pipeline.io.simulate OUT.csv --tracker makes one)", None)
