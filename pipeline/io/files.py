@@ -190,3 +190,15 @@ def default_logs() -> str:
     import os
 
     return os.environ.get("UCR3_LOGS") or "logs"
+
+
+def first_line(path: "PathLike") -> str:
+    """The first line of a text file (at most 4 kB read; a FIFO or device never opened), '' when
+    it cannot be read as text: what tells a file ucr3 wrote (its header) from another."""
+    if not is_regular(path):
+        return ""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.readline(4096).rstrip("\n")
+    except (OSError, UnicodeDecodeError):
+        return ""

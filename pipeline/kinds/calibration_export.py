@@ -17,13 +17,14 @@ PARAMETERS_HEADER = "parameter,identified_mm,standard_error_mm,tolerance_mm"
 
 def _run_parts(run_dir: pathlib.Path) -> tuple:
     """``(start geometry, arrays, metrics, config)`` of a complete calibration run's folder."""
-    from ..config.schema import GeometryConfig
+    from types import SimpleNamespace
+
     from ..io.jsonio import read_json
     from .build import build_geometry
 
     config = read_json(run_dir / "config.json") or {}
     result = read_json(run_dir / "result.json") or {}
-    start = build_geometry(GeometryConfig(**((config.get("config") or {}).get("geometry") or {})))
+    start = build_geometry(SimpleNamespace(**((config.get("config") or {}).get("geometry") or {})))  # the [geometry] the run was made with
     with np.load(run_dir / "arrays.npz") as f:
         arrays = {k: f[k] for k in f.files}
     return start, arrays, result.get("metrics") or {}, config
@@ -63,7 +64,7 @@ def export(run_dir: Any, folder: Any, *, force: bool = False) -> list:
     ``registration.json`` (translation mm, quaternion q0..q3 and the 4 x 4 matrix of the
     base-to-tracker transform, and each target's offset from E, platform frame, mm) into ``folder``."""
     from ..io.calibrate import geometry_provenance
-    from ..io.files import check_output, write_text
+    from ..io.files import check_output, first_line, write_text
     from ..io.measurements import is_written_geometry, write_geometry
 
     run_dir, folder = pathlib.Path(run_dir), pathlib.Path(folder)
@@ -72,7 +73,7 @@ def export(run_dir: Any, folder: Any, *, force: bool = False) -> list:
     inputs = [run_dir / n for n in ("result.json", "arrays.npz", "config.json")]
     outputs = {
         folder / "calibrated.geometry.json": is_written_geometry,
-        folder / "parameters.csv": lambda p: _first_line(p) == PARAMETERS_HEADER,
+        folder / "parameters.csv": lambda p: first_line(p) == PARAMETERS_HEADER,
     }
     if tracker:
         outputs[folder / "registration.json"] = _our_registration
@@ -132,12 +133,3 @@ def _our_registration(path: pathlib.Path) -> bool:
 
     data = read_json(path, max_bytes=1024**2)
     return isinstance(data, dict) and str(data.get("made_by", "")).startswith("ucr3 show ")
-
-
-def _first_line(path: pathlib.Path) -> str:
-    """The first line of a text file (at most 4 kB read), '' when it cannot be read as text."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            return f.readline(4096).rstrip("\n")
-    except (OSError, UnicodeDecodeError):
-        return ""

@@ -63,9 +63,9 @@ METRICS = (
         rf"predicted_rms_position{CI}|predicted_p95_position|predicted_rms_orientation",
         MM,
         "the calibrated robot's position error over a sample of the configured [workspace] predicted from the covariance of the "
-        "identified parameters (RMS, with its 95 % interval over the pose sample `_ci_low`, `_ci_high`; p95: the worst 5 % of poses); "
+        "identified parameters (RMS, with the 95 % interval of the RMS this calibration has there, `_ci_low`, `_ci_high`; p95: the worst 5 % of poses); "
         "orientation in deg",
-        no_interval="p95 and the orientation: one calibration's prediction, the pose sample's spread in the RMS's interval",
+        no_interval="p95 and the orientation: one calibration's prediction, its spread in the RMS's interval",
     ),
     MetricRow(
         "correction_rms_position, prediction_limit, workspace_coverage, n_prediction_poses",

@@ -170,15 +170,6 @@ def allocation_markdown(result: Any) -> str:
 EXPORT_HEADER = "# the tolerances of the design "
 
 
-def _first_line(path: pathlib.Path) -> str:
-    """The first line of a text file (at most 4 kB read), '' when it cannot be read as text."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            return f.readline(4096).rstrip("\n")
-    except (OSError, UnicodeDecodeError):
-        return ""
-
-
 class DesignKind(Kind):
     name = "design"
     section = "design"
@@ -355,13 +346,13 @@ class DesignKind(Kind):
         the designed tolerances: overrides are not scaled by ``tolerances.scale``)."""
         import tomli_w
 
-        from ..io.files import check_output, write_frame_csv, write_text
+        from ..io.files import check_output, first_line, write_frame_csv, write_text
 
         frame = allocation(run_dir)
         folder = pathlib.Path(folder)
         csv, toml = folder / "allocation.csv", folder / "tolerances.toml"
         head = ",".join(frame.columns)
-        for out, ours in ((csv, lambda p: _first_line(p) == head), (toml, lambda p: _first_line(p).startswith(EXPORT_HEADER))):
+        for out, ours in ((csv, lambda p: first_line(p) == head), (toml, lambda p: first_line(p).startswith(EXPORT_HEADER))):
             check_output(out, [pathlib.Path(run_dir) / f for f in ("result.json", "arrays.npz")], "--export", replaceable=ours, force=force)
         write_frame_csv(csv, frame, index=False)
         overrides = {r.parameter: float(r.allocated_mm) for r in frame.itertuples()}

@@ -31,8 +31,8 @@ if TYPE_CHECKING:
 #: the poses left undetermined matters more, over the workspace, than the noise of a single
 #: measurement.
 PREDICTION_NOISE_MULTIPLE = 1.0
-#: The 0.975 quantile of the standard normal distribution (a two-sided 95 % interval).
-Z95 = 1.959963984540054
+#: Draws of the parameter error that give the quantiles of :attr:`WorkspacePrediction.rms_position_ci`.
+INTERVAL_DRAWS = 20000
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,10 @@ class WorkspacePrediction:
         ``sqrt(mean_k trace(Sigma_k))`` over the poses, mm: the RMS, over the workspace and the
         parameters' uncertainty, of the position error of the end effector.
     rms_position_ci : (float, float)
-        Its 95 % interval over the pose sample (the poses as a random sample of the workspace).
+        The 95 % interval of the RMS position error over these poses that this calibration
+        has: its parameter error ``d ~ N(0, C)`` gives ``RMS^2 = d^T A d`` with ``A`` the mean
+        of ``T_k^T T_k`` over the poses, a weighted sum of chi-squares whose 2.5 and 97.5 %
+        quantiles are drawn (:data:`INTERVAL_DRAWS`, a fixed seed).
     p95_position : float
         The 95th percentile over the poses of each pose's RMS position error, mm (the worst 5 %).
     rms_orientation : float
@@ -99,18 +102,31 @@ def predict_target_accuracy(
         raise ValueError(f"The 'covariance' ({J.shape[-1]}, {J.shape[-1]}) and 'poses' (M >= 2, 7) arguments; got {C.shape} and {poses.shape}")
     var = np.maximum(np.einsum("mkip,pq,mkiq->mk", J, C, J), 0.0).mean(axis=1)  # per pose, the mean over its targets, mm^2
     d = np.einsum("mkip,p->mki", J[..., : len(geometry.errors)], np.asarray(correction, dtype=float)) if correction is not None else None
-    return _prediction(var, np.zeros(len(var)), None if d is None else float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))))
+    A = np.einsum("mkip,mkiq->pq", J, J) / (J.shape[0] * J.shape[1])
+    return _prediction(var, np.zeros(len(var)), None if d is None else float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))), _rms_interval(C, A))
 
 
-def _prediction(var_p: np.ndarray, var_q: np.ndarray, shift: float | None) -> WorkspacePrediction:
-    """The :class:`WorkspacePrediction` of per-pose position variances ``var_p`` (mm^2) and quaternion vector-part variances ``var_q``."""
+def _rms_interval(C: np.ndarray, A: np.ndarray) -> tuple[float, float]:
+    """The 2.5 and 97.5 % quantiles of ``sqrt(d^T A d)`` with ``d ~ N(0, C)``: ``d^T A d`` is
+    ``sum_i l_i z_i^2`` with ``l`` the eigenvalues of ``L^T A L`` (``C = L L^T``) and ``z`` standard normal."""
+    w, V = np.linalg.eigh((C + C.T) / 2)
+    L = V * np.sqrt(np.clip(w, 0.0, None))  # C = L L^T, also where C is singular (what the data do not determine)
+    lam = np.clip(np.linalg.eigvalsh(L.T @ A @ L), 0.0, None)
+    z = np.random.default_rng(0).standard_normal((INTERVAL_DRAWS, len(lam)))
+    low, high = np.percentile(np.sqrt((z * z) @ lam), [2.5, 97.5])
+    return float(low), float(high)
+
+
+def _prediction(var_p: np.ndarray, var_q: np.ndarray, shift: float | None, interval: tuple[float, float]) -> WorkspacePrediction:
+    """The :class:`WorkspacePrediction` of per-pose position variances ``var_p`` (mm^2), quaternion
+    vector-part variances ``var_q`` and the RMS's ``interval``."""
     m = len(var_p)
-    mean, se = float(np.mean(var_p)), float(np.std(var_p, ddof=1) / np.sqrt(m))
+    mean = float(np.mean(var_p))
     per_pose = np.sqrt(var_p)
     return WorkspacePrediction(
         n_poses=m,
         rms_position=float(np.sqrt(mean)),
-        rms_position_ci=(float(np.sqrt(max(mean - Z95 * se, 0.0))), float(np.sqrt(mean + Z95 * se))),
+        rms_position_ci=interval,
         p95_position=float(np.percentile(per_pose, 95)),
         rms_orientation=float(np.degrees(2.0 * np.sqrt(np.mean(var_q)))),
         per_pose_position=per_pose,
@@ -150,4 +166,5 @@ def predict_accuracy(geometry: Geometry, covariance: ArrayLike, poses: ArrayLike
     if correction is not None:
         d = np.einsum("kij,j->ki", Tp, np.asarray(correction, dtype=float))
         shift = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-    return _prediction(np.maximum(var_p, 0.0), np.maximum(var_q, 0.0), shift)
+    A = np.einsum("kip,kiq->pq", Tp, Tp) / len(poses)
+    return _prediction(np.maximum(var_p, 0.0), np.maximum(var_q, 0.0), shift, _rms_interval(C, A))
