@@ -378,6 +378,18 @@ def _verbs_that_compute(sub, LOGS):
     jo.add_argument("--out", required=True, help="the tracker file to write (.csv or .parquet); OUT.unmatched.csv beside it holds the rows left out")
     jo.add_argument("--force", action="store_true", help="replace an existing file that is not a joined tracker file")
     jo.set_defaults(func=_measurements_join)
+    mp = me_sub.add_parser(
+        "plan",
+        help="choose the poses to measure for a calibration from the experiment file's [workspace], for the smallest predicted "
+        "position error over it; write their commanded lengths and expected poses (CSV) and print that prediction against random poses",
+    )
+    mp.add_argument("config", help="experiment file (TOML): its [geometry], [workspace] and [calibration] noise")
+    mp.add_argument("--poses", type=int, required=True, metavar="N", help="poses to measure")
+    mp.add_argument("--out", required=True, help="the plan to write (.csv)")
+    mp.add_argument("--pool", type=int, default=2000, help="candidate poses of the workspace to choose from (default 2000)")
+    mp.add_argument("--seed", type=int, default=0, help="seed of the candidates (default 0)")
+    mp.add_argument("--force", action="store_true", help="replace an existing file that is not a plan")
+    mp.set_defaults(func=_measurements_plan)
 
 
 def _verbs_that_read(sub, LOGS):
@@ -459,6 +471,14 @@ def _verbs_that_read(sub, LOGS):
     cp.add_argument("--force", action="store_true", help="with --out: write into a folder that holds files no comparison wrote, replacing those of its names")
     _logs_option(cp, LOGS)
     cp.set_defaults(func=_compare)
+
+
+def _measurements_plan(args):
+    from .execution.plan_measurements import plan_measurements
+
+    for line in plan_measurements(args.config, args.poses, args.out, pool=args.pool, seed=args.seed, force=args.force).lines():
+        print(line)
+    return EXIT_OK
 
 
 def _measurements_join(args):

@@ -116,3 +116,31 @@ def test_a_calibration_exports_the_calibrated_robot_and_it_round_trips(tmp_path,
     (out / "parameters.csv").write_text("my own table\n")
     assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 2
     assert "did not write" in capsys.readouterr().err and (out / "parameters.csv").read_text() == "my own table\n"
+
+
+def test_measurements_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, capsys):
+    """``ucr3 measurements plan CONFIG --poses 12``: the planned poses' predicted workspace error
+    is at most 0.7 x that of 12 random poses of the same workspace (issue 40, item 4); the file
+    holds reachable poses whose simulated measurement calibrates trustworthy; an existing file
+    that is no plan is refused, a plan replaced."""
+    out = tmp_path / "plan.csv"
+    args = ["measurements", "plan", str(ROOT / "experiments" / "robot_calibration.toml"), "--poses", "12", "--out", str(out)]
+    capsys.readouterr()
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    ratio = float(printed.rsplit("(ratio ", 1)[1].split(")")[0])
+    assert ratio <= 0.7, printed
+    plan = pd.read_csv(out)
+    nominal = Geometry.paper(1.36)
+    lengths = plan[["r1", "r2", "r3"]].to_numpy()
+    poses, ok = forward_kinematics(nominal, lengths)
+    assert ok.all() and len(plan) == 12
+    np.testing.assert_allclose(poses, plan[["x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"]].to_numpy(), atol=1e-6)
+    true = nominal.perturbed(nominal.tolerances * np.random.default_rng(1).uniform(-1, 1, 23))
+    measured, ok = simulate_measurements(true, lengths, 0.01, 1e-5, rng=np.random.default_rng(2), guess=poses)
+    frame = pd.DataFrame(np.column_stack([lengths, measured]), columns=["r1", "r2", "r3", "x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"])
+    frame.to_csv(tmp_path / "measured.csv", index=False, float_format="%.17g")
+    assert main(["calibrate", str(tmp_path / "measured.csv"), "--holdout", "0", "--logs", str(tmp_path / "logs")]) == 0, capsys.readouterr().out
+    assert main(args) == 0  # its own plan again
+    out.write_text("r1,r2\n1,2\n")
+    assert main(args) == 2 and "did not write" in capsys.readouterr().err

@@ -17,6 +17,7 @@ from .measurement import (
 )
 from .method_options import LMOptions, MAPOptions, PaperOptions, method_options
 from .null_space import known_null_directions
+from .planning import PosePlan, plan_poses
 from .prediction import PREDICTION_NOISE_MULTIPLE, WorkspacePrediction, predict_accuracy, predict_target_accuracy
 from .reduced import ReducedSystem, reduce_rows, standard_errors, thin_svd, truncated_lstsq
 from .tracker import TrackerCalibration, calibrate_tracker, held_out_errors, register_tracker
@@ -44,6 +45,8 @@ __all__ = [
     "PREDICTION_NOISE_MULTIPLE",
     "WorkspacePrediction",
     "predict_accuracy",
+    "PosePlan",
+    "plan_poses",
     "predict_target_accuracy",
     "check_measured_poses",
     "split_holdout",
