@@ -144,3 +144,26 @@ def test_measurements_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, 
     assert main(args) == 0  # its own plan again
     out.write_text("r1,r2\n1,2\n")
     assert main(args) == 2 and "did not write" in capsys.readouterr().err
+
+
+def test_an_outlier_is_named_and_dropped_by_the_outlier_rule(tmp_path, capsys):
+    """One pose of the shipped file moved by 2 mm (issue 40, item 3): without the rule the fit is
+    pulled off (its RMS residual several times the floor); with calibration.outlier_threshold = 5
+    the pose is dropped by its file row, counted, and the fit is back at the floor."""
+    frame = pd.read_csv(ROOT / "experiments" / "data" / "robot_measurements.csv")
+    frame.loc[7, "z_E"] += 2.0  # file row 8
+    data = tmp_path / "m.csv"
+    frame.to_csv(data, index=False, float_format="%.17g")
+    base = f'[experiment]\nname = "out"\nkind = "calibration"\n[calibration]\nmeasurements = "{data}"\nholdout = 0.0\n'
+    results = {}
+    for rule in ("", "outlier_threshold = 5.0\n"):
+        cfg = tmp_path / f"c{bool(rule)}.toml"
+        cfg.write_text(base + rule)
+        logs = tmp_path / f"logs{bool(rule)}"
+        assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) in (0, 1)
+        results[rule] = pd.read_parquet(logs / "out" / "results.parquet").iloc[0]
+    plain, ruled = results[""], results["outlier_threshold = 5.0\n"]
+    assert plain["n_outliers"] == 0 and plain["fit_rms_position"] > 3 * ruled["fit_rms_position"]
+    assert ruled["n_outliers"] == 1 and "rows 8 of" in ruled["notes"] and ruled["fit_rms_position"] < 0.02
+    with np.load(next((tmp_path / "logsTrue" / "out").glob("out-*")) / "arrays.npz") as f:
+        assert f["outlier_rows"].tolist() == [8]

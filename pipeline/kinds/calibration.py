@@ -13,6 +13,7 @@ from ucr3core import (
     INDICES,
     LOSSES,
     METHODS,
+    MIN_CALIBRATION_POSES,
     PAPER_ERRORS,
     PARAM_NAMES,
     Branch,
@@ -45,7 +46,7 @@ from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOut
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
 from .calibration_metrics import METRICS
-from .calibration_verdict import diagnosis, predicted_verdict, tracker_verdict
+from .calibration_verdict import diagnosis, outliers, predicted_verdict, tracker_verdict
 from .calibration_views import joint_shift, tracker_view
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 
@@ -59,6 +60,10 @@ MAX_ITER_RANGE = Interval(1, 10000, integer=True)
 HOLDOUT = Interval(0, 1, "left")  # [0, 1)
 ANY_MM = Interval(-1000, 1000)  # a target's offset from E, mm
 SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
+#: An outlier threshold, in robust standard deviations of the position residual (2 would drop good poses).
+OUTLIER_RANGE = Interval(2.0, 1e6)
+#: The outlier rule drops at most this share of the fitted poses (beyond, the data or the model are wrong, not a few rows).
+MAX_OUTLIER_SHARE = 0.1
 
 
 #: The measurement frames of ``calibration.frame``.
@@ -81,6 +86,8 @@ class CalibrationConfig:
     max_iter: int = checked(default_of(calibrate, "max_iter"), Number(MAX_ITER_RANGE))
     tol: float = checked(default_of(PaperOptions, "tol"), Number(POSITIVE))
     loss: Loss = checked(default_of(LMOptions, "loss"), Choice(LOSSES))
+    # base frame: poses whose position residual exceeds this many robust standard deviations are dropped and the fit repeated
+    outlier_threshold: float | None = checked(None, Number(OUTLIER_RANGE, allow_none=True), **WHEN_SET)
     # real data: a measurement file (relative to the config) instead of simulated poses
     measurements: str | None = None
     holdout: float = checked(0.2, Number(HOLDOUT))  # fraction of the file's poses held out for validation (none below 10 poses)
@@ -220,6 +227,7 @@ class CalibrationKind(Kind):
                 source=f"the {len(fit)} fitted poses of {c.measurements}",
                 notes=notes,
                 workspace=ws,
+                rows=fit + 1,
             )
         err_rng, pose_rng, noise_rng, val_rng = rng.spawn(4)
         true = nominal.perturbed(_true_errors(cfg, nominal, err_rng))
@@ -325,6 +333,7 @@ def _calibrate_run(
     source: str,
     notes: Sequence[str] = (),
     workspace: Any = None,
+    rows: Any = None,
 ) -> RunOutput:
     """The calibration of ``nominal`` from ``measured`` poses at ``lengths``; ``true`` is the
     simulated robot (None for real data: no true errors to compare with)."""
@@ -340,12 +349,35 @@ def _calibrate_run(
         history.append({**h, **extra})
         observer.record(history[-1])
 
-    options: dict[str, Any] = {"max_iter": c.max_iter, "callback": record}
+    options: dict[str, Any] = {"max_iter": c.max_iter}
     if c.method == "paper":
         options["tol"] = c.tol
     if c.method == "lm":
         options["loss"] = c.loss
-    result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, **options)
+    rows = np.arange(1, len(lengths) + 1) if rows is None else np.asarray(rows)
+    threshold = c.outlier_threshold
+    result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, callback=None if threshold is not None else record, **options)
+    dropped: list[int] = []  # indices into the fitted poses, one at a time: the worst, then refit (an outlier pulls the first fit to others)
+    while threshold is not None and len(dropped) < MAX_OUTLIER_SHARE * len(rows):
+        kept = np.setdiff1d(np.arange(len(rows)), dropped)
+        worst = outliers(result.geometry, lengths[kept], measured[kept], threshold)
+        if not len(worst) or len(kept) - 1 < MIN_CALIBRATION_POSES:
+            break
+        dropped.append(int(kept[worst[0]]))
+        kept = np.setdiff1d(np.arange(len(rows)), dropped)
+        result = calibrate(nominal, lengths[kept], measured[kept], method=c.method, validation=validation, **options)
+    if threshold is not None:
+        kept = np.setdiff1d(np.arange(len(rows)), dropped)
+        lengths, measured = lengths[kept], measured[kept]
+        for h in result.history:  # the fit that stands: its iterations, logged
+            record(h)
+    out = np.array(sorted(dropped), dtype=int)
+    if len(out):
+        notes = [
+            f"dropped {len(out)} outlier pose(s), rows {', '.join(str(int(r)) for r in rows[out][:20])}{', ...' if len(out) > 20 else ''} "
+            f"of {source}: their position residual exceeded {threshold:g} robust standard deviations; refitted on the other {len(lengths)}",
+            *notes,
+        ]
     ident = lambda e: e - N @ (N.T @ e)  # the identifiable part
     unidentifiable = (  # the parameters this calibration could not identify: no finite standard error
         tuple(n for n, se in zip(PARAM_NAMES, result.standard_errors) if not np.isfinite(se)),
@@ -353,7 +385,7 @@ def _calibrate_run(
         "the platform joints along Z' with L_OE; L_m with the joints' radii); the value is its identifiable part",
     )
     notes = [*notes, *diagnosis(result, nominal, ident(result.dE - nominal.errors))]
-    metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message}
+    metrics = {**result.summary(), "n_validation": 0 if validation is None else len(validation[0]), "message": result.message, "n_outliers": len(out)}
     identifiable = len(PARAM_NAMES) - N.shape[1]  # what end-effector poses can identify at best (two exact symmetries)
     metrics["rank_deficit"] = identifiable - result.rank
     verdict = predicted_verdict(result, nominal, workspace, measured)
@@ -371,7 +403,7 @@ def _calibrate_run(
         ]
     if notes or result.notes:
         metrics["notes"] = "\n".join([*notes, *result.notes])
-    arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured}
+    arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured, "outlier_rows": rows[out]}
     if true is not None:
         after = true.errors - result.dE
         metrics["error_rms_before"] = float(np.sqrt(np.mean(ident(true.errors - nominal.errors) ** 2)))

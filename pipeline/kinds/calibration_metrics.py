@@ -76,6 +76,12 @@ METRICS = (
         "(unitless); the poses predicted over",
         no_interval="the verdict's inputs, of one calibration",
     ),
+    MetricRow(
+        "n_outliers",
+        r"n_outliers",
+        COUNT,
+        "poses dropped by calibration.outlier_threshold before the fit was repeated (their file rows in the notes and arrays.npz)",
+    ),
     MetricRow("method, message", r"method|message", TEXT, "the method that ran; what it said when it stopped"),
     MetricRow("n_validation", r"n_validation", COUNT, "held-out poses"),
     MetricRow("registration_distance_mm", r"registration_distance_mm", MM, "distance from the tracker to the identified base origin"),

@@ -153,3 +153,18 @@ def diagnosis(result: Any, start: Any, identified: np.ndarray) -> list:
             "geometry (give its own with --geometry or [geometry] file); else check the measurements for an offset, wrong units or the wrong frame"
         )
     return notes
+
+
+#: The median of the norm of a 3-D standard normal vector (a chi distribution of 3 degrees of freedom).
+CHI3_MEDIAN = 1.5381722
+
+
+def outliers(geometry: Any, lengths: np.ndarray, measured: np.ndarray, threshold: float) -> np.ndarray:
+    """The rows of ``measured`` whose position residual from ``geometry`` exceeds ``threshold``
+    robust standard deviations, the worst first: ``|e_k| / s`` with ``s = median |e| / CHI3_MEDIAN`` the
+    per-component noise the residuals themselves give (robust to the outliers)."""
+    model, ok = forward_kinematics(geometry, lengths, measured)
+    e = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.inf)
+    s = float(np.median(e[np.isfinite(e)])) / CHI3_MEDIAN if np.isfinite(e).any() else 0.0
+    over = np.flatnonzero(e > threshold * s) if s > 0 else np.flatnonzero(~ok)
+    return over[np.argsort(-e[over], kind="stable")]  # the worst first
