@@ -157,7 +157,11 @@ def read_measurements(path: PathLike) -> tuple[np.ndarray, np.ndarray, pd.DataFr
         non-finite values, non-positive lengths, non-unit quaternions; the
         message names the file, the column and the row.
     """
-    data, frame = read_table(path, COLUMNS, "measurement")
+    note = (
+        "lengths in mm, unit quaternion q0..q3; a laser tracker's file (pose, r1..r3, target, x, y, z) calibrates with "
+        "[calibration] frame = 'tracker' and its targets: ucr3 run a config like experiments/tracker_calibration.toml"
+    )
+    data, frame = read_table(path, COLUMNS, "measurement", note=note)
     lengths = np.stack([data[c] for c in LENGTH_COLUMNS], axis=-1)
     if np.any(lengths <= 0):
         row, col = np.argwhere(lengths <= 0)[0]
