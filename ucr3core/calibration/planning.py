@@ -59,10 +59,22 @@ def plan_poses(
 
     Parameters
     ----------
+    geometry : Geometry
+        The geometry the poses are of (the nominal one, before calibrating).
+    candidates : array-like, shape (M, 7)
+        Poses that can be measured (a workspace sample), mm and unit quaternions, base frame.
+    workspace : array-like, shape (W, 7)
+        Poses where the robot will work: the prediction is over them.
+    n : int
+        Poses to choose, 1 to M.
     noise : (float, float)
         The measurement noise: position (mm) and each quaternion component.
     n_random, rng
         Random sets of ``n`` candidates to compare with (:attr:`PosePlan.random_rms_position`).
+
+    Returns
+    -------
+    PosePlan
     """
     candidates, workspace = np.asarray(candidates, dtype=float), np.asarray(workspace, dtype=float)
     if not 1 <= int(n) <= len(candidates):

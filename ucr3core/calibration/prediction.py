@@ -91,8 +91,25 @@ def predict_target_accuracy(
     over ``poses``, in the tracker frame (what the tracker measures: the registration's and the
     structure's uncertainties, which trade off in the base frame, cancel there), from the
     ``covariance`` (P, P) of all the extended parameters (:attr:`TrackerCalibration.covariance`).
-    Each pose's error is the RMS over its targets; ``correction`` (23,): the structure's identified
-    errors minus the start's. The orientation is not predicted (0)."""
+    Each pose's error is the RMS over its targets. The orientation is not predicted (0).
+
+    Parameters
+    ----------
+    geometry : Geometry
+        The calibrated structure.
+    setup : TrackerSetup
+        Its registration and target offsets.
+    covariance : array-like, shape (P, P)
+        Covariance of all its identified parameters (:func:`~ucr3core.tracker_parameter_names` order), mm^2 and rad^2.
+    poses : array-like, shape (M, 7)
+        Poses of ``geometry`` over the workspace, base frame.
+    correction : array-like, shape (23,), optional
+        The structure's identified errors minus the start's, mm.
+
+    Returns
+    -------
+    WorkspacePrediction
+    """
     from .tracker_model import tracker_jacobian
 
     C = np.asarray(covariance, dtype=float)
