@@ -46,7 +46,7 @@ from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOut
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
 from .calibration_metrics import METRICS
-from .calibration_verdict import diagnosis, outliers, predicted_verdict, tracker_verdict
+from .calibration_verdict import diagnosis, drop_outliers, predicted_verdict, tracker_verdict
 from .calibration_views import joint_shift, tracker_view
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 
@@ -62,8 +62,6 @@ ANY_MM = Interval(-1000, 1000)  # a target's offset from E, mm
 SEED_VALUE = Interval(0, 2**63 - 1, integer=True)
 #: An outlier threshold, in robust standard deviations of the position residual (2 would drop good poses).
 OUTLIER_RANGE = Interval(2.0, 1e6)
-#: The outlier rule drops at most this share of the fitted poses (beyond, the data or the model are wrong, not a few rows).
-MAX_OUTLIER_SHARE = 0.1
 
 
 #: The measurement frames of ``calibration.frame``.
@@ -357,15 +355,10 @@ def _calibrate_run(
     rows = np.arange(1, len(lengths) + 1) if rows is None else np.asarray(rows)
     threshold = c.outlier_threshold
     result = calibrate(nominal, lengths, measured, method=c.method, validation=validation, callback=None if threshold is not None else record, **options)
-    dropped: list[int] = []  # indices into the fitted poses, one at a time: the worst, then refit (an outlier pulls the first fit to others)
-    while threshold is not None and len(dropped) < MAX_OUTLIER_SHARE * len(rows):
-        kept = np.setdiff1d(np.arange(len(rows)), dropped)
-        worst = outliers(result.geometry, lengths[kept], measured[kept], threshold)
-        if not len(worst) or len(kept) - 1 < MIN_CALIBRATION_POSES:
-            break
-        dropped.append(int(kept[worst[0]]))
-        kept = np.setdiff1d(np.arange(len(rows)), dropped)
-        result = calibrate(nominal, lengths[kept], measured[kept], method=c.method, validation=validation, **options)
+    dropped: list[int] = []
+    if threshold is not None:
+        fit = lambda keep: calibrate(nominal, lengths[keep], measured[keep], method=c.method, validation=validation, **options)  # noqa: E731
+        result, dropped = drop_outliers(fit, result, lengths, measured, threshold, minimum=MIN_CALIBRATION_POSES)
     if threshold is not None:
         kept = np.setdiff1d(np.arange(len(rows)), dropped)
         lengths, measured = lengths[kept], measured[kept]

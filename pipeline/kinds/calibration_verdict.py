@@ -168,3 +168,26 @@ def outliers(geometry: Any, lengths: np.ndarray, measured: np.ndarray, threshold
     s = float(np.median(e[np.isfinite(e)])) / CHI3_MEDIAN if np.isfinite(e).any() else 0.0
     over = np.flatnonzero(e > threshold * s) if s > 0 else np.flatnonzero(~ok)
     return over[np.argsort(-e[over], kind="stable")]  # the worst first
+
+
+#: The outlier rule drops at most this share of the fitted poses (beyond, the data or the model are wrong, not a few rows).
+MAX_OUTLIER_SHARE = 0.1
+
+
+def drop_outliers(
+    fit: Callable[[np.ndarray], Any], first: Any, lengths: np.ndarray, measured: np.ndarray, threshold: float, *, minimum: int
+) -> tuple[Any, list]:
+    """The outlier rule (``calibration.outlier_threshold``): from the ``first`` fit, drop the
+    worst pose beyond ``threshold`` robust standard deviations (:func:`outliers`) and refit,
+    ``fit(kept indices)``, one pose at a time (an outlier pulls a fit toward itself, so that good
+    poses look bad beside it), until none is left, :data:`MAX_OUTLIER_SHARE` of the poses are
+    gone, or ``minimum`` would not remain: ``(the fit that stands, dropped indices in order)``."""
+    result, dropped = first, list[int]()
+    while len(dropped) < MAX_OUTLIER_SHARE * len(lengths):
+        kept = np.setdiff1d(np.arange(len(lengths)), dropped)
+        worst = outliers(result.geometry, lengths[kept], measured[kept], threshold)
+        if not len(worst) or len(kept) - 1 < minimum:
+            break
+        dropped.append(int(kept[worst[0]]))
+        result = fit(np.setdiff1d(np.arange(len(lengths)), dropped))
+    return result, dropped
