@@ -13,15 +13,10 @@ import time
 
 import numpy as np
 
+from benchmarks.bench_prediction import fresh_rms
 from benchmarks.machine import machine_line
 from pipeline.kinds.calibration_verdict import drop_outliers
-from ucr3core import Geometry, Workspace, calibrate, forward_kinematics, simulate_measurements
-
-
-def fresh_rms(result, true, fresh) -> float:
-    truth, _ = forward_kinematics(true, fresh.lengths, fresh.poses)
-    poses, ok = forward_kinematics(result.geometry, fresh.lengths, fresh.poses)
-    return float(np.sqrt(np.mean(np.sum((poses[ok, :3] - truth[ok, :3]) ** 2, axis=1))))
+from ucr3core import Geometry, Workspace, calibrate, simulate_measurements
 
 
 def main(argv=None):

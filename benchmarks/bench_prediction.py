@@ -37,6 +37,14 @@ def dataset(seed: int, n_poses: int, region: bool):
     return true, lengths[ok], measured[ok]
 
 
+def fresh_rms(result, true, fresh) -> float:
+    """The RMS position error of a calibration ``result`` at the ``fresh`` workspace poses (a
+    sample) against the ``true`` robot, mm (poses where the calibrated model does not assemble left out)."""
+    truth, _ = forward_kinematics(true, fresh.lengths, fresh.poses)
+    poses, ok = forward_kinematics(result.geometry, fresh.lengths, fresh.poses)
+    return float(np.sqrt(np.mean(np.sum((poses[ok, :3] - truth[ok, :3]) ** 2, axis=1))))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--datasets", type=int, default=20)
@@ -56,10 +64,9 @@ def main(argv=None):
             except ValueError:  # the fit left the mechanism: no prediction, not trustworthy
                 failed += 1
                 continue
-            truth, _ = forward_kinematics(true, fresh.lengths, fresh.poses)
             poses, ok = forward_kinematics(result.geometry, fresh.lengths, fresh.poses)
             p = predict_accuracy(result.geometry, result.covariance, poses[ok], result.dE - nominal.errors)
-            measured_rms = float(np.sqrt(np.mean(np.sum((poses[ok, :3] - truth[ok, :3]) ** 2, axis=1))))
+            measured_rms = fresh_rms(result, true, fresh)
             inside += p.rms_position_ci[0] <= measured_rms <= p.rms_position_ci[1]
             ratios.append(measured_rms / p.rms_position)
             trusted += bool(

@@ -144,6 +144,9 @@ def test_measurements_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, 
     assert main(args) == 0  # its own plan again
     out.write_text("r1,r2\n1,2\n")
     assert main(args) == 2 and "did not write" in capsys.readouterr().err
+    data = ROOT / "experiments" / "data" / "robot_measurements.csv"  # a file the config names is an input: never replaced, --force or not
+    before = data.read_bytes()
+    assert main([*args[:-1], str(data), "--force"]) == 2 and "names an input" in capsys.readouterr().err and data.read_bytes() == before
 
 
 def test_an_outlier_is_named_and_dropped_by_the_outlier_rule(tmp_path, capsys):
@@ -167,3 +170,21 @@ def test_an_outlier_is_named_and_dropped_by_the_outlier_rule(tmp_path, capsys):
     assert ruled["n_outliers"] == 1 and "rows 8 of" in ruled["notes"] and ruled["fit_rms_position"] < 0.02
     with np.load(next((tmp_path / "logsTrue" / "out").glob("out-*")) / "arrays.npz") as f:
         assert f["outlier_rows"].tolist() == [8]
+
+
+def test_the_prediction_and_its_interval_halve_with_four_times_the_poses():
+    """Measured at 4 x the poses (Sobol, the default sampling), the predicted workspace RMS and
+    the width of its interval fall as 1 / sqrt(N): by about half."""
+    nominal = Geometry.paper(1.36)
+    true = nominal.perturbed(nominal.tolerances * np.random.default_rng(3).uniform(-1, 1, 23))
+    workspace = Workspace().sample(nominal, 512, rng=20110)
+    got = []
+    for n in (60, 240):
+        s = Workspace().sample(nominal, n, rng=5)
+        measured, ok = simulate_measurements(true, s.lengths, 0.01, 1e-5, rng=np.random.default_rng(6), guess=s.poses)
+        result = calibrate(nominal, s.lengths[ok], measured[ok], method="lm")
+        poses, fine = forward_kinematics(result.geometry, workspace.lengths, workspace.poses)
+        p = predict_accuracy(result.geometry, result.covariance, poses[fine], result.dE - nominal.errors)
+        got.append((p.rms_position, p.rms_position_ci[1] - p.rms_position_ci[0]))
+    (rms_a, width_a), (rms_b, width_b) = got
+    assert 0.4 < rms_b / rms_a < 0.6 and 0.4 < width_b / width_a < 0.6

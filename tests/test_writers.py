@@ -35,6 +35,20 @@ def _inputs(folder: pathlib.Path) -> dict:
     return {name: folder / name for name in ("robot.csv", "controller.csv", "tracker.csv", "j.unmatched.csv")}
 
 
+@contextlib.contextmanager
+def _inputs_here():
+    """The inputs (:func:`_inputs`) in a fresh temporary folder, made the current one for the
+    block (hypothesis runs many examples in one test: no function-scoped fixture)."""
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:
+        inputs = _inputs(pathlib.Path(tmp))
+        os.chdir(tmp)
+        try:
+            yield inputs
+        finally:
+            os.chdir(here)
+
+
 def _spelled(path: pathlib.Path, how: str) -> str:
     """``path`` (in the current folder) spelled ``how``; a link is made beside it."""
     if how == "name":
@@ -68,30 +82,23 @@ VERBS = {
 def test_no_writing_verb_writes_over_an_input_however_spelled(verb, pick, how, force, capsys):
     """An output (or its sidecar) that is one of the verb's inputs, however spelled, is refused
     before anything is written, ``--force`` or not: every input stays byte-identical."""
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = pathlib.Path(tmp)
-        inputs = _inputs(folder)
-        here = os.getcwd()
-        os.chdir(folder)
-        try:
-            own = VERBS[verb]
-            target = inputs[own[pick % len(own)]]
-            out = _spelled(target, how)
-            before = _digests(inputs.values())
-            extra = ["--force"] if force else []
-            if verb == "calibrate":
-                code = main(["calibrate", "robot.csv", "--out", out, "--logs", "logs", *extra])
-            elif verb == "join":
-                code = main(["measurements", "join", "tracker.csv", "controller.csv", "--out", out, *extra])
-            else:  # OUT whose OUT.unmatched.csv is the tracker log (spelled as drawn), or OUT the controller log
-                named = out[: -len(".unmatched.csv")] + ".csv" if out.endswith(".unmatched.csv") else out
-                if how in ("symlink", "hardlink") and target.name == "j.unmatched.csv":  # the sidecar of a link's name: that name's
-                    named = "j.csv"
-                code = main(["measurements", "join", out if target.name == "j.unmatched.csv" else "j.unmatched.csv", "controller.csv", "--out", named, *extra])
-            assert _digests(inputs.values()) == before, (verb, target.name, how, force)
-            assert code == 2 and "names an input" in capsys.readouterr().err
-        finally:
-            os.chdir(here)
+    with _inputs_here() as inputs:
+        own = VERBS[verb]
+        target = inputs[own[pick % len(own)]]
+        out = _spelled(target, how)
+        before = _digests(inputs.values())
+        extra = ["--force"] if force else []
+        if verb == "calibrate":
+            code = main(["calibrate", "robot.csv", "--out", out, "--logs", "logs", *extra])
+        elif verb == "join":
+            code = main(["measurements", "join", "tracker.csv", "controller.csv", "--out", out, *extra])
+        else:  # OUT whose OUT.unmatched.csv is the tracker log (spelled as drawn), or OUT the controller log
+            named = out[: -len(".unmatched.csv")] + ".csv" if out.endswith(".unmatched.csv") else out
+            if how in ("symlink", "hardlink") and target.name == "j.unmatched.csv":  # the sidecar of a link's name: that name's
+                named = "j.csv"
+            code = main(["measurements", "join", out if target.name == "j.unmatched.csv" else "j.unmatched.csv", "controller.csv", "--out", named, *extra])
+        assert _digests(inputs.values()) == before, (verb, target.name, how, force)
+        assert code == 2 and "names an input" in capsys.readouterr().err
 
 
 @settings(max_examples=10, deadline=None)
@@ -101,19 +108,12 @@ def test_the_simulator_never_writes_over_a_file_it_did_not_write(how, force):
     however spelled, is refused without --force; with it, only OUT and OUT.truth.json change."""
     from pipeline.io.simulate import main as simulate
 
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = pathlib.Path(tmp)
-        inputs = _inputs(folder)
-        here = os.getcwd()
-        os.chdir(folder)
-        try:
-            out = _spelled(inputs["robot.csv"], how)
-            others = [p for p in inputs.values() if p.name != "robot.csv"]
-            before, mine = _digests(others), _digests([inputs["robot.csv"]])
-            with contextlib.suppress(SystemExit):
-                simulate([out, "--poses", "8", *(["--force"] if force else [])])
-            assert _digests(others) == before
-            if not force:
-                assert _digests([inputs["robot.csv"]]) == mine
-        finally:
-            os.chdir(here)
+    with _inputs_here() as inputs:
+        out = _spelled(inputs["robot.csv"], how)
+        others = [p for p in inputs.values() if p.name != "robot.csv"]
+        before, mine = _digests(others), _digests([inputs["robot.csv"]])
+        with contextlib.suppress(SystemExit):
+            simulate([out, "--poses", "8", *(["--force"] if force else [])])
+        assert _digests(others) == before
+        if not force:
+            assert _digests([inputs["robot.csv"]]) == mine

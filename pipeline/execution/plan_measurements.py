@@ -46,13 +46,14 @@ def plan_measurements(config: PathLike, n: int, out: PathLike, *, pool: int = 20
     from ..config import load_campaign
 
     config = pathlib.Path(config)
-    out = check_output(out, [config], "--out", replaceable=lambda p: first_line(p) == PLAN_HEADER, force=force)
     if pathlib.Path(out).suffix.lower() != ".csv":
         raise ValueError(f"The '--out' option must name a .csv file; got {str(out)!r}")
     if not 1 <= n <= pool:
         raise ValueError(f"The '--poses' option must be in [1, {pool}] (the --pool of candidates); got {n}")
     cfg = load_campaign(config).runs()[0].config
     section = cfg.sections.get("calibration")
+    inputs = [config, cfg.geometry.file, cfg.workspace.poses, getattr(section, "measurements", None)]  # the files it names are inputs too
+    out = check_output(out, inputs, "--out", replaceable=lambda p: first_line(p) == PLAN_HEADER, force=force)
     if section is not None and section.frame == "tracker":
         raise ValueError(
             "The experiment file's [calibration] frame = 'tracker': measurements plan chooses base-frame poses (x_E .. q3); a tracker's plan is not built yet"

@@ -290,7 +290,7 @@ class Catalog:
         ``result.json`` no longer reads as its complete record reads as ``damaged`` (``ucr3
         verify`` then checks it), one made by another numerical core (:mod:`.fingerprint`) as
         ``stale``."""
-        from .store import read_result
+        from .store import records_complete
 
         where = [(c, v) for c, v in (("campaign", campaign), ("run_id", run_id)) if v]
         sql = "SELECT * FROM runs" + (" WHERE " + " AND ".join(f"{c} = ?" for c, _ in where) if where else "") + " ORDER BY campaign, run_index"
@@ -309,7 +309,7 @@ class Catalog:
             d["params"] = _decoded(d["params"], dict)
             d["metrics"] = _decoded(d["metrics"], dict)
             d["path"] = str(path)  # where it is, wherever `ucr3 run` was started
-            if d["status"] == "complete" and (read_result(path) or {}).get("run_id") != d["run_id"]:  # its folder says otherwise
+            if d["status"] == "complete" and not records_complete(path, d["run_id"]):  # its folder says otherwise
                 d["status"] = "damaged"
             if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
                 d["status"] = "stale"

@@ -125,6 +125,12 @@ def result_damage(run_dir) -> str | None:
     return result_problem(result)
 
 
+def records_complete(run_dir, run_id) -> bool:
+    """Whether the folder's ``result.json`` reads as the complete record of run ``run_id``: what
+    a catalog row or a results table saying complete must agree with (else the run is damaged)."""
+    return (read_result(run_dir) or {}).get("run_id") == run_id
+
+
 def is_complete(run_dir, spec):
     """A run is complete when its ``result.json`` says so for this config hash and
     every file it records is there with its recorded size (O(1) per run).

@@ -174,12 +174,12 @@ def _folder_status(logs_root: PathLike, campaign: str, run_id: object, status: o
     """``status`` of the results table, but ``damaged`` for a complete run whose folder's
     ``result.json`` no longer reads as its complete record (as ``ucr3 status`` says)."""
     from ..tracking.catalog import run_folder
-    from ..tracking.store import read_result
+    from ..tracking.store import records_complete
 
     if status != "complete":
         return status
     path = run_folder(logs_root, campaign, run_id)
-    return status if path is not None and (read_result(path) or {}).get("run_id") == run_id else "damaged"
+    return status if path is not None and records_complete(path, run_id) else "damaged"
 
 
 def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd.DataFrame:
