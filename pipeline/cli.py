@@ -12,6 +12,7 @@ import sys
 
 from ucr3core import METHODS
 
+from . import argtypes
 from .execution.states import RERUN, STATES, RunFailed
 from .io.calibrate import DEFAULT_METHOD
 from .io.files import default_logs, terminal_safe
@@ -48,11 +49,16 @@ def _calibrate(args):
         eta=args.eta,
         force=args.force,
         max_iter=args.max_iter,
+        frame=args.frame,
+        targets=dict(args.targets) if args.targets else None,
+        position_sigma=args.position_sigma,
     )
     for line in run.lines:
         print(line)
     print(f"run {run.run_dir.name}: logs in {run.run_dir} (ucr3 replay {run.run_dir.name})")
     print(f"wrote {run.geometry_file}")
+    if run.registration_file is not None:
+        print(f"wrote {run.registration_file}")
     return EXIT_OK if run.usable else EXIT_FAILED
 
 
@@ -69,48 +75,6 @@ def _plan(args):
     counts = {s: sum(r.state == s for r in rows) for s in STATES}
     print(f"{len(rows)} runs: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + f"; {sum(r.redo for r in rows)} to run (nothing written)")
     return EXIT_OK
-
-
-def _integer_in(interval_of):
-    """An option's type: an integer in the interval ``interval_of()`` gives, the range of the
-    file's key the option stands for, looked up when the option is parsed (so that parsing
-    loads nothing the option does not need)."""
-
-    def parse(text):
-        from .io.files import quoted
-
-        interval = interval_of()
-        try:
-            n = int(text)
-        except ValueError:
-            n = None
-        if n is None or n not in interval:
-            raise argparse.ArgumentTypeError(f"must be {interval.describe()}; got {quoted(text)}")
-        return n
-
-    return parse
-
-
-def _field_range(section, name):
-    """The interval of the field ``name`` of the run kind's section ``section`` (its constraint,
-    :mod:`pipeline.kinds.constraints`): asked of the kind, not retyped."""
-    import dataclasses
-
-    from .kinds import registry
-    from .kinds.constraints import constraint_of
-
-    config = next(k.config for k in registry.all_kinds() if k.section == section and k.config is not None)
-    return constraint_of(next(f for f in dataclasses.fields(config) if f.name == name)).interval
-
-
-def _n_jobs_range():
-    from .config.load import N_JOBS
-
-    return N_JOBS
-
-
-_jobs = _integer_in(_n_jobs_range)  # execution.n_jobs
-_max_iter = _integer_in(lambda: _field_range("calibration", "max_iter"))  # calibration.max_iter
 
 
 def _run(args):
@@ -307,30 +271,7 @@ def _verbs_that_compute(sub, LOGS):
     p.add_argument("--n-poses", type=int, default=4096, help="workspace poses for Fig. 3 (default: 4096)")
     p.add_argument("--seed", type=int, default=0, help="seed of the Sobol workspace sample (default: 0)")
     p.set_defaults(func=_paper)
-    c = sub.add_parser(
-        "calibrate",
-        help="calibrate from a measurement file and write the calibrated geometry",
-        description="Identify the 23 parameter errors from a CSV or Parquet file with columns r1, r2, r3 "
-        "(commanded lengths, mm), x_E, y_E, z_E (mm) and q0, q1, q2, q3 (unit quaternion); hold out a "
-        "fraction of the poses for validation; write the calibrated geometry as JSON.",
-    )
-    c.add_argument("measurements", help="measurement file (.csv or .parquet)")
-    c.add_argument("--out", help="geometry file to write (default: <logs>/calibrate_<stem>/<stem>.geometry.json); never one of the inputs")
-    c.add_argument("--force", action="store_true", help="replace --out even when it is an existing file that ucr3 did not write")
-    c.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"solver (default: {DEFAULT_METHOD})")
-    c.add_argument("--holdout", type=float, default=0.2, help="fraction of poses held out for validation (default: 0.2)")
-    c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
-    c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
-    c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
-    c.add_argument(
-        "--max-iter",
-        type=_max_iter,
-        default=None,
-        metavar="N",
-        help="the solver's budget, 1 to 10000, as calibration.max_iter (default: 50): iterations of paper, 4 (23 + 1) residuals each for lm and map",
-    )
-    _logs_option(c, LOGS)  # where the calibration run is logged
-    c.set_defaults(func=_calibrate)
+    _calibrate_parser(sub, LOGS)
 
     r = sub.add_parser(
         "run",
@@ -341,7 +282,7 @@ def _verbs_that_compute(sub, LOGS):
     r.add_argument("config", help="experiment file (TOML), for instance experiments/tolerance_sweep.toml")
     _overrides_and_staleness(r)
     r.add_argument("--dry-run", action="store_true", help="list every run with its state and what would be done; write nothing (as 'ucr3 plan')")
-    r.add_argument("--jobs", type=_jobs, default=None, help="parallel workers, 1 to 1024 (default: the file's execution.n_jobs, 2)")
+    r.add_argument("--jobs", type=argtypes.jobs, default=None, help="parallel workers, 1 to 1024 (default: the file's execution.n_jobs, 2)")
     _logs_option(r, LOGS)
     r.add_argument("--backend", choices=BACKENDS, default=None, help=f"joblib backend (default: the file's, {DEFAULT_BACKEND})")
     r.add_argument("--scheduler", default=None, help="Dask scheduler address with --backend dask (tcp://host:port)")
@@ -390,6 +331,46 @@ def _verbs_that_compute(sub, LOGS):
     mp.add_argument("--seed", type=int, default=0, help="seed of the candidates (default 0)")
     mp.add_argument("--force", action="store_true", help="replace an existing file that is not a plan")
     mp.set_defaults(func=_measurements_plan)
+
+
+def _calibrate_parser(sub, LOGS):
+    """``ucr3 calibrate``: a measurement file (base frame or tracker) to a calibrated geometry file."""
+    c = sub.add_parser(
+        "calibrate",
+        help="calibrate from a measurement file and write the calibrated geometry",
+        description="Identify the 23 parameter errors from a CSV or Parquet file with columns r1, r2, r3 "
+        "(commanded lengths, mm), x_E, y_E, z_E (mm) and q0, q1, q2, q3 (unit quaternion); hold out a "
+        "fraction of the poses for validation; write the calibrated geometry as JSON. A tracker file "
+        "(columns pose, r1, r2, r3, target, x, y, z: one row per target observation, tracker frame) is "
+        "calibrated with the registration and the target offsets (give each target's offset with --targets); "
+        "its registration is written beside the geometry.",
+    )
+    c.add_argument("measurements", help="measurement file (.csv or .parquet)")
+    c.add_argument("--out", help="geometry file to write (default: <logs>/calibrate_<stem>/<stem>.geometry.json); never one of the inputs")
+    c.add_argument("--force", action="store_true", help="replace --out even when it is an existing file that ucr3 did not write")
+    c.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"solver (default: {DEFAULT_METHOD})")
+    c.add_argument("--holdout", type=float, default=0.2, help="fraction of poses held out for validation (default: 0.2)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the hold-out split (default: 0)")
+    c.add_argument("--geometry", help="start geometry file (default: the nominal design)")
+    c.add_argument("--eta", type=float, default=None, help="structure scale of the nominal start (default: 1.36)")
+    c.add_argument(
+        "--max-iter",
+        type=argtypes.max_iter,
+        default=None,
+        metavar="N",
+        help="the solver's budget, 1 to 10000, as calibration.max_iter (default: 50): iterations of paper, 4 (23 + 1) residuals each for lm and map",
+    )
+    c.add_argument("--frame", choices=("base", "tracker"), default=None, help="the file's frame (default: tracker when it has pose, target, x, y, z columns)")
+    c.add_argument(
+        "--targets",
+        type=argtypes.target,
+        action="append",
+        metavar="NAME=X,Y,Z",
+        help="a tracker target's approximate offset from E, mm, platform frame (once per target, e.g. --targets T1=40,0,10)",
+    )
+    c.add_argument("--position-sigma", type=argtypes.positive, default=None, metavar="MM", help="a tracker file's position uncertainty, mm (default: 0.015)")
+    _logs_option(c, LOGS)  # where the calibration run is logged
+    c.set_defaults(func=_calibrate)
 
 
 def _verbs_that_read(sub, LOGS):

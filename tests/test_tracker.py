@@ -174,12 +174,9 @@ BAD_TRACKER = [
     ('frame = "tracker"\ntarget_tolerance = 0\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.target_tolerance", "> 0"),
     ('frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "none for 'T2', 'T3'"),
     ('method = "paper"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.targets", "unless calibration.frame = 'tracker'"),
-    (  # a robust loss the tracker fit cannot honour (issue 40: accepted and ignored)
-        'frame = "tracker"\nmethod = "lm"\nloss = "huber"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n',
-        "calibration.loss",
-        "unless calibration.method = 'lm' with frame = 'base'",
-    ),
-    ('method = "paper"\nloss = "huber"\n', "calibration.loss", "unless calibration.method = 'lm'"),
+    ('method = "paper"\nloss = "huber"\n', "calibration.loss", "unless calibration.method = 'lm' or frame = 'tracker'"),
+    ('method = "map"\nloss = "cauchy"\n', "calibration.loss", "the base frame's paper and map fits have no robust loss"),
+    ('frame = "tracker"\nmethod = "lm"\nloss = "l2"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\n', "calibration.loss", "one of"),
     (  # a target declared but never measured (issue 39: accepted, its offset a parameter nothing tells)
         'frame = "tracker"\nmethod = "paper"\nmeasurements = "FILE"\n[calibration.targets]\nT1 = [40, 0, 10]\nT2 = [-20, 34.6, 10]\n'
         "T3 = [-20, -34.6, 10]\nT9 = [0, 0, 10]\n",
@@ -605,3 +602,92 @@ def test_measurements_join_keeps_a_probes_orientations(tmp_path, probe_file):
     joined = read_tracker_measurements(report.out)
     assert joined.probes == ("T3",) and report.n_matched == len(source.points)
     np.testing.assert_allclose(joined.orientations, source.orientations, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("loss", ["huber", "soft_l1", "cauchy", "arctan"])
+def test_the_robust_losses_are_scipys(loss):
+    """rho, rho' and rho'' of :func:`robust_loss` against scipy's own (private) implementations,
+    which ``least_squares`` uses on the base frame's fit."""
+    from scipy.optimize._lsq.least_squares import IMPLEMENTED_LOSSES
+
+    from ucr3core.calibration.robust import robust_loss
+
+    z = np.array([0.0, 0.3, 0.999, 1.0, 1.001, 4.0, 250.0])
+    theirs = np.empty((3, len(z)))
+    IMPLEMENTED_LOSSES[loss](z, theirs, cost_only=False)
+    np.testing.assert_allclose(np.stack(robust_loss(z, loss)), theirs, rtol=1e-14, atol=1e-15)
+    with pytest.raises(ValueError, match="'loss'"):
+        robust_loss(z, "l1")
+
+
+def _shipped_fit(moved_mm: float = 0.0):
+    """The shipped tracker file's first 80 poses (one observation, row 18, moved by ``moved_mm``
+    along x) with its registered start, and the held-out RMS distance of a calibration."""
+    import json
+
+    from pipeline.io.measurements import read_tracker_measurements
+
+    data = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    truth = json.loads((ROOT / "experiments" / "data" / "tracker_measurements.truth.json").read_text())
+    nominal = Geometry.paper(1.36)
+    fit = data.pose_index < 80
+    pi, ti, points = data.pose_index[fit], data.target_index[fit], data.points[fit].copy()
+    points[17, 0] += moved_mm
+    offsets = np.array([truth["nominal_offsets_mm"][t] for t in data.targets])
+    start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), data.lengths[:80], pi, ti, points)
+
+    def calibrated(**options):
+        cal = calibrate_tracker(nominal, start, data.lengths[:80], pi, ti, points, sigma=0.015, **options)
+        predicted = predict_target_points(cal.geometry, data.lengths, cal.setup)[0][data.pose_index[~fit], data.target_index[~fit]]
+        return cal, float(np.sqrt(np.mean(np.sum((predicted - data.points[~fit]) ** 2, axis=1))))
+
+    return calibrated
+
+
+@pytest.mark.parametrize("method", ["paper", "lm", "map"])
+def test_a_robust_loss_resists_an_outlier_on_the_tracker_path(method):
+    """One of 240 observations moved by 5 mm (issue 40, item 3): the least-squares fit is pulled
+    off (held-out RMS distance more than 1.3 x the clean data's), each robust loss holds it within
+    1.05 x; on the clean data a robust loss moves it by less than 5 %; every fit converges."""
+    clean, moved = _shipped_fit(), _shipped_fit(5.0)
+    _, reference = clean()
+    plain, pulled = moved()
+    assert plain.converged and pulled > 1.3 * reference
+    for loss in ("huber", "soft_l1", "cauchy"):
+        cal, held = moved(method=method, loss=loss, max_iter=60)
+        assert cal.converged and held < 1.05 * reference, (loss, held, reference)
+        assert cal.rank == plain.rank and np.isfinite(cal.rms_after)
+        cal, held = clean(method=method, loss=loss, max_iter=60)
+        assert cal.converged and abs(held - reference) < 0.05 * reference, (loss, held, reference)
+    with pytest.raises(ValueError, match="'loss'"):
+        moved(method=method, loss="l2")
+
+
+def test_an_undamped_first_step_that_leaves_the_mechanism_is_halved(tmp_path):
+    """A simulated tracker file (128 poses, seed 104) whose first full Gauss-Newton step from the
+    rigid registration leaves the mechanism at a few poses near the workspace's edge (the paper's
+    and map's fits raised there): the step is halved; the paper's method ends at lm's fit (to
+    1e-6 mm), map (with its prior) within 1 % of it."""
+    import json
+
+    from pipeline.io.measurements import read_tracker_measurements
+    from pipeline.io.simulate import simulate_tracker_file
+
+    path = simulate_tracker_file(tmp_path / "t.csv", 128, seed=104)
+    data = read_tracker_measurements(path)
+    truth = json.loads(path.with_name("t.truth.json").read_text())
+    nominal = Geometry.paper(1.36)
+    offsets = np.array([truth["nominal_offsets_mm"][t] for t in data.targets])
+    args = (data.lengths, data.pose_index, data.target_index, data.points)
+    start = register_tracker(nominal, TrackerSetup.identity(offsets, data.targets), *args)
+    from ucr3core.calibration.reduced import truncated_lstsq
+    from ucr3core.calibration.tracker import tracker_system
+
+    system = tracker_system(nominal, data.lengths, start, *args[1:], np.full(len(data.points), 0.015))[0]
+    step = truncated_lstsq(system.R, system.qtr)[0]  # the full first step
+    _, _, ok = predict_target_points(nominal.perturbed(step[:23]), data.lengths, start.stepped(step[23:]))
+    assert 0 < np.count_nonzero(~ok) < 10  # leaves the mechanism at a few poses
+    lm = calibrate_tracker(nominal, start, *args, sigma=0.015, method="lm")
+    for method in ("paper", "map"):
+        cal = calibrate_tracker(nominal, start, *args, sigma=0.015, method=method)
+        assert cal.converged and abs(cal.rms_after - lm.rms_after) < (1e-6 if method == "paper" else 0.01 * lm.rms_after), (method, cal.rms_after)

@@ -2,6 +2,7 @@
 item 1): poses from a small region fit to the noise floor and still leave the robot millimetres
 off over the workspace, and the verdict says so; good data stay trustworthy."""
 
+import json
 import pathlib
 
 import numpy as np
@@ -84,9 +85,11 @@ def test_good_data_stay_trustworthy(tmp_path, capsys):
 @pytest.mark.parametrize("experiment", ["robot_calibration", "tracker_calibration"])
 def test_a_calibration_exports_the_calibrated_robot_and_it_round_trips(tmp_path, capsys, experiment):
     """``ucr3 show RUN --export DIR`` of a calibration run (issue 40, item 5; it exited 2): the
-    calibrated geometry file loads back to the run's identified errors exactly and gives its
-    poses; parameters.csv holds them with their standard errors; a tracker run adds its
-    registration and target offsets; ``ucr3 show`` prints the parameters; a second export
+    calibrated geometry file loads back to the run's identified errors exactly and reproduces the
+    run's figures from the exported files alone (the fit residual; a tracker run's held-out
+    target points, with its exported registration and target offsets); parameters.csv holds
+    them with their standard errors and those of their identifiable parts; compensation.csv's
+    corrected commands reach its targets; ``ucr3 show`` prints the parameters; a second export
     replaces the first, a user's file of those names is refused."""
     import json
 
@@ -105,17 +108,77 @@ def test_a_calibration_exports_the_calibrated_robot_and_it_round_trips(tmp_path,
     np.testing.assert_array_equal(geometry.errors, dE)
     table = pd.read_csv(out / "parameters.csv")
     np.testing.assert_array_equal(table["identified_mm"].to_numpy(), dE)
-    poses, ok = forward_kinematics(geometry, lengths)
-    assert ok.all()
-    if experiment == "tracker_calibration":
+    assert np.isfinite(table["identifiable_part_standard_error_mm"]).all()  # every parameter's identifiable part has one
+    identified = table["standard_error_mm"].notna()
+    np.testing.assert_allclose(table["identifiable_part_standard_error_mm"][identified], table["standard_error_mm"][identified], rtol=1e-9)
+    metrics = json.loads((run / "result.json").read_text())["metrics"]
+    if experiment == "tracker_calibration":  # the run's held-out prediction, from the exported files alone
+        from pipeline.io.measurements import read_tracker_measurements
+        from ucr3core import TrackerSetup, matrix_from_quaternion, predict_target_points, split_holdout
+
         reg = json.loads((out / "registration.json").read_text())
         with np.load(run / "arrays.npz") as f:
             np.testing.assert_allclose(np.array(reg["registration"]["matrix"])[:3, 3], f["registration_translation"], rtol=0, atol=1e-12)
         assert sorted(reg["target_offsets_mm"]) == ["T1", "T2", "T3"]
+        assert len(reg["standard_errors_of_identifiable_parts"]["target_offsets_mm"]["T1"]) == 3
+        data = read_tracker_measurements(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+        setup = TrackerSetup(
+            matrix_from_quaternion(np.array(reg["registration"]["quaternion_q0_q3"])),
+            np.array(reg["registration"]["translation_mm"]),
+            np.array([reg["target_offsets_mm"][t] for t in data.targets]),
+            data.targets,
+        )
+        held = ~np.isin(data.pose_index, split_holdout(100, 0.2, 0)[0])
+        predicted = predict_target_points(geometry, data.lengths, setup)[0][data.pose_index[held], data.target_index[held]]
+        rms = np.sqrt(np.mean(np.sum((predicted - data.points[held]) ** 2, axis=1)))
+        assert rms == pytest.approx(metrics["after_rms_position"], rel=1e-6)
+    else:  # the run's fit residual, from the exported geometry alone
+        with np.load(run / "arrays.npz") as f:
+            measured = f["measured"]
+        poses, ok = forward_kinematics(geometry, lengths, measured)
+        assert ok.all()
+        rms = np.sqrt(np.mean(np.sum((poses[:, :3] - measured[:, :3]) ** 2, axis=1)))
+        assert rms == pytest.approx(metrics["fit_rms_position"], rel=1e-6)
+    compensation = pd.read_csv(out / "compensation.csv")  # over the run's workspace: the corrected commands reach the targets
+    assert len(compensation) == 512 and compensation["corrected_error_mm"].max() < 1e-6
+    assert compensation["uncorrected_error_mm"].median() > 100 * compensation["corrected_error_mm"].max()
     assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 0  # its own export again
     (out / "parameters.csv").write_text("my own table\n")
     assert main(["show", run.name, "--logs", str(logs), "--export", str(out)]) == 2
     assert "did not write" in capsys.readouterr().err and (out / "parameters.csv").read_text() == "my own table\n"
+
+
+def test_ucr3_calibrate_takes_a_tracker_file(tmp_path, capsys):
+    """``ucr3 calibrate TRACKER_FILE`` (issue 40, item 5: it refused the file): without the targets'
+    offsets it exits 2 naming ``--targets`` and the file's targets; with them it calibrates the
+    structure, the registration and the offsets (trustworthy on the shipped file, held-out error
+    within 1.5 x the noise floor), writes the geometry and the registration beside it, and names
+    both; ``--targets`` on a base-frame file exits 2."""
+    from pipeline.io.measurements import load_geometry
+
+    data = ROOT / "experiments" / "data" / "tracker_measurements.csv"
+    logs = tmp_path / "logs"
+    capsys.readouterr()
+    assert main(["calibrate", str(data), "--logs", str(logs)]) == 2
+    err = capsys.readouterr().err
+    assert "is a tracker file (targets T1, T2, T3)" in err and "--targets T1=X,Y,Z" in err
+    targets = ["--targets", "T1=40,0,10", "--targets", "T2=-20,34.641,10", "--targets", "T3=-20,-34.641,10"]
+    assert main(["calibrate", str(data), "--logs", str(logs), *targets]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("tracker calibration: converged") and "identified parameters" in printed and "registration (base to tracker)" in printed
+    folder = logs / "calibrate_tracker_measurements"
+    geometry, registration = folder / "tracker_measurements.geometry.json", folder / "tracker_measurements.registration.json"
+    assert f"wrote {geometry}" in printed and f"wrote {registration}" in printed
+    (run,) = folder.glob("calibrate_tracker_measurements-*")
+    metrics = json.loads((run / "result.json").read_text())["metrics"]
+    assert metrics["trustworthy"] and metrics["after_rms_position"] < 1.5 * 0.015 * np.sqrt(3)
+    with np.load(run / "arrays.npz") as f:
+        np.testing.assert_array_equal(load_geometry(geometry).errors, f["dE"])
+        np.testing.assert_array_equal(json.loads(registration.read_text())["registration"]["translation_mm"], f["registration_translation"])
+    assert main(["calibrate", str(data), "--logs", str(logs), *targets]) == 0  # its own files again
+    base = ROOT / "experiments" / "data" / "robot_measurements.csv"
+    assert main(["calibrate", str(base), "--logs", str(logs), "--targets", "T1=1,2,3"]) == 2
+    assert "apply to a tracker file" in capsys.readouterr().err
 
 
 def test_measurements_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, capsys):
@@ -168,8 +231,52 @@ def test_an_outlier_is_named_and_dropped_by_the_outlier_rule(tmp_path, capsys):
     plain, ruled = results[""], results["outlier_threshold = 5.0\n"]
     assert plain["n_outliers"] == 0 and plain["fit_rms_position"] > 3 * ruled["fit_rms_position"]
     assert ruled["n_outliers"] == 1 and "rows 8 of" in ruled["notes"] and ruled["fit_rms_position"] < 0.02
-    with np.load(next((tmp_path / "logsTrue" / "out").glob("out-*")) / "arrays.npz") as f:
+    run = next((tmp_path / "logsTrue" / "out").glob("out-*"))
+    with np.load(run / "arrays.npz") as f:
         assert f["outlier_rows"].tolist() == [8]
+    table = pd.read_csv(run / "outliers.csv")  # beside the run, recorded in its result
+    assert table["row"].tolist() == [8] and table["residual_mm"].iloc[0] == pytest.approx(2.0, abs=0.1) and table["robust_sd"].iloc[0] > 5
+    assert "outliers.csv" in json.loads((run / "result.json").read_text())["files"]
+    assert not list((tmp_path / "logsFalse" / "out").glob("out-*/outliers.csv"))  # none dropped: no table
+
+
+def test_the_tracker_path_takes_a_robust_loss_and_the_outlier_rule(tmp_path):
+    """The shipped tracker file with one fitted observation moved 5 mm (issue 40, item 3): the
+    plain fit's held-out error is pulled off; ``loss = "huber"`` (with lm, and with the paper's
+    method) and ``outlier_threshold = 5`` each bring it back to within 1.05 x the clean data's;
+    the rule names its file row (notes, ``n_outliers``, ``outliers.csv``) and drops nothing else."""
+    from ucr3core import split_holdout
+
+    shipped = ROOT / "experiments" / "tracker_calibration.toml"
+    frame = pd.read_csv(ROOT / "experiments" / "data" / "tracker_measurements.csv")
+    fitted_poses = pd.unique(frame["pose"])[split_holdout(100, 0.2, 0)[0]]  # the shipped config's split
+    index = int(np.flatnonzero(frame["pose"].isin(fitted_poses))[5])
+    moved = frame.copy()
+    moved.loc[index, "x"] += 5.0
+    for name, f in (("clean", frame), ("moved", moved)):
+        f.to_csv(tmp_path / f"{name}.csv", index=False, float_format="%.17g")
+    results = {}
+    cases = {"clean": ("clean", ""), "plain": ("moved", ""), "huber": ("moved", 'loss = "huber"\nmethod = "lm"\n')}
+    cases |= {"paper huber": ("moved", 'loss = "huber"\nmax_iter = 60\n'), "rule": ("moved", "outlier_threshold = 5.0\n")}
+    for case, (data, extra) in cases.items():
+        text = shipped.read_text().replace('measurements = "data/tracker_measurements.csv"', f'measurements = "{tmp_path / data}.csv"')
+        text = text.replace('method = "paper"\n', "").replace("[calibration]\n", "[calibration]\n" + extra, 1)
+        cfg = tmp_path / f"{case.replace(' ', '_')}.toml"
+        cfg.write_text(text.replace("[experiment]\n", '[experiment]\nname = "t"\n'))
+        logs = tmp_path / f"logs_{case.replace(' ', '_')}"
+        assert main(["run", str(cfg), "--logs", str(logs), "--quiet"]) in (0, 1)
+        results[case] = (pd.read_parquet(logs / "t" / "results.parquet").iloc[0], next((logs / "t").glob("t-*")))
+    reference = results["clean"][0]["after_rms_position"]
+    assert results["plain"][0]["after_rms_position"] > 1.2 * reference
+    for case in ("huber", "paper huber", "rule"):
+        row = results[case][0]
+        assert row["status"] == "complete" and row["converged"] and row["after_rms_position"] < 1.05 * reference, (case, row["after_rms_position"], reference)
+    row, run = results["rule"]
+    assert row["n_outliers"] == 1 and row["n_observations"] == 239 and f"rows {index + 1} of" in row["notes"]
+    table = pd.read_csv(run / "outliers.csv")
+    assert table[["row", "pose", "target"]].values.tolist() == [[index + 1, frame["pose"][index], frame["target"][index]]]
+    assert table["residual_mm"].iloc[0] == pytest.approx(5.0, abs=0.2)
+    assert results["huber"][0]["n_outliers"] == 0
 
 
 def test_the_prediction_and_its_interval_halve_with_four_times_the_poses():

@@ -31,7 +31,7 @@ from ..io.jsonio import write_json
 from ..kinds import registry
 from ..tracking.catalog import owner_alive
 from ..tracking.logger import RunLogger
-from ..tracking.store import ARRAYS_NAME, CONFIG_NAME, HISTORY_NAME, RUN_FILES, file_record
+from ..tracking.store import ARRAYS_NAME, CONFIG_NAME, EXTRA_RUN_FILES, HISTORY_NAME, RUN_FILES, file_record
 from .launchers import current_dask_task
 from .progress import ProgressObserver
 
@@ -142,14 +142,20 @@ def compute_run(
         write_json(scratch / HISTORY_NAME, output.history)
         with atomic_path(scratch / ARRAYS_NAME) as tmp, open(tmp, "wb") as f:
             np.savez_compressed(f, **output.arrays)
+        extra = sorted(output.files)
+        for name in extra:
+            if name not in EXTRA_RUN_FILES:
+                raise RuntimeError(f"the kind {spec.config.kind!r} returned a file {name!r}, not one of a run's files {list(RUN_FILES + EXTRA_RUN_FILES)}")
+            (scratch / name).write_bytes(output.files[name])
         finished = time.time()
-        total = sum((scratch / n).stat().st_size for n in RUN_FILES)
+        names = (*RUN_FILES, *extra)
+        total = sum((scratch / n).stat().st_size for n in names)
         if total > MAX_RUN_BYTES:  # checked before reading them into memory
             raise RuntimeError(
                 f"the run's files hold {total / 1024**2:.0f} MiB, more than the {MAX_RUN_BYTES / 1024**2:.0f} MiB a worker may hand "
                 "back to the parent (MAX_RUN_BYTES): make it smaller (fewer poses, samples or iterations) or split it"
             )
-        files = {n: (scratch / n).read_bytes() for n in RUN_FILES}
+        files = {n: (scratch / n).read_bytes() for n in names}
         result = {
             "status": "complete",
             "run_id": spec.run_id,

@@ -116,6 +116,25 @@ def _header(path: pathlib.Path, suffix: str, frame: pd.DataFrame) -> list[str]:
         return next(csv.reader(f), [])
 
 
+#: The columns that make a measurement file a tracker file (long format, one row per target observation).
+TRACKER_KEY_COLUMNS = ("pose", "target", "x", "y", "z")
+
+
+def measurement_frame(path: PathLike) -> str:
+    """``"tracker"`` when the measurement file's header has the tracker columns
+    (:data:`TRACKER_KEY_COLUMNS`), else ``"base"``: read from the header alone (a regular
+    ``.csv`` or ``.parquet`` file; anything else is ``"base"``, whose reader then says why)."""
+    path = pathlib.Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".csv", ".parquet", ".pq") or not is_regular(path):
+        return "base"
+    try:
+        names = set(_header(path, suffix, pd.DataFrame()))
+    except Exception:  # unreadable: the reader of either frame says why
+        return "base"
+    return "tracker" if set(TRACKER_KEY_COLUMNS) <= names else "base"
+
+
 def _check_header(path: pathlib.Path, names: list[str]) -> None:
     """MeasurementError for a column named twice (which one would be used?) or a column with
     no name (an index written by ``to_csv`` without ``index=False``: values of unknown meaning)."""

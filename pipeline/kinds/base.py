@@ -49,7 +49,9 @@ class RunOutput:
     ``history``: one dict per iteration (``iteration`` first, then scalars or
     arrays); ``arrays``: named arrays kept with the run; ``scene``: the
     geometry and the poses shown while the run computes; ``view``: what the
-    recording shows at the end (:class:`~pipeline.tracking.view.RunView`).
+    recording shows at the end (:class:`~pipeline.tracking.view.RunView`);
+    ``files``: further files of the run, ``{name: bytes}``, names of
+    :data:`~pipeline.tracking.store.EXTRA_RUN_FILES` (e.g. ``outliers.csv``).
     """
 
     metrics: dict
@@ -57,6 +59,7 @@ class RunOutput:
     arrays: dict = field(default_factory=dict)
     scene: dict = field(default_factory=dict)
     view: RunView | None = None
+    files: dict = field(default_factory=dict)
 
 
 class SectionChecker(Protocol):

@@ -46,8 +46,9 @@ from .base import ERROR_MM, WHEN_SET, Kind, NullObserver, Observer, Plot, RunOut
 from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
 from .calibration_metrics import METRICS
-from .calibration_verdict import diagnosis, drop_outliers, predicted_verdict, tracker_verdict
-from .calibration_views import joint_shift, tracker_view
+from .calibration_tracker import outlier_table, tracker_run
+from .calibration_verdict import CHI3_MEDIAN, diagnosis, drop_outliers, position_residuals, predicted_verdict
+from .calibration_views import joint_shift
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 
 #: Where a simulated calibration's poses come from, besides the core's observability indices.
@@ -146,8 +147,9 @@ class CalibrationKind(Kind):
             k["targets"][name] = [c.number(f"calibration.targets.{name}[{i}]", v, ANY_MM) for i, v in enumerate(offset)]
         k["targets"] = dict(sorted(k["targets"].items()))
         tracker = k["frame"] == "tracker"
-        if k["loss"] != "linear" and (tracker or k["method"] != "lm"):  # an option no fit of this run would honour is refused
-            c.fail("calibration.loss", "'linear' unless calibration.method = 'lm' with frame = 'base' (the one fit with a robust loss)", k["loss"])
+        if k["loss"] != "linear" and not tracker and k["method"] != "lm":  # an option no fit of this run would honour is refused
+            expected = "'linear' unless calibration.method = 'lm' or frame = 'tracker' (the base frame's paper and map fits have no robust loss)"
+            c.fail("calibration.loss", expected, k["loss"])
         if tracker:
             if k["measurements"] is None:
                 c.fail("calibration.measurements", "a tracker file with frame = 'tracker' (python -m pipeline.io.simulate OUT.csv --tracker makes one)", None)
@@ -208,7 +210,7 @@ class CalibrationKind(Kind):
         nominal = build_geometry(cfg.geometry)
         ws = build_workspace(cfg.workspace)
         if c.frame == "tracker":
-            return _tracker_run(c, nominal, observer, ws)
+            return tracker_run(c, nominal, observer, ws)
         if c.measurements is not None:
             lengths, measured, _ = read_measurements(c.measurements)
             fit, held = split_holdout(len(lengths), c.holdout, c.holdout_seed)
@@ -358,16 +360,20 @@ def _calibrate_run(
     dropped: list[int] = []
     if threshold is not None:
         fit = lambda keep: calibrate(nominal, lengths[keep], measured[keep], method=c.method, validation=validation, **options)  # noqa: E731
-        result, dropped = drop_outliers(fit, result, lengths, measured, threshold, minimum=MIN_CALIBRATION_POSES)
+        residuals = lambda r, kept: position_residuals(r.geometry, lengths[kept], measured[kept])  # noqa: E731
+        result, dropped = drop_outliers(fit, result, len(lengths), residuals, threshold, minimum=MIN_CALIBRATION_POSES)
+    out = np.array(sorted(dropped), dtype=int)
+    kept = np.setdiff1d(np.arange(len(rows)), dropped)
+    distance, spread = position_residuals(result.geometry, lengths[out], measured[out]), position_residuals(result.geometry, lengths[kept], measured[kept])
+    files = outlier_table({"row": rows[out], "residual_mm": distance, "robust_sd": distance / (np.median(spread) / CHI3_MEDIAN)})
     if threshold is not None:
-        kept = np.setdiff1d(np.arange(len(rows)), dropped)
         lengths, measured = lengths[kept], measured[kept]
         for h in result.history:  # the fit that stands: its iterations, logged
             record(h)
-    out = np.array(sorted(dropped), dtype=int)
     if len(out):
         notes = [
-            f"dropped {len(out)} outlier pose(s), rows {', '.join(str(int(r)) for r in rows[out][:20])}{', ...' if len(out) > 20 else ''} "
+            f"dropped {len(out)} outlier pose(s) (listed in outliers.csv), rows {', '.join(str(int(r)) for r in rows[out][:20])}"
+            f"{', ...' if len(out) > 20 else ''} "
             f"of {source}: their position residual exceeded {threshold:g} robust standard deviations; refitted on the other {len(lengths)}",
             *notes,
         ]
@@ -397,6 +403,8 @@ def _calibrate_run(
     if notes or result.notes:
         metrics["notes"] = "\n".join([*notes, *result.notes])
     arrays = {"dE": result.dE, "standard_errors": result.standard_errors, "lengths": lengths, "measured": measured, "outlier_rows": rows[out]}
+    if result.covariance is not None:
+        arrays["covariance"] = result.covariance
     if true is not None:
         after = true.errors - result.dE
         metrics["error_rms_before"] = float(np.sqrt(np.mean(ident(true.errors - nominal.errors) ** 2)))
@@ -427,124 +435,20 @@ def _calibrate_run(
             "symmetries of the 23 parameters (structural_null_space(): platform joints along Z' with L_OE; L_m with the joints' radii). " + bars_note
         ),
     )
-    return RunOutput(metrics, history, arrays, scene, view)
+    return RunOutput(metrics, history, arrays, scene, view, files=files)
 
 
-def _tracker_run(c: CalibrationConfig, nominal: Any, observer: Observer, workspace: Any = None) -> RunOutput:
-    """A calibration from a tracker file: the structure, the registration, the target offsets
-    (and the 6-DOF probes' mounts) identified together (:func:`ucr3core.calibration.tracker.calibrate_tracker`)
-    on the fitted poses; the held-out poses' target points (and probe orientations) predicted in
-    the tracker frame, before (the nominal structure, with the registration, the offsets and the
-    mounts fitted alone) and after."""
-    from ucr3core import N_PARAMS as N_STRUCTURE
-    from ucr3core import (
-        TrackerSetup,
-        held_out_errors,
-        known_null_directions,
-        predict_target_points,
-        register_tracker,
-        rotation_angle_deg,
-    )
-
-    data = tracker_data(c)
-    fit, held = split_holdout(len(data.lengths), c.holdout, c.holdout_seed)
-    remap = np.full(len(data.lengths), -1)
-    remap[fit] = np.arange(len(fit))
-    rows = remap[data.pose_index] >= 0
-    pi, ti, points = remap[data.pose_index[rows]], data.target_index[rows], data.points[rows]
-    q = None if data.orientations is None else data.orientations[rows]
-    sigma = c.position_sigma + c.position_sigma_per_m * np.linalg.norm(points, axis=1) / 1000.0
-    offsets = np.array([c.targets[t] for t in data.targets], dtype=float)
-    guess = TrackerSetup(np.eye(3), np.zeros(3), offsets, data.targets, data.probes, np.broadcast_to(np.eye(3), (len(data.probes), 3, 3)).copy())
-    start = register_tracker(nominal, guess, data.lengths[fit], pi, ti, points, q)
-    P = start.n_parameters
-    alone = np.arange(P) >= N_STRUCTURE  # the registration, the offsets and the mounts
-    options = {
-        "sigma": sigma,
-        "max_iter": c.max_iter,
-        "method": c.method,
-        "target_tolerance": c.target_tolerance,
-        "orientations": q,
-        "orientation_sigma": np.radians(c.orientation_sigma),
-    }
-    before = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, free=alone, **options)
-    after = calibrate_tracker(nominal, start, data.lengths[fit], pi, ti, points, **options)
-    history = []
-    for h in after.history:
-        history.append({**h, "position_rms": h["rms_mm"]})
-        observer.record(history[-1])
-    hrows = ~rows
-
-    def held_rms(cal: Any) -> tuple[float, float]:
-        """RMS distance (mm) and, with probes, RMS angle (deg) of the held-out observations."""
-        q_held = None if data.orientations is None else data.orientations[hrows]
-        return held_out_errors(cal, data.lengths, data.pose_index[hrows], data.target_index[hrows], data.points[hrows], q_held)
-
-    identifiable = P - len(known_null_directions(after.geometry, after.setup))
-    R = after.setup.rotation
-    fitted_poses = predict_target_points(after.geometry, data.lengths[fit], after.setup)[1]
-    verdict = tracker_verdict(after, nominal, workspace, fitted_poses)
-    (before_position, before_orientation), (after_position, after_orientation) = held_rms(before), held_rms(after)
-    metrics: dict[str, Any] = {
-        "fit_rms_position": after.rms_after,
-        "before_rms_position": before_position,
-        "after_rms_position": after_position,
-        "iterations": after.iterations,
-        "converged": after.converged,
-        "rank": after.rank,
-        "rank_deficit": identifiable - after.rank,
-        "trustworthy": bool(after.converged and after.rank >= identifiable and not verdict.reasons),
-        "n_poses": len(fit),
-        "n_validation": len(held),
-        "n_targets": len(data.targets),
-        "n_probes": len(data.probes),
-        "n_observations": int(rows.sum()),
-        "registration_distance_mm": float(np.linalg.norm(after.setup.translation)),
-        "registration_angle_deg": rotation_angle_deg(R),
-    }
-    if data.probes:
-        metrics.update(fit_rms_orientation=after.orientation_rms_after, before_rms_orientation=before_orientation, after_rms_orientation=after_orientation)
-    metrics.update(verdict.metrics)
-    notes = [
-        *verdict.reasons,
-        *([f"NOT TRUSTWORTHY: the fit did not converge in {after.iterations} iterations"] if not after.converged else []),
-        f"cannot be identified from these measurements (moving the parameters of each together changes no point): {'; '.join(after.null_combinations)}",
-    ]
-    metrics["notes"] = "\n".join(notes)
-    arrays = {
-        "dE": after.geometry.errors,
-        "standard_errors": after.standard_errors,
-        "registration_rotation": R,
-        "registration_translation": after.setup.translation,
-        "offsets": after.setup.offsets,
-        "lengths": data.lengths[fit],
-        "measured": points,
-    }
-    if data.probes:
-        arrays["mounts"] = after.setup.mounts
-    probes_note = (
-        f" {len(data.probes)} of them 6-DOF probes ({', '.join(data.probes)}): held-out RMS angle {before_orientation:.4g} deg before, "
-        f"{after_orientation:.4g} deg after."
-        if data.probes
-        else ""
-    )
-    summary = (
-        f"**Tracker calibration**: {len(data.targets)} targets, {len(fit)} poses fitted, {len(held)} held out. Held-out RMS distance "
-        f"{metrics['before_rms_position']:.4g} mm before (nominal structure, registration and offsets fitted alone), "
-        f"{metrics['after_rms_position']:.4g} mm after.{probes_note} Registration: the base origin {metrics['registration_distance_mm']:.1f} mm "
-        f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
-    )
-    scene, view = tracker_view(nominal, after, data.lengths[fit], (pi, ti, points), summary=summary, observer=observer)
-    return RunOutput(metrics, history, arrays, scene, view)
-
-
-def file_campaign(name: str, path: Any, geometry: dict, *, method: str, holdout: float, seed: int, max_iter: int | None = None) -> dict:
+def file_campaign(
+    name: str, path: Any, geometry: dict, *, method: str, holdout: float, seed: int, max_iter: int | None = None, tracker: dict | None = None
+) -> dict:
     """The campaign of ``ucr3 calibrate FILE``, as an experiment file's contents: one calibration
     run named ``name`` from the measurement file ``path`` with the ``[geometry]`` table
     ``geometry``, the method, the held-out fraction and its seed (``max_iter`` left out when None,
-    so that the run id is that of a campaign without it)."""
+    so that the run id is that of a campaign without it); ``tracker``: the keys of a tracker
+    file's run (``frame = "tracker"``, ``targets`` and perhaps ``position_sigma``)."""
     section = {"measurements": str(path), "method": method, "holdout": holdout, "holdout_seed": seed}
     if max_iter is not None:
         section["max_iter"] = max_iter
+    section |= tracker or {}
     kind = CalibrationKind
     return {"experiment": {"name": name, "kind": kind.name, "description": f"ucr3 calibrate {path}"}, "geometry": geometry, str(kind.section): section}

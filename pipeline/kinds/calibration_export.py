@@ -1,6 +1,7 @@
 """What a calibration run gives away (``ucr3 show RUN`` and ``--export DIR``): the calibrated
 geometry as a file ``--geometry`` and ``[geometry] file`` take, the identified parameters with
-their standard errors, and for a tracker calibration the registration and the target offsets.
+their standard errors (and those of their identifiable parts), the compensation table over the
+run's workspace, and for a tracker calibration the registration and the target offsets.
 
 Every output is checked before any is written (:func:`~pipeline.io.files.check_output`): an
 earlier export is replaced, a file ucr3 did not write only with ``force``."""
@@ -11,8 +12,11 @@ from typing import Any
 
 import numpy as np
 
-#: The first line of an exported ``parameters.csv`` (what makes it ucr3's to replace).
-PARAMETERS_HEADER = "parameter,identified_mm,standard_error_mm,tolerance_mm"
+#: The first line of an exported ``parameters.csv`` (what makes it ucr3's to replace; the second, an earlier export's).
+PARAMETERS_HEADER = "parameter,identified_mm,standard_error_mm,identifiable_part_standard_error_mm,tolerance_mm"
+OLD_PARAMETERS_HEADER = "parameter,identified_mm,standard_error_mm,tolerance_mm"
+#: The first line of an exported ``compensation.csv``.
+COMPENSATION_HEADER = "x_E,y_E,z_E,q0,q1,q2,q3,r1_nominal,r2_nominal,r3_nominal,r1,r2,r3,uncorrected_error_mm,corrected_error_mm"
 
 
 def _run_parts(run_dir: pathlib.Path) -> tuple:
@@ -30,12 +34,25 @@ def _run_parts(run_dir: pathlib.Path) -> tuple:
     return start, arrays, result.get("metrics") or {}, config
 
 
+def identifiable_part_errors(arrays: dict) -> np.ndarray:
+    """The standard errors (P,) of each parameter's identifiable part: the roots of the diagonal of the
+    run's covariance (``arrays["covariance"]``: the pseudo-inverse on what the data determine,
+    so finite also where the parameter itself, moving along a combination the data cannot see,
+    is not); nan for a run made before the covariance was kept."""
+    if "covariance" not in arrays:
+        return np.full(len(np.asarray(arrays["standard_errors"])), np.nan)
+    return np.sqrt(np.clip(np.diag(np.asarray(arrays["covariance"], dtype=float)), 0.0, None))
+
+
 def parameter_rows(start: Any, arrays: dict) -> list[tuple]:
-    """``(name, identified mm, standard error mm or inf, tolerance mm)`` of the 23 structure parameters."""
+    """``(name, identified mm, standard error mm or inf, its identifiable part's standard error mm,
+    tolerance mm)`` of the 23 structure parameters."""
     from ucr3core import PARAM_NAMES
 
-    dE, se = np.asarray(arrays["dE"], dtype=float), np.asarray(arrays["standard_errors"], dtype=float)[: len(PARAM_NAMES)]
-    return [(n, float(v), float(s), float(t)) for n, v, s, t in zip(PARAM_NAMES, dE, se, start.tolerances)]
+    n = len(PARAM_NAMES)
+    dE, se = np.asarray(arrays["dE"], dtype=float), np.asarray(arrays["standard_errors"], dtype=float)[:n]
+    part = identifiable_part_errors(arrays)[:n]
+    return [(name, float(v), float(s), float(p), float(t)) for name, v, s, p, t in zip(PARAM_NAMES, dE, se, part, start.tolerances)]
 
 
 def report(run_dir: Any) -> list[str]:
@@ -45,9 +62,10 @@ def report(run_dir: Any) -> list[str]:
         start, arrays, _, _ = _run_parts(run_dir)
     except (OSError, KeyError, TypeError, ValueError):
         return []
-    lines = ["  identified parameters (mm; standard error, or not identifiable)"]
-    for name, v, se, t in parameter_rows(start, arrays):
-        lines.append(f"    {name:<6} {v:+11.5f}  {'+/- ' + format(se, '.5f') if np.isfinite(se) else 'not identifiable':>16}  (tolerance {t:g})")
+    lines = ["  identified parameters (mm; standard error, or not identifiable and the standard error of its identifiable part)"]
+    for name, v, se, part, t in parameter_rows(start, arrays):
+        told = "+/- " + format(se, ".5f") if np.isfinite(se) else "not identifiable" + (f" (part +/- {part:.5f})" if np.isfinite(part) else "")
+        lines.append(f"    {name:<6} {v:+11.5f}  {told:>16}  (tolerance {t:g})")
     if "registration_rotation" in arrays:
         from ucr3core import quaternion_from_matrix, rotation_angle_deg
 
@@ -73,10 +91,11 @@ def export(run_dir: Any, folder: Any, *, force: bool = False) -> list:
     inputs = [run_dir / n for n in ("result.json", "arrays.npz", "config.json")]
     outputs = {
         folder / "calibrated.geometry.json": is_written_geometry,
-        folder / "parameters.csv": lambda p: first_line(p) == PARAMETERS_HEADER,
+        folder / "parameters.csv": lambda p: first_line(p) in (PARAMETERS_HEADER, OLD_PARAMETERS_HEADER),
+        folder / "compensation.csv": lambda p: first_line(p) == COMPENSATION_HEADER,
     }
     if tracker:
-        outputs[folder / "registration.json"] = _our_registration
+        outputs[folder / "registration.json"] = our_registration
     for out, ours in outputs.items():  # every check before anything is written
         check_output(out, inputs, "--export", replaceable=ours, force=force)
     rows = parameter_rows(start, arrays)
@@ -92,16 +111,54 @@ def export(run_dir: Any, folder: Any, *, force: bool = False) -> list:
         run=run_dir.name,
         logs=str(run_dir.resolve()),
     )
-    written = [write_geometry(folder / "calibrated.geometry.json", start.replace(errors=np.array([r[1] for r in rows])), provenance)]
-    lines = [PARAMETERS_HEADER, *(f"{n},{v!r},{'' if not np.isfinite(s) else repr(s)},{t!r}" for n, v, s, t in rows)]
+    calibrated = start.replace(errors=np.array([r[1] for r in rows]))
+    table = compensation_table(start, calibrated, config)  # computed before anything is written
+    written = [write_geometry(folder / "calibrated.geometry.json", calibrated, provenance)]
+    number = lambda v: repr(v) if np.isfinite(v) else ""  # noqa: E731  (an empty cell: not identifiable, or not kept)
+    lines = [PARAMETERS_HEADER, *(f"{n},{v!r},{number(s)},{number(p)},{t!r}" for n, v, s, p, t in rows)]
     write_text(folder / "parameters.csv", "\n".join(lines) + "\n")
     written.append(folder / "parameters.csv")
+    write_text(folder / "compensation.csv", table)
+    written.append(folder / "compensation.csv")
     if tracker:
-        written.append(_write_registration(folder / "registration.json", arrays, section, run_dir.name))
+        written.append(write_registration(folder / "registration.json", arrays, section, f"ucr3 show {run_dir.name} --export"))
     return written
 
 
-def _write_registration(path: pathlib.Path, arrays: dict, section: dict, run_id: str) -> pathlib.Path:
+def compensation_table(start: Any, calibrated: Any, config: dict) -> str:
+    """``compensation.csv``: over the run's workspace (its :data:`~.calibration_verdict.N_PREDICTION_POSES`
+    poses, as the verdict samples them), each target pose (the nominal robot's, base frame, mm
+    and unit quaternion), the commands the nominal model gives for it, the commands
+    :func:`ucr3core.compensate` gives with the calibrated geometry (matching the position of E,
+    which three actuators reach exactly), and the position error of the calibrated robot at the
+    nominal and at the corrected commands, mm."""
+    import io
+    from types import SimpleNamespace
+
+    from ucr3core import compensate, forward_kinematics, inverse_kinematics
+
+    from .build import build_workspace
+    from .calibration_verdict import N_PREDICTION_POSES, PREDICTION_SEED
+
+    workspace = build_workspace(SimpleNamespace(**((config.get("config") or {}).get("workspace") or {})))
+    sample = workspace.sample(start.nominal(), N_PREDICTION_POSES, rng=PREDICTION_SEED)
+    targets = sample.poses
+    nominal_r = inverse_kinematics(start, targets)
+    corrected = compensate(calibrated, targets, match="position")
+
+    def error(r: np.ndarray) -> np.ndarray:
+        reached, ok = forward_kinematics(calibrated, np.where(np.isfinite(r), r, nominal_r), targets)
+        return np.where(ok & np.isfinite(r).all(axis=1), np.linalg.norm(reached[:, :3] - targets[:, :3], axis=1), np.nan)
+
+    values = np.column_stack([targets, nominal_r, corrected, error(nominal_r), error(corrected)])
+    buffer = io.StringIO()
+    buffer.write(COMPENSATION_HEADER + "\n")
+    np.savetxt(buffer, values, delimiter=",", fmt="%.17g")
+    return buffer.getvalue()
+
+
+def write_registration(path: pathlib.Path, arrays: dict, section: dict, made_by: str) -> pathlib.Path:
+    """``registration.json`` of a tracker run's ``arrays`` (its ``[calibration]`` ``section`` names the targets)."""
     from ucr3core import quaternion_from_matrix
 
     from ..io.files import write_text
@@ -112,7 +169,7 @@ def _write_registration(path: pathlib.Path, arrays: dict, section: dict, run_id:
     names = sorted((section.get("targets") or {}).keys())
     offsets = np.asarray(arrays["offsets"], dtype=float)
     data = {
-        "made_by": f"ucr3 show {run_id} --export",
+        "made_by": made_by,
         "registration": {
             "what": "the base frame's pose in the tracker frame: p_tracker = R p_base + t",
             "translation_mm": t.tolist(),
@@ -123,13 +180,22 @@ def _write_registration(path: pathlib.Path, arrays: dict, section: dict, run_id:
     }
     if "mounts" in arrays:
         data["probe_mounts"] = np.asarray(arrays["mounts"], dtype=float).tolist()
+    part = identifiable_part_errors(arrays)
+    if np.isfinite(part).all() and len(part) >= 29 + len(offsets) * 3:  # the registration's and the offsets' after the 23 structure errors
+        data["standard_errors_of_identifiable_parts"] = {
+            "what": "standard errors of each parameter's identifiable part (the covariance on what the data determine): a registration "
+            "translation or an offset also moves along combinations the data cannot see (the run's notes name them)",
+            "registration_translation_mm": part[23:26].tolist(),
+            "registration_rotation_rad": part[26:29].tolist(),
+            "target_offsets_mm": {n: part[29 + 3 * k : 32 + 3 * k].tolist() for k, n in enumerate(names)},
+        }
     write_text(path, json.dumps(data, indent=1) + "\n")
     return path
 
 
-def _our_registration(path: pathlib.Path) -> bool:
-    """Whether ``path`` is a ``registration.json`` an export wrote (its ``made_by`` says so)."""
+def our_registration(path: pathlib.Path) -> bool:
+    """Whether ``path`` is a registration file ucr3 wrote (its ``made_by`` says so: an export or ``ucr3 calibrate``)."""
     from ..io.jsonio import read_json
 
     data = read_json(path, max_bytes=1024**2)
-    return isinstance(data, dict) and str(data.get("made_by", "")).startswith("ucr3 show ")
+    return isinstance(data, dict) and str(data.get("made_by", "")).startswith(("ucr3 show ", "ucr3 calibrate "))

@@ -93,13 +93,7 @@ def file_report(metrics: dict, dE: np.ndarray, standard_errors: np.ndarray, unid
     ]
     lines += [f"note: {note}" for note in (m.get("notes") or "").splitlines()]
     lines.append(f"fit: RMS position {m['fit_rms_position']:.4g} mm, RMS orientation {m['fit_rms_orientation']:.4g} deg")
-    if "predicted_rms_position" in m:
-        lines.append(
-            f"predicted over the workspace ({m['n_prediction_poses']} poses): RMS position {m['predicted_rms_position']:.3g} mm "
-            f"[{m['predicted_rms_position_ci_low']:.3g}, {m['predicted_rms_position_ci_high']:.3g}], worst 5 % {m['predicted_p95_position']:.3g} mm "
-            f"(trusted up to {m['prediction_limit']:.3g} mm); the calibration corrects {m['correction_rms_position']:.3g} mm RMS there; "
-            f"the measured poses cover {m['workspace_coverage']:.0%} of it"
-        )
+    lines += _prediction_lines(m)
     if "after_rms_position" in m:
         lines.append(
             f"held-out ({m['n_validation']} poses): RMS position {m['before_rms_position']:.4g} -> {m['after_rms_position']:.4g} mm, "
@@ -124,6 +118,45 @@ def usable(metrics: dict) -> bool:
     """Whether a calibration from a file can be used: its verdict (converged, with the rank its
     poses can identify and a predicted workspace accuracy within the limit)."""
     return bool(metrics.get("trustworthy", metrics["converged"])) and metrics.get("rank_deficit", 0) <= 0
+
+
+def _prediction_lines(m: dict) -> list[str]:
+    """The predicted workspace accuracy of a calibration's metrics ``m``, one line (none without it)."""
+    if "predicted_rms_position" not in m:
+        return []
+    return [
+        f"predicted over the workspace ({m['n_prediction_poses']} poses): RMS position {m['predicted_rms_position']:.3g} mm "
+        f"[{m['predicted_rms_position_ci_low']:.3g}, {m['predicted_rms_position_ci_high']:.3g}], worst 5 % {m['predicted_p95_position']:.3g} mm "
+        f"(trusted up to {m['prediction_limit']:.3g} mm); the calibration corrects {m['correction_rms_position']:.3g} mm RMS there; "
+        f"the measured poses cover {m['workspace_coverage']:.0%} of it"
+    ]
+
+
+def tracker_file_report(metrics: dict, run_dir: Any) -> list[str]:
+    """What ``ucr3 calibrate`` prints of a calibration from a tracker file: the verdict first
+    (``NOT TRUSTWORTHY`` unless :func:`usable`), the notes, the fit, the predicted workspace
+    accuracy, the held-out target points before and after, and the identified parameters with
+    the registration (:func:`~pipeline.kinds.calibration_export.report`)."""
+    from .calibration_export import report
+
+    m = metrics
+    identifiable = m["rank"] + m.get("rank_deficit", 0)
+    lines = [
+        ("" if usable(m) else "NOT TRUSTWORTHY: ")
+        + f"tracker calibration: {'converged' if m['converged'] else 'NOT converged'}, {m['iterations']} iterations, rank {m['rank']} of the "
+        f"{identifiable} identifiable, {m['n_poses']} poses x {m['n_targets']} targets fitted ({m['n_observations']} observations"
+        + (f", {m['n_outliers']} dropped as outliers" if m.get("n_outliers") else "")
+        + ")"
+    ]
+    lines += [f"note: {note}" for note in (m.get("notes") or "").splitlines()]
+    lines.append(f"fit: RMS distance of the target points {m['fit_rms_position']:.4g} mm")
+    lines += _prediction_lines(m)
+    lines.append(
+        f"held-out ({m['n_validation']} poses): RMS distance {m['before_rms_position']:.4g} mm (nominal structure, registration and offsets "
+        f"fitted alone) -> {m['after_rms_position']:.4g} mm"
+    )
+    lines.append(f"registration: the base origin {m['registration_distance_mm']:.1f} mm from the tracker, turned {m['registration_angle_deg']:.3f} deg")
+    return lines + report(run_dir)
 
 
 #: Why a measurement file cannot calibrate a geometry, per (file digest, geometry): checked once per process.

@@ -1,7 +1,7 @@
 """The metrics a calibration run reports, one row each (:class:`~pipeline.io.units.MetricRow`;
 :mod:`.metrics` holds the rows other kinds report too): the calibration kind's ``metrics``."""
 
-from ..io.units import CI, COUNT, DEG, MM, TEXT, MetricRow
+from ..io.units import CI, COUNT, DEG, MM, RATIO, TEXT, MetricRow
 from .metrics import N_POSES, NOTES
 
 METRICS = (
@@ -59,28 +59,41 @@ METRICS = (
         "converged, no deficit, and the predicted workspace error within the limit and below the correction (else `ucr3 calibrate` exits 1)",
     ),
     MetricRow(
-        "predicted_rms_position, predicted_p95_position, predicted_rms_orientation",
-        rf"predicted_rms_position{CI}|predicted_p95_position|predicted_rms_orientation",
+        "predicted_rms_position, predicted_p95_position",
+        rf"predicted_rms_position{CI}|predicted_p95_position",
         MM,
         "the calibrated robot's position error over a sample of the configured [workspace] predicted from the covariance of the "
-        "identified parameters (RMS, with the 95 % interval of the RMS this calibration has there, `_ci_low`, `_ci_high`; p95: the worst 5 % of poses); "
-        "orientation in deg",
-        no_interval="p95 and the orientation: one calibration's prediction, its spread in the RMS's interval",
+        "identified parameters (RMS, with the 95 % interval of the RMS this calibration has there, `_ci_low`, `_ci_high`; p95: the worst 5 % of poses)",
+        no_interval="p95: one calibration's prediction, its spread in the RMS's interval",
     ),
     MetricRow(
-        "correction_rms_position, prediction_limit, workspace_coverage, n_prediction_poses",
-        r"correction_rms_position|prediction_limit|workspace_coverage|n_prediction_poses",
+        "predicted_rms_orientation",
+        r"predicted_rms_orientation",
+        DEG,
+        "the same for the orientation's rotation angle (base frame; a tracker run predicts the target points only: absent there)",
+        no_interval="one calibration's prediction, its spread in the position RMS's interval",
+    ),
+    MetricRow(
+        "correction_rms_position, prediction_limit",
+        r"correction_rms_position|prediction_limit",
         MM,
         "RMS over the workspace of the change the calibration makes; the largest predicted RMS a trustworthy calibration may have "
-        "(the fit's RMS position residual, PREDICTION_NOISE_MULTIPLE times); the share of the workspace sample near a measured pose "
-        "(unitless); the poses predicted over",
+        "(the fit's RMS position residual, PREDICTION_NOISE_MULTIPLE times)",
         no_interval="the verdict's inputs, of one calibration",
     ),
     MetricRow(
-        "n_outliers",
-        r"n_outliers",
+        "workspace_coverage",
+        r"workspace_coverage",
+        RATIO,
+        "the share of the workspace sample near a measured pose (within COVERAGE_RADIUS_SD standard deviations per coordinate)",
+        no_interval="a property of the poses, not an estimate",
+    ),
+    MetricRow(
+        "n_outliers, n_prediction_poses",
+        r"n_outliers|n_prediction_poses",
         COUNT,
-        "poses dropped by calibration.outlier_threshold before the fit was repeated (their file rows in the notes and arrays.npz)",
+        "rows dropped by calibration.outlier_threshold before the fit was repeated (poses in the base frame, target observations in the "
+        "tracker frame; their file rows in the notes and outliers.csv); the workspace poses predicted over",
     ),
     MetricRow("method, message", r"method|message", TEXT, "the method that ran; what it said when it stopped"),
     MetricRow("n_validation", r"n_validation", COUNT, "held-out poses"),

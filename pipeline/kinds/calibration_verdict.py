@@ -52,7 +52,9 @@ def tracker_verdict(calibration: Any, start: Any, workspace: Any, measured: np.n
     def predict(poses: np.ndarray) -> Any:
         return predict_target_accuracy(g, setup, C, poses, g.errors - start.errors)
 
-    return verdict_of(g, start, workspace, measured, fit_rms=calibration.rms_after, predict=predict)
+    verdict = verdict_of(g, start, workspace, measured, fit_rms=calibration.rms_after, predict=predict)
+    verdict.metrics.pop("predicted_rms_orientation", None)  # the target points' prediction has no orientation
+    return verdict
 
 
 def verdict_of(geometry: Any, start: Any, workspace: Any, measured: np.ndarray, *, fit_rms: float, predict: Callable[[np.ndarray], Any]) -> Verdict:
@@ -159,35 +161,46 @@ def diagnosis(result: Any, start: Any, identified: np.ndarray) -> list:
 CHI3_MEDIAN = 1.5381722
 
 
-def outliers(geometry: Any, lengths: np.ndarray, measured: np.ndarray, threshold: float) -> np.ndarray:
-    """The rows of ``measured`` whose position residual from ``geometry`` exceeds ``threshold``
-    robust standard deviations, the worst first: ``|e_k| / s`` with ``s = median |e| / CHI3_MEDIAN`` the
-    per-component noise the residuals themselves give (robust to the outliers)."""
-    model, ok = forward_kinematics(geometry, lengths, measured)
-    e = np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.inf)
+def robust_outliers(e: np.ndarray, threshold: float) -> np.ndarray:
+    """The rows whose residual norm ``e`` (N,) (``inf``: not assembled) exceeds ``threshold``
+    robust standard deviations, the worst first: ``e_k / s > threshold`` with ``s = median(e) /
+    CHI3_MEDIAN`` the per-component noise the residuals themselves give (robust to the outliers)."""
     s = float(np.median(e[np.isfinite(e)])) / CHI3_MEDIAN if np.isfinite(e).any() else 0.0
-    over = np.flatnonzero(e > threshold * s) if s > 0 else np.flatnonzero(~ok)
-    return over[np.argsort(-e[over], kind="stable")]  # the worst first
+    over = np.flatnonzero(e > threshold * s) if s > 0 else np.flatnonzero(~np.isfinite(e))
+    return over[np.argsort(-e[over], kind="stable")]
 
 
-#: The outlier rule drops at most this share of the fitted poses (beyond, the data or the model are wrong, not a few rows).
+def position_residuals(geometry: Any, lengths: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """The position residual norms (N,) of measured poses from ``geometry``, mm (``inf`` where it does not assemble)."""
+    model, ok = forward_kinematics(geometry, lengths, measured)
+    return np.where(ok, np.linalg.norm(model[:, :3] - measured[:, :3], axis=1), np.inf)
+
+
+def outliers(geometry: Any, lengths: np.ndarray, measured: np.ndarray, threshold: float) -> np.ndarray:
+    """The measured poses beyond ``threshold`` robust standard deviations of their position
+    residual from ``geometry`` (:func:`robust_outliers`), the worst first."""
+    return robust_outliers(position_residuals(geometry, lengths, measured), threshold)
+
+
+#: The outlier rule drops at most this share of the fitted rows (beyond, the data or the model are wrong, not a few rows).
 MAX_OUTLIER_SHARE = 0.1
 
 
 def drop_outliers(
-    fit: Callable[[np.ndarray], Any], first: Any, lengths: np.ndarray, measured: np.ndarray, threshold: float, *, minimum: int
+    fit: Callable[[np.ndarray], Any], first: Any, n_rows: int, residuals: Callable[[Any, np.ndarray], np.ndarray], threshold: float, *, minimum: int
 ) -> tuple[Any, list]:
     """The outlier rule (``calibration.outlier_threshold``): from the ``first`` fit, drop the
-    worst pose beyond ``threshold`` robust standard deviations (:func:`outliers`) and refit,
-    ``fit(kept indices)``, one pose at a time (an outlier pulls a fit toward itself, so that good
-    poses look bad beside it), until none is left, :data:`MAX_OUTLIER_SHARE` of the poses are
-    gone, or ``minimum`` would not remain: ``(the fit that stands, dropped indices in order)``."""
+    worst row beyond ``threshold`` robust standard deviations (:func:`robust_outliers` of
+    ``residuals(fit, kept indices)``, each row's residual norm in units of its own noise) and
+    refit, ``fit(kept indices)``, one row at a time (an outlier pulls a fit toward itself, so
+    that good rows look bad beside it), until none is left, :data:`MAX_OUTLIER_SHARE` of the
+    ``n_rows`` are gone, or ``minimum`` would not remain: ``(the fit that stands, dropped indices in order)``."""
     result, dropped = first, list[int]()
-    while len(dropped) < MAX_OUTLIER_SHARE * len(lengths):
-        kept = np.setdiff1d(np.arange(len(lengths)), dropped)
-        worst = outliers(result.geometry, lengths[kept], measured[kept], threshold)
+    while len(dropped) < MAX_OUTLIER_SHARE * n_rows:
+        kept = np.setdiff1d(np.arange(n_rows), dropped)
+        worst = robust_outliers(residuals(result, kept), threshold)
         if not len(worst) or len(kept) - 1 < minimum:
             break
         dropped.append(int(kept[worst[0]]))
-        result = fit(np.setdiff1d(np.arange(len(lengths)), dropped))
+        result = fit(np.setdiff1d(np.arange(n_rows), dropped))
     return result, dropped

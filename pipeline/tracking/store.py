@@ -46,6 +46,8 @@ ERROR_NAME = "error.txt"
 
 #: The files of a complete run that ``result.json`` records (size and SHA-256).
 RUN_FILES = (CONFIG_NAME, HISTORY_NAME, ARRAYS_NAME, MCAP_NAME, RRD_NAME)
+#: The files a complete run may hold besides (a kind's tables: the rows a calibration's outlier rule dropped), recorded alike.
+EXTRA_RUN_FILES = ("outliers.csv",)
 #: Where ``ucr3 verify`` moves the ``result.json`` of a damaged run (so that it is redone).
 DAMAGED_NAME = "result.damaged.json"
 
@@ -72,7 +74,7 @@ def result_problem(result) -> str | None:
 
     A record is an object with a string ``status``; a complete one also has a string
     ``config_hash`` and ``run_id``, an object ``metrics``, numbers ``started`` and
-    ``finished``, metrics that are numbers, flags or texts, and ``files`` (when there) mapping names of :data:`RUN_FILES` to
+    ``finished``, metrics that are numbers, flags or texts, and ``files`` (when there) mapping names of :data:`RUN_FILES` (and :data:`EXTRA_RUN_FILES`) to
     ``{"size": bytes, "sha256": hex}``: so no field steers a read outside its folder."""
     if not isinstance(result, dict):
         return f"{RESULT_NAME} holds a {type(result).__name__}, not a run record (an object)"
@@ -94,8 +96,8 @@ def result_problem(result) -> str | None:
         if not (value is None or isinstance(value, (bool, int, float, str))):
             return f"{RESULT_NAME}'s metric {quoted(key)} is not a number, a flag or a text"
     for name, rec in (result.get("files") or {}).items():
-        if name not in RUN_FILES:
-            return f"{RESULT_NAME} lists {quoted(name)}, not one of a run's files {list(RUN_FILES)}"
+        if name not in RUN_FILES + EXTRA_RUN_FILES:
+            return f"{RESULT_NAME} lists {quoted(name)}, not one of a run's files {list(RUN_FILES + EXTRA_RUN_FILES)}"
         if not (isinstance(rec, dict) and isinstance(rec.get("size"), int) and rec["size"] >= 0 and isinstance(rec.get("sha256"), str)):
             return f"{RESULT_NAME}'s record of {name} is not {{size, sha256}}"
     for key in ("core", "code_version", "worker", "campaign", "kind"):

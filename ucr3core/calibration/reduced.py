@@ -68,16 +68,24 @@ class ReducedSystem:
     ``x``, ``|A x - r| = |R x - qtr|`` exactly, so the least-squares solutions,
     the singular values and right singular vectors of ``A`` (its column norms
     too) are those of ``R``. ``rows`` is the number of rows of ``A`` (for the
-    degrees of freedom) and ``rss = |r|^2``.
+    degrees of freedom) and ``rss = |r|^2``. ``cost`` is the objective the rows stand for when
+    they are a robust fit's reweighted ones (:mod:`.robust`: ``sum rho(z)``); None when it is
+    ``rss`` itself (:attr:`objective` gives either).
     """
 
     R: np.ndarray
     qtr: np.ndarray
     rows: int
+    cost: float | None = None
 
     @property
     def rss(self) -> float:
         return float(self.qtr @ self.qtr)
+
+    @property
+    def objective(self) -> float:
+        """What a fit of these rows minimises: ``cost``, or ``rss`` without a robust loss."""
+        return self.rss if self.cost is None else self.cost
 
 
 def reduce_rows(blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> ReducedSystem:

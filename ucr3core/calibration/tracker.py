@@ -15,6 +15,8 @@ from ..mechanism.constants import N_PARAMS
 from ..mechanism.forward import forward_kinematics
 from ..mechanism.geometry import Geometry
 from ..mechanism.quaternions import check_quaternion, matrix_from_quaternion
+from ..options import LOSSES, Loss
+from ..validation import check_choice
 from .null_space import known_null_directions, name_null_space
 from .tracker_model import (
     DEFAULT_ORIENTATION_SIGMA,
@@ -33,6 +35,8 @@ from .tracker_model import (
 
 #: The methods of :func:`calibrate_tracker`.
 TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
+#: The undamped methods halve a step at most this many times while the model does not assemble at every pose after it.
+MAX_HALVINGS = 10
 
 
 def _observations(
@@ -94,23 +98,31 @@ def tracker_system(
     free: np.ndarray | None = None,
     orientations: np.ndarray | None = None,
     orientation_sigma: np.ndarray | None = None,
+    loss: Loss = "linear",
+    newton: bool = True,
 ) -> tuple:
     """The weighted first-order system of the observations at ``(geometry, setup)``:
     ``(ReducedSystem of (J / sigma, residual / sigma), model poses (N, 7), converged (N,), rms mm,
     orientation rms deg)``, built over chunks of ``chunk`` poses (memory linear in one chunk);
     3 rows per observation and 3 more per observation of a probe (``orientations`` (R, 3, 3),
-    ``orientation_sigma`` (R,) rad); the columns of parameters not ``free`` (P,) bool are zero."""
+    ``orientation_sigma`` (R,) rad); the columns of parameters not ``free`` (P,) bool are zero.
+    With a robust ``loss`` the whitened rows are rescaled (:func:`.robust.robust_rows`, ``newton``
+    for a trust region, else reweighted) and the
+    system's ``cost`` is ``sum rho(z)``; the RMS figures are of the residuals, not rescaled."""
     from .reduced import reduce_rows
+    from .robust import robust_rows
 
     poses, ok = forward_kinematics(geometry, lengths, guess)
+    if not ok.all():
+        raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
     order = np.argsort(pose_index, kind="stable")
     starts = np.searchsorted(pose_index[order], np.arange(0, len(lengths) + chunk, chunk))
     slot = setup.probe_index
     probes = len(setup.probes) > 0
-    sq, sq_o, n_o = 0.0, 0.0, 0
+    sq, sq_o, n_o, cost = 0.0, 0.0, 0, 0.0
 
     def blocks() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        nonlocal sq, sq_o, n_o
+        nonlocal sq, sq_o, n_o, cost
         for lo in range(0, len(lengths), chunk):
             rows = order[starts[lo // chunk] : starts[lo // chunk + 1]]
             if not len(rows):
@@ -134,9 +146,15 @@ def tracker_system(
                 r = np.concatenate([r, ro / orientation_sigma[o][:, None]])
             if free is not None:
                 J = J * free
-            yield J.reshape(-1, J.shape[-1]), r.reshape(-1)
+            J, r = J.reshape(-1, J.shape[-1]), r.reshape(-1)
+            if loss != "linear":  # rescaled to the robust objective's Gauss-Newton rows
+                J, r, block_cost = robust_rows(J, r, loss, newton)
+                cost += block_cost
+            yield J, r
 
     system = reduce_rows(blocks())
+    if loss != "linear":
+        system = replace(system, cost=cost)
     rms_o = float(np.degrees(np.sqrt(sq_o / n_o))) if n_o else float("nan")
     return system, poses, ok, float(np.sqrt(sq / max(len(points), 1))), rms_o
 
@@ -260,6 +278,7 @@ def calibrate_tracker(
     target_tolerance: float = 1.0,
     orientations: ArrayLike | None = None,
     orientation_sigma: float | ArrayLike = DEFAULT_ORIENTATION_SIGMA,
+    loss: Loss = "linear",
 ) -> TrackerCalibration:
     """Identify the structure, the registration and the target offsets together from target
     points measured in the tracker frame (Gauss-Newton with the minimum-norm truncated-SVD step
@@ -280,8 +299,9 @@ def calibrate_tracker(
     sigma : float or array-like, shape (R,)
         Each observation's position uncertainty, mm (the weights are 1 / sigma).
     max_iter, step_tol : int, float
-        At most ``max_iter`` steps; converged when the largest step component is below
-        ``step_tol`` (mm, rad).
+        At most ``max_iter`` steps (with a robust ``loss``, as many again from the
+        least-squares fit); converged when the largest step component is below ``step_tol``
+        (mm, rad).
     rcond : float, optional
         Relative singular-value cut-off (default :data:`~ucr3core.calibration.reduced.RCOND`).
     free : array-like of bool, shape (P,), optional
@@ -300,6 +320,14 @@ def calibrate_tracker(
         observations of the setup's probes (other rows are not read); needed when it has probes.
     orientation_sigma : float or array-like, shape (R,)
         Their uncertainty, rad (default :data:`DEFAULT_ORIENTATION_SIGMA`).
+    loss : {"linear", "soft_l1", "huber", "cauchy", "arctan"}
+        The loss of each whitened residual component, ``rho((r / sigma)^2)`` (:mod:`.robust`;
+        the scale is ``sigma``, as ``f_scale = 1`` on the base frame's fit): with any but
+        ``"linear"``, the fit starts from the least-squares one and goes on to a stationary point
+        of ``sum rho``: ``"lm"`` on the rows rescaled as scipy's trust region does (accepting
+        a step by that objective), the undamped methods by iteratively reweighted least squares
+        (:func:`.robust.robust_rows`); the standard errors are those of the rescaled system at
+        the end.
 
     Returns
     -------
@@ -310,6 +338,7 @@ def calibrate_tracker(
 
     if method not in TRACKER_METHODS:
         raise ValueError(f"The 'method' argument must be one of {TRACKER_METHODS}; got {method!r}")
+    check_choice(loss, LOSSES, "loss")
     rcond = RCOND if rcond is None else float(rcond)
     lengths = check_lengths(lengths)
     pose_index, target_index, points, sig, rotations, sig_o = _observations(
@@ -326,19 +355,24 @@ def calibrate_tracker(
     structure_prior = np.where(start.tolerances > 0, start.tolerances, 1e-9)
     prior = np.r_[structure_prior, np.full(6, np.inf), np.full(3 * setup.n_targets, float(target_tolerance)), np.full(n_mounts, np.inf)]
 
-    def system_at(g: Geometry, st: TrackerSetup, guess: np.ndarray | None) -> tuple:
-        return tracker_system(g, lengths, st, pose_index, target_index, points, sig, guess, free=mask, orientations=rotations, orientation_sigma=sig_o)
+    def system_at(g: Geometry, st: TrackerSetup, guess: np.ndarray | None, robust: Loss = loss, newton: bool = method == "lm") -> tuple:
+        observations = (pose_index, target_index, points, sig)
+        return tracker_system(g, lengths, st, *observations, guess, free=mask, orientations=rotations, orientation_sigma=sig_o, loss=robust, newton=newton)
 
-    def evaluate(g: Geometry, st: TrackerSetup, guess: np.ndarray | None) -> tuple:
-        system, guess, ok, *rms = system_at(g, st, guess)
-        if not ok.all():
-            raise ValueError(f"The model does not assemble at {int(np.count_nonzero(~ok))} of the {len(ok)} poses (first: pose {int(np.flatnonzero(~ok)[0])})")
-        if method == "map":  # the prior's rows below the data's: (x - x_start) / sigma
-            x = np.r_[g.errors - start.errors, np.zeros(6), (st.offsets - first.offsets).ravel(), np.zeros(n_mounts)]
-            rows = np.isfinite(prior)
-            A = np.eye(len(names))[rows] / prior[rows, None]
-            system = reduce_rows([(system.R, system.qtr), (A, -x[rows] / prior[rows])])
-        return system, guess, rms
+    def evaluate_with(robust: Loss) -> Any:
+        def evaluate(g: Geometry, st: TrackerSetup, guess: np.ndarray | None) -> tuple:
+            system, guess, ok, *rms = system_at(g, st, guess, robust)  # a ValueError where the model does not assemble
+            if method == "map":  # the prior's rows below the data's: (x - x_start) / sigma
+                x = np.r_[g.errors - start.errors, np.zeros(6), (st.offsets - first.offsets).ravel(), np.zeros(n_mounts)]
+                rows = np.isfinite(prior)
+                A, b = np.eye(len(names))[rows] / prior[rows, None], -x[rows] / prior[rows]
+                data = system
+                system = reduce_rows([(data.R, data.qtr), (A, b)])
+                if data.cost is not None:  # a robust loss on the data; the prior's rows are squares
+                    system = replace(system, cost=data.cost + float(b @ b))
+            return system, guess, rms
+
+        return evaluate
 
     def moved(g: Geometry, st: TrackerSetup, step: np.ndarray) -> tuple[Geometry, TrackerSetup]:
         return g.perturbed(step[:N_PARAMS]), st.stepped(step[N_PARAMS:])
@@ -346,13 +380,30 @@ def calibrate_tracker(
     def record(it: int, g: Geometry, st: TrackerSetup, rms: tuple, step: np.ndarray, rank: int) -> dict:
         return _iteration_record(it, (g, st), (start, first), rms, step, rank)
 
-    system, guess, rms = evaluate(start, setup, None)
+    system, guess, rms = evaluate_with("linear")(start, setup, None)
     rms_before = rms
-    (geometry, setup, system, guess, rms), history, converged = _iterate(
-        evaluate, moved, record, (start, setup, system, guess, rms), method=method, max_iter=max_iter, step_tol=step_tol, rcond=rcond
+    state, history, converged = _iterate(
+        evaluate_with("linear"), moved, record, (start, setup, system, guess, rms), method=method, max_iter=max_iter, step_tol=step_tol, rcond=rcond
     )
+    if loss != "linear":  # then the robust objective, from the least-squares fit (its rescaled rows need a near start)
+        geometry, setup, _, guess, rms = state
+        done = len(history)
+        system = evaluate_with(loss)(geometry, setup, guess)[0]
+        state, more, converged = _iterate(
+            evaluate_with(loss),
+            moved,
+            lambda it, *a: record(done + it, *a),
+            (geometry, setup, system, guess, rms),
+            method=method,
+            max_iter=max_iter,
+            step_tol=step_tol,
+            rcond=rcond,
+        )
+        history += more
+    geometry, setup, system, guess, rms = state
     history.append(record(len(history), geometry, setup, rms, np.zeros(len(names)), history[-1]["rank"] if history else 0))  # the final point
-    data_system = system_at(geometry, setup, guess)[0] if method == "map" else system
+    # the covariance of the data's rows (without the prior's; with a robust loss, reweighted: the scaled rows' rss is no variance)
+    data_system = system_at(geometry, setup, guess, newton=False)[0] if method == "map" or loss != "linear" else system
     rank, null_normalised, c, covariance = _rank_null_space_covariance(data_system, rcond, prior if method == "map" else None)
     null = null_normalised / c[:, None]
     return TrackerCalibration(
@@ -382,7 +433,9 @@ def _iterate(evaluate: Any, moved: Any, record: Any, state: tuple, *, method: st
     point after a step, ``record(it, g, st, rms, step, rank)`` an iteration's record (one per
     iteration: ``it`` is its place in the history). ``"lm"`` takes trust-region
     steps in the variables scaled by the first system's column norms (a rejected step is no
-    iteration); the others, the minimum-norm truncated-SVD step."""
+    iteration); the others, the minimum-norm truncated-SVD step, halved (at most
+    :data:`MAX_HALVINGS` times) while the model does not assemble at every pose after it: a
+    first step from a rough registration can overshoot at poses near the workspace's edge."""
     from .reduced import column_norms, truncated_lstsq, trust_region_step
 
     geometry, setup, system, guess, rms = state
@@ -395,17 +448,18 @@ def _iterate(evaluate: Any, moved: Any, record: Any, state: tuple, *, method: st
         if method == "lm":
             z = trust_region_step(system.R / scale, system.qtr, delta, rcond)
             step = z / scale
-            predicted = system.rss - float(np.sum((system.qtr - system.R @ step) ** 2))
+            Rs = system.R @ step
+            predicted = float(2.0 * system.qtr @ Rs - Rs @ Rs)  # rss - |qtr - R step|^2, without the cancellation of a large rss
             trial = moved(geometry, setup, step)
             try:
                 t_system, t_guess, t_rms = evaluate(trial[0], trial[1], guess)
-                actual = system.rss - t_system.rss
+                actual = system.objective - t_system.objective  # with a robust loss, its objective
             except ValueError:  # the trial does not assemble: shrink
                 actual = -np.inf
             rho = actual / predicted if predicted > 0 else -1.0
             size = float(np.linalg.norm(z))
             delta = 0.25 * size if rho < 0.25 else (2 * size if rho > 0.75 and size >= 0.95 * delta else delta)
-            converged = bool(np.max(np.abs(step)) < step_tol or predicted <= 1e-15 * max(system.rss, 1e-300))
+            converged = bool(np.max(np.abs(step)) < step_tol or predicted <= 1e-15 * max(system.objective, 1e-300))
             if rho < 1e-4:
                 if size < 1e-14:
                     converged = True
@@ -414,9 +468,17 @@ def _iterate(evaluate: Any, moved: Any, record: Any, state: tuple, *, method: st
             (geometry, setup), system, guess, rms = trial, t_system, t_guess, t_rms
         else:
             step, rank = truncated_lstsq(system.R, system.qtr, rcond)
+            for halving in range(MAX_HALVINGS + 1):  # a step that leaves the mechanism somewhere is halved
+                trial = moved(geometry, setup, step)
+                try:
+                    t_system, t_guess, t_rms = evaluate(trial[0], trial[1], guess)
+                    break
+                except ValueError:
+                    if halving == MAX_HALVINGS:
+                        raise
+                    step = step / 2
             history.append(record(it, geometry, setup, rms, step, rank))
-            geometry, setup = moved(geometry, setup, step)
-            system, guess, rms = evaluate(geometry, setup, guess)
+            (geometry, setup), system, guess, rms = trial, t_system, t_guess, t_rms
             converged = bool(np.max(np.abs(step)) < step_tol)
         it += 1
     return (geometry, setup, system, guess, rms), history, converged
