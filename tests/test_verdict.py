@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
+from pipeline.tracking.rrd import read_rrd_column
 from ucr3core import Geometry, Workspace, calibrate, forward_kinematics, predict_accuracy, simulate_measurements
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -66,6 +67,9 @@ def test_a_calibration_from_a_small_region_is_not_trustworthy_with_the_reason(tm
     first = out.splitlines()[0]
     assert first.startswith("NOT TRUSTWORTHY") and "over the workspace the calibrated robot is predicted to be off by" in out
     assert "predicted over the workspace (" in out and "cover" in out
+    (rrd,) = (tmp_path / "logs").glob("calibrate_region/*/run.rrd")  # the recording's final view opens with the verdict
+    (_, (notes,)), *_ = read_rrd_column(rrd, "/notes", "TextDocument:text")
+    assert notes.startswith("**Verdict: NOT TRUSTWORTHY**") and "\n- over the workspace the calibrated robot is predicted to be off by" in notes
     if method == "paper":  # its errors wander far beyond the tolerances: the pose set named as the cause, not the data (issue 40, item 2)
         assert "far beyond the tolerances but not determined by these poses" in out and "cannot be told apart by these poses (correlation" in out
         assert "wrong units" not in out
@@ -80,6 +84,8 @@ def test_good_data_stay_trustworthy(tmp_path, capsys):
         assert main(["calibrate", str(data), "--method", method, "--logs", str(tmp_path / method)]) == 0, capsys.readouterr().out
         out = capsys.readouterr().out
         assert not out.startswith("NOT TRUSTWORTHY") and "predicted over the workspace" in out
+        (rrd,) = (tmp_path / method).glob("calibrate_robot_measurements/*/run.rrd")
+        assert read_rrd_column(rrd, "/notes", "TextDocument:text")[0][1][0].startswith("**Verdict: TRUSTWORTHY**: predicted over the workspace")
 
 
 @pytest.mark.parametrize("experiment", ["robot_calibration", "tracker_calibration"])
@@ -212,6 +218,39 @@ def test_measurements_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, 
     assert main([*args[:-1], str(data), "--force"]) == 2 and "names an input" in capsys.readouterr().err and data.read_bytes() == before
 
 
+def test_a_tracker_plan_beats_random_poses_and_its_poses_calibrate(tmp_path, capsys):
+    """``ucr3 measurements plan`` of a tracker calibration (``frame = "tracker"``; it was refused):
+    20 poses for the targets' points, predicted at most 0.7 x the target-point error of 20
+    random poses; a tracker file simulated at those poses (a robot built to Table 1
+    tolerances, the tracker 2 m away, 0.015 mm) calibrates trustworthy through the same config."""
+    from pipeline.io.measurements import TrackerData, write_tracker_measurements
+    from ucr3core import TrackerSetup, predict_target_points, rotation_from_vector
+
+    config = ROOT / "experiments" / "tracker_calibration.toml"
+    out = tmp_path / "plan.csv"
+    capsys.readouterr()
+    assert main(["measurements", "plan", str(config), "--poses", "20", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "error of the target points (T1, T2, T3" in printed and float(printed.rsplit("(ratio ", 1)[1].split(")")[0]) <= 0.7, printed
+    plan = pd.read_csv(out)
+    nominal = Geometry.paper(1.36)
+    rng = np.random.default_rng(4)
+    true = nominal.perturbed(nominal.tolerances * rng.uniform(-1, 1, 23))
+    offsets = np.array([[40.0, 0.0, 10.0], [-20.0, 34.641, 10.0], [-20.0, -34.641, 10.0]]) + rng.uniform(-1, 1, (3, 3))
+    setup = TrackerSetup(rotation_from_vector(np.array([0.2, -0.3, 0.4])), np.array([1500.0, -900.0, 800.0]), offsets, ("T1", "T2", "T3"))
+    lengths = plan[["r1", "r2", "r3"]].to_numpy()
+    points, _, ok = predict_target_points(true, lengths, setup, guess=plan[["x_E", "y_E", "z_E", "q0", "q1", "q2", "q3"]].to_numpy())
+    assert ok.all()
+    pi, ti = np.repeat(np.arange(20), 3), np.tile(np.arange(3), 20)
+    data = TrackerData(lengths, tuple(plan["pose"]), setup.targets, pi, ti, points[pi, ti] + rng.normal(0, 0.015, (60, 3)), (), None)
+    write_tracker_measurements(tmp_path / "measured.csv", data)
+    text = config.read_text().replace('measurements = "data/tracker_measurements.csv"', f'measurements = "{tmp_path / "measured.csv"}"')
+    (tmp_path / "c.toml").write_text(text.replace("holdout = 0.2", "holdout = 0.0").replace("[experiment]\n", '[experiment]\nname = "t"\n'))
+    assert main(["run", str(tmp_path / "c.toml"), "--logs", str(tmp_path / "logs"), "--quiet"]) == 0
+    row = pd.read_parquet(tmp_path / "logs" / "t" / "results.parquet").iloc[0]
+    assert row["trustworthy"] and row["n_poses"] == 20, row["notes"]
+
+
 def test_an_outlier_is_named_and_dropped_by_the_outlier_rule(tmp_path, capsys):
     """One pose of the shipped file moved by 2 mm (issue 40, item 3): without the rule the fit is
     pulled off (its RMS residual several times the floor); with calibration.outlier_threshold = 5
@@ -295,3 +334,28 @@ def test_the_prediction_and_its_interval_halve_with_four_times_the_poses():
         got.append((p.rms_position, p.rms_position_ci[1] - p.rms_position_ci[0]))
     (rms_a, width_a), (rms_b, width_b) = got
     assert 0.4 < rms_b / rms_a < 0.6 and 0.4 < width_b / width_a < 0.6
+
+
+def test_the_unweighted_papers_covariance_is_its_spread_over_noise_draws():
+    """The paper's method weights nothing (mm and quaternion units alike), so one residual variance
+    cannot give its covariance; the sandwich with each kind of row's own variance can. Over 60
+    noise draws at the same 60 poses, the mean of the workspace-squared error ``d^T A d`` of the
+    estimates (``d`` the estimate minus the mean estimate) matches ``trace(A C)`` of one fit's
+    covariance within 30 % (the mean of 60 draws of a sum of about 10 weighted chi-squares has a
+    relative sd near 6 %); a single variance under-predicted by a third."""
+    from ucr3core.mechanism.error_model import error_jacobian
+
+    nominal = Geometry.paper(1.36)
+    true = nominal.perturbed(nominal.tolerances * np.random.default_rng(11).uniform(-1, 1, 23))
+    s = Workspace().sample(nominal, 60, rng=13)
+    Tw = error_jacobian(true, Workspace().sample(nominal, 512, rng=20110).poses)[:, :3]
+    A = np.einsum("kip,kiq->pq", Tw, Tw) / len(Tw)
+    estimates, predicted = [], []
+    for k in range(60):
+        measured, ok = simulate_measurements(true, s.lengths, 0.01, 1e-5, rng=np.random.default_rng(100 + k), guess=s.poses)
+        result = calibrate(nominal, s.lengths[ok], measured[ok], method="paper")
+        estimates.append(result.dE)
+        predicted.append(np.trace(A @ result.covariance))
+    d = np.array(estimates) - np.mean(estimates, axis=0)
+    spread = np.mean(np.einsum("kp,pq,kq->k", d, A, d)) * 60 / 59
+    assert 0.7 < spread / np.median(predicted) < 1.3, (spread, np.median(predicted))

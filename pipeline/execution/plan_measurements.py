@@ -25,11 +25,16 @@ class MeasurementPlan:
     predicted_rms_position: float
     random_rms_position: float
     noise: tuple
+    targets: tuple = ()
 
     def lines(self) -> list[str]:
+        if self.targets:
+            what = f"RMS error of the target points ({', '.join(self.targets)}; tracker noise {self.noise[0]:g} mm)"
+        else:
+            what = f"RMS position error (noise {self.noise[0]:g} mm, {self.noise[1]:g})"
         return [
             f"wrote {self.out}: {self.n_poses} poses to measure (commanded r1, r2, r3 in mm and the expected pose)",
-            f"predicted RMS position error over the workspace after measuring them (noise {self.noise[0]:g} mm, {self.noise[1]:g}): "
+            f"predicted {what} over the workspace after measuring them: "
             f"{self.predicted_rms_position:.3g} mm; {self.n_poses} random poses of the same workspace: {self.random_rms_position:.3g} mm "
             f"(ratio {self.predicted_rms_position / self.random_rms_position:.2f})",
         ]
@@ -39,9 +44,11 @@ def plan_measurements(config: PathLike, n: int, out: PathLike, *, pool: int = 20
     """Plan ``n`` poses from the first run of the experiment file ``config`` (its geometry and
     workspace; a calibration's noise model) out of ``pool`` candidates of its workspace (drawn
     with ``seed``), and write them to ``out`` (CSV). ValueError naming the argument, before
-    anything is written, for an output that is the config, an existing file that is no plan
-    (unless ``force``), or a tracker calibration (its plan is not built yet)."""
-    from ucr3core import DEFAULT_NOISE, forward_kinematics, plan_poses
+    anything is written, for an output that is the config or a file it names, or an existing file
+    that is no plan (unless ``force``). A tracker calibration's plan (``frame = "tracker"``) is
+    for its targets' points (:func:`ucr3core.plan_tracker_poses`, with ``position_sigma`` and
+    ``target_tolerance``)."""
+    from ucr3core import DEFAULT_NOISE, TrackerSetup, forward_kinematics, plan_poses, plan_tracker_poses
 
     from ..config import load_campaign
 
@@ -54,18 +61,21 @@ def plan_measurements(config: PathLike, n: int, out: PathLike, *, pool: int = 20
     section = cfg.sections.get("calibration")
     inputs = [config, cfg.geometry.file, cfg.workspace.poses, getattr(section, "measurements", None)]  # the files it names are inputs too
     out = check_output(out, inputs, "--out", replaceable=lambda p: first_line(p) == PLAN_HEADER, force=force)
-    if section is not None and section.frame == "tracker":
-        raise ValueError(
-            "The experiment file's [calibration] frame = 'tracker': measurements plan chooses base-frame poses (x_E .. q3); a tracker's plan is not built yet"
-        )
     nominal = build_geometry(cfg.geometry).nominal()
     ws = build_workspace(cfg.workspace)
     candidates = ws.sample(nominal, pool, rng=seed)
     judged = ws.sample(nominal, N_PREDICTION_POSES, rng=PREDICTION_SEED)
-    noise = DEFAULT_NOISE if section is None else (section.position_noise or DEFAULT_NOISE[0], section.orientation_noise or DEFAULT_NOISE[1])
-    plan = plan_poses(nominal, candidates.poses, judged.poses, n, noise=noise, rng=seed)
+    targets: tuple = ()
+    if section is not None and section.frame == "tracker":  # the targets' points, at the tracker's noise
+        targets = tuple(section.targets)
+        setup = TrackerSetup.identity(np.array([section.targets[t] for t in targets], dtype=float), targets)
+        noise = (section.position_sigma, float("nan"))
+        plan = plan_tracker_poses(nominal, setup, candidates.poses, judged.poses, n, sigma=noise[0], target_tolerance=section.target_tolerance, rng=seed)
+    else:
+        noise = DEFAULT_NOISE if section is None else (section.position_noise or DEFAULT_NOISE[0], section.orientation_noise or DEFAULT_NOISE[1])
+        plan = plan_poses(nominal, candidates.poses, judged.poses, n, noise=noise, rng=seed)
     lengths = candidates.lengths[plan.indices]
     poses, _ = forward_kinematics(nominal, lengths, candidates.poses[plan.indices])
     rows = [PLAN_HEADER, *(f"P{k + 1:04d}," + ",".join(repr(float(v)) for v in np.r_[lengths[k], poses[k]]) for k in range(n))]
     write_text(out, "\n".join(rows) + "\n")
-    return MeasurementPlan(pathlib.Path(out), n, plan.predicted_rms_position, plan.random_rms_position, tuple(noise))
+    return MeasurementPlan(pathlib.Path(out), n, plan.predicted_rms_position, plan.random_rms_position, tuple(noise), targets)

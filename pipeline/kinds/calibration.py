@@ -47,7 +47,7 @@ from .build import build_geometry, build_workspace
 from .calibration_files import check_measurements, tracker_data, unusable_measurements
 from .calibration_metrics import METRICS
 from .calibration_tracker import outlier_table, tracker_run
-from .calibration_verdict import CHI3_MEDIAN, diagnosis, drop_outliers, position_residuals, predicted_verdict
+from .calibration_verdict import CHI3_MEDIAN, diagnosis, drop_outliers, position_residuals, predicted_verdict, verdict_markdown
 from .calibration_views import joint_shift
 from .constraints import NON_NEGATIVE, POSITIVE, Choice, Number, check_section, checked
 
@@ -428,6 +428,7 @@ def _calibrate_run(
         value_label=f"{source}; colour: position error of the calibrated model / mm",
         value_unit="mm",
         bars=bars,
+        headline=verdict_markdown(metrics, notes),
         notes=(
             f"The two robots' joints differ by at most {joint_shift(nominal, result.geometry, measured[shown]):.3g} mm at this pose "
             "(too little to see at this scale: the notes and the bars give the numbers).\n\n"

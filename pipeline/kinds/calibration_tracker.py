@@ -5,13 +5,14 @@ loss and outlier rule; the held-out poses' target points predicted before and af
 table of dropped rows (``outliers.csv``, one of a run's files) of both frames' runs."""
 
 import io
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from .base import Observer, RunOutput
 from .calibration_files import tracker_data
-from .calibration_verdict import drop_outliers, tracker_verdict
+from .calibration_verdict import drop_outliers, tracker_verdict, verdict_markdown
 from .calibration_views import tracker_view
 
 #: The run file that lists the rows the outlier rule dropped (``calibration.outlier_threshold``).
@@ -169,6 +170,7 @@ def _tracker_output(c: Any, nominal: Any, observer: Observer, workspace: Any, da
         f"from the tracker, turned {metrics['registration_angle_deg']:.2f} deg. Rank {after.rank} of {P} ({identifiable} identifiable)."
     )
     scene, view = tracker_view(nominal, after, lengths, (pi[kept], ti[kept], points[kept]), summary=summary, observer=observer)
+    view = replace(view, headline=verdict_markdown(metrics, notes))
     return RunOutput(metrics, history, arrays, scene, view, files=files)
 
 

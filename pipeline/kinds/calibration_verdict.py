@@ -94,6 +94,23 @@ def verdict_of(geometry: Any, start: Any, workspace: Any, measured: np.ndarray, 
     return Verdict(metrics, reasons)
 
 
+def verdict_markdown(metrics: dict, notes: list) -> str:
+    """The verdict as the recording's final view opens with it: **TRUSTWORTHY** with the predicted
+    workspace accuracy, or **NOT TRUSTWORTHY** with each reason (the ``NOT TRUSTWORTHY`` notes)."""
+    m = metrics
+    predicted = ""
+    if "predicted_rms_position" in m:
+        predicted = (
+            f"predicted over the workspace: {m['predicted_rms_position']:.3g} mm RMS (95 % interval {m['predicted_rms_position_ci_low']:.3g} "
+            f"to {m['predicted_rms_position_ci_high']:.3g}), trusted up to {m['prediction_limit']:.3g} mm"
+        )
+    if m.get("trustworthy"):
+        return f"**Verdict: TRUSTWORTHY**{': ' + predicted if predicted else ''}.\n\n"
+    reasons = [n.removeprefix("NOT TRUSTWORTHY: ") for n in notes if n.startswith("NOT TRUSTWORTHY") or n.startswith("rank ")]
+    told = "".join(f"\n- {r}" for r in reasons) or "\n- the rank falls short of what the measurements can identify"
+    return f"**Verdict: NOT TRUSTWORTHY**{' (' + predicted + ')' if predicted else ''}:{told}\n\n"
+
+
 def coverage(measured: np.ndarray, workspace: np.ndarray) -> float:
     """The share of the ``workspace`` poses (M, 7) with a ``measured`` pose (N, 7) within
     :data:`COVERAGE_RADIUS_SD` standard deviations of the workspace sample, per coordinate."""

@@ -142,7 +142,7 @@ class RunLogger:
             if view.overlay is not None:
                 rr.manipulator("world/calibrated", view.overlay, view.pose, platform_color=(30, 180, 90))
             self.mcap.write_protobuf(TF_TOPIC, foxglove.frame_transform(view.geometry, view.pose, t0), t0, 0)
-        notes = [f"**Robot**: {view.pose_title}." if view.pose_title else ""]
+        notes = [view.headline, f"**Robot**: {view.pose_title}." if view.pose_title else ""]
         if view.points is not None and view.values is not None:
             colors, lo, hi = colormap(view.values)
             rr.points("world/points", view.points, colors)

@@ -87,6 +87,8 @@ class RunView:
         name: drawn as a triad at the base origin pointing its axes, and an arrow toward its origin.
     notes : str
         Markdown shown beside the views (what is drawn, projections made).
+    headline : str
+        Markdown shown first, above what is drawn (a calibration's verdict).
     """
 
     geometry: Any = None
@@ -103,6 +105,7 @@ class RunView:
     predicted_label: str = ""
     frame: tuple | None = None
     notes: str = ""
+    headline: str = ""
 
     def colors(self):
         return colormap(self.values)[0]

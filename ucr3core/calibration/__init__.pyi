@@ -3,7 +3,7 @@
 from .checks import MIN_CALIBRATION_POSES, MIN_POSES_FOR_HOLDOUT, MeasurementCheck, check_measured_poses, split_holdout
 from .compensation import compensate
 from .conditioning import Identifiability, PoseSelection, identifiability, observability, select_poses
-from .least_squares import CalibrationResult, calibrate
+from .least_squares import calibrate
 from .measurement import (
     DEFAULT_NOISE,
     AccuracyReport,
@@ -17,9 +17,10 @@ from .measurement import (
 )
 from .method_options import LMOptions, MAPOptions, PaperOptions, method_options
 from .null_space import known_null_directions
-from .planning import PosePlan, plan_poses
+from .planning import PosePlan, plan_poses, plan_tracker_poses
 from .prediction import PREDICTION_NOISE_MULTIPLE, WorkspacePrediction, predict_accuracy, predict_target_accuracy
 from .reduced import ReducedSystem, reduce_rows, standard_errors, thin_svd, truncated_lstsq
+from .result import CalibrationResult
 from .tracker import TrackerCalibration, calibrate_tracker, held_out_errors, register_tracker
 from .tracker_model import (
     DEFAULT_ORIENTATION_SIGMA,
@@ -47,6 +48,7 @@ __all__ = [
     "predict_accuracy",
     "PosePlan",
     "plan_poses",
+    "plan_tracker_poses",
     "predict_target_accuracy",
     "check_measured_poses",
     "split_holdout",

@@ -65,7 +65,6 @@ Weighting: the residual rows are divided by ``position_sigma`` (mm) and
 """
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -80,7 +79,6 @@ from ..validation import check_choice
 from . import measurement
 from .measurement import (
     DEFAULT_NOISE,
-    AccuracyReport,
     accuracy,
     identification_jacobian,
     pose_error,
@@ -88,6 +86,7 @@ from .measurement import (
 )
 from .method_options import METHOD_OPTIONS, MAPOptions, MethodOptions, PaperOptions, method_options
 from .reduced import (
+    MAX_HALVINGS,
     RCOND,
     ReducedSystem,
     numerical_rank,
@@ -97,76 +96,7 @@ from .reduced import (
     truncated_lstsq,
     trust_region_step,
 )
-
-
-@dataclass
-class CalibrationResult:
-    """Result of :func:`calibrate`.
-
-    Attributes
-    ----------
-    geometry : Geometry
-        The calibrated geometry (start geometry plus the identified errors).
-    dE : ndarray, shape (23,)
-        Identified parameter errors relative to the nominal design, mm.
-    history : list of dict
-        One record per iteration: ``iteration``, ``dE`` (estimate, (23,)),
-        ``residual_norm`` (weighted ``|dE_S|``), ``position_rms`` (mm),
-        ``orientation_rms`` (quaternion units), ``step`` ((23,)), ``step_norm``,
-        ``rank``.
-    converged : bool
-    method : str
-    rank : int
-        Numerical rank of the column-normalised identification Jacobian at
-        the solution (21 at most: see :mod:`ucr3core.calibration.conditioning`).
-    standard_errors : ndarray, shape (23,)
-        Standard error of each identified error (mm), from the residual
-        covariance; ``inf`` for parameters not identifiable from these poses.
-    fit : AccuracyReport
-        Accuracy on the poses used for fitting.
-    validation : dict or None
-        ``{"before": AccuracyReport, "after": AccuracyReport}`` on held-out
-        poses, when given.
-    message : str
-    covariance : ndarray, shape (23, 23)
-        Covariance of the identified errors, mm^2 (none along what these poses cannot
-        determine; MAP: the posterior): what :func:`~ucr3core.predict_accuracy` carries to the
-        workspace.
-    """
-
-    geometry: Geometry
-    dE: np.ndarray
-    history: list
-    converged: bool
-    method: str
-    rank: int
-    standard_errors: np.ndarray
-    fit: AccuracyReport
-    validation: dict | None = None
-    message: str = ""
-    n_poses: int = 0
-    notes: list = field(default_factory=list)
-    covariance: np.ndarray | None = None  # (23, 23) mm^2 of the identified errors (reduced_covariance), for predictions
-
-    @property
-    def n_iterations(self) -> int:
-        """The steps taken (the history holds one record more: the start or the final state), as the message counts them."""
-        return max(len(self.history) - 1, 0)
-
-    def summary(self) -> dict:
-        """Flat ``{metric: value}`` of the result (for tables)."""
-        out = {
-            "method": self.method,
-            "converged": self.converged,
-            "iterations": self.n_iterations,
-            "rank": self.rank,
-            "n_poses": self.n_poses,
-            **self.fit.as_dict("fit_"),
-        }
-        if self.validation:
-            out.update(self.validation["before"].as_dict("before_"))
-            out.update(self.validation["after"].as_dict("after_"))
-        return out
+from .result import CalibrationResult
 
 
 def _weights(method: Method, position_sigma: float | None, orientation_sigma: float | None) -> np.ndarray:
@@ -206,6 +136,27 @@ def _system(
             yield -np.diag(1.0 / prior), geometry.errors / prior
 
     return reduce_rows(blocks())
+
+
+def _sandwich_covariance(geometry: Geometry, model: np.ndarray, measured: np.ndarray, w: np.ndarray, rcond: float) -> np.ndarray:
+    """The covariance (23, 23) of a least-squares estimate whose rows all had the weight ``w``
+    while the position and the orientation rows have noises of their own: ``H+ (s_p^2 J_p^T J_p +
+    s_q^2 J_q^T J_q) H+`` with ``H = J^T J`` (the pseudo-inverse on what the data determine, in
+    column-normalised units) and ``s_p^2``, ``s_q^2`` each kind of row's residual variance at the
+    estimate (the degrees of freedom shared out by rows)."""
+    from .reduced import column_norms, thin_svd
+
+    dS = pose_error(model, measured)
+    position, orientation = (_system(geometry, model, measured, w * mask, dS=dS) for mask in (np.r_[1.0, 1, 1, 0, 0, 0], np.r_[0.0, 0, 0, 1, 1, 1]))
+    Hp, Hq = position.R.T @ position.R, orientation.R.T @ orientation.R
+    c = column_norms(np.vstack([position.R, orientation.R]))
+    s, Vt = thin_svd(np.vstack([position.R, orientation.R]), c)
+    rank = int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+    V = Vt[:rank].T
+    Hinv = ((V / s[:rank] ** 2) @ V.T) / np.outer(c, c)
+    share = max(1.0 - rank / (6 * len(dS)), 1e-12)  # of each kind's rows, the degrees of freedom left
+    s_p2, s_q2 = position.rss / (3 * len(dS) * share), orientation.rss / (3 * len(dS) * share)
+    return Hinv @ (s_p2 * Hp + s_q2 * Hq) @ Hinv
 
 
 def _residual_ss(geometry: Geometry, dS: np.ndarray, w: np.ndarray, prior: np.ndarray | None = None) -> float:
@@ -363,6 +314,11 @@ def _result(
         )
     system = _system(est, model, measured, w)  # the data rows only
     rank = numerical_rank(system.R, rcond)
+    covariance = reduced_covariance(system, rcond, prior_sigma=prior)
+    standard_errors = reduced_standard_errors(system, rcond, prior_sigma=prior)
+    if prior is None and w[0] == w[3]:  # unweighted (the paper's): one variance cannot stand for millimetres and quaternion units
+        covariance = _sandwich_covariance(est, model, measured, w, rcond)
+        standard_errors = np.where(np.isfinite(standard_errors), np.sqrt(np.clip(np.diag(covariance), 0.0, None)), np.inf)
     result = CalibrationResult(
         geometry=est,
         dE=est.errors.copy(),
@@ -370,11 +326,11 @@ def _result(
         converged=converged,
         method=method,
         rank=rank,
-        standard_errors=reduced_standard_errors(system, rcond, prior_sigma=prior),
+        standard_errors=standard_errors,
         fit=accuracy(est, lengths, measured),
         message=message,
         n_poses=len(measured),
-        covariance=reduced_covariance(system, rcond, prior_sigma=prior),
+        covariance=covariance,
     )
     if rank < N_PARAMS:
         how = {
@@ -426,8 +382,9 @@ def _successive_approximation(
     options: PaperOptions,
     history: History,
 ) -> tuple[Geometry, bool, str]:
-    """The paper's method: truncated-SVD steps of eq. (23) in the eq. (28) scaling.
-    Returns ``(estimate, converged, message)``."""
+    """The paper's method: truncated-SVD steps of eq. (23) in the eq. (28) scaling, a step halved
+    (at most :data:`~.reduced.MAX_HALVINGS` times) while the model does not assemble at every
+    pose after it. Returns ``(estimate, converged, message)``."""
     tol, sensitivity = options.tol, options.sensitivity
     if sensitivity is False:
         scale = np.ones(N_PARAMS)
@@ -438,8 +395,8 @@ def _successive_approximation(
         if scale.shape != (N_PARAMS,) or np.any(scale <= 0):
             raise ValueError(f"The 'sensitivity' argument must be 23 positive numbers; got shape {scale.shape}")
     est = start
+    model, ok = _model(est, lengths, measured)
     for it in range(max_iter + 1):
-        model, ok = _model(est, lengths, measured)
         if not ok.all():
             return est, False, f"the estimate stopped assembling at poses {np.flatnonzero(~ok).tolist()} (iteration {it})"
         dS = pose_error(model, measured)
@@ -453,6 +410,12 @@ def _successive_approximation(
         system = _system(est, model, measured, w, scale)
         x, rank = truncated_lstsq(system.R, system.qtr, rcond, normalize=False)
         step = scale * x
+        model, ok = _model(est.perturbed(step), lengths, measured)
+        for _ in range(MAX_HALVINGS):  # a step that leaves the mechanism at some pose is halved (as the tracker fit's)
+            if ok.all():
+                break
+            step = step / 2
+            model, ok = _model(est.perturbed(step), lengths, measured)
         history.append(_record(it, est, dS, w, step, rank))
         est = est.perturbed(step)
         if np.linalg.norm(step) < step_tol:

@@ -17,6 +17,9 @@ from numpy.typing import ArrayLike
 #: Relative singular-value cut-off of the truncated-SVD steps and of the
 #: numerical rank (column-normalised Jacobian); as ``identifiability.RTOL``.
 RCOND = 1e-10
+#: The undamped Gauss-Newton steps (the paper's method, MAP's) are halved at most this many times
+#: while the model does not assemble at every pose after one.
+MAX_HALVINGS = 10
 
 
 def column_norms(J: np.ndarray) -> np.ndarray:

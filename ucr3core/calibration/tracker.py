@@ -35,8 +35,6 @@ from .tracker_model import (
 
 #: The methods of :func:`calibrate_tracker`.
 TRACKER_METHODS: tuple[str, ...] = ("paper", "lm", "map")
-#: The undamped methods halve a step at most this many times while the model does not assemble at every pose after it.
-MAX_HALVINGS = 10
 
 
 def _observations(
@@ -434,9 +432,9 @@ def _iterate(evaluate: Any, moved: Any, record: Any, state: tuple, *, method: st
     iteration: ``it`` is its place in the history). ``"lm"`` takes trust-region
     steps in the variables scaled by the first system's column norms (a rejected step is no
     iteration); the others, the minimum-norm truncated-SVD step, halved (at most
-    :data:`MAX_HALVINGS` times) while the model does not assemble at every pose after it: a
+    :data:`~.reduced.MAX_HALVINGS` times) while the model does not assemble at every pose after it: a
     first step from a rough registration can overshoot at poses near the workspace's edge."""
-    from .reduced import column_norms, truncated_lstsq, trust_region_step
+    from .reduced import MAX_HALVINGS, column_norms, truncated_lstsq, trust_region_step
 
     geometry, setup, system, guess, rms = state
     history: list[dict] = []
