@@ -1,6 +1,5 @@
 import os
 import pathlib
-import signal
 
 import numpy as np
 import pandas as pd
@@ -29,36 +28,23 @@ def reference_name(name):
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels(tmp_path_factory):
-    """On a cold numba cache (a fresh clone) compile the kernels before the first test, the two
-    parts of ``compile_kernels`` at once: the study's in a second process (its whole group ended
-    in ``finally``), the forward kinematics' here: 72 s instead of about 110 s one after the other
-    on 2 cores; then once more here, which loads what the other process cached. A warm cache costs
-    one look at it.
+    """On a cold numba cache (a fresh clone) compile the kernels before the first test, in two
+    processes at once (:func:`ucr3core.warmup.compile_in_two_processes`, as a campaign does). A
+    warm cache costs one look at it.
 
     Under pytest-xdist each worker runs this fixture: the first to take a lock (a file beside the
     workers' temporary folders, so one per session) compiles, and the others wait for the lock
     (readiness, not a time) and then find the cache warm."""
     import fcntl
-    import subprocess
-    import sys
 
-    from ucr3core.warmup import compile_kernels, kernels_cached
+    from ucr3core.warmup import compile_in_two_processes, kernels_cached
 
     if kernels_cached() is False:
         shared = tmp_path_factory.getbasetemp().parent if os.environ.get("PYTEST_XDIST_WORKER") else tmp_path_factory.getbasetemp()
         with open(shared / "numba-compile.lock", "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)  # held by the worker that compiles, until it is done
             if kernels_cached() is False:
-                code = "from ucr3core.warmup import compile_kernels; compile_kernels(parts=('study',))"
-                proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
-                try:
-                    compile_kernels(parts=("forward",))
-                    proc.wait(timeout=3600)
-                finally:
-                    if proc.poll() is None:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait()
-                compile_kernels()
+                compile_in_two_processes()
     yield
 
 

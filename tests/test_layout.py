@@ -261,7 +261,7 @@ CORE_WINGS = {
     "calibration": {"mechanism", "uncertainty"},
     "design": {"mechanism", "uncertainty"},
 }
-CORE_BASE = {"options", "validation", "history"}
+CORE_BASE = {"options", "validation", "history", "threads"}
 CORE_TOP = {"warmup", "paper_tables"}
 
 

@@ -1,4 +1,3 @@
-import numba
 import numpy as np
 import pytest
 
@@ -42,14 +41,15 @@ def test_same_seed_same_numbers_whatever_the_batch_size(sample):
 
 def test_same_numbers_whatever_the_number_of_threads(sample):
     kwargs = {"rng": 7, "nominal_poses": sample.poses, "sobol_samples": 0}
-    before = numba.get_num_threads()
+    from ucr3core import set_threads
+
+    before = set_threads(1)
     try:
-        numba.set_num_threads(1)
         a = tolerance_study(NOMINAL, sample.lengths, 200, **kwargs)
-        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)  # all the threads there are
+        set_threads(3)  # more threads than cores: chunks in any order
         b = tolerance_study(NOMINAL, sample.lengths, 200, **kwargs)
     finally:
-        numba.set_num_threads(before)
+        set_threads(before)
     np.testing.assert_array_equal(a.std, b.std)
     assert a.position_error.workspace == b.position_error.workspace
 

@@ -304,7 +304,7 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
     said = []
 
     def compile_taking(seconds):
-        def compiled():
+        def compiled(processes=1):
             time.sleep(seconds)
             return seconds
 
@@ -314,12 +314,11 @@ def test_compilation_is_announced_and_kept_out_of_the_run_durations(tmp_path, sm
     monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.4))
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: False)
     assert runner.compile_in_parent(said.append) == 0.4
-    low, high = runner.COMPILE_RANGE_S
-    notice = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
+    notice = f"compiling the numba kernels, once per installation (about {runner.COMPILE_S} s on 2 quiet cores; longer on a busy machine) ..."
     assert said == [notice, "compiled in 0 s (cached for the next runs)"]
     said.clear()
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: True)  # a warm cache: nothing to load here, nothing to say
-    monkeypatch.setattr(runner, "ensure_compiled", lambda: pytest.fail("the kernels were loaded with a warm cache"))
+    monkeypatch.setattr(runner, "ensure_compiled", lambda processes=1: pytest.fail("the kernels were loaded with a warm cache"))
     assert runner.compile_in_parent(said.append) == 0.0 and said == []
     monkeypatch.setattr(runner, "ensure_compiled", compile_taking(0.4))
     monkeypatch.setattr(ucr3core, "kernels_cached", lambda: None)  # cannot tell: by the time it takes
@@ -516,9 +515,9 @@ def test_a_catalog_from_before_the_owner_and_worker_columns_is_migrated(tmp_path
 def test_the_warm_up_names_an_unknown_part():
     from ucr3core.warmup import KERNEL_PARTS, compile_kernels
 
-    with pytest.raises(ValueError, match=r"'parts' argument must hold names of \('forward', 'study'\); got \['nope'\]"):
+    with pytest.raises(ValueError, match=r"'parts' argument must hold names of \('forward', 'study', 'continuation'\); got \['nope'\]"):
         compile_kernels(parts=("forward", "nope"))
-    assert KERNEL_PARTS == ("forward", "study")
+    assert KERNEL_PARTS == ("forward", "study", "continuation")
 
 
 @pytest.mark.parametrize(

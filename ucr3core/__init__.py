@@ -15,8 +15,9 @@ The core is four wings over a base, each a package with its own face and import 
   paper's allocation.
 
 The base modules, which no wing's import rule forbids: :mod:`~ucr3core.options` (every option
-list and range), :mod:`~ucr3core.validation` (the checks built on them) and
-:mod:`~ucr3core.history` (per-iteration records). Above the wings: :mod:`~ucr3core.warmup`
+list and range), :mod:`~ucr3core.validation` (the checks built on them),
+:mod:`~ucr3core.history` (per-iteration records) and :mod:`~ucr3core.threads` (the threads the
+compiled kernels run on). Above the wings: :mod:`~ucr3core.warmup`
 (compiles the kernels) and :mod:`~ucr3core.paper_tables` (the paper's printed numbers).
 Lengths are in mm, poses ``(..., 7)`` ``[x_E, y_E, z_E, q0, q1, q2, q3]``.
 
@@ -28,7 +29,8 @@ import os
 
 import lazy_loader
 
-# numba's parallel kernels run on OpenMP threads; GNU OpenMP's idle threads spin for a while
+# OpenMP's threads (numba's parallel kernels ran on them; the core's run on ucr3core.threads now,
+# but numpy's or another library's may still); GNU OpenMP's idle threads spin for a while
 # before they sleep, which on a machine whose cores other processes use (a shared workstation,
 # CI) takes those cores from them and from this process's own work: the suite's numeric tests
 # ran about 3 x faster beside 2 busy processes with sleeping threads, and 5-8 % slower alone
@@ -43,5 +45,12 @@ if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
 # is first imported: import ucr3core (or pipeline) first, or set it yourself. A value set is kept.
 if "OPENBLAS_THREAD_TIMEOUT" not in os.environ:
     os.environ["OPENBLAS_THREAD_TIMEOUT"] = "4"
+# LLVM's level-1 pipeline for numba's kernels instead of level 3: they compile in about two thirds
+# of the time from an empty cache and run as fast (the study kernel's lanes are written to be
+# vectorized as they stand; IEEE arithmetic either way, so the same results to the bit) (python -m
+# benchmarks.bench_compile, docs/benchmarks.md). numba reads it when it is first imported: a value
+# set is kept, and numba imported before ucr3core keeps its own.
+if "NUMBA_OPT" not in os.environ:
+    os.environ["NUMBA_OPT"] = "1"
 
 __getattr__, __dir__, __all__ = lazy_loader.attach_stub(__name__, __file__)

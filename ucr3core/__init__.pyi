@@ -149,6 +149,7 @@ from .paper_tables import (
     PAPER_TABLE3,
     table3_lengths,
 )
+from .threads import get_threads, set_threads
 from .uncertainty import (
     LEVEL,
     POSE_GROUPS,
@@ -273,6 +274,7 @@ __all__ = [
     "constraint_residuals",
     "design_tolerances",
     "ensure_compiled",
+    "get_threads",
     "error_jacobian",
     "forward_kinematics",
     "home_guess",
@@ -333,6 +335,7 @@ __all__ = [
     "rotation_from_vector",
     "rotation_vector_from_quaternion",
     "select_poses",
+    "set_threads",
     "sensitivity_coefficients",
     "sensitivity_percentages",
     "sensitivity_vs_eta",

@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 #: The modules whose kernels numba compiles and caches (``@njit(cache=True)``).
-KERNEL_MODULES = ("mechanism._fk_continuation", "mechanism._fk_lanes", "mechanism._fk_newton", "uncertainty._stats_numba")
+KERNEL_MODULES = ("mechanism._fk_continuation", "mechanism._fk_home", "mechanism._fk_lanes", "mechanism._fk_newton", "uncertainty._stats_numba")
 
 
 def kernels_cached() -> bool | None:
@@ -64,9 +64,10 @@ def kernels_cached() -> bool | None:
     return True
 
 
-#: The parts of :func:`compile_kernels`: the forward kinematics' kernels, and the tolerance
-#: study's (its lanes, statistics and continuation), which take about as long to compile.
-KERNEL_PARTS = ("forward", "study")
+#: The parts of :func:`compile_kernels`: the forward kinematics' kernels (their continuation
+#: included), the tolerance study's lanes and statistics, and its continuation grid (whose
+#: kernels but one the forward part compiles: after both, it takes a few seconds).
+KERNEL_PARTS = ("forward", "study", "continuation")
 
 
 def compile_kernels(parts: tuple = KERNEL_PARTS) -> float:
@@ -104,17 +105,58 @@ def compile_kernels(parts: tuple = KERNEL_PARTS) -> float:
         forward_kinematics(g.perturbed(g.tolerances * 0.5), sample.lengths)
     if "study" in parts:
         tolerance_study(g, sample.lengths, 8, rng=np.random.default_rng(0), batch_size=8, nominal_poses=sample.poses, sobol_samples=0)
+    if "continuation" in parts:
         # errors large enough that some pairs need the continuation (and some do not assemble): 16 x the tolerances, since
         # the Newton fast path certifies nearly every pair at 8 x (tests/test_pipeline.py checks that nothing is left to compile)
         tolerance_study(g, sample.lengths, 64, rng=np.random.default_rng(0), batch_size=64, scale=16.0, nominal_poses=sample.poses, sobol_samples=0)
     return time.perf_counter() - t
 
 
+def compile_in_two_processes() -> float:
+    """:func:`compile_kernels` on two cores: the study's lanes and statistics in a second process
+    (its whole process group ended in ``finally``) while this one compiles the forward
+    kinematics and then the continuation grid, which loads the lanes the other process cached.
+    From an empty cache on 2 cores about two thirds of the time of one process (``python -m
+    benchmarks.bench_compile``); on one core, or without numba, :func:`compile_kernels` here.
+
+    Returns
+    -------
+    float
+        Seconds it took.
+    """
+    import signal
+    import subprocess
+    import sys
+
+    from .mechanism.forward import compiled_kernels
+
+    t = time.perf_counter()
+    if compiled_kernels("auto") is None or (os.cpu_count() or 1) < 2:
+        return compile_kernels()
+    code = "import ucr3core.warmup as w; w.compile_kernels(parts=('study',))"
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stdout=subprocess.DEVNULL)
+    try:
+        compile_kernels(parts=("forward", "continuation"))
+        proc.wait(timeout=3600)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    compile_kernels(parts=("study",))  # loaded from the cache (or compiled here, had the other process failed)
+    return time.perf_counter() - t
+
+
 _COMPILED = False
 
 
-def ensure_compiled() -> float:
+def ensure_compiled(processes: int = 1) -> float:
     """:func:`compile_kernels` once per process: its seconds the first time, then 0.
+
+    Parameters
+    ----------
+    processes : {1, 2}
+        Compile in this process, or in two at once (:func:`compile_in_two_processes`: for a
+        cold cache, before any work starts).
 
     Returns
     -------
@@ -124,6 +166,6 @@ def ensure_compiled() -> float:
     global _COMPILED
     if _COMPILED:
         return 0.0
-    seconds = compile_kernels()
+    seconds = compile_in_two_processes() if processes == 2 else compile_kernels()
     _COMPILED = True
     return seconds

@@ -45,10 +45,10 @@ __all__ = ["CampaignReport", "RunReturn", "campaign_lock", "code_version", "comp
 COMPILE_NOTICE_AFTER_S = 1.5
 
 
-#: What compiling every kernel with a cold cache took on the reference machine (2 cores), idle
-#: and beside two busy processes, s (``python -m benchmarks.bench_cold_start --busy 0 2``,
-#: docs/benchmarks.md).
-COMPILE_RANGE_S = (160, 580)
+#: What compiling every kernel with a cold cache takes on the reference machine (2 cores, quiet),
+#: in two processes as :func:`compile_in_parent` does, s (``python -m benchmarks.bench_compile``,
+#: docs/benchmarks.md): the figure the notice quotes.
+COMPILE_S = 30
 
 
 def compile_in_parent(notify) -> float:
@@ -64,8 +64,7 @@ def compile_in_parent(notify) -> float:
     cached = kernels_cached()
     if cached:
         return 0.0
-    low, high = COMPILE_RANGE_S
-    text = f"compiling the numba kernels, once per installation: {low}-{high} s on 2 cores, from idle to beside 2 busy processes ..."
+    text = f"compiling the numba kernels, once per installation (about {COMPILE_S} s on 2 quiet cores; longer on a busy machine) ..."
     done = threading.Event()
     timer = None
     if cached is None:
@@ -75,7 +74,7 @@ def compile_in_parent(notify) -> float:
     elif cached is False:
         notify(text)
     try:
-        seconds = ensure_compiled()
+        seconds = ensure_compiled(processes=2 if cached is False else 1)  # a cold cache: on two cores
     finally:
         done.set()
         if timer is not None:

@@ -123,10 +123,9 @@ def compute_run(
     ``<run id>`` there: the fraction of the run done, for the progress bar.
     """
     if threads:
-        with contextlib.suppress(Exception):
-            import numba
+        from ucr3core import set_threads
 
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]  # numba.config sets it at import
+        set_threads(max(1, int(threads)))  # the kernels' threads in this worker
     compile_s = ensure_compiled()  # once per worker process, kept out of the run's duration
     started = time.time()
     scratch = None

@@ -2,8 +2,9 @@
 when Newton from the guess is not certified, by predictor-corrector
 continuation: the deformation of the geometry from the nominal pose, else the
 motion from the home pose, stopping at a fold (``docs/kinematics.md``).
-:func:`home_branch` serves :func:`ucr3core.forward_kinematics`,
-:func:`continue_grid` the Monte Carlo's uncertified pairs.
+:func:`continue_grid` serves the Monte Carlo's uncertified pairs, and
+:func:`~._fk_home.home_branch` (:func:`ucr3core.forward_kinematics`) builds on its
+:func:`continue_pair`.
 
 There is no NumPy version: both backends of :func:`ucr3core.forward_kinematics`
 and of the study use this kernel, and the tests check its roots against the
@@ -12,14 +13,15 @@ constraints and against continuation in small steps. Built on
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from ._fk_newton import constraint_residual, jacobian, matrix, max_abs6, newton_work, polish, ratio_at, rotate, solve6, steady_newton
-from .fk_constants import BY_DEFORMATION, BY_MOTION, FK_CONVERGED, FK_MAX_ITER, FK_NO_ASSEMBLY, FOLD_GAP, MOTION_STEP0, POLISH_RATIO
+from ..threads import run_ranges
+from ._fk_newton import constraint_residual, jacobian, matrix, max_abs6, newton_work, polish, rotate, solve6
+from .fk_constants import BY_DEFORMATION, BY_MOTION, FK_CONVERGED, FK_MAX_ITER, FK_NO_ASSEMBLY, FOLD_GAP, MOTION_STEP0
 
 
 @njit(cache=True, error_model="numpy")
-def _track_work() -> tuple:
+def track_work() -> tuple:
     """Scratch of :func:`_track`: A, a (3, 3), t (3), g (6), v (6), pc (3), qc (4), Jc (6, 6), bc (6)."""
     return (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(6), np.empty(6), np.empty(3), np.empty(4),
             np.empty((6, 6)), np.empty(6))  # fmt: skip
@@ -190,7 +192,7 @@ def _track(
 
 
 @njit(cache=True, error_model="numpy")
-def _continue_pair(
+def continue_pair(
     A0: np.ndarray,
     a0: np.ndarray,
     dr0: np.ndarray,
@@ -308,7 +310,6 @@ def _motion(
     return FK_MAX_ITER, s, BY_MOTION
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def continue_grid(
     pairs: np.ndarray,
     deform: np.ndarray,
@@ -341,11 +342,76 @@ def continue_grid(
     status = np.empty(k_n, dtype=np.int64)
     s_out = np.ones(k_n)
     how = np.zeros(k_n, dtype=np.int64)
+    run_ranges(
+        _continue_grid_range,
+        k_n,
+        pairs,
+        deform,
+        A,
+        a,
+        u,
+        L,
+        dr,
+        lengths,
+        nominal,
+        A0,
+        a0,
+        dr0,
+        L0,
+        home,
+        p_home,
+        q_home,
+        tol,
+        h0,
+        h_min,
+        max_corrector,
+        ratio_change,
+        fold_fraction,
+        out,
+        status,
+        s_out,
+        how,
+    )
+    return out, status, s_out, how
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _continue_grid_range(
+    start: int,
+    stop: int,
+    pairs: np.ndarray,
+    deform: np.ndarray,
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    A0: np.ndarray,
+    a0: np.ndarray,
+    dr0: np.ndarray,
+    L0: float,
+    home: np.ndarray,
+    p_home: np.ndarray,
+    q_home: np.ndarray,
+    tol: float,
+    h0: float,
+    h_min: float,
+    max_corrector: int,
+    ratio_change: float,
+    fold_fraction: float,
+    out: np.ndarray,
+    status: np.ndarray,
+    s_out: np.ndarray,
+    how: np.ndarray,
+) -> None:
+    """:func:`continue_grid` for the pairs ``[start, stop)``, into ``out``, ``status``, ``s_out`` and ``how``."""
     zeros = np.zeros((3, 3))
-    for k in prange(k_n):
+    for k in range(start, stop):
         bi, mi = pairs[k, 0], pairs[k, 1]
         work = newton_work()
-        twork = _track_work()
+        twork = track_work()
         R = work[0]
         p = np.empty(3)
         q = np.empty(4)
@@ -355,7 +421,7 @@ def continue_grid(
         matrix(q_nom, R)
         for j in range(3):
             p_nom[j] = nominal[mi, j] - R[j, 2] * L0
-        st, s_fold, hw = _continue_pair(
+        st, s_fold, hw = continue_pair(
             A0,
             a0,
             dr0,
@@ -395,153 +461,3 @@ def continue_grid(
         status[k] = st
         s_out[k] = s_fold
         how[k] = hw
-    return out, status, s_out, how
-
-
-@njit(cache=True, error_model="numpy")
-def _start_from_guess(g: np.ndarray, L: float, L0: float, R: np.ndarray, p: np.ndarray, p_nom: np.ndarray, q: np.ndarray, q_nom: np.ndarray) -> None:
-    """A guess ``g`` (7,) as :func:`home_branch`'s start: its quaternion made unit with q0 >= 0
-    into ``q`` and ``q_nom``, its matrix into ``R``, and the platform centre for the
-    end-effector length ``L`` into ``p``, for the nominal ``L0`` into ``p_nom``."""
-    for j in range(4):
-        q[j] = g[3 + j]
-    nq = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    sign = -1.0 if q[0] < 0 else 1.0
-    for j in range(4):
-        q[j] = sign * q[j] / nq
-    matrix(q, R)
-    for j in range(3):
-        p[j] = g[j] - R[j, 2] * L
-        p_nom[j] = g[j] - R[j, 2] * L0
-    for j in range(4):
-        q_nom[j] = q[j]
-
-
-@njit(cache=True, error_model="numpy")
-def _steady_root(
-    A: np.ndarray,
-    a: np.ndarray,
-    u: np.ndarray,
-    target: np.ndarray,
-    p: np.ndarray,
-    q: np.ndarray,
-    tol: float,
-    max_iter: int,
-    contraction: float,
-    ratio_change: float,
-    work: tuple,
-) -> tuple[bool, float]:
-    """Full Newton from the nominal pose ``(p, q)`` (updated in place), as :func:`home_branch`
-    accepts it: ``(certified, ratio at the root)``, certified when it converged steadily and
-    the root's Hadamard ratio is positive, within a factor ``ratio_change`` of the first
-    step's, with the platform above the base and upright."""
-    R, w, d, J, b, step = work[0], work[1], work[2], work[4], work[5], work[6]
-    steady, first = steady_newton(A, a, u, target, p, q, tol, max_iter, contraction, work)
-    if not steady:
-        return False, 0.0
-    jacobian(w, d, u, J)  # (w, d and R are those of the root)
-    for j in range(6):
-        b[j] = 0.0
-    ratio = solve6(J, b, step)
-    if first == 0.0:  # the guess was already a root: its own ratio
-        first = ratio
-    change = ratio / first
-    return bool(ratio > 0 and change > 1.0 / ratio_change and change < ratio_change and p[2] > 0 and R[2, 2] > 0), ratio
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def home_branch(
-    A: np.ndarray,
-    a: np.ndarray,
-    u: np.ndarray,
-    dr: np.ndarray,
-    L: float,
-    commanded: np.ndarray,
-    guess: np.ndarray,
-    given: bool,
-    A0: np.ndarray,
-    a0: np.ndarray,
-    dr0: np.ndarray,
-    L0: float,
-    home: np.ndarray,
-    p_home: np.ndarray,
-    q_home: np.ndarray,
-    tol: float,
-    max_iter: int,
-    contraction: float,
-    ratio_change: float,
-    h0: float,
-    h_min: float,
-    max_corrector: int,
-    fold_fraction: float,
-    nominal_tol: float,
-) -> tuple:
-    """Forward kinematics on the home aspect, pose by pose (``forward_kinematics(branch="home")``).
-
-    One geometry (joints ``A, a`` (3, 3), length offsets ``dr``, end-effector
-    length ``L``) at ``n`` commanded lengths (n, 3), from guesses (n, 7); the
-    nominal geometry ``A0, a0, dr0, L0``. A guess ``given`` counts as the
-    nominal pose of its lengths when the nominal constraints hold there to
-    ``nominal_tol``. Full Newton from the guess is accepted when it converges
-    steadily (every step at most ``contraction`` times the one before), the
-    guess is the nominal pose, and the Hadamard ratio of ``J`` at the root is
-    positive and within a factor ``ratio_change`` of the one at the guess (the
-    first Newton step's, for this geometry); otherwise
-    the continuation of :func:`study_grid` (the deformation from the guess when
-    it is the nominal pose, then the motion from home).
-
-    Returns p (n, 3), q (n, 4), status (n,), residual (n,) (the largest
-    constraint residual at p, q, mm), s (n,) and how (n,).
-    """
-    n = commanded.shape[0]
-    p_out = np.empty((n, 3))
-    q_out = np.empty((n, 4))
-    status = np.empty(n, dtype=np.int64)
-    s_out = np.ones(n)
-    how = np.zeros(n, dtype=np.int64)
-    residual = np.empty(n)
-    zeros = np.zeros((3, 3))
-    for k in prange(n):
-        work = newton_work()
-        R, w, d, f = work[0], work[1], work[2], work[3]
-        scratch = np.empty(17)  # one allocation: target, p, p_nom, q, q_nom
-        target, p, p_nom, q, q_nom = scratch[0:3], scratch[3:6], scratch[6:9], scratch[9:13], scratch[13:17]
-        for j in range(3):
-            target[j] = commanded[k, j] + dr[j]
-        _start_from_guess(guess[k], L, L0, R, p, p_nom, q, q_nom)
-        nominal = False
-        if given:
-            for j in range(3):
-                target[j] = commanded[k, j] + dr0[j]
-            constraint_residual(p_nom, q_nom, A0, a0, u, target, R, w, d, f)
-            nominal = max_abs6(f) < nominal_tol
-            for j in range(3):
-                target[j] = commanded[k, j] + dr[j]
-        certified, ratio = False, 0.0
-        if nominal:
-            certified, ratio = _steady_root(A, a, u, target, p, q, tol, max_iter, contraction, ratio_change, work)
-        st = FK_CONVERGED
-        if certified:
-            if abs(ratio) < POLISH_RATIO:
-                polish(A, a, u, target, p, q, ratio, work)
-                constraint_residual(p, q, A, a, u, target, R, w, d, f)
-            residual[k] = max_abs6(f)
-        else:
-            twork = _track_work()
-            st, s, hw = _continue_pair(
-                A0, a0, dr0, A, a, dr, u, commanded[k], p_nom, q_nom, home, p_home, q_home, tol, h0, h_min,
-                max_corrector, ratio_change, fold_fraction, p, q, work, twork, zeros, nominal,
-            )  # fmt: skip
-            s_out[k] = s
-            how[k] = hw
-            if st == FK_CONVERGED:
-                polish(A, a, u, target, p, q, ratio_at(A, a, u, target, p, q, work), work)
-            constraint_residual(p, q, A, a, u, target, R, w, d, f)
-            residual[k] = max_abs6(f)
-        if q[0] < 0:
-            for j in range(4):
-                q[j] = -q[j]
-        p_out[k] = p
-        q_out[k] = q
-        status[k] = st
-    return p_out, q_out, status, residual, s_out, how

@@ -9,8 +9,9 @@ continuation (:mod:`._fk_continuation`), called by the caller.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from ..threads import run_ranges
 from ._fk_newton import constraint_residual, jacobian, matrix, newton_work, polish, rotate, solve6, steady_newton
 from .fk_constants import DIVERGED, FK_CONVERGED, POLISH_RATIO, UNCERTIFIED
 
@@ -25,7 +26,6 @@ _ROWS = 93
 _LANE_ACTIVE, _LANE_CONVERGED, _LANE_FAILED, _LANE_ALONE = 100, 101, 102, 103
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def study_grid(
     A: np.ndarray,
     a: np.ndarray,
@@ -77,19 +77,40 @@ def study_grid(
     same iteration with partial pivoting (:func:`_study_pair`).
     """
     nb, m = dE.shape[0], lengths.shape[0]
-    # the samples' joints and errors, one row per scalar (structure of arrays)
-    AT, aT, drT, dET = np.empty((9, nb)), np.empty((9, nb)), np.empty((3, nb)), np.empty((dE.shape[1], nb))
-    for bi in range(nb):
-        for i in range(3):
-            drT[i, bi] = dr[bi, i]
-            for j in range(3):
-                AT[3 * i + j, bi] = A[bi, i, j]
-                aT[3 * i + j, bi] = a[bi, i, j]
-        for k in range(dE.shape[1]):
-            dET[k, bi] = dE[bi, k]
     out = np.empty((nb, m, 7))
     status = np.empty((nb, m), dtype=np.int64)
-    for mi in prange(m):
+    soa = tuple(np.ascontiguousarray(v.reshape(nb, -1).T) for v in (A, a, dr, dE))
+    run_ranges(_study_grid_range, m, A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, piv, tol, contraction, ratio_change, soa, out, status)
+    return out, status
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _study_grid_range(
+    start: int,
+    stop: int,
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    dE: np.ndarray,
+    piv: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+    soa: tuple,
+    out: np.ndarray,
+    status: np.ndarray,
+) -> None:
+    """:func:`study_grid` for the poses ``[start, stop)``, into ``out`` and ``status``; ``soa`` the
+    samples' joints ``A``, ``a`` (9, B), offsets ``dr`` (3, B) and errors ``dE`` (K, B), transposed."""
+    nb = dE.shape[0]
+    AT, aT, drT, dET = soa  # the samples' joints and errors, one row per scalar (structure of arrays)
+    for mi in range(start, stop):
         S = np.empty((_ROWS, LANES))
         state = np.empty(LANES, dtype=np.int64)
         work = newton_work()
@@ -124,7 +145,6 @@ def study_grid(
                 else:
                     _lane_pose(S, l, L[bi], out[bi, mi])
                 status[bi, mi] = st
-    return out, status
 
 
 @njit(cache=True, error_model="numpy")
@@ -411,7 +431,6 @@ def _lane_pose(S: np.ndarray, l: int, Lb: np.ndarray, out: np.ndarray) -> None:
     out[3], out[4], out[5], out[6] = q0, q1, q2, q3
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def study_grid_alone(
     A: np.ndarray,
     a: np.ndarray,
@@ -432,7 +451,33 @@ def study_grid_alone(
     nb, m = dE.shape[0], lengths.shape[0]
     out = np.empty((nb, m, 7))
     status = np.empty((nb, m), dtype=np.int64)
-    for mi in prange(m):
+    run_ranges(_study_grid_alone_range, m, A, a, u, L, dr, lengths, nominal, nominal_ratio, T_R, dE, tol, contraction, ratio_change, out, status)
+    return out, status
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _study_grid_alone_range(
+    start: int,
+    stop: int,
+    A: np.ndarray,
+    a: np.ndarray,
+    u: np.ndarray,
+    L: np.ndarray,
+    dr: np.ndarray,
+    lengths: np.ndarray,
+    nominal: np.ndarray,
+    nominal_ratio: np.ndarray,
+    T_R: np.ndarray,
+    dE: np.ndarray,
+    tol: float,
+    contraction: float,
+    ratio_change: float,
+    out: np.ndarray,
+    status: np.ndarray,
+) -> None:
+    """:func:`study_grid_alone` for the poses ``[start, stop)``, into ``out`` and ``status``."""
+    nb = dE.shape[0]
+    for mi in range(start, stop):
         work = newton_work()
         scratch = np.empty(10)
         ipiv = np.empty(6, dtype=np.int64)
@@ -456,7 +501,6 @@ def study_grid_alone(
                 ipiv,
                 out[bi, mi],
             )
-    return out, status
 
 
 @njit(cache=True, error_model="numpy")

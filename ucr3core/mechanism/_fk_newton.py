@@ -15,7 +15,7 @@ from numba import njit, prange
 from .fk_constants import FK_CONVERGED, FK_MAX_ITER, FK_SINGULAR, FK_WRONG_BRANCH, POLISH_RATIO
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def matrix(q: np.ndarray, R: np.ndarray) -> None:
     q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
     R[0, 0] = 2 * (q0 * q0 + q1 * q1) - 1
@@ -95,7 +95,7 @@ def lu6(J: np.ndarray, piv: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lu_solve6(LU: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
     """Solve in place with the factors of :func:`lu6` (b becomes x)."""
     for c in range(6):
@@ -137,7 +137,7 @@ def solve6(J: np.ndarray, b: np.ndarray, x: np.ndarray) -> float:
     return ratio if np.isfinite(ratio) else 0.0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def rotate(q: np.ndarray, phi: np.ndarray, t: float, out: np.ndarray) -> None:
     """out = exp(t phi) o q, normalised."""
     x, y, z = t * phi[0], t * phi[1], t * phi[2]
@@ -154,7 +154,7 @@ def rotate(q: np.ndarray, phi: np.ndarray, t: float, out: np.ndarray) -> None:
     out[0], out[1], out[2], out[3] = o0 / n, o1 / n, o2 / n, o3 / n
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def max_abs6(f: np.ndarray) -> float:
     m = 0.0
     for j in range(6):

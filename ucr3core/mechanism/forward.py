@@ -8,7 +8,7 @@ NumPy reference), the certificate of a root on the home aspect
 (:func:`steady_newton`, :func:`signed_ratio`, :func:`certified_root`) and the
 compiled kernels (:func:`compiled_kernels`). The continuation, taken where
 Newton from the guess is not certified, is compiled only
-(:mod:`._fk_continuation`, for both backends). The constants and status codes
+(:mod:`._fk_home` on :mod:`._fk_continuation`, for both backends). The constants and status codes
 are :mod:`.fk_constants`; the constraints and poses :mod:`.kinematics`.
 """
 
@@ -271,7 +271,7 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
     """``(p, q, status, residual, s, path)`` of flat batches on the home aspect: a Newton root
     from the guess where certified (:data:`CONTRACTION`, :data:`RATIO_CHANGE`),
     else the continuation from the home pose (:func:`forward_kinematics`)."""
-    from . import _fk_continuation  # the continuation is compiled (both backends)
+    from . import _fk_home  # the continuation is compiled (both backends)
 
     nominal = geometry.nominal()
     p_home, q_home = nominal_home(nominal.base_radius, nominal.platform_radius)
@@ -281,7 +281,7 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
     continuation = (RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION, NOMINAL_GUESS_TOL)
     A, a, dr, L = geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE
     if compiled_kernels(backend) is not None:
-        return _fk_continuation.home_branch(A, a, geometry.axes, dr, L, _read_only(lengths), _read_only(guess), bool(given), *args, CONTRACTION, *continuation)
+        return _fk_home.home_branch(A, a, geometry.axes, dr, L, _read_only(lengths), _read_only(guess), bool(given), *args, CONTRACTION, *continuation)
     # the NumPy path: the certified Newton here, the rest by the compiled continuation
     p0, q0 = origin_from_pose(guess, L)
     state = loop_state(nominal, guess)
@@ -295,7 +295,7 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
     status, s, how = np.full(n, FK_CONVERGED), np.ones(n), np.zeros(n, dtype=np.int64)
     rest = np.flatnonzero(~certified)
     if rest.size:
-        p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_continuation.home_branch(
+        p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_home.home_branch(
             A, a, geometry.axes, dr, L, _read_only(lengths[rest]), _read_only(guess[rest]), bool(given), *args, 0.0, *continuation
         )
     ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
