@@ -14,10 +14,8 @@ from ucr3core import METHODS
 
 from . import argtypes
 from .execution.states import RERUN, STATES, RunFailed
-from .io.calibrate import DEFAULT_METHOD
 from .io.files import default_logs, terminal_safe
-from .options import BACKENDS, DEFAULT_BACKEND
-from .tracking.store import CATALOG_NAME
+from .options import BACKENDS, DEFAULT_BACKEND, DEFAULT_METHOD
 from .views import TABLE_FORMATS
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -532,6 +530,8 @@ def main(argv=None):
         print(f"ucr3 {args.command}: error: out of memory ({exc}): make the problem smaller (fewer poses, samples or runs)", file=sys.stderr)
         return EXIT_FAILED
     except sqlite3.Error as exc:  # the catalog's database could not be written (disk full, I/O error)
+        from .tracking.store import CATALOG_NAME
+
         where = f" ({pathlib.Path(args.logs) / CATALOG_NAME})" if getattr(args, "logs", None) else ""
         print(f"ucr3 {args.command}: error: the catalog{where} could not be written: {exc}", file=sys.stderr)
         return EXIT_FAILED

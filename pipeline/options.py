@@ -5,7 +5,7 @@ every layer may read it and the command line parses without loading the launcher
 
 from typing import Literal
 
-from ucr3core import literal_options
+from ucr3core import Method, literal_options
 
 #: The launcher backends (``execution.backend``, ``ucr3 run --backend``; the core's ``Backend`` is forward kinematics' numba or NumPy).
 LauncherBackend = Literal["loky", "dask", "sequential"]
@@ -16,3 +16,7 @@ DEFAULT_BACKEND: LauncherBackend = "loky"
 #: The most poses of a run's workspace: ``workspace.n_poses`` at most, and the rows of a task
 #: pose file (``workspace.poses``).
 MAX_POSES = 100_000
+
+#: The calibration method of ``ucr3 calibrate`` and of a ``[calibration]`` that names none (the
+#: core's ``calibrate()`` itself defaults to the paper's method).
+DEFAULT_METHOD: Method = "lm"

@@ -552,9 +552,10 @@ __import__(sys.argv[1])
 def test_openblas_threads_sleep_when_idle_unless_the_user_says_otherwise(module, given, expected):
     """ucr3core sets OPENBLAS_THREAD_TIMEOUT=4 on import, and every entry point (the core, a
     worker, the CLI, ``import ucr3``) imports it before numpy, whose OpenBLAS reads the variable
-    as it loads (docs/benchmarks.md); a value the user set is kept."""
+    as it loads (docs/benchmarks.md); a value the user set is kept. (The core and the command
+    line load no numpy on import: numpy is imported after them.)"""
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
-    code = AT_NUMPY if module != "ucr3core" else AT_NUMPY + "import numpy\n"
+    code = AT_NUMPY + "import numpy\n"
     out = subprocess.run([sys.executable, "-c", code, module], env={**env, **given}, capture_output=True, text=True, check=True).stdout.strip()
     assert out == expected
 

@@ -31,7 +31,18 @@ from ..io.files import PathLike, atomic_path
 from ..options import LauncherBackend
 from ..tracking.catalog import Catalog
 from ..tracking.fingerprint import core_fingerprint
-from ..tracking.store import CATALOG_NAME, ERROR_NAME, campaign_table, commit_run, is_complete, read_result, recover_commits, result_damage, write_table
+from ..tracking.store import (
+    CATALOG_NAME,
+    ERROR_NAME,
+    campaign_table,
+    commit_run,
+    is_complete,
+    read_result,
+    recover_commits,
+    result_damage,
+    result_stamp,
+    write_table,
+)
 from .launchers import check_scheduler, make_launcher
 from .progress import CampaignProgress
 from .states import Rerun, check_rerun, redo
@@ -326,6 +337,7 @@ def _complete_row(spec: RunSpec, run_dir: pathlib.Path, code: str) -> tuple:
             "error": None,
             "worker": result.get("worker"),
             "core": result.get("core"),
+            "result_stamp": result_stamp(run_dir),
         },
     )
 
@@ -356,6 +368,7 @@ class Committer:
             self.cat.upsert(spec_, status, path, version, **{**fields, "error": f"a redo failed (kept the previous result): {out.error}"})
         else:
             fields = {"metrics": out.metrics, "started": out.started, "finished": out.finished, "duration_s": out.duration_s, "error": out.error}
+            fields["result_stamp"] = result_stamp(run_dir) if out.ok else None  # the file this row records, as committed
             self.cat.upsert(spec, out.status, run_dir, self.code, **fields, owner=self.owner, worker=out.worker, core=self.core)
         if not out.ok:
             self.failures.append((spec.run_id, out.error))

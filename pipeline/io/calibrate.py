@@ -6,12 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ucr3core import Method
-
+from ..options import DEFAULT_METHOD  # noqa: F401  the solver of ucr3 calibrate and of calibration campaigns, declared with the option lists
 from .files import PathLike
-
-#: The solver of ``ucr3 calibrate`` and of calibration campaigns (Levenberg-Marquardt).
-DEFAULT_METHOD: Method = "lm"
 
 
 def geometry_provenance(path: PathLike, method: str, summary: dict, standard_errors, message: str, n_held_out: int, **extra: Any) -> dict:

@@ -33,7 +33,8 @@ _REACHABLE: dict = {}  # (repr of the geometry config, of the workspace config):
 def unreachable(gc: Any, wc: Any) -> str | None:
     """Why the workspace ``wc`` holds no reachable pose for the geometry ``gc`` (the core's
     message; for a task pose file also why a row is not a pose of the mechanism), or None
-    when it holds some (one Sobol sample: milliseconds; kept per pair)."""
+    when it holds some (one sample of uniform random points: milliseconds, and numpy alone, for
+    every command that loads a file reads it, the read-only ones too; kept per pair)."""
     key = (repr(gc), repr(wc))
     if key not in _REACHABLE:
         try:
@@ -43,7 +44,7 @@ def unreachable(gc: Any, wc: Any) -> str | None:
                 if not len(sample):
                     raise ValueError(f"this design (eta={geometry.eta:g}) reaches none of the {sample.n_candidates} task poses")
             else:
-                build_workspace(wc).sample(build_geometry(gc), 1, rng=0)
+                build_workspace(wc).sample(build_geometry(gc), 1, rng=0, method="random")
             _REACHABLE[key] = None
         except ValueError as exc:
             _REACHABLE[key] = f"{wc.poses}: {exc}" if wc.poses else str(exc)

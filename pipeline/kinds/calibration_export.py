@@ -67,13 +67,12 @@ def report(run_dir: Any) -> list[str]:
         told = "+/- " + format(se, ".5f") if np.isfinite(se) else "not identifiable" + (f" (part +/- {part:.5f})" if np.isfinite(part) else "")
         lines.append(f"    {name:<6} {v:+11.5f}  {told:>16}  (tolerance {t:g})")
     if "registration_rotation" in arrays:
-        from ucr3core import quaternion_from_matrix, rotation_angle_deg
+        from ucr3core import quaternion_from_matrix
 
         R, t = arrays["registration_rotation"], arrays["registration_translation"]
         q = quaternion_from_matrix(R)
-        lines.append(
-            f"  registration (base to tracker): translation {np.round(t, 4).tolist()} mm, quaternion {np.round(q, 8).tolist()}, {rotation_angle_deg(R):.3f} deg"
-        )
+        angle = float(np.degrees(2.0 * np.arctan2(np.linalg.norm(q[1:]), abs(q[0]))))  # numpy alone: show loads no scipy
+        lines.append(f"  registration (base to tracker): translation {np.round(t, 4).tolist()} mm, quaternion {np.round(q, 8).tolist()}, {angle:.3f} deg")
     return lines
 
 

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 
-from ..io.files import inside, is_regular, quoted, valid_name
+from ..io.files import is_regular, quoted, valid_name
 from .fingerprint import core_fingerprint
 
 SCHEMA = """
@@ -41,13 +41,14 @@ CREATE TABLE IF NOT EXISTS runs (
     error        TEXT,
     owner        TEXT,
     worker       TEXT,
-    core         TEXT
+    core         TEXT,
+    result_stamp TEXT
 );
 CREATE INDEX IF NOT EXISTS runs_campaign ON runs (campaign);
 """
 STATUSES = ("queued", "running", "complete", "failed", "damaged", "interrupted")
 #: Columns added after the first release, for catalogs made before them.
-ADDED_COLUMNS = {"owner": "TEXT", "worker": "TEXT", "core": "TEXT"}
+ADDED_COLUMNS = {"owner": "TEXT", "worker": "TEXT", "core": "TEXT", "result_stamp": "TEXT"}
 
 
 def _retry_locked(step, attempts=40):
@@ -284,9 +285,10 @@ class Catalog:
             _retry_locked(transaction)
         return len(gone)
 
-    def runs(self, campaign=None, run_id=None):
-        """Rows as dicts (params and metrics decoded), by campaign and index (of ``campaign``, or
-        the one ``run_id``). What the run folder says wins over the row: a complete run whose
+    def runs(self, campaign=None, run_id=None, decode=True):
+        """Rows as dicts (params and metrics decoded, unless not ``decode``: then as the catalog
+        holds them, JSON text), by campaign and index (of ``campaign``, or the one ``run_id``).
+        What the run folder says wins over the row: a complete run whose
         ``result.json`` no longer reads as its complete record reads as ``damaged`` (``ucr3
         verify`` then checks it), one made by another numerical core (:mod:`.fingerprint`) as
         ``stale``."""
@@ -306,10 +308,11 @@ class Catalog:
                 names = f"campaign {quoted(d['campaign'])}, run {quoted(d['run_id'])}"
                 _warn_once(f"ucr3: the catalog {self.path} has a row naming no run folder ({names}): ignored")
                 continue
-            d["params"] = _decoded(d["params"], dict)
-            d["metrics"] = _decoded(d["metrics"], dict)
+            if decode:
+                d["params"] = _decoded(d["params"], dict)
+                d["metrics"] = _decoded(d["metrics"], dict)
             d["path"] = str(path)  # where it is, wherever `ucr3 run` was started
-            if d["status"] == "complete" and not records_complete(path, d["run_id"]):  # its folder says otherwise
+            if d["status"] == "complete" and not records_complete(path, d["run_id"], d.get("result_stamp")):  # its folder says otherwise
                 d["status"] = "damaged"
             if d["status"] == "complete" and d.get("core") != core:  # made by another numerical core
                 d["status"] = "stale"
@@ -336,7 +339,7 @@ class Catalog:
     def campaigns(self):
         """``{campaign: {status: count}}`` (rows of a campaign process that is gone count as interrupted)."""
         out: dict = {}
-        for r in self.runs():
+        for r in self.runs(decode=False):  # counts need no params or metrics
             counts = out.setdefault(r["campaign"], {})
             counts[r["status"]] = counts.get(r["status"], 0) + 1
         return out
@@ -368,7 +371,9 @@ def run_folder(root, campaign, run_id) -> pathlib.Path | None:
     path = pathlib.Path(root) / campaign / run_id
     if path.is_symlink() or path.parent.is_symlink():
         return None
-    return path if inside(path, root) else None
+    # two plain names (letters, digits, '-', '_': never '..' or '/') under the root, neither a link:
+    # inside it by construction (two lstat calls, not a resolution of both paths per run)
+    return path
 
 
 _warned: set = set()

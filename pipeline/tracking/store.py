@@ -127,9 +127,24 @@ def result_damage(run_dir) -> str | None:
     return result_problem(result)
 
 
-def records_complete(run_dir, run_id) -> bool:
+def result_stamp(run_dir) -> str | None:
+    """``size:mtime_ns:inode`` of the folder's ``result.json`` (None when there is none): what the
+    catalog keeps of a run it recorded complete, so that a later look at the folder is one
+    ``lstat`` while the file is the one it recorded (:func:`records_complete`)."""
+    try:
+        st = os.lstat(pathlib.Path(run_dir) / RESULT_NAME)
+    except OSError:
+        return None
+    return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}"
+
+
+def records_complete(run_dir, run_id, stamp: str | None = None) -> bool:
     """Whether the folder's ``result.json`` reads as the complete record of run ``run_id``: what
-    a catalog row or a results table saying complete must agree with (else the run is damaged)."""
+    a catalog row or a results table saying complete must agree with (else the run is damaged).
+    With the ``stamp`` the catalog took of that file when it recorded the run (:func:`result_stamp`),
+    the same file is taken as read; any change to it (size, time, a new file) reads it again."""
+    if stamp is not None and result_stamp(run_dir) == stamp:
+        return True
     return (read_result(run_dir) or {}).get("run_id") == run_id
 
 

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import sqlite3
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -152,7 +153,8 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
     """``ucr3 table``: every run of the campaign's table (``last``: those of its latest invocation)."""
     table = load_table(logs_root, campaign, last=last)
     if {"run_id", "status"} <= set(table.columns):  # what each run's folder says wins over the table's record
-        table = table.assign(status=[_folder_status(logs_root, campaign, r, st) for r, st in zip(table["run_id"], table["status"])])
+        stamps = _result_stamps(logs_root, campaign)
+        table = table.assign(status=[_folder_status(logs_root, campaign, r, st, stamps.get(r)) for r, st in zip(table["run_id"], table["status"])])
     cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
     missing = [c for c in cols if c not in table.columns]
     if missing:
@@ -170,16 +172,30 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
         return t.to_string(index=False)
 
 
-def _folder_status(logs_root: PathLike, campaign: str, run_id: object, status: object) -> object:
+def _result_stamps(logs_root: PathLike, campaign: str) -> dict:
+    """``{run id: result_stamp}`` of the campaign's catalog rows (none without a catalog or the column)."""
+    path = pathlib.Path(logs_root) / CATALOG_NAME
+    if not path.is_file():
+        return {}
+    try:
+        with _catalog(logs_root) as cat:
+            rows = cat.db.execute("SELECT run_id, result_stamp FROM runs WHERE campaign = ?", (campaign,)).fetchall()
+    except sqlite3.Error:  # an older catalog (no column) or one that cannot be read: every folder read
+        return {}
+    return {r["run_id"]: r["result_stamp"] for r in rows}
+
+
+def _folder_status(logs_root: PathLike, campaign: str, run_id: object, status: object, stamp: str | None = None) -> object:
     """``status`` of the results table, but ``damaged`` for a complete run whose folder's
-    ``result.json`` no longer reads as its complete record (as ``ucr3 status`` says)."""
+    ``result.json`` no longer reads as its complete record (as ``ucr3 status`` says; ``stamp``:
+    the catalog's record of that file, :func:`~pipeline.tracking.store.records_complete`)."""
     from ..tracking.catalog import run_folder
     from ..tracking.store import records_complete
 
     if status != "complete":
         return status
     path = run_folder(logs_root, campaign, run_id)
-    return status if path is not None and records_complete(path, run_id) else "damaged"
+    return status if path is not None and records_complete(path, run_id, stamp) else "damaged"
 
 
 def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd.DataFrame:

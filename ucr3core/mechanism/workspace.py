@@ -330,11 +330,13 @@ class Workspace:
         (``k mod R``, :data:`~ucr3core.uncertainty.intervals.POSE_GROUPS`) are the replicates.
         ``"random"``: uniform random points. (``replicates``: another count, a power of 2, for
         ``benchmarks/bench_pose_groups.py``, which measures what each count gives.)"""
-        from scipy.stats import qmc  # imported where used: scipy.stats costs about a second to import, paid by every command that loads the run kinds
-
         check_choice(method, SAMPLINGS, "method")
         rng = np.random.default_rng(rng)
-        engines = [qmc.Sobol(d=3, scramble=True, seed=child) for child in rng.spawn(replicates)] if method == "sobol" else []
+        engines = []
+        if method == "sobol":
+            from scipy.stats import qmc  # imported where used: scipy.stats costs about a second to import (random points need none)
+
+            engines = [qmc.Sobol(d=3, scramble=True, seed=child) for child in rng.spawn(replicates)]
         batch = max(1024, 1 << int(np.ceil(np.log2(n))))
         drawn = 0
         while True:

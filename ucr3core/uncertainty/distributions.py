@@ -9,12 +9,12 @@ from uniforms, so one stream of uniforms in sample order gives the same
 samples whatever the batch size.
 """
 
+import functools
 import warnings
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import special
 
 from ..mechanism.constants import N_PARAMS, PARAM_NAMES
 from ..mechanism.geometry import Geometry, check_errors, vector_from_names
@@ -22,9 +22,17 @@ from ..options import DISTRIBUTIONS, SCALE_RANGE
 
 #: Truncation of ``"truncnorm"``, in standard deviations.
 TRUNCATION = 3.0
+
+
 #: Standard deviation of the standard normal truncated at +-TRUNCATION: sqrt(1 - 2 a phi(a) / (Phi(a) - Phi(-a))),
 #: as ``scipy.stats.truncnorm(-a, a).std()`` to the last bit.
-_TRUNC_STD = float(np.sqrt(1.0 - 2.0 * TRUNCATION * np.exp(-(TRUNCATION**2) / 2) / np.sqrt(2 * np.pi) / (special.ndtr(TRUNCATION) - special.ndtr(-TRUNCATION))))
+@functools.cache
+def _trunc_std() -> float:
+    """The standard deviation of a standard normal truncated at +/- TRUNCATION (computed on first
+    use: a command that only reads runs loads this module, not scipy)."""
+    from scipy import special
+
+    return float(np.sqrt(1.0 - 2.0 * TRUNCATION * np.exp(-(TRUNCATION**2) / 2) / np.sqrt(2 * np.pi) / (special.ndtr(TRUNCATION) - special.ndtr(-TRUNCATION))))
 
 
 def resolve_tolerances(geometry: Geometry, tolerances: ArrayLike | None = None, scale: float = 1.0, overrides: dict[str, float] | None = None) -> np.ndarray:
@@ -79,12 +87,14 @@ def resolve_distributions(distribution: Any) -> tuple[str, ...]:
 
 def error_std(distributions: tuple[str, ...], tolerances: np.ndarray) -> np.ndarray:
     """Standard deviation of each parameter error (23,), mm."""
-    factor = {"normal": 1.0, "uniform": 1.0 / np.sqrt(3.0), "truncnorm": _TRUNC_STD}
+    factor = {"normal": 1.0, "uniform": 1.0 / np.sqrt(3.0), "truncnorm": _trunc_std() if "truncnorm" in distributions else 1.0}
     return np.array([factor[d] for d in distributions]) * tolerances
 
 
 def errors_from_uniform(u: np.ndarray, distributions: tuple[str, ...], tolerances: np.ndarray) -> np.ndarray:
     """Parameter errors ``(..., 23)`` from uniforms in (0, 1) by inverse CDF."""
+    from scipy import special  # imported where used: a command that only reads runs loads this module, not scipy
+
     u = np.asarray(u, dtype=float)
     out = np.empty_like(u)
     kinds = np.array(distributions)

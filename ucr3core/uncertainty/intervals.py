@@ -47,7 +47,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import special  # the quantile functions alone: scipy.stats costs a second to import
 
 from ..options import POSE_REPLICATES
 from .stats import PERCENTILES
@@ -285,6 +284,8 @@ def proportion_interval(
     n_eff = pairs / deff * (z / t) ** 2  # Korn and Graubard (1998): the design effect's own sampling
     x = p * n_eff
     tail = (1.0 - level) / 2.0
+    from scipy import special  # imported where used (the quantile functions alone: scipy.stats costs a second)
+
     low = special.betaincinv(x, n_eff - x + 1.0, tail)  # Beta(a, b).ppf(q)
     high = special.betaincinv(x + 1.0, n_eff - x, 1.0 - tail) if x < n_eff else 1.0
     return float(low), float(high)
@@ -308,6 +309,8 @@ def t_half_width(se: "np.ndarray | float", df: "np.ndarray | float", level: floa
         The half-widths, in the statistic's unit (NaN where ``se`` or ``df`` is).
     """
     df = np.asarray(df, dtype=float)
+    from scipy import special  # imported where used: a command that only reads runs loads this module, not scipy
+
     return special.stdtrit(np.where(np.isfinite(df) | np.isnan(df), df, 1e12), 0.5 + level / 2) * np.asarray(se, dtype=float)
 
 

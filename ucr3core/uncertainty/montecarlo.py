@@ -45,7 +45,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import special
 
 from ..history import History
 from ..mechanism.error_model import error_jacobian
@@ -490,6 +489,8 @@ def _summarise(
     mean_ratio_se = np.array([np.mean(ratio_se[finite[:, j], j]) if finite[:, j].any() else np.nan for j in range(6)])
     # and the poses are a sample of the workspace: their part, the jackknife over the pose groups
     pose_var = jackknife_variances(pose_mean_rows(ratio, acc.pose_group, acc.layout), acc.layout)[1] if acc.pose_variance else np.zeros(6)
+    from scipy import special  # imported where used: a command that only reads runs loads this module, not scipy
+
     half = special.ndtri(0.5 + acc.level / 2) * np.sqrt(mean_ratio_se**2 + pose_var)
     mean_ratio_ci = np.stack([mean_ratio - half, mean_ratio + half], axis=-1)
     n_failed = int(acc.failed.sum())

@@ -1,0 +1,94 @@
+"""The read-only verbs answer without the numerics' import cost (issue 41, item 3): ``--help``,
+``--version``, ``status``, ``table``, ``show``, ``plan`` (of the main job), ``verify`` and
+``completion`` leave numba and scipy out of ``sys.modules``, over a logs root with runs of the
+tolerance kind and of both calibration frames. Each verb runs in a fresh interpreter (a test
+process has imported everything already); the check is what was imported, not a time."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from pipeline.cli import main
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+PROBE = """
+import json, sys
+from pipeline.cli import main
+try:
+    main(json.loads(sys.argv[1]))
+except SystemExit:
+    pass
+print(json.dumps(sorted({m.split(".")[0] for m in sys.modules} & {"numba", "scipy", "matplotlib", "rerun", "llvmlite"})))
+"""
+
+TINY = """
+[experiment]
+name = "tiny"
+kind = "tolerance"
+[workspace]
+n_poses = 8
+[tolerance]
+n_samples = 8
+batch_size = 8
+"""
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """A logs root with a small tolerance run and the shipped robot and tracker calibrations."""
+    folder = tmp_path_factory.mktemp("cold")
+    (folder / "tiny.toml").write_text(TINY)
+    for config in (folder / "tiny.toml", ROOT / "experiments" / "robot_calibration.toml", ROOT / "experiments" / "tracker_calibration.toml"):
+        assert main(["run", str(config), "--logs", str(folder / "logs"), "--quiet"]) == 0
+    return folder / "logs"
+
+
+def imported(args: list) -> list:
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(args)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_read_only_verbs_import_neither_numba_nor_scipy(logs):
+    runs = sorted(p.name for p in logs.glob("*/*-*") if p.is_dir())
+    assert len(runs) == 3
+    verbs = [
+        ["--help"],
+        ["--version"],
+        ["completion", "bash"],
+        ["status", "--logs", str(logs)],
+        *(["table", campaign, "--logs", str(logs)] for campaign in ("tiny", "robot_calibration", "tracker_calibration")),
+        *(["show", run, "--logs", str(logs)] for run in runs),
+        ["plan", str(ROOT / "experiments" / "tolerance_sweep.toml"), "--logs", str(logs)],
+        ["verify", "--logs", str(logs)],
+    ]
+    heavy = {" ".join(v[:2]): imported(v) for v in verbs}
+    assert heavy == {k: [] for k in heavy}, heavy
+    assert "numba" in imported(["run", str(logs.parent / "tiny.toml"), "--logs", str(logs), "--quiet", "--rerun", "all"])  # the probe sees a verb that computes
+
+
+def test_status_and_table_read_a_result_only_when_it_changed(logs, monkeypatch, capsys):
+    """The catalog keeps each complete run's ``result.json`` stamp (size, time, inode), so that
+    ``status`` and ``table`` of 1,000 runs are one ``lstat`` a run, not a JSON parse
+    (``benchmarks/bench_cli.py``); a file rewritten since, even to the same size, is read again
+    and a record that is not the run's reads as damaged."""
+    import pipeline.tracking.store as store
+
+    reads = []
+    real = store.read_result
+    monkeypatch.setattr(store, "read_result", lambda *a, **k: reads.append(a[0]) or real(*a, **k))
+    assert main(["status", "tiny", "--logs", str(logs)]) == 0 and "complete" in capsys.readouterr().out
+    assert main(["table", "tiny", "--logs", str(logs)]) == 0
+    assert reads == []
+    (run,) = (logs / "tiny").glob("tiny-*")
+    text = (run / "result.json").read_text()
+    other = run.name[:-1] + ("0" if run.name[-1] != "0" else "1")  # another id of the same length: the same size
+    (run / "result.json").write_text(text.replace(f'"run_id": "{run.name}"', f'"run_id": "{other}"'))
+    capsys.readouterr()
+    assert main(["status", "tiny", "--logs", str(logs)]) == 0 and "damaged" in capsys.readouterr().out and reads
+    assert main(["table", "tiny", "--logs", str(logs)]) == 0 and "damaged" in capsys.readouterr().out
+    (run / "result.json").write_text(text)
