@@ -154,7 +154,8 @@ def _show(args):
 def _table(args):
     from .views.queries import table_text
 
-    print(terminal_safe(table_text(args.logs, args.campaign, args.format, args.columns, last=args.last)))
+    columns = ",".join(args.columns) if args.columns else None  # --columns a,b and --columns a b alike
+    print(terminal_safe(table_text(args.logs, args.campaign, args.format, columns, last=args.last)))
     return EXIT_OK
 
 
@@ -416,7 +417,13 @@ def _verbs_that_read(sub, LOGS):
     tb.add_argument("campaign")
     _logs_option(tb, LOGS)
     tb.add_argument("--format", choices=TABLE_FORMATS, default=TABLE_FORMATS[0])
-    tb.add_argument("--columns", default=None, help="comma-separated columns (default: parameters, seed, status and the main metrics)")
+    tb.add_argument(
+        "--columns",
+        nargs="+",
+        default=None,
+        metavar="COL",
+        help="columns, by commas or spaces (default: parameters, seed, status and the main metrics)",
+    )
     tb.add_argument("--last", action="store_true", help="only the runs of the campaign's latest ucr3 run (default: every complete run, all invocations)")
     tb.set_defaults(func=_table)
 

@@ -92,3 +92,31 @@ def test_status_and_table_read_a_result_only_when_it_changed(logs, monkeypatch, 
     assert main(["status", "tiny", "--logs", str(logs)]) == 0 and "damaged" in capsys.readouterr().out and reads
     assert main(["table", "tiny", "--logs", str(logs)]) == 0 and "damaged" in capsys.readouterr().out
     (run / "result.json").write_text(text)
+
+
+def test_table_columns_by_commas_or_spaces(logs, capsys):
+    """``--columns a,b`` and ``--columns a b`` name the same columns (issue 42: the README's
+    ``[--columns ...]`` read as space-separated gave "unrecognized arguments")."""
+    capsys.readouterr()
+    assert main(["table", "tiny", "--logs", str(logs), "--format", "csv", "--columns", "run_id,seed", "status"]) == 0
+    by_both = capsys.readouterr().out
+    assert main(["table", "tiny", "--logs", str(logs), "--format", "csv", "--columns", "run_id", "seed", "status"]) == 0
+    assert capsys.readouterr().out == by_both and by_both.splitlines()[0] == "run_id,seed,status"
+
+
+def test_progress_to_a_file_is_lines_not_a_bar(tmp_path):
+    """With stderr a file (not a terminal), the campaign's progress is a line per tenth of the
+    runs, no carriage returns (issue 42: about 200 updates on one line)."""
+    (tmp_path / "c.toml").write_text(TINY + '[sweep]\ngrid = { "geometry.eta" = [1.2, 1.3, 1.4] }\n')
+    err = tmp_path / "err.txt"
+    with open(err, "w") as f:
+        subprocess.run(
+            [sys.executable, "-m", "pipeline", "run", str(tmp_path / "c.toml"), "--logs", str(tmp_path / "logs")],
+            stderr=f,
+            stdout=subprocess.DEVNULL,
+            check=True,
+            cwd=ROOT,
+        )
+    text = err.read_text()
+    assert "\r" not in text
+    assert [line.split(" runs done")[0] for line in text.splitlines() if "runs done" in line] == ["tiny: 1/3", "tiny: 2/3", "tiny: 3/3"]

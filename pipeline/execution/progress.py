@@ -10,6 +10,7 @@ import shutil
 import sys
 import tempfile
 import threading
+import time
 
 from .launchers import PROGRESS_TOPIC, current_dask_task
 
@@ -45,6 +46,13 @@ class ProgressObserver:
                 os.replace(tmp, self.path)
 
 
+def _is_terminal(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # closed, or no such method
+        return False
+
+
 def read_progress(progress_dir, run_ids):
     """The fractions done of the runs in flight (``{run id: fraction}``) from ``progress_dir``."""
     out = {}
@@ -62,6 +70,9 @@ class CampaignProgress:
 
     POLL_S = 0.5
 
+    #: Without a terminal (output to a file or a pipe): a line each time this share of the runs more is done.
+    LINE_STEP = 0.1
+
     def __init__(self, total, name, enabled):
         self.bar = None
         self.dir = None
@@ -70,7 +81,9 @@ class CampaignProgress:
         self.reported: dict = {}  # fractions published by Dask workers
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        if enabled and total:
+        self.lines = bool(enabled and total) and not _is_terminal(sys.stderr)  # a file gets lines, not a bar's carriage returns
+        self.name, self.total, self._lined, self._t0 = name, total, 0, time.monotonic()
+        if enabled and total and not self.lines:
             from tqdm import tqdm
 
             self.bar = tqdm(
@@ -96,7 +109,20 @@ class CampaignProgress:
         if self.dir:
             with contextlib.suppress(OSError):
                 os.unlink(os.path.join(self.dir, run_id))
+        if self.lines:
+            self._line()
         self._show()
+
+    def _line(self):
+        """One line on stderr when another :data:`LINE_STEP` of the runs is done, and at the last."""
+        step = max(1, round(self.LINE_STEP * self.total))
+        if self.done >= min(self._lined + step, self.total) and self.done > self._lined:
+            self._lined = self.done
+            print(
+                f"{self.name}: {self.done}/{self.total} runs done ({100 * self.done / self.total:.0f} %, {time.monotonic() - self._t0:.0f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _show(self):
         if self.bar is None:
