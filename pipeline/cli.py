@@ -155,7 +155,7 @@ def _table(args):
     from .views.queries import table_text
 
     columns = ",".join(args.columns) if args.columns else None  # --columns a,b and --columns a b alike
-    print(terminal_safe(table_text(args.logs, args.campaign, args.format, columns, last=args.last)))
+    print(terminal_safe(table_text(args.logs, args.campaign, args.format, columns, last=args.last, where=args.where, sort=args.sort)))
     return EXIT_OK
 
 
@@ -425,6 +425,8 @@ def _verbs_that_read(sub, LOGS):
         help="columns, by commas or spaces (default: parameters, seed, status and the main metrics)",
     )
     tb.add_argument("--last", action="store_true", help="only the runs of the campaign's latest ucr3 run (default: every complete run, all invocations)")
+    tb.add_argument("--where", metavar="EXPR", help='only the runs for which it holds, e.g. "geometry.eta > 1.5 and position_p95 < 5"')
+    tb.add_argument("--sort", metavar="COL", help="order by a column or a swept key (-COL: descending)")
     tb.set_defaults(func=_table)
 
     rp = sub.add_parser("replay", help="open a run's recording in the rerun viewer (or print its iterations)")

@@ -120,3 +120,25 @@ def test_progress_to_a_file_is_lines_not_a_bar(tmp_path):
     text = err.read_text()
     assert "\r" not in text
     assert [line.split(" runs done")[0] for line in text.splitlines() if "runs done" in line] == ["tiny: 1/3", "tiny: 2/3", "tiny: 3/3"]
+
+
+def test_table_where_and_sort(tmp_path, capsys):
+    """``ucr3 table --where EXPR --sort COL`` (issue 42): a condition on metrics, status and swept
+    keys as the file names them selects the runs it holds for, in the order asked (``-COL``
+    descending); a bad expression or sort column exits 2 naming the option and what it got."""
+    (tmp_path / "c.toml").write_text(TINY + '[sweep]\ngrid = { "geometry.eta" = [1.2, 1.3, 1.4] }\n')
+    logs = str(tmp_path / "logs")
+    assert main(["run", str(tmp_path / "c.toml"), "--logs", logs, "--quiet"]) == 0
+    capsys.readouterr()
+    csv = ["table", "tiny", "--logs", logs, "--format", "csv", "--columns", "geometry.eta,position_p95"]
+    assert main([*csv, "--where", "geometry.eta > 1.25 and status == 'complete'", "--sort=-geometry.eta"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[0] == "param_geometry.eta,position_p95" and [r.split(",")[0] for r in rows[1:]] == ["1.4", "1.3"]
+    assert main([*csv, "--sort", "position_p95"]) == 0
+    p95 = [float(r.split(",")[1]) for r in capsys.readouterr().out.splitlines()[1:]]
+    assert p95 == sorted(p95) and len(p95) == 3
+    for bad, option in (("eta >> 1", "--where"), ("position_p95", "--where"), ("geometry.eta > 'x' +", "--where")):
+        assert main([*csv, "--where", bad]) == 2
+        err = capsys.readouterr().err
+        assert f"The '{option}' option" in err and bad in err, err
+    assert main([*csv, "--sort", "nope"]) == 2 and "'--sort' option" in capsys.readouterr().err

@@ -149,13 +149,33 @@ def default_columns(table):
     return ["run_id", *params, "seed", "status", *metrics]
 
 
-def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], columns: str | None = None, last: bool = False) -> str:
-    """``ucr3 table``: every run of the campaign's table (``last``: those of its latest invocation)."""
+def table_text(
+    logs_root: PathLike,
+    campaign: str,
+    fmt: str = TABLE_FORMATS[0],
+    columns: str | None = None,
+    last: bool = False,
+    where: str | None = None,
+    sort: str | None = None,
+) -> str:
+    """``ucr3 table``: every run of the campaign's table (``last``: those of its latest
+    invocation), those for which ``where`` holds (:func:`select_rows`), ordered by ``sort`` (a
+    column or a swept key; a leading ``-``: descending)."""
     table = load_table(logs_root, campaign, last=last)
     if {"run_id", "status"} <= set(table.columns):  # what each run's folder says wins over the table's record
         stamps = _result_stamps(logs_root, campaign)
         table = table.assign(status=[_folder_status(logs_root, campaign, r, st, stamps.get(r)) for r, st in zip(table["run_id"], table["status"])])
-    cols = default_columns(table) if not columns else [c.strip() for c in columns.split(",")]
+    if where:
+        table = select_rows(table, where)
+    if sort:
+        descending = sort.startswith("-")
+        name = _column_of(table, sort.removeprefix("-"))
+        if name is None:
+            raise ValueError(f"The '--sort' option must name a column or a swept key of the table; got {quoted(sort)}")
+        table = table.sort_values(name, ascending=not descending, kind="stable", na_position="last")
+    cols = (
+        default_columns(table) if not columns else [_column_of(table, c.strip()) or c.strip() for c in columns.split(",")]
+    )  # a swept key as the file names it too
     missing = [c for c in cols if c not in table.columns]
     if missing:
         shown = ", ".join(quoted(c) for c in missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
@@ -170,6 +190,36 @@ def table_text(logs_root: PathLike, campaign: str, fmt: str = TABLE_FORMATS[0], 
         return t.to_markdown(index=False, floatfmt=".5g")
     with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
         return t.to_string(index=False)
+
+
+def _column_of(table: pd.DataFrame, name: str) -> str | None:
+    """The table's column ``name``, or ``param_<name>`` (a swept key as the file names it), or None."""
+    return name if name in table.columns else f"param_{name}" if f"param_{name}" in table.columns else None
+
+
+def select_rows(table: pd.DataFrame, where: str) -> pd.DataFrame:
+    """The rows of ``table`` for which the expression ``where`` holds (``ucr3 table --where``):
+    comparisons and ``and``/``or``/``not`` of columns, swept keys as the file names them
+    (``geometry.eta > 1.5 and position_p95 < 5``, ``status == 'complete'``), numbers and quoted
+    texts (``pandas.DataFrame.query``). ValueError naming ``--where`` and the expression
+    otherwise (an unknown name, a syntax error, an expression that is not true or false per row)."""
+    import re
+
+    names = {c: c for c in table.columns} | {c[len("param_") :]: c for c in table.columns if c.startswith("param_")}
+    alternatives = "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True))
+    pattern = re.compile(rf"(?<![\w.`])(?:{alternatives})(?![\w.`])|'[^']*'|\"[^\"]*\"")  # whole names only, not inside texts
+
+    def quote(m: re.Match) -> str:  # each name in backticks (dots and all), texts as they are
+        return m.group(0) if m.group(0)[0] in "'\"" else f"`{names[m.group(0)]}`"
+
+    try:
+        mask = table.eval(pattern.sub(quote, where), engine="python")
+        if not (isinstance(mask, pd.Series) and mask.dtype == bool):
+            raise ValueError("not true or false for each run")
+    except Exception as exc:  # pandas raises many kinds: all are this one bad expression
+        known = ", ".join(sorted(names)[:12]) + (", ..." if len(names) > 12 else "")
+        raise ValueError(f"The '--where' option must be a condition on the table's columns ({known}); got {quoted(where)}: {exc}") from None
+    return table[mask]
 
 
 def _result_stamps(logs_root: PathLike, campaign: str) -> dict:
