@@ -142,3 +142,17 @@ def test_table_where_and_sort(tmp_path, capsys):
         err = capsys.readouterr().err
         assert f"The '{option}' option" in err and bad in err, err
     assert main([*csv, "--sort", "nope"]) == 2 and "'--sort' option" in capsys.readouterr().err
+
+
+def test_a_campaign_reports_this_calls_runs_apart_from_the_whole_table(tmp_path):
+    """``run_campaign(...).latest`` holds the runs this call made (issue 42: ``.table`` after an
+    override held the earlier runs too, the rows looking like duplicates); ``.table`` keeps every
+    complete run, told apart by the override's ``param_`` column."""
+    from pipeline.execution.runner import run_campaign
+
+    (tmp_path / "c.toml").write_text(TINY)
+    first = run_campaign(tmp_path / "c.toml", logs_root=tmp_path / "logs", progress=False)
+    again = run_campaign(tmp_path / "c.toml", logs_root=tmp_path / "logs", progress=False, overrides=["tolerance.n_samples=12"])
+    assert len(first.latest) == 1 and len(again.table) == 2 and len(again.latest) == 1
+    assert again.latest["param_tolerance.n_samples"].tolist() == [12]
+    assert set(again.table["run_id"]) == set(first.table["run_id"]) | set(again.latest["run_id"])

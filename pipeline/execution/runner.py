@@ -221,6 +221,14 @@ class CampaignReport:
     def ok(self) -> bool:
         return self.n_failed == 0
 
+    @property
+    def latest(self) -> "pd.DataFrame | None":
+        """The rows of this call's runs (the table's ``latest``: as ``ucr3 table --last``); ``table``
+        holds every complete run of the campaign, earlier invocations' (other overrides) too."""
+        if self.table is None or "latest" not in self.table.columns:
+            return self.table
+        return self.table[self.table["latest"].astype(bool)]
+
 
 @dataclasses.dataclass(frozen=True)
 class Launch:
