@@ -154,6 +154,7 @@ def table_text(
     campaign: str,
     fmt: str = TABLE_FORMATS[0],
     columns: str | None = None,
+    *,
     last: bool = False,
     where: str | None = None,
     sort: str | None = None,
