@@ -156,3 +156,15 @@ def test_a_campaign_reports_this_calls_runs_apart_from_the_whole_table(tmp_path)
     assert len(first.latest) == 1 and len(again.table) == 2 and len(again.latest) == 1
     assert again.latest["param_tolerance.n_samples"].tolist() == [12]
     assert set(again.table["run_id"]) == set(first.table["run_id"]) | set(again.latest["run_id"])
+
+
+def test_status_says_what_each_campaign_holds_on_disk(logs, capsys):
+    """``ucr3 status`` gives each campaign's size on disk (issue 42: logs/ grew to 153 MB with
+    nothing saying where): the bytes of its regular files, in MiB."""
+    capsys.readouterr()
+    assert main(["status", "--logs", str(logs)]) == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("robot_calibration:"))
+    size = sum(p.stat().st_size for p in (logs / "robot_calibration").rglob("*") if p.is_file() and not p.is_symlink())
+    shown = float(line.rsplit("; ", 1)[1].split()[0])
+    unit = line.rsplit(" ", 3)[-3]
+    assert line.endswith("on disk") and shown == pytest.approx(size / {"KiB": 1024, "MiB": 1024**2}[unit], abs=0.051), (line, size)

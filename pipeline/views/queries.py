@@ -39,7 +39,11 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
             camps = cat.campaigns()
             if not camps:
                 return ["no runs in the catalog"]
-            return [f"{name}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) for name, counts in sorted(camps.items())]
+            root = pathlib.Path(logs_root)
+            return [
+                f"{name}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + f"; {_human(_size_of(root / name))} on disk"
+                for name, counts in sorted(camps.items())
+            ]
         rows = cat.runs(campaign)
         if not rows:
             raise ValueError(f"no campaign {campaign!r} in the catalog under {logs_root!s}")
@@ -48,6 +52,33 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
             dur = f"{r['duration_s']:.2f} s" if isinstance(r["duration_s"], (int, float)) and r["duration_s"] else "-"  # a row's text is no duration
             lines.append(f"  {r['run_id']}  {r['status']:<8} {dur:>9}  {json.dumps(r['params'], sort_keys=True)} seed={r['seed']}")
         return lines
+
+
+def _size_of(folder: pathlib.Path) -> int:
+    """Bytes of the regular files under ``folder`` (a campaign's runs, tables and comparisons), no
+    link followed: what deleting it would free (0 when there is no such folder)."""
+    import os
+    import stat
+
+    total = 0
+    for here, _dirs, names in os.walk(folder, followlinks=False):
+        for name in names:
+            try:
+                st = os.lstat(os.path.join(here, name))
+            except OSError:
+                continue
+            total += st.st_size if stat.S_ISREG(st.st_mode) else 0
+    return total
+
+
+def _human(n: int) -> str:
+    """``n`` bytes as ``12.3 MiB`` (powers of 1024)."""
+    size, unit = float(n), "B"
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if size < 1024 or unit == "TiB":
+            break
+        size /= 1024
+    return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
 
 
 @dataclass(frozen=True)
