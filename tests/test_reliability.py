@@ -423,7 +423,7 @@ def test_a_read_only_file_system_serves_the_read_only_commands_and_refuses_run_i
             out, err = capfd.readouterr()
             assert code == 0 and "Traceback" not in err, (args, err)
             if args == ["status"]:
-                assert out.strip() == "small: 4 complete"
+                assert out.strip().startswith("small: 4 complete; ") and out.strip().endswith(" on disk"), out
         other = write(tmp_path, TINY.format(name="other", extra=""), name="other.toml")
         proc = _ucr3(["run", str(other), "--logs", str(logs), "--quiet"])
         lines = _own_lines(proc.stderr)
