@@ -6,7 +6,7 @@ The verbs run over a 1,000-run campaign (``--logs``, made the first time: 1,000 
 runs, a few minutes) and the main job's file: ``ucr3 --help``, ``status``, ``table``, ``show``,
 ``plan experiments/tolerance_sweep.toml``.
 
-Run from the repository root: ``python -m benchmarks.bench_cli [--logs /tmp/k1000/logs] [--repeat 5]``
+Run from the repository root: ``python -m benchmarks.bench_cli [--logs logs/bench_cli] [--repeat 5]``
 """
 
 import argparse
@@ -63,7 +63,7 @@ def import_profile(args: list) -> tuple[float, list, list]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", default="/tmp/k1000/logs")
+    ap.add_argument("--logs", default=str(ROOT / "logs" / "bench_cli"), help="its logs root (default: logs/bench_cli; the campaign is made there once)")
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args(argv)
     print(machine_line())
