@@ -163,3 +163,36 @@ def test_the_command_makes_what_the_function_makes_and_ends_with_its_output(logs
     assert rrd_complete(tmp_path / "there" / "runs.rrd", "compare-there")
     bad = subprocess.run([*cmd, "--baseline", "9.9", "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "'--baseline' option must be one of the values" in bad.stderr
+
+
+def test_figures_are_made_heaviest_first_by_the_helper_and_here():
+    """The drawer hands out the heaviest waiting figure (its panels), the first given among
+    equals, so that the last figure to begin is a light one and neither process waits long for
+    the other. Here a thread stands in for the helper process; it is given work only after
+    ``after`` (the merge it does first)."""
+    import threading
+    from concurrent.futures import Future
+
+    from pipeline.views.drawer import Drawer
+
+    figures = [("a", 1), ("b", 6), ("c", 2), ("d", 6), ("e", 2)]
+    made = []
+    drawer = Drawer()  # no helper: every figure here, at finish
+    for name, weight in figures:
+        drawer(lambda name=name: made.append(name), weight=weight)
+    assert made == []
+    drawer.finish()
+    assert made == list("bdcea")
+
+    helper_made, gate, begun, release = [], Future(), threading.Event(), threading.Event()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        drawer = Drawer(pool, after=gate)
+        for name, weight in figures:
+            drawer(lambda name=name: (helper_made.append(name), begun.set(), release.wait(60)), weight=weight)
+        assert helper_made == []  # busy merging until the gate opens
+        gate.set_result(None)
+        assert begun.wait(60)
+        assert helper_made == ["b"]  # the helper began the heaviest
+        release.set()
+        drawer.finish()
+    assert sorted(helper_made) == list("abcde")

@@ -422,7 +422,8 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
                     values = values.merge(diffs, on=[key, *others, "series"], how="left")
             path = folder / f"{kind}_{tag}.png"
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
-            drawer(_figure(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline))
+            drawing = _figure(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline)
+            drawer(drawing, weight=len(drawing.args[1]) * (2 if drawing.keywords.get("differences") else 1))  # its panels
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"

@@ -2,7 +2,7 @@
 helper process forked from this one (:func:`helper`) and :class:`Drawer`, which keeps it and
 this process busy with the figures until the last."""
 
-import collections
+import itertools
 import multiprocessing
 import sys
 import threading
@@ -26,42 +26,51 @@ def helper() -> Executor:
 class Drawer:
     """Makes a comparison's figures, each a call to make (:func:`_figure`), as they are ready.
 
-    With a helper process (``pool``, :func:`helper`), the helper takes the first figure not yet
-    begun whenever it is idle (after ``after``, the recording it merges first), and at
-    :meth:`finish` this process makes the rest from the last, so that both stay busy until the
-    last figure. A helper is given one figure at a time: an executor's queue would hold a
-    figure back from this process while the helper is still busy. Without a helper every
-    figure is made here, at :meth:`finish`."""
+    With a helper process (``pool``, :func:`helper`), the helper takes the heaviest figure not
+    yet begun whenever it is idle (after ``after``, the recording it merges first), and at
+    :meth:`finish` this process makes the rest, heaviest first, so that both stay busy until the
+    last figure and the last to begin are the lightest (a figure's weight: its panels; on 54
+    runs the first-come order left one process idle for most of a six-panel figure's 0.8 s). A
+    helper is given one figure at a time: an executor's queue would hold a figure back from this
+    process while the helper is still busy. Without a helper every figure is made here, at
+    :meth:`finish`."""
 
     def __init__(self, pool: ProcessPoolExecutor | None = None, after: "Future | None" = None):
         self.pool, self.busy = pool, after
-        self.waiting: collections.deque[Callable[[], object]] = collections.deque()
+        self.waiting: list[tuple[float, int, Callable[[], object]]] = []  # (weight, order given, drawing)
         self.sent: list[Future] = []
+        self.given = itertools.count()
         self.lock = threading.Lock()
         if after is not None:
             after.add_done_callback(self._feed)
 
-    def __call__(self, drawing: Callable[[], object]) -> None:
+    def __call__(self, drawing: Callable[[], object], weight: float = 1.0) -> None:
+        """Takes a figure to make, ``weight`` its cost relative to the others' (its panels)."""
         with self.lock:
-            self.waiting.append(drawing)
+            self.waiting.append((weight, next(self.given), drawing))
         self._feed()
+
+    def _heaviest(self) -> Callable[[], object]:
+        """Removes and returns the heaviest waiting figure (the first given among equals); called holding the lock."""
+        k = max(range(len(self.waiting)), key=lambda i: (self.waiting[i][0], -self.waiting[i][1]))
+        return self.waiting.pop(k)[2]
 
     def _feed(self, _done: "Future | None" = None) -> None:
         """Hands the helper the next figure when it is idle (also run as the callback of its last job)."""
         with self.lock:
             if self.pool is None or not self.waiting or (self.busy is not None and not self.busy.done()):
                 return
-            self.busy = self.pool.submit(self.waiting.popleft())
+            self.busy = self.pool.submit(self._heaviest())
             self.sent.append(self.busy)
         self.busy.add_done_callback(self._feed)
 
     def finish(self) -> None:
-        """Makes here the figures the helper has not begun, then waits for the helper's (raising its error)."""
+        """Makes here the figures the helper has not begun (heaviest first), then waits for the helper's (raising its error)."""
         while True:
             with self.lock:
                 if not self.waiting:
                     break
-                drawing = self.waiting.pop()
+                drawing = self._heaviest()
             drawing()
         for future in self.sent:
             future.result()

@@ -186,10 +186,11 @@ class ErrorRows:
 
     A leave-one-group-out percentile is an order statistic of the kept values: the value at
     position ``p`` of the sorted array with ``p - c_j(p) = r`` (``c_j(p)`` the values of group
-    ``j`` at positions up to ``p``, an integer search), the least such ``p``, found for every
-    group at once by the monotone iteration ``p <- r + c_j(p)`` from ``p = r``; the statistic is
-    then NumPy's ``"linear"`` percentile of the kept values to the last bit. The mean, std and RMS
-    come from per-group sums.
+    ``j`` at positions up to ``p``), the least such ``p``, found for every group at once by the
+    monotone iteration ``p <- r + c_j(p)`` from ``p = r``; the statistic is then NumPy's
+    ``"linear"`` percentile of the kept values to the last bit. ``c_j(p)`` is a running count of
+    each group at every :data:`BLOCK`-th position plus a count within ``p``'s block. The mean, std
+    and RMS come from per-group sums.
 
     Parameters
     ----------
@@ -201,6 +202,9 @@ class ErrorRows:
     layout : Layout
     """
 
+    #: Positions between two running counts of each group (:meth:`_kth` counts within one block).
+    BLOCK = 32
+
     def __init__(self, errors: np.ndarray, pose_ids: np.ndarray, layout: Layout = Layout()):
         errors = np.asarray(errors)
         errors = errors if errors.dtype in (np.float32, np.float64) else errors.astype(float)  # float32 kept errors: sorted as they are
@@ -211,41 +215,48 @@ class ErrorRows:
             raise ValueError(f"The 'layout' argument must have at most 255 groups of each source; got {layout}")
         self.layout = layout
         G, H = layout.n_sample_groups, layout.n_pose_groups
-        sample_group = np.arange(len(errors)) % G
-        pose_group = pose_ids % H
+        sample_group, pose_group = np.arange(len(errors)) % G, pose_ids % H
         finite = np.isfinite(errors)
-        kept = errors[finite]
-        v = kept.astype(float)
-        labels = [np.broadcast_to(g.astype(np.uint8), errors.shape)[finite] for g in (sample_group[:, None], pose_group[None, :])]
         self.present = np.r_[np.bincount(sample_group, minlength=G) > 0, np.bincount(pose_group, minlength=H) > 0]  # (G + H,)
+        self.sorted, sorted_labels = _sorted_with_labels(errors, finite, sample_group, pose_group)
+        n = self.n = len(self.sorted)
+        # per-group sums from each sample's and each pose's sums (the left-out pairs count 0)
+        v = np.where(finite, errors, 0.0).astype(float)
+        v2 = v * v
+        by = [(sample_group, G, 1), (pose_group, H, 0)]
+        self.sums = np.concatenate(
+            [np.stack([np.bincount(g, w.sum(axis=axis), minlength=k) for w in (finite, v, v2)], axis=1) for g, k, axis in by]
+        )  # (G + H, 3): count, sum, sum of squares
+        self.total = np.array([n, v.sum(), v2.sum()], dtype=float)
+        # the label of every sorted position by row (a sample group's row reads the sample labels) and running counts
+        self.labels = np.stack(sorted_labels) if n else np.zeros((2, 1), np.uint8)
+        self.source = np.r_[np.zeros(G, np.intp), np.ones(H, np.intp)]
         self.group_of = np.r_[np.arange(G), np.arange(H)]
-        n = len(v)
-        self.n = n
-        self.sorted, sorted_labels = _sorted_with_labels(kept, labels)
-        counts, encoded, sums = [], [], []
-        for offset, (lab, lab_sorted, n_groups) in zip((0, G), zip(labels, sorted_labels, (G, H))):
-            o = np.argsort(lab_sorted, kind="stable")  # each group's positions in the sorted values, ascending (a radix sort)
-            encoded.append((lab_sorted[o].astype(np.int64) + offset) * (n + 1) + o)
-            c = np.bincount(lab, minlength=n_groups)
-            counts.append(c)
-            sums.append(np.stack([c, np.bincount(lab, v, minlength=n_groups), np.bincount(lab, v * v, minlength=n_groups)], axis=1))
-        self.counts = np.concatenate(counts)  # values in each group (G + H,)
-        self.encoded = np.concatenate(encoded)  # group-major (source, group, position) keys, sorted
-        self.key_base = np.r_[np.arange(G), G + np.arange(H)].astype(np.int64) * (n + 1)
-        self.starts = np.r_[0, np.cumsum(self.counts)[:-1]]
-        self.sums = np.concatenate(sums)  # (G + H, 3): count, sum, sum of squares
-        self.total = np.array([n, v.sum(), (v * v).sum()], dtype=float)
+        n_blocks = -(-n // self.BLOCK)
+        block = np.arange(n, dtype=np.intp) // self.BLOCK
+        self.running = np.zeros((G + H, 1 + n_blocks), np.int64)  # (G + H, 1 + blocks): each group's values before each block
+        for lab, rows in zip(sorted_labels, (slice(0, G), slice(G, G + H))):
+            k = rows.stop - rows.start
+            counts = np.bincount(lab.astype(np.intp) * n_blocks + block, minlength=k * n_blocks).reshape(k, n_blocks)
+            np.cumsum(counts, axis=1, out=self.running[rows, 1:])
 
     def _left_out(self, rows: np.ndarray) -> np.ndarray:
         """Row 0 the statistic over all pairs, then each group's (NaN for an empty group)."""
         return np.where(np.r_[True, self.present], rows, np.nan)
 
-    def _kth(self, r: np.ndarray) -> np.ndarray:
-        """The value of rank ``r`` (G + H,) among the values kept with each group left out."""
+    def _count(self, p: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``c_j(p)``: the values of group ``j = rows[i]`` (an index into the G + H groups) at sorted positions up to ``p[i]``."""
+        last = np.minimum(p, self.n - 1)
+        block = (last + 1) // self.BLOCK
+        positions = np.minimum(block[:, None] * self.BLOCK + np.arange(self.BLOCK), self.n - 1)  # (len(p), BLOCK): the block that holds ``last``
+        inside = (self.labels[self.source[rows][:, None], positions] == self.group_of[rows][:, None]) & (positions <= last[:, None])
+        return self.running[rows, block] + np.count_nonzero(inside, axis=1)
+
+    def _kth(self, r: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The value of rank ``r[i]`` among the values kept with group ``rows[i]`` left out."""
         p = r.copy()
         for _ in range(64):  # each step adds the group's values below p: converges in a few steps
-            c = np.searchsorted(self.encoded, self.key_base + p, side="right") - self.starts
-            step = r + c
+            step = r + self._count(p, rows)
             if np.array_equal(step, p):
                 break
             p = step
@@ -275,28 +286,34 @@ class ErrorRows:
                 hi = np.minimum(lo + 1, kept - 1)
                 ranks_lo, ranks_hi = np.maximum(lo, 0), np.maximum(hi, 0)
                 if self.n:
-                    a = np.r_[self.sorted[ranks_lo[0]], self._kth(ranks_lo[1:])]
-                    b = np.r_[self.sorted[ranks_hi[0]], self._kth(ranks_hi[1:])]
+                    k = len(n) - 1
+                    both = self._kth(np.r_[ranks_lo[1:], ranks_hi[1:]], np.r_[np.arange(k), np.arange(k)])  # the two ranks of each group at once
+                    a, b = np.r_[self.sorted[ranks_lo[0]], both[:k]], np.r_[self.sorted[ranks_hi[0]], both[k:]]
                     out = _lerp(a, b, h - lo)
                 else:
                     out = np.full(len(n), np.nan)
         return self._left_out(np.where(n > 0, out, np.nan))
 
 
-def _sorted_with_labels(values: np.ndarray, labels: list) -> tuple[np.ndarray, list]:
-    """``values`` (1-D, finite) sorted, as float64, and each of ``labels`` (uint8 arrays beside
-    them) in the same order (ties in any order: it changes no order statistic).
+def _sorted_with_labels(errors: np.ndarray, finite: np.ndarray, sample_group: np.ndarray, pose_group: np.ndarray) -> tuple[np.ndarray, list]:
+    """The finite ``errors`` (N, M) sorted, as float64, and the sample and pose groups of each
+    (uint8 arrays beside them, in the same order; ties in any order: it changes no order statistic).
 
     Non-negative float32 values (the kept errors) sort as their bits: each value and its two
     labels are packed into one uint64 key and the keys sorted, half the time of an argsort and
     its gathers; anything else is argsorted."""
-    if values.dtype == np.float32 and len(labels) == 2 and not np.signbit(values).any():
-        key = (values.view(np.uint32).astype(np.uint64) << np.uint64(16)) | (labels[0].astype(np.uint64) << np.uint64(8)) | labels[1]
+    kept = errors[finite]
+    if errors.dtype == np.float32 and not np.signbit(kept).any():
+        key = np.empty(errors.shape, np.uint64)
+        np.left_shift(errors.view(np.uint32), np.uint64(16), out=key, dtype=np.uint64)
+        key |= (sample_group.astype(np.uint32)[:, None] << np.uint32(8)) | pose_group.astype(np.uint32)[None, :]  # (N, M) labels
+        key = key[finite]
         key.sort()
         out = (key >> np.uint64(16)).astype(np.uint32).view(np.float32).astype(float)
         return out, [((key >> np.uint64(8)) & np.uint64(255)).astype(np.uint8), (key & np.uint64(255)).astype(np.uint8)]
-    order = np.argsort(values)
-    return values[order].astype(float), [lab[order] for lab in labels]
+    order = np.argsort(kept)
+    beside = [np.broadcast_to(g.astype(np.uint8), errors.shape)[finite] for g in (sample_group[:, None], pose_group[None, :])]
+    return kept[order].astype(float), [lab[order] for lab in beside]
 
 
 def statistic_rows(errors: np.ndarray, pose_ids: np.ndarray, statistic: str, layout: Layout = Layout()) -> np.ndarray:
