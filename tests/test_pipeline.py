@@ -564,12 +564,12 @@ def _kernel_signatures():
     """``{(module, kernel): signatures compiled in this process}`` of every numba kernel."""
     from numba.core.registry import CPUDispatcher
 
-    from ucr3core.mechanism import _fk_continuation, _fk_lanes, _fk_newton
+    from ucr3core.mechanism import _fk_continuation, _fk_home, _fk_lanes, _fk_newton
     from ucr3core.uncertainty import _stats_numba
 
     return {
         (mod.__name__, name): set(f.signatures)
-        for mod in (_fk_newton, _fk_lanes, _fk_continuation, _stats_numba)
+        for mod in (_fk_newton, _fk_lanes, _fk_continuation, _fk_home, _stats_numba)
         for name, f in vars(mod).items()
         if isinstance(f, CPUDispatcher)
     }
@@ -594,6 +594,20 @@ def test_the_warm_up_compiles_every_kernel_signature_the_shipped_campaigns_use()
             get(spec.config.kind).run(spec, np.random.default_rng(spec.seed_sequence()))
     new = {k: v - before.get(k, set()) for k, v in _kernel_signatures().items() if v - before.get(k, set())}
     assert not new, f"compiled during the runs, not by compile_kernels: {sorted(n for _, n in new)}"
+
+
+def test_the_warm_up_compiles_each_kernel_once():
+    """compile_kernels() in a fresh process gives every kernel one signature: a kernel called with
+    a read-only array in one place and a writeable one in another (or a literal integer) compiles
+    every kernel it calls twice (10 s of a cold compile of 42 s before ucr3core.threads.kernel_args;
+    the test above: the campaigns add none)."""
+    code = (
+        "import json, tests.test_pipeline as t; from ucr3core.warmup import compile_kernels; compile_kernels(); "
+        "print(json.dumps({f'{m}.{n}': [str(s) for s in v] for (m, n), v in t._kernel_signatures().items() if len(v) > 1}))"
+    )
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+    assert json.loads(out) == {}
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])

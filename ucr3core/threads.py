@@ -14,6 +14,8 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import numpy as np
+
 #: Chunks per thread of one kernel call: one, as numba's static schedule of ``prange`` (four, for
 #: balance, cost more in task overhead than they gained: the study rate 0.93 x against 1.00 x,
 #: alternated 6 times side by side with the ``parallel=True`` kernels, 64 poses x 2,000 samples).
@@ -77,6 +79,19 @@ def _pool(threads: int) -> ThreadPoolExecutor:
         return _POOL[2]
 
 
+def kernel_args(*args: Any) -> tuple:
+    """``args`` as a kernel takes them: each read-only array a writeable copy (the rest as given).
+
+    numba compiles a kernel once per argument type, and an array's write flag is part of its
+    type; the kernels' own arrays are writeable, and so every array a kernel is called with
+    must be, else each kernel it calls compiles twice (a read-only geometry's joints beside a
+    kernel's working copies: 10 s of 42 s of a cold compile, ``benchmarks/bench_compile``) and a
+    caller's read-only array compiles a kernel afresh in the middle of a run. The arrays copied
+    are a geometry's (3, 3) joints and inputs of a pose or sample set at most, beside a kernel
+    call that solves each of them."""
+    return tuple(np.array(x) if isinstance(x, np.ndarray) and not x.flags.writeable else x for x in args)
+
+
 def run_ranges(kernel: Callable[..., Any], n: int, *args: Any) -> None:
     """Run ``kernel(lo, hi, *args)`` over ``[0, n)`` in chunks on :func:`get_threads` threads
     (in the calling thread alone when there is one thread or one chunk); a kernel writes its
@@ -89,8 +104,9 @@ def run_ranges(kernel: Callable[..., Any], n: int, *args: Any) -> None:
     n : int
         The size of the index it loops over.
     *args
-        Its other arguments.
+        Its other arguments (read-only arrays copied: :func:`kernel_args`).
     """
+    args = kernel_args(*args)
     threads = min(get_threads(), max(n, 1))
     chunks = min(n, threads * CHUNKS_PER_THREAD) if threads > 1 else 1
     if chunks <= 1:

@@ -26,7 +26,10 @@ def kernels_cached() -> bool | None:
     source file and hold an entry for this CPU (the codegen's magic tuple) and this bytecode, as
     numba's own lookup requires, and each module must have at least one. A kernel with no index
     was never compiled with this cache (one the work does not use, or one that only other
-    kernels call: it is compiled into them); a stale source file makes every kernel of it stale.
+    kernels call: it is compiled into them); a stale source file makes every kernel of it stale
+    (numba then reads its index as empty), and so a module none of whose kernels is fresh is not
+    cached, while one stale kernel beside fresh ones is one the warm-up does not compile (a
+    test's reference solver, compiled before the source changed).
 
     Returns
     -------
@@ -51,10 +54,13 @@ def kernels_cached() -> bool | None:
                     return False
                 if not os.path.exists(cache._cache_file._index_path):  # never compiled here: one the work does not use
                     continue
+                entries = cache._cache_file._load_index()  # empty when its source file changed since (numba's stamp)
+                if not entries:  # stale, and not compiled since: one the warm-up does not call (a test's), were the module's others fresh
+                    continue
                 code = hashlib.sha256(kernel.py_func.__code__.co_code).hexdigest()
                 target: Any = kernel.targetctx
                 magic = target.codegen().magic_tuple()
-                if not any(key[1] == magic and key[2][0] == code for key in cache._cache_file._load_index()):
+                if not any(key[1] == magic and key[2][0] == code for key in entries):
                     return False  # stale (the source changed), or compiled for another machine
                 fresh += 1
             if not fresh:  # nothing of this module compiled yet: a cold cache

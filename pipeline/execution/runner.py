@@ -59,7 +59,7 @@ COMPILE_NOTICE_AFTER_S = 1.5
 #: What compiling every kernel with a cold cache takes on the reference machine (2 cores, quiet),
 #: in two processes as :func:`compile_in_parent` does, s (``python -m benchmarks.bench_compile``,
 #: docs/benchmarks.md): the figure the notice quotes.
-COMPILE_S = 30
+COMPILE_S = 18
 
 
 def compile_in_parent(notify) -> float:

@@ -229,6 +229,8 @@ def _home_branch_range(
         if q[0] < 0:
             for j in range(4):
                 q[j] = -q[j]
-        p_out[k] = p
-        q_out[k] = q
+        for j in range(3):  # element by element: see _fk_newton._solve_one
+            p_out[k, j] = p[j]
+        for j in range(4):
+            q_out[k, j] = q[j]
         status[k] = st

@@ -543,7 +543,8 @@ def _study_pair(
         target[j] = lengths[j] + drb[j]
     certified = False
     if np.isfinite(p[0] + p[1] + p[2] + q[0]):
-        certified, _first = steady_newton(Ab, ab, u, target, p, q, tol, 50, contraction, work)
+        # int(): an int64 as at every other call; a literal 50 is a type of its own, which compiles steady_newton again
+        certified, _first = steady_newton(Ab, ab, u, target, p, q, tol, int(50), contraction, work)  # noqa: UP018
     converged = certified
     if certified:
         constraint_residual(p, q, Ab, ab, u, target, R, w, d, f)
@@ -559,7 +560,8 @@ def _study_pair(
             for j in range(3):
                 p[j] += step[j]
             rotate(q, step[3:], 1.0, b[:4])
-            q[:] = b[:4]
+            for j in range(4):  # element by element: see _fk_newton._solve_one
+                q[j] = b[j]
     st = FK_CONVERGED if certified else (UNCERTIFIED if converged else DIVERGED)
     if q[0] < 0:
         for j in range(4):

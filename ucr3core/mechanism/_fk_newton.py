@@ -214,11 +214,16 @@ def _solve_one(
                 if normt < norm0 or t <= 1.0 / 64.0:
                     break
                 t *= 0.5
-            p[:] = pt
-            q[:] = qt
-            f[:] = ft
-            w[:, :] = wt
-            d[:, :] = dt
+            # element by element: an array-to-slice assignment compiles numba's shape-error message (string formatting, seconds)
+            for j in range(3):
+                p[j] = pt[j]
+                for i in range(3):
+                    w[j, i] = wt[j, i]
+                    d[j, i] = dt[j, i]
+            for j in range(4):
+                q[j] = qt[j]
+            for j in range(6):
+                f[j] = ft[j]
             norm0 = normt
             fmax = max_abs6(f)
             if not np.isfinite(fmax):
@@ -268,8 +273,10 @@ def newton(
         status[k] = st
         iters[k] = it
         residual[k] = fmax
-        p_out[k] = p
-        q_out[k] = q
+        for j in range(3):
+            p_out[k, j] = p[j]
+        for j in range(4):
+            q_out[k, j] = q[j]
     return p_out, q_out, status, residual, iters
 
 

@@ -281,7 +281,9 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
     continuation = (RATIO_CHANGE, STEP0, STEP_MIN, MAX_CORRECTOR, FOLD_FRACTION, NOMINAL_GUESS_TOL)
     A, a, dr, L = geometry.base_joints, geometry.platform_joints, geometry.length_offsets, geometry.L_OE
     if compiled_kernels(backend) is not None:
-        return _fk_home.home_branch(A, a, geometry.axes, dr, L, _read_only(lengths), _read_only(guess), bool(given), *args, CONTRACTION, *continuation)
+        return _fk_home.home_branch(
+            A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths), np.ascontiguousarray(guess), bool(given), *args, CONTRACTION, *continuation
+        )
     # the NumPy path: the certified Newton here, the rest by the compiled continuation
     p0, q0 = origin_from_pose(guess, L)
     state = loop_state(nominal, guess)
@@ -296,7 +298,7 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
     rest = np.flatnonzero(~certified)
     if rest.size:
         p[rest], q[rest], status[rest], _res, s[rest], how[rest] = _fk_home.home_branch(
-            A, a, geometry.axes, dr, L, _read_only(lengths[rest]), _read_only(guess[rest]), bool(given), *args, 0.0, *continuation
+            A, a, geometry.axes, dr, L, np.ascontiguousarray(lengths[rest]), np.ascontiguousarray(guess[rest]), bool(given), *args, 0.0, *continuation
         )
     ratio = signed_ratio(jacobian_at(An, an, geometry.axes, p, q)) if n else np.zeros(0)
     near = np.flatnonzero((status == FK_CONVERGED) & (np.abs(ratio) < POLISH_RATIO))
@@ -305,16 +307,6 @@ def _home_aspect(geometry: "Geometry", lengths: np.ndarray, guess: np.ndarray, g
         p[near], q[near] = pp, qq
     f, _w, _d = _residual(p, q, An, an, geometry.axes, lengths + dr)
     return p, canonical_quaternion(q), status, np.max(np.abs(f), axis=-1), s, how
-
-
-def _read_only(x: np.ndarray) -> np.ndarray:
-    """A C-contiguous, read-only view of ``x`` (a copy only when ``x`` is not contiguous).
-    numba compiles a kernel once per argument type, and an array's write flag is part of its
-    type: the warm-up's arrays are read-only, so a caller's writeable ones would compile the
-    continuation again (tens of seconds on a cold cache)."""
-    view = np.ascontiguousarray(x).view()
-    view.setflags(write=False)
-    return view
 
 
 @functools.lru_cache(maxsize=64)
