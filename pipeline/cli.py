@@ -12,7 +12,7 @@ import sys
 
 from ucr3core import METHODS
 
-from . import argtypes
+from . import argtypes, cli_runs
 from .execution.states import RERUN, STATES, RunFailed
 from .io.files import default_logs, terminal_safe
 from .options import BACKENDS, DEFAULT_BACKEND, DEFAULT_METHOD
@@ -255,6 +255,7 @@ def _parser(LOGS):
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _verbs_that_compute(sub, LOGS)
     _verbs_that_read(sub, LOGS)
+    cli_runs.add_verbs(sub, functools.partial(_logs_option, default=LOGS))
     return parser
 
 

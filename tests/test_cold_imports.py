@@ -65,6 +65,9 @@ def test_the_read_only_verbs_import_neither_numba_nor_scipy(logs):
         *(["show", run, "--logs", str(logs)] for run in runs),
         ["plan", str(ROOT / "experiments" / "tolerance_sweep.toml"), "--logs", str(logs)],
         ["verify", "--logs", str(logs)],
+        ["note", runs[0], "--logs", str(logs)],
+        ["tag", runs[0], "--logs", str(logs)],
+        ["gc", "--logs", str(logs)],
     ]
     heavy = {" ".join(v[:2]): imported(v) for v in verbs}
     assert heavy == {k: [] for k in heavy}, heavy
@@ -145,17 +148,18 @@ def test_table_where_and_sort(tmp_path, capsys):
 
 
 def test_a_campaign_reports_this_calls_runs_apart_from_the_whole_table(tmp_path):
-    """``run_campaign(...).latest`` holds the runs this call made (issue 42: ``.table`` after an
-    override held the earlier runs too, the rows looking like duplicates); ``.table`` keeps every
-    complete run, told apart by the override's ``param_`` column."""
+    """``run_campaign(...).table`` holds the runs this call made (issue 42: after an override it
+    held the earlier runs too, the rows looking like duplicates); ``.all_runs`` keeps every
+    complete run, told apart by the override's ``param_`` column (``.latest``: ``.table``)."""
     from pipeline.execution.runner import run_campaign
 
     (tmp_path / "c.toml").write_text(TINY)
     first = run_campaign(tmp_path / "c.toml", logs_root=tmp_path / "logs", progress=False)
     again = run_campaign(tmp_path / "c.toml", logs_root=tmp_path / "logs", progress=False, overrides=["tolerance.n_samples=12"])
-    assert len(first.latest) == 1 and len(again.table) == 2 and len(again.latest) == 1
-    assert again.latest["param_tolerance.n_samples"].tolist() == [12]
-    assert set(again.table["run_id"]) == set(first.table["run_id"]) | set(again.latest["run_id"])
+    assert len(first.table) == 1 and len(again.all_runs) == 2 and len(again.table) == 1
+    assert again.table["param_tolerance.n_samples"].tolist() == [12]
+    assert set(again.all_runs["run_id"]) == set(first.table["run_id"]) | set(again.table["run_id"])
+    assert again.latest.equals(again.table)
 
 
 def test_status_says_what_each_campaign_holds_on_disk(logs, capsys):

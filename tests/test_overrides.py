@@ -200,7 +200,8 @@ def test_the_python_api_takes_a_path_a_dict_or_a_campaign(tmp_path, small):
     assert by_campaign.n_runs == 4 and by_campaign.n_skipped == 0
     # the table: these 4 runs, then the 2 of the override run (eta set once, not swept: the same configs under other run ids)
     everything = ucr3.load_results(campaign, logs=logs)
-    assert len(everything) == 6 and len(by_campaign.table) == 6 and everything["latest"].sum() == 4
+    assert len(everything) == 6 and len(by_campaign.all_runs) == 6 and len(by_campaign.table) == 4 and everything["latest"].sum() == 4
+    pd.testing.assert_frame_equal(by_campaign.all_runs, everything)
     assert everything["param_geometry.eta"].tolist() == [1.2, 1.2, 1.36, 1.36, 1.2, 1.2]
     assert len(ucr3.load_results(campaign, logs=logs, last=True)) == 4
     with pytest.raises(ValueError, match="overrides"):

@@ -214,7 +214,7 @@ class CampaignReport:
     table_path: pathlib.Path
     logs_root: pathlib.Path
     duration_s: float
-    table: "pd.DataFrame | None" = None  # the results table (as table_path holds it)
+    all_runs: "pd.DataFrame | None" = None  # the results table, as table_path holds it: every complete run of the campaign
     kept: list = dataclasses.field(default_factory=list)  # run ids whose redo failed: their previous complete result stays
 
     @property
@@ -222,12 +222,18 @@ class CampaignReport:
         return self.n_failed == 0
 
     @property
+    def table(self) -> "pd.DataFrame | None":
+        """The rows of this call's runs, in its order (the results table's ``latest``: as ``ucr3
+        table --last``); :attr:`all_runs` (and :func:`ucr3.load_results`) hold every complete run
+        of the campaign, earlier invocations' (other overrides) too."""
+        if self.all_runs is None or "latest" not in self.all_runs.columns:
+            return self.all_runs
+        return self.all_runs[self.all_runs["latest"].astype(bool)].reset_index(drop=True)
+
+    @property
     def latest(self) -> "pd.DataFrame | None":
-        """The rows of this call's runs (the table's ``latest``: as ``ucr3 table --last``); ``table``
-        holds every complete run of the campaign, earlier invocations' (other overrides) too."""
-        if self.table is None or "latest" not in self.table.columns:
-            return self.table
-        return self.table[self.table["latest"].astype(bool)]
+        """:attr:`table` (its name before issue 42)."""
+        return self.table
 
 
 @dataclasses.dataclass(frozen=True)

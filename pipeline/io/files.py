@@ -202,3 +202,27 @@ def first_line(path: "PathLike") -> str:
             return f.readline(4096).rstrip("\n")
     except (OSError, UnicodeDecodeError):
         return ""
+
+
+def tree_size(folder: PathLike) -> int:
+    """Bytes of the regular files under ``folder`` (a campaign's runs, tables and comparisons), no
+    link followed: what deleting it would free (0 when there is no such folder)."""
+    total = 0
+    for here, _dirs, names in os.walk(folder, followlinks=False):
+        for name in names:
+            try:
+                st = os.lstat(os.path.join(here, name))
+            except OSError:
+                continue
+            total += st.st_size if stat.S_ISREG(st.st_mode) else 0
+    return total
+
+
+def human_size(n: int) -> str:
+    """``n`` bytes as ``12.3 MiB`` (powers of 1024)."""
+    size, unit = float(n), "B"
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if size < 1024 or unit == "TiB":
+            break
+        size /= 1024
+    return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"

@@ -259,6 +259,18 @@ class Catalog:
         updates = ", ".join(f"{k}=excluded.{k}" for k in row if k not in ("run_id", "created"))
         return f"INSERT INTO runs ({cols}) VALUES ({marks}) ON CONFLICT(run_id) DO UPDATE SET {updates}", list(row.values())
 
+    def delete(self, run_ids):
+        """Remove the rows of ``run_ids`` in one transaction (``ucr3 gc``, after their folders went)."""
+        ids = list(run_ids)
+
+        def transaction():
+            with self._lock, self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.executemany("DELETE FROM runs WHERE run_id = ?", [(r,) for r in ids])
+
+        if ids:
+            _retry_locked(transaction)
+
     def set_status(self, run_id, status, error=None, **fields):
         """Change the status of one run (and any other columns given): ``running`` when
         dispatched, ``damaged`` from ``ucr3 verify``."""

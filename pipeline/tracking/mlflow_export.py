@@ -11,18 +11,22 @@ campaign:
   history record already holds that value (so MLflow's latest value of a
   metric is the run's final one);
 * **tags**: ``ucr3.run_id``, ``ucr3.config_hash``, ``ucr3.code_version``,
-  ``ucr3.core``, ``ucr3.campaign``, ``ucr3.kind``, ``ucr3.worker``;
+  ``ucr3.core``, ``ucr3.campaign``, ``ucr3.kind``, ``ucr3.worker``; the run's own tags
+  (``ucr3 tag``) under their keys and its notes (``ucr3 note``) as its description
+  (``mlflow.note.content``), updated on every export;
 * **artifacts**: the run's files that its ``result.json`` lists (MCAP, rerun recording,
   JSON, arrays) and ``result.json`` itself, each a regular file of the run folder (never
   read through a link: a run folder cannot steer the export to another file).
 
-Exporting again adds nothing: a ucr3 run already in the experiment (same
-``ucr3.run_id`` tag) is skipped. The logs are only read.
+Exporting again adds no run: a ucr3 run already in the experiment (same
+``ucr3.run_id`` tag) is skipped, its tags and notes brought up to date. The logs are only read.
 """
 
 import dataclasses
+import json
 import math
 import pathlib
+import time
 
 from ..io.files import PathLike, check_name, quoted
 from ..io.jsonio import read_json
@@ -85,14 +89,16 @@ def _export(mlflow, campaign: str, runs: list, tracking_uri: str | None, created
         if "ucr3.run_id" not in r.data.tags:
             continue
         if r.info.status == RunStatus.to_string(RunStatus.FINISHED):
-            existing[r.data.tags["ucr3.run_id"]] = r.info.run_id
+            existing[r.data.tags["ucr3.run_id"]] = (r.info.run_id, r.data.tags)
         else:  # what an export that failed or was killed left: made again below
             client.delete_run(r.info.run_id)
     skipped: dict = {}
     for run_dir, result in runs:
         run_id = result["run_id"]
         if run_id in existing:
-            skipped[run_id] = existing[run_id]
+            mid, had = existing[run_id]
+            _update_user_tags(client, mid, had, user_tags(run_dir))  # tags and notes given since the last export
+            skipped[run_id] = mid
             continue
         made: list = []
         try:
@@ -123,6 +129,9 @@ def _export_run(client, experiment_id: str, campaign: str, run_dir: pathlib.Path
         "ucr3.kind": result.get("kind"),
         "ucr3.worker": result.get("worker"),
     }
+    mine = user_tags(run_dir)
+    tags.update(mine)
+    tags[USER_KEYS] = json.dumps(sorted(mine))
     run = client.create_run(experiment_id, start_time=started, tags={k: str(v) for k, v in tags.items() if v is not None}, run_name=run_id)
     mid = run.info.run_id
     made.append(mid)
@@ -155,6 +164,43 @@ def _export_run(client, experiment_id: str, campaign: str, run_dir: pathlib.Path
             client.log_artifact(mid, str(path))
     client.set_terminated(mid, RunStatus.to_string(RunStatus.FINISHED), end_time=finished)
     return mid
+
+
+#: The tag that lists which of an exported run's tags came from ``ucr3 tag``/``ucr3 note`` (so that
+#: a tag removed since is removed from MLflow at the next export).
+USER_KEYS = "ucr3.user_tags"
+
+
+def user_tags(run_dir: pathlib.Path) -> dict:
+    """The run's tags (``ucr3 tag``) and its notes as MLflow's run description
+    (``mlflow.note.content``, Markdown: each note with its date), as MLflow tags; none when its
+    annotations file cannot be read."""
+    from .annotations import read_annotations
+
+    try:
+        data = read_annotations(run_dir)
+    except ValueError:
+        return {}
+    tags = dict(data["tags"])
+    if data["notes"]:
+        tags["mlflow.note.content"] = "\n\n".join(f"**{time.strftime('%Y-%m-%d %H:%M', time.localtime(n['time']))}** {n['text']}" for n in data["notes"])
+    return tags
+
+
+def _update_user_tags(client, mid: str, had: dict, mine: dict) -> None:
+    """Set an exported run's user tags to ``mine``, removing those an earlier export set that are gone."""
+    try:
+        before = set(json.loads(had.get(USER_KEYS, "[]")))
+    except (TypeError, ValueError):
+        before = set()
+    for key in sorted(before - set(mine)):
+        if key in had:
+            client.delete_tag(mid, key)
+    for key, value in mine.items():
+        if had.get(key) != value:
+            client.set_tag(mid, key, value)
+    if had.get(USER_KEYS) != json.dumps(sorted(mine)):
+        client.set_tag(mid, USER_KEYS, json.dumps(sorted(mine)))
 
 
 def _scalars(record: dict) -> dict:

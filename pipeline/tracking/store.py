@@ -50,6 +50,8 @@ RUN_FILES = (CONFIG_NAME, HISTORY_NAME, ARRAYS_NAME, MCAP_NAME, RRD_NAME)
 EXTRA_RUN_FILES = ("outliers.csv",)
 #: Where ``ucr3 verify`` moves the ``result.json`` of a damaged run (so that it is redone).
 DAMAGED_NAME = "result.damaged.json"
+#: The user's tags and notes of a run (:mod:`.annotations`): in its folder, not among its recorded files.
+ANNOTATIONS_NAME = "annotations.json"
 
 
 def sha256_file(path, block=1 << 20):
@@ -309,11 +311,14 @@ def commit_run(run_dir, out) -> bool:
     """
     run_dir = pathlib.Path(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
+    notes = _annotations_of(run_dir)  # the user's tags and notes outlive a redo
     if not out.ok:
         kept = read_result(run_dir) is not None
         if not kept and not (run_dir / DAMAGED_NAME).exists() and run_dir.exists():
             shutil.rmtree(run_dir)  # what an earlier failed or killed attempt left
         run_dir.mkdir(exist_ok=True)
+        if notes is not None and not (run_dir / ANNOTATIONS_NAME).exists():
+            (run_dir / ANNOTATIONS_NAME).write_bytes(notes)
         write_text(run_dir / ERROR_NAME, out.error or "")
         return kept
     incoming = pathlib.Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=INCOMING_SUFFIX, dir=run_dir.parent))
@@ -321,6 +326,8 @@ def commit_run(run_dir, out) -> bool:
         for name, data in out.files.items():
             with atomic_path(incoming / name) as tmp:
                 tmp.write_bytes(data)
+        if notes is not None:
+            (incoming / ANNOTATIONS_NAME).write_bytes(notes)
         write_json(incoming / RESULT_NAME, out.result)
         os.chmod(incoming, 0o755)
         old = run_dir.with_name(f".{run_dir.name}{OLD_SUFFIX}")
@@ -335,6 +342,13 @@ def commit_run(run_dir, out) -> bool:
             raise type(exc)(exc.errno, exc.strerror, str(run_dir / pathlib.Path(exc.filename).name)) from exc
         raise
     return True
+
+
+def _annotations_of(run_dir: pathlib.Path) -> bytes | None:
+    """The bytes of the run's tags and notes (:mod:`.annotations`), None when it has none (a
+    regular file only)."""
+    path = run_dir / ANNOTATIONS_NAME
+    return path.read_bytes() if path.is_file() and not path.is_symlink() else None
 
 
 #: The suffixes of a run folder being committed (the new one) and of the one it replaces.

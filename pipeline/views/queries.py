@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from ..io.files import PathLike, quoted
+from ..io.files import PathLike, human_size, quoted, tree_size
 from ..io.units import interval_of
 from ..kinds import registry
 from ..tracking.catalog import Catalog
@@ -41,7 +41,7 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
                 return ["no runs in the catalog"]
             root = pathlib.Path(logs_root)
             return [
-                f"{name}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + f"; {_human(_size_of(root / name))} on disk"
+                f"{name}: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + f"; {human_size(tree_size(root / name))} on disk"
                 for name, counts in sorted(camps.items())
             ]
         rows = cat.runs(campaign)
@@ -52,33 +52,6 @@ def status(logs_root: PathLike, campaign: str | None = None) -> list[str]:
             dur = f"{r['duration_s']:.2f} s" if isinstance(r["duration_s"], (int, float)) and r["duration_s"] else "-"  # a row's text is no duration
             lines.append(f"  {r['run_id']}  {r['status']:<8} {dur:>9}  {json.dumps(r['params'], sort_keys=True)} seed={r['seed']}")
         return lines
-
-
-def _size_of(folder: pathlib.Path) -> int:
-    """Bytes of the regular files under ``folder`` (a campaign's runs, tables and comparisons), no
-    link followed: what deleting it would free (0 when there is no such folder)."""
-    import os
-    import stat
-
-    total = 0
-    for here, _dirs, names in os.walk(folder, followlinks=False):
-        for name in names:
-            try:
-                st = os.lstat(os.path.join(here, name))
-            except OSError:
-                continue
-            total += st.st_size if stat.S_ISREG(st.st_mode) else 0
-    return total
-
-
-def _human(n: int) -> str:
-    """``n`` bytes as ``12.3 MiB`` (powers of 1024)."""
-    size, unit = float(n), "B"
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if size < 1024 or unit == "TiB":
-            break
-        size /= 1024
-    return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
 
 
 @dataclass(frozen=True)
@@ -145,6 +118,13 @@ def show(logs_root: PathLike, run_id: str) -> str:
     lines.append(f"  folder {path}")
     if path.exists():
         lines.append("  files " + ", ".join(sorted(p.name for p in path.iterdir() if not p.name.startswith("."))))
+    if path.is_dir():
+        from ..tracking.annotations import note_lines, read_annotations
+
+        try:
+            lines.extend(note_lines(read_annotations(path)))
+        except ValueError as exc:  # not a file ucr3 wrote: said, and the rest shown
+            lines.append(f"  tags and notes: {exc}")
     if row.metrics:
         lines.append("  metrics")
         for k, v in row.metrics.items():
@@ -177,7 +157,24 @@ def export_run(logs_root: PathLike, run_id: str, folder: PathLike, *, force: boo
 def default_columns(table):
     params = [c for c in table.columns if c.startswith("param_")]
     metrics = [c for c in main_metrics() if c in table.columns]
-    return ["run_id", *params, "seed", "status", *metrics]
+    notes = [c for c in table.columns if c.startswith("tag_")] + (["note"] if "note" in table.columns else [])
+    return ["run_id", *params, "seed", "status", *metrics, *notes]
+
+
+def with_annotations(table: pd.DataFrame, logs_root: PathLike, campaign: str) -> pd.DataFrame:
+    """The table with each run's tags (a column ``tag_<key>`` per key that some run has) and its
+    latest note (``note``), from the run folders (:mod:`~pipeline.tracking.annotations`)."""
+    from ..tracking.annotations import annotation_rows
+    from ..tracking.catalog import run_folder
+
+    if "run_id" not in table.columns:
+        return table
+    rows = annotation_rows({r: run_folder(logs_root, campaign, r) for r in table["run_id"]})
+    if not rows:
+        return table
+    extra = pd.DataFrame.from_dict(rows, orient="index")
+    extra = extra[sorted(extra.columns, key=lambda c: (c == "note", c))]
+    return table.join(extra, on="run_id")
 
 
 def table_text(
@@ -197,6 +194,7 @@ def table_text(
     if {"run_id", "status"} <= set(table.columns):  # what each run's folder says wins over the table's record
         stamps = _result_stamps(logs_root, campaign)
         table = table.assign(status=[_folder_status(logs_root, campaign, r, st, stamps.get(r)) for r, st in zip(table["run_id"], table["status"])])
+    table = with_annotations(table, logs_root, campaign)
     if where:
         table = select_rows(table, where)
     if sort:
