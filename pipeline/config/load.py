@@ -21,11 +21,12 @@ from ..io.files import MAX_DEPTH, MAX_NAME, PathLike, quoted, read_bounded, too_
 from ..kinds import registry
 from ..kinds.build import unreachable
 from ..options import BACKENDS
+from .groups import resolve as resolve_groups
 from .overrides import apply_overrides
 from .schema import Checker, ConfigError, ExecutionConfig, RunConfig, run_config, sections, set_dotted, sweepable
 from .sweep import RunSpec, Sweep
 
-OWN_TABLES = ("experiment", "sweep", "execution")
+OWN_TABLES = ("experiment", "sweep", "execution", "defaults")
 
 
 def top_level() -> tuple:
@@ -166,6 +167,7 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
     if deep:
         raise ConfigError(f"{path}: {quoted(deep)} nests tables or arrays more than {MAX_DEPTH} deep: not an experiment file")
     if overrides:
+        overrides = group_overrides(overrides, raw, path)
         raw = apply_overrides(raw, overrides)
         try:
             return _campaign(path, raw, tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items()))
@@ -215,7 +217,7 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     )
     if execution.backend == "dask" and not execution.scheduler:
         c.fail("execution.scheduler", "the address of a Dask scheduler with backend 'dask'", None)
-    base = run_config(raw, path)
+    base = run_config(resolve_groups(raw, path)[0], path)
     sweep = parse_sweep(c, raw)
     campaign = Campaign(name, base.kind, str(description), seed, base, sweep, execution, str(path), raw, overrides)
     if len(sweep) <= VALIDATE_EVERY_RUN_UP_TO:
@@ -236,6 +238,26 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
     else:
         validate_values(campaign)
     return campaign
+
+
+def group_overrides(overrides, raw: dict, path: pathlib.Path):
+    """The command line's overrides with each group choice (``robot=leg_b``: a key that is a group
+    of the file's ``[defaults]`` or a folder of fragments beside it, ``workspace=low`` too when
+    ``workspaces/`` is there) as ``defaults.robot=leg_b`` (:mod:`.groups`); the rest as given."""
+    if isinstance(overrides, dict):
+        return overrides
+    from .groups import groups_beside
+
+    chosen = raw.get("defaults")
+    named: set = set(chosen) if isinstance(chosen, dict) else set()
+    groups = named | groups_beside(path) if str(path) != "<dict>" else named
+    out = []
+    for text in overrides:
+        key, eq, value = str(text).partition("=")
+        key = key.strip()
+        # a group may share a table's name (workspaces/ beside the file: workspace=low); a table is set by an inline table, {...}
+        out.append(f"defaults.{key}={value}" if eq and "." not in key and key in groups and not value.lstrip().startswith("{") else text)
+    return out
 
 
 #: Experiment files above this size are refused unread.

@@ -337,7 +337,7 @@ def named_tables() -> tuple:
 
 def sweepable(key: str) -> bool:
     """Whether a dotted key can be swept (a section key, ``experiment.kind``, or a parameter of a named table)."""
-    if key in valid_keys() or key == "experiment.kind":
+    if key in valid_keys() or key == "experiment.kind" or (key.startswith("defaults.") and key.count(".") == 1):  # a config group's choice
         return True
     head, _, name = key.rpartition(".")
     return head in named_tables() and name in PARAM_NAMES

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..io.jsonio import canonical_json
 from . import schema
+from .groups import resolve as resolve_groups
 from .overrides import parse_override
 from .schema import RunConfig, set_dotted
 
@@ -51,6 +52,7 @@ class RunSpec:
     reference: RunConfig | None = None  # with common random numbers, the config of the group's first point
     reference_params: tuple = ()
     overridden: tuple = ()  # ((dotted key, value), ...) the command line set (one value each, not swept); not in the hash
+    groups: tuple = ()  # ((group, choice), ...) the config groups the run took (pipeline.config.groups); not in the hash
 
     @property
     def run_id(self):
@@ -73,6 +75,7 @@ class RunSpec:
     def identity(self):
         """What the hash covers: :meth:`resolved`, its config as :meth:`RunConfig.identity` has it."""
         out = self.resolved()
+        out.pop("defaults", None)
         out["config"] = self.config.identity(out["config"])
         return out
 
@@ -90,6 +93,8 @@ class RunSpec:
         }
         if self.common_random_numbers:
             out["reference"] = dict(self.reference_params)
+        if self.groups:  # what the run took; its identity is the resolved config (identity() leaves this out)
+            out["defaults"] = dict(self.groups)
         return out
 
 
@@ -174,7 +179,8 @@ class Sweep:
             reference_params=tuple(reference) if self.common_random_numbers else (),
         )
         digest = hashlib.sha256(canonical_json(spec.identity()).encode()).hexdigest()
-        return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, data, dict(point)))
+        groups = group_choices(campaign, self._points[point_index]) if "defaults" in campaign.raw or any(k.startswith("defaults.") for k, _ in point) else ()
+        return dataclasses.replace(spec, config_hash=digest, overridden=overridden_values(campaign, data, dict(point)), groups=groups)
 
     def _reference(self, campaign, first):
         """The run config of the reference point ``first`` and its plain data (``to_dict()``),
@@ -190,11 +196,23 @@ class Sweep:
         return {}
 
     def _config(self, campaign, point):
-        """The run config of a point: the file's contents with the point's values set."""
-        cfg = copy.deepcopy({k: v for k, v in campaign.raw.items() if k != "sweep"})  # the sweep table is not a run's
-        for key, value in point:
-            set_dotted(cfg, key, value)
-        return schema.run_config(cfg, campaign.path)
+        """The run config of a point: the file's contents with the point's values set, the
+        fragments of its config groups merged under them (:mod:`.groups`)."""
+        return schema.run_config(resolve_groups(_contents(campaign, point), campaign.path)[0], campaign.path)
+
+
+def _contents(campaign, point) -> dict:
+    """The file's contents with the point's values set (the sweep table is not a run's)."""
+    cfg = copy.deepcopy({k: v for k, v in campaign.raw.items() if k != "sweep"})
+    for key, value in point:
+        set_dotted(cfg, key, value)
+    return cfg
+
+
+def group_choices(campaign, point) -> tuple:
+    """``((group, choice), ...)`` of the config groups a point's run takes (its ``defaults``)."""
+    chosen = _contents(campaign, point).get("defaults")
+    return tuple(sorted((str(g), str(c)) for g, c in chosen.items())) if isinstance(chosen, dict) else ()
 
 
 def _plain_number(value) -> bool:

@@ -223,8 +223,12 @@ def table_text(
 
 
 def _column_of(table: pd.DataFrame, name: str) -> str | None:
-    """The table's column ``name``, or ``param_<name>`` (a swept key as the file names it), or None."""
-    return name if name in table.columns else f"param_{name}" if f"param_{name}" in table.columns else None
+    """The table's column ``name``, or ``param_<name>`` (a swept key as the file names it), or
+    ``param_defaults.<name>`` (a config group, as the command line chooses it), or None."""
+    for column in (name, f"param_{name}", f"param_defaults.{name}"):
+        if column in table.columns:
+            return column
+    return None
 
 
 def select_rows(table: pd.DataFrame, where: str) -> pd.DataFrame:
