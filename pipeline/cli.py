@@ -12,7 +12,7 @@ import sys
 
 from ucr3core import METHODS
 
-from . import argtypes, cli_runs
+from . import argtypes, cli_runs, cli_workspace
 from .execution.states import RERUN, STATES, RunFailed
 from .io.files import default_logs, terminal_safe
 from .options import BACKENDS, DEFAULT_BACKEND, DEFAULT_METHOD
@@ -256,6 +256,7 @@ def _parser(LOGS):
     _verbs_that_compute(sub, LOGS)
     _verbs_that_read(sub, LOGS)
     cli_runs.add_verbs(sub, functools.partial(_logs_option, default=LOGS))
+    cli_workspace.add_verb(sub, functools.partial(_logs_option, default=LOGS))
     return parser
 
 

@@ -125,7 +125,7 @@ def parse_sweep(c: Checker, raw: dict) -> Sweep:
     return sweep
 
 
-def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any] | None" = None) -> Campaign:
+def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any] | None" = None, *, check_workspace: bool = True) -> Campaign:
     """Parse and validate an experiment file into a :class:`Campaign`.
 
     Every run of the sweep is built (and so validated) here: a value out of
@@ -139,6 +139,9 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
         Hydra-style ``"key=value"`` / ``"key=a,b,c"`` strings (a sweep axis;
         :mod:`pipeline.config.overrides`), or ``{dotted key: value}``, applied
         to the file's contents before they are checked.
+    check_workspace : bool
+        Refuse a run whose ``[workspace]`` reaches no pose of its geometry (default; ``ucr3
+        workspace`` reads such a file to say what it could reach).
     """
     if isinstance(path, dict):  # the contents of an experiment file, built in Python (relative files: from the current folder)
         raw, path = copy.deepcopy(path), pathlib.Path("<dict>")
@@ -170,7 +173,8 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
         overrides = group_overrides(overrides, raw, path)
         raw = apply_overrides(raw, overrides)
         try:
-            return _campaign(path, raw, tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items()))
+            given = tuple(overrides) if not isinstance(overrides, dict) else tuple(f"{k}={v!r}" for k, v in overrides.items())
+            return _campaign(path, raw, given, check_workspace)
         except ConfigError as exc:
             keys = [str(o).partition("=")[0] for o in overrides]
             parts = [k.split(".") for k in keys]  # the key or a table it names ('nosuch' of nosuch.key=1)
@@ -181,10 +185,10 @@ def load_campaign(path: "PathLike | dict", overrides: "list[str] | dict[str, Any
                 if k in str(exc) or any(f"'{q}'" in str(exc) for q in pre) or k.split(".")[0] == "sweep" and "sweep" in str(exc)
             ]
             raise ConfigError(f"{exc} (set on the command line: {', '.join(named)})" if named else str(exc)) from None
-    return _campaign(path, raw, ())
+    return _campaign(path, raw, (), check_workspace)
 
 
-def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
+def _campaign(path: pathlib.Path, raw: dict, overrides: tuple, check_workspace: bool = True) -> Campaign:
     c = Checker(path)
     tables = top_level()
     for key in raw:
@@ -231,10 +235,13 @@ def _campaign(path: pathlib.Path, raw: dict, overrides: tuple) -> Campaign:
             failed = kind.check_run(cfg)
             if failed:
                 c.fail(*failed, cut=False)  # the kind's own message about the run, whole
-            why = unreachable(cfg.geometry, cfg.workspace) if kind.uses_workspace(cfg) else None
+            why = unreachable(cfg.geometry, cfg.workspace) if check_workspace and kind.uses_workspace(cfg) else None
             if why:
+                from ..kinds.reach import suggestion_text
+
                 where = ", ".join(f"{k}={v}" for k, v in spec.params_dict.items())
-                c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why, cut=False)
+                hint = "" if cfg.workspace.poses else suggestion_text(cfg.geometry, cfg.workspace)
+                c.fail("workspace", f"a workspace with reachable poses for its geometry{f' (at {where})' if where else ''}", why + hint, cut=False)
     else:
         validate_values(campaign)
     return campaign

@@ -21,6 +21,7 @@ from .quaternions import (
     rotation_angle,
     rotation_vector_from_quaternion,
 )
+from .reach import ReachMap, reach_map
 from .workspace import Workspace, WorkspaceSample
 
 __all__ = [
@@ -37,8 +38,10 @@ __all__ = [
     "LoopState",
     "PerturbedPoses",
     "StudyGrid",
+    "ReachMap",
     "Workspace",
     "WorkspaceSample",
+    "reach_map",
     "angle_from_quaternion_error",
     "canonical_quaternion",
     "constraint_residuals",

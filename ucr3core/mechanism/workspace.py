@@ -172,14 +172,38 @@ class Workspace:
     def _drive(self, geometry: "Geometry", poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The commanded lengths of ``poses`` (..., 7) and why each cannot be driven: an index
         of :data:`UNREACHABLE` (0: it can)."""
+        lengths, why, _c = self._limits(geometry, poses)
+        return lengths, why
+
+    def _limits(self, geometry: "Geometry", poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_drive` and each pose's inverse condition number."""
         state = loop_state(geometry, poses)
         lengths = state.lengths - geometry.length_offsets
         J = state.jacobian
         in_stroke = np.all((lengths >= self.stroke[0]) & (lengths <= self.stroke[1]), axis=-1)
         home = np.linalg.det(J) > 0
-        conditioned = inverse_condition(J, geometry.platform_radius) >= self.min_conditioning
-        why = np.where(~in_stroke, 1, np.where(~home, 2, np.where(~conditioned, 3, 0)))
-        return lengths, why
+        conditioning = inverse_condition(J, geometry.platform_radius)
+        why = np.where(~in_stroke, 1, np.where(~home, 2, np.where(conditioning < self.min_conditioning, 3, 0)))
+        return lengths, why, conditioning
+
+    def drivable(self, geometry: "Geometry", poses: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Whether ``geometry`` can drive to each of ``poses`` (..., 7) within the stroke, on the
+        home assembly mode and at least ``min_conditioning`` (the box limits ``z_range`` and
+        ``max_tilt`` not applied), and each pose's inverse condition number.
+
+        Parameters
+        ----------
+        geometry : Geometry
+        poses : array-like, shape (..., 7)
+
+        Returns
+        -------
+        ok : ndarray of bool, shape (...)
+        conditioning : ndarray, shape (...)
+            The inverse condition number of the scaled constraint Jacobian (module docstring).
+        """
+        _lengths, why, conditioning = self._limits(geometry, np.asarray(poses, dtype=float))
+        return why == 0, conditioning
 
     def task(self, geometry: "Geometry", poses: ArrayLike) -> tuple[WorkspaceSample, list[tuple[int, str]]]:
         """A task's poses as a design reaches them: every pose of ``poses`` (M, 7) the design
