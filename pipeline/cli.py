@@ -92,7 +92,7 @@ def _run(args):
                 print(f"live: nothing to run (all {len(rows)} runs complete), so no viewer was started; ucr3 replay RUN opens a run's recording")
             else:
                 live, message = spawn_viewer()
-                print(message + " (the viewer keeps running after the campaign; close its window, or end the 'rerun' process, when done)")
+                print(message)
         else:
             live = check_viewer(grpc_url(args.live))
     report = run_campaign(

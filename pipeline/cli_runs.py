@@ -1,6 +1,6 @@
-"""The ``ucr3`` verbs that look after runs a user keeps: ``tag``, ``note`` and ``gc`` (their
-parsers, added by :func:`add_verbs`, and their handlers; the rest of the command is
-:mod:`.cli`)."""
+"""The ``ucr3`` verbs that look after what a user keeps: runs (``tag``, ``note``, ``gc``) and the
+viewers ucr3 started (``viewer list``, ``viewer stop``); their parsers, added by
+:func:`add_verbs`, and their handlers (the rest of the command is :mod:`.cli`)."""
 
 from .io.files import terminal_safe
 
@@ -47,6 +47,21 @@ def _gc(args):
     return EXIT_OK
 
 
+def _viewer(args):
+    from .tracking import viewers
+
+    if args.action == "list":
+        found = viewers.running()
+        for v in found:
+            print(f"pid {v.pid}: {v.web_url or v.url}" + ("" if v.web_url else " (native)") + f"; stop it with {v.stop_command()}")
+        if not found:
+            print("no viewer that ucr3 started is running")
+        return EXIT_OK
+    stopped = viewers.stop(args.pid)
+    print(f"stopped {len(stopped)} viewer(s)" + (": pid " + ", ".join(str(v.pid) for v in stopped) if stopped else ""))
+    return EXIT_OK
+
+
 def add_verbs(sub, logs_option):
     """Add ``tag``, ``note`` and ``gc`` to the subparsers ``sub`` (``logs_option(parser)`` adds ``--logs``)."""
     tg = sub.add_parser("tag", help="tag a run (KEY=VALUE; shown by show and table, exported to MLflow): ucr3 tag RUN reviewed=yes")
@@ -74,3 +89,8 @@ def add_verbs(sub, logs_option):
     gcp.add_argument("--yes", action="store_true", help="delete them")
     logs_option(gcp)
     gcp.set_defaults(func=_gc)
+
+    vw = sub.add_parser("viewer", help="the rerun viewers ucr3 started (ucr3 run --live, ucr3 replay): list them, or stop them (their whole process groups)")
+    vw.add_argument("action", choices=("list", "stop"))
+    vw.add_argument("pid", nargs="?", type=int, help="with stop: the viewer's PID (default: every viewer ucr3 started)")
+    vw.set_defaults(func=_viewer)

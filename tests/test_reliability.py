@@ -291,17 +291,6 @@ def test_a_bom_is_read_and_the_logs_root_must_be_a_folder(tmp_path, capsys):
     assert "campaign name" in capsys.readouterr().err
 
 
-def test_replay_starts_the_viewer_on_loopback_only(done, monkeypatch):
-    from pipeline.views import replay as replay_module
-
-    logs, specs = done
-    started = []
-    monkeypatch.setattr(replay_module, "has_display", lambda: True)
-    monkeypatch.setattr(replay_module.subprocess, "Popen", lambda args, **kw: started.append(args))
-    replay_module.replay(logs, specs[0].run_id)
-    assert started and started[0][1:3] == ["--bind", "127.0.0.1"]
-
-
 def test_standard_errors_and_identifiability_take_memory_linear_in_the_rows(monkeypatch):
     """60,000 rows: a (rows x rows) left factor would be 28.8 GB (the old full SVD); the thin one
     gives the same standard errors as the covariance formula, with the null space found."""

@@ -148,11 +148,9 @@ def test_replay(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     history = json.loads((run_dir / "history.json").read_text())
     assert f"{len(history)} iterations" in out and "residual_norm" in out
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    assert main(["replay", spec.run_id, "--logs", logs]) == 0
-    out = capsys.readouterr().out
-    assert "no display here" in out and "--web-viewer" in out and str(run_dir / "run.rrd") in out
+    from pipeline.views.replay import replay
+
+    assert str(run_dir / "run.rrd") in replay(logs, spec.run_id, open_viewer=False)  # where it is; a viewer: tests/test_viewers.py
 
 
 def _messages_in_partial_mcap(path, topic):

@@ -12,11 +12,8 @@ viewer, whose address is printed); ``ADDR`` connects to a running viewer or
 import os
 import re
 import socket
-import subprocess
-import time
 
 from ..io.files import quoted
-from .rrd import rerun_executable
 
 DEFAULT_PORT = 9876
 LOOPBACK = "127.0.0.1"
@@ -57,36 +54,16 @@ def check_viewer(url: str, timeout_s: float = 3.0) -> str:
         ) from None
 
 
-def _listening(port, host=LOOPBACK):
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex((host, port)) == 0
-
-
 def spawn_viewer(port: int = DEFAULT_PORT, display: bool | None = None) -> tuple[str, str]:
-    """A local viewer bound to loopback: ``(gRPC URL, what to tell the user)``.
+    """A local viewer bound to loopback (:func:`.viewers.start`: one ucr3 started that still
+    runs, else a new one in a process group of its own): ``(gRPC URL, what to tell the user)``,
+    the message naming its PID and the command that stops it."""
+    from . import viewers
 
-    Reuses a viewer already listening on ``port``; otherwise starts the native
-    viewer (with a display) or the web viewer (without), and waits for it.
-    """
-    url = f"rerun+http://{LOOPBACK}:{port}/proxy"
-    if _listening(port):
-        return url, f"live: streaming to the viewer already listening on {url}"
-    exe = rerun_executable()
-    if not exe:
-        raise RuntimeError("the 'rerun' command of rerun-sdk was not found (pip install rerun-sdk)")
     if display is None:
         display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    args = [exe, "--bind", LOOPBACK, "--port", str(port)]
-    if not display:
-        args += ["--web-viewer", "--web-viewer-port", str(port + 214)]  # 9876 -> 10090
-    subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": os.environ.get("CI", "1")}, start_new_session=True)
-    for _ in range(100):
-        if _listening(port):
-            break
-        time.sleep(0.1)
-    else:
-        raise RuntimeError(f"the rerun viewer did not start listening on {LOOPBACK}:{port}")
-    if display:
-        return url, f"live: streaming to a new rerun viewer ({url})"
-    return url, f"live: no display here; open http://{LOOPBACK}:{port + 214}/?url=rerun%2Bhttp%3A%2F%2F{LOOPBACK}%3A{port}%2Fproxy in a browser"
+    known = {v.pid for v in viewers.running()}
+    v = viewers.start(display, port)
+    which = "the viewer ucr3 started before" if v.pid in known else "a new rerun viewer"
+    where = f"open {v.web_url} in a browser" if v.web_url else f"{v.url}"
+    return v.url, f"live: streaming to {which} ({where}; pid {v.pid}); it keeps running after the campaign: stop it with {v.stop_command()}"

@@ -1,10 +1,9 @@
-"""Replay of one run: ``ucr3 replay`` opens its rerun recording in the viewer
-(or says how to view it without a display), or prints its iterations read back
-from the MCAP file with mcap's own reader."""
+"""Replay of one run: ``ucr3 replay`` sends its rerun recording to a viewer ucr3 started (a
+web viewer without a display, whose page is printed once it serves), or prints its iterations
+read back from the MCAP file with mcap's own reader."""
 
 import os
 import struct
-import subprocess
 import sys
 
 import pandas as pd
@@ -14,7 +13,6 @@ from ..io.files import PathLike, quoted
 from ..kinds import registry
 from ..tracking.mcap_sink import MCAP_NAME, read_mcap
 from ..tracking.rerun_sink import RRD_NAME
-from ..tracking.rrd import rerun_executable
 from .queries import find_run
 
 
@@ -33,8 +31,10 @@ def has_display():
 
 
 def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bool = True) -> str:
-    """``ucr3 replay``: open the recording in the rerun viewer, or explain how to view
-    it without a display; with ``mcap`` return the iteration table from the MCAP file."""
+    """``ucr3 replay``: send the recording to a rerun viewer ucr3 started (:mod:`~pipeline.tracking.viewers`:
+    the running one, else a new one, native with a display and web without, in a process group of
+    its own on free ports, its page answering before its URL is printed); with ``mcap`` return the
+    iteration table from the MCAP file; with ``open_viewer`` False only where the recording is."""
     row = find_run(logs_root, run_id)
     run_dir = row.path
     if mcap:
@@ -53,16 +53,17 @@ def replay(logs_root: PathLike, run_id: str, mcap: bool = False, open_viewer: bo
     rrd = run_dir / RRD_NAME
     if not rrd.exists():
         raise ValueError(f"run {row.run_id} has no recording at {rrd} (status {row.status})")
-    exe = rerun_executable()
-    if open_viewer and has_display() and exe:
-        # the viewer's own servers listen on loopback only (rerun's default is every interface)
-        subprocess.Popen([exe, "--bind", "127.0.0.1", str(rrd)], env={**os.environ, "CI": os.environ.get("CI", "1")})
-        return f"opened {rrd} in the rerun viewer"
-    return (
-        f"no display here: the recording is {rrd}\n"
-        f"  - in a browser: {exe or 'rerun'} --web-viewer --bind 127.0.0.1 {rrd}\n"
-        "    then open the printed http://127.0.0.1:9090 URL (from another machine through an SSH tunnel:\n"
-        "    ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST)\n"
-        f"  - or copy the file to a machine with a display and run: rerun {rrd.name}\n"
-        f"  - the same iterations as a table: ucr3 replay {row.run_id} --mcap"
+    if not open_viewer:
+        return f"the recording of run {row.run_id} is {rrd} (rerun {rrd.name} opens it; ucr3 replay {row.run_id} starts a viewer and sends it)"
+    from ..tracking import viewers
+
+    known = {v.pid for v in viewers.running()}
+    viewer = viewers.start(has_display())  # one ucr3 started that still runs, else a new one on free ports
+    viewers.send(rrd, row.run_id, viewer)
+    which = "the viewer ucr3 started before" if viewer.pid in known else "a new rerun viewer"
+    where = (
+        f"open {viewer.web_url} in a browser (from another machine through an SSH tunnel of ports {viewer.web_port} and {viewer.port})"
+        if viewer.web_url
+        else "its window"
     )
+    return f"sent {rrd} to {which} (pid {viewer.pid}): {where}; stop it with {viewer.stop_command()}"
