@@ -196,3 +196,46 @@ def test_figures_are_made_heaviest_first_by_the_helper_and_here():
         release.set()
         drawer.finish()
     assert sorted(helper_made) == list("abcde")
+
+
+def test_each_caption_names_only_figures_and_panels_that_exist(logs, monkeypatch):
+    """A comparison figure's caption states only what is drawn (issue 42: the design trade-off's
+    caption pointed to paired differences that design_cost.png does not draw): the trade-off names
+    another figure's paired comparison only when that figure has its row of differences, and a
+    differences caption belongs to a figure that draws that row."""
+    import re
+
+    from pipeline.views import figures
+
+    panels, tradeoffs = {}, {}
+    real_panels, real_tradeoff = figures.panel_chart, figures.tradeoff_chart
+
+    def panel_chart(path, *args, **options):
+        panels[path.name] = options.get("differences")
+        return real_panels(path, *args, **options)
+
+    def tradeoff_chart(path, *args, **options):
+        tradeoffs[path.name] = options.get("caption") or ""
+        return real_tradeoff(path, *args, **options)
+
+    monkeypatch.setattr(figures, "panel_chart", panel_chart)
+    monkeypatch.setattr(figures, "tradeoff_chart", tradeoff_chart)
+    monkeypatch.setattr(compare_module, "helper", lambda: ThreadPoolExecutor(max_workers=1))
+    compare(logs, campaign="pair", by="geometry.eta", out=logs.parent / "captions", force=True)
+    compare(logs, campaign="pair", by="geometry.eta", metric="volume", out=logs.parent / "captions_volume", force=True)
+    assert tradeoffs and panels
+    for name, caption in tradeoffs.items():
+        for named in re.findall(r"(\w+\.png) compares them paired", caption):
+            assert named in panels and panels[named] is not None, (name, caption)
+    for name, below in panels.items():
+        if below is not None:
+            diff_panels, _label, caption = below
+            assert caption.startswith("each design minus") and any(lines for _, lines in diff_panels), name
+    assert "tolerance_position_p95.png compares them paired" in tradeoffs["tolerance_tradeoff.png"]
+
+    # a metric drawn without differences (one design value): the trade-off points to nothing
+    from pipeline.views.compare import _tradeoff
+
+    table = compare_module.load_table(logs, "pair")
+    made = _tradeoff(logs.parent / "t.png", table[table["status"] == "complete"], "param_geometry.eta", "position_p95", (), "tolerance", None)
+    assert "compares them paired" not in made[1].keywords["caption"]

@@ -26,7 +26,7 @@ from ucr3core import (
     resolve_tolerances,
 )
 
-from ..io.units import CI, COUNT, MM, NONE, PARAMETER, STATISTIC, MetricRow
+from ..io.units import CI, COUNT, DEG, MM, PARAMETER, STATISTIC, MetricRow, Unit
 from ..tracking.blueprints import series_view
 from ..tracking.rerun_merge import Compared
 from ..tracking.view import Bars, RunView
@@ -59,6 +59,11 @@ class DesignConfig:
     max_iter: int = checked(default_of(design_tolerances, "max_iter"), Number(MAX_ITER_RANGE))
     processes: dict = field(default_factory=dict)  # {group: [{name, tolerance (mm), cost}, ...]} with cost = "process"
 
+
+#: A design's cost: 1 is one parameter at its reference tolerance (``k = 1``; a process table: its own cost unit).
+COST = Unit("reference costs", docs="reference costs: 1 is one parameter at its reference tolerance (a process table: its costs' unit)")
+#: The fields in the unit of the design's statistic (:data:`~pipeline.io.units.STATISTIC`).
+STATISTIC_FIELDS = r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear"
 
 #: The keys of one process of ``[design.processes]``.
 PROCESS_KEYS = ("name", "tolerance", "cost")
@@ -187,7 +192,7 @@ class DesignKind(Kind):
         MetricRow(
             "cost, uniform_cost, linear_cost, reference_cost",
             rf"(?:uniform_|linear_|reference_)?cost{CI}",
-            NONE,
+            COST,
             "cost of the design, of Table 1 scaled uniformly to meet the same target, of the linear step alone, of the reference; 1 is one "
             "parameter at its reference tolerance (`docs/design.md`), with the intervals the Monte Carlo's carries",
         ),
@@ -215,10 +220,19 @@ class DesignKind(Kind):
     )
     columns = ("cost", "uniform_cost", "achieved", "upper_bound", "meets_target")
     named_tables = ("design.k", "design.lower", "design.upper", "design.pinned", "design.processes")
+
+    def units_of_config(self, config: dict) -> tuple:
+        """The unit of the design's statistic in a run of ``config`` (a run's resolved config, as
+        ``config.json`` holds it): mm for a position ``design.metric``, deg for an orientation one
+        (``ucr3 compare`` labels its axes so when every run it plots agrees)."""
+        metric = str((config.get("design") or {}).get("metric", ""))
+        return ((STATISTIC_FIELDS, DEG if metric.startswith("orientation") else MM),)
+
     #: The units of its history fields (its metrics' are their rows', :attr:`metrics`).
     units = (
-        (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?|uniform_scale|step|meets_target|confidence", COUNT),
-        (r"achieved(_ci_low|_ci_high)?|upper_bound|linear_upper_bound|uniform_upper_bound|target|linear", STATISTIC),
+        (r"(uniform_|linear_|reference_)?cost(_ci_low|_ci_high)?", COST),
+        (r"uniform_scale|step|meets_target|confidence", COUNT),
+        (STATISTIC_FIELDS, STATISTIC),
         (r"tol_.*", MM),
     )
     plots = (Plot("costs", "cost of the design and of the uniformly scaled reference (both meet the target)", "cost", ("cost", "uniform_cost")),)

@@ -35,9 +35,9 @@ REACH = MetricRow(
 VOLUME = MetricRow(
     "volume",
     rf"volume{CI}",
-    Unit("mm (z_E, q1, q2): q1, q2 unitless"),
-    "workspace volume in (z_E, q1, q2): the box times the reached fraction of the candidates, with its interval (the jackknife "
-    "over the candidate groups; none for a task)",
+    Unit("mm"),
+    "workspace volume in (z_E, q1, q2), mm (q1, q2 are dimensionless quaternion components): the box times the reached fraction "
+    "of the candidates, with its interval (the jackknife over the candidate groups; none for a task)",
 )
 #: Reported by tolerance, sensitivity, calibration, design (the shipped kinds).
 NOTES = MetricRow("notes", r"notes", TEXT, "what a reader of the results must know, one line each")

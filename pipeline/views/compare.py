@@ -405,8 +405,9 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
         if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
             continue
         known = registry.lookup(kind)
-        rules = rules_of(known) if known else ()  # the kind's unit rules, once for all its plots
+        rules = (*_run_units(known, sub, folders), *rules_of(known)) if known else ()  # the kind's unit rules, once for all its plots
         chosen = metric or (known.default_metric if known else None)
+        with_differences: set = set()  # the plots drawn with their row of paired differences (what the trade-off's caption may point to)
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
         plots += [(p.tag, p.title, p.y, [c for c in p.columns if c in sub.columns]) for p in (known.plots if known else ()) if p.tag != chosen]
         for tag, title, y, cols in plots:
@@ -424,10 +425,12 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
             write_frame_csv(path.with_suffix(".csv"), values, index=False)
             drawing = _figure(path, values, key, others, x_name=x_name, y_name=y, title=f"{title} against {x_name}", kind=kind, baseline=baseline)
             drawer(drawing, weight=len(drawing.args[1]) * (2 if drawing.keywords.get("differences") else 1))  # its panels
+            if drawing.keywords.get("differences"):
+                with_differences.add(tag)
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"
-            made = _tradeoff(path, sub, key, chosen, rules, kind)
+            made = _tradeoff(path, sub, key, chosen, rules, kind, f"{kind}_{_slug(chosen)}.png" if _slug(chosen) in with_differences else None)
             if made is not None:
                 values, drawing = made
                 drawer(drawing)
@@ -435,7 +438,22 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
     return out
 
 
-def _tradeoff(path, table, key, metric, units, kind):
+def _run_units(known, table, folders) -> tuple:
+    """Unit rules that the runs' own configs decide (a design's statistic: mm or deg, by its
+    ``design.metric``), when every run of ``table`` agrees; none otherwise."""
+    from ..io.jsonio import read_json
+
+    of = getattr(known, "units_of_config", None)
+    if of is None:
+        return ()
+    found = set()
+    for run_id in table["run_id"]:
+        config = read_json(pathlib.Path(folders[run_id]) / "config.json") if run_id in folders else None
+        found.add(of(config.get("config") or {}) if isinstance(config, dict) else ())
+    return next(iter(found)) if len(found) == 1 else ()
+
+
+def _tradeoff(path, table, key, metric, units, kind, paired_figure=None):
     """The trade-off a design choice decides (eta: accuracy against reach): ``metric`` (mean over
     seeds, with its 95 % interval) against the workspace volume, one point per value of ``key``
     labelled by it, one colour per combination of the other keys that vary; the CSV beside it.
@@ -468,13 +486,13 @@ def _tradeoff(path, table, key, metric, units, kind):
     unit = Unit(merged["unit"].iloc[0])
     x_unit = unit_of("volume", units)
     over, bars = _spread_words(band[0] == "ci_low", int(merged["n_seeds"].max()) > 1, "bars")
-    paired_note = f"; {kind}_{_slug(metric)}.png compares them paired, over the poses all of them reach" if band[0] == "ci_low" else ""
+    paired_note = f"; {paired_figure} compares them paired" if paired_figure else ""  # only when that figure has its row of differences
     write_frame_csv(path.with_suffix(".csv"), merged, index=False)
     return merged, functools.partial(
         figures.tradeoff_chart,
         path,
         groups,
-        x_unit.axis("workspace volume"),
+        x_unit.axis("workspace volume in (z_E, q1, q2)"),
         unit.axis(metric),
         f"{metric} against the workspace volume, one point per {key[len('param_') :]} ({kind}; {over}{bars}"
         + ("; the volume's 95 % interval horizontal" if "volume_ci_low" in merged.columns else "")
@@ -540,6 +558,7 @@ def _figure(path, values, key, others, *, x_name, y_name, title, kind, baseline=
                 style = "xyz".index(param[-1]) if param[-2:] in ("_x", "_y", "_z") else 0
             else:
                 group, style = (str(tuple(hkey)), series.index(s)) if hue else (s, 0)
+            keys = ", ".join(f"{short[h]}={_fmt(v)}" for h, v in zip(hue, hkey))
             line = figures.Line(
                 label=f"{', '.join(parts) or s}{seeds}",
                 x=lframe[key].to_numpy(float),
@@ -548,6 +567,8 @@ def _figure(path, values, key, others, *, x_name, y_name, title, kind, baseline=
                 hi=lframe[band[1]].to_numpy(float),
                 group=group,
                 style=style,
+                group_label=f"{keys}{seeds}" if hue and not per_parameter else "",
+                style_label=s if hue and not per_parameter else "",
             )
             lines.append(line)
             if has_diff:
@@ -562,6 +583,8 @@ def _figure(path, values, key, others, *, x_name, y_name, title, kind, baseline=
                         group=line.group,
                         style=line.style,
                         marked=d["distinguishable"].to_numpy(bool),
+                        group_label=line.group_label,
+                        style_label=line.style_label,
                     )
                 )
         name = ", ".join(str(v) if f == "_group" else f"{short[f]}={_fmt(v)}" for f, v in zip(facet, pkey))

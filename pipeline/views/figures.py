@@ -3,6 +3,7 @@ version strings in the PNG metadata, so the same data give the same bytes."""
 
 import textwrap
 from dataclasses import dataclass
+from typing import Any
 
 import matplotlib
 
@@ -121,6 +122,8 @@ class Line:
     group: str = ""
     style: int = 0
     marked: np.ndarray | None = None  # differences: the points whose interval excludes zero (filled markers)
+    group_label: str = ""  # what the colour says (the legend's colour key), when the lines vary in colour and style
+    style_label: str = ""  # what the line style says (its style key)
 
 
 def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
@@ -138,28 +141,26 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     rows = -(-n // cols)
     extra = rows if differences else 0
     # a row's panels share their y axis, labelled at the left only (small multiples; and the
-    # tick labels not drawn are not laid out, a fifth of the drawing)
-    fig, axes = plt.subplots(rows + extra, cols, figsize=(5.2 * cols + 1.5, 4.2 * rows + 3.4 * extra + 0.6), squeeze=False, sharey="row")
+    # tick labels not drawn are not laid out, a fifth of the drawing); one panel is given the width of two
+    width = 5.2 * cols + 1.5 if n > 1 else 8.0
+    fig, axes = plt.subplots(rows + extra, cols, figsize=(width, 4.2 * rows + 3.4 * extra + 0.6), squeeze=False, sharey="row")
     cmap = plt.get_cmap("tab10")
-    styles = ["-", "--", ":", "-."]
     colours: dict[str, int] = {}
     many = max(len(lines) for _, lines in panels) > 8
     # every panel draws the same lines: one legend for the figure, beside the panels (once, not
     # once a panel: repeated legends crowd each other and cost most of the drawing)
-    shared = n > 1 and len({tuple(line.label for line in lines) for _, lines in panels}) == 1
+    shared = len({tuple(line.label for line in lines) for _, lines in panels}) == 1  # one panel too: its legend beside it, in the layout
     top = axes[:rows]
     for ax, (name, lines) in zip(top.flat, panels):
         for line in lines:
             colour = cmap(colours.setdefault(line.group, len(colours)) % 10)
-            ax.plot(line.x, line.y, styles[line.style % 4], marker="o", ms=3, color=colour, label=line.label)
+            ax.plot(line.x, line.y, STYLES[line.style % 4], marker=MARKERS[line.style % 4], ms=3, color=colour, label=line.label)
             if np.any(line.hi > line.lo):
                 ax.fill_between(line.x, line.lo, line.hi, color=colour, alpha=0.15, linewidth=0)
         ax.set_title(name, fontsize=10)
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
-        if n == 1:  # beside the plot, never over the lines
-            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), ncol=2 if many else 1, fontsize=6 if many else 8)
-        elif not shared:
+        if not shared:
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3 if many else 2, fontsize=6)
     _share_y(top, n)
     if all(np.all(line.lo >= 0) and np.all(line.y >= 0) for _, lines in panels for line in lines):  # a quantity >= 0: from 0, as a reader expects
@@ -174,13 +175,16 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         bottom = axes[rows:]
         for ax, (name, lines) in zip(bottom.flat, diff_panels):
             ax.axhline(0.0, color="black", linewidth=0.8)
-            for line in lines:
+            span = max((float(np.ptp(line.x)) for line in lines if len(line.x)), default=0.0) or 1.0
+            for k, line in enumerate(lines):
                 colour = cmap(colours.setdefault(line.group, len(colours)) % 10)
                 err = np.vstack([line.y - line.lo, line.hi - line.y])
-                ax.errorbar(line.x, line.y, yerr=err, fmt="none", ecolor=colour, elinewidth=1.2, capsize=3)
+                x = line.x + (k - (len(lines) - 1) / 2) * min(0.012, 0.25 / len(lines)) * span  # dodged: the bars of one x side by side
+                ax.errorbar(x, line.y, yerr=err, fmt="none", ecolor=colour, elinewidth=1.2, capsize=3)
                 marked = np.zeros(len(line.x), bool) if line.marked is None else line.marked
-                ax.plot(line.x[marked], line.y[marked], "o", ms=5, color=colour, linestyle="none")
-                ax.plot(line.x[~marked], line.y[~marked], "o", ms=5, markerfacecolor="white", markeredgecolor=colour, linestyle="none")
+                mark = MARKERS[line.style % 4]
+                ax.plot(x[marked], line.y[marked], mark, ms=5, color=colour, linestyle="none")
+                ax.plot(x[~marked], line.y[~marked], mark, ms=5, markerfacecolor="white", markeredgecolor=colour, linestyle="none")
             ax.set_title(name, fontsize=10)
             ax.set_xlabel(xlabel)
             ax.grid(alpha=0.3)
@@ -202,7 +206,7 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
         note = add_note(fig, 0.5, 0.0, caption, ha="center", va="bottom")
         foot = float(note.get_window_extent().height) / fig.dpi + 2 * pad
     if shared:
-        handles, labels = top.flat[0].get_legend_handles_labels()
+        handles, labels = _legend_entries(top.flat[0], panels[0][1], colours)
         legend = fig.legend(handles, labels, loc="upper right", fontsize=7, ncol=2 if len(labels) > 20 else 1)
         side = float(legend.get_window_extent().width) / fig.dpi + pad
     _add_margins(fig, side, foot)
@@ -211,6 +215,27 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     if legend is not None:
         legend.set_bbox_to_anchor((1.0, 1.0 - 0.6 / fig.get_figheight()))
     save(fig, path, crop=False)
+
+
+#: Line styles and markers of :class:`Line` ``style`` 0 to 3 (the markers tell the series apart in the differences too).
+STYLES: tuple[Any, ...] = ("-", "--", ":", "-.")  # matplotlib types them as literals
+MARKERS = ("o", "s", "^", "D")
+
+
+def _legend_entries(ax, lines, colours):
+    """The legend of a panel's ``lines``: one entry per line, or, when the lines vary in colour
+    and in style and say what each means (``group_label``, ``style_label``), a key of the
+    colours and a key of the styles (a legend of every combination took half a figure)."""
+    from matplotlib.lines import Line2D
+
+    groups = dict.fromkeys((line.group, line.group_label) for line in lines)
+    styles = dict.fromkeys((line.style, line.style_label) for line in lines)
+    if len(groups) < 2 or len(styles) < 2 or not all(g for _, g in groups) or not all(t for _, t in styles):
+        return ax.get_legend_handles_labels()
+    cmap = plt.get_cmap("tab10")
+    handles = [Line2D([], [], color=cmap(colours[g] % 10), marker="o", ms=3, label=label) for g, label in groups]
+    handles += [Line2D([], [], color="0.3", linestyle=STYLES[st % 4], marker=MARKERS[st % 4], ms=3, label=label) for st, label in styles]
+    return handles, [h.get_label() for h in handles]
 
 
 def _add_margins(fig, right, bottom):
