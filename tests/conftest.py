@@ -27,6 +27,20 @@ def reference_name(name):
 
 
 @pytest.fixture(scope="session", autouse=True)
+def viewers_of_the_session(tmp_path_factory):
+    """The rerun viewers a test starts (``ucr3 replay`` starts one) are recorded in a state folder
+    of the session's own, not the user's, and every one still running is ended, its whole
+    process group, when the session ends; a test that looks at its viewers sets its own."""
+    from pipeline.tracking import viewers
+
+    os.environ["UCR3_STATE_DIR"] = str(tmp_path_factory.mktemp("ucr3-state"))
+    try:
+        yield
+    finally:
+        viewers.stop()
+
+
+@pytest.fixture(scope="session", autouse=True)
 def compiled_kernels(tmp_path_factory):
     """On a cold numba cache (a fresh clone) compile the kernels before the first test, in two
     processes at once (:func:`ucr3core.warmup.compile_in_two_processes`, as a campaign does). A

@@ -274,7 +274,7 @@ class ToleranceKind(Kind):
             )
 
     def views(self) -> list:
-        return [series_view(name=n, contents=c) for n, c in SERIES]
+        return [series_view(name=n, contents=c, from_zero=n.startswith("does not assemble")) for n, c in SERIES]
 
 
 def _view(geometry: Any, poses: np.ndarray, study: Any) -> RunView:

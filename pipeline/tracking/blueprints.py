@@ -34,11 +34,17 @@ def series_panel(views):
     return rrb.Grid(*views, grid_columns=2) if len(views) > 2 else rrb.Vertical(*views)
 
 
-def series_view(**options):
+def series_view(*, from_zero: bool = False, **options):
     """A rerun ``TimeSeriesView`` (``options`` as its own) with the legend at the top right: at the
-    left, where rerun puts it, a legend of several series covers the axis's numbers."""
+    left, where rerun puts it, a legend of several series covers the axis's numbers. With
+    ``from_zero`` (a share, a percentage) its y axis starts at 0 and scales its top to the data
+    (``ScalarAxis(range=(0, inf))``): autoscaled, 0.515 to 0.59 % looked like a cliff."""
+    import math
+
     import rerun.blueprint as rrb
 
+    if from_zero:
+        options.setdefault("axis_y", rrb.ScalarAxis(range=(0.0, math.inf)))
     return rrb.TimeSeriesView(plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop), **options)
 
 

@@ -156,7 +156,10 @@ def comparison_blueprint(slugs, labels, shown):
     overlaying the runs (with their intervals where the series has a band); tab "3D": each run's 3D view, titled by its label."""
     import rerun.blueprint as rrb
 
-    views = [series_view(name=s.view_name(path), contents=[f"/runs/{slug}{p}" for slug in slugs for p in (path, *s.bounds())]) for s, path in shown]
+    views = [
+        series_view(name=s.view_name(path), contents=[f"/runs/{slug}{p}" for slug in slugs for p in (path, *s.bounds())], from_zero=s.unit == "%")
+        for s, path in shown
+    ]
     scenes = [rrb.Spatial3DView(origin=f"/runs/{s}/world", name=label) for s, label in zip(slugs, labels)]
     return rrb.Blueprint(
         rrb.Tabs(rrb.Grid(*views, name="metrics (all runs overlaid)"), rrb.Grid(*scenes, name="3D (one view per run)"), active_tab=0), collapse_panels=True
