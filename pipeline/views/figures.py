@@ -150,6 +150,7 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
     # every panel draws the same lines: one legend for the figure, beside the panels (once, not
     # once a panel: repeated legends crowd each other and cost most of the drawing)
     shared = len({tuple(line.label for line in lines) for _, lines in panels}) == 1  # one panel too: its legend beside it, in the layout
+    shared = shared and max(len(lines) for _, lines in panels) > 1  # one line: the axis names it, no legend
     top = axes[:rows]
     for ax, (name, lines) in zip(top.flat, panels):
         for line in lines:
