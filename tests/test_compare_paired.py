@@ -233,9 +233,8 @@ def test_each_caption_names_only_figures_and_panels_that_exist(logs, monkeypatch
             assert caption.startswith("each design minus") and any(lines for _, lines in diff_panels), name
     assert "tolerance_position_p95.png compares them paired" in tradeoffs["tolerance_tradeoff.png"]
 
-    # a metric drawn without differences (one design value): the trade-off points to nothing
-    from pipeline.views.compare import _tradeoff
-
-    table = compare_module.load_table(logs, "pair")
-    made = _tradeoff(logs.parent / "t.png", table[table["status"] == "complete"], "param_geometry.eta", "position_p95", (), "tolerance", None)
-    assert "compares them paired" not in made[1].keywords["caption"]
+    # a main metric drawn without differences (a count, no interval): the trade-off points to no figure
+    tradeoffs.clear()
+    panels.clear()
+    compare(logs, campaign="pair", by="geometry.eta", metric="n_failed", out=logs.parent / "captions_count", force=True)
+    assert panels["tolerance_n_failed.png"] is None and "compares them paired" not in tradeoffs["tolerance_tradeoff.png"]

@@ -110,6 +110,24 @@ def rules_of(kind) -> tuple[tuple[str, Unit], ...]:
     return (*(m.rule for m in getattr(kind, "metrics", ())), *getattr(kind, "units", ()))
 
 
+def run_unit_rules(kind, folders) -> tuple:
+    """Unit rules that the runs' own configs decide (``kind.units_of_config``: a design's
+    statistic in mm or deg, by its ``design.metric``), when every run in ``folders`` (their run
+    folders) agrees; none otherwise, or for a kind without them."""
+    import pathlib
+
+    from .jsonio import read_json
+
+    of = getattr(kind, "units_of_config", None)
+    if of is None:
+        return ()
+    found = set()
+    for folder in folders:
+        config = read_json(pathlib.Path(folder) / "config.json")
+        found.add(of(config.get("config") or {}) if isinstance(config, dict) else ())
+    return next(iter(found)) if len(found) == 1 else ()
+
+
 def unit_of(name: str, rules: tuple[tuple[str, Unit], ...] = ()) -> Unit:
     """The :class:`Unit` of a metric or history field (``RATIO`` if unknown): the first of
     ``rules`` (a kind's, :func:`rules_of`) whose pattern matches the whole name, else of the

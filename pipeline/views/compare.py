@@ -31,7 +31,7 @@ import pandas as pd
 from ucr3core import parameter_limb
 
 from ..io.files import PathLike, check_folder, inside, quoted, write_frame_csv
-from ..io.units import Unit, interval_of, parameter_of, rules_of, unit_of
+from ..io.units import Unit, interval_of, parameter_of, rules_of, run_unit_rules, unit_of
 from ..kinds import registry
 from ..tracking.rerun_merge import RUN_COLORS, merge_recordings
 from ..tracking.store import intact, load_table, read_result
@@ -405,7 +405,9 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
         if key not in sub.columns or pd.to_numeric(sub[key], errors="coerce").isna().all():
             continue
         known = registry.lookup(kind)
-        rules = (*_run_units(known, sub, folders), *rules_of(known)) if known else ()  # the kind's unit rules, once for all its plots
+        rules = (
+            (*run_unit_rules(known, [folders[r] for r in sub["run_id"] if r in folders]), *rules_of(known)) if known else ()
+        )  # the kind's unit rules, once for all its plots
         chosen = metric or (known.default_metric if known else None)
         with_differences: set = set()  # the plots drawn with their row of paired differences (what the trade-off's caption may point to)
         plots = [(_slug(chosen), chosen, chosen, [chosen])] if chosen in sub.columns else []
@@ -430,7 +432,8 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
             out.append((path, values))
         if chosen in sub.columns and chosen != "volume" and "volume" in sub.columns and pd.to_numeric(sub["volume"], errors="coerce").nunique() > 1:
             path = folder / f"{kind}_tradeoff.png"
-            made = _tradeoff(path, sub, key, chosen, rules, kind, f"{kind}_{_slug(chosen)}.png" if _slug(chosen) in with_differences else None)
+            paired_figure = f"{kind}_{_slug(chosen)}.png" if _slug(chosen) in with_differences else None
+            made = _tradeoff(path, sub, key, chosen, rules, kind, paired_figure=paired_figure)
             if made is not None:
                 values, drawing = made
                 drawer(drawing)
@@ -438,22 +441,7 @@ def _plots(table, key, metric, folder, baseline, folders, *, drawer):
     return out
 
 
-def _run_units(known, table, folders) -> tuple:
-    """Unit rules that the runs' own configs decide (a design's statistic: mm or deg, by its
-    ``design.metric``), when every run of ``table`` agrees; none otherwise."""
-    from ..io.jsonio import read_json
-
-    of = getattr(known, "units_of_config", None)
-    if of is None:
-        return ()
-    found = set()
-    for run_id in table["run_id"]:
-        config = read_json(pathlib.Path(folders[run_id]) / "config.json") if run_id in folders else None
-        found.add(of(config.get("config") or {}) if isinstance(config, dict) else ())
-    return next(iter(found)) if len(found) == 1 else ()
-
-
-def _tradeoff(path, table, key, metric, units, kind, paired_figure=None):
+def _tradeoff(path, table, key, metric, units, kind, *, paired_figure=None):
     """The trade-off a design choice decides (eta: accuracy against reach): ``metric`` (mean over
     seeds, with its 95 % interval) against the workspace volume, one point per value of ``key``
     labelled by it, one colour per combination of the other keys that vary; the CSV beside it.
