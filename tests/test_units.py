@@ -102,3 +102,25 @@ def test_every_number_a_comparison_shows_has_an_interval_or_says_why_not():
     assert not maxima & {*tolerance.columns, *(c for p in tolerance.plots for c in p.columns)}
     assert all(metric_of(m).no_interval for m in maxima) and not any(has_interval(m) for m in maxima)
     assert has_interval("volume") and has_interval("percentage_L_m") and has_interval("mean_eq19_std") and has_interval("ratio_z")
+
+
+def test_a_designs_statistic_is_shown_in_its_metrics_unit(tmp_path):
+    """``ucr3 table`` and ``ucr3 compare`` label a design's ``achieved`` (and its bounds) in the
+    unit of the runs' ``design.metric`` when they all agree, not "mm (deg for an orientation
+    metric)"; runs that disagree keep the general label."""
+    import json
+
+    from pipeline.io.units import run_unit_rules, unit_of
+    from pipeline.kinds import registry
+
+    design = registry.get("design")
+    folders = []
+    for k, metric in enumerate(["orientation_p95", "orientation_rms", "position_p95"]):
+        folder = tmp_path / f"run{k}"
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"config": {"design": {"metric": metric}}}))
+        folders.append(folder)
+    assert unit_of("achieved_ci_high", run_unit_rules(design, folders[:2])).label == "deg"
+    assert unit_of("upper_bound", run_unit_rules(design, folders[2:])).label == "mm"
+    assert run_unit_rules(design, folders) == ()  # mixed: the kind's own rule
+    assert run_unit_rules(registry.get("tolerance"), folders) == ()

@@ -215,11 +215,23 @@ def table_text(
     t = table[cols]
     if fmt == "csv":  # machine-readable: the stored values under their names (units in docs/tracking.md)
         return t.to_csv(index=False).rstrip()
-    t = with_units(t, intervals=table)
+    t = with_units(t, intervals=table, rules=_run_rules(table, logs_root, campaign))
     if fmt == "markdown":
         return t.to_markdown(index=False, floatfmt=".5g")
     with pd.option_context("display.width", 200, "display.max_columns", 50, "display.float_format", "{:.5g}".format):
         return t.to_string(index=False)
+
+
+def _run_rules(table: pd.DataFrame, logs_root: PathLike, campaign: str) -> tuple:
+    """The unit rules the runs of a one-kind table decide (a design's statistic: mm or deg)."""
+    from ..io.units import run_unit_rules
+    from ..tracking.catalog import run_folder
+
+    kinds = table["kind"].dropna().unique() if "kind" in table.columns else []
+    known = registry.lookup(kinds[0]) if len(kinds) == 1 else None
+    if known is None or not hasattr(known, "units_of_config"):
+        return ()
+    return run_unit_rules(known, [f for f in (run_folder(logs_root, campaign, r) for r in table["run_id"]) if f is not None])
 
 
 def _column_of(table: pd.DataFrame, name: str) -> str | None:
@@ -282,17 +294,20 @@ def _folder_status(logs_root: PathLike, campaign: str, run_id: object, status: o
     return status if path is not None and records_complete(path, run_id, stamp) else "damaged"
 
 
-def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None) -> pd.DataFrame:
+def with_units(table: pd.DataFrame, intervals: pd.DataFrame | None = None, rules: tuple = ()) -> pd.DataFrame:
     """The table as shown: each metric column scaled to its unit (:func:`~pipeline.kinds.registry.unit_of`)
     and named ``name [unit]``; parameters, seed, ids and status as they are. With ``intervals``
     (the full table), a metric whose 95 % interval is there (``<name>_ci_low``, ``_ci_high``)
-    and not shown itself is shown as ``value [low, high]``."""
+    and not shown itself is shown as ``value [low, high]``. ``rules`` (:func:`~pipeline.io.units.run_unit_rules`)
+    come first: what the runs' configs decide."""
+    import re
+
     out = {}
     for col in table.columns:
         if col in ("run_id", "status", "kind", "seed", "campaign") or col.startswith("param_") or not pd.api.types.is_numeric_dtype(table[col]):
             out[col] = table[col]
             continue
-        unit = registry.unit_of(col)
+        unit = next((u for pattern, u in rules if re.fullmatch(pattern, col)), None) or registry.unit_of(col)
         name = f"{col} [{unit.label}]" if unit.label else col
         values = table[col] * unit.scale if unit.scale != 1.0 else table[col]
         low, high = interval_of(col)
