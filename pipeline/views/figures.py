@@ -194,8 +194,12 @@ def panel_chart(path, panels, xlabel, ylabel, title, differences=None):
             ax.set_ylabel(diff_label)
         for ax in list(bottom.flat)[n:]:
             ax.set_visible(False)
-    fig.suptitle(fill(fig, title, 11), fontsize=11)  # broken to the figure's width: the figure is not cropped to what overflows it
-    fig.tight_layout()  # one pass over the panels' texts (with a rect it would take two)
+    suptitle = fill(fig, title, 11)
+    fig.suptitle(suptitle, fontsize=11)  # broken to the figure's width: the figure is not cropped to what overflows it
+    if shared or max(len(lines) for _, lines in panels) <= 1:  # no legend under a panel: the margins are known, in inches
+        _fixed_margins(fig, rows + extra, cols, title_lines=suptitle.count("\n") + 1)
+    else:
+        fig.tight_layout()  # one pass over the panels' texts and their legends (with a rect it would take two)
     fig.set_layout_engine(None)  # laid out: else savefig lays the figure out again, for nothing
     # the legend at the right and the note at the foot get room of their own, the panels
     # staying as laid out, so that the figure holds everything and is drawn once (cropping
@@ -237,6 +241,23 @@ def _legend_entries(ax, lines, colours):
     handles = [Line2D([], [], color=cmap(colours[g] % 10), marker="o", ms=3, label=label) for g, label in groups]
     handles += [Line2D([], [], color="0.3", linestyle=STYLES[st % 4], marker=MARKERS[st % 4], ms=3, label=label) for st, label in styles]
     return handles, [h.get_label() for h in handles]
+
+
+def _fixed_margins(fig, rows: int, cols: int, *, title_lines: int) -> None:
+    """Lay out a grid of panels with margins in inches: room for the y tick labels and label at
+    the left, the x ones at the foot and under each row, each panel's title and the figure's
+    ``title_lines`` lines above (10 pt titles, 10 pt labels). What ``tight_layout`` would find
+    for these figures, without laying every tick label out to measure it (a third of a
+    six-panel figure's drawing)."""
+    width, height = fig.get_size_inches()
+    left, right, bottom = 0.9, 0.15, 0.65
+    top = 0.12 + title_lines * 0.22 + 0.3
+    between_cols, between_rows = 0.25, 0.95
+    ax_w = (width - left - right - (cols - 1) * between_cols) / cols
+    ax_h = (height - top - bottom - (rows - 1) * between_rows) / rows
+    fig.subplots_adjust(
+        left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height, wspace=between_cols / ax_w, hspace=between_rows / ax_h
+    )
 
 
 def _add_margins(fig, right, bottom):
