@@ -29,7 +29,7 @@ def _workspace(args):
 
 def add_verb(sub, logs_option):
     """Add ``workspace`` to the subparsers ``sub`` (``logs_option(parser)`` adds ``--logs``)."""
-    from .kinds.reach import DEFAULT_FRACTION
+    from .options import DEFAULT_FRACTION
 
     ws = sub.add_parser(
         "workspace",

@@ -20,3 +20,6 @@ MAX_POSES = 100_000
 #: The calibration method of ``ucr3 calibrate`` and of a ``[calibration]`` that names none (the
 #: core's ``calibrate()`` itself defaults to the paper's method).
 DEFAULT_METHOD: Method = "lm"
+
+#: The share of its candidates the ``[workspace]`` that ``ucr3 workspace`` suggests keeps, by default.
+DEFAULT_FRACTION = 0.5

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-#: The fraction of its candidates a suggested ``[workspace]`` keeps, by default.
-DEFAULT_FRACTION = 0.5
+from ..options import DEFAULT_FRACTION
+
 #: Candidates drawn to measure what a ``[workspace]`` keeps (at least this many reachable).
 MEASURED_POINTS = 2000
 

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 
 from ..io.files import PathLike, quoted
-from ..kinds.reach import DEFAULT_FRACTION, exact_interval, measure, suggest
+from ..kinds.reach import exact_interval, measure, suggest
+from ..options import DEFAULT_FRACTION
 
 
 def workspace_report(
