@@ -3,8 +3,6 @@ identity), shown by ``show`` and ``table``, exported to MLflow; ``ucr3 gc`` that
 deletes, never deletes a complete run of the latest invocation, and leaves the catalog, the
 results table and ``ucr3 verify`` agreeing."""
 
-import json
-
 import pandas as pd
 import pytest
 
@@ -141,7 +139,7 @@ def test_gc_refuses_a_running_campaign(two_invocations, capsys):
     with campaign_lock(logs / "small", "small"):
         assert main(["gc", "--yes", "--logs", str(logs)]) == 2
     assert "campaign small is running" in capsys.readouterr().err
-    assert len(json.loads(json.dumps([p.name for p in (logs / "small").iterdir() if p.name.startswith("small-")]))) == 8
+    assert len([p for p in (logs / "small").iterdir() if p.name.startswith("small-")]) == 8  # nothing deleted
 
 
 def test_export_carries_tags_and_notes_and_brings_them_up_to_date(two_invocations, tmp_path, monkeypatch, capsys):

@@ -91,3 +91,23 @@ def test_a_geometry_file_and_bad_arguments(tmp_path, capsys):
     (tmp_path / "taken.png").write_text("mine")
     assert main(["workspace", SWEEP, "--out", str(tmp_path / "taken.png"), "--logs", str(tmp_path)]) == 2
     assert "existing file" in capsys.readouterr().err and (tmp_path / "taken.png").read_text() == "mine"
+
+
+def test_the_grids_prediction_is_the_measured_share_and_the_interval_halves_at_four_times_the_candidates():
+    """``ReachMap.fraction`` (the grid's reachable area in a box) against the share of the core's
+    own uniform candidates, at the paper's workspace and at a box of mostly reachable poses; the
+    grid's cells err by about a percentage point, the measurement by its binomial interval. And
+    the binomial interval of a share halves (to 10 %) as the candidates grow fourfold."""
+    from ucr3core import Geometry, Workspace, binomial_interval, reach_map
+
+    g = Geometry.paper(1.36)
+    reach = reach_map(g, (250.0, 400.0), 0.05)
+    for z_range, tilt in [((300.0, 400.0), 85.0), ((428.0, 560.0), 59.7)]:
+        box = Workspace(z_range=z_range, max_tilt=tilt, stroke=(250.0, 400.0))
+        n = 2**15
+        kept = len(box.candidates(g, n, rng=3, method="random"))
+        lo, hi = binomial_interval(kept, n)
+        assert lo - 0.02 <= reach.fraction(z_range, tilt) <= hi + 0.02, (z_range, tilt, reach.fraction(z_range, tilt), kept / n)
+    small, large = binomial_interval(500, 1000), binomial_interval(2000, 4000)
+    assert (large[1] - large[0]) / (small[1] - small[0]) == pytest.approx(0.5, rel=0.1)
+    assert binomial_interval(0, 100)[0] == 0.0 and binomial_interval(100, 100)[1] == 1.0

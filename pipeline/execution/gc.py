@@ -70,10 +70,6 @@ class GcReport:
         return sum(c.size for c in self.deleted)
 
 
-def _size(folder: pathlib.Path | None) -> int:
-    return 0 if folder is None else tree_size(folder)
-
-
 def _foreign(folder: pathlib.Path) -> list[str]:
     """The names in a run folder that ucr3 did not write (a user's notebook, a copied file, a folder)."""
     out = []
@@ -133,7 +129,7 @@ def candidates(logs_root: PathLike, campaign: str | None = None, categories=CATE
                 folder = run_folder(root, name, row["run_id"])
                 folder = folder if folder is not None and folder.is_dir() and not folder.is_symlink() else None
                 foreign = _foreign(folder) if folder is not None else []
-                c = Candidate(name, row["run_id"], why, _size(folder), folder)
+                c = Candidate(name, row["run_id"], why, tree_size(folder) if folder else 0, folder)
                 if foreign:
                     kept.append(Candidate(name, row["run_id"], why, c.size, folder, kept=f"holds files ucr3 did not write: {', '.join(foreign[:3])}"))
                 else:
@@ -159,7 +155,9 @@ def gc(logs_root: PathLike, campaign: str | None = None, categories=CATEGORIES, 
         for name in names:
             if (root / name).is_dir():
                 locks.enter_context(campaign_lock(root / name, name))
-        report = candidates(root, campaign, categories)  # again, under the locks: what a campaign that ended meanwhile made is seen
+        # again, under the locks (the first look chose which campaigns to lock, so that a campaign running with nothing to
+        # delete is not refused): what a campaign that ended meanwhile made is seen
+        report = candidates(root, campaign, categories)
         for name in names:
             _delete(root, name, [c for c in report.deleted if c.campaign == name])
     return GcReport(report.deleted, report.kept, done=True)

@@ -9,25 +9,16 @@ import numpy as np
 
 from ..options import DEFAULT_FRACTION
 
-#: Candidates drawn to measure what a ``[workspace]`` keeps (at least this many reachable).
-MEASURED_POINTS = 2000
-
-
-def exact_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """The exact (Clopper-Pearson) interval of ``k`` successes in ``n`` independent trials: the
-    candidates are uniform random points, each reachable or not on its own."""
-    from scipy import special
-
-    tail = (1.0 - level) / 2.0
-    low = float(special.betaincinv(k, n - k + 1.0, tail)) if k > 0 else 0.0
-    high = float(special.betaincinv(k + 1.0, n - k, 1.0 - tail)) if k < n else 1.0
-    return low, high
+#: Uniform random candidates a ``[workspace]`` is measured on: the share it keeps has a
+#: binomial interval of at most +-0.8 percentage points (95 %).
+MEASURED_CANDIDATES = 2**14
 
 
 @dataclass(frozen=True)
 class Suggestion:
     """A ``[workspace]`` box that keeps ``fraction`` of its candidates (measured: ``kept`` of
-    ``candidates`` uniform random ones), and its reachable volume, mm."""
+    ``candidates`` uniform random ones) and the volume of its box, mm (its reachable volume is
+    ``box_volume * fraction``)."""
 
     z_range: tuple[float, float]
     max_tilt: float
@@ -35,15 +26,11 @@ class Suggestion:
     min_conditioning: float
     kept: int
     candidates: int
-    volume: float
+    box_volume: float
 
     @property
     def fraction(self) -> float:
         return self.kept / self.candidates
-
-    def interval(self) -> tuple[float, float]:
-        """The 95 % interval of the kept fraction (:func:`exact_interval`)."""
-        return exact_interval(self.kept, self.candidates)
 
     def fragment(self) -> str:
         """The ``[workspace]`` table, TOML."""
@@ -56,14 +43,13 @@ class Suggestion:
         )
 
 
-def measure(geometry: Any, workspace: Any, rng: int = 0) -> tuple[int, int, float]:
-    """``(reachable, candidates, volume)`` of uniform random candidates of a core ``Workspace``
-    until :data:`MEASURED_POINTS` are reachable ((0, n, 0) when none is)."""
+def measure(geometry: Any, workspace: Any, rng: int = 0) -> tuple[int, int]:
+    """``(reachable, candidates)`` of :data:`MEASURED_CANDIDATES` uniform random candidates of a
+    core ``Workspace`` (its box, its tilt limit, the geometry's stroke and conditioning)."""
     try:
-        s = workspace.sample(geometry, MEASURED_POINTS, rng=rng, method="random")
-    except ValueError:
-        return 0, 65536, 0.0
-    return len(s), int(s.n_candidates), float(s.volume)
+        return len(workspace.candidates(geometry, MEASURED_CANDIDATES, rng=rng, method="random")), MEASURED_CANDIDATES
+    except ValueError:  # none of them reachable
+        return 0, MEASURED_CANDIDATES
 
 
 def suggest(geometry: Any, stroke: tuple, min_conditioning: float, fraction: float = DEFAULT_FRACTION, reach: Any = None) -> Suggestion:
@@ -77,9 +63,10 @@ def suggest(geometry: Any, stroke: tuple, min_conditioning: float, fraction: flo
     while True:  # the grid's prediction a little low or the rounding costing a share: ask for a little more
         (z0, z1), tilt, _predicted = reach.suggest(target)
         z_range, max_tilt = (float(np.ceil(z0)), float(np.floor(z1))), float(np.floor(tilt * 10) / 10)
-        kept, candidates, volume = measure(geometry, Workspace(z_range=z_range, max_tilt=max_tilt, stroke=stroke, min_conditioning=min_conditioning))
+        box = Workspace(z_range=z_range, max_tilt=max_tilt, stroke=stroke, min_conditioning=min_conditioning)
+        kept, candidates = measure(geometry, box)
         if kept >= fraction * candidates or target + 0.01 >= np.pi / 4:
-            return Suggestion(z_range, max_tilt, tuple(stroke), float(min_conditioning), kept, candidates, volume)
+            return Suggestion(z_range, max_tilt, tuple(stroke), float(min_conditioning), kept, candidates, box.box_volume)
         target += 0.01
 
 

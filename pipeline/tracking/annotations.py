@@ -128,21 +128,23 @@ def annotate(run_dir, *, tags: dict | None = None, remove=(), note: str | None =
         A note to add, stamped with ``now`` (seconds since the epoch; default the time now).
     """
     run_dir = pathlib.Path(run_dir)
-    tags = {check_key(k): check_value(k, v) for k, v in (tags or {}).items()}
+    given = {check_key(k): check_value(k, v) for k, v in (tags or {}).items()}
     remove = [check_key(k) for k in remove]
     if note is not None and (not note.strip() or len(note) > MAX_NOTE):
         raise ValueError(f"A note must be a text of 1 to {MAX_NOTE} characters; got {quoted(note[:60])}")
     with _locked(run_dir.parent):
-        data = read_annotations(run_dir)
-        unknown = [k for k in remove if k not in data["tags"]]
+        before = read_annotations(run_dir)
+        tags, notes = dict(before["tags"]), list(before["notes"])
+        unknown = [k for k in remove if k not in tags]
         if unknown:
-            raise ValueError(f"The '--remove' option names a tag the run does not have ({unknown[0]!r}); its tags: {sorted(data['tags']) or 'none'}")
+            raise ValueError(f"The '--remove' option names a tag the run does not have ({unknown[0]!r}); its tags: {sorted(tags) or 'none'}")
         for k in remove:
-            del data["tags"][k]
-        data["tags"].update(tags)
+            del tags[k]
+        tags.update(given)
         if note is not None:
-            data["notes"].append({"time": time.time() if now is None else float(now), "text": note.strip()})
-        if data != read_annotations(run_dir):
+            notes.append({"time": time.time() if now is None else float(now), "text": note.strip()})
+        data = {"tags": tags, "notes": notes}
+        if data != before:
             write_json(run_dir / ANNOTATIONS_NAME, data)
     return data
 

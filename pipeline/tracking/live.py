@@ -14,9 +14,7 @@ import re
 import socket
 
 from ..io.files import quoted
-
-DEFAULT_PORT = 9876
-LOOPBACK = "127.0.0.1"
+from .viewers import DEFAULT_PORT, LOOPBACK  # one definition of the viewer's ports
 
 
 def grpc_url(addr: str) -> str:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..io.files import PathLike, quoted
-from ..kinds.reach import exact_interval, measure, suggest
+from ..kinds.reach import measure, suggest
 from ..options import DEFAULT_FRACTION
 
 
@@ -40,7 +40,8 @@ def workspace_report(
         raise ValueError(f"The '--out' option must name a .png file; got {quoted(str(path))}")
     geometry = build_geometry(gc)
     reach = reach_map(geometry, tuple(wc.stroke), wc.min_conditioning)
-    kept, candidates, _v = measure(geometry, build_workspace(wc))
+    own = build_workspace(wc)
+    kept, candidates = measure(geometry, own)
     lines = [
         f"geometry of {source}: eta {geometry.eta:g}, platform radius {geometry.platform_radius:g} mm, L_O'E {geometry.end_effector_length:g} mm"
         + (" (a geometry file)" if gc.file else ""),
@@ -48,23 +49,39 @@ def workspace_report(
     ]
     lines += _reach_lines(reach)
     here = f"z_range = [{wc.z_range[0]:g}, {wc.z_range[1]:g}], max_tilt = {wc.max_tilt:g}"
-    lines.append(f"its [workspace] ({here}) keeps {_share(kept, candidates)} of its candidates")
+    lines.append(f"its [workspace] ({here}) keeps {_share(kept, candidates)} of its candidates; {_volume(own.box_volume, kept, candidates)}")
     try:
         s = suggest(geometry, tuple(wc.stroke), wc.min_conditioning, fraction, reach)
     except ValueError as exc:
         lines.append(f"no [workspace] keeps {fraction:.0%} of its candidates: {exc}")
         s = None
     if s is not None:
-        lines.append(f"a [workspace] that keeps at least {fraction:.0%} of its candidates ({_share(s.kept, s.candidates)}; volume {s.volume:.3g} mm):")
+        lines.append(
+            f"a [workspace] that keeps at least {fraction:.0%} of its candidates ({_share(s.kept, s.candidates)}; "
+            f"{_volume(s.box_volume, s.kept, s.candidates)}):"
+        )
         lines += ["  " + line for line in s.fragment().splitlines()]
-    _figure(path, reach, wc, s, title=f"reachable region of {name}")
+    _figure(path, reach, wc, s, own=(kept, candidates), title=f"reachable region of {name}")
     lines.append(f"wrote {path} (z_E against tilt, coloured by conditioning)")
     return lines, path
 
 
+def _bounds(kept: int, candidates: int) -> tuple[float, float, float]:
+    """The share of the candidates kept and its 95 % interval (``ucr3core.binomial_interval``)."""
+    from ucr3core import binomial_interval
+
+    return (kept / candidates, *binomial_interval(kept, candidates))
+
+
 def _share(kept: int, candidates: int) -> str:
-    lo, hi = exact_interval(kept, candidates)
-    return f"{kept / candidates:.1%} (95 % interval {lo:.1%} to {hi:.1%}; {kept} of {candidates} uniform random candidates)"
+    f, lo, hi = _bounds(kept, candidates)
+    return f"{f:.1%} (95 % interval {lo:.1%} to {hi:.1%}; {kept} of {candidates} uniform random candidates)"
+
+
+def _volume(box: float, kept: int, candidates: int) -> str:
+    """The reachable volume of a box: the box's times the share kept, with its interval (mm)."""
+    f, lo, hi = _bounds(kept, candidates)
+    return f"reachable volume {box * f:.3g} mm (95 % interval {box * lo:.3g} to {box * hi:.3g})"
 
 
 def _reach_lines(reach) -> list[str]:
@@ -76,7 +93,7 @@ def _reach_lines(reach) -> list[str]:
     every = reach.reachable.all(axis=-1)
     out = [
         f"reachable: z_E {reach.z_edges[rows[0]]:.0f} to {reach.z_edges[rows[-1] + 1]:.0f} mm, a volume of {reach.volume:.3g} mm "
-        "((z_E, q1, q2) with q1, q2 the dimensionless tilt components)",
+        "((z_E, q1, q2) with q1, q2 the dimensionless tilt components; a sum over the grid's cells)",
         "  z_E [mm]   tilt reachable at some azimuth [deg]   largest tilt at every azimuth [deg]",
     ]
     for i in rows[:: max(1, len(rows) // 10)]:
@@ -86,10 +103,17 @@ def _reach_lines(reach) -> list[str]:
     return out
 
 
-def _figure(path: pathlib.Path, reach, wc, s, *, title: str) -> None:
+def _kept(kept: int, candidates: int) -> str:
+    """``keeps 51% (50% to 52%)``: a share of the candidates with its 95 % interval."""
+    f, lo, hi = _bounds(kept, candidates)
+    return f"keeps {f:.0%} ({lo:.0%} to {hi:.0%})"
+
+
+def _figure(path: pathlib.Path, reach, wc, s, *, own: tuple[int, int], title: str) -> None:
     """z_E against tilt, each cell coloured by the smallest inverse condition number over the
-    azimuths where all are drivable, hatched grey where only some are; the file's box dashed and
-    the suggested one solid."""
+    azimuths where all are drivable, grey where only some are; the file's box dashed and the
+    suggested one solid, each with the share of its candidates it keeps (``own``: the file's
+    ``(kept, candidates)``) and that share's 95 % interval."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch, Rectangle
 
@@ -103,9 +127,9 @@ def _figure(path: pathlib.Path, reach, wc, s, *, title: str) -> None:
     ax.pcolormesh(reach.z_edges, tilt_edges, np.where(some & ~every, 1.0, np.nan).T, cmap="Greys", vmin=0, vmax=4, shading="flat")
     mesh = ax.pcolormesh(reach.z_edges, tilt_edges, worst.T, cmap="viridis", vmin=0, shading="flat")
     fig.colorbar(mesh, ax=ax, label="inverse condition number, smallest over the azimuths [1]")
-    boxes: list[tuple[Any, float, Any, str]] = [(wc.z_range, wc.max_tilt, "--", "its [workspace]")]
+    boxes: list[tuple[Any, float, Any, str]] = [(wc.z_range, wc.max_tilt, "--", f"its [workspace] {_kept(*own)}")]
     if s is not None:
-        boxes.append((s.z_range, s.max_tilt, "-", f"suggested: keeps {s.fraction:.0%}"))
+        boxes.append((s.z_range, s.max_tilt, "-", f"suggested, {_kept(s.kept, s.candidates)}"))
     handles: list = [Patch(facecolor="lightgrey", label="reachable at some azimuths only")]
     for (z0, z1), tilt, style, label in boxes:
         ax.add_patch(Rectangle((z0, 0), z1 - z0, tilt, fill=False, edgecolor="tab:red", linestyle=style, linewidth=1.5))

@@ -282,12 +282,34 @@ def proportion_interval(
     deff = max(1.0, se * se / binomial) if np.isfinite(se) and binomial > 0 else 1.0
     z, t = (float(t_half_width(1.0, d, level)) for d in (np.inf, df if np.isfinite(df) else np.inf))
     n_eff = pairs / deff * (z / t) ** 2  # Korn and Graubard (1998): the design effect's own sampling
-    x = p * n_eff
-    tail = (1.0 - level) / 2.0
+    return binomial_interval(p * n_eff, n_eff, level)
+
+
+def binomial_interval(events: float, trials: float, level: float = LEVEL) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) interval of a share of ``events`` in ``trials`` independent
+    trials: the Beta quantiles ``B(tail; x, n - x + 1)`` and ``B(1 - tail; x + 1, n - x)``, 0 and
+    1 at the ends (``x = 0``, ``x = n``); fractional counts as an effective sample gives them
+    (:func:`proportion_interval`).
+
+    Parameters
+    ----------
+    events, trials : float
+        ``0 <= events <= trials``, ``trials > 0``.
+    level : float
+        The confidence level, in (0, 1).
+
+    Returns
+    -------
+    low, high : float
+        In [0, 1].
+    """
+    if not (trials > 0 and 0 <= events <= trials):
+        raise ValueError(f"The 'events' and 'trials' arguments must satisfy 0 <= events <= trials, trials > 0; got {events!r} and {trials!r}")
     from scipy import special  # imported where used (the quantile functions alone: scipy.stats costs a second)
 
-    low = special.betaincinv(x, n_eff - x + 1.0, tail)  # Beta(a, b).ppf(q)
-    high = special.betaincinv(x + 1.0, n_eff - x, 1.0 - tail) if x < n_eff else 1.0
+    tail = (1.0 - level) / 2.0
+    low = special.betaincinv(events, trials - events + 1.0, tail) if events > 0 else 0.0  # Beta(a, b).ppf(q)
+    high = special.betaincinv(events + 1.0, trials - events, 1.0 - tail) if events < trials else 1.0
     return float(low), float(high)
 
 
